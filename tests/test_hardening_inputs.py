@@ -150,9 +150,10 @@ def _walk(lib) -> list[np.ndarray]:
     sent: list[np.ndarray] = []
 
     class Spy(LoopbackBus):
-        def send(self, command):
-            sent.append(np.array(command.position, copy=True))
-            super().send(command)
+        def cycle(self, command):
+            if command is not None:
+                sent.append(np.array(command.position, copy=True))
+            return super().cycle(command)
 
     cfg = RuntimeConfig(ramp_s=0.05, blend_s=0.05, command_timeout_s=5.0)
     rt = Runtime(lib, Spy(), cfg)

@@ -158,22 +158,20 @@ def test_library_contents_that_fail_mid_walk_ramp_to_rest_and_fault():
 
 # -- the bus and the callbacks -----------------------------------------------------------------------
 class FlakyBus(SpyLoopback):
-    """Raises from send once at send number `once`, or from receive on every call after `dead_after`."""
+    """Its cycle raises once before setpoint number `once` goes out, or on every call once `dead_after`
+    setpoints went out."""
 
     def __init__(self, once: int | None = None, dead_after: int | None = None):
         super().__init__()
         self.once, self.dead_after, self.disarms = once, dead_after, 0
 
-    def send(self, command):
-        if self.once is not None and len(self.sent) == self.once:
+    def cycle(self, command):
+        if command is not None and self.once is not None and len(self.sent) == self.once:
             self.once = None
             raise RuntimeError("transmit buffer full")
-        super().send(command)
-
-    def receive(self):
         if self.dead_after is not None and len(self.sent) >= self.dead_after:
             raise OSError(100, "Network is down")
-        return super().receive()
+        return super().cycle(command)
 
     def disarm(self):
         self.disarms += 1
@@ -185,7 +183,7 @@ def test_a_bus_exception_once_ramps_to_rest_then_faults():
     rt = Runtime(library(), bus, RuntimeConfig())
     with rt:
         _walk(rt, 5.0)
-        assert rt.state == State.FAULT and "bus.send raised RuntimeError: transmit buffer full" in rt.sm.reason
+        assert rt.state == State.FAULT and "bus.cycle raised RuntimeError: transmit buffer full" in rt.sm.reason
     _at_rest_and_disarmed(rt, bus)
 
 
@@ -196,8 +194,8 @@ def test_a_bus_that_keeps_raising_is_disarmed_at_once():
     rt.arm()
     _walk(rt, 3.5)  # no exception escapes the loop
     assert rt.state == State.FAULT and bus.disarms == 1
-    assert "bus.receive raised OSError" in rt.sm.reason and "then" in rt.sm.reason
-    assert len(bus.sent) == 280  # receive fails before anything is sent: the second failure disarms
+    assert "bus.cycle raised OSError" in rt.sm.reason and "then" in rt.sm.reason
+    assert len(bus.sent) == 280  # nothing is sent once the bus is down: the second failure disarms
     rt.close()
 
 

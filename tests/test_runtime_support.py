@@ -24,6 +24,7 @@ class SpyLoopback(LoopbackBus):
         super().__init__(**kw)
         self.sent: list[np.ndarray] = []
 
-    def send(self, command):
-        self.sent.append(np.array(command.position, copy=True))
-        super().send(command)
+    def cycle(self, command):
+        if command is not None:
+            self.sent.append(np.array(command.position, copy=True))
+        return super().cycle(command)

@@ -4,6 +4,6 @@ The bus knows joints, not primitives: it carries joint commands out and joint (a
 state back, and reports its health. Backends are chosen by name (see `open_bus`).
 """
 
-from dyretkit.bus.base import BodyState, Bus, BusHealth, JointCommand, JointState
+from dyretkit.bus.base import BodyState, Bus, BusHealth, Feedback, JointCommand, JointState
 
-__all__ = ["Bus", "BusHealth", "BodyState", "JointCommand", "JointState"]
+__all__ = ["Bus", "BusHealth", "BodyState", "Feedback", "JointCommand", "JointState"]

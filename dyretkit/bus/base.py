@@ -11,7 +11,7 @@ import numpy as np
 
 from dyretkit.robot.state import BodyState, JointState  # re-exported: the bus carries them
 
-__all__ = ["BodyState", "Bus", "BusHealth", "JointCommand", "JointState"]
+__all__ = ["BodyState", "Bus", "BusHealth", "Feedback", "JointCommand", "JointState"]
 
 
 @dataclass
@@ -33,8 +33,20 @@ class BusHealth:
     counters: dict[str, int] = field(default_factory=dict)
 
 
+@dataclass
+class Feedback:
+    """Everything one exchange with the robot brings back, read together after the setpoints went out, so
+    that a backend drains its receive queue, checks its timeouts and sends its heartbeat once per tick
+    (moteus's `Transport.cycle` returns its servos' replies the same way)."""
+
+    joints: JointState | None
+    body: BodyState | None
+    health: BusHealth
+
+
 class Bus(ABC):
-    """One backend. Lockstep backends advance their simulation by one control period per `send`."""
+    """One backend. Lockstep backends advance their simulation by one control period per `send` (or per
+    `cycle` with a command)."""
 
     name: str = "bus"
     lockstep: bool = False
@@ -68,6 +80,16 @@ class Bus(ABC):
 
     @abstractmethod
     def health(self) -> BusHealth: ...
+
+    def cycle(self, command: JointCommand | None) -> Feedback:
+        """One tick's exchange: send `command` (None sends nothing: a read after the bus was told something
+        out of band, or before the first setpoint), then return what the robot reports. The runtime calls
+        this once per tick and acts on the feedback in the next tick. This default is built from `send`,
+        `receive`, `body` and `health` so a third-party backend works unchanged; the shipped backends
+        implement it directly so their housekeeping runs once."""
+        if command is not None:
+            self.send(command)
+        return Feedback(self.receive(), self.body(), self.health())
 
     def __enter__(self) -> Bus:
         self.open()

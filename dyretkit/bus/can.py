@@ -25,7 +25,7 @@ from pathlib import Path
 import can
 import numpy as np
 
-from dyretkit.bus.base import BodyState, Bus, BusHealth, JointCommand, JointState
+from dyretkit.bus.base import BodyState, Bus, BusHealth, Feedback, JointCommand, JointState
 from dyretkit.can import protocol as P
 from dyretkit.can.busload import DEFAULT_LIMIT, check_budget
 from dyretkit.can.codec import ERROR_FRAME, Codec, EncodeRejected
@@ -227,6 +227,23 @@ class CanBus(Bus):
     def send(self, command: JointCommand) -> None:
         self._require_open()
         self._housekeeping()
+        self._send_setpoints(command)
+        self._housekeeping()
+        self._service_emulator()
+
+    def cycle(self, command: JointCommand | None) -> Feedback:
+        """One tick: housekeeping once (frames waiting, timeouts, heartbeat, a pending safe stop), the
+        setpoints out, in lockstep the emulator's answer awaited, then the state as it now stands."""
+        self._require_open()
+        self._housekeeping()
+        if command is not None:
+            self._send_setpoints(command)
+            self._service_emulator()
+        self._await_telemetry()
+        with self._lock:
+            return Feedback(self._latest, self.body(), self._health_locked())
+
+    def _send_setpoints(self, command: JointCommand) -> None:
         if self.faults:
             self._count("setpoints_blocked")
             return
@@ -255,8 +272,6 @@ class CanBus(Bus):
             with self._lock:
                 self._tm_before = self._latest_seq
             self._expect_tm = True
-        self._housekeeping()
-        self._service_emulator()
 
     def _send_heartbeat(self) -> None:
         state = P.HostState.FAULT if self.faults else (P.HostState.RUNNING if self.counters.get(
@@ -413,13 +428,17 @@ class CanBus(Bus):
 
     def receive(self) -> JointState | None:
         self._require_open()
+        self._await_telemetry()
+        self._housekeeping()
+        with self._lock:
+            return self._latest
+
+    def _await_telemetry(self) -> None:
+        """Lockstep: the emulator's answer to the setpoints just sent, and the frames that came with it."""
         if self.lockstep and self._expect_tm:
             self._expect_tm = False
             if not self._wait_telemetry(self._tm_before):
                 self._fault(f"telemetry timeout: no answer within {self.lockstep_timeout_s:g} s of a setpoint")
-        self._housekeeping()
-        with self._lock:
-            return self._latest
 
     @property
     def model(self):
@@ -471,11 +490,14 @@ class CanBus(Bus):
         self._require_open()
         self._housekeeping()
         with self._lock:
-            faults = list(self.faults)
-            if self.fw_state in (P.FwState.WATCHDOG_HOLD, P.FwState.ESTOP, P.FwState.FAULT):
-                faults.append(f"firmware {self.fw_state.name.lower()}")
-            counters = dict(self.counters)
-            counters.update({f"fw_{k}": v for k, v in self.fw_counters.items()})
+            return self._health_locked()
+
+    def _health_locked(self) -> BusHealth:
+        faults = list(self.faults)
+        if self.fw_state in (P.FwState.WATCHDOG_HOLD, P.FwState.ESTOP, P.FwState.FAULT):
+            faults.append(f"firmware {self.fw_state.name.lower()}")
+        counters = dict(self.counters)
+        counters.update({f"fw_{k}": v for k, v in self.fw_counters.items()})
         return BusHealth(ok=not faults, faults=faults, counters=counters)
 
     def _require_open(self) -> None:

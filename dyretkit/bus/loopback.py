@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dyretkit.bus.base import BodyState, Bus, BusHealth, JointCommand, JointState
+from dyretkit.bus.base import BodyState, Bus, BusHealth, Feedback, JointCommand, JointState
 from dyretkit.clock import now_ns
 from dyretkit.robot.physics import SimRobot
 
@@ -67,7 +67,16 @@ class LoopbackBus(Bus):
         return self.robot
 
     def send(self, command: JointCommand) -> None:
+        self._step(self._require_open(), command)
+
+    def cycle(self, command: JointCommand | None) -> Feedback:
+        """Step the physics by this tick's setpoints, then read the robot: nothing else to keep up."""
         robot = self._require_open()
+        if command is not None:
+            self._step(robot, command)
+        return Feedback(robot.joint_state(), robot.body_state(), self.health())
+
+    def _step(self, robot: SimRobot, command: JointCommand) -> None:
         self.counters["sends"] += 1
         if self._estopped or self._disarmed:
             # the servos hold the target they had when stopped: setpoints are not followed

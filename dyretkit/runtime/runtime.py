@@ -1,8 +1,9 @@
 """The high-level interface: `Runtime(library, bus)`, `command(speed, turn_rate)`, `estop()`.
 
-One tick: read the bus, check telemetry, falls and the command's freshness, step the state machine,
-select a primitive for the (closed-loop corrected) command, produce the cross-faded setpoint on the
-gait clock, pass it through the safety layer, send it, record everything. A high-level controller
+One tick: take the robot state the bus returned for the last tick's setpoints (`Bus.cycle`), check
+telemetry, falls and the command's freshness, step the state machine, select a primitive for the
+(closed-loop corrected) command, produce the cross-faded setpoint on the gait clock, pass it through the
+safety layer, send it in one `cycle` that also brings back the next tick's state, record everything. A high-level controller
 calls `command` as often as it likes (from any thread); `spin` drives the loop in the calling thread,
 `start` in a background thread.
 """
@@ -17,7 +18,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from dyretkit.bus.base import Bus, JointCommand
+from dyretkit.bus.base import BodyState, Bus, BusHealth, Feedback, JointCommand, JointState
 from dyretkit.library.primitive import PrimitiveLibrary
 from dyretkit.robot.metadata import RobotMeta, load_meta
 from dyretkit.runtime.adaptation import Adaptation
@@ -93,6 +94,9 @@ class Runtime:
         self._thread: threading.Thread | None = None
         self._stop_thread = threading.Event()
         self._opened_bus = False
+        # the bus's answer to the last tick's setpoints, which the next tick acts on (Bus.cycle); None
+        # when it must be read afresh: before the first tick, and after arm, disarm or e-stop
+        self._feedback: Feedback | None = None
         self._in_tick = False
         self._stage = ""  # what the tick is doing (for a fault's reason)
         self._fault_ramp: str | None = None  # a software fault's reason while its ramp to rest runs
@@ -103,6 +107,7 @@ class Runtime:
     def open(self) -> Runtime:
         self.bus.open()
         self._opened_bus = True
+        self._feedback = None
         return self
 
     def close(self) -> None:
@@ -168,6 +173,7 @@ class Runtime:
         first; if the bus then cannot pass the e-stop on, it is told to disarm and the error is raised."""
         with self._lock:
             self._go(State.ESTOP, "estop")
+            self._feedback = None
             try:
                 self.bus.estop()
             except Exception as exc:
@@ -180,6 +186,7 @@ class Runtime:
             if self.sm.latched:
                 raise RuntimeError(f"runtime is in {self.sm.state.value}: call rearm() to clear the latch")
             if self.sm.state == State.DISARMED:
+                self._feedback = None
                 self.bus.arm()
                 self.gen = None  # the ramp starts from the measured pose on the next tick
                 # a command from before (given while disarmed, e-stopped or faulted) is forgotten: after
@@ -298,14 +305,16 @@ class Runtime:
         self.t_ns = t_ns
         if self._t0_ns is None:
             self._t0_ns = t_ns
-        b0 = time.perf_counter_ns()
-        self._stage = "bus.receive"
-        js = self.bus.receive()
-        self._stage = "bus.body"
-        body = self.bus.body()
-        bus_ns[0] += time.perf_counter_ns() - b0
+        fb = self._feedback
+        if fb is None:  # the first tick, or the bus was told something since the last cycle: read afresh
+            b0 = time.perf_counter_ns()
+            self._stage = "bus.cycle"
+            fb = self.bus.cycle(None)
+            bus_ns[0] += time.perf_counter_ns() - b0
+        self._feedback = None  # used once: if this tick's cycle raises, the next one reads afresh
+        js, body = fb.joints, fb.body
         self._stage = "reading the robot state"
-        self._read_state(t_ns, js, body)
+        self._read_state(t_ns, js, body, fb.health)
         self._stage = "computing the setpoint (library contents)"
         raw = self._setpoint(t_ns, dt)
         self._stage = "the safety layer"
@@ -316,15 +325,16 @@ class Runtime:
         self.last_setpoint = sp
         self._seq += 1
         b0 = time.perf_counter_ns()
-        self._stage = "bus.send"
-        self.bus.send(JointCommand(t_ns, sp, self._seq))
+        self._stage = "bus.cycle"
+        self._feedback = self.bus.cycle(JointCommand(t_ns, sp, self._seq))  # what the next tick acts on
         bus_ns[0] += time.perf_counter_ns() - b0
         if self._ramp_done and self._fault_ramp is not None:
             self._fault(self._fault_ramp)
         self._stage = "bookkeeping"
         self._record(t_ns, sp, js, body)
 
-    def _read_state(self, t_ns: int, js, body) -> None:
+    def _read_state(self, t_ns: int, js: JointState | None, body: BodyState | None,
+                    health: BusHealth) -> None:
         if js is not None:
             if np.all(np.isfinite(js.position)):
                 self.measured = np.asarray(js.position, dtype=np.float64)
@@ -333,7 +343,6 @@ class Runtime:
                 self._fault("non-finite joint state from the bus")
         if self.sm.armed:
             # the bus's own diagnosis first: it says more than "no joint state" (e.g. no firmware at all)
-            health = self.bus.health()
             self.recorder.bus_health(t_ns, health)  # for the log's /diagnostics
             if not health.ok:
                 self._fault("bus unhealthy: " + "; ".join(health.faults))
@@ -534,6 +543,7 @@ class Runtime:
 
     def _disarm_bus(self) -> str | None:
         """Tell the bus to disarm; the reason it could not, if it raised."""
+        self._feedback = None
         try:
             self.bus.disarm()
         except Exception as exc:
