@@ -12,7 +12,8 @@ import pytest
 
 from dyretkit.bus.base import JointCommand
 from dyretkit.bus.can import CanBus
-from dyretkit.bus.registry import open_bus
+from dyretkit.bus.can_options import CanOptions
+from dyretkit.bus.registry import can_bus, open_bus
 from dyretkit.can import protocol as P
 from dyretkit.can.codec import Codec
 from dyretkit.can.emulator import FirmwareEmulator
@@ -62,7 +63,7 @@ class Firmware:
 def firmware_and_host():
     ch = _channel()
     fw = Firmware(ch)
-    bus = CanBus(interface="virtual", channel=ch, telemetry_timeout_s=0.3, heartbeat_timeout_s=0.6)
+    bus = CanBus(CanOptions(interface="virtual", channel=ch, telemetry_timeout_s=0.3, heartbeat_timeout_s=0.6))
     bus.open()
     yield fw, bus
     bus.close()
@@ -103,7 +104,7 @@ def test_host_faults_when_heartbeats_stop_but_telemetry_flows():
     ch = _channel()
     fw = Firmware(ch)
     fw.emu._every = 10**9  # a firmware that never sends its heartbeat
-    bus = CanBus(interface="virtual", channel=ch, telemetry_timeout_s=1.0, heartbeat_timeout_s=0.2)
+    bus = can_bus(interface="virtual", channel=ch, telemetry_timeout_s=1.0, heartbeat_timeout_s=0.2)
     try:
         bus.open()
         assert _wait(lambda: not bus.health().ok)
@@ -117,7 +118,7 @@ def test_unknown_and_malformed_frames_are_counted_and_ignored(firmware_and_host)
     fw, bus = firmware_and_host
     assert _wait(lambda: bus.receive() is not None)
     good = bus.receive().position.copy()
-    junk = can.Bus(interface="virtual", channel=bus.channel)
+    junk = can.Bus(interface="virtual", channel=bus.options.channel)
     try:
         junk.send(can.Message(arbitration_id=0x7AB, data=b"\x01\x02", is_extended_id=False))
         junk.send(can.Message(arbitration_id=0x200, data=b"\x00" * 3, is_extended_id=False))
@@ -134,7 +135,7 @@ def test_bus_off_error_frame_faults_and_disarms(firmware_and_host):
     fw, bus = firmware_and_host
     assert _wait(lambda: bus.receive() is not None)
     fw.arm_requests()
-    other = can.Bus(interface="virtual", channel=bus.channel)
+    other = can.Bus(interface="virtual", channel=bus.options.channel)
     try:
         other.send(can.Message(arbitration_id=0x40, is_error_frame=True, dlc=8, data=bytes(8)))
         assert _wait(lambda: any("bus-off" in f for f in bus.health().faults))
@@ -151,7 +152,7 @@ def test_an_interface_reporting_bus_off_faults_and_disarms(firmware_and_host, mo
     bus.arm()
     fw.arm_requests()
     assert not bus.health().faults
-    monkeypatch.setattr(type(bus._bus), "state", property(lambda self: can.BusState.ERROR))
+    monkeypatch.setattr(type(bus.transport.bus), "state", property(lambda self: can.BusState.ERROR))
     bus.send(JointCommand(t_ns=now_ns(), position=REST))
     assert any(f == "bus-off" for f in bus.health().faults)
     assert _wait(lambda: 0 in fw.arm_requests())  # the safe stop: a disarm went out
@@ -160,7 +161,7 @@ def test_an_interface_reporting_bus_off_faults_and_disarms(firmware_and_host, mo
 def test_a_dead_interface_faults_after_three_ticks(firmware_and_host):
     fw, bus = firmware_and_host
     assert _wait(lambda: bus.receive() is not None)
-    bus._bus.shutdown()  # the interface goes away under us: every send raises CanOperationError
+    bus.transport.bus.shutdown()  # the interface goes away under us: every send raises CanOperationError
     for _ in range(3):
         bus.send(JointCommand(t_ns=now_ns(), position=REST))
     assert any("bus error" in f for f in bus.health().faults)
@@ -193,7 +194,7 @@ def test_traffic_log_reads_back_with_python_can(tmp_path, suffix):
     codec = Codec()
     commands = [REST + 0.001 * k for k in range(1, 6)]
     # a channel name ending in a large number: BLF/ASC writers turn trailing digits into a channel number
-    with CanBus(interface="virtual", channel=_channel() + "x4299971", emulate=True, log_path=path) as bus:
+    with can_bus(interface="virtual", channel=_channel() + "x4299971", emulate=True, log_path=path) as bus:
         bus.arm()
         for k, x in enumerate(commands):
             bus.send(JointCommand(t_ns=(k + 1) * 10_000_000, position=x))
@@ -221,33 +222,33 @@ def test_traffic_log_reads_back_with_python_can(tmp_path, suffix):
 def test_fd_bus_sends_one_frame_per_tick_at_the_finer_resolution():
     codec = Codec()
     x = REST + 0.00013
-    with CanBus(interface="virtual", channel=_channel(), emulate=True, fd=True) as bus:
+    with can_bus(interface="virtual", channel=_channel(), emulate=True, fd=True) as bus:
         bus.arm()
         for k in range(1, 11):
             bus.send(JointCommand(t_ns=k * 10_000_000, position=x))
             assert bus.receive() is not None
         sent = bus.health().counters["frames_sent"]
-        got = bus.emulator.received[-1]
+        got = bus.peer.received[-1]
     assert np.array_equal(got, codec.quantise_setpoints(x, fd=True))
     assert not np.array_equal(got, codec.quantise_setpoints(x))  # 0.1 mrad, not the classic 0.2 mrad
     assert sent <= 10 + 3 + 1  # 10 setpoint frames, heartbeats, one arm
 
 
 def test_estop_latches_on_the_firmware_until_an_explicit_arm():
-    with CanBus(interface="virtual", channel=_channel(), emulate=True) as bus:
+    with can_bus(interface="virtual", channel=_channel(), emulate=True) as bus:
         bus.arm()
         bus.send(JointCommand(t_ns=10_000_000, position=REST))
         bus.receive()
-        assert bus.emulator.state == P.FwState.ACTIVE
+        assert bus.peer.state == P.FwState.ACTIVE
         bus.estop()
-        assert bus.emulator.state == P.FwState.ESTOP
+        assert bus.peer.state == P.FwState.ESTOP
         for k in range(2, 15):  # setpoints keep coming: the firmware stays stopped and says so
             bus.send(JointCommand(t_ns=k * 10_000_000, position=REST + 0.05))
             bus.receive()
-        assert bus.emulator.state == P.FwState.ESTOP
+        assert bus.peer.state == P.FwState.ESTOP
         assert "firmware estop" in bus.health().faults
         bus.arm()
-        assert bus.emulator.state == P.FwState.ACTIVE
+        assert bus.peer.state == P.FwState.ACTIVE
         bus.send(JointCommand(t_ns=20 * 10_000_000, position=REST))
         bus.receive()
         assert bus.health().ok
@@ -256,7 +257,7 @@ def test_estop_latches_on_the_firmware_until_an_explicit_arm():
 def test_a_burst_of_error_frames_faults_but_one_does_not(firmware_and_host):
     fw, bus = firmware_and_host
     assert _wait(lambda: bus.receive() is not None)
-    other = can.Bus(interface="virtual", channel=bus.channel)
+    other = can.Bus(interface="virtual", channel=bus.options.channel)
     try:
         other.send(can.Message(arbitration_id=0x04, is_error_frame=True, dlc=8, data=bytes(8)))  # ctrl error
         assert _wait(lambda: bus.health().counters.get("error_frames", 0) == 1)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import uuid
 
 from dyretkit.bus.base import JointCommand
-from dyretkit.bus.can import CanBus
+from dyretkit.bus.registry import can_bus
 from dyretkit.cli import main
 from dyretkit.robot import load_meta
 
@@ -30,7 +30,7 @@ def test_can_generate_check_reports_current_files(capsys):
 def test_can_inspect_counts_a_log(tmp_path, capsys):
     log = tmp_path / "run.log"
     rest = load_meta().rest_pose
-    with CanBus(interface="virtual", channel=f"t-{uuid.uuid4().hex}", emulate=True, log_path=log) as bus:
+    with can_bus(interface="virtual", channel=f"t-{uuid.uuid4().hex}", emulate=True, log_path=log) as bus:
         bus.arm()
         for k in range(1, 6):
             bus.send(JointCommand(t_ns=k * 10_000_000, position=rest))

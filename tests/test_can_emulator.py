@@ -11,7 +11,8 @@ import pytest
 
 from dyretkit.can import protocol as P
 from dyretkit.can.codec import Codec
-from dyretkit.can.emulator import FirmwareEmulator, seq_newer
+from dyretkit.can.emulator import FirmwareEmulator
+from dyretkit.can.protocol import seq_newer
 from dyretkit.robot import load_meta
 
 MS = 1_000_000

@@ -12,7 +12,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dyretkit.bus.can import CanBus
+from dyretkit.bus.registry import can_bus
 from dyretkit.can import protocol as P
 from dyretkit.can.codec import Codec
 from dyretkit.can.emulator import FirmwareEmulator
@@ -83,7 +83,7 @@ def test_emulator_survives_garbage_and_never_arms_or_moves_out_of_limits(msgs, f
 
 @pytest.fixture(scope="module")
 def host():
-    bus = CanBus(interface="virtual", channel=f"fz-{uuid.uuid4().hex}", heartbeat_timeout_s=3600,
+    bus = can_bus(interface="virtual", channel=f"fz-{uuid.uuid4().hex}", heartbeat_timeout_s=3600,
                  telemetry_timeout_s=3600)
     bus.open()
     yield bus
@@ -139,8 +139,7 @@ def test_host_builds_joint_state_only_from_in_range_telemetry(host, pos, vel, ef
     for m in vel + eff:
         m.data[7] = seq
     with host._lock:  # start each example with an empty assembly (the fixture is shared across examples)
-        host._telem.clear()
-        host._latest_seq = None
+        host.telemetry.reset()
     before = host.health().counters.get("telemetry_sets", 0)
     for m in pos + vel + eff:
         host.on_frame(m)

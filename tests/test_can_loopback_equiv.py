@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from dyretkit.bus.base import JointCommand
-from dyretkit.bus.can import CanBus
-from dyretkit.bus.registry import open_bus
+from dyretkit.bus.registry import can_bus, open_bus
 from dyretkit.can.codec import Codec
 from dyretkit.gait import builtin_layout, setpoints
 from dyretkit.robot import load_meta
@@ -63,12 +62,12 @@ def runs():
     seq = _script()
     codec = Codec()
     quantised = np.array([codec.quantise_setpoints(x) for x in seq])
-    with CanBus(interface="virtual", channel=f"t-{uuid.uuid4().hex}", emulate=True) as bus:
+    with can_bus(interface="virtual", channel=f"t-{uuid.uuid4().hex}", emulate=True) as bus:
         assert bus.lockstep
         can_body, can_joints = _over_bus(bus, seq)
         health = bus.health()
-        received = np.array(bus.emulator.received)
-        fw = dict(bus.emulator.counters)
+        received = np.array(bus.peer.received)
+        fw = dict(bus.peer.counters)
     with open_bus("loopback", control_period_s=DT) as loop:
         assert loop.lockstep
         loopback = _over_bus(loop, seq)

@@ -9,7 +9,8 @@ import can
 import numpy as np
 import pytest
 
-from dyretkit.bus.can import CanBus
+from dyretkit.bus.can_options import CanOptions
+from dyretkit.bus.registry import can_bus
 from dyretkit.can import protocol as P
 from dyretkit.can.busload import check_budget, classic_bits, fd_time_s, load_table, max_rate, total_load
 from dyretkit.can.codec import MALFORMED, UNKNOWN, Codec, EncodeRejected
@@ -173,11 +174,11 @@ def test_budget_scales_with_rate_and_errors_with_the_numbers():
 
 
 def test_canbus_refuses_to_open_over_budget():
-    bus = CanBus(interface="virtual", channel=f"t-{uuid.uuid4().hex}", control_period_s=1 / 500)
+    bus = can_bus(interface="virtual", channel=f"t-{uuid.uuid4().hex}", control_period_s=1 / 500)
     with pytest.raises(UserError, match="exceeds the 70 % limit"):
         bus.open()
     # the same rate fits with a higher limit, or on CAN-FD with a fast data phase
-    with CanBus(interface="virtual", channel=f"t-{uuid.uuid4().hex}", control_period_s=1 / 500,
+    with can_bus(interface="virtual", channel=f"t-{uuid.uuid4().hex}", control_period_s=1 / 500,
                 bus_load_limit=0.9) as ok:
         assert ok.bus_load == pytest.approx(0.816, abs=1e-3)
 
@@ -189,12 +190,12 @@ def test_canbus_refuses_to_open_over_budget():
 ])
 def test_bad_options_are_user_errors(kwargs, match):
     with pytest.raises(UserError, match=match):
-        CanBus(**kwargs)
+        CanOptions(**kwargs)
 
 
 def test_unknown_interface_is_a_user_error():
     with pytest.raises(UserError, match="cannot open CAN interface 'nosuchiface'"):
-        CanBus(interface="nosuchiface", channel="x").open()
+        can_bus(interface="nosuchiface", channel="x").open()
 
 
 def test_expected_files_cover_dbc_c_and_doc():

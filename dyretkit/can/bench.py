@@ -22,7 +22,7 @@ def measure(ticks: int = 500) -> dict[str, float]:
     import can
 
     from dyretkit.bus.base import JointCommand
-    from dyretkit.bus.can import CanBus
+    from dyretkit.bus.registry import can_bus
     from dyretkit.can.busload import load_table, max_rate, total_load
     from dyretkit.can.codec import Codec
     from dyretkit.robot import load_meta
@@ -59,14 +59,13 @@ def measure(ticks: int = 500) -> dict[str, float]:
     # the whole lockstep tick over CAN (encode, send, emulator decode + physics + telemetry, receive)
     robot = SimRobot()
     out["physics_only_tick_us"] = 1e6 * _per_call(lambda: (robot.set_targets(x), robot.step(0.01)), ticks)
-    with CanBus(interface="virtual", channel=f"bench-{uuid.uuid4().hex}", emulate=True) as bus:
+    with can_bus(interface="virtual", channel=f"bench-{uuid.uuid4().hex}", emulate=True) as bus:
         bus.arm()
         k = [0]
 
         def can_tick():
             k[0] += 1
-            bus.send(JointCommand(t_ns=k[0] * 10_000_000, position=x))
-            bus.receive()
+            bus.cycle(JointCommand(t_ns=k[0] * 10_000_000, position=x))  # what a runtime tick does
         out["can_lockstep_tick_us"] = 1e6 * _per_call(can_tick, ticks)
     out["can_overhead_tick_us"] = out["can_lockstep_tick_us"] - out["physics_only_tick_us"]
     db = codec.db

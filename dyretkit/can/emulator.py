@@ -8,9 +8,10 @@ servo model (each joint slews to its target at the velocity limit), which is eno
 protocol on its own (`dyret emulator`).
 
 Two ways to drive it: `start()` runs it on its own thread in real time (one tick per control period, as
-firmware would); `service()` is the lockstep mode, used by `CanBus(emulate=True)`: every complete setpoint
-set advances the physics by exactly one control period and is answered with telemetry, so a run over CAN
-is as deterministic as the loopback backend.
+firmware would); `service()` is the lockstep mode, used when it is a `CanBus`'s peer (`dyret run --bus can
+--emulate`, built by `dyretkit.bus.registry.can_bus`): every complete setpoint set advances the physics by
+exactly one control period and is answered with telemetry, so a run over CAN is as deterministic as the
+loopback backend.
 """
 
 from __future__ import annotations
@@ -23,7 +24,6 @@ import numpy as np
 
 from dyretkit.can import protocol as P
 from dyretkit.can.codec import Codec, Decoded
-from dyretkit.can.protocol import seq_newer
 from dyretkit.clock import now_ns
 from dyretkit.robot.physics import SimRobot
 
@@ -58,8 +58,7 @@ class FirmwareEmulator:
         self.record = record
         self.received: list[np.ndarray] = []  # decoded setpoint sets (canonical), before the firmware's limits
         self.trips: list[tuple[int, int]] = []  # (time of the last setpoint set, time of the trip), ns
-        self._pending: dict[int, dict[int, dict[int, float]]] = {}
-        self.last_sp_seq: int | None = None
+        self.setpoints = P.SequenceAssembler(P.GROUPS, self._count, "stale_setpoints", "incomplete_sets")
         self.last_sp_ns: int | None = None
         self._fresh = False
         self._tick = 0
@@ -75,6 +74,11 @@ class FirmwareEmulator:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
 
+    @property
+    def last_sp_seq(self) -> int | None:
+        """Sequence number of the last complete setpoint set (the heartbeat reports it)."""
+        return self.setpoints.last
+
     # -- counters and state ---------------------------------------------------------------------
     def _count(self, key: str, n: int = 1) -> None:
         self.counters[key] = self.counters.get(key, 0) + n
@@ -87,7 +91,7 @@ class FirmwareEmulator:
     def _enter_hold(self, state: P.FwState) -> None:
         self.hold = self._measured()
         self.state = state
-        self._pending.clear()
+        self.setpoints.drop_pending()
         self._send_heartbeat()
 
     # -- frames in ------------------------------------------------------------------------------
@@ -124,37 +128,27 @@ class FirmwareEmulator:
         self.state = P.FwState.ACTIVE
         self.target = self._measured()
         self.last_sp_ns = self._clock()
-        self._pending.clear()
+        self.setpoints.drop_pending()
         self._count("arms")
         self._send_heartbeat()
 
     def _collect(self, d: Decoded) -> None:
         seq = int(d.values["sp_seq"])
-        if not seq_newer(seq, self.last_sp_seq):
-            self._count("stale_setpoints")
-            return
         if d.name == "SETPOINT_FD":
-            hw = np.array([d.values[f"s{s:02d}_position"] for s in range(P.NSERVOS)])
-            self._apply(seq, hw)
+            if self.setpoints.whole(seq):
+                self._apply(np.array([d.values[f"s{s:02d}_position"] for s in range(P.NSERVOS)]))
             return
         group, vals = self.codec.group_values(d, "_position")
-        parts = self._pending.setdefault(seq, {})
-        parts[group] = vals
-        if len(parts) == P.GROUPS:
+        parts = self.setpoints.add(seq, group, vals)
+        if parts is not None:
             hw = np.empty(P.NSERVOS)
             for g in parts.values():
                 for s, v in g.items():
                     hw[s] = v
-            self._apply(seq, hw)
-        elif len(self._pending) > 4:  # incomplete sets never pile up
-            for old in sorted(self._pending, key=lambda q: (q - seq) & 0xFF)[:-4]:
-                del self._pending[old]
-                self._count("incomplete_sets")
+            self._apply(hw)
 
-    def _apply(self, seq: int, hw: np.ndarray) -> None:
+    def _apply(self, hw: np.ndarray) -> None:
         canon = self.codec.to_canon(hw)
-        self.last_sp_seq = seq
-        self._pending = {q: v for q, v in self._pending.items() if seq_newer(q, seq)}
         self._fresh = True
         self._count("setpoint_sets")
         if self.record:
@@ -308,7 +302,13 @@ class FirmwareEmulator:
         self._thread.start()
 
     def stop(self) -> None:
+        """Stop the real-time thread (the bus stays open)."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
+
+    def close(self) -> None:
+        """Stop, and release the python-can bus: what a `CanBus` does with its peer when it closes."""
+        self.stop()
+        self.bus.shutdown()

@@ -8,8 +8,10 @@ See docs/can-protocol.md for why each number is what it is.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Any
 
 PROTOCOL_VERSION = 1
 NSERVOS = 12
@@ -30,6 +32,75 @@ def seq_newer(seq: int, last: int | None) -> bool:
     """8-bit wrap-around order, the rule both ends apply to sequence counters: seq is newer than last if
     it is 1..127 ahead (a frame 128 or more behind is stale, not the next lap)."""
     return last is None or 0 < ((seq - last) % SEQ_MODULUS) < SEQ_MODULUS // 2
+
+
+PENDING_SAMPLES = 4  # partly arrived samples a receiver keeps; an older one lost a frame and is dropped
+
+
+class SequenceAssembler:
+    """One sample (a setpoint set, a telemetry set) travels as several frames that carry the same 8-bit
+    sequence number. A receiver may act on it only once every part of one number is in, never on a mix of
+    two samples, and never on one older than what it already acted on. Both ends assemble this way (the
+    host its telemetry, the firmware its setpoints), so the rule is written once, here.
+
+    `count(name)` is told of every part turned away as stale (`stale`) and every sample dropped because
+    newer ones overtook it before it completed (`incomplete`), under the names the owner logs them by."""
+
+    def __init__(self, parts: int, count: Callable[[str], None], stale: str, incomplete: str,
+                 keep: int = PENDING_SAMPLES):
+        if parts < 1 or keep < 1:
+            raise ValueError("a sample has at least one part, and at least one sample is kept")
+        self.parts = parts
+        self.keep = keep
+        self._count = count
+        self._stale, self._incomplete = stale, incomplete
+        self.last: int | None = None  # sequence number of the newest complete sample
+        self._pending: dict[int, dict[Hashable, Any]] = {}
+
+    def reset(self) -> None:
+        """Forget everything: the next sample of any number is new (after a reconnect)."""
+        self.last = None
+        self._pending.clear()
+
+    def drop_pending(self) -> None:
+        """Forget the partly arrived samples, not the last complete one (a receiver entering a hold)."""
+        self._pending.clear()
+
+    def add(self, seq: int, part: Hashable, value: Any) -> dict[Hashable, Any] | None:
+        """File one frame's `value` as `part` of sample `seq`; the sample's parts once this completes it."""
+        if not seq_newer(seq, self.last):
+            self._count(self._stale)
+            return None
+        parts = self._pending.setdefault(seq, {})
+        parts[part] = value
+        if len(parts) >= self.parts:
+            self.complete(seq)
+            return parts
+        if len(self._pending) > self.keep:
+            # newest first, by how far each is ahead of (or behind) the frame that just came
+            by_age = sorted(self._pending, key=lambda q: (q - seq + SEQ_MODULUS // 2) % SEQ_MODULUS,
+                            reverse=True)
+            for old in by_age[self.keep:]:
+                del self._pending[old]
+                self._count(self._incomplete)
+        return None
+
+    def whole(self, seq: int) -> bool:
+        """A sample that came in one frame (CAN-FD setpoints): True, and done, if it is newer than the last."""
+        if not seq_newer(seq, self.last):
+            self._count(self._stale)
+            return False
+        self.complete(seq)
+        return True
+
+    def complete(self, seq: int) -> None:
+        """`seq` is acted on: a partial sample not newer than it can never be used, so it goes (its number
+        comes round again 256 samples on, and must not pick up this lap's parts)."""
+        self.last = seq
+        for q in [q for q in self._pending if not seq_newer(q, seq)]:
+            del self._pending[q]
+            if q != seq:
+                self._count(self._incomplete)
 
 
 class FwState(IntEnum):

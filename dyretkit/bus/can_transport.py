@@ -1,0 +1,139 @@
+"""Frames on and off one python-can bus, and into the traffic log (.asc, .blf or candump .log).
+
+The transport knows frames, not the protocol: `CanBus` decides what to send and what a received frame
+means. Sends and log writes share one lock because a real bus receives on python-can's `Notifier` thread
+while the control loop sends, and both write the same log.
+"""
+
+from __future__ import annotations
+
+import copy
+import threading
+import time
+from collections.abc import Callable
+
+import can
+
+from dyretkit.bus.can_options import CanOptions
+from dyretkit.errors import UserError
+
+SEND_TIMEOUT_S = 0.005  # a full transmit queue is a failed send this tick, not a stalled control loop
+
+
+def open_can(options: CanOptions) -> can.BusABC:
+    """A python-can bus on the options' interface and channel; a failure is a one-line `UserError`.
+    The firmware emulator's side of a lockstep run opens its bus through this too."""
+    opts = dict(options.extra)
+    if options.fd:
+        opts["fd"] = True
+        if options.data_bitrate:
+            opts["data_bitrate"] = options.data_bitrate
+    try:
+        return can.Bus(interface=options.interface, channel=options.channel, bitrate=options.bitrate, **opts)
+    except (can.CanError, ValueError, ImportError, OSError, NotImplementedError) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else exc.__class__.__name__
+        raise UserError(f"cannot open CAN interface '{options.interface}' channel '{options.channel}': "
+                        f"{msg}") from None
+
+
+class CanTransport:
+    """One python-can bus with its optional traffic log: open/close, send, receive on the caller's
+    thread (`recv`) or on a `Notifier` thread (`listen`)."""
+
+    def __init__(self, options: CanOptions):
+        self.options = options
+        self.bus: can.BusABC | None = None
+        self.last_error = ""  # why the last send failed
+        self._writer: can.Listener | None = None
+        self._notifier: can.Notifier | None = None
+        self._lock = threading.Lock()
+
+    def open(self) -> None:
+        self.bus = open_can(self.options)
+        path = self.options.log_path
+        if path is not None:
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                self._writer = can.Logger(str(path))
+            except BaseException:
+                self.bus.shutdown()
+                self.bus = None
+                raise
+
+    def close(self) -> None:
+        if self._notifier is not None:
+            self._notifier.stop(timeout=2.0)
+            self._notifier = None
+        if self.bus is not None:
+            self.bus.shutdown()
+            self.bus = None
+        if self._writer is not None:
+            with self._lock:
+                self._writer.stop()
+            self._writer = None
+
+    @property
+    def bus_off(self) -> bool:
+        """The controller reports bus-off (python-can's ERROR state)."""
+        return self.bus is not None and self.bus.state == can.BusState.ERROR
+
+    @property
+    def threaded(self) -> bool:
+        """Frames arrive on a Notifier thread (a real bus), not through `recv`."""
+        return self._notifier is not None
+
+    def listen(self, on_frame: Callable[[can.Message], None], on_error: Callable[[Exception], None]) -> None:
+        """Hand every received frame to `on_frame` on a python-can Notifier thread."""
+        assert self.bus is not None
+        self._notifier = can.Notifier(self.bus, [_Listener(on_frame, on_error)], timeout=0.05)
+
+    def send(self, msg: can.Message) -> bool:
+        """Send one frame (and log it); False, with `last_error` set, if the bus would not take it."""
+        if self.bus is None:
+            raise RuntimeError("CAN transport is not open")
+        try:
+            with self._lock:
+                msg.timestamp = time.time()
+                self.bus.send(msg, timeout=SEND_TIMEOUT_S)
+                self._write_log(msg)
+        except can.CanError as exc:
+            self.last_error = str(exc)
+            return False
+        return True
+
+    def recv(self, timeout: float) -> can.Message | None:
+        """The next frame within `timeout` s, or None; python-can's CanError passes through."""
+        if self.bus is None:
+            return None
+        return self.bus.recv(timeout)
+
+    def log(self, msg: can.Message) -> None:
+        """Log a received frame."""
+        if self._writer is not None:
+            with self._lock:
+                self._write_log(msg)
+
+    def _write_log(self, msg: can.Message) -> None:
+        """With the lock held. BLF and ASC number channels: python-can turns a channel name's trailing
+        digits into that number (a virtual channel 't-…4299971' overflows BLF's 16-bit field), so those
+        formats get the frame on the writer's own channel 1; candump .log keeps the name."""
+        if self._writer is None:
+            return
+        path = self.options.log_path
+        if path is not None and path.suffix.lower() in (".blf", ".asc") and msg.channel is not None:
+            msg = copy.copy(msg)
+            msg.channel = None
+        self._writer.on_message_received(msg)
+
+
+class _Listener(can.Listener):
+    def __init__(self, on_frame: Callable[[can.Message], None], on_error: Callable[[Exception], None]):
+        self._on_frame = on_frame
+        self._on_error = on_error
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._on_frame(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        self._on_error(exc)
+        time.sleep(0.05)  # a dead bus raises on every recv: do not spin
