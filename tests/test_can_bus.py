@@ -267,3 +267,45 @@ def test_a_burst_of_error_frames_faults_but_one_does_not(firmware_and_host):
         assert _wait(lambda: any("error frames within 1 s" in f for f in bus.health().faults))
     finally:
         other.shutdown()
+
+
+class RecordingPeer(FirmwareEmulator):
+    """A peer of the test's choosing: the emulator's kinematic servo model (no MuJoCo), noting each call."""
+
+    def __init__(self, channel: str):
+        super().__init__(can.Bus(interface="virtual", channel=channel), None, control_period_s=0.01)
+        self.calls: list[str] = []
+
+    def announce(self) -> None:
+        self.calls.append("announce")
+        super().announce()
+
+    def service(self) -> bool:
+        self.calls.append("service")
+        return super().service()
+
+    def close(self) -> None:
+        self.calls.append("close")
+        super().close()
+
+
+def test_a_handed_in_peer_is_stepped_once_per_cycle_and_closed_with_the_bus():
+    ch = _channel()
+    peer = RecordingPeer(ch)
+    bus = CanBus(CanOptions(interface="virtual", channel=ch), peer=peer)
+    assert bus.lockstep and bus.model is None
+    target = REST.copy()
+    target[1] += 0.2
+    with bus:
+        assert peer.calls == ["announce"]
+        bus.arm()
+        first = bus.cycle(None)  # a read: nothing sent, the peer not stepped
+        assert peer.calls == ["announce", "service"] and first.joints is not None and first.body is None
+        for k in range(1, 21):
+            fb = bus.cycle(JointCommand(t_ns=k * 10_000_000, position=target))
+            assert fb.joints is not None and fb.joints.t_ns == k * 10_000_000 and fb.health.ok
+        assert peer.calls.count("service") == 1 + 20
+        # the kinematic servos slewed at the velocity limit towards the target, one period per cycle
+        step = load_meta().velocity_limit[1] * 0.01
+        assert fb.joints.position[1] == pytest.approx(min(REST[1] + 20 * step, target[1]), abs=1e-3)
+    assert peer.calls[-1] == "close"

@@ -177,6 +177,20 @@ def test_no_import_cycle():
     assert cycles == []
 
 
+def test_the_can_backend_reaches_neither_the_emulator_nor_mujoco():
+    """The emulator is handed to `CanBus` as a peer (`bus.registry.can_bus` builds it for --emulate), so
+    the host's backend and its parts import neither it nor the simulator, even inside functions."""
+    graph = import_graph()
+    seen, todo = set(), ["dyretkit.bus.can"]
+    while todo:
+        for m in graph[todo.pop()]:
+            if m not in seen:
+                seen.add(m)
+                todo.append(m)
+    assert {"dyretkit.bus.can_transport", "dyretkit.bus.failsafe", "dyretkit.can.protocol"} <= seen
+    assert not seen & {"dyretkit.can.emulator", "dyretkit.robot.physics", "dyretkit.robot.build"}
+
+
 # --- one fall rule ---------------------------------------------------------------------------------------
 
 def test_one_fall_rule_in_evaluator_runtime_and_simulator():
