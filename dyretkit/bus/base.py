@@ -95,5 +95,5 @@ class Bus(ABC):
         self.open()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()

@@ -12,11 +12,16 @@ the measured joints and, unlike a real robot, the body's true pose and velocity.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from dyretkit.bus.base import BodyState, Bus, BusHealth, Feedback, JointCommand, JointState
 from dyretkit.clock import now_ns
 from dyretkit.robot.physics import SimRobot
+
+if TYPE_CHECKING:
+    import mujoco
 
 # A real-time catch-up never simulates more than this in one send (a debugger pause must not freeze
 # the process for minutes of physics); the rest of the gap is dropped and counted.
@@ -46,7 +51,8 @@ class LoopbackBus(Bus):
         self.counters = {"sends": 0, "physics_steps": 0, "ignored_sends": 0, "dropped_steps": 0}
 
     @property
-    def model(self):
+    def model(self) -> mujoco.MjModel | None:
+        """The simulated robot's MuJoCo model once open (a recorder draws its geometry)."""
         return None if self.robot is None else self.robot.model
 
     def open(self) -> None:

@@ -8,9 +8,11 @@ import argparse
 import json
 import time
 import uuid
+from collections.abc import Callable
+from typing import Any
 
 
-def _per_call(fn, n: int) -> float:
+def _per_call(fn: Callable[[], object], n: int) -> float:
     fn()
     t0 = time.perf_counter()
     for _ in range(n):
@@ -19,6 +21,7 @@ def _per_call(fn, n: int) -> float:
 
 
 def measure(ticks: int = 500) -> dict[str, float]:
+    """Each figure as the mean of `ticks` calls, beside the baseline that says what it costs on top."""
     import can
 
     from dyretkit.bus.base import JointCommand
@@ -43,7 +46,7 @@ def measure(ticks: int = 500) -> dict[str, float]:
     a, b = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
     sp = codec.setpoint_frames(x, 1)
 
-    def raw_tick():
+    def raw_tick() -> None:
         for m in sp:
             a.send(m)
         for _ in sp:
@@ -58,12 +61,17 @@ def measure(ticks: int = 500) -> dict[str, float]:
 
     # the whole lockstep tick over CAN (encode, send, emulator decode + physics + telemetry, receive)
     robot = SimRobot()
-    out["physics_only_tick_us"] = 1e6 * _per_call(lambda: (robot.set_targets(x), robot.step(0.01)), ticks)
+
+    def physics_tick() -> None:
+        robot.set_targets(x)
+        robot.step(0.01)
+
+    out["physics_only_tick_us"] = 1e6 * _per_call(physics_tick, ticks)
     with can_bus(interface="virtual", channel=f"bench-{uuid.uuid4().hex}", emulate=True) as bus:
         bus.arm()
         k = [0]
 
-        def can_tick():
+        def can_tick() -> None:
             k[0] += 1
             bus.cycle(JointCommand(t_ns=k[0] * 10_000_000, position=x))  # what a runtime tick does
         out["can_lockstep_tick_us"] = 1e6 * _per_call(can_tick, ticks)
@@ -77,6 +85,7 @@ def measure(ticks: int = 500) -> dict[str, float]:
 
 
 def report(r: dict[str, float]) -> str:
+    """The figures as a table a reader can hold against the 10 ms tick budget."""
     return "\n".join([
         "CAN cost per 100 Hz control tick (budget 10000 us), python-can virtual bus, this machine:",
         f"  encode 3 setpoint frames (cantools)        {r['encode_setpoints_us']:8.1f} us",
@@ -91,13 +100,14 @@ def report(r: dict[str, float]) -> str:
     ])
 
 
-def _run(args) -> int:
+def _run(args: argparse.Namespace) -> int:
     r = measure(args.ticks)
     print(json.dumps(r, indent=1) if args.json else report(r))
     return 0
 
 
-def register_bench(bench_subparsers) -> None:
+def register_bench(bench_subparsers: Any) -> None:
+    """`dyret bench can`: registered by `dyretkit.bench` with the other benchmarks."""
     p = bench_subparsers.add_parser("can", help="CAN encode/send/receive cost per tick and bus load")
     p.add_argument("--ticks", type=int, default=500, help="calls per measured figure (default 500)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
@@ -105,6 +115,7 @@ def register_bench(bench_subparsers) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """`python benchmarks/bench_can.py`, the same benchmark without the dyret CLI."""
     parser = argparse.ArgumentParser(prog="bench_can", description=__doc__)
     sub = parser.add_subparsers(dest="bench")
     register_bench(sub)

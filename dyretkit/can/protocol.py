@@ -114,12 +114,17 @@ class FwState(IntEnum):
 
 
 class HostState(IntEnum):
+    """What the host's heartbeat says it is doing, so the firmware (and a bus log) can tell a host that is
+    idle from one that is sending setpoints or has faulted."""
+
     IDLE = 0
     RUNNING = 1
     FAULT = 2
 
 
 class EstopSource(IntEnum):
+    """Who stopped the robot, carried in the e-stop frame so that the log says why it stopped."""
+
     HOST = 0
     FIRMWARE = 1
     OPERATOR = 2
@@ -134,6 +139,8 @@ FAULT_HOLD = 1 << 3  # the servo is holding (disarmed, watchdog, e-stop), not fo
 
 @dataclass(frozen=True)
 class Sig:
+    """One signal of a frame as the DBC will say it (bit position, scaling, range), written once here."""
+
     name: str
     start: int
     length: int
@@ -149,6 +156,9 @@ class Sig:
 
 @dataclass(frozen=True)
 class Frame:
+    """One frame of the protocol: id, layout, sender and rate, from which the DBC, the C codec and the
+    bus-load table are generated."""
+
     frame_id: int
     name: str
     length: int
@@ -161,6 +171,7 @@ class Frame:
 
     @property
     def receivers(self) -> str:
+        """The other end (the DBC lists receivers explicitly)."""
         if "," in self.sender:
             return self.sender
         return "FIRMWARE" if self.sender == "HOST" else "HOST"
