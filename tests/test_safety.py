@@ -155,8 +155,11 @@ class _MuteAfter(SpyLoopback):
         super().__init__(**kw)
         self.n = n
 
-    def receive(self):
-        return None if len(self.sent) >= self.n else super().receive()
+    def cycle(self, command):
+        fb = super().cycle(command)
+        if len(self.sent) >= self.n:
+            fb.joints = None
+        return fb
 
 
 def test_lost_telemetry_faults_and_holds():

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import can
 import numpy as np
@@ -406,7 +406,7 @@ class CanBus(Bus):
         faults = list(self.faults)
         if self.fw_state in (P.FwState.WATCHDOG_HOLD, P.FwState.ESTOP, P.FwState.FAULT):
             faults.append(f"firmware {self.fw_state.name.lower()}")
-        counters: dict[str, Any] = dict(self.counters)
+        counters = dict(self.counters)
         if self.failsafe.fault_count:
             counters["faults"] = self.failsafe.fault_count
         counters.update({f"fw_{k}": v for k, v in self.fw_counters.items()})

@@ -352,7 +352,14 @@ class Runtime:
             seen = max(self._armed_t, self._last_js_t if self._last_js_t is not None else self._armed_t)
             if t_ns - seen > self.cfg.telemetry_timeout_s * 1e9:
                 limit = self.cfg.telemetry_timeout_s
-                if self._last_js_t is None or self._last_js_t < self._armed_t:
+                # the bus's diagnosis first here too, as of now: the feedback was read at the end of the last
+                # tick, and a bus whose own time-out is as long as ours may not have said so yet
+                self._stage = "bus.cycle"
+                now = self.bus.cycle(None).health
+                self._stage = "reading the robot state"
+                if not now.ok:
+                    self._fault("bus unhealthy: " + "; ".join(now.faults))
+                elif self._last_js_t is None or self._last_js_t < self._armed_t:
                     self._fault(f"telemetry lost: no joint state from the bus within {limit:g} s of arming")
                 else:
                     self._fault(f"telemetry lost: no joint state for {(t_ns - seen) / 1e9:.3f} s "
