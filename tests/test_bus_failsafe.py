@@ -8,7 +8,8 @@ from dyretkit.bus.failsafe import ERROR_FRAMES_PER_S, TX_FAIL_TICKS, FailsafeLim
 from dyretkit.can import protocol as P
 
 MS = 1_000_000
-LIMITS = FailsafeLimits(telemetry_timeout_ns=100 * MS, heartbeat_timeout_ns=350 * MS, where="virtual channel x")
+LIMITS = FailsafeLimits(telemetry_timeout_ns=100 * MS, heartbeat_timeout_ns=350 * MS,
+                        where="virtual channel x")
 
 
 def _alive(fs: HostFailsafe, t: int) -> None:

@@ -63,7 +63,8 @@ class Firmware:
 def firmware_and_host():
     ch = _channel()
     fw = Firmware(ch)
-    bus = CanBus(CanOptions(interface="virtual", channel=ch, telemetry_timeout_s=0.3, heartbeat_timeout_s=0.6))
+    bus = CanBus(CanOptions(interface="virtual", channel=ch, telemetry_timeout_s=0.3,
+                            heartbeat_timeout_s=0.6))
     bus.open()
     yield fw, bus
     bus.close()

@@ -86,7 +86,7 @@ class SequenceAssembler:
         return None
 
     def whole(self, seq: int) -> bool:
-        """A sample that came in one frame (CAN-FD setpoints): True, and done, if it is newer than the last."""
+        """A sample that came in one frame (CAN-FD setpoints): True, and done, if newer than the last."""
         if not seq_newer(seq, self.last):
             self._count(self._stale)
             return False

@@ -3,9 +3,9 @@
 One tick: take the robot state the bus returned for the last tick's setpoints (`Bus.cycle`), check
 telemetry, falls and the command's freshness, step the state machine, select a primitive for the
 (closed-loop corrected) command, produce the cross-faded setpoint on the gait clock, pass it through the
-safety layer, send it in one `cycle` that also brings back the next tick's state, record everything. A high-level controller
-calls `command` as often as it likes (from any thread); `spin` drives the loop in the calling thread,
-`start` in a background thread.
+safety layer, send it in one `cycle` that also brings back the next tick's state, record everything.
+A high-level controller calls `command` as often as it likes (from any thread); `spin` drives the loop
+in the calling thread, `start` in a background thread.
 """
 
 from __future__ import annotations
