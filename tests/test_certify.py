@@ -1,4 +1,4 @@
-"""Export-time certification (`dyret export --certify`, library/certify.py): labels from held-out scenarios."""
+"""Export-time certification (`dyret export --certify SUITE`, library/certify.py)."""
 
 from __future__ import annotations
 
@@ -9,21 +9,21 @@ import pytest
 from library_support import EVAL, make_run_dir
 
 from dyretkit.cli import main
-from dyretkit.errors import UserError
-from dyretkit.evaluate.robust import evaluate_robust
-from dyretkit.evolve.rundir import load_archive
-from dyretkit.library import certify as C
+from dyretkit.evaluate.evaluator import evaluate_params
+from dyretkit.library.certify import certify
 from dyretkit.library.loader import load_library
-from dyretkit.library.report import resimulate
+from dyretkit.library.robustness import load_suite, run_suite
+from dyretkit.robot.variation import Variation
 
-PROFILE = """\
+SUITE = """\
 name: tiny
-eval:
-  scenarios: 2
-  scenario_seed: 4242
-  friction_min: 0.5
-  servo_kp_min: 0.6
+conditions:
+  - name: slippery
+    variation: {friction: 0.5}
+  - name: soft
+    variation: {servo_kp: 0.6}
 """
+CELL = (0.1, 0.03)
 
 
 @pytest.fixture(scope="module")
@@ -31,114 +31,103 @@ def run_dir(tmp_path_factory):
     return make_run_dir(tmp_path_factory.mktemp("certify") / "run")
 
 
-def _profile(tmp_path, text=PROFILE):
-    p = tmp_path / "profile.yaml"
-    p.write_text(text)
+@pytest.fixture()
+def suite_file(tmp_path):
+    p = tmp_path / "tiny.yaml"
+    p.write_text(SUITE)
     return p
 
 
-def test_the_shipped_profile_loads_and_holds_out_its_scenarios():
-    prof = C.load_profile("default")
-    cfg = C.certification_config(EVAL, prof)
-    assert cfg.scenarios >= 8 and cfg.label_scenarios == 0
-    assert cfg.scenario_seed != EVAL.scenario_seed
-    # at least as wide as the project's suite: friction 0.6, servo gain 0.7, torque 0.8, payload 0.5 kg
-    assert cfg.friction_min <= 0.6 and cfg.servo_kp_min <= 0.7 and cfg.servo_torque_min <= 0.8
-    assert cfg.payload_max_kg >= 0.5 and cfg.latency_max_s >= 0.02
-    # the run's own judging is kept: duration, fall tests
-    assert cfg.duration_s == EVAL.duration_s and cfg.tilt_limit_rad == EVAL.tilt_limit_rad
+def test_the_held_out_suite_is_larger_than_the_benchmark_suite():
+    held, bench = load_suite("held-out"), load_suite("default")
+
+    def worst(suite, field, fn):
+        return fn(getattr(v, field) for c in suite.conditions for v in c.variations)
+
+    assert worst(held, "friction", min) < worst(bench, "friction", min)
+    assert worst(held, "servo_kp", min) < worst(bench, "servo_kp", min)
+    assert worst(held, "servo_torque", min) < worst(bench, "servo_torque", min)
+    assert worst(held, "payload_kg", max) > worst(bench, "payload_kg", max)
+    assert worst(held, "latency_s", max) > worst(bench, "latency_s", max)
+    assert worst(held, "slope_rad", max) > worst(bench, "slope_rad", max)
+    # other seeds than the benchmark's: its start-noise draws are not the ones certified on
+    seeds = {v.seed for s in (bench,) for c in s.conditions for v in c.variations}
+    assert not {v.seed for c in held.conditions for v in c.variations} & (seeds - {0})
+
+
+def test_a_gait_passes_only_if_every_run_holds(run_dir, suite_file):
+    from dyretkit.evolve.rundir import load_archive
+
+    snap = load_archive(run_dir / "archive.npz")
+    up = np.flatnonzero(~snap.fallen)[:8]
+    suite = load_suite(str(suite_file))
+    cert = certify(snap.params[up], snap.turn_rate[up], snap.speed[up], EVAL, suite, CELL, workers=1)
+    assert cert.evaluations == 2 * len(up)
+    # the same decision made by hand, one condition at a time
+    ok = np.ones(len(up), dtype=bool)
+    for cond, name in zip(suite.conditions, ("slippery", "soft"), strict=True):
+        r = evaluate_params(snap.params[up], EVAL, [cond.variations[0]] * len(up))
+        held = (~r.fallen & (np.abs(r.turn_rate - snap.turn_rate[up]) <= CELL[0])
+                & (np.abs(r.speed - snap.speed[up]) <= CELL[1]))
+        assert cert.held[name] == int(held.sum())
+        ok &= held
+    np.testing.assert_array_equal(cert.passed, ok)
+    assert 0 < ok.sum() < len(up), "the fixture must hold gaits on both sides of the line"
+
+
+def test_certified_export_keeps_labels_and_drops_what_left_its_cell(tmp_path, run_dir, suite_file):
+    out = tmp_path / "libs"
+    assert main(["export", str(run_dir), "--name", "all", "--version", "1.0.0", "--out", str(out)]) == 0
+    assert main(["export", str(run_dir), "--name", "cert", "--version", "1.0.0", "--out", str(out),
+                 "--certify", str(suite_file), "--workers", "1"]) == 0
+    every, cert = load_library(out / "all" / "1.0.0"), load_library(out / "cert" / "1.0.0")
+    assert 0 < len(cert.primitives) < len(every.primitives)
+    for p in cert.primitives:  # labels, fitness and cells are the run's
+        q = every.by_id(p.id)
+        assert (p.turn_rate, p.speed, p.fitness, p.cell) == (q.turn_rate, q.speed, q.fitness, q.cell)
+    sel = json.loads((out / "cert" / "1.0.0" / "manifest.json").read_text())["selection"]
+    assert sel["certification_suite"] == "tiny"
+    assert sel["excluded_uncertified"] == len(every.primitives) - len(cert.primitives)
+    assert sel["certification_evaluations"] == 2 * len(every.primitives)
+    assert "--certify" in cert.manifest["provenance"]["export"]["command_line"]
+    # the benchmark on the same suite: every certified gait holds in every run, and no uncertified one does
+    report = run_suite(cert, load_suite(str(suite_file)), workers=1)
+    assert all(c.within_cell == 1.0 and c.fell == 0.0 for c in report.conditions)
+    kept = {p.id for p in cert.primitives}
+    dropped = [p for p in every.primitives if p.id not in kept]
+    assert dropped, "the fixture must lose a gait to certification"
+    r = evaluate_params(np.stack([p.params for p in dropped]), every.evaluation_config(),
+                        [Variation(friction=0.5)] * len(dropped))
+    r2 = evaluate_params(np.stack([p.params for p in dropped]), every.evaluation_config(),
+                         [Variation(servo_kp=0.6)] * len(dropped))
+    for i, p in enumerate(dropped):
+        held = [not x.fallen[i] and abs(x.turn_rate[i] - p.turn_rate) <= CELL[0]
+                and abs(x.speed[i] - p.speed) <= CELL[1] for x in (r, r2)]
+        assert not all(held), p.id
 
 
 @pytest.mark.parametrize("text, needle", [
-    ("eval: {scenarios: 4}\nextra: 1\n", "extra"),
-    ("eval: {scenarios: 4, bogus: 2}\n", "bogus"),
-    ("eval: {scenarios: 1}\n", "at least 2 scenarios"),
-    ("eval: {friction_min: -1, scenarios: 3}\n", "friction_min"),
-    ("eval: {}\n", "eval"),
-    ("- a list\n", "mapping"),
-    ("name: 'bad name!'\neval: {scenarios: 3}\n", "name"),
+    ("conditions: []\n", "conditions"),
+    ("conditions:\n  - name: a\n    variation: {friction: -1}\n", "friction"),
+    ("conditions:\n  - name: a\n    bogus: 1\n", "bogus"),
 ])
-def test_bad_profiles_are_refused_in_one_line(tmp_path, text, needle):
-    with pytest.raises(UserError) as e:
-        C.load_profile(str(_profile(tmp_path, text)))
-    msg = str(e.value)
-    assert needle in msg and "\n" not in msg and "profile.yaml" in msg
-
-
-def test_unknown_profile_names_the_known_ones(tmp_path):
-    with pytest.raises(UserError, match="known: default"):
-        C.load_profile("no-such-profile")
-    with pytest.raises(UserError, match="not found"):
-        C.load_profile(str(tmp_path / "missing.yaml"))
-
-
-def test_cells_clip_to_the_grid_and_one_gait_stays_per_cell():
-    dims, ranges = [20, 20], {"turn_rate": (-1.0, 1.0), "speed": (-0.3, 0.3)}
-    cells = C.cells_of(np.array([-1.0, 0.99, 5.0, -0.05]), np.array([-0.3, 0.29, -9.0, 0.0]), dims, ranges)
-    assert cells.tolist() == [0, 19 * 20 + 19, 19 * 20 + 0, 9 * 20 + 10]
-    keep = C.one_per_cell(np.array([3, 5, 3, 3, 5]), np.array([1.0, 2.0, 4.0, 4.0, 1.0]))
-    assert keep.tolist() == [1, 2]  # cell 3: the fittest, the first of a tie; cell 5: the fittest
-
-
-def test_certified_export_relabels_from_the_held_out_scenarios(tmp_path, run_dir):
-    prof = _profile(tmp_path)
-    out = tmp_path / "libs"
-    assert main(["export", str(run_dir), "--name", "lab", "--version", "1.0.0", "--out", str(out),
-                 "--certify", str(prof), "--workers", "1"]) == 0
-    lib = load_library(out / "lab" / "1.0.0")
-    cfg = lib.evaluation_config()
-    assert (cfg.scenarios, cfg.scenario_seed, cfg.friction_min, cfg.label_scenarios) == (2, 4242, 0.5, 0)
-    params = np.stack([p.params for p in lib.primitives])
-    direct = evaluate_robust(params, cfg)
-    labels = np.array([[p.turn_rate, p.speed] for p in lib.primitives])
-    np.testing.assert_array_equal(labels, np.c_[direct.turn_rate, direct.speed])
-    assert not direct.fallen.any()
-    assert all(p.spread is not None and p.spread.scenarios == 2 and p.spread.fall_rate == 0.0
-               for p in lib.primitives)
-    # each primitive sits in the cell of its certified label, one per cell
-    cells = C.cells_of(labels[:, 0], labels[:, 1], [20, 20], {"turn_rate": (-1.0, 1.0), "speed": (-0.3, 0.3)})
-    assert [p.cell for p in lib.primitives] == sorted(cells.tolist())
-    assert len(set(cells.tolist())) == len(cells)
-    sel = json.loads((out / "lab" / "1.0.0" / "manifest.json").read_text())["selection"]
-    assert sel["certification_profile"] == "tiny" and sel["certification_scenarios"] == 2
-    assert sel["exported"] == len(lib.primitives)
-    assert sel["certified_candidates"] >= sel["exported"] + sel["excluded_same_cell"]
-    assert "--certify" in lib.manifest["provenance"]["export"]["command_line"]
-    # the archive's labels are not what shipped: the held-out scenarios moved them
-    snap = load_archive(run_dir / "archive.npz")
-    moved = 0
-    for p in lib.primitives:
-        i = int(np.flatnonzero(np.all(snap.params == p.params, axis=(1, 2)))[0])
-        moved += (snap.turn_rate[i], snap.speed[i]) != (p.turn_rate, p.speed)
-    assert moved == len(lib.primitives)
-    # and `validate --resimulate` reproduces them: the library names the settings they came from
-    res = resimulate(lib, n=len(lib.primitives))
-    assert max(res.max_dev.values()) == 0.0
-
-
-def test_max_spread_applies_to_the_certified_spread(tmp_path, run_dir):
-    prof = _profile(tmp_path)
-    out = tmp_path / "libs"
-    assert main(["export", str(run_dir), "--name", "all", "--version", "1.0.0", "--out", str(out),
-                 "--certify", str(prof)]) == 0
-    assert main(["export", str(run_dir), "--name", "tight", "--version", "1.0.0", "--out", str(out),
-                 "--certify", str(prof), "--max-spread", "0.3"]) == 0
-    every, tight = load_library(out / "all" / "1.0.0"), load_library(out / "tight" / "1.0.0")
-    worst = max(max(p.spread.speed_std / 0.03, p.spread.turn_rate_std / 0.1) for p in every.primitives)
-    assert worst > 0.3, "the fixture must hold a gait the tight filter drops"
-    assert len(tight.primitives) < len(every.primitives)
-    for p in tight.primitives:
-        assert p.spread.speed_std <= 0.3 * 0.03 and p.spread.turn_rate_std <= 0.3 * 0.1
-
-
-def test_a_bad_profile_is_refused_before_the_archive_is_read(tmp_path, capsys):
+def test_a_bad_suite_is_refused_before_the_archive_is_read(tmp_path, capsys, text, needle):
     run = tmp_path / "run"
     run.mkdir()
     (run / "run.json").write_text("{}")
     (run / "config.yaml").write_text("name: x\n")
     (run / "archive.npz").write_bytes(b"not an archive")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text)
     code = main(["export", str(run), "--name", "lab", "--version", "1.0.0", "--out", str(tmp_path / "o"),
-                 "--certify", str(_profile(tmp_path, "eval: {scenarios: 1}\n"))])
+                 "--certify", str(bad)])
     err = capsys.readouterr().err.strip()
-    assert code == 2 and "at least 2 scenarios" in err and len(err.splitlines()) == 1
+    assert code == 2 and needle in err and len(err.splitlines()) == 1 and "bad.yaml" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_an_unknown_suite_name_lists_the_known_ones(tmp_path, run_dir, capsys):
+    code = main(["export", str(run_dir), "--name", "lab", "--version", "1.0.0", "--out", str(tmp_path),
+                 "--certify", "no-such-suite"])
+    err = capsys.readouterr().err
+    assert code == 2 and "held-out" in err and "default" in err

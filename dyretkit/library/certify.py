@@ -1,127 +1,57 @@
-"""Export-time certification: labels a robot can rely on, measured on scenarios evolution never saw.
+"""Export-time certification: only gaits whose labels held under a held-out suite of differences leave the lab.
 
 Evolution labels a gait from a few scenarios drawn from its own genome and the run's seed, and MAP-Elites
-then keeps, per cell, the gait those few scenarios favoured: the labels are optimistic, selected on the
-same draws they were measured on. A certification profile (data: `sim/certify/*.yaml`) re-evaluates every
-candidate under its own, held-out scenarios (another `scenario_seed`) with ranges at least as wide as the
-differences a real DyRET meets, every scenario of them varied. The label becomes the median over those
-scenarios (the centre of what the gait does across them, so a condition at either end of a range is half
-the range away, not all of it), and the stored spread and fall rate are theirs. The library records the
-profile's evaluation settings as its own, so `dyret library validate --resimulate` reproduces every
-label and spread exactly (docs/robustness.md, "Certification").
+then keeps, per cell, the gait those draws favoured: the spread it stores is measured on the same draws it
+was selected on. Certification runs every candidate again under a robustness suite (data: sim/suites/;
+`held-out` is made for it: the differences of the project's benchmark suite, each somewhat larger, at other
+seeds and headings, plus combinations) and keeps a gait only if, in every run, it stayed upright and within
+one grid cell of its label, the criterion `dyret library robustness` reports. The labels themselves are not
+changed: they stay the run's, so `dyret library validate --resimulate` reproduces them as before.
+
+Why not re-label instead (measured, docs/robustness.md "Certification"): a label taken as the median over
+scenarios that vary everything at once describes an average *varied* robot; on the shipped run such labels
+sat more than one cell from the nominal robot's behaviour for 37 % of the gaits.
 """
 
 from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from dyretkit.errors import UserError
 from dyretkit.evaluate.config import EvalConfig
-from dyretkit.evaluate.result import EvalResult
-from dyretkit.library import format as fmt
-from dyretkit.resources import resource_dir
-from dyretkit.userdata import read_yaml, reject_unknown_keys
-
-PROFILE_KEYS = ("name", "description", "eval")
-BATCH = 16  # genomes per evaluator call: a progress step, and the unit a worker's slice is cut from
-
-
-def profiles_dir() -> Path:
-    return resource_dir("sim") / "certify"
-
-
-def profile_names() -> list[str]:
-    return sorted(p.stem for p in profiles_dir().glob("*.yaml"))
+from dyretkit.library.robustness import Suite, evaluate_varied
 
 
 @dataclass(frozen=True)
-class Profile:
-    """A certification profile: its name (recorded in the manifest) and the `eval` overrides it applies
-    on top of the run's own evaluation settings."""
+class Certification:
+    """Which candidates passed, and per condition how many held there (for the manifest and the report)."""
 
-    name: str
-    description: str
-    overrides: dict
-    path: Path
+    passed: np.ndarray  # (n,) bool
+    held: dict[str, int]  # condition name -> candidates that held in every run of it
+    evaluations: int
 
 
-def profile_path(text: str) -> Path:
-    """`--certify`: a name of sim/certify/ (`default`) or a YAML file."""
-    p = Path(text)
-    if p.suffix in (".yaml", ".yml") or os.sep in text or p.exists():
-        if not p.is_file():
-            raise UserError(f"--certify {text}: certification profile not found")
-        return p
-    if not fmt.NAME_RE.match(text) or not (profiles_dir() / f"{text}.yaml").is_file():
-        raise UserError(f"--certify {text}: unknown certification profile (known: "
-                        f"{', '.join(profile_names()) or 'none'}; or give a .yaml file)")
-    return profiles_dir() / f"{text}.yaml"
-
-
-def load_profile(text: str) -> Profile:
-    """A profile file, checked whole before any gait is simulated (keys and values, one line each)."""
-    path = profile_path(text)
-    doc = read_yaml(path, "certification profile")
-    where = str(path)
-    if not isinstance(doc, dict):
-        raise UserError(f"{where}: expected a mapping with 'eval'")
-    reject_unknown_keys(doc, PROFILE_KEYS, where)
-    name = doc.get("name", path.stem)
-    if not isinstance(name, str) or not fmt.NAME_RE.match(name):
-        raise UserError(f"{where}: name: expected a name ([A-Za-z0-9._-], 1-64 characters)")
-    desc = doc.get("description", "")
-    if not isinstance(desc, str):
-        raise UserError(f"{where}: description: expected text")
-    ev = doc.get("eval")
-    if not isinstance(ev, dict) or not ev:
-        raise UserError(f"{where}: eval: expected a mapping of evaluation settings (docs/robustness.md)")
-    EvalConfig.from_dict(ev, where=f"{where}: eval")  # every key known and in range on its own
-    profile = Profile(name=name, description=desc, overrides=dict(ev), path=path)
-    if certification_config(EvalConfig(), profile).scenarios < 2:
-        raise UserError(f"{where}: eval.scenarios: certification needs at least 2 scenarios")
-    return profile
-
-
-def certification_config(run_cfg: EvalConfig, profile: Profile) -> EvalConfig:
-    """The run's evaluation settings (duration, sampling, fall tests, leg lengths) with the profile's
-    scenarios and ranges: the gait is judged as it was evolved, on other and wider draws."""
-    return EvalConfig.from_dict({**run_cfg.to_dict(), **profile.overrides}, where=f"{profile.path}: eval")
-
-
-def certify(params: np.ndarray, cfg: EvalConfig, workers: int | None = None) -> EvalResult:
-    """Robust labels of the candidates (n, 5, 12) under `cfg`, with a progress bar. A genome's result does
-    not depend on its batch or worker, so the library is the same on any number of cores."""
-    from tqdm import tqdm
-
-    from dyretkit.evaluate import Evaluator
-
+def certify(params: np.ndarray, turn_rate: np.ndarray, speed: np.ndarray, cfg: EvalConfig, suite: Suite,
+            cell: tuple[float, float], workers: int | None = None) -> Certification:
+    """Run every candidate (n, 5, 12) under every run of `suite` in one batch and keep those that stayed
+    upright and within one cell (`cell` = turn-rate and speed widths) of their labels in all of them. A
+    row's result does not depend on its batch or worker, so the outcome is the same on any core count."""
     params = np.asarray(params, dtype=np.float64).reshape(-1, 5, 12)
-    batches = [np.arange(i, min(i + BATCH, len(params))) for i in range(0, len(params), BATCH)]
-    parts: list[EvalResult] = []
-    with Evaluator(cfg, workers=workers or os.cpu_count() or 1) as ev, \
-            tqdm(total=len(params), desc=f"certifying ({cfg.scenarios} scenarios each)", unit="gait",
-                 disable=None) as bar:
-        for b in batches:
-            parts.append(ev.evaluate(params[b]))
-            bar.update(len(b))
-    return parts[0] if len(parts) == 1 else EvalResult.concat(parts)
-
-
-def cells_of(turn: np.ndarray, speed: np.ndarray, dims: list[int],
-             ranges: dict[str, tuple[float, float]]) -> np.ndarray:
-    """Row-major grid cells of descriptor values, clipped to the grid as the archive clips them."""
-    (tlo, thi), (slo, shi) = ranges[fmt.DESCRIPTORS[0][0]], ranges[fmt.DESCRIPTORS[1][0]]
-    it = np.clip(np.floor((np.asarray(turn) - tlo) / (thi - tlo) * dims[0]), 0, dims[0] - 1).astype(np.int64)
-    js = np.clip(np.floor((np.asarray(speed) - slo) / (shi - slo) * dims[1]), 0, dims[1] - 1).astype(np.int64)
-    return it * dims[1] + js
-
-
-def one_per_cell(cells: np.ndarray, fitness: np.ndarray) -> np.ndarray:
-    """Indices to keep so each cell holds one gait: the fittest (ties: the first), as the archive would."""
-    order = np.lexsort((np.arange(len(cells)), -np.asarray(fitness)))
-    _, first = np.unique(cells[order], return_index=True)
-    return np.sort(order[first])
+    n = len(params)
+    variations = [v for cond in suite.conditions for v in cond.variations]
+    rows = np.concatenate([params] * len(variations))
+    per_row = [v for v in variations for _ in range(n)]
+    res = evaluate_varied(cfg, rows, per_row, max(1, workers or os.cpu_count() or 1))
+    k = len(variations)
+    fell = np.asarray(res.fallen, dtype=bool).reshape(k, n)
+    dt = np.abs(np.asarray(res.turn_rate).reshape(k, n) - np.asarray(turn_rate)[None, :])
+    ds = np.abs(np.asarray(res.speed).reshape(k, n) - np.asarray(speed)[None, :])
+    within = ~fell & (dt <= cell[0]) & (ds <= cell[1])
+    held, at = {}, 0
+    for cond in suite.conditions:
+        m = len(cond.variations)
+        held[cond.name] = int(within[at:at + m].all(axis=0).sum())
+        at += m
+    return Certification(passed=within.all(axis=0), held=held, evaluations=int(k * n))

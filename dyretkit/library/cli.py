@@ -53,14 +53,14 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
     path, lib = export_run(args.run_dir, args.name, args.version, args.out, args.min_normalized_fitness,
                            args.allow_incomplete, command_line=_export_command(args), max_spread=args.max_spread,
-                           within_servo_speed=args.within_servo_speed, certify=args.certify,
+                           within_servo_speed=args.within_servo_speed, certify_suite=args.certify,
                            workers=args.workers or None)
     sel = lib.manifest["selection"]
     unreliable = (f", {sel['excluded_unreliable']} beyond {sel['max_spread_cells']:g} cells of spread or fell "
                   "in a scenario" if "excluded_unreliable" in sel else "")
-    if "certified_candidates" in sel:
-        unreliable += (f"; labels certified over {sel['certification_scenarios']} held-out scenarios "
-                       f"({sel['certification_profile']}), {sel['excluded_same_cell']} sharing a cell")
+    if "excluded_uncertified" in sel:
+        unreliable += (f", {sel['excluded_uncertified']} left a cell or fell under certification suite "
+                       f"'{sel['certification_suite']}'")
     if "excluded_overspeed" in sel:
         unreliable += f", {sel['excluded_overspeed']} beyond a servo's no-load speed"
     print(f"exported {sel['exported']} primitives to {path} ({sel['archive_elites']} elites: "
@@ -177,10 +177,10 @@ def register(sub) -> None:
     p.add_argument("--within-servo-speed", action="store_true",
                    help="leave out gaits whose joints outrun a servo's no-load speed on the nominal model (one "
                         "nominal rollout per gait)")
-    p.add_argument("--certify", default=None, metavar="NAME|FILE",
-                   help="re-label every candidate over a certification profile's held-out scenarios "
-                        "(sim/certify/NAME.yaml or a file; docs/robustness.md, 'Certification'); --max-spread "
-                        "then applies to the certified spread")
+    p.add_argument("--certify", default=None, metavar="SUITE",
+                   help="export only gaits that stay upright and within one grid cell of their labels in every "
+                        "run of a robustness suite (a name under sim/suites/, e.g. held-out, or a file; "
+                        "docs/robustness.md, 'Certification')")
     p.add_argument("--workers", type=_positive_int, default=0,
                    help="worker processes for --certify (default: all cores)")
     p.add_argument("--allow-incomplete", action="store_true", help="export a run that has not finished")

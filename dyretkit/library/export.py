@@ -23,8 +23,9 @@ from dyretkit.gait.layout import layout_from_spec
 from dyretkit.gait.spline import PARAMS
 from dyretkit.library import bounds
 from dyretkit.library import format as fmt
-from dyretkit.library.certify import Profile, load_profile
+from dyretkit.library.certify import certify
 from dyretkit.library.primitive import Primitive, PrimitiveLibrary, Spread, split_evaluation
+from dyretkit.library.robustness import Suite, load_suite
 from dyretkit.library.writer import write_library
 from dyretkit.procutil import git_commit  # noqa: F401 - also re-exported
 from dyretkit.robot import RobotMeta, load_meta, model_hash
@@ -116,18 +117,10 @@ def _fixed_params(layouts: dict, params: np.ndarray, meta: RobotMeta) -> dict[st
     return out
 
 
-def overspeed(params: np.ndarray, cfg: EvalConfig, meta: RobotMeta) -> np.ndarray:
-    """Which gaits drive a joint beyond its servo's no-load speed in one nominal rollout each: pushed by the
-    body's weight or an impact, such a gait asks for what an MX servo cannot do."""
-    from dyretkit.evaluate.speeds import peak_joint_speeds
-
-    peak = peak_joint_speeds(params, cfg.duration_s, femur_mm=cfg.femur_mm, tibia_mm=cfg.tibia_mm)
-    return (peak > meta.velocity_limit[None, :]).any(axis=1)
-
-
 def _select(snap: ArchiveSnapshot, cfg: EvalConfig, meta: RobotMeta, min_nf: float, ncells: int,
-            where: Path, max_spread: float | None = None,
-            within_servo_speed: bool = False) -> tuple[np.ndarray, dict]:
+            where: Path, max_spread: float | None = None, within_servo_speed: bool = False,
+            suite: Suite | None = None, cell: tuple[float, float] = (0.1, 0.03),
+            workers: int | None = None) -> tuple[np.ndarray, dict]:
     values = [snap.params.reshape(len(snap), -1), snap.fitness[:, None], snap.normalized_fitness[:, None],
               snap.time_upright[:, None], snap.turn_rate[:, None], snap.speed[:, None]]
     finite = np.all(np.isfinite(np.concatenate(values, axis=1)), axis=1)
@@ -155,9 +148,22 @@ def _select(snap: ArchiveSnapshot, cfg: EvalConfig, meta: RobotMeta, min_nf: flo
     keep = keep & reliable
     fast = np.zeros(len(snap), dtype=bool)
     if within_servo_speed and keep.any():
+        # one nominal rollout per remaining candidate: a gait whose joints outrun the servos' no-load
+        # speed in simulation (pushed by the body's weight or an impact) asks for what an MX servo cannot do
+        from dyretkit.evaluate.speeds import peak_joint_speeds
+
         cand = np.flatnonzero(keep)
-        fast[cand[overspeed(snap.params[cand], cfg, meta)]] = True
+        peak = peak_joint_speeds(snap.params[cand], cfg.duration_s, femur_mm=cfg.femur_mm, tibia_mm=cfg.tibia_mm)
+        fast[cand[(peak > meta.velocity_limit[None, :]).any(axis=1)]] = True
         keep = keep & ~fast
+    uncertified = np.zeros(len(snap), dtype=bool)
+    cert = None
+    if suite is not None and keep.any():
+        # last, on what is left: each candidate costs one rollout per run of the suite
+        cand = np.flatnonzero(keep)
+        cert = certify(snap.params[cand], snap.turn_rate[cand], snap.speed[cand], cfg, suite, cell, workers)
+        uncertified[cand[~cert.passed]] = True
+        keep = keep & ~uncertified
     stats = {
         "min_normalized_fitness": float(min_nf),
         "archive_elites": int(len(snap)),
@@ -171,53 +177,13 @@ def _select(snap: ArchiveSnapshot, cfg: EvalConfig, meta: RobotMeta, min_nf: flo
         stats["excluded_unreliable"] = int(unreliable.sum())
     if within_servo_speed:
         stats["excluded_overspeed"] = int(fast.sum())
+    if suite is not None:
+        stats["certification_suite"] = suite.name
+        stats["excluded_uncertified"] = int(uncertified.sum())
+        if cert is not None:
+            stats["certification_evaluations"] = cert.evaluations
+            stats["certification_held"] = cert.held
     return keep, stats
-
-
-def _certified(snap: ArchiveSnapshot, cfg: EvalConfig, meta: RobotMeta, profile: Profile, dims: list[int],
-               ranges: dict[str, tuple[float, float]], min_nf: float, where: Path, max_spread: float | None,
-               within_servo_speed: bool, workers: int | None) -> tuple[ArchiveSnapshot, EvalConfig, dict]:
-    """The archive's upright elites re-labelled by a certification profile (library/certify.py), filtered
-    as the uncertified path filters (fallen in any scenario, spread, limits, servo speed) but on the
-    certified statistics, then one gait per cell of its new label. Returns the exported rows as a snapshot,
-    the evaluation settings the labels now come from, and the selection statistics."""
-    from dyretkit.library import certify as C
-
-    ccfg = C.certification_config(cfg, profile)
-    ncells = dims[0] * dims[1]
-    base, _ = _select(snap, cfg, meta, 0.0, ncells, where)  # what could leave the lab at all
-    cand = np.flatnonzero(base)
-    if not len(cand):
-        raise UserError(f"{where}: nothing to certify ({len(snap)} elites, none upright within the limits)")
-    r = C.certify(snap.params[cand], ccfg, workers)
-    csnap = ArchiveSnapshot(
-        index=snap.index[cand], genes=snap.genes[cand], params=snap.params[cand], fitness=r.fitness,
-        normalized_fitness=r.normalized_fitness, time_upright=r.time_upright, fallen=np.asarray(r.fallen),
-        turn_rate=r.turn_rate, speed=r.speed, layout=snap.layout[cand], speed_std=r.speed_std,
-        turn_rate_std=r.turn_rate_std, fall_rate=r.fall_rate, scenarios=r.scenarios)
-    keep, stats = _select(csnap, ccfg, meta, min_nf, ncells, where, max_spread, within_servo_speed)
-    kept = np.flatnonzero(keep)
-    cells = C.cells_of(csnap.turn_rate[kept], csnap.speed[kept], dims, ranges)
-    best = C.one_per_cell(cells, csnap.fitness[kept])
-    rows = kept[best]
-    out = ArchiveSnapshot(
-        index=cells[best], genes=csnap.genes[rows], params=csnap.params[rows], fitness=csnap.fitness[rows],
-        normalized_fitness=csnap.normalized_fitness[rows], time_upright=csnap.time_upright[rows],
-        fallen=csnap.fallen[rows], turn_rate=csnap.turn_rate[rows], speed=csnap.speed[rows],
-        layout=csnap.layout[rows], speed_std=np.asarray(csnap.speed_std)[rows],
-        turn_rate_std=np.asarray(csnap.turn_rate_std)[rows], fall_rate=np.asarray(csnap.fall_rate)[rows],
-        scenarios=np.asarray(csnap.scenarios)[rows])
-    stats.update({
-        "archive_elites": int(len(snap)),
-        "excluded_fallen": int(snap.fallen.sum()) + stats["excluded_fallen"],
-        "excluded_outside_limits": int((~snap.fallen & ~base).sum()) + stats["excluded_outside_limits"],
-        "certification_profile": profile.name,
-        "certification_scenarios": int(ccfg.scenarios),
-        "certified_candidates": int(len(cand)),
-        "excluded_same_cell": int(len(kept) - len(rows)),
-        "exported": int(len(rows)),
-    })
-    return out, ccfg, stats
 
 
 def archive_spread(snap: ArchiveSnapshot, path: Path) -> dict[str, np.ndarray] | None:
@@ -243,7 +209,7 @@ def archive_spread(snap: ArchiveSnapshot, path: Path) -> dict[str, np.ndarray] |
 def build_library(run_dir: str | Path, name: str, version: str, min_normalized_fitness: float = 0.0,
                   allow_incomplete: bool = False, command_line: str = "",
                   meta: RobotMeta | None = None, max_spread: float | None = None,
-                  within_servo_speed: bool = False, certify: str | None = None,
+                  within_servo_speed: bool = False, certify_suite: str | None = None,
                   workers: int | None = None) -> PrimitiveLibrary:
     """The library a run directory yields (in memory; `write_library` puts it on disk)."""
     meta = meta or load_meta()
@@ -256,7 +222,7 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
         raise UserError(f"--version {version!r}: expected a semantic version X.Y.Z (e.g. 1.0.0)")
     if not (isinstance(min_normalized_fitness, float | int) and 0.0 <= min_normalized_fitness <= 1.0):
         raise UserError(f"--min-normalized-fitness {min_normalized_fitness}: must lie in [0, 1]")
-    profile = load_profile(certify) if certify is not None else None  # refused before anything is read
+    suite = load_suite(certify_suite) if certify_suite is not None else None  # refused before the archive is read
     if run.get("complete") is not True and not allow_incomplete:
         raise UserError(f"{rj}: the run is not complete (complete: {run.get('complete')}); finish it with "
                         "`dyret evolve` or export anyway with --allow-incomplete")
@@ -281,16 +247,13 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
         x = finite_float(max_spread)
         if x is None or not 0.0 <= x <= 100.0:
             raise UserError(f"--max-spread {shown(max_spread)}: must lie in [0, 100] grid cells")
-        if profile is None and archive_spread(snap, run_dir / "archive.npz") is None:
+        if archive_spread(snap, run_dir / "archive.npz") is None:
             raise UserError(f"{run_dir / 'archive.npz'}: --max-spread needs a robust run (eval.scenarios > 1): "
                             "a single scenario says nothing about the spread")
-    if profile is not None:
-        snap, cfg, selection = _certified(snap, cfg, meta, profile, dims, ranges, float(min_normalized_fitness),
-                                          run_dir / "archive.npz", max_spread, within_servo_speed, workers)
-        keep = np.ones(len(snap), dtype=bool)
-    else:
-        keep, selection = _select(snap, cfg, meta, float(min_normalized_fitness), dims[0] * dims[1],
-                                  run_dir / "archive.npz", max_spread, within_servo_speed)
+    cell = tuple((hi - lo) / n for (lo, hi), n in zip((ranges[d] for d, _ in fmt.DESCRIPTORS), dims, strict=True))
+    keep, selection = _select(snap, cfg, meta, float(min_normalized_fitness), dims[0] * dims[1],
+                              run_dir / "archive.npz", max_spread, within_servo_speed, suite,
+                              (cell[0], cell[1]), workers)
     if not keep.any():
         raise UserError(f"{run_dir}: nothing to export ({selection['archive_elites']} elites: "
                         f"{selection['excluded_fallen']} fell, {selection['excluded_below_min']} below "
@@ -344,7 +307,7 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
 def export_run(run_dir: str | Path, name: str, version: str, out: str | Path = "primitives",
                min_normalized_fitness: float = 0.0, allow_incomplete: bool = False,
                command_line: str = "", max_spread: float | None = None,
-               within_servo_speed: bool = False, certify: str | None = None,
+               within_servo_speed: bool = False, certify_suite: str | None = None,
                workers: int | None = None) -> tuple[Path, PrimitiveLibrary]:
     meta = load_meta()
     target = Path(out) / name / version
@@ -352,6 +315,6 @@ def export_run(run_dir: str | Path, name: str, version: str, out: str | Path = "
         raise UserError(f"{target}: version {version} already exists (a version is never overwritten; "
                         "export a new --version)")
     lib = build_library(run_dir, name, version, min_normalized_fitness, allow_incomplete, command_line, meta,
-                        max_spread, within_servo_speed, certify, workers)
+                        max_spread, within_servo_speed, certify_suite, workers)
     path = write_library(lib, out, meta)
     return path, lib
