@@ -22,7 +22,7 @@ def _run(keep: int, ticks: int, exact: int, monkeypatch) -> Runtime:
     from the first tick of each segment, so that every segment has errors to summarise."""
     monkeypatch.setattr(loop_mod, "EXACT_SAMPLES", exact)
     rt = Runtime(PrimitiveLibrary.load(DEFAULT_LIBRARY), LoopbackBus(), RuntimeConfig(settle_s=0.0))
-    rt.segments = Segments(keep)
+    rt.report_sink.segments = Segments(keep)
     rng = np.random.default_rng(7)
     with rt:
         for i in range(ticks):

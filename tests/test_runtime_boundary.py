@@ -272,7 +272,7 @@ def test_booleans_strings_and_huge_integers_are_refused_as_commands():
         rt.command(True, 0)
     with pytest.raises(TypeError, match="turn_rate must be a real number.*str"):
         rt.command(0.0, "0.1")
-    assert rt.commands_rejected == 3 and rt._cmd_t_ns is None  # none of them counts as a command
+    assert rt.commands_rejected == 3 and rt.deadman.t_ns is None  # none of them counts as a command
     assert rt.command(np.float32(0.05), np.int64(0)) is True  # numpy numbers are numbers
     assert rt.command(float("nan"), 0.0) is False  # non-finite: rejected without raising, as before
 

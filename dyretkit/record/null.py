@@ -1,6 +1,8 @@
 """The recorder's method set as a `typing.Protocol`, and the one recorder that does nothing.
 
-Both live apart from `record.recorder` so that the runtime, the benchmarks and `dyret --help` can name them
+`RecorderLike` is the one definition of what a recorder is: `record.Recorder` (MCAP + Rerun), the live
+stream, the runtime's report sink and every wrapper around them implement it, and the runtime's guard and
+fan-out take their method names from it (`RECORDER_METHODS`). All of this lives apart from `record.recorder` so that the runtime, the benchmarks and `dyret --help` can name them
 without importing MuJoCo, mcap or Rerun (`tests/test_design.py` checks the import cost).
 """
 
@@ -34,13 +36,20 @@ class RecorderLike(Protocol):
     def close(self) -> None: ...
 
 
-class NullRecorder:
-    """The recorder when no logging was asked for: same methods, no work."""
+# the calls a stage makes while it runs, in the Protocol's order (`close` belongs to whoever opened it)
+RECORDER_METHODS: tuple[str, ...] = tuple(
+    name for name, value in vars(RecorderLike).items()
+    if callable(value) and not name.startswith("_") and name != "close")
 
-    def __enter__(self):
+
+class NullRecorder:
+    """The recorder when no logging was asked for: same methods, no work. Also the base of recorders that
+    use only some channels (they inherit the no-ops for the rest)."""
+
+    def __enter__(self) -> NullRecorder:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def command(self, t_ns: int, speed: float, turn_rate: float) -> None: ...
@@ -53,7 +62,7 @@ class NullRecorder:
     def loop_timing(self, t_ns: int, period_ns: int, jitter_ns: int, overrun: bool) -> None: ...
     def can_frame(self, t_ns: int, arbitration_id: int, data: bytes, is_rx: bool,
                   is_fd: bool = False) -> None: ...
-    def bus_health(self, t_ns: int, health) -> None: ...
+    def bus_health(self, t_ns: int, health: Any) -> None: ...
     def adaptation(self, t_ns: int, summary: dict) -> None: ...
     def flush(self) -> None: ...
     def close(self) -> None: ...

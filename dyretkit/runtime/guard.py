@@ -15,6 +15,7 @@ import numpy as np
 from dyretkit.errors import UserError
 from dyretkit.gait.spline import PERIOD
 from dyretkit.library.primitive import PrimitiveLibrary
+from dyretkit.record.null import RECORDER_METHODS, NullRecorder, RecorderLike
 from dyretkit.userdata import printable
 
 # A gait period the runtime can run: at least two control ticks per cycle (fewer aliases it into a
@@ -23,8 +24,8 @@ from dyretkit.userdata import printable
 MIN_TICKS_PER_PERIOD = 2
 MAX_PERIOD_S = 60.0
 
-RECORDER_METHODS = ("command", "switch", "setpoints", "joint_state", "body", "achieved", "event",
-                    "loop_timing", "can_frame", "bus_health", "adaptation", "flush")
+__all__ = ["RECORDER_METHODS", "GuardedProgress", "GuardedRecorder", "check_library", "command_value",
+           "describe"]
 
 
 def command_value(v: Any, name: str) -> float:
@@ -65,12 +66,14 @@ def describe(exc: BaseException, limit: int = 160) -> str:
     return printable(f"{type(exc).__name__}: {exc}", limit)
 
 
-class GuardedRecorder:
+class GuardedRecorder(NullRecorder):
     """The runtime's view of a recorder: the first exception from it (a full disk, a size limit, a bug)
     stops logging, never the loop. The failed recorder is never called again, `close()` and `stop()`
-    included; `on_failure(method, reason)` is told once."""
+    included; `on_failure(method, reason)` is told once. Typed as `NullRecorder` (the Protocol's
+    signatures; its `close` does nothing: the recorder's owner closes it); each instance binds every
+    method of `RECORDER_METHODS` to the guarded call, or to a no-op where the recorder lacks it."""
 
-    def __init__(self, inner, on_failure: Callable[[str, str], None]):
+    def __init__(self, inner: RecorderLike | Any, on_failure: Callable[[str, str], None]):
         self.inner = inner
         self.error: str | None = None
         self.failed_in: str | None = None
@@ -79,8 +82,8 @@ class GuardedRecorder:
             target = getattr(inner, name, None)
             setattr(self, name, self._wrap(name, target) if target is not None else _nothing)
 
-    def _wrap(self, name: str, method: Callable) -> Callable:
-        def call(*args, **kwargs):
+    def _wrap(self, name: str, method: Callable[..., object]) -> Callable[..., None]:
+        def call(*args: Any, **kwargs: Any) -> None:
             if self.error is not None:
                 return
             try:
@@ -96,7 +99,7 @@ class GuardedRecorder:
         return self.error is None
 
 
-def _nothing(*args, **kwargs) -> None:
+def _nothing(*args: Any, **kwargs: Any) -> None:
     return None
 
 

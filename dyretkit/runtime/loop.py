@@ -5,10 +5,12 @@ k * period of simulated time, and an "overrun" is a tick whose compute exceeded 
 have missed its deadline in real time). Real time: deadlines are t0 + k * period on the monotonic
 clock; the loop sleeps to each deadline. A late tick is run once at the current time and the missed
 deadlines are skipped (counted), never replayed: a stall cannot send a burst of stale setpoints.
+`BackgroundLoop` runs one in a thread of its own.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -214,3 +216,36 @@ class ControlLoop:
             if progress is not None:
                 progress.update(1 + max(0, int(missed)))
         return done
+
+
+class BackgroundLoop:
+    """`loop` in a daemon thread until `stop()`: the high-level controller then only calls `command`, from
+    any thread (the runtime's lock orders it with the ticks)."""
+
+    def __init__(self, loop: ControlLoop, name: str = "dyret-runtime"):
+        self.loop = loop
+        self.name = name
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._stop.clear()
+
+        def body() -> None:
+            while not self._stop.is_set():
+                self.loop.run(1_000_000, until=self._stop.is_set)
+
+        self._thread = threading.Thread(target=body, name=self.name, daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join()
+            self._thread = None

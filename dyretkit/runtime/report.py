@@ -4,14 +4,24 @@ Achieved speed and turn rate are the mean of the instantaneous values (the evalu
 definition) over the segment from `settle_s` after its start, so the switch's cross-fade and the
 first step are not counted. RMSE is of the one-period moving average against the command over the
 same span: the gait's within-cycle oscillation is not tracking error.
+
+`ReportSink` keeps these accounts. It is a recorder (`record.null.RecorderLike`): the runtime hands it
+the same calls as the run's log (`runtime.recording.Fanout`), so what the report counts is what the log
+holds, and the runtime itself keeps no tallies.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from typing import Any
 
+import numpy as np
+
+from dyretkit.record.null import NullRecorder
+from dyretkit.runtime.measure import Achieved
 from dyretkit.userdata import printable
 
 KEEP_SEGMENTS = 1000  # whole segments a report keeps: a script has tens; a served robot makes 20 a second
@@ -20,6 +30,8 @@ SEGMENT_KEYS = ("commanded_speed", "achieved_speed", "commanded_turn_rate", "ach
 
 @dataclass
 class Segment:
+    """One command's span of the run: what was asked, what was achieved, and what happened meanwhile."""
+
     index: int
     label: str
     t_start_s: float
@@ -92,7 +104,7 @@ class Segment:
         }
 
 
-def _json_safe(x):
+def _json_safe(x: Any) -> Any:
     if isinstance(x, float) and not math.isfinite(x):
         return None
     if isinstance(x, dict):
@@ -123,12 +135,14 @@ class Segments:
     fewer than `keep` segments reports exactly what it did before (the same function over the same list).
     """
 
-    def __init__(self, keep: int = KEEP_SEGMENTS):
+    def __init__(self, keep: int = KEEP_SEGMENTS) -> None:
         self.keep = keep
         self._kept: deque[Segment] = deque()
         self.count = 0  # every segment ever started: the next one's index
         self.dropped = 0
-        self._err = {"speed": [0.0, 0, float("-inf")], "turn_rate": [0.0, 0, float("-inf")]}  # sum, n, max
+        # per axis: the dropped segments' sum of absolute errors, their count, their maximum
+        self._err: dict[str, list[float]] = {"speed": [0.0, 0, float("-inf")],
+                                             "turn_rate": [0.0, 0, float("-inf")]}
 
     def append(self, seg: Segment) -> None:
         self._kept.append(seg)
@@ -146,7 +160,7 @@ class Segments:
     def __len__(self) -> int:
         return len(self._kept)
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[Segment]:
         return iter(self._kept)
 
     def __getitem__(self, index: int) -> Segment:
@@ -159,7 +173,7 @@ class Segments:
         """`tracking_summary` over every segment: `segs` (the kept ones, as dicts) and the dropped ones."""
         if not self.dropped:
             return tracking_summary(segs)
-        out = {}
+        out: dict[str, float] = {}
         for axis, (total, n, top) in self._err.items():
             errs = [abs(s[f"error_{axis}"]) for s in segs if s[f"achieved_{axis}"] == s[f"achieved_{axis}"]]
             n_all = n + len(errs)
@@ -167,6 +181,108 @@ class Segments:
             out[f"max_abs_error_{axis}"] = max([top, *errs]) if n_all else float("nan")
         return {k: out[k] for k in ("mean_abs_error_speed", "mean_abs_error_turn_rate", "max_abs_error_speed",
                                     "max_abs_error_turn_rate")}
+
+
+class ReportSink(NullRecorder):
+    """The run report's accounts, kept from the records the runtime makes (docs/runtime.md, "Report"):
+    per-command segments, falls, switches between primitives, event counts, when logging stopped.
+
+    Besides the recorder calls it takes `command_given` (a segment begins with a new command value or label,
+    which the log's `command` record does not carry) and `count` (an event the runtime does not log).
+    `origin()` is the run's first tick time (None before it): segment times are seconds from it.
+    `achieved` is the runtime's measure: each tick (its `setpoints` record) adds its value to the segment."""
+
+    def __init__(self, settle_s: float, achieved: Achieved, origin: Callable[[], int | None],
+                 keep: int = KEEP_SEGMENTS) -> None:
+        self.settle_s = settle_s
+        self.measure = achieved  # not `achieved`: that is the recorder method of the same name
+        self._origin = origin
+        self.segments = Segments(keep)  # bounded: the newest kept whole, every one counted
+        self.events: dict[str, int] = {}
+        self.falls = 0
+        self.switches = 0
+        self.logging_stopped_s: float | None = None
+
+    @property
+    def commands_rejected(self) -> int:
+        return self.events.get("command_rejected", 0)
+
+    def _since_origin_s(self, t_ns: int) -> float:
+        t0 = self._origin()
+        return 0.0 if t0 is None else max(0.0, (t_ns - t0) / 1e9)
+
+    def command_given(self, t_ns: int, speed: float, turn_rate: float, label: str, state: str,
+                      primitive: str | None) -> bool:
+        """Begin a segment if this command differs from the newest one (value or label); True if it did."""
+        if self.segments:
+            seg = self.segments[-1]
+            if (seg.commanded_speed, seg.commanded_turn_rate, seg.label) == (speed, turn_rate, label):
+                return False
+        t = self._since_origin_s(t_ns)
+        seg = Segment(self.segments.count, label, t, speed, turn_rate, self.settle_s, t_end_s=t)
+        seg.use(primitive)
+        seg.state(state)
+        self.segments.append(seg)
+        return True
+
+    def count(self, kind: str) -> None:
+        self.events[kind] = self.events.get(kind, 0) + 1
+
+    def logging_stopped(self, t_ns: int) -> float:
+        """The guard stopped the log at `t_ns`: when, in seconds from the first tick."""
+        t0 = self._origin()
+        self.logging_stopped_s = 0.0 if t0 is None else (t_ns - t0) / 1e9
+        self.count("logging_stopped")
+        return self.logging_stopped_s
+
+    # -- the recorder calls it keeps accounts of ---------------------------------------------------------
+    def event(self, t_ns: int, kind: str, info: dict) -> None:
+        self.count(kind)
+        seg = self.segments[-1] if self.segments else None
+        if kind == "fall":
+            self.falls += 1
+            if seg is not None:
+                seg.falls += 1
+        elif seg is None:
+            return
+        elif kind == "state":
+            seg.state(info["to"])
+        elif kind == "command_timeout":
+            seg.timeouts += 1
+        elif kind == "clamp":
+            seg.clamps[info["kind"]] = seg.clamps.get(info["kind"], 0) + len(info["joints"])
+
+    def switch(self, t_ns: int, from_id: str | None, to_id: str, info: dict) -> None:
+        """A fade to rest (stop, timeout, fault) records its `reason`; a switch between primitives records
+        the selection instead, and only that counts as a switch and puts the primitive in the segment."""
+        if "reason" in info:
+            return
+        seg = self.segments[-1] if self.segments else None
+        if from_id is not None:
+            self.switches += 1
+            if seg is not None:
+                seg.switches += 1
+        if seg is not None:
+            seg.use(to_id)
+
+    def setpoints(self, t_ns: int, position: np.ndarray) -> None:
+        """Once per tick: the achieved measure's value goes into the segment."""
+        a = self.measure
+        t0 = self._origin()
+        if self.segments and a.valid and t0 is not None:
+            self.segments[-1].add((t_ns - t0) / 1e9, a.speed, a.turn_rate, a.mean_speed if a.full else None,
+                                  a.mean_turn_rate if a.full else None)
+
+    def loop_timing(self, t_ns: int, period_ns: int, jitter_ns: int, overrun: bool) -> None:
+        if overrun and self.segments:
+            self.segments[-1].overruns += 1
+
+    # -- the report's part -------------------------------------------------------------------------------
+    def segment_report(self) -> dict:
+        """The segments kept, the tracking summary over all of them, and how many were not kept."""
+        segs = self.segments.to_dicts()
+        return {"segments": segs, "tracking": self.segments.tracking(segs),
+                **({"segments_dropped": self.segments.dropped} if self.segments.dropped else {})}
 
 
 def json_report(doc: dict) -> dict:

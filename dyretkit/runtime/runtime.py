@@ -5,6 +5,10 @@ select a primitive for the (closed-loop corrected) command, produce the cross-fa
 gait clock, pass it through the safety layer, send it, record everything. A high-level controller
 calls `command` as often as it likes (from any thread); `spin` drives the loop in the calling thread,
 `start` in a background thread.
+
+The runtime decides nothing about states: `runtime.state` does (pure functions of the mode and an
+input), and `_apply` carries out the actions of each transition it returns. It keeps no tallies either:
+every record goes to the run's log and to the report's accounts (`runtime.report.ReportSink`) alike.
 """
 
 from __future__ import annotations
@@ -14,24 +18,27 @@ import threading
 import time
 import warnings
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from dyretkit.bus.base import Bus, JointCommand
 from dyretkit.library.primitive import PrimitiveLibrary
 from dyretkit.robot.metadata import RobotMeta, load_meta
+from dyretkit.runtime import state as machine
 from dyretkit.runtime.adaptation import Adaptation
 from dyretkit.runtime.closed_loop import DescriptorPI
 from dyretkit.runtime.config import RuntimeConfig
+from dyretkit.runtime.deadman import DeadMan
 from dyretkit.runtime.guard import GuardedProgress, GuardedRecorder, check_library, command_value, describe
-from dyretkit.runtime.loop import ControlLoop
+from dyretkit.runtime.loop import BackgroundLoop, ControlLoop
 from dyretkit.runtime.measure import Achieved
-from dyretkit.runtime.recording import NullRecorder
-from dyretkit.runtime.report import Segment, Segments
+from dyretkit.runtime.recording import Fanout, NullRecorder, RecorderLike
+from dyretkit.runtime.report import ReportSink, Segments
 from dyretkit.runtime.safety import CLAMP_KINDS, SafetyLayer
 from dyretkit.runtime.selection import Selector
 from dyretkit.runtime.setpoints import GaitGenerator, pose_source, primitive_source
-from dyretkit.runtime.state import ARMED, State, StateMachine
+from dyretkit.runtime.state import MOVING, Action, Ramp, Source, State, StateMachine, TickInput, Transition
 from dyretkit.userdata import printable
 
 
@@ -40,7 +47,7 @@ class Runtime:
     safety layer and state machine around one control loop (docs/runtime.md)."""
 
     def __init__(self, library: PrimitiveLibrary, bus: Bus, config: RuntimeConfig | None = None,
-                 recorder=None, meta: RobotMeta | None = None,
+                 recorder: RecorderLike | None = None, meta: RobotMeta | None = None,
                  on_notice: Callable[[str], None] | None = None, adaptation: Adaptation | None = None):
         self.cfg = (config or RuntimeConfig()).validate()
         check_library(library, self.cfg.period_s)
@@ -53,7 +60,7 @@ class Runtime:
         self.on_notice = on_notice
         c = self.cfg
         self.selector = Selector(library, c.tie_tolerance, c.hysteresis, c.reach_radius, c.neighbours)
-        self.safety = SafetyLayer(c.period_s, self.meta, c.rate_margin, c.limit_margin_rad, self._clamp_event)
+        self.safety = SafetyLayer(c.period_s, self.meta, c.rate_margin, c.limit_margin_rad, self._event)
         self.sm = StateMachine()
         self.pi = DescriptorPI(c.kp, c.ki, c.integral_limit, c.pi_deadband)
         # what adaptation learned carries over when one is handed in (a loaded file, an earlier run)
@@ -65,15 +72,16 @@ class Runtime:
         periods = [float(np.max(p.params[4])) for p in library.primitives]
         self.gait_period_s = float(np.median(periods))
         self.achieved = Achieved(round(self.gait_period_s * c.rate_hz))
-        self.settle_s = c.settle_s if c.settle_s is not None else c.blend_s + self.gait_period_s
+        settle_s = c.settle_s if c.settle_s is not None else c.blend_s + self.gait_period_s
+        self.report_sink = ReportSink(settle_s, self.achieved, lambda: self._t0_ns)
+        # every record to the report, then the log: the report counts an event before a failing log says so
+        self._records = Fanout(self.report_sink, self.recorder)
         self.rest = self.meta.rest_pose.copy()
         self.gen: GaitGenerator | None = None
-        self.loop = ControlLoop(self.tick, c.period_ns, bus.lockstep, self._timing)
+        self.loop = ControlLoop(self.tick, c.period_ns, bus.lockstep, self._records.loop_timing)
+        self._background = BackgroundLoop(self.loop)
         self._lock = threading.RLock()
-        self._cmd = (0.0, 0.0)
-        self._cmd_t_ns: int | None = None
-        self._cmd_label = ""
-        self._cmd_timed_out = False
+        self.deadman = DeadMan(c.command_timeout_s)
         self.t_ns = 0  # time of the current (or last) tick
         self._t0_ns: int | None = None
         self._seq = 0
@@ -83,24 +91,42 @@ class Runtime:
         self.last_setpoint: np.ndarray | None = None
         self._walk_since_ns = 0
         self._upright = True
-        self.falls = 0
-        self.switches = 0
-        self.commands_rejected = 0
-        self.events: dict[str, int] = {}
-        self.segments = Segments()  # bounded: the newest kept whole, every one counted
         self.current_primitive: str | None = None
         self.target_z = np.zeros(2)
-        self._thread: threading.Thread | None = None
-        self._stop_thread = threading.Event()
         self._opened_bus = False
         self._in_tick = False
         self._stage = ""  # what the tick is doing (for a fault's reason)
-        self._fault_ramp: str | None = None  # a software fault's reason while its ramp to rest runs
-        self._ramp_done = False
-        self._logging_stopped_s: float | None = None
+
+    # -- the report's accounts, by their older names -------------------------------------------------
+    @property
+    def segments(self) -> Segments:
+        return self.report_sink.segments
+
+    @property
+    def events(self) -> dict[str, int]:
+        return self.report_sink.events
+
+    @property
+    def falls(self) -> int:
+        return self.report_sink.falls
+
+    @property
+    def switches(self) -> int:
+        """Switches from one primitive to another (a start from rest or a stop is not one)."""
+        return self.report_sink.switches
+
+    @property
+    def commands_rejected(self) -> int:
+        return self.report_sink.commands_rejected
+
+    @property
+    def _cmd(self) -> tuple[float, float]:
+        """The command in force (speed m/s, turn rate rad/s), as `_selection` reads it."""
+        return self.deadman.value
 
     # -- lifecycle -----------------------------------------------------------------------------------
     def open(self) -> Runtime:
+        """Open the bus (not armed: `arm()` or the `with` block does that)."""
         self.bus.open()
         self._opened_bus = True
         return self
@@ -113,7 +139,7 @@ class Runtime:
             self.adaptation.close()
         try:
             limit = int((self.cfg.ramp_s + 2 * self.cfg.command_timeout_s) * self.cfg.rate_hz) + 2
-            if self._fault_ramp is not None:
+            if self.sm.fault_ramp is not None:
                 self.loop.run(limit, until=lambda: not self.sm.armed)
             if self.sm.state in (State.STARTING, State.WALKING, State.STOPPING):
                 self.stop()
@@ -132,7 +158,7 @@ class Runtime:
         self.arm()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     # -- the high-level interface --------------------------------------------------------------------
@@ -143,75 +169,55 @@ class Runtime:
             try:
                 s, w = command_value(speed, "speed"), command_value(turn_rate, "turn_rate")
             except (TypeError, ValueError) as exc:
-                self.commands_rejected += 1
                 self._event("command_rejected", {"error": str(exc)})
                 raise
             if not (math.isfinite(s) and math.isfinite(w)):
-                self.commands_rejected += 1
                 self._event("command_rejected", {"speed": repr(speed), "turn_rate": repr(turn_rate)})
                 return False
-            if (s, w) != self._cmd or not self.segments or label != self._cmd_label:
-                self._new_segment(s, w, label)
             t = self._stamp()
-            self._cmd = (s, w)
-            self._cmd_label = label
-            self._cmd_t_ns = t
-            self._cmd_timed_out = False
-            self.recorder.command(t, s, w)
+            if self.report_sink.command_given(t, s, w, label, self.sm.state.value, self.current_primitive):
+                self.pi.reset()  # the closed loop's memory is per command
+                if self.adaptation is not None:
+                    self.adaptation.reset_command()  # ... adaptation's is not (only the errors against the old)
+            self.deadman.give((s, w), label, t)
+            self._records.command(t, s, w)
             return True
 
     def stop(self) -> bool:
-        return self.command(0.0, 0.0, self._cmd_label if self._is_stop(self._cmd) else "stop")
+        """A stop command (ramp to rest); it keeps the label of a stop already in force."""
+        d = self.deadman
+        return self.command(0.0, 0.0, d.label if self._is_stop(d.value) else "stop")
 
     def estop(self) -> None:
         """Latched: setpoints hold from now on, whatever the commands, until `rearm()`. The host latches
         first; if the bus then cannot pass the e-stop on, it is told to disarm and the error is raised."""
         with self._lock:
-            self._go(State.ESTOP, "estop")
-            try:
-                self.bus.estop()
-            except Exception as exc:
-                self._event("estop_not_sent", {"error": describe(exc)})
-                self._disarm_bus()
-                raise
+            self._apply(machine.estop(self.sm.mode))
 
     def arm(self) -> None:
+        """Arm the bus and ramp from the measured pose to rest; refused (`state.Latched`, a RuntimeError)
+        while an e-stop or fault is latched, so clearing one is always a deliberate `rearm()`."""
         with self._lock:
-            if self.sm.latched:
-                raise RuntimeError(f"runtime is in {self.sm.state.value}: call rearm() to clear the latch")
-            if self.sm.state == State.DISARMED:
-                self.bus.arm()
-                self.gen = None  # the ramp starts from the measured pose on the next tick
-                # a command from before (given while disarmed, e-stopped or faulted) is forgotten: after
-                # an arm the robot walks only on a command given from now on
-                self._cmd_t_ns = None
-                self._cmd_timed_out = False
-                self.selector.reset()
-                self.pi.reset()
-                self._go(State.ARMING, "arm")
+            self._apply(machine.arm(self.sm.mode))
 
     def rearm(self) -> None:
         """The explicit re-arm that clears an e-stop or fault: disarmed, then arming from the measured pose."""
         with self._lock:
-            if self.sm.latched:
-                self._go(State.DISARMED, "rearm")
+            self._apply(machine.rearm(self.sm.mode))
             self.arm()
 
     def disarm(self) -> None:
+        """Disarm at once, where the robot is (the `with` block's exit ramps to rest first)."""
         with self._lock:
-            if self.sm.armed:
-                error = self._disarm_bus()
-                if error is None:
-                    self._go(State.DISARMED, "disarm")
-                else:
-                    self._go(State.FAULT, error)
+            self._apply(machine.disarm(self.sm.mode))
 
     @property
     def state(self) -> State:
         return self.sm.state
 
     # -- driving the loop ----------------------------------------------------------------------------
-    def spin(self, duration_s: float, before: Callable[[float], None] | None = None, progress=None) -> int:
+    def spin(self, duration_s: float, before: Callable[[float], None] | None = None,
+             progress: Any = None) -> int:
         """Run the control loop for `duration_s` (simulated in lockstep, wall-clock otherwise).
 
         Without `before`, the command in force when the spin starts is held for its whole length: the
@@ -223,13 +229,12 @@ class Runtime:
         failed: list[Exception] = []
         if before is None:
             with self._lock:
-                hold = self._cmd_t_ns is not None and not self._cmd_timed_out
+                hold = self.deadman.in_force
 
             def step(t: float) -> None:
                 if hold:
                     with self._lock:
-                        if not self._cmd_timed_out:
-                            self._cmd_t_ns = self._stamp()
+                        self.deadman.refresh(self._stamp())
         else:
             def step(t: float) -> None:
                 if failed:
@@ -257,22 +262,10 @@ class Runtime:
 
     def start(self) -> None:
         """Run the loop in a background thread until `stop_background()` or `close()`."""
-        if self._thread is not None:
-            return
-        self._stop_thread.clear()
-
-        def body():
-            while not self._stop_thread.is_set():
-                self.loop.run(1_000_000, until=self._stop_thread.is_set)
-
-        self._thread = threading.Thread(target=body, name="dyret-runtime", daemon=True)
-        self._thread.start()
+        self._background.start()
 
     def stop_background(self) -> None:
-        if self._thread is not None:
-            self._stop_thread.set()
-            self._thread.join()
-            self._thread = None
+        self._background.stop()
 
     # -- one tick ------------------------------------------------------------------------------------
     def tick(self, t_ns: int, dt: float) -> int:
@@ -319,8 +312,7 @@ class Runtime:
         self._stage = "bus.send"
         self.bus.send(JointCommand(t_ns, sp, self._seq))
         bus_ns[0] += time.perf_counter_ns() - b0
-        if self._ramp_done and self._fault_ramp is not None:
-            self._fault(self._fault_ramp)
+        self._apply(self.sm.after_send)  # a fault's ramp has sent its last pose: disarm now
         self._stage = "bookkeeping"
         self._record(t_ns, sp, js, body)
 
@@ -352,9 +344,6 @@ class Runtime:
             self.achieved.update(body)
             fallen = self.achieved.fallen(body)
             if fallen and self._upright:
-                self.falls += 1
-                if self.segments:
-                    self.segments[-1].falls += 1
                 self._event("fall", {"z": float(body.position[2])})
                 if self.adaptation is not None and self.selector.current is not None:
                     self.adaptation.fell(self.selector.current)
@@ -374,78 +363,116 @@ class Runtime:
         return abs(cmd[0]) <= e and abs(cmd[1]) <= e
 
     def _setpoint(self, t_ns: int, dt: float) -> np.ndarray:
-        st = self.sm.state
-        if st not in ARMED:
-            return self._hold()
-        if self._fault_ramp is not None:  # a software fault: ramp to rest on fixed poses, then disarm
-            if self.gen is None:
-                self._fault(self._fault_ramp)
-                return self._hold()
-            self._ramp_done = not self.gen.fading  # this tick sends the rest pose: disarm once it is out
-            return self.gen.output()
-        c = self.cfg
-        if st == State.ARMING:
-            if self.gen is None:
-                if self.measured is None:
-                    return self._hold()
-                self.gen = GaitGenerator(pose_source(self.measured, "measured"), self.gait_period_s)
-                self.gen.fade_to(pose_source(self.rest, "rest"), c.ramp_s)
-                if self.safety.previous is None:  # after a rearm the rate limit holds from the last setpoint
-                    self.safety.reset_reference(self.measured)
-            elif not self.gen.fading:
-                self._go(State.STANDING, "ramped to rest")
-                st = State.STANDING
-        if st == State.ARMING:  # a command waits for the ramp: its timeout starts when it can be acted on
-            return self.gen.output()
-        fresh = self._cmd_t_ns is not None and (t_ns - self._cmd_t_ns) <= c.command_timeout_s * 1e9
-        if self._cmd_t_ns is not None and not fresh and not self._cmd_timed_out:
-            self._cmd_timed_out = True
-            if self.segments:
-                self.segments[-1].timeouts += 1
-            age = (t_ns - self._cmd_t_ns) / 1e9
-            self._event("command_timeout", {"age_s": age})
-            if st in (State.STARTING, State.WALKING) and not self._is_stop(self._cmd):
-                self._notice(f"no fresh command for {age:.2f} s (timeout {c.command_timeout_s:g} s): "
-                             f"ramping to rest")
-        go = fresh and not self._is_stop(self._cmd)
-
-        if st == State.STANDING and go:
-            self.gen = GaitGenerator(pose_source(self._hold() if self.measured is None else self.measured,
-                                                 "measured"), self.gait_period_s)
-            self._start_walking(c.ramp_s)
-        elif st in (State.STARTING, State.WALKING):
-            if not go:
-                self._stop_walking()
-            else:
-                self._select(t_ns, dt)
-                if st == State.STARTING and not self.gen.fading:
-                    self._go(State.WALKING, "ramped into the gait")
-                    self._walk_since_ns = t_ns
-        elif st == State.STOPPING:
-            if go:
-                self._start_walking(c.ramp_s)
-            elif not self.gen.fading:
-                self._go(State.STANDING, "ramped to rest")
-        if self.gen is None:
+        """This tick's setpoint, after the state machine's decisions for it (state.tick, state.settle)."""
+        m = self.sm.mode
+        go = self._wants_to_walk(t_ns, m)
+        plan = machine.tick(m, TickInput(self._ramp(), self.measured is not None, go, self.deadman.timed_out))
+        for step in plan.steps:
+            self._apply(step, dt)
+        self._apply(machine.settle(self.sm.mode, self._ramp()), dt)
+        self.sm.after_send = plan.after_send
+        if plan.source is Source.HOLD or self.gen is None:
             return self._hold()
         return self.gen.output()
 
-    def _start_walking(self, window_s: float) -> None:
-        self.selector.reset()
-        self.pi.reset()
-        sel = self._selection(0.0, allow_pi=False)
-        self._switch_to(sel, window_s)
-        self._go(State.STARTING, "command")
+    def _ramp(self) -> Ramp:
+        if self.gen is None:
+            return Ramp.NONE
+        return Ramp.RUNNING if self.gen.fading else Ramp.DONE
 
-    def _stop_walking(self) -> None:
-        reason = "command timeout" if self._cmd_timed_out else "stop command"
+    def _wants_to_walk(self, t_ns: int, m: machine.Mode) -> bool:
+        """The dead-man's verdict on the command in force: fresh and not a stop. Its timeout fires here,
+        once, in the states that obey commands; while arming a command waits (its timeout starts when the
+        ramp ends, possibly in this very tick)."""
+        d = self.deadman
+        if m.state == State.ARMING:
+            return d.in_force and not self._is_stop(d.value)
+        if not m.obeys_commands:
+            return False
+        age = d.expire(t_ns)
+        if age is not None:
+            self._event("command_timeout", {"age_s": age})
+            if m.state in MOVING and not self._is_stop(d.value):
+                self._notice(f"no fresh command for {age:.2f} s (timeout {d.timeout_s:g} s): ramping to rest")
+        return d.fresh(t_ns) and not self._is_stop(d.value)
+
+    # -- carrying out the state machine's transitions -------------------------------------------------
+    def _apply(self, t: Transition | None, dt: float = 0.0) -> None:
+        """Run `t.actions`, commit the new mode (recording a change of state), run `t.after`. A bus that
+        cannot disarm turns the transition into a fault (state.disarm_failed)."""
+        if t is None:
+            return
+        for action in t.actions:
+            error = self._do(action, t, dt)
+            if error is not None:
+                t = machine.disarm_failed(t, error)
+        self.sm.commit(t)
+        if t.moved:
+            self._event("state", {"from": t.old.state.value, "to": t.new.state.value, "reason": t.new.reason})
+        for action in t.after:
+            self._do(action, t, dt)
+
+    def _do(self, action: Action, t: Transition, dt: float) -> str | None:
+        """One action; the reason the bus could not disarm, if it could not."""
+        c = self.cfg
+        if action is Action.ARM_BUS:
+            self.bus.arm()
+        elif action is Action.DISARM_BUS:
+            return self._disarm_bus()
+        elif action is Action.ESTOP_BUS:
+            try:
+                self.bus.estop()
+            except Exception as exc:
+                self._event("estop_not_sent", {"error": describe(exc)})
+                self._disarm_bus()
+                raise
+        elif action is Action.FORGET_COMMAND:
+            self.deadman.forget()
+        elif action is Action.RESET_SELECTION:
+            self.selector.reset()
+            self.pi.reset()
+        elif action is Action.RESTART_TELEMETRY:
+            self._armed_t = None
+        elif action is Action.RAMP_TO_REST:
+            assert self.measured is not None
+            self.gen = GaitGenerator(pose_source(self.measured, "measured"), self.gait_period_s)
+            self.gen.fade_to(pose_source(self.rest, "rest"), c.ramp_s)
+            if self.safety.previous is None:  # after a rearm the rate limit holds from the last setpoint
+                self.safety.reset_reference(self.measured)
+        elif action is Action.START_DEADMAN:
+            self.deadman.start(self.t_ns)
+        elif action is Action.FROM_MEASURED:
+            self.gen = GaitGenerator(pose_source(self._hold() if self.measured is None else self.measured,
+                                                 "measured"), self.gait_period_s)
+        elif action is Action.START_WALKING:
+            self.selector.reset()
+            self.pi.reset()
+            self._switch_to(self._selection(0.0, allow_pi=False), c.ramp_s)
+        elif action is Action.SELECT:
+            self._select(self.t_ns, dt)
+        elif action is Action.STOP_WALKING:
+            self._fade_to_rest(t.new.reason, self.t_ns)
+            self.selector.reset()
+            self.pi.reset()
+        elif action is Action.WALK_CLOCK:
+            self._walk_since_ns = self.t_ns
+        elif action is Action.FAULT_RAMP:
+            self.gen = GaitGenerator(pose_source(self._hold(), "hold"), self.gait_period_s)
+            self._fade_to_rest("fault", self._stamp())
+        elif action is Action.NOTIFY_FAULT_RAMP:
+            self._notice(f"fault: {t.new.fault_ramp}; ramping to rest, then disarming")
+        elif action is Action.RELEASE:
+            self.gen = None
+            self.current_primitive = None
+        return None
+
+    def _fade_to_rest(self, reason: str, t_ns: int) -> None:
+        """Leave the gait for the rest pose (a stop, a timeout, a fault), recorded as a switch with its reason."""
+        assert self.gen is not None
         self.gen.fade_to(pose_source(self.rest, "rest"), self.cfg.ramp_s)
         if self.current_primitive is not None:
-            self.recorder.switch(self.t_ns, self.current_primitive, "rest", {"reason": reason})
+            self._records.switch(t_ns, self.current_primitive, "rest", {"reason": reason})
         self.current_primitive = None
-        self.selector.reset()
-        self.pi.reset()
-        self._go(State.STOPPING, reason)
 
     def _selection(self, dt: float, allow_pi: bool = True):
         speed, turn = self._cmd
@@ -498,40 +525,16 @@ class Runtime:
 
     def _switch_to(self, sel, window_s: float) -> None:
         p = sel.primitive
-        self.recorder.switch(self.t_ns, self.current_primitive, p.id,
+        self._records.switch(self.t_ns, self.current_primitive, p.id,
                              {"distance": sel.distance, "saturated": sel.saturated,
                               "target_turn_rate": self.selector.denormalise(self.target_z)[0],
                               "target_speed": self.selector.denormalise(self.target_z)[1]})
-        if self.current_primitive is not None:
-            self.switches += 1
-            if self.segments:
-                self.segments[-1].switches += 1
         self.current_primitive = p.id
-        if self.segments:
-            self.segments[-1].use(p.id)
         self.gen.fade_to(primitive_source(p), window_s)
         self.pi.fresh = True  # the next PI sample waits for the new primitive to settle
         self._walk_since_ns = self.t_ns + int(window_s * 1e9)
 
-    # -- bookkeeping ---------------------------------------------------------------------------------
-    def _go(self, new: State, reason: str) -> None:
-        old, now = self.sm.go(new, reason)
-        if old != now:
-            if now == State.ARMING:
-                self._armed_t = None
-            if now == State.STANDING and old == State.ARMING and self._cmd_t_ns is not None \
-                    and not self._cmd_timed_out:
-                # the dead-man counts from when the runtime can act on a command, not from while it armed
-                self._cmd_t_ns = max(self._cmd_t_ns, self.t_ns)
-            if now not in ARMED:
-                self.gen = None
-                self.current_primitive = None
-                self._fault_ramp = None
-                self._ramp_done = False
-            self._event("state", {"from": old.value, "to": now.value, "reason": reason})
-            if self.segments:
-                self.segments[-1].state(now.value)
-
+    # -- faults --------------------------------------------------------------------------------------
     def _disarm_bus(self) -> str | None:
         """Tell the bus to disarm; the reason it could not, if it raised."""
         try:
@@ -542,32 +545,12 @@ class Runtime:
 
     def _fault(self, reason: str) -> None:
         """A fault that disarms now: the robot's state is unknown (telemetry, bus health, a fall)."""
-        if self.sm.state != State.FAULT:
-            error = self._disarm_bus()
-            self._go(State.FAULT, reason if error is None else f"{reason}; {error}")
+        self._apply(machine.fault(self.sm.mode, reason))
 
     def _software_fault(self, reason: str) -> None:
-        """A fault of the software around the robot (library contents, a callback, an exception from the
-        bus): the robot itself is fine, so ramp to rest from the last setpoint (fixed poses only: the gait
-        that failed is not used again) and disarm when the ramp ends. A second one during the ramp, or one
-        while nothing is armed, disarms at once."""
+        """A fault of the software around the robot: ramp to rest, then disarm (state.software_fault)."""
         self._event("software_fault", {"reason": reason})
-        if not self.sm.armed:
-            if not self.sm.latched:
-                self._go(State.FAULT, reason)
-            return
-        if self._fault_ramp is not None:
-            self._fault(f"{self._fault_ramp}; then {reason}")
-            return
-        self._fault_ramp = reason
-        self.gen = GaitGenerator(pose_source(self._hold(), "hold"), self.gait_period_s)
-        self.gen.fade_to(pose_source(self.rest, "rest"), self.cfg.ramp_s)
-        if self.current_primitive is not None:
-            self.recorder.switch(self._stamp(), self.current_primitive, "rest", {"reason": "fault"})
-        self.current_primitive = None
-        if self.sm.state in (State.STARTING, State.WALKING):
-            self._go(State.STOPPING, f"fault: {reason}")
-        self._notice(f"fault: {reason}; ramping to rest, then disarming")
+        self._apply(machine.software_fault(self.sm.mode, reason))
 
     def _tick_failed(self, exc: Exception) -> None:
         self._software_fault(f"{self._stage or 'the tick'} raised {describe(exc)}")
@@ -578,8 +561,7 @@ class Runtime:
         return self.t_ns if self._in_tick else self.loop.now()
 
     def _event(self, kind: str, info: dict) -> None:
-        self.events[kind] = self.events.get(kind, 0) + 1
-        self.recorder.event(self._stamp(), kind, info)
+        self._records.event(self._stamp(), kind, info)
 
     def _notice(self, message: str) -> None:
         """Tell the operator (the CLI prints it); a notice sink that raises is dropped, never the loop."""
@@ -589,43 +571,20 @@ class Runtime:
             self.on_notice(printable(message, 400))
         except Exception:
             self.on_notice = None
-            self.events["notice_failed"] = self.events.get("notice_failed", 0) + 1
+            self.report_sink.count("notice_failed")
 
     def _logging_stopped(self, method: str, reason: str) -> None:
         """The guard's report of a recorder failure: the run goes on unlogged, and says so."""
-        t = self._stamp()
-        self._logging_stopped_s = 0.0 if self._t0_ns is None else (t - self._t0_ns) / 1e9
-        self.events["logging_stopped"] = self.events.get("logging_stopped", 0) + 1
-        msg = (f"logging stopped at {self._logging_stopped_s:.2f} s (recorder.{method}: {reason}); "
+        at_s = self.report_sink.logging_stopped(self._stamp())
+        msg = (f"logging stopped at {at_s:.2f} s (recorder.{method}: {reason}); "
                f"the robot keeps running, unlogged")
         if self.on_notice is not None:
             self._notice(msg)
         else:
             warnings.warn(msg, RuntimeWarning, stacklevel=2)
 
-    def _clamp_event(self, kind: str, info: dict) -> None:
-        if self.segments:
-            seg = self.segments[-1]
-            seg.clamps[info["kind"]] = seg.clamps.get(info["kind"], 0) + len(info["joints"])
-        self._event(kind, info)
-
-    def _timing(self, t_ns: int, period_ns: int, jitter_ns: int, overrun: bool) -> None:
-        if overrun and self.segments:
-            self.segments[-1].overruns += 1
-        self.recorder.loop_timing(t_ns, period_ns, jitter_ns, overrun)
-
-    def _new_segment(self, speed: float, turn: float, label: str) -> None:
-        t = 0.0 if self._t0_ns is None else max(0.0, (self._stamp() - self._t0_ns) / 1e9)
-        seg = Segment(self.segments.count, label, t, speed, turn, self.settle_s, t_end_s=t)
-        seg.use(self.current_primitive)
-        seg.state(self.sm.state.value)
-        self.segments.append(seg)
-        self.pi.reset()  # the closed loop's memory is per command
-        if self.adaptation is not None:
-            self.adaptation.reset_command()  # ... adaptation's is not (only the errors against the old one)
-
     def _record(self, t_ns: int, sp: np.ndarray, js, body) -> None:
-        rec = self.recorder
+        rec = self._records
         rec.setpoints(t_ns, sp)
         if js is not None:
             rec.joint_state(t_ns, js)
@@ -633,17 +592,17 @@ class Runtime:
             rec.body(t_ns, body)
             if self.achieved.valid:
                 rec.achieved(t_ns, self.achieved.mean_speed, self.achieved.mean_turn_rate)
-        if self.segments and self.achieved.valid and self._t0_ns is not None:
-            a = self.achieved
-            self.segments[-1].add((t_ns - self._t0_ns) / 1e9, a.speed, a.turn_rate,
-                                  a.mean_speed if a.full else None, a.mean_turn_rate if a.full else None)
 
     # -- the report ----------------------------------------------------------------------------------
     def logging_status(self) -> dict:
-        return {"ok": self.recorder.ok, "error": self.recorder.error, "stopped_at_s": self._logging_stopped_s}
+        """Whether the log is whole: a recorder failure stops logging, never the robot (guard.py)."""
+        return {"ok": self.recorder.ok, "error": self.recorder.error,
+                "stopped_at_s": self.report_sink.logging_stopped_s}
 
     def report(self) -> dict:
-        segs = self.segments.to_dicts()
+        """The run so far (docs/runtime.md, "Report"): configuration, counts, loop timing, final state and
+        the per-command segments with their tracking summary."""
+        sink = self.report_sink
         dur = 0.0 if self._t0_ns is None else (self.t_ns - self._t0_ns) / 1e9 + self.cfg.period_s
         return {
             "library": {"name": self.library.name, "version": self.library.version,
@@ -655,18 +614,16 @@ class Runtime:
             "adapt": self.adaptation is not None,
             "adaptation": None if self.adaptation is None else self.adaptation.stats(),
             "duration_s": dur,
-            "falls": self.falls,
-            "switches": self.switches,
+            "falls": sink.falls,
+            "switches": sink.switches,
             "clamps": {k: self.safety.counts[k] for k in CLAMP_KINDS},
-            "commands_rejected": self.commands_rejected,
-            "events": dict(self.events),
+            "commands_rejected": sink.commands_rejected,
+            "events": dict(sink.events),
             "loop": self.loop.stats.to_dict(),
             "final_state": self.sm.state.value,
             "final_reason": self.sm.reason if self.sm.latched else "",
             "logging": self.logging_status(),
-            "segments": segs,
-            "tracking": self.segments.tracking(segs),
-            **({"segments_dropped": self.segments.dropped} if self.segments.dropped else {}),
+            **sink.segment_report(),
         }
 
 
