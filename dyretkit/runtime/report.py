@@ -55,6 +55,7 @@ class Segment:
     states: list[str] = field(default_factory=list)
 
     def add(self, t_s: float, speed: float, turn: float, ma_speed: float | None, ma_turn: float | None) -> None:
+        """One tick's achieved values; counted only after `settle_s`, so a start's fade is not tracking."""
         self.t_end_s = t_s
         if t_s - self.t_start_s < self.settle_s:
             return
@@ -68,14 +69,17 @@ class Segment:
             self.sq_turn += dw * dw
 
     def use(self, primitive_id: str | None) -> None:
+        """A primitive walked in this segment (each listed once, in the order first used)."""
         if primitive_id is not None and primitive_id not in self.primitives:
             self.primitives.append(primitive_id)
 
     def state(self, name: str) -> None:
+        """A state the runtime was in during the segment (consecutive repeats collapse)."""
         if not self.states or self.states[-1] != name:
             self.states.append(name)
 
     def to_dict(self) -> dict:
+        """The segment as the report's JSON has it (NaN where too short to measure; json_report nulls it)."""
         nan = float("nan")
         a_speed = self.sum_speed / self.n if self.n else nan
         a_turn = self.sum_turn / self.n if self.n else nan
@@ -145,6 +149,7 @@ class Segments:
                                              "turn_rate": [0.0, 0, float("-inf")]}
 
     def append(self, seg: Segment) -> None:
+        """Keep `seg`; the oldest kept one, if over `keep`, leaves its errors in the running sums."""
         self._kept.append(seg)
         self.count += 1
         if len(self._kept) > self.keep:
@@ -291,6 +296,7 @@ def json_report(doc: dict) -> dict:
 
 
 def format_text(doc: dict) -> str:
+    """The report as the table `dyret run` prints: one line per segment, units in the header."""
     lines = [f"library {printable(doc['library']['name'], 60)} {printable(doc['library']['version'], 30)} "
              f"({doc['library']['primitives']} "
              f"primitives), bus {doc['bus']}, {doc['rate_hz']:g} Hz, "

@@ -36,6 +36,7 @@ from dyretkit.runtime.measure import Achieved
 from dyretkit.runtime.recording import Fanout, NullRecorder, RecorderLike
 from dyretkit.runtime.report import ReportSink, Segments
 from dyretkit.runtime.safety import CLAMP_KINDS, SafetyLayer
+from dyretkit.runtime.script import Script
 from dyretkit.runtime.selection import Selector
 from dyretkit.runtime.setpoints import GaitGenerator, pose_source, primitive_source
 from dyretkit.runtime.state import MOVING, Action, Ramp, Source, State, StateMachine, TickInput, Transition
@@ -66,9 +67,12 @@ class Runtime:
         # what adaptation learned carries over when one is handed in (a loaded file, an earlier run)
         self.adaptation = adaptation if adaptation is not None else (
             Adaptation.for_selector(self.selector, threaded=not bus.lockstep) if c.adapt else None)
+        self.t_ns = 0  # time of the current (or last) tick
         # the summary is built only when a real recorder will write it (the guard wraps every recorder)
         if self.adaptation is not None and type(self.recorder.inner) is not NullRecorder:
-            self.adaptation.on_update = lambda summary: self.recorder.adaptation(self.t_ns, summary)
+            # adaptation.py declares on_update as None (its type is the callback's or None)
+            log = self.recorder
+            self.adaptation.on_update = lambda summary: log.adaptation(self.t_ns, summary)  # type: ignore[assignment]
         periods = [float(np.max(p.params[4])) for p in library.primitives]
         self.gait_period_s = float(np.median(periods))
         self.achieved = Achieved(round(self.gait_period_s * c.rate_hz))
@@ -82,7 +86,6 @@ class Runtime:
         self._background = BackgroundLoop(self.loop)
         self._lock = threading.RLock()
         self.deadman = DeadMan(c.command_timeout_s)
-        self.t_ns = 0  # time of the current (or last) tick
         self._t0_ns: int | None = None
         self._seq = 0
         self._last_js_t: int | None = None
@@ -100,14 +103,17 @@ class Runtime:
     # -- the report's accounts, by their older names -------------------------------------------------
     @property
     def segments(self) -> Segments:
+        """The per-command segments (the report sink keeps them; `_selection` marks saturation in them)."""
         return self.report_sink.segments
 
     @property
     def events(self) -> dict[str, int]:
+        """How many of each event the run had, logged or not (a failed log does not lose a count)."""
         return self.report_sink.events
 
     @property
     def falls(self) -> int:
+        """Falls detected (each counted once, until the robot is upright again)."""
         return self.report_sink.falls
 
     @property
@@ -117,6 +123,7 @@ class Runtime:
 
     @property
     def commands_rejected(self) -> int:
+        """Commands refused (non-finite, or not a number): a controller bug shows here, not as motion."""
         return self.report_sink.commands_rejected
 
     @property
@@ -213,6 +220,7 @@ class Runtime:
 
     @property
     def state(self) -> State:
+        """The state machine's state (docs/runtime.md, "The state machine")."""
         return self.sm.state
 
     # -- driving the loop ----------------------------------------------------------------------------
@@ -265,6 +273,7 @@ class Runtime:
         self._background.start()
 
     def stop_background(self) -> None:
+        """Stop the background loop after its current tick (the robot stays armed: `close()` ramps down)."""
         self._background.stop()
 
     # -- one tick ------------------------------------------------------------------------------------
@@ -479,7 +488,7 @@ class Runtime:
         z = self.selector.normalise(turn, speed)
         if self.cfg.closed_loop and allow_pi:
             meas = self._cycle_sample()
-            if meas is not None:
+            if meas is not None and self.selector.current is not None:  # a steady cycle has a primitive
                 self.pi.update(z, meas, self.selector.current)
             z = self.pi.target(z)
         self.target_z = z
@@ -503,7 +512,7 @@ class Runtime:
     def _cycle_sample(self) -> np.ndarray | None:
         """One sample per whole gait cycle of one primitive, after its cross-fade (closed_loop.py): the
         achieved (turn rate, speed), normalised, when a cycle has just completed, else None."""
-        steady = self.sm.state == State.WALKING and not self.gen.fading
+        steady = self.sm.state == State.WALKING and self.gen is not None and not self.gen.fading
         wait = self.gait_period_s * (self.cfg.pi_settle_cycles if self.pi.fresh else 1.0)
         if not (steady and self.t_ns - self._walk_since_ns >= wait * 1e9 - 1):
             return None
@@ -513,6 +522,7 @@ class Runtime:
 
     def _adapted(self, z: np.ndarray, learn: bool):
         """Adaptation (adaptation.py): learn from each steady cycle, pick by the learned behaviour."""
+        assert self.adaptation is not None
         meas = self._cycle_sample() if learn else None
         if meas is not None and self.selector.current is not None:
             self.adaptation.observe(self.selector.current, z, meas)
@@ -530,6 +540,7 @@ class Runtime:
                               "target_turn_rate": self.selector.denormalise(self.target_z)[0],
                               "target_speed": self.selector.denormalise(self.target_z)[1]})
         self.current_primitive = p.id
+        assert self.gen is not None  # a switch happens on a running generator (starting, walking)
         self.gen.fade_to(primitive_source(p), window_s)
         self.pi.fresh = True  # the next PI sample waits for the new primitive to settle
         self._walk_since_ns = self.t_ns + int(window_s * 1e9)
@@ -627,9 +638,9 @@ class Runtime:
         }
 
 
-def play(library: PrimitiveLibrary, bus: Bus, script, config: RuntimeConfig | None = None, recorder=None,
-         progress=None, on_notice: Callable[[str], None] | None = None,
-         adaptation: Adaptation | None = None) -> dict:
+def play(library: PrimitiveLibrary, bus: Bus, script: Script, config: RuntimeConfig | None = None,
+         recorder: RecorderLike | None = None, progress: Any = None,
+         on_notice: Callable[[str], None] | None = None, adaptation: Adaptation | None = None) -> dict:
     """Walk `script` (dyretkit.runtime.script.Script) on `bus`; the report of the run. What `dyret run` does."""
     rt = Runtime(library, bus, config, recorder=recorder, on_notice=on_notice, adaptation=adaptation)
     with rt:

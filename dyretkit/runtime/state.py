@@ -322,11 +322,13 @@ class StateMachine:
         return self.mode.latched
 
     def commit(self, t: Transition) -> None:
+        """Take `t`'s new mode (after its actions ran); a transition due after a send ends with the arming."""
         self.mode = t.new
         if not t.new.armed:
             self.after_send = None
 
     def go(self, new: State, reason: str = "") -> tuple[State, State]:
+        """Move to `new` without actions (checked as `to` checks); (old, new state) as they ended up."""
         t = to(self.mode, new, reason)
         self.commit(t)
         return t.old.state, t.new.state
