@@ -75,7 +75,7 @@ def test_a_gait_passes_only_if_every_run_holds(run_dir, suite_file):
     assert 0 < ok.sum() < len(up), "the fixture must hold gaits on both sides of the line"
 
 
-def test_certified_export_keeps_labels_and_drops_what_left_its_cell(tmp_path, run_dir, suite_file):
+def test_certified_export_keeps_labels_and_drops_what_left_its_cell(tmp_path, run_dir, suite_file, capsys):
     out = tmp_path / "libs"
     assert main(["export", str(run_dir), "--name", "all", "--version", "1.0.0", "--out", str(out)]) == 0
     assert main(["export", str(run_dir), "--name", "cert", "--version", "1.0.0", "--out", str(out),
@@ -90,6 +90,10 @@ def test_certified_export_keeps_labels_and_drops_what_left_its_cell(tmp_path, ru
     assert sel["excluded_uncertified"] == len(every.primitives) - len(cert.primitives)
     assert sel["certification_evaluations"] == 2 * len(every.primitives)
     assert "--certify" in cert.manifest["provenance"]["export"]["command_line"]
+    capsys.readouterr()
+    assert main(["library", "inspect", str(out / "cert" / "1.0.0"), "--no-png"]) == 0
+    shown = capsys.readouterr().out
+    assert f"{sel['excluded_uncertified']} left a cell or fell under certification suite 'tiny'" in shown
     # the benchmark on the same suite: every certified gait holds in every run, and no uncertified one does
     report = run_suite(cert, load_suite(str(suite_file)), workers=1)
     assert all(c.within_cell == 1.0 and c.fell == 0.0 for c in report.conditions)

@@ -55,17 +55,10 @@ def _cmd_export(args: argparse.Namespace) -> int:
                            args.allow_incomplete, command_line=_export_command(args), max_spread=args.max_spread,
                            within_servo_speed=args.within_servo_speed, certify_suite=args.certify,
                            workers=args.workers or None)
-    sel = lib.manifest["selection"]
-    unreliable = (f", {sel['excluded_unreliable']} beyond {sel['max_spread_cells']:g} cells of spread or fell "
-                  "in a scenario" if "excluded_unreliable" in sel else "")
-    if "excluded_uncertified" in sel:
-        unreliable += (f", {sel['excluded_uncertified']} left a cell or fell under certification suite "
-                       f"'{sel['certification_suite']}'")
-    if "excluded_overspeed" in sel:
-        unreliable += f", {sel['excluded_overspeed']} beyond a servo's no-load speed"
-    print(f"exported {sel['exported']} primitives to {path} ({sel['archive_elites']} elites: "
-          f"{sel['excluded_fallen']} fell, {sel['excluded_below_min']} below min normalised fitness "
-          f"{sel['min_normalized_fitness']:g}, {sel['excluded_outside_limits']} outside joint limits{unreliable})")
+    from dyretkit.library.report import selection_summary
+
+    print(f"exported {lib.manifest['selection']['exported']} primitives to {path} "
+          f"({selection_summary(lib.manifest['selection'])})")
     return 0
 
 

@@ -255,9 +255,9 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
                               run_dir / "archive.npz", max_spread, within_servo_speed, suite,
                               (cell[0], cell[1]), workers)
     if not keep.any():
-        raise UserError(f"{run_dir}: nothing to export ({selection['archive_elites']} elites: "
-                        f"{selection['excluded_fallen']} fell, {selection['excluded_below_min']} below "
-                        f"min normalised fitness {min_normalized_fitness})")
+        from dyretkit.library.report import selection_summary
+
+        raise UserError(f"{run_dir}: nothing to export ({selection_summary(selection)})")
     order = np.flatnonzero(keep)[np.argsort(snap.index[keep], kind="stable")]
     stats = archive_spread(snap, run_dir / "archive.npz")
 

@@ -40,6 +40,22 @@ def _cell_xy(lib: PrimitiveLibrary) -> tuple[np.ndarray, np.ndarray]:
     return ix, iy
 
 
+def selection_summary(sel: dict) -> str:
+    """What export left out and why, from the manifest's `selection` (its optional 1.1 keys where present):
+    the one wording `dyret export` prints and `dyret library inspect` shows."""
+    parts = [f"{sel['excluded_fallen']} fell", f"{sel['excluded_below_min']} below min normalised fitness "
+             f"{sel['min_normalized_fitness']:g}", f"{sel['excluded_outside_limits']} outside joint limits"]
+    if "excluded_unreliable" in sel:
+        parts.append(f"{sel['excluded_unreliable']} beyond {sel['max_spread_cells']:g} cells of spread or fell in a "
+                     "scenario")
+    if "excluded_overspeed" in sel:
+        parts.append(f"{sel['excluded_overspeed']} beyond a servo's no-load speed")
+    if "excluded_uncertified" in sel:
+        parts.append(f"{sel['excluded_uncertified']} left a cell or fell under certification suite "
+                     f"'{shown(sel.get('certification_suite'))}'")
+    return f"{sel['archive_elites']} elites: " + ", ".join(parts)
+
+
 def summary(lib: PrimitiveLibrary) -> str:
     m = lib.manifest
     nx, ny = grid_dims(lib)
@@ -66,8 +82,7 @@ def summary(lib: PrimitiveLibrary) -> str:
         f"speed       {desc[:, 1].min():+.3f} .. {desc[:, 1].max():+.3f} m/s    (grid {ylo:g} .. {yhi:g})",
         f"norm. fit.  min {nf.min():.3f}  median {np.median(nf):.3f}  mean {nf.mean():.3f}  max {nf.max():.3f}",
         f"spread      {spread_summary(lib)}",
-        f"selection   {sel['archive_elites']} elites: {sel['excluded_fallen']} fell, {sel['excluded_below_min']} "
-        f"below {sel['min_normalized_fitness']:g}, {sel['excluded_outside_limits']} outside joint limits",
+        f"selection   {selection_summary(sel)}",
         f"run         config {shown(run.get('config_name'))}, seed {shown(run.get('seed'))}, "
         f"{shown(run.get('evaluations_done'))} evaluations, complete {shown(run.get('complete'))}, "
         f"git {shown(run.get('git_commit'), 12)}",
