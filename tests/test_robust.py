@@ -99,11 +99,11 @@ def test_spread_is_penalised_and_reported():
 
 
 @pytest.mark.parametrize("doc, msg", [
-    ({"scenarios": 0}, "scenarios: must lie in [1, 64]"),
+    ({"scenarios": 0}, "scenarios: expected an integer in [1, 64], got 0"),
     ({"scenarios": 2.5}, "expected an integer"),
     ({"friction_min": 1.5, "friction_max": 1.2}, "friction_min/friction_max"),
-    ({"latency_max_s": 1.0}, "latency_max_s: 1 outside"),
-    ({"fall_rate_max": 1.0}, "fall_rate_max: must lie in [0, 1)"),
+    ({"latency_max_s": 1.0}, "latency_max_s: expected a finite number in [0, 0.2], got 1.0"),
+    ({"fall_rate_max": 1.0}, "fall_rate_max: expected a finite number in [0, 1), got 1.0"),
 ])
 def test_bad_robust_settings_are_one_line(doc, msg):
     with pytest.raises(UserError) as e:

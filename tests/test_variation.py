@@ -86,13 +86,13 @@ def test_latency_is_a_time_shift_clamped_at_the_start():
 
 
 @pytest.mark.parametrize("doc, msg", [
-    ({"friction": 0}, "friction: 0 outside"),
+    ({"friction": 0}, "variation.friction: expected a finite number in [0.05, 3], got 0"),
     ({"frcition": 1}, "unknown key(s) frcition"),
-    ({"blocked": ["zz"]}, "unknown joint(s) zz"),
-    ({"blocked": "fl_j1"}, "expected a list"),
+    ({"blocked": ["zz"]}, "variation.blocked[0]: unknown joint 'zz'"),
+    ({"blocked": "fl_j1"}, "variation.blocked: expected a list"),
     ({"servo_kp": True}, "expected a finite number"),
     ({"payload_kg": 10 ** 400}, "expected a finite number"),
-    ({"joint_torque": {"fl_j0": 2}}, "outside [0, 1.5]"),
+    ({"joint_torque": {"fl_j0": 2}}, "variation.joint_torque.fl_j0: expected a finite number in [0, 1.5], got 2"),
     ({"leg_offset_mm": {"xx": 1}}, "unknown leg(s) xx"),
     ([1, 2], "expected a mapping"),
 ])

@@ -13,7 +13,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import mujoco
@@ -21,7 +21,7 @@ import numpy as np
 
 from dyretkit.errors import UserError
 from dyretkit.robot.metadata import RobotMeta, load_meta
-from dyretkit.userdata import finite_float, reject_unknown_keys, shown
+from dyretkit.schema import Choice, ListOf, MapOf, Maybe, Number, Where, load, setting
 
 # Bounds a variation may take at all (not the sampled ranges): beyond these the model stops being a DyRET.
 BOUNDS: dict[str, tuple[float, float]] = {
@@ -39,63 +39,48 @@ BOUNDS: dict[str, tuple[float, float]] = {
 }
 PER_JOINT_BOUNDS = (0.0, 1.5)  # a servo's torque scale: 0 = limp
 LEG_OFFSET_BOUNDS_MM = (-60.0, 60.0)  # lengthen (+) or shorten (-) one leg's tibia at the foot
+_JOINT = Choice("joints", "joint")  # the model's joint names (Variation.from_dict passes them)
+
+
+def _bound(name: str) -> Number:
+    return Number(*BOUNDS[name])
 
 
 @dataclass(frozen=True)
 class Variation:
     """One robot-and-world condition. The defaults are the nominal model exactly (`is_nominal`)."""
 
-    friction: float = 1.0  # every contact's sliding friction x (floor and feet)
-    mass_scale: float = 1.0  # every body's mass and inertia x (manufacturing, cabling)
-    payload_kg: float = 0.0  # a point mass carried on the chassis ...
-    payload_x_m: float = 0.0  # ... at this position in the chassis frame
-    payload_y_m: float = 0.0
-    servo_torque: float = 1.0  # every servo's stall torque x (supply voltage, heat, wear)
-    servo_kp: float = 1.0  # every servo's position gain x (firmware setting, compliance)
-    latency_s: float = 0.0  # setpoints reach the servos this much later
-    slope_rad: float = 0.0  # the floor tilted by this much ...
-    slope_dir_rad: float = 0.0  # ... downhill towards this heading (0 = the robot's forward)
-    start_noise_rad: float = 0.0  # std of the joints' start angles about the rest pose
-    joint_torque: Mapping[str, float] = field(default_factory=dict)  # per servo stall torque x (a weak one)
-    blocked: tuple[str, ...] = ()  # servos stuck at their rest angle, whatever they are told
-    leg_offset_mm: Mapping[str, float] = field(default_factory=dict)  # per leg: tibia lengthened (+)/shortened
-    seed: int = 0  # draws the start-pose noise (a scenario is a variation and its seed)
+    friction: float = setting(1.0, _bound("friction"))  # every contact's sliding friction x (floor and feet)
+    mass_scale: float = setting(1.0, _bound("mass_scale"))  # every body's mass and inertia x (manufacturing, cabling)
+    payload_kg: float = setting(0.0, _bound("payload_kg"))  # a point mass carried on the chassis ...
+    payload_x_m: float = setting(0.0, _bound("payload_x_m"))  # ... at this position in the chassis frame
+    payload_y_m: float = setting(0.0, _bound("payload_y_m"))
+    servo_torque: float = setting(1.0, _bound("servo_torque"))  # every servo's stall torque x (supply voltage, heat, wear)
+    servo_kp: float = setting(1.0, _bound("servo_kp"))  # every servo's position gain x (firmware setting, compliance)
+    latency_s: float = setting(0.0, _bound("latency_s"))  # setpoints reach the servos this much later
+    slope_rad: float = setting(0.0, _bound("slope_rad"))  # the floor tilted by this much ...
+    slope_dir_rad: float = setting(0.0, _bound("slope_dir_rad"))  # ... downhill towards this heading (0 = the robot's forward)
+    start_noise_rad: float = setting(0.0, _bound("start_noise_rad"))  # std of the joints' start angles about the rest pose
+    # per servo stall torque x (a weak one)
+    joint_torque: Mapping[str, float] = setting(check=Maybe(MapOf(Number(*PER_JOINT_BOUNDS), _JOINT)),
+                                                factory=dict)
+    # servos stuck at their rest angle, whatever they are told
+    blocked: tuple[str, ...] = setting((), Maybe(ListOf(_JOINT)))
+    # per leg: tibia lengthened (+)/shortened
+    leg_offset_mm: Mapping[str, float] = setting(check=Maybe(MapOf(Number(*LEG_OFFSET_BOUNDS_MM), Choice("legs", "leg"))),
+                                                 factory=dict)
+    seed: int = setting(0, Number(0, 2 ** 63, integer=True, open_hi=True))  # draws the start-pose noise
 
     # -- reading and writing ------------------------------------------------------------------------
     @classmethod
-    def from_dict(cls, doc: Any, where: str = "variation", meta: RobotMeta | None = None) -> Variation:
-        """A variation from a user's mapping: every key known, every number finite and within BOUNDS."""
+    def from_dict(cls, doc: Any, where: str | Where = "variation", meta: RobotMeta | None = None) -> Variation:
+        """A variation from a user's mapping: every key known, every number finite and within BOUNDS, joint
+        and leg names the model's (dyretkit.schema)."""
         meta = meta or load_meta()
-        if doc is None:
-            return cls()
-        if not isinstance(doc, dict):
-            raise UserError(f"{where}: expected a mapping, got {type(doc).__name__}")
-        names = [f.name for f in fields(cls)]
-        reject_unknown_keys(doc, names, where)
-        values: dict[str, Any] = {}
-        for key, (lo, hi) in BOUNDS.items():
-            if key in doc:
-                values[key] = _bounded(doc[key], lo, hi, f"{where}.{key}")
-        if "joint_torque" in doc:
-            values["joint_torque"] = _per_name(doc["joint_torque"], meta.joints, PER_JOINT_BOUNDS,
-                                               f"{where}.joint_torque", "joint", "scale")
-        if "blocked" in doc:
-            bl = doc["blocked"] or []
-            if not isinstance(bl, list) or not all(isinstance(j, str) for j in bl):
-                raise UserError(f"{where}.blocked: expected a list of joint names")
-            unknown = sorted(set(bl) - set(meta.joints))
-            if unknown:
-                raise UserError(f"{where}.blocked: unknown joint(s) {', '.join(unknown)[:80]}")
-            values["blocked"] = tuple(sorted(set(bl)))
-        if "leg_offset_mm" in doc:
-            values["leg_offset_mm"] = _per_name(doc["leg_offset_mm"], meta.legs, LEG_OFFSET_BOUNDS_MM,
-                                                f"{where}.leg_offset_mm", "leg", "mm")
-        if "seed" in doc:
-            sd = doc["seed"]
-            if isinstance(sd, bool) or not isinstance(sd, int) or not 0 <= sd < 2 ** 63:
-                raise UserError(f"{where}.seed: expected an integer in [0, 2^63), got {shown(sd)}")
-            values["seed"] = sd
-        return cls(**values)
+        v = load(cls, doc, where, names={"joints": meta.joints, "legs": meta.legs})
+        # an empty key (`blocked:`) means none; a servo named twice is blocked once
+        return replace(v, blocked=tuple(sorted(set(v.blocked or ()))), joint_torque=v.joint_torque or {},
+                       leg_offset_mm=v.leg_offset_mm or {})
 
     def to_dict(self) -> dict[str, Any]:
         """Only what differs from nominal (a readable record in configs, manifests and logs)."""
@@ -119,25 +104,6 @@ class Variation:
         scratch MjData of the model to reuse; allocating one costs a millisecond)."""
         return perturb_state(model, state, self.start_noise_rad, np.random.default_rng(self.seed), data=data)
 
-
-
-def _per_name(doc: Any, names: tuple[str, ...], bounds: tuple[float, float], where: str, what: str,
-              unit: str) -> dict[str, float]:
-    """A mapping name -> bounded number (a joint's torque scale, a leg's offset), names from the model."""
-    doc = doc or {}
-    if not isinstance(doc, dict):
-        raise UserError(f"{where}: expected a mapping {what} -> {unit}")
-    reject_unknown_keys(doc, names, where, f"{what}(s)")
-    return {str(k): _bounded(v, *bounds, f"{where}.{k}") for k, v in sorted(doc.items())}
-
-
-def _bounded(v: Any, lo: float, hi: float, where: str) -> float:
-    x = finite_float(v)
-    if x is None:
-        raise UserError(f"{where}: expected a finite number, got {shown(v)}")
-    if not lo <= x <= hi:
-        raise UserError(f"{where}: {x:g} outside [{lo:g}, {hi:g}]")
-    return x
 
 
 def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
