@@ -177,17 +177,22 @@ class ListOf(Check):
 
     @property
     def expect(self) -> str:  # type: ignore[override]
-        n = (f"{self.min_len}" if self.min_len == self.max_len else
-             f"at least {self.min_len}" if self.max_len >= 1_000_000 else f"{self.min_len}-{self.max_len}")
-        return f"a list of {n}{' distinct' if self.distinct else ''} ({self.item.expect})"
+        return f"a list of {self.item.expect}"
 
     def __call__(self, v: Any, where: Where) -> tuple:
-        if not isinstance(v, list | tuple) or not self.min_len <= len(v) <= self.max_len:
-            got = f"{len(v)} items" if isinstance(v, list | tuple) else shown(v)
-            where.fail(f"expected {self.expect}, got {got}")
+        if not isinstance(v, list | tuple):
+            where.fail(f"expected {self.expect}, got {shown(v)}")
+        if not self.min_len <= len(v) <= self.max_len:
+            count = (f"{self.min_len}" if self.min_len == self.max_len else f"at least {self.min_len}"
+                     if self.max_len >= 1_000_000 else f"{self.min_len} to {self.max_len}")
+            where.fail(f"expected a list of {count} item(s), got {len(v)}")
         out = tuple(self.item(x, where.item(i)) for i, x in enumerate(v))
-        if self.distinct and len(set(out)) != len(out):
-            where.fail(f"expected {self.expect}, got a value twice")
+        if self.distinct:
+            seen: set = set()
+            for i, x in enumerate(out):
+                if x in seen:
+                    where.item(i).fail(f"{shown(x)} appears twice (the values must be distinct)")
+                seen.add(x)
         return out
 
 
@@ -220,12 +225,22 @@ class Custom(Check):
         return self.fn(v, where)
 
 
-REQUIRED: Any = dataclasses.MISSING
+class _Marker:
+    def __init__(self, name: str):
+        self.name = name
+
+    def __repr__(self) -> str:
+        return self.name
+
+
+REQUIRED: Any = _Marker("REQUIRED")  # a key the file must give
+OMIT: Any = _Marker("OMIT")  # a key the file leaves out is left out (a dataclass's own default fills in)
 
 
 @dataclass(frozen=True)
 class Field:
-    """A key of a mapping: its check, its default (REQUIRED: none), and what it means (said when missing)."""
+    """A key of a mapping: its check, its default (REQUIRED: none; OMIT: leave it out), and what it means
+    (said when it is missing)."""
 
     check: Check
     default: Any = REQUIRED
@@ -238,7 +253,6 @@ class Record(Check):
 
     fields: Mapping[str, Field] = field(default_factory=dict)
     what: str = "key(s)"
-    fill_defaults: bool = True  # False for a dataclass, whose own defaults fill in
 
     expect = "a mapping"
 
@@ -251,7 +265,7 @@ class Record(Check):
                 out[name] = f.check(doc[name], where.key(name))
             elif f.default is REQUIRED:
                 where.fail(f"missing '{name}'" + (f" ({f.help})" if f.help else ""))
-            elif self.fill_defaults:
+            elif f.default is not OMIT:
                 out[name] = f.default
         return out
 
@@ -264,12 +278,13 @@ def _mapping(v: Any, where: Where, expect: str) -> dict:
 
 # -- dataclasses -------------------------------------------------------------------------------------------
 def setting(default: Any = REQUIRED, check: Check | None = None, *, factory: Callable[[], Any] | None = None,
-            help: str = "") -> Any:
-    """A dataclass field a user may write, with its check (none: the field is not read from a file)."""
-    meta = {_META: Field(check, default, help)} if check is not None else {}
+            absent: Any = REQUIRED, help: str = "") -> Any:
+    """A dataclass field a user may write, with its check (none: the field is not read from a file).
+    `absent`: the value when a file leaves the key out, for a field the program must always pass."""
+    meta = {_META: Field(check, absent, help)} if check is not None else {}
     if factory is not None:
         return field(default_factory=factory, metadata=meta)
-    return field(default=default, metadata=meta)
+    return field(default=dataclasses.MISSING if default is REQUIRED else default, metadata=meta)
 
 
 def record_of(cls: type) -> Record:
@@ -281,9 +296,9 @@ def record_of(cls: type) -> Record:
     for f in dataclasses.fields(cls):
         spec = f.metadata.get(_META)
         if spec is not None:
-            required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
-            fields[f.name] = Field(spec.check, REQUIRED if required else None, spec.help)
-    rec = Record(fields, fill_defaults=False)
+            has_default = f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+            fields[f.name] = Field(spec.check, OMIT if has_default else spec.default, spec.help)
+    rec = Record(fields)
     setattr(cls, "_schema_record", rec)  # noqa: B010 (a frozen dataclass: set on the class, once)
     return rec
 

@@ -48,16 +48,16 @@ def _suite(tmp_path: Path, text: str) -> str:
 
 @pytest.mark.parametrize("text, message", [
     ("conditions:\n  - name: a\n    frction: 0.5\n", "conditions\\[0\\]: unknown key\\(s\\) frction"),
-    ("conditions:\n  - name: a\n    variation: {frction: 0.5}\n", "condition a: variation: unknown key\\(s\\) frction"),
+    ("conditions:\n  - name: a\n    variation: {frction: 0.5}\n", "conditions\\[0\\].variation: unknown key\\(s\\) frction"),
     ("conditions:\n  - name: a\n    variation: {friction: slippery}\n",
-     "variation.friction: expected a finite number, got slippery"),
+     "variation.friction: expected a finite number in \\[0.05, 3\\], got slippery"),
     ("conditions:\n  - name: a\n    variation: {friction: .nan}\n", "variation.friction: expected a finite number"),
-    ("conditions:\n  - name: a\n    variation: {friction: 30}\n", "variation.friction: 30 outside"),
-    ("conditions:\n  - name: a\n    seeds: [1, 1]\n", "seeds: expected a list of distinct integers"),
-    ("conditions:\n  - name: a\n    seeds: [1.5]\n", "seeds: expected a list of distinct integers"),
-    ("conditions:\n  - name: a\n  - name: a\n", "condition a: the name is used twice"),
+    ("conditions:\n  - name: a\n    variation: {friction: 30}\n", "conditions\\[0\\].variation.friction: expected a finite number in \\[0.05, 3\\], got 30"),
+    ("conditions:\n  - name: a\n    seeds: [1, 1]\n", "conditions\\[0\\].seeds\\[1\\]: 1 appears twice"),
+    ("conditions:\n  - name: a\n    seeds: [1.5]\n", "conditions\\[0\\].seeds\\[0\\]: expected an integer in"),
+    ("conditions:\n  - name: a\n  - name: a\n", "conditions\\[1\\].name: 'a' is used twice"),
     ("conditions:\n  - {friction: 0.5}\n", "conditions\\[0\\]: unknown key\\(s\\) friction"),
-    ("conditions: []\n", "conditions: expected a non-empty list"),
+    ("conditions: []\n", "conditions: expected a list of at least 1 item\\(s\\), got 0"),
     ("name: x\nconditons: []\n", "unknown key\\(s\\) conditons"),
     ("conditions:\n  - name: a\n    variation: {friction: 0.5\n", "not valid YAML at line"),
 ])

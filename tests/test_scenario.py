@@ -69,8 +69,8 @@ def test_start_noise_is_seeded(tmp_path):
 
 @pytest.mark.parametrize("text, message", [
     ("- 1\n- 2\n", "a scenario is a mapping"),
-    ("name: x\ndescription: d\n", "no 'variation:'"),
-    ("name: x\nvariation: {friction: 9}\n", "outside"),
+    ("name: x\ndescription: d\n", "bad.yaml: missing 'variation' \\(what differs"),
+    ("name: x\nvariation: {friction: 9}\n", r"variation.friction: expected a finite number in \[0.05, 3\], got 9"),
     ("name: x\nvariation: {}\ncolour: red\n", "colour"),
     ("name: x\nvariation: {blocked: [knee]}\n", "unknown joint"),
 ])

@@ -23,10 +23,9 @@ from dyretkit.library import format as fmt
 from dyretkit.library.primitive import PrimitiveLibrary
 from dyretkit.resources import resource_dir
 from dyretkit.robot.variation import Variation
-from dyretkit.userdata import read_yaml, reject_unknown_keys
+from dyretkit.schema import Custom, Field, ListOf, Maybe, Number, Record, Text, Where
+from dyretkit.userdata import read_yaml
 
-SUITE_KEYS = ("name", "description", "conditions")
-CONDITION_KEYS = ("name", "seeds", "variation")
 PERCENTILES = (50, 90)
 
 
@@ -65,11 +64,24 @@ def suite_path(text: str) -> Path:
     return suites_dir() / f"{text}.yaml"
 
 
-def _name(value: object, where: str) -> str:
-    """A suite's or a condition's name: the library format's name grammar, so it prints and files safely."""
-    if not isinstance(value, str) or not fmt.NAME_RE.match(value):
-        raise UserError(f"{where}: name: expected a name ([A-Za-z0-9._-], 1-64 characters)")
-    return value
+# A suite file as data (dyretkit.schema): names in the library format's grammar, so they print and file safely.
+_NAME = Text(fmt.NAME_RE, "a name ([A-Za-z0-9._-], 1-64 characters)")
+_VARIATION_DOC = Custom(lambda v, where: _mapping_or_empty(v, where), "a mapping of variation fields")
+CONDITION = Record({
+    "name": Field(_NAME),
+    "seeds": Field(Maybe(ListOf(Number(0, 2 ** 63, integer=True, open_hi=True), min_len=1, distinct=True)), None),
+    "variation": Field(_VARIATION_DOC, {}),
+})
+SUITE = Record({"name": Field(_NAME), "description": Field(Text(), ""),
+                "conditions": Field(ListOf(CONDITION, min_len=1))})
+
+
+def _mapping_or_empty(v: object, where: Where) -> dict:
+    if v is None:
+        return {}
+    if not isinstance(v, dict):
+        where.fail("expected a mapping of variation fields")
+    return v
 
 
 def load_suite(text: str) -> Suite:
@@ -77,43 +89,24 @@ def load_suite(text: str) -> Suite:
     are refused in one line naming the file and the condition."""
     path = suite_path(text)
     doc = read_yaml(path, "suite")
-    where = str(path)
+    root = Where(str(path))
     if not isinstance(doc, dict):
-        raise UserError(f"{where}: expected a mapping with 'conditions'")
-    reject_unknown_keys(doc, SUITE_KEYS, where)
-    name = _name(doc.get("name", path.stem), where)
-    desc = doc.get("description", "")
-    if not isinstance(desc, str):
-        raise UserError(f"{where}: description: expected text")
-    conds = doc.get("conditions")
-    if not isinstance(conds, list) or not conds:
-        raise UserError(f"{where}: conditions: expected a non-empty list")
+        root.fail("expected a mapping with 'conditions'")
+    suite = SUITE({"name": path.stem, **doc}, root)
     out: list[Condition] = []
-    for i, c in enumerate(conds):
-        cw = f"{where}: conditions[{i}]"
-        if not isinstance(c, dict):
-            raise UserError(f"{cw}: expected a mapping with a name")
-        reject_unknown_keys(c, CONDITION_KEYS, cw)
-        cname = _name(c.get("name"), cw)
-        cw = f"{where}: condition {cname}"
-        if any(x.name == cname for x in out):
-            raise UserError(f"{cw}: the name is used twice")
-        vdoc = c.get("variation") or {}
-        if not isinstance(vdoc, dict):
-            raise UserError(f"{cw}: variation: expected a mapping of variation fields")
-        seeds = c.get("seeds")
-        if seeds is not None:
+    for i, c in enumerate(suite["conditions"]):
+        cw = root.key("conditions").item(i)
+        if any(x.name == c["name"] for x in out):
+            cw.key("name").fail(f"{c['name']!r} is used twice")
+        vdoc, vw = c["variation"], cw.key("variation")
+        if c["seeds"] is not None:
             if "seed" in vdoc:
-                raise UserError(f"{cw}: give either seeds (a list) or variation.seed, not both")
-            if (not isinstance(seeds, list) or not seeds
-                    or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2 ** 63 for s in seeds)
-                    or len(set(seeds)) != len(seeds)):
-                raise UserError(f"{cw}: seeds: expected a list of distinct integers in [0, 2^63)")
-            variations = tuple(Variation.from_dict({**vdoc, "seed": s}, where=f"{cw}: variation") for s in seeds)
+                cw.fail("give either seeds (a list) or variation.seed, not both")
+            variations = tuple(Variation.from_dict({**vdoc, "seed": s}, vw) for s in c["seeds"])
         else:
-            variations = (Variation.from_dict(vdoc, where=f"{cw}: variation"),)
-        out.append(Condition(cname, variations))
-    return Suite(name=name, description=desc, conditions=tuple(out), path=path)
+            variations = (Variation.from_dict(vdoc, vw),)
+        out.append(Condition(c["name"], variations))
+    return Suite(name=suite["name"], description=suite["description"], conditions=tuple(out), path=path)
 
 
 # ---------------------------------------------------------------------------------------------- running

@@ -11,7 +11,7 @@ with the scenario's seed when the robot is reset.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,9 +20,8 @@ from dyretkit.errors import UserError
 from dyretkit.resources import resource_dir
 from dyretkit.robot.physics import SimRobot
 from dyretkit.robot.variation import Variation, perturb_state, vary_model
-from dyretkit.userdata import read_yaml, reject_unknown_keys
-
-KEYS = ("name", "description", "variation")
+from dyretkit.schema import Custom, Text, Where, load, record_of, setting
+from dyretkit.userdata import read_yaml
 
 
 def scenarios_dir() -> Path:
@@ -31,10 +30,13 @@ def scenarios_dir() -> Path:
 
 @dataclass(frozen=True)
 class Scenario:
-    name: str
-    description: str
-    variation: Variation
-    source: str = ""
+    """A named physics change of the simulated robot, as a scenario file declares it."""
+
+    name: str = setting(check=Text(nonempty=True))  # a file's own stem when it does not say
+    description: str = setting(check=Text(), absent="")
+    variation: Variation = setting(check=Custom(Variation.from_dict, "a mapping of Variation fields"),
+                                   help="what differs from the nominal robot")
+    source: str = ""  # the file it was read from (not written in it)
 
     @property
     def is_nominal(self) -> bool:
@@ -63,18 +65,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
             raise UserError(f"--scenario {text}: no such scenario (shipped: {known}; or give a YAML file)")
     doc = read_yaml(path, "scenario file")
     if not isinstance(doc, dict):
-        raise UserError(f"{path}: a scenario is a mapping with {', '.join(KEYS)}")
-    reject_unknown_keys(doc, KEYS, str(path))
-    name = doc.get("name", path.stem)
-    desc = doc.get("description", "")
-    if not isinstance(name, str) or not name:
-        raise UserError(f"{path}: name: expected a non-empty string")
-    if not isinstance(desc, str):
-        raise UserError(f"{path}: description: expected a string")
-    if "variation" not in doc:
-        raise UserError(f"{path}: no 'variation:' mapping (what differs from the nominal robot)")
-    v = Variation.from_dict(doc["variation"], f"{path}: variation")
-    return Scenario(name, desc, v, str(path))
+        raise UserError(f"{path}: a scenario is a mapping with {', '.join(record_of(Scenario).fields)}")
+    return replace(load(Scenario, {"name": path.stem, **doc}, Where(str(path))), source=str(path))
 
 
 class ScenarioRobot(SimRobot):
