@@ -127,7 +127,7 @@ class Text(Check):
         if not isinstance(v, str) or (self.nonempty and not v):
             where.fail(f"expected {self.expect}, got {shown(v)}")
         if self.pattern is not None and not self.pattern.match(v):
-            where.fail(f"{shown(v)!r} must be {self.rule}")
+            where.fail(f"'{shown(v)}' must be {self.rule}")
         return v
 
 
@@ -148,7 +148,7 @@ class Choice(Check):
     def __call__(self, v: Any, where: Where) -> str:
         known = self.known(where)
         if not isinstance(v, str) or v not in known:
-            where.fail(f"unknown {self.what} {shown(v)!r} (known: {', '.join(known)})")
+            where.fail(f"unknown {self.what} '{shown(v)}' (known: {', '.join(known)})")
         return v
 
 
@@ -265,6 +265,8 @@ class Record(Check):
                 out[name] = f.check(doc[name], where.key(name))
             elif f.default is REQUIRED:
                 where.fail(f"missing '{name}'" + (f" ({f.help})" if f.help else ""))
+            elif isinstance(f.check, Record):  # a section left out is an empty one: its own defaults
+                out[name] = f.check(f.default, where.key(name))
             elif f.default is not OMIT:
                 out[name] = f.default
         return out

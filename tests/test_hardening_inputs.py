@@ -423,13 +423,13 @@ def test_a_100_mb_script_is_refused_by_its_size(tmp_path, capsys):
 
 @pytest.mark.parametrize("snippet,words", [
     ("grid: {dims: [100000, 100000]}", "grid.dims[0]: expected an integer in [1, 1000], got 100000"),
-    ("grid: {dims: [1000, 1000]}", "grid.dims 1000 x 1000 is more than 250000 cells"),
-    ("init: 10000000000", "'init': expected an integer in [1, 1e+06], got 10000000000"),
-    ("eval: {sample_hz: 1.0e+12}", "eval.sample_hz: must lie in [1, 1000], got 1000000000000.0"),
-    ("eval: {duration_s: 1.0e+300}", "eval.duration_s: must lie in (0, 600], got 1e+300"),
-    ("mutation: {sigma: 1.0e+10}", "mutation.sigma: expected a finite number in [0, 10]"),
-    ("seed: 100000000000000000000000", "'seed': expected an integer in [0, 9.22337e+18]"),
-    ("name: \"run\\n\"", "'name' 'run\\x0a' must be letters"),
+    ("grid: {dims: [1000, 1000]}", "grid.dims: 1000 x 1000 is more than 250000 cells"),
+    ("init: 10000000000", ": init: expected an integer in [1, 1e+06], got 10000000000"),
+    ("eval: {sample_hz: 1.0e+12}", "eval.sample_hz: expected a finite number in [1, 1000], got 1000000000000.0"),
+    ("eval: {duration_s: 1.0e+300}", "eval.duration_s: expected a finite number in (0, 600], got 1e+300"),
+    ("mutation: {sigma: 1.0e+10}", "mutation.sigma: expected a finite number in (0, 10], got 10000000000.0"),
+    ("seed: 100000000000000000000000", ": seed: expected an integer in [0, 9.22337e+18]"),
+    ("name: \"run\\n\"", ": name: 'run\\x0a' must be letters"),
     ("layouts: {mine: {genes: [{param: period, joints: [fl_j0], range: [1.0e-320, 1.0]}]}}",
      "layouts.mine.genes[0].range[0]: expected a finite number in [0.01, 100], got 1e-320"),
     ("layouts: {mine: {genes: [{param: amplitude, joints: [fl_j0], range: [0, 0.1]}], fixed: {period: abc}}}",
@@ -454,7 +454,7 @@ def test_error_messages_never_echo_unbounded_values(tmp_path):
     script.write_text(f"- {{t: 0, speed: [{', '.join(['1'] * 100_000)}]}}\n")
     with pytest.raises(UserError) as exc:
         load_script(script)
-    assert len(str(exc.value)) < 300 and "'speed' must be a number, got list [1, 1, 1, 1, ...]" in str(exc.value)
+    assert len(str(exc.value)) < 300 and "entry 0: speed: expected a finite number in [-1e+06, 1e+06], got [1, 1, 1, 1, ...]" in str(exc.value)
 
 
 def test_json_state_nested_or_redirected_is_one_line(tmp_path, capsys):

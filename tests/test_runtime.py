@@ -230,13 +230,13 @@ def test_a_stall_past_the_last_deadline_ends_the_run_without_replaying():
 # -- scripts -----------------------------------------------------------------------------------------
 @pytest.mark.parametrize("doc, msg", [
     ([{"t": 0, "speed": 0.1, "turnrate": 0}], "entry 0: unknown key"),
-    ([{"t": 0, "speed": "fast"}], "entry 0: 'speed' must be a number"),
+    ([{"t": 0, "speed": "fast"}], r"entry 0: speed: expected a finite number in \[-1e\+06, 1e\+06\], got fast"),
     ([{"t": 0}, {"t": 2}, {"t": 1}], "entry 2: times must increase"),
     ([{"speed": 0.1}], "entry 0: missing 't'"),
     ({"commands": [{"t": 0}], "loop": True}, "unknown top-level key"),
-    ([{"t": 0, "speed": float("nan")}], "must be finite"),
+    ([{"t": 0, "speed": float("nan")}], "entry 0: speed: expected a finite number in .*, got nan"),
     ([], "non-empty list"),
-    ([{"t": 0, "speed": 10**400}], "entry 0: 'speed' must be finite"),
+    ([{"t": 0, "speed": 10**400}], "entry 0: speed: expected a finite number in .*, got <an integer of 1329 bits>"),
 ])
 def test_script_errors_name_file_and_entry(tmp_path, doc, msg):
     import yaml

@@ -17,15 +17,13 @@ from dyretkit.evaluate import EvalConfig
 from dyretkit.gait import Layout, builtin_layout
 from dyretkit.gait.layout import layout_from_spec
 from dyretkit.resources import resource_dir
-from dyretkit.userdata import finite_float, number_in, read_yaml, reject_unknown_keys, shown
+from dyretkit.schema import OMIT, Custom, Field, ListOf, MapOf, Maybe, Number, Record, Text, Where
+from dyretkit.userdata import finite_float, read_yaml, shown
 
 SIM_DIR = resource_dir("sim")
 PAPER_CONFIGS = ("simple", "medium", "complex", "incremental", "incremental2", "incremental3")
 CONFIG_NAMES = (*PAPER_CONFIGS, "quick")
 BUILTIN_LAYOUTS = ("simple", "medium", "complex")
-
-_KEYS = {"name", "description", "seed", "evals", "init", "batch", "mutation", "grid", "stages", "adaptive",
-         "snapshots", "checkpoint_every", "eval", "layouts"}
 
 
 @dataclass(frozen=True)
@@ -124,23 +122,6 @@ MAX_SIGMA = 10.0  # genes live in [0, 1]
 NAME_RE = re.compile(r"\A[A-Za-z0-9][A-Za-z0-9._-]{0,63}\Z")  # it names run directories: no / or newline
 
 
-def _int(doc: dict, key: str, where: str, default: int, minimum: int, maximum: int = 1_000_000) -> int:
-    return int(number_in(doc.get(key, default), f"{where}: '{key}'", minimum, maximum, integer=True))
-
-
-def _num(v: Any, where: str, lo: float = -1e6, hi: float = 1e6) -> float:
-    return float(number_in(v, where, lo, hi))
-
-
-def _mapping(v: Any, where: str, keys: set[str]) -> dict:
-    if v is None:
-        return {}
-    if not isinstance(v, dict):
-        raise UserError(f"{where}: expected a mapping, got {type(v).__name__}")
-    reject_unknown_keys(v, keys, where)
-    return v
-
-
 # Magnitudes a custom layout's genes and fixed values may take: what a rollout computes without
 # overflowing or dividing into NaN (the runtime's tighter bounds are the library's: export leaves a gait
 # outside them out, docs/library-format.md "Bounds").
@@ -148,26 +129,8 @@ PARAM_LIMITS = {"amplitude": (-6.3, 6.3), "offset": (-6.3, 6.3), "phase": (-10.0
                 "period": (0.01, 100.0)}
 
 
-def _check_layout_numbers(spec: dict, where: str) -> None:
-    fixed = _mapping(spec.get("fixed"), f"{where}.fixed", set(PARAM_LIMITS))
-    for param, value in fixed.items():
-        _num(value, f"{where}.fixed.{param}", *PARAM_LIMITS[param])
-    for i, gene in enumerate(spec["genes"]):
-        if isinstance(gene, dict) and gene.get("param") in PARAM_LIMITS and isinstance(gene.get("range"), list):
-            for k, v in enumerate(gene["range"][:2]):
-                _num(v, f"{where}.genes[{i}].range[{k}]", *PARAM_LIMITS[gene["param"]])
-
-
-def _range(v: Any, where: str) -> tuple[float, float]:
-    if not isinstance(v, list | tuple) or len(v) != 2:
-        raise UserError(f"{where}: expected [low, high]")
-    lo, hi = _num(v[0], where, -MAX_DESCRIPTOR, MAX_DESCRIPTOR), _num(v[1], where, -MAX_DESCRIPTOR, MAX_DESCRIPTOR)
-    if not lo < hi:
-        raise UserError(f"{where}: low must be below high, got [{lo}, {hi}]")
-    return lo, hi
-
-
-def _until(v: Any, where: str) -> Fraction:
+def _until(v: Any, where: Where) -> Fraction:
+    """A stage's end as a fraction of the budget: 0.5, or "1/3" exactly."""
     try:
         if isinstance(v, bool):
             raise ValueError
@@ -178,103 +141,111 @@ def _until(v: Any, where: str) -> Fraction:
         else:
             raise ValueError
     except (ValueError, ZeroDivisionError):
-        raise UserError(f"{where}: 'until' must be a fraction of the budget such as 0.5 or \"1/3\", "
-                        f"got {shown(v)}") from None
+        where.fail(f"expected a fraction of the budget such as 0.5 or \"1/3\", got {shown(v)}")
     if not 0 < f <= 1:
-        raise UserError(f"{where}: 'until' must lie in (0, 1], got {shown(v)}")
+        where.fail(f"expected a fraction of the budget in (0, 1], got {shown(v)}")
     return f
 
 
+def _range(v: Any, where: Where) -> tuple[float, float]:
+    lo, hi = ListOf(Number(-MAX_DESCRIPTOR, MAX_DESCRIPTOR), 2, 2)(v, where)
+    if not lo < hi:
+        where.fail(f"low must be below high, got [{lo}, {hi}]")
+    return lo, hi
+
+
+def _any(v: Any, where: Where) -> Any:  # a section checked by its own code (eval:, layouts:)
+    return v
+
+
+_RANGE = Custom(_range, "[low, high]")
+_COUNT = Number(1, 1_000_000, integer=True)
+_LAYOUT = Record({"genes": Field(ListOf(Custom(_any, "a gene {param, joints, range}"), min_len=1),
+                                 help="a non-empty list of {param, joints, range}"),
+                  "fixed": Field(Record({p: Field(Number(*lim), OMIT) for p, lim in PARAM_LIMITS.items()}), {})})
+# An evolve config file, key by key (docs/evolve.md lists them); the checks between keys follow in
+# config_from_dict.
+CONFIG = Record({
+    "name": Field(Text(NAME_RE, "letters, digits, '.', '_', '-' (1-64, not starting with '.', '_' or '-')"),
+                  "custom"),
+    "description": Field(Text(), ""),
+    "seed": Field(Number(0, MAX_SEED, integer=True), 0),
+    "evals": Field(Number(0, MAX_EVALS, integer=True), 30_000),
+    "init": Field(Number(1, MAX_INIT, integer=True), 1_000),
+    "batch": Field(Number(1, MAX_BATCH, integer=True), 100),
+    "mutation": Field(Record({"sigma": Field(Number(0.0, MAX_SIGMA, open_lo=True), 0.2),
+                              "probability": Field(Number(0.0, 1.0, open_lo=True), 1.0)}), {}),
+    "grid": Field(Record({"dims": Field(ListOf(Number(1, MAX_DIM, integer=True), 2, 2), (20, 20)),
+                          "ranges": Field(Record({"turn_rate": Field(_RANGE, (-1.0, 1.0)),
+                                                  "speed": Field(_RANGE, (-0.3, 0.3))}), None)}), {}),
+    "stages": Field(ListOf(Record({"layout": Field(Text()), "until": Field(Custom(_until, "a fraction"), None)}),
+                           min_len=1), help="a non-empty list of {layout, until}"),
+    "adaptive": Field(Maybe(Record({"window": Field(_COUNT, 20),
+                                    "min_improvement": Field(Number(0.0, 1e6), 0.01)})), None),
+    "snapshots": Field(Maybe(ListOf(Number(0, MAX_EVALS, integer=True), max_len=MAX_EVALS)), None),
+    "checkpoint_every": Field(_COUNT, 5),
+    "eval": Field(Custom(_any, "a mapping of EvalConfig fields"), None),
+    "layouts": Field(Maybe(MapOf(_LAYOUT)), None),
+})
+
+
+def _check_gene_ranges(genes: tuple, where: Where) -> None:
+    for i, gene in enumerate(genes):
+        if isinstance(gene, dict) and gene.get("param") in PARAM_LIMITS and isinstance(gene.get("range"), list):
+            for k, v in enumerate(gene["range"][:2]):
+                Number(*PARAM_LIMITS[gene["param"]])(v, where.item(i).key("range").item(k))
+
+
 def config_from_dict(doc: Any, where: str, name: str | None = None) -> EvolveConfig:
+    """An evolve config from a parsed file (or a run's config.yaml), checked whole: each key by CONFIG, then
+    the layouts, the stage schedule and that the layouts nest."""
+    root = Where(where)
     if not isinstance(doc, dict):
-        raise UserError(f"{where}: expected a mapping at the top level")
-    doc = _mapping(doc, where, _KEYS)
-    cname = doc.get("name", name or "custom")
-    if not isinstance(cname, str) or not NAME_RE.match(cname):
-        raise UserError(f"{where}: 'name' '{shown(cname)}' must be letters, digits, '.', '_', '-' (1-64, "
-                        "not starting with '.', '_' or '-')")
-    desc = doc.get("description", "")
-    if not isinstance(desc, str):
-        raise UserError(f"{where}: 'description' must be a string")
+        root.fail("expected a mapping at the top level")
+    c = CONFIG({"name": name or "custom", **doc}, root)
 
-    raw_layouts = doc.get("layouts")
-    layouts = _mapping(raw_layouts, f"{where}: layouts", set(raw_layouts) if isinstance(raw_layouts, dict) else set())
-    for lname, spec in layouts.items():
-        w = f"{where}: layouts.{lname}"
+    layouts: dict[str, dict] = {}
+    for lname, raw in (doc.get("layouts") or {}).items():  # in the order written: config.yaml records them so
+        spec, w = c["layouts"][str(lname)], root.key("layouts").key(lname)
         if lname in BUILTIN_LAYOUTS:
-            raise UserError(f"{w}: '{lname}' is a built-in layout; give a custom layout another name")
-        spec = _mapping(spec, w, {"genes", "fixed"})
-        if not isinstance(spec.get("genes"), list) or not spec["genes"]:
-            raise UserError(f"{w}: 'genes' must be a non-empty list")
-        _check_layout_numbers(spec, w)
-        layout_from_spec(lname, spec["genes"], fixed=spec.get("fixed"), where=w)
+            w.fail(f"'{lname}' is a built-in layout; give a custom layout another name")
+        _check_gene_ranges(spec["genes"], w.key("genes"))
+        layout_from_spec(lname, list(spec["genes"]), fixed=spec["fixed"] or None, where=str(w))
+        layouts[lname] = raw
 
-    raw_stages = doc.get("stages")
-    if not isinstance(raw_stages, list) or not raw_stages:
-        raise UserError(f"{where}: 'stages' must be a non-empty list of {{layout, until}}")
     stages: list[Stage] = []
-    for i, s in enumerate(raw_stages):
-        w = f"{where}: stages[{i}]"
-        s = _mapping(s, w, {"layout", "until"})
-        lay = s.get("layout")
-        if not isinstance(lay, str) or (lay not in BUILTIN_LAYOUTS and lay not in layouts):
-            known = ", ".join([*BUILTIN_LAYOUTS, *layouts])
-            raise UserError(f"{w}: unknown layout {lay!r} (known: {known})")
+    raw_stages = c["stages"]
+    for i, st in enumerate(raw_stages):
+        w = root.key("stages").item(i)
+        lay = st["layout"]
+        if lay not in BUILTIN_LAYOUTS and lay not in layouts:
+            w.key("layout").fail(f"unknown layout '{shown(lay)}' (known: {', '.join([*BUILTIN_LAYOUTS, *layouts])})")
         last = i == len(raw_stages) - 1
-        if "until" not in s and not last:
-            raise UserError(f"{w}: 'until' is required for every stage but the last")
-        until = _until(s.get("until", 1), w)
+        if st["until"] is None and not last:
+            w.fail("'until' is required for every stage but the last")
+        until = Fraction(1) if st["until"] is None else st["until"]
         if stages and until <= stages[-1].until:
-            raise UserError(f"{w}: stages out of order: 'until' {_fraction_text(until)} is not after the "
-                            f"previous stage's {_fraction_text(stages[-1].until)}")
+            w.fail(f"stages out of order: 'until' {_fraction_text(until)} is not after the previous stage's "
+                   f"{_fraction_text(stages[-1].until)}")
         if last and until != 1:
-            raise UserError(f"{w}: the last stage must run to the end of the budget (until 1)")
+            w.fail("the last stage must run to the end of the budget (until 1)")
         stages.append(Stage(lay, until))
 
-    mutation = _mapping(doc.get("mutation"), f"{where}: mutation", {"sigma", "probability"})
-    sigma = _num(mutation.get("sigma", 0.2), f"{where}: mutation.sigma", 0.0, MAX_SIGMA)
-    prob = _num(mutation.get("probability", 1.0), f"{where}: mutation.probability", 0.0, 1.0)
-    if sigma <= 0:
-        raise UserError(f"{where}: mutation.sigma must be positive")
-    if not 0 < prob <= 1:
-        raise UserError(f"{where}: mutation.probability must lie in (0, 1]")
-
-    grid = _mapping(doc.get("grid"), f"{where}: grid", {"dims", "ranges"})
-    dims = grid.get("dims", [20, 20])
-    if not isinstance(dims, list) or len(dims) != 2:
-        raise UserError(f"{where}: grid.dims must be two positive integers [turn_rate, speed]")
-    dims = [int(number_in(d, f"{where}: grid.dims[{i}]", 1, MAX_DIM, integer=True)) for i, d in enumerate(dims)]
+    grid = c["grid"]
+    dims = grid["dims"]
     if dims[0] * dims[1] > MAX_CELLS:
-        raise UserError(f"{where}: grid.dims {dims[0]} x {dims[1]} is more than {MAX_CELLS} cells")
-    ranges = _mapping(grid.get("ranges"), f"{where}: grid.ranges", {"turn_rate", "speed"})
-    turn = _range(ranges.get("turn_rate", [-1.0, 1.0]), f"{where}: grid.ranges.turn_rate")
-    speed = _range(ranges.get("speed", [-0.3, 0.3]), f"{where}: grid.ranges.speed")
-
-    adaptive = None
-    if doc.get("adaptive") is not None:
-        a = _mapping(doc["adaptive"], f"{where}: adaptive", {"window", "min_improvement"})
-        window = _int(a, "window", f"{where}: adaptive", 20, 1)
-        mi = _num(a.get("min_improvement", 0.01), f"{where}: adaptive.min_improvement", 0.0)
-        if mi < 0:
-            raise UserError(f"{where}: adaptive.min_improvement must be >= 0")
-        adaptive = Adaptive(window, mi)
-
-    snapshots = doc.get("snapshots")
-    if snapshots is not None:
-        if not isinstance(snapshots, list) or len(snapshots) > MAX_EVALS:
-            raise UserError(f"{where}: 'snapshots' must be a list of generation numbers (integers >= 0)")
-        snapshots = tuple(sorted({int(number_in(g, f"{where}: snapshots[{i}]", 0, MAX_EVALS, integer=True))
-                                  for i, g in enumerate(snapshots)}))
-
-    seed = _int(doc, "seed", where, 0, 0, MAX_SEED)
+        root.key("grid").key("dims").fail(f"{dims[0]} x {dims[1]} is more than {MAX_CELLS} cells")
+    ranges = grid["ranges"] or {"turn_rate": (-1.0, 1.0), "speed": (-0.3, 0.3)}
+    adaptive = Adaptive(c["adaptive"]["window"], c["adaptive"]["min_improvement"]) if c["adaptive"] else None
+    snapshots = tuple(sorted(set(c["snapshots"]))) if c["snapshots"] is not None else None
+    seed = c["seed"]
 
     cfg = EvolveConfig(
-        name=cname, description=desc, stages=tuple(stages),
-        evals=_int(doc, "evals", where, 30_000, 0, MAX_EVALS), init=_int(doc, "init", where, 1_000, 1, MAX_INIT),
-        batch=_int(doc, "batch", where, 100, 1, MAX_BATCH), sigma=sigma, probability=prob,
-        dims=(int(dims[0]), int(dims[1])), turn_range=turn, speed_range=speed, seed=seed, adaptive=adaptive,
-        snapshots=snapshots, checkpoint_every=_int(doc, "checkpoint_every", where, 5, 1),
-        eval=_eval_config(doc.get("eval"), f"{where}: eval", seed), layouts=layouts,
+        name=c["name"], description=c["description"], stages=tuple(stages), evals=c["evals"], init=c["init"],
+        batch=c["batch"], sigma=c["mutation"]["sigma"], probability=c["mutation"]["probability"],
+        dims=(dims[0], dims[1]), turn_range=tuple(ranges["turn_rate"]), speed_range=tuple(ranges["speed"]),
+        seed=seed, adaptive=adaptive, snapshots=snapshots, checkpoint_every=c["checkpoint_every"],
+        eval=_eval_config(c["eval"], root.key("eval"), seed), layouts=layouts,
     )
     from dyretkit.evolve.plan import StagePlan  # the layouts must nest: check it now, not at the upgrade
 
@@ -282,7 +253,7 @@ def config_from_dict(doc: Any, where: str, name: str | None = None) -> EvolveCon
     return cfg
 
 
-def _eval_config(doc: Any, where: str, seed: int) -> EvalConfig:
+def _eval_config(doc: Any, where: Where, seed: int) -> EvalConfig:
     """The run's evaluation settings; its scenarios are drawn with the run's seed unless the config says."""
     if doc is None:
         doc = {}

@@ -12,21 +12,22 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dyretkit.errors import UserError
-from dyretkit.userdata import finite_float, read_yaml, reject_unknown_keys, shown
+from dyretkit.schema import Custom, Field, Number, Record, Text, Where, load, setting
+from dyretkit.userdata import read_yaml, shown
 
 LAST_SEGMENT_S = 5.0
-ENTRY_KEYS = {"t", "speed", "turn_rate", "label"}
-TOP_KEYS = {"end", "commands"}
+MAX_VALUE = 1e6  # |t|, |end| in s (11 days), |speed|, |turn_rate|: beyond it a run loops "forever"
+_VALUE = Number(-MAX_VALUE, MAX_VALUE)
 
 
 @dataclass(frozen=True)
 class Step:
     """One command of a timeline, in force from `t` seconds until the next."""
 
-    t: float
-    speed: float
-    turn_rate: float
-    label: str
+    t: float = setting(check=Number(0.0, MAX_VALUE), help="seconds from the start")
+    speed: float = setting(check=_VALUE, absent=0.0)
+    turn_rate: float = setting(check=_VALUE, absent=0.0)
+    label: str = setting(check=Text(), absent="")  # "#i" for the i-th entry when a file gives none
 
 
 @dataclass(frozen=True)
@@ -48,18 +49,10 @@ class Script:
         return cur
 
 
-MAX_VALUE = 1e6  # |t|, |end| in s (11 days), |speed|, |turn_rate|: beyond it a run loops "forever"
-
-
-def _number(v, where: str, key: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise UserError(f"{where}: '{key}' must be a number, got {type(v).__name__} {shown(v)}")
-    x = finite_float(v)
-    if x is None:
-        raise UserError(f"{where}: '{key}' must be finite, got {shown(v)}")
-    if abs(x) > MAX_VALUE:
-        raise UserError(f"{where}: '{key}' must lie in [{-MAX_VALUE:g}, {MAX_VALUE:g}], got {shown(v)}")
-    return x
+# The mapping form's top level; its commands are checked one by one (Step), to name the entry in errors.
+TOP = Record({"end": Field(_VALUE, None), "commands": Field(Custom(lambda v, w: v, "a list of commands"),
+                                                             help="a list of {t, speed, turn_rate}")},
+             what="top-level key(s)")
 
 
 def parse_script(doc, source: str = "<script>") -> Script:
@@ -67,32 +60,19 @@ def parse_script(doc, source: str = "<script>") -> Script:
     `commands` and `end`): times increasing, numbers finite, unknown keys refused."""
     end = None
     if isinstance(doc, dict):
-        reject_unknown_keys(doc, TOP_KEYS, source, what="top-level key(s)")
-        if "commands" not in doc:
-            raise UserError(f"{source}: missing 'commands' (a list of {{t, speed, turn_rate}})")
-        if "end" in doc:
-            end = _number(doc["end"], source, "end")
-        doc = doc["commands"]
+        top = TOP(doc, Where(source))
+        end, doc = top["end"], top["commands"]
     if not isinstance(doc, list) or not doc:
         raise UserError(f"{source}: expected a non-empty list of commands {{t, speed, turn_rate}}")
     steps: list[Step] = []
     for i, e in enumerate(doc):
-        where = f"{source}: entry {i}"
+        where = Where(f"{source}: entry {i}")
         if not isinstance(e, dict):
-            raise UserError(f"{where}: expected a mapping like {{t: 0, speed: 0.1, turn_rate: 0}}, got {shown(e)}")
-        reject_unknown_keys(e, ENTRY_KEYS, where)
-        if "t" not in e:
-            raise UserError(f"{where}: missing 't' (seconds from the start)")
-        t = _number(e["t"], where, "t")
-        if t < 0:
-            raise UserError(f"{where}: 't' must be >= 0, got {t}")
-        if steps and t <= steps[-1].t:
-            raise UserError(f"{where}: times must increase (t={t} after t={steps[-1].t})")
-        label = e.get("label", f"#{i}")
-        if not isinstance(label, str):
-            raise UserError(f"{where}: 'label' must be text")
-        steps.append(Step(t, _number(e.get("speed", 0.0), where, "speed"),
-                          _number(e.get("turn_rate", 0.0), where, "turn_rate"), label))
+            where.fail(f"expected a mapping like {{t: 0, speed: 0.1, turn_rate: 0}}, got {shown(e)}")
+        step = load(Step, {"label": f"#{i}", **e}, where)
+        if steps and step.t <= steps[-1].t:
+            where.fail(f"times must increase (t={step.t} after t={steps[-1].t})")
+        steps.append(step)
     if end is None:
         end = steps[-1].t + LAST_SEGMENT_S
     if end <= steps[-1].t:
