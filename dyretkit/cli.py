@@ -10,6 +10,7 @@ import sys
 import warnings
 
 from dyretkit import __version__
+from dyretkit.cliargs import Parser
 from dyretkit.errors import UserError, os_error_text
 from dyretkit.userdata import printable
 
@@ -27,18 +28,12 @@ COMMAND_MODULES = [
 ]
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, exit 2 (argparse's own convention, without the usage dump)
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
-        raise SystemExit(2)
-
-
 def build_parser() -> argparse.ArgumentParser:
     """Every command's parser, registered by the stages' `cli` modules; building it imports no MuJoCo, pyribs
     or Rerun (tests/test_design.py), so `--help` is instant."""
-    parser = _Parser(prog="dyret", description="DyRET gait primitives: evolve, export, run, log, replay.")
+    parser = Parser(prog="dyret", description="DyRET gait primitives: evolve, export, run, log, replay.")
     parser.add_argument("--version", action="version", version=f"dyretkit {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
     return parser
@@ -59,12 +54,12 @@ _python_showwarning = warnings.showwarning
 def main(argv: list[str] | None = None) -> int:
     """The `dyret` entry point: a user error or a refused path is one line and exit 2, never a traceback."""
     parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
     saved, warnings.showwarning = warnings.showwarning, _show_warning
     try:
+        args = parser.parse_args(argv)  # a bad argument is a UserError too (cliargs.Parser.error)
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return 2
         return int(args.func(args) or 0)
     except UserError as exc:
         sys.stderr.write(f"dyret: error: {printable(str(exc), 2000)}\n")

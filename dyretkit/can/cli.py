@@ -1,8 +1,8 @@
-"""`dyret can ...` (protocol tools) and `dyret emulator` (the firmware emulator on its own)."""
+"""`dyret can ...`: protocol tools and `dyret can emulator`, the firmware emulator on its own (`dyret emulator`,
+the older spelling, still works and is not listed)."""
 
 from __future__ import annotations
 
-import argparse
 import struct
 import threading
 import time
@@ -11,32 +11,26 @@ from collections import Counter
 from pathlib import Path
 
 from dyretkit.can import protocol as P
+from dyretkit.cliargs import add_bus_arguments, open_can_bus, positive_float, positive_int
 from dyretkit.errors import UserError
 from dyretkit.userdata import printable
 
-
-def _positive(kind):
-    def parse(text: str):
-        try:
-            v = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
-        if not v > 0:
-            raise argparse.ArgumentTypeError(f"must be positive, got {text}")
-        return v
-    return parse
+_EMULATOR_DESCRIPTION = ("The robot's firmware as the CAN protocol specifies it (docs/can-protocol.md), on a "
+                         "python-can bus in real time: announces itself, answers arming, applies setpoints "
+                         "through its watchdog and sends telemetry; with --physics the servos are MuJoCo's.")
 
 
 def register(subparsers) -> None:
-    can_p = subparsers.add_parser("can", help="CAN protocol tools: bus load, generated files, log inspection")
+    can_p = subparsers.add_parser("can", help="CAN protocol tools: bus load, generated files, log inspection, "
+                                              "the firmware emulator")
     sub = can_p.add_subparsers(dest="can_command", metavar="SUBCOMMAND")
     can_p.set_defaults(func=lambda _args: can_p.print_help() or 2)
 
     load = sub.add_parser("load", help="bus-load table from the DBC (worst-case bit stuffing)")
-    load.add_argument("--rate", type=_positive(float), default=P.DEFAULT_CONTROL_HZ, help="control rate, Hz")
-    load.add_argument("--bitrate", type=_positive(int), default=1_000_000, help="nominal bit rate, bit/s")
+    load.add_argument("--rate", type=positive_float, default=P.DEFAULT_CONTROL_HZ, help="control rate, Hz")
+    load.add_argument("--bitrate", type=positive_int, default=1_000_000, help="nominal bit rate, bit/s")
     load.add_argument("--fd", action="store_true", help="CAN-FD: one setpoint frame for all 12 joints")
-    load.add_argument("--data-bitrate", type=_positive(int), default=None, help="FD data-phase bit rate")
+    load.add_argument("--data-bitrate", type=positive_int, default=None, help="FD data-phase bit rate, bit/s")
     load.add_argument("--limit", type=float, default=0.7, help="budget as a fraction (default 0.7)")
     load.set_defaults(func=cmd_load)
 
@@ -48,14 +42,19 @@ def register(subparsers) -> None:
     insp.add_argument("log", type=Path, metavar="LOG", help="a python-can log file (.asc, .blf or .log)")
     insp.set_defaults(func=cmd_inspect)
 
-    emu = subparsers.add_parser("emulator", help="run the firmware emulator on a CAN bus (real time)")
-    emu.add_argument("--can-interface", default="virtual", help="python-can interface (socketcan, virtual, ...)")
-    emu.add_argument("--channel", default="dyret0", help="python-can channel (default dyret0)")
-    emu.add_argument("--bitrate", type=_positive(int), default=1_000_000, help="bit/s (default 1000000)")
-    emu.add_argument("--fd", action="store_true", help="CAN FD: one 12-joint setpoint frame per tick")
-    emu.add_argument("--rate", type=_positive(float), default=P.DEFAULT_CONTROL_HZ, help="control rate, Hz")
+    _emulator_arguments(sub.add_parser("emulator", help="run the firmware emulator on a CAN bus (real time)",
+                                       description=_EMULATOR_DESCRIPTION))
+    # the older spelling: no help, so `dyret --help` does not list it (old scripts and docs keep working)
+    _emulator_arguments(subparsers.add_parser("emulator", description=_EMULATOR_DESCRIPTION + " The same as "
+                                              "`dyret can emulator`, its newer spelling."))
+
+
+def _emulator_arguments(emu) -> None:
+    emu.add_argument("--rate", type=positive_float, default=P.DEFAULT_CONTROL_HZ,
+                     help=f"control rate, Hz (default {P.DEFAULT_CONTROL_HZ:g})")
     emu.add_argument("--physics", action="store_true", help="back the servos with the MuJoCo robot")
-    emu.add_argument("--duration", type=_positive(float), default=None, help="seconds (default: until Ctrl-C)")
+    emu.add_argument("--duration", type=positive_float, default=None, help="seconds (default: until Ctrl-C)")
+    add_bus_arguments(emu)
     emu.set_defaults(func=cmd_emulator)
 
 
@@ -109,7 +108,7 @@ def cmd_inspect(args) -> int:
 
 
 def cmd_emulator(args) -> int:
-    import can
+    """The emulator on the bus the flags name until --duration or Ctrl-C, then its state and counters."""
     from tqdm import tqdm
 
     from dyretkit.can.emulator import FirmwareEmulator
@@ -119,12 +118,8 @@ def cmd_emulator(args) -> int:
         from dyretkit.robot.physics import SimRobot
 
         robot = SimRobot()
-    try:
-        bus = can.Bus(interface=args.can_interface, channel=args.channel, bitrate=args.bitrate, fd=args.fd)
-    except (can.CanError, ValueError, ImportError, OSError, NotImplementedError) as exc:
-        raise UserError(f"cannot open CAN interface '{args.can_interface}' channel '{args.channel}': "
-                        f"{str(exc).strip().splitlines()[0] if str(exc).strip() else exc}") from None
-    emu = FirmwareEmulator(bus, robot, control_period_s=1.0 / args.rate, fd=args.fd)
+    bus = open_can_bus(args)
+    emu = FirmwareEmulator(bus, robot, control_period_s=1.0 / args.rate, fd=bool(getattr(args, "fd", False)))
     stop = threading.Event()
     try:
         emu.announce()

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 
 import numpy as np
 
+from dyretkit.cliargs import positive_float, positive_int, seed
 from dyretkit.errors import UserError
 from dyretkit.evaluate.config import EvalConfig
 
@@ -93,18 +93,11 @@ def cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive(text: str) -> float:
-    v = float(text)
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return v
-
-
 def register(sub) -> None:
     p = sub.add_parser("evaluate", help="evaluate one genome in MuJoCo: fitness, descriptors, fall")
     p.add_argument("--layout", default="simple", help="simple | medium | complex (default simple)")
     p.add_argument("--genes", required=True, help="comma-separated genes in [0, 1], e.g. 0.5,0.5,0.5")
-    p.add_argument("--duration", type=_positive, default=10.0, help="simulated seconds (default 10)")
+    p.add_argument("--duration", type=positive_float, default=10.0, help="simulated seconds (default 10)")
     p.add_argument("--model", default=None, help="another MJCF file with DyRET's joints and sensors")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=cmd_evaluate)
@@ -112,10 +105,10 @@ def register(sub) -> None:
     s = sub.add_parser("study", help="sampling study: random genomes per layout (falls, descriptor spans, SM)")
     s.add_argument("--layouts", default="simple,medium,complex",
                    help="comma-separated layouts to sample (default simple,medium,complex)")
-    s.add_argument("--n", type=int, default=500, help="random genomes per layout (default 500)")
-    s.add_argument("--seed", type=int, default=0, help="random seed of the genomes (default 0)")
-    s.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
-    s.add_argument("--duration", type=_positive, default=10.0,
+    s.add_argument("--n", type=positive_int, default=500, help="random genomes per layout (default 500)")
+    s.add_argument("--seed", type=seed, default=0, help="random seed of the genomes (default 0)")
+    s.add_argument("--workers", type=positive_int, default=None, help="worker processes (default: all cores)")
+    s.add_argument("--duration", type=positive_float, default=10.0,
                    help="simulated seconds per genome (default 10)")
     s.add_argument("--json", action="store_true", help="one JSON object on stdout")
     s.set_defaults(func=cmd_study)

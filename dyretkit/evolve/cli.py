@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+from dyretkit.cliargs import count, positive_int, seed
 from dyretkit.errors import UserError
 
 
@@ -20,14 +21,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "or a YAML file")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="run directory (default runs/evolve-<config>-<timestamp>)")
-    p.add_argument("--evals", type=int, default=None, metavar="N",
+    p.add_argument("--evals", type=count, default=None, metavar="N",
                    help="evaluation budget after the initial population (stage boundaries scale with it)")
-    p.add_argument("--init", type=int, default=None, metavar="N", help="initial population size")
-    p.add_argument("--seed", type=int, default=None, metavar="S", help="random seed (default: the config's, 0)")
-    p.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes (default all cores)")
+    p.add_argument("--init", type=positive_int, default=None, metavar="N", help="initial population size")
+    p.add_argument("--seed", type=seed, default=None, metavar="S", help="random seed (default: the config's, 0)")
+    p.add_argument("--workers", type=positive_int, default=None, metavar="N", help="local worker processes (default all cores)")
     p.add_argument("--dask", default=None, metavar="ADDRESS", help="evaluate on this dask.distributed scheduler")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR from its last checkpoint")
-    p.add_argument("--snapshot-every", type=int, default=None, metavar="G",
+    p.add_argument("--snapshot-every", type=positive_int, default=None, metavar="G",
                    help="also snapshot the archive every G generations")
     p.add_argument("--rrd", default=None, metavar="FILE", help="also write a Rerun recording of the run")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import argparse
 import shlex
 import sys
 from pathlib import Path
 
+from dyretkit.cliargs import count, positive_int, seed
 from dyretkit.errors import UserError
 from dyretkit.experiment.design import Experiment
 from dyretkit.experiment.runner import Runner, reap_orphans
@@ -15,19 +15,6 @@ from dyretkit.fsutil import exclusive_lock
 PAPER = "simple,medium,complex,incremental,incremental2,incremental3"
 
 
-def _int_at_least(minimum: int):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-        if v < minimum:
-            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {v}")
-        return v
-    return parse
-
-
-_positive, _nonneg = _int_at_least(1), _int_at_least(0)
 
 
 def register(sub) -> None:
@@ -37,15 +24,15 @@ def register(sub) -> None:
                        "kill, then compute reference-map metrics, pairwise tests, the paper's figures 3-5 and a "
                        "results table. Re-running the same command resumes.")
     p.add_argument("--configs", default=PAPER, help=f"comma-separated config names or YAML paths (default {PAPER})")
-    p.add_argument("--reps", type=_positive, default=15, help="repetitions per configuration (default 15)")
-    p.add_argument("--evals", type=_nonneg, help="evaluation budget after the initial population (default: config's)")
-    p.add_argument("--init", type=_positive, help="initial population size (default: config's)")
-    p.add_argument("--seed", type=_nonneg, default=1, help="base seed; each run's seed derives from it (default 1)")
+    p.add_argument("--reps", type=positive_int, default=15, help="repetitions per configuration (default 15)")
+    p.add_argument("--evals", type=count, help="evaluation budget after the initial population (default: config's)")
+    p.add_argument("--init", type=positive_int, help="initial population size (default: config's)")
+    p.add_argument("--seed", type=seed, default=1, help="base seed; each run's seed derives from it (default 1)")
     p.add_argument("--out", required=True, type=Path, help="experiment directory (created, or resumed)")
-    p.add_argument("--jobs", type=_positive, help="runs at a time (default: one per core; 1 with --dask)")
-    p.add_argument("--workers", type=_positive, help="evaluator processes per run (default: cores / jobs)")
+    p.add_argument("--jobs", type=positive_int, help="runs at a time (default: one per core; 1 with --dask)")
+    p.add_argument("--workers", type=positive_int, help="evaluator processes per run (default: cores / jobs)")
     p.add_argument("--dask", metavar="ADDRESS", help="evaluate on a dask.distributed scheduler")
-    p.add_argument("--snapshot-every", type=_positive, default=1,
+    p.add_argument("--snapshot-every", type=positive_int, default=1,
                    help="archive snapshot every N generations (default 1: every generation)")
     p.add_argument("--report-only", action="store_true",
                    help="run nothing: recompute metrics, table and figures from the complete runs in --out "

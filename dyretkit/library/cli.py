@@ -8,6 +8,7 @@ import sys
 import warnings
 from pathlib import Path
 
+from dyretkit.cliargs import count, fraction
 from dyretkit.errors import UserError
 from dyretkit.library.location import library_argument
 
@@ -130,26 +131,6 @@ def _cmd_diff(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError("must be >= 0")
-    return v
-
-
-def _fraction(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0.0 <= v <= 1.0:
-        raise argparse.ArgumentTypeError("must lie in [0, 1]")
-    return v
-
-
 _PATH_HELP = ("a library's name under primitives/ (e.g. dyret-default), a version directory, a library "
               "directory (newest version) or a primitives/ root holding one library")
 
@@ -163,7 +144,7 @@ def register(sub) -> None:
     p.add_argument("--name", required=True, help="library name, e.g. dyret-default")
     p.add_argument("--version", required=True, help="semantic version X.Y.Z")
     p.add_argument("--out", type=Path, default=Path("primitives"), help="libraries root (default: primitives)")
-    p.add_argument("--min-normalized-fitness", type=_fraction, default=0.0, metavar="F",
+    p.add_argument("--min-normalized-fitness", type=fraction, default=0.0, metavar="F",
                    help="export only gaits with normalised fitness >= F (default 0)")
     p.add_argument("--max-spread", type=float, default=None, metavar="CELLS",
                    help="robust runs: export only gaits that fell in none of their scenarios and whose speed and "
@@ -190,10 +171,10 @@ def register(sub) -> None:
     p.add_argument("path", metavar="PATH", help=_PATH_HELP)
     p.add_argument("--allow-model-mismatch", action="store_true",
                    help="load a library exported for another model (with a warning)")
-    p.add_argument("--resimulate", type=_positive_int, default=0, metavar="N",
+    p.add_argument("--resimulate", type=count, default=0, metavar="N",
                    help="also re-simulate a deterministic sample of N primitives and compare descriptors")
     p.add_argument("--tolerance", type=float, default=1e-9, help="for --resimulate (default 1e-9)")
-    p.add_argument("--workers", type=_positive_int, default=1, help="for --resimulate (default 1)")
+    p.add_argument("--workers", type=count, default=1, help="for --resimulate (default 1)")
     p.set_defaults(func=_warned(_cmd_validate))
 
     p = lsub.add_parser("robustness", help="re-simulate a library under a suite of conditions: share of gaits "
@@ -206,9 +187,9 @@ def register(sub) -> None:
                                                  "(e.g. dyret-default: its newest version)")
     p.add_argument("--suite", default="default", metavar="NAME|FILE",
                    help="a suite of sim/suites/ by name, or a suite YAML file (default: default)")
-    p.add_argument("--limit", type=_positive_int, default=0, metavar="N",
+    p.add_argument("--limit", type=count, default=0, metavar="N",
                    help="only a deterministic sample of N primitives (default: all)")
-    p.add_argument("--workers", type=_positive_int, default=0, help="worker processes (default: all cores)")
+    p.add_argument("--workers", type=count, default=0, help="worker processes (default: all cores)")
     p.add_argument("--json", action="store_true", help="the report as JSON on stdout")
     p.add_argument("--png", metavar="FILE", help="bars per condition (never inside the library)")
     p.add_argument("--allow-model-mismatch", action="store_true",

@@ -8,6 +8,7 @@ import math
 import sys
 from pathlib import Path
 
+from dyretkit.cliargs import add_bus_arguments, bus_options
 from dyretkit.errors import UserError
 from dyretkit.library.location import DEFAULT_LIBRARY as DEFAULT_LIBRARY_NAME
 from dyretkit.library.location import library_argument, primitives_dir
@@ -54,10 +55,7 @@ def add_runtime_options(p, script: bool = True) -> None:
         c.add_argument("--realtime", action="store_true", help="loopback: run at wall-clock speed")
     c.add_argument("--femur-mm", type=float, default=None, help="loopback leg extension (default: the library's)")
     c.add_argument("--tibia-mm", type=float, default=None, help="loopback leg extension (default: the library's)")
-    k = p.add_argument_group("CAN")
-    k.add_argument("--can-interface", default="virtual", help="python-can interface (default virtual)")
-    k.add_argument("--channel", default="dyret0", help="python-can channel (default dyret0)")
-    k.add_argument("--bitrate", type=int, default=1_000_000, help="bit/s (default 1000000)")
+    k = p.add_argument_group("CAN (--bus can; the bus itself: python-can's flags, below)")
     k.add_argument("--emulate", action="store_true", help="run the firmware emulator (MuJoCo) on the bus")
     k.add_argument("--can-log", metavar="FILE", default=None, help="write every frame (.asc/.blf/.log)")
     o = p.add_argument_group("output")
@@ -67,6 +65,7 @@ def add_runtime_options(p, script: bool = True) -> None:
     o.add_argument("--rerun-connect", metavar="ADDR", default=None, help="stream live to a Rerun viewer")
     if script:
         o.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_bus_arguments(p)
 
 
 def _library(path: str | None):
@@ -122,8 +121,8 @@ def _bus(args, library, period_s: float):
         return open_bus("loopback", lockstep=not args.realtime, realtime=args.realtime,
                         control_period_s=period_s, femur_mm=femur, tibia_mm=tibia, robot=robot)
     extra = {} if robot is None else {"robot": robot}
-    return open_bus("can", interface=args.can_interface, channel=args.channel, bitrate=args.bitrate,
-                    emulate=args.emulate, log_path=args.can_log, control_period_s=period_s, **extra)
+    return open_bus("can", **bus_options(args), emulate=args.emulate, log_path=args.can_log,
+                    control_period_s=period_s, **extra)
 
 
 def _recorder(args, library, bus, cfg):

@@ -1,0 +1,149 @@
+"""What the commands' arguments may be, defined once: number rules for argparse's `type=`, the parser class
+every `dyret` command uses, and the CAN bus flags, which are python-can's own (`can.cli.add_bus_arguments`).
+
+The bus flags are added to a parser only when that parser is used (`Parser.defer`): python-can's import
+(~110-150 ms here, most of it its interface registry) is then paid by `dyret run` and `dyret can emulator`,
+not by `dyret --help` or `dyret evolve` (docs/architecture.md, "Command-line arguments").
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+from typing import Any
+
+MAX_SEED = 2**63 - 1  # numpy's and the evolver's seeds are 64-bit; a run directory records it in JSON
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse whose refusals are `UserError`s, so `dyret` prints a bad argument as every user error (one
+    `dyret: error:` line naming the command and the flag, exit 2, no usage dump), and whose argument groups
+    may be added on first use: `defer(add)` runs `add(parser)` before the parser parses or prints help."""
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self._deferred: list[Callable[[argparse.ArgumentParser], None]] = []
+
+    def defer(self, add: Callable[[argparse.ArgumentParser], None]) -> None:
+        self._deferred.append(add)
+
+    def _complete(self) -> None:
+        while self._deferred:
+            self._deferred.pop(0)(self)
+
+    def parse_known_args(self, args: Any = None, namespace: Any = None) -> Any:  # type: ignore[override]
+        self._complete()
+        return super().parse_known_args(args, namespace)
+
+    def format_help(self) -> str:
+        self._complete()
+        return super().format_help()
+
+    def format_usage(self) -> str:
+        self._complete()
+        return super().format_usage()
+
+    def error(self, message: str) -> Any:  # type: ignore[override]
+        from dyretkit.errors import UserError
+
+        command = self.prog.partition(" ")[2]  # "dyret can emulator" -> "can emulator"
+        raise UserError(f"{command}: {message}" if command else message)
+
+
+# -- number rules (argparse `type=`): the message is what follows "argument --flag: " ---------------------
+def _number(text: str, kind: type) -> Any:
+    try:
+        return kind(text)
+    except ValueError:
+        what = "a whole number" if kind is int else "a number"
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0 (a rate, a duration)."""
+    v = _number(text, float)
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return v
+
+
+def fraction(text: str) -> float:
+    """A number in [0, 1] (a share, a normalised fitness)."""
+    v = _number(text, float)
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"must lie in [0, 1], got {text}")
+    return v
+
+
+def whole(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
+    """A whole number >= minimum (and <= maximum): counts, budgets, worker numbers."""
+
+    def parse(text: str) -> int:
+        v = _number(text, int)
+        if v < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {v}")
+        if maximum is not None and v > maximum:
+            raise argparse.ArgumentTypeError(f"must be <= {maximum}, got {v}")
+        return v
+
+    parse.__name__ = f"whole_at_least_{minimum}"
+    return parse
+
+
+positive_int = whole(1)  # workers, repetitions, genomes
+count = whole(0)  # 0 allowed: "none" or "all", as each option's help says
+seed = whole(0, MAX_SEED)
+
+
+# -- the CAN bus ------------------------------------------------------------------------------------------
+# Where our options differ from python-can's (which reads its config files when a flag is not given): a
+# `dyret` command without flags talks to the virtual bus the emulator examples use.
+BUS_DEFAULTS: dict[str, Any] = {"interface": "virtual", "channel": "dyret0", "bitrate": 1_000_000}
+_BUS_KEYS = ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing")
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser, title: str = "CAN bus (python-can's flags)") -> None:
+    """python-can's bus flags (-i/--interface, -c/--channel, -b/--bitrate, --fd, --data-bitrate, --timing,
+    --bus-kwargs) with BUS_DEFAULTS, and `--can-interface`, the spelling `dyret` used before (hidden)."""
+
+    def add(p: argparse.ArgumentParser) -> None:
+        from can.cli import add_bus_arguments as can_bus_arguments
+
+        can_bus_arguments(p, group_title=title)
+        p.add_argument("--can-interface", dest="interface", help=argparse.SUPPRESS)
+        p.set_defaults(**BUS_DEFAULTS)
+        for action in p._actions:  # python-can's help says "else the config file"; ours has defaults
+            if action.dest in BUS_DEFAULTS and action.help is not argparse.SUPPRESS:
+                action.help = f"python-can {action.dest} (default {BUS_DEFAULTS[action.dest]})"
+                if action.choices:
+                    action.metavar = "INTERFACE"
+                    action.help += f"; one of {', '.join(action.choices)}"
+
+    if isinstance(parser, Parser):
+        parser.defer(add)
+    else:
+        add(parser)
+
+
+def bus_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The bus flags as keywords of `dyretkit.bus.can.CanBus` (python-can's own names; --bus-kwargs merged)."""
+    given = vars(args)
+    opts = {k: given[k] for k in _BUS_KEYS if k in given}
+    opts.update(given.get("bus_kwargs") or {})
+    return opts
+
+
+def open_can_bus(args: argparse.Namespace) -> Any:
+    """A python-can bus from the bus flags (`can.cli.create_bus_from_namespace`); a refusal is one line."""
+    from can.cli import create_bus_from_namespace
+
+    from dyretkit.errors import UserError
+
+    try:
+        return create_bus_from_namespace(args)
+    except argparse.ArgumentError as exc:  # python-can wraps the interface's own error in it
+        cause = exc.__cause__ or exc
+        text = str(cause).strip()
+        reason = text.splitlines()[0] if text else cause.__class__.__name__
+        raise UserError(f"cannot open CAN interface '{args.interface}' channel '{args.channel}': {reason}") from None
