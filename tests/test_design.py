@@ -40,7 +40,8 @@ def test_help_imports_no_mujoco_ribs_or_rerun():
 # Each stage and the stages it may import directly; what those may import, it may import too. Anything in
 # FOUNDATION may be imported by every stage. Commands (`cli`/`bench` modules and `dyret serve`) sit on top
 # and may import any stage; no stage imports a command.
-FOUNDATION = {"dyretkit", "errors", "userdata", "fsutil", "clock", "resources", "lazy", "procutil", "heatmap"}
+FOUNDATION = {"dyretkit", "errors", "userdata", "schema", "fsutil", "clock", "resources", "lazy", "procutil",
+              "heatmap"}
 STAGES: dict[str, set[str]] = {
     "robot": set(),
     "gait": {"robot"},
@@ -56,7 +57,7 @@ STAGES: dict[str, set[str]] = {
     "remote": {"runtime"},
 }
 STAGE_OF_MODULE = {"dyretkit.library.export": "export"}
-COMMAND_MODULES = {"dyretkit.cli", "dyretkit.bench", "dyretkit.remote.serve"}
+COMMAND_MODULES = {"dyretkit.cli", "dyretkit.cliargs", "dyretkit.bench", "dyretkit.remote.serve"}
 # The one back-edge left: PrimitiveLibrary.load/save, deprecated shims over load_library/write_library kept
 # while other branches still call them (dyretkit/library/primitive.py).
 ALLOWED_BACK_EDGES = {("dyretkit.library.primitive", "dyretkit.library.loader"),
@@ -232,9 +233,32 @@ def _missing_help(parser, path: list[str]) -> list[str]:
 
 
 def test_every_subcommand_and_option_has_help():
+    from dyretkit.can.cli import OLD_SPELLINGS
     from dyretkit.cli import build_parser
 
-    assert _missing_help(build_parser(), ["dyret"]) == []
+    hidden = {f"dyret {old}" for old in OLD_SPELLINGS}  # unlisted on purpose: `dyret --help` shows the new one
+    assert [m for m in _missing_help(build_parser(), ["dyret"]) if m not in hidden] == []
+
+
+def test_old_spellings_still_run_and_are_not_listed(capsys):
+    """`dyret emulator` is `dyret can emulator` now; old scripts keep working, `dyret --help` lists only
+    the new spelling."""
+    import contextlib
+
+    from dyretkit.can.cli import OLD_SPELLINGS
+    from dyretkit.cli import main
+
+    with contextlib.suppress(SystemExit):
+        main(["--help"])
+    listing = capsys.readouterr().out
+    for old, new in OLD_SPELLINGS.items():
+        assert f"    {old} " not in listing
+        helps = []
+        for argv in (old.split(), new.split()):
+            with contextlib.suppress(SystemExit):
+                main([*argv, "--help"])
+            helps.append(capsys.readouterr().out.split("\n", 1)[1])  # after "usage: dyret ..."
+        assert helps[0].split("options:")[1] == helps[1].split("options:")[1]  # the same options
 
 
 def test_library_commands_take_a_library_name_from_any_directory(tmp_path, monkeypatch, capsys):

@@ -15,6 +15,7 @@ from dyretkit.cliargs import add_bus_arguments, open_can_bus, positive_float, po
 from dyretkit.errors import UserError
 from dyretkit.userdata import printable
 
+OLD_SPELLINGS = {"emulator": "can emulator"}  # registered too, without help: `dyret --help` does not list them
 _EMULATOR_DESCRIPTION = ("The robot's firmware as the CAN protocol specifies it (docs/can-protocol.md), on a "
                          "python-can bus in real time: announces itself, answers arming, applies setpoints "
                          "through its watchdog and sends telemetry; with --physics the servos are MuJoCo's.")
