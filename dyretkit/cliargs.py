@@ -32,7 +32,7 @@ class Parser(argparse.ArgumentParser):
         while self._deferred:
             self._deferred.pop(0)(self)
 
-    def parse_known_args(self, args: Any = None, namespace: Any = None) -> Any:  # type: ignore[override]
+    def parse_known_args(self, args: Any = None, namespace: Any = None) -> Any:
         self._complete()
         return super().parse_known_args(args, namespace)
 
@@ -44,7 +44,7 @@ class Parser(argparse.ArgumentParser):
         self._complete()
         return super().format_usage()
 
-    def error(self, message: str) -> Any:  # type: ignore[override]
+    def error(self, message: str) -> Any:
         from dyretkit.errors import UserError
 
         command = self.prog.partition(" ")[2]  # "dyret can emulator" -> "can emulator"

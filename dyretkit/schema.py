@@ -219,7 +219,7 @@ class Custom(Check):
     """A rule no other check states (a fraction written as "1/3"): `fn(value, where)`."""
 
     fn: Callable[[Any, Where], Any]
-    expect: str = "a value"  # type: ignore[assignment]
+    expect: str = "a value"
 
     def __call__(self, v: Any, where: Where) -> Any:
         return self.fn(v, where)

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from dyretkit.errors import UserError
-from dyretkit.evaluate import EvalConfig
+from dyretkit.evaluate.config import EvalConfig
 from dyretkit.gait import Layout, builtin_layout
 from dyretkit.gait.layout import layout_from_spec
 from dyretkit.resources import resource_dir
