@@ -240,18 +240,6 @@ def finite_float(v: Any) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def number_in(v: Any, where: str, lo: float, hi: float, integer: bool = False) -> float | int:
-    """`v` checked against what the machine (and the run) can hold: a number (an integer when asked),
-    finite, in [lo, hi]; else one line giving the allowed range. Bounds are in the callers' docs."""
-    kind = "an integer" if integer else "a finite number"
-    if integer and (isinstance(v, bool) or not isinstance(v, int)):
-        raise UserError(f"{where}: expected {kind} in [{lo:g}, {hi:g}], got {shown(v)}")
-    x = finite_float(v)
-    if x is None or not lo <= x <= hi:
-        raise UserError(f"{where}: expected {kind} in [{lo:g}, {hi:g}], got {shown(v)}")
-    return int(v) if integer else x
-
-
 class _Repr(reprlib.Repr):
     def repr_int(self, x: int, level: int) -> str:  # repr() of a huge integer is slow, then refused
         return repr(x) if x.bit_length() <= 128 else f"<an integer of {x.bit_length()} bits>"
