@@ -1,4 +1,4 @@
-"""`dyret can ...` and `dyret emulator`, as the README shows them."""
+"""`dyret can ...` (with `dyret can emulator`, and its old spelling `dyret emulator`), as the README shows them."""
 
 from __future__ import annotations
 
@@ -47,10 +47,10 @@ def test_can_inspect_counts_a_log(tmp_path, capsys):
 
 def test_emulator_command_runs_for_a_duration(capsys):
     ch = f"t-{uuid.uuid4().hex}"
-    assert main(["emulator", "--can-interface", "virtual", "--channel", ch, "--duration", "0.3"]) == 0
+    assert main(["can", "emulator", "--interface", "virtual", "--channel", ch, "--duration", "0.3"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("state DISARMED;")
     sent = int(out.split("frames_sent ")[1].split(",")[0].split()[0])
     assert sent >= 10  # it announced itself and kept sending telemetry
-    assert main(["emulator", "--can-interface", "nosuch", "--duration", "0.1"]) == 2
+    assert main(["emulator", "--can-interface", "nosuch", "--duration", "0.1"]) == 2  # the old spellings
     assert "cannot open CAN interface 'nosuch'" in capsys.readouterr().err
