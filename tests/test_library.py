@@ -243,7 +243,7 @@ def test_truncated_primitives_are_refused(lib_copy):
     ("schema_version", 1.0, "schema_version: expected a string, got number"),
     ("descriptors.0.bins", "20", r"descriptors\[0\].bins: expected an integer, got string"),
     ("descriptors.1.range", [0.3, -0.3], r"descriptors\[1\].range: low 0.3 must be below high -0.3"),
-    ("evaluation.duration_s", "10", "evaluation.duration_s: expected a number, got str"),
+    ("evaluation.duration_s", "10", r"evaluation.duration_s: expected a finite number in \(0, 600\], got 10"),
     ("model.joints", "fl_j0", "model.joints: expected a list, got string"),
     ("primitives.count", True, "primitives.count: expected an integer, got boolean"),
     ("files", [], "files: expected an object, got list"),

@@ -302,7 +302,7 @@ MANIFEST_CASES = [
     (_put(["a"] * 12, "model", "limits", "upper"), "manifest.json: model.limits.upper[0]: expected a number, got string"),
     (_put(1.0, "model", "femur_mm"), "manifest.json: model: femur_mm/tibia_mm differ from the evaluation's leg extensions"),
     (_put(2.0, "model", "tibia_mm"), "manifest.json: model: femur_mm/tibia_mm differ from the evaluation's leg extensions"),
-    (_put("x", "evaluation", "duration_s"), "manifest.json: evaluation.duration_s: expected a number, got str"),
+    (_put("x", "evaluation", "duration_s"), "manifest.json: evaluation.duration_s: expected a finite number in (0, 600], got x"),
     (_put({}, "genome", "layouts"), "manifest.json: genome.layouts: empty"),
     (_put([], "genome", "layouts"), "manifest.json: genome.layouts: expected an object, got list"),
     (_put("nope", "genome", "final_layout"), "manifest.json: genome.final_layout: 'nope' is not one of genome.layouts"),
