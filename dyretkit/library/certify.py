@@ -24,9 +24,9 @@ from dyretkit.evaluate.config import EvalConfig
 from dyretkit.evaluate.result import EvalResult
 from dyretkit.library import format as fmt
 from dyretkit.resources import resource_dir
-from dyretkit.userdata import read_yaml, reject_unknown_keys
+from dyretkit.schema import Custom, Field, Record, Text, Where
+from dyretkit.userdata import read_yaml
 
-PROFILE_KEYS = ("name", "description", "eval")
 BATCH = 16  # genomes per evaluator call: a progress step, and the unit a worker's slice is cut from
 
 
@@ -66,24 +66,28 @@ def load_profile(text: str) -> Profile:
     """A profile file, checked whole before any gait is simulated (keys and values, one line each)."""
     path = profile_path(text)
     doc = read_yaml(path, "certification profile")
-    where = str(path)
+    root = Where(str(path))
     if not isinstance(doc, dict):
-        raise UserError(f"{where}: expected a mapping with 'eval'")
-    reject_unknown_keys(doc, PROFILE_KEYS, where)
-    name = doc.get("name", path.stem)
-    if not isinstance(name, str) or not fmt.NAME_RE.match(name):
-        raise UserError(f"{where}: name: expected a name ([A-Za-z0-9._-], 1-64 characters)")
-    desc = doc.get("description", "")
-    if not isinstance(desc, str):
-        raise UserError(f"{where}: description: expected text")
-    ev = doc.get("eval")
-    if not isinstance(ev, dict) or not ev:
-        raise UserError(f"{where}: eval: expected a mapping of evaluation settings (docs/robustness.md)")
-    EvalConfig.from_dict(ev, where=f"{where}: eval")  # every key known and in range on its own
-    profile = Profile(name=name, description=desc, overrides=dict(ev), path=path)
+        root.fail("expected a mapping with 'eval'")
+    p = PROFILE({"name": path.stem, **doc}, root)
+    profile = Profile(name=p["name"], description=p["description"], overrides=p["eval"], path=path)
     if certification_config(EvalConfig(), profile).scenarios < 2:
-        raise UserError(f"{where}: eval.scenarios: certification needs at least 2 scenarios")
+        root.key("eval").key("scenarios").fail("certification needs at least 2 scenarios")
     return profile
+
+
+def _overrides(v: object, where: Where) -> dict:
+    """A profile's `eval:`: EvalConfig keys, each known and in range on its own (the run's fill the rest)."""
+    if not isinstance(v, dict) or not v:
+        where.fail("expected a mapping of evaluation settings (docs/robustness.md)")
+    EvalConfig.from_dict(v, where=where)
+    return dict(v)
+
+
+# A certification profile file (dyretkit.schema)
+PROFILE = Record({"name": Field(fmt.NAME), "description": Field(Text(), ""),
+                  "eval": Field(Custom(_overrides, "a mapping of evaluation settings"),
+                                help="the evaluation settings it certifies with")})
 
 
 def certification_config(run_cfg: EvalConfig, profile: Profile) -> EvalConfig:

@@ -162,7 +162,7 @@ def register(sub) -> None:
                    help="re-label every candidate over a certification profile's held-out scenarios "
                         "(sim/certify/NAME.yaml or a file; docs/robustness.md, 'Certification'); --max-spread "
                         "then applies to the certified spread")
-    p.add_argument("--workers", type=_positive_int, default=0,
+    p.add_argument("--workers", type=count, default=0,
                    help="worker processes for --certify (default: all cores)")
     p.add_argument("--allow-incomplete", action="store_true", help="export a run that has not finished")
     p.set_defaults(func=_warned(_cmd_export))

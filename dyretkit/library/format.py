@@ -10,6 +10,7 @@ import re
 from pathlib import Path
 
 from dyretkit.gait.spline import PARAMS
+from dyretkit.schema import Text
 
 # Schema version of the manifest, "MAJOR.MINOR". A reader refuses an unknown major and warns on a newer
 # minor (a newer minor only adds optional fields or files, so an older reader can still use the library).
@@ -46,6 +47,7 @@ SPREAD_COLUMNS = ("id", *SPREAD_STATS)
 # Anchored with \A and \Z, never ^ and $: `$` also matches before a final newline, so "1.0.0\n" or a name
 # ending in a newline would pass (and become a directory name with a newline in it).
 NAME_RE = re.compile(r"\A[A-Za-z0-9][A-Za-z0-9._-]{0,63}\Z")  # library names, layout names, primitive ids
+NAME = Text(NAME_RE, "a name ([A-Za-z0-9._-], 1-64 characters)")  # the same, as a file's key declares it
 SEMVER_RE = re.compile(r"\A(0|[1-9][0-9]{0,8})\.(0|[1-9][0-9]{0,8})\.(0|[1-9][0-9]{0,8})\Z")
 SCHEMA_RE = re.compile(r"\A(0|[1-9][0-9]{0,8})\.(0|[1-9][0-9]{0,8})\Z")
 SHA256_RE = re.compile(r"\A[0-9a-f]{64}\Z")

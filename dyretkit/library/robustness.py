@@ -65,14 +65,13 @@ def suite_path(text: str) -> Path:
 
 
 # A suite file as data (dyretkit.schema): names in the library format's grammar, so they print and file safely.
-_NAME = Text(fmt.NAME_RE, "a name ([A-Za-z0-9._-], 1-64 characters)")
 _VARIATION_DOC = Custom(lambda v, where: _mapping_or_empty(v, where), "a mapping of variation fields")
 CONDITION = Record({
-    "name": Field(_NAME),
+    "name": Field(fmt.NAME),
     "seeds": Field(Maybe(ListOf(Number(0, 2 ** 63, integer=True, open_hi=True), min_len=1, distinct=True)), None),
     "variation": Field(_VARIATION_DOC, {}),
 })
-SUITE = Record({"name": Field(_NAME), "description": Field(Text(), ""),
+SUITE = Record({"name": Field(fmt.NAME), "description": Field(Text(), ""),
                 "conditions": Field(ListOf(CONDITION, min_len=1))})
 
 
