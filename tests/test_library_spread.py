@@ -356,7 +356,7 @@ def test_robust_evaluation_settings_do_not_lock_out_a_1_0_reader(spread_lib, spr
         load_library(spread_copy)
     edit_manifest(spread_copy, lambda d: (d["scenario_evaluation"].pop("duration_s"),
                                           d["scenario_evaluation"].update(scenarios=0)))
-    with pytest.raises(UserError, match="evaluation.scenarios: must lie in"):
+    with pytest.raises(UserError, match=r"evaluation.scenarios: expected an integer in \[1, 64\], got 0"):
         load_library(spread_copy)
 
 
