@@ -62,7 +62,7 @@ def place(where: str | Where, names: Mapping[str, Sequence[str]] | None = None) 
 
 
 def _interval(lo: float, hi: float, open_lo: bool, open_hi: bool) -> str:
-    return f"{'(' if open_lo else '['}{lo:g}, {hi:g}{')' if open_hi or math.isinf(hi) else ']'}"
+    return f"{'(' if open_lo or math.isinf(lo) else '['}{lo:g}, {hi:g}{')' if open_hi or math.isinf(hi) else ']'}"
 
 
 class Check:
