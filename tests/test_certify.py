@@ -134,4 +134,7 @@ def test_an_unknown_suite_name_lists_the_known_ones(tmp_path, run_dir, capsys):
     code = main(["export", str(run_dir), "--name", "lab", "--version", "1.0.0", "--out", str(tmp_path),
                  "--certify", "no-such-suite"])
     err = capsys.readouterr().err
-    assert code == 2 and "held-out" in err and "default" in err
+    assert code == 2 and "held-out" in err and "default" in err and err.startswith("dyret: error: --certify ")
+    code = main(["export", str(run_dir), "--name", "lab", "--version", "1.0.0", "--out", str(tmp_path),
+                 "--certify", ""])
+    assert code == 2 and "--certify" in capsys.readouterr().err

@@ -222,7 +222,8 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
         raise UserError(f"--version {version!r}: expected a semantic version X.Y.Z (e.g. 1.0.0)")
     if not (isinstance(min_normalized_fitness, float | int) and 0.0 <= min_normalized_fitness <= 1.0):
         raise UserError(f"--min-normalized-fitness {min_normalized_fitness}: must lie in [0, 1]")
-    suite = load_suite(certify_suite) if certify_suite is not None else None  # refused before the archive is read
+    # a bad suite is refused before the archive is read
+    suite = load_suite(certify_suite, "--certify") if certify_suite is not None else None
     if run.get("complete") is not True and not allow_incomplete:
         raise UserError(f"{rj}: the run is not complete (complete: {run.get('complete')}); finish it with "
                         "`dyret evolve` or export anyway with --allow-incomplete")

@@ -51,15 +51,16 @@ class Suite:
     path: Path
 
 
-def suite_path(text: str) -> Path:
-    """`--suite`: a name of sim/suites/ (`default`) or a YAML file."""
+def suite_path(text: str, option: str = "--suite") -> Path:
+    """`--suite` (or export's `--certify`, named by `option`): a name of sim/suites/ (`default`) or a YAML
+    file."""
     p = Path(text)
     if p.suffix in (".yaml", ".yml") or os.sep in text or p.exists():
         if not p.is_file():
-            raise UserError(f"--suite {text}: suite file not found")
+            raise UserError(f"{option} {text}: suite file not found")
         return p
     if not fmt.NAME_RE.match(text) or not (suites_dir() / f"{text}.yaml").is_file():
-        raise UserError(f"--suite {text}: unknown suite (known: {', '.join(suite_names()) or 'none'}; "
+        raise UserError(f"{option} {text}: unknown suite (known: {', '.join(suite_names()) or 'none'}; "
                         "or give a .yaml file)")
     return suites_dir() / f"{text}.yaml"
 
@@ -83,10 +84,10 @@ def _mapping_or_empty(v: object, where: Where) -> dict:
     return v
 
 
-def load_suite(text: str) -> Suite:
+def load_suite(text: str, option: str = "--suite") -> Suite:
     """A suite file, checked whole before anything is simulated: unknown keys, bad numbers and bad seeds
     are refused in one line naming the file and the condition."""
-    path = suite_path(text)
+    path = suite_path(text, option)
     doc = read_yaml(path, "suite")
     root = Where(str(path))
     if not isinstance(doc, dict):
