@@ -107,8 +107,7 @@ def table(out: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from dyretkit.library.loader import default_library_dir
-    from dyretkit.library.primitive import PrimitiveLibrary
+    from dyretkit.library.loader import default_library_dir, load_library
     from dyretkit.runtime.scenario import shipped_scenarios
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -118,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--gp", action="store_true", help="only the GP cost: numpy vs scikit-learn per update/query")
     a = ap.parse_args(argv)
-    lib = PrimitiveLibrary.load(a.library or default_library_dir())
+    lib = load_library(a.library or default_library_dir())
     if a.gp:
         print("| observed | numpy update | numpy query | sklearn update | sklearn query (predict only) |"
               "  us, best of 30 (median)")

@@ -119,9 +119,9 @@ def parse_yaml(text: str, where: str) -> Any:
     """A YAML document from text (safe types only, bounded as the module says). libyaml's composer when
     it is there (7x faster than PyYAML's), behind the bracket scan; the exact depth and expansion checks
     run on the node graph before any Python object is built."""
-    at = _flow_depth_exceeded(text)
-    if at is not None:
-        raise UserError(f"{where}: refused at line {text.count(chr(10), 0, at) + 1}: nested deeper than "
+    deep = _flow_depth_exceeded(text)
+    if deep is not None:
+        raise UserError(f"{where}: refused at line {text.count(chr(10), 0, deep) + 1}: nested deeper than "
                         f"{MAX_DEPTH} levels")
     loader = _FastLoader(text) if _FastLoader is not None else _BoundedLoader(text)
     try:
@@ -240,6 +240,17 @@ def finite_float(v: Any) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def finite_range(v: Any) -> tuple[float, float] | None:
+    """`v` as `(low, high)` when it is a two-item list of finite numbers with low < high, else None:
+    gene ranges and descriptor ranges are both written this way, and each caller words its own error."""
+    if not isinstance(v, list) or len(v) != 2:
+        return None
+    lo, hi = finite_float(v[0]), finite_float(v[1])
+    if lo is None or hi is None or not lo < hi:
+        return None
+    return lo, hi
+
+
 def number_in(v: Any, where: str, lo: float, hi: float, integer: bool = False) -> float | int:
     """`v` checked against what the machine (and the run) can hold: a number (an integer when asked),
     finite, in [lo, hi]; else one line giving the allowed range. Bounds are in the callers' docs."""
@@ -273,7 +284,7 @@ def printable(text: str, limit: int = 200) -> str:
     """`text` safe to print to a terminal: C0 and C1 control characters and DEL (which include the
     ANSI escape that starts colour and cursor sequences) as `\\xNN`, at most `limit` characters, with '…'
     when cut. Provenance, labels and names come from files anyone could have written."""
-    out = []
+    out: list[str] = []
     n = 0
     for ch in str(text):
         o = ord(ch)

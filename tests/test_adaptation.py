@@ -13,7 +13,6 @@ import pytest
 from dyretkit.cli import main
 from dyretkit.errors import UserError
 from dyretkit.library.loader import default_library_dir, load_library
-from dyretkit.library.primitive import PrimitiveLibrary
 from dyretkit.runtime import RuntimeConfig
 from dyretkit.runtime.adaptation import Adaptation, AdaptConfig, RepertoireGP
 from dyretkit.runtime.compare import warmup_script
@@ -28,7 +27,7 @@ SHIPPED = ROOT / "primitives" / "dyret-default"
 
 @pytest.fixture(scope="module")
 def lib():
-    return PrimitiveLibrary.load(SHIPPED)
+    return load_library(SHIPPED)
 
 
 def _fresh(lib, **kw) -> Adaptation:

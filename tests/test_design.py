@@ -57,10 +57,6 @@ STAGES: dict[str, set[str]] = {
 }
 STAGE_OF_MODULE = {"dyretkit.library.export": "export"}
 COMMAND_MODULES = {"dyretkit.cli", "dyretkit.bench", "dyretkit.remote.serve"}
-# The one back-edge left: PrimitiveLibrary.load/save, deprecated shims over load_library/write_library kept
-# while other branches still call them (dyretkit/library/primitive.py).
-ALLOWED_BACK_EDGES = {("dyretkit.library.primitive", "dyretkit.library.loader"),
-                      ("dyretkit.library.primitive", "dyretkit.library.writer")}
 
 
 def _module_name(path: Path) -> str:
@@ -145,8 +141,6 @@ def test_no_import_from_a_later_stage():
 def test_no_import_cycle():
     """Tarjan over modules: a cycle hidden in function bodies is still a cycle."""
     graph = import_graph()
-    for a, b in ALLOWED_BACK_EDGES:
-        graph[a].discard(b)
     index: dict[str, int] = {}
     low: dict[str, int] = {}
     stack: list[str] = []

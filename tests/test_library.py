@@ -153,7 +153,7 @@ def test_round_trip_is_bit_identical(shipped_like, tmp_path):
     path = write_library(a, tmp_path)
     for name in (fmt.MANIFEST, fmt.MANIFEST_SHA, fmt.PRIMITIVES_CSV):
         assert (path / name).read_bytes() == (shipped_like / name).read_bytes()
-    b = PrimitiveLibrary.load(path)
+    b = load_library(path)
     assert b.sha256 == a.sha256
     assert [p.id for p in b.primitives] == [p.id for p in a.primitives]
     for x, y in zip(a.primitives, b.primitives, strict=True):
@@ -169,7 +169,7 @@ def test_in_memory_library_survives_the_disk(run_dir, tmp_path):
     params = p0.params.copy()
     params[0] = np.nextafter(params[0], np.inf)
     lib.primitives[0] = type(p0)(**{**p0.__dict__, "params": params})
-    back = PrimitiveLibrary.load(lib.save(tmp_path))
+    back = load_library(write_library(lib, tmp_path))
     for x, y in zip(lib.primitives, back.primitives, strict=True):
         assert np.array_equal(x.params, y.params)
 

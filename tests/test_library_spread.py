@@ -21,6 +21,7 @@ from dyretkit.library import Primitive, PrimitiveLibrary, Spread
 from dyretkit.library import format as fmt
 from dyretkit.library.loader import LibraryWarning, load_library
 from dyretkit.library.report import summary
+from dyretkit.library.writer import write_library
 from dyretkit.robot import load_meta
 from dyretkit.runtime import Selector
 
@@ -74,7 +75,7 @@ def test_export_stores_the_archive_spread_per_primitive(spread_run, spread_lib, 
                                   float(extra["speed_std"][i]), float(extra["turn_rate_std"][i]))
     assert "8 scenarios" in summary(lib)
     # a round trip through the writer is bit-identical, spread included
-    again = lib.save(spread_lib.parent.parent / "copy")
+    again = write_library(lib, spread_lib.parent.parent / "copy")
     assert (again / fmt.SPREAD_CSV).read_bytes() == (spread_lib / fmt.SPREAD_CSV).read_bytes()
 
 
@@ -165,7 +166,7 @@ def test_spread_for_some_primitives_only_cannot_be_written(spread_lib, tmp_path)
     lib = load_library(spread_lib)
     lib.primitives[0] = Primitive(**{**lib.primitives[0].__dict__, "spread": None})
     with pytest.raises(UserError, match="no spread, but others have one"):
-        lib.save(tmp_path)
+        write_library(lib, tmp_path)
 
 
 # -- selection -----------------------------------------------------------------------------------------

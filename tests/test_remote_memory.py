@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dyretkit.bus.loopback import LoopbackBus
-from dyretkit.library.primitive import PrimitiveLibrary
+from dyretkit.library.loader import load_library
 from dyretkit.runtime import Runtime, RuntimeConfig
 from dyretkit.runtime import loop as loop_mod
 from dyretkit.runtime.cli import DEFAULT_LIBRARY
@@ -21,7 +21,7 @@ def _run(keep: int, ticks: int, exact: int, monkeypatch) -> Runtime:
     """A lockstep loopback run whose command changes every 5 ticks (a 20 Hz sender at 100 Hz); measured
     from the first tick of each segment, so that every segment has errors to summarise."""
     monkeypatch.setattr(loop_mod, "EXACT_SAMPLES", exact)
-    rt = Runtime(PrimitiveLibrary.load(DEFAULT_LIBRARY), LoopbackBus(), RuntimeConfig(settle_s=0.0))
+    rt = Runtime(load_library(DEFAULT_LIBRARY), LoopbackBus(), RuntimeConfig(settle_s=0.0))
     rt.segments = Segments(keep)
     rng = np.random.default_rng(7)
     with rt:

@@ -11,7 +11,7 @@ import pytest
 
 from dyretkit.bus.loopback import LoopbackBus
 from dyretkit.cli import main
-from dyretkit.library.primitive import PrimitiveLibrary
+from dyretkit.library.loader import load_library
 from dyretkit.runtime import RuntimeConfig
 from dyretkit.runtime.compare import compare, comparison_scripts, score
 from dyretkit.runtime.report import SEGMENT_KEYS
@@ -26,7 +26,7 @@ SHIPPED = ROOT / "primitives" / "dyret-default"
 def runs():
     if not SHIPPED.exists():
         pytest.fail(f"no shipped library at {SHIPPED}: the project must ship one (dyret export)")
-    lib = PrimitiveLibrary.load(SHIPPED)
+    lib = load_library(SHIPPED)
     script = load_script(ROOT / "sim" / "scripts" / "demo.yaml")
     return {cl: play(lib, LoopbackBus(), script, RuntimeConfig(closed_loop=cl)) for cl in (False, True)}
 
@@ -62,7 +62,7 @@ def test_closed_loop_beats_open_loop_on_the_demo(runs):
 
 @pytest.fixture(scope="module")
 def comparison(runs):
-    lib = PrimitiveLibrary.load(SHIPPED)
+    lib = load_library(SHIPPED)
     return compare(lib, comparison_scripts()[1:])  # the demo itself is `runs`
 
 

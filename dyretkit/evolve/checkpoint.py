@@ -32,7 +32,8 @@ def save_checkpoint(run_dir: Path, elites: dict[str, np.ndarray], state: dict) -
     ck.mkdir(parents=True, exist_ok=True)
     name = f"archive_g{int(state['generation']):05d}.npz"
     with atomic_path(ck / name) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, **{k: np.asarray(elites[k]) for k in ELITE_FIELDS})
+        # numpy's stub types every **key as a possible `allow_pickle: bool`; ours are ELITE_FIELDS
+        np.savez(fh, **{k: np.asarray(elites[k]) for k in ELITE_FIELDS})  # type: ignore[arg-type]
     atomic_write_text(ck / STATE, json.dumps({**state, "archive_file": name}, indent=1))
     for old in ck.glob("archive_g*.npz"):
         if old.name != name:
@@ -40,7 +41,7 @@ def save_checkpoint(run_dir: Path, elites: dict[str, np.ndarray], state: dict) -
 
 
 ARCHIVE_RE = re.compile(r"\Aarchive_g[0-9]{5,12}\.npz\Z")  # what save_checkpoint names; never a path
-_STATE_TYPES = {"generation": int, "done": int, "stage": int, "rng": dict, "rows": list, "upgrades": list,
+_STATE_TYPES: dict[str, type | tuple[type, ...]] = {"generation": int, "done": int, "stage": int, "rng": dict, "rows": list, "upgrades": list,
                 "elapsed_s": (int, float), "archive_file": str}
 
 

@@ -58,7 +58,8 @@ def save_archive(path: str | Path, snap: ArchiveSnapshot) -> None:
     arrays = {f.name: np.asarray(getattr(snap, f.name)) for f in fields(ArchiveSnapshot)}
     arrays["layout"] = arrays["layout"].astype("U32")
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
+        # numpy's stub types every **key as a possible `allow_pickle: bool`; ours are the snapshot's fields
+        np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
 
 
 def load_archive(path: str | Path) -> ArchiveSnapshot:

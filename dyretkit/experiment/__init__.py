@@ -1,7 +1,15 @@
 """`dyret experiment`: configurations x repetitions of `dyret evolve`, then the paper's metrics, statistics,
 figures and table (docs/reproduction.md)."""
 
+from typing import TYPE_CHECKING
+
 from dyretkit.lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from dyretkit.experiment.analysis import Analysis, RunData, analyse, load_run
+    from dyretkit.experiment.design import Experiment, RunSpec, run_seed
+    from dyretkit.experiment.metrics import map_metrics, reference_map
+    from dyretkit.experiment.stats import holm, pairwise_ranksums
 
 _EXPORTS = {
     "Analysis": "dyretkit.experiment.analysis",
@@ -16,5 +24,9 @@ _EXPORTS = {
     "holm": "dyretkit.experiment.stats",
     "pairwise_ranksums": "dyretkit.experiment.stats",
 }
-__all__ = list(_EXPORTS)
+__all__ = [
+    "Analysis", "RunData", "analyse", "load_run", "Experiment", "RunSpec", "run_seed", "map_metrics",
+    "reference_map", "holm", "pairwise_ranksums",
+]
+assert set(__all__) == set(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -14,7 +14,7 @@ import numpy as np
 from dyretkit.errors import UserError
 from dyretkit.gait.spline import PARAMS, default_params
 from dyretkit.robot.metadata import RobotMeta, load_meta
-from dyretkit.userdata import finite_float
+from dyretkit.userdata import finite_range
 
 # Amplitude ranges per joint type (rad), from the sampling study in docs/sampling-study.md. Signed, so that a
 # gait can step backwards as well as forwards; the rest pose +- the range stays inside the joint limits.
@@ -130,16 +130,14 @@ def layout_from_spec(name: str, spec: list[dict], meta: RobotMeta | None = None,
         joints = g.get("joints")
         if not joints or not isinstance(joints, list) or any(j not in meta.joints for j in joints):
             raise UserError(f"{w}: joints must be a non-empty list of {', '.join(meta.joints)}")
-        rng = g.get("range")
-        lohi = [finite_float(x) for x in rng] if isinstance(rng, list) and len(rng) == 2 else [None]
-        if None in lohi or not lohi[0] < lohi[1]:
+        rng = finite_range(g.get("range"))
+        if rng is None:
             raise UserError(f"{w}: range must be [low, high] (finite numbers) with low < high")
-        rng = lohi
         if param == "duty" and not (rng[0] > 0 and rng[1] < 1):
             raise UserError(f"{w}: a duty range must lie inside (0, 1)")
         if param == "period" and rng[0] <= 0:
             raise UserError(f"{w}: a period range must be positive")
-        genes.append(Gene(param, tuple(joints), (float(rng[0]), float(rng[1]))))
+        genes.append(Gene(param, tuple(joints), rng))
     return Layout(name, tuple(genes), base, meta.joints)
 
 

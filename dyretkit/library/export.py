@@ -27,7 +27,7 @@ from dyretkit.library.primitive import Primitive, PrimitiveLibrary, Spread, spli
 from dyretkit.library.writer import write_library
 from dyretkit.procutil import git_commit  # noqa: F401 - also re-exported
 from dyretkit.robot import RobotMeta, load_meta, model_hash
-from dyretkit.userdata import finite_float, read_json, read_yaml, shown
+from dyretkit.userdata import finite_float, finite_range, read_json, read_yaml, shown
 
 RUN_PROVENANCE_KEYS = ("toolkit_version", "config_name", "seed", "evals", "init", "evaluations_done",
                        "generation", "complete", "command_line", "git_commit")
@@ -91,13 +91,13 @@ def _grid(run: dict, where: Path) -> tuple[list[int], dict[str, tuple[float, flo
     if (not isinstance(dims, list) or len(dims) != 2
             or not all(isinstance(d, int) and not isinstance(d, bool) and d >= 1 for d in dims)):
         raise UserError(f"{where}: grid.dims must be two positive integers")
-    ranges = {}
+    ranges: dict[str, tuple[float, float]] = {}
     for name, _unit in fmt.DESCRIPTORS:
         r = _field(run, f"grid.ranges.{name}", where)
-        lohi = [finite_float(x) for x in r] if isinstance(r, list) and len(r) == 2 else [None]
-        if None in lohi or not lohi[0] < lohi[1]:
+        lohi = finite_range(r)
+        if lohi is None:
             raise UserError(f"{where}: grid.ranges.{name} must be [low, high] (finite) with low < high")
-        ranges[name] = (lohi[0], lohi[1])
+        ranges[name] = lohi
     return dims, ranges
 
 

@@ -64,8 +64,15 @@ def csv_header(joints: tuple[str, ...] | list[str]) -> list[str]:
 
 
 def semver_key(text: str) -> tuple[int, int, int] | None:
+    """`X.Y.Z` as numbers, so 1.10.0 sorts after 1.9.0 (as text it would not); None if not a version."""
     m = SEMVER_RE.match(text)
     return (int(m[1]), int(m[2]), int(m[3])) if m else None
+
+
+def version_order(text: str) -> tuple[int, int, int]:
+    """A sort key for version directory names, which the loader has already checked with `semver_key`
+    (a name that is not a version would sort first)."""
+    return semver_key(text) or (-1, -1, -1)
 
 
 def primitive_id(cell: int) -> str:

@@ -69,7 +69,7 @@ def _newest(p: Path, versions: list[Path]) -> Path:
     export of an older dyretkit, a half-finished copy) and the writer's hidden temporary directories are
     passed over, with one warning, so they can neither hide the good version nor make loading fail."""
     complete = [v for v in versions if fmt.is_complete_version(v)]
-    skipped = sorted((v.name for v in versions if v not in complete), key=fmt.semver_key)
+    skipped = sorted((v.name for v in versions if v not in complete), key=fmt.version_order)
     try:
         temps = sorted(c.name for c in p.iterdir() if fmt.TEMP_DIR_RE.match(c.name) and c.is_dir())
     except OSError:
@@ -81,12 +81,12 @@ def _newest(p: Path, versions: list[Path]) -> Path:
                          "a killed export or a partial copy)")
         if temps:
             parts.append(f"temporary export directorie(s) {_names(temps)} (an export running, or killed)")
-        best = max(complete, key=lambda c: fmt.semver_key(c.name)).name if complete else None
+        best = max(complete, key=lambda c: fmt.version_order(c.name)).name if complete else None
         warnings.warn(LibraryWarning(f"{p}: ignoring {'; '.join(parts)}"
                                      + (f"; using {best}" if best else "")), stacklevel=4)
     if not complete:
         raise UserError(f"{p}: no complete version (every version directory lacks {fmt.MANIFEST})")
-    return max(complete, key=lambda c: fmt.semver_key(c.name))
+    return max(complete, key=lambda c: fmt.version_order(c.name))
 
 
 def _names(names: list[str], n: int = 4) -> str:
@@ -517,7 +517,8 @@ def _check_params(w: _Where, where: str, params: np.ndarray, meta: RobotMeta, lo
     """A library must not command what the robot cannot do, nor what the runtime cannot compute."""
     if bounds.within(params, lower, upper):
         return  # the common case; below, say what is wrong
-    w.fail(where, bounds.violation(params, meta.joints, lower, upper))
+    why = bounds.violation(params, meta.joints, lower, upper)  # not None: within() said no
+    w.fail(where, why if why is not None else "parameters outside the robot's bounds")
 
 
 def _with_spread(d: Path, w: _Where, doc: dict, contents: dict[str, bytes],

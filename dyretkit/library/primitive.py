@@ -11,20 +11,17 @@ import numpy as np
 
 from dyretkit.errors import UserError
 from dyretkit.evaluate.config import EvalConfig
+from dyretkit.library.format import EVALUATION_1_0
 
 
 def split_evaluation(cfg: EvalConfig) -> tuple[dict, dict]:
     """The manifest's `evaluation` (the 1.0 keys) and `scenario_evaluation` (the rest) of a config."""
-    from dyretkit.library.format import EVALUATION_1_0
-
     doc = cfg.to_dict()
     return ({k: doc[k] for k in EVALUATION_1_0}, {k: v for k, v in doc.items() if k not in EVALUATION_1_0})
 
 
 def evaluation_config(manifest: dict, where: str = "manifest") -> EvalConfig:
     """The settings the labels were made with: `evaluation` joined with schema 1.1's `scenario_evaluation`."""
-    from dyretkit.library.format import EVALUATION_1_0
-
     at = f"{where}: " if where else ""
     base = manifest.get("evaluation")
     extra = manifest.get("scenario_evaluation", {})
@@ -90,29 +87,19 @@ class PrimitiveLibrary:
     @property
     def has_spread(self) -> bool:
         """Every primitive carries its scenario statistics (a library has them for all or for none)."""
-        return bool(self.primitives) and all(p.spread is not None for p in self.primitives)
+        return self.spreads() is not None
+
+    def spreads(self) -> list[Spread] | None:
+        """Every primitive's scenario statistics in library order, or None unless all have them: one test
+        for "known", so no caller can read a half-known library's spread as complete."""
+        out = [p.spread for p in self.primitives if p.spread is not None]
+        return out if self.primitives and len(out) == len(self.primitives) else None
 
     def by_id(self, pid: str) -> Primitive:
         for p in self.primitives:
             if p.id == pid:
                 return p
         raise KeyError(pid)
-
-    # Compatibility (deprecated): the two methods below are the only imports from this module back to the
-    # loader and the writer; new code calls `load_library` / `write_library`. They stay until every branch
-    # written against them has moved (tests/test_design.py lists them as the only allowed back-edges).
-    @classmethod
-    def load(cls, path: str | Path, allow_model_mismatch: bool = False) -> PrimitiveLibrary:
-        """Deprecated spelling of `dyretkit.library.load_library(path)`."""
-        from dyretkit.library.loader import load_library
-
-        return load_library(path, allow_model_mismatch=allow_model_mismatch)
-
-    def save(self, root: str | Path) -> Path:
-        """Deprecated spelling of `dyretkit.library.write_library(self, root)`."""
-        from dyretkit.library.writer import write_library
-
-        return write_library(self, root)
 
     @property
     def model_hash(self) -> str | None:

@@ -80,9 +80,9 @@ def summary(lib: PrimitiveLibrary) -> str:
 
 
 def spread_summary(lib: PrimitiveLibrary) -> str:
-    if not lib.has_spread:
+    sp = lib.spreads()
+    if sp is None:
         return "unknown (no scenario statistics: a schema 1.0 library or a single-scenario run)"
-    sp = [p.spread for p in lib.primitives]
     sc = sorted({s.scenarios for s in sp})
     fr = np.array([s.fall_rate for s in sp])
     ss = np.array([s.speed_std for s in sp])

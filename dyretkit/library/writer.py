@@ -43,16 +43,15 @@ def render_csv(lib: PrimitiveLibrary, joints: tuple[str, ...]) -> bytes:
 def render_spread(lib: PrimitiveLibrary) -> bytes | None:
     """spread.csv, or None when the library does not know its gaits' spread. All or none: a runtime
     compares gaits by it, and an unknown spread is not a zero one."""
-    known = [p.spread is not None for p in lib.primitives]
-    if not any(known):
-        return None
-    if not all(known):
-        missing = next(p.id for p in lib.primitives if p.spread is None)
-        raise UserError(f"primitive {missing}: no spread, but others have one (a library has it for all or none)")
+    spreads = lib.spreads()
+    if spreads is None:
+        missing = [p.id for p in lib.primitives if p.spread is None]
+        if len(missing) == len(lib.primitives):
+            return None
+        raise UserError(f"primitive {missing[0]}: no spread, but others have one (a library has it for all or none)")
     ff = fmt.format_float
     lines = [",".join(fmt.SPREAD_COLUMNS)]
-    for p in lib.primitives:
-        s = p.spread
+    for p, s in zip(lib.primitives, spreads, strict=True):
         lines.append(",".join([p.id, str(int(s.scenarios)), ff(s.fall_rate), ff(s.speed_std), ff(s.turn_rate_std)]))
     return ("\n".join(lines) + "\n").encode("utf-8")
 

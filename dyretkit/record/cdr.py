@@ -151,7 +151,7 @@ class TFMessageEncoder:
         data = memoryview(np.ascontiguousarray(values, dtype="<f8").tobytes())
         stamp = _STAMP.pack(t_ns // NS, t_ns % NS)
         p = self._pieces
-        parts = []
+        parts: list[bytes | memoryview] = []
         for i in range(self.n):
             parts += (p[2 * i], stamp, p[2 * i + 1], data[56 * i:56 * i + 56])
         parts.append(self._tail)

@@ -8,7 +8,7 @@ iteration and sets `truncated`, so a killed run replays up to its last flush.
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
@@ -25,6 +25,9 @@ try:  # a flipped bit in a zstd chunk fails decompression before the CRC is chec
     _CODEC_ERRORS: tuple[type[Exception], ...] = (ZstdError,)
 except ImportError:
     _CODEC_ERRORS = ()
+# what a torn tail of a killed writer (or a cut copy) raises while records are read
+_TORN: tuple[type[Exception], ...] = (McapError, EOFError, struct.error, ValueError, RuntimeError,
+                                      *_CODEC_ERRORS)
 
 
 @dataclass
@@ -62,7 +65,7 @@ class LogReader:
         factory = DecoderFactory()
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}
-        decoders: dict[int, object] = {}
+        decoders: dict[int, tuple[Callable[[bytes], SimpleNamespace], str]] = {}  # channel -> (decoder, schema)
         with open(self.path, "rb") as fh:
             head = fh.read(8)
             if head[:5] != b"\x89MCAP":
@@ -76,7 +79,7 @@ class LogReader:
                     record = next(records)
                 except StopIteration:
                     break
-                except (McapError, EOFError, struct.error, ValueError, RuntimeError, *_CODEC_ERRORS):
+                except _TORN:
                     self.truncated = True  # torn tail of a killed writer (or a cut copy)
                     break
                 if progress is not None:
@@ -91,20 +94,21 @@ class LogReader:
                     ch = channels.get(record.channel_id)
                     if ch is None:
                         continue
-                    dec = decoders.get(ch.id)
-                    schema = schemas.get(ch.schema_id)
-                    if dec is None:
+                    known = decoders.get(ch.id)
+                    if known is None:
+                        schema = schemas.get(ch.schema_id)
                         dec = factory.decoder_for(ch.message_encoding, schema) if schema is not None else None
-                        if dec is None:  # not a ROS 2 channel (json, protobuf, no schema): counted, skipped
+                        if schema is None or dec is None:  # not ROS 2 (json, protobuf, no schema): skipped
                             self._skip(ch.topic, f"{ch.message_encoding or 'unknown'} encoding, not ROS 2 CDR")
                             continue
-                        decoders[ch.id] = dec
+                        known = decoders[ch.id] = (dec, schema.name)
+                    dec, schema_name = known
                     try:
                         msg = dec(record.data)
                     except Exception:  # noqa: BLE001 - a foreign writer's bad bytes must not end the replay
-                        self._skip(ch.topic, f"{schema.name}: bytes that do not decode")
+                        self._skip(ch.topic, f"{schema_name}: bytes that do not decode")
                         continue
-                    yield LogEntry(ch.topic, schema.name, record.log_time, msg)
+                    yield LogEntry(ch.topic, schema_name, record.log_time, msg)
                 elif isinstance(record, Metadata):
                     self.metadata[record.name] = dict(record.metadata)
                 elif isinstance(record, Attachment):

@@ -10,13 +10,14 @@ and one template fill per tick (`cdr.TFMessageEncoder`), so the cost stays a few
 from __future__ import annotations
 
 from collections import Counter
+from typing import Protocol
 
 import mujoco
 import numpy as np
 from mcap_ros2._dynamic import serialize_dynamic
 
 from dyretkit.record.cdr import TFMessageEncoder, string_msg
-from dyretkit.record.mcap_log import NS, McapLog, header
+from dyretkit.record.mcap_log import NS, header
 from dyretkit.record.schemas import MSGDEFS, RUN_TOPICS, WORLD_FRAME
 from dyretkit.robot.urdf import RobotDescription, robot_description
 
@@ -25,6 +26,13 @@ OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
 HARDWARE_ID = "dyret"
 ALARM_STATES = {"fault", "estop"}
 WARN_EVENTS = {"clamp", "watchdog", "fall"}
+
+
+class CdrWriter(Protocol):
+    """Where RobotTopics puts its messages: `McapLog` for the run log, the live stream's publishers for
+    `dyret serve` (one encoding path for both, so the live view shows what the log holds)."""
+
+    def write_cdr(self, topic: str, data: bytes, t_ns: int) -> None: ...
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -66,8 +74,8 @@ class Diagnostics:
         self.next_t: int | None = None
         self.state = "unknown"
         self.health = None  # the newest dyretkit.bus.base.BusHealth the runtime handed over
-        self.events_total: Counter = Counter()
-        self.can = Counter()
+        self.events_total: Counter[str] = Counter()
+        self.can: Counter[str] = Counter()
         self.overruns_total = 0
         self.ticks_total = 0
         self._reset_window()
@@ -118,7 +126,7 @@ class Diagnostics:
 
     def _loop_status(self) -> dict:
         n = self.ticks
-        values = {"ticks": n, "overruns": self.overruns, "overruns_total": self.overruns_total,
+        values: dict[str, int | str] = {"ticks": n, "overruns": self.overruns, "overruns_total": self.overruns_total,
                   "ticks_total": self.ticks_total}
         if not n:
             return self._status(STALE, "dyret/control_loop", "no ticks in this period", values)
@@ -155,7 +163,7 @@ class Diagnostics:
 class RobotTopics:
     """Writes the viewer topics of one run log into its McapLog."""
 
-    def __init__(self, mcap: McapLog, model: mujoco.MjModel, bus: str = ""):
+    def __init__(self, mcap: CdrWriter, model: mujoco.MjModel, bus: str = ""):
         self.mcap = mcap
         self.description = robot_description(model)
         self.joint_tf = JointTransforms(self.description)

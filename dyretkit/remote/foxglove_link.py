@@ -11,12 +11,13 @@ own CDR bytes with their `ros2msg` schemas, which Foxglove decodes as it decodes
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from dyretkit.errors import UserError
 from dyretkit.remote import topics
 from dyretkit.remote.gate import CommandGate
-from dyretkit.remote.live import Publish
+from dyretkit.remote.live import Publish, watched
 from dyretkit.remote.messages import check_size, decode
 
 ENCODINGS = ["json", "cdr"]
@@ -28,6 +29,14 @@ class _Advertised:
     topic: str
     encoding: str
     schema_name: str
+
+
+@dataclass
+class _Latched:
+    """A latched channel's log function and its last message, re-sent when a client subscribes."""
+
+    log: Callable[[bytes, int | None, int | None], None]
+    last: tuple[bytes, int] | None = None
 
 
 class FoxgloveLink:
@@ -42,7 +51,7 @@ class FoxgloveLink:
         self._channels: list = []
         self._lock = threading.Lock()
         self._adv: dict[tuple[int, int], _Advertised] = {}
-        self._latched: dict[int, tuple] = {}  # channel id -> [channel's log, last (data, t_ns) or None]
+        self._latched: dict[int, _Latched] = {}  # channel id -> its log and last (data, t_ns)
         link = self
 
         class Listener(foxglove.websocket.ServerListener):
@@ -78,13 +87,11 @@ class FoxgloveLink:
             def publish(data: bytes, t_ns: int) -> None:
                 log(data, t_ns, None)
 
-            publish.wanted = ch.has_sinks  # a client subscribed to this channel (LiveStream skips work if not)
-            return publish
-        entry = [log, None]
-        self._latched[ch.id()] = entry
+            return watched(publish, ch.has_sinks)  # a client subscribed (LiveStream skips work if not)
+        entry = self._latched[ch.id()] = _Latched(log)
 
         def publish_latched(data: bytes, t_ns: int) -> None:
-            entry[1] = (data, t_ns)
+            entry.last = (data, t_ns)
             log(data, t_ns, None)
 
         return publish_latched
@@ -94,9 +101,9 @@ class FoxgloveLink:
         SDK's Python API addresses a message to the server (a sink), not to one client, so the clients
         already subscribed get it once more: a URDF re-parsed when someone connects, a few kB."""
         entry = self._latched.get(channel_id)
-        if entry is not None and entry[1] is not None:
-            data, t_ns = entry[1]
-            entry[0](data, t_ns, None)
+        if entry is not None and entry.last is not None:
+            data, t_ns = entry.last
+            entry.log(data, t_ns, None)
 
     # -- commands from clients (SDK threads) -------------------------------------------------------------
     @staticmethod

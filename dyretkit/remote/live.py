@@ -41,6 +41,14 @@ def _always() -> bool:
     return True
 
 
+def watched(publish: Publish, wanted: Callable[[], bool]) -> Publish:
+    """`publish` that can also say whether anyone listens now (`publish.wanted()`): a sink that can tell
+    saves the stream encoding /tf for nobody; a plain function (a sink that cannot) is taken as wanted."""
+    # an optional attribute on a function is what a Callable type cannot say; the one place it is set
+    publish.wanted = wanted  # type: ignore[attr-defined]
+    return publish
+
+
 class Sink(Protocol):
     def declare(self, topic: str, datatype: str, msgdef: str, latched: bool = False) -> Publish:
         """A publisher for `topic`. A latched topic's last message must reach a subscriber that comes later
@@ -90,7 +98,8 @@ class LiveStream:
     def _start(self, t_ns: int) -> None:
         """The latched topics just before the first message, with its time (as the log writes them)."""
         self._started = True
-        self.robot.start(t_ns)
+        if self.robot is not None:
+            self.robot.start(t_ns)
 
     def _send(self, topic: str, data: bytes, t_ns: int) -> None:
         pubs = self._pub.get(topic)

@@ -15,7 +15,7 @@ import json
 from dyretkit.errors import UserError
 from dyretkit.remote import topics
 from dyretkit.remote.gate import CommandGate
-from dyretkit.remote.live import Publish
+from dyretkit.remote.live import Publish, watched
 from dyretkit.remote.messages import decode_cdr
 
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"  # where zenoh-bridge-ros2dds (and zenohd) listen by default
@@ -95,8 +95,11 @@ class ZenohLink:
             def publish(data: bytes, t_ns: int) -> None:
                 put(data)
 
-            publish.wanted = lambda: pub.matching_status.matching  # a subscriber on the key (1 us to ask)
-            return publish
+            def wanted() -> bool:  # a subscriber on the key (1 us to ask)
+                # zenoh 1.10's stub types matching_status as bool; it returns a MatchingStatus
+                return pub.matching_status.matching  # type: ignore[attr-defined, no-any-return]
+
+            return watched(publish, wanted)
         # Zenoh has no latching on a plain publisher: a queryable on the same key answers a late reader's
         # get (a zenoh `get`, or a querying subscriber as zenoh-ext and the ROS bridges use) with the last one.
         last: list[bytes] = []

@@ -187,11 +187,11 @@ def vary_model(model: mujoco.MjModel, v: Variation, meta: RobotMeta | None = Non
         g = _id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot")
         m.geom_pos[g, 2] -= mm / 1000.0
     if v.slope_rad > 0.0:
-        g = float(np.linalg.norm(model.opt.gravity))
+        grav = float(np.linalg.norm(model.opt.gravity))
         # downhill towards slope_dir: gravity gains a horizontal component that way
         s = math.sin(v.slope_rad)
-        m.opt.gravity[:] = (g * s * math.cos(v.slope_dir_rad), g * s * math.sin(v.slope_dir_rad),
-                            -g * math.cos(v.slope_rad))
+        m.opt.gravity[:] = (grav * s * math.cos(v.slope_dir_rad), grav * s * math.sin(v.slope_dir_rad),
+                            -grav * math.cos(v.slope_rad))
     data = data if data is not None else mujoco.MjData(m)  # scratch only: any MjData of this size will do
     mujoco.mj_setConst(m, data)  # derived constants (subtree masses, inverse weights) follow the masses
     return m
