@@ -78,7 +78,7 @@ def bench_eval(n: int = 100, workers: int | None = None, seed: int = 0, repeats:
     1 and N threads, and the cost of falls with early termination. Every figure is the median of `repeats`
     interleaved repeats (evaluator 1, raw 1, evaluator N, raw N, ...), so a load change on a shared machine
     hits all of them alike; ratios are formed within a repeat, then their median taken."""
-    from dyretkit.evaluate import EvalConfig, Evaluator
+    from dyretkit.evaluate import EvalConfig, EvalResult, Evaluator
     from dyretkit.gait import builtin_layout
 
     workers = workers or os.cpu_count() or 1
@@ -88,7 +88,7 @@ def bench_eval(n: int = 100, workers: int | None = None, seed: int = 0, repeats:
     genes = 0.5 + 0.3 * (rng.random((n, 3)) - 0.5)  # mild gaits: none fall, full-length evaluations
     params = layout.params(genes)
 
-    def run(ev: Evaluator) -> tuple[float, float, object]:
+    def run(ev: Evaluator) -> tuple[float, float, EvalResult]:
         t0 = time.perf_counter()
         res = ev.evaluate(params)
         return time.perf_counter() - t0, float(res.steps.sum()), res

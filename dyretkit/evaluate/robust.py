@@ -101,7 +101,7 @@ def aggregate(samples: np.ndarray, steps: np.ndarray, fall_at: np.ndarray, cfg: 
     per = score(samples, cfg, steps, fall_at=fall_at, horizon=np.repeat(horizon, k))
     fell = per.fallen.reshape(n, k)
     up = ~fell
-    use = np.where(up.any(axis=1)[:, None], up, True)  # the scenarios that stayed up (all, if none did)
+    use = np.where(up.any(axis=1, keepdims=True), up, True)  # the scenarios that stayed up (all, if none did)
 
     def stat(x: np.ndarray, f) -> np.ndarray:
         return f(np.where(use, x.reshape(n, k), np.nan), axis=1)

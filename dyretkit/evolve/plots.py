@@ -23,11 +23,12 @@ def save_heatmap(path: Path, grid: np.ndarray, turn_range, speed_range, title: s
     their own colour and every elite's descriptors are dotted in (`dyretkit.heatmap`)."""
     fig, ax = plt.subplots(figsize=(5.6, 4.6), dpi=100)
     try:
-        fallen = points = None
+        fallen: np.ndarray | None = None
+        points: np.ndarray | None = None
         if snap is not None:
-            fallen = np.zeros(grid.size, dtype=bool)
-            fallen[np.asarray(snap.index)[np.asarray(snap.fallen, dtype=bool)]] = True
-            fallen = fallen.reshape(grid.shape)
+            fell = np.zeros(grid.size, dtype=bool)
+            fell[np.asarray(snap.index)[np.asarray(snap.fallen, dtype=bool)]] = True
+            fallen = fell.reshape(grid.shape)
             points = np.column_stack([snap.turn_rate, snap.speed])
         im = draw_fitness_grid(ax, grid, turn_range, speed_range, fallen=fallen, points=points)
         ax.set_title(title, fontsize=10)

@@ -19,6 +19,7 @@ import numpy as np
 import yaml
 from ribs.archives import GridArchive
 from ribs.schedulers import Scheduler
+from ribs.typing import FieldDesc
 from tqdm import tqdm
 
 from dyretkit import __version__
@@ -39,7 +40,7 @@ from dyretkit.userdata import printable, read_yaml
 
 METRICS_COLUMNS = ("generation", "evals", "evals_after_init", "stage", "layout", "coverage", "precision",
                    "reliability", "qd_score", "filled", "walking", "best", "new_cells", "improved", "elapsed_s")
-EXTRA_FIELDS = {"normalized_fitness": ((), np.float64), "fallen": ((), np.bool_),
+EXTRA_FIELDS: FieldDesc = {"normalized_fitness": ((), np.float64), "fallen": ((), np.bool_),
                 "time_upright": ((), np.float64), "origin": ((), np.int32),
                 # robust labels (docs/evaluation.md); a single-scenario run stores 0, 0, 0/1, 1
                 "speed_std": ((), np.float64), "turn_rate_std": ((), np.float64), "fall_rate": ((), np.float64),

@@ -81,6 +81,8 @@ def load_run(path: str | Path, config: str | None = None, rep: int = 0, seed: in
         raise UserError(f"{meta_path}: unreadable run.json ({exc})") from None
     if len(dims) != 2:
         raise UserError(f"{meta_path}: grid.dims must have two entries")
+    if len(extent) != 4:
+        raise UserError(f"{meta_path}: grid.ranges.turn_rate and .speed must be [low, high]")
     snaps = sorted((int(m.group(1)), p) for p in (path / "snapshots").glob("gen_*.npz")
                    if (m := _SNAP.match(p.name)))
     if not snaps:
@@ -91,9 +93,9 @@ def load_run(path: str | Path, config: str | None = None, rep: int = 0, seed: in
     for i, (_, p) in enumerate(snaps):
         snap = load_archive(p)
         maps[i] = cell_values(snap, dims)
-        m = archive_metrics(snap, ncells)
-        plain.append({"paper_coverage": m["coverage"], "paper_precision": m["precision"],
-                      "paper_reliability": m["reliability"]})
+        met = archive_metrics(snap, ncells)
+        plain.append({"paper_coverage": met["coverage"], "paper_precision": met["precision"],
+                      "paper_reliability": met["reliability"]})
     rows = _read_metrics_csv(path / "metrics.csv")
     by_gen = {int(float(r["generation"])): r for r in rows if r.get("generation") not in (None, "")}
     gens = np.array([g for g, _ in snaps], dtype=np.int64)
@@ -102,8 +104,7 @@ def load_run(path: str | Path, config: str | None = None, rep: int = 0, seed: in
     upgrades = _upgrades(meta, rows)
     stages = [str(st.get("layout")) for st in meta.get("stages", []) if isinstance(st, dict)]
     return RunData(name=path.name, config=config or str(meta.get("config_name") or path.name), rep=rep,
-                   seed=seed if seed is not None else meta.get("seed"), path=path, dims=dims,  # type: ignore[arg-type]
-                   extent=extent,  # type: ignore[arg-type]
+                   seed=seed if seed is not None else meta.get("seed"), path=path, dims=dims, extent=extent,
                    generations=gens, maps=maps, plain=plain, evals=evals, upgrades=upgrades, stages=stages)
 
 

@@ -82,7 +82,7 @@ def coverage_after_upgrades(an: Analysis, metric: str = "coverage", window: int 
 def incremental_reliability_early(an: Analysis, metric: str = "reliability") -> list[Finding]:
     """Median reliability of each incremental configuration above Complex's, over the first half of the
     generations (after the initial population)."""
-    out = []
+    out: list[Finding] = []
     if "complex" not in an.configs:
         return out
     cg, cm = _median_curve(an, "complex", metric)

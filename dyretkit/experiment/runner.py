@@ -25,6 +25,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TextIO
 
 from tqdm import tqdm
 
@@ -111,8 +112,8 @@ def _raise_interrupt(signum, frame):
 @dataclass
 class _Running:
     spec: RunSpec
-    proc: subprocess.Popen
-    log: object
+    proc: subprocess.Popen[bytes]
+    log: TextIO  # the run's log file, closed when the run ends
 
 
 class Runner:

@@ -7,6 +7,7 @@ layout's fixed values. Upgrading copies values so that the phenotype (every setp
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -109,17 +110,18 @@ def builtin_layout(name: str, meta: RobotMeta | None = None) -> Layout:
     return Layout(name, tuple(_amp_gene(g) for g in groups), _fixed(meta), meta.joints)
 
 
-def layout_from_spec(name: str, spec: list[dict], meta: RobotMeta | None = None,
+def layout_from_spec(name: str, spec: Sequence[object], meta: RobotMeta | None = None,
                      fixed: dict | None = None, where: str = "layout") -> Layout:
     """A layout from config data: genes as {param, joints, range}; `fixed` overrides default values
-    (e.g. {period: 1.2}). Lets a config free phase, duty, offset or period as well as amplitude."""
+    (e.g. {period: 1.2}). Lets a config free phase, duty, offset or period as well as amplitude. `spec`
+    is what a user wrote (any item may be wrong): each gene is checked and refused in one line."""
     meta = meta or load_meta()
     base = _fixed(meta)
     for key, value in (fixed or {}).items():
         if key not in PARAMS:
             raise UserError(f"{where}: unknown gait parameter '{key}' (known: {', '.join(PARAMS)})")
         base[PARAMS.index(key)] = float(value)
-    genes = []
+    genes: list[Gene] = []
     for i, g in enumerate(spec):
         w = f"{where}.genes[{i}]"
         if not isinstance(g, dict) or set(g) - {"param", "joints", "range"}:

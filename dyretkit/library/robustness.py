@@ -225,7 +225,9 @@ def run_suite(lib: PrimitiveLibrary, suite: Suite, workers: int | None = None,
     cfg = lib.evaluation_config()
     t0 = time.perf_counter()
     # every run of the suite in one batch: the workers stay busy across conditions
-    rows_p, rows_v, spans = [], [], []
+    rows_p: list[np.ndarray] = []
+    rows_v: list[Variation] = []
+    spans: list[tuple[int, int]] = []
     for cond in suite.conditions:
         start = len(rows_v)
         for v in cond.variations:

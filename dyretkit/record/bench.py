@@ -67,7 +67,8 @@ def bench_record(seconds: float = 10.0, can: bool = True) -> dict:
 
     ticks = _tape(int(round(seconds / TICK_S)), can)
     budget_us = TICK_S * 1e6
-    out = {"ticks": len(ticks), "budget_us": budget_us, "messages_per_tick": len(ticks[1]), "configs": {},
+    configs_out: dict[str, dict[str, float | int | dict[str, int]]] = {}
+    out = {"ticks": len(ticks), "budget_us": budget_us, "messages_per_tick": len(ticks[1]), "configs": configs_out,
            "load_average_1min": os.getloadavg()[0], "cpus": os.cpu_count()}
     with tempfile.TemporaryDirectory() as tmp:
         configs = {
@@ -89,7 +90,7 @@ def bench_record(seconds: float = 10.0, can: bool = True) -> dict:
             wall = time.perf_counter() - wall
             sizes = {p.name: p.stat().st_size for p in d.glob("run.*")} if d.exists() else {}
             first, per, cpu = per[0], per[1:], cpu[1:]  # the first tick compiles each message type's encoder
-            out["configs"][name] = {
+            configs_out[name] = {
                 "first_tick_us": float(first / 1e3), "mean_us": float(per.mean() / 1e3),
                 "cpu_mean_us": float(cpu.mean() / 1e3), "cpu_max_us": float(cpu.max() / 1e3), "median_us": float(np.median(per) / 1e3),
                 "p99_us": float(np.percentile(per, 99) / 1e3), "max_us": float(per.max() / 1e3),

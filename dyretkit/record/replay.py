@@ -209,8 +209,8 @@ class _Dispatch:
             return "joint names are not this robot's"
         return None
 
-    def _taken_by(self, topic: str, s: TopicSummary) -> str | None:
-        for quantity in DRAWS[s.role]:
+    def _taken_by(self, topic: str, s: TopicSummary, role: str) -> str | None:
+        for quantity in DRAWS[role]:
             other = self.owner.get(quantity)
             if other is not None and other != topic and not (s.datatype == TF == self.topics[other].datatype):
                 return f"{quantity} is drawn from {other}; choose with --topic-map {topic}=ROLE"
@@ -219,13 +219,14 @@ class _Dispatch:
     def __call__(self, topic: str, datatype: str, t: int, msg) -> None:
         s = self.topics.get(topic) or self._assign(topic, datatype)
         s.messages += 1
-        if s.role is None:
+        role = s.role
+        if role is None:
             return
-        why = self._not_ours(s, msg) or self._taken_by(topic, s) or self._handlers[s.role](t, msg, datatype)
+        why = self._not_ours(s, msg) or self._taken_by(topic, s, role) or self._handlers[role](t, msg, datatype)
         if why is None:
             s.drawn += 1
             if s.drawn == 1:  # a topic claims what it draws with its first drawn message
-                for quantity in DRAWS[s.role]:
+                for quantity in DRAWS[role]:
                     self.owner.setdefault(quantity, topic)
         elif not s.reason:
             s.reason = why
@@ -309,10 +310,13 @@ class _Dispatch:
 
     def _loop_timing(self, t: int, msg, datatype: str) -> str | None:
         doc = self._json(msg)
+        bad = "not a JSON {period_ns, jitter_ns, overrun}"
+        if doc is None:
+            return bad
         try:
             self.rlog.loop_timing(t, int(doc["period_ns"]), int(doc["jitter_ns"]), bool(doc["overrun"]))
         except (TypeError, KeyError, ValueError):
-            return "not a JSON {period_ns, jitter_ns, overrun}"
+            return bad
         return None
 
 

@@ -13,6 +13,7 @@ import os
 import socket
 import sys
 from collections import deque
+from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 from urllib.parse import urlparse
@@ -202,7 +203,8 @@ class RerunLog:
         learned = np.asarray(summary.get("learned") or [], dtype=np.float64).reshape(-1, 2)
         if not len(prior) or prior.shape != learned.shape:
             return
-        self.rec.set_time(TIMELINE, duration=np.timedelta64(t_ns - self.t0, "ns"))
+        t0 = self.t0 if self.t0 is not None else t_ns  # set by _time, which gave us t_ns
+        self.rec.set_time(TIMELINE, duration=np.timedelta64(t_ns - t0, "ns"))
         ids = summary.get("ids")
         self.rec.log("adaptation/prior", rr.Points2D(prior, colors=[150, 150, 150], radii=0.004, labels=ids))
         self.rec.log("adaptation/learned", rr.Points2D(learned, colors=[240, 140, 30], radii=0.004, labels=ids))
@@ -253,7 +255,7 @@ class RerunLog:
                 for j, name in enumerate(self.joints):
                     self._scalars(f"joints/{name}/{label}", t, a[:, j])
                 if key == "joints" and self.poser is not None:
-                    self._jobs.append(self._pose_job(t, a, tb, vb, self._last_body))
+                    self._jobs.append(self._pose_job(self.poser, t, a, tb, vb, self._last_body))
         if len(tb):  # the newest base pose carries over to the joint samples of the next batch
             self._last_body = (int(tb[-1]), np.asarray(vb[-1][0]), np.asarray(vb[-1][1]))
         t, v = s["loop"].take()
@@ -289,7 +291,8 @@ class RerunLog:
         while self._jobs:
             self._jobs.popleft()()
 
-    def _pose_job(self, t: np.ndarray, joints: np.ndarray, tb: np.ndarray, vb: list, before):
+    def _pose_job(self, poser: RobotPoser, t: np.ndarray, joints: np.ndarray, tb: np.ndarray, vb: list,
+                  before: tuple[int, np.ndarray, np.ndarray] | None) -> Callable[[], None]:
         def job() -> None:
             times, poses = list(tb), list(vb)
             if before is not None:  # the newest base pose of the previous batch
@@ -301,8 +304,8 @@ class RerunLog:
                 k = np.clip(np.searchsorted(np.asarray(times), t, side="right") - 1, 0, len(times) - 1)
                 base_pos = np.array([poses[i][0] for i in k])
                 base_quat = np.array([poses[i][1] for i in k])
-            pos, quat = self.poser.pose(joints, base_pos, base_quat)
-            for i, (_, name) in enumerate(self.poser.bodies):
+            pos, quat = poser.pose(joints, base_pos, base_quat)
+            for i, (_, name) in enumerate(poser.bodies):
                 p, q = pos[:, i], quat[:, i]
                 self._jobs.appendleft(partial(self._send_built, f"{ROBOT}/{name}", t, rr.Transform3D.columns,
                                               {"translation": p, "quaternion": q}))

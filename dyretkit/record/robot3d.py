@@ -47,6 +47,8 @@ class RobotPoser:
              base_quat: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """joints (N, 12); base (N, 3) and (N, 4) w x y z, or None for the rest pose's base.
         Returns world positions (N, B, 3) and quaternions (N, B, 4) x y z w for the bodies in `self.bodies`."""
+        if (base_pos is None) != (base_quat is None):
+            raise ValueError("the base pose is a position and a quaternion: both or neither")
         m, d = self.model, self.data
         n = len(joints)
         ids = np.array([b for b, _ in self.bodies])
@@ -54,7 +56,7 @@ class RobotPoser:
         quat = np.empty((n, len(ids), 4))
         for i in range(n):
             d.qpos[:] = self.qpos0
-            if self.free_adr is not None and base_pos is not None:
+            if self.free_adr is not None and base_pos is not None and base_quat is not None:
                 d.qpos[self.free_adr:self.free_adr + 3] = base_pos[i]
                 d.qpos[self.free_adr + 3:self.free_adr + 7] = base_quat[i]
             d.qpos[self.qadr] = joints[i]

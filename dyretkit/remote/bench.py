@@ -104,7 +104,8 @@ def bench_latency(trials: int = 15, rate_hz: float = 100.0, seed: int = 0) -> di
     from dyretkit.remote.gate import CommandGate
     from dyretkit.remote.live import LiveStream, Tee
     from dyretkit.remote.wsclient import FoxgloveClient
-    from dyretkit.runtime import Runtime, RuntimeConfig
+    from dyretkit.runtime.config import RuntimeConfig
+    from dyretkit.runtime.runtime import Runtime
 
     try:
         import websockets  # noqa: F401 - the client side of the measurement
@@ -124,7 +125,7 @@ def bench_latency(trials: int = 15, rate_hz: float = 100.0, seed: int = 0) -> di
         arrivals.append(now_ns())
         return velocity(source, decode)
 
-    gate.velocity = timed
+    gate.velocity = timed  # type: ignore[method-assign]  # wrapped to time the arrival, as the link calls it
     fox = FoxgloveLink(gate, "127.0.0.1", _free_port())
     live = LiveStream([fox])
     bus = LoopbackBus(control_period_s=cfg.period_s, lockstep=False, realtime=True)
@@ -136,7 +137,7 @@ def bench_latency(trials: int = 15, rate_hz: float = 100.0, seed: int = 0) -> di
         estop_bus.append(now_ns())
         bus_estop()
 
-    bus.estop = estop_timed
+    bus.estop = estop_timed  # type: ignore[method-assign]  # wrapped to time when the bus stops
     client = FoxgloveClient(f"ws://127.0.0.1:{fox.port}")
     applied, changed = [], []
     try:
@@ -200,7 +201,8 @@ def bench_streaming(seconds: float = 20.0, rate_hz: float = 100.0) -> list[dict]
     from dyretkit.remote.gate import CommandGate
     from dyretkit.remote.live import LiveStream, Tee
     from dyretkit.remote.zenoh_link import ZenohLink
-    from dyretkit.runtime import Runtime, RuntimeConfig
+    from dyretkit.runtime.config import RuntimeConfig
+    from dyretkit.runtime.runtime import Runtime
 
     lib = _library()
     rows = []
@@ -209,9 +211,11 @@ def bench_streaming(seconds: float = 20.0, rate_hz: float = 100.0) -> list[dict]
              "+ zenoh, 1 subscriber": (True, True, True)}
     for case, (fox, subscribed, with_zenoh) in cases.items():
         gate = CommandGate(None, 0.5)
-        links, watchers = [], []
+        links: list[FoxgloveLink | ZenohLink] = []
+        watchers = []
         if fox:
-            links.append(FoxgloveLink(gate, "127.0.0.1", _free_port()))
+            fox_link = FoxgloveLink(gate, "127.0.0.1", _free_port())
+            links.append(fox_link)
         if with_zenoh:
             zport = _free_port()
             links.append(ZenohLink(gate, [f"tcp/127.0.0.1:{zport}"], []))
@@ -220,12 +224,12 @@ def bench_streaming(seconds: float = 20.0, rate_hz: float = 100.0) -> list[dict]
             live = LiveStream(links)
             for name in Tee._LIVE:  # time the live side alone: the tick's total is noisy on a shared machine
                 setattr(live, name, _timed(getattr(live, name), spent))
-            recorder = Tee(NullRecorder(), live)
+            recorder: Tee | NullRecorder = Tee(NullRecorder(), live)
         else:
             recorder = NullRecorder()
         # the watchers are other processes, as a viewer is: their work is not this process's
         if subscribed:
-            watchers.append(_watcher("foxglove", f"ws://127.0.0.1:{links[0].port}"))
+            watchers.append(_watcher("foxglove", f"ws://127.0.0.1:{fox_link.port}"))
         if with_zenoh:
             watchers.append(_watcher("zenoh", f"tcp/127.0.0.1:{zport}"))
         for w in watchers:

@@ -67,7 +67,9 @@ class Server:
         if self.bus.lockstep:  # a backend on simulated time would serve a robot faster than the wall clock
             raise UserError(f"bus '{self.bus.name}' runs in lockstep (simulated time); dyret serve needs the wall clock")
         self.recorder = _recorder(args, self.library, self.bus, self.cfg)
-        self.links: list = []
+        self.links: list[FoxgloveLink | ZenohLink] = []
+        self.foxglove: FoxgloveLink | None = None
+        self.zenoh: ZenohLink | None = None
         self._last_state: str | None = None
         self._next_status = 0
         self.gate = CommandGate(None, args.deadman, (args.max_speed, args.max_turn_rate), on_notice=notice)
@@ -75,14 +77,10 @@ class Server:
             if args.foxglove_port >= 0:
                 self.foxglove = FoxgloveLink(self.gate, args.listen, args.foxglove_port)
                 self.links.append(self.foxglove)
-            else:
-                self.foxglove = None
             if args.zenoh:
                 listen, connect = zenoh_endpoints(args)
                 self.zenoh = ZenohLink(self.gate, listen, connect, args.namespace)
                 self.links.append(self.zenoh)
-            else:
-                self.zenoh = None
             # the robot the viewers draw: the run's leg lengths, as in the log's URDF
             self.live = LiveStream(self.links, model=build_model(*_extensions(args, self.library)))
             self.tee = Tee(self.recorder, self.live)
@@ -167,6 +165,8 @@ def serve_command(args) -> int:
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
 
     def ready() -> None:
+        if server is None:  # never: only the server's run loop calls this
+            return
         parts = []
         if server.foxglove is not None:
             parts.append(f"foxglove ws://{args.listen}:{server.foxglove.port}")

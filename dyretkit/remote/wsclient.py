@@ -24,9 +24,10 @@ _SERVER_DATA = struct.Struct("<BIQ")
 class FoxgloveClient:
     def __init__(self, url: str, timeout_s: float = 10.0):
         from websockets.sync.client import connect
+        from websockets.typing import Subprotocol
 
         self._stack = contextlib.ExitStack()
-        self.ws = self._stack.enter_context(connect(url, subprotocols=[SUBPROTOCOL], open_timeout=timeout_s,
+        self.ws = self._stack.enter_context(connect(url, subprotocols=[Subprotocol(SUBPROTOCOL)], open_timeout=timeout_s,
                                                     max_size=None))
         self.channels: dict[str, dict] = {}  # server topic -> its advertisement
         self.received: dict[str, collections.deque] = collections.defaultdict(lambda: collections.deque(maxlen=5000))

@@ -97,7 +97,7 @@ class ZenohLink:
 
             def wanted() -> bool:  # a subscriber on the key (1 us to ask)
                 # zenoh 1.10's stub types matching_status as bool; it returns a MatchingStatus
-                return pub.matching_status.matching  # type: ignore[attr-defined, no-any-return]
+                return pub.matching_status.matching  # type: ignore[attr-defined]
 
             return watched(publish, wanted)
         # Zenoh has no latching on a plain publisher: a queryable on the same key answers a late reader's
