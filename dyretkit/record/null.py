@@ -6,7 +6,7 @@ without importing MuJoCo, mcap or Rerun (`tests/test_design.py` checks the impor
 
 from __future__ import annotations
 
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, Self, runtime_checkable
 
 import numpy as np
 
@@ -16,28 +16,79 @@ from dyretkit.robot.state import BodyState, JointState
 @runtime_checkable
 class RecorderLike(Protocol):
     """What a stage may call on the recorder it was handed (the recorder is handed messages; it asks for
-    nothing). `record.Recorder` and `NullRecorder` both satisfy it."""
+    nothing). `record.Recorder` and `NullRecorder` both satisfy it. Every call carries the time the caller
+    observed (`clock.now_ns`, or the simulation's), never the time of writing, so a log replays in the
+    order things happened even when a CAN thread hands frames late."""
 
-    def command(self, t_ns: int, speed: float, turn_rate: float) -> None: ...
-    def switch(self, t_ns: int, from_id: str | None, to_id: str, info: dict) -> None: ...
-    def setpoints(self, t_ns: int, position: np.ndarray) -> None: ...
-    def joint_state(self, t_ns: int, state: JointState) -> None: ...
-    def body(self, t_ns: int, body: BodyState) -> None: ...
-    def achieved(self, t_ns: int, speed: float, turn_rate: float) -> None: ...
-    def event(self, t_ns: int, kind: str, info: dict) -> None: ...
-    def loop_timing(self, t_ns: int, period_ns: int, jitter_ns: int, overrun: bool) -> None: ...
+    def command(self, t_ns: int, speed: float, turn_rate: float) -> None:
+        """The velocity the operator asked for (m/s, rad/s), before selection: /command, so a log shows
+        what was wanted next to what the robot did (`achieved`)."""
+        ...
+
+    def switch(self, t_ns: int, from_id: str | None, to_id: str, info: dict) -> None:
+        """The runtime changed primitive (`from_id` None at the first); `info` says why (distance, cost):
+        the one event that explains a change of gait in a plot."""
+        ...
+
+    def setpoints(self, t_ns: int, position: np.ndarray) -> None:
+        """The joint targets (rad, canonical order) sent to the bus this tick, after the safety layer:
+        what the servos were told, to compare with `joint_state`."""
+        ...
+
+    def joint_state(self, t_ns: int, state: JointState) -> None:
+        """What the bus measured; temperatures and fault bits, where the bus reports them, go to
+        /servo_status so a thermal cut-out can be read after the run."""
+        ...
+
+    def body(self, t_ns: int, body: BodyState) -> None:
+        """The chassis pose and twist (world frame) the bus reports, for the 3D view and /tf."""
+        ...
+
+    def achieved(self, t_ns: int, speed: float, turn_rate: float) -> None:
+        """The velocity the robot delivered, measured as the evaluator measures it: a log can be scored
+        against the command without re-simulating."""
+        ...
+
+    def event(self, t_ns: int, kind: str, info: dict) -> None:
+        """Anything that is not a stream (state change, clamp, watchdog, fall, e-stop): one JSON line on
+        /events, and a warning or error in /diagnostics for the kinds that are."""
+        ...
+
+    def loop_timing(self, t_ns: int, period_ns: int, jitter_ns: int, overrun: bool) -> None:
+        """The control loop's own timing per tick, so a late tick in the log is told from a slow robot."""
+        ...
+
     def can_frame(self, t_ns: int, arbitration_id: int, data: bytes, is_rx: bool,
-                  is_fd: bool = False) -> None: ...
-    def bus_health(self, t_ns: int, health: Any) -> None: ...
-    def adaptation(self, t_ns: int, summary: dict) -> None: ...
-    def flush(self) -> None: ...
-    def close(self) -> None: ...
+                  is_fd: bool = False) -> None:
+        """One raw CAN frame in either direction: the bus's traffic can be decoded again later with the
+        DBC, independent of the codec that ran."""
+        ...
+
+    def bus_health(self, t_ns: int, health: Any) -> None:
+        """The bus's `BusHealth` (typed `Any` here: the record stage does not import the bus stage); kept
+        for the next /diagnostics, not logged alone."""
+        ...
+
+    def adaptation(self, t_ns: int, summary: dict) -> None:
+        """The adaptation's posterior after an update (`runtime.adaptation.Adaptation.summary`): what the
+        runtime learned about this robot, for the adaptation view."""
+        ...
+
+    def flush(self) -> None:
+        """Make what was handed so far durable (a chunk closed); the runtime calls it at safe points, as a
+        killed run keeps what was flushed."""
+        ...
+
+    def close(self) -> None:
+        """Finish the log (idempotent): a log not closed is still readable up to its last flush."""
+        ...
 
 
-class NullRecorder:
-    """The recorder when no logging was asked for: same methods, no work."""
+class NullRecorder(RecorderLike):
+    """The recorder when no logging was asked for: same methods, no work, so a stage calls its recorder
+    unconditionally instead of testing for one on every tick."""
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -53,7 +104,7 @@ class NullRecorder:
     def loop_timing(self, t_ns: int, period_ns: int, jitter_ns: int, overrun: bool) -> None: ...
     def can_frame(self, t_ns: int, arbitration_id: int, data: bytes, is_rx: bool,
                   is_fd: bool = False) -> None: ...
-    def bus_health(self, t_ns: int, health) -> None: ...
+    def bus_health(self, t_ns: int, health: Any) -> None: ...
     def adaptation(self, t_ns: int, summary: dict) -> None: ...
     def flush(self) -> None: ...
     def close(self) -> None: ...
