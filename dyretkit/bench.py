@@ -176,6 +176,7 @@ def bench_robust(n: int = 50, workers: int | None = None, seed: int = 0, repeats
 
 
 def cmd_bench_robust(args: argparse.Namespace) -> int:
+    """`dyret bench robust`: print (or `--json`) robust evaluation against the raw engine and nominal."""
     r = bench_robust(n=args.n, workers=args.workers, repeats=args.repeats, config=args.config)
     if args.json:
         print(json.dumps(r, indent=2))
@@ -192,6 +193,7 @@ def cmd_bench_robust(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_eval(args: argparse.Namespace) -> int:
+    """`dyret bench eval`: print (or `--json`) the evaluator against the raw engine."""
     r = bench_eval(n=args.n, workers=args.workers, repeats=args.repeats)
     if args.json:
         print(json.dumps(r, indent=2))
@@ -216,6 +218,8 @@ def cmd_bench_eval(args: argparse.Namespace) -> int:
 
 
 def register(sub) -> None:
+    """Add `dyret bench` and its benchmarks to the CLI; each stage's own benchmark registers itself from its
+    module."""
     b = sub.add_parser("bench", help="benchmarks: speed figures with their baselines")
     bsub = b.add_subparsers(dest="bench", metavar="BENCH", parser_class=type(b))
     e = bsub.add_parser("eval", help="evaluator vs raw mj_step on the same model and core count")

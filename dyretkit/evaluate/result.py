@@ -44,6 +44,8 @@ class EvalResult:
 
     @classmethod
     def concat(cls, parts: list[EvalResult]) -> EvalResult:
+        """One result from results of consecutive batches, in order: workers and Dask slices each return a
+        part, and the archive needs the batch whole."""
         return cls(**{f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(cls)})
 
     def take(self, rows: np.ndarray) -> EvalResult:
@@ -60,6 +62,8 @@ class EvalResult:
         return EvalResult(**out)
 
     def row(self, i: int) -> dict:
+        """Row `i` as plain Python values (bool, int, float), ready for JSON: numpy scalars do not serialise.
+        Row `i` as plain Python values (bool, int, float), ready for JSON: numpy scalars do not serialise."""
         out = {}
         for f in fields(self):
             v = getattr(self, f.name)[i]

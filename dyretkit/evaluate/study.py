@@ -33,6 +33,9 @@ def initial_map_metrics(turn: np.ndarray, speed: np.ndarray, norm: np.ndarray) -
 
 def run_study(layouts: list[str], n: int = 500, seed: int = 0, workers: int | None = None,
               duration_s: float = 10.0, batch: int = 100) -> dict:
+    """Random genomes per layout through the real evaluator, summarised as the percentiles and shares
+    docs/sampling-study.md quotes: the figures that fixed C, the descriptor ranges and the grid come from
+    this function, so they can be made again with other settings."""
     cfg = EvalConfig(duration_s=duration_s)
     report: dict = {"n": n, "seed": seed, "eval": cfg.to_dict(), "grid": list(GRID),
                     "ranges": {k: list(v) for k, v in RANGES.items()}, "layouts": {}}

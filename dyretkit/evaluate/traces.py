@@ -17,6 +17,8 @@ NSENSOR = 28
 
 
 def yaw_of(quat: np.ndarray) -> np.ndarray:
+    """Heading (rad) of w-x-y-z quaternions, any leading shape: the turn-rate descriptor is the change of this
+    angle, so every consumer of traces takes it from one formula."""
     w, x, y, z = (quat[..., i] for i in range(4))
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 

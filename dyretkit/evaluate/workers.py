@@ -84,6 +84,8 @@ class Evaluator:
             list(self._executor().map(_sim_for, [self.config] * self.workers))
 
     def close(self) -> None:
+        """Stop the worker processes (idempotent). Pending work is cancelled: a closed evaluator is only ever
+        closed on the way out."""
         if self._pool is not None:
             self._pool.shutdown(cancel_futures=True)
             self._pool = None

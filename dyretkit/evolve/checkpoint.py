@@ -28,6 +28,9 @@ STATE = "state.json"
 
 
 def save_checkpoint(run_dir: Path, elites: dict[str, np.ndarray], state: dict) -> None:
+    """The run's resumable state after a generation: the elites (npz) and the loop state (JSON), each written
+    atomically, the JSON last so it never names an archive file that is not there; older archives are
+    removed after."""
     ck = Path(run_dir) / "checkpoint"
     ck.mkdir(parents=True, exist_ok=True)
     name = f"archive_g{int(state['generation']):05d}.npz"

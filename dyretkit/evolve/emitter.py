@@ -15,6 +15,9 @@ from dyretkit.evolve.plan import StagePlan
 
 
 class StageMutationEmitter(EmitterBase):
+    """The paper's mutation-only MAP-Elites step as a pyribs emitter, restricted to the genes the current
+    stage frees, with its own RNG so a checkpoint restores it exactly."""
+
     def __init__(self, archive, plan: StagePlan, *, sigma: float, probability: float, batch: int, init: int,
                  rng: np.random.Generator):
         super().__init__(archive, solution_dim=plan.solution_dim, bounds=[(0.0, 1.0)] * plan.solution_dim,
@@ -34,6 +37,8 @@ class StageMutationEmitter(EmitterBase):
         self.stage = int(stage)
 
     def ask(self) -> np.ndarray:
+        """The next batch of full gene vectors: random genomes while the archive is empty (the initial
+        population), else mutated copies of uniformly drawn elites."""
         k = self.plan.layouts[self.stage].size
         if self.archive.empty:
             genes = self.rng.random((self.next_size or self.init, k))
@@ -49,4 +54,6 @@ class StageMutationEmitter(EmitterBase):
         return self.plan.expand(self.stage, genes)
 
     def tell(self, solution, objective, measures, add_info, **fields) -> None:
+        """Keep the archive's add status of the batch just evaluated (the run's metrics count improvements and
+        new cells from it); the mutation itself learns nothing."""
         self.last_status = np.asarray(add_info["status"])

@@ -18,12 +18,17 @@ from dyretkit.gait import Layout, upgrade_genes
 
 @dataclass(frozen=True)
 class StagePlan:
+    """A run's stages as one fixed-size gene vector (pyribs needs one `solution_dim` for the run): each
+    stage's layout, the final layout, and where each stage's genes sit in the final vector."""
+
     layouts: tuple[Layout, ...]  # one per stage
     final: Layout
     projections: tuple[np.ndarray, ...]  # per stage: index into the full vector of each stage gene
 
     @classmethod
     def from_config(cls, cfg, where: str = "config") -> StagePlan:
+        """The plan of a run config, refusing in one line a stage that the next cannot upgrade exactly (an
+        incremental run would otherwise change its elites' gaits at an upgrade)."""
         layouts = tuple(cfg.layout(s.layout) for s in cfg.stages)
         final = layouts[-1]
         # Probe with distinct values strictly inside (0, 1): a stage gene is recovered exactly from the full
@@ -49,6 +54,7 @@ class StagePlan:
 
     @property
     def solution_dim(self) -> int:
+        """Length of the stored gene vector: the final layout's, in every stage."""
         return self.final.size
 
     def expand(self, stage: int, genes: np.ndarray) -> np.ndarray:

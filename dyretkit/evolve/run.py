@@ -74,6 +74,8 @@ class _State:
 
 
 def new_archive(cfg: EvolveConfig, plan: StagePlan) -> GridArchive:
+    """An empty archive for a run: the config's grid and descriptor ranges, the run's seed, and the extra
+    fields (labels, robust statistics, origin) that the run directory and the export read back."""
     return GridArchive(solution_dim=plan.solution_dim, dims=list(cfg.dims),
                        ranges=[cfg.turn_range, cfg.speed_range], seed=cfg.seed, extra_fields=EXTRA_FIELDS)
 
@@ -86,6 +88,9 @@ def elites_of(archive: GridArchive) -> dict[str, np.ndarray]:
 
 
 def snapshot_of(archive: GridArchive, plan: StagePlan, stage: int) -> ArchiveSnapshot:
+    """The archive as a run directory stores it (`ArchiveSnapshot`): sorted by cell, with each elite's genes
+    in the given stage's layout and its full parameters, so export and analysis need neither pyribs nor the
+    plan."""
     e = elites_of(archive)
     names = np.array([lay.name for lay in plan.layouts], dtype="U32")
     return ArchiveSnapshot(

@@ -55,6 +55,8 @@ OPTIONAL = ("speed_std", "turn_rate_std", "fall_rate", "scenarios")
 
 
 def save_archive(path: str | Path, snap: ArchiveSnapshot) -> None:
+    """Write a snapshot as one compressed npz, atomically: a run killed while saving leaves the previous
+    archive readable."""
     arrays = {f.name: np.asarray(getattr(snap, f.name)) for f in fields(ArchiveSnapshot)}
     arrays["layout"] = arrays["layout"].astype("U32")
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:

@@ -123,6 +123,8 @@ class Analysis:
 
     @property
     def configs(self) -> list[str]:
+        """The configurations present, in the order their runs were given (the order of the figures and
+        tables, not alphabetical)."""
         seen: dict[str, None] = {}
         for r in self.runs:
             seen.setdefault(r.config, None)

@@ -15,6 +15,9 @@ from dyretkit.errors import UserError
 
 
 def main(argv: list[str] | None = None) -> int:
+    """One run of an experiment in its own process (`python -m dyretkit.experiment.child`), started by the
+    runner: a process per run confines a crash or a kill to that run, and the runner stops it with SIGINT,
+    after which the run resumes from its last checkpoint (exit 130)."""
     # the parent stops a run with SIGINT; a parent started in the background (`cmd &`, nohup) has SIGINT
     # ignored, and that disposition would be inherited: take the default handler back
     signal.signal(signal.SIGINT, signal.default_int_handler)

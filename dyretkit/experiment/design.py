@@ -60,6 +60,8 @@ class Experiment:
     toolkit_version: str = __version__
 
     def runs(self) -> list[RunSpec]:
+        """Every run of the design, with its directory name and seed; refuses two configurations that would
+        share run directories."""
         keys = [config_key(c) for c in self.configs]
         dup = {k for k in keys if keys.count(k) > 1}
         if dup:
@@ -68,15 +70,21 @@ class Experiment:
                 for c, k in zip(self.configs, keys, strict=True) for r in range(1, self.reps + 1)]
 
     def to_dict(self) -> dict:
+        """The design as JSON data, with each run's seed and directory spelled out so the file alone says how
+        to redo one run."""
         doc = asdict(self)
         doc["runs"] = [asdict(r) | {"dir": f"runs/{r.name}"} for r in self.runs()]
         return doc
 
     def save(self, out: Path, extra: dict | None = None) -> None:
+        """Record the design (and `extra`, such as the budgets) in the output directory, atomically, so a
+        resumed or reported experiment reads exactly what was run."""
         atomic_write_text(Path(out) / EXPERIMENT_FILE, json.dumps(self.to_dict() | (extra or {}), indent=2) + "\n")
 
     @classmethod
     def load(cls, out: Path) -> Experiment:
+        """The experiment recorded in an output directory, refused in one line when the file is missing or
+        unreadable: resuming must run the same design, not a new one."""
         path = Path(out) / EXPERIMENT_FILE
         try:
             doc = json.loads(path.read_text())

@@ -22,6 +22,8 @@ TITLES = {"coverage": "Coverage", "precision": "Precision", "reliability": "Reli
 
 
 def label(config: str) -> str:
+    """The paper's name for a configuration (Simple, Incr 2, ...) on figures; an unknown one is shown
+    as given."""
     return LABELS.get(config, config)
 
 

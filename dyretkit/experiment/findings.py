@@ -39,6 +39,8 @@ def _median_curve(an: Analysis, config: str, metric: str) -> tuple[np.ndarray, n
 
 
 def precision_order(an: Analysis, metric: str = "precision") -> Finding:
+    """The paper's claim that precision falls from Simple to Medium to Complex, tested on final medians
+    (`holds` None when a configuration is missing)."""
     claim = "static precision Simple > Medium > Complex"
     if not all(c in an.configs for c in STATIC):
         return Finding(claim, metric, None, "needs simple, medium and complex")
@@ -48,6 +50,8 @@ def precision_order(an: Analysis, metric: str = "precision") -> Finding:
 
 
 def complex_coverage(an: Analysis, metric: str = "coverage") -> Finding:
+    """The paper's claim that Complex reaches the highest coverage of the static configurations, tested on
+    final medians (`holds` None when a configuration is missing)."""
     claim = "coverage Complex highest among the static configurations"
     if not all(c in an.configs for c in STATIC):
         return Finding(claim, metric, None, "needs simple, medium and complex")
@@ -117,6 +121,8 @@ def paper_findings(an: Analysis) -> list[Finding]:
 
 
 def findings_markdown(findings: list[Finding]) -> str:
+    """The findings as a markdown table for the report, or nothing when none could be tested (a partial
+    experiment says nothing rather than n/a everywhere)."""
     if not findings or all(f.holds is None for f in findings):
         return ""
     lines = ["## The paper's findings, on medians", "",

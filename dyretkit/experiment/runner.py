@@ -132,6 +132,7 @@ class Runner:
         self.failed: dict[str, int] = {}
 
     def run_dir(self, spec: RunSpec) -> Path:
+        """Where a run's directory is under the experiment's output."""
         return self.out / "runs" / spec.name
 
     def _command(self, spec: RunSpec) -> list[str]:
@@ -172,6 +173,9 @@ class Runner:
         return total
 
     def run(self) -> None:
+        """Run every incomplete run, a few at a time, repetition-major (a run cut short leaves every
+        configuration with as many runs), until all are complete; Ctrl-C or SIGTERM stops the children so
+        each can be resumed."""
         specs = self.exp.runs()
         # repetition-major: a run cut short still leaves every configuration with the same number of runs
         order = sorted(specs, key=lambda s: (s.rep, self.exp.configs.index(s.config)))

@@ -47,10 +47,13 @@ class PairTest:
 
     @property
     def significant(self) -> bool:
+        """Holm-adjusted p below the paper's level: the adjusted value, so testing every pair does not inflate
+        the false positives."""
         return bool(self.p_holm < ALPHA)
 
     @property
     def mark(self) -> str:
+        """The table's significance mark, the paper's `*`."""
         return "*" if self.significant else ""
 
 

@@ -60,6 +60,8 @@ def _num(x: float, digits: int = 4) -> str:
 
 
 def to_csv(secs: list[Section]) -> str:
+    """The results table as CSV (one row per summary and per pairwise test), at full precision for
+    re-analysis."""
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=CSV_FIELDS, lineterminator="\n")
     w.writeheader()
@@ -83,6 +85,8 @@ def _p_cell(t: PairTest) -> str:
 
 
 def to_markdown(secs: list[Section], title: str = "Results") -> str:
+    """The results table as markdown in the paper's form: median [IQR] per configuration, and the pairwise
+    tests with Holm-adjusted p-values."""
     out = [f"# {title}", "",
            "Median [IQR: 25th–75th percentile] over repetitions. Pairwise: two-sided Wilcoxon rank-sum test, "
            f"Holm-adjusted over the pairs of one metric; `*` marks p < {ALPHA:g} (the paper's level).", ""]

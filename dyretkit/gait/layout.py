@@ -31,10 +31,14 @@ class Gene:
     range: tuple[float, float]
 
     def physical(self, g: np.ndarray) -> np.ndarray:
+        """Genes in [0, 1] to the parameter's value in its range: evolution works on the unit cube, the spline
+        on physical values."""
         lo, hi = self.range
         return lo + g * (hi - lo)
 
     def unit(self, value: float) -> float:
+        """The inverse of `physical`: where a parameter value sits in this gene's range (for upgrades and for
+        genes given by value)."""
         lo, hi = self.range
         return (value - lo) / (hi - lo)
 
@@ -51,6 +55,7 @@ class Layout:
 
     @property
     def size(self) -> int:
+        """Number of genes: the genome length MAP-Elites mutates."""
         return len(self.genes)
 
     def _index(self) -> list[tuple[int, np.ndarray]]:
@@ -69,6 +74,8 @@ class Layout:
         return out[0] if single else out
 
     def check_genes(self, genes: np.ndarray, where: str = "genes") -> np.ndarray:
+        """Genes as a float array, refused in one line when the count, finiteness or [0, 1] range is wrong:
+        genes come from the command line and from files."""
         g = np.asarray(genes, dtype=np.float64)
         if g.shape[-1] != self.size:
             raise UserError(f"{where}: layout '{self.name}' takes {self.size} genes, got {g.shape[-1]}")
@@ -79,6 +86,8 @@ class Layout:
         return g
 
     def describe(self) -> list[dict]:
+        """The genes as config data (param, joints, range): what a run directory records, so the layout can be
+        rebuilt without the code that defined it."""
         return [{"param": g.param, "joints": list(g.joints), "range": list(g.range)} for g in self.genes]
 
 

@@ -52,6 +52,8 @@ def jsonable(value, where: str = "value"):
 
 
 def command_text(cmd) -> str:
+    """A recorded command line (a list of arguments or already a string) as one shell-quoted string, so
+    provenance reads the same whichever way the run stored it."""
     if isinstance(cmd, list):
         return shlex.join(str(c) for c in cmd)
     return str(cmd) if cmd is not None else ""
@@ -287,6 +289,9 @@ def export_run(run_dir: str | Path, name: str, version: str, out: str | Path = "
                min_normalized_fitness: float = 0.0, allow_incomplete: bool = False,
                command_line: str = "", max_spread: float | None = None,
                within_servo_speed: bool = False) -> tuple[Path, PrimitiveLibrary]:
+    """A run directory exported as a new library version under `out`; refuses an existing version before
+    reading the run (a version is never overwritten, so a robot's library cannot change under a name it
+    already loaded). Returns the version's directory and the library."""
     meta = load_meta()
     target = Path(out) / name / version
     if target.exists() and not fmt.is_stale_version(target):  # say so before reading the whole run

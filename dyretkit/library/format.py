@@ -56,10 +56,14 @@ INT_RE = re.compile(r"\A-?[0-9]{1,18}\Z")
 
 
 def param_columns(joints: tuple[str, ...] | list[str]) -> list[str]:
+    """`param.joint` column names in the order of the (5, J) parameter array raveled row-major, the order the
+    loader reads them back in."""
     return [f"{p}.{j}" for p in PARAMS for j in joints]
 
 
 def csv_header(joints: tuple[str, ...] | list[str]) -> list[str]:
+    """The columns of primitives.csv: the metadata columns, then one per parameter and joint, so the file is
+    readable without the manifest."""
     return [*META_COLUMNS, *param_columns(joints)]
 
 

@@ -82,6 +82,7 @@ class PrimitiveLibrary:
         return np.array([[p.turn_rate, p.speed] for p in self.primitives], dtype=np.float64).reshape(-1, 2)
 
     def evaluation_config(self) -> EvalConfig:
+        """The evaluator settings the labels were made with, so a re-simulation uses the same ones."""
         return evaluation_config(self.manifest)
 
     @property
@@ -96,6 +97,8 @@ class PrimitiveLibrary:
         return out if self.primitives and len(out) == len(self.primitives) else None
 
     def by_id(self, pid: str) -> Primitive:
+        """The primitive with this id (KeyError if none): ids are stable across versions, so a log or a diff
+        names the same gait."""
         for p in self.primitives:
             if p.id == pid:
                 return p
@@ -103,6 +106,8 @@ class PrimitiveLibrary:
 
     @property
     def model_hash(self) -> str | None:
+        """Digest of the robot model the gaits were evolved on (None if the manifest lacks it): the loader
+        refuses a library for another model."""
         return self.manifest.get("model", {}).get("sha256")
 
     @property

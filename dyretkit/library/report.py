@@ -18,11 +18,14 @@ from dyretkit.userdata import printable, shown
 
 
 def grid_dims(lib: PrimitiveLibrary) -> tuple[int, int]:
+    """Cells along turn rate and speed of the archive the library was exported from (from its manifest)."""
     d = lib.manifest["descriptors"]
     return int(d[0]["bins"]), int(d[1]["bins"])
 
 
 def coverage(lib: PrimitiveLibrary) -> float:
+    """Share of the archive grid's cells that hold a primitive: the library's repertoire size on the paper's
+    scale."""
     nx, ny = grid_dims(lib)
     return len(lib.primitives) / (nx * ny)
 
@@ -41,6 +44,8 @@ def _cell_xy(lib: PrimitiveLibrary) -> tuple[np.ndarray, np.ndarray]:
 
 
 def summary(lib: PrimitiveLibrary) -> str:
+    """The text `dyret library show` prints: provenance, model match, grid, layouts, descriptor box and
+    fitness, each line made safe to print since the manifest is a file anyone could have written."""
     m = lib.manifest
     nx, ny = grid_dims(lib)
     desc = lib.descriptors()
@@ -80,6 +85,8 @@ def summary(lib: PrimitiveLibrary) -> str:
 
 
 def spread_summary(lib: PrimitiveLibrary) -> str:
+    """One line on how reliably the gaits deliver their labels across scenarios, or why that is unknown: the
+    first thing to read before trusting a library off the nominal model."""
     sp = lib.spreads()
     if sp is None:
         return "unknown (no scenario statistics: a schema 1.0 library or a single-scenario run)"
@@ -128,6 +135,10 @@ def write_heatmap(lib: PrimitiveLibrary, png: str | Path) -> Path:
 
 @dataclass
 class LibraryDiff:
+    """What changed between two versions of a library (`dyret library diff`): ids added, removed and changed,
+    coverage before and after, and whether grid and model are the same, so an update can be reviewed before
+    a robot loads it."""
+
     added: list[str]
     removed: list[str]
     changed: list[str]
@@ -139,6 +150,7 @@ class LibraryDiff:
     details: dict[str, str] = field(default_factory=dict)
 
     def text(self, a: PrimitiveLibrary, b: PrimitiveLibrary) -> str:
+        """The diff as the lines `dyret library diff` prints."""
         def ids(xs: list[str]) -> str:
             return " ".join(xs) if xs else "-"
 
@@ -191,12 +203,17 @@ def diff(a: PrimitiveLibrary, b: PrimitiveLibrary) -> LibraryDiff:
 
 @dataclass
 class Resimulation:
+    """The deviation between a library's recorded labels and a fresh simulation of its gaits, per quantity,
+    with the worst gait of each, and the gaits that fell: the evidence that a library still means what it
+    says."""
+
     ids: list[str]
     max_dev: dict[str, float]  # largest |recorded - re-simulated| per quantity
     worst: dict[str, str]  # id of the primitive with that deviation
     fell: list[str]
 
     def ok(self, tolerance: float) -> bool:
+        """Whether every label re-simulates within `tolerance` and nothing fell."""
         return not self.fell and all(v <= tolerance for v in self.max_dev.values())
 
 

@@ -31,21 +31,27 @@ PERCENTILES = (50, 90)
 
 
 def suites_dir() -> Path:
+    """Where shipped suites live (through `resource_dir`, so a wheel install finds them too)."""
     return resource_dir("sim") / "suites"
 
 
 def suite_names() -> list[str]:
+    """The suites shipped under sim/suites/, for the command's help and its error message."""
     return sorted(p.stem for p in suites_dir().glob("*.yaml"))
 
 
 @dataclass(frozen=True)
 class Condition:
+    """One named physics condition of a suite, drawn once per seed."""
+
     name: str
     variations: tuple[Variation, ...]  # one per seed (one if the condition draws nothing)
 
 
 @dataclass(frozen=True)
 class Suite:
+    """A robustness suite read from sim/suites/: named conditions that a library is re-simulated under."""
+
     name: str
     description: str
     conditions: tuple[Condition, ...]
@@ -121,6 +127,8 @@ def load_suite(text: str) -> Suite:
 
 @dataclass
 class ConditionResult:
+    """How a library's gaits did under one condition against their labels, in the units the report prints."""
+
     name: str
     variation: dict  # the condition's fields (Variation.to_dict, without the seed)
     seeds: list[int]
@@ -132,6 +140,7 @@ class ConditionResult:
     worst: list[str] = field(default_factory=list)  # ids of the gaits that fell or left their cell
 
     def to_dict(self) -> dict:
+        """The result as JSON (`--json`), with the units in the key names."""
         return {"name": self.name, "variation": self.variation, "seeds": self.seeds, "runs": self.runs,
                 "within_one_cell": self.within_cell, "fell": self.fell,
                 "abs_speed_error_m_s": self.speed_err, "abs_turn_rate_error_rad_s": self.turn_rate_err,
@@ -140,6 +149,9 @@ class ConditionResult:
 
 @dataclass
 class RobustnessReport:
+    """A library re-simulated under a suite: one result per condition, and what was run and how long it took,
+    so a figure in the docs can be traced to its run."""
+
     library: str
     version: str
     sha256: str | None
@@ -153,6 +165,7 @@ class RobustnessReport:
     workers: int
 
     def to_dict(self) -> dict:
+        """The report as JSON (`--json`)."""
         return {"library": self.library, "version": self.version, "sha256": self.sha256, "suite": self.suite,
                 "suite_path": self.suite_path, "gaits": self.gaits,
                 "cell_width": {"turn_rate": self.cell[0], "speed": self.cell[1]},
@@ -160,6 +173,7 @@ class RobustnessReport:
                 "seconds": round(self.seconds, 2), "workers": self.workers}
 
     def text(self) -> str:
+        """The table `dyret library robustness` prints, units in the headers."""
         lines = [f"{self.library} {self.version}: {self.gaits} gaits under suite '{self.suite}' "
                  f"({len(self.conditions)} conditions); one cell = {self.cell[0]:g} rad/s x {self.cell[1]:g} m/s",
                  f"{'condition':<22} {'runs':>5} {'in 1 cell':>9} {'fell':>6}   |dspeed| m/s p50  p90"
@@ -217,6 +231,8 @@ def evaluate_varied(cfg: EvalConfig, params: np.ndarray, variations: list[Variat
 
 def run_suite(lib: PrimitiveLibrary, suite: Suite, workers: int | None = None,
               limit: int | None = None) -> RobustnessReport:
+    """Re-simulate a library's gaits (or a sample of `limit`) under every condition of a suite, all conditions
+    in one batch so the workers stay busy, and score each against the labels."""
     from dyretkit.library.report import sample_ids
 
     workers = max(1, workers or os.cpu_count() or 1)

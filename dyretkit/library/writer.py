@@ -26,6 +26,8 @@ from dyretkit.robot import RobotMeta, load_meta
 
 
 def render_csv(lib: PrimitiveLibrary, joints: tuple[str, ...]) -> bytes:
+    """primitives.csv as bytes, numbers in repr-exact text so that a loaded library is bit-identical to the
+    written one; refuses a primitive whose parameters do not fit the joints."""
     header = fmt.csv_header(joints)
     lines = [",".join(header)]
     ff = fmt.format_float

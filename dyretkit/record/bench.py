@@ -62,6 +62,8 @@ def _play(rec: NullRecorder, ticks: list) -> np.ndarray:
 
 
 def bench_record(seconds: float = 10.0, can: bool = True) -> dict:
+    """Logging cost per control tick of a scripted run (`SimRun`) with no recorder, MCAP, and MCAP with Rerun,
+    against the tick's budget: the figure that says logging fits in the loop."""
     from dyretkit.record.recorder import Recorder
     from dyretkit.record.simrun import TICK_S, SimRun
 
@@ -101,6 +103,7 @@ def bench_record(seconds: float = 10.0, can: bool = True) -> dict:
 
 
 def cmd_bench_record(args: argparse.Namespace) -> int:
+    """`dyret bench record`: print (or `--json`) the logging cost."""
     r = bench_record(seconds=args.seconds, can=not args.no_can)
     if args.json:
         print(json.dumps(r, indent=2))
@@ -123,6 +126,7 @@ def cmd_bench_record(args: argparse.Namespace) -> int:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of `dyret bench record`, shared with the module's own entry point."""
     p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds of run to log (default 10)")
     p.add_argument("--no-can", action="store_true", help="leave out the raw CAN frame channel")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
@@ -130,4 +134,5 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def register_bench(bench_subparsers) -> None:
+    """Add `dyret bench record`."""
     add_arguments(bench_subparsers.add_parser("record", help="logging cost per control tick (MCAP and Rerun)"))

@@ -46,6 +46,8 @@ def log_segment(run_dir: Path) -> Path:
 
 
 def evolve_blueprint() -> rrb.Blueprint:
+    """The Rerun layout of an evolve log: the archive heatmap beside the metric curves, so the viewer opens on
+    what a run is judged by."""
     return rrb.Blueprint(rrb.Horizontal(
         rrb.Spatial2DView(origin="archive/heatmap", name="archive (rows: turn rate high→low, cols: speed)"),
         rrb.TimeSeriesView(origin="metrics", name="metrics"),
@@ -63,6 +65,8 @@ def log_generation(rec: rr.RecordingStream, gen: int, evals: int, stage: str, me
 
 
 def log_archive(rec: rr.RecordingStream, grid: np.ndarray) -> None:
+    """The archive grid as a picture (`heatmap_rgba`, the colours of the PNG heatmaps) and as a tensor of the
+    values, for the viewer's hover."""
     rec.log("archive/heatmap", rr.Image(heatmap_rgba(grid)))
     rec.log("archive/fitness", rr.Tensor(grid, dim_names=["turn_rate", "speed"], value_range=(0, 1)))
 
@@ -93,6 +97,8 @@ class EvolveLogger:
 
     def generation(self, gen: int, evals: int, stage: str, metrics: dict[str, float], fitness_grid: np.ndarray,
                    extent: tuple[float, float, float, float]) -> None:
+        """Log one generation: its metrics and the archive's fitness grid (turn rate x speed), checked to be
+        2-D, so a run can be watched and replayed generation by generation."""
         grid = np.asarray(fitness_grid, dtype=np.float64)
         if grid.ndim != 2:
             raise UserError(f"archive grid must be 2-D (turn, speed), got shape {grid.shape}")
@@ -116,6 +122,7 @@ class EvolveLogger:
         self.rec.disconnect()
 
     def close(self) -> None:
+        """Finish the MCAP and the Rerun stream (idempotent)."""
         if self.closed:
             return
         self.closed = True

@@ -35,6 +35,7 @@ LATCHED_QOS = {"offered_qos_profiles": (
 
 
 def header(t_ns: int, frame_id: str = "") -> dict:
+    """A ROS 2 `std_msgs/Header` as the dict mcap_ros2 encodes, from nanoseconds."""
     return {"stamp": {"sec": int(t_ns // NS), "nanosec": int(t_ns % NS)}, "frame_id": frame_id}
 
 
@@ -52,6 +53,8 @@ def _plain(value: Any) -> Any:
 
 
 def json_text(doc: Mapping[str, Any]) -> str:
+    """Compact JSON of an info dict, numpy values and paths made plain and NaN kept: the text of every
+    JSON-in-a-string topic, one encoder for all."""
     return json.dumps(doc, default=_plain, separators=(",", ":"), allow_nan=True)
 
 
@@ -102,6 +105,7 @@ class McapLog:
             hook(t_ns)
 
     def attach(self, name: str, media_type: str, data: bytes, t_ns: int) -> None:
+        """Store a file in the log (the compiled model), so a log alone is enough to replay it."""
         self._writer.add_attachment(create_time=t_ns, log_time=t_ns, name=name, media_type=media_type, data=data)
 
     def write_cdr(self, topic: str, data: bytes, t_ns: int) -> None:
@@ -133,6 +137,8 @@ class McapLog:
         self._last_t = t_ns
 
     def due(self) -> bool:
+        """Whether a flush period has passed: the recorder flushes on a clock, not per message, so a chunk
+        holds about a second."""
         return now_ns() >= self._next_flush
 
     def flush(self) -> None:
@@ -156,6 +162,8 @@ class McapLog:
             self._fh.close()  # a full disk refuses the buffered rest again: the file ends where it ends
 
     def close(self) -> None:
+        """Write the summary and footer (idempotent); a log never closed is still read by the stream reader up
+        to its last flushed chunk."""
         if self.closed:
             return
         self.closed = True

@@ -71,6 +71,9 @@ CHASSIS_FRAMES = ("base", "base_link")  # TF child frames taken as the chassis (
 
 @dataclass
 class TopicSummary:
+    """What replay did with one topic: the role it was given, messages read and drawn, and the first reason
+    any were skipped (printed, so a foreign log that draws nothing says why)."""
+
     datatype: str
     role: str | None = None
     messages: int = 0
@@ -91,6 +94,7 @@ class ReplayResult:
 
     @property
     def drawn(self) -> int:
+        """Messages drawn over all topics: zero means the replay produced an empty recording."""
         return sum(t.drawn for t in self.topics.values())
 
     def summary(self) -> list[str]:
@@ -337,6 +341,8 @@ def _is_evolve(reader: LogReader, first) -> bool:
 def replay(log: Path, *, rrd: Path | None = None, spawn: bool = False, connect: str | None = None,
            femur_mm: float | None = None, tibia_mm: float | None = None, progress: bool = True,
            topic_map: Mapping[str, str] | None = None) -> ReplayResult:
+    """Turn a run or evolve log (ours, or another ROS 2 MCAP) into a Rerun recording: to an .rrd, a spawned
+    viewer or a running one. Foreign topics are matched to roles by type, or by `topic_map`."""
     log = Path(log)
     if rrd is None and not spawn and not connect:
         raise UserError("replay needs an output: --rrd OUT, --spawn or --connect ADDRESS")

@@ -96,6 +96,8 @@ def spawn_viewer(rec: rr.RecordingStream, bp: rrb.Blueprint) -> None:
 
 def open_stream(*, rrd: Path | None, connect: str | None, spawn: bool, joints: tuple[str, ...],
                 application_id: str, bp: rrb.Blueprint | None = None) -> rr.RecordingStream:
+    """A Rerun recording stream to any mix of an .rrd file, a viewer at an address and a spawned viewer, all
+    with the same blueprint."""
     rec = rr.RecordingStream(application_id)
     sinks: list = []
     if rrd is not None:
@@ -170,27 +172,35 @@ class RerunLog:
         return t_ns
 
     def command(self, t_ns: int, speed: float, turn_rate: float) -> None:
+        """Queue a commanded-velocity sample (sent in batches, not per tick)."""
         self._s["command"].add(self._time(t_ns), (speed, turn_rate))
 
     def achieved(self, t_ns: int, speed: float, turn_rate: float) -> None:
+        """Queue a delivered-velocity sample (sent in batches, not per tick)."""
         self._s["achieved"].add(self._time(t_ns), (speed, turn_rate))
 
     def setpoints(self, t_ns: int, position: np.ndarray) -> None:
+        """Queue joint setpoints for the plots beside the measured positions."""
         self._s["setpoints"].add(self._time(t_ns), position)
 
     def joint_positions(self, t_ns: int, position: np.ndarray) -> None:
+        """Queue measured joint positions (the plots and the 3D pose)."""
         self._s["joints"].add(self._time(t_ns), position)
 
     def body(self, t_ns: int, position: np.ndarray, quaternion_wxyz: np.ndarray) -> None:
+        """Queue a chassis pose sample; the 3D robot is posed from it and the joint samples."""
         self._s["body"].add(self._time(t_ns), (position, quaternion_wxyz))
 
     def loop_timing(self, t_ns: int, period_ns: int, jitter_ns: int, overrun: bool) -> None:
+        """Queue a control-loop timing sample (period, jitter, overrun)."""
         self._s["loop"].add(self._time(t_ns), (period_ns, jitter_ns, overrun))
 
     def event(self, t_ns: int, kind: str, info: dict) -> None:
+        """Queue an event for the text log."""
         self._s["events"].add(self._time(t_ns), (kind, info))
 
     def switch(self, t_ns: int, from_id: str | None, to_id: str) -> None:
+        """Queue a primitive switch (the id now running)."""
         self._s["switch"].add(self._time(t_ns), to_id)
 
     def adaptation(self, t_ns: int, summary: dict) -> None:
@@ -288,6 +298,7 @@ class RerunLog:
             self._jobs.popleft()()
 
     def drain(self) -> None:
+        """Send every queued job now (at close: nothing is left behind)."""
         while self._jobs:
             self._jobs.popleft()()
 
@@ -312,6 +323,8 @@ class RerunLog:
         return job
 
     def close(self) -> None:
+        """Send what is queued and disconnect; the final flush is bounded, as a viewer that went away would
+        otherwise hold the run's exit forever."""
         self.flush()
         self.drain()
         # Bounded: with a live viewer that is gone (or never came) an unbounded flush waits forever.

@@ -32,7 +32,9 @@ class CdrWriter(Protocol):
     """Where RobotTopics puts its messages: `McapLog` for the run log, the live stream's publishers for
     `dyret serve` (one encoding path for both, so the live view shows what the log holds)."""
 
-    def write_cdr(self, topic: str, data: bytes, t_ns: int) -> None: ...
+    def write_cdr(self, topic: str, data: bytes, t_ns: int) -> None:
+        """Put one already-encoded message on a topic at `t_ns`."""
+        ...
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -107,6 +109,8 @@ class Diagnostics:
         return t_ns >= self.next_t
 
     def event(self, kind: str, info: dict) -> None:
+        """Count an event for this period's /diagnostics, and follow the runtime's state from the state
+        events."""
         self.events[kind] += 1
         self.events_total[kind] += 1
         if kind == "state" and "to" in info:
@@ -187,9 +191,11 @@ class RobotTopics:
         self.mcap.write_cdr("/tf_static", self._static(t_ns, self._static_values), t_ns)
 
     def joints(self, t_ns: int, position: np.ndarray) -> None:
+        """The moving joints' transforms on /tf from measured positions."""
         self.mcap.write_cdr("/tf", self._joints(t_ns, self.joint_tf(position)), t_ns)
 
     def base(self, t_ns: int, position: np.ndarray, quat_wxyz: np.ndarray) -> None:
+        """The world-to-base transform on /tf, where the bus reports a chassis pose."""
         v = self._base_values[0]
         v[:3] = position
         v[3:6] = quat_wxyz[1:]
@@ -197,6 +203,7 @@ class RobotTopics:
         self.mcap.write_cdr("/tf", self._base(t_ns, self._base_values), t_ns)
 
     def loop(self, t_ns: int, period_ns: int, jitter_ns: int, overrun: bool) -> None:
+        """Fold a tick's timing into /diagnostics, published once per period of log time."""
         self.last_t = t_ns
         if self.diagnostics.loop(t_ns, period_ns, jitter_ns, overrun):
             self.mcap.write_cdr("/diagnostics", self._diag(self.diagnostics.message(t_ns)), t_ns)

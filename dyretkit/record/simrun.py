@@ -32,6 +32,8 @@ class SimRun:
 
     @classmethod
     def start(cls) -> SimRun:
+        """A run of the simple layout's fixed gait on a fresh simulated robot: the same run every time, so a
+        log's size and content are comparable across machines."""
         return cls(SimRobot(), builtin_layout("simple").params(GENES))
 
     def step(self, rec: NullRecorder, can: bool = True) -> int:

@@ -99,6 +99,8 @@ def _library():
 
 
 def bench_latency(trials: int = 15, rate_hz: float = 100.0, seed: int = 0) -> dict:
+    """Remote command latency through a real socket: from a Foxglove client's frame to the changed setpoint,
+    and from an e-stop to the bus stopping, over `trials` commands."""
     from dyretkit.bus.loopback import LoopbackBus
     from dyretkit.remote.foxglove_link import FoxgloveLink
     from dyretkit.remote.gate import CommandGate
@@ -195,6 +197,8 @@ def bench_latency(trials: int = 15, rate_hz: float = 100.0, seed: int = 0) -> di
 
 
 def bench_streaming(seconds: float = 20.0, rate_hz: float = 100.0) -> list[dict]:
+    """What the live stream adds to a control tick, with no viewer, with a subscribed Foxglove client, and
+    with zenoh too (viewers run as other processes, as they would)."""
     from dyretkit.bus.loopback import LoopbackBus
     from dyretkit.record.recorder import NullRecorder
     from dyretkit.remote.foxglove_link import FoxgloveLink
@@ -272,10 +276,12 @@ def _add_args(p) -> None:
 
 
 def register_bench(bench_subparsers) -> None:
+    """Add `dyret bench serve`."""
     _add_args(bench_subparsers.add_parser("serve", help="remote command latency and live-stream cost per tick"))
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The benchmark as a script (`python -m dyretkit.remote.bench`), same options as `dyret bench serve`."""
     ap = argparse.ArgumentParser(prog="bench_serve", description=__doc__.splitlines()[0])
     _add_args(ap)
     args = ap.parse_args(argv)
@@ -283,6 +289,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run(args) -> int:
+    """Run both measurements and print them (or `--json`)."""
     lat = bench_latency(args.trials)
     rows = bench_streaming(args.seconds)
     if args.json:

@@ -77,6 +77,8 @@ class FoxgloveLink:
 
     # -- the live sink ---------------------------------------------------------------------------------
     def declare(self, topic: str, datatype: str, msgdef: str, latched: bool = False) -> Publish:
+        """A live channel for a run topic, in the log's own CDR with its ros2msg schema; a latched one keeps
+        its last message for clients that subscribe later."""
         from foxglove import Channel, Schema
 
         ch = Channel(topic, schema=Schema(name=datatype, encoding="ros2msg", data=msgdef.encode()),
@@ -146,6 +148,7 @@ class FoxgloveLink:
         # other topics a client may publish (a layout's own) are not ours: ignored, not counted
 
     def close(self) -> None:
+        """Close the live channels and stop the server."""
         for ch in self._channels:
             ch.close()
         self.server.stop()

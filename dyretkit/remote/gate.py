@@ -29,6 +29,10 @@ BURST = 20  # messages a source may send back to back (a reconnecting client flu
 
 
 class CommandGate:
+    """The one door from every remote transport to the runtime (the module's rules: one owner at a time,
+    e-stop from anyone, re-arm then a zero command before walking, bad messages counted and dropped): a
+    rule kept in one place holds for Foxglove and zenoh alike."""
+
     def __init__(self, runtime, deadman_s: float, limits: tuple[float, float] = (MAX_SPEED, MAX_TURN_RATE),
                  clock: Callable[[], int] = now_ns, on_notice: Callable[[str], None] | None = None):
         self.rt = runtime
@@ -115,6 +119,9 @@ class CommandGate:
             self.on_notice(f"e-stop from {source}")
 
     def rearm(self, source: str) -> None:
+        """Re-arm after an e-stop, from any source; the runtime's last command becomes a stop and velocity is
+        ignored until the owner sends zero, so a joystick held forward through the re-arm does not walk
+        off."""
         with self._lock:
             if self.closed or self.rt is None:
                 return
@@ -141,6 +148,8 @@ class CommandGate:
                 self._event("remote_owner", {"source": None, "previous": source})
 
     def reject(self, source: str, kind: str, detail: str) -> None:
+        """Count (and, up to a limit per kind, log) a message a transport refused before decoding it, so every
+        drop shows up in the same counters."""
         with self._lock:
             self._count(kind, source, detail)
 
@@ -150,6 +159,8 @@ class CommandGate:
             self.closed = True
 
     def counters(self) -> dict:
+        """Accepted, rejected per kind, e-stops, re-arms and the current owner, read under the lock: what the
+        status topic and the final report show."""
         with self._lock:
             return {"accepted": self.accepted, "rejected": dict(self.rejected), "estops": self.estops,
                     "rearms": self.rearms, "owner": self.owner}

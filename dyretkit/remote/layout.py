@@ -23,6 +23,7 @@ TELEOP_TURN = 0.5  # rad/s
 
 
 def build():
+    """The shipped Foxglove layout as `foxglove.layouts` objects (the module says what is on the screen)."""
     import foxglove.layouts as fl
 
     def plot(title: str, *series: tuple[str, str]):
@@ -92,10 +93,13 @@ def build():
 
 
 def layout_json() -> str:
+    """The layout as the JSON the Foxglove app imports, stably indented so a test can compare it with the
+    committed file."""
     return json.dumps(json.loads(build().to_json()), indent=1) + "\n"
 
 
 def main() -> int:
+    """Rewrite foxglove-layout.json from `build()` (atomically) and print its path."""
     from dyretkit.fsutil import atomic_write_text
 
     atomic_write_text(LAYOUT_FILE, layout_json())

@@ -50,6 +50,9 @@ def watched(publish: Publish, wanted: Callable[[], bool]) -> Publish:
 
 
 class Sink(Protocol):
+    """Where the live stream publishes (the Foxglove server, a zenoh session): one method, so `LiveStream`
+    encodes each message once for every sink."""
+
     def declare(self, topic: str, datatype: str, msgdef: str, latched: bool = False) -> Publish:
         """A publisher for `topic`. A latched topic's last message must reach a subscriber that comes later
         (ROS's transient-local durability): the sink keeps it and re-sends it its own way."""
@@ -110,20 +113,26 @@ class LiveStream:
         self.sent[topic] += 1
 
     def command(self, t_ns: int, speed: float, turn_rate: float) -> None:
+        """The commanded velocity on /command, as the log encodes it."""
         self._send("/command", self._twist(t_ns, speed, 0.0, 0.0, 0.0, 0.0, turn_rate), t_ns)
 
     def achieved(self, t_ns: int, speed: float, turn_rate: float) -> None:
+        """The delivered velocity on /achieved."""
         self._send("/achieved", self._twist(t_ns, speed, 0.0, 0.0, 0.0, 0.0, turn_rate), t_ns)
 
     def switch(self, t_ns: int, from_id: str | None, to_id: str, info: dict) -> None:
+        """A primitive switch on /primitive/switch."""
         self._send("/primitive/switch", string_msg(json_text({"from": from_id, "to": to_id, **info})), t_ns)
 
     def setpoints(self, t_ns: int, position: np.ndarray) -> None:
+        """Joint setpoints on /joint_setpoints (the latched topics go out first, at the first message)."""
         if not self._started:
             self._start(t_ns)
         self._send("/joint_setpoints", self._joints(t_ns, position), t_ns)
 
     def joint_state(self, t_ns: int, state: JointState) -> None:
+        """Measured joints on /joint_states, and /tf from them only while someone subscribes to /tf (computing
+        it for nobody doubled the stream's cost per tick)."""
         if not self._started:
             self._start(t_ns)
         self._send("/joint_states", self._joints(t_ns, state.position, state.velocity, state.effort), t_ns)
@@ -131,6 +140,7 @@ class LiveStream:
             self.robot.joints(t_ns, state.position)
 
     def body(self, t_ns: int, body: BodyState) -> None:
+        """The chassis pose and twist, and the base transform on /tf while /tf is wanted."""
         p, q = body.position, body.quaternion
         v, w = body.linear_velocity, body.angular_velocity
         self._send("/body/pose", self._pose(t_ns, p[0], p[1], p[2], q[1], q[2], q[3], q[0]), t_ns)
@@ -139,16 +149,26 @@ class LiveStream:
             self.robot.base(t_ns, p, q)
 
     def event(self, t_ns: int, kind: str, info: dict) -> None:
+        """An event on /events."""
         self._send("/events", string_msg(json_text({"kind": kind, **info})), t_ns)
 
     def status(self, t_ns: int, state: str, remote: dict) -> None:
+        """The runtime state and the gate's counters on /dyret/state and /dyret/remote, for the layout's
+        status panel."""
         self._send("/dyret/state", string_msg(state), t_ns)
         self._send("/dyret/remote", string_msg(json_text(remote)), t_ns)
 
-    def loop_timing(self, t_ns: int, period_ns: int, jitter_ns: int, overrun: bool) -> None: ...
-    def can_frame(self, t_ns: int, arbitration_id: int, data: bytes, is_rx: bool, is_fd: bool = False) -> None: ...
-    def flush(self) -> None: ...
-    def close(self) -> None: ...
+    def loop_timing(self, t_ns: int, period_ns: int, jitter_ns: int, overrun: bool) -> None:
+        """Not a live topic (`LIVE_TOPICS`): the loop's timing is kept by the run log."""
+
+    def can_frame(self, t_ns: int, arbitration_id: int, data: bytes, is_rx: bool, is_fd: bool = False) -> None:
+        """Not a live topic: raw CAN frames are kept by the run log."""
+
+    def flush(self) -> None:
+        """Nothing to flush: every message went to the sinks when it came."""
+
+    def close(self) -> None:
+        """Nothing to close: the sinks belong to whoever made them (`dyret serve`)."""
 
 
 class Tee:
@@ -181,4 +201,5 @@ class Tee:
         return getattr(self.recorder, name)
 
     def close(self) -> None:
+        """Close the recorder; the live side is closed by whoever opened its sinks."""
         self.recorder.close()

@@ -43,11 +43,16 @@ class BadMessage(ValueError):
 
 @dataclass(frozen=True)
 class Velocity:
+    """A decoded, range-checked velocity command: what every remote message format comes down to before the
+    gate acts on it."""
+
     speed: float  # linear.x, m/s
     turn_rate: float  # angular.z, rad/s (left positive)
 
 
 def check_size(data: bytes, limit: int = MAX_MESSAGE_BYTES) -> None:
+    """Refuse a message longer than `limit` bytes before decoding it: a flood of large frames must not cost
+    the decoder's time."""
     if len(data) > limit:
         raise BadMessage("oversized", f"{len(data)} bytes (limit {limit})")
 

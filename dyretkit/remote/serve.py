@@ -37,6 +37,8 @@ def _check_exposure(args) -> None:
 
 
 def zenoh_endpoints(args) -> tuple[list[str], list[str]]:
+    """Where the zenoh link listens and connects; with neither given, it connects to a zenoh-bridge-ros2dds on
+    this machine, the usual set-up."""
     listen = list(args.zenoh_listen or [])
     connect = list(args.zenoh_connect or [])
     if not listen and not connect:
@@ -141,6 +143,7 @@ class Server:
 
 
 def summary(report: dict) -> str:
+    """The one-paragraph account of a session `dyret serve` prints at exit."""
     r = report["remote"]
     rejected = ", ".join(f"{k} {v}" for k, v in sorted(r["rejected"].items())) or "none"
     return (f"served {report['duration_s']:.1f} s: {r['accepted']} commands accepted, rejected: {rejected}; "
@@ -149,6 +152,8 @@ def summary(report: dict) -> str:
 
 
 def serve_command(args) -> int:
+    """`dyret serve`: run the robot under remote command until Ctrl-C or SIGTERM (a second one stops at once),
+    then print the session's summary."""
     def notice(msg: str) -> None:
         sys.stderr.write(f"dyret serve: {msg}\n")
         sys.stderr.flush()

@@ -22,6 +22,9 @@ _SERVER_DATA = struct.Struct("<BIQ")
 
 
 class FoxgloveClient:
+    """A test and benchmark client that talks to `dyret serve` as the Foxglove app does (the module says why
+    it exists)."""
+
     def __init__(self, url: str, timeout_s: float = 10.0):
         from websockets.sync.client import connect
         from websockets.typing import Subprotocol
@@ -84,6 +87,8 @@ class FoxgloveClient:
             return True
 
     def subscribe(self, *topics: str, timeout_s: float = 10.0) -> None:
+        """Subscribe to server topics once the server has advertised them (TimeoutError naming the missing
+        ones otherwise); their messages collect in `received`."""
         if not self.wait_for(lambda: all(t in self.channels for t in topics), timeout_s):
             missing = [t for t in topics if t not in self.channels]
             raise TimeoutError(f"server never advertised {missing}")
@@ -104,6 +109,8 @@ class FoxgloveClient:
     # -- publishing ------------------------------------------------------------------------------------
     def advertise(self, topic: str, encoding: str = "json", schema_name: str = "geometry_msgs/msg/Twist",
                   schema: str = "", schema_encoding: str | None = None) -> int:
+        """Advertise a client channel (JSON Twist unless told otherwise) and return its id, as the app's
+        Teleop panel does before publishing."""
         cid = self._next_chan
         self._next_chan += 1
         ch = {"id": cid, "topic": topic, "encoding": encoding, "schemaName": schema_name}
@@ -114,9 +121,11 @@ class FoxgloveClient:
         return cid
 
     def unadvertise(self, channel_id: int) -> None:
+        """Withdraw a client channel, as the app does when a panel closes."""
         self.ws.send(json.dumps({"op": "unadvertise", "channelIds": [channel_id]}))
 
     def publish(self, channel_id: int, payload: bytes) -> None:
+        """Send one Client Message Data frame on an advertised channel."""
         self.ws.send(_CLIENT_DATA.pack(1, channel_id) + payload)
 
     def publish_twist(self, channel_id: int, speed: float, turn_rate: float) -> None:
@@ -125,9 +134,11 @@ class FoxgloveClient:
         self.publish(channel_id, json.dumps(msg).encode())
 
     def send_raw(self, frame: bytes | str) -> None:
+        """Send a frame as given, unchecked: how the tests send what a broken or hostile client would."""
         self.ws.send(frame)
 
     def close(self) -> None:
+        """Close the socket and wait (bounded) for the reader thread."""
         try:
             self._stack.close()
         finally:

@@ -32,6 +32,8 @@ def endpoint_host(endpoint: str) -> str:
 
 
 def is_loopback(host: str) -> bool:
+    """Whether a host names this machine only: `dyret serve` refuses a zenoh listen endpoint beyond it
+    unless --listen widens exposure, since nothing on the link authenticates a sender."""
     if host == "localhost":
         return True
     try:
@@ -41,6 +43,8 @@ def is_loopback(host: str) -> bool:
 
 
 def session_config(listen: list[str], connect: list[str]):
+    """A peer-mode zenoh config with exactly the given endpoints and no multicast scouting: the robot is
+    reachable where the user said, and nowhere else."""
     import zenoh
 
     c = zenoh.Config()
@@ -74,6 +78,7 @@ class ZenohLink:
         self._pubs: list = []
 
     def key(self, topic: str) -> str:
+        """The zenoh key of a ROS topic under this link's namespace (the same mapping the ROS bridges use)."""
         return topics.zenoh_key(topic, self.namespace)
 
     def _cmd_vel(self, sample) -> None:
@@ -85,6 +90,8 @@ class ZenohLink:
         self.gate.velocity(self.source, lambda: decode_cdr(data, None, self.gate.limits))
 
     def declare(self, topic: str, datatype: str, msgdef: str, latched: bool = False) -> Publish:
+        """A publisher for a run topic on its zenoh key; a latched one also answers a late reader's query with
+        the last message (zenoh has no latching of its own)."""
         import zenoh
 
         key = self.key(topic)
@@ -117,6 +124,7 @@ class ZenohLink:
         return publish_latched
 
     def close(self) -> None:
+        """Undeclare publishers and subscribers, then close the session."""
         for p in self._pubs:
             p.undeclare()
         for s in self._subs:

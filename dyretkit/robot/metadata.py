@@ -43,9 +43,12 @@ class RobotMeta:
 
     @property
     def njoints(self) -> int:
+        """Number of actuated joints (12 on DyRET)."""
         return len(self.joints)
 
     def joint_index(self, name: str) -> int:
+        """Position of a joint in the canonical order (ValueError for an unknown name): every array of the
+        toolkit is in that order."""
         return self.joints.index(name)
 
     def servo_order(self) -> list[int]:

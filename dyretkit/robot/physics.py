@@ -28,15 +28,19 @@ class SimRobot:
         self.reset()
 
     def reset(self) -> None:
+        """Back to the model's first keyframe (the rest pose), with derived quantities recomputed so a state
+        read right after is consistent."""
         mujoco.mj_resetDataKeyframe(self.model, self.data, 0)
         mujoco.mj_forward(self.model, self.data)
 
     @property
     def time_ns(self) -> int:
+        """Simulated time in integer nanoseconds, the unit every message and log carries."""
         return int(round(self.data.time * 1e9))
 
     @property
     def timestep(self) -> float:
+        """The physics step (s): what a lockstep bus advances per control tick in whole steps."""
         return float(self.model.opt.timestep)
 
     def set_targets(self, position: np.ndarray) -> None:
@@ -49,6 +53,8 @@ class SimRobot:
         mujoco.mj_step(self.model, self.data, nstep=n)
 
     def joint_state(self) -> JointState:
+        """The joints as a bus reports them, in the canonical order, copies (the caller may keep them past the
+        next step)."""
         d = self.data
         return JointState(
             t_ns=self.time_ns,
@@ -58,6 +64,8 @@ class SimRobot:
         )
 
     def body_state(self) -> BodyState:
+        """The chassis state as a bus reports it, angular velocity in the world frame (MuJoCo gives the body
+        frame) and the knee heights, so the runtime applies the evaluator's fall rule."""
         d = self.data
         return BodyState(
             t_ns=self.time_ns,
