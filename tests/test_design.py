@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import json
 import os
 import subprocess
@@ -304,6 +305,52 @@ def test_one_null_recorder_and_the_recorder_protocol():
     assert isinstance(NullRecorder(), RecorderLike)
     methods = [m for m in dir(RecorderLike) if not m.startswith("_")]
     assert "joint_state" in methods and all(callable(getattr(Recorder, m, None)) for m in methods)
+
+
+# runtime/__init__.py is being reworked on another branch (h-state); it gets its TYPE_CHECKING block there
+LAZY_WITHOUT_TYPE_CHECKING = {"dyretkit.runtime"}
+
+
+def _lazy_package(tree: ast.Module) -> tuple[dict[str, str], dict[str, str], list[str]]:
+    """(lazy name -> module, name -> module a type checker sees imported, literal `__all__`) of a
+    package's `__init__`: the mapping is the dict handed to `lazy_exports` (directly or as `_EXPORTS`)."""
+    lazy: dict[str, str] = {}
+    seen: dict[str, str] = {}
+    dunder_all: list[str] = []
+    assigned: dict[str, ast.expr] = {}
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
+            assigned[node.targets[0].id] = node.value
+            if node.targets[0].id == "__all__" and isinstance(node.value, ast.List):
+                dunder_all = list(ast.literal_eval(node.value))
+        blocks = [node]
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING":
+            blocks = node.body
+        for imp in blocks:
+            if isinstance(imp, ast.ImportFrom) and imp.module and imp.module.startswith("dyretkit."):
+                seen.update({a.asname or a.name: imp.module for a in imp.names})
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "lazy_exports":
+            arg = node.args[1]
+            lazy = ast.literal_eval(assigned[arg.id] if isinstance(arg, ast.Name) else arg)
+    return lazy, seen, dunder_all
+
+
+def test_lazy_packages_show_every_export_to_a_type_checker():
+    """A lazy export (`dyretkit.lazy`) is invisible to mypy unless the package also imports it where only
+    a type checker looks: every name a package exports lazily is imported, at the top or under
+    `if TYPE_CHECKING:`, from the module the lazy mapping names, and `__all__` lists exactly those names."""
+    checked = []
+    for init in sorted((REPO / "dyretkit").rglob("__init__.py")):
+        pkg = _module_name(init)
+        lazy, seen, dunder_all = _lazy_package(ast.parse(init.read_text()))
+        if not lazy or pkg in LAZY_WITHOUT_TYPE_CHECKING:
+            continue
+        checked.append(pkg)
+        assert {n: seen.get(n) for n in lazy} == lazy, pkg
+        assert sorted(dunder_all) == sorted(lazy), pkg
+    assert {"dyretkit.evaluate", "dyretkit.evolve", "dyretkit.experiment", "dyretkit.library",
+            "dyretkit.record", "dyretkit.robot"} <= set(checked)
 
 
 def test_run_report_table_prints_units():

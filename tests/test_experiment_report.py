@@ -12,6 +12,7 @@ import pytest
 from test_experiment_metrics import snapshot
 
 from dyretkit.cli import main
+from dyretkit.errors import UserError
 from dyretkit.evolve.rundir import save_archive
 from dyretkit.experiment.analysis import analyse, load_run
 from dyretkit.experiment.design import Experiment, run_seed
@@ -197,3 +198,15 @@ def test_experiment_may_grow_but_not_change():
     assert "complex in the directory but not asked" in msgs and "reps: 3 in the directory, 2 asked" in msgs
     other = Experiment(configs=["simple", "complex"], reps=3, seed=2, evals=20, init=11, snapshot_every=1)
     assert [m.split(":")[0] for m in other.mismatch(old)] == ["seed", "init"]
+
+
+def test_a_run_with_a_malformed_descriptor_range_is_refused_in_one_line(tmp_path):
+    """A range that is not [low, high] is named when the run is loaded, not met later as a broken extent
+    in a figure."""
+    d = tmp_path / "simple-rep01"
+    write_run(d, {0: {0: (1.0, False)}})
+    meta = json.loads((d / "run.json").read_text())
+    meta["grid"]["ranges"]["speed"] = [-0.3]
+    (d / "run.json").write_text(json.dumps(meta))
+    with pytest.raises(UserError, match=r"run.json: grid.ranges.turn_rate and .speed must be \[low, high\]"):
+        load_run(d)

@@ -10,6 +10,7 @@ from dyretkit.gait import builtin_layout, setpoints, upgrade_genes
 from dyretkit.gait.layout import layout_from_spec
 from dyretkit.gait.spline import AMPLITUDE, DUTY, OFFSET, PERIOD, PHASE
 from dyretkit.robot import load_meta
+from dyretkit.userdata import finite_range
 
 
 def test_spline_is_piecewise_linear_with_the_duty_cycle():
@@ -104,6 +105,16 @@ def test_downgrade_that_would_change_behaviour_is_refused():
     m, s = builtin_layout("medium"), builtin_layout("simple")
     with pytest.raises(UserError, match="ties joints"):
         upgrade_genes(m, s, np.array([0.1, 0.2, 0.3, 0.7, 0.8, 0.9]))
+
+
+def test_a_range_is_two_finite_numbers_low_below_high():
+    """One reading of `[low, high]` for gene ranges and descriptor ranges (`userdata.finite_range`)."""
+    assert finite_range([0, 1.5]) == (0.0, 1.5)
+    for bad in ([1, 0], [0, 0], [0, float("inf")], [0, float("nan")], [True, 2], [0], [0, 1, 2], "0,1",
+                None, [0, "1"], [0, 10**400]):
+        assert finite_range(bad) is None, bad
+    with pytest.raises(UserError, match=r"genes\[0\]: range must be \[low, high\]"):
+        layout_from_spec("x", [{"param": "amplitude", "joints": ["fl_j0"], "range": [0.3, 0.1]}])
 
 
 def test_bad_layout_specs_are_refused():

@@ -20,7 +20,7 @@ from dyretkit.evaluate import EvalConfig
 from dyretkit.library import Primitive, PrimitiveLibrary, Spread
 from dyretkit.library import format as fmt
 from dyretkit.library.loader import LibraryWarning, load_library
-from dyretkit.library.report import summary
+from dyretkit.library.report import spread_summary, summary
 from dyretkit.library.writer import write_library
 from dyretkit.robot import load_meta
 from dyretkit.runtime import Selector
@@ -188,6 +188,17 @@ def _lib(rows) -> PrimitiveLibrary:
 RELIABLE = Spread(8, 0.0, 0.002, 0.005)
 SHAKY = Spread(8, 0.0, 0.04, 0.12)  # std 0.067 cells-normalised in each axis: about 1.9 cells in all
 FALLS = Spread(8, 0.25, 0.002, 0.005)
+
+
+def test_spreads_are_known_for_all_gaits_or_for_none():
+    """`spreads()` is the one test of "known": a half-known library (which the writer refuses) reads as
+    unknown everywhere, as does an empty one, so no reader takes a partial spread for the whole."""
+    full = _lib([(0.0, 0.1, RELIABLE), (0.1, 0.1, SHAKY)])
+    assert full.spreads() == [RELIABLE, SHAKY] and full.has_spread
+    half = _lib([(0.0, 0.1, RELIABLE), (0.1, 0.1, None)])
+    assert half.spreads() is None and not half.has_spread
+    assert _lib([]).spreads() is None and _lib([(0.0, 0.1, None)]).spreads() is None
+    assert "unknown" in spread_summary(half)
 
 
 def test_of_two_gaits_equally_near_the_reliable_one_is_picked():
