@@ -12,14 +12,20 @@ import importlib
 import json
 import os
 import time
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from dyretkit.robot.variation import Variation
 
 BENCH_MODULES: list[str] = ["dyretkit.runtime.bench", "dyretkit.can.bench", "dyretkit.record.bench",
                             "dyretkit.remote.bench"]
 
 
-def raw_step_rate(params: np.ndarray, duration_s: float, threads: int = 1, variations=None) -> float:
+def raw_step_rate(params: np.ndarray, duration_s: float, threads: int = 1,
+                  variations: Sequence[Variation] | None = None) -> float:
     """Steps/s of bare `mj_step` in a C loop (one `mujoco.rollout` call, no chunks, no scoring) on the
     same model (with `variations`: the same varied model per row) with the same gaits' controls: the
     ceiling of any evaluator for this work."""
@@ -217,7 +223,7 @@ def cmd_bench_eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     """Add `dyret bench` and its benchmarks to the CLI; each stage's own benchmark registers itself from its
     module."""
     b = sub.add_parser("bench", help="benchmarks: speed figures with their baselines")

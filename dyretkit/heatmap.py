@@ -9,14 +9,20 @@ Plotting only the box hid that; the dots and the dashed box show it.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.image import AxesImage
 
 EMPTY_COLOUR = "#eeeeee"
 FALLEN_COLOUR = "#d6604d"
 
 
-def draw_fitness_grid(ax, grid: np.ndarray, x_range, y_range, *, fallen: np.ndarray | None = None,
-                      points: np.ndarray | None = None):
+def draw_fitness_grid(ax: Axes, grid: np.ndarray, x_range: tuple[float, float], y_range: tuple[float, float], *,
+                      fallen: np.ndarray | None = None, points: np.ndarray | None = None) -> AxesImage:
     """Draw on a matplotlib `ax` and return the image (for a colour bar).
 
     grid (n_turn, n_speed): normalised fitness, NaN where no walking gait is. fallen (same shape, bool):

@@ -9,11 +9,15 @@ of it. Because every stored vector already is a final-layout vector, an upgrade 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dyretkit.errors import UserError
 from dyretkit.gait import Layout, upgrade_genes
+
+if TYPE_CHECKING:
+    from dyretkit.evolve.config import EvolveConfig
 
 
 @dataclass(frozen=True)
@@ -26,7 +30,7 @@ class StagePlan:
     projections: tuple[np.ndarray, ...]  # per stage: index into the full vector of each stage gene
 
     @classmethod
-    def from_config(cls, cfg, where: str = "config") -> StagePlan:
+    def from_config(cls, cfg: EvolveConfig, where: str = "config") -> StagePlan:
         """The plan of a run config, refusing in one line a stage that the next cannot upgrade exactly (an
         incremental run would otherwise change its elites' gaits at an upgrade)."""
         layouts = tuple(cfg.layout(s.layout) for s in cfg.stages)

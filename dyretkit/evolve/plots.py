@@ -16,7 +16,8 @@ from dyretkit.fsutil import atomic_path  # noqa: E402
 from dyretkit.heatmap import draw_fitness_grid  # noqa: E402
 
 
-def save_heatmap(path: Path, grid: np.ndarray, turn_range, speed_range, title: str,
+def save_heatmap(path: Path, grid: np.ndarray, turn_range: tuple[float, float], speed_range: tuple[float, float],
+                 title: str,
                  snap: ArchiveSnapshot | None = None) -> None:
     """grid (n_turn, n_speed) normalised fitness, NaN empty or fallen. Turn rate on x, speed on y as in
     the paper; bright yellow is high fitness (viridis). With the archive `snap`, cells whose elite fell get

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -124,7 +125,7 @@ def _boxes(ax, an: Analysis, metric: str, generation: int | None, colors) -> Non
         ax.set_xlabel(f"no pair differs at p < {ALPHA:g} (Holm)", fontsize=7)
 
 
-def fig_metrics(an: Analysis, path: Path, metrics=("precision", "coverage", "reliability")) -> Path:
+def fig_metrics(an: Analysis, path: Path, metrics: Sequence[str] = ("precision", "coverage", "reliability")) -> Path:
     """Fig. 4: median (and IQR band) over generations with upgrade points marked; final box plots with
     pairwise Holm-adjusted rank-sum tests (`*`: p < ALPHA)."""
     configs = an.configs
@@ -162,7 +163,7 @@ def fig_metrics(an: Analysis, path: Path, metrics=("precision", "coverage", "rel
     return _save(fig, path)
 
 
-def fig_initial(an: Analysis, path: Path, metrics=("precision", "coverage")) -> Path:
+def fig_initial(an: Analysis, path: Path, metrics: Sequence[str] = ("precision", "coverage")) -> Path:
     """Fig. 5: precision and coverage of the initial population (the first snapshot of each run)."""
     gen0 = int(min(r.generations[0] for r in an.runs))
     colors = _colors(an.configs)

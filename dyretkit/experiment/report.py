@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from dyretkit.errors import UserError
-from dyretkit.experiment.analysis import Analysis, analyse, load_run
+from dyretkit.experiment.analysis import Analysis, RunData, analyse, load_run
 from dyretkit.experiment.design import Experiment
 from dyretkit.experiment.figures import write_figures
 from dyretkit.experiment.metrics import ALL_METRICS
@@ -33,7 +33,7 @@ def metrics_csv(an: Analysis) -> str:
     return buf.getvalue()
 
 
-def load_experiment_runs(out: Path, exp: Experiment):
+def load_experiment_runs(out: Path, exp: Experiment) -> tuple[list[RunData], list[str]]:
     """The complete runs of an experiment (in configuration, then repetition order) and the names of the others."""
     runs, missing = [], []
     for spec in exp.runs():

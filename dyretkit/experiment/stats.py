@@ -12,12 +12,13 @@ from dataclasses import dataclass
 from itertools import combinations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import stats
 
 ALPHA = 0.001  # the paper's significance level (Fig. 4 caption)
 
 
-def holm(pvalues) -> np.ndarray:
+def holm(pvalues: ArrayLike) -> np.ndarray:
     """Holm-adjusted p values, in the order given. NaN p values (no test possible) stay NaN and do not
     count towards m."""
     p = np.asarray(pvalues, dtype=np.float64)
@@ -74,7 +75,7 @@ def pairwise_ranksums(samples: dict[str, np.ndarray]) -> list[PairTest]:
             for i, (a, b) in enumerate(pairs)]
 
 
-def summary(values) -> dict[str, float]:
+def summary(values: ArrayLike) -> dict[str, float]:
     """Median and quartiles (NaN dropped): what the box plots and the table show."""
     v = np.asarray(values, dtype=np.float64)
     v = v[~np.isnan(v)]

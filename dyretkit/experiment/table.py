@@ -9,7 +9,9 @@ from __future__ import annotations
 import csv
 import io
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 from dyretkit.experiment.analysis import Analysis
 from dyretkit.experiment.findings import findings_markdown, paper_findings
@@ -39,7 +41,7 @@ def _first_generation(an: Analysis) -> int:
     return int(min(r.generations[0] for r in an.runs))
 
 
-def section(an: Analysis, name: str, generation: int | None, metrics=ALL_METRICS) -> Section:
+def section(an: Analysis, name: str, generation: int | None, metrics: Sequence[str] = ALL_METRICS) -> Section:
     """Summaries and pairwise tests of every metric at `generation` (None: each run's last snapshot)."""
     sums: dict[str, dict[str, dict]] = {}
     tests: dict[str, list[PairTest]] = {}
@@ -113,7 +115,7 @@ def to_markdown(secs: list[Section], title: str = "Results") -> str:
     return "\n".join(out)
 
 
-def write_tables(an: Analysis, csv_path, md_path, title: str = "Results") -> list[Section]:
+def write_tables(an: Analysis, csv_path: Path, md_path: Path, title: str = "Results") -> list[Section]:
     """Write the table as CSV (for other tools) and Markdown (with the paper's findings checked under it)."""
     secs = sections(an)
     atomic_write_text(csv_path, to_csv(secs))

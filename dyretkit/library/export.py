@@ -51,7 +51,7 @@ def jsonable(value, where: str = "value"):
     raise UserError(f"{where}: {type(value).__name__} cannot be recorded in a manifest")
 
 
-def command_text(cmd) -> str:
+def command_text(cmd: object) -> str:
     """A recorded command line (a list of arguments or already a string) as one shell-quoted string, so
     provenance reads the same whichever way the run stored it."""
     if isinstance(cmd, list):

@@ -133,6 +133,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=cmd_bench_record)
 
 
-def register_bench(bench_subparsers) -> None:
+def register_bench(bench_subparsers: argparse._SubParsersAction) -> None:
     """Add `dyret bench record`."""
     add_arguments(bench_subparsers.add_parser("record", help="logging cost per control tick (MCAP and Rerun)"))

@@ -13,6 +13,7 @@ import sys
 import tempfile
 import threading
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -247,7 +248,7 @@ class Recorder(NullRecorder):
         self._tick()
 
     @_locked
-    def bus_health(self, t_ns: int, health) -> None:
+    def bus_health(self, t_ns: int, health: Any) -> None:
         """The bus's `BusHealth` (ok, faults, counters); kept for the next /diagnostics, not logged alone."""
         self.robot_topics.diagnostics.health = health
 

@@ -275,7 +275,7 @@ def _add_args(p) -> None:
     p.set_defaults(func=run)
 
 
-def register_bench(bench_subparsers) -> None:
+def register_bench(bench_subparsers: argparse._SubParsersAction) -> None:
     """Add `dyret bench serve`."""
     _add_args(bench_subparsers.add_parser("serve", help="remote command latency and live-stream cost per tick"))
 
@@ -288,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
     return args.func(args)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     """Run both measurements and print them (or `--json`)."""
     lat = bench_latency(args.trials)
     rows = bench_streaming(args.seconds)

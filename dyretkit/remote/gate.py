@@ -17,9 +17,13 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from dyretkit.clock import now_ns
 from dyretkit.remote.messages import MAX_SPEED, MAX_TURN_RATE, BadMessage, Velocity
+
+if TYPE_CHECKING:
+    from dyretkit.runtime.runtime import Runtime
 
 EVENT_LIMIT_PER_KIND = 100  # events per reject kind in the log; the counters keep counting after that
 # Commands per second one source may send: ROS teleops and Nav2 send 10-50, the shipped layout 10. A flood
@@ -52,7 +56,7 @@ class CommandGate:
         self.estops = 0
         self.rearms = 0
 
-    def attach(self, runtime) -> None:
+    def attach(self, runtime: Runtime) -> None:
         """The runtime is armed: commands reach it from now on (an e-stop that came earlier applies now)."""
         with self._lock:
             self.rt = runtime

@@ -9,6 +9,7 @@ the exit status is 0. A second signal during that ramp is an e-stop.
 
 from __future__ import annotations
 
+import argparse
 import json
 import signal
 import sys
@@ -36,7 +37,7 @@ def _check_exposure(args) -> None:
                                 "to accept commands from other machines")
 
 
-def zenoh_endpoints(args) -> tuple[list[str], list[str]]:
+def zenoh_endpoints(args: argparse.Namespace) -> tuple[list[str], list[str]]:
     """Where the zenoh link listens and connects; with neither given, it connects to a zenoh-bridge-ros2dds on
     this machine, the usual set-up."""
     listen = list(args.zenoh_listen or [])
@@ -151,7 +152,7 @@ def summary(report: dict) -> str:
             f"switches {report['switches']}; final state {report['final_state']}")
 
 
-def serve_command(args) -> int:
+def serve_command(args: argparse.Namespace) -> int:
     """`dyret serve`: run the robot under remote command until Ctrl-C or SIGTERM (a second one stops at once),
     then print the session's summary."""
     def notice(msg: str) -> None:

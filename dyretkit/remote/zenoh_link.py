@@ -11,12 +11,16 @@ from __future__ import annotations
 
 import ipaddress
 import json
+from typing import TYPE_CHECKING
 
 from dyretkit.errors import UserError
 from dyretkit.remote import topics
 from dyretkit.remote.gate import CommandGate
 from dyretkit.remote.live import Publish, watched
 from dyretkit.remote.messages import decode_cdr
+
+if TYPE_CHECKING:
+    import zenoh
 
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"  # where zenoh-bridge-ros2dds (and zenohd) listen by default
 
@@ -42,7 +46,7 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-def session_config(listen: list[str], connect: list[str]):
+def session_config(listen: list[str], connect: list[str]) -> zenoh.Config:
     """A peer-mode zenoh config with exactly the given endpoints and no multicast scouting: the robot is
     reachable where the user said, and nowhere else."""
     import zenoh

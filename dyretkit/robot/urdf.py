@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dyretkit.errors import UserError
 from dyretkit.robot.metadata import RobotMeta, load_meta
@@ -24,7 +25,7 @@ from dyretkit.robot.metadata import RobotMeta, load_meta
 ROBOT_NAME = "dyret"
 
 
-def quat_to_rpy(wxyz) -> tuple[float, float, float]:
+def quat_to_rpy(wxyz: ArrayLike) -> tuple[float, float, float]:
     """URDF's fixed-axis roll, pitch, yaw (R = Rz(yaw) Ry(pitch) Rx(roll)) of a MuJoCo w x y z quaternion."""
     w, x, y, z = (float(v) for v in np.asarray(wxyz, dtype=np.float64) / np.linalg.norm(wxyz))
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
