@@ -16,7 +16,7 @@ import re
 import reprlib
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import yaml
 
@@ -30,7 +30,7 @@ ECHO_CHARS = 40  # how much of a user's value an error message repeats
 
 
 class _TooBig(Exception):
-    def __init__(self, what: str, mark=None):
+    def __init__(self, what: str, mark: yaml.Mark | None = None):
         super().__init__(what)
         self.mark = mark
 
@@ -39,11 +39,11 @@ class _BoundedLoader(yaml.SafeLoader):
     """SafeLoader that refuses deep nesting while composing (before the recursive composer and
     constructor can exhaust the stack). Used where libyaml is missing."""
 
-    def __init__(self, stream):
+    def __init__(self, stream: str) -> None:
         super().__init__(stream)
         self._depth = 0
 
-    def compose_node(self, parent, index):
+    def compose_node(self, parent: yaml.Node | None, index: int) -> yaml.Node | None:
         if self.check_event(yaml.AliasEvent):
             return super().compose_node(parent, index)
         self._depth += 1
@@ -176,7 +176,7 @@ def read_yaml(path: str | Path, what: str = "file") -> Any:
     return parse_yaml(_text(read_bytes(p, what, MAX_YAML_BYTES), str(p)), str(p))
 
 
-def _reject_constant(name: str):
+def _reject_constant(name: str) -> NoReturn:
     raise ValueError(f"{name} is not allowed")
 
 

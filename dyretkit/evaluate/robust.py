@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -103,7 +103,7 @@ def aggregate(samples: np.ndarray, steps: np.ndarray, fall_at: np.ndarray, cfg: 
     up = ~fell
     use = np.where(up.any(axis=1, keepdims=True), up, True)  # the scenarios that stayed up (all, if none did)
 
-    def stat(x: np.ndarray, f) -> np.ndarray:
+    def stat(x: np.ndarray, f: Callable[..., np.ndarray]) -> np.ndarray:
         return f(np.where(use, x.reshape(n, k), np.nan), axis=1)
 
     # descriptors: the label scenarios that stayed up, if any did (a label describes the robot as modelled;

@@ -68,8 +68,10 @@ class DaskBackend:
         self.client.close()
 
 
-def open_backend(cfg: EvalConfig, workers: int | None = None,
-                 dask_address: str | None = None) -> LocalBackend | DaskBackend:
+Backend = LocalBackend | DaskBackend  # what a run evaluates on; both have name, workers, evaluate, close
+
+
+def open_backend(cfg: EvalConfig, workers: int | None = None, dask_address: str | None = None) -> Backend:
     """The back-end a run asked for (`--dask ADDRESS` or `--workers N`), refusing a worker count below one in
     one line before any process starts."""
     if dask_address:

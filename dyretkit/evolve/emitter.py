@@ -9,7 +9,10 @@ drawing, so a resumed run, whose archive was rebuilt in another insertion order,
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
+from ribs.archives import ArchiveBase
 from ribs.emitters import EmitterBase
+from ribs.typing import BatchData
 
 from dyretkit.evolve.plan import StagePlan
 
@@ -18,7 +21,7 @@ class StageMutationEmitter(EmitterBase):
     """The paper's mutation-only MAP-Elites step as a pyribs emitter, restricted to the genes the current
     stage frees, with its own RNG so a checkpoint restores it exactly."""
 
-    def __init__(self, archive, plan: StagePlan, *, sigma: float, probability: float, batch: int, init: int,
+    def __init__(self, archive: ArchiveBase, plan: StagePlan, *, sigma: float, probability: float, batch: int, init: int,
                  rng: np.random.Generator):
         super().__init__(archive, solution_dim=plan.solution_dim, bounds=[(0.0, 1.0)] * plan.solution_dim,
                          lower_bounds=None, upper_bounds=None)
@@ -53,7 +56,8 @@ class StageMutationEmitter(EmitterBase):
             genes = np.clip(parents + np.where(mask, noise, 0.0), 0.0, 1.0)
         return self.plan.expand(self.stage, genes)
 
-    def tell(self, solution, objective, measures, add_info, **fields) -> None:
+    def tell(self, solution: ArrayLike, objective: ArrayLike, measures: ArrayLike, add_info: BatchData,
+             **fields: ArrayLike) -> None:
         """Keep the archive's add status of the batch just evaluated (the run's metrics count improvements and
         new cells from it); the mutation itself learns nothing."""
         self.last_status = np.asarray(add_info["status"])

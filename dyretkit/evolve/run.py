@@ -12,8 +12,10 @@ import csv
 import io
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import yaml
@@ -25,7 +27,7 @@ from tqdm import tqdm
 from dyretkit import __version__
 from dyretkit.errors import UserError
 from dyretkit.evaluate import EvalResult
-from dyretkit.evolve.backend import open_backend
+from dyretkit.evolve.backend import Backend, open_backend
 from dyretkit.evolve.checkpoint import load_checkpoint, save_checkpoint
 from dyretkit.evolve.config import EvolveConfig, config_from_dict
 from dyretkit.evolve.emitter import StageMutationEmitter
@@ -37,6 +39,9 @@ from dyretkit.fsutil import atomic_write_text, exclusive_lock
 from dyretkit.procutil import git_commit
 from dyretkit.robot import load_meta, model_hash
 from dyretkit.userdata import printable, read_yaml
+
+if TYPE_CHECKING:
+    from dyretkit.record.evolve_log import EvolveLogger
 
 METRICS_COLUMNS = ("generation", "evals", "evals_after_init", "stage", "layout", "coverage", "precision",
                    "reliability", "qd_score", "filled", "walking", "best", "new_cells", "improved", "elapsed_s")
@@ -232,7 +237,7 @@ class _Run:
         return min(self.cfg.batch, left)
 
     # -- one generation ------------------------------------------------------------------------------
-    def _full_labels(self, backend, params: np.ndarray, screen: EvalResult) -> EvalResult:
+    def _full_labels(self, backend: Backend, params: np.ndarray, screen: EvalResult) -> EvalResult:
         """Robust evaluation at a fraction of its cost: every genome first meets its first scenario; of the
         genomes that stayed up and beat their cell's elite on that showing, the best of each cell meets all
         scenarios. The elite is compared by its label before the spread penalty (a one-scenario screen has
@@ -271,7 +276,7 @@ class _Run:
             res.fitness[shadows] = np.nextafter(np.minimum(screen.fitness[shadows], res.fitness[w]), -np.inf)
         return res
 
-    def generation(self, backend, on_evaluated=None) -> dict:
+    def generation(self, backend: Backend, on_evaluated: Callable[[int], object] | None = None) -> dict:
         size = self.next_size()
         self.emitter.next_size = size
         t0 = time.perf_counter()
@@ -334,7 +339,8 @@ def run_evolution(cfg: EvolveConfig | None, out_dir: str | Path, workers: int | 
 
 
 def _run_locked(cfg: EvolveConfig | None, out: Path, workers: int | None, dask_address: str | None, resume: bool,
-                progress: bool, snapshot_every: int | None, rrd, command_line: str | None) -> RunResult:
+                progress: bool, snapshot_every: int | None, rrd: str | Path | None,
+                command_line: str | None) -> RunResult:
     if resume:
         stored = _stored_config(out)
         if cfg is not None and cfg.to_dict() != stored.to_dict():
@@ -367,7 +373,7 @@ def _run_locked(cfg: EvolveConfig | None, out: Path, workers: int | None, dask_a
                      config=cfg, upgrades=run.st.upgrades, elapsed_s=run.st.elapsed_s)
 
 
-def _open_logger(out: Path, rrd, cfg: EvolveConfig, command_line: str):
+def _open_logger(out: Path, rrd: str | Path | None, cfg: EvolveConfig, command_line: str) -> EvolveLogger | None:
     try:
         from dyretkit.record import EvolveLogger
     except ImportError:
@@ -392,7 +398,7 @@ def _write_snapshot(run: _Run, snap: ArchiveSnapshot, gen: int, layout: str | No
                  cfg.speed_range, f"{cfg.name}: generation {gen} ({layout})", snap)
 
 
-def _loop(run: _Run, backend, progress: bool, logger) -> None:
+def _loop(run: _Run, backend: Backend, progress: bool, logger: EvolveLogger | None) -> None:
     cfg, st = run.cfg, run.st
     wanted = _wanted_snapshots(run)
     default_snaps = cfg.snapshots is None

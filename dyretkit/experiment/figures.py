@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -12,8 +13,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dyretkit.experiment.analysis import Analysis, RunData  # noqa: E402
-from dyretkit.experiment.stats import ALPHA, pairwise_ranksums  # noqa: E402
+from dyretkit.experiment.stats import ALPHA, PairTest, pairwise_ranksums  # noqa: E402
 from dyretkit.fsutil import atomic_path  # noqa: E402
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 LABELS = {"simple": "Simple", "medium": "Medium", "complex": "Complex", "incremental": "Incr",
           "incremental2": "Incr 2", "incremental3": "Incr 3"}
@@ -33,7 +38,7 @@ def _colors(configs: list[str]) -> dict[str, tuple]:
     return {c: cmap(i % 10) for i, c in enumerate(configs)}
 
 
-def _save(fig, path: Path) -> Path:
+def _save(fig: Figure, path: Path) -> Path:
     path = Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
@@ -92,7 +97,7 @@ def fig_maps(an: Analysis, path: Path) -> Path:
     return _save(fig, path)
 
 
-def _brackets(ax, data: list[np.ndarray], configs: list[str], tests) -> None:
+def _brackets(ax: Axes, data: list[np.ndarray], configs: list[str], tests: Sequence[PairTest]) -> None:
     """Bracket and asterisk over every significantly different pair (p_holm < ALPHA)."""
     finite = [v[~np.isnan(v)] for v in data]
     top = max((float(v.max()) for v in finite if v.size), default=1.0)
@@ -108,7 +113,7 @@ def _brackets(ax, data: list[np.ndarray], configs: list[str], tests) -> None:
         level += 0.08 * span
 
 
-def _boxes(ax, an: Analysis, metric: str, generation: int | None, colors) -> None:
+def _boxes(ax: Axes, an: Analysis, metric: str, generation: int | None, colors: dict[str, tuple]) -> None:
     configs = an.configs
     data = [an.values(c, metric, generation) for c in configs]
     clean = [v[~np.isnan(v)] for v in data]

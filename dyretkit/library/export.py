@@ -12,6 +12,7 @@ import hashlib
 import math
 import shlex
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -33,7 +34,7 @@ RUN_PROVENANCE_KEYS = ("toolkit_version", "config_name", "seed", "evals", "init"
                        "generation", "complete", "command_line", "git_commit")
 
 
-def jsonable(value, where: str = "value"):
+def jsonable(value: Any, where: str = "value") -> Any:  # JSON in, JSON out
     """Plain JSON data from what yaml.safe_load / json gave us (dates as ISO text, keys as strings)."""
     if isinstance(value, dict):
         return {str(k): jsonable(v, f"{where}.{k}") for k, v in value.items()}
@@ -79,7 +80,7 @@ def _read_run(run_dir: Path) -> tuple[dict, dict]:
     return run, config
 
 
-def _field(run: dict, dotted: str, where: Path):
+def _field(run: dict, dotted: str, where: Path) -> Any:  # a value of run.json
     cur = run
     for part in dotted.split("."):
         if not isinstance(cur, dict) or part not in cur:

@@ -147,7 +147,7 @@ def _req(w: _Where, doc: dict, key: str, field: str) -> Any:
     return doc[key]
 
 
-def _str(w: _Where, doc: dict, key: str, field: str, pattern=None, what: str = "") -> str:
+def _str(w: _Where, doc: dict, key: str, field: str, pattern: re.Pattern[str] | None = None, what: str = "") -> str:
     v = _req(w, doc, key, field)
     if not isinstance(v, str):
         w.fail(field, f"expected a string, got {_kind(v)}")

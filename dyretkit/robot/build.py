@@ -9,12 +9,15 @@ from __future__ import annotations
 import hashlib
 from functools import lru_cache
 from pathlib import Path
+from typing import TypeVar
 
 import mujoco
 import numpy as np
 
 from dyretkit.errors import UserError
 from dyretkit.robot.metadata import RobotMeta, load_meta
+
+T = TypeVar("T")
 
 FOOT_RADIUS = 0.0142
 FEMUR_M = 0.177
@@ -49,7 +52,7 @@ def _build_cached(mjcf: str, femur_mm: float, tibia_mm: float, rest: tuple[float
     femur = FEMUR_M + femur_mm / 1000.0
     tibia = TIBIA_M + tibia_mm / 1000.0
 
-    def need(element, kind: str, name: str):
+    def need(element: T | None, kind: str, name: str) -> T:
         if element is None:
             raise UserError(f"{mjcf}: the model has no {kind} '{name}' (DyRET's MJCF contract, docs/model.md)")
         return element

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -57,7 +58,7 @@ class RobotMeta:
         return [inv[i] for i in range(len(inv))]
 
 
-def _require(doc: dict, key: str, where: Path):
+def _require(doc: dict, key: str, where: Path) -> Any:  # a value of the user's YAML
     if key not in doc:
         raise UserError(f"{where}: missing key '{key}'")
     return doc[key]

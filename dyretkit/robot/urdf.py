@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import mujoco
@@ -34,11 +35,11 @@ def quat_to_rpy(wxyz: ArrayLike) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
-def _fmt(values) -> str:
+def _fmt(values: Iterable[float]) -> str:
     return " ".join(f"{float(v):.9g}" for v in values)
 
 
-def _origin(parent: ET.Element, pos, quat_wxyz) -> None:
+def _origin(parent: ET.Element, pos: Iterable[float], quat_wxyz: ArrayLike) -> None:
     ET.SubElement(parent, "origin", xyz=_fmt(pos), rpy=_fmt(quat_to_rpy(quat_wxyz)))
 
 
@@ -74,7 +75,7 @@ class RobotDescription:
     fixed: tuple[UrdfFrame, ...]
 
 
-def _name(model: mujoco.MjModel, kind, i: int, fallback: str) -> str:
+def _name(model: mujoco.MjModel, kind: int, i: int, fallback: str) -> str:
     return mujoco.mj_id2name(model, kind, i) or f"{fallback}{i}"
 
 
