@@ -14,6 +14,7 @@ import os
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -23,10 +24,10 @@ from dyretkit.record.null import NullRecorder
 class _Tape(NullRecorder):
     """Keeps every call of a run, to be played into another recorder."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.calls: list[list[tuple[str, tuple, dict]]] = [[]]
 
-    def __getattribute__(self, name):
+    def __getattribute__(self, name: str) -> Any:
         if name in ("command", "switch", "setpoints", "joint_state", "body", "achieved", "event", "loop_timing",
                     "can_frame"):
             calls = object.__getattribute__(self, "calls")

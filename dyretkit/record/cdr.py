@@ -12,6 +12,7 @@ import struct
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE; alignment counts from after these four bytes
 NS = 1_000_000_000
@@ -24,7 +25,7 @@ class _Cdr:
 
     __slots__ = ("parts", "n")
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.parts: list[bytes] = [ENCAPSULATION]
         self.n = 0  # bytes after the encapsulation header
 
@@ -71,7 +72,7 @@ class JointStateEncoder:
         self._fixed = c.bytes()[4 + 8:]  # everything after the stamp up to the first float64 array
         self._n0 = c.n
 
-    def __call__(self, t_ns: int, position, velocity=(), effort=()) -> bytes:
+    def __call__(self, t_ns: int, position: ArrayLike, velocity: ArrayLike = (), effort: ArrayLike = ()) -> bytes:
         parts = [ENCAPSULATION, _STAMP.pack(t_ns // NS, t_ns % NS), self._fixed]
         n = self._n0
         for values in (position, velocity, effort):

@@ -89,10 +89,10 @@ class EvolveLogger:
             self._stack.callback(self._close_rerun)
         self.closed = False
 
-    def __enter__(self):
+    def __enter__(self) -> EvolveLogger:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def generation(self, gen: int, evals: int, stage: str, metrics: dict[str, float], fitness_grid: np.ndarray,

@@ -91,7 +91,7 @@ class NullRecorder(RecorderLike):
     def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def command(self, t_ns: int, speed: float, turn_rate: float) -> None: ...

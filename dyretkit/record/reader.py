@@ -12,6 +12,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
+from typing import TYPE_CHECKING
 
 from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
@@ -19,6 +20,9 @@ from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
 from dyretkit.errors import UserError
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 try:  # a flipped bit in a zstd chunk fails decompression before the CRC is checked
     from zstandard import ZstdError
@@ -54,12 +58,12 @@ class LogReader:
     # topic -> (why, count) for messages that are not decoded: not ROS 2 CDR, or bytes the schema rejects
     skipped: dict[str, list] = field(default_factory=dict)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         self.path = Path(self.path)
         if not self.path.is_file():
             raise UserError(f"{self.path}: log not found")
 
-    def entries(self, progress=None) -> Iterator[LogEntry]:
+    def entries(self, progress: tqdm | None = None) -> Iterator[LogEntry]:
         """Decoded messages in file order (the order they were written). Metadata records and attachments
         land in `self.metadata` / `self.attachments` as they are met (ours come before any message)."""
         factory = DecoderFactory()

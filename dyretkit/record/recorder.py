@@ -12,8 +12,9 @@ import functools
 import sys
 import tempfile
 import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Concatenate, ParamSpec
 
 import mujoco
 import numpy as np
@@ -72,7 +73,10 @@ def base_metadata(argv: list[str] | None = None, model: mujoco.MjModel | None = 
     return meta
 
 
-def _locked(method):
+P = ParamSpec("P")  # the arguments of a recorder method, kept through the lock decorator
+
+
+def _locked(method: Callable[Concatenate[Recorder, P], None]) -> Callable[Concatenate[Recorder, P], None]:
     """One lock per recorder: a CAN receive thread may hand frames while the control loop logs its tick
     (uncontended, the lock costs about a tenth of a microsecond). A failed or closed recorder ignores the
     call; the first failure (a full disk, a file size limit) latches: the log is abandoned where it stands
@@ -80,7 +84,7 @@ def _locked(method):
     nobody writes into the broken file again."""
 
     @functools.wraps(method)
-    def wrapper(self, *args, **kwargs):
+    def wrapper(self: Recorder, *args: P.args, **kwargs: P.kwargs) -> None:
         with self._lock:
             if self.failed is not None or self.closed:
                 return None
@@ -125,7 +129,8 @@ class Recorder(NullRecorder):
             self._stack.__exit__(*sys.exc_info())
             raise
 
-    def _open(self, metadata, rrd, rerun_connect, model, flush_period_s) -> None:
+    def _open(self, metadata: dict[str, str], rrd: Path | None, rerun_connect: str | None,
+              model: mujoco.MjModel | None, flush_period_s: float) -> None:
         if rrd is not None and Path(rrd).is_dir():
             raise UserError(f"{rrd}: is a directory; --rrd takes a file name (e.g. {Path(rrd) / 'run.rrd'})")
         if rerun_connect:

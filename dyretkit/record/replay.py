@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import contextlib
 import json
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 
 import mujoco
 import numpy as np
@@ -22,7 +23,7 @@ from tqdm import tqdm
 
 from dyretkit.errors import UserError
 from dyretkit.fsutil import atomic_path
-from dyretkit.record.reader import LogReader
+from dyretkit.record.reader import LogEntry, LogReader
 from dyretkit.record.recorder import model_from_bytes
 from dyretkit.record.rerun_log import RerunLog, open_stream
 from dyretkit.record.robot3d import RobotPoser
@@ -143,12 +144,12 @@ def _model_for(reader: LogReader, femur_mm: float | None, tibia_mm: float | None
 
 
 
-def _twist(msg, datatype: str):
+def _twist(msg: SimpleNamespace, datatype: str) -> tuple[float, float]:
     t = msg if datatype == TWIST else msg.twist.twist if datatype == ODOMETRY else msg.twist
     return float(t.linear.x), float(t.angular.z)
 
 
-def _pose(msg, datatype: str):
+def _pose(msg: SimpleNamespace, datatype: str) -> tuple[np.ndarray, np.ndarray]:
     p = msg.pose.pose if datatype == ODOMETRY else msg.pose
     o = p.orientation
     return np.array([p.position.x, p.position.y, p.position.z]), np.array([o.w, o.x, o.y, o.z])
@@ -166,13 +167,13 @@ class _Dispatch:
         self.topics: dict[str, TopicSummary] = {}
         self.owner: dict[str, str] = {}  # role -> the topic drawing it
         self._order: dict[tuple[str, ...], np.ndarray | None] = {}
-        self._handlers: dict[str, Callable[[int, object, str], str | None]] = {
+        self._handlers: dict[str, Callable[[int, SimpleNamespace, str], str | None]] = {
             "joint_states": self._joint_states, "joint_setpoints": self._joint_setpoints,
             "command": self._command, "achieved": self._achieved, "body_pose": self._body_pose,
             "odometry": self._odometry, "imu": self._imu, "primitive_switch": self._switch,
             "events": self._events, "loop_timing": self._loop_timing, "adaptation": self._adaptation}
 
-    def _canonical(self, names, values) -> np.ndarray | None:
+    def _canonical(self, names: Sequence[str], values: Sequence[float]) -> np.ndarray | None:
         key = tuple(names)
         if key not in self._order:
             try:
@@ -207,7 +208,7 @@ class _Dispatch:
         s.role = role
         return s
 
-    def _not_ours(self, s: TopicSummary, msg) -> str | None:
+    def _not_ours(self, s: TopicSummary, msg: SimpleNamespace) -> str | None:
         """Another robot's JointState: said before any conflict (mapping it elsewhere would not help)."""
         if s.datatype == JOINT_STATE and self._joints(msg) is None:
             return "joint names are not this robot's"
@@ -220,7 +221,7 @@ class _Dispatch:
                 return f"{quantity} is drawn from {other}; choose with --topic-map {topic}=ROLE"
         return None
 
-    def __call__(self, topic: str, datatype: str, t: int, msg) -> None:
+    def __call__(self, topic: str, datatype: str, t: int, msg: SimpleNamespace) -> None:
         s = self.topics.get(topic) or self._assign(topic, datatype)
         s.messages += 1
         role = s.role
@@ -236,32 +237,32 @@ class _Dispatch:
             s.reason = why
 
     # -- handlers: None = drawn, else why not ---------------------------------------------------------
-    def _joints(self, msg) -> np.ndarray | None:
+    def _joints(self, msg: SimpleNamespace) -> np.ndarray | None:
         return self._canonical(msg.name, msg.position)
 
-    def _joint_states(self, t: int, msg, datatype: str) -> str | None:
+    def _joint_states(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
         q = self._joints(msg)
         if q is None:
             return "joint names are not this robot's"
         self.rlog.joint_positions(t, q)
         return None
 
-    def _joint_setpoints(self, t: int, msg, datatype: str) -> str | None:
+    def _joint_setpoints(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
         q = self._joints(msg)
         if q is None:
             return "joint names are not this robot's"
         self.rlog.setpoints(t, q)
         return None
 
-    def _command(self, t: int, msg, datatype: str) -> str | None:
+    def _command(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
         self.rlog.command(t, *_twist(msg, datatype))
         return None
 
-    def _achieved(self, t: int, msg, datatype: str) -> str | None:
+    def _achieved(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
         self.rlog.achieved(t, *_twist(msg, datatype))
         return None
 
-    def _body_pose(self, t: int, msg, datatype: str) -> str | None:
+    def _body_pose(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
         if datatype == TF:
             chassis = [tr for tr in msg.transforms if tr.child_frame_id in CHASSIS_FRAMES]
             if not chassis:
@@ -273,46 +274,46 @@ class _Dispatch:
         self.rlog.body(t, *_pose(msg, datatype))
         return None
 
-    def _odometry(self, t: int, msg, datatype: str) -> str | None:
+    def _odometry(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
         self.rlog.achieved(t, *_twist(msg, datatype))
         self.rlog.body(t, *_pose(msg, datatype))
         return None
 
-    def _imu(self, t: int, msg, datatype: str) -> str | None:
+    def _imu(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
         w, a = msg.angular_velocity, msg.linear_acceleration
         self.rlog.imu(t, (w.x, w.y, w.z), (a.x, a.y, a.z))
         return None
 
     @staticmethod
-    def _json(msg) -> dict | None:
+    def _json(msg: SimpleNamespace) -> dict | None:
         try:
             doc = json.loads(msg.data)
         except ValueError:
             return None
         return doc if isinstance(doc, dict) else None
 
-    def _switch(self, t: int, msg, datatype: str) -> str | None:
+    def _switch(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
         doc = self._json(msg)
         if doc is None or "to" not in doc:
             return "not a JSON {from, to} switch"
         self.rlog.switch(t, doc.get("from"), str(doc["to"]))
         return None
 
-    def _events(self, t: int, msg, datatype: str) -> str | None:
+    def _events(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
         doc = self._json(msg)
         if doc is None:
             return "not a JSON event"
         self.rlog.event(t, str(doc.pop("kind", "event")), doc)
         return None
 
-    def _adaptation(self, t: int, msg, datatype: str) -> str | None:
+    def _adaptation(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
         doc = self._json(msg)
         if doc is None or "prior" not in doc or "learned" not in doc:
             return "not a JSON adaptation summary {prior, learned, ...}"
         self.rlog.adaptation(t, doc)
         return None
 
-    def _loop_timing(self, t: int, msg, datatype: str) -> str | None:
+    def _loop_timing(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
         doc = self._json(msg)
         bad = "not a JSON {period_ns, jitter_ns, overrun}"
         if doc is None:
@@ -332,7 +333,7 @@ def _nothing_drawn(log: Path, result: ReplayResult) -> UserError:
                      f"(roles: {', '.join(ROLE_TYPES)})")
 
 
-def _is_evolve(reader: LogReader, first) -> bool:
+def _is_evolve(reader: LogReader, first: LogEntry | None) -> bool:
     from dyretkit.record.evolve_log import EVOLVE_METADATA  # matplotlib: only when an evolve log is replayed
 
     return EVOLVE_METADATA in reader.metadata or (first is not None and first.topic in EVOLVE_TOPICS)
@@ -362,8 +363,8 @@ def replay(log: Path, *, rrd: Path | None = None, spawn: bool = False, connect: 
         bar.close()
 
 
-def _replay_run(reader: LogReader, entries, *, rrd, spawn, connect, femur_mm, tibia_mm,
-                topic_map: dict[str, str]) -> ReplayResult:
+def _replay_run(reader: LogReader, entries: Iterable[LogEntry], *, rrd: Path | None, spawn: bool, connect: str | None,
+                femur_mm: float | None, tibia_mm: float | None, topic_map: dict[str, str]) -> ReplayResult:
     joints = load_meta().joints
     result = ReplayResult()
     model, result.model_source = _model_for(reader, femur_mm, tibia_mm)
@@ -401,12 +402,13 @@ def _replay_run(reader: LogReader, entries, *, rrd, spawn, connect, femur_mm, ti
     return result
 
 
-def _archive_grid(msg) -> np.ndarray:
+def _archive_grid(msg: SimpleNamespace) -> np.ndarray:
     shape = [int(d.size) for d in msg.layout.dim]
     return np.asarray(msg.data, dtype=np.float64).reshape(shape)
 
 
-def _replay_evolve(segments, *, rrd, spawn, connect) -> ReplayResult:
+def _replay_evolve(segments: Sequence[tuple[LogReader, Iterable[LogEntry]]], *, rrd: Path | None, spawn: bool,
+                   connect: str | None) -> ReplayResult:
     """evolve.mcap (and a resumed run's later segments) -> the archive heatmap per generation and the metric
     curves, the same calls as the live evolve `.rrd`."""
     from dyretkit.record.evolve_log import evolve_blueprint, log_archive, log_generation
@@ -459,7 +461,7 @@ def replay_evolve_dir(run_dir: Path, *, rrd: Path | None = None, spawn: bool = F
     return _replay_evolve([(r, r.entries()) for r in readers], rrd=rrd, spawn=spawn, connect=connect)
 
 
-def _chain(first, rest):
+def _chain(first: LogEntry | None, rest: Iterable[LogEntry]) -> Iterator[LogEntry]:
     if first is not None:
         yield first
         yield from rest

@@ -13,7 +13,7 @@ import os
 import socket
 import sys
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Sequence
 from functools import partial
 from pathlib import Path
 from urllib.parse import urlparse
@@ -121,11 +121,11 @@ class _Series:
 
     __slots__ = ("t", "v")
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.t: list[int] = []
         self.v: list = []
 
-    def add(self, t: int, v) -> None:
+    def add(self, t: int, v: object) -> None:
         self.t.append(t)
         self.v.append(v)
 
@@ -223,7 +223,8 @@ class RerunLog:
                                                           colors=[240, 140, 30]))
         self.rec.reset_time()
         self.rows += 1
-    def imu(self, t_ns: int, angular_velocity, linear_acceleration) -> None:
+
+    def imu(self, t_ns: int, angular_velocity: Sequence[float], linear_acceleration: Sequence[float]) -> None:
         """An IMU sample (foreign logs; the DyRET runtime logs none yet): 6 plots, and the view for them."""
         if not self._s["imu"].t and not self._imu_seen:
             self._imu_seen = True
@@ -237,11 +238,12 @@ class RerunLog:
     def _index(self, t: np.ndarray) -> list[rr.TimeColumn]:
         return [rr.TimeColumn(TIMELINE, duration=(t - self.t0).astype("timedelta64[ns]"))]
 
-    def _send(self, path: str, t: np.ndarray, columns) -> None:
+    def _send(self, path: str, t: np.ndarray, columns: Iterable[rr.ComponentColumn]) -> None:
         self.rec.send_columns(path, indexes=self._index(t), columns=columns)
         self.rows += len(t)
 
-    def _send_built(self, path: str, t: np.ndarray, build, kwargs: dict) -> None:
+    def _send_built(self, path: str, t: np.ndarray, build: Callable[..., Iterable[rr.ComponentColumn]],
+                    kwargs: dict) -> None:
         self._send(path, t, build(**kwargs))  # the columns are built in the job: that is part of its cost
 
     def _scalars(self, path: str, t: np.ndarray, values: np.ndarray) -> None:

@@ -81,7 +81,7 @@ class RobotPoser:
                 logged += 1
         return logged
 
-    def _geom_archetype(self, g: int):
+    def _geom_archetype(self, g: int) -> rr.AsComponents | None:
         m = self.model
         kind = int(m.geom_type[g])
         size = m.geom_size[g]

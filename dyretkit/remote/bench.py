@@ -18,35 +18,44 @@ import random
 import socket
 import threading
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import IO, TYPE_CHECKING
 
 import numpy as np
 
 from dyretkit.clock import now_ns
 
+if TYPE_CHECKING:
+    import subprocess
+
+    from dyretkit.library.primitive import PrimitiveLibrary
+    from dyretkit.remote.messages import Velocity
+
 
 class _Probe:
     """A recorder that keeps what the latency measurement needs (state changes, setpoints per tick)."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.lock = threading.Lock()
         self.states: list[tuple[int, str]] = []
         self.sent: list[tuple[int, np.ndarray]] = []
 
-    def event(self, t_ns, kind, info):
+    def event(self, t_ns: int, kind: str, info: dict) -> None:
         if kind == "state":
             with self.lock:
                 self.states.append((t_ns, info["to"]))
 
-    def setpoints(self, t_ns, position):
+    def setpoints(self, t_ns: int, position: np.ndarray) -> None:
         with self.lock:
             self.sent.append((t_ns, np.array(position)))
 
-    def __getattr__(self, name):
+    def __getattr__(self, name: str) -> Callable[..., None]:
         return lambda *a, **k: None
 
 
-def _timed(fn, spent: list[int]):
-    def call(*args):
+def _timed(fn: Callable[..., object], spent: list[int]) -> Callable[..., None]:
+    def call(*args: object) -> None:
         t = time.perf_counter_ns()
         fn(*args)
         spent[0] += time.perf_counter_ns() - t
@@ -77,13 +86,26 @@ os._exit(0)  # no orderly teardown of the session's threads: the count is all we
 """
 
 
-def _watcher(kind: str, address: str):
+@dataclass
+class _Watcher:
+    """A viewer in another process, with its pipes (both opened, so neither is None)."""
+
+    kind: str
+    proc: subprocess.Popen[str]
+    stdin: IO[str]
+    stdout: IO[str]
+
+
+def _watcher(kind: str, address: str) -> _Watcher:
     import os
     import subprocess
     import sys
 
-    return subprocess.Popen([sys.executable, "-c", _WATCHER, kind, address], stdin=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-c", _WATCHER, kind, address], stdin=subprocess.PIPE,
                             stdout=subprocess.PIPE, text=True, env=dict(os.environ))
+    if proc.stdin is None or proc.stdout is None:  # never with PIPE; typeshed cannot know
+        raise RuntimeError("watcher started without pipes")
+    return _Watcher(kind, proc, proc.stdin, proc.stdout)
 
 
 def _free_port() -> int:
@@ -92,7 +114,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _library():
+def _library() -> PrimitiveLibrary:
     from dyretkit.runtime.bench import _library as lib
 
     return lib(None)
@@ -123,7 +145,7 @@ def bench_latency(trials: int = 15, rate_hz: float = 100.0, seed: int = 0) -> di
     arrivals: list[int] = []
     velocity = gate.velocity
 
-    def timed(source, decode):  # the arrival: the first thing the server does with the frame
+    def timed(source: str, decode: Callable[[], Velocity]) -> bool:  # the arrival: the first thing the server does with the frame
         arrivals.append(now_ns())
         return velocity(source, decode)
 
@@ -135,7 +157,7 @@ def bench_latency(trials: int = 15, rate_hz: float = 100.0, seed: int = 0) -> di
     estop_bus: list[int] = []
     bus_estop = bus.estop
 
-    def estop_timed():
+    def estop_timed() -> None:
         estop_bus.append(now_ns())
         bus_estop()
 
@@ -150,7 +172,7 @@ def bench_latency(trials: int = 15, rate_hz: float = 100.0, seed: int = 0) -> di
         cmd = client.advertise("/cmd_vel")
         period = cfg.period_s
 
-        def wait_state(state, timeout=10.0):
+        def wait_state(state: str, timeout: float = 10.0) -> bool:
             t_end = time.monotonic() + timeout
             while time.monotonic() < t_end:
                 if rt.state.value == state:
@@ -216,7 +238,7 @@ def bench_streaming(seconds: float = 20.0, rate_hz: float = 100.0) -> list[dict]
     for case, (fox, subscribed, with_zenoh) in cases.items():
         gate = CommandGate(None, 0.5)
         links: list[FoxgloveLink | ZenohLink] = []
-        watchers = []
+        watchers: list[_Watcher] = []
         if fox:
             fox_link = FoxgloveLink(gate, "127.0.0.1", _free_port())
             links.append(fox_link)
@@ -260,15 +282,15 @@ def bench_streaming(seconds: float = 20.0, rate_hz: float = 100.0) -> list[dict]
         time.sleep(0.5)
         for w in watchers:
             w.stdin.close()  # the watcher prints what it received and exits
-            row[f"{w.args[-2]}_received"] = int(w.stdout.readline())
-            w.wait(timeout=30)
+            row[f"{w.kind}_received"] = int(w.stdout.readline())
+            w.proc.wait(timeout=30)
         for link in links:
             link.close()
         rows.append(row)
     return rows
 
 
-def _add_args(p) -> None:
+def _add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trials", type=int, default=15, help="commands for the latency (default 15)")
     p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per streaming case")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")

@@ -13,12 +13,16 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from dyretkit.errors import UserError
 from dyretkit.remote import topics
 from dyretkit.remote.gate import CommandGate
 from dyretkit.remote.live import Publish, watched
 from dyretkit.remote.messages import check_size, decode
+
+if TYPE_CHECKING:
+    from foxglove.websocket import ChannelView, Client, ClientChannel
 
 ENCODINGS = ["json", "cdr"]
 MAX_CHANNELS = 1000  # client channels remembered at once: advertising without end must not grow memory
@@ -55,16 +59,16 @@ class FoxgloveLink:
         link = self
 
         class Listener(foxglove.websocket.ServerListener):
-            def on_subscribe(self, client, channel) -> None:
+            def on_subscribe(self, client: Client, channel: ChannelView) -> None:
                 link._resend_latched(channel.id)
 
-            def on_client_advertise(self, client, channel) -> None:
+            def on_client_advertise(self, client: Client, channel: ClientChannel) -> None:
                 link._advertise(client.id, channel)
 
-            def on_client_unadvertise(self, client, client_channel_id: int) -> None:
+            def on_client_unadvertise(self, client: Client, client_channel_id: int) -> None:
                 link._unadvertise(client.id, client_channel_id)
 
-            def on_message_data(self, client, client_channel_id: int, data: bytes) -> None:
+            def on_message_data(self, client: Client, client_channel_id: int, data: bytes) -> None:
                 link._data(client.id, client_channel_id, data)
 
         try:
@@ -112,7 +116,7 @@ class FoxgloveLink:
     def _source(client_id: int) -> str:
         return f"foxglove:{client_id}"
 
-    def _advertise(self, client_id: int, ch) -> None:
+    def _advertise(self, client_id: int, ch: ClientChannel) -> None:
         with self._lock:
             full = len(self._adv) >= MAX_CHANNELS
             if not full:

@@ -37,7 +37,7 @@ class CommandGate:
     e-stop from anyone, re-arm then a zero command before walking, bad messages counted and dropped): a
     rule kept in one place holds for Foxglove and zenoh alike."""
 
-    def __init__(self, runtime, deadman_s: float, limits: tuple[float, float] = (MAX_SPEED, MAX_TURN_RATE),
+    def __init__(self, runtime: Runtime | None, deadman_s: float, limits: tuple[float, float] = (MAX_SPEED, MAX_TURN_RATE),
                  clock: Callable[[], int] = now_ns, on_notice: Callable[[str], None] | None = None):
         self.rt = runtime
         self.limits = limits  # (|speed|, |turn rate|) beyond which a command is rejected (messages.py)
@@ -189,4 +189,5 @@ class CommandGate:
 
     def _event(self, kind: str, info: dict) -> None:
         if self.rt is not None:  # before the runtime exists there is only the counter
-            self.rt.recorder.event(self._now(), kind, info)
+            # GuardedRecorder sets the recorder's methods per instance (runtime/guard.py): mypy sees none
+            self.rt.recorder.event(self._now(), kind, info)  # type: ignore[attr-defined]

@@ -13,8 +13,12 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dyretkit.remote import topics
+
+if TYPE_CHECKING:
+    import foxglove.layouts as fl
 
 LAYOUT_FILE = Path(__file__).with_name("foxglove-layout.json")
 TELEOP_HZ = 10.0  # with the 0.5 s dead-man: five messages may be lost before the robot stops
@@ -22,15 +26,15 @@ TELEOP_SPEED = 0.15  # m/s: half the default library's box, well inside its reac
 TELEOP_TURN = 0.5  # rad/s
 
 
-def build():
+def build() -> fl.Layout:
     """The shipped Foxglove layout as `foxglove.layouts` objects (the module says what is on the screen)."""
     import foxglove.layouts as fl
 
-    def plot(title: str, *series: tuple[str, str]):
+    def plot(title: str, *series: tuple[str, str]) -> fl.PlotPanel:
         return fl.PlotPanel(title=title, config=fl.PlotConfig(
             paths=[fl.PlotSeries(value=v, label=lab, timestamp_method="receiveTime") for v, lab in series]))
 
-    def button(topic: str, text: str, color: str, tip: str):
+    def button(topic: str, text: str, color: str, tip: str) -> fl.PublishPanel:
         # std_msgs/msg/String, not Empty: the server's own channels define String, so the app knows the type
         # whatever it has loaded; the content is not read (any message on the topic acts)
         return fl.PublishPanel(title=text, config=fl.PublishConfig(

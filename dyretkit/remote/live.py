@@ -10,17 +10,18 @@ reverse. `Tee` puts it beside the run's recorder.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from typing import Protocol
+from typing import Any, Protocol
 
 import mujoco
 import numpy as np
 
-from dyretkit.bus.base import BodyState, JointState
 from dyretkit.record.cdr import JointStateEncoder, StampedDoublesEncoder, string_msg
 from dyretkit.record.mcap_log import json_text
+from dyretkit.record.null import RecorderLike
 from dyretkit.record.robot_topics import RobotTopics
 from dyretkit.record.schemas import LATCHED_TOPICS, MSGDEFS, RUN_TOPICS, WORLD_FRAME
 from dyretkit.robot import build_model, load_meta
+from dyretkit.robot.state import BodyState, JointState
 
 # The run log's topics that go live. Not the raw CAN frames (a thousand a second, for a bus analyser, not
 # a dashboard), servo status or loop timing (the log keeps them; the live view shows their consequences).
@@ -178,7 +179,7 @@ class Tee:
 
     _LIVE = ("command", "achieved", "switch", "setpoints", "joint_state", "body", "event")
 
-    def __init__(self, recorder, live: LiveStream):
+    def __init__(self, recorder: RecorderLike, live: LiveStream) -> None:
         self.recorder = recorder
         self.live = live
         self.live_errors = 0
@@ -186,8 +187,8 @@ class Tee:
         for name in self._LIVE:
             setattr(self, name, self._both(getattr(recorder, name), getattr(live, name)))
 
-    def _both(self, rec, live):
-        def call(*args, **kwargs):
+    def _both(self, rec: Callable[..., None], live: Callable[..., None]) -> Callable[..., None]:
+        def call(*args: Any, **kwargs: Any) -> None:
             rec(*args, **kwargs)
             try:
                 live(*args, **kwargs)
@@ -197,7 +198,7 @@ class Tee:
 
         return call
 
-    def __getattr__(self, name: str):
+    def __getattr__(self, name: str) -> Any:
         return getattr(self.recorder, name)
 
     def close(self) -> None:

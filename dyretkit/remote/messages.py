@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 # A TwistStamped with a 200-character frame id is under 300 bytes; 4 KiB leaves room for any sane header
@@ -57,7 +58,7 @@ def check_size(data: bytes, limit: int = MAX_MESSAGE_BYTES) -> None:
         raise BadMessage("oversized", f"{len(data)} bytes (limit {limit})")
 
 
-def _velocity(values, limits: tuple[float, float]) -> Velocity:
+def _velocity(values: Sequence[float], limits: tuple[float, float]) -> Velocity:
     """linear.x and angular.z of a Twist's six numbers; the other four are ignored (a legged robot on
     the ground cannot strafe in this toolkit's descriptor space, or fly)."""
     if not all(isinstance(v, float) and math.isfinite(v) for v in values):
@@ -98,7 +99,7 @@ def decode_cdr(data: bytes, stamped: bool | None = None,
 
 
 # -- JSON (what Foxglove's Teleop and Publish panels send) ----------------------------------------------
-def _vector(doc, name: str) -> list[float]:
+def _vector(doc: object, name: str) -> list[float]:
     v = doc.get(name, {}) if isinstance(doc, dict) else None
     if not isinstance(v, dict):
         raise BadMessage("malformed", f"'{name}' is not an object")

@@ -15,6 +15,7 @@ import signal
 import sys
 import threading
 from collections.abc import Callable
+from types import FrameType
 
 from dyretkit.clock import now_ns
 from dyretkit.errors import UserError
@@ -26,7 +27,7 @@ FOREVER = 1 << 62  # ticks: the loop runs until told to stop
 STATUS_PERIOD_S = 0.5
 
 
-def _check_exposure(args) -> None:
+def _check_exposure(args: argparse.Namespace) -> None:
     """Nothing listens beyond this machine unless --listen says so."""
     wide = not is_loopback(args.listen)
     if args.zenoh:
@@ -50,7 +51,7 @@ def zenoh_endpoints(args: argparse.Namespace) -> tuple[list[str], list[str]]:
 class Server:
     """The pieces of one `dyret serve`, in the order they start; `close` undoes them in reverse."""
 
-    def __init__(self, args, notice: Callable[[str], None]):
+    def __init__(self, args: argparse.Namespace, notice: Callable[[str], None]) -> None:
         from dyretkit.remote.foxglove_link import FoxgloveLink
         from dyretkit.remote.zenoh_link import ZenohLink
         from dyretkit.robot import build_model
@@ -162,7 +163,7 @@ def serve_command(args: argparse.Namespace) -> int:
     stop = threading.Event()
     server: Server | None = None
 
-    def on_signal(signum, _frame) -> None:
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
         if stop.is_set() and server is not None:  # a second Ctrl-C while ramping down: stop now
             server.gate.estop("signal")
         stop.set()

@@ -15,6 +15,7 @@ import json
 import struct
 import threading
 import time
+from collections.abc import Callable
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 _CLIENT_DATA = struct.Struct("<BI")
@@ -75,7 +76,7 @@ class FoxgloveClient:
                 self._closed = True
                 self._cond.notify_all()
 
-    def wait_for(self, predicate, timeout_s: float) -> bool:
+    def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
         """Wait until `predicate()` (evaluated under the client's lock) is true."""
         deadline = time.monotonic() + timeout_s
         with self._cond:

@@ -85,7 +85,7 @@ class ZenohLink:
         """The zenoh key of a ROS topic under this link's namespace (the same mapping the ROS bridges use)."""
         return topics.zenoh_key(topic, self.namespace)
 
-    def _cmd_vel(self, sample) -> None:
+    def _cmd_vel(self, sample: zenoh.Sample) -> None:
         try:
             data = sample.payload.to_bytes()
         except Exception as exc:  # noqa: BLE001 - whatever a payload can do wrong, the gate counts it
@@ -115,7 +115,7 @@ class ZenohLink:
         # get (a zenoh `get`, or a querying subscriber as zenoh-ext and the ROS bridges use) with the last one.
         last: list[bytes] = []
 
-        def answer(query) -> None:
+        def answer(query: zenoh.Query) -> None:
             if last:
                 query.reply(key, last[0])
 
