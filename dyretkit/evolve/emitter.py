@@ -58,6 +58,6 @@ class StageMutationEmitter(EmitterBase):
 
     def tell(self, solution: ArrayLike, objective: ArrayLike, measures: ArrayLike, add_info: BatchData,
              **fields: ArrayLike) -> None:
-        """Keep the archive's add status of the batch just evaluated (the run's metrics count improvements and
-        new cells from it); the mutation itself learns nothing."""
+        """Keep the archive's add status of the batch just evaluated (metrics.csv's `improved` counts from
+        it); the mutation itself learns nothing."""
         self.last_status = np.asarray(add_info["status"])

@@ -23,8 +23,8 @@ METRICS_FIELDS = ("config", "rep", "seed", "run", "generation", "evals", "filled
 
 
 def metrics_csv(an: Analysis) -> str:
-    """Every run's metrics at every snapshot generation as CSV (six significant digits): the table the
-    statistics and figures are made from, for anyone who wants to redo them elsewhere."""
+    """Every run's metrics at every snapshot generation as CSV (six significant digits): the numbers behind
+    the statistics and figures, for anyone who wants to redo them with other tools."""
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=METRICS_FIELDS, extrasaction="ignore", lineterminator="\n")
     w.writeheader()

@@ -62,8 +62,8 @@ def _num(x: float, digits: int = 4) -> str:
 
 
 def to_csv(secs: list[Section]) -> str:
-    """The results table as CSV (one row per summary and per pairwise test), at full precision for
-    re-analysis."""
+    """The results table as CSV (one row per summary and per pairwise test, six significant digits), for
+    other tools."""
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=CSV_FIELDS, lineterminator="\n")
     w.writeheader()

@@ -44,7 +44,7 @@ def _cell_xy(lib: PrimitiveLibrary) -> tuple[np.ndarray, np.ndarray]:
 
 
 def summary(lib: PrimitiveLibrary) -> str:
-    """The text `dyret library show` prints: provenance, model match, grid, layouts, descriptor box and
+    """The text `dyret library inspect` prints: provenance, model match, grid, layouts, descriptor box and
     fitness, each line made safe to print since the manifest is a file anyone could have written."""
     m = lib.manifest
     nx, ny = grid_dims(lib)

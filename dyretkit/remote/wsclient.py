@@ -122,7 +122,7 @@ class FoxgloveClient:
         return cid
 
     def unadvertise(self, channel_id: int) -> None:
-        """Withdraw a client channel, as the app does when a panel closes."""
+        """Withdraw a client channel (the protocol's `unadvertise`): the server must forget it."""
         self.ws.send(json.dumps({"op": "unadvertise", "channelIds": [channel_id]}))
 
     def publish(self, channel_id: int, payload: bytes) -> None:

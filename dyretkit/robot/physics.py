@@ -40,7 +40,7 @@ class SimRobot:
 
     @property
     def timestep(self) -> float:
-        """The physics step (s): what a lockstep bus advances per control tick in whole steps."""
+        """The physics step (s): a caller stepping the robot to a control period steps in whole ones."""
         return float(self.model.opt.timestep)
 
     def set_targets(self, position: np.ndarray) -> None:
