@@ -62,8 +62,8 @@ class EvalResult:
         return EvalResult(**out)
 
     def row(self, i: int) -> dict:
-        """Row `i` as plain Python values (bool, int, float), ready for JSON: numpy scalars do not serialise.
-        Row `i` as plain Python values (bool, int, float), ready for JSON: numpy scalars do not serialise."""
+        """Row `i` as plain Python values (bool, int, float), ready for JSON: numpy scalars do not
+        serialise."""
         out = {}
         for f in fields(self):
             v = getattr(self, f.name)[i]

@@ -17,8 +17,8 @@ from dyretkit.robot.state import BodyState, JointState
 class RecorderLike(Protocol):
     """What a stage may call on the recorder it was handed (the recorder is handed messages; it asks for
     nothing). `record.Recorder` and `NullRecorder` both satisfy it. Every call carries the time the caller
-    observed (`clock.now_ns`, or the simulation's), never the time of writing, so a log replays in the
-    order things happened even when a CAN thread hands frames late."""
+    observed (`clock.now_ns`, or the simulation's), and that is the time the log records: a message handed
+    late (a CAN receive thread) still sits where it happened."""
 
     def command(self, t_ns: int, speed: float, turn_rate: float) -> None:
         """The velocity the operator asked for (m/s, rad/s), before selection: /command, so a log shows
@@ -26,7 +26,7 @@ class RecorderLike(Protocol):
         ...
 
     def switch(self, t_ns: int, from_id: str | None, to_id: str, info: dict) -> None:
-        """The runtime changed primitive (`from_id` None at the first); `info` says why (distance, cost):
+        """The runtime changed primitive (`from_id` None at the first; `info`: the selection's details):
         the one event that explains a change of gait in a plot."""
         ...
 
@@ -45,8 +45,8 @@ class RecorderLike(Protocol):
         ...
 
     def achieved(self, t_ns: int, speed: float, turn_rate: float) -> None:
-        """The velocity the robot delivered, measured as the evaluator measures it: a log can be scored
-        against the command without re-simulating."""
+        """The velocity the robot delivered (m/s, rad/s), beside `command`: how well the gait followed the
+        operator, readable from the log alone."""
         ...
 
     def event(self, t_ns: int, kind: str, info: dict) -> None:
@@ -75,8 +75,8 @@ class RecorderLike(Protocol):
         ...
 
     def flush(self) -> None:
-        """Make what was handed so far durable (a chunk closed); the runtime calls it at safe points, as a
-        killed run keeps what was flushed."""
+        """Make what was handed so far durable (the MCAP chunk closed): a killed run keeps what was
+        flushed."""
         ...
 
     def close(self) -> None:

@@ -41,8 +41,8 @@ class RobotPoser:
         self.bodies = [(b, self.body_name(b)) for b in range(1, model.nbody)]
 
     def body_name(self, b: int) -> str:
-        """A body's name in the model, or `bodyN` for an unnamed one: entity paths need a name for every body.
-        A body's name in the model, or `bodyN` for an unnamed one: entity paths need a name for every body."""
+        """A body's name in the model, or `bodyN` for an unnamed one: entity paths need a name for every
+        body."""
         return mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}"
 
     def pose(self, joints: np.ndarray, base_pos: np.ndarray | None = None,
