@@ -12,14 +12,20 @@ import importlib
 import json
 import os
 import time
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from dyretkit.robot.variation import Variation
 
 BENCH_MODULES: list[str] = ["dyretkit.runtime.bench", "dyretkit.can.bench", "dyretkit.record.bench",
                             "dyretkit.remote.bench"]
 
 
-def raw_step_rate(params: np.ndarray, duration_s: float, threads: int = 1, variations=None) -> float:
+def raw_step_rate(params: np.ndarray, duration_s: float, threads: int = 1,
+                  variations: Sequence[Variation] | None = None) -> float:
     """Steps/s of bare `mj_step` in a C loop (one `mujoco.rollout` call, no chunks, no scoring) on the
     same model (with `variations`: the same varied model per row) with the same gaits' controls: the
     ceiling of any evaluator for this work."""
@@ -78,7 +84,7 @@ def bench_eval(n: int = 100, workers: int | None = None, seed: int = 0, repeats:
     1 and N threads, and the cost of falls with early termination. Every figure is the median of `repeats`
     interleaved repeats (evaluator 1, raw 1, evaluator N, raw N, ...), so a load change on a shared machine
     hits all of them alike; ratios are formed within a repeat, then their median taken."""
-    from dyretkit.evaluate import EvalConfig, Evaluator
+    from dyretkit.evaluate import EvalConfig, EvalResult, Evaluator
     from dyretkit.gait import builtin_layout
 
     workers = workers or os.cpu_count() or 1
@@ -88,7 +94,7 @@ def bench_eval(n: int = 100, workers: int | None = None, seed: int = 0, repeats:
     genes = 0.5 + 0.3 * (rng.random((n, 3)) - 0.5)  # mild gaits: none fall, full-length evaluations
     params = layout.params(genes)
 
-    def run(ev: Evaluator) -> tuple[float, float, object]:
+    def run(ev: Evaluator) -> tuple[float, float, EvalResult]:
         t0 = time.perf_counter()
         res = ev.evaluate(params)
         return time.perf_counter() - t0, float(res.steps.sum()), res
@@ -176,6 +182,7 @@ def bench_robust(n: int = 50, workers: int | None = None, seed: int = 0, repeats
 
 
 def cmd_bench_robust(args: argparse.Namespace) -> int:
+    """`dyret bench robust`: print (or `--json`) robust evaluation against the raw engine and nominal."""
     r = bench_robust(n=args.n, workers=args.workers, repeats=args.repeats, config=args.config)
     if args.json:
         print(json.dumps(r, indent=2))
@@ -192,6 +199,7 @@ def cmd_bench_robust(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_eval(args: argparse.Namespace) -> int:
+    """`dyret bench eval`: print (or `--json`) the evaluator against the raw engine."""
     r = bench_eval(n=args.n, workers=args.workers, repeats=args.repeats)
     if args.json:
         print(json.dumps(r, indent=2))
@@ -215,7 +223,9 @@ def cmd_bench_eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add `dyret bench` and its benchmarks to the CLI; each stage's own benchmark registers itself from its
+    module."""
     b = sub.add_parser("bench", help="benchmarks: speed figures with their baselines")
     bsub = b.add_subparsers(dest="bench", metavar="BENCH", parser_class=type(b))
     e = bsub.add_parser("eval", help="evaluator vs raw mj_step on the same model and core count")

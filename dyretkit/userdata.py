@@ -16,7 +16,7 @@ import re
 import reprlib
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import yaml
 
@@ -30,7 +30,7 @@ ECHO_CHARS = 40  # how much of a user's value an error message repeats
 
 
 class _TooBig(Exception):
-    def __init__(self, what: str, mark=None):
+    def __init__(self, what: str, mark: yaml.Mark | None = None):
         super().__init__(what)
         self.mark = mark
 
@@ -39,11 +39,11 @@ class _BoundedLoader(yaml.SafeLoader):
     """SafeLoader that refuses deep nesting while composing (before the recursive composer and
     constructor can exhaust the stack). Used where libyaml is missing."""
 
-    def __init__(self, stream):
+    def __init__(self, stream: str) -> None:
         super().__init__(stream)
         self._depth = 0
 
-    def compose_node(self, parent, index):
+    def compose_node(self, parent: yaml.Node | None, index: int) -> yaml.Node | None:
         if self.check_event(yaml.AliasEvent):
             return super().compose_node(parent, index)
         self._depth += 1
@@ -119,9 +119,9 @@ def parse_yaml(text: str, where: str) -> Any:
     """A YAML document from text (safe types only, bounded as the module says). libyaml's composer when
     it is there (7x faster than PyYAML's), behind the bracket scan; the exact depth and expansion checks
     run on the node graph before any Python object is built."""
-    at = _flow_depth_exceeded(text)
-    if at is not None:
-        raise UserError(f"{where}: refused at line {text.count(chr(10), 0, at) + 1}: nested deeper than "
+    deep = _flow_depth_exceeded(text)
+    if deep is not None:
+        raise UserError(f"{where}: refused at line {text.count(chr(10), 0, deep) + 1}: nested deeper than "
                         f"{MAX_DEPTH} levels")
     loader = _FastLoader(text) if _FastLoader is not None else _BoundedLoader(text)
     try:
@@ -176,7 +176,7 @@ def read_yaml(path: str | Path, what: str = "file") -> Any:
     return parse_yaml(_text(read_bytes(p, what, MAX_YAML_BYTES), str(p)), str(p))
 
 
-def _reject_constant(name: str):
+def _reject_constant(name: str) -> NoReturn:
     raise ValueError(f"{name} is not allowed")
 
 
@@ -240,6 +240,17 @@ def finite_float(v: Any) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def finite_range(v: Any) -> tuple[float, float] | None:
+    """`v` as `(low, high)` when it is a two-item list of finite numbers with low < high, else None:
+    gene ranges and descriptor ranges are both written this way, and each caller words its own error."""
+    if not isinstance(v, list) or len(v) != 2:
+        return None
+    lo, hi = finite_float(v[0]), finite_float(v[1])
+    if lo is None or hi is None or not lo < hi:
+        return None
+    return lo, hi
+
+
 class _Repr(reprlib.Repr):
     def repr_int(self, x: int, level: int) -> str:  # repr() of a huge integer is slow, then refused
         return repr(x) if x.bit_length() <= 128 else f"<an integer of {x.bit_length()} bits>"
@@ -261,7 +272,7 @@ def printable(text: str, limit: int = 200) -> str:
     """`text` safe to print to a terminal: C0 and C1 control characters and DEL (which include the
     ANSI escape that starts colour and cursor sequences) as `\\xNN`, at most `limit` characters, with '…'
     when cut. Provenance, labels and names come from files anyone could have written."""
-    out = []
+    out: list[str] = []
     n = 0
     for ch in str(text):
         o = ord(ch)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -11,8 +13,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dyretkit.experiment.analysis import Analysis, RunData  # noqa: E402
-from dyretkit.experiment.stats import ALPHA, pairwise_ranksums  # noqa: E402
+from dyretkit.experiment.stats import ALPHA, PairTest, pairwise_ranksums  # noqa: E402
 from dyretkit.fsutil import atomic_path  # noqa: E402
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 LABELS = {"simple": "Simple", "medium": "Medium", "complex": "Complex", "incremental": "Incr",
           "incremental2": "Incr 2", "incremental3": "Incr 3"}
@@ -22,6 +28,8 @@ TITLES = {"coverage": "Coverage", "precision": "Precision", "reliability": "Reli
 
 
 def label(config: str) -> str:
+    """The paper's name for a configuration (Simple, Incr 2, ...) on figures; an unknown one is shown
+    as given."""
     return LABELS.get(config, config)
 
 
@@ -30,7 +38,7 @@ def _colors(configs: list[str]) -> dict[str, tuple]:
     return {c: cmap(i % 10) for i, c in enumerate(configs)}
 
 
-def _save(fig, path: Path) -> Path:
+def _save(fig: Figure, path: Path) -> Path:
     path = Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
@@ -89,7 +97,7 @@ def fig_maps(an: Analysis, path: Path) -> Path:
     return _save(fig, path)
 
 
-def _brackets(ax, data: list[np.ndarray], configs: list[str], tests) -> None:
+def _brackets(ax: Axes, data: list[np.ndarray], configs: list[str], tests: Sequence[PairTest]) -> None:
     """Bracket and asterisk over every significantly different pair (p_holm < ALPHA)."""
     finite = [v[~np.isnan(v)] for v in data]
     top = max((float(v.max()) for v in finite if v.size), default=1.0)
@@ -105,7 +113,7 @@ def _brackets(ax, data: list[np.ndarray], configs: list[str], tests) -> None:
         level += 0.08 * span
 
 
-def _boxes(ax, an: Analysis, metric: str, generation: int | None, colors) -> None:
+def _boxes(ax: Axes, an: Analysis, metric: str, generation: int | None, colors: dict[str, tuple]) -> None:
     configs = an.configs
     data = [an.values(c, metric, generation) for c in configs]
     clean = [v[~np.isnan(v)] for v in data]
@@ -122,7 +130,7 @@ def _boxes(ax, an: Analysis, metric: str, generation: int | None, colors) -> Non
         ax.set_xlabel(f"no pair differs at p < {ALPHA:g} (Holm)", fontsize=7)
 
 
-def fig_metrics(an: Analysis, path: Path, metrics=("precision", "coverage", "reliability")) -> Path:
+def fig_metrics(an: Analysis, path: Path, metrics: Sequence[str] = ("precision", "coverage", "reliability")) -> Path:
     """Fig. 4: median (and IQR band) over generations with upgrade points marked; final box plots with
     pairwise Holm-adjusted rank-sum tests (`*`: p < ALPHA)."""
     configs = an.configs
@@ -160,7 +168,7 @@ def fig_metrics(an: Analysis, path: Path, metrics=("precision", "coverage", "rel
     return _save(fig, path)
 
 
-def fig_initial(an: Analysis, path: Path, metrics=("precision", "coverage")) -> Path:
+def fig_initial(an: Analysis, path: Path, metrics: Sequence[str] = ("precision", "coverage")) -> Path:
     """Fig. 5: precision and coverage of the initial population (the first snapshot of each run)."""
     gen0 = int(min(r.generations[0] for r in an.runs))
     colors = _colors(an.configs)

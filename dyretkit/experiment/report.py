@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from dyretkit.errors import UserError
-from dyretkit.experiment.analysis import Analysis, analyse, load_run
+from dyretkit.experiment.analysis import Analysis, RunData, analyse, load_run
 from dyretkit.experiment.design import Experiment
 from dyretkit.experiment.figures import write_figures
 from dyretkit.experiment.metrics import ALL_METRICS
@@ -23,6 +23,8 @@ METRICS_FIELDS = ("config", "rep", "seed", "run", "generation", "evals", "filled
 
 
 def metrics_csv(an: Analysis) -> str:
+    """Every run's metrics at every snapshot generation as CSV (six significant digits): the numbers behind
+    the statistics and figures, for anyone who wants to redo them with other tools."""
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=METRICS_FIELDS, extrasaction="ignore", lineterminator="\n")
     w.writeheader()
@@ -31,7 +33,7 @@ def metrics_csv(an: Analysis) -> str:
     return buf.getvalue()
 
 
-def load_experiment_runs(out: Path, exp: Experiment):
+def load_experiment_runs(out: Path, exp: Experiment) -> tuple[list[RunData], list[str]]:
     """The complete runs of an experiment (in configuration, then repetition order) and the names of the others."""
     runs, missing = [], []
     for spec in exp.runs():

@@ -25,6 +25,8 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from types import FrameType
+from typing import NoReturn, TextIO
 
 from tqdm import tqdm
 
@@ -104,15 +106,15 @@ def reap_orphans(out: Path) -> int:
     return killed
 
 
-def _raise_interrupt(signum, frame):
+def _raise_interrupt(signum: int, frame: FrameType | None) -> NoReturn:
     raise KeyboardInterrupt
 
 
 @dataclass
 class _Running:
     spec: RunSpec
-    proc: subprocess.Popen
-    log: object
+    proc: subprocess.Popen[bytes]
+    log: TextIO  # the run's log file, closed when the run ends
 
 
 class Runner:
@@ -131,6 +133,7 @@ class Runner:
         self.failed: dict[str, int] = {}
 
     def run_dir(self, spec: RunSpec) -> Path:
+        """Where a run's directory is under the experiment's output."""
         return self.out / "runs" / spec.name
 
     def _command(self, spec: RunSpec) -> list[str]:
@@ -171,6 +174,9 @@ class Runner:
         return total
 
     def run(self) -> None:
+        """Run every incomplete run, a few at a time, repetition-major (a run cut short leaves every
+        configuration with as many runs), until all are complete; Ctrl-C or SIGTERM stops the children so
+        each can be resumed."""
         specs = self.exp.runs()
         # repetition-major: a run cut short still leaves every configuration with the same number of runs
         order = sorted(specs, key=lambda s: (s.rep, self.exp.configs.index(s.config)))

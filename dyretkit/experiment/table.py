@@ -9,7 +9,9 @@ from __future__ import annotations
 import csv
 import io
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 from dyretkit.experiment.analysis import Analysis
 from dyretkit.experiment.findings import findings_markdown, paper_findings
@@ -39,7 +41,7 @@ def _first_generation(an: Analysis) -> int:
     return int(min(r.generations[0] for r in an.runs))
 
 
-def section(an: Analysis, name: str, generation: int | None, metrics=ALL_METRICS) -> Section:
+def section(an: Analysis, name: str, generation: int | None, metrics: Sequence[str] = ALL_METRICS) -> Section:
     """Summaries and pairwise tests of every metric at `generation` (None: each run's last snapshot)."""
     sums: dict[str, dict[str, dict]] = {}
     tests: dict[str, list[PairTest]] = {}
@@ -60,6 +62,8 @@ def _num(x: float, digits: int = 4) -> str:
 
 
 def to_csv(secs: list[Section]) -> str:
+    """The results table as CSV (one row per summary and per pairwise test, six significant digits), for
+    other tools."""
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=CSV_FIELDS, lineterminator="\n")
     w.writeheader()
@@ -83,6 +87,8 @@ def _p_cell(t: PairTest) -> str:
 
 
 def to_markdown(secs: list[Section], title: str = "Results") -> str:
+    """The results table as markdown in the paper's form: median [IQR] per configuration, and the pairwise
+    tests with Holm-adjusted p-values."""
     out = [f"# {title}", "",
            "Median [IQR: 25th–75th percentile] over repetitions. Pairwise: two-sided Wilcoxon rank-sum test, "
            f"Holm-adjusted over the pairs of one metric; `*` marks p < {ALPHA:g} (the paper's level).", ""]
@@ -109,7 +115,7 @@ def to_markdown(secs: list[Section], title: str = "Results") -> str:
     return "\n".join(out)
 
 
-def write_tables(an: Analysis, csv_path, md_path, title: str = "Results") -> list[Section]:
+def write_tables(an: Analysis, csv_path: Path, md_path: Path, title: str = "Results") -> list[Section]:
     """Write the table as CSV (for other tools) and Markdown (with the paper's findings checked under it)."""
     secs = sections(an)
     atomic_write_text(csv_path, to_csv(secs))

@@ -7,6 +7,7 @@ layout's fixed values. Upgrading copies values so that the phenotype (every setp
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -14,7 +15,7 @@ import numpy as np
 from dyretkit.errors import UserError
 from dyretkit.gait.spline import PARAMS, default_params
 from dyretkit.robot.metadata import RobotMeta, load_meta
-from dyretkit.userdata import finite_float
+from dyretkit.userdata import finite_range
 
 # Amplitude ranges per joint type (rad), from the sampling study in docs/sampling-study.md. Signed, so that a
 # gait can step backwards as well as forwards; the rest pose +- the range stays inside the joint limits.
@@ -30,10 +31,14 @@ class Gene:
     range: tuple[float, float]
 
     def physical(self, g: np.ndarray) -> np.ndarray:
+        """Genes in [0, 1] to the parameter's value in its range: evolution works on the unit cube, the spline
+        on physical values."""
         lo, hi = self.range
         return lo + g * (hi - lo)
 
     def unit(self, value: float) -> float:
+        """The inverse of `physical`: where a parameter value sits in this gene's range (for upgrades and for
+        genes given by value)."""
         lo, hi = self.range
         return (value - lo) / (hi - lo)
 
@@ -50,6 +55,7 @@ class Layout:
 
     @property
     def size(self) -> int:
+        """Number of genes: the genome length MAP-Elites mutates."""
         return len(self.genes)
 
     def _index(self) -> list[tuple[int, np.ndarray]]:
@@ -68,6 +74,8 @@ class Layout:
         return out[0] if single else out
 
     def check_genes(self, genes: np.ndarray, where: str = "genes") -> np.ndarray:
+        """Genes as a float array, refused in one line when the count, finiteness or [0, 1] range is wrong:
+        genes come from the command line and from files."""
         g = np.asarray(genes, dtype=np.float64)
         if g.shape[-1] != self.size:
             raise UserError(f"{where}: layout '{self.name}' takes {self.size} genes, got {g.shape[-1]}")
@@ -78,6 +86,8 @@ class Layout:
         return g
 
     def describe(self) -> list[dict]:
+        """The genes as config data (param, joints, range): what a run directory records, so the layout can be
+        rebuilt without the code that defined it."""
         return [{"param": g.param, "joints": list(g.joints), "range": list(g.range)} for g in self.genes]
 
 
@@ -109,17 +119,18 @@ def builtin_layout(name: str, meta: RobotMeta | None = None) -> Layout:
     return Layout(name, tuple(_amp_gene(g) for g in groups), _fixed(meta), meta.joints)
 
 
-def layout_from_spec(name: str, spec: list[dict], meta: RobotMeta | None = None,
+def layout_from_spec(name: str, spec: Sequence[object], meta: RobotMeta | None = None,
                      fixed: dict | None = None, where: str = "layout") -> Layout:
     """A layout from config data: genes as {param, joints, range}; `fixed` overrides default values
-    (e.g. {period: 1.2}). Lets a config free phase, duty, offset or period as well as amplitude."""
+    (e.g. {period: 1.2}). Lets a config free phase, duty, offset or period as well as amplitude. `spec`
+    is what a user wrote (any item may be wrong): each gene is checked and refused in one line."""
     meta = meta or load_meta()
     base = _fixed(meta)
     for key, value in (fixed or {}).items():
         if key not in PARAMS:
             raise UserError(f"{where}: unknown gait parameter '{key}' (known: {', '.join(PARAMS)})")
         base[PARAMS.index(key)] = float(value)
-    genes = []
+    genes: list[Gene] = []
     for i, g in enumerate(spec):
         w = f"{where}.genes[{i}]"
         if not isinstance(g, dict) or set(g) - {"param", "joints", "range"}:
@@ -130,16 +141,14 @@ def layout_from_spec(name: str, spec: list[dict], meta: RobotMeta | None = None,
         joints = g.get("joints")
         if not joints or not isinstance(joints, list) or any(j not in meta.joints for j in joints):
             raise UserError(f"{w}: joints must be a non-empty list of {', '.join(meta.joints)}")
-        rng = g.get("range")
-        lohi = [finite_float(x) for x in rng] if isinstance(rng, list) and len(rng) == 2 else [None]
-        if None in lohi or not lohi[0] < lohi[1]:
+        rng = finite_range(g.get("range"))
+        if rng is None:
             raise UserError(f"{w}: range must be [low, high] (finite numbers) with low < high")
-        rng = lohi
         if param == "duty" and not (rng[0] > 0 and rng[1] < 1):
             raise UserError(f"{w}: a duty range must lie inside (0, 1)")
         if param == "period" and rng[0] <= 0:
             raise UserError(f"{w}: a period range must be positive")
-        genes.append(Gene(param, tuple(joints), (float(rng[0]), float(rng[1]))))
+        genes.append(Gene(param, tuple(joints), rng))
     return Layout(name, tuple(genes), base, meta.joints)
 
 

@@ -12,6 +12,7 @@ import hashlib
 import math
 import shlex
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -29,13 +30,13 @@ from dyretkit.library.robustness import Suite, load_suite
 from dyretkit.library.writer import write_library
 from dyretkit.procutil import git_commit  # noqa: F401 - also re-exported
 from dyretkit.robot import RobotMeta, load_meta, model_hash
-from dyretkit.userdata import finite_float, read_json, read_yaml, shown
+from dyretkit.userdata import finite_float, finite_range, read_json, read_yaml, shown
 
 RUN_PROVENANCE_KEYS = ("toolkit_version", "config_name", "seed", "evals", "init", "evaluations_done",
                        "generation", "complete", "command_line", "git_commit")
 
 
-def jsonable(value, where: str = "value"):
+def jsonable(value: Any, where: str = "value") -> Any:  # JSON in, JSON out
     """Plain JSON data from what yaml.safe_load / json gave us (dates as ISO text, keys as strings)."""
     if isinstance(value, dict):
         return {str(k): jsonable(v, f"{where}.{k}") for k, v in value.items()}
@@ -53,7 +54,9 @@ def jsonable(value, where: str = "value"):
     raise UserError(f"{where}: {type(value).__name__} cannot be recorded in a manifest")
 
 
-def command_text(cmd) -> str:
+def command_text(cmd: object) -> str:
+    """A recorded command line (a list of arguments or already a string) as one shell-quoted string, so
+    provenance reads the same whichever way the run stored it."""
     if isinstance(cmd, list):
         return shlex.join(str(c) for c in cmd)
     return str(cmd) if cmd is not None else ""
@@ -79,7 +82,7 @@ def _read_run(run_dir: Path) -> tuple[dict, dict]:
     return run, config
 
 
-def _field(run: dict, dotted: str, where: Path):
+def _field(run: dict, dotted: str, where: Path) -> Any:  # a value of run.json
     cur = run
     for part in dotted.split("."):
         if not isinstance(cur, dict) or part not in cur:
@@ -93,13 +96,13 @@ def _grid(run: dict, where: Path) -> tuple[list[int], dict[str, tuple[float, flo
     if (not isinstance(dims, list) or len(dims) != 2
             or not all(isinstance(d, int) and not isinstance(d, bool) and d >= 1 for d in dims)):
         raise UserError(f"{where}: grid.dims must be two positive integers")
-    ranges = {}
+    ranges: dict[str, tuple[float, float]] = {}
     for name, _unit in fmt.DESCRIPTORS:
         r = _field(run, f"grid.ranges.{name}", where)
-        lohi = [finite_float(x) for x in r] if isinstance(r, list) and len(r) == 2 else [None]
-        if None in lohi or not lohi[0] < lohi[1]:
+        lohi = finite_range(r)
+        if lohi is None:
             raise UserError(f"{where}: grid.ranges.{name} must be [low, high] (finite) with low < high")
-        ranges[name] = (lohi[0], lohi[1])
+        ranges[name] = lohi
     return dims, ranges
 
 
@@ -310,6 +313,9 @@ def export_run(run_dir: str | Path, name: str, version: str, out: str | Path = "
                command_line: str = "", max_spread: float | None = None,
                within_servo_speed: bool = False, certify_suite: str | None = None,
                workers: int | None = None) -> tuple[Path, PrimitiveLibrary]:
+    """A run directory exported as a new library version under `out`; refuses an existing version before
+    reading the run (a version is never overwritten, so a robot's library cannot change under a name it
+    already loaded). Returns the version's directory and the library."""
     meta = load_meta()
     target = Path(out) / name / version
     if target.exists() and not fmt.is_stale_version(target):  # say so before reading the whole run

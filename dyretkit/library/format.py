@@ -58,16 +58,27 @@ INT_RE = re.compile(r"\A-?[0-9]{1,18}\Z")
 
 
 def param_columns(joints: tuple[str, ...] | list[str]) -> list[str]:
+    """`param.joint` column names in the order of the (5, J) parameter array raveled row-major, the order the
+    loader reads them back in."""
     return [f"{p}.{j}" for p in PARAMS for j in joints]
 
 
 def csv_header(joints: tuple[str, ...] | list[str]) -> list[str]:
+    """The columns of primitives.csv: the metadata columns, then one per parameter and joint, so the file is
+    readable without the manifest."""
     return [*META_COLUMNS, *param_columns(joints)]
 
 
 def semver_key(text: str) -> tuple[int, int, int] | None:
+    """`X.Y.Z` as numbers, so 1.10.0 sorts after 1.9.0 (as text it would not); None if not a version."""
     m = SEMVER_RE.match(text)
     return (int(m[1]), int(m[2]), int(m[3])) if m else None
+
+
+def version_order(text: str) -> tuple[int, int, int]:
+    """A sort key for version directory names, which the loader has already checked with `semver_key`
+    (a name that is not a version would sort first)."""
+    return semver_key(text) or (-1, -1, -1)
 
 
 def primitive_id(cell: int) -> str:

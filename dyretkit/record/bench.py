@@ -14,6 +14,7 @@ import os
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -23,10 +24,10 @@ from dyretkit.record.null import NullRecorder
 class _Tape(NullRecorder):
     """Keeps every call of a run, to be played into another recorder."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.calls: list[list[tuple[str, tuple, dict]]] = [[]]
 
-    def __getattribute__(self, name):
+    def __getattribute__(self, name: str) -> Any:
         if name in ("command", "switch", "setpoints", "joint_state", "body", "achieved", "event", "loop_timing",
                     "can_frame"):
             calls = object.__getattribute__(self, "calls")
@@ -62,12 +63,15 @@ def _play(rec: NullRecorder, ticks: list) -> np.ndarray:
 
 
 def bench_record(seconds: float = 10.0, can: bool = True) -> dict:
+    """Logging cost per control tick of a scripted run (`SimRun`) with no recorder, MCAP, and MCAP with Rerun,
+    against the tick's budget: the figure that says logging fits in the loop."""
     from dyretkit.record.recorder import Recorder
     from dyretkit.record.simrun import TICK_S, SimRun
 
     ticks = _tape(int(round(seconds / TICK_S)), can)
     budget_us = TICK_S * 1e6
-    out = {"ticks": len(ticks), "budget_us": budget_us, "messages_per_tick": len(ticks[1]), "configs": {},
+    configs_out: dict[str, dict[str, float | int | dict[str, int]]] = {}
+    out = {"ticks": len(ticks), "budget_us": budget_us, "messages_per_tick": len(ticks[1]), "configs": configs_out,
            "load_average_1min": os.getloadavg()[0], "cpus": os.cpu_count()}
     with tempfile.TemporaryDirectory() as tmp:
         configs = {
@@ -89,7 +93,7 @@ def bench_record(seconds: float = 10.0, can: bool = True) -> dict:
             wall = time.perf_counter() - wall
             sizes = {p.name: p.stat().st_size for p in d.glob("run.*")} if d.exists() else {}
             first, per, cpu = per[0], per[1:], cpu[1:]  # the first tick compiles each message type's encoder
-            out["configs"][name] = {
+            configs_out[name] = {
                 "first_tick_us": float(first / 1e3), "mean_us": float(per.mean() / 1e3),
                 "cpu_mean_us": float(cpu.mean() / 1e3), "cpu_max_us": float(cpu.max() / 1e3), "median_us": float(np.median(per) / 1e3),
                 "p99_us": float(np.percentile(per, 99) / 1e3), "max_us": float(per.max() / 1e3),
@@ -100,6 +104,7 @@ def bench_record(seconds: float = 10.0, can: bool = True) -> dict:
 
 
 def cmd_bench_record(args: argparse.Namespace) -> int:
+    """`dyret bench record`: print (or `--json`) the logging cost."""
     r = bench_record(seconds=args.seconds, can=not args.no_can)
     if args.json:
         print(json.dumps(r, indent=2))
@@ -122,11 +127,13 @@ def cmd_bench_record(args: argparse.Namespace) -> int:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of `dyret bench record`, shared with the module's own entry point."""
     p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds of run to log (default 10)")
     p.add_argument("--no-can", action="store_true", help="leave out the raw CAN frame channel")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=cmd_bench_record)
 
 
-def register_bench(bench_subparsers) -> None:
+def register_bench(bench_subparsers: argparse._SubParsersAction) -> None:
+    """Add `dyret bench record`."""
     add_arguments(bench_subparsers.add_parser("record", help="logging cost per control tick (MCAP and Rerun)"))

@@ -13,6 +13,7 @@ import os
 import socket
 import sys
 from collections import deque
+from collections.abc import Callable, Iterable, Sequence
 from functools import partial
 from pathlib import Path
 from urllib.parse import urlparse
@@ -95,6 +96,8 @@ def spawn_viewer(rec: rr.RecordingStream, bp: rrb.Blueprint) -> None:
 
 def open_stream(*, rrd: Path | None, connect: str | None, spawn: bool, joints: tuple[str, ...],
                 application_id: str, bp: rrb.Blueprint | None = None) -> rr.RecordingStream:
+    """A Rerun recording stream to any mix of an .rrd file, a viewer at an address and a spawned viewer, all
+    with the same blueprint."""
     rec = rr.RecordingStream(application_id)
     sinks: list = []
     if rrd is not None:
@@ -118,11 +121,11 @@ class _Series:
 
     __slots__ = ("t", "v")
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.t: list[int] = []
         self.v: list = []
 
-    def add(self, t: int, v) -> None:
+    def add(self, t: int, v: object) -> None:
         self.t.append(t)
         self.v.append(v)
 
@@ -169,27 +172,35 @@ class RerunLog:
         return t_ns
 
     def command(self, t_ns: int, speed: float, turn_rate: float) -> None:
+        """Queue a commanded-velocity sample (sent in batches, not per tick)."""
         self._s["command"].add(self._time(t_ns), (speed, turn_rate))
 
     def achieved(self, t_ns: int, speed: float, turn_rate: float) -> None:
+        """Queue a delivered-velocity sample (sent in batches, not per tick)."""
         self._s["achieved"].add(self._time(t_ns), (speed, turn_rate))
 
     def setpoints(self, t_ns: int, position: np.ndarray) -> None:
+        """Queue joint setpoints for the plots beside the measured positions."""
         self._s["setpoints"].add(self._time(t_ns), position)
 
     def joint_positions(self, t_ns: int, position: np.ndarray) -> None:
+        """Queue measured joint positions (the plots and the 3D pose)."""
         self._s["joints"].add(self._time(t_ns), position)
 
     def body(self, t_ns: int, position: np.ndarray, quaternion_wxyz: np.ndarray) -> None:
+        """Queue a chassis pose sample; the 3D robot is posed from it and the joint samples."""
         self._s["body"].add(self._time(t_ns), (position, quaternion_wxyz))
 
     def loop_timing(self, t_ns: int, period_ns: int, jitter_ns: int, overrun: bool) -> None:
+        """Queue a control-loop timing sample (period, jitter, overrun)."""
         self._s["loop"].add(self._time(t_ns), (period_ns, jitter_ns, overrun))
 
     def event(self, t_ns: int, kind: str, info: dict) -> None:
+        """Queue an event for the text log."""
         self._s["events"].add(self._time(t_ns), (kind, info))
 
     def switch(self, t_ns: int, from_id: str | None, to_id: str) -> None:
+        """Queue a primitive switch (the id now running)."""
         self._s["switch"].add(self._time(t_ns), to_id)
 
     def adaptation(self, t_ns: int, summary: dict) -> None:
@@ -202,7 +213,8 @@ class RerunLog:
         learned = np.asarray(summary.get("learned") or [], dtype=np.float64).reshape(-1, 2)
         if not len(prior) or prior.shape != learned.shape:
             return
-        self.rec.set_time(TIMELINE, duration=np.timedelta64(t_ns - self.t0, "ns"))
+        t0 = self.t0 if self.t0 is not None else t_ns  # set by _time, which gave us t_ns
+        self.rec.set_time(TIMELINE, duration=np.timedelta64(t_ns - t0, "ns"))
         ids = summary.get("ids")
         self.rec.log("adaptation/prior", rr.Points2D(prior, colors=[150, 150, 150], radii=0.004, labels=ids))
         self.rec.log("adaptation/learned", rr.Points2D(learned, colors=[240, 140, 30], radii=0.004, labels=ids))
@@ -211,7 +223,8 @@ class RerunLog:
                                                           colors=[240, 140, 30]))
         self.rec.reset_time()
         self.rows += 1
-    def imu(self, t_ns: int, angular_velocity, linear_acceleration) -> None:
+
+    def imu(self, t_ns: int, angular_velocity: Sequence[float], linear_acceleration: Sequence[float]) -> None:
         """An IMU sample (foreign logs; the DyRET runtime logs none yet): 6 plots, and the view for them."""
         if not self._s["imu"].t and not self._imu_seen:
             self._imu_seen = True
@@ -225,11 +238,12 @@ class RerunLog:
     def _index(self, t: np.ndarray) -> list[rr.TimeColumn]:
         return [rr.TimeColumn(TIMELINE, duration=(t - self.t0).astype("timedelta64[ns]"))]
 
-    def _send(self, path: str, t: np.ndarray, columns) -> None:
+    def _send(self, path: str, t: np.ndarray, columns: Iterable[rr.ComponentColumn]) -> None:
         self.rec.send_columns(path, indexes=self._index(t), columns=columns)
         self.rows += len(t)
 
-    def _send_built(self, path: str, t: np.ndarray, build, kwargs: dict) -> None:
+    def _send_built(self, path: str, t: np.ndarray, build: Callable[..., Iterable[rr.ComponentColumn]],
+                    kwargs: dict) -> None:
         self._send(path, t, build(**kwargs))  # the columns are built in the job: that is part of its cost
 
     def _scalars(self, path: str, t: np.ndarray, values: np.ndarray) -> None:
@@ -253,7 +267,7 @@ class RerunLog:
                 for j, name in enumerate(self.joints):
                     self._scalars(f"joints/{name}/{label}", t, a[:, j])
                 if key == "joints" and self.poser is not None:
-                    self._jobs.append(self._pose_job(t, a, tb, vb, self._last_body))
+                    self._jobs.append(self._pose_job(self.poser, t, a, tb, vb, self._last_body))
         if len(tb):  # the newest base pose carries over to the joint samples of the next batch
             self._last_body = (int(tb[-1]), np.asarray(vb[-1][0]), np.asarray(vb[-1][1]))
         t, v = s["loop"].take()
@@ -286,10 +300,12 @@ class RerunLog:
             self._jobs.popleft()()
 
     def drain(self) -> None:
+        """Send every queued job now (at close: nothing is left behind)."""
         while self._jobs:
             self._jobs.popleft()()
 
-    def _pose_job(self, t: np.ndarray, joints: np.ndarray, tb: np.ndarray, vb: list, before):
+    def _pose_job(self, poser: RobotPoser, t: np.ndarray, joints: np.ndarray, tb: np.ndarray, vb: list,
+                  before: tuple[int, np.ndarray, np.ndarray] | None) -> Callable[[], None]:
         def job() -> None:
             times, poses = list(tb), list(vb)
             if before is not None:  # the newest base pose of the previous batch
@@ -301,14 +317,16 @@ class RerunLog:
                 k = np.clip(np.searchsorted(np.asarray(times), t, side="right") - 1, 0, len(times) - 1)
                 base_pos = np.array([poses[i][0] for i in k])
                 base_quat = np.array([poses[i][1] for i in k])
-            pos, quat = self.poser.pose(joints, base_pos, base_quat)
-            for i, (_, name) in enumerate(self.poser.bodies):
+            pos, quat = poser.pose(joints, base_pos, base_quat)
+            for i, (_, name) in enumerate(poser.bodies):
                 p, q = pos[:, i], quat[:, i]
                 self._jobs.appendleft(partial(self._send_built, f"{ROBOT}/{name}", t, rr.Transform3D.columns,
                                               {"translation": p, "quaternion": q}))
         return job
 
     def close(self) -> None:
+        """Send what is queued and disconnect; the final flush is bounded, as a viewer that went away would
+        otherwise hold the run's exit forever."""
         self.flush()
         self.drain()
         # Bounded: with a live viewer that is gone (or never came) an unbounded flush waits forever.

@@ -18,35 +18,44 @@ import random
 import socket
 import threading
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import IO, TYPE_CHECKING
 
 import numpy as np
 
 from dyretkit.clock import now_ns
 
+if TYPE_CHECKING:
+    import subprocess
+
+    from dyretkit.library.primitive import PrimitiveLibrary
+    from dyretkit.remote.messages import Velocity
+
 
 class _Probe:
     """A recorder that keeps what the latency measurement needs (state changes, setpoints per tick)."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.lock = threading.Lock()
         self.states: list[tuple[int, str]] = []
         self.sent: list[tuple[int, np.ndarray]] = []
 
-    def event(self, t_ns, kind, info):
+    def event(self, t_ns: int, kind: str, info: dict) -> None:
         if kind == "state":
             with self.lock:
                 self.states.append((t_ns, info["to"]))
 
-    def setpoints(self, t_ns, position):
+    def setpoints(self, t_ns: int, position: np.ndarray) -> None:
         with self.lock:
             self.sent.append((t_ns, np.array(position)))
 
-    def __getattr__(self, name):
+    def __getattr__(self, name: str) -> Callable[..., None]:
         return lambda *a, **k: None
 
 
-def _timed(fn, spent: list[int]):
-    def call(*args):
+def _timed(fn: Callable[..., object], spent: list[int]) -> Callable[..., None]:
+    def call(*args: object) -> None:
         t = time.perf_counter_ns()
         fn(*args)
         spent[0] += time.perf_counter_ns() - t
@@ -77,13 +86,26 @@ os._exit(0)  # no orderly teardown of the session's threads: the count is all we
 """
 
 
-def _watcher(kind: str, address: str):
+@dataclass
+class _Watcher:
+    """A viewer in another process, with its pipes (both opened, so neither is None)."""
+
+    kind: str
+    proc: subprocess.Popen[str]
+    stdin: IO[str]
+    stdout: IO[str]
+
+
+def _watcher(kind: str, address: str) -> _Watcher:
     import os
     import subprocess
     import sys
 
-    return subprocess.Popen([sys.executable, "-c", _WATCHER, kind, address], stdin=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-c", _WATCHER, kind, address], stdin=subprocess.PIPE,
                             stdout=subprocess.PIPE, text=True, env=dict(os.environ))
+    if proc.stdin is None or proc.stdout is None:  # never with PIPE; typeshed cannot know
+        raise RuntimeError("watcher started without pipes")
+    return _Watcher(kind, proc, proc.stdin, proc.stdout)
 
 
 def _free_port() -> int:
@@ -92,19 +114,22 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _library():
+def _library() -> PrimitiveLibrary:
     from dyretkit.runtime.bench import _library as lib
 
     return lib(None)
 
 
 def bench_latency(trials: int = 15, rate_hz: float = 100.0, seed: int = 0) -> dict:
+    """Remote command latency through a real socket: from a Foxglove client's frame to the changed setpoint,
+    and from an e-stop to the bus stopping, over `trials` commands."""
     from dyretkit.bus.loopback import LoopbackBus
     from dyretkit.remote.foxglove_link import FoxgloveLink
     from dyretkit.remote.gate import CommandGate
     from dyretkit.remote.live import LiveStream, Tee
     from dyretkit.remote.wsclient import FoxgloveClient
-    from dyretkit.runtime import Runtime, RuntimeConfig
+    from dyretkit.runtime.config import RuntimeConfig
+    from dyretkit.runtime.runtime import Runtime
 
     try:
         import websockets  # noqa: F401 - the client side of the measurement
@@ -120,11 +145,11 @@ def bench_latency(trials: int = 15, rate_hz: float = 100.0, seed: int = 0) -> di
     arrivals: list[int] = []
     velocity = gate.velocity
 
-    def timed(source, decode):  # the arrival: the first thing the server does with the frame
+    def timed(source: str, decode: Callable[[], Velocity]) -> bool:  # the arrival: the first thing the server does with the frame
         arrivals.append(now_ns())
         return velocity(source, decode)
 
-    gate.velocity = timed
+    gate.velocity = timed  # type: ignore[method-assign]  # wrapped to time the arrival, as the link calls it
     fox = FoxgloveLink(gate, "127.0.0.1", _free_port())
     live = LiveStream([fox])
     bus = LoopbackBus(control_period_s=cfg.period_s, lockstep=False, realtime=True)
@@ -132,11 +157,11 @@ def bench_latency(trials: int = 15, rate_hz: float = 100.0, seed: int = 0) -> di
     estop_bus: list[int] = []
     bus_estop = bus.estop
 
-    def estop_timed():
+    def estop_timed() -> None:
         estop_bus.append(now_ns())
         bus_estop()
 
-    bus.estop = estop_timed
+    bus.estop = estop_timed  # type: ignore[method-assign]  # wrapped to time when the bus stops
     client = FoxgloveClient(f"ws://127.0.0.1:{fox.port}")
     applied, changed = [], []
     try:
@@ -147,7 +172,7 @@ def bench_latency(trials: int = 15, rate_hz: float = 100.0, seed: int = 0) -> di
         cmd = client.advertise("/cmd_vel")
         period = cfg.period_s
 
-        def wait_state(state, timeout=10.0):
+        def wait_state(state: str, timeout: float = 10.0) -> bool:
             t_end = time.monotonic() + timeout
             while time.monotonic() < t_end:
                 if rt.state.value == state:
@@ -194,13 +219,16 @@ def bench_latency(trials: int = 15, rate_hz: float = 100.0, seed: int = 0) -> di
 
 
 def bench_streaming(seconds: float = 20.0, rate_hz: float = 100.0) -> list[dict]:
+    """What the live stream adds to a control tick, with no viewer, with a subscribed Foxglove client, and
+    with zenoh too (viewers run as other processes, as they would)."""
     from dyretkit.bus.loopback import LoopbackBus
     from dyretkit.record.recorder import NullRecorder
     from dyretkit.remote.foxglove_link import FoxgloveLink
     from dyretkit.remote.gate import CommandGate
     from dyretkit.remote.live import LiveStream, Tee
     from dyretkit.remote.zenoh_link import ZenohLink
-    from dyretkit.runtime import Runtime, RuntimeConfig
+    from dyretkit.runtime.config import RuntimeConfig
+    from dyretkit.runtime.runtime import Runtime
 
     lib = _library()
     rows = []
@@ -209,9 +237,11 @@ def bench_streaming(seconds: float = 20.0, rate_hz: float = 100.0) -> list[dict]
              "+ zenoh, 1 subscriber": (True, True, True)}
     for case, (fox, subscribed, with_zenoh) in cases.items():
         gate = CommandGate(None, 0.5)
-        links, watchers = [], []
+        links: list[FoxgloveLink | ZenohLink] = []
+        watchers: list[_Watcher] = []
         if fox:
-            links.append(FoxgloveLink(gate, "127.0.0.1", _free_port()))
+            fox_link = FoxgloveLink(gate, "127.0.0.1", _free_port())
+            links.append(fox_link)
         if with_zenoh:
             zport = _free_port()
             links.append(ZenohLink(gate, [f"tcp/127.0.0.1:{zport}"], []))
@@ -220,12 +250,12 @@ def bench_streaming(seconds: float = 20.0, rate_hz: float = 100.0) -> list[dict]
             live = LiveStream(links)
             for name in Tee._LIVE:  # time the live side alone: the tick's total is noisy on a shared machine
                 setattr(live, name, _timed(getattr(live, name), spent))
-            recorder = Tee(NullRecorder(), live)
+            recorder: Tee | NullRecorder = Tee(NullRecorder(), live)
         else:
             recorder = NullRecorder()
         # the watchers are other processes, as a viewer is: their work is not this process's
         if subscribed:
-            watchers.append(_watcher("foxglove", f"ws://127.0.0.1:{links[0].port}"))
+            watchers.append(_watcher("foxglove", f"ws://127.0.0.1:{fox_link.port}"))
         if with_zenoh:
             watchers.append(_watcher("zenoh", f"tcp/127.0.0.1:{zport}"))
         for w in watchers:
@@ -252,33 +282,36 @@ def bench_streaming(seconds: float = 20.0, rate_hz: float = 100.0) -> list[dict]
         time.sleep(0.5)
         for w in watchers:
             w.stdin.close()  # the watcher prints what it received and exits
-            row[f"{w.args[-2]}_received"] = int(w.stdout.readline())
-            w.wait(timeout=30)
+            row[f"{w.kind}_received"] = int(w.stdout.readline())
+            w.proc.wait(timeout=30)
         for link in links:
             link.close()
         rows.append(row)
     return rows
 
 
-def _add_args(p) -> None:
+def _add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trials", type=int, default=15, help="commands for the latency (default 15)")
     p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per streaming case")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=run)
 
 
-def register_bench(bench_subparsers) -> None:
+def register_bench(bench_subparsers: argparse._SubParsersAction) -> None:
+    """Add `dyret bench serve`."""
     _add_args(bench_subparsers.add_parser("serve", help="remote command latency and live-stream cost per tick"))
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The benchmark as a script (`python -m dyretkit.remote.bench`), same options as `dyret bench serve`."""
     ap = argparse.ArgumentParser(prog="bench_serve", description=__doc__.splitlines()[0])
     _add_args(ap)
     args = ap.parse_args(argv)
     return args.func(args)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
+    """Run both measurements and print them (or `--json`)."""
     lat = bench_latency(args.trials)
     rows = bench_streaming(args.seconds)
     if args.json:

@@ -11,13 +11,18 @@ own CDR bytes with their `ros2msg` schemas, which Foxglove decodes as it decodes
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from dyretkit.errors import UserError
 from dyretkit.remote import topics
 from dyretkit.remote.gate import CommandGate
-from dyretkit.remote.live import Publish
+from dyretkit.remote.live import Publish, watched
 from dyretkit.remote.messages import check_size, decode
+
+if TYPE_CHECKING:
+    from foxglove.websocket import ChannelView, Client, ClientChannel
 
 ENCODINGS = ["json", "cdr"]
 MAX_CHANNELS = 1000  # client channels remembered at once: advertising without end must not grow memory
@@ -28,6 +33,14 @@ class _Advertised:
     topic: str
     encoding: str
     schema_name: str
+
+
+@dataclass
+class _Latched:
+    """A latched channel's log function and its last message, re-sent when a client subscribes."""
+
+    log: Callable[[bytes, int | None, int | None], None]
+    last: tuple[bytes, int] | None = None
 
 
 class FoxgloveLink:
@@ -42,20 +55,20 @@ class FoxgloveLink:
         self._channels: list = []
         self._lock = threading.Lock()
         self._adv: dict[tuple[int, int], _Advertised] = {}
-        self._latched: dict[int, tuple] = {}  # channel id -> [channel's log, last (data, t_ns) or None]
+        self._latched: dict[int, _Latched] = {}  # channel id -> its log and last (data, t_ns)
         link = self
 
         class Listener(foxglove.websocket.ServerListener):
-            def on_subscribe(self, client, channel) -> None:
+            def on_subscribe(self, client: Client, channel: ChannelView) -> None:
                 link._resend_latched(channel.id)
 
-            def on_client_advertise(self, client, channel) -> None:
+            def on_client_advertise(self, client: Client, channel: ClientChannel) -> None:
                 link._advertise(client.id, channel)
 
-            def on_client_unadvertise(self, client, client_channel_id: int) -> None:
+            def on_client_unadvertise(self, client: Client, client_channel_id: int) -> None:
                 link._unadvertise(client.id, client_channel_id)
 
-            def on_message_data(self, client, client_channel_id: int, data: bytes) -> None:
+            def on_message_data(self, client: Client, client_channel_id: int, data: bytes) -> None:
                 link._data(client.id, client_channel_id, data)
 
         try:
@@ -68,6 +81,8 @@ class FoxgloveLink:
 
     # -- the live sink ---------------------------------------------------------------------------------
     def declare(self, topic: str, datatype: str, msgdef: str, latched: bool = False) -> Publish:
+        """A live channel for a run topic, in the log's own CDR with its ros2msg schema; a latched one keeps
+        its last message for clients that subscribe later."""
         from foxglove import Channel, Schema
 
         ch = Channel(topic, schema=Schema(name=datatype, encoding="ros2msg", data=msgdef.encode()),
@@ -78,13 +93,11 @@ class FoxgloveLink:
             def publish(data: bytes, t_ns: int) -> None:
                 log(data, t_ns, None)
 
-            publish.wanted = ch.has_sinks  # a client subscribed to this channel (LiveStream skips work if not)
-            return publish
-        entry = [log, None]
-        self._latched[ch.id()] = entry
+            return watched(publish, ch.has_sinks)  # a client subscribed (LiveStream skips work if not)
+        entry = self._latched[ch.id()] = _Latched(log)
 
         def publish_latched(data: bytes, t_ns: int) -> None:
-            entry[1] = (data, t_ns)
+            entry.last = (data, t_ns)
             log(data, t_ns, None)
 
         return publish_latched
@@ -94,16 +107,16 @@ class FoxgloveLink:
         SDK's Python API addresses a message to the server (a sink), not to one client, so the clients
         already subscribed get it once more: a URDF re-parsed when someone connects, a few kB."""
         entry = self._latched.get(channel_id)
-        if entry is not None and entry[1] is not None:
-            data, t_ns = entry[1]
-            entry[0](data, t_ns, None)
+        if entry is not None and entry.last is not None:
+            data, t_ns = entry.last
+            entry.log(data, t_ns, None)
 
     # -- commands from clients (SDK threads) -------------------------------------------------------------
     @staticmethod
     def _source(client_id: int) -> str:
         return f"foxglove:{client_id}"
 
-    def _advertise(self, client_id: int, ch) -> None:
+    def _advertise(self, client_id: int, ch: ClientChannel) -> None:
         with self._lock:
             full = len(self._adv) >= MAX_CHANNELS
             if not full:
@@ -139,6 +152,7 @@ class FoxgloveLink:
         # other topics a client may publish (a layout's own) are not ours: ignored, not counted
 
     def close(self) -> None:
+        """Close the live channels and stop the server."""
         for ch in self._channels:
             ch.close()
         self.server.stop()

@@ -17,9 +17,13 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from dyretkit.clock import now_ns
 from dyretkit.remote.messages import MAX_SPEED, MAX_TURN_RATE, BadMessage, Velocity
+
+if TYPE_CHECKING:
+    from dyretkit.runtime.runtime import Runtime
 
 EVENT_LIMIT_PER_KIND = 100  # events per reject kind in the log; the counters keep counting after that
 # Commands per second one source may send: ROS teleops and Nav2 send 10-50, the shipped layout 10. A flood
@@ -29,7 +33,11 @@ BURST = 20  # messages a source may send back to back (a reconnecting client flu
 
 
 class CommandGate:
-    def __init__(self, runtime, deadman_s: float, limits: tuple[float, float] = (MAX_SPEED, MAX_TURN_RATE),
+    """The one door from every remote transport to the runtime (the module's rules: one owner at a time,
+    e-stop from anyone, re-arm then a zero command before walking, bad messages counted and dropped): a
+    rule kept in one place holds for Foxglove and zenoh alike."""
+
+    def __init__(self, runtime: Runtime | None, deadman_s: float, limits: tuple[float, float] = (MAX_SPEED, MAX_TURN_RATE),
                  clock: Callable[[], int] = now_ns, on_notice: Callable[[str], None] | None = None):
         self.rt = runtime
         self.limits = limits  # (|speed|, |turn rate|) beyond which a command is rejected (messages.py)
@@ -48,7 +56,7 @@ class CommandGate:
         self.estops = 0
         self.rearms = 0
 
-    def attach(self, runtime) -> None:
+    def attach(self, runtime: Runtime) -> None:
         """The runtime is armed: commands reach it from now on (an e-stop that came earlier applies now)."""
         with self._lock:
             self.rt = runtime
@@ -115,6 +123,9 @@ class CommandGate:
             self.on_notice(f"e-stop from {source}")
 
     def rearm(self, source: str) -> None:
+        """Re-arm after an e-stop, from any source; the runtime's last command becomes a stop and velocity is
+        ignored until the owner sends zero, so a joystick held forward through the re-arm does not walk
+        off."""
         with self._lock:
             if self.closed or self.rt is None:
                 return
@@ -141,6 +152,8 @@ class CommandGate:
                 self._event("remote_owner", {"source": None, "previous": source})
 
     def reject(self, source: str, kind: str, detail: str) -> None:
+        """Count (and, up to a limit per kind, log) a message a transport refused before decoding it, so every
+        drop shows up in the same counters."""
         with self._lock:
             self._count(kind, source, detail)
 
@@ -150,6 +163,8 @@ class CommandGate:
             self.closed = True
 
     def counters(self) -> dict:
+        """Accepted, rejected per kind, e-stops, re-arms and the current owner, read under the lock: what the
+        status topic and the final report show."""
         with self._lock:
             return {"accepted": self.accepted, "rejected": dict(self.rejected), "estops": self.estops,
                     "rearms": self.rearms, "owner": self.owner}
@@ -174,4 +189,5 @@ class CommandGate:
 
     def _event(self, kind: str, info: dict) -> None:
         if self.rt is not None:  # before the runtime exists there is only the counter
-            self.rt.recorder.event(self._now(), kind, info)
+            # GuardedRecorder sets the recorder's methods per instance (runtime/guard.py): mypy sees none
+            self.rt.recorder.event(self._now(), kind, info)  # type: ignore[attr-defined]

@@ -9,11 +9,13 @@ the exit status is 0. A second signal during that ramp is an e-stop.
 
 from __future__ import annotations
 
+import argparse
 import json
 import signal
 import sys
 import threading
 from collections.abc import Callable
+from types import FrameType
 
 from dyretkit.clock import now_ns
 from dyretkit.errors import UserError
@@ -25,7 +27,7 @@ FOREVER = 1 << 62  # ticks: the loop runs until told to stop
 STATUS_PERIOD_S = 0.5
 
 
-def _check_exposure(args) -> None:
+def _check_exposure(args: argparse.Namespace) -> None:
     """Nothing listens beyond this machine unless --listen says so."""
     wide = not is_loopback(args.listen)
     if args.zenoh:
@@ -36,7 +38,9 @@ def _check_exposure(args) -> None:
                                 "to accept commands from other machines")
 
 
-def zenoh_endpoints(args) -> tuple[list[str], list[str]]:
+def zenoh_endpoints(args: argparse.Namespace) -> tuple[list[str], list[str]]:
+    """Where the zenoh link listens and connects; with neither given, it connects to a zenoh-bridge-ros2dds on
+    this machine, the usual set-up."""
     listen = list(args.zenoh_listen or [])
     connect = list(args.zenoh_connect or [])
     if not listen and not connect:
@@ -47,7 +51,7 @@ def zenoh_endpoints(args) -> tuple[list[str], list[str]]:
 class Server:
     """The pieces of one `dyret serve`, in the order they start; `close` undoes them in reverse."""
 
-    def __init__(self, args, notice: Callable[[str], None]):
+    def __init__(self, args: argparse.Namespace, notice: Callable[[str], None]) -> None:
         from dyretkit.remote.foxglove_link import FoxgloveLink
         from dyretkit.remote.zenoh_link import ZenohLink
         from dyretkit.robot import build_model
@@ -67,7 +71,9 @@ class Server:
         if self.bus.lockstep:  # a backend on simulated time would serve a robot faster than the wall clock
             raise UserError(f"bus '{self.bus.name}' runs in lockstep (simulated time); dyret serve needs the wall clock")
         self.recorder = _recorder(args, self.library, self.bus, self.cfg)
-        self.links: list = []
+        self.links: list[FoxgloveLink | ZenohLink] = []
+        self.foxglove: FoxgloveLink | None = None
+        self.zenoh: ZenohLink | None = None
         self._last_state: str | None = None
         self._next_status = 0
         self.gate = CommandGate(None, args.deadman, (args.max_speed, args.max_turn_rate), on_notice=notice)
@@ -75,14 +81,10 @@ class Server:
             if args.foxglove_port >= 0:
                 self.foxglove = FoxgloveLink(self.gate, args.listen, args.foxglove_port)
                 self.links.append(self.foxglove)
-            else:
-                self.foxglove = None
             if args.zenoh:
                 listen, connect = zenoh_endpoints(args)
                 self.zenoh = ZenohLink(self.gate, listen, connect, args.namespace)
                 self.links.append(self.zenoh)
-            else:
-                self.zenoh = None
             # the robot the viewers draw: the run's leg lengths, as in the log's URDF
             self.live = LiveStream(self.links, model=build_model(*_extensions(args, self.library)))
             self.tee = Tee(self.recorder, self.live)
@@ -143,6 +145,7 @@ class Server:
 
 
 def summary(report: dict) -> str:
+    """The one-paragraph account of a session `dyret serve` prints at exit."""
     r = report["remote"]
     rejected = ", ".join(f"{k} {v}" for k, v in sorted(r["rejected"].items())) or "none"
     return (f"served {report['duration_s']:.1f} s: {r['accepted']} commands accepted, rejected: {rejected}; "
@@ -150,7 +153,9 @@ def summary(report: dict) -> str:
             f"switches {report['switches']}; final state {report['final_state']}")
 
 
-def serve_command(args) -> int:
+def serve_command(args: argparse.Namespace) -> int:
+    """`dyret serve`: run the robot under remote command until Ctrl-C or SIGTERM (a second one stops at once),
+    then print the session's summary."""
     def notice(msg: str) -> None:
         sys.stderr.write(f"dyret serve: {msg}\n")
         sys.stderr.flush()
@@ -158,7 +163,7 @@ def serve_command(args) -> int:
     stop = threading.Event()
     server: Server | None = None
 
-    def on_signal(signum, _frame) -> None:
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
         if stop.is_set() and server is not None:  # a second Ctrl-C while ramping down: stop now
             server.gate.estop("signal")
         stop.set()
@@ -167,6 +172,8 @@ def serve_command(args) -> int:
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
 
     def ready() -> None:
+        if server is None:  # never: only the server's run loop calls this
+            return
         parts = []
         if server.foxglove is not None:
             parts.append(f"foxglove ws://{args.listen}:{server.foxglove.port}")

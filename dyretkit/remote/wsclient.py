@@ -15,6 +15,7 @@ import json
 import struct
 import threading
 import time
+from collections.abc import Callable
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 _CLIENT_DATA = struct.Struct("<BI")
@@ -22,11 +23,15 @@ _SERVER_DATA = struct.Struct("<BIQ")
 
 
 class FoxgloveClient:
+    """A test and benchmark client that talks to `dyret serve` as the Foxglove app does (the module says why
+    it exists)."""
+
     def __init__(self, url: str, timeout_s: float = 10.0):
         from websockets.sync.client import connect
+        from websockets.typing import Subprotocol
 
         self._stack = contextlib.ExitStack()
-        self.ws = self._stack.enter_context(connect(url, subprotocols=[SUBPROTOCOL], open_timeout=timeout_s,
+        self.ws = self._stack.enter_context(connect(url, subprotocols=[Subprotocol(SUBPROTOCOL)], open_timeout=timeout_s,
                                                     max_size=None))
         self.channels: dict[str, dict] = {}  # server topic -> its advertisement
         self.received: dict[str, collections.deque] = collections.defaultdict(lambda: collections.deque(maxlen=5000))
@@ -71,7 +76,7 @@ class FoxgloveClient:
                 self._closed = True
                 self._cond.notify_all()
 
-    def wait_for(self, predicate, timeout_s: float) -> bool:
+    def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
         """Wait until `predicate()` (evaluated under the client's lock) is true."""
         deadline = time.monotonic() + timeout_s
         with self._cond:
@@ -83,6 +88,8 @@ class FoxgloveClient:
             return True
 
     def subscribe(self, *topics: str, timeout_s: float = 10.0) -> None:
+        """Subscribe to server topics once the server has advertised them (TimeoutError naming the missing
+        ones otherwise); their messages collect in `received`."""
         if not self.wait_for(lambda: all(t in self.channels for t in topics), timeout_s):
             missing = [t for t in topics if t not in self.channels]
             raise TimeoutError(f"server never advertised {missing}")
@@ -103,6 +110,8 @@ class FoxgloveClient:
     # -- publishing ------------------------------------------------------------------------------------
     def advertise(self, topic: str, encoding: str = "json", schema_name: str = "geometry_msgs/msg/Twist",
                   schema: str = "", schema_encoding: str | None = None) -> int:
+        """Advertise a client channel (JSON Twist unless told otherwise) and return its id, as the app's
+        Teleop panel does before publishing."""
         cid = self._next_chan
         self._next_chan += 1
         ch = {"id": cid, "topic": topic, "encoding": encoding, "schemaName": schema_name}
@@ -113,9 +122,11 @@ class FoxgloveClient:
         return cid
 
     def unadvertise(self, channel_id: int) -> None:
+        """Withdraw a client channel (the protocol's `unadvertise`): the server must forget it."""
         self.ws.send(json.dumps({"op": "unadvertise", "channelIds": [channel_id]}))
 
     def publish(self, channel_id: int, payload: bytes) -> None:
+        """Send one Client Message Data frame on an advertised channel."""
         self.ws.send(_CLIENT_DATA.pack(1, channel_id) + payload)
 
     def publish_twist(self, channel_id: int, speed: float, turn_rate: float) -> None:
@@ -124,9 +135,11 @@ class FoxgloveClient:
         self.publish(channel_id, json.dumps(msg).encode())
 
     def send_raw(self, frame: bytes | str) -> None:
+        """Send a frame as given, unchecked: how the tests send what a broken or hostile client would."""
         self.ws.send(frame)
 
     def close(self) -> None:
+        """Close the socket and wait (bounded) for the reader thread."""
         try:
             self._stack.close()
         finally:

@@ -11,12 +11,16 @@ from __future__ import annotations
 
 import ipaddress
 import json
+from typing import TYPE_CHECKING
 
 from dyretkit.errors import UserError
 from dyretkit.remote import topics
 from dyretkit.remote.gate import CommandGate
-from dyretkit.remote.live import Publish
+from dyretkit.remote.live import Publish, watched
 from dyretkit.remote.messages import decode_cdr
+
+if TYPE_CHECKING:
+    import zenoh
 
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"  # where zenoh-bridge-ros2dds (and zenohd) listen by default
 
@@ -32,6 +36,8 @@ def endpoint_host(endpoint: str) -> str:
 
 
 def is_loopback(host: str) -> bool:
+    """Whether a host names this machine only: `dyret serve` refuses a zenoh listen endpoint beyond it
+    unless --listen widens exposure, since nothing on the link authenticates a sender."""
     if host == "localhost":
         return True
     try:
@@ -40,7 +46,9 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-def session_config(listen: list[str], connect: list[str]):
+def session_config(listen: list[str], connect: list[str]) -> zenoh.Config:
+    """A peer-mode zenoh config with exactly the given endpoints and no multicast scouting: the robot is
+    reachable where the user said, and nowhere else."""
     import zenoh
 
     c = zenoh.Config()
@@ -74,9 +82,10 @@ class ZenohLink:
         self._pubs: list = []
 
     def key(self, topic: str) -> str:
+        """The zenoh key of a ROS topic under this link's namespace (the same mapping the ROS bridges use)."""
         return topics.zenoh_key(topic, self.namespace)
 
-    def _cmd_vel(self, sample) -> None:
+    def _cmd_vel(self, sample: zenoh.Sample) -> None:
         try:
             data = sample.payload.to_bytes()
         except Exception as exc:  # noqa: BLE001 - whatever a payload can do wrong, the gate counts it
@@ -85,6 +94,8 @@ class ZenohLink:
         self.gate.velocity(self.source, lambda: decode_cdr(data, None, self.gate.limits))
 
     def declare(self, topic: str, datatype: str, msgdef: str, latched: bool = False) -> Publish:
+        """A publisher for a run topic on its zenoh key; a latched one also answers a late reader's query with
+        the last message (zenoh has no latching of its own)."""
         import zenoh
 
         key = self.key(topic)
@@ -95,13 +106,16 @@ class ZenohLink:
             def publish(data: bytes, t_ns: int) -> None:
                 put(data)
 
-            publish.wanted = lambda: pub.matching_status.matching  # a subscriber on the key (1 us to ask)
-            return publish
+            def wanted() -> bool:  # a subscriber on the key (1 us to ask)
+                # zenoh 1.10's stub types matching_status as bool; it returns a MatchingStatus
+                return pub.matching_status.matching  # type: ignore[attr-defined]
+
+            return watched(publish, wanted)
         # Zenoh has no latching on a plain publisher: a queryable on the same key answers a late reader's
         # get (a zenoh `get`, or a querying subscriber as zenoh-ext and the ROS bridges use) with the last one.
         last: list[bytes] = []
 
-        def answer(query) -> None:
+        def answer(query: zenoh.Query) -> None:
             if last:
                 query.reply(key, last[0])
 
@@ -114,6 +128,7 @@ class ZenohLink:
         return publish_latched
 
     def close(self) -> None:
+        """Undeclare publishers and subscribers, then close the session."""
         for p in self._pubs:
             p.undeclare()
         for s in self._subs:

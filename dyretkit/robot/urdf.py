@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dyretkit.errors import UserError
 from dyretkit.robot.metadata import RobotMeta, load_meta
@@ -24,7 +26,7 @@ from dyretkit.robot.metadata import RobotMeta, load_meta
 ROBOT_NAME = "dyret"
 
 
-def quat_to_rpy(wxyz) -> tuple[float, float, float]:
+def quat_to_rpy(wxyz: ArrayLike) -> tuple[float, float, float]:
     """URDF's fixed-axis roll, pitch, yaw (R = Rz(yaw) Ry(pitch) Rx(roll)) of a MuJoCo w x y z quaternion."""
     w, x, y, z = (float(v) for v in np.asarray(wxyz, dtype=np.float64) / np.linalg.norm(wxyz))
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
@@ -33,11 +35,11 @@ def quat_to_rpy(wxyz) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
-def _fmt(values) -> str:
+def _fmt(values: Iterable[float]) -> str:
     return " ".join(f"{float(v):.9g}" for v in values)
 
 
-def _origin(parent: ET.Element, pos, quat_wxyz) -> None:
+def _origin(parent: ET.Element, pos: Iterable[float], quat_wxyz: ArrayLike) -> None:
     ET.SubElement(parent, "origin", xyz=_fmt(pos), rpy=_fmt(quat_to_rpy(quat_wxyz)))
 
 
@@ -73,7 +75,7 @@ class RobotDescription:
     fixed: tuple[UrdfFrame, ...]
 
 
-def _name(model: mujoco.MjModel, kind, i: int, fallback: str) -> str:
+def _name(model: mujoco.MjModel, kind: int, i: int, fallback: str) -> str:
     return mujoco.mj_id2name(model, kind, i) or f"{fallback}{i}"
 
 
