@@ -10,6 +10,7 @@ between the two is the model metadata's `servo_ids` (the real robot numbers fl, 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import can
 import cantools
@@ -117,7 +118,10 @@ class Codec:
         return out
 
     def signal_range(self, name: str, signal: str) -> tuple[float, float]:
+        """The DBC's [min, max] of one signal: the emulator saturates to it as the firmware would."""
         s = self._by_name[name].get_signal_by_name(signal)
+        if s.minimum is None or s.maximum is None:  # the committed DBC gives both for every signal
+            raise ValueError(f"{name}.{signal}: the DBC gives no [min, max]")
         return float(s.minimum), float(s.maximum)
 
     def quantise_setpoints(self, position: np.ndarray, fd: bool = False) -> np.ndarray:
@@ -146,8 +150,10 @@ class Codec:
         if bool(msg.is_fd) != bool(m.is_fd) or (m.is_fd and not fd_bus) or len(data) != m.length:
             return None, MALFORMED
         try:
-            values = m.decode(data, decode_choices=False, scaling=True, allow_truncated=False,
-                              allow_excess=False)
+            # Not a container message and no choices: signal name -> number (cantools types every case
+            # of `decode` at once: choices as NamedSignalValue, containers as a list of frames).
+            values = cast(dict[str, float], m.decode(data, decode_choices=False, scaling=True,
+                                                     allow_truncated=False, allow_excess=False))
         except (cantools.database.DecodeError, ValueError, KeyError, IndexError):
             return None, MALFORMED
         for name, lo, hi in self._bounds[m.frame_id]:

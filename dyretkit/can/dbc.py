@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
+from typing import cast
 
 import cantools
 
@@ -109,7 +110,9 @@ def dbc_path() -> Path:
 @lru_cache(maxsize=4)
 def _load(path: str, mtime_ns: int) -> cantools.database.can.Database:
     try:
-        db = cantools.database.load_file(path, database_format="dbc", strict=True)
+        # a DBC file is always a CAN database (cantools types load_file for every format, diagnostics too)
+        db = cast(cantools.database.can.Database,
+                  cantools.database.load_file(path, database_format="dbc", strict=True))
     except (OSError, cantools.database.UnsupportedDatabaseFormatError, cantools.database.Error) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else exc.__class__.__name__
         raise UserError(f"{path}: cannot load the CAN database ({first})") from None

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import cast
 
 import cantools
 from cantools.database.can.c_source import generate as generate_c
@@ -35,7 +36,8 @@ def doc_path() -> Path:
 
 def c_sources(dbc_text: str) -> dict[str, str]:
     """dyret.h / dyret.c from cantools, without the generation date (so the output is reproducible)."""
-    db = cantools.database.load_string(dbc_text, database_format="dbc")
+    # a DBC text is always a CAN database (cantools types load_string for every format, diagnostics too)
+    db = cast(cantools.database.can.Database, cantools.database.load_string(dbc_text, database_format="dbc"))
     header, source, _fuzzer, _make = generate_c(db, C_PREFIX, f"{C_PREFIX}.h", f"{C_PREFIX}.c",
                                                 f"{C_PREFIX}_fuzzer.c", use_round=True)
     return {f"{C_PREFIX}.h": _STAMP.sub(r"\1.", header), f"{C_PREFIX}.c": _STAMP.sub(r"\1.", source),
@@ -82,7 +84,8 @@ def golden_table(db) -> str:
 
 
 def doc_tables(dbc_text: str) -> str:
-    db = cantools.database.load_string(dbc_text, database_format="dbc")
+    # a DBC text is always a CAN database (cantools types load_string for every format, diagnostics too)
+    db = cast(cantools.database.can.Database, cantools.database.load_string(dbc_text, database_format="dbc"))
     parts = [busload.markdown_table(db, 100.0), "", busload.markdown_table(db, 100.0, fd=True), "",
              "Load against control rate (classic CAN 1 Mbit/s / CAN-FD 1/5 Mbit/s):", "",
              "| control rate (Hz) | classic load (%) | FD load (%) |", "|---|---|---|"]

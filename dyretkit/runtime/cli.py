@@ -134,7 +134,7 @@ def _recorder(args, library, bus, cfg):
         return NullRecorder()
     if Recorder is None:
         raise UserError("--log needs dyretkit.record, which is not installed in this build")
-    from dyretkit.record import base_metadata
+    from dyretkit.record.recorder import base_metadata  # where Recorder comes from too; typed, not lazy
     from dyretkit.robot import build_model
 
     femur_mm, tibia_mm = _extensions(args, library)
@@ -227,6 +227,7 @@ def _exit_status(report: dict, log: str | None, close_error: str | None) -> int:
     logging = report.get("logging") or {}
     error = logging.get("error") or close_error
     if error:
+        assert log is not None, "only a run with --log DIR has a log that can stop"
         at = logging.get("stopped_at_s")
         when = f" at {at:.2f} s" if at is not None else " while closing the log"
         print(f"dyret: logging stopped{when} ({printable(error, 200)}); {Path(log) / 'run.mcap'} ends there "

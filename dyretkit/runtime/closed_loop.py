@@ -52,7 +52,7 @@ class DescriptorPI:
         error = np.asarray(command_z) - np.asarray(achieved_z)
         size = float(np.hypot(*error))
         self.measured[current] = size
-        best = min(self.measured, key=self.measured.get)
+        best = min(self.measured, key=self.measured.__getitem__)
         if best != current:
             self.pinned = best
             return

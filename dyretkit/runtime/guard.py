@@ -6,6 +6,7 @@ crossing is checked or wrapped here, once, so the runtime itself only has to han
 
 from __future__ import annotations
 
+import math
 import numbers
 from collections.abc import Callable
 from typing import Any
@@ -39,8 +40,8 @@ def command_value(v: Any, name: str) -> float:
     try:
         return float(v)
     except OverflowError:
-        raise ValueError(f"command {name} is an integer of {int(v).bit_length()} bits, beyond the double "
-                         f"range") from None
+        bits = int(math.trunc(v)).bit_length()  # trunc: typeshed's Real has no __int__, only __trunc__
+        raise ValueError(f"command {name} is an integer of {bits} bits, beyond the double range") from None
 
 
 def check_library(library: PrimitiveLibrary, period_s: float) -> None:

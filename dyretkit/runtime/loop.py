@@ -55,6 +55,10 @@ class TimingSamples:
     cost, a list append, as before; the fold (numpy, about a millisecond) happens once per EXACT_SAMPLES."""
 
     def __init__(self) -> None:
+        self._reset()
+
+    def _reset(self) -> None:
+        # one place that says what an empty statistic is: __init__ and clear() both start from it
         self.samples: list[int] = []
         self.hist: np.ndarray | None = None  # counts per bucket of the folded samples
         self.folded = 0
@@ -84,7 +88,7 @@ class TimingSamples:
         return self.samples[index]
 
     def clear(self) -> None:
-        self.__init__()
+        self._reset()
 
     @property
     def exact(self) -> bool:
@@ -92,7 +96,7 @@ class TimingSamples:
 
     def summary_us(self, p: float = 99.0) -> tuple[float, float, float]:
         """(mean, p-th percentile, max) in microseconds; zeros before the first sample."""
-        if self.exact:
+        if self.hist is None:  # `exact`, spelled so the type checker sees the histogram below
             c = np.array(self.samples or [0], dtype=np.float64) / 1e3
             return float(c.mean()), float(np.percentile(c, p)), float(c.max())
         hist = self.hist.copy()
@@ -115,10 +119,10 @@ class LoopStats:
     compute_ns: TimingSamples = field(default_factory=TimingSamples)
     jitter_ns: TimingSamples = field(default_factory=TimingSamples)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, float | str]:
         c_mean, c_p99, c_max = self.compute_ns.summary_us()
         j_mean, j_p99, j_max = self.jitter_ns.summary_us()
-        doc = {
+        doc: dict[str, float | str] = {
             "ticks": self.ticks,
             "period_us": self.period_ns / 1e3,
             "overruns": self.overruns,

@@ -50,7 +50,7 @@ class Achieved:
         yaw = float(yaw_of(np.asarray(body.quaternion)))
         heading = np.array([np.cos(yaw), np.sin(yaw)])
         self.speed = float(np.dot(np.asarray(body.linear_velocity)[:2], heading))
-        if self._yaw is not None and body.t_ns > self._t_ns:
+        if self._yaw is not None and self._t_ns is not None and body.t_ns > self._t_ns:  # both set together
             dyaw = float(np.angle(np.exp(1j * (yaw - self._yaw))))
             self.turn_rate = dyaw / ((body.t_ns - self._t_ns) * 1e-9)
             self.valid = True

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from dyretkit.evaluate import EvalConfig, Evaluator
+from dyretkit.evaluate.config import EvalConfig
+from dyretkit.evaluate.workers import Evaluator  # the defining module: the package's lazy names are untyped
 from dyretkit.gait import builtin_layout
 from dyretkit.library.primitive import Primitive, PrimitiveLibrary
 

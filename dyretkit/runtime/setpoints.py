@@ -34,14 +34,21 @@ class Source:
 
     @property
     def period(self) -> float | None:
+        """The primitive's gait period (its slowest joint's); None for a pose, which has no clock."""
         if self.primitive is None:
             return None
-        return float(np.max(self.primitive.params[PERIOD]))
+        return _period_s(self.primitive)
 
     def at(self, phase: float) -> np.ndarray:
+        """The setpoints at gait phase `phase`: a pose is the same at every phase."""
         if self.primitive is not None:
-            return setpoints(self.primitive.params, phase * self.period)
+            return setpoints(self.primitive.params, phase * _period_s(self.primitive))
+        assert self.pose is not None, "a Source holds a primitive or a pose"  # primitive_source/pose_source
         return self.pose
+
+
+def _period_s(p: Primitive) -> float:
+    return float(np.max(p.params[PERIOD]))
 
 
 def primitive_source(p: Primitive) -> Source:
@@ -99,10 +106,11 @@ class GaitGenerator:
 
     # -- one tick --------------------------------------------------------------------------------------
     def output(self) -> np.ndarray:
-        out = None
-        for w, s in self.weights():
-            v = w * s.at(self.phase)
-            out = v if out is None else out + v
+        """The mix at the current phase; summed in the mix's order, so a run is bit-identical."""
+        (w0, s0), *rest = self.weights()  # never empty: the target is always in the mix
+        out = w0 * s0.at(self.phase)
+        for w, s in rest:
+            out = out + w * s.at(self.phase)
         return out
 
     def period(self) -> float:
