@@ -75,7 +75,8 @@ class Codec:
         return out
 
     # -- encode ----------------------------------------------------------------------------------
-    def message(self, name: str):
+    def message(self, name: str) -> cantools.database.can.Message:
+        """The DBC's message by name: callers read its layout there, never from a copy of their own."""
         return self._by_name[name]
 
     def encode(self, name: str, values: dict[str, float]) -> can.Message:
@@ -163,6 +164,7 @@ class Codec:
         return Decoded(m.name, m.frame_id, values), ""
 
     def decode(self, msg: can.Message, fd_bus: bool = True) -> Decoded | None:
+        """`classify` for a caller that does not count why a frame was refused."""
         return self.classify(msg, fd_bus)[0]
 
     @staticmethod

@@ -37,6 +37,7 @@ class DescriptorPI:
         self.fresh = True  # no sample since the last switch
 
     def reset(self) -> None:
+        """Forget what was learnt under the previous command: its errors do not carry over to a new one."""
         self.integral[:] = 0.0
         self.error[:] = 0.0
         self.samples = 0
@@ -62,4 +63,6 @@ class DescriptorPI:
         self.integral = np.clip(self.integral + self.ki * self.error, -self.limit, self.limit)
 
     def target(self, command_z: np.ndarray) -> np.ndarray:
+        """The command that selection is given: offset by the error seen, so the achieved motion meets
+        the user's command rather than the primitive's evaluated descriptor."""
         return np.asarray(command_z) + self.kp * self.error + self.integral

@@ -66,6 +66,7 @@ class TimingSamples:
         self.folded_max = 0
 
     def append(self, x: int) -> None:
+        """One tick's duration; a list append per tick, the histogram fold only once per window."""
         self.samples.append(x)
         if len(self.samples) >= EXACT_SAMPLES:
             self._fold()
@@ -88,10 +89,12 @@ class TimingSamples:
         return self.samples[index]
 
     def clear(self) -> None:
+        """Back to no samples: the runtime benchmark measures each phase from an empty statistic."""
         self._reset()
 
     @property
     def exact(self) -> bool:
+        """Whether the summary is exact (nothing folded yet) or its percentiles are within half a bucket."""
         return self.hist is None
 
     def summary_us(self, p: float = 99.0) -> tuple[float, float, float]:
@@ -112,6 +115,9 @@ class TimingSamples:
 
 @dataclass
 class LoopStats:
+    """What a run's timing was, for its report: overruns say the budget was exceeded, skipped ticks that a
+    real-time deadline was missed (and not replayed), compute and jitter how close to either it ran."""
+
     period_ns: int
     ticks: int = 0
     overruns: int = 0
@@ -120,6 +126,7 @@ class LoopStats:
     jitter_ns: TimingSamples = field(default_factory=TimingSamples)
 
     def to_dict(self) -> dict[str, float | str]:
+        """The report's `loop` section, in microseconds (the unit a 100 Hz budget is read in)."""
         c_mean, c_p99, c_max = self.compute_ns.summary_us()
         j_mean, j_p99, j_max = self.jitter_ns.summary_us()
         doc: dict[str, float | str] = {
@@ -234,9 +241,11 @@ class BackgroundLoop:
 
     @property
     def running(self) -> bool:
+        """Whether a thread is ticking (between `start` and `stop`)."""
         return self._thread is not None
 
     def start(self) -> None:
+        """Tick in the background from now on; a second start is a no-op, so callers need not track it."""
         if self._thread is not None:
             return
         self._stop.clear()
@@ -249,6 +258,7 @@ class BackgroundLoop:
         self._thread.start()
 
     def stop(self) -> None:
+        """Stop after the current tick and wait for it: when this returns, nothing sends setpoints."""
         if self._thread is not None:
             self._stop.set()
             self._thread.join()

@@ -30,6 +30,7 @@ class Achieved:
         self.valid = False
 
     def reset_window(self) -> None:
+        """Forget the averages, not the last yaw: a new window fills from the next tick, with no turn-rate gap."""
         self._speed.clear()
         self._turn.clear()
         self._sum_speed = self._sum_turn = 0.0
@@ -47,6 +48,7 @@ class Achieved:
         return self._sum_turn / len(self._turn) if self._turn else 0.0
 
     def update(self, body: BodyState) -> None:
+        """One tick's body state; the turn rate needs two, so the averages start from the second."""
         yaw = float(yaw_of(np.asarray(body.quaternion)))
         heading = np.array([np.cos(yaw), np.sin(yaw)])
         self.speed = float(np.dot(np.asarray(body.linear_velocity)[:2], heading))

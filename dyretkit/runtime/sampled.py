@@ -18,6 +18,8 @@ DEFAULT_RANGES = {"turn_rate": (-1.0, 1.0), "speed": (-0.3, 0.3)}  # the archive
 
 def sampled_library(counts: dict[str, int] | None = None, seed: int = 0, duration_s: float = 10.0,
                     workers: int = 2) -> PrimitiveLibrary:
+    """`counts` random genomes per layout, evaluated for `duration_s`, fallen ones dropped: a library
+    with gaps, reproducible from `seed`, for when no exported library is at hand."""
     counts = counts or {"simple": 8, "medium": 60, "complex": 60}
     rng = np.random.default_rng(seed)
     params, layouts = [], []
