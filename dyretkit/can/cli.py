@@ -3,6 +3,7 @@ the older spelling, still works and is not listed)."""
 
 from __future__ import annotations
 
+import argparse
 import struct
 import threading
 import time
@@ -21,7 +22,7 @@ _EMULATOR_DESCRIPTION = ("The robot's firmware as the CAN protocol specifies it 
                          "through its watchdog and sends telemetry; with --physics the servos are MuJoCo's.")
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction) -> None:
     can_p = subparsers.add_parser("can", help="CAN protocol tools: bus load, generated files, log inspection, "
                                               "the firmware emulator")
     sub = can_p.add_subparsers(dest="can_command", metavar="SUBCOMMAND")
@@ -50,7 +51,7 @@ def register(subparsers) -> None:
                                               "`dyret can emulator`, its newer spelling."))
 
 
-def _emulator_arguments(emu) -> None:
+def _emulator_arguments(emu: argparse.ArgumentParser) -> None:
     emu.add_argument("--rate", type=positive_float, default=P.DEFAULT_CONTROL_HZ,
                      help=f"control rate, Hz (default {P.DEFAULT_CONTROL_HZ:g})")
     emu.add_argument("--physics", action="store_true", help="back the servos with the MuJoCo robot")
@@ -59,7 +60,8 @@ def _emulator_arguments(emu) -> None:
     emu.set_defaults(func=cmd_emulator)
 
 
-def cmd_load(args) -> int:
+def cmd_load(args: argparse.Namespace) -> int:
+    """The bus-load table, and exit 2 if the schedule does not fit the budget (CI reads the status)."""
     from dyretkit.can.busload import check_budget, markdown_table
     from dyretkit.can.dbc import load_database
 
@@ -69,7 +71,7 @@ def cmd_load(args) -> int:
     return 0
 
 
-def cmd_generate(args) -> int:
+def cmd_generate(args: argparse.Namespace) -> int:
     from dyretkit.can.generate import stale, write_all
 
     if args.check:
@@ -84,7 +86,8 @@ def cmd_generate(args) -> int:
     return 0
 
 
-def cmd_inspect(args) -> int:
+def cmd_inspect(args: argparse.Namespace) -> int:
+    """A log decoded with the committed DBC: what a capture from the real bus says, frame by frame."""
     import can
 
     from dyretkit.can.codec import Codec
@@ -108,7 +111,7 @@ def cmd_inspect(args) -> int:
     return 0
 
 
-def cmd_emulator(args) -> int:
+def cmd_emulator(args: argparse.Namespace) -> int:
     """The emulator on the bus the flags name until --duration or Ctrl-C, then its state and counters."""
     from tqdm import tqdm
 

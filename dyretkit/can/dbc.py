@@ -127,7 +127,7 @@ def load_database(path: str | Path | None = None) -> cantools.database.can.Datab
     return _load(str(p), p.stat().st_mtime_ns)
 
 
-def message_rate(message) -> str:
+def message_rate(message: cantools.database.can.Message) -> str:
     """The DyretRate attribute of a cantools message: control, fixed or event."""
     attrs = message.dbc.attributes if message.dbc is not None else {}
     if "DyretRate" not in attrs:

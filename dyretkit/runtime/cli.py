@@ -7,16 +7,20 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dyretkit.cliargs import add_bus_arguments, bus_options
 from dyretkit.errors import UserError
 from dyretkit.library.location import DEFAULT_LIBRARY as DEFAULT_LIBRARY_NAME
 from dyretkit.library.location import library_argument, primitives_dir
 
+if TYPE_CHECKING:
+    from dyretkit.runtime.config import RuntimeConfig
+
 DEFAULT_LIBRARY = primitives_dir() / DEFAULT_LIBRARY_NAME  # the folder default_library_dir() resolves
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("run", help="walk a primitive library: loopback (MuJoCo) or CAN",
                               description="Select primitives for speed/turn-rate commands and stream their "
                                           "setpoints through the safety layer to a bus; report tracking.")
@@ -24,7 +28,7 @@ def register(subparsers) -> None:
     p.set_defaults(func=run_command)
 
 
-def add_runtime_options(p, script: bool = True) -> None:
+def add_runtime_options(p: argparse.ArgumentParser, script: bool = True) -> None:
     """The library, bus, control, CAN and output options; `dyret serve` takes them without the command
     script and its clock (its commands come from outside, in real time)."""
     p.add_argument("--library", metavar="PATH", default=None,
@@ -161,7 +165,7 @@ def _adaptation(args, library, cfg):
     return a
 
 
-def runtime_config(args, **settings):
+def runtime_config(args: argparse.Namespace, **settings: object) -> RuntimeConfig:
     """The RuntimeConfig of the control options, with `settings` (RuntimeConfig fields) over them."""
     from dyretkit.runtime.config import RuntimeConfig
 

@@ -14,6 +14,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -146,6 +147,12 @@ class LoopStats:
         return doc
 
 
+class Progress(Protocol):
+    """What the loop reports ticks to (a tqdm bar, wrapped by the runtime so that a broken one goes quiet)."""
+
+    def update(self, n: int = 1) -> object: ...
+
+
 class ControlLoop:
     """Drives `tick(t_ns, dt_s) -> compute_ns` at a fixed rate; `before(t_rel_s)` runs first each tick."""
 
@@ -179,7 +186,7 @@ class ControlLoop:
             self.on_timing(t_ns, self.period_ns, jitter, overrun)
 
     def run(self, n_ticks: int, before: Callable[[float], None] | None = None,
-            until: Callable[[], bool] | None = None, progress=None) -> int:
+            until: Callable[[], bool] | None = None, progress: Progress | None = None) -> int:
         """Run `n_ticks` ticks (or until `until()`); returns the ticks run."""
         dt = self.period_ns * 1e-9
         done = 0
