@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
+from typing import cast
 
 import cantools
 
@@ -109,7 +110,9 @@ def dbc_path() -> Path:
 @lru_cache(maxsize=4)
 def _load(path: str, mtime_ns: int) -> cantools.database.can.Database:
     try:
-        db = cantools.database.load_file(path, database_format="dbc", strict=True)
+        # a DBC file is always a CAN database (cantools types load_file for every format, diagnostics too)
+        db = cast(cantools.database.can.Database,
+                  cantools.database.load_file(path, database_format="dbc", strict=True))
     except (OSError, cantools.database.UnsupportedDatabaseFormatError, cantools.database.Error) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else exc.__class__.__name__
         raise UserError(f"{path}: cannot load the CAN database ({first})") from None
@@ -124,7 +127,7 @@ def load_database(path: str | Path | None = None) -> cantools.database.can.Datab
     return _load(str(p), p.stat().st_mtime_ns)
 
 
-def message_rate(message) -> str:
+def message_rate(message: cantools.database.can.Message) -> str:
     """The DyretRate attribute of a cantools message: control, fixed or event."""
     attrs = message.dbc.attributes if message.dbc is not None else {}
     if "DyretRate" not in attrs:

@@ -7,16 +7,20 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dyretkit.cliargs import add_bus_arguments, bus_options
 from dyretkit.errors import UserError
 from dyretkit.library.location import DEFAULT_LIBRARY as DEFAULT_LIBRARY_NAME
 from dyretkit.library.location import library_argument, primitives_dir
 
+if TYPE_CHECKING:
+    from dyretkit.runtime.config import RuntimeConfig
+
 DEFAULT_LIBRARY = primitives_dir() / DEFAULT_LIBRARY_NAME  # the folder default_library_dir() resolves
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("run", help="walk a primitive library: loopback (MuJoCo) or CAN",
                               description="Select primitives for speed/turn-rate commands and stream their "
                                           "setpoints through the safety layer to a bus; report tracking.")
@@ -24,7 +28,7 @@ def register(subparsers) -> None:
     p.set_defaults(func=run_command)
 
 
-def add_runtime_options(p, script: bool = True) -> None:
+def add_runtime_options(p: argparse.ArgumentParser, script: bool = True) -> None:
     """The library, bus, control, CAN and output options; `dyret serve` takes them without the command
     script and its clock (its commands come from outside, in real time)."""
     p.add_argument("--library", metavar="PATH", default=None,
@@ -134,7 +138,7 @@ def _recorder(args, library, bus, cfg):
         return NullRecorder()
     if Recorder is None:
         raise UserError("--log needs dyretkit.record, which is not installed in this build")
-    from dyretkit.record import base_metadata
+    from dyretkit.record.recorder import base_metadata  # where Recorder comes from too; typed, not lazy
     from dyretkit.robot import build_model
 
     femur_mm, tibia_mm = _extensions(args, library)
@@ -161,7 +165,7 @@ def _adaptation(args, library, cfg):
     return a
 
 
-def runtime_config(args, **settings):
+def runtime_config(args: argparse.Namespace, **settings: object) -> RuntimeConfig:
     """The RuntimeConfig of the control options, with `settings` (RuntimeConfig fields) over them."""
     from dyretkit.runtime.config import RuntimeConfig
 
@@ -227,6 +231,7 @@ def _exit_status(report: dict, log: str | None, close_error: str | None) -> int:
     logging = report.get("logging") or {}
     error = logging.get("error") or close_error
     if error:
+        assert log is not None, "only a run with --log DIR has a log that can stop"
         at = logging.get("stopped_at_s")
         when = f" at {at:.2f} s" if at is not None else " while closing the log"
         print(f"dyret: logging stopped{when} ({printable(error, 200)}); {Path(log) / 'run.mcap'} ends there "

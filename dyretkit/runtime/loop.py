@@ -14,6 +14,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -55,6 +56,10 @@ class TimingSamples:
     cost, a list append, as before; the fold (numpy, about a millisecond) happens once per EXACT_SAMPLES."""
 
     def __init__(self) -> None:
+        self._reset()
+
+    def _reset(self) -> None:
+        # one place that says what an empty statistic is: __init__ and clear() both start from it
         self.samples: list[int] = []
         self.hist: np.ndarray | None = None  # counts per bucket of the folded samples
         self.folded = 0
@@ -62,6 +67,7 @@ class TimingSamples:
         self.folded_max = 0
 
     def append(self, x: int) -> None:
+        """One tick's duration; a list append per tick, the histogram fold only once per window."""
         self.samples.append(x)
         if len(self.samples) >= EXACT_SAMPLES:
             self._fold()
@@ -84,15 +90,17 @@ class TimingSamples:
         return self.samples[index]
 
     def clear(self) -> None:
-        self.__init__()
+        """Back to no samples: the runtime benchmark measures each phase from an empty statistic."""
+        self._reset()
 
     @property
     def exact(self) -> bool:
+        """Whether the summary is exact (nothing folded yet) or its percentiles are within half a bucket."""
         return self.hist is None
 
     def summary_us(self, p: float = 99.0) -> tuple[float, float, float]:
         """(mean, p-th percentile, max) in microseconds; zeros before the first sample."""
-        if self.exact:
+        if self.hist is None:  # `exact`, spelled so the type checker sees the histogram below
             c = np.array(self.samples or [0], dtype=np.float64) / 1e3
             return float(c.mean()), float(np.percentile(c, p)), float(c.max())
         hist = self.hist.copy()
@@ -108,6 +116,9 @@ class TimingSamples:
 
 @dataclass
 class LoopStats:
+    """What a run's timing was, for its report: overruns say the budget was exceeded, skipped ticks that a
+    real-time deadline was missed (and not replayed), compute and jitter how close to either it ran."""
+
     period_ns: int
     ticks: int = 0
     overruns: int = 0
@@ -115,10 +126,11 @@ class LoopStats:
     compute_ns: TimingSamples = field(default_factory=TimingSamples)
     jitter_ns: TimingSamples = field(default_factory=TimingSamples)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, float | str]:
+        """The report's `loop` section, in microseconds (the unit a 100 Hz budget is read in)."""
         c_mean, c_p99, c_max = self.compute_ns.summary_us()
         j_mean, j_p99, j_max = self.jitter_ns.summary_us()
-        doc = {
+        doc: dict[str, float | str] = {
             "ticks": self.ticks,
             "period_us": self.period_ns / 1e3,
             "overruns": self.overruns,
@@ -133,6 +145,12 @@ class LoopStats:
         if not self.compute_ns.exact:  # only a run longer than EXACT_SAMPLES ticks says so
             doc["percentiles"] = f"histogram, within {50 / _SUB:.1f} % (over {EXACT_SAMPLES} ticks)"
         return doc
+
+
+class Progress(Protocol):
+    """What the loop reports ticks to (a tqdm bar, wrapped by the runtime so that a broken one goes quiet)."""
+
+    def update(self, n: int = 1) -> object: ...
 
 
 class ControlLoop:
@@ -168,7 +186,7 @@ class ControlLoop:
             self.on_timing(t_ns, self.period_ns, jitter, overrun)
 
     def run(self, n_ticks: int, before: Callable[[float], None] | None = None,
-            until: Callable[[], bool] | None = None, progress=None) -> int:
+            until: Callable[[], bool] | None = None, progress: Progress | None = None) -> int:
         """Run `n_ticks` ticks (or until `until()`); returns the ticks run."""
         dt = self.period_ns * 1e-9
         done = 0
@@ -230,9 +248,11 @@ class BackgroundLoop:
 
     @property
     def running(self) -> bool:
+        """Whether a thread is ticking (between `start` and `stop`)."""
         return self._thread is not None
 
     def start(self) -> None:
+        """Tick in the background from now on; a second start is a no-op, so callers need not track it."""
         if self._thread is not None:
             return
         self._stop.clear()
@@ -245,6 +265,7 @@ class BackgroundLoop:
         self._thread.start()
 
     def stop(self) -> None:
+        """Stop after the current tick and wait for it: when this returns, nothing sends setpoints."""
         if self._thread is not None:
             self._stop.set()
             self._thread.join()
