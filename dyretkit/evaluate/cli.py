@@ -93,7 +93,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate", help="evaluate one genome in MuJoCo: fitness, descriptors, fall")
     p.add_argument("--layout", default="simple", help="simple | medium | complex (default simple)")
     p.add_argument("--genes", required=True, help="comma-separated genes in [0, 1], e.g. 0.5,0.5,0.5")

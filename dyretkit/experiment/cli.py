@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import shlex
 import sys
 from pathlib import Path
@@ -17,7 +18,7 @@ PAPER = "simple,medium,complex,incremental,incremental2,incremental3"
 
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("experiment", help="run configurations x repetitions, resumable, then metrics, "
                        "statistics, figures and table (the paper's §4)",
                        description="Run every configuration x repetition (seeds from --seed), resumable after a "
@@ -52,7 +53,7 @@ def _budgets(exp: Experiment) -> dict[str, int]:
     return out
 
 
-def handle(args) -> int:
+def handle(args: argparse.Namespace) -> int:
     from dyretkit.experiment.report import write_report
 
     out: Path = args.out

@@ -6,6 +6,7 @@ import argparse
 import shlex
 import sys
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 from dyretkit.cliargs import count, fraction
@@ -13,7 +14,7 @@ from dyretkit.errors import UserError
 from dyretkit.library.location import library_argument
 
 
-def _warned(func):
+def _warned(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
     """Run a handler, then print any library warnings as one `dyret: warning:` line each."""
 
     def run(args: argparse.Namespace) -> int:
@@ -134,7 +135,7 @@ _PATH_HELP = ("a library's name under primitives/ (e.g. dyret-default), a versio
               "directory (newest version) or a primitives/ root holding one library")
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="export a `dyret evolve` run directory as a versioned primitive library",
                        description="Write OUT/NAME/VERSION/ (manifest.json, manifest.sha256, primitives.csv) from "
                                    "a run directory: gaits that did not fall, optionally above a normalised "

@@ -167,7 +167,7 @@ def _select(snap: ArchiveSnapshot, cfg: EvalConfig, meta: RobotMeta, min_nf: flo
         cert = certify(snap.params[cand], snap.turn_rate[cand], snap.speed[cand], cfg, suite, cell, workers)
         uncertified[cand[~cert.passed]] = True
         keep = keep & ~uncertified
-    stats = {
+    stats: dict[str, object] = {
         "min_normalized_fitness": float(min_nf),
         "archive_elites": int(len(snap)),
         "excluded_fallen": int((~alive).sum()),

@@ -9,7 +9,7 @@ from pathlib import Path
 from dyretkit.errors import UserError
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "replay", help="turn a run log (ours or any ROS 2 MCAP) or an evolve log into a Rerun recording",
         description="Read LOG front to back (a log whose writer was killed is read up to its last flushed "

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import argparse
+
 from dyretkit.remote.messages import MAX_SPEED, MAX_TURN_RATE
 
 DEADMAN_S = 0.5  # five missed messages of the shipped layout's 10 Hz Teleop panel (docs/remote.md)
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction) -> None:
     from dyretkit.runtime.cli import add_runtime_options
 
     p = subparsers.add_parser(
@@ -37,7 +39,7 @@ def register(subparsers) -> None:
     p.set_defaults(func=_serve)
 
 
-def _serve(args) -> int:
+def _serve(args: argparse.Namespace) -> int:
     from dyretkit.remote.serve import serve_command
 
     return serve_command(args)

@@ -189,5 +189,4 @@ class CommandGate:
 
     def _event(self, kind: str, info: dict) -> None:
         if self.rt is not None:  # before the runtime exists there is only the counter
-            # GuardedRecorder sets the recorder's methods per instance (runtime/guard.py): mypy sees none
-            self.rt.recorder.event(self._now(), kind, info)  # type: ignore[attr-defined]
+            self.rt.recorder.event(self._now(), kind, info)
