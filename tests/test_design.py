@@ -345,8 +345,7 @@ def test_one_null_recorder_and_the_recorder_protocol():
     assert "joint_state" in methods and all(callable(getattr(Recorder, m, None)) for m in methods)
 
 
-# runtime/__init__.py is being reworked on another branch (h-state); it gets its TYPE_CHECKING block there
-LAZY_WITHOUT_TYPE_CHECKING = {"dyretkit.runtime"}
+LAZY_WITHOUT_TYPE_CHECKING: set[str] = set()  # every lazy package shows its exports to a type checker
 
 
 def _lazy_package(tree: ast.Module) -> tuple[dict[str, str], dict[str, str], list[str]]:
