@@ -26,6 +26,8 @@ class Parser(argparse.ArgumentParser):
         self._deferred: list[Callable[[argparse.ArgumentParser], None]] = []
 
     def defer(self, add: Callable[[argparse.ArgumentParser], None]) -> None:
+        """Add arguments only when this parser is used: `dyret --help` then builds no command's heavy option
+        groups."""
         self._deferred.append(add)
 
     def _complete(self) -> None:
@@ -33,14 +35,18 @@ class Parser(argparse.ArgumentParser):
             self._deferred.pop(0)(self)
 
     def parse_known_args(self, args: Any = None, namespace: Any = None) -> Any:
+        """Add the deferred arguments first: every parse (`parse_args` comes through here) sees the whole
+        parser."""
         self._complete()
         return super().parse_known_args(args, namespace)
 
     def format_help(self) -> str:
+        """Add the deferred arguments first, so `--help` lists them."""
         self._complete()
         return super().format_help()
 
     def format_usage(self) -> str:
+        """Add the deferred arguments first, so a usage line names them."""
         self._complete()
         return super().format_usage()
 

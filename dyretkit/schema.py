@@ -41,12 +41,15 @@ class Where:
         self.names: Mapping[str, Sequence[str]] = names or {}
 
     def key(self, k: object) -> Where:
+        """The place one key below this one (`FILE: a` then `FILE: a.b`), for the error that names it."""
         return Where(f"{self.text}{'.' if self._in_path else ': '}{k}", True, self.names)
 
     def item(self, i: int) -> Where:
+        """The place of list element `i` below this one (`FILE: stages[2]`)."""
         return Where(f"{self.text}[{i}]", True, self.names)
 
     def fail(self, message: str) -> NoReturn:
+        """Refuse the value at this place: one UserError line that starts with the file and key path."""
         raise UserError(f"{self.text}: {message}")
 
     def __str__(self) -> str:
@@ -103,6 +106,8 @@ class Number(Check):
 
 @dataclass(frozen=True)
 class Flag(Check):
+    """A boolean only: 1, 0 or the string "true" are refused rather than guessed at."""
+
     expect = "true or false"
 
     def __call__(self, v: Any, where: Where) -> bool:
@@ -143,6 +148,8 @@ class Choice(Check):
         return f"a {self.what} name"
 
     def known(self, where: Where) -> Sequence[str]:
+        """The allowed names at `where`: the fixed options, or the vocabulary named by `options` (the robot's
+        joints or legs) that the place carries."""
         return where.names.get(self.options, ()) if isinstance(self.options, str) else self.options
 
     def __call__(self, v: Any, where: Where) -> str:

@@ -52,10 +52,14 @@ class Bus(ABC):
     lockstep: bool = False
 
     @abstractmethod
-    def open(self) -> None: ...
+    def open(self) -> None:
+        """Acquire the backend (a CAN interface, a simulation) before the first tick; opening an open bus
+        does nothing, so `with bus:` around an already opened bus is safe."""
 
     @abstractmethod
-    def close(self) -> None: ...
+    def close(self) -> None:
+        """Release what `open` acquired; closing a closed bus does nothing, so a cleanup path may always call
+        it."""
 
     @abstractmethod
     def send(self, command: JointCommand) -> None:
@@ -79,7 +83,9 @@ class Bus(ABC):
         """Tell the robot side to stop following setpoints and hold/damp."""
 
     @abstractmethod
-    def health(self) -> BusHealth: ...
+    def health(self) -> BusHealth:
+        """The backend's own verdict and counters now: the runtime faults on `ok` False with the `faults` as
+        the reason."""
 
     def cycle(self, command: JointCommand | None) -> Feedback:
         """One tick's exchange: send `command` (None sends nothing: a read after the bus was told something

@@ -88,6 +88,9 @@ class CanBus(Bus):
 
     @property
     def codec(self) -> Codec:
+        """The codec is built from the DBC at `open()`, not in the constructor, so that constructing a bus
+        touches no file; before that this raises instead of handing out a codec for a database nobody
+        checked."""
         if self._codec is None:
             raise RuntimeError("CanBus is not open: it loads its codec from the DBC on open()")
         return self._codec

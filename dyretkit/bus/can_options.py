@@ -63,4 +63,6 @@ class CanOptions:
 
     @property
     def period_ns(self) -> int:
+        """The control period in integer nanoseconds: the CAN bus's lockstep clock and its telemetry
+        staleness limit count in it."""
         return int(round(self.control_period_s * 1e9))

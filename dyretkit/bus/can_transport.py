@@ -49,6 +49,8 @@ class CanTransport:
         self._lock = threading.Lock()
 
     def open(self) -> None:
+        """Open the python-can bus, then the traffic log if one is asked for; a log that cannot be created
+        shuts the bus down again, so a failed open leaves no interface held."""
         self.bus = open_can(self.options)
         path = self.options.log_path
         if path is not None:
@@ -61,6 +63,8 @@ class CanTransport:
                 raise
 
     def close(self) -> None:
+        """Stop the notifier thread before shutting the bus it reads, then stop the traffic log under the lock
+        its writer takes. Safe to call twice, and after a failed open."""
         if self._notifier is not None:
             self._notifier.stop(timeout=2.0)
             self._notifier = None

@@ -69,6 +69,9 @@ def frames_in_use(db, fd: bool):
 
 def load_table(db, rate_hz: float, bitrate: float = 1_000_000, fd: bool = False,
                data_bitrate: float | None = None) -> list[LoadRow]:
+    """One row per frame the configuration sends: its duration at worst-case stuffing and its share of the
+    bus. Control-rate frames run at `rate_hz`, fixed-rate ones at the DBC's cycle time, event frames count
+    zero."""
     if rate_hz <= 0 or bitrate <= 0:
         raise UserError(f"bus load: rate ({rate_hz} Hz) and bit rate ({bitrate} bit/s) must be positive")
     data_bps = float(data_bitrate or (5_000_000 if fd else bitrate))
@@ -120,6 +123,8 @@ def check_budget(db, rate_hz: float, bitrate: float = 1_000_000, fd: bool = Fals
 
 def markdown_table(db, rate_hz: float, bitrate: float = 1_000_000, fd: bool = False,
                    data_bitrate: float | None = None, limit: float = DEFAULT_LIMIT) -> str:
+    """The load table as it appears in docs/can-protocol.md (`dyret can load` prints the same text), so the
+    doc's figures are regenerated, never typed."""
     rows = load_table(db, rate_hz, bitrate, fd, data_bitrate)
     mode = (f"CAN-FD {bitrate / 1e6:g}/{(data_bitrate or 5_000_000) / 1e6:g} Mbit/s" if fd
             else f"classic CAN {bitrate / 1e6:g} Mbit/s")

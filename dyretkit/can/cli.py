@@ -23,6 +23,7 @@ _EMULATOR_DESCRIPTION = ("The robot's firmware as the CAN protocol specifies it 
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add `dyret can` and its sub-commands (load, generate, inspect, emulator)."""
     can_p = subparsers.add_parser("can", help="CAN protocol tools: bus load, generated files, log inspection, "
                                               "the firmware emulator")
     sub = can_p.add_subparsers(dest="can_command", metavar="SUBCOMMAND")
@@ -72,6 +73,8 @@ def cmd_load(args: argparse.Namespace) -> int:
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
+    """`dyret can generate [--check]`: rewrite the files derived from the protocol, or with --check list the
+    stale ones and exit 1 if there are any."""
     from dyretkit.can.generate import stale, write_all
 
     if args.check:

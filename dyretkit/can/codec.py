@@ -70,6 +70,7 @@ class Codec:
         return np.asarray(canon)[self.servo_to_canon]
 
     def to_canon(self, hw: np.ndarray) -> np.ndarray:
+        """Servo-id order -> canonical order: the inverse of `to_hw`, for telemetry arriving off the bus."""
         out = np.empty_like(np.asarray(hw))
         out[self.servo_to_canon] = hw
         return out
@@ -93,6 +94,9 @@ class Codec:
                            bitrate_switch=m.is_fd, check=True)
 
     def setpoint_frames(self, position: np.ndarray, seq: int, fd: bool = False) -> list[can.Message]:
+        """One tick's setpoints (canonical order, rad) as the frames the firmware takes: the classic group
+        frames, or the single FD frame on an FD bus, all carrying `seq` (mod 256) so the receiver applies
+        only a whole set."""
         hw = self.to_hw(np.asarray(position, dtype=np.float64))
         if hw.shape != (P.NSERVOS,):
             raise EncodeRejected(f"expected {P.NSERVOS} setpoints, got shape {np.shape(position)}")
@@ -109,6 +113,8 @@ class Codec:
         return out
 
     def telemetry_frames(self, kind: str, hw_values: np.ndarray, seq: int) -> list[can.Message]:
+        """The firmware side's telemetry for one quantity (`position`, `velocity` or `effort`), already in
+        servo-id order: the emulator and the benchmark use it to speak as the robot does."""
         short = {"position": "POS", "velocity": "VEL", "effort": "EFF"}[kind]
         out = []
         for g in range(P.GROUPS):

@@ -36,6 +36,8 @@ def servo_joint_names(meta: RobotMeta) -> list[str]:
 
 
 def protocol_frames(meta: RobotMeta | None = None) -> list[Frame]:
+    """The protocol's frames with the signals named by joint in servo-id order (from the robot metadata), the
+    one source the DBC text and the golden frames are rendered from."""
     return frames(servo_joint_names(meta or load_meta()))
 
 
@@ -104,6 +106,7 @@ def render_dbc(meta: RobotMeta | None = None) -> str:
 
 
 def dbc_path() -> Path:
+    """Where the committed DBC lives: what the firmware team builds against and what `load_database` reads."""
     return firmware_dir() / DBC_NAME
 
 

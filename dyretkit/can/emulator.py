@@ -96,6 +96,8 @@ class FirmwareEmulator:
 
     # -- frames in ------------------------------------------------------------------------------
     def handle(self, msg: can.Message) -> None:
+        """Act on one frame from the host as the firmware would: an e-stop id stops on any payload, a frame
+        the DBC refuses is counted and dropped, and the watchdog is checked after every frame."""
         if (msg.arbitration_id == P.ID_ESTOP and not msg.is_extended_id and not msg.is_error_frame
                 and not msg.is_remote_frame):
             self._count("estops")
@@ -176,6 +178,8 @@ class FirmwareEmulator:
 
     # -- the control period ---------------------------------------------------------------------
     def check_watchdog(self) -> bool:
+        """Latch into watchdog hold when no setpoint came within the armed timeout; True when it tripped now
+        (the trip is recorded so a test can see when setpoints stopped and when the hold began)."""
         if self.state == P.FwState.ACTIVE and self.last_sp_ns is not None:
             now = self._clock()
             if now - self.last_sp_ns >= self.watchdog_ns:
@@ -186,6 +190,7 @@ class FirmwareEmulator:
         return False
 
     def command(self) -> np.ndarray:
+        """What the servos are driven to this period: the host's target only while active, else the held pose."""
         return self.target if self.state == P.FwState.ACTIVE else self.hold
 
     def tick(self) -> None:
@@ -295,6 +300,7 @@ class FirmwareEmulator:
                 self.handle(msg)
 
     def start(self) -> None:
+        """Run in real time on a daemon thread, announcing first as a booting firmware does; `stop()` ends it."""
         self._stop.clear()
         self.announce()
         self._thread = threading.Thread(target=self.run, args=(self._stop,), name="dyret-fw-emulator",

@@ -24,6 +24,9 @@ GOLDEN_NAME = "golden_frames.txt"
 
 @dataclass(frozen=True)
 class GoldenLine:
+    """One line of the golden file. `values` holds every signal for a `frame` line, the offending signals for
+    a `reject` line (the value is unused) and nothing for a `short` line."""
+
     kind: str  # frame | reject | short
     name: str
     frame_id: int
@@ -58,6 +61,9 @@ def _group(frames, name: str, kind: str, seq_name: str, first: int, raws: list[i
 
 
 def golden_lines(meta: RobotMeta | None = None) -> list[GoldenLine]:
+    """The golden cases, packed from chosen raw integers: the rest pose, values near the ends of the ranges,
+    sequence numbers near 255, out-of-range values that must be rejected and frames too short to decode.
+    The committed file is written from this once; a test checks that the code still produces its bytes."""
     meta = meta or load_meta()
     frames = {f.name: f for f in protocol_frames(meta)}
     rest_hw = meta.rest_pose[meta.servo_order()]
@@ -105,6 +111,7 @@ def golden_lines(meta: RobotMeta | None = None) -> list[GoldenLine]:
 
 
 def format_lines(lines: list[GoldenLine]) -> str:
+    """The golden file's text, with a header saying who reads it; written once per protocol version."""
     text = [f"# DyRET CAN protocol v{P.PROTOCOL_VERSION} golden frames (see dyretkit/can/golden.py for the format).",
             "# Read by tests/test_can_golden.py (Python) and firmware_iface/test/test_golden.c (C)."]
     for g in lines:
@@ -114,10 +121,13 @@ def format_lines(lines: list[GoldenLine]) -> str:
 
 
 def golden_path() -> Path:
+    """The committed golden file (firmware_iface/golden_frames.txt) that the Python and C tests both read."""
     return firmware_dir() / GOLDEN_NAME
 
 
 def read_golden(path: str | Path | None = None) -> list[GoldenLine]:
+    """Parse a golden file (the committed one by default); a line of unknown kind raises with file and line,
+    since a golden file is a fixed reference and a damaged one must not pass as fewer checks."""
     p = Path(path) if path is not None else golden_path()
     out = []
     for n, line in enumerate(p.read_text().splitlines(), 1):

@@ -40,6 +40,8 @@ def _model_override(path: str | None) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    """`dyret evaluate`: one genome in MuJoCo, the numbers the evolution would record for it (a quick check of
+    a gait by hand, before or after a run)."""
     from dyretkit.evaluate.evaluator import evaluate_params
     from dyretkit.gait import builtin_layout
 
@@ -75,6 +77,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_study(args: argparse.Namespace) -> int:
+    """`dyret study`: random genomes per layout, to see how often each falls and what spans of turn rate and
+    speed it reaches (docs/sampling-study.md)."""
     from dyretkit.evaluate.study import run_study
 
     if args.n < 1:
@@ -94,6 +98,7 @@ def cmd_study(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add `dyret evaluate` and `dyret study`."""
     p = sub.add_parser("evaluate", help="evaluate one genome in MuJoCo: fitness, descriptors, fall")
     p.add_argument("--layout", default="simple", help="simple | medium | complex (default simple)")
     p.add_argument("--genes", required=True, help="comma-separated genes in [0, 1], e.g. 0.5,0.5,0.5")

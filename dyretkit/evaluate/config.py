@@ -62,6 +62,8 @@ class EvalConfig:
     leg_offset_max_mm: float = setting(5.0, _ANY)  # each foot U[-max, max] higher or lower (uneven ground)
 
     def to_dict(self) -> dict:
+        """Every setting as plain values, for the records that must say how a fitness was measured (a run's
+        config, a library's manifest, a study's report); `from_dict` reads it back."""
         return asdict(self)
 
     @classmethod

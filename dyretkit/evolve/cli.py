@@ -13,6 +13,7 @@ from dyretkit.errors import UserError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add `dyret evolve`."""
     p = sub.add_parser("evolve", help="evolve a gait repertoire (MAP-Elites with incremental upgrades)",
                        description="Evolve a repertoire of gaits with MAP-Elites and incremental layout upgrades. "
                                    "With no arguments: the 'quick' config (about 6 minutes on 2 cores).")
@@ -36,6 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
+    """`dyret evolve`: start a run from a config, or `--resume` one with its stored settings (any other
+    setting given with it is refused), then print a one-line summary and the run directory."""
     from dyretkit.evolve import load_config, run_evolution
 
     for name in ("evals", "init", "seed"):

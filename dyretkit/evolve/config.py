@@ -28,6 +28,9 @@ BUILTIN_LAYOUTS = ("simple", "medium", "complex")
 
 @dataclass(frozen=True)
 class Stage:
+    """One stage of an incremental run: evolve with `layout` until the fraction `until` of the budget is spent
+    (a fraction, so a budget override scales every stage)."""
+
     layout: str
     until: Fraction  # fraction of the evaluation budget (after the initial population) at which it ends
 
@@ -68,6 +71,7 @@ class EvolveConfig:
 
     # -- derived -------------------------------------------------------------------------------------
     def layout(self, name: str) -> Layout:
+        """The genome layout by name: one the config itself defines under `layouts:` wins over a built-in one."""
         if name in self.layouts:
             spec = self.layouts[name]
             return layout_from_spec(name, spec.get("genes", []), fixed=spec.get("fixed"), where=f"layouts.{name}")
@@ -75,6 +79,7 @@ class EvolveConfig:
 
     @property
     def final_layout(self) -> str:
+        """The last stage's layout: the genome every elite of a finished run is expressed in."""
         return self.stages[-1].layout
 
     def stage_ends(self) -> list[int]:
@@ -83,9 +88,12 @@ class EvolveConfig:
 
     @property
     def cells(self) -> int:
+        """The number of archive cells (turn-rate bins x speed bins), the denominator of coverage."""
         return self.dims[0] * self.dims[1]
 
     def to_dict(self) -> dict[str, Any]:
+        """The config in the shape its YAML file has: a run directory stores it and `--resume` compares
+        against it, so loading it back gives an equal config."""
         doc: dict[str, Any] = {
             "name": self.name, "description": self.description, "seed": self.seed, "evals": self.evals,
             "init": self.init, "batch": self.batch,
@@ -263,6 +271,8 @@ def _eval_config(doc: Any, where: Where, seed: int) -> EvalConfig:
 
 
 def resolve_config_path(name_or_path: str | Path) -> Path:
+    """A config name or path -> its file: a `.yaml`/`.yml` name or an existing path is taken as a file,
+    anything else must be one of the shipped names in sim/; an unknown one is a UserError listing them."""
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") or p.exists():
         if not p.is_file():

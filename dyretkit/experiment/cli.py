@@ -19,6 +19,7 @@ PAPER = "simple,medium,complex,incremental,incremental2,incremental3"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add `dyret experiment`."""
     p = sub.add_parser("experiment", help="run configurations x repetitions, resumable, then metrics, "
                        "statistics, figures and table (the paper's §4)",
                        description="Run every configuration x repetition (seeds from --seed), resumable after a "
@@ -54,6 +55,8 @@ def _budgets(exp: Experiment) -> dict[str, int]:
 
 
 def handle(args: argparse.Namespace) -> int:
+    """`dyret experiment`: run or resume every configuration x repetition under an exclusive lock on the
+    output directory, then write the report; exit 1 if any run failed (a re-run resumes it)."""
     from dyretkit.experiment.report import write_report
 
     out: Path = args.out

@@ -136,6 +136,7 @@ _PATH_HELP = ("a library's name under primitives/ (e.g. dyret-default), a versio
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add `dyret export` and `dyret library` with its sub-commands (inspect, validate, robustness, diff)."""
     p = sub.add_parser("export", help="export a `dyret evolve` run directory as a versioned primitive library",
                        description="Write OUT/NAME/VERSION/ (manifest.json, manifest.sha256, primitives.csv) from "
                                    "a run directory: gaits that did not fall, optionally above a normalised "

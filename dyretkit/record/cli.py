@@ -10,6 +10,7 @@ from dyretkit.errors import UserError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add `dyret replay`."""
     p = subparsers.add_parser(
         "replay", help="turn a run log (ours or any ROS 2 MCAP) or an evolve log into a Rerun recording",
         description="Read LOG front to back (a log whose writer was killed is read up to its last flushed "

@@ -10,6 +10,7 @@ DEADMAN_S = 0.5  # five missed messages of the shipped layout's 10 Hz Teleop pan
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add `dyret serve`, which takes the same runtime options as `dyret run`."""
     from dyretkit.runtime.cli import add_runtime_options
 
     p = subparsers.add_parser(

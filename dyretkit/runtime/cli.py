@@ -21,6 +21,7 @@ DEFAULT_LIBRARY = primitives_dir() / DEFAULT_LIBRARY_NAME  # the folder default_
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add `dyret run`."""
     p = subparsers.add_parser("run", help="walk a primitive library: loopback (MuJoCo) or CAN",
                               description="Select primitives for speed/turn-rate commands and stream their "
                                           "setpoints through the safety layer to a bus; report tracking.")
@@ -181,6 +182,8 @@ def runtime_config(args: argparse.Namespace, **settings: object) -> RuntimeConfi
 
 
 def run_command(args: argparse.Namespace) -> int:
+    """`dyret run`: check the library and the options before any bus or log exists, play the script, print the
+    report; exit 1 for a run that ended in a fault or an e-stop or whose log stopped."""
     from tqdm import tqdm
 
     from dyretkit.runtime.guard import check_library

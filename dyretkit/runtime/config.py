@@ -52,13 +52,16 @@ class RuntimeConfig:
 
     @property
     def period_s(self) -> float:
+        """The control period in seconds, derived from `rate_hz` (the one setting a user writes)."""
         return 1.0 / self.rate_hz
 
     @property
     def period_ns(self) -> int:
+        """The control period in integer nanoseconds, the unit of the loop's clock."""
         return int(round(1e9 / self.rate_hz))
 
     def to_dict(self) -> dict:
+        """Every setting as plain values; `RuntimeConfig(**d)` builds the same config again."""
         return asdict(self)
 
     def validate(self, where: str | Where = "runtime") -> RuntimeConfig:
@@ -71,5 +74,6 @@ class RuntimeConfig:
 
     @classmethod
     def field_names(cls) -> list[str]:
+        """The setting names in declaration order: the keywords `RuntimeConfig(...)` accepts."""
         return [f.name for f in fields(cls)]
 

@@ -22,6 +22,7 @@ class DeadMan:
     timed_out: bool = False
 
     def give(self, value: tuple[float, float], label: str, t_ns: int) -> None:
+        """A new command: it is in force from `t_ns` and its timeout is re-armed."""
         self.value, self.label, self.t_ns, self.timed_out = value, label, t_ns, False
 
     def forget(self) -> None:
@@ -46,6 +47,8 @@ class DeadMan:
             self.t_ns = max(self.t_ns, t_ns)
 
     def fresh(self, t_ns: int) -> bool:
+        """Whether the last command is still within its timeout at `t_ns` (boundary inclusive); False with no
+        command."""
         return self.t_ns is not None and (t_ns - self.t_ns) <= self.timeout_s * 1e9
 
     def expire(self, t_ns: int) -> float | None:

@@ -97,6 +97,7 @@ class GuardedRecorder(NullRecorder):
 
     @property
     def ok(self) -> bool:
+        """False once the recorder has failed: the log then ends at that record, and the report says so."""
         return self.error is None
 
 
@@ -111,6 +112,7 @@ class GuardedProgress:
         self.inner = inner
 
     def update(self, n: int = 1) -> None:
+        """Pass `n` ticks on; the first exception silences the bar for good rather than reaching the loop."""
         if self.inner is None:
             return
         try:

@@ -150,7 +150,8 @@ class LoopStats:
 class Progress(Protocol):
     """What the loop reports ticks to (a tqdm bar, wrapped by the runtime so that a broken one goes quiet)."""
 
-    def update(self, n: int = 1) -> object: ...
+    def update(self, n: int = 1) -> object:
+        """`n` more ticks done; the result is ignored (tqdm returns whether it redrew)."""
 
 
 class ControlLoop:

@@ -37,14 +37,17 @@ class Achieved:
 
     @property
     def full(self) -> bool:
+        """Whether the window holds a whole gait period: before that the averages are of a partial cycle."""
         return len(self._speed) == self.window
 
     @property
     def mean_speed(self) -> float:
+        """Forward speed (m/s, along the body's heading) averaged over the window; 0.0 before the first tick."""
         return self._sum_speed / len(self._speed) if self._speed else 0.0
 
     @property
     def mean_turn_rate(self) -> float:
+        """Yaw rate (rad/s) averaged over the window; 0.0 until two ticks have given one."""
         return self._sum_turn / len(self._turn) if self._turn else 0.0
 
     def update(self, body: BodyState) -> None:

@@ -172,6 +172,7 @@ class Segments:
         return self._kept[index]
 
     def to_dicts(self) -> list[dict]:
+        """The kept segments as the report's rows; the dropped ones survive only in `tracking`'s running sums."""
         return [s.to_dict() for s in self._kept]
 
     def tracking(self, segs: list[dict]) -> dict:
@@ -210,6 +211,7 @@ class ReportSink(NullRecorder):
 
     @property
     def commands_rejected(self) -> int:
+        """How many commands the runtime refused (non-finite or out of range), for the report's summary."""
         return self.events.get("command_rejected", 0)
 
     def _since_origin_s(self, t_ns: int) -> float:
@@ -231,6 +233,8 @@ class ReportSink(NullRecorder):
         return True
 
     def count(self, kind: str) -> None:
+        """Count one event the runtime does not log as a record of its own (a failed notice, logging
+        stopping)."""
         self.events[kind] = self.events.get(kind, 0) + 1
 
     def logging_stopped(self, t_ns: int) -> float:

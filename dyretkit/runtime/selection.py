@@ -33,6 +33,9 @@ from dyretkit.library.primitive import Primitive, PrimitiveLibrary
 
 @dataclass
 class Selection:
+    """The selector's answer for one tick. `saturated`: the target lay outside the library's descriptor ranges
+    or farther than the reach radius from every primitive: the library has no gait for what was asked."""
+
     index: int
     primitive: Primitive
     distance: float  # normalised distance from the (clipped) target to the chosen primitive
@@ -83,13 +86,19 @@ class Selector:
         self._saturated = False
 
     def normalise(self, turn_rate: float, speed: float) -> np.ndarray:
+        """(turn rate rad/s, speed m/s) -> the unit square of the library's descriptor ranges, where distances
+        are measured. Note the order: turn rate first, as the archive's axes are; `select` takes speed
+        first."""
         return (np.array([turn_rate, speed], dtype=np.float64) - self.lo) / self.width
 
     def denormalise(self, z: np.ndarray) -> tuple[float, float]:
+        """A point of the unit square back to (turn rate rad/s, speed m/s): the inverse of `normalise`."""
         d = self.lo + np.asarray(z) * self.width
         return float(d[0]), float(d[1])
 
     def reset(self) -> None:
+        """Forget the current primitive and the saturation episode: after a re-arm the first pick has no
+        hysteresis to honour and a saturated target is reported again."""
         self.current = None
         self._saturated = False
 
@@ -135,6 +144,8 @@ class Selector:
         return best, float(np.hypot(*(self.points[best] - zc)))
 
     def select(self, speed: float, turn_rate: float) -> Selection:
+        """The primitive for a command (speed m/s, turn rate rad/s: the command's order); finite input
+        required."""
         return self.select_normalised(self.normalise(turn_rate, speed))
 
     def pin(self, index: int, z: np.ndarray) -> Selection:

@@ -75,6 +75,8 @@ class GaitGenerator:
 
     # -- the mix -----------------------------------------------------------------------------------------
     def weights(self) -> list[tuple[float, Source]]:
+        """The current mix as (weight, source) pairs summing to 1, the target last; a settled fade is the
+        target alone."""
         a = self._alpha
         if a >= 1.0:
             return [(1.0, self._to)]
@@ -84,10 +86,12 @@ class GaitGenerator:
 
     @property
     def target(self) -> Source:
+        """The source being faded to (the whole output once `fading` is False)."""
         return self._to
 
     @property
     def fading(self) -> bool:
+        """Whether a cross-fade is still running: the state machine waits for it before a ramp counts as done."""
         return self._alpha < 1.0
 
     def fade_to(self, source: Source, window_s: float) -> None:
@@ -102,6 +106,7 @@ class GaitGenerator:
         self._rate = 1.0 / window_s if window_s > 0 else float("inf")
 
     def reset_phase(self) -> None:
+        """Restart the shared gait clock at phase 0 (the start of every source's cycle)."""
         self.phase = 0.0
 
     # -- one tick --------------------------------------------------------------------------------------
@@ -123,6 +128,8 @@ class GaitGenerator:
         return num / den if den > 0 else self.nominal_period_s
 
     def advance(self, dt: float) -> None:
+        """Move the shared phase by `dt` seconds at the mix's weighted period and the fade by its rate; a
+        period that makes the phase non-finite raises instead of sending NaN setpoints."""
         period = self.period()
         phase = (self.phase + dt / period) % 1.0  # a zero period raises ZeroDivisionError here
         if not math.isfinite(phase):  # a subnormal period: NaN phase, every setpoint NaN from now on

@@ -105,10 +105,13 @@ class Mode:
 
     @property
     def armed(self) -> bool:
+        """Whether the robot side may follow setpoints (arming through stopping); the latched states are not
+        armed."""
         return self.state in ARMED
 
     @property
     def latched(self) -> bool:
+        """Whether a fault or e-stop holds the machine until an explicit `rearm()`."""
         return self.state in LATCHED
 
     @property
@@ -129,6 +132,8 @@ class Transition:
 
     @property
     def moved(self) -> bool:
+        """Whether the state changes (a `stay` with actions only does not): the runtime logs a `state`
+        event only for a transition that moved."""
         return self.old.state != self.new.state
 
 
@@ -303,22 +308,27 @@ class StateMachine:
 
     @property
     def state(self) -> State:
+        """The current state (a shortcut to `mode.state`, which the rest of the mode goes with)."""
         return self.mode.state
 
     @property
     def reason(self) -> str:
+        """Why the machine is where it is (a fault's or e-stop's cause), as the report and the log show it."""
         return self.mode.reason
 
     @property
     def fault_ramp(self) -> str | None:
+        """The reason of a software fault whose ramp to rest is running; None when no such ramp is."""
         return self.mode.fault_ramp
 
     @property
     def armed(self) -> bool:
+        """See `Mode.armed`: whether the robot side may follow setpoints now."""
         return self.mode.armed
 
     @property
     def latched(self) -> bool:
+        """See `Mode.latched`: whether only an explicit `rearm()` leaves the current state."""
         return self.mode.latched
 
     def commit(self, t: Transition) -> None:
