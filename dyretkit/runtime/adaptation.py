@@ -58,7 +58,9 @@ from dyretkit.library.primitive import PrimitiveLibrary
 from dyretkit.userdata import finite_float
 
 FORMAT = "dyretkit-adaptation"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: observations carry a context ("walk" or "start"); 1 (no context) is read as "walk"
+READS = (1, 2)
+CONTEXTS = ("walk", "start")
 
 
 @dataclass(frozen=True)
@@ -76,9 +78,14 @@ class AdaptConfig:
     fall_weight: float = 0.5  # cost per unit fall_rate (library spread, when stored)
     fall_penalty: float = 1.0  # a gait that fell on this robot: as if it were 20 cells from the command
     trust_radius: float = 0.075  # candidates: labels within 1.5 cells of the command (else the 8 nearest)
+    separate_starts: bool = True  # learn cycles since a start apart from cycles after a switch
 
     def validate(self) -> AdaptConfig:
         for k, v in asdict(self).items():
+            if k == "separate_starts":
+                if not isinstance(v, bool):
+                    raise UserError(f"adaptation.{k}: must be true or false, got {v!r}")
+                continue
             x = finite_float(v)
             if x is None or x < 0 or (k in ("length_scale", "noise_std", "max_count") and x <= 0):
                 raise UserError(f"adaptation.{k}: must be a finite number >= 0 (> 0 for scales), got {v!r}")
@@ -200,7 +207,14 @@ class Adaptation:
         spread, self.fall_rate = _spread(library, (self.lo, self.width))
         prior_std = np.sqrt(spread ** 2 + self.cfg.gap_std ** 2)
         origin = (np.zeros(2) - self.lo) / self.width  # standing still, normalised
-        self.gp = RepertoireGP(labels, prior_std, self.cfg, origin)
+        # Two pools of observations (docs/runtime.md "Adaptation"): every settled cycle ("walk", what the
+        # robot does), and the cycles of a gait walked since a start from standing ("start"). A started
+        # gait differs from the same gait entered by a switch (measured on 2.0.0: a gait that tracked for
+        # 23 cycles after a switch missed by 2-7x more started from rest), so a start is chosen by its own.
+        self.gp = RepertoireGP(labels, prior_std, self.cfg, origin)  # every settled cycle
+        self.start_gp = RepertoireGP(labels, prior_std, self.cfg, origin)  # cycles since a start
+        self.since_start = False  # the current gait has run since a start, with no switch since
+        self.starting = False  # the start ramp is on: the start pool decides
         _blas_controller()  # finds the BLAS libraries (~20 ms) now, not in the first update's tick
         self.labels = labels
         self.last_error: dict[int, float] = {}  # primitive -> |command - achieved| of its last sample
@@ -221,18 +235,33 @@ class Adaptation:
 
     # -- learning ------------------------------------------------------------------------------------
     def observe(self, index: int, command_z: np.ndarray, achieved_z: np.ndarray) -> None:
-        """One sample: a whole steady gait cycle of primitive `index` achieved `achieved_z` (normalised)."""
+        """One sample: a whole steady gait cycle of primitive `index` achieved `achieved_z` (normalised);
+        the walk pool learns it, and the start pool too while the gait has run since a start."""
         a = np.asarray(achieved_z, dtype=np.float64)
         if not np.all(np.isfinite(a)):
             return
         self.samples += 1
         self.last_error[index] = float(np.hypot(*(np.asarray(command_z) - a)))
         residual = a - self.labels[index]
+        contexts = ("walk", "start") if self.since_start else ("walk",)
         if self.threaded:
             self._ensure_worker()
-            self._queue.put((index, residual))
+            self._queue.put((index, residual, contexts))
         else:
-            self._learn(index, residual)
+            self._learn(index, residual, contexts)
+
+    def phase(self, start: bool, walking: bool) -> None:
+        """Where the runtime is: `start` when it starts walking from standing (the start pool picks, and
+        the gait it picks is learned as a started one until the first switch), `walking` once the
+        start ramp has ended (from then on the walk pool judges every other gait)."""
+        if not self.cfg.separate_starts:
+            return
+        if start:
+            self.since_start = True
+        self.starting = start or not walking
+
+    def pool(self, context: str) -> RepertoireGP:
+        return self.start_gp if context == "start" else self.gp
 
     def fell(self, index: int) -> None:
         """The robot fell while primitive `index` was selected (or fading in): it is not chosen again
@@ -240,10 +269,12 @@ class Adaptation:
         self.falls[index] += 1
         self._cache = None
 
-    def _learn(self, index: int, residual: np.ndarray) -> None:
+    def _learn(self, index: int, residual: np.ndarray, contexts: tuple[str, ...] = ("walk",)) -> None:
         t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
-        self.gp.add(index, residual)
-        self.gp.refresh()
+        for context in contexts:
+            gp = self.pool(context)
+            gp.add(index, residual)
+            gp.refresh()
         self.update_ns.append(time.perf_counter_ns() - t0)
         self.update_cpu_ns.append(time.thread_time_ns() - c0)  # not inflated by preemption
         if self.on_update is not None:
@@ -289,13 +320,20 @@ class Adaptation:
         return self.labels + self.gp.mean
 
     def choose(self, z: np.ndarray, current: int | None, reach_radius: float) -> Choice:
+        """The primitive to walk for target `z`: while starting, by the start pool; otherwise every
+        candidate by the walk pool (it would be entered by a switch) except a current gait walked since
+        a start, which is judged by the start pool (how it is actually running)."""
         z = np.asarray(z, dtype=np.float64)
-        key = (z.tobytes(), self.gp.version, current, self.last_error.get(current) if current is not None else None,
-               int(self.falls.sum()))
+        key = (z.tobytes(), self.gp.version, self.start_gp.version, current, self.starting, self.since_start,
+               self.last_error.get(current) if current is not None else None, int(self.falls.sum()))
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
         c = self.cfg
-        mean, std = self.gp.mean, self.gp.std
+        gp = self.start_gp if self.starting else self.gp
+        mean, std = gp.mean, gp.std
+        if not self.starting and self.since_start and current is not None:
+            mean, std = mean.copy(), std.copy()
+            mean[current], std[current] = self.start_gp.mean[current], self.start_gp.std[current]
         pred = self.labels + mean
         zc = np.clip(z, 0.0, 1.0)
         err = np.hypot(pred[:, 0] - zc[0], pred[:, 1] - zc[1])
@@ -326,6 +364,8 @@ class Adaptation:
         from dyretkit.runtime.selection import Selection
 
         ch = self.choose(z, selector.current, selector.reach_radius)
+        if selector.current is not None and ch.index != selector.current:
+            self.since_start = False  # entered by a switch: its cycles are the walk pool's only
         selector.current = ch.index
         newly = ch.saturated and not self._saturated
         self._saturated = ch.saturated
@@ -333,7 +373,8 @@ class Adaptation:
         return Selection(ch.index, self.library.primitives[ch.index], d, ch.saturated, newly)
 
     def stats(self) -> dict:
-        return {"samples": self.samples, "updates": self.gp.updates, "observed": int(len(self.gp.observed())),
+        return {"samples": self.samples, "updates": self.gp.updates + self.start_gp.updates,
+                "observed": int(len(self.gp.observed())), "observed_start": int(len(self.start_gp.observed())),
                 "falls_learned": int(self.falls.sum())}
 
     # -- reporting -----------------------------------------------------------------------------------
@@ -345,11 +386,14 @@ class Adaptation:
         return {
             **self.behaviour(),
             "update": self.gp.updates,
-            "samples": int(self.gp.count.sum()),
+            "samples": int(self.gp.count.sum() + self.start_gp.count.sum()),
             "primitive": self.ids[last] if last is not None else None,
             "mean_shift": (self.gp.mean.mean(axis=0) * self.width).tolist(),
             "observed": [{"id": self.ids[i], "n": int(self.gp.count[i]),
                           "std": (self.gp.std[i] * self.width).tolist()} for i in idx],
+            "observed_start": [{"id": self.ids[i], "n": int(self.start_gp.count[i]),
+                                "learned": (self.lo + (self.labels[i] + self.start_gp.mean[i]) * self.width).tolist()}
+                               for i in self.start_gp.observed()],
         }
 
     def behaviour(self) -> dict:
@@ -364,11 +408,14 @@ class Adaptation:
         self.drain()
         lib = self.library
         obs = []
-        for i in np.flatnonzero((self.gp.count > 0) | (self.falls > 0)):
-            n = int(self.gp.count[i])
-            obs.append({"primitive": self.ids[i], "n": n, "falls": int(self.falls[i]),
-                        "mean": (self.gp.sum[i] / max(n, 1) * self.width).tolist(),
-                        "sumsq": (self.gp.sumsq[i] * self.width ** 2).tolist()})
+        for context in CONTEXTS:  # the falls ride on the walk pool's entry (one per primitive)
+            gp = self.pool(context)
+            falls = self.falls if context == "walk" else np.zeros_like(self.falls)
+            for i in np.flatnonzero((gp.count > 0) | (falls > 0)):
+                n = int(gp.count[i])
+                obs.append({"primitive": self.ids[i], "context": context, "n": n, "falls": int(falls[i]),
+                            "mean": (gp.sum[i] / max(n, 1) * self.width).tolist(),
+                            "sumsq": (gp.sumsq[i] * self.width ** 2).tolist()})
         body = {"format": FORMAT, "format_version": FORMAT_VERSION, "robot": robot,
                 "library": {"name": lib.name, "version": lib.version, "sha256": lib.sha256},
                 "units": "residual = achieved - label, [turn_rate rad/s, speed m/s]",
@@ -408,6 +455,9 @@ class Adaptation:
             at = f"{where}: observations[{k}]"
             if not isinstance(o, dict) or o.get("primitive") not in index:
                 raise UserError(f"{at}: expected {{primitive, n, mean, sumsq}} naming a primitive of the library")
+            context = o.get("context", "walk")
+            if context not in CONTEXTS:
+                raise UserError(f"{at}.context: expected one of {', '.join(CONTEXTS)}")
             n, falls = o.get("n"), o.get("falls", 0)
             for key, v in (("n", n), ("falls", falls)):
                 if isinstance(v, bool) or not isinstance(v, int) or v < 0:
@@ -421,13 +471,16 @@ class Adaptation:
                 if xs is None or any(x is None for x in xs):
                     raise UserError(f"{at}.{key}: expected two finite numbers")
                 vals.append(np.array(xs))
-            pending.append((index[o["primitive"]], n, falls, vals[0] / self.width, vals[1] / self.width ** 2))
-        for i, n, falls, mean, sumsq in pending:
+            pending.append((index[o["primitive"]], context, n, falls, vals[0] / self.width,
+                            vals[1] / self.width ** 2))
+        for i, context, n, falls, mean, sumsq in pending:
+            gp = self.pool(context)
             self.falls[i] += falls
-            self.gp.count[i] += n
-            self.gp.sum[i] += n * mean
-            self.gp.sumsq[i] += sumsq
+            gp.count[i] += n
+            gp.sum[i] += n * mean
+            gp.sumsq[i] += sumsq
         self.gp.refresh()
+        self.start_gp.refresh()
         self._cache = None
 
 
@@ -444,9 +497,9 @@ def _parse(raw: bytes, p: Path) -> dict:
         raise UserError(f"{p}: not an adaptation file (bad or truncated JSON at line {exc.lineno})") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise UserError(f"{p}: not an adaptation file (no \"format\": \"{FORMAT}\")")
-    if doc.get("format_version") != FORMAT_VERSION:
+    if doc.get("format_version") not in READS:
         raise UserError(f"{p}: adaptation format version {str(doc.get('format_version'))[:20]}, this "
-                        f"dyretkit reads {FORMAT_VERSION}")
+                        f"dyretkit reads {', '.join(map(str, READS))}")
     stored = doc.pop("sha256", None)
     if stored != _digest(doc):
         raise UserError(f"{p}: adaptation file checksum mismatch (edited or corrupt): refusing it")

@@ -44,8 +44,9 @@ class DescriptorPI:
         self.measured.clear()
         self.pinned = None
 
-    def update(self, command_z: np.ndarray, achieved_z: np.ndarray, current: int) -> None:
-        """One sample: a whole steady gait cycle's mean behaviour of primitive `current` vs the command."""
+    def update(self, command_z: np.ndarray, achieved_z: np.ndarray, current: int, pin: bool = True) -> None:
+        """One sample: a whole steady gait cycle's mean behaviour of primitive `current` vs the command.
+        `pin=False` (under adaptation, which keeps its own per-gait memory): integrate only."""
         self.samples += 1
         if self.pinned is not None:
             return
@@ -53,7 +54,7 @@ class DescriptorPI:
         size = float(np.hypot(*error))
         self.measured[current] = size
         best = min(self.measured, key=self.measured.get)
-        if best != current:
+        if pin and best != current:
             self.pinned = best
             return
         if size <= self.deadband:

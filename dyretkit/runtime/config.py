@@ -38,6 +38,7 @@ class RuntimeConfig:
     # adaptation (adaptation.py): a GP over the library learns each primitive's behaviour on this robot and
     # selection picks by it; sampled like the closed loop, excludes it (docs/runtime.md "Adaptation")
     adapt: bool = False
+    adapt_trim: bool = False  # under adaptation, the closed loop's PI also trims the target (docs/runtime.md)
     # report: achieved values are averaged from this long after each segment's start; None = the switch's
     # cross-fade plus one gait cycle (1.5 s by default)
     settle_s: float | None = None

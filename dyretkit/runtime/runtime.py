@@ -449,15 +449,17 @@ class Runtime:
 
     def _selection(self, dt: float, allow_pi: bool = True):
         speed, turn = self._cmd
-        z = self.selector.normalise(turn, speed)
-        if self.cfg.closed_loop and allow_pi:
-            meas = self._cycle_sample()
+        command_z = z = self.selector.normalise(turn, speed)
+        adapt = self.adaptation is not None
+        meas = self._cycle_sample() if allow_pi and (self.cfg.closed_loop or adapt) else None
+        if self.cfg.closed_loop or (adapt and self.cfg.adapt_trim):
             if meas is not None:
-                self.pi.update(z, meas, self.selector.current)
+                # under adaptation the PI only trims the target between the gaits the model picks from
+                self.pi.update(z, meas, self.selector.current, pin=not adapt)
             z = self.pi.target(z)
         self.target_z = z
-        if self.adaptation is not None:
-            sel = self._adapted(z, allow_pi)
+        if adapt:
+            sel = self._adapted(command_z, z, meas, start=not allow_pi)
         elif self.cfg.closed_loop and self.pi.pinned is not None:
             sel = self.selector.pin(self.pi.pinned, z)
         else:
@@ -484,12 +486,14 @@ class Runtime:
         self.pi.fresh = False
         return self.selector.normalise(self.achieved.mean_turn_rate, self.achieved.mean_speed)
 
-    def _adapted(self, z: np.ndarray, learn: bool):
-        """Adaptation (adaptation.py): learn from each steady cycle, pick by the learned behaviour."""
-        meas = self._cycle_sample() if learn else None
+    def _adapted(self, command_z: np.ndarray, z: np.ndarray, meas: np.ndarray | None, start: bool):
+        """Adaptation (adaptation.py): learn from each steady cycle, pick by the learned behaviour; a start
+        from standing is chosen by (and learned into) the start pool until the first switch."""
+        a = self.adaptation
+        a.phase(start, self.sm.state == State.WALKING)
         if meas is not None and self.selector.current is not None:
-            self.adaptation.observe(self.selector.current, z, meas)
-        return self.adaptation.select(self.selector, z)
+            a.observe(self.selector.current, command_z, meas)
+        return a.select(self.selector, z)
 
     def _select(self, t_ns: int, dt: float) -> None:
         sel = self._selection(dt)
