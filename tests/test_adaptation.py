@@ -181,7 +181,7 @@ def _refused(tmp_path, text: bytes | str, lib_args=(), capsys=None) -> str:
     (lambda s: "not json at all", "bad or truncated JSON"),
     (lambda s: s.replace('"falls": 0', '"falls": 3', 1), "checksum"),
     (lambda s: s.replace("dyretkit-adaptation", "something-else"), "not an adaptation file"),
-    (lambda s: s.replace('"format_version": 1', '"format_version": 9'), "version 9"),
+    (lambda s: s.replace('"format_version": 2', '"format_version": 9'), "version 9"),
 ])
 def test_bad_files_are_refused_in_one_line_and_left_alone(learned, tmp_path, capsys, mutate, message):
     path, _ = learned
@@ -222,7 +222,8 @@ def test_cli_saves_learns_across_commands_and_logs(tmp_path, capsys):
     rep = json.loads(capsys.readouterr().out)
     assert rep["adapt"] and rep["adaptation"]["samples"] >= 3 and rep["adaptation"]["file"] == str(f)
     doc = json.loads(f.read_text())
-    assert doc["robot"] == "low-friction" and sum(o["n"] for o in doc["observations"]) == rep["adaptation"]["samples"]
+    walk = [o for o in doc["observations"] if o["context"] == "walk"]  # every sample; "start" repeats some
+    assert doc["robot"] == "low-friction" and sum(o["n"] for o in walk) == rep["adaptation"]["samples"]
     msgs = [e for e in LogReader(tmp_path / "log" / "run.mcap").entries() if e.topic == "/adaptation"]
     assert len(msgs) == rep["adaptation"]["updates"]
     last = json.loads(msgs[-1].msg.data)
@@ -239,3 +240,70 @@ def test_config_refuses_bad_numbers():
     with pytest.raises(UserError, match="adaptation.length_scale"):
         replace(AdaptConfig(), length_scale=0.0).validate()
     assert isinstance(RepertoireGP(np.zeros((1, 2)), np.ones((1, 2)), AdaptConfig()).posterior()[0], np.ndarray)
+
+
+# -- starts from standing are learned apart -------------------------------------------------------------
+def test_a_start_is_chosen_by_the_start_pool_and_learned_into_both(lib):
+    """A gait that tracks after a switch but not from standing: the walk pool keeps the first, the start
+    pool the second, and the next start picks by the start pool (measured on 2.0.0, docs/runtime.md)."""
+    a = _fresh(lib)
+    sel = Selector(lib)
+    z = sel.normalise(0.3, 0.05)
+    good = a.choose(z, None, 0.1).index
+    for _ in range(6):  # after switches it does exactly what it should
+        a.observe(good, z, z)
+    a.phase(start=True, walking=False)
+    assert a.choose(z, None, 0.1).index == good  # nothing known about starts: the walk pool's knowledge
+    # ... it is not: started from standing, it turns half as much, twice
+    for _ in range(2):
+        a.observe(good, z, z - np.array([0.08, 0.0]))
+    assert a.start_gp.count[good] == 2 and a.gp.count[good] == 8
+    a.phase(start=False, walking=True)
+    a.phase(start=True, walking=False)  # the next start
+    started = a.select(sel, z).index
+    assert started != good and a.since_start
+    a.phase(start=False, walking=True)
+    a.observe(started, z, z - np.array([0.2, 0.0]))  # this start goes badly: switch
+    assert a.start_gp.count[started] == 1
+    assert a.select(sel, z).index != started and not a.since_start  # from now on, the walk pool's only
+    a.observe(sel.current, z, z)
+    assert a.start_gp.count.sum() == 3
+
+
+def test_the_file_keeps_the_contexts_and_reads_format_1(lib, tmp_path):
+    a = _fresh(lib)
+    z = np.array([0.5, 0.5])
+    a.observe(3, z, z)
+    a.phase(start=True, walking=False)
+    a.observe(7, z, z + 0.05)
+    a.save(tmp_path / "v2.json")
+    doc = json.loads((tmp_path / "v2.json").read_text())
+    assert doc["format_version"] == 2
+    assert sorted((o["primitive"], o["context"]) for o in doc["observations"]) == sorted(
+        [(lib.primitives[3].id, "walk"), (lib.primitives[7].id, "walk"), (lib.primitives[7].id, "start")])
+    b = _fresh(lib)
+    b.load(tmp_path / "v2.json")
+    np.testing.assert_array_equal(b.start_gp.count, a.start_gp.count)
+    np.testing.assert_allclose(b.start_gp.mean, a.start_gp.mean, atol=1e-12)
+    # a format-1 file (no contexts) is every cycle: the walk pool
+    from dyretkit.runtime.adaptation import _digest
+
+    body = {k: v for k, v in doc.items() if k != "sha256"}
+    body["format_version"] = 1
+    body["observations"] = [{k: v for k, v in o.items() if k != "context"} for o in doc["observations"]
+                            if o["context"] == "walk"]
+    (tmp_path / "v1.json").write_text(json.dumps({**body, "sha256": _digest(body)}))
+    c = _fresh(lib)
+    c.load(tmp_path / "v1.json")
+    assert c.gp.count.sum() == 2 and c.start_gp.count.sum() == 0
+    body["format_version"] = 2
+    body["observations"] = [{**body["observations"][0], "context": "sideways"}]
+    (tmp_path / "bad.json").write_text(json.dumps({**body, "sha256": _digest(body)}))
+    with pytest.raises(UserError, match=r"observations\[0\]\.context"):
+        _fresh(lib).load(tmp_path / "bad.json")
+
+
+def test_bench_adaptation_is_a_dyret_bench_command(capsys):
+    assert main(["bench", "adaptation", "--timelines", "12"]) == 2
+    err = capsys.readouterr().err
+    assert "--timelines" in err and len(err.strip().splitlines()) == 1

@@ -373,7 +373,7 @@ class Adaptation:
         return Selection(ch.index, self.library.primitives[ch.index], d, ch.saturated, newly)
 
     def stats(self) -> dict:
-        return {"samples": self.samples, "updates": self.gp.updates + self.start_gp.updates,
+        return {"samples": self.samples, "updates": self.gp.updates,  # every sample updates the walk pool
                 "observed": int(len(self.gp.observed())), "observed_start": int(len(self.start_gp.observed())),
                 "falls_learned": int(self.falls.sum())}
 
@@ -386,7 +386,7 @@ class Adaptation:
         return {
             **self.behaviour(),
             "update": self.gp.updates,
-            "samples": int(self.gp.count.sum() + self.start_gp.count.sum()),
+            "samples": int(self.gp.count.sum()),
             "primitive": self.ids[last] if last is not None else None,
             "mean_shift": (self.gp.mean.mean(axis=0) * self.width).tolist(),
             "observed": [{"id": self.ids[i], "n": int(self.gp.count[i]),

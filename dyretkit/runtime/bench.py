@@ -1,6 +1,11 @@
 """`dyret bench runtime` (via `register_bench`) or `python -m dyretkit.runtime.bench`: compute per
 control tick (selection + setpoints + safety, the bus excluded) against the tick budget at 100 Hz,
-500 Hz and 1 kHz, on the real loopback robot walking a script with switches."""
+500 Hz and 1 kHz, on the real loopback robot walking a script with switches.
+
+`dyret bench adaptation` (or `python benchmarks/bench_adaptation.py`, the same code): issue 13's
+benchmark, open loop / closed loop / adaptation over the compare runs x the scenarios
+(`compare.scenario_benchmark`), what each scenario's robot can still reach (`--reach`), and the GP's cost,
+numpy vs scikit-learn (`--gp`)."""
 
 from __future__ import annotations
 
@@ -123,6 +128,117 @@ def cmd_bench_runtime(args: argparse.Namespace) -> int:
     return 0
 
 
+def gp_costs(library, sizes=(10, 30, 100, 291), reps: int = 30) -> list[dict]:
+    """Per update and per query, microseconds (median of `reps`): the numpy exact GP the runtime uses
+    vs scikit-learn's GaussianProcessRegressor with the same fixed kernel (no hyper-parameter search),
+    with `m` observed primitives of the library's N. An update recomputes the posterior of every
+    primitive (sklearn: fit + predict with std); a query is the selection over all N."""
+    import numpy as np
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel
+
+    from dyretkit.runtime.adaptation import Adaptation, _blas_controller
+    from dyretkit.runtime.selection import Selector
+
+    sel = Selector(library)
+    rng = np.random.default_rng(0)
+    rows = []
+    for m in sizes:
+        m = min(m, len(library.primitives))
+        a = Adaptation.for_selector(sel)
+        for i in rng.choice(len(library.primitives), m, replace=False):
+            a.gp.add(int(i), rng.normal(0, 0.05, 2))
+        cfg, gp = a.cfg, a.gp
+        times = {"numpy_update": [], "numpy_query": [], "sklearn_update": [], "sklearn_query": []}
+        idx = gp.observed()
+        for k in range(reps):
+            t = time.perf_counter_ns()
+            gp.refresh()
+            times["numpy_update"].append(time.perf_counter_ns() - t)
+            a._cache = None
+            t = time.perf_counter_ns()
+            a.choose(np.array([0.5, 0.55 + 1e-4 * k]), None, 0.1)
+            times["numpy_query"].append(time.perf_counter_ns() - t)
+            t = time.perf_counter_ns()
+            models = []
+            limit = _blas_controller().limit(limits=1, user_api="blas")  # the same footing as refresh()
+            for axis in range(2):
+                s = gp.prior_std[:, axis]
+                y = gp.sum[idx, axis] / gp.count[idx] / s[idx]
+                kern = RBF(cfg.length_scale, "fixed") + ConstantKernel(cfg.shared, "fixed")
+                r = GaussianProcessRegressor(kern, alpha=cfg.noise_std ** 2 / s[idx] ** 2, optimizer=None)
+                models.append(r.fit(gp.points[idx], y))
+                r.predict(gp.points, return_std=True)
+            limit.restore_original_limits()
+            times["sklearn_update"].append(time.perf_counter_ns() - t)
+            t = time.perf_counter_ns()
+            with _blas_controller().limit(limits=1, user_api="blas"):
+                for r in models:
+                    r.predict(gp.points, return_std=True)
+            times["sklearn_query"].append(time.perf_counter_ns() - t)
+        # best of `reps`: the CPU cost without preemption (the machine is shared); the median as well
+        rows.append({"observed": m, "primitives": len(library.primitives),
+                     **{k: float(np.min(v)) / 1e3 for k, v in times.items()},
+                     **{k + "_median": float(np.median(v)) / 1e3 for k, v in times.items()}})
+    return rows
+
+
+def cmd_bench_adaptation(args: argparse.Namespace) -> int:
+    import sys
+
+    from dyretkit.errors import UserError
+    from dyretkit.runtime.compare import reach, scenario_benchmark, scenario_table
+    from dyretkit.runtime.scenario import load_scenario, shipped_scenarios
+
+    lib = _library(args.library)
+    if args.gp:
+        rows = gp_costs(lib)
+        if args.json:
+            print(json.dumps(rows, indent=1))
+            return 0
+        print("| observed | numpy update | numpy query | sklearn update | sklearn query (predict only) |"
+              "  us, best of 30 (median)")
+        print("|---|---|---|---|---|")
+        for r in rows:
+            print(f"| {r['observed']} of {r['primitives']} | {r['numpy_update']:.0f} ({r['numpy_update_median']:.0f}) "
+                  f"| {r['numpy_query']:.0f} ({r['numpy_query_median']:.0f}) | {r['sklearn_update']:.0f} "
+                  f"({r['sklearn_update_median']:.0f}) | {r['sklearn_query']:.0f} ({r['sklearn_query_median']:.0f}) |")
+        return 0
+    names = args.scenarios.split(",") if args.scenarios else ["nominal", *shipped_scenarios()]
+    try:
+        tl = [int(x) for x in args.timelines.split(",")] if args.timelines else None
+    except ValueError:
+        raise UserError(f"--timelines: expected comma-separated integers, got {args.timelines!r}") from None
+    if tl is not None and any(not 0 <= i < 10 for i in tl):
+        raise UserError(f"--timelines: indices 0-9 (the ten compare runs), got {args.timelines}")
+    if args.reach:
+        out = {n: reach(lib, load_scenario(n)) for n in names}
+        if args.json:
+            print(json.dumps(out, indent=1))
+            return 0
+        print("| scenario | floor mean | floor max (command) | falls from rest |")
+        print("|---|---|---|---|")
+        for n, r in out.items():
+            worst = max(r["floors"], key=r["floors"].get)
+            vals = list(r["floors"].values())
+            print(f"| {n} | {sum(vals) / len(vals):.4f} | {r['floors'][worst]:.4f} ({worst}) | {r['falls']} |")
+        return 0
+    out = scenario_benchmark(lib, names, tl, log=lambda m: print(m, file=sys.stderr, flush=True))
+    print(json.dumps(out, indent=1) if args.json else scenario_table(out))
+    return 0
+
+
+def _add_adaptation_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--library", metavar="PATH", default=None, help="library (default: the shipped one)")
+    p.add_argument("--scenarios", default=None, help="comma-separated (default: nominal + every shipped one)")
+    p.add_argument("--timelines", default=None, help="indices 0-9 into the compare runs (default: all ten)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--reach", action="store_true",
+                   help="only what each scenario's robot reaches: every gait 10 s from rest, best score per command")
+    p.add_argument("--gp", action="store_true", help="only the GP cost: numpy vs scikit-learn per update/query")
+    p.set_defaults(func=cmd_bench_adaptation)
+
+
 def _add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--library", metavar="PATH", default=None,
                    help="library (default: the shipped one, else a sampled in-memory one)")
@@ -134,6 +250,8 @@ def _add_args(p: argparse.ArgumentParser) -> None:
 
 def register_bench(bench_subparsers) -> None:
     _add_args(bench_subparsers.add_parser("runtime", help="runtime compute per tick vs the tick budget"))
+    _add_adaptation_args(bench_subparsers.add_parser(
+        "adaptation", help="open / closed loop / adaptation over the compare runs x the scenarios (issue 13)"))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -108,6 +108,72 @@ def compare(library, scripts=None, scenario=None, modes=("open", "closed"), lear
     return rows
 
 
+def commands_of(scripts) -> list[tuple[float, float]]:
+    """The distinct non-stop (speed, turn_rate) commands of `scripts` ((name, Script) pairs), sorted."""
+    return sorted({(st.speed, st.turn_rate) for _, sc in scripts for st in sc.steps
+                   if abs(st.speed) + abs(st.turn_rate) > 1e-3})
+
+
+def reach(library, scenario=None, commands=None) -> dict:
+    """What the robot can still do: every primitive walked 10 s from rest (the library's own evaluation)
+    on the scenario's model, and per command the best score any of them gets (the floor no selection
+    can beat). A command whose floor is far above the nominal robot's is physically out of reach."""
+    import numpy as np
+
+    from dyretkit.evaluate.evaluator import evaluate_params
+
+    params = np.stack([p.params for p in library.primitives])
+    v = None if scenario is None or scenario.is_nominal else [scenario.variation] * len(params)
+    r = evaluate_params(params, library.evaluation_config(), v)
+    up = ~np.asarray(r.fallen, dtype=bool)
+    cmds = np.array(commands if commands is not None else commands_of(comparison_scripts()), dtype=np.float64)
+    err = (np.abs(r.speed[up][None, :] - cmds[:, :1]) / 0.6 + np.abs(r.turn_rate[up][None, :] - cmds[:, 1:]) / 2.0)
+    return {"falls": int((~up).sum()), "speed_max": float(r.speed[up].max()),
+            "turn_rate_range": [float(r.turn_rate[up].min()), float(r.turn_rate[up].max())],
+            "floors": {f"{c[0]:g},{c[1]:g}": float(e) for c, e in zip(cmds, err.min(axis=1), strict=True)}}
+
+
+def scenario_benchmark(library, scenarios, timelines=None, log=None) -> dict:
+    """Issue 13's benchmark: per scenario, adaptation walks the 30 s warm-up, then every run starts from
+    a copy of what it learned (as a second run loading the file would); open and closed loop walk the
+    runs as they are (they keep nothing between runs). Lockstep: every number repeats exactly."""
+    import time
+
+    from dyretkit.runtime.scenario import load_scenario
+
+    scripts = comparison_scripts()
+    if timelines is not None:
+        scripts = [scripts[i] for i in timelines]
+    out = {}
+    for name in scenarios:
+        t0 = time.perf_counter()
+        sc = load_scenario(name)
+        learned, warm_falls = warmed_up(library, sc)
+        rows = compare(library, scripts, sc, MODES, learned)
+        mean = {m: sum(r[m] for r in rows) / len(rows) for m in MODES}
+        falls = {m: sum(r["falls_by_mode"][m] for r in rows) for m in MODES}
+        out[name] = {"rows": rows, "mean": mean, "falls": falls, "warmup_falls": warm_falls,
+                     "warmup_samples": sum(o["n"] for o in learned["observations"] if o.get("context") != "start"),
+                     "seconds": time.perf_counter() - t0}
+        if log is not None:
+            log(f"{name}: " + ", ".join(f"{m} {mean[m]:.4f} ({falls[m]} falls)" for m in MODES)
+                + f", warm-up falls {warm_falls}, {out[name]['seconds']:.0f} s")
+    return out
+
+
+def scenario_table(out: dict) -> str:
+    """The markdown table of docs/runtime.md "Adaptation" from `scenario_benchmark`'s result."""
+    nominal = out.get("nominal", {}).get("mean", {}).get("adapt")
+    lines = ["| scenario | open loop | closed loop | adaptation | adaptation / its nominal | falls (o / c / a) |",
+             "|---|---|---|---|---|---|"]
+    for name, r in out.items():
+        m, f = r["mean"], r["falls"]
+        ratio = f"{m['adapt'] / nominal:.2f}x" if nominal else "-"
+        lines.append(f"| {name} | {m['open']:.4f} | {m['closed']:.4f} | {m['adapt']:.4f} | {ratio} | "
+                     f"{f['open']} / {f['closed']} / {f['adapt'] + r['warmup_falls']} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     import sys
 
