@@ -252,19 +252,17 @@ def test_a_start_is_chosen_by_the_start_pool_and_learned_into_both(lib):
     good = a.choose(z, None, 0.1).index
     for _ in range(6):  # after switches it does exactly what it should
         a.observe(good, z, z)
-    a.phase(start=True, walking=False)
+    a.phase(True)
     assert a.choose(z, None, 0.1).index == good  # nothing known about starts: the walk pool's knowledge
     # ... it is not: started from standing, it turns half as much, twice
     for _ in range(2):
         a.observe(good, z, z - np.array([0.08, 0.0]))
     assert a.start_gp.count[good] == 2 and a.gp.count[good] == 8
-    a.phase(start=False, walking=True)
-    a.phase(start=True, walking=False)  # the next start
+    a.phase(True)  # the next start
     started = a.select(sel, z).index
-    assert started != good and a.since_start
-    a.phase(start=False, walking=True)
+    assert started != good and a.since_start and a.starting
     a.observe(started, z, z - np.array([0.2, 0.0]))  # this start goes badly: switch
-    assert a.start_gp.count[started] == 1
+    assert a.start_gp.count[started] == 1 and not a.starting  # measured: what was learned decides now
     assert a.select(sel, z).index != started and not a.since_start  # from now on, the walk pool's only
     a.observe(sel.current, z, z)
     assert a.start_gp.count.sum() == 3
@@ -274,7 +272,7 @@ def test_the_file_keeps_the_contexts_and_reads_format_1(lib, tmp_path):
     a = _fresh(lib)
     z = np.array([0.5, 0.5])
     a.observe(3, z, z)
-    a.phase(start=True, walking=False)
+    a.phase(True)
     a.observe(7, z, z + 0.05)
     a.save(tmp_path / "v2.json")
     doc = json.loads((tmp_path / "v2.json").read_text())

@@ -79,10 +79,11 @@ class AdaptConfig:
     fall_penalty: float = 1.0  # a gait that fell on this robot: as if it were 20 cells from the command
     trust_radius: float = 0.075  # candidates: labels within 1.5 cells of the command (else the 8 nearest)
     separate_starts: bool = True  # learn cycles since a start apart from cycles after a switch
+    start_on_labels: bool = False  # a start picks by the labels alone (measured from rest)
 
     def validate(self) -> AdaptConfig:
         for k, v in asdict(self).items():
-            if k == "separate_starts":
+            if k in ("separate_starts", "start_on_labels"):
                 if not isinstance(v, bool):
                     raise UserError(f"adaptation.{k}: must be true or false, got {v!r}")
                 continue
@@ -241,6 +242,7 @@ class Adaptation:
         if not np.all(np.isfinite(a)):
             return
         self.samples += 1
+        self.starting = False  # the start's first measured cycle: from now on what was learned decides
         self.last_error[index] = float(np.hypot(*(np.asarray(command_z) - a)))
         residual = a - self.labels[index]
         contexts = ("walk", "start") if self.since_start else ("walk",)
@@ -250,15 +252,14 @@ class Adaptation:
         else:
             self._learn(index, residual, contexts)
 
-    def phase(self, start: bool, walking: bool) -> None:
-        """Where the runtime is: `start` when it starts walking from standing (the start pool picks, and
-        the gait it picks is learned as a started one until the first switch), `walking` once the
-        start ramp has ended (from then on the walk pool judges every other gait)."""
-        if not self.cfg.separate_starts:
-            return
-        if start:
+    def phase(self, start: bool) -> None:
+        """`start`: the runtime starts walking from standing. The start pool picks, the gait stays until
+        its first settled cycle is measured (switching as soon as the start ramp ended did worse: measured,
+        docs/runtime.md), and it is learned as a started one until the first switch."""
+        if start and self.cfg.separate_starts:
             self.since_start = True
-        self.starting = start or not walking
+            self.starting = True
+            self._cache = None
 
     def pool(self, context: str) -> RepertoireGP:
         return self.start_gp if context == "start" else self.gp
@@ -331,6 +332,8 @@ class Adaptation:
         c = self.cfg
         gp = self.start_gp if self.starting else self.gp
         mean, std = gp.mean, gp.std
+        if self.starting and self.cfg.start_on_labels:
+            mean, std = np.zeros_like(gp.mean), np.sqrt(gp.prior_var)
         if not self.starting and self.since_start and current is not None:
             mean, std = mean.copy(), std.copy()
             mean[current], std[current] = self.start_gp.mean[current], self.start_gp.std[current]

@@ -490,7 +490,7 @@ class Runtime:
         """Adaptation (adaptation.py): learn from each steady cycle, pick by the learned behaviour; a start
         from standing is chosen by (and learned into) the start pool until the first switch."""
         a = self.adaptation
-        a.phase(start, self.sm.state == State.WALKING)
+        a.phase(start)
         if meas is not None and self.selector.current is not None:
             a.observe(self.selector.current, command_z, meas)
         return a.select(self.selector, z)
