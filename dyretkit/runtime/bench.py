@@ -187,7 +187,7 @@ def cmd_bench_adaptation(args: argparse.Namespace) -> int:
     import sys
 
     from dyretkit.errors import UserError
-    from dyretkit.runtime.compare import reach, scenario_benchmark, scenario_table
+    from dyretkit.runtime.compare import MODES, reach, scenario_benchmark, scenario_table
     from dyretkit.runtime.scenario import load_scenario, shipped_scenarios
 
     lib = _library(args.library)
@@ -223,7 +223,10 @@ def cmd_bench_adaptation(args: argparse.Namespace) -> int:
             vals = list(r["floors"].values())
             print(f"| {n} | {sum(vals) / len(vals):.4f} | {r['floors'][worst]:.4f} ({worst}) | {r['falls']} |")
         return 0
-    out = scenario_benchmark(lib, names, tl, log=lambda m: print(m, file=sys.stderr, flush=True))
+    modes = tuple(args.modes.split(",")) if args.modes else MODES
+    if any(m not in MODES for m in modes):
+        raise UserError(f"--modes: choose from {','.join(MODES)}, got {args.modes}")
+    out = scenario_benchmark(lib, names, tl, log=lambda m: print(m, file=sys.stderr, flush=True), modes=modes)
     print(json.dumps(out, indent=1) if args.json else scenario_table(out))
     return 0
 
@@ -232,6 +235,7 @@ def _add_adaptation_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--library", metavar="PATH", default=None, help="library (default: the shipped one)")
     p.add_argument("--scenarios", default=None, help="comma-separated (default: nominal + every shipped one)")
     p.add_argument("--timelines", default=None, help="indices 0-9 into the compare runs (default: all ten)")
+    p.add_argument("--modes", default=None, help="comma-separated of open,closed,adapt (default: all three)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--reach", action="store_true",
                    help="only what each scenario's robot reaches: every gait 10 s from rest, best score per command")

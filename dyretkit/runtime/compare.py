@@ -130,10 +130,25 @@ def reach(library, scenario=None, commands=None) -> dict:
     err = (np.abs(r.speed[up][None, :] - cmds[:, :1]) / 0.6 + np.abs(r.turn_rate[up][None, :] - cmds[:, 1:]) / 2.0)
     return {"falls": int((~up).sum()), "speed_max": float(r.speed[up].max()),
             "turn_rate_range": [float(r.turn_rate[up].min()), float(r.turn_rate[up].max())],
-            "floors": {f"{c[0]:g},{c[1]:g}": float(e) for c, e in zip(cmds, err.min(axis=1), strict=True)}}
+            "floors": {_key(c): float(e) for c, e in zip(cmds, err.min(axis=1), strict=True)}}
 
 
-def scenario_benchmark(library, scenarios, timelines=None, log=None) -> dict:
+def _key(command) -> str:
+    return f"{command[0]:g},{command[1]:g}"
+
+
+def floor_score(floors: dict, scripts) -> float:
+    """The score a selector would get that always walked the best gait from rest for each command (a stop
+    scores 0), averaged over `scripts` as the benchmark averages runs: what the library allows here."""
+    per_run = []
+    for _, sc in scripts:
+        segs = [0.0 if abs(st.speed) + abs(st.turn_rate) <= 1e-3 else floors[_key((st.speed, st.turn_rate))]
+                for st in sc.steps]
+        per_run.append(sum(segs) / len(segs))
+    return sum(per_run) / len(per_run)
+
+
+def scenario_benchmark(library, scenarios, timelines=None, log=None, modes=MODES) -> dict:
     """Issue 13's benchmark: per scenario, adaptation walks the 30 s warm-up, then every run starts from
     a copy of what it learned (as a second run loading the file would); open and closed loop walk the
     runs as they are (they keep nothing between runs). Lockstep: every number repeats exactly."""
@@ -149,28 +164,41 @@ def scenario_benchmark(library, scenarios, timelines=None, log=None) -> dict:
         t0 = time.perf_counter()
         sc = load_scenario(name)
         learned, warm_falls = warmed_up(library, sc)
-        rows = compare(library, scripts, sc, MODES, learned)
-        mean = {m: sum(r[m] for r in rows) / len(rows) for m in MODES}
-        falls = {m: sum(r["falls_by_mode"][m] for r in rows) for m in MODES}
+        rows = compare(library, scripts, sc, modes, learned)
+        mean = {m: sum(r[m] for r in rows) / len(rows) for m in modes}
+        falls = {m: sum(r["falls_by_mode"][m] for r in rows) for m in modes}
+        can = reach(library, sc, commands_of(scripts))
         out[name] = {"rows": rows, "mean": mean, "falls": falls, "warmup_falls": warm_falls,
+                     "floor": floor_score(can["floors"], scripts), "reach": can,
                      "warmup_samples": sum(o["n"] for o in learned["observations"] if o.get("context") != "start"),
                      "seconds": time.perf_counter() - t0}
         if log is not None:
-            log(f"{name}: " + ", ".join(f"{m} {mean[m]:.4f} ({falls[m]} falls)" for m in MODES)
-                + f", warm-up falls {warm_falls}, {out[name]['seconds']:.0f} s")
+            log(f"{name}: " + ", ".join(f"{m} {mean[m]:.4f} ({falls[m]} falls)" for m in modes)
+                + f", floor {out[name]['floor']:.4f}, warm-up falls {warm_falls}, {out[name]['seconds']:.0f} s")
     return out
 
 
 def scenario_table(out: dict) -> str:
     """The markdown table of docs/runtime.md "Adaptation" from `scenario_benchmark`'s result."""
-    nominal = out.get("nominal", {}).get("mean", {}).get("adapt")
-    lines = ["| scenario | open loop | closed loop | adaptation | adaptation / its nominal | falls (o / c / a) |",
-             "|---|---|---|---|---|---|"]
+    nom = out.get("nominal")
+    lines = ["| scenario | open loop | closed loop | adaptation | adaptation / its nominal | floor (best gait "
+             "from rest) | floor / nominal's | adaptation / floor, / nominal's | falls (o / c / a) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+
+    def cell(r, m, fmt="{:.4f}"):
+        return fmt.format(r["mean"][m]) if m in r["mean"] else "-"
+
     for name, r in out.items():
-        m, f = r["mean"], r["falls"]
-        ratio = f"{m['adapt'] / nominal:.2f}x" if nominal else "-"
-        lines.append(f"| {name} | {m['open']:.4f} | {m['closed']:.4f} | {m['adapt']:.4f} | {ratio} | "
-                     f"{f['open']} / {f['closed']} / {f['adapt'] + r['warmup_falls']} |")
+        a, fl = r["mean"].get("adapt"), r["floor"]
+        ratio = f"{a / nom['mean']['adapt']:.2f}x" if nom and a is not None else "-"
+        over = (f"{(a / fl) / (nom['mean']['adapt'] / nom['floor']):.2f}x" if nom and a is not None else "-")
+        f = r["falls"]
+        falls = " / ".join(str(f[m] + (r["warmup_falls"] if m == "adapt" else 0)) if m in f else "-"
+                           for m in MODES)
+        lines.append(f"| {name} | {cell(r, 'open')} | {cell(r, 'closed')} | {cell(r, 'adapt')} | {ratio} | "
+                     f"{fl:.4f} | {fl / nom['floor']:.2f}x | {over} | {falls} |" if nom else
+                     f"| {name} | {cell(r, 'open')} | {cell(r, 'closed')} | {cell(r, 'adapt')} | - | {fl:.4f} "
+                     f"| - | - | {falls} |")
     return "\n".join(lines)
 
 
