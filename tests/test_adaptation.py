@@ -137,6 +137,9 @@ def test_save_load_round_trip(lib, learned):
     b.load(path)
     np.testing.assert_allclose(b.gp.mean, a.gp.mean, atol=1e-12)
     np.testing.assert_array_equal(b.gp.count, a.gp.count)
+    np.testing.assert_array_equal(b.start_gp.count, a.start_gp.count)
+    # the warm-up's start was learned apart, and every started cycle is a walked cycle too
+    assert a.start_gp.count.sum() >= 1 and np.all(a.start_gp.count <= a.gp.count)
     doc = json.loads(path.read_text())
     assert doc["format"] == "dyretkit-adaptation" and doc["library"]["sha256"] == lib.sha256
 
