@@ -19,6 +19,11 @@ observations of one primitive are pooled (mean, count), so the GP has at most on
 and its noise is `noise_std^2 / n` (n capped at `max_count`, so what was learned can still be
 overridden when the robot changes again).
 
+Two pools, one kernel: the *walk* GP learns every settled cycle; the *start* GP also learns the cycles of
+a gait walked since a start from standing, until the first switch, because a gait entered from standing
+does differently from the same gait entered by a switch (measured, docs/runtime.md "Adaptation"). A
+start is chosen by the start pool and held until its first cycle is measured.
+
 Selection (`choose`): predicted behaviour b_i = label_i + posterior mean residual_i; cost
     c_i = |command - b_i| - kappa |std_i|
 (a lower confidence bound on the tracking error: ITE's UCB, optimism about primitives not yet tried),
