@@ -138,8 +138,7 @@ def test_save_load_round_trip(lib, learned):
     np.testing.assert_allclose(b.gp.mean, a.gp.mean, atol=1e-12)
     np.testing.assert_array_equal(b.gp.count, a.gp.count)
     np.testing.assert_array_equal(b.start_gp.count, a.start_gp.count)
-    # the warm-up's start was learned apart, and every started cycle is a walked cycle too
-    assert a.start_gp.count.sum() >= 1 and np.all(a.start_gp.count <= a.gp.count)
+    assert a.start_gp.count.sum() == 0  # starts are learned apart only with separate_starts (off)
     doc = json.loads(path.read_text())
     assert doc["format"] == "dyretkit-adaptation" and doc["library"]["sha256"] == lib.sha256
 
@@ -249,7 +248,7 @@ def test_config_refuses_bad_numbers():
 def test_a_start_is_chosen_by_the_start_pool_and_learned_into_both(lib):
     """A gait that tracks after a switch but not from standing: the walk pool keeps the first, the start
     pool the second, and the next start picks by the start pool (measured on 2.0.0, docs/runtime.md)."""
-    a = _fresh(lib)
+    a = _fresh(lib, separate_starts=True)
     sel = Selector(lib)
     z = sel.normalise(0.3, 0.05)
     good = a.choose(z, None, 0.1).index
@@ -272,7 +271,7 @@ def test_a_start_is_chosen_by_the_start_pool_and_learned_into_both(lib):
 
 
 def test_the_file_keeps_the_contexts_and_reads_format_1(lib, tmp_path):
-    a = _fresh(lib)
+    a = _fresh(lib, separate_starts=True)
     z = np.array([0.5, 0.5])
     a.observe(3, z, z)
     a.phase(True)
@@ -282,7 +281,7 @@ def test_the_file_keeps_the_contexts_and_reads_format_1(lib, tmp_path):
     assert doc["format_version"] == 2
     assert sorted((o["primitive"], o["context"]) for o in doc["observations"]) == sorted(
         [(lib.primitives[3].id, "walk"), (lib.primitives[7].id, "walk"), (lib.primitives[7].id, "start")])
-    b = _fresh(lib)
+    b = _fresh(lib, separate_starts=True)
     b.load(tmp_path / "v2.json")
     np.testing.assert_array_equal(b.start_gp.count, a.start_gp.count)
     np.testing.assert_allclose(b.start_gp.mean, a.start_gp.mean, atol=1e-12)
@@ -308,3 +307,21 @@ def test_bench_adaptation_is_a_dyret_bench_command(capsys):
     assert main(["bench", "adaptation", "--timelines", "12"]) == 2
     err = capsys.readouterr().err
     assert "--timelines" in err and len(err.strip().splitlines()) == 1
+
+
+def test_starts_apart_is_off_by_default_and_a_real_run_learns_its_start_when_on(lib):
+    """Off: a run is round 1's adaptation (nothing in the start pool). On: the 30 s warm-up's one start is
+    learned in the start pool too, and every started cycle is a walked cycle as well."""
+    from dyretkit.runtime.compare import warmed_up
+
+    assert not AdaptConfig().separate_starts
+    sc = load_scenario("weak-servos")
+    script = constant_script(0.05, 0.3, 12.0)
+    rt = Runtime(lib, loopback_bus(sc), RuntimeConfig(adapt=True),
+                 adaptation=_fresh(lib, separate_starts=True))
+    with rt:
+        rt.spin(script.end, before=lambda t: rt.command(0.05, 0.3))
+    a = rt.adaptation
+    assert rt.falls == 0 and a.start_gp.count.sum() >= 1 and np.all(a.start_gp.count <= a.gp.count)
+    doc, _ = warmed_up(lib, sc, script)
+    assert all(o["context"] == "walk" for o in doc["observations"])

@@ -21,8 +21,9 @@ overridden when the robot changes again).
 
 Two pools, one kernel: the *walk* GP learns every settled cycle; the *start* GP also learns the cycles of
 a gait walked since a start from standing, until the first switch, because a gait entered from standing
-does differently from the same gait entered by a switch (measured, docs/runtime.md "Adaptation"). A
-start is chosen by the start pool and held until its first cycle is measured.
+does differently from the same gait entered by a switch (measured, docs/runtime.md "Adaptation"). With
+`separate_starts` (off by default: measured, it did not pay) a start is chosen by the start pool and held
+until its first cycle is measured.
 
 Selection (`choose`): predicted behaviour b_i = label_i + posterior mean residual_i; cost
     c_i = |command - b_i| - kappa |std_i|
@@ -83,7 +84,9 @@ class AdaptConfig:
     fall_weight: float = 0.5  # cost per unit fall_rate (library spread, when stored)
     fall_penalty: float = 1.0  # a gait that fell on this robot: as if it were 20 cells from the command
     trust_radius: float = 0.075  # candidates: labels within 1.5 cells of the command (else the 8 nearest)
-    separate_starts: bool = True  # learn cycles since a start apart from cycles after a switch
+    # learn cycles since a start apart from cycles after a switch: off, it changed the benchmark by -4..+18 %
+    # and did not make a reloaded file start better (docs/runtime.md "Round 2 on 2.0.0")
+    separate_starts: bool = False
     start_on_labels: bool = False  # a start picks by the labels alone (measured from rest)
 
     def validate(self) -> AdaptConfig:
