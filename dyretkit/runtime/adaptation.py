@@ -87,11 +87,10 @@ class AdaptConfig:
     # learn cycles since a start apart from cycles after a switch: off, it changed the benchmark by -4..+18 %
     # and did not make a reloaded file start better (docs/runtime.md "Round 2 on 2.0.0")
     separate_starts: bool = False
-    start_on_labels: bool = False  # a start picks by the labels alone (measured from rest)
 
     def validate(self) -> AdaptConfig:
         for k, v in asdict(self).items():
-            if k in ("separate_starts", "start_on_labels"):
+            if k == "separate_starts":
                 if not isinstance(v, bool):
                     raise UserError(f"adaptation.{k}: must be true or false, got {v!r}")
                 continue
@@ -340,8 +339,6 @@ class Adaptation:
         c = self.cfg
         gp = self.start_gp if self.starting else self.gp
         mean, std = gp.mean, gp.std
-        if self.starting and self.cfg.start_on_labels:
-            mean, std = np.zeros_like(gp.mean), np.sqrt(gp.prior_var)
         if not self.starting and self.since_start and current is not None:
             mean, std = mean.copy(), std.copy()
             mean[current], std[current] = self.start_gp.mean[current], self.start_gp.std[current]
