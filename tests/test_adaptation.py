@@ -325,3 +325,24 @@ def test_starts_apart_is_off_by_default_and_a_real_run_learns_its_start_when_on(
     assert rt.falls == 0 and a.start_gp.count.sum() >= 1 and np.all(a.start_gp.count <= a.gp.count)
     doc, _ = warmed_up(lib, sc, script)
     assert all(o["context"] == "walk" for o in doc["observations"])
+
+
+def test_adapt_trim_runs_the_pi_on_the_target_without_pinning(lib):
+    """`adapt_trim` (measured and left off, docs/runtime.md): the closed loop's PI sees adaptation's samples
+    and moves the target the GP picks for; it never pins (adaptation keeps its own per-gait memory)."""
+    from dyretkit.runtime.closed_loop import DescriptorPI
+
+    pi = DescriptorPI(0.0, 0.5, 0.1)
+    pi.update(np.zeros(2), np.array([0.0, -0.02]), current=1, pin=False)
+    pi.update(np.zeros(2), np.array([0.0, -0.2]), current=2, pin=False)  # worse than gait 1: no pin
+    assert pi.pinned is None and pi.integral[1] == pytest.approx(0.1)
+    sc = load_scenario("weak-servos")
+    runs = {}
+    for trim in (False, True):
+        rt = Runtime(lib, loopback_bus(sc), RuntimeConfig(adapt=True, adapt_trim=trim))
+        with rt:
+            rt.spin(12.0, before=lambda t, rt=rt: rt.command(0.05, 0.3))
+            z = rt.selector.normalise(0.3, 0.05)
+            runs[trim] = (rt.pi.samples, np.abs(rt.target_z - z).max(), rt.adaptation.samples)
+    assert runs[False][0] == 0 and runs[False][1] == 0.0
+    assert runs[True][0] == runs[True][2] > 0 and runs[True][1] > 0.0
