@@ -216,7 +216,7 @@ def cmd_bench_adaptation(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(out, indent=1))
             return 0
-        print("| scenario | floor mean | floor max (command) | falls from rest |")
+        print("| scenario | floor, mean over the distinct commands | floor max (command) | gaits that fall from rest |")
         print("|---|---|---|---|")
         for n, r in out.items():
             worst = max(r["floors"], key=r["floors"].get)
