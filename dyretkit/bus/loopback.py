@@ -12,11 +12,16 @@ the measured joints and, unlike a real robot, the body's true pose and velocity.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from dyretkit.bus.base import BodyState, Bus, BusHealth, JointCommand, JointState
+from dyretkit.bus.base import BodyState, Bus, BusHealth, Feedback, JointCommand, JointState
 from dyretkit.clock import now_ns
 from dyretkit.robot.physics import SimRobot
+
+if TYPE_CHECKING:
+    import mujoco
 
 # A real-time catch-up never simulates more than this in one send (a debugger pause must not freeze
 # the process for minutes of physics); the rest of the gap is dropped and counted.
@@ -46,7 +51,8 @@ class LoopbackBus(Bus):
         self.counters = {"sends": 0, "physics_steps": 0, "ignored_sends": 0, "dropped_steps": 0}
 
     @property
-    def model(self):
+    def model(self) -> mujoco.MjModel | None:
+        """The simulated robot's MuJoCo model once open (a recorder draws its geometry)."""
         return None if self.robot is None else self.robot.model
 
     def open(self) -> None:
@@ -67,7 +73,16 @@ class LoopbackBus(Bus):
         return self.robot
 
     def send(self, command: JointCommand) -> None:
+        self._step(self._require_open(), command)
+
+    def cycle(self, command: JointCommand | None) -> Feedback:
+        """Step the physics by this tick's setpoints, then read the robot: nothing else to keep up."""
         robot = self._require_open()
+        if command is not None:
+            self._step(robot, command)
+        return Feedback(robot.joint_state(), robot.body_state(), self.health())
+
+    def _step(self, robot: SimRobot, command: JointCommand) -> None:
         self.counters["sends"] += 1
         if self._estopped or self._disarmed:
             # the servos hold the target they had when stopped: setpoints are not followed

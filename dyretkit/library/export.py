@@ -23,7 +23,9 @@ from dyretkit.gait.layout import layout_from_spec
 from dyretkit.gait.spline import PARAMS
 from dyretkit.library import bounds
 from dyretkit.library import format as fmt
+from dyretkit.library.certify import certify
 from dyretkit.library.primitive import Primitive, PrimitiveLibrary, Spread, split_evaluation
+from dyretkit.library.robustness import Suite, load_suite
 from dyretkit.library.writer import write_library
 from dyretkit.procutil import git_commit  # noqa: F401 - also re-exported
 from dyretkit.robot import RobotMeta, load_meta, model_hash
@@ -116,8 +118,9 @@ def _fixed_params(layouts: dict, params: np.ndarray, meta: RobotMeta) -> dict[st
 
 
 def _select(snap: ArchiveSnapshot, cfg: EvalConfig, meta: RobotMeta, min_nf: float, ncells: int,
-            where: Path, max_spread: float | None = None,
-            within_servo_speed: bool = False) -> tuple[np.ndarray, dict]:
+            where: Path, max_spread: float | None = None, within_servo_speed: bool = False,
+            suite: Suite | None = None, cell: tuple[float, float] = (0.1, 0.03),
+            workers: int | None = None) -> tuple[np.ndarray, dict]:
     values = [snap.params.reshape(len(snap), -1), snap.fitness[:, None], snap.normalized_fitness[:, None],
               snap.time_upright[:, None], snap.turn_rate[:, None], snap.speed[:, None]]
     finite = np.all(np.isfinite(np.concatenate(values, axis=1)), axis=1)
@@ -153,6 +156,14 @@ def _select(snap: ArchiveSnapshot, cfg: EvalConfig, meta: RobotMeta, min_nf: flo
         peak = peak_joint_speeds(snap.params[cand], cfg.duration_s, femur_mm=cfg.femur_mm, tibia_mm=cfg.tibia_mm)
         fast[cand[(peak > meta.velocity_limit[None, :]).any(axis=1)]] = True
         keep = keep & ~fast
+    uncertified = np.zeros(len(snap), dtype=bool)
+    cert = None
+    if suite is not None and keep.any():
+        # last, on what is left: each candidate costs one rollout per run of the suite
+        cand = np.flatnonzero(keep)
+        cert = certify(snap.params[cand], snap.turn_rate[cand], snap.speed[cand], cfg, suite, cell, workers)
+        uncertified[cand[~cert.passed]] = True
+        keep = keep & ~uncertified
     stats = {
         "min_normalized_fitness": float(min_nf),
         "archive_elites": int(len(snap)),
@@ -166,6 +177,12 @@ def _select(snap: ArchiveSnapshot, cfg: EvalConfig, meta: RobotMeta, min_nf: flo
         stats["excluded_unreliable"] = int(unreliable.sum())
     if within_servo_speed:
         stats["excluded_overspeed"] = int(fast.sum())
+    if suite is not None:
+        stats["certification_suite"] = suite.name
+        stats["excluded_uncertified"] = int(uncertified.sum())
+        if cert is not None:
+            stats["certification_evaluations"] = cert.evaluations
+            stats["certification_held"] = cert.held
     return keep, stats
 
 
@@ -192,7 +209,8 @@ def archive_spread(snap: ArchiveSnapshot, path: Path) -> dict[str, np.ndarray] |
 def build_library(run_dir: str | Path, name: str, version: str, min_normalized_fitness: float = 0.0,
                   allow_incomplete: bool = False, command_line: str = "",
                   meta: RobotMeta | None = None, max_spread: float | None = None,
-                  within_servo_speed: bool = False) -> PrimitiveLibrary:
+                  within_servo_speed: bool = False, certify_suite: str | None = None,
+                  workers: int | None = None) -> PrimitiveLibrary:
     """The library a run directory yields (in memory; `write_library` puts it on disk)."""
     meta = meta or load_meta()
     run_dir = Path(run_dir)
@@ -204,6 +222,8 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
         raise UserError(f"--version {version!r}: expected a semantic version X.Y.Z (e.g. 1.0.0)")
     if not (isinstance(min_normalized_fitness, float | int) and 0.0 <= min_normalized_fitness <= 1.0):
         raise UserError(f"--min-normalized-fitness {min_normalized_fitness}: must lie in [0, 1]")
+    # a bad suite is refused before the archive is read
+    suite = load_suite(certify_suite, "--certify") if certify_suite is not None else None
     if run.get("complete") is not True and not allow_incomplete:
         raise UserError(f"{rj}: the run is not complete (complete: {run.get('complete')}); finish it with "
                         "`dyret evolve` or export anyway with --allow-incomplete")
@@ -231,12 +251,14 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
         if archive_spread(snap, run_dir / "archive.npz") is None:
             raise UserError(f"{run_dir / 'archive.npz'}: --max-spread needs a robust run (eval.scenarios > 1): "
                             "a single scenario says nothing about the spread")
+    cell = tuple((hi - lo) / n for (lo, hi), n in zip((ranges[d] for d, _ in fmt.DESCRIPTORS), dims, strict=True))
     keep, selection = _select(snap, cfg, meta, float(min_normalized_fitness), dims[0] * dims[1],
-                              run_dir / "archive.npz", max_spread, within_servo_speed)
+                              run_dir / "archive.npz", max_spread, within_servo_speed, suite,
+                              (cell[0], cell[1]), workers)
     if not keep.any():
-        raise UserError(f"{run_dir}: nothing to export ({selection['archive_elites']} elites: "
-                        f"{selection['excluded_fallen']} fell, {selection['excluded_below_min']} below "
-                        f"min normalised fitness {min_normalized_fitness})")
+        from dyretkit.library.report import selection_summary
+
+        raise UserError(f"{run_dir}: nothing to export ({selection_summary(selection)})")
     order = np.flatnonzero(keep)[np.argsort(snap.index[keep], kind="stable")]
     stats = archive_spread(snap, run_dir / "archive.npz")
 
@@ -286,13 +308,14 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
 def export_run(run_dir: str | Path, name: str, version: str, out: str | Path = "primitives",
                min_normalized_fitness: float = 0.0, allow_incomplete: bool = False,
                command_line: str = "", max_spread: float | None = None,
-               within_servo_speed: bool = False) -> tuple[Path, PrimitiveLibrary]:
+               within_servo_speed: bool = False, certify_suite: str | None = None,
+               workers: int | None = None) -> tuple[Path, PrimitiveLibrary]:
     meta = load_meta()
     target = Path(out) / name / version
     if target.exists() and not fmt.is_stale_version(target):  # say so before reading the whole run
         raise UserError(f"{target}: version {version} already exists (a version is never overwritten; "
                         "export a new --version)")
     lib = build_library(run_dir, name, version, min_normalized_fitness, allow_incomplete, command_line, meta,
-                        max_spread, within_servo_speed)
+                        max_spread, within_servo_speed, certify_suite, workers)
     path = write_library(lib, out, meta)
     return path, lib

@@ -1,0 +1,140 @@
+"""Export-time certification (`dyret export --certify SUITE`, library/certify.py)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from library_support import EVAL, make_run_dir
+
+from dyretkit.cli import main
+from dyretkit.evaluate.evaluator import evaluate_params
+from dyretkit.library.certify import certify
+from dyretkit.library.loader import load_library
+from dyretkit.library.robustness import load_suite, run_suite
+from dyretkit.robot.variation import Variation
+
+SUITE = """\
+name: tiny
+conditions:
+  - name: slippery
+    variation: {friction: 0.5}
+  - name: soft
+    variation: {servo_kp: 0.6}
+"""
+CELL = (0.1, 0.03)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    return make_run_dir(tmp_path_factory.mktemp("certify") / "run")
+
+
+@pytest.fixture()
+def suite_file(tmp_path):
+    p = tmp_path / "tiny.yaml"
+    p.write_text(SUITE)
+    return p
+
+
+def test_the_held_out_suite_is_larger_than_the_benchmark_suite():
+    held, bench = load_suite("held-out"), load_suite("default")
+
+    def worst(suite, field, fn):
+        return fn(getattr(v, field) for c in suite.conditions for v in c.variations)
+
+    assert worst(held, "friction", min) < worst(bench, "friction", min)
+    assert worst(held, "servo_kp", min) < worst(bench, "servo_kp", min)
+    assert worst(held, "servo_torque", min) < worst(bench, "servo_torque", min)
+    assert worst(held, "payload_kg", max) > worst(bench, "payload_kg", max)
+    assert worst(held, "latency_s", max) > worst(bench, "latency_s", max)
+    assert worst(held, "slope_rad", max) > worst(bench, "slope_rad", max)
+    # other seeds than the benchmark's: its start-noise draws are not the ones certified on
+    seeds = {v.seed for s in (bench,) for c in s.conditions for v in c.variations}
+    assert not {v.seed for c in held.conditions for v in c.variations} & (seeds - {0})
+
+
+def test_a_gait_passes_only_if_every_run_holds(run_dir, suite_file):
+    from dyretkit.evolve.rundir import load_archive
+
+    snap = load_archive(run_dir / "archive.npz")
+    up = np.flatnonzero(~snap.fallen)[:8]
+    suite = load_suite(str(suite_file))
+    cert = certify(snap.params[up], snap.turn_rate[up], snap.speed[up], EVAL, suite, CELL, workers=1)
+    assert cert.evaluations == 2 * len(up)
+    # the same decision made by hand, one condition at a time
+    ok = np.ones(len(up), dtype=bool)
+    for cond, name in zip(suite.conditions, ("slippery", "soft"), strict=True):
+        r = evaluate_params(snap.params[up], EVAL, [cond.variations[0]] * len(up))
+        held = (~r.fallen & (np.abs(r.turn_rate - snap.turn_rate[up]) <= CELL[0])
+                & (np.abs(r.speed - snap.speed[up]) <= CELL[1]))
+        assert cert.held[name] == int(held.sum())
+        ok &= held
+    np.testing.assert_array_equal(cert.passed, ok)
+    assert 0 < ok.sum() < len(up), "the fixture must hold gaits on both sides of the line"
+
+
+def test_certified_export_keeps_labels_and_drops_what_left_its_cell(tmp_path, run_dir, suite_file, capsys):
+    out = tmp_path / "libs"
+    assert main(["export", str(run_dir), "--name", "all", "--version", "1.0.0", "--out", str(out)]) == 0
+    assert main(["export", str(run_dir), "--name", "cert", "--version", "1.0.0", "--out", str(out),
+                 "--certify", str(suite_file), "--workers", "1"]) == 0
+    every, cert = load_library(out / "all" / "1.0.0"), load_library(out / "cert" / "1.0.0")
+    assert 0 < len(cert.primitives) < len(every.primitives)
+    for p in cert.primitives:  # labels, fitness and cells are the run's
+        q = every.by_id(p.id)
+        assert (p.turn_rate, p.speed, p.fitness, p.cell) == (q.turn_rate, q.speed, q.fitness, q.cell)
+    sel = json.loads((out / "cert" / "1.0.0" / "manifest.json").read_text())["selection"]
+    assert sel["certification_suite"] == "tiny"
+    assert sel["excluded_uncertified"] == len(every.primitives) - len(cert.primitives)
+    assert sel["certification_evaluations"] == 2 * len(every.primitives)
+    assert "--certify" in cert.manifest["provenance"]["export"]["command_line"]
+    capsys.readouterr()
+    assert main(["library", "inspect", str(out / "cert" / "1.0.0"), "--no-png"]) == 0
+    shown = capsys.readouterr().out
+    assert f"{sel['excluded_uncertified']} left a cell or fell under certification suite 'tiny'" in shown
+    # the benchmark on the same suite: every certified gait holds in every run, and no uncertified one does
+    report = run_suite(cert, load_suite(str(suite_file)), workers=1)
+    assert all(c.within_cell == 1.0 and c.fell == 0.0 for c in report.conditions)
+    kept = {p.id for p in cert.primitives}
+    dropped = [p for p in every.primitives if p.id not in kept]
+    assert dropped, "the fixture must lose a gait to certification"
+    r = evaluate_params(np.stack([p.params for p in dropped]), every.evaluation_config(),
+                        [Variation(friction=0.5)] * len(dropped))
+    r2 = evaluate_params(np.stack([p.params for p in dropped]), every.evaluation_config(),
+                         [Variation(servo_kp=0.6)] * len(dropped))
+    for i, p in enumerate(dropped):
+        held = [not x.fallen[i] and abs(x.turn_rate[i] - p.turn_rate) <= CELL[0]
+                and abs(x.speed[i] - p.speed) <= CELL[1] for x in (r, r2)]
+        assert not all(held), p.id
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("conditions: []\n", "conditions"),
+    ("conditions:\n  - name: a\n    variation: {friction: -1}\n", "friction"),
+    ("conditions:\n  - name: a\n    bogus: 1\n", "bogus"),
+])
+def test_a_bad_suite_is_refused_before_the_archive_is_read(tmp_path, capsys, text, needle):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "run.json").write_text("{}")
+    (run / "config.yaml").write_text("name: x\n")
+    (run / "archive.npz").write_bytes(b"not an archive")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text)
+    code = main(["export", str(run), "--name", "lab", "--version", "1.0.0", "--out", str(tmp_path / "o"),
+                 "--certify", str(bad)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and needle in err and len(err.splitlines()) == 1 and "bad.yaml" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_an_unknown_suite_name_lists_the_known_ones(tmp_path, run_dir, capsys):
+    code = main(["export", str(run_dir), "--name", "lab", "--version", "1.0.0", "--out", str(tmp_path),
+                 "--certify", "no-such-suite"])
+    err = capsys.readouterr().err
+    assert code == 2 and "held-out" in err and "default" in err and err.startswith("dyret: error: --certify ")
+    code = main(["export", str(run_dir), "--name", "lab", "--version", "1.0.0", "--out", str(tmp_path),
+                 "--certify", ""])
+    assert code == 2 and "--certify" in capsys.readouterr().err
