@@ -254,8 +254,7 @@ class Adaptation:
         residual = a - self.labels[index]
         contexts = ("walk", "start") if self.since_start else ("walk",)
         if self.threaded:
-            self._ensure_worker()
-            self._queue.put((index, residual, contexts))
+            self._ensure_worker().put((index, residual, contexts))
         else:
             self._learn(index, residual, contexts)
 
@@ -288,21 +287,24 @@ class Adaptation:
         if self.on_update is not None:
             self.on_update(self.summary(index))
 
-    def _ensure_worker(self) -> None:
-        if self._worker is not None:
-            return
-        self._queue = queue.Queue()
+    def _ensure_worker(self) -> queue.Queue:
+        """The update queue, with its worker thread started on first use (real-time runs only)."""
+        if self._worker is not None and self._queue is not None:
+            return self._queue
+        q: queue.Queue = queue.Queue()
+        self._queue = q
 
         def work() -> None:
             while True:
-                item = self._queue.get()
+                item = q.get()
                 if item is None:
                     return
                 self._learn(*item)
-                self._queue.task_done()
+                q.task_done()
 
         self._worker = threading.Thread(target=work, name="dyret-adaptation", daemon=True)
         self._worker.start()
+        return q
 
     def drain(self) -> None:
         """Wait for queued updates (before saving, or at the end of a run)."""
@@ -310,7 +312,7 @@ class Adaptation:
             self._queue.join()
 
     def close(self) -> None:
-        if self._worker is not None:
+        if self._worker is not None and self._queue is not None:
             self.drain()
             self._queue.put(None)
             self._worker.join()
@@ -466,10 +468,12 @@ class Adaptation:
             context = o.get("context", "walk")
             if context not in CONTEXTS:
                 raise UserError(f"{at}.context: expected one of {', '.join(CONTEXTS)}")
-            n, falls = o.get("n"), o.get("falls", 0)
-            for key, v in (("n", n), ("falls", falls)):
+            counts = {}
+            for key, v in (("n", o.get("n")), ("falls", o.get("falls", 0))):
                 if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                     raise UserError(f"{at}.{key}: expected an integer >= 0")
+                counts[key] = v
+            n, falls = counts["n"], counts["falls"]
             if n + falls == 0:
                 raise UserError(f"{at}: neither a sample nor a fall")
             vals = []

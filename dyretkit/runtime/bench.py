@@ -63,8 +63,8 @@ def bench_runtime(library=None, seconds: float = 6.0, rates=RATES, adapt_rates=(
 
     import dyretkit.runtime.runtime as runtime_module
 
-    if cpu:
-        runtime_module.time = types.SimpleNamespace(perf_counter_ns=time.thread_time_ns)
+    if cpu:  # the runtime reads only time.perf_counter_ns: give it the thread's CPU clock under that name
+        runtime_module.time = types.SimpleNamespace(perf_counter_ns=time.thread_time_ns)  # type: ignore[assignment]
     try:
         return _bench(library, seconds, rates, adapt_rates)
     finally:
@@ -93,13 +93,14 @@ def _bench(library, seconds: float, rates, adapt_rates) -> list[dict]:
             c = np.array(rt.loop.stats.compute_ns[-n:], dtype=np.float64) / 1e3
             comp = _components(rt)
         budget = 1e6 / rate
-        upd = np.array(rt.adaptation.update_ns if adapt else [0], dtype=np.float64) / 1e3
-        upd_cpu = np.array(rt.adaptation.update_cpu_ns if adapt else [0], dtype=np.float64) / 1e3
+        ad = rt.adaptation
+        upd = np.array(ad.update_ns if ad is not None else [0], dtype=np.float64) / 1e3
+        upd_cpu = np.array(ad.update_cpu_ns if ad is not None else [0], dtype=np.float64) / 1e3
         comp["adapt"] = adapt
         comp["update_max_us"] = float(upd.max()) if adapt else None
         comp["update_cpu_max_us"] = float(upd_cpu.max()) if adapt else None
         comp["update_cpu_mean_us"] = float(upd_cpu.mean()) if adapt else None
-        comp["updates"] = len(rt.adaptation.update_ns) if adapt else 0
+        comp["updates"] = len(ad.update_ns) if ad is not None else 0
         rows.append({"rate_hz": rate, "budget_us": budget, "ticks": n, "switches": rt.switches,
                      "mean_us": float(c.mean()), "p50_us": float(np.median(c)),
                      "p99_us": float(np.percentile(c, 99)), "max_us": float(c.max()),
@@ -149,7 +150,8 @@ def gp_costs(library, sizes=(10, 30, 100, 291), reps: int = 30) -> list[dict]:
         for i in rng.choice(len(library.primitives), m, replace=False):
             a.gp.add(int(i), rng.normal(0, 0.05, 2))
         cfg, gp = a.cfg, a.gp
-        times = {"numpy_update": [], "numpy_query": [], "sklearn_update": [], "sklearn_query": []}
+        times: dict[str, list[int]] = {"numpy_update": [], "numpy_query": [], "sklearn_update": [],
+                                       "sklearn_query": []}
         idx = gp.observed()
         for k in range(reps):
             t = time.perf_counter_ns()

@@ -72,8 +72,12 @@ def warmed_up(library, scenario=None, warmup: Script | None = None):
 
     warmup = warmup or warmup_script()
     rt = Runtime(library, loopback_bus(scenario), _config("adapt"))
+    def follow(t: float) -> None:
+        rt.command(warmup.at(t).speed, warmup.at(t).turn_rate)
+
     with rt:
-        rt.spin(warmup.end, before=lambda t: rt.command(warmup.at(t).speed, warmup.at(t).turn_rate))
+        rt.spin(warmup.end, before=follow)
+    assert rt.adaptation is not None  # the "adapt" config builds one
     doc = rt.adaptation.to_doc()
     doc.pop("sha256")
     return doc, rt.falls
