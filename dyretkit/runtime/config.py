@@ -44,6 +44,7 @@ class RuntimeConfig:
     # adaptation (adaptation.py): a GP over the library learns each primitive's behaviour on this robot and
     # selection picks by it; sampled like the closed loop, excludes it (docs/runtime.md "Adaptation")
     adapt: bool = setting(False, _FLAG)
+    adapt_trim: bool = setting(False, _FLAG)  # under adaptation, the closed loop's PI also trims the target (docs/runtime.md)
     # report: achieved values are averaged from this long after each segment's start; None = the switch's
     # cross-fade plus one gait cycle (1.5 s by default)
     settle_s: float | None = setting(None, Maybe(Number(0.0, _HOUR)))
