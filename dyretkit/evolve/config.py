@@ -79,7 +79,7 @@ class EvolveConfig:
 
     @property
     def final_layout(self) -> str:
-        """The last stage's layout: the genome every elite of a finished run is expressed in."""
+        """The last stage's layout, which a run's result and an exported library record as `final_layout`."""
         return self.stages[-1].layout
 
     def stage_ends(self) -> list[int]:

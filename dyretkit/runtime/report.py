@@ -211,7 +211,7 @@ class ReportSink(NullRecorder):
 
     @property
     def commands_rejected(self) -> int:
-        """How many commands the runtime refused (non-finite or out of range), for the report's summary."""
+        """How many commands the runtime refused (not a finite number), for the report's summary."""
         return self.events.get("command_rejected", 0)
 
     def _since_origin_s(self, t_ns: int) -> float:
