@@ -71,6 +71,8 @@ CONTEXTS = ("walk", "start")
 
 @dataclass(frozen=True)
 class AdaptConfig:
+    """How adaptation models and chooses: every number chosen by a measured sweep (docs/runtime.md,
+    "Numbers chosen by a sweep"), so a change is a measurement, not a guess."""
     # normalised descriptor units (one 20x20 archive cell = 0.05)
     length_scale: float = 0.05  # one cell: neighbours share what they learn (0.1 generalised too far)
     gap_std: float = 0.05  # prior std of the reality gap per axis (one cell) on top of the label's spread
@@ -89,6 +91,8 @@ class AdaptConfig:
     separate_starts: bool = False
 
     def validate(self) -> AdaptConfig:
+        """Every field a finite, non-negative number (a flag a boolean): a config built in code gets the
+        same one-line refusal a file would."""
         for k, v in asdict(self).items():
             if k == "separate_starts":
                 if not isinstance(v, bool):
@@ -146,12 +150,15 @@ class RepertoireGP:
         return rho, self.cfg.slope_std ** 2 * (self._centred[a] @ self._centred[b].T)
 
     def add(self, index: int, residual: np.ndarray) -> None:
+        """Pool one cycle's residual (achieved - label, normalised) into primitive `index`'s sums, so the
+        GP keeps one input per primitive however long the run."""
         r = np.asarray(residual, dtype=np.float64)
         self.count[index] += 1
         self.sum[index] += r
         self.sumsq[index] += r * r
 
     def observed(self) -> np.ndarray:
+        """Indices of the primitives with at least one pooled sample: the GP's inputs."""
         return np.flatnonzero(self.count)
 
     def posterior(self) -> tuple[np.ndarray, np.ndarray]:
@@ -178,6 +185,8 @@ class RepertoireGP:
         return mean, std
 
     def refresh(self) -> None:
+        """Recompute and publish the posterior after new samples; readers see the old or the new version
+        whole, never a mix."""
         # One BLAS thread: OpenBLAS's own threads for these small matrices cost 10-100x more than they
         # save on a loaded machine (measured, docs/runtime.md), and the control loop must not wait on them.
         with _blas_controller().limit(limits=1, user_api="blas"):
@@ -196,6 +205,7 @@ def _blas_controller():
 
 @dataclass
 class Choice:
+    """One candidate's cost under the current posterior: what selection compares and what the log shows."""
     index: int
     cost: float
     predicted: np.ndarray  # (2,) normalised turn rate, speed
@@ -239,6 +249,8 @@ class Adaptation:
 
     @classmethod
     def for_selector(cls, selector, cfg: AdaptConfig | None = None, threaded: bool = False) -> Adaptation:
+        """An adaptation over the same descriptor normalisation as the runtime's selector, so a label and a
+        command mean the same point to both."""
         return cls(selector.library, selector.lo, selector.width, cfg, threaded)
 
     # -- learning ------------------------------------------------------------------------------------
@@ -268,6 +280,7 @@ class Adaptation:
             self._cache = None
 
     def pool(self, context: str) -> RepertoireGP:
+        """The GP that learns and judges in `context` ("start": since a start from standing; else "walk")."""
         return self.start_gp if context == "start" else self.gp
 
     def fell(self, index: int) -> None:
@@ -312,6 +325,7 @@ class Adaptation:
             self._queue.join()
 
     def close(self) -> None:
+        """Finish queued updates and stop the worker thread, so a file saved after it holds everything learned."""
         if self._worker is not None and self._queue is not None:
             self.drain()
             self._queue.put(None)
@@ -383,6 +397,7 @@ class Adaptation:
         return Selection(ch.index, self.library.primitives[ch.index], d, ch.saturated, newly)
 
     def stats(self) -> dict:
+        """Counters for the run report: how much was learned and how many gaits the robot fell with."""
         return {"samples": self.samples, "updates": self.gp.updates,  # every sample updates the walk pool
                 "observed": int(len(self.gp.observed())), "observed_start": int(len(self.start_gp.observed())),
                 "falls_learned": int(self.falls.sum())}
@@ -415,6 +430,8 @@ class Adaptation:
 
     # -- persistence ---------------------------------------------------------------------------------
     def to_doc(self, robot: str = "") -> dict:
+        """What was learned as the versioned, checksummed JSON document of `--adaptation FILE` (never pickle),
+        tied to this library's name, version and hash."""
         self.drain()
         lib = self.library
         obs = []
@@ -448,6 +465,8 @@ class Adaptation:
         self.load_doc(_parse(raw, p), str(p))
 
     def load_doc(self, doc: dict, where: str = "adaptation") -> None:
+        """Restore a saved document after checking it belongs to this library; anything wrong is one line
+        naming `where`, and nothing is applied until the whole document has been read."""
         lib = self.library
         saved = doc.get("library")
         if not isinstance(saved, dict):

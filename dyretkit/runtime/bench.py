@@ -121,6 +121,7 @@ def _print(rows: list[dict]) -> None:
 
 
 def cmd_bench_runtime(args: argparse.Namespace) -> int:
+    """`dyret bench runtime`: compute per tick against the tick budget, with and without adaptation."""
     rows = bench_runtime(_library(args.library), seconds=args.seconds, cpu=args.cpu)
     if args.json:
         print(json.dumps(rows, indent=1))
@@ -186,6 +187,8 @@ def gp_costs(library, sizes=(10, 30, 100, 291), reps: int = 30) -> list[dict]:
 
 
 def cmd_bench_adaptation(args: argparse.Namespace) -> int:
+    """`dyret bench adaptation`: open loop, closed loop and adaptation over the compare timelines on each
+    scenario's robot (issue 13's benchmark; lockstep, so every figure repeats exactly)."""
     import sys
 
     from dyretkit.errors import UserError
@@ -255,12 +258,14 @@ def _add_args(p: argparse.ArgumentParser) -> None:
 
 
 def register_bench(bench_subparsers) -> None:
+    """The runtime's benchmarks under `dyret bench`."""
     _add_args(bench_subparsers.add_parser("runtime", help="runtime compute per tick vs the tick budget"))
     _add_adaptation_args(bench_subparsers.add_parser(
         "adaptation", help="open / closed loop / adaptation over the compare runs x the scenarios (issue 13)"))
 
 
 def main(argv: list[str] | None = None) -> int:
+    """`python -m dyretkit.runtime.bench`: the runtime benchmark without the `dyret` entry point."""
     parser = argparse.ArgumentParser(prog="bench_runtime", description=__doc__)
     _add_args(parser)
     a = parser.parse_args(argv)

@@ -55,6 +55,8 @@ MODES = ("open", "closed", "adapt")
 
 
 def warmup_script() -> Script:
+    """The 30 s warm-up walked before every scenario's runs: six commands over the timelines' range, so
+    adaptation meets each region before it is scored."""
     return held(WARMUP, WARMUP_S)
 
 
@@ -207,6 +209,7 @@ def scenario_table(out: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """`python -m dyretkit.runtime.compare`: the open/closed-loop table over the ten timelines."""
     import sys
 
     from dyretkit.errors import UserError

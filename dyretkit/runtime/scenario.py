@@ -25,6 +25,7 @@ from dyretkit.userdata import read_yaml
 
 
 def scenarios_dir() -> Path:
+    """Where the shipped scenarios live (`--scenario NAME` looks here), inside the package's data."""
     return resource_dir("sim") / "scenarios"
 
 
@@ -40,6 +41,7 @@ class Scenario:
 
     @property
     def is_nominal(self) -> bool:
+        """True when the scenario changes nothing: its loopback robot is the exact model the labels came from."""
         return self.variation.is_nominal
 
 
