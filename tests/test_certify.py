@@ -138,3 +138,21 @@ def test_an_unknown_suite_name_lists_the_known_ones(tmp_path, run_dir, capsys):
     code = main(["export", str(run_dir), "--name", "lab", "--version", "1.0.0", "--out", str(tmp_path),
                  "--certify", ""])
     assert code == 2 and "--certify" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_progress_counts_every_run_and_changes_no_result(run_dir, workers):
+    from dyretkit.evaluate.workers import Evaluator
+    from dyretkit.evolve.rundir import load_archive
+
+    snap = load_archive(run_dir / "archive.npz")
+    params = snap.params[:5]
+    variations = [Variation(friction=0.5 + 0.1 * i) for i in range(5)]
+    seen: list[int] = []
+    with Evaluator(EVAL, workers=workers) as ev:
+        quiet = ev.evaluate_scenarios(params, variations)
+        paced = ev.evaluate_scenarios(params, variations, progress=seen.append)
+    assert sum(seen) == 5 and len(seen) > 1
+    np.testing.assert_array_equal(quiet.speed, paced.speed)
+    np.testing.assert_array_equal(quiet.turn_rate, paced.turn_rate)
+    np.testing.assert_array_equal(quiet.fallen, paced.fallen)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import signal
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -62,20 +62,35 @@ class Evaluator:
         parts = list(self._executor().map(evaluate_genomes, slices, [cfg] * n, [which] * n))
         return EvalResult.concat(parts)
 
-    def evaluate_scenarios(self, params: np.ndarray, variations: Sequence[Variation]) -> EvalResult:
+    def evaluate_scenarios(self, params: np.ndarray, variations: Sequence[Variation],
+                           progress: Callable[[int], object] | None = None) -> EvalResult:
         """One single-scenario result per (params row, variation) pair, whatever robust settings the config
-        holds: what a robustness suite or a re-labelling needs. A row's result does not depend on its
-        slice (docs/evaluation.md), so the split only balances the load."""
+        holds: what a robustness suite or a certification needs. A row's result does not depend on its
+        slice (docs/evaluation.md), so the split only balances the load and paces `progress`, which is
+        handed the number of rows each finished slice held (a suite over a library runs for minutes)."""
         params = np.asarray(params, dtype=np.float64).reshape(-1, 5, 12)
         variations = list(variations)
         if len(variations) != len(params):
             raise ValueError(f"{len(params)} parameter rows but {len(variations)} variations")
-        if self.workers == 1 or len(params) <= 1:
+        if len(params) == 0:
             return evaluate_params(params, self.config, variations)
-        cuts = np.array_split(np.arange(len(params)), min(len(params), self.workers * 4))
+        slices = self.workers * 4 if self.workers > 1 else (8 if progress is not None else 1)
+        cuts = np.array_split(np.arange(len(params)), min(len(params), slices))
+        if self.workers == 1 or len(params) <= 1:
+            parts = []
+            for c in cuts:
+                parts.append(evaluate_params(params[c], self.config, [variations[i] for i in c]))
+                if progress is not None:
+                    progress(len(c))
+            return EvalResult.concat(parts)
         doc = self.config.to_dict()
-        parts = list(self._executor().map(evaluate_params, [params[c] for c in cuts], [doc] * len(cuts),
-                                          [[variations[i] for i in c] for c in cuts]))
+        parts = []
+        for c, part in zip(cuts, self._executor().map(evaluate_params, [params[c] for c in cuts],
+                                                      [doc] * len(cuts), [[variations[i] for i in c] for c in cuts]),
+                           strict=True):
+            parts.append(part)
+            if progress is not None:
+                progress(len(c))
         return EvalResult.concat(parts)
 
     def warm_up(self) -> None:

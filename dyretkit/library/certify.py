@@ -43,7 +43,8 @@ def certify(params: np.ndarray, turn_rate: np.ndarray, speed: np.ndarray, cfg: E
     variations = [v for cond in suite.conditions for v in cond.variations]
     rows = np.concatenate([params] * len(variations))
     per_row = [v for v in variations for _ in range(n)]
-    res = evaluate_varied(cfg, rows, per_row, max(1, workers or os.cpu_count() or 1))
+    res = evaluate_varied(cfg, rows, per_row, max(1, workers or os.cpu_count() or 1),
+                          desc=f"certifying ({suite.name})")
     k = len(variations)
     fell = np.asarray(res.fallen, dtype=bool).reshape(k, n)
     dt = np.abs(np.asarray(res.turn_rate).reshape(k, n) - np.asarray(turn_rate)[None, :])

@@ -212,14 +212,19 @@ def score_condition(lib: PrimitiveLibrary, ids: list[str], cond: Condition, res:
                            speed_err=_percentiles(ds[~fell]), turn_rate_err=_percentiles(dt[~fell]), worst=bad)
 
 
-def evaluate_varied(cfg: EvalConfig, params: np.ndarray, variations: list[Variation], workers: int) -> EvalResult:
+def evaluate_varied(cfg: EvalConfig, params: np.ndarray, variations: list[Variation], workers: int,
+                    desc: str = "re-simulating") -> EvalResult:
     """One row per (params, variation) pair, each a single scenario (`evaluate_params` with variations,
-    whatever robust settings `cfg` holds), on `workers` of the evaluator's processes. A row's result does
-    not depend on its slice (docs/evaluation.md), so the split only balances the load."""
+    whatever robust settings `cfg` holds), on `workers` of the evaluator's processes, with a progress bar
+    (`desc`) on a terminal. A row's result does not depend on its slice (docs/evaluation.md), so the split
+    only balances the load."""
+    from tqdm import tqdm
+
     from dyretkit.evaluate.workers import Evaluator
 
-    with Evaluator(cfg, workers=workers) as ev:
-        return ev.evaluate_scenarios(params, variations)
+    with Evaluator(cfg, workers=workers) as ev, \
+            tqdm(total=len(variations), desc=desc, unit="run", disable=None) as bar:
+        return ev.evaluate_scenarios(params, variations, progress=bar.update)
 
 
 def run_suite(lib: PrimitiveLibrary, suite: Suite, workers: int | None = None,
