@@ -292,3 +292,45 @@ def test_random_input_sequences_keep_the_invariants():
                     assert new in (State.ESTOP, State.DISARMED)
                 assert t.new.fault_ramp is None or t.new.armed
                 m = t.new
+
+
+# -- what the state event and the report say (the mutation run's survivors, docs/testing.md) -------------
+def test_every_operator_and_ramp_transition_names_its_reason():
+    """The reason is what the `state` event and the run report show: each transition gives its own."""
+    assert sm.arm(Mode()).new.reason == "arm"
+    assert sm.disarm(Mode(State.WALKING, "command")).new == Mode(State.DISARMED, "disarm")
+    assert sm.estop(Mode(State.WALKING, "command")).new == Mode(State.ESTOP, "estop")
+    assert sm.rearm(Mode(State.ESTOP, "estop")).new == Mode(State.DISARMED, "rearm")
+    assert states(tick(Mode(State.ARMING, "arm"))) == [State.STANDING]
+    assert tick(Mode(State.ARMING, "arm")).steps[0].new == Mode(State.STANDING, "ramped to rest")
+    plan = tick(Mode(State.STOPPING, "stop command"), Ramp.RUNNING, go=True)
+    assert plan.steps[0].new == Mode(State.STARTING, "command")
+
+
+def test_a_fault_ramp_without_a_generator_faults_with_the_ramps_reason():
+    plan = tick(Mode(State.WALKING, "command", "library contents raised"), Ramp.NONE)
+    assert plan.steps[0].new == Mode(State.FAULT, "library contents raised")
+
+
+@pytest.mark.parametrize("s", [State.ARMING, State.STANDING, State.STOPPING])
+def test_a_software_fault_in_a_still_state_tells_the_operator_after_the_ramp_began(s):
+    assert sm.software_fault(Mode(s, "r"), "bug").after == (Action.NOTIFY_FAULT_RAMP,)
+
+
+def test_the_machine_drops_a_due_transition_when_it_disarms_and_keeps_it_while_armed():
+    """`Runtime._apply` skips only `None`; anything else left in `after_send` would be applied."""
+    m = sm.StateMachine()
+    assert m.after_send is None and m.mode == Mode()
+    due = sm.fault(Mode(State.STOPPING, "", "bug"), "bug")
+    m.mode, m.after_send = Mode(State.STOPPING, "fault: bug", "bug"), due
+    m.commit(sm.stay(m.mode))
+    assert m.after_send is due  # still armed: the ramp's disarm is still due
+    m.commit(sm.estop(m.mode))
+    assert m.after_send is None and m.state == State.ESTOP
+
+
+def test_go_moves_with_the_reason_given_and_none_by_default():
+    m = sm.StateMachine()
+    assert m.go(State.ARMING) == (State.DISARMED, State.ARMING) and m.reason == ""
+    assert m.go(State.FAULT, "the tick raised") == (State.ARMING, State.FAULT)
+    assert m.mode == Mode(State.FAULT, "the tick raised")
