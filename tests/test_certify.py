@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -10,9 +13,10 @@ from library_support import EVAL, make_run_dir
 
 from dyretkit.cli import main
 from dyretkit.evaluate.evaluator import evaluate_params
+from dyretkit.library import certify as certify_module
 from dyretkit.library.certify import certify
 from dyretkit.library.loader import load_library
-from dyretkit.library.robustness import load_suite, run_suite
+from dyretkit.library.robustness import Condition, Suite, load_suite, run_suite
 from dyretkit.robot.variation import Variation
 
 SUITE = """\
@@ -156,3 +160,39 @@ def test_progress_counts_every_run_and_changes_no_result(run_dir, workers):
     np.testing.assert_array_equal(quiet.speed, paced.speed)
     np.testing.assert_array_equal(quiet.turn_rate, paced.turn_rate)
     np.testing.assert_array_equal(quiet.fallen, paced.fallen)
+
+
+def test_the_verdict_per_condition_at_the_cells_edge_and_the_worker_count(monkeypatch):
+    """The decision rule on evaluations made up to sit on its edges (`evaluate_varied` replaced): a run
+    exactly one cell width off the label holds, conditions of unequal seed counts are counted apart, and
+    the worker count asked for (or the machine's) is the one the evaluation is run on."""
+    suite = Suite("edge", "", (Condition("a", (Variation(seed=1),)),
+                               Condition("b", (Variation(seed=2), Variation(seed=3))),
+                               Condition("c", (Variation(seed=4),))), Path("edge.yaml"))
+    n, cell = 4, (0.25, 0.125)  # widths and offsets exact in binary: the edge is met exactly
+    turn, speed = np.full(n, 1.0), np.full(n, 0.5)
+    fallen = np.zeros((4, n), dtype=bool)
+    got_turn, got_speed = np.full((4, n), 1.25), np.full((4, n), 0.625)  # one cell off in both
+    fallen[2, 1] = True  # candidate 1 falls in condition b's second run
+    got_speed[3, 2:] = 0.5 + 0.126  # candidates 2 and 3 leave the cell in condition c
+    calls = []
+
+    def fake(cfg, rows, per_row, workers, desc="re-simulating"):
+        calls.append((workers, desc))
+        assert len(rows) == len(per_row) == 4 * n
+        assert [v.seed for v in per_row] == [s for s in (1, 2, 3, 4) for _ in range(n)]
+        return SimpleNamespace(fallen=fallen.ravel(), turn_rate=got_turn.ravel(), speed=got_speed.ravel())
+
+    monkeypatch.setattr(certify_module, "evaluate_varied", fake)
+    monkeypatch.setattr(os, "cpu_count", lambda: 7)
+    params = np.zeros((n, 5, 12))
+    cert = certify(params, turn, speed, EVAL, suite, cell, workers=1)
+    np.testing.assert_array_equal(cert.passed, [True, False, False, False])
+    assert cert.held == {"a": 4, "b": 3, "c": 2} and cert.evaluations == 4 * n
+    assert calls == [(1, "certifying (edge)")]
+    for asked, used in ((3, 3), (None, 7), (0, 7)):
+        certify(params, turn, speed, EVAL, suite, cell, workers=asked)
+        assert calls[-1][0] == used
+    monkeypatch.setattr(os, "cpu_count", lambda: None)  # a platform that cannot tell: one worker
+    certify(params, turn, speed, EVAL, suite, cell)
+    assert calls[-1][0] == 1
