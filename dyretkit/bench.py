@@ -10,12 +10,13 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import os
 import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from dyretkit.procutil import worker_count
 
 if TYPE_CHECKING:
     from dyretkit.robot.variation import Variation
@@ -87,7 +88,7 @@ def bench_eval(n: int = 100, workers: int | None = None, seed: int = 0, repeats:
     from dyretkit.evaluate import EvalConfig, EvalResult, Evaluator
     from dyretkit.gait import builtin_layout
 
-    workers = workers or os.cpu_count() or 1
+    workers = worker_count(workers)
     cfg = EvalConfig()
     layout = builtin_layout("simple")
     rng = np.random.default_rng(seed)
@@ -151,7 +152,7 @@ def bench_robust(n: int = 50, workers: int | None = None, seed: int = 0, repeats
     from dyretkit.evolve.config import load_config
     from dyretkit.gait import builtin_layout
 
-    workers = workers or os.cpu_count() or 1
+    workers = worker_count(workers)
     cfg = load_config(config).eval
     nominal = type(cfg)(**{**cfg.to_dict(), "scenarios": 1})
     layout = builtin_layout("simple")

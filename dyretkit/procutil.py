@@ -4,6 +4,7 @@ their parent. One definition each (issue 14: both were copied)."""
 from __future__ import annotations
 
 import ctypes
+import os
 import signal
 import subprocess
 import sys
@@ -36,3 +37,9 @@ def die_with_parent(sig: int = signal.SIGKILL) -> None:
     no-op where prctl does not exist."""
     if _PRCTL is not None:
         _PRCTL(_PR_SET_PDEATHSIG, int(sig))
+
+
+def worker_count(workers: int | None) -> int:
+    """The processes a caller's `workers` means, one rule for every command and the evaluator: None or 0 =
+    every core the machine reports (one where it cannot tell), any other number that many (at least one)."""
+    return max(1, workers or os.cpu_count() or 1)

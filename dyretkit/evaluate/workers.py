@@ -18,7 +18,7 @@ from dyretkit.evaluate.config import EvalConfig
 from dyretkit.evaluate.evaluator import _sim_for, evaluate_params
 from dyretkit.evaluate.result import EvalResult
 from dyretkit.evaluate.robust import evaluate_genomes
-from dyretkit.procutil import die_with_parent
+from dyretkit.procutil import die_with_parent, worker_count
 from dyretkit.robot.variation import Variation
 
 
@@ -36,7 +36,7 @@ class Evaluator:
     def __init__(self, config: EvalConfig | None = None, workers: int | None = None):
         self.config = config or EvalConfig()
         self.config.validate()
-        self.workers = max(1, workers if workers is not None else (os.cpu_count() or 1))
+        self.workers = worker_count(workers)
         self._pool: ProcessPoolExecutor | None = None
 
     def _executor(self) -> ProcessPoolExecutor:

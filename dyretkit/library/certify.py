@@ -15,13 +15,13 @@ sat more than one cell from the nominal robot's behaviour for 37 % of the gaits.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from dyretkit.evaluate.config import EvalConfig
 from dyretkit.library.robustness import Suite, evaluate_varied
+from dyretkit.procutil import worker_count
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,7 @@ def certify(params: np.ndarray, turn_rate: np.ndarray, speed: np.ndarray, cfg: E
     variations = [v for cond in suite.conditions for v in cond.variations]
     rows = np.concatenate([params] * len(variations))
     per_row = [v for v in variations for _ in range(n)]
-    res = evaluate_varied(cfg, rows, per_row, max(1, workers or os.cpu_count() or 1),
+    res = evaluate_varied(cfg, rows, per_row, worker_count(workers),
                           desc=f"certifying ({suite.name})")
     k = len(variations)
     fell = np.asarray(res.fallen, dtype=bool).reshape(k, n)

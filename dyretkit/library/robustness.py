@@ -21,6 +21,7 @@ from dyretkit.evaluate.config import EvalConfig
 from dyretkit.evaluate.result import EvalResult
 from dyretkit.library import format as fmt
 from dyretkit.library.primitive import PrimitiveLibrary
+from dyretkit.procutil import worker_count
 from dyretkit.resources import resource_dir
 from dyretkit.robot.variation import Variation
 from dyretkit.schema import Custom, Field, ListOf, Maybe, Number, Record, Text, Where
@@ -233,7 +234,7 @@ def run_suite(lib: PrimitiveLibrary, suite: Suite, workers: int | None = None,
     in one batch so the workers stay busy, and score each against the labels."""
     from dyretkit.library.report import sample_ids
 
-    workers = max(1, workers or os.cpu_count() or 1)
+    workers = worker_count(workers)
     ids = sample_ids(lib, limit) if limit else [p.id for p in lib.primitives]
     params = np.stack([lib.by_id(i).params for i in ids])
     cfg = lib.evaluation_config()
