@@ -36,6 +36,22 @@ def _wait_listening(port: int, proc: subprocess.Popen, seconds: float = 30.0) ->
     pytest.fail("rerun --save did not start listening")
 
 
+def _stop(proc: subprocess.Popen) -> None:
+    """Ctrl-C, as a user stops the viewer ("Abort with Ctrl-C": it closes the file). Once in a CI run on the
+    loaded 2 cores its shutdown outlasted 30 s; then it is terminated, and the test still judges the run by
+    what the file holds (a viewer that had not written the stream fails the row counts below)."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")  # rerun --save writes the legacy, footer-less form
 def test_run_streams_to_a_live_viewer(tmp_path):
     rerun_bin = str(Path(sys.executable).with_name("rerun"))  # the viewer binary rerun-sdk installs
@@ -49,8 +65,7 @@ def test_run_streams_to_a_live_viewer(tmp_path):
             simrun.run(rec, 0.5)
         time.sleep(0.5)
     finally:
-        proc.send_signal(signal.SIGINT)  # "Abort with Ctrl-C": it closes the file
-        proc.wait(timeout=30)
+        _stop(proc)
     rows = {}
     for ch in RrdReader(received).stream().to_chunks():
         rows[str(ch.entity_path)] = rows.get(str(ch.entity_path), 0) + ch.num_rows
