@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dyretkit.evaluate.config import EvalConfig
-from dyretkit.library.robustness import Suite, evaluate_varied
+from dyretkit.library.robustness import Suite, evaluate_varied, within_cell
 from dyretkit.procutil import worker_count
 
 
@@ -49,10 +49,10 @@ def certify(params: np.ndarray, turn_rate: np.ndarray, speed: np.ndarray, cfg: E
     fell = np.asarray(res.fallen, dtype=bool).reshape(k, n)
     dt = np.abs(np.asarray(res.turn_rate).reshape(k, n) - np.asarray(turn_rate)[None, :])
     ds = np.abs(np.asarray(res.speed).reshape(k, n) - np.asarray(speed)[None, :])
-    within = ~fell & (dt <= cell[0]) & (ds <= cell[1])
+    within = within_cell(fell, dt, ds, cell)
     held, at = {}, 0
     for cond in suite.conditions:
         m = len(cond.variations)
         held[cond.name] = int(within[at:at + m].all(axis=0).sum())
         at += m
-    return Certification(passed=within.all(axis=0), held=held, evaluations=int(k * n))
+    return Certification(passed=np.asarray(within.all(axis=0)), held=held, evaluations=int(k * n))

@@ -56,7 +56,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
     path, lib = export_run(args.run_dir, args.name, args.version, args.out, args.min_normalized_fitness,
                            args.allow_incomplete, command_line=_export_command(args), max_spread=args.max_spread,
                            within_servo_speed=args.within_servo_speed, certify_suite=args.certify,
-                           workers=args.workers or None)
+                           workers=args.workers)
     from dyretkit.library.report import selection_summary
 
     print(f"exported {lib.manifest['selection']['exported']} primitives to {path} "

@@ -26,7 +26,7 @@ from dyretkit.library import bounds
 from dyretkit.library import format as fmt
 from dyretkit.library.certify import certify
 from dyretkit.library.primitive import Primitive, PrimitiveLibrary, Spread, split_evaluation
-from dyretkit.library.robustness import Suite, load_suite
+from dyretkit.library.robustness import Suite, grid_cell, load_suite
 from dyretkit.library.writer import write_library
 from dyretkit.procutil import git_commit  # noqa: F401 - also re-exported
 from dyretkit.robot import RobotMeta, load_meta, model_hash
@@ -122,7 +122,7 @@ def _fixed_params(layouts: dict, params: np.ndarray, meta: RobotMeta) -> dict[st
 
 def _select(snap: ArchiveSnapshot, cfg: EvalConfig, meta: RobotMeta, min_nf: float, ncells: int,
             where: Path, max_spread: float | None = None, within_servo_speed: bool = False,
-            suite: Suite | None = None, cell: tuple[float, float] = (0.1, 0.03),
+            suite: Suite | None = None, cell: tuple[float, float] | None = None,
             workers: int | None = None) -> tuple[np.ndarray, dict]:
     values = [snap.params.reshape(len(snap), -1), snap.fitness[:, None], snap.normalized_fitness[:, None],
               snap.time_upright[:, None], snap.turn_rate[:, None], snap.speed[:, None]]
@@ -162,6 +162,7 @@ def _select(snap: ArchiveSnapshot, cfg: EvalConfig, meta: RobotMeta, min_nf: flo
     uncertified = np.zeros(len(snap), dtype=bool)
     cert = None
     if suite is not None and keep.any():
+        assert cell is not None, "certification needs the run's grid cell"
         # last, on what is left: each candidate costs one rollout per run of the suite
         cand = np.flatnonzero(keep)
         cert = certify(snap.params[cand], snap.turn_rate[cand], snap.speed[cand], cfg, suite, cell, workers)
@@ -254,10 +255,9 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
         if archive_spread(snap, run_dir / "archive.npz") is None:
             raise UserError(f"{run_dir / 'archive.npz'}: --max-spread needs a robust run (eval.scenarios > 1): "
                             "a single scenario says nothing about the spread")
-    cell = tuple((hi - lo) / n for (lo, hi), n in zip((ranges[d] for d, _ in fmt.DESCRIPTORS), dims, strict=True))
     keep, selection = _select(snap, cfg, meta, float(min_normalized_fitness), dims[0] * dims[1],
                               run_dir / "archive.npz", max_spread, within_servo_speed, suite,
-                              (cell[0], cell[1]), workers)
+                              grid_cell(ranges, dims), workers)
     if not keep.any():
         from dyretkit.library.report import selection_summary
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -182,11 +183,23 @@ class RobustnessReport:
         return "\n".join(lines)
 
 
+def grid_cell(ranges: Mapping[str, tuple[float, float]], bins: Sequence[int]) -> tuple[float, float]:
+    """One cell of a grid in each descriptor (turn rate, speed): the tolerance of "within one cell", for a
+    library's grid and for a run's alike."""
+    (tlo, thi), (slo, shi) = ranges["turn_rate"], ranges["speed"]
+    return (thi - tlo) / bins[0], (shi - slo) / bins[1]
+
+
 def cell_width(lib: PrimitiveLibrary) -> tuple[float, float]:
     """One grid cell in each descriptor (turn rate, speed), from the library's own grid."""
-    bins = [int(d["bins"]) for d in lib.manifest["descriptors"]]
-    (tlo, thi), (slo, shi) = lib.descriptor_ranges["turn_rate"], lib.descriptor_ranges["speed"]
-    return (thi - tlo) / bins[0], (shi - slo) / bins[1]
+    return grid_cell(lib.descriptor_ranges, [int(d["bins"]) for d in lib.manifest["descriptors"]])
+
+
+def within_cell(fallen: np.ndarray, turn_err: np.ndarray, speed_err: np.ndarray,
+                cell: tuple[float, float]) -> np.ndarray:
+    """The benchmark's verdict per run: upright, and |label error| at most one cell in each descriptor
+    (inclusive, so a label near a cell edge is not lost for a tiny error). Certification applies the same."""
+    return ~np.asarray(fallen, dtype=bool) & (turn_err <= cell[0]) & (speed_err <= cell[1])
 
 
 def _percentiles(x: np.ndarray) -> dict[str, float | None]:
@@ -202,9 +215,8 @@ def score_condition(lib: PrimitiveLibrary, ids: list[str], cond: Condition, res:
     turn = np.tile([p.turn_rate for p in prims], k)
     speed = np.tile([p.speed for p in prims], k)
     dt, ds = np.abs(res.turn_rate - turn), np.abs(res.speed - speed)
-    cw_t, cw_s = cell_width(lib)
     fell = np.asarray(res.fallen, dtype=bool)
-    within = ~fell & (dt <= cw_t) & (ds <= cw_s)
+    within = within_cell(fell, dt, ds, cell_width(lib))
     bad = sorted({ids[j % len(ids)] for j in np.flatnonzero(~within)})
     vdict = cond.variations[0].to_dict()
     vdict.pop("seed", None)
