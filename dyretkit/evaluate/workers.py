@@ -76,18 +76,12 @@ class Evaluator:
             return evaluate_params(params, self.config, variations)
         slices = self.workers * 4 if self.workers > 1 else (8 if progress is not None else 1)
         cuts = np.array_split(np.arange(len(params)), min(len(params), slices))
-        if self.workers == 1 or len(params) <= 1:
-            parts = []
-            for c in cuts:
-                parts.append(evaluate_params(params[c], self.config, [variations[i] for i in c]))
-                if progress is not None:
-                    progress(len(c))
-            return EvalResult.concat(parts)
-        doc = self.config.to_dict()
+        local = self.workers == 1 or len(params) <= 1
+        mapper = map if local else self._executor().map
+        cfg: EvalConfig | dict = self.config if local else self.config.to_dict()
         parts = []
-        for c, part in zip(cuts, self._executor().map(evaluate_params, [params[c] for c in cuts],
-                                                      [doc] * len(cuts), [[variations[i] for i in c] for c in cuts]),
-                           strict=True):
+        for c, part in zip(cuts, mapper(evaluate_params, [params[c] for c in cuts], [cfg] * len(cuts),
+                                        [[variations[i] for i in c] for c in cuts]), strict=True):
             parts.append(part)
             if progress is not None:
                 progress(len(c))
