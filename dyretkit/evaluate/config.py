@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 from dyretkit.robot.fall import KNEE_MIN_HEIGHT_M, MIN_HEIGHT_M, TILT_LIMIT_RAD
-from dyretkit.schema import Number, Where, check_fields, load, place, setting
+from dyretkit.schema import Choice, Number, Where, check_fields, load, place, setting
 
 # Bounds of what a rollout can do (docs/evolve.md, "Input limits"): a duration of 1e300 s or 1e12 samples
 # per second would allocate or loop beyond any machine, not fail. Evaluation is simulated time at 500 Hz
@@ -44,6 +44,10 @@ class EvalConfig:
     fall_rate_max: float = setting(0.0, Number(0.0, 1.0, open_hi=True))  # fallen if more than this share fall
     # normalised fitness lost per cell of descriptor spread (std / cell width)
     spread_penalty: float = setting(0.0, _AT_LEAST_0)
+    # how the spread enters the normalised fitness s (stability): "subtract" = max(0, s - penalty * spread),
+    # "divide" = (1 + s) / 2 / (1 + penalty * spread), which never reaches 0, so a cell's elite is always the
+    # gait that holds its label best (docs/evaluation.md, "Fitness")
+    spread_rule: str = setting("subtract", Choice(("subtract", "divide"), "spread rule"))
     cell_turn_rad_s: float = setting(0.1, _POSITIVE)  # the spread's unit: one grid cell (the default 20 x 20 grid)
     cell_speed_m_s: float = setting(0.03, _POSITIVE)
     start_noise_rad: float = setting(1e-3, _ANY)  # std of the start angles about the rest pose

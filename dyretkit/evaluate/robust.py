@@ -69,6 +69,33 @@ def scenarios_of(params: np.ndarray, cfg: EvalConfig, which: Sequence[int]) -> l
     return out
 
 
+def spread_cells(speed_std: np.ndarray, turn_std: np.ndarray, cfg: EvalConfig) -> np.ndarray:
+    """A label's spread in grid cells: the mean of its two descriptors' std, each in its cell width."""
+    return 0.5 * (np.asarray(speed_std) / cfg.cell_speed_m_s + np.asarray(turn_std) / cfg.cell_turn_rad_s)
+
+
+def penalised(stab: np.ndarray, spread: np.ndarray, cfg: EvalConfig) -> np.ndarray:
+    """The normalised fitness of an upright label from its stability s and spread (cells), by the config's
+    `spread_rule`. "subtract" is the first robust rule; it reaches 0 at s / penalty cells, and a cell whose
+    candidates all sit there has nothing left to select on (docs/robustness.md, "Wide-range evolution").
+    "divide" keeps every spread distinguishable and lets stability only break ties between equally held
+    labels, since a controller relies on the label first."""
+    stab, spread = np.asarray(stab, dtype=np.float64), np.asarray(spread, dtype=np.float64)
+    if cfg.spread_rule == "divide":
+        return (1.0 + stab) / 2.0 / (1.0 + cfg.spread_penalty * spread)
+    return np.maximum(stab - cfg.spread_penalty * spread, 0.0)
+
+
+def unpenalised(normalized: np.ndarray, spread: np.ndarray, cfg: EvalConfig) -> np.ndarray:
+    """The normalised fitness an upright label had before its spread was paid for: what a one-scenario
+    screen (no spread) is compared with. The inverse of `penalised` where that is invertible; "subtract" at
+    0 gives the bound s <= penalty * spread, the highest the label could have had."""
+    normalized, spread = np.asarray(normalized, dtype=np.float64), np.asarray(spread, dtype=np.float64)
+    if cfg.spread_rule == "divide":
+        return normalized * (1.0 + cfg.spread_penalty * spread)
+    return normalized + cfg.spread_penalty * spread
+
+
 def allowed_falls(cfg: EvalConfig, k: int) -> int:
     """How many of k scenarios may fall with the genome still labelled upright."""
     return int(math.floor(cfg.fall_rate_max * k + 1e-9))
@@ -120,8 +147,7 @@ def aggregate(samples: np.ndarray, steps: np.ndarray, fall_at: np.ndarray, cfg: 
     turn_std, speed_std = stat(per.turn_rate, np.nanstd), stat(per.speed, np.nanstd)
     c = cfg.stability_c
     stab = np.where(sm < c, (c - sm) / c, 0.0)
-    spread = 0.5 * (speed_std / cfg.cell_speed_m_s + turn_std / cfg.cell_turn_rad_s)
-    normalized = np.where(condemned, 0.0, np.maximum(stab - cfg.spread_penalty * spread, 0.0))
+    normalized = np.where(condemned, 0.0, penalised(stab, spread_cells(speed_std, turn_std, cfg), cfg))
     time_upright = np.where(condemned, verdict / cfg.sample_hz, cfg.duration_s)
     return EvalResult(
         fitness=time_upright + c * normalized, normalized_fitness=normalized, fallen=condemned,

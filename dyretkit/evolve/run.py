@@ -27,6 +27,7 @@ from tqdm import tqdm
 from dyretkit import __version__
 from dyretkit.errors import UserError
 from dyretkit.evaluate import EvalResult
+from dyretkit.evaluate.robust import spread_cells, unpenalised
 from dyretkit.evolve.backend import Backend, open_backend
 from dyretkit.evolve.checkpoint import load_checkpoint, save_checkpoint
 from dyretkit.evolve.config import EvolveConfig, config_from_dict
@@ -249,10 +250,11 @@ class _Run:
         cells = self.archive.index_of(screen.measures())
         occupied, elites = self.archive.retrieve(screen.measures())
         objective = np.asarray(elites["objective"], dtype=np.float64).reshape(-1)
-        spread = 0.5 * (np.asarray(elites["speed_std"]) / e.cell_speed_m_s
-                        + np.asarray(elites["turn_rate_std"]) / e.cell_turn_rad_s)
-        penalty = np.where(np.asarray(elites["fallen"], dtype=bool), 0.0, e.stability_c * e.spread_penalty * spread)
-        bar = np.where(occupied, objective + penalty, -np.inf)
+        spread = spread_cells(elites["speed_std"], elites["turn_rate_std"], e)
+        normalized = np.asarray(elites["normalized_fitness"], dtype=np.float64).reshape(-1)
+        upright = ~np.asarray(elites["fallen"], dtype=bool)
+        paid = np.where(upright, e.stability_c * (unpenalised(normalized, spread, e) - normalized), 0.0)
+        bar = np.where(occupied, objective + paid, -np.inf)
         cand = np.flatnonzero(~screen.fallen & (screen.fitness > bar))
         # the rest of the upright (all in occupied cells) are told just below the elite they did not beat
         below = np.flatnonzero(~screen.fallen & (screen.fitness <= bar))
