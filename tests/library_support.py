@@ -51,7 +51,7 @@ def cells_of(turn_rate: np.ndarray, speed: np.ndarray) -> np.ndarray:
 
 
 def make_run_dir(path: Path, seed: int = 0, n_simple: int = 16, n_complex: int = 32, complete: bool = True,
-                 model_sha: str | None = None) -> Path:
+                 model_sha: str | None = None, earlier: bool = False) -> Path:
     genes, params, layout, res = _evaluated(seed, n_simple, n_complex)
     cells = cells_of(res.turn_rate, res.speed)
     best: dict[int, int] = {}
@@ -65,6 +65,18 @@ def make_run_dir(path: Path, seed: int = 0, n_simple: int = 16, n_complex: int =
                            layout=layout[keep])
     path.mkdir(parents=True, exist_ok=True)
     save_archive(path / "archive.npz", snap)
+    if earlier:
+        # a snapshot as `dyret evolve` leaves one: each cell's runner-up (the elite it held before), and the
+        # final elites again, which a reader must not offer twice
+        second: dict[int, int] = {}
+        for i, c in enumerate(cells):
+            if i != best[int(c)] and (c not in second or res.fitness[i] > res.fitness[second[c]]):
+                second[int(c)] = i
+        rows = np.array(sorted(second.values()) + keep.tolist())
+        save_archive(path / "snapshots" / "gen_00001.npz", ArchiveSnapshot(
+            index=cells[rows], genes=genes[rows], params=params[rows], fitness=res.fitness[rows],
+            normalized_fitness=res.normalized_fitness[rows], time_upright=res.time_upright[rows],
+            fallen=res.fallen[rows], turn_rate=res.turn_rate[rows], speed=res.speed[rows], layout=layout[rows]))
     meta = load_meta()
     config = {"name": "library-test", "seed": seed, "eval": EVAL.to_dict(),
               "stages": [{"layout": "simple", "until": 0.3}, {"layout": "complex", "until": 1.0}]}

@@ -196,3 +196,70 @@ def test_the_verdict_per_condition_at_the_cells_edge_and_the_worker_count(monkey
     monkeypatch.setattr(os, "cpu_count", lambda: None)  # a platform that cannot tell: one worker
     certify(params, turn, speed, EVAL, suite, cell)
     assert calls[-1][0] == 1
+
+
+@pytest.fixture(scope="module")
+def run_with_snapshots(tmp_path_factory):
+    return make_run_dir(tmp_path_factory.mktemp("certify-earlier") / "run", earlier=True)
+
+
+def test_earlier_elites_refill_only_the_cells_certification_emptied(tmp_path, run_with_snapshots, suite_file,
+                                                                     capsys):
+    from dyretkit.evolve.rundir import load_archive
+
+    run = run_with_snapshots
+    out = tmp_path / "libs"
+    args = ["export", str(run), "--name", "c", "--out", str(out), "--certify", str(suite_file), "--workers", "1"]
+    assert main([*args, "--version", "1.0.0"]) == 0
+    assert main([*args, "--version", "2.0.0", "--fallback", "2"]) == 0
+    plain, refilled = load_library(out / "c" / "1.0.0"), load_library(out / "c" / "2.0.0")
+    final = load_archive(run / "archive.npz")
+    earlier = load_archive(run / "snapshots" / "gen_00001.npz")
+    suite = load_suite(str(suite_file))
+    # by hand: which runner-ups hold, in the cells whose final elite is not exported
+    kept_cells = {p.cell for p in plain.primitives}
+    final_keys = {final.params[i].tobytes() for i in range(len(final))}
+    second = [i for i in range(len(earlier)) if not earlier.fallen[i] and earlier.params[i].tobytes() not in final_keys]
+    assert second, "the fixture must hold runner-ups"
+    open_rows = [i for i in second if int(earlier.index[i]) not in kept_cells]
+    cert = certify(earlier.params[open_rows], earlier.turn_rate[open_rows], earlier.speed[open_rows], EVAL, suite,
+                   CELL, workers=1)
+    want = {int(earlier.index[i]) for i, ok in zip(open_rows, cert.passed, strict=True) if ok}
+    assert want, "the fixture must refill a cell"
+    assert {p.cell for p in refilled.primitives} == kept_cells | want
+    for p in refilled.primitives:
+        if p.cell in kept_cells:  # a cell whose final elite passed keeps it
+            assert p.params.tobytes() == plain.by_id(p.id).params.tobytes()
+        else:  # a refilled cell carries the runner-up with the label the run gave it
+            i = next(i for i in open_rows if int(earlier.index[i]) == p.cell)
+            assert p.params.tobytes() == earlier.params[i].tobytes()
+            assert (p.turn_rate, p.speed, p.fitness) == (earlier.turn_rate[i], earlier.speed[i], earlier.fitness[i])
+    sel = refilled.manifest["selection"]
+    assert sel["fallback_depth"] == 2 and sel["fallback_candidates"] == len(open_rows)
+    assert sel["fallback_exported"] == len(want) and sel["exported"] == len(refilled.primitives)
+    assert sel["certification_evaluations"] == plain.manifest["selection"]["certification_evaluations"] + 2 * len(open_rows)
+    assert "fallback_depth" not in plain.manifest["selection"]
+    assert "--fallback 2" in refilled.manifest["provenance"]["export"]["command_line"]
+    capsys.readouterr()
+    assert main(["library", "inspect", str(out / "c" / "2.0.0"), "--no-png"]) == 0
+    assert f"{len(want)} empty cells refilled by earlier elites ({len(open_rows)} tried" in capsys.readouterr().out
+    # a refilled gait re-simulates to its label like any other, and still holds under the suite
+    assert main(["library", "validate", str(out / "c" / "2.0.0"), "--resimulate", "40"]) == 0
+    report = run_suite(refilled, suite, workers=1)
+    assert all(c.within_cell == 1.0 and c.fell == 0.0 for c in report.conditions)
+
+
+def test_a_corrupt_snapshot_is_one_line_and_writes_nothing(tmp_path, run_with_snapshots, suite_file, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(run_with_snapshots, run)
+    (run / "snapshots" / "notes.txt").write_text("not a snapshot name: ignored")
+    snap = run / "snapshots" / "gen_00001.npz"
+    snap.write_bytes(snap.read_bytes()[:200])
+    out = tmp_path / "libs"
+    code = main(["export", str(run), "--name", "c", "--version", "1.0.0", "--out", str(out), "--certify",
+                 str(suite_file), "--workers", "1", "--fallback", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "gen_00001.npz" in err
+    assert not (out / "c" / "1.0.0").exists()

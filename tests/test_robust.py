@@ -8,7 +8,15 @@ import pytest
 
 from dyretkit.errors import UserError
 from dyretkit.evaluate import EvalConfig, EvalResult, Evaluator, evaluate_params
-from dyretkit.evaluate.robust import aggregate, evaluate_genomes, evaluate_robust, scenarios_of
+from dyretkit.evaluate.robust import (
+    aggregate,
+    evaluate_genomes,
+    evaluate_robust,
+    penalised,
+    scenarios_of,
+    spread_cells,
+    unpenalised,
+)
 from dyretkit.gait import builtin_layout
 from dyretkit.robot.variation import Variation
 
@@ -98,12 +106,47 @@ def test_spread_is_penalised_and_reported():
     assert np.array_equal(pen.speed, plain.speed)
 
 
+def test_the_subtract_rule_is_the_first_robust_fitness_and_reaches_zero():
+    cfg = dataclasses.replace(ROBUST, spread_penalty=0.5)
+    stab = np.array([0.0, 0.3, 0.8, 0.8, 1.0])
+    spread = np.array([0.0, 0.2, 0.4, 3.0, 0.0])
+    assert np.allclose(penalised(stab, spread, cfg), np.maximum(stab - 0.5 * spread, 0.0))
+    assert penalised(stab, spread, cfg)[3] == 0.0
+    # the screen compares with the label before its spread was paid for
+    assert np.allclose(unpenalised(penalised(stab[:3], spread[:3], cfg), spread[:3], cfg), stab[:3])
+
+
+def test_the_divide_rule_never_loses_the_ordering_by_spread():
+    cfg = dataclasses.replace(ROBUST, spread_penalty=1.0, spread_rule="divide")
+    spread = np.array([0.0, 0.5, 1.0, 3.0, 10.0, 100.0])
+    for s in (0.0, 0.5, 1.0):
+        v = penalised(np.full(6, s), spread, cfg)
+        assert np.all(v > 0) and np.all(np.diff(v) < 0)  # every spread distinguishable, however large
+        assert np.allclose(unpenalised(v, spread, cfg), (1 + s) / 2)
+    # stability breaks ties between equally held labels; at penalty 1 it is worth at most a cell of spread
+    assert penalised(np.array([1.0]), np.array([1.01]), cfg)[0] < penalised(np.array([0.0]), np.array([0.0]), cfg)[0]
+    assert penalised(np.array([0.9]), np.array([0.5]), cfg)[0] > penalised(np.array([0.1]), np.array([0.5]), cfg)[0]
+
+
+def test_divide_rule_labels_keep_a_positive_fitness_where_subtract_gives_zero():
+    p = _params(4)
+    sub = evaluate_robust(p, dataclasses.replace(ROBUST, spread_penalty=50.0))
+    div = evaluate_robust(p, dataclasses.replace(ROBUST, spread_penalty=50.0, spread_rule="divide"))
+    ok = ~sub.fallen
+    assert ok.any() and np.all(sub.normalized_fitness[ok] == 0.0)
+    assert np.all(div.normalized_fitness[ok] > 0.0)
+    spread = spread_cells(div.speed_std, div.turn_rate_std, ROBUST)
+    assert np.all(div.normalized_fitness[ok] <= 1.0 / (1 + 50.0 * spread[ok]))
+    assert np.array_equal(div.speed, sub.speed) and np.array_equal(div.fallen, sub.fallen)
+
+
 @pytest.mark.parametrize("doc, msg", [
     ({"scenarios": 0}, "scenarios: expected an integer in [1, 64], got 0"),
     ({"scenarios": 2.5}, "expected an integer"),
     ({"friction_min": 1.5, "friction_max": 1.2}, "friction_min/friction_max"),
     ({"latency_max_s": 1.0}, "latency_max_s: expected a finite number in [0, 0.2], got 1.0"),
     ({"fall_rate_max": 1.0}, "fall_rate_max: expected a finite number in [0, 1), got 1.0"),
+    ({"spread_rule": "multiply"}, "unknown spread rule 'multiply' (known: subtract, divide)"),
 ])
 def test_bad_robust_settings_are_one_line(doc, msg):
     with pytest.raises(UserError) as e:

@@ -45,6 +45,8 @@ def _export_command(args: argparse.Namespace) -> str:
         cmd.append("--within-servo-speed")
     if args.certify is not None:
         cmd += ["--certify", args.certify]
+    if args.fallback:
+        cmd += ["--fallback", str(args.fallback)]
     if args.allow_incomplete:
         cmd.append("--allow-incomplete")
     return shlex.join(cmd)
@@ -56,7 +58,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
     path, lib = export_run(args.run_dir, args.name, args.version, args.out, args.min_normalized_fitness,
                            args.allow_incomplete, command_line=_export_command(args), max_spread=args.max_spread,
                            within_servo_speed=args.within_servo_speed, certify_suite=args.certify,
-                           workers=args.workers)
+                           workers=args.workers, fallback=args.fallback)
     from dyretkit.library.report import selection_summary
 
     print(f"exported {lib.manifest['selection']['exported']} primitives to {path} "
@@ -157,6 +159,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="export only gaits that stay upright and within one grid cell of their labels in every "
                         "run of a robustness suite (a name under sim/suites/, e.g. held-out, or a file; "
                         "docs/robustness.md, 'Certification')")
+    p.add_argument("--fallback", type=count, default=0, metavar="K",
+                   help="a cell whose final elite is left out gets its K newest distinct earlier elites from "
+                        "the run's snapshots in turn, each through the same filters (default 0; "
+                        "docs/robustness.md, 'Earlier elites')")
     p.add_argument("--workers", type=count, default=0,
                    help="worker processes for --certify (default: all cores)")
     p.add_argument("--allow-incomplete", action="store_true", help="export a run that has not finished")

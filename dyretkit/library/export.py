@@ -11,6 +11,7 @@ import datetime as dt
 import hashlib
 import math
 import shlex
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,7 @@ from dyretkit.gait.spline import PARAMS
 from dyretkit.library import bounds
 from dyretkit.library import format as fmt
 from dyretkit.library.certify import certify
+from dyretkit.library.earlier import concat, earlier_rounds, take
 from dyretkit.library.primitive import Primitive, PrimitiveLibrary, Spread, split_evaluation
 from dyretkit.library.robustness import Suite, grid_cell, load_suite
 from dyretkit.library.writer import write_library
@@ -210,11 +212,40 @@ def archive_spread(snap: ArchiveSnapshot, path: Path) -> dict[str, np.ndarray] |
     return {n: found[n].astype(np.int64 if n == "scenarios" else np.float64) for n in fmt.SPREAD_STATS}
 
 
+def _second_choices(run_dir: Path, final: ArchiveSnapshot, keep: np.ndarray, depth: int, layouts: dict,
+                    select: Callable[[ArchiveSnapshot, Path], tuple[np.ndarray, dict]],
+                    selection: dict) -> list[ArchiveSnapshot]:
+    """Earlier elites (library/earlier.py) for the cells left empty, round by round, each through the same
+    filters; what they added is recorded in `selection` (optional 1.1 keys)."""
+    filled = set(final.index[keep].tolist())
+    found: list[ArchiveSnapshot] = []
+    tried = evaluations = 0
+    for cand in earlier_rounds(run_dir, final, depth):
+        unknown = sorted(set(cand.layout.tolist()) - set(layouts))
+        if unknown:
+            raise UserError(f"{run_dir / 'snapshots'}: layout(s) {', '.join(unknown)} not described in run.json")
+        rows = np.flatnonzero(~np.isin(cand.index, sorted(filled)))
+        if not len(rows):
+            continue
+        sub = take(cand, rows)
+        ok, st = select(sub, run_dir / "snapshots")
+        tried += len(sub)
+        evaluations += int(st.get("certification_evaluations", 0))
+        found.append(take(sub, np.flatnonzero(ok)))
+        filled |= set(sub.index[ok].tolist())
+    added = sum(len(f) for f in found)
+    selection.update({"fallback_depth": int(depth), "fallback_candidates": tried, "fallback_exported": added,
+                      "exported": int(keep.sum()) + added})
+    if evaluations:
+        selection["certification_evaluations"] = int(selection.get("certification_evaluations", 0)) + evaluations
+    return found
+
+
 def build_library(run_dir: str | Path, name: str, version: str, min_normalized_fitness: float = 0.0,
                   allow_incomplete: bool = False, command_line: str = "",
                   meta: RobotMeta | None = None, max_spread: float | None = None,
                   within_servo_speed: bool = False, certify_suite: str | None = None,
-                  workers: int | None = None) -> PrimitiveLibrary:
+                  workers: int | None = None, fallback: int = 0) -> PrimitiveLibrary:
     """The library a run directory yields (in memory; `write_library` puts it on disk)."""
     meta = meta or load_meta()
     run_dir = Path(run_dir)
@@ -255,14 +286,20 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
         if archive_spread(snap, run_dir / "archive.npz") is None:
             raise UserError(f"{run_dir / 'archive.npz'}: --max-spread needs a robust run (eval.scenarios > 1): "
                             "a single scenario says nothing about the spread")
-    keep, selection = _select(snap, cfg, meta, float(min_normalized_fitness), dims[0] * dims[1],
-                              run_dir / "archive.npz", max_spread, within_servo_speed, suite,
-                              grid_cell(ranges, dims), workers)
-    if not keep.any():
+    def select(s: ArchiveSnapshot, where: Path) -> tuple[np.ndarray, dict]:
+        return _select(s, cfg, meta, float(min_normalized_fitness), dims[0] * dims[1], where, max_spread,
+                       within_servo_speed, suite, grid_cell(ranges, dims), workers)
+
+    keep, selection = select(snap, run_dir / "archive.npz")
+    chosen = [take(snap, np.flatnonzero(keep))]
+    if fallback:
+        chosen += _second_choices(run_dir, snap, keep, fallback, layouts, select, selection)
+    snap = concat(chosen)
+    if not len(snap):
         from dyretkit.library.report import selection_summary
 
         raise UserError(f"{run_dir}: nothing to export ({selection_summary(selection)})")
-    order = np.flatnonzero(keep)[np.argsort(snap.index[keep], kind="stable")]
+    order = np.argsort(snap.index, kind="stable")
     stats = archive_spread(snap, run_dir / "archive.npz")
 
     def spread(i: int) -> Spread | None:
@@ -312,7 +349,7 @@ def export_run(run_dir: str | Path, name: str, version: str, out: str | Path = "
                min_normalized_fitness: float = 0.0, allow_incomplete: bool = False,
                command_line: str = "", max_spread: float | None = None,
                within_servo_speed: bool = False, certify_suite: str | None = None,
-               workers: int | None = None) -> tuple[Path, PrimitiveLibrary]:
+               workers: int | None = None, fallback: int = 0) -> tuple[Path, PrimitiveLibrary]:
     """A run directory exported as a new library version under `out`; refuses an existing version before
     reading the run (a version is never overwritten, so a robot's library cannot change under a name it
     already loaded). Returns the version's directory and the library."""
@@ -322,6 +359,6 @@ def export_run(run_dir: str | Path, name: str, version: str, out: str | Path = "
         raise UserError(f"{target}: version {version} already exists (a version is never overwritten; "
                         "export a new --version)")
     lib = build_library(run_dir, name, version, min_normalized_fitness, allow_incomplete, command_line, meta,
-                        max_spread, within_servo_speed, certify_suite, workers)
+                        max_spread, within_servo_speed, certify_suite, workers, fallback)
     path = write_library(lib, out, meta)
     return path, lib

@@ -56,7 +56,11 @@ def selection_summary(sel: dict) -> str:
     if "excluded_uncertified" in sel:
         parts.append(f"{sel['excluded_uncertified']} left a cell or fell under certification suite "
                      f"'{shown(sel.get('certification_suite'))}'")
-    return f"{sel['archive_elites']} elites: " + ", ".join(parts)
+    text = f"{sel['archive_elites']} elites: " + ", ".join(parts)
+    if "fallback_depth" in sel:
+        text += (f"; {sel['fallback_exported']} empty cells refilled by earlier elites ({sel['fallback_candidates']} "
+                 f"tried, up to {sel['fallback_depth']} per cell)")
+    return text
 
 
 def summary(lib: PrimitiveLibrary) -> str:
