@@ -345,3 +345,23 @@ def test_adapt_trim_runs_the_pi_on_the_target_without_pinning(lib):
             runs[trim] = (rt.pi.samples, np.abs(rt.target_z - z).max(), rt.adaptation.samples)
     assert runs[False][0] == 0 and runs[False][1] == 0.0
     assert runs[True][0] == runs[True][2] > 0 and runs[True][1] > 0.0
+
+
+def test_the_reload_benchmark_runs_the_second_run_from_each_file(lib, capsys):
+    """`dyret bench adaptation --reload`: per command a fresh 10 s run against the same 10 s from a file;
+    the runs are exact (lockstep) and the file changes what the second run does."""
+    from dyretkit.runtime.compare import RELOAD_TRY_S, reload_benchmark, reload_table, run_mode, score
+
+    cmd = (0.05, 0.3)
+    out = reload_benchmark(lib, ["weak-servos"], commands=(cmd,))
+    row = out["weak-servos"]["rows"][0]
+    fresh = run_mode(lib, constant_script(*cmd, RELOAD_TRY_S), "adapt", load_scenario("weak-servos"), None)
+    assert row["fresh"] == score(fresh) and row["falls"] == 0
+    assert row["same-command file"] != row["fresh"] and row["warm-up file"] != row["fresh"]
+    assert out["weak-servos"]["mean"]["fresh"] == row["fresh"]
+    table = reload_table(out)
+    better = int(row["same-command file"] < row["fresh"])
+    assert f"| weak-servos | {row['fresh']:.4f} | {row['same-command file']:.4f} |" in table
+    assert f"| {better} / {int(row['warm-up file'] < row['fresh'])} of 1 | 0 |" in table
+    assert main(["bench", "adaptation", "--reload", "--scenarios", "no-such-scenario"]) == 2
+    assert "no-such-scenario" in capsys.readouterr().err

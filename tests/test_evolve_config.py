@@ -146,3 +146,18 @@ def test_the_adaptive_study_configs_load_and_differ_only_in_the_schedule():
         assert (cfg.batch, cfg.sigma, cfg.probability, cfg.dims) == (fixed.batch, fixed.sigma, fixed.probability,
                                                                        fixed.dims)
         assert cfg.eval == fixed.eval
+
+
+def test_the_shipped_librarys_run_sees_every_difference_of_the_benchmark_suite():
+    from dyretkit.library.robustness import load_suite
+
+    e = load_config("robust").eval
+    assert e.robust and e.spread_rule == "divide" and e.label_scenarios >= 2
+    ranges = {"friction": (e.friction_min, e.friction_max), "servo_kp": (e.servo_kp_min, e.servo_kp_max),
+              "servo_torque": (e.servo_torque_min, e.servo_torque_max),
+              "mass_scale": (e.mass_scale_min, e.mass_scale_max), "payload_kg": (0.0, e.payload_max_kg),
+              "latency_s": (0.0, e.latency_max_s), "slope_rad": (0.0, e.slope_max_rad)}
+    for cond in load_suite("default").conditions:
+        for v in cond.variations:
+            for name, (lo, hi) in ranges.items():
+                assert lo <= getattr(v, name) <= hi, (cond.name, name)

@@ -22,7 +22,7 @@ from dyretkit.userdata import finite_float, read_yaml, shown
 
 SIM_DIR = resource_dir("sim")
 PAPER_CONFIGS = ("simple", "medium", "complex", "incremental", "incremental2", "incremental3")
-CONFIG_NAMES = (*PAPER_CONFIGS, "quick")
+CONFIG_NAMES = (*PAPER_CONFIGS, "quick", "robust")  # robust: the shipped library's run (docs/robustness.md)
 BUILTIN_LAYOUTS = ("simple", "medium", "complex")
 
 

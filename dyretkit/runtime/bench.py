@@ -228,6 +228,12 @@ def cmd_bench_adaptation(args: argparse.Namespace) -> int:
             vals = list(r["floors"].values())
             print(f"| {n} | {sum(vals) / len(vals):.4f} | {r['floors'][worst]:.4f} ({worst}) | {r['falls']} |")
         return 0
+    if args.reload:
+        from dyretkit.runtime.compare import reload_benchmark, reload_table
+
+        res = reload_benchmark(lib, names, log=lambda m: print(m, file=sys.stderr, flush=True))
+        print(json.dumps(res, indent=1) if args.json else reload_table(res))
+        return 0
     modes = tuple(args.modes.split(",")) if args.modes else MODES
     if any(m not in MODES for m in modes):
         raise UserError(f"--modes: choose from {','.join(MODES)}, got {args.modes}")
@@ -245,6 +251,8 @@ def _add_adaptation_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reach", action="store_true",
                    help="only what each scenario's robot reaches: every gait 10 s from rest, best score per command")
     p.add_argument("--gp", action="store_true", help="only the GP cost: numpy vs scikit-learn per update/query")
+    p.add_argument("--reload", action="store_true",
+                   help="only the reload experiment: the first 10 s from a saved file against a fresh start")
     p.set_defaults(func=cmd_bench_adaptation)
 
 

@@ -184,6 +184,53 @@ def scenario_benchmark(library, scenarios, timelines=None, log=None, modes=MODES
     return out
 
 
+# The reload experiment (issue 13: "a saved adaptation file reloaded into a second run: its first 10 s track
+# better than a fresh run's"): commands from the demo's region, each walked 30 s to make a file, then 10 s.
+RELOAD_COMMANDS = ((0.05, 0.3), (0.1, 0.0), (0.05, -0.3))
+RELOAD_SAVE_S, RELOAD_TRY_S = 30.0, 10.0
+
+
+def reload_benchmark(library, scenarios, commands=RELOAD_COMMANDS, log=None) -> dict:
+    """Per scenario and command: the first 10 s of a fresh adaptation against the same 10 s started from a
+    file, once a file made by 30 s of that command and once the file of the 30 s warm-up (varied commands:
+    what a robot walked around on yesterday knows). Lockstep, so every figure repeats exactly."""
+    from dyretkit.runtime.scenario import load_scenario
+    from dyretkit.runtime.script import constant_script
+
+    out: dict = {}
+    for name in scenarios:
+        sc = load_scenario(name)
+        walked, _ = warmed_up(library, sc)
+        rows = []
+        for v, w in commands:
+            same, falls = warmed_up(library, sc, constant_script(v, w, RELOAD_SAVE_S))
+            trial = constant_script(v, w, RELOAD_TRY_S)
+            runs = {"fresh": run_mode(library, trial, "adapt", sc, None),
+                    "same-command file": run_mode(library, trial, "adapt", sc, same),
+                    "warm-up file": run_mode(library, trial, "adapt", sc, walked)}
+            rows.append({"command": [v, w], **{k: score(r) for k, r in runs.items()},
+                         "falls": falls + sum(r["falls"] for r in runs.values())})
+        mean = {k: sum(r[k] for r in rows) / len(rows) for k in ("fresh", "same-command file", "warm-up file")}
+        out[name] = {"rows": rows, "mean": mean}
+        if log is not None:
+            log(f"{name}: " + ", ".join(f"{k} {m:.4f}" for k, m in mean.items()))
+    return out
+
+
+def reload_table(out: dict) -> str:
+    """The markdown table of docs/runtime.md for `reload_benchmark`'s result: per scenario, the mean over
+    the commands, and how many commands the file made better."""
+    lines = ["| scenario | fresh | from a same-command file | from the warm-up file | commands better "
+             "(same / warm-up) | falls |", "|---|---|---|---|---|---|"]
+    for name, r in out.items():
+        m = r["mean"]
+        same = sum(x["same-command file"] < x["fresh"] for x in r["rows"])
+        warm = sum(x["warm-up file"] < x["fresh"] for x in r["rows"])
+        lines.append(f"| {name} | {m['fresh']:.4f} | {m['same-command file']:.4f} | {m['warm-up file']:.4f} | "
+                     f"{same} / {warm} of {len(r['rows'])} | {sum(x['falls'] for x in r['rows'])} |")
+    return "\n".join(lines)
+
+
 def scenario_table(out: dict) -> str:
     """The markdown table of docs/runtime.md "Adaptation" from `scenario_benchmark`'s result."""
     nom = out.get("nominal")
