@@ -74,7 +74,8 @@ def make_run_dir(path: Path, seed: int = 0, n_simple: int = 16, n_complex: int =
                 second[int(c)] = i
         rows = np.array(sorted(second.values()) + keep.tolist())
         save_archive(path / "snapshots" / "gen_00001.npz", ArchiveSnapshot(
-            index=cells[rows], genes=genes[rows], params=params[rows], fitness=res.fitness[rows],
+            # an earlier stage's genes: fewer of them (the snapshot of a Simple stage holds 3 per elite)
+            index=cells[rows], genes=genes[rows][:, :3], params=params[rows], fitness=res.fitness[rows],
             normalized_fitness=res.normalized_fitness[rows], time_upright=res.time_upright[rows],
             fallen=res.fallen[rows], turn_rate=res.turn_rate[rows], speed=res.speed[rows], layout=layout[rows]))
     meta = load_meta()

@@ -30,9 +30,17 @@ def take(snap: ArchiveSnapshot, rows: np.ndarray) -> ArchiveSnapshot:
 
 
 def concat(parts: list[ArchiveSnapshot]) -> ArchiveSnapshot:
-    """The rows of several snapshots, one after another."""
-    return ArchiveSnapshot(**{f.name: np.concatenate([np.asarray(getattr(p, f.name)) for p in parts])
-                              for f in fields(ArchiveSnapshot)})
+    """The rows of several snapshots, one after another. Snapshots of different stages hold genes of
+    different widths (a Simple stage's 3, a Complex stage's 12): the genes are padded with NaN to the widest,
+    since a library is built from the phenotype (`params`) and such a combination is never saved."""
+    width = max(np.asarray(p.genes).shape[1] for p in parts)
+
+    def genes(p: ArchiveSnapshot) -> np.ndarray:
+        g = np.asarray(p.genes, dtype=np.float64)
+        return np.pad(g, ((0, 0), (0, width - g.shape[1])), constant_values=np.nan)
+
+    return ArchiveSnapshot(**{f.name: np.concatenate([genes(p) if f.name == "genes" else np.asarray(getattr(p, f.name))
+                                                      for p in parts]) for f in fields(ArchiveSnapshot)})
 
 
 def _genome_key(params: np.ndarray) -> bytes:
