@@ -41,12 +41,15 @@ eval: {duration_s: 0.5}
 # the same run with robust labels (3 scenarios each, screened by the first): everything that holds for the
 # nominal run holds for it too
 ROBUST_TINY = TINY.replace("eval: {duration_s: 0.5}", "eval: {duration_s: 0.5, scenarios: 3, spread_penalty: 0.5}")
+# and with the spread dividing the fitness (sim/robust.yaml's rule): the screen inverts it to compare
+DIVIDE_TINY = ROBUST_TINY.replace("spread_penalty: 0.5}", "spread_penalty: 4.0, spread_rule: divide}")
+TINY_CONFIGS = {"nominal": TINY, "robust": ROBUST_TINY, "robust-divide": DIVIDE_TINY}
 
 
-@pytest.fixture(scope="module", params=["nominal", "robust"])
+@pytest.fixture(scope="module", params=list(TINY_CONFIGS))
 def tiny_path(request, tmp_path_factory):
     p = tmp_path_factory.mktemp("cfg") / "tiny.yaml"
-    p.write_text(TINY if request.param == "nominal" else ROBUST_TINY)
+    p.write_text(TINY_CONFIGS[request.param])
     return p
 
 
@@ -237,6 +240,8 @@ def test_robust_runs_label_every_upright_elite_over_all_scenarios(reference):
     if reference.config.eval.robust:
         assert np.all(snap.scenarios[up] == 3)  # screening never lets a one-scenario label in
         assert np.all(snap.fall_rate[up] == 0.0) and np.any(snap.speed_std[up] > 0)
+        if reference.config.eval.spread_rule == "divide":  # the spread never zeroes a fitness
+            assert np.all(snap.normalized_fitness[up] > 0)
         with np.load(reference.out_dir / "archive.npz") as z:
             assert {"speed_std", "turn_rate_std", "fall_rate", "scenarios"} <= set(z.files)
     else:
