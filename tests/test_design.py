@@ -57,7 +57,7 @@ STAGES: dict[str, set[str]] = {
     "runtime": {"library", "bus", "record"},
     "remote": {"runtime"},
 }
-STAGE_OF_MODULE = {"dyretkit.library.export": "export"}
+STAGE_OF_MODULE = {"dyretkit.library.export": "export", "dyretkit.library.earlier": "export"}  # earlier: a run's snapshots
 COMMAND_MODULES = {"dyretkit.cli", "dyretkit.cliargs", "dyretkit.bench", "dyretkit.remote.serve"}
 
 
