@@ -71,9 +71,22 @@ def test_only_snapshot_names_the_run_writes_are_read_newest_first(tmp_path):
 
 def test_take_and_concat_keep_rows_and_pad_genes_of_narrower_stages():
     a, b = _snap([1, 2], [10, 20]), _snap([3], [30], genes_width=3)
+    b.genes = np.ones((1, 3), dtype=np.int64)  # whole-number genes, as a file may hold them (load_archive allows it)
     t = take(a, np.array([1]))
     assert _tags(t) == [(2, 20)] and t.speed_std.tolist() == [0.02]
     c = concat([a, b])
     assert _tags(c) == [(1, 10), (2, 20), (3, 30)] and c.genes.shape == (3, 12)
-    assert np.all(np.isnan(c.genes[2, 3:])) and np.all(c.genes[2, :3] == 0.5) and not np.isnan(c.genes[:2]).any()
+    assert np.all(np.isnan(c.genes[2, 3:])) and np.all(c.genes[2, :3] == 1.0) and not np.isnan(c.genes[:2]).any()
     assert c.scenarios.tolist() == [8, 8, 8] and len(concat([b])) == 1
+
+
+def test_depth_zero_reads_no_snapshot_and_a_gait_is_known_by_its_values(tmp_path):
+    run = _run(tmp_path, {"gen_00001.npz": _snap([1, 2], [10, 11])})
+    (run / "snapshots" / "gen_00002.npz").write_bytes(b"corrupt")  # read only when asked for
+    final = _snap([1], [10])
+    assert earlier_rounds(run, final, depth=0) == []
+    (run / "snapshots" / "gen_00002.npz").unlink()
+    # the final elite stored with integer params (a file another tool wrote) is still the same gait
+    final.params = final.params.astype(np.int64)
+    rounds = earlier_rounds(run, final, depth=3)
+    assert [_tags(r) for r in rounds] == [[(2, 11)]]

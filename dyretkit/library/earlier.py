@@ -51,7 +51,7 @@ def snapshot_files(run_dir: Path) -> list[Path]:
     """The run's snapshot archives, newest generation first (names the run wrote; anything else is
     ignored)."""
     found = []
-    for p in (run_dir / "snapshots").glob("gen_*.npz") if (run_dir / "snapshots").is_dir() else []:
+    for p in (run_dir / "snapshots").glob("gen_*.npz"):  # no such directory: nothing
         m = SNAPSHOT_RE.match(p.name)
         if m:
             found.append((int(m.group(1)), p))
