@@ -77,7 +77,7 @@ def spread_cells(speed_std: np.ndarray, turn_std: np.ndarray, cfg: EvalConfig) -
 def penalised(stab: np.ndarray, spread: np.ndarray, cfg: EvalConfig) -> np.ndarray:
     """The normalised fitness of an upright label from its stability s and spread (cells), by the config's
     `spread_rule`. "subtract" is the first robust rule; it reaches 0 at s / penalty cells, and a cell whose
-    candidates all sit there has nothing left to select on (docs/robustness.md, "Wide-range evolution").
+    candidates all sit there has nothing left to select on (docs/robustness.md, "Certification": the wide run).
     "divide" keeps every spread distinguishable and lets stability only break ties between equally held
     labels, since a controller relies on the label first."""
     stab, spread = np.asarray(stab, dtype=np.float64), np.asarray(spread, dtype=np.float64)

@@ -162,7 +162,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fallback", type=count, default=0, metavar="K",
                    help="a cell whose final elite is left out gets its K newest distinct earlier elites from "
                         "the run's snapshots in turn, each through the same filters (default 0; "
-                        "docs/robustness.md, 'Earlier elites')")
+                        "docs/robustness.md, 'Labels that hold')")
     p.add_argument("--workers", type=count, default=0,
                    help="worker processes for --certify (default: all cores)")
     p.add_argument("--allow-incomplete", action="store_true", help="export a run that has not finished")
