@@ -66,6 +66,19 @@ def _number(text: str, kind: type) -> Any:
         raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
 
 
+def grid_dims(text: str) -> tuple[int, int]:
+    """`TxS`: a grid of T turn-rate bins by S speed bins (`dyret export --grid 10x10`)."""
+    from dyretkit.library.format import MAX_BINS
+
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+        raise argparse.ArgumentTypeError(f"expected TURNxSPEED bins such as 10x10, got {text!r}")
+    dims = int(parts[0]), int(parts[1])
+    if not all(1 <= d <= MAX_BINS for d in dims):
+        raise argparse.ArgumentTypeError(f"bins must lie in [1, {MAX_BINS}], got {text}")
+    return dims
+
+
 def positive_float(text: str) -> float:
     """A finite number > 0 (a rate, a duration)."""
     v = _number(text, float)

@@ -9,7 +9,7 @@ import warnings
 from collections.abc import Callable
 from pathlib import Path
 
-from dyretkit.cliargs import count, fraction
+from dyretkit.cliargs import count, fraction, grid_dims
 from dyretkit.errors import UserError
 from dyretkit.library.location import library_argument
 
@@ -47,6 +47,8 @@ def _export_command(args: argparse.Namespace) -> str:
         cmd += ["--certify", args.certify]
     if args.fallback:
         cmd += ["--fallback", str(args.fallback)]
+    if args.grid is not None:
+        cmd += ["--grid", f"{args.grid[0]}x{args.grid[1]}"]
     if args.allow_incomplete:
         cmd.append("--allow-incomplete")
     return shlex.join(cmd)
@@ -58,7 +60,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
     path, lib = export_run(args.run_dir, args.name, args.version, args.out, args.min_normalized_fitness,
                            args.allow_incomplete, command_line=_export_command(args), max_spread=args.max_spread,
                            within_servo_speed=args.within_servo_speed, certify_suite=args.certify,
-                           workers=args.workers, fallback=args.fallback)
+                           workers=args.workers, fallback=args.fallback, grid=args.grid)
     from dyretkit.library.report import selection_summary
 
     print(f"exported {lib.manifest['selection']['exported']} primitives to {path} "
@@ -163,6 +165,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a cell whose final elite is left out gets its K newest distinct earlier elites from "
                         "the run's snapshots in turn, each through the same filters (default 0; "
                         "docs/robustness.md, 'Labels that hold')")
+    p.add_argument("--grid", type=grid_dims, default=None, metavar="TxS",
+                   help="the library's grid, T turn-rate by S speed bins, when it differs from the run's: the "
+                        "precision its labels promise (--certify checks one cell of it) and one gait per "
+                        "cell, of those that pass the one labelled nearest its centre (docs/robustness.md, 'A grid the labels keep')")
     p.add_argument("--workers", type=count, default=0,
                    help="worker processes for --certify (default: all cores)")
     p.add_argument("--allow-incomplete", action="store_true", help="export a run that has not finished")

@@ -7,6 +7,7 @@ the library can be made again.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import hashlib
 import math
@@ -106,6 +107,49 @@ def _grid(run: dict, where: Path) -> tuple[list[int], dict[str, tuple[float, flo
             raise UserError(f"{where}: grid.ranges.{name} must be [low, high] (finite) with low < high")
         ranges[name] = lohi
     return dims, ranges
+
+
+def label_cells(turn_rate: np.ndarray, speed: np.ndarray, dims: list[int],
+                ranges: dict[str, tuple[float, float]]) -> np.ndarray:
+    """The cell of each label on a grid, by the archive's own rule (pyribs' GridArchive.index_of: a 1e-6
+    allowance for rounding, out-of-box labels in the edge cells), so a label lands where evolving on that
+    grid would have put it."""
+    idx = []
+    for k, (name, x) in enumerate((("turn_rate", turn_rate), ("speed", speed))):
+        lo, hi = ranges[name]
+        i = ((dims[k] * (np.asarray(x, dtype=np.float64) - lo) + 1e-6) / (hi - lo)).astype(np.int64)
+        idx.append(np.clip(i, 0, dims[k] - 1))
+    return idx[0] * dims[1] + idx[1]
+
+
+def library_cells(snap: ArchiveSnapshot, run_dims: list[int], dims: list[int],
+                  ranges: dict[str, tuple[float, float]]) -> np.ndarray:
+    """Each elite's cell on the library's grid (`--grid`): the run's own cells when the grids are the same,
+    otherwise its label's cell on the library's grid."""
+    if list(dims) == list(run_dims):
+        return np.asarray(snap.index, dtype=np.int64)
+    return label_cells(snap.turn_rate, snap.speed, dims, ranges)
+
+
+def _one_per_cell(snap: ArchiveSnapshot, cells: np.ndarray, dims: list[int],
+                  ranges: dict[str, tuple[float, float]]) -> tuple[ArchiveSnapshot, int]:
+    """The library keeps one gait per cell of its grid: where a coarser grid puts several that passed every
+    filter in one cell, the one whose label lies nearest the cell's centre (in cell widths; then the higher
+    normalised fitness, then the first). The runtime walks the gait labelled nearest a command, so a
+    centred label serves every command of its cell; the fittest would not: stability favours gaits that
+    barely move, and on the robust run standing gaits took the four cells around standing still
+    (docs/robustness.md, "A grid the labels keep"). Returns the gaits, re-indexed to the library's cells,
+    and how many were left out."""
+    width = [(ranges[n][1] - ranges[n][0]) / dims[k] for k, (n, _unit) in enumerate(fmt.DESCRIPTORS)]
+    it, ispeed = np.divmod(cells, dims[1])
+    off_t = (np.asarray(snap.turn_rate) - (ranges["turn_rate"][0] + (it + 0.5) * width[0])) / width[0]
+    off_s = (np.asarray(snap.speed) - (ranges["speed"][0] + (ispeed + 0.5) * width[1])) / width[1]
+    order = np.lexsort((np.arange(len(snap)), -np.asarray(snap.normalized_fitness), np.hypot(off_t, off_s), cells))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = cells[order][1:] != cells[order][:-1]
+    rows = order[first]
+    picked = take(snap, rows)
+    return dataclasses.replace(picked, index=cells[rows]), int(len(snap) - len(rows))
 
 
 def _fixed_params(layouts: dict, params: np.ndarray, meta: RobotMeta) -> dict[str, list]:
@@ -214,17 +258,18 @@ def archive_spread(snap: ArchiveSnapshot, path: Path) -> dict[str, np.ndarray] |
 
 def _second_choices(run_dir: Path, final: ArchiveSnapshot, keep: np.ndarray, depth: int, layouts: dict,
                     select: Callable[[ArchiveSnapshot, Path], tuple[np.ndarray, dict]],
-                    selection: dict) -> list[ArchiveSnapshot]:
-    """Earlier elites (library/earlier.py) for the cells left empty, round by round, each through the same
-    filters; what they added is recorded in `selection` (optional 1.1 keys)."""
-    filled = set(final.index[keep].tolist())
+                    selection: dict, cells: Callable[[ArchiveSnapshot], np.ndarray]) -> list[ArchiveSnapshot]:
+    """Earlier elites (library/earlier.py) for the library's cells (`cells`: an elite's cell on the library's
+    grid) left empty, round by round, each through the same filters; what they added is recorded in
+    `selection` (optional 1.1 keys)."""
+    filled = set(cells(final)[keep].tolist())
     found: list[ArchiveSnapshot] = []
     tried = evaluations = 0
     for cand in earlier_rounds(run_dir, final, depth):
         unknown = sorted(set(cand.layout.tolist()) - set(layouts))
         if unknown:
             raise UserError(f"{run_dir / 'snapshots'}: layout(s) {', '.join(unknown)} not described in run.json")
-        rows = np.flatnonzero(~np.isin(cand.index, sorted(filled)))
+        rows = np.flatnonzero(~np.isin(cells(cand), sorted(filled)))
         if not len(rows):
             continue
         sub = take(cand, rows)
@@ -232,7 +277,7 @@ def _second_choices(run_dir: Path, final: ArchiveSnapshot, keep: np.ndarray, dep
         tried += len(sub)
         evaluations += int(st.get("certification_evaluations", 0))
         found.append(take(sub, np.flatnonzero(ok)))
-        filled |= set(sub.index[ok].tolist())
+        filled |= set(cells(sub)[ok].tolist())
     added = sum(len(f) for f in found)
     selection.update({"fallback_depth": int(depth), "fallback_candidates": tried, "fallback_exported": added,
                       "exported": int(keep.sum()) + added})
@@ -245,8 +290,12 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
                   allow_incomplete: bool = False, command_line: str = "",
                   meta: RobotMeta | None = None, max_spread: float | None = None,
                   within_servo_speed: bool = False, certify_suite: str | None = None,
-                  workers: int | None = None, fallback: int = 0) -> PrimitiveLibrary:
-    """The library a run directory yields (in memory; `write_library` puts it on disk)."""
+                  workers: int | None = None, fallback: int = 0,
+                  grid: tuple[int, int] | None = None) -> PrimitiveLibrary:
+    """The library a run directory yields (in memory; `write_library` puts it on disk). `grid` (turn-rate
+    bins, speed bins) is the library's own grid when it differs from the run's: the precision its labels
+    promise, which certification checks and one gait per cell of it (docs/robustness.md, "A grid the labels
+    keep")."""
     meta = meta or load_meta()
     run_dir = Path(run_dir)
     rj = run_dir / "run.json"
@@ -268,7 +317,10 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
         raise UserError(f"{rj}: the run was evolved on model {str(run_model)[:12]}…, the model in use "
                         f"({meta.mjcf.parent}) is {in_use[:12]}…: evolve again for this model")
     cfg = EvalConfig.from_dict(_field(run, "eval", rj), where=f"{rj}: eval")
-    dims, ranges = _grid(run, rj)
+    run_dims, ranges = _grid(run, rj)
+    dims = run_dims if grid is None else [int(grid[0]), int(grid[1])]
+    if len(dims) != 2 or not all(1 <= d <= fmt.MAX_BINS for d in dims):
+        raise UserError(f"--grid {shown(grid)}: two whole numbers of bins in [1, {fmt.MAX_BINS}]")
     layouts = _field(run, "layouts", rj)
     if not isinstance(layouts, dict) or not layouts:
         raise UserError(f"{rj}: layouts must map layout names to their genes")
@@ -287,14 +339,21 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
             raise UserError(f"{run_dir / 'archive.npz'}: --max-spread needs a robust run (eval.scenarios > 1): "
                             "a single scenario says nothing about the spread")
     def select(s: ArchiveSnapshot, where: Path) -> tuple[np.ndarray, dict]:
-        return _select(s, cfg, meta, float(min_normalized_fitness), dims[0] * dims[1], where, max_spread,
+        # the run's grid for the archive's own checks; the library's cell is the tolerance certified
+        return _select(s, cfg, meta, float(min_normalized_fitness), run_dims[0] * run_dims[1], where, max_spread,
                        within_servo_speed, suite, grid_cell(ranges, dims), workers)
+
+    def cells(s: ArchiveSnapshot) -> np.ndarray:
+        return library_cells(s, run_dims, dims, ranges)
 
     keep, selection = select(snap, run_dir / "archive.npz")
     chosen = [take(snap, np.flatnonzero(keep))]
     if fallback:
-        chosen += _second_choices(run_dir, snap, keep, fallback, layouts, select, selection)
+        chosen += _second_choices(run_dir, snap, keep, fallback, layouts, select, selection, cells)
     snap = concat(chosen)
+    if dims != run_dims:  # optional 1.1 keys: the run's grid and what one gait per library cell left out
+        snap, merged = _one_per_cell(snap, cells(snap), dims, ranges)
+        selection.update({"run_grid_dims": list(run_dims), "merged_in_cell": merged, "exported": len(snap)})
     if not len(snap):
         from dyretkit.library.report import selection_summary
 
@@ -349,7 +408,8 @@ def export_run(run_dir: str | Path, name: str, version: str, out: str | Path = "
                min_normalized_fitness: float = 0.0, allow_incomplete: bool = False,
                command_line: str = "", max_spread: float | None = None,
                within_servo_speed: bool = False, certify_suite: str | None = None,
-               workers: int | None = None, fallback: int = 0) -> tuple[Path, PrimitiveLibrary]:
+               workers: int | None = None, fallback: int = 0,
+               grid: tuple[int, int] | None = None) -> tuple[Path, PrimitiveLibrary]:
     """A run directory exported as a new library version under `out`; refuses an existing version before
     reading the run (a version is never overwritten, so a robot's library cannot change under a name it
     already loaded). Returns the version's directory and the library."""
@@ -359,6 +419,6 @@ def export_run(run_dir: str | Path, name: str, version: str, out: str | Path = "
         raise UserError(f"{target}: version {version} already exists (a version is never overwritten; "
                         "export a new --version)")
     lib = build_library(run_dir, name, version, min_normalized_fitness, allow_incomplete, command_line, meta,
-                        max_spread, within_servo_speed, certify_suite, workers, fallback)
+                        max_spread, within_servo_speed, certify_suite, workers, fallback, grid)
     path = write_library(lib, out, meta)
     return path, lib

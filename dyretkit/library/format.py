@@ -18,6 +18,8 @@ SCHEMA_MAJOR = 1
 SCHEMA_MINOR = 1  # 1.1 added the optional spread.csv (scenario statistics per primitive)
 SCHEMA_VERSION = f"{SCHEMA_MAJOR}.{SCHEMA_MINOR}"
 
+MAX_BINS = 1000  # per descriptor, for a grid export writes (`--grid`); a grid's cells stay countable
+
 MANIFEST = "manifest.json"
 MANIFEST_SHA = "manifest.sha256"
 PRIMITIVES_CSV = "primitives.csv"

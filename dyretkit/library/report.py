@@ -60,6 +60,9 @@ def selection_summary(sel: dict) -> str:
     if "fallback_depth" in sel:
         text += (f"; {sel['fallback_exported']} empty cells refilled by earlier elites ({sel['fallback_candidates']} "
                  f"tried, up to {sel['fallback_depth']} per cell)")
+    if "run_grid_dims" in sel:
+        text += (f"; one per cell of a grid other than the run's {shown(sel['run_grid_dims'])}: "
+                 f"{shown(sel.get('merged_in_cell'))} left out for a gait nearer their cell's centre")
     return text
 
 
