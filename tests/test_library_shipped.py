@@ -54,11 +54,13 @@ def test_every_shipped_library_validates_and_matches_models():
         assert cmds[0].startswith("dyret evolve") and cmds[-1].startswith("dyret export"), cmds
         sel = lib.manifest["selection"]
         assert lib.manifest["provenance"]["run"]["complete"] is True
-        # every elite of the archive is accounted for: exported, or excluded for one stated reason
+        # every elite of the final archive is accounted for: exported (less the cells earlier elites refilled),
+        # excluded for one stated reason, or left out for another gait in its cell of a coarser library grid
         assert sel["exported"] == len(lib.primitives) > 0
-        assert sel["archive_elites"] == (sel["exported"] + sel["excluded_fallen"] + sel["excluded_below_min"]
+        from_final = sel["exported"] - sel.get("fallback_exported", 0) + sel.get("merged_in_cell", 0)
+        assert sel["archive_elites"] == (from_final + sel["excluded_fallen"] + sel["excluded_below_min"]
                                          + sel["excluded_outside_limits"] + sel.get("excluded_unreliable", 0)
-                                         + sel.get("excluded_overspeed", 0))
+                                         + sel.get("excluded_overspeed", 0) + sel.get("excluded_uncertified", 0))
 
 
 def test_shipped_primitives_reproduce_their_recorded_descriptors():

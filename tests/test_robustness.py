@@ -146,3 +146,18 @@ def test_the_figure_never_goes_inside_the_library(lab, capsys):
                  "--png", str(lab / "x.png")]) == 2
     assert "never write inside the library directory" in capsys.readouterr().err
     assert not (lab / "x.png").exists()
+
+
+def test_the_shipped_library_keeps_its_labels_under_the_benchmark_suite():
+    """Issue 12's claim on the library users get, measured by the project's own benchmark: under every
+    condition of the default suite at least 90 % of runs stay within one cell of the library's grid with at
+    most 2 % falls, and start-pose noise keeps at least 97 % (docs/robustness.md, "A grid the labels keep")."""
+    from dyretkit.library.robustness import run_suite
+
+    lib = load_library(find_library("dyret-default"))
+    report = run_suite(lib, load_suite("default"), workers=2)
+    assert len(report.conditions) >= 8 and report.gaits == len(lib.primitives)
+    for c in report.conditions:
+        assert c.within_cell >= 0.9 and c.fell <= 0.02, (c.name, c.within_cell, c.fell)
+        if c.name.startswith("start-noise"):
+            assert c.within_cell >= 0.97, (c.name, c.within_cell)

@@ -9,8 +9,8 @@ conditions:
   - name: start-noise-3e-4
     seeds: [101, 102]
     variation: {start_noise_rad: 3.0e-4}
-  - name: friction-0.55
-    variation: {friction: 0.55}
+  - name: friction-0.5
+    variation: {friction: 0.5}
   - name: friction-1.3
     variation: {friction: 1.3}
   - name: servo-torque-0.75
