@@ -326,9 +326,24 @@ def test_starts_apart_is_off_by_default_and_a_real_run_learns_its_start_when_on(
     assert all(o["context"] == "walk" for o in doc["observations"])
 
 
+def test_adapt_trim_is_the_default_and_the_flag_turns_it_off():
+    """`--adapt` trims by default (on the 10 x 10 library the PI steers between gaits a cell apart:
+    docs/runtime.md, "Round 4"); `--no-adapt-trim` selects by the model alone, as before."""
+    import argparse
+
+    from dyretkit.runtime.cli import add_runtime_options, runtime_config
+
+    p = argparse.ArgumentParser()
+    add_runtime_options(p)
+    assert RuntimeConfig().adapt_trim is True
+    assert runtime_config(p.parse_args(["--adapt", "--speed", "0.05"])).adapt_trim is True
+    assert runtime_config(p.parse_args(["--adapt", "--no-adapt-trim", "--speed", "0.05"])).adapt_trim is False
+
+
 def test_adapt_trim_runs_the_pi_on_the_target_without_pinning(lib):
-    """`adapt_trim` (measured and left off, docs/runtime.md): the closed loop's PI sees adaptation's samples
-    and moves the target the GP picks for; it never pins (adaptation keeps its own per-gait memory)."""
+    """`adapt_trim` (the default since 3.0.0, docs/runtime.md "Round 4"): the closed loop's PI sees
+    adaptation's samples and moves the target the GP picks for; it never pins (adaptation keeps its own
+    per-gait memory)."""
     from dyretkit.runtime.closed_loop import DescriptorPI
 
     pi = DescriptorPI(0.0, 0.5, 0.1)
@@ -339,10 +354,17 @@ def test_adapt_trim_runs_the_pi_on_the_target_without_pinning(lib):
     runs = {}
     for trim in (False, True):
         rt = Runtime(lib, loopback_bus(sc), RuntimeConfig(adapt=True, adapt_trim=trim))
+        moved = [0.0]
+        z = rt.selector.normalise(0.0, 0.05)
+
+        def follow(t: float, rt=rt, moved=moved, z=z) -> None:
+            rt.command(0.05, 0.0)
+            if t > 2.0 and rt.target_z is not None:  # after the start: the first selection has run
+                moved[0] = max(moved[0], float(np.abs(rt.target_z - z).max()))
+
         with rt:
-            rt.spin(12.0, before=lambda t, rt=rt: rt.command(0.05, 0.3))
-            z = rt.selector.normalise(0.3, 0.05)
-            runs[trim] = (rt.pi.samples, np.abs(rt.target_z - z).max(), rt.adaptation.samples)
+            rt.spin(12.0, before=follow)
+            runs[trim] = (rt.pi.samples, moved[0], rt.adaptation.samples)
     assert runs[False][0] == 0 and runs[False][1] == 0.0
     assert runs[True][0] == runs[True][2] > 0 and runs[True][1] > 0.0
 

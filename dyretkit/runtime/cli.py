@@ -50,6 +50,9 @@ def add_runtime_options(p: argparse.ArgumentParser, script: bool = True) -> None
     c.add_argument("--closed-loop", action="store_true", help="correct selection from measured velocity")
     c.add_argument("--adapt", action="store_true",
                    help="learn how each primitive behaves on this robot and select by it (docs/runtime.md)")
+    c.add_argument("--no-adapt-trim", dest="adapt_trim", action="store_false",
+                   help="with --adapt: select by the learned model alone, without the closed loop's PI trimming "
+                        "its target (the default trims; docs/runtime.md, 'Round 4')")
     c.add_argument("--adaptation", metavar="FILE", default=None,
                    help="with --adapt: start from what FILE learned (if it exists) and save to it at the end")
     c.add_argument("--scenario", metavar="NAME|FILE", default=None,
@@ -172,7 +175,7 @@ def runtime_config(args: argparse.Namespace, **settings: object) -> RuntimeConfi
 
     if not (args.rate > 0 and math.isfinite(args.rate)):
         raise UserError(f"--rate must be a positive number of Hz, got {args.rate}")
-    kw = {"rate_hz": args.rate, "closed_loop": args.closed_loop, "adapt": args.adapt}
+    kw = {"rate_hz": args.rate, "closed_loop": args.closed_loop, "adapt": args.adapt, "adapt_trim": args.adapt_trim}
     if args.adaptation is not None and not args.adapt:
         raise UserError("--adaptation FILE needs --adapt")
     if args.blend is not None:

@@ -44,7 +44,9 @@ class RuntimeConfig:
     # adaptation (adaptation.py): a GP over the library learns each primitive's behaviour on this robot and
     # selection picks by it; sampled like the closed loop, excludes it (docs/runtime.md "Adaptation")
     adapt: bool = setting(False, _FLAG)
-    adapt_trim: bool = setting(False, _FLAG)  # under adaptation, the closed loop's PI also trims the target (docs/runtime.md)
+    # under adaptation the closed loop's PI also trims the target the model picks for: on a library whose
+    # gaits lie a 10x10 cell apart it steers between them (docs/runtime.md, "Round 4")
+    adapt_trim: bool = setting(True, _FLAG)
     # report: achieved values are averaged from this long after each segment's start; None = the switch's
     # cross-fade plus one gait cycle (1.5 s by default)
     settle_s: float | None = setting(None, Maybe(Number(0.0, _HOUR)))
