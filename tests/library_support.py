@@ -25,6 +25,15 @@ RANGES = {"turn_rate": [-1.0, 1.0], "speed": [-0.3, 0.3]}
 # a strict tilt limit: on the servo model (docs/model.md) random gaits rarely fall within 2 s at the real
 # 0.785 rad, and the export tests need fallen elites to exclude
 EVAL = EvalConfig(duration_s=2.0, tilt_limit_rad=0.2)
+# a two-condition certification suite the export tests share: strong enough that some gaits leave their cell
+TINY_SUITE = """\
+name: tiny
+conditions:
+  - name: slippery
+    variation: {friction: 0.5}
+  - name: soft
+    variation: {servo_kp: 0.6}
+"""
 
 
 @lru_cache(maxsize=4)

@@ -9,7 +9,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from library_support import EVAL, make_run_dir
+from library_support import EVAL, TINY_SUITE, make_run_dir
 
 from dyretkit.cli import main
 from dyretkit.evaluate.evaluator import evaluate_params
@@ -19,14 +19,7 @@ from dyretkit.library.loader import load_library
 from dyretkit.library.robustness import Condition, Suite, load_suite, run_suite
 from dyretkit.robot.variation import Variation
 
-SUITE = """\
-name: tiny
-conditions:
-  - name: slippery
-    variation: {friction: 0.5}
-  - name: soft
-    variation: {servo_kp: 0.6}
-"""
+SUITE = TINY_SUITE
 CELL = (0.1, 0.03)
 
 

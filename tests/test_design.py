@@ -57,7 +57,8 @@ STAGES: dict[str, set[str]] = {
     "runtime": {"library", "bus", "record"},
     "remote": {"runtime"},
 }
-STAGE_OF_MODULE = {"dyretkit.library.export": "export", "dyretkit.library.earlier": "export"}  # earlier: a run's snapshots
+STAGE_OF_MODULE = {"dyretkit.library.export": "export", "dyretkit.library.earlier": "export",  # earlier: a run's snapshots
+                   "dyretkit.library.grid": "export"}  # grid: a run's elites on the library's grid
 COMMAND_MODULES = {"dyretkit.cli", "dyretkit.cliargs", "dyretkit.bench", "dyretkit.remote.serve"}
 
 

@@ -9,24 +9,17 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from library_support import DIMS, EVAL, RANGES, make_run_dir
+from library_support import DIMS, EVAL, RANGES, TINY_SUITE, make_run_dir
 
 from dyretkit.cli import main
 from dyretkit.evolve.rundir import ArchiveSnapshot, load_archive
 from dyretkit.library.certify import certify
-from dyretkit.library.export import _one_per_cell, label_cells, library_cells
+from dyretkit.library.grid import label_cells, library_cells, one_per_cell
 from dyretkit.library.loader import load_library
 from dyretkit.library.robustness import cell_width, load_suite, run_suite
 
 R = {k: (float(v[0]), float(v[1])) for k, v in RANGES.items()}
-SUITE = """\
-name: tiny
-conditions:
-  - name: slippery
-    variation: {friction: 0.5}
-  - name: soft
-    variation: {servo_kp: 0.6}
-"""
+SUITE = TINY_SUITE
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +70,7 @@ def test_one_gait_per_cell_is_the_one_labelled_nearest_its_centre():
     snap = _snap(turn, speed, nf)
     cells = label_cells(snap.turn_rate, snap.speed, [2, 2], R)
     assert cells.tolist() == [3, 3, 3, 3, 0, 0, 0]
-    picked, merged = _one_per_cell(snap, cells, [2, 2], R)
+    picked, merged = one_per_cell(snap, cells, [2, 2], R)
     assert merged == 5 and picked.index.tolist() == [0, 3]
     # cell 0: rows 4 and 5 sit on the centre with equal fitness, the first wins over the fitter row 6;
     # cell 3: rows 1 and 2 are equally near the centre (an eighth of its 1.0 width), the fitter row 2 wins, and

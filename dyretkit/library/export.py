@@ -7,7 +7,6 @@ the library can be made again.
 
 from __future__ import annotations
 
-import dataclasses
 import datetime as dt
 import hashlib
 import math
@@ -28,6 +27,7 @@ from dyretkit.library import bounds
 from dyretkit.library import format as fmt
 from dyretkit.library.certify import certify
 from dyretkit.library.earlier import concat, earlier_rounds, take
+from dyretkit.library.grid import library_cells, one_per_cell
 from dyretkit.library.primitive import Primitive, PrimitiveLibrary, Spread, split_evaluation
 from dyretkit.library.robustness import Suite, grid_cell, load_suite
 from dyretkit.library.writer import write_library
@@ -107,49 +107,6 @@ def _grid(run: dict, where: Path) -> tuple[list[int], dict[str, tuple[float, flo
             raise UserError(f"{where}: grid.ranges.{name} must be [low, high] (finite) with low < high")
         ranges[name] = lohi
     return dims, ranges
-
-
-def label_cells(turn_rate: np.ndarray, speed: np.ndarray, dims: list[int],
-                ranges: dict[str, tuple[float, float]]) -> np.ndarray:
-    """The cell of each label on a grid, by the archive's own rule (pyribs' GridArchive.index_of: a 1e-6
-    allowance for rounding, out-of-box labels in the edge cells), so a label lands where evolving on that
-    grid would have put it."""
-    idx = []
-    for k, (name, x) in enumerate((("turn_rate", turn_rate), ("speed", speed))):
-        lo, hi = ranges[name]
-        i = ((dims[k] * (np.asarray(x, dtype=np.float64) - lo) + 1e-6) / (hi - lo)).astype(np.int64)
-        idx.append(np.clip(i, 0, dims[k] - 1))
-    return idx[0] * dims[1] + idx[1]
-
-
-def library_cells(snap: ArchiveSnapshot, run_dims: list[int], dims: list[int],
-                  ranges: dict[str, tuple[float, float]]) -> np.ndarray:
-    """Each elite's cell on the library's grid (`--grid`): the run's own cells when the grids are the same,
-    otherwise its label's cell on the library's grid."""
-    if list(dims) == list(run_dims):
-        return np.asarray(snap.index, dtype=np.int64)
-    return label_cells(snap.turn_rate, snap.speed, dims, ranges)
-
-
-def _one_per_cell(snap: ArchiveSnapshot, cells: np.ndarray, dims: list[int],
-                  ranges: dict[str, tuple[float, float]]) -> tuple[ArchiveSnapshot, int]:
-    """The library keeps one gait per cell of its grid: where a coarser grid puts several that passed every
-    filter in one cell, the one whose label lies nearest the cell's centre (in cell widths; then the higher
-    normalised fitness, then the first). The runtime walks the gait labelled nearest a command, so a
-    centred label serves every command of its cell; the fittest would not: stability favours gaits that
-    barely move, and on the robust run standing gaits took the four cells around standing still
-    (docs/robustness.md, "A grid the labels keep"). Returns the gaits, re-indexed to the library's cells,
-    and how many were left out."""
-    width = [(ranges[n][1] - ranges[n][0]) / dims[k] for k, (n, _unit) in enumerate(fmt.DESCRIPTORS)]
-    it, ispeed = np.divmod(cells, dims[1])
-    off_t = (np.asarray(snap.turn_rate) - (ranges["turn_rate"][0] + (it + 0.5) * width[0])) / width[0]
-    off_s = (np.asarray(snap.speed) - (ranges["speed"][0] + (ispeed + 0.5) * width[1])) / width[1]
-    order = np.lexsort((np.arange(len(snap)), -np.asarray(snap.normalized_fitness), np.hypot(off_t, off_s), cells))
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = cells[order][1:] != cells[order][:-1]
-    rows = order[first]
-    picked = take(snap, rows)
-    return dataclasses.replace(picked, index=cells[rows]), int(len(snap) - len(rows))
 
 
 def _fixed_params(layouts: dict, params: np.ndarray, meta: RobotMeta) -> dict[str, list]:
@@ -352,7 +309,7 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
         chosen += _second_choices(run_dir, snap, keep, fallback, layouts, select, selection, cells)
     snap = concat(chosen)
     if dims != run_dims:  # optional 1.1 keys: the run's grid and what one gait per library cell left out
-        snap, merged = _one_per_cell(snap, cells(snap), dims, ranges)
+        snap, merged = one_per_cell(snap, cells(snap), dims, ranges)
         selection.update({"run_grid_dims": list(run_dims), "merged_in_cell": merged, "exported": len(snap)})
     if not len(snap):
         from dyretkit.library.report import selection_summary
