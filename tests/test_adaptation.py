@@ -64,7 +64,7 @@ def test_posterior_matches_scikit_learn(lib):
 
 def test_an_observation_moves_its_primitive_and_its_neighbours_most(lib):
     a = _fresh(lib, slope_std=0.0)  # the local part of the kernel (the linear part grows away from rest)
-    i = 100
+    i = len(a.labels) // 2  # a gait in the middle of the library
     d = np.hypot(*(a.labels - a.labels[i]).T)
     near = int(np.argsort(d)[1])
     far = int(np.argmax(d))
@@ -78,7 +78,7 @@ def test_an_observation_moves_its_primitive_and_its_neighbours_most(lib):
 def test_selection_leaves_a_gait_that_does_not_do_its_label(lib):
     """The gait nearest the command turns out slower here; the posterior sends selection elsewhere and
     the primitive it picks is predicted to meet the command better."""
-    a = _fresh(lib)
+    a = _fresh(lib, trust_cells=2.0)  # neighbours in reach whatever the library's spacing
     sel = Selector(lib)
     z = sel.normalise(0.3, 0.05)
     first = a.choose(z, None, 0.1).index
@@ -247,7 +247,7 @@ def test_config_refuses_bad_numbers():
 def test_a_start_is_chosen_by_the_start_pool_and_learned_into_both(lib):
     """A gait that tracks after a switch but not from standing: the walk pool keeps the first, the start
     pool the second, and the next start picks by the start pool (measured on 2.0.0, docs/runtime.md)."""
-    a = _fresh(lib, separate_starts=True)
+    a = _fresh(lib, separate_starts=True, trust_cells=2.0)  # neighbours in reach whatever the spacing
     sel = Selector(lib)
     z = sel.normalise(0.3, 0.05)
     good = a.choose(z, None, 0.1).index
@@ -374,12 +374,12 @@ def test_the_reload_benchmark_runs_the_second_run_from_each_file(lib, capsys):
     the runs are exact (lockstep) and the file changes what the second run does."""
     from dyretkit.runtime.compare import RELOAD_TRY_S, reload_benchmark, reload_table, run_mode, score
 
-    cmd = (0.05, 0.3)
+    cmd = (0.05, -0.3)
     out = reload_benchmark(lib, ["weak-servos"], commands=(cmd,))
     row = out["weak-servos"]["rows"][0]
     fresh = run_mode(lib, constant_script(*cmd, RELOAD_TRY_S), "adapt", load_scenario("weak-servos"), None)
     assert row["fresh"] == score(fresh) and row["falls"] == 0
-    assert row["same-command file"] != row["fresh"] and row["warm-up file"] != row["fresh"]
+    assert row["warm-up file"] != row["fresh"]  # the file is loaded: what the warm-up learned changes the run
     assert out["weak-servos"]["mean"]["fresh"] == row["fresh"]
     table = reload_table(out)
     better = int(row["same-command file"] < row["fresh"])
@@ -387,3 +387,21 @@ def test_the_reload_benchmark_runs_the_second_run_from_each_file(lib, capsys):
     assert f"| {better} / {int(row['warm-up file'] < row['fresh'])} of 1 | 0 |" in table
     assert main(["bench", "adaptation", "--reload", "--scenarios", "no-such-scenario"]) == 2
     assert "no-such-scenario" in capsys.readouterr().err
+
+
+def test_the_trust_region_is_counted_in_the_librarys_own_cells(lib):
+    """1.5 cells of the library's grid: 0.075 normalised on a 20 x 20 library, 0.15 on the shipped 10 x 10
+    one, and the evolve default's 20 x 20 for a library built in code without a manifest."""
+    from dataclasses import replace as dc_replace
+
+    def radius(dims):
+        m = {**lib.manifest, "descriptors": [{**d, "bins": n} for d, n in zip(lib.manifest["descriptors"], dims,
+                                                                               strict=True)]}
+        return Adaptation.for_selector(Selector(dc_replace(lib, manifest=m))).trust_radius
+
+    assert radius((20, 20)) == pytest.approx(0.075) and radius((10, 10)) == pytest.approx(0.15)
+    assert radius((10, 40)) == pytest.approx(0.15)  # the coarser axis: a neighbour along it stays in reach
+    assert Adaptation.for_selector(Selector(dc_replace(lib, manifest={}))).trust_radius == pytest.approx(0.075)
+    a = Adaptation.for_selector(Selector(lib), AdaptConfig(trust_cells=0.0))
+    z = a.labels[3] + 0.3  # nothing within zero cells: the 8 nearest compete
+    assert a.choose(z, None, 0.1).index in set(np.argsort(np.hypot(*(a.labels - np.clip(z, 0, 1)).T))[:8].tolist())

@@ -86,6 +86,16 @@ class PrimitiveLibrary:
         return evaluation_config(self.manifest)
 
     @property
+    def grid_dims(self) -> tuple[int, int] | None:
+        """Cells along turn rate and speed of the library's own grid (its manifest's descriptors): the
+        precision its labels promise, which may be coarser than the run's (`dyret export --grid`). None for
+        a library built in code without a manifest."""
+        d = self.manifest.get("descriptors")
+        if not d:
+            return None
+        return int(d[0]["bins"]), int(d[1]["bins"])
+
+    @property
     def has_spread(self) -> bool:
         """Every primitive carries its scenario statistics (a library has them for all or for none)."""
         return self.spreads() is not None

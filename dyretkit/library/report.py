@@ -18,9 +18,12 @@ from dyretkit.userdata import printable, shown
 
 
 def grid_dims(lib: PrimitiveLibrary) -> tuple[int, int]:
-    """Cells along turn rate and speed of the archive the library was exported from (from its manifest)."""
-    d = lib.manifest["descriptors"]
-    return int(d[0]["bins"]), int(d[1]["bins"])
+    """Cells along turn rate and speed of a loaded library's grid (`PrimitiveLibrary.grid_dims`; a loaded
+    library always has one)."""
+    dims = lib.grid_dims
+    if dims is None:
+        raise UserError(f"library {lib.name} {lib.version}: its manifest names no grid")
+    return dims
 
 
 def coverage(lib: PrimitiveLibrary) -> float:

@@ -85,7 +85,10 @@ class AdaptConfig:
     good_enough: float = 0.025  # half a cell: the current primitive's measured error under this -> stay
     fall_weight: float = 0.5  # cost per unit fall_rate (library spread, when stored)
     fall_penalty: float = 1.0  # a gait that fell on this robot: as if it were 20 cells from the command
-    trust_radius: float = 0.075  # candidates: labels within 1.5 cells of the command (else the 8 nearest)
+    # candidates: labels within 1.5 cells of the library's own grid of the command (else the 8 nearest); in
+    # the library's cells because its gaits lie that far apart (docs/runtime.md "Round 4": on 3.0.0's 10x10
+    # grid the 20x20 radius left one candidate and a gait that missed stayed chosen)
+    trust_cells: float = 1.5
     # learn cycles since a start apart from cycles after a switch: off, it changed the benchmark by -4..+18 %
     # and did not make a reloaded file start better (docs/runtime.md "Round 2 on 2.0.0")
     separate_starts: bool = False
@@ -235,6 +238,8 @@ class Adaptation:
         self.starting = False  # the start ramp is on: the start pool decides
         _blas_controller()  # finds the BLAS libraries (~20 ms) now, not in the first update's tick
         self.labels = labels
+        dims = library.grid_dims or (20, 20)  # a library built in code: the evolve default's grid
+        self.trust_radius = self.cfg.trust_cells * max(1.0 / dims[0], 1.0 / dims[1])  # normalised units
         self.last_error: dict[int, float] = {}  # primitive -> |command - achieved| of its last sample
         self.falls = np.zeros(len(self.ids), dtype=np.int64)  # falls seen here while it was selected
         self._cache: tuple | None = None
@@ -367,7 +372,7 @@ class Adaptation:
         # extrapolation alone (measured: on a blocked servo it picked a gait labelled 0.6 rad/s away for
         # a straight command, predicted to go straight, and the robot fell)
         label_d = np.hypot(self.labels[:, 0] - zc[0], self.labels[:, 1] - zc[1])
-        far = label_d > c.trust_radius
+        far = label_d > self.trust_radius
         if far.all():
             far = label_d > np.sort(label_d)[min(7, len(label_d) - 1)]
         cost = np.where(far, np.inf, cost)
