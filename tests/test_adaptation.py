@@ -10,12 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dyretkit.bus.loopback import LoopbackBus
 from dyretkit.cli import main
 from dyretkit.errors import UserError
 from dyretkit.library.loader import default_library_dir, load_library
 from dyretkit.runtime import RuntimeConfig
 from dyretkit.runtime.adaptation import Adaptation, AdaptConfig, RepertoireGP
-from dyretkit.runtime.compare import warmup_script
+from dyretkit.runtime.compare import warmed_up, warmup_script
 from dyretkit.runtime.runtime import Runtime
 from dyretkit.runtime.scenario import load_scenario, loopback_bus
 from dyretkit.runtime.script import constant_script
@@ -340,6 +341,18 @@ def test_adapt_trim_is_the_default_and_the_flag_turns_it_off():
     assert runtime_config(p.parse_args(["--adapt", "--no-adapt-trim", "--speed", "0.05"])).adapt_trim is False
 
 
+def test_the_trim_has_its_own_gain_and_the_closed_loop_keeps_its_own(lib):
+    """Under adaptation the PI that trims the target runs at `adapt_ki` (0.5: measured in Round 4); the
+    closed loop's PI keeps `ki` (0.3), whatever adapt_ki says."""
+    cfg = RuntimeConfig()
+    assert (cfg.ki, cfg.adapt_ki) == (0.3, 0.5)
+    assert Runtime(lib, LoopbackBus(), RuntimeConfig(adapt=True)).pi.ki == 0.5
+    assert Runtime(lib, LoopbackBus(), RuntimeConfig(adapt=True, adapt_ki=0.2)).pi.ki == 0.2
+    assert Runtime(lib, LoopbackBus(), RuntimeConfig(closed_loop=True, adapt_ki=0.2)).pi.ki == 0.3
+    with pytest.raises(UserError, match="adapt_ki"):
+        RuntimeConfig(adapt_ki=-1.0).validate()
+
+
 def test_adapt_trim_runs_the_pi_on_the_target_without_pinning(lib):
     """`adapt_trim` (the default since 3.0.0, docs/runtime.md "Round 4"): the closed loop's PI sees
     adaptation's samples and moves the target the GP picks for; it never pins (adaptation keeps its own
@@ -371,7 +384,7 @@ def test_adapt_trim_runs_the_pi_on_the_target_without_pinning(lib):
 
 def test_the_reload_benchmark_runs_the_second_run_from_each_file(lib, capsys):
     """`dyret bench adaptation --reload`: per command a fresh 10 s run against the same 10 s from a file;
-    the runs are exact (lockstep) and the file changes what the second run does."""
+    the runs are exact (lockstep) and the second run starts from what the file learned."""
     from dyretkit.runtime.compare import RELOAD_TRY_S, reload_benchmark, reload_table, run_mode, score
 
     cmd = (0.05, -0.3)
@@ -379,7 +392,10 @@ def test_the_reload_benchmark_runs_the_second_run_from_each_file(lib, capsys):
     row = out["weak-servos"]["rows"][0]
     fresh = run_mode(lib, constant_script(*cmd, RELOAD_TRY_S), "adapt", load_scenario("weak-servos"), None)
     assert row["fresh"] == score(fresh) and row["falls"] == 0
-    assert row["warm-up file"] != row["fresh"]  # the file is loaded: what the warm-up learned changes the run
+    # the second run starts from the file: the same run as one handed the warm-up's document by hand
+    walked, _ = warmed_up(lib, load_scenario("weak-servos"))
+    again = run_mode(lib, constant_script(*cmd, RELOAD_TRY_S), "adapt", load_scenario("weak-servos"), walked)
+    assert row["warm-up file"] == score(again)
     assert out["weak-servos"]["mean"]["fresh"] == row["fresh"]
     table = reload_table(out)
     better = int(row["same-command file"] < row["fresh"])

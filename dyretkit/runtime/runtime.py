@@ -64,7 +64,9 @@ class Runtime:
         self.selector = Selector(library, c.tie_tolerance, c.hysteresis, c.reach_radius, c.neighbours)
         self.safety = SafetyLayer(c.period_s, self.meta, c.rate_margin, c.limit_margin_rad, self._event)
         self.sm = StateMachine()
-        self.pi = DescriptorPI(c.kp, c.ki, c.integral_limit, c.pi_deadband)
+        # under adaptation the PI only trims the target (adapt_trim), at its own gain
+        self.pi = DescriptorPI(c.kp, c.adapt_ki if c.adapt else c.ki, c.integral_limit,
+                               c.pi_deadband)
         # what adaptation learned carries over when one is handed in (a loaded file, an earlier run)
         self.adaptation = adaptation if adaptation is not None else (
             Adaptation.for_selector(self.selector, threaded=not bus.lockstep) if c.adapt else None)
