@@ -119,6 +119,13 @@ def test_a_coarser_grid_keeps_the_most_central_gait_of_each_cell_with_the_runs_l
     text = capsys.readouterr().out
     assert f"{sel['merged_in_cell']} left out for a gait nearer their cell's centre" in text and "5 x 4 grid" in text
     assert main(["library", "validate", str(out / "coarse" / "1.0.0"), "--resimulate", "40"]) == 0
+    # a diff across grids says up front that its ids name different cells; within one grid it does not
+    capsys.readouterr()
+    assert main(["library", "diff", str(out / "fine" / "1.0.0"), str(out / "coarse" / "1.0.0")]) == 0
+    text = capsys.readouterr().out
+    assert text.splitlines()[2].startswith("grids differ (20x20 -> 5x4)") and "cells are not comparable" in text
+    assert main(["library", "diff", str(out / "fine" / "1.0.0"), str(out / "fine" / "1.0.0")]) == 0
+    assert "grids differ" not in capsys.readouterr().out
 
 
 def test_certification_on_a_coarser_grid_allows_one_of_its_cells(tmp_path, run_dir, suite_file):

@@ -180,8 +180,12 @@ class LibraryDiff:
             return " ".join(xs) if xs else "-"
 
         lines = [f"A  {a.name} {a.version}  {len(a.primitives)} primitives  ({a.path})",
-                 f"B  {b.name} {b.version}  {len(b.primitives)} primitives  ({b.path})",
-                 f"added ({len(self.added)}): {ids(self.added)}",
+                 f"B  {b.name} {b.version}  {len(b.primitives)} primitives  ({b.path})"]
+        if not self.same_grid:  # ids name cells: across grids the same id is another niche
+            (ta, sa), (tb, sb) = grid_dims(a), grid_dims(b)
+            lines.append(f"grids differ ({ta}x{sa} -> {tb}x{sb}): an id names a cell of its own library's grid, so "
+                         "the same id in both is not the same behaviour niche")
+        lines += [f"added ({len(self.added)}): {ids(self.added)}",
                  f"removed ({len(self.removed)}): {ids(self.removed)}",
                  f"changed ({len(self.changed)}): {ids(self.changed)}"]
         lines += [f"  {pid}: {self.details[pid]}" for pid in self.changed]
