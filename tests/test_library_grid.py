@@ -191,6 +191,15 @@ def test_a_bad_grid_is_one_line_and_writes_nothing(tmp_path, run_dir, capsys, te
     assert not out.exists()
 
 
+@pytest.mark.parametrize("grid", [(0, 5), (5,), (5, 5, 5), (2.5, 4), (True, 4), ("10", "10"), (10, 1001)])
+def test_a_bad_grid_through_the_api_is_one_line(tmp_path, run_dir, grid):
+    from dyretkit.errors import UserError
+    from dyretkit.library.export import build_library
+
+    with pytest.raises(UserError, match="--grid"):
+        build_library(run_dir, "g", "1.0.0", grid=grid)
+
+
 def test_the_selection_summary_of_a_regridded_library_is_printable():
     from dyretkit.library.report import selection_summary
 

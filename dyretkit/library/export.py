@@ -275,9 +275,10 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
                         f"({meta.mjcf.parent}) is {in_use[:12]}…: evolve again for this model")
     cfg = EvalConfig.from_dict(_field(run, "eval", rj), where=f"{rj}: eval")
     run_dims, ranges = _grid(run, rj)
-    dims = run_dims if grid is None else [int(grid[0]), int(grid[1])]
-    if len(dims) != 2 or not all(1 <= d <= fmt.MAX_BINS for d in dims):
+    if grid is not None and (len(grid) != 2 or not all(
+            isinstance(d, int) and not isinstance(d, bool) and 1 <= d <= fmt.MAX_BINS for d in grid)):
         raise UserError(f"--grid {shown(grid)}: two whole numbers of bins in [1, {fmt.MAX_BINS}]")
+    dims = run_dims if grid is None else [grid[0], grid[1]]
     layouts = _field(run, "layouts", rj)
     if not isinstance(layouts, dict) or not layouts:
         raise UserError(f"{rj}: layouts must map layout names to their genes")
