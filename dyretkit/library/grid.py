@@ -13,8 +13,8 @@ import dataclasses
 import numpy as np
 
 from dyretkit.evolve.rundir import ArchiveSnapshot
-from dyretkit.library import format as fmt
 from dyretkit.library.earlier import take
+from dyretkit.library.robustness import grid_cell
 
 
 def label_cells(turn_rate: np.ndarray, speed: np.ndarray, dims: list[int],
@@ -48,7 +48,7 @@ def one_per_cell(snap: ArchiveSnapshot, cells: np.ndarray, dims: list[int],
     barely move, and on the robust run standing gaits took the four cells around standing still
     (docs/robustness.md, "A grid the labels keep"). Returns the gaits, re-indexed to the library's cells,
     and how many were left out."""
-    width = [(ranges[n][1] - ranges[n][0]) / dims[k] for k, (n, _unit) in enumerate(fmt.DESCRIPTORS)]
+    width = grid_cell(ranges, dims)  # (turn rate, speed): the one definition of a cell's width
     it, ispeed = np.divmod(cells, dims[1])
     off_t = (np.asarray(snap.turn_rate) - (ranges["turn_rate"][0] + (it + 0.5) * width[0])) / width[0]
     off_s = (np.asarray(snap.speed) - (ranges["speed"][0] + (ispeed + 0.5) * width[1])) / width[1]
