@@ -421,3 +421,36 @@ def test_the_trust_region_is_counted_in_the_librarys_own_cells(lib):
     a = Adaptation.for_selector(Selector(lib), AdaptConfig(trust_cells=0.0))
     z = a.labels[3] + 0.3  # nothing within zero cells: the 8 nearest compete
     assert a.choose(z, None, 0.1).index in set(np.argsort(np.hypot(*(a.labels - np.clip(z, 0, 1)).T))[:8].tolist())
+
+
+@pytest.mark.parametrize("mode", ["closed", "adapt"])
+def test_a_sample_under_a_new_command_covers_none_of_the_old(lib, mode):
+    """A PI sample is one whole gait cycle; the first one after a command change must lie wholly under
+    the new command. Before the fix a cycle that ended just after a change was the old command's gait
+    measured against the new one, and the trim wound up at its limit at once (docs/runtime.md, "Round 5")."""
+    rt = Runtime(lib, LoopbackBus(), RuntimeConfig(closed_loop=mode == "closed", adapt=mode == "adapt"))
+    # small changes, so the gait is kept (no switch delays the next sample), at times off the gait clock,
+    # so the cycle due next ends at a different point after each change
+    changes = tuple(round(3.3 * k, 2) for k in range(7))
+    commands = tuple((0.05 + 0.004 * (k % 2), 0.0) for k in range(7))
+    updates: list[tuple[float, float]] = []  # (time of the sample, time of the last command change)
+    inner = rt.pi.update
+
+    def spy(*args, **kw):
+        t = rt.t_ns / 1e9
+        updates.append((t, max(c for c in changes if c <= t + 1e-9)))
+        return inner(*args, **kw)
+
+    rt.pi.update = spy  # type: ignore[method-assign]
+
+    def follow(t: float) -> None:
+        k = max(i for i, c in enumerate(changes) if c <= t + 1e-9)
+        rt.command(*commands[k])
+
+    with rt:
+        rt.spin(22.0, before=follow)
+    period = rt.gait_period_s
+    assert len(updates) >= 6
+    assert len({c for _, c in updates}) >= 4, "samples are taken under several commands"
+    gaps = [t - c for t, c in updates]
+    assert min(gaps) >= period - rt.cfg.period_s, f"a sample covered time before its command: {gaps}"

@@ -191,6 +191,9 @@ class Runtime:
             t = self._stamp()
             if self.report_sink.command_given(t, s, w, label, self.sm.state.value, self.current_primitive):
                 self.pi.reset()  # the closed loop's memory is per command
+                # ... and so is its sample: the first one under a new command covers no time of the old
+                # (a cycle that ends just after a change measured the old command's gait against the new)
+                self._walk_since_ns = max(self._walk_since_ns, t)
                 if self.adaptation is not None:
                     self.adaptation.reset_command()  # ... adaptation's is not (only the errors against the old)
             self.deadman.give((s, w), label, t)
