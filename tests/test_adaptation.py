@@ -342,11 +342,11 @@ def test_adapt_trim_is_the_default_and_the_flag_turns_it_off():
 
 
 def test_the_trim_has_its_own_gain_and_the_closed_loop_keeps_its_own(lib):
-    """Under adaptation the PI that trims the target runs at `adapt_ki` (0.5: measured in Round 4); the
+    """Under adaptation the PI that trims the target runs at `adapt_ki` (0.4: measured in Round 5); the
     closed loop's PI keeps `ki` (0.3), whatever adapt_ki says."""
     cfg = RuntimeConfig()
-    assert (cfg.ki, cfg.adapt_ki) == (0.3, 0.5)
-    assert Runtime(lib, LoopbackBus(), RuntimeConfig(adapt=True)).pi.ki == 0.5
+    assert (cfg.ki, cfg.adapt_ki) == (0.3, 0.4)
+    assert Runtime(lib, LoopbackBus(), RuntimeConfig(adapt=True)).pi.ki == 0.4
     assert Runtime(lib, LoopbackBus(), RuntimeConfig(adapt=True, adapt_ki=0.2)).pi.ki == 0.2
     assert Runtime(lib, LoopbackBus(), RuntimeConfig(closed_loop=True, adapt_ki=0.2)).pi.ki == 0.3
     with pytest.raises(UserError, match="adapt_ki"):
@@ -454,3 +454,47 @@ def test_a_sample_under_a_new_command_covers_none_of_the_old(lib, mode):
     assert len({c for _, c in updates}) >= 4, "samples are taken under several commands"
     gaps = [t - c for t, c in updates]
     assert min(gaps) >= period - rt.cfg.period_s, f"a sample covered time before its command: {gaps}"
+
+
+def test_two_gaits_in_turn_reach_what_lies_between_them_and_never_less_than_one():
+    """`time_shared` (the benchmark's "two gaits in turn" column): a command on the segment between two
+    behaviours scores 0, one off it the L1 distance at the best share, and one beyond every pair the best
+    single gait's score."""
+    from dyretkit.runtime.compare import time_shared
+
+    b = np.array([[0.0, 0.0], [0.1, 0.2]])  # (speed m/s, turn rate rad/s)
+    got = time_shared(b, [[0.05, 0.1], [0.05, 0.0], [0.2, 0.4], [0.025, 0.05]])
+    assert got == pytest.approx([0.0, 0.05, 0.1 / 0.6 + 0.2 / 2.0, 0.0], abs=1e-12)
+    rng = np.random.default_rng(3)
+    b = rng.normal(0, 0.1, (6, 2))
+    cmds = rng.normal(0, 0.1, (20, 2))
+    single = np.abs(b[None] - cmds[:, None]).__truediv__([0.6, 2.0]).sum(axis=2).min(axis=1)
+    shared = np.array(time_shared(b, cmds))
+    assert np.all(shared <= single + 1e-12) and np.any(shared < single - 1e-3)
+    # brute force over the share: the closed form finds the minimum
+    ts = np.linspace(0, 1, 2001)
+    for c, s in zip(cmds, shared, strict=True):
+        brute = min(float((np.abs((1 - t) * b[i] + t * b[j] - c) / [0.6, 2.0]).sum())
+                    for i in range(6) for j in range(i + 1, 6) for t in ts)
+        assert s <= brute + 1e-12 and s >= brute - 1e-3
+
+
+def test_the_floor_of_a_stop_is_zero_and_runs_are_averaged_as_the_benchmark_does():
+    from dyretkit.runtime.compare import floor_score, held
+
+    floors = {"0.05,0": 0.02, "0.1,0.2": 0.04}
+    scripts = [("a", held(((0.05, 0.0), (0.0, 0.0)), 5.0)), ("b", held(((0.1, 0.2),), 5.0))]
+    assert floor_score(floors, scripts) == pytest.approx(((0.02 + 0.0) / 2 + 0.04) / 2)
+
+
+def test_bench_reach_reports_both_floors_and_two_gaits_never_do_worse(capsys):
+    """`dyret bench adaptation --reach`: per command what the best gait from rest scores on that robot,
+    and what two of them walked in turn could (never more); the commands are the benchmark's."""
+    from dyretkit.runtime.compare import commands_of, comparison_scripts
+
+    assert main(["bench", "adaptation", "--reach", "--scenarios", "nominal", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)["nominal"]
+    keys = {f"{s:g},{w:g}" for s, w in commands_of(comparison_scripts())}
+    assert set(r["floors"]) == set(r["floors_shared"]) == keys
+    assert all(r["floors_shared"][k] <= r["floors"][k] + 1e-12 for k in keys)
+    assert sum(r["floors"].values()) > 0.0 and min(r["floors_shared"].values()) >= 0.0

@@ -221,12 +221,14 @@ def cmd_bench_adaptation(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(out, indent=1))
             return 0
-        print("| scenario | floor, mean over the distinct commands | floor max (command) | gaits that fall from rest |")
-        print("|---|---|---|---|")
+        print("| scenario | floor, mean over the distinct commands | floor max (command) | two gaits in turn, mean "
+              "| gaits that fall from rest |")
+        print("|---|---|---|---|---|")
         for n, r in out.items():
             worst = max(r["floors"], key=r["floors"].get)
-            vals = list(r["floors"].values())
-            print(f"| {n} | {sum(vals) / len(vals):.4f} | {r['floors'][worst]:.4f} ({worst}) | {r['falls']} |")
+            vals, shared = list(r["floors"].values()), list(r["floors_shared"].values())
+            print(f"| {n} | {sum(vals) / len(vals):.4f} | {r['floors'][worst]:.4f} ({worst}) | "
+                  f"{sum(shared) / len(shared):.4f} | {r['falls']} |")
         return 0
     if args.reload:
         from dyretkit.runtime.compare import reload_benchmark, reload_table

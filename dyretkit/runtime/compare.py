@@ -25,10 +25,13 @@ TIMELINES = (
 )
 
 
+SCORE_SCALE = (0.6, 2.0)  # (speed m/s, turn rate rad/s): the archive's box widths, one unit of score each
+
+
 def score(report: dict) -> float:
     """Mean normalised error: speed over the archive's 0.6 m/s, turn rate over its 2 rad/s."""
     t = report["tracking"]
-    return t["mean_abs_error_speed"] / 0.6 + t["mean_abs_error_turn_rate"] / 2.0
+    return t["mean_abs_error_speed"] / SCORE_SCALE[0] + t["mean_abs_error_turn_rate"] / SCORE_SCALE[1]
 
 
 def held(steps, seg_s: float) -> Script:
@@ -133,10 +136,39 @@ def reach(library, scenario=None, commands=None) -> dict:
     r = evaluate_params(params, library.evaluation_config(), v)
     up = ~np.asarray(r.fallen, dtype=bool)
     cmds = np.array(commands if commands is not None else commands_of(comparison_scripts()), dtype=np.float64)
-    err = (np.abs(r.speed[up][None, :] - cmds[:, :1]) / 0.6 + np.abs(r.turn_rate[up][None, :] - cmds[:, 1:]) / 2.0)
+    err = (np.abs(r.speed[up][None, :] - cmds[:, :1]) / SCORE_SCALE[0]
+           + np.abs(r.turn_rate[up][None, :] - cmds[:, 1:]) / SCORE_SCALE[1])
+    shared = time_shared(np.stack([r.speed[up], r.turn_rate[up]], axis=1), cmds)
     return {"falls": int((~up).sum()), "speed_max": float(r.speed[up].max()),
             "turn_rate_range": [float(r.turn_rate[up].min()), float(r.turn_rate[up].max())],
-            "floors": {_key(c): float(e) for c, e in zip(cmds, err.min(axis=1), strict=True)}}
+            "floors": {_key(c): float(e) for c, e in zip(cmds, err.min(axis=1), strict=True)},
+            "floors_shared": {_key(c): float(e) for c, e in zip(cmds, shared, strict=True)}}
+
+
+def time_shared(behaviour, commands):
+    """Per command (speed, turn_rate), the best score of two gaits walked in turn, each for a share of the
+    time, with no cost for the switches: min over pairs (i, j) and t in [0, 1] of the score of
+    (1 - t) b_i + t b_j. What a selection that only switches could reach at best if the segment's mean is
+    what counts (the score is of the segment's mean); the gap to `floors` is what mixing can win. The
+    score is linear in t between the points where one axis meets the command, so those and the ends are
+    the only candidates."""
+    import numpy as np
+
+    scale = np.asarray(SCORE_SCALE)
+    b = np.asarray(behaviour, dtype=np.float64) / scale  # (N, 2) in score units
+    out = []
+    for c in np.asarray(commands, dtype=np.float64) / scale:
+        i, j = np.triu_indices(len(b), 1)
+        lo, d = b[i], b[j] - b[i]
+        ts = [np.zeros(len(i)), np.ones(len(i))]
+        for a in range(2):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ts.append(np.clip(np.where(d[:, a] != 0, (c[a] - lo[:, a]) / d[:, a], 0.0), 0.0, 1.0))
+        best = min(float(np.abs(lo + t[:, None] * d - c).sum(axis=1).min()) for t in ts)
+        single = float(np.abs(b - c).sum(axis=1).min())
+        out.append(min(best, single))
+    return out
+
 
 
 def _key(command) -> str:
@@ -175,7 +207,8 @@ def scenario_benchmark(library, scenarios, timelines=None, log=None, modes=MODES
         falls = {m: sum(r["falls_by_mode"][m] for r in rows) for m in modes}
         can = reach(library, sc, commands_of(scripts))
         out[name] = {"rows": rows, "mean": mean, "falls": falls, "warmup_falls": warm_falls,
-                     "floor": floor_score(can["floors"], scripts), "reach": can,
+                     "floor": floor_score(can["floors"], scripts),
+                     "floor_shared": floor_score(can["floors_shared"], scripts), "reach": can,
                      "warmup_samples": sum(o["n"] for o in learned["observations"] if o.get("context") != "start"),
                      "seconds": time.perf_counter() - t0}
         if log is not None:
@@ -235,8 +268,8 @@ def scenario_table(out: dict) -> str:
     """The markdown table of docs/runtime.md "Adaptation" from `scenario_benchmark`'s result."""
     nom = out.get("nominal")
     lines = ["| scenario | open loop | closed loop | adaptation | adaptation / its nominal | floor (best gait "
-             "from rest) | floor / nominal's | adaptation / floor, / nominal's | falls (o / c / a) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "from rest) | floor / nominal's | adaptation / floor, / nominal's | two gaits in turn | falls (o / c / a) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
 
     def cell(r, m, fmt="{:.4f}"):
         return fmt.format(r["mean"][m]) if m in r["mean"] else "-"
@@ -248,10 +281,11 @@ def scenario_table(out: dict) -> str:
         f = r["falls"]
         falls = " / ".join(str(f[m] + (r["warmup_falls"] if m == "adapt" else 0)) if m in f else "-"
                            for m in MODES)
+        shared = f"{r['floor_shared']:.4f}" if "floor_shared" in r else "-"
         lines.append(f"| {name} | {cell(r, 'open')} | {cell(r, 'closed')} | {cell(r, 'adapt')} | {ratio} | "
-                     f"{fl:.4f} | {fl / nom['floor']:.2f}x | {over} | {falls} |" if nom else
+                     f"{fl:.4f} | {fl / nom['floor']:.2f}x | {over} | {shared} | {falls} |" if nom else
                      f"| {name} | {cell(r, 'open')} | {cell(r, 'closed')} | {cell(r, 'adapt')} | - | {fl:.4f} "
-                     f"| - | - | {falls} |")
+                     f"| - | - | {shared} | {falls} |")
     return "\n".join(lines)
 
 

@@ -48,8 +48,9 @@ class RuntimeConfig:
     # gaits lie a 10x10 cell apart it steers between them (docs/runtime.md, "Round 4")
     adapt_trim: bool = setting(True, _FLAG)
     # the PI's gain when it trims adaptation's target: the model has already picked a gait near the command,
-    # so the integral can move faster than the closed loop's own (measured 0.2-0.8: docs/runtime.md "Round 4")
-    adapt_ki: float = setting(0.5, _AT_LEAST_0)
+    # so the integral can move faster than the closed loop's own (measured 0.2-0.8, docs/runtime.md "Round 4";
+    # 0.4 since Round 5: the best mean over the changed robots, on the benchmark and on held-out timelines)
+    adapt_ki: float = setting(0.4, _AT_LEAST_0)
     # report: achieved values are averaged from this long after each segment's start; None = the switch's
     # cross-fade plus one gait cycle (1.5 s by default)
     settle_s: float | None = setting(None, Maybe(Number(0.0, _HOUR)))
