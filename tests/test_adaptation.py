@@ -498,3 +498,27 @@ def test_bench_reach_reports_both_floors_and_two_gaits_never_do_worse(capsys):
     assert set(r["floors"]) == set(r["floors_shared"]) == keys
     assert all(r["floors_shared"][k] <= r["floors"][k] + 1e-12 for k in keys)
     assert sum(r["floors"].values()) > 0.0 and min(r["floors_shared"].values()) >= 0.0
+
+
+def test_floors_when_every_gait_falls_or_one_stands_are_reported_not_a_crash(lib, monkeypatch, capsys):
+    """A robot on which every gait falls from rest has no floor: `reach` says so (None), `floor_score`
+    passes it on and the tables print "-", instead of a traceback from an empty minimum. One gait
+    standing is its own floor for two gaits in turn."""
+    import dyretkit.evaluate.evaluator as ev
+    from dyretkit.runtime.compare import floor_score, held, reach, scenario_table, time_shared
+
+    assert time_shared(np.array([[0.05, 0.1]]), [[0.05, 0.0]]) == pytest.approx([0.05])
+    assert time_shared(np.zeros((0, 2)), [[0.05, 0.0]]) == [float("inf")]
+    def all_fall(params, cfg, variation=None):
+        n = len(params)
+        return type("R", (), {"fallen": np.ones(n, bool), "speed": np.zeros(n), "turn_rate": np.zeros(n)})()
+
+    monkeypatch.setattr(ev, "evaluate_params", all_fall)
+    r = reach(lib, None, [(0.05, 0.0)])
+    assert r["falls"] == len(lib.primitives) and r["floors"] == {"0.05,0": None}
+    assert floor_score(r["floors"], [("a", held(((0.05, 0.0),), 5.0))]) is None
+    out = {"nominal": {"mean": {"adapt": 0.03}, "falls": {"adapt": 0}, "warmup_falls": 0,
+                       "floor": None, "floor_shared": None}}
+    assert "| nominal | - | - | 0.0300 | 1.00x | - | - | - | - | - / - / 0 |" in scenario_table(out)
+    assert main(["bench", "adaptation", "--reach", "--scenarios", "nominal"]) == 0
+    assert "| nominal | - | - | - |" in capsys.readouterr().out

@@ -225,8 +225,11 @@ def cmd_bench_adaptation(args: argparse.Namespace) -> int:
               "| gaits that fall from rest |")
         print("|---|---|---|---|---|")
         for n, r in out.items():
-            worst = max(r["floors"], key=r["floors"].get)
             vals, shared = list(r["floors"].values()), list(r["floors_shared"].values())
+            if any(v is None for v in vals):  # every gait fell from rest on this robot
+                print(f"| {n} | - | - | - | {r['falls']} |")
+                continue
+            worst = max(r["floors"], key=r["floors"].get)
             print(f"| {n} | {sum(vals) / len(vals):.4f} | {r['floors'][worst]:.4f} ({worst}) | "
                   f"{sum(shared) / len(shared):.4f} | {r['falls']} |")
         return 0

@@ -136,6 +136,10 @@ def reach(library, scenario=None, commands=None) -> dict:
     r = evaluate_params(params, library.evaluation_config(), v)
     up = ~np.asarray(r.fallen, dtype=bool)
     cmds = np.array(commands if commands is not None else commands_of(comparison_scripts()), dtype=np.float64)
+    if not up.any():  # every gait falls from rest here: nothing is within reach, and there is no floor
+        none = {_key(c): None for c in cmds}
+        return {"falls": int(len(up)), "speed_max": None, "turn_rate_range": None,
+                "floors": none, "floors_shared": dict(none)}
     err = (np.abs(r.speed[up][None, :] - cmds[:, :1]) / SCORE_SCALE[0]
            + np.abs(r.turn_rate[up][None, :] - cmds[:, 1:]) / SCORE_SCALE[1])
     shared = time_shared(np.stack([r.speed[up], r.turn_rate[up]], axis=1), cmds)
@@ -164,8 +168,9 @@ def time_shared(behaviour, commands):
         for a in range(2):
             with np.errstate(divide="ignore", invalid="ignore"):
                 ts.append(np.clip(np.where(d[:, a] != 0, (c[a] - lo[:, a]) / d[:, a], 0.0), 0.0, 1.0))
-        best = min(float(np.abs(lo + t[:, None] * d - c).sum(axis=1).min()) for t in ts)
-        single = float(np.abs(b - c).sum(axis=1).min())
+        single = float(np.abs(b - c).sum(axis=1).min()) if len(b) else float("inf")
+        best = min((float(np.abs(lo + t[:, None] * d - c).sum(axis=1).min()) for t in ts), default=single) \
+            if len(i) else single
         out.append(min(best, single))
     return out
 
@@ -175,15 +180,23 @@ def _key(command) -> str:
     return f"{command[0]:g},{command[1]:g}"
 
 
-def floor_score(floors: dict, scripts) -> float:
+def floor_score(floors: dict, scripts) -> float | None:
     """The score a selector would get that always walked the best gait from rest for each command (a stop
     scores 0), averaged over `scripts` as the benchmark averages runs: what the library allows here."""
     per_run = []
     for _, sc in scripts:
         segs = [0.0 if abs(st.speed) + abs(st.turn_rate) <= 1e-3 else floors[_key((st.speed, st.turn_rate))]
                 for st in sc.steps]
+        if any(x is None for x in segs):  # a command no gait reaches (every gait fell): no floor
+            return None
         per_run.append(sum(segs) / len(segs))
     return sum(per_run) / len(per_run)
+
+
+def fmt4(x) -> str:
+    """A score for a table: four decimals, or "-" where there is none (a floor on a robot whose every
+    gait falls)."""
+    return "-" if x is None else f"{x:.4f}"
 
 
 def scenario_benchmark(library, scenarios, timelines=None, log=None, modes=MODES) -> dict:
@@ -213,7 +226,7 @@ def scenario_benchmark(library, scenarios, timelines=None, log=None, modes=MODES
                      "seconds": time.perf_counter() - t0}
         if log is not None:
             log(f"{name}: " + ", ".join(f"{m} {mean[m]:.4f} ({falls[m]} falls)" for m in modes)
-                + f", floor {out[name]['floor']:.4f}, warm-up falls {warm_falls}, {out[name]['seconds']:.0f} s")
+                + f", floor {fmt4(out[name]['floor'])}, warm-up falls {warm_falls}, {out[name]['seconds']:.0f} s")
     return out
 
 
@@ -274,18 +287,20 @@ def scenario_table(out: dict) -> str:
     def cell(r, m, fmt="{:.4f}"):
         return fmt.format(r["mean"][m]) if m in r["mean"] else "-"
 
+    def x(num, den):
+        return f"{num / den:.2f}x" if num is not None and den else "-"
+
     for name, r in out.items():
         a, fl = r["mean"].get("adapt"), r["floor"]
-        ratio = f"{a / nom['mean']['adapt']:.2f}x" if nom and a is not None else "-"
-        over = (f"{(a / fl) / (nom['mean']['adapt'] / nom['floor']):.2f}x" if nom and a is not None else "-")
+        na, nf = (nom["mean"].get("adapt"), nom["floor"]) if nom else (None, None)
+        ratio = x(a, na)
+        over = x(None if a is None or not fl else a / fl, None if na is None or not nf else na / nf)
         f = r["falls"]
         falls = " / ".join(str(f[m] + (r["warmup_falls"] if m == "adapt" else 0)) if m in f else "-"
                            for m in MODES)
-        shared = f"{r['floor_shared']:.4f}" if "floor_shared" in r else "-"
+        shared = fmt4(r.get("floor_shared"))
         lines.append(f"| {name} | {cell(r, 'open')} | {cell(r, 'closed')} | {cell(r, 'adapt')} | {ratio} | "
-                     f"{fl:.4f} | {fl / nom['floor']:.2f}x | {over} | {shared} | {falls} |" if nom else
-                     f"| {name} | {cell(r, 'open')} | {cell(r, 'closed')} | {cell(r, 'adapt')} | - | {fl:.4f} "
-                     f"| - | - | {shared} | {falls} |")
+                     f"{fmt4(fl)} | {x(fl, nf)} | {over} | {shared} | {falls} |")
     return "\n".join(lines)
 
 
