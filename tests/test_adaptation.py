@@ -522,3 +522,18 @@ def test_floors_when_every_gait_falls_or_one_stands_are_reported_not_a_crash(lib
     assert "| nominal | - | - | 0.0300 | 1.00x | - | - | - | - | - / - / 0 |" in scenario_table(out)
     assert main(["bench", "adaptation", "--reach", "--scenarios", "nominal"]) == 0
     assert "| nominal | - | - | - |" in capsys.readouterr().out
+
+
+def test_a_controller_streaming_changing_commands_still_lets_adaptation_learn(lib):
+    """A joystick sends a slightly different command every few ticks: every one is a new command, so the
+    PI starts over each time, but what each gait does is still learned from every whole cycle (a fix
+    that restarted the sampling clock at each command would starve the model)."""
+    rt = Runtime(lib, LoopbackBus(), RuntimeConfig(adapt=True))
+
+    def follow(t: float) -> None:
+        rt.command(0.05 + 0.001 * np.sin(7.0 * t), 0.1)  # a new value every tick
+
+    with rt:
+        rt.spin(10.0, before=follow)
+        assert rt.adaptation is not None and rt.adaptation.samples >= 3  # one per two cycles (settle)
+        assert rt.pi.samples == 0  # no cycle lies wholly under one of these commands

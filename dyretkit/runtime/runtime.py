@@ -96,6 +96,8 @@ class Runtime:
         self.measured: np.ndarray | None = None
         self.last_setpoint: np.ndarray | None = None
         self._walk_since_ns = 0
+        self._sample_from_ns = 0  # where the last cycle sample's window began
+        self._command_since_ns = 0  # when the command in force was given
         self._upright = True
         self.current_primitive: str | None = None
         self.target_z = np.zeros(2)
@@ -191,9 +193,10 @@ class Runtime:
             t = self._stamp()
             if self.report_sink.command_given(t, s, w, label, self.sm.state.value, self.current_primitive):
                 self.pi.reset()  # the closed loop's memory is per command
-                # ... and so is its sample: the first one under a new command covers no time of the old
-                # (a cycle that ends just after a change measured the old command's gait against the new)
-                self._walk_since_ns = max(self._walk_since_ns, t)
+                # ... and so is its sample: the PI skips a cycle that began under the old command (one
+                # that ends just after a change measured the old command's gait against the new). The
+                # model still learns it: what a gait does does not depend on the command.
+                self._command_since_ns = t
                 if self.adaptation is not None:
                     self.adaptation.reset_command()  # ... adaptation's is not (only the errors against the old)
             self.deadman.give((s, w), label, t)
@@ -510,7 +513,8 @@ class Runtime:
         adapt = self.adaptation is not None
         meas = self._cycle_sample() if allow_pi and (self.cfg.closed_loop or adapt) else None
         if self.cfg.closed_loop or (adapt and self.cfg.adapt_trim):
-            if meas is not None and self.selector.current is not None:  # a steady cycle has a primitive
+            if (meas is not None and self.selector.current is not None  # a steady cycle has a primitive
+                    and self._sample_from_ns >= self._command_since_ns):  # ... all of it under this command
                 # under adaptation the PI only trims the target between the gaits the model picks from
                 self.pi.update(z, meas, self.selector.current, pin=not adapt)
             z = self.pi.target(z)
@@ -539,6 +543,7 @@ class Runtime:
         wait = self.gait_period_s * (self.cfg.pi_settle_cycles if self.pi.fresh else 1.0)
         if not (steady and self.t_ns - self._walk_since_ns >= wait * 1e9 - 1):
             return None
+        self._sample_from_ns = self.t_ns - int(self.gait_period_s * 1e9)  # the cycle the window holds
         self._walk_since_ns = self.t_ns
         self.pi.fresh = False
         return self.selector.normalise(self.achieved.mean_turn_rate, self.achieved.mean_speed)
