@@ -465,6 +465,9 @@ def test_two_gaits_in_turn_reach_what_lies_between_them_and_never_less_than_one(
     b = np.array([[0.0, 0.0], [0.1, 0.2]])  # (speed m/s, turn rate rad/s)
     got = time_shared(b, [[0.05, 0.1], [0.05, 0.0], [0.2, 0.4], [0.025, 0.05]])
     assert got == pytest.approx([0.0, 0.05, 0.1 / 0.6 + 0.2 / 2.0, 0.0], abs=1e-12)
+    # two gaits at the same speed: the speed axis gives no crossing point, the turn axis does
+    same = np.array([[0.05, 0.0], [0.05, 0.2]])
+    assert time_shared(same, [[0.05, 0.05], [0.08, 0.1]]) == pytest.approx([0.0, 0.03 / 0.6], abs=1e-12)
     rng = np.random.default_rng(3)
     b = rng.normal(0, 0.1, (6, 2))
     cmds = rng.normal(0, 0.1, (20, 2))
@@ -485,6 +488,8 @@ def test_the_floor_of_a_stop_is_zero_and_runs_are_averaged_as_the_benchmark_does
     floors = {"0.05,0": 0.02, "0.1,0.2": 0.04}
     scripts = [("a", held(((0.05, 0.0), (0.0, 0.0)), 5.0)), ("b", held(((0.1, 0.2),), 5.0))]
     assert floor_score(floors, scripts) == pytest.approx(((0.02 + 0.0) / 2 + 0.04) / 2)
+    # a command within 1e-3 is a stop, as `commands_of` leaves it out: it needs no floor
+    assert floor_score({}, [("s", held(((0.001, 0.0),), 5.0))]) == 0.0
 
 
 def test_bench_reach_reports_both_floors_and_two_gaits_never_do_worse(capsys):
@@ -505,7 +510,9 @@ def test_floors_when_every_gait_falls_or_one_stands_are_reported_not_a_crash(lib
     passes it on and the tables print "-", instead of a traceback from an empty minimum. One gait
     standing is its own floor for two gaits in turn."""
     import dyretkit.evaluate.evaluator as ev
-    from dyretkit.runtime.compare import floor_score, held, reach, scenario_table, time_shared
+    from dyretkit.runtime.compare import floor_score, fmt4, held, reach, scenario_table, time_shared
+
+    assert (fmt4(None), fmt4(0.03), fmt4(0.12345)) == ("-", "0.0300", "0.1235")
 
     assert time_shared(np.array([[0.05, 0.1]]), [[0.05, 0.0]]) == pytest.approx([0.05])
     assert time_shared(np.zeros((0, 2)), [[0.05, 0.0]]) == [float("inf")]
