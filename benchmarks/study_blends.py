@@ -82,7 +82,7 @@ def study(lib, scenario) -> dict:
     # neighbours: each gait and its nearest label (normalised by the score's scale)
     labels = np.array([[prims[i].speed, prims[i].turn_rate] for i in idx]) / scale
     mono = []
-    for a in range(n):
+    for a in range(n if n >= 2 else 0):  # a gait needs a neighbour to be mixed with
         d = np.abs(labels - labels[a]).sum(axis=1)
         d[a] = np.inf
         b = int(np.argmin(d))
@@ -102,6 +102,7 @@ def study(lib, scenario) -> dict:
 def main(argv: list[str] | None = None) -> int:
     from dyretkit.errors import UserError
     from dyretkit.library.loader import default_library_dir, load_library
+    from dyretkit.runtime.compare import fmt4
     from dyretkit.runtime.scenario import load_scenario
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -110,12 +111,13 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     try:
         lib = load_library(a.library or default_library_dir())
+        scenarios = [load_scenario(name) for name in a.scenarios.split(",")]  # all refused before any work
         print("| scenario | gaits in the region | floor (best gait) | best blend of two | neighbour blends "
               "near the line between | slowed clock proportional | falls |")
         print("|---|---|---|---|---|---|---|")
-        for name in a.scenarios.split(","):
-            r = study(lib, load_scenario(name))
-            print(f"| {name} | {r['gaits']} | {r['floor']:.4f} | {r['best_blend']:.4f} | "
+        for sc in scenarios:
+            r = study(lib, sc)
+            print(f"| {sc.name} | {r['gaits']} | {fmt4(r['floor'])} | {fmt4(r['best_blend'])} | "
                   f"{r['neighbour_blends_between']} | {r['slowed_clock_proportional']} | {r['falls']} |", flush=True)
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
