@@ -96,7 +96,6 @@ class Runtime:
         self.measured: np.ndarray | None = None
         self.last_setpoint: np.ndarray | None = None
         self._walk_since_ns = 0
-        self._sample_from_ns = 0  # where the last cycle sample's window began
         self._command_since_ns = 0  # when the command in force was given
         self._upright = True
         self.current_primitive: str | None = None
@@ -514,7 +513,8 @@ class Runtime:
         meas = self._cycle_sample() if allow_pi and (self.cfg.closed_loop or adapt) else None
         if self.cfg.closed_loop or (adapt and self.cfg.adapt_trim):
             if (meas is not None and self.selector.current is not None  # a steady cycle has a primitive
-                    and self._sample_from_ns >= self._command_since_ns):  # ... all of it under this command
+                    # ... and the whole cycle it averages (one gait period, just ended) under this command
+                    and self.t_ns - int(self.gait_period_s * 1e9) >= self._command_since_ns):
                 # under adaptation the PI only trims the target between the gaits the model picks from
                 self.pi.update(z, meas, self.selector.current, pin=not adapt)
             z = self.pi.target(z)
@@ -543,7 +543,6 @@ class Runtime:
         wait = self.gait_period_s * (self.cfg.pi_settle_cycles if self.pi.fresh else 1.0)
         if not (steady and self.t_ns - self._walk_since_ns >= wait * 1e9 - 1):
             return None
-        self._sample_from_ns = self.t_ns - int(self.gait_period_s * 1e9)  # the cycle the window holds
         self._walk_since_ns = self.t_ns
         self.pi.fresh = False
         return self.selector.normalise(self.achieved.mean_turn_rate, self.achieved.mean_speed)
