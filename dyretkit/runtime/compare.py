@@ -160,20 +160,21 @@ def time_shared(behaviour, commands):
 
     scale = np.asarray(SCORE_SCALE)
     b = np.asarray(behaviour, dtype=np.float64) / scale  # (N, 2) in score units
+    i, j = np.triu_indices(len(b), 1)  # every pair, the same for every command
+    lo, d = b[i], b[j] - b[i]
     out = []
     for c in np.asarray(commands, dtype=np.float64) / scale:
-        i, j = np.triu_indices(len(b), 1)
-        lo, d = b[i], b[j] - b[i]
+        single = float(np.abs(b - c).sum(axis=1).min()) if len(b) else float("inf")
+        if not len(i):  # fewer than two gaits: no pair to share the time
+            out.append(single)
+            continue
         ts = [np.zeros(len(i)), np.ones(len(i))]
         for a in range(2):
             with np.errstate(divide="ignore", invalid="ignore"):
                 ts.append(np.clip(np.where(d[:, a] != 0, (c[a] - lo[:, a]) / d[:, a], 0.0), 0.0, 1.0))
-        single = float(np.abs(b - c).sum(axis=1).min()) if len(b) else float("inf")
-        best = min((float(np.abs(lo + t[:, None] * d - c).sum(axis=1).min()) for t in ts), default=single) \
-            if len(i) else single
+        best = min(float(np.abs(lo + t[:, None] * d - c).sum(axis=1).min()) for t in ts)
         out.append(min(best, single))
     return out
-
 
 
 def _key(command) -> str:
@@ -284,8 +285,8 @@ def scenario_table(out: dict) -> str:
              "from rest) | floor / nominal's | adaptation / floor, / nominal's | two gaits in turn | falls (o / c / a) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
 
-    def cell(r, m, fmt="{:.4f}"):
-        return fmt.format(r["mean"][m]) if m in r["mean"] else "-"
+    def cell(r, m):
+        return fmt4(r["mean"].get(m))
 
     def x(num, den):
         return f"{num / den:.2f}x" if num is not None and den else "-"
