@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import os
 import tempfile
@@ -36,12 +37,53 @@ def fsync_dir(path: Path) -> None:
             os.close(fd)
 
 
+def write_target(path: str | Path) -> Path:
+    """Where a write to `path` lands: through a symlink to the file it names (renaming over the link would
+    replace the link with a file and leave its target stale, which an editor would not do); a dangling
+    link creates the file it names; a symlink loop is refused."""
+    path = Path(path)
+    if not path.is_symlink():
+        return path
+    try:
+        os.stat(path)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise UserError(f"{path}: a symlink loop: nothing can be written through it") from None
+    return Path(os.path.realpath(path))
+
+
+def check_writable(path: str | Path, what: str) -> None:
+    """Refuse, before any work, a `path` that the work's result could not be written to: a temp file is
+    made and removed in its directory (or the nearest one that exists), which is what the final
+    atomic write will need. Permission bits alone do not tell (root in /proc)."""
+    target = write_target(path)
+    if target.is_dir():
+        raise UserError(f"{path}: is a directory, not a {what}")
+    parent = target.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".dyret-probe.", suffix=".tmp", dir=parent)
+    except OSError as exc:
+        raise UserError(f"{path}: cannot write the {what} there ({exc.strerror})") from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
+def _temp_in(path: Path) -> tuple[int, str]:
+    """A temp file beside `path`; an error names `path`, the file the user asked for, not the temp name."""
+    try:
+        return tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Write through a temporary file, fsync and rename: a reader (or a crash) sees the old file or the
-    new one, never a truncated mix."""
-    path = Path(path)
+    new one, never a truncated mix. A symlink is written through (`write_target`)."""
+    path = write_target(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = _temp_in(path)
     try:
         os.fchmod(fd, FILE_MODE)
         with os.fdopen(fd, "wb") as fh:
@@ -65,7 +107,7 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """For writers that want a file name (savefig, np.savez): write to the yielded temp path; it is
     fsynced and renamed over `path` when the block ends without error."""
-    path = Path(path)
+    path = write_target(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
     os.fchmod(fd, FILE_MODE)
@@ -100,7 +142,7 @@ def exclusive_lock(path: Path, what: str) -> Iterator[Path]:
         lock = path / LOCK_FILE
         fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, FILE_MODE)
     except OSError as exc:
-        raise UserError(f"{path}: cannot lock the {what} directory ({exc.strerror})") from None
+        raise UserError(f"{path}: cannot lock the {what} ({exc.strerror})") from None
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

@@ -39,7 +39,17 @@ def die_with_parent(sig: int = signal.SIGKILL) -> None:
         _PRCTL(_PR_SET_PDEATHSIG, int(sig))
 
 
+MAX_WORKERS = 256  # local simulation processes: past the cores they only queue, and each holds a MuJoCo model
+
+
 def worker_count(workers: int | None) -> int:
     """The processes a caller's `workers` means, one rule for every command and the evaluator: None or 0 =
-    every core the machine reports (one where it cannot tell), any other number that many (at least one)."""
-    return max(1, workers or os.cpu_count() or 1)
+    every core the machine reports (one where it cannot tell), any other number that many (at least one,
+    at most MAX_WORKERS: `--workers 100000` would try to fork 100 000 simulators)."""
+    n = max(1, workers or os.cpu_count() or 1)
+    if n > MAX_WORKERS:
+        from dyretkit.errors import UserError
+
+        raise UserError(f"--workers {n}: at most {MAX_WORKERS} worker processes "
+                        f"(this machine has {os.cpu_count() or 1} cores)")
+    return n

@@ -75,6 +75,8 @@ def _check_expansion(root: yaml.Node) -> None:
         else:
             busy.add(key)
             size, depth = 1, 1
+            if isinstance(node, yaml.MappingNode):
+                _no_duplicate_keys(node)
             if isinstance(node, yaml.SequenceNode | yaml.MappingNode):
                 children = (node.value if isinstance(node, yaml.SequenceNode)
                             else [c for kv in node.value for c in kv])
@@ -94,6 +96,17 @@ def _check_expansion(root: yaml.Node) -> None:
         return size, depth
 
     visit(root, 1)
+
+
+def _no_duplicate_keys(node: yaml.MappingNode) -> None:
+    """A key given twice in one mapping: YAML says it is an error, PyYAML keeps the last silently, and a
+    user who set `friction` twice meant one of them. (A merge key `<<` may repeat what it merges.)"""
+    seen: set[tuple[str, str]] = set()
+    for k, _ in node.value:
+        if isinstance(k, yaml.ScalarNode) and k.tag != "tag:yaml.org,2002:merge":
+            if (k.tag, k.value) in seen:
+                raise _TooBig(f"key {printable(k.value, ECHO_CHARS)!r} given twice", k.start_mark)
+            seen.add((k.tag, k.value))
 
 
 _SCAN_DEPTH = 1000  # flow brackets beyond this are refused before libyaml's recursive composer sees them
@@ -140,6 +153,8 @@ def parse_yaml(text: str, where: str) -> Any:
         raise UserError(f"{where}: not valid YAML{at} ({printable(str(problem), 120)})") from None
     except RecursionError:  # a belt to the braces above
         raise UserError(f"{where}: nested too deeply") from None
+    except ValueError as exc:  # the constructor's own refusals: an integer of more than 4300 digits
+        raise UserError(f"{where}: not valid YAML ({printable(str(exc).splitlines()[0], 120)})") from None
     finally:
         loader.dispose()
 
@@ -149,8 +164,8 @@ def read_bytes(path: str | Path, what: str = "file", max_bytes: int = MAX_YAML_B
     read, so a file that grows or a device that never ends cannot exhaust memory)."""
     p = Path(path)
     try:
-        if not p.is_file():
-            raise UserError(f"{p}: {what} not found")
+        if not p.is_file():  # a directory, a FIFO or a device is not a file's contents (a FIFO would hang)
+            raise UserError(f"{p}: {what} not found" if not p.exists() else f"{p}: not a regular file, so not a {what}")
         size = p.stat().st_size
         if size > max_bytes:
             raise UserError(f"{p}: {size} bytes, more than the {max_bytes} a {what} may have")

@@ -4,6 +4,7 @@ leave it untouched), learning carried across commands and runs, the /adaptation 
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -189,6 +190,98 @@ def test_bad_files_are_refused_in_one_line_and_left_alone(learned, tmp_path, cap
     path, _ = learned
     err = _refused(tmp_path, mutate(path.read_text()), capsys=capsys)
     assert message.split()[0] in err or message in err, err
+
+
+def _signed(doc: dict, **observation) -> str:
+    """`doc` with its first observation changed and the checksum made right again: what gets past the
+    checksum must still be refused by the content checks."""
+    from dyretkit.runtime.adaptation import _digest
+
+    body = {k: v for k, v in doc.items() if k != "sha256"}
+    body["observations"] = [{**body["observations"][0], **observation}, *body["observations"][1:]]
+    return json.dumps({**body, "sha256": _digest(body)})
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"n": 10 ** 30}, "observations[0].n: expected an integer from 0 to"),
+    ({"falls": 2 ** 63}, "observations[0].falls: expected an integer from 0 to"),
+    ({"primitive": ["p0056"]}, "observations[0]: expected {primitive"),
+    ({"primitive": {"a": 1}}, "observations[0]: expected {primitive"),
+    ({"mean": [1e308, 1e308]}, "observations[0].mean: more than"),
+    ({"sumsq": [-5.0, -5.0]}, "observations[0].sumsq"),
+])
+def test_signed_files_with_impossible_values_are_refused(learned, tmp_path, capsys, change, message):
+    """A file whose checksum is right but whose numbers cannot be (huge counts overflowed the pooled
+    sums with a traceback; a finite 1e308 mean overflowed to inf, steered a forward command to a
+    backwards gait and was saved back as a file the next run refused)."""
+    _, a = learned
+    err = _refused(tmp_path, _signed(a.to_doc(), **change), capsys=capsys)
+    assert message in err, err
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[" * 100_000 + "]" * 100_000, "nested too deeply"),
+    ('{"a":' * 100_000, "not an adaptation file"),
+    ('{"n": ' + "9" * 5000 + "}", "not an adaptation file"),
+])
+def test_hostile_json_is_refused_in_one_line(tmp_path, capsys, text, message):
+    """Deep nesting raised RecursionError and a 5000-digit integer ValueError, both as tracebacks: the
+    file now goes through the one strict JSON reader every user file does."""
+    err = _refused(tmp_path, text, capsys=capsys)
+    assert message in err, err
+
+
+def test_a_signed_file_with_a_key_twice_or_a_version_that_is_not_an_integer_is_refused(learned, tmp_path, capsys):
+    from dyretkit.runtime.adaptation import _digest
+
+    _, a = learned
+    body = {k: v for k, v in a.to_doc().items() if k != "sha256"}
+    twice = json.dumps({**body, "sha256": _digest(body)}).replace('"format_version": 2',
+                                                                  '"format_version": 99, "format_version": 2')
+    assert "duplicate key 'format_version'" in _refused(tmp_path, twice, capsys=capsys)
+    for version in (True, 1.0):
+        odd = {**body, "format_version": version}
+        err = _refused(tmp_path, json.dumps({**odd, "sha256": _digest(odd)}), capsys=capsys)
+        assert "adaptation format version" in err, err
+
+
+def test_a_fifo_or_a_device_is_refused_at_once_not_read_forever(tmp_path, capsys):
+    fifo = tmp_path / "robot.json"
+    os.mkfifo(fifo)
+    for path in (fifo, Path("/dev/zero")):
+        rc = main(["run", "--adapt", "--adaptation", str(path), "--speed", "0.05", "--duration", "1", "--quiet"])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and "not a regular file" in err and len(err.splitlines()) == 1, err
+
+
+def test_a_path_the_file_cannot_be_written_to_is_refused_before_the_run(tmp_path, capsys):
+    """It was found only after the whole run (its learning lost), and named the temp file."""
+    loop = tmp_path / "loop1"
+    loop.symlink_to(tmp_path / "loop2")
+    (tmp_path / "loop2").symlink_to(loop)
+    for path, words in (("/proc/robot.json", "/proc/robot.json: cannot write the adaptation file there"),
+                        (str(loop), "a symlink loop")):
+        rc = main(["run", "--adapt", "--adaptation", path, "--speed", "0.05", "--duration", "30", "--quiet"])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and words in err and len(err.splitlines()) == 1, err
+    assert loop.is_symlink()
+
+
+def test_a_symlinked_file_is_updated_through_the_link(tmp_path, capsys):
+    """Saving renamed a new file over the link: the link became a file and its target stayed stale."""
+    target = tmp_path / "robot-a.json"
+    link = tmp_path / "robot.json"
+    link.symlink_to(target.name)  # dangling: the first run creates the file the link names
+    for _ in range(2):
+        assert main(["run", "--adapt", "--adaptation", str(link), "--speed", "0.05", "--duration", "6",
+                     "--quiet"]) == 0
+        assert link.is_symlink() and target.is_file()
+    capsys.readouterr()
+    a = Adaptation.for_selector(Selector(load_library(SHIPPED)))
+    a.load(target)
+    assert a.samples == 0 and a.gp.count.sum() >= 2  # both runs' samples are in the target
+
+
 
 
 def test_a_file_for_another_library_is_refused(learned, tmp_path, capsys):

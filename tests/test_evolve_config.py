@@ -59,6 +59,15 @@ def test_resolved_config_round_trips(tmp_path):
     assert again.stages[0].until == Fraction(1, 3)
 
 
+def test_a_key_given_twice_is_refused_in_one_line_naming_it(tmp_path):
+    """YAML calls a repeated key an error; PyYAML would keep the last one silently."""
+    p = _write(tmp_path, BASE + "\nbatch: 20\n")
+    with pytest.raises(UserError) as exc:
+        load_config(p)
+    msg = str(exc.value)
+    assert "\n" not in msg and str(p) in msg and "'batch' given twice" in msg
+
+
 @pytest.mark.parametrize("bad, words", [
     ("\nbatchsize: 10\n", ["batchsize", "unknown"]),
     ("\nmutation: {sigma: 0.2, prob: 1}\n", ["mutation", "prob"]),
@@ -76,7 +85,9 @@ def test_resolved_config_round_trips(tmp_path):
      ["genes[0]", "finite"]),
 ])
 def test_bad_keys_and_types_are_one_line_errors_naming_file_and_key(tmp_path, bad, words):
-    p = _write(tmp_path, BASE + bad)
+    key = bad.strip().split(":")[0]
+    base = "\n".join(line for line in BASE.splitlines() if not line.startswith(f"{key}:"))  # not a key twice
+    p = _write(tmp_path, base + bad)
     with pytest.raises(UserError) as exc:
         load_config(p)
     msg = str(exc.value)

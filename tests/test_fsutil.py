@@ -65,3 +65,45 @@ def test_exclusive_lock_is_released_when_the_holder_dies(tmp_path):
     assert out.stdout.strip() == "held" and out.returncode == 9
     with exclusive_lock(tmp_path, "x"):
         pass
+
+
+def test_a_write_goes_through_a_symlink_to_the_file_it_names(tmp_path):
+    """Renaming over the link replaced it with a file and left its target stale."""
+    from dyretkit.fsutil import atomic_write_text
+
+    target = tmp_path / "robot-a.json"
+    link = tmp_path / "robot.json"
+    link.symlink_to(target.name)  # dangling: the write creates the target
+    atomic_write_text(link, "one")
+    assert link.is_symlink() and target.read_text() == "one"
+    atomic_write_text(link, "two")
+    assert link.is_symlink() and target.read_text() == "two"
+    with atomic_path(link) as tmp:
+        tmp.write_text("three")
+    assert link.is_symlink() and target.read_text() == "three"
+
+
+def test_a_symlink_loop_and_an_unwritable_place_are_refused_in_one_line(tmp_path):
+    from dyretkit.errors import UserError
+    from dyretkit.fsutil import check_writable
+
+    loop = tmp_path / "a"
+    loop.symlink_to(tmp_path / "b")
+    (tmp_path / "b").symlink_to(loop)
+    with pytest.raises(UserError, match="a symlink loop"):
+        atomic_write_text(loop, "x")
+    with pytest.raises(UserError, match="a symlink loop"):
+        check_writable(loop, "adaptation file")
+    assert loop.is_symlink()
+    with pytest.raises(UserError, match="cannot write the adaptation file there"):
+        check_writable("/proc/robot.json", "adaptation file")
+    with pytest.raises(UserError, match="is a directory"):
+        check_writable(tmp_path, "adaptation file")
+    check_writable(tmp_path / "new" / "deeper" / "robot.json", "adaptation file")  # made at the write
+    assert not (tmp_path / "new").exists() and sorted(p.name for p in tmp_path.iterdir()) == ["a", "b"]
+
+
+def test_a_write_that_cannot_start_names_the_file_asked_for_not_its_temp():
+    with pytest.raises(OSError) as exc:
+        atomic_write_text("/proc/robot.json", "x")
+    assert exc.value.filename == "/proc/robot.json"

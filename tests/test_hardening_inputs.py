@@ -438,7 +438,8 @@ def test_a_100_mb_script_is_refused_by_its_size(tmp_path, capsys):
 ])
 def test_config_values_beyond_what_a_run_can_hold(tmp_path, snippet, words):
     cfg = tmp_path / "c.yaml"
-    cfg.write_text(f"name: t\nstages: [{{layout: simple}}]\n{snippet}\n")
+    base = "" if snippet.startswith("name:") else "name: t\n"  # a key given twice is its own refusal
+    cfg.write_text(f"{base}stages: [{{layout: simple}}]\n{snippet}\n")
     with pytest.raises(UserError) as exc:
         load_config(cfg)
     msg = str(exc.value)
@@ -608,3 +609,21 @@ def test_printable():
     assert printable("é…✓ ok", 10) == "é…✓ ok"
     assert printable("\x1b" * 10, 9) == "\\x1b\\x1b…"  # never half an escape
     assert printable(12) == "12"
+
+
+def test_worker_counts_past_what_a_machine_holds_are_refused():
+    """`--workers 100000` would fork 100 000 simulators."""
+    from dyretkit.procutil import MAX_WORKERS, worker_count
+
+    assert worker_count(MAX_WORKERS) == MAX_WORKERS and worker_count(None) >= 1 and worker_count(0) >= 1
+    with pytest.raises(UserError, match=f"--workers 100000: at most {MAX_WORKERS} worker processes"):
+        worker_count(100_000)
+
+
+def test_a_fifo_given_as_a_file_is_refused_not_read_forever(tmp_path):
+    fifo = tmp_path / "script.yaml"
+    os.mkfifo(fifo)
+    with pytest.raises(UserError, match="not a regular file, so not a script"):
+        userdata.read_bytes(fifo, "script")
+    with pytest.raises(UserError, match="no.yaml: script not found"):
+        userdata.read_bytes(tmp_path / "no.yaml", "script")

@@ -73,6 +73,11 @@ def test_start_noise_is_seeded(tmp_path):
     ("name: x\nvariation: {friction: 9}\n", r"variation.friction: expected a finite number in \[0.05, 3\], got 9"),
     ("name: x\nvariation: {}\ncolour: red\n", "colour"),
     ("name: x\nvariation: {blocked: [knee]}\n", "unknown joint"),
+    # a key given twice: PyYAML kept the last silently
+    ("name: x\nvariation: {friction: 0.5}\nvariation: {friction: 1.0}\n", "line 3: key 'variation' given twice"),
+    ("name: x\nvariation:\n  friction: 0.5\n  friction: 1.0\n", "key 'friction' given twice"),
+    # an integer of 5000 digits: the YAML constructor's ValueError was a traceback
+    ("name: x\nvariation: {payload_kg: " + "9" * 5000 + "}\n", "not valid YAML \\(Exceeds the limit"),
 ])
 def test_bad_scenario_files_are_one_line_errors(tmp_path, text, message):
     f = tmp_path / "bad.yaml"

@@ -61,12 +61,15 @@ from scipy.linalg import cho_factor, cho_solve, solve_triangular
 from dyretkit.errors import UserError
 from dyretkit.fsutil import atomic_write_text
 from dyretkit.library.primitive import PrimitiveLibrary
-from dyretkit.userdata import finite_float
+from dyretkit.userdata import MAX_JSON_BYTES, finite_float, parse_json, read_bytes, shown
 
 FORMAT = "dyretkit-adaptation"
 FORMAT_VERSION = 2  # 2: observations carry a context ("walk" or "start"); 1 (no context) is read as "walk"
 READS = (1, 2)
 CONTEXTS = ("walk", "start")
+MAX_FILE_BYTES = MAX_JSON_BYTES  # one observation is ~200 bytes: a library of 10 000 gaits in both pools fits
+MAX_COUNT = 10 ** 9  # samples or falls of one gait: a sample is a gait cycle (~1 s), so 30 years of walking
+MAX_RESIDUAL = 10.0  # normalised units (the library's box = 1)
 
 
 @dataclass(frozen=True)
@@ -459,15 +462,11 @@ class Adaptation:
         atomic_write_text(path, json.dumps(self.to_doc(robot), indent=1) + "\n")
 
     def load(self, path: str | Path) -> None:
-        """Add a saved file's observations; any problem is one line and changes nothing here."""
+        """Add a saved file's observations; any problem is one line and changes nothing here. Read through
+        the bounded reader (a regular file, refused by size first), so a FIFO, a device or a huge file is a
+        refusal, not a hang or an exhausted memory."""
         p = Path(path)
-        try:
-            raw = p.read_bytes()
-        except FileNotFoundError:
-            raise UserError(f"{p}: adaptation file not found") from None
-        except OSError as exc:
-            raise UserError(f"{p}: cannot read adaptation file ({exc.strerror})") from None
-        self.load_doc(_parse(raw, p), str(p))
+        self.load_doc(_parse(read_bytes(p, "adaptation file", MAX_FILE_BYTES), p), str(p))
 
     def load_doc(self, doc: dict, where: str = "adaptation") -> None:
         """Restore a saved document after checking it belongs to this library; anything wrong is one line
@@ -487,15 +486,15 @@ class Adaptation:
         pending = []
         for k, o in enumerate(obs):
             at = f"{where}: observations[{k}]"
-            if not isinstance(o, dict) or o.get("primitive") not in index:
+            if not isinstance(o, dict) or not isinstance(o.get("primitive"), str) or o["primitive"] not in index:
                 raise UserError(f"{at}: expected {{primitive, n, mean, sumsq}} naming a primitive of the library")
             context = o.get("context", "walk")
             if context not in CONTEXTS:
                 raise UserError(f"{at}.context: expected one of {', '.join(CONTEXTS)}")
             counts = {}
             for key, v in (("n", o.get("n")), ("falls", o.get("falls", 0))):
-                if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                    raise UserError(f"{at}.{key}: expected an integer >= 0")
+                if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= MAX_COUNT:
+                    raise UserError(f"{at}.{key}: expected an integer from 0 to {MAX_COUNT}")
                 counts[key] = v
             n, falls = counts["n"], counts["falls"]
             if n + falls == 0:
@@ -507,8 +506,14 @@ class Adaptation:
                 if xs is None or any(x is None for x in xs):
                     raise UserError(f"{at}.{key}: expected two finite numbers")
                 vals.append(np.array(xs))
-            pending.append((index[o["primitive"]], context, n, falls, vals[0] / self.width,
-                            vals[1] / self.width ** 2))
+            mean, sumsq = vals[0] / self.width, vals[1] / self.width ** 2
+            # what a gait did differs from its label by less than the box it was evolved in, many times
+            # over: a larger value is a made-up file, and would overflow the sums it is pooled into
+            if np.any(np.abs(mean) > MAX_RESIDUAL):
+                raise UserError(f"{at}.mean: more than {MAX_RESIDUAL:g} times the library's box from the label")
+            if np.any(sumsq < 0) or np.any(sumsq > max(n, 1) * (2 * MAX_RESIDUAL) ** 2):
+                raise UserError(f"{at}.sumsq: expected a sum of squares >= 0 that fits its mean and count")
+            pending.append((index[o["primitive"]], context, n, falls, mean, sumsq))
         for i, context, n, falls, mean, sumsq in pending:
             gp = self.pool(context)
             self.falls[i] += falls
@@ -525,16 +530,18 @@ def _digest(body: dict) -> str:
 
 
 def _parse(raw: bytes, p: Path) -> dict:
+    """The checked document: strict JSON (no NaN literals, no duplicate keys, bounded depth), this
+    format, a version this code reads, and the checksum over everything else."""
     try:
-        doc = json.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise UserError(f"{p}: not an adaptation file (not UTF-8 text)") from None
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{p}: not an adaptation file (bad or truncated JSON at line {exc.lineno})") from None
+        doc = parse_json(raw, str(p), strict=True)
+    except UserError as exc:
+        reason = str(exc).removeprefix(f"{p}: ")
+        raise UserError(f"{p}: not an adaptation file (bad or truncated JSON: {reason})") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise UserError(f"{p}: not an adaptation file (no \"format\": \"{FORMAT}\")")
-    if doc.get("format_version") not in READS:
-        raise UserError(f"{p}: adaptation format version {str(doc.get('format_version'))[:20]}, this "
+    version = doc.get("format_version")
+    if type(version) is not int or version not in READS:  # true and 1.0 are not versions
+        raise UserError(f"{p}: adaptation format version {shown(version, 20)}, this "
                         f"dyretkit reads {', '.join(map(str, READS))}")
     stored = doc.pop("sha256", None)
     if stored != _digest(doc):

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 from dyretkit.cliargs import add_bus_arguments, bus_options
 from dyretkit.errors import UserError
+from dyretkit.fsutil import check_writable
 from dyretkit.library.location import DEFAULT_LIBRARY as DEFAULT_LIBRARY_NAME
 from dyretkit.library.location import library_argument, primitives_dir
 
@@ -164,8 +165,10 @@ def _adaptation(args, library, cfg):
     from dyretkit.runtime.selection import Selector
 
     a = Adaptation.for_selector(Selector(library), threaded=args.realtime or args.bus == "can" and not args.emulate)
-    if args.adaptation is not None and Path(args.adaptation).exists():
-        a.load(args.adaptation)
+    if args.adaptation is not None:
+        check_writable(args.adaptation, "adaptation file")  # a run's learning is not lost at its end
+        if Path(args.adaptation).exists():  # (a FIFO or a device too: the reader refuses it)
+            a.load(args.adaptation)
     return a
 
 
