@@ -637,3 +637,28 @@ def test_a_controller_streaming_changing_commands_still_lets_adaptation_learn(li
         rt.spin(10.0, before=follow)
         assert rt.adaptation is not None and rt.adaptation.samples >= 3  # one per two cycles (settle)
         assert rt.pi.samples == 0  # no cycle lies wholly under one of these commands
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--scenarios", "nominal,bogus", "--timelines", "0", "--modes", "open"], "--scenario bogus: no such scenario"),
+    (["--reload", "--scenarios", "nominal,bogus"], "--scenario bogus"),
+    (["--reach", "--scenarios", "nominal,bogus"], "--scenario bogus"),
+    (["--scenarios", ""], "--scenarios: an empty item"),
+    (["--timelines", ""], "--timelines: an empty item"),
+    (["--modes", ""], "--modes: an empty item"),
+    (["--scenarios", "nominal,,weak-servos"], "an empty item"),
+    (["--scenarios", "nominal,nominal"], "'nominal' given twice"),
+    (["--timelines", "0,0"], "'0' given twice"),
+    (["--modes", "open,open"], "'open' given twice"),
+    (["--reach", "--reload"], "--reach and --reload: each is a benchmark of its own"),
+    (["--gp", "--scenarios", "nominal"], "--scenarios means nothing with --gp"),
+    (["--reach", "--modes", "open"], "--modes means nothing with --reach"),
+    (["--reload", "--timelines", "1"], "--timelines means nothing with --reload"),
+])
+def test_bench_adaptation_refuses_bad_options_before_any_work(capsys, argv, words):
+    """A bad scenario name was found after the scenarios before it had run (minutes); an empty list
+    meant all of them, a repeated item ran twice, and options another mode ignores were ignored
+    silently. Each is now one line before anything runs (nothing printed before it)."""
+    assert main(["bench", "adaptation", *argv]) == 2
+    out = capsys.readouterr()
+    assert out.out == "" and len(out.err.strip().splitlines()) == 1 and words in out.err, out.err

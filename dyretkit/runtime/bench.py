@@ -15,6 +15,8 @@ import time
 
 import numpy as np
 
+from dyretkit.errors import UserError
+
 RATES = (100.0, 500.0, 1000.0)
 
 
@@ -186,15 +188,41 @@ def gp_costs(library, sizes=(10, 30, 100, 291), reps: int = 30) -> list[dict]:
     return rows
 
 
+def _listed(value: str | None, option: str) -> list[str] | None:
+    """A comma-separated option's items; None when not given. Empty (all of them, silently, before) and
+    an item given twice (run twice) are refused."""
+    if value is None:
+        return None
+    items = [x.strip() for x in value.split(",")]
+    if not all(items):
+        raise UserError(f"{option}: an empty item in {value!r} (leave the option out for all of them)")
+    twice = next((x for i, x in enumerate(items) if x in items[:i]), None)
+    if twice is not None:
+        raise UserError(f"{option}: {twice!r} given twice")
+    return items
+
+
 def cmd_bench_adaptation(args: argparse.Namespace) -> int:
     """`dyret bench adaptation`: open loop, closed loop and adaptation over the compare timelines on each
     scenario's robot (issue 13's benchmark; lockstep, so every figure repeats exactly)."""
     import sys
 
-    from dyretkit.errors import UserError
     from dyretkit.runtime.compare import MODES, reach, scenario_benchmark, scenario_table
     from dyretkit.runtime.scenario import load_scenario, shipped_scenarios
 
+    only = [o for o in ("reach", "gp", "reload") if getattr(args, o)]
+    if len(only) > 1:
+        raise UserError(f"--{' and --'.join(only)}: each is a benchmark of its own, give one")
+    given = {"scenarios": args.scenarios, "timelines": args.timelines, "modes": args.modes}
+    ignored = ({"scenarios", "timelines", "modes"} if args.gp else {"timelines", "modes"} if only else set())
+    pointless = sorted(o for o in ignored if given[o] is not None)
+    if pointless:
+        raise UserError(f"--{pointless[0]} means nothing with --{only[0]}")
+    scenario_names, timelines, mode_names = (_listed(args.scenarios, "--scenarios"),
+                                             _listed(args.timelines, "--timelines"), _listed(args.modes, "--modes"))
+    names = scenario_names or ["nominal", *shipped_scenarios()]
+    for n in names:  # every scenario checked before minutes of work on the first
+        load_scenario(n)
     lib = _library(args.library)
     if args.gp:
         rows = gp_costs(lib)
@@ -209,9 +237,8 @@ def cmd_bench_adaptation(args: argparse.Namespace) -> int:
                   f"| {r['numpy_query']:.0f} ({r['numpy_query_median']:.0f}) | {r['sklearn_update']:.0f} "
                   f"({r['sklearn_update_median']:.0f}) | {r['sklearn_query']:.0f} ({r['sklearn_query_median']:.0f}) |")
         return 0
-    names = args.scenarios.split(",") if args.scenarios else ["nominal", *shipped_scenarios()]
     try:
-        tl = [int(x) for x in args.timelines.split(",")] if args.timelines else None
+        tl = [int(x) for x in timelines] if timelines else None
     except ValueError:
         raise UserError(f"--timelines: expected comma-separated integers, got {args.timelines!r}") from None
     if tl is not None and any(not 0 <= i < 10 for i in tl):
@@ -239,7 +266,7 @@ def cmd_bench_adaptation(args: argparse.Namespace) -> int:
         res = reload_benchmark(lib, names, log=lambda m: print(m, file=sys.stderr, flush=True))
         print(json.dumps(res, indent=1) if args.json else reload_table(res))
         return 0
-    modes = tuple(args.modes.split(",")) if args.modes else MODES
+    modes = tuple(mode_names) if mode_names else MODES
     if any(m not in MODES for m in modes):
         raise UserError(f"--modes: choose from {','.join(MODES)}, got {args.modes}")
     out = scenario_benchmark(lib, names, tl, log=lambda m: print(m, file=sys.stderr, flush=True), modes=modes)
