@@ -85,3 +85,44 @@ def test_zenoh_latched_topic_answers_a_late_reader():
             reader.close()
     finally:
         link.close()
+
+
+def _remote_args(**kw):
+    from types import SimpleNamespace
+
+    base = {"max_speed": 1.0, "max_turn_rate": 2.0, "foxglove_port": 8765, "namespace": "",
+            "zenoh_listen": None, "zenoh_connect": None}
+    return SimpleNamespace(**{**base, **kw})
+
+
+@pytest.mark.parametrize("kw, words", [
+    ({"max_speed": float("nan")}, "--max-speed must be a finite number"),  # NaN switched the limit off
+    ({"max_speed": -1.0}, "--max-speed must be a finite number"),  # every command rejected
+    ({"max_turn_rate": float("inf")}, "--max-turn-rate must be a finite number"),
+    ({"max_speed": 1e308}, "--max-speed must be a finite number in (0, 100]"),
+    ({"foxglove_port": -2}, "--foxglove-port must be 0-65535, or -1"),
+    ({"foxglove_port": 70000}, "--foxglove-port must be 0-65535"),
+    ({"namespace": "a?b#"}, "--namespace"),  # crashed zenoh with a traceback
+    ({"namespace": "a//b"}, "--namespace"),
+    ({"namespace": "**"}, "--namespace"),  # would take every robot's commands
+    ({"namespace": "a/$*x"}, "--namespace"),
+    ({"zenoh_connect": ["tcp/127.0.0.1:70000"]}, "--zenoh-connect tcp/127.0.0.1:70000: expected"),
+    ({"zenoh_connect": ["tcp/127.0.0.1:-1"]}, "--zenoh-connect"),
+    ({"zenoh_connect": ["tcp/127.0.0.1:0"]}, "port 1-65535"),
+    ({"zenoh_listen": ["garbage"]}, "--zenoh-listen garbage: expected PROTOCOL/HOST:PORT"),
+])
+def test_remote_options_a_server_must_not_start_with_are_refused(kw, words):
+    from dyretkit.remote.serve import check_remote_options
+
+    with pytest.raises(UserError) as exc:
+        check_remote_options(_remote_args(**kw))
+    assert words in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_remote_options_that_are_fine_pass():
+    from dyretkit.remote.serve import check_remote_options
+
+    for kw in ({}, {"foxglove_port": -1}, {"foxglove_port": 0}, {"namespace": "/robot1/"},
+               {"namespace": "lab.a/dyret_2"}, {"zenoh_listen": ["tcp/127.0.0.1:0"]},
+               {"zenoh_connect": ["tcp/[::1]:7447"]}, {"max_speed": 0.3, "max_turn_rate": 0.5}):
+        check_remote_options(_remote_args(**kw))

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import re
 import signal
 import sys
 import threading
@@ -22,9 +24,35 @@ from dyretkit.errors import UserError
 from dyretkit.remote.gate import CommandGate
 from dyretkit.remote.live import LiveStream, Tee
 from dyretkit.remote.zenoh_link import DEFAULT_CONNECT, endpoint_host, is_loopback
+from dyretkit.userdata import shown
 
 FOREVER = 1 << 62  # ticks: the loop runs until told to stop
 STATUS_PERIOD_S = 0.5
+
+
+MAX_LIMIT = 100.0  # m/s or rad/s: a command limit beyond it is a typo (DyRET walks at tenths of a m/s)
+_KEY_SEGMENT = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")  # a ROS 2 name's segment (and a zenoh key chunk)
+
+
+def check_remote_options(args: argparse.Namespace) -> None:
+    """The remote options a server must not start with. A NaN limit made every comparison false, so no
+    command was ever out of range: the limit switched off without a word. A wildcard in the namespace
+    (`*`, `**`, `$*`) would take commands from every robot's namespace; `?` or `#` crashed zenoh."""
+    for flag, v in (("--max-speed", args.max_speed), ("--max-turn-rate", args.max_turn_rate)):
+        if not (math.isfinite(v) and 0 < v <= MAX_LIMIT):
+            raise UserError(f"{flag} must be a finite number in (0, {MAX_LIMIT:g}], got {v}")
+    if not (args.foxglove_port == -1 or 0 <= args.foxglove_port <= 65535):
+        raise UserError(f"--foxglove-port must be 0-65535, or -1 for no Foxglove server, got {args.foxglove_port}")
+    ns = args.namespace.strip("/")
+    if ns and not all(_KEY_SEGMENT.fullmatch(seg) for seg in ns.split("/")):
+        raise UserError(f"--namespace {shown(args.namespace)}: segments of letters, digits, '_', '.' and '-', "
+                        "separated by '/' (no wildcards, no empty segment)")
+    for flag, eps in (("--zenoh-listen", args.zenoh_listen), ("--zenoh-connect", args.zenoh_connect)):
+        for ep in eps or []:
+            port = ep.split("#", 1)[0].rsplit(":", 1)[-1] if "/" in ep else ""
+            low = 0 if flag == "--zenoh-listen" else 1  # listening on port 0 takes any free port
+            if not (port.isdigit() and low <= int(port) <= 65535):
+                raise UserError(f"{flag} {shown(ep)}: expected PROTOCOL/HOST:PORT with a port {low}-65535")
 
 
 def _check_exposure(args: argparse.Namespace) -> None:
@@ -55,12 +83,14 @@ class Server:
         from dyretkit.remote.foxglove_link import FoxgloveLink
         from dyretkit.remote.zenoh_link import ZenohLink
         from dyretkit.robot import build_model
-        from dyretkit.runtime.cli import _bus, _extensions, _library, _recorder, runtime_config
+        from dyretkit.runtime.cli import _bus, _extensions, _library, _recorder, check_outputs, runtime_config
 
         self.notice = notice
         if not (args.deadman > 0):
             raise UserError(f"--deadman must be a positive number of seconds, got {args.deadman}")
+        check_remote_options(args)
         _check_exposure(args)
+        check_outputs(args)
         self.cfg = runtime_config(args, command_timeout_s=args.deadman)
         self.library = _library(args.library)
         args.realtime = True  # `dyret run`'s loopback flag: a served robot lives on the wall clock
