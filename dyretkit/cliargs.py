@@ -69,13 +69,16 @@ def _number(text: str, kind: type) -> Any:
 def grid_dims(text: str) -> tuple[int, int]:
     """`TxS`: a grid of T turn-rate bins by S speed bins (`dyret export --grid 10x10`)."""
     from dyretkit.library.format import MAX_BINS
+    from dyretkit.userdata import shown
 
     parts = text.lower().split("x")
     if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
-        raise argparse.ArgumentTypeError(f"expected TURNxSPEED bins such as 10x10, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected TURNxSPEED bins such as 10x10, got {shown(text)}")
+    if any(len(p.strip()) > len(str(MAX_BINS)) for p in parts):  # int() of 5000 digits is refused (and slow)
+        raise argparse.ArgumentTypeError(f"bins must lie in [1, {MAX_BINS}], got {shown(text)}")
     dims = int(parts[0]), int(parts[1])
     if not all(1 <= d <= MAX_BINS for d in dims):
-        raise argparse.ArgumentTypeError(f"bins must lie in [1, {MAX_BINS}], got {text}")
+        raise argparse.ArgumentTypeError(f"bins must lie in [1, {MAX_BINS}], got {shown(text)}")
     return dims
 
 
@@ -84,6 +87,28 @@ def positive_float(text: str) -> float:
     v = _number(text, float)
     if not (math.isfinite(v) and v > 0):
         raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return v
+
+
+MAX_RATE_HZ = 10_000.0  # a tick of 0.1 ms: what RuntimeConfig.rate_hz allows
+
+
+def duration_s(text: str) -> float:
+    """A run's length: a positive number of seconds up to what a script's `end` may be (runtime/script.py's
+    MAX_VALUE, 11 days; 1e308 overflowed the tick count with a traceback)."""
+    from dyretkit.runtime.script import MAX_VALUE
+
+    v = positive_float(text)
+    if v > MAX_VALUE:
+        raise argparse.ArgumentTypeError(f"at most {MAX_VALUE:g} s, got {text}")
+    return v
+
+
+def rate_hz(text: str) -> float:
+    """A control rate: a positive number of Hz up to MAX_RATE_HZ."""
+    v = positive_float(text)
+    if v > MAX_RATE_HZ:
+        raise argparse.ArgumentTypeError(f"at most {MAX_RATE_HZ:g} Hz, got {text}")
     return v
 
 
@@ -157,12 +182,15 @@ def open_can_bus(args: argparse.Namespace) -> Any:
     """A python-can bus from the bus flags (`can.cli.create_bus_from_namespace`); a refusal is one line."""
     from can.cli import create_bus_from_namespace
 
+    from dyretkit.bus.can_transport import construct_bus
     from dyretkit.errors import UserError
 
-    try:
-        return create_bus_from_namespace(args)
-    except argparse.ArgumentError as exc:  # python-can wraps the interface's own error in it
+    def reason(exc: BaseException) -> str:  # python-can wraps the interface's own error in an ArgumentError
         cause = exc.__cause__ or exc
         text = str(cause).strip()
-        reason = text.splitlines()[0] if text else cause.__class__.__name__
-        raise UserError(f"cannot open CAN interface '{args.interface}' channel '{args.channel}': {reason}") from None
+        return text.splitlines()[0] if text else cause.__class__.__name__
+
+    bus, why = construct_bus(lambda: create_bus_from_namespace(args), (argparse.ArgumentError,), reason)
+    if bus is None:
+        raise UserError(f"cannot open CAN interface '{args.interface}' channel '{args.channel}': {why}")
+    return bus

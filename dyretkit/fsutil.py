@@ -70,6 +70,30 @@ def check_writable(path: str | Path, what: str) -> None:
     os.unlink(tmp)
 
 
+RERUN_MAGIC = b"RRF"  # every .rrd starts with it (RRF2 since rerun 0.16)
+
+
+def check_output(path: str | Path, what: str, magic: bytes | None = None, inputs: tuple[Path, ...] = ()) -> None:
+    """Refuse an output that would destroy something, before any work: the file being read (`replay
+    LOG --rrd LOG` replaced the log with its own recording), or an existing file that is not one of
+    ours (`magic`: an `--rrd` over an earlier run's run.mcap). An output of the same kind is replaced, as
+    a re-run expects; a place that cannot be written is refused (`check_writable`)."""
+    target = write_target(path)
+    for src in inputs:
+        with contextlib.suppress(OSError):
+            if target.exists() and os.path.samefile(target, src):
+                raise UserError(f"{path}: is the file being read ({src}): give the {what} another name")
+    if magic is not None and target.is_file():
+        try:
+            with open(target, "rb") as fh:
+                head = fh.read(len(magic))
+        except OSError as exc:
+            raise UserError(f"{path}: cannot check what it holds ({exc.strerror})") from None
+        if head != magic:
+            raise UserError(f"{path}: exists and is not a {what}: refusing to overwrite it")
+    check_writable(path, what)
+
+
 def _temp_in(path: Path) -> tuple[int, str]:
     """A temp file beside `path`; an error names `path`, the file the user asked for, not the temp name."""
     try:

@@ -89,3 +89,16 @@ def test_dyret_help_does_not_import_python_can_but_run_help_lists_its_flags():
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, cwd=REPO,
                          check=True, env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"}).stdout.split()
     assert out == ["False", "True", "True"]
+
+
+def test_a_huge_grid_is_refused_with_a_short_echo():
+    """`--grid 1<5000 zeros>x5` echoed ~2000 characters (int() refused it and argparse printed it all)."""
+    import argparse
+
+    from dyretkit.cliargs import grid_dims
+
+    for text in ("1" + "0" * 5000 + "x5", "10x" + "9" * 50, "ab" * 3000):
+        with pytest.raises(argparse.ArgumentTypeError) as exc:
+            grid_dims(text)
+        assert len(str(exc.value)) < 120, str(exc.value)
+    assert grid_dims("10x20") == (10, 20)

@@ -327,3 +327,17 @@ def test_cli_bad_arguments_exit_2_with_one_line(argv, words, capsys, tmp_path):
     assert main(["evolve", *argv]) == 2
     err = capsys.readouterr().err
     assert err.startswith("dyret: error:") and words in err and err.count("\n") == 1
+
+
+def test_resuming_a_finished_run_changes_none_of_its_files(tmp_path, capsys):
+    """It rewrote run.json's provenance (command line, commit, back-end, config source, which `export`
+    copies into a library) and added an empty evolve.1.mcap, with nothing evolved."""
+    from dyretkit.cli import main
+
+    out = tmp_path / "run"
+    assert main(["evolve", "--evals", "4", "--init", "2", "--workers", "1", "--out", str(out), "--no-progress"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    assert main(["evolve", "--resume", str(out), "--workers", "1", "--no-progress"]) == 0
+    after = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    assert after.keys() == before.keys() and all(after[k] == before[k] for k in before if k != ".lock")
+    capsys.readouterr()

@@ -8,6 +8,8 @@ while the control loop sends, and both write the same log.
 from __future__ import annotations
 
 import copy
+import gc
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -28,12 +30,36 @@ def open_can(options: CanOptions) -> can.BusABC:
         opts["fd"] = True
         if options.data_bitrate:
             opts["data_bitrate"] = options.data_bitrate
+    bus, why = construct_bus(
+        lambda: can.Bus(interface=options.interface, channel=options.channel, bitrate=options.bitrate, **opts),
+        (can.CanError, ValueError, ImportError, OSError, NotImplementedError),
+        lambda exc: str(exc).strip().splitlines()[0] if str(exc).strip() else exc.__class__.__name__)
+    if bus is None:
+        raise UserError(f"cannot open CAN interface '{options.interface}' channel '{options.channel}': {why}")
+    return bus
+
+
+def construct_bus(make: Callable[[], can.BusABC], errors: tuple[type[BaseException], ...],
+                  describe: Callable[[BaseException], str]) -> tuple[can.BusABC | None, str]:
+    """`make()`'s bus, or None and `describe(error)` when it raised one of `errors`. A bus whose
+    constructor failed dies with the error's traceback, and its __del__ logs "... was not properly shut
+    down": a second line under a one-line refusal. It is collected here, with that message filtered,
+    and nothing of the error is kept."""
+    log = logging.getLogger("can.bus")
+    log.addFilter(_half_made)
     try:
-        return can.Bus(interface=options.interface, channel=options.channel, bitrate=options.bitrate, **opts)
-    except (can.CanError, ValueError, ImportError, OSError, NotImplementedError) as exc:
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else exc.__class__.__name__
-        raise UserError(f"cannot open CAN interface '{options.interface}' channel '{options.channel}': "
-                        f"{msg}") from None
+        try:
+            return make(), ""
+        except errors as exc:
+            why = describe(exc)
+        gc.collect()
+        return None, why
+    finally:
+        log.removeFilter(_half_made)
+
+
+def _half_made(record: logging.LogRecord) -> bool:
+    return "was not properly shut down" not in record.getMessage()
 
 
 class CanTransport:

@@ -12,7 +12,14 @@ from collections import Counter
 from pathlib import Path
 
 from dyretkit.can import protocol as P
-from dyretkit.cliargs import add_bus_arguments, open_can_bus, positive_float, positive_int
+from dyretkit.cliargs import (
+    add_bus_arguments,
+    duration_s,
+    open_can_bus,
+    positive_float,
+    positive_int,
+    rate_hz,
+)
 from dyretkit.errors import UserError
 from dyretkit.userdata import printable
 
@@ -53,10 +60,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _emulator_arguments(emu: argparse.ArgumentParser) -> None:
-    emu.add_argument("--rate", type=positive_float, default=P.DEFAULT_CONTROL_HZ,
+    emu.add_argument("--rate", type=rate_hz, default=P.DEFAULT_CONTROL_HZ,
                      help=f"control rate, Hz (default {P.DEFAULT_CONTROL_HZ:g})")
     emu.add_argument("--physics", action="store_true", help="back the servos with the MuJoCo robot")
-    emu.add_argument("--duration", type=positive_float, default=None, help="seconds (default: until Ctrl-C)")
+    emu.add_argument("--duration", type=duration_s, default=None, help="seconds (default: until Ctrl-C)")
     add_bus_arguments(emu)
     emu.set_defaults(func=cmd_emulator)
 

@@ -41,6 +41,14 @@ class DaskBackend:
             from dask.distributed import Client
         except ImportError:
             raise UserError("--dask needs dask.distributed: pip install 'dyretkit[dask]'") from None
+        try:  # a malformed address is refused before a Client exists: a half-built one hung 20 s at exit
+            from distributed.comm.addressing import parse_address, parse_host_port
+
+            scheme, location = parse_address(address)
+            if scheme in ("tcp", "tls", "ws", "wss"):
+                parse_host_port(location)
+        except ValueError as exc:
+            raise UserError(f"--dask {address}: not a scheduler address ({exc})") from None
         try:
             self.client = Client(address, timeout=10, set_as_default=False)
         except (OSError, TimeoutError, ValueError) as exc:

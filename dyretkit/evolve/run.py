@@ -36,10 +36,10 @@ from dyretkit.evolve.metrics import archive_metrics, fitness_grid
 from dyretkit.evolve.plan import StagePlan
 from dyretkit.evolve.plots import save_heatmap, save_metric_curves
 from dyretkit.evolve.rundir import ArchiveSnapshot, save_archive
-from dyretkit.fsutil import atomic_write_text, exclusive_lock
+from dyretkit.fsutil import RERUN_MAGIC, atomic_write_text, check_output, exclusive_lock
 from dyretkit.procutil import git_commit
 from dyretkit.robot import load_meta, model_hash
-from dyretkit.userdata import printable, read_yaml
+from dyretkit.userdata import printable, read_json, read_yaml
 
 if TYPE_CHECKING:
     from dyretkit.record.evolve_log import EvolveLogger
@@ -331,6 +331,8 @@ def run_evolution(cfg: EvolveConfig | None, out_dir: str | Path, workers: int | 
         raise UserError(f"snapshot_every must be >= 1, got {snapshot_every}")
     if resume and not (out / "config.yaml").is_file():
         raise UserError(f"{out}: not a run directory of dyret evolve (no config.yaml)")
+    if rrd is not None:  # before any evaluation: not over something that is not a recording
+        check_output(rrd, "Rerun recording", RERUN_MAGIC, tuple(out.glob("evolve*.mcap")))
     with contextlib.ExitStack() as held:  # for the whole run: a second `dyret evolve` on `out` is refused
         try:
             held.enter_context(exclusive_lock(out, "run directory"))
@@ -353,15 +355,16 @@ def _run_locked(cfg: EvolveConfig | None, out: Path, workers: int | None, dask_a
             raise UserError("run_evolution needs a config (or resume=True)")
         if (out / "run.json").exists() or (out / "checkpoint").exists():
             raise UserError(f"{out}: already holds a run; continue it with --resume {out} or choose another --out")
+    if resume and _finished(out):  # nothing to evolve: the run's files, provenance included, stay as they are
+        done = _Run(cfg, out, "none", snapshot_every, command_line or " ".join(sys.argv))
+        if _restored(done, out):
+            return RunResult(archive=snapshot_of(done.archive, done.plan, done.st.stage), metrics=done.st.rows,
+                             out_dir=out, config=cfg, upgrades=done.st.upgrades, elapsed_s=done.st.elapsed_s)
     backend = open_backend(cfg.eval, workers=workers, dask_address=dask_address)
     run = _Run(cfg, out, backend.name, snapshot_every, command_line or " ".join(sys.argv))
     logger = None
     try:
-        try:
-            resumed = resume and run.restore()
-        except (ValueError, TypeError, KeyError, IndexError) as exc:  # a checkpoint that parses but does not fit
-            raise UserError(f"{out / 'checkpoint'}: does not fit this run ({exc.__class__.__name__}: "
-                            f"{printable(str(exc), 120)}); corrupt checkpoint") from None
+        resumed = resume and _restored(run, out)
         if not resumed:
             atomic_write_text(out / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
             run.write_run_json(complete=False)
@@ -373,6 +376,25 @@ def _run_locked(cfg: EvolveConfig | None, out: Path, workers: int | None, dask_a
             logger.close()
     return RunResult(archive=snapshot_of(run.archive, run.plan, run.st.stage), metrics=run.st.rows, out_dir=out,
                      config=cfg, upgrades=run.st.upgrades, elapsed_s=run.st.elapsed_s)
+
+
+def _restored(run: _Run, out: Path) -> bool:
+    """`run.restore()`, a checkpoint that parses but does not fit being a one-line refusal."""
+    try:
+        return run.restore()
+    except (ValueError, TypeError, KeyError, IndexError) as exc:
+        raise UserError(f"{out / 'checkpoint'}: does not fit this run ({exc.__class__.__name__}: "
+                        f"{printable(str(exc), 120)}); corrupt checkpoint") from None
+
+
+def _finished(out: Path) -> bool:
+    """Whether the run in `out` ran its whole budget (run.json says so): resuming it rewrote its
+    provenance (command line, commit, back-end) and added an empty evolve log, with nothing evolved."""
+    try:
+        doc = read_json(out / "run.json", "run.json", strict=True)
+    except UserError:
+        return False  # no or a damaged run.json: the checkpoint decides, as before
+    return isinstance(doc, dict) and doc.get("complete") is True
 
 
 def _open_logger(out: Path, rrd: str | Path | None, cfg: EvolveConfig, command_line: str) -> EvolveLogger | None:

@@ -75,7 +75,7 @@ def _read_run(run_dir: Path) -> tuple[dict, dict]:
     rj = run_dir / "run.json"
     if not rj.is_file():
         raise UserError(f"{rj}: missing (is {run_dir} a `dyret evolve` run directory?)")
-    run = read_json(rj, "run.json")
+    run = read_json(rj, "run.json", strict=True)  # a key twice or a NaN literal is not a file we wrote
     if not isinstance(run, dict):
         raise UserError(f"{rj}: expected an object")
     cy = run_dir / "config.yaml"
@@ -257,10 +257,7 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
     run_dir = Path(run_dir)
     rj = run_dir / "run.json"
     run, config = _read_run(run_dir)
-    if not fmt.NAME_RE.match(name):
-        raise UserError(f"--name {name!r}: use letters, digits, '.', '_', '-' (1-64, no leading '.')")
-    if not fmt.SEMVER_RE.match(version):
-        raise UserError(f"--version {version!r}: expected a semantic version X.Y.Z (e.g. 1.0.0)")
+    _check_name_version(name, version)
     if not (isinstance(min_normalized_fitness, float | int) and 0.0 <= min_normalized_fitness <= 1.0):
         raise UserError(f"--min-normalized-fitness {min_normalized_fitness}: must lie in [0, 1]")
     # a bad suite is refused before the archive is read
@@ -362,6 +359,13 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
                             manifest=manifest)
 
 
+def _check_name_version(name: str, version: str) -> None:
+    if not fmt.NAME_RE.match(name):
+        raise UserError(f"--name {shown(name)!r}: use letters, digits, '.', '_', '-' (1-64, no leading '.')")
+    if not fmt.SEMVER_RE.match(version):
+        raise UserError(f"--version {shown(version)!r}: expected a semantic version X.Y.Z (e.g. 1.0.0)")
+
+
 def export_run(run_dir: str | Path, name: str, version: str, out: str | Path = "primitives",
                min_normalized_fitness: float = 0.0, allow_incomplete: bool = False,
                command_line: str = "", max_spread: float | None = None,
@@ -372,6 +376,7 @@ def export_run(run_dir: str | Path, name: str, version: str, out: str | Path = "
     reading the run (a version is never overwritten, so a robot's library cannot change under a name it
     already loaded). Returns the version's directory and the library."""
     meta = load_meta()
+    _check_name_version(name, version)  # before the path they make is looked at ('' names the name's folder)
     target = Path(out) / name / version
     if target.exists() and not fmt.is_stale_version(target):  # say so before reading the whole run
         raise UserError(f"{target}: version {version} already exists (a version is never overwritten; "

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from dyretkit.errors import UserError
+from dyretkit.fsutil import RERUN_MAGIC, check_output
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -51,6 +52,9 @@ def _replay(args: argparse.Namespace) -> int:
     rrd = args.rrd
     if rrd is None and not args.spawn and not args.connect:
         rrd = args.log / "evolve.replay.rrd" if evolve_dir else args.log.with_suffix(".replay.rrd")
+    if rrd is not None:  # not the log being read, not a file that is not a recording
+        sources = tuple(args.log.glob("evolve*.mcap")) if evolve_dir else (args.log,)
+        check_output(rrd, "Rerun recording", RERUN_MAGIC, sources)
     if evolve_dir:
         if topic_map:
             raise UserError("--topic-map is for run logs; an evolve log has its own two topics")

@@ -15,7 +15,7 @@ from types import SimpleNamespace
 from typing import TYPE_CHECKING
 
 from mcap.exceptions import McapError
-from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, Footer, McapRecord, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
@@ -30,6 +30,22 @@ try:  # a flipped bit in a zstd chunk fails decompression before the CRC is chec
 except ImportError:
     _CODEC_ERRORS = ()
 # what a torn tail of a killed writer (or a cut copy) raises while records are read
+class _InvalidOpcode(McapError):
+    pass
+
+
+class _ValidOpcodes(StreamReader):
+    """The stream reader, ending at opcode 0x00, which the MCAP spec reserves as never valid. The library
+    skips any record it does not know, and a zero-filled tail (what a file system can leave after a
+    crash, or `truncate -s`) reads as empty unknown records, nine bytes at a time: 50 GB took hours.
+    It is a torn tail like any other (`_TORN`). Opcodes 0x80-0xff are user records and still skipped."""
+
+    def _read_record(self, opcode: int, length: int) -> McapRecord | None:  # the library's own (private) hook
+        if opcode == 0:
+            raise _InvalidOpcode("opcode 0x00 is not a record")
+        return super()._read_record(opcode, length)
+
+
 _TORN: tuple[type[Exception], ...] = (McapError, EOFError, struct.error, ValueError, RuntimeError,
                                       *_CODEC_ERRORS)
 
@@ -75,7 +91,7 @@ class LogReader:
             if head[:5] != b"\x89MCAP":
                 raise UserError(f"{self.path}: not an MCAP file")
             fh.seek(0)
-            reader = StreamReader(fh, skip_magic=False, validate_crcs=True)  # a flipped chunk ends the read
+            reader = _ValidOpcodes(fh, skip_magic=False, validate_crcs=True)  # a flipped chunk ends the read
             records = reader.records
             last = 0
             while True:

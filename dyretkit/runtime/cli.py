@@ -9,9 +9,9 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from dyretkit.cliargs import add_bus_arguments, bus_options
+from dyretkit.cliargs import add_bus_arguments, bus_options, duration_s
 from dyretkit.errors import UserError
-from dyretkit.fsutil import check_writable
+from dyretkit.fsutil import RERUN_MAGIC, check_output, check_writable
 from dyretkit.library.location import DEFAULT_LIBRARY as DEFAULT_LIBRARY_NAME
 from dyretkit.library.location import library_argument, primitives_dir
 
@@ -43,7 +43,7 @@ def add_runtime_options(p: argparse.ArgumentParser, script: bool = True) -> None
         g = p.add_argument_group("command (a constant one, or a script)")
         g.add_argument("--speed", type=float, default=None, help="forward speed, m/s")
         g.add_argument("--turn-rate", type=float, default=None, help="turn rate, rad/s (left positive)")
-        g.add_argument("--duration", type=float, default=None, help="seconds (default 10; with --script: "
+        g.add_argument("--duration", type=duration_s, default=None, help="seconds (default 10; with --script: "
                                                                      "overrides the script's end)")
         g.add_argument("--script", metavar="FILE", default=None, help="YAML timeline of {t, speed, turn_rate}")
     c = p.add_argument_group("control")
@@ -157,6 +157,17 @@ def _recorder(args, library, bus, cfg):
                     rerun_connect=args.rerun_connect, model=model)
 
 
+def check_outputs(args: argparse.Namespace) -> None:
+    """The files a run writes besides its --log directory, checked before the bus opens: an --rrd over
+    something that is not a Rerun recording (an earlier run's run.mcap) is refused, and a place nothing
+    can be written to is refused now rather than after the run, naming the file (it was blamed on the
+    run log, and left a torn one behind)."""
+    if getattr(args, "rrd", None):
+        check_output(args.rrd, "Rerun recording", RERUN_MAGIC)
+    if getattr(args, "can_log", None):
+        check_output(args.can_log, "CAN log")
+
+
 def _adaptation(args, library, cfg):
     """The adaptation the run starts from: --adaptation FILE's if it exists (checked now), else fresh."""
     if not cfg.adapt:
@@ -201,6 +212,7 @@ def run_command(args: argparse.Namespace) -> int:
     library = _library(args.library)
     check_library(library, cfg.period_s)  # before a bus or a log exists (Runtime checks again)
     adaptation = _adaptation(args, library, cfg)  # a bad or foreign file is refused before anything runs
+    check_outputs(args)
     bus = _bus(args, library, cfg.period_s)
     bar = tqdm(total=int(round(script.end * cfg.rate_hz)), unit="tick", disable=args.quiet or None,
                file=sys.stderr, desc="dyret run")

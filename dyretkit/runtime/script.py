@@ -89,6 +89,6 @@ def constant_script(speed: float, turn_rate: float, duration: float) -> Script:
     """The timeline of `dyret run --speed/--turn-rate/--duration`: one command held for the whole run."""
     if not (math.isfinite(speed) and math.isfinite(turn_rate)):
         raise UserError("--speed and --turn-rate must be finite numbers")
-    if not (duration > 0 and math.isfinite(duration)):
-        raise UserError(f"--duration must be a positive number of seconds, got {duration}")
+    if not (0 < duration <= MAX_VALUE):
+        raise UserError(f"--duration must be a positive number of seconds up to {MAX_VALUE:g}, got {duration}")
     return Script((Step(0.0, speed, turn_rate, "command"),), duration, "command line")

@@ -1,0 +1,120 @@
+"""Outputs that would destroy something are refused before any work (a hostile pass): the log being
+replayed, an earlier run's log under an --rrd name, a place nothing can be written to."""
+
+from __future__ import annotations
+
+import pytest
+
+from dyretkit.cli import main
+
+
+@pytest.fixture(scope="module")
+def run_log(tmp_path_factory):
+    d = tmp_path_factory.mktemp("log") / "lg"
+    assert main(["run", "--quiet", "--speed", "0.1", "--duration", "1", "--log", str(d)]) == 0
+    return d / "run.mcap"
+
+
+def _refused(capsys, argv, words):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert words in err and len(err.splitlines()) == 1 and "Traceback" not in err, err
+
+
+def test_replay_never_writes_over_the_log_it_reads(run_log, capsys):
+    """`replay LOG --rrd LOG` replaced the run log with its own recording, silently."""
+    before = run_log.read_bytes()
+    _refused(capsys, ["replay", str(run_log), "--rrd", str(run_log)], "is the file being read")
+    _refused(capsys, ["replay", str(run_log.parent), "--rrd", str(run_log)], "is the file being read")
+    assert run_log.read_bytes() == before
+
+
+def test_an_rrd_over_a_file_that_is_not_a_recording_is_refused_and_a_recording_is_replaced(run_log, tmp_path, capsys):
+    before = run_log.read_bytes()
+    _refused(capsys, ["run", "--quiet", "--speed", "0.1", "--duration", "1", "--log", str(tmp_path / "new"),
+                      "--rrd", str(run_log)], "exists and is not a Rerun recording")
+    assert run_log.read_bytes() == before and not (tmp_path / "new").exists()
+    out = tmp_path / "out.rrd"
+    for _ in range(2):  # a re-replay replaces its own recording, as a user re-running expects
+        assert main(["replay", str(run_log), "--rrd", str(out)]) == 0
+    assert out.read_bytes()[:3] == b"RRF"
+    capsys.readouterr()
+
+
+def test_an_unwritable_rrd_is_refused_before_the_run_and_leaves_no_log(tmp_path, capsys):
+    """It was blamed on run.mcap, after a torn run.mcap had been written (the next run then refused the
+    directory as holding a log)."""
+    log = tmp_path / "lg"
+    _refused(capsys, ["run", "--quiet", "--speed", "0.1", "--duration", "1", "--log", str(log),
+                      "--rrd", "/proc/x.rrd"], "/proc/x.rrd: cannot write the Rerun recording there")
+    assert not log.exists()
+
+
+def test_evolve_refuses_an_rrd_over_its_own_log_before_evaluating(tmp_path, capsys):
+    out = tmp_path / "ev"
+    keep = tmp_path / "notes.txt"
+    keep.write_text("mine")
+    _refused(capsys, ["evolve", "--evals", "0", "--init", "1", "--out", str(out), "--rrd", str(keep),
+                      "--no-progress"], "exists and is not a Rerun recording")
+    assert keep.read_text() == "mine" and not (out / "archive.npz").exists()
+
+
+def test_a_zero_filled_tail_ends_the_replay_as_a_torn_log_not_hours_later(run_log, tmp_path, capsys):
+    """The MCAP library skips records it does not know, and zeros read as empty ones, nine bytes at a
+    time (50 GB: hours). Opcode 0 is never valid: the log is read up to it, as a torn one."""
+    from dyretkit.record.reader import LogReader
+
+    log = tmp_path / "tail.mcap"
+    log.write_bytes(run_log.read_bytes()[:-200])  # a real log cut before its footer ...
+    with open(log, "r+b") as fh:  # ... and a sparse gigabyte of zeros after it
+        fh.truncate(log.stat().st_size + 2 ** 30)
+    reader = LogReader(log)
+    n = sum(1 for _ in reader.entries())
+    assert reader.truncated and not reader.complete and n > 10
+    assert reader.bytes_read < 2 ** 20  # stopped at the zeros, not at the end of the file
+    out = tmp_path / "tail.rrd"
+    assert main(["replay", str(log), "--rrd", str(out)]) == 0
+    assert "log ends without a footer" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["run", "--speed", "0.1", "--duration", "1e308"], "--duration: at most 1e+06 s"),  # was a traceback
+    (["run", "--script", "sim/scripts/demo.yaml", "--duration", "1e308"], "--duration: at most"),
+    (["run", "--speed", "0.1", "--duration", "2e6"], "--duration: at most"),  # ran "forever"
+    (["can", "emulator", "--duration", "1e308"], "--duration: at most"),  # crashed its thread, exit 0
+    (["can", "emulator", "--rate", "1e9", "--duration", "1"], "--rate: at most 10000 Hz"),
+    (["can", "emulator", "-i", "udp_multicast", "-c", "239.0.0.1:70000", "--duration", "1"],
+     "cannot open CAN interface 'udp_multicast'"),  # and python-can's "not properly shut down" line
+    (["run", "--bus", "can", "--emulate", "-i", "udp_multicast", "-c", "239.0.0.1:70000", "--speed", "0.1",
+      "--duration", "1", "--quiet"], "cannot open CAN interface 'udp_multicast'"),
+    (["evolve", "--evals", "0", "--init", "1", "--dask", "notanaddress", "--no-progress"],
+     "--dask notanaddress: not a scheduler address"),  # hung 20 s at exit, then a traceback
+])
+def test_values_a_command_cannot_hold_are_one_line_refusals(tmp_path, capsys, monkeypatch, argv, words):
+    import os
+
+    monkeypatch.chdir(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    if argv[0] == "evolve":
+        argv = [*argv, "--out", str(tmp_path / "ev")]
+    _refused(capsys, argv, words)
+
+
+def test_export_reads_run_json_strictly(tmp_path, capsys):
+    """A key twice or a NaN literal in run.json is not a file `dyret evolve` wrote."""
+    from library_support import make_run_dir
+
+    run = make_run_dir(tmp_path / "run")
+    text = (run / "run.json").read_text()
+    for bad, words in ((text.replace('"seed": ', '"seed": 1, "seed": ', 1), "duplicate key 'seed'"),
+                       (text.replace('"evals": ', '"x": NaN, "evals": ', 1), "NaN is not allowed")):
+        (run / "run.json").write_text(bad)
+        _refused(capsys, ["export", str(run), "--name", "t", "--version", "1.0.0", "--out", str(tmp_path / "libs")],
+                 words)
+        assert not (tmp_path / "libs").exists()
+
+
+def test_an_empty_version_is_refused_as_a_version_not_as_an_existing_folder(tmp_path, capsys):
+    """`--version ''` made the path of the name's own folder, which exists: "version  already exists"."""
+    (tmp_path / "libs" / "t").mkdir(parents=True)
+    _refused(capsys, ["export", str(tmp_path / "none"), "--name", "t", "--version", "", "--out",
+                      str(tmp_path / "libs")], "--version '': expected a semantic version")
