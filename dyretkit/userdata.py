@@ -89,7 +89,7 @@ def _check_expansion(root: yaml.Node) -> None:
             busy.discard(key)
             done[key] = (size, depth)
         if level + depth - 1 > MAX_DEPTH:
-            raise _TooBig(f"aliases nest it deeper than {MAX_DEPTH} levels", node.start_mark)
+            raise _TooBig(f"nested deeper than {MAX_DEPTH} levels (an alias counts as a copy of what it names)", node.start_mark)
         total += size
         if total > MAX_NODES:
             raise _TooBig(f"aliases expand to more than {MAX_NODES} nodes", node.start_mark)

@@ -118,3 +118,14 @@ def test_an_empty_version_is_refused_as_a_version_not_as_an_existing_folder(tmp_
     (tmp_path / "libs" / "t").mkdir(parents=True)
     _refused(capsys, ["export", str(tmp_path / "none"), "--name", "t", "--version", "", "--out",
                       str(tmp_path / "libs")], "--version '': expected a semantic version")
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["run", "--speed", "0.1", "--blend", "-1", "--quiet"], "--blend: expected a finite number"),  # was --.blend_s
+    (["run", "--speed", "0.1", "--rate", "1e9", "--quiet"], "--rate: expected a finite number in (0, 10000]"),
+    (["run", "--speed", "0.1", "--rate", "0.001", "--quiet"], "a control tick of 1000 s is too slow for any gait"),
+])
+def test_a_refused_option_is_named_as_typed(capsys, argv, words):
+    """Messages named the setting behind a flag (`--.rate_hz`), and a rate too slow for any gait gave
+    the period's range backwards ("[2000, 60] s")."""
+    _refused(capsys, argv, words)

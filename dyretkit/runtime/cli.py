@@ -195,7 +195,18 @@ def runtime_config(args: argparse.Namespace, **settings: object) -> RuntimeConfi
     if args.blend is not None:
         kw["blend_s"] = args.blend
     kw.update(settings)
-    return RuntimeConfig(**kw).validate("--")
+    try:
+        return RuntimeConfig(**kw).validate("options")
+    except UserError as exc:  # name the flag the user typed, not the setting behind it
+        text = str(exc)
+        for field, flag in _FLAG_OF.items():
+            text = text.replace(f"options.{field}:", f"{flag}:")
+        raise UserError(text.replace("options.", "--")) from None
+
+
+# the settings a flag sets under another name (the rest are --the-setting-name)
+_FLAG_OF = {"rate_hz": "--rate", "blend_s": "--blend", "command_timeout_s": "--deadman",
+            "adapt_trim": "--no-adapt-trim"}
 
 
 def run_command(args: argparse.Namespace) -> int:

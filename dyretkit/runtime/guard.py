@@ -50,6 +50,9 @@ def check_library(library: PrimitiveLibrary, period_s: float) -> None:
     lo = MIN_TICKS_PER_PERIOD * period_s
     if not library.primitives:
         raise UserError(f"library {printable(library.name, 60)}: holds no primitive")
+    if lo > MAX_PERIOD_S:  # no period fits at all: the rate is the problem, not the library
+        raise UserError(f"a control tick of {period_s:g} s is too slow for any gait: a gait period needs "
+                        f"{MIN_TICKS_PER_PERIOD} ticks, so at least {lo:g} s, beyond the {MAX_PERIOD_S:g} s limit")
     for p in library.primitives:
         where = f"library {printable(library.name, 60)}, primitive {printable(str(p.id), 60)}"
         params = np.asarray(p.params, dtype=np.float64)
