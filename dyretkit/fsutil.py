@@ -102,10 +102,13 @@ def _temp_in(path: Path) -> tuple[int, str]:
         raise OSError(exc.errno, exc.strerror, str(path)) from None
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+def atomic_write_bytes(path: str | Path, data: bytes, follow_links: bool = False) -> None:
     """Write through a temporary file, fsync and rename: a reader (or a crash) sees the old file or the
-    new one, never a truncated mix. A symlink is written through (`write_target`)."""
-    path = write_target(path)
+    new one, never a truncated mix. `follow_links` for a file the user named (`--adaptation FILE`, an
+    `--rrd`): a symlink is written through (`write_target`). Not for the files a command keeps in its
+    own directories: a link planted there (a shared /tmp) must not redirect a write elsewhere, so it is
+    replaced."""
+    path = write_target(path) if follow_links else Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = _temp_in(path)
     try:
@@ -122,16 +125,17 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     fsync_dir(path.parent)
 
 
-def atomic_write_text(path: str | Path, text: str) -> None:
+def atomic_write_text(path: str | Path, text: str, follow_links: bool = False) -> None:
     """`atomic_write_bytes` for UTF-8 text."""
-    atomic_write_bytes(path, text.encode("utf-8"))
+    atomic_write_bytes(path, text.encode("utf-8"), follow_links)
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
+def atomic_path(path: str | Path, follow_links: bool = False) -> Iterator[Path]:
     """For writers that want a file name (savefig, np.savez): write to the yielded temp path; it is
-    fsynced and renamed over `path` when the block ends without error."""
-    path = write_target(path)
+    fsynced and renamed over `path` when the block ends without error (`follow_links`: as
+    `atomic_write_bytes`)."""
+    path = write_target(path) if follow_links else Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
     os.fchmod(fd, FILE_MODE)

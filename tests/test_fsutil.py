@@ -67,20 +67,33 @@ def test_exclusive_lock_is_released_when_the_holder_dies(tmp_path):
         pass
 
 
-def test_a_write_goes_through_a_symlink_to_the_file_it_names(tmp_path):
+def test_a_write_to_a_file_the_user_named_goes_through_its_symlink(tmp_path):
     """Renaming over the link replaced it with a file and left its target stale."""
-    from dyretkit.fsutil import atomic_write_text
-
     target = tmp_path / "robot-a.json"
     link = tmp_path / "robot.json"
     link.symlink_to(target.name)  # dangling: the write creates the target
-    atomic_write_text(link, "one")
+    atomic_write_text(link, "one", follow_links=True)
     assert link.is_symlink() and target.read_text() == "one"
-    atomic_write_text(link, "two")
+    atomic_write_text(link, "two", follow_links=True)
     assert link.is_symlink() and target.read_text() == "two"
-    with atomic_path(link) as tmp:
+    with atomic_path(link, follow_links=True) as tmp:
         tmp.write_text("three")
     assert link.is_symlink() and target.read_text() == "three"
+
+
+def test_a_link_planted_among_a_commands_own_files_is_replaced_not_written_through(tmp_path):
+    """run.json in a run directory on a shared disk: a link someone put there must not send the write to
+    the file it names."""
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep")
+    planted = tmp_path / "run.json"
+    planted.symlink_to(victim)
+    atomic_write_text(planted, "{}")
+    assert not planted.is_symlink() and planted.read_text() == "{}" and victim.read_text() == "keep"
+    (tmp_path / "a.png").symlink_to(victim)
+    with atomic_path(tmp_path / "a.png") as tmp:
+        tmp.write_bytes(b"png")
+    assert victim.read_text() == "keep"
 
 
 def test_a_symlink_loop_and_an_unwritable_place_are_refused_in_one_line(tmp_path):
@@ -91,7 +104,7 @@ def test_a_symlink_loop_and_an_unwritable_place_are_refused_in_one_line(tmp_path
     loop.symlink_to(tmp_path / "b")
     (tmp_path / "b").symlink_to(loop)
     with pytest.raises(UserError, match="a symlink loop"):
-        atomic_write_text(loop, "x")
+        atomic_write_text(loop, "x", follow_links=True)
     with pytest.raises(UserError, match="a symlink loop"):
         check_writable(loop, "adaptation file")
     assert loop.is_symlink()

@@ -83,7 +83,7 @@ class EvolveLogger:
         self._stack.callback(self.mcap.close)
         self.rec: rr.RecordingStream | None = None
         if rrd is not None:
-            tmp = self._stack.enter_context(atomic_path(rrd))
+            tmp = self._stack.enter_context(atomic_path(rrd, follow_links=True))
             self.rec = open_stream(rrd=tmp, connect=None, spawn=False, joints=(), application_id="dyret_evolve",
                                    bp=evolve_blueprint())
             self._stack.callback(self._close_rerun)

@@ -149,7 +149,7 @@ class Recorder(NullRecorder):
         self._rerun_next = now_ns() + self._rerun_period
         if rrd is not None or rerun_connect:
             # The .rrd is not needed to survive a kill (replay rebuilds it from run.mcap): write it atomically.
-            tmp = self._stack.enter_context(atomic_path(rrd)) if rrd is not None else None
+            tmp = self._stack.enter_context(atomic_path(rrd, follow_links=True)) if rrd is not None else None
             stream = open_stream(rrd=tmp, connect=rerun_connect, spawn=False, joints=self.joints,
                                  application_id="dyret_run")
             poser = RobotPoser(model if model is not None else build_model(), self.joints)

@@ -368,7 +368,7 @@ def _replay_run(reader: LogReader, entries: Iterable[LogEntry], *, rrd: Path | N
     joints = load_meta().joints
     result = ReplayResult()
     model, result.model_source = _model_for(reader, femur_mm, tibia_mm)
-    with atomic_path(rrd) if rrd is not None else contextlib.nullcontext() as tmp:
+    with atomic_path(rrd, follow_links=True) if rrd is not None else contextlib.nullcontext() as tmp:
         stream = open_stream(rrd=tmp, connect=connect, spawn=spawn, joints=joints, application_id="dyret_run")
         rlog = RerunLog(stream, RobotPoser(model, joints), joints, reader.metadata.get(RUN_METADATA))
         dispatch = _Dispatch(rlog, joints, topic_map, ours=RUN_METADATA in reader.metadata)
@@ -414,7 +414,7 @@ def _replay_evolve(segments: Sequence[tuple[LogReader, Iterable[LogEntry]]], *, 
     from dyretkit.record.evolve_log import evolve_blueprint, log_archive, log_generation
 
     result = ReplayResult(kind="evolve", model_source="none (an evolve log)")
-    with atomic_path(rrd) if rrd is not None else contextlib.nullcontext() as tmp:
+    with atomic_path(rrd, follow_links=True) if rrd is not None else contextlib.nullcontext() as tmp:
         rec = open_stream(rrd=tmp, connect=connect, spawn=spawn, joints=(), application_id="dyret_evolve",
                           bp=evolve_blueprint())
         try:

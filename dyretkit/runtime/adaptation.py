@@ -459,7 +459,7 @@ class Adaptation:
 
     def save(self, path: str | Path, robot: str = "") -> None:
         """Atomically: a crash leaves the previous file or the new one."""
-        atomic_write_text(path, json.dumps(self.to_doc(robot), indent=1) + "\n")
+        atomic_write_text(path, json.dumps(self.to_doc(robot), indent=1) + "\n", follow_links=True)
 
     def load(self, path: str | Path) -> None:
         """Add a saved file's observations; any problem is one line and changes nothing here. Read through
