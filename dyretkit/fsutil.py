@@ -74,15 +74,18 @@ RERUN_MAGIC = b"RRF"  # every .rrd starts with it (RRF2 since rerun 0.16)
 
 
 def check_output(path: str | Path, what: str, magic: bytes | None = None, inputs: tuple[Path, ...] = ()) -> None:
-    """Refuse an output that would destroy something, before any work: the file being read (`replay
-    LOG --rrd LOG` replaced the log with its own recording), or an existing file that is not one of
+    """Refuse an output that would destroy something, before any work: a file being read or written
+    (`replay LOG --rrd LOG` replaced the log with its own recording, `run --log D --rrd D/run.mcap` the
+    log it had just written), or an existing file that is not one of
     ours (`magic`: an `--rrd` over an earlier run's run.mcap). An output of the same kind is replaced, as
     a re-run expects; a place that cannot be written is refused (`check_writable`)."""
     target = write_target(path)
-    for src in inputs:
+    for src in inputs:  # by name too: the run's own log may not exist yet, and the rename comes last
+        same = os.path.realpath(target) == os.path.realpath(src)
         with contextlib.suppress(OSError):
-            if target.exists() and os.path.samefile(target, src):
-                raise UserError(f"{path}: is the file being read ({src}): give the {what} another name")
+            same = same or (target.exists() and os.path.samefile(target, src))
+        if same:
+            raise UserError(f"{path}: is the log this command reads or writes ({src}): give the {what} another name")
     if magic is not None and target.is_file():
         try:
             with open(target, "rb") as fh:

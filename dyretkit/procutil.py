@@ -46,10 +46,11 @@ def worker_count(workers: int | None) -> int:
     """The processes a caller's `workers` means, one rule for every command and the evaluator: None or 0 =
     every core the machine reports (one where it cannot tell), any other number that many (at least one,
     at most MAX_WORKERS: `--workers 100000` would try to fork 100 000 simulators)."""
-    n = max(1, workers or os.cpu_count() or 1)
-    if n > MAX_WORKERS:
+    if not workers:  # every core, up to the cap (a 384-core machine is not refused for a flag not given)
+        return max(1, min(os.cpu_count() or 1, MAX_WORKERS))
+    if workers > MAX_WORKERS:
         from dyretkit.errors import UserError
 
-        raise UserError(f"--workers {n}: at most {MAX_WORKERS} worker processes "
+        raise UserError(f"--workers {workers}: at most {MAX_WORKERS} worker processes "
                         f"(this machine has {os.cpu_count() or 1} cores)")
-    return n
+    return max(1, workers)

@@ -662,3 +662,14 @@ def test_bench_adaptation_refuses_bad_options_before_any_work(capsys, argv, word
     assert main(["bench", "adaptation", *argv]) == 2
     out = capsys.readouterr()
     assert out.out == "" and len(out.err.strip().splitlines()) == 1 and words in out.err, out.err
+
+
+def test_a_sample_far_beyond_the_library_is_a_glitch_and_the_saved_file_still_loads(lib, tmp_path):
+    """One sample 12 boxes away was learned, saved, and made the file refuse to load ever after."""
+    a = _fresh(lib)
+    a.observe(0, np.array([0.5, 0.5]), np.array([0.5, 12.0]))
+    a.observe(1, np.array([0.5, 0.5]), a.labels[1] + 0.01)
+    a.save(tmp_path / "robot.json")
+    b = _fresh(lib)
+    b.load(tmp_path / "robot.json")
+    assert b.gp.count[0] == 0 and b.gp.count[1] == 1

@@ -341,3 +341,22 @@ def test_resuming_a_finished_run_changes_none_of_its_files(tmp_path, capsys):
     after = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
     assert after.keys() == before.keys() and all(after[k] == before[k] for k in before if k != ".lock")
     capsys.readouterr()
+
+
+def test_a_finished_run_resumed_with_an_rrd_or_without_its_checkpoint_is_refused_and_left_alone(tmp_path, capsys):
+    """With --rrd it wrote nothing and said nothing; without a checkpoint it started over and rewrote the
+    finished run's provenance."""
+    import shutil
+
+    from dyretkit.cli import main
+
+    out = tmp_path / "run"
+    assert main(["evolve", "--evals", "4", "--init", "2", "--workers", "1", "--out", str(out), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["evolve", "--resume", str(out), "--rrd", str(tmp_path / "x.rrd"), "--no-progress"]) == 2
+    assert "the run is complete, nothing is evolved to record" in capsys.readouterr().err
+    shutil.rmtree(out / "checkpoint")
+    before = (out / "run.json").read_bytes()
+    assert main(["evolve", "--resume", str(out), "--workers", "1", "--no-progress"]) == 2
+    assert "complete but its checkpoint is missing" in capsys.readouterr().err
+    assert (out / "run.json").read_bytes() == before

@@ -620,6 +620,15 @@ def test_worker_counts_past_what_a_machine_holds_are_refused():
         worker_count(100_000)
 
 
+def test_all_cores_on_a_machine_with_more_than_the_cap_is_the_cap_not_a_refusal(monkeypatch):
+    """A 384-core machine refused every command for a --workers flag nobody gave."""
+    from dyretkit import procutil
+
+    monkeypatch.setattr(procutil.os, "cpu_count", lambda: 384)
+    assert procutil.worker_count(None) == procutil.MAX_WORKERS == procutil.worker_count(0)
+    assert procutil.worker_count(3) == 3
+
+
 def test_a_fifo_given_as_a_file_is_refused_not_read_forever(tmp_path):
     fifo = tmp_path / "script.yaml"
     os.mkfifo(fifo)

@@ -129,3 +129,25 @@ def test_a_refused_option_is_named_as_typed(capsys, argv, words):
     """Messages named the setting behind a flag (`--.rate_hz`), and a rate too slow for any gait gave
     the period's range backwards ("[2000, 60] s")."""
     _refused(capsys, argv, words)
+
+
+def test_an_rrd_named_as_the_log_the_command_is_about_to_write_is_refused(tmp_path, capsys):
+    """The log did not exist yet, so a check of existing files passed, and the recording was renamed over
+    the log at the end: the run's only log became a Rerun file."""
+    log = tmp_path / "lg"
+    _refused(capsys, ["run", "--quiet", "--speed", "0.1", "--duration", "1", "--log", str(log),
+                      "--rrd", str(log / "run.mcap")], "is the log this command reads or writes")
+    assert not log.exists()
+    out = tmp_path / "ev"
+    _refused(capsys, ["evolve", "--evals", "0", "--init", "1", "--workers", "1", "--out", str(out),
+                      "--rrd", str(out / "evolve.mcap"), "--no-progress"], "is the log this command reads or writes")
+
+
+def test_a_can_log_that_cannot_be_written_is_refused_before_the_bus_opens(capsys):
+    _refused(capsys, ["run", "--bus", "can", "--emulate", "--speed", "0.1", "--duration", "1", "--quiet",
+                      "--can-log", "/proc/x.asc"], "/proc/x.asc: cannot write the CAN log there")
+
+
+def test_adapt_and_closed_loop_together_are_named_as_flags(capsys):
+    _refused(capsys, ["run", "--adapt", "--closed-loop", "--speed", "0.1", "--duration", "1", "--quiet"],
+             "--adapt and --closed-loop exclude each other")

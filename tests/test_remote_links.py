@@ -124,5 +124,8 @@ def test_remote_options_that_are_fine_pass():
 
     for kw in ({}, {"foxglove_port": -1}, {"foxglove_port": 0}, {"namespace": "/robot1/"},
                {"namespace": "lab.a/dyret_2"}, {"zenoh_listen": ["tcp/127.0.0.1:0"]},
-               {"zenoh_connect": ["tcp/[::1]:7447"]}, {"max_speed": 0.3, "max_turn_rate": 0.5}):
+               {"zenoh_connect": ["tcp/[::1]:7447"]}, {"max_speed": 0.3, "max_turn_rate": 0.5},
+               # zenoh's ?metadata and #config parts, and a locator with no port at all
+               {"zenoh_connect": ["tcp/127.0.0.1:7447?prio=1-5"]}, {"zenoh_listen": ["tcp/127.0.0.1:7448#iface=lo"]},
+               {"zenoh_connect": ["unixsock-stream//tmp/z.sock"]}, {"zenoh_connect": ["udp/127.0.0.1:7447"]}):
         check_remote_options(_remote_args(**kw))

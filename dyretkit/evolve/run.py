@@ -331,8 +331,8 @@ def run_evolution(cfg: EvolveConfig | None, out_dir: str | Path, workers: int | 
         raise UserError(f"snapshot_every must be >= 1, got {snapshot_every}")
     if resume and not (out / "config.yaml").is_file():
         raise UserError(f"{out}: not a run directory of dyret evolve (no config.yaml)")
-    if rrd is not None:  # before any evaluation: not over something that is not a recording
-        check_output(rrd, "Rerun recording", RERUN_MAGIC, tuple(out.glob("evolve*.mcap")))
+    if rrd is not None:  # before any evaluation: not over something that is not a recording, nor the log
+        _check_rrd(rrd, out)
     with contextlib.ExitStack() as held:  # for the whole run: a second `dyret evolve` on `out` is refused
         try:
             held.enter_context(exclusive_lock(out, "run directory"))
@@ -356,10 +356,14 @@ def _run_locked(cfg: EvolveConfig | None, out: Path, workers: int | None, dask_a
         if (out / "run.json").exists() or (out / "checkpoint").exists():
             raise UserError(f"{out}: already holds a run; continue it with --resume {out} or choose another --out")
     if resume and _finished(out):  # nothing to evolve: the run's files, provenance included, stay as they are
+        if rrd is not None:
+            raise UserError(f"{out}: the run is complete, nothing is evolved to record; draw its log with "
+                            f"`dyret replay {out} --rrd FILE`")
         done = _Run(cfg, out, "none", snapshot_every, command_line or " ".join(sys.argv))
-        if _restored(done, out):
-            return RunResult(archive=snapshot_of(done.archive, done.plan, done.st.stage), metrics=done.st.rows,
-                             out_dir=out, config=cfg, upgrades=done.st.upgrades, elapsed_s=done.st.elapsed_s)
+        if not _restored(done, out):  # it would start over and overwrite a finished run's provenance
+            raise UserError(f"{out}: the run is complete but its checkpoint is missing: nothing to resume")
+        return RunResult(archive=snapshot_of(done.archive, done.plan, done.st.stage), metrics=done.st.rows,
+                         out_dir=out, config=cfg, upgrades=done.st.upgrades, elapsed_s=done.st.elapsed_s)
     backend = open_backend(cfg.eval, workers=workers, dask_address=dask_address)
     run = _Run(cfg, out, backend.name, snapshot_every, command_line or " ".join(sys.argv))
     logger = None
@@ -376,6 +380,18 @@ def _run_locked(cfg: EvolveConfig | None, out: Path, workers: int | None, dask_a
             logger.close()
     return RunResult(archive=snapshot_of(run.archive, run.plan, run.st.stage), metrics=run.st.rows, out_dir=out,
                      config=cfg, upgrades=run.st.upgrades, elapsed_s=run.st.elapsed_s)
+
+
+def _check_rrd(rrd: str | Path, out: Path) -> None:
+    """`--rrd` is neither a file that is not a recording nor one of the run's own logs, existing or the
+    segment this run will write (the recording is renamed into place last, over it)."""
+    try:
+        from dyretkit.record.evolve_log import EVOLVE_LOG
+    except ImportError:  # no recorder: _open_logger refuses --rrd
+        return
+    logs = {out / EVOLVE_LOG, *out.glob("evolve*.mcap")}
+    logs |= {out / f"evolve.{k}.mcap" for k in range(1, len(logs) + 1)}  # the segment a resume starts
+    check_output(rrd, "Rerun recording", RERUN_MAGIC, tuple(sorted(logs)))
 
 
 def _restored(run: _Run, out: Path) -> bool:

@@ -31,6 +31,7 @@ STATUS_PERIOD_S = 0.5
 
 
 MAX_LIMIT = 100.0  # m/s or rad/s: a command limit beyond it is a typo (DyRET walks at tenths of a m/s)
+_IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "wss")  # zenoh locators with HOST:PORT
 _KEY_SEGMENT = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")  # a ROS 2 name's segment (and a zenoh key chunk)
 
 
@@ -49,10 +50,15 @@ def check_remote_options(args: argparse.Namespace) -> None:
                         "separated by '/' (no wildcards, no empty segment)")
     for flag, eps in (("--zenoh-listen", args.zenoh_listen), ("--zenoh-connect", args.zenoh_connect)):
         for ep in eps or []:
-            port = ep.split("#", 1)[0].rsplit(":", 1)[-1] if "/" in ep else ""
+            protocol, _, address = ep.partition("/")
+            if not address:
+                raise UserError(f"{flag} {shown(ep)}: expected PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447")
+            if protocol not in _IP_PROTOCOLS:  # unixsock-stream/PATH and the like carry no port
+                continue
+            port = re.split(r"[?#]", address, maxsplit=1)[0].rsplit(":", 1)[-1]  # ?metadata, #config
             low = 0 if flag == "--zenoh-listen" else 1  # listening on port 0 takes any free port
             if not (port.isdigit() and low <= int(port) <= 65535):
-                raise UserError(f"{flag} {shown(ep)}: expected PROTOCOL/HOST:PORT with a port {low}-65535")
+                raise UserError(f"{flag} {shown(ep)}: expected {protocol}/HOST:PORT with a port {low}-65535")
 
 
 def _check_exposure(args: argparse.Namespace) -> None:

@@ -266,7 +266,8 @@ class Adaptation:
         """One sample: a whole steady gait cycle of primitive `index` achieved `achieved_z` (normalised);
         the walk pool learns it, and the start pool too while the gait has run since a start."""
         a = np.asarray(achieved_z, dtype=np.float64)
-        if not np.all(np.isfinite(a)):
+        # a glitch, not a gait: far beyond the library's box (and a file holding it would be refused on load)
+        if not np.all(np.isfinite(a)) or np.any(np.abs(a - self.labels[index]) > MAX_RESIDUAL):
             return
         self.samples += 1
         self.starting = False  # the start's first measured cycle: from now on what was learned decides

@@ -163,7 +163,8 @@ def check_outputs(args: argparse.Namespace) -> None:
     can be written to is refused now rather than after the run, naming the file (it was blamed on the
     run log, and left a torn one behind)."""
     if getattr(args, "rrd", None):
-        check_output(args.rrd, "Rerun recording", RERUN_MAGIC)
+        log = (Path(args.log) / "run.mcap",) if getattr(args, "log", None) else ()
+        check_output(args.rrd, "Rerun recording", RERUN_MAGIC, log)
     if getattr(args, "can_log", None):
         check_output(args.can_log, "CAN log")
 
@@ -201,6 +202,7 @@ def runtime_config(args: argparse.Namespace, **settings: object) -> RuntimeConfi
         text = str(exc)
         for field, flag in _FLAG_OF.items():
             text = text.replace(f"options.{field}:", f"{flag}:")
+        text = text.replace("options: adapt and closed_loop", "--adapt and --closed-loop")
         raise UserError(text.replace("options.", "--")) from None
 
 
