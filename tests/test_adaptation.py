@@ -673,3 +673,37 @@ def test_a_sample_far_beyond_the_library_is_a_glitch_and_the_saved_file_still_lo
     b = _fresh(lib)
     b.load(tmp_path / "robot.json")
     assert b.gp.count[0] == 0 and b.gp.count[1] == 1
+
+
+def test_a_real_time_run_saves_its_adaptation_file_and_exits(tmp_path):
+    """The worker thread ended on its stop sentinel without marking it done, so the save after the run
+    waited on the queue forever: `dyret run --realtime --adapt --adaptation FILE` never exited (and
+    `dyret serve` the same). A subprocess, so the old code fails by its timeout instead of hanging."""
+    import subprocess
+    import sys
+
+    f = tmp_path / "robot.json"
+    done = subprocess.run([sys.executable, "-m", "dyretkit.cli", "run", "--adapt", "--realtime", "--speed", "0.05",
+                           "--duration", "6", "--quiet", "--adaptation", str(f)],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    a = _fresh(load_library(SHIPPED))
+    a.load(f)
+    assert a.gp.count.sum() >= 1
+
+
+def test_a_failed_update_in_the_worker_never_hangs_and_faults_the_next_tick(lib):
+    """An update that raised in the worker thread (a log write in on_update) killed the worker without
+    marking its item done: every later drain() hung, and nothing more was learned, silently."""
+    a = Adaptation.for_selector(Selector(lib), threaded=True)
+
+    def boom(_summary):
+        raise OSError("disk full")
+
+    a.on_update = boom
+    a.observe(1, np.array([0.5, 0.5]), a.labels[1] + 0.01)
+    a.drain()  # returns
+    assert a.failed is not None and "disk full" in a.failed
+    with pytest.raises(RuntimeError, match="adaptation update failed: OSError: disk full"):
+        a.observe(1, np.array([0.5, 0.5]), a.labels[1] + 0.01)
+    a.close()  # returns too

@@ -375,3 +375,35 @@ def test_live_robot_description_and_tf_reach_late_subscribers_and_move_while_wal
         rc, rep = s.stop()
     assert rc == 0 and rep["remote"]["live_errors"] == 0
     assert rep["remote"]["live_messages"]["/robot_description"] == 1  # sent once, re-sent to subscribers
+
+
+def test_serve_with_adaptation_loads_learns_and_saves_its_file(tmp_path):
+    """`dyret serve --adapt --adaptation FILE` took the options and ignored them: the file was neither
+    loaded nor saved (nor its place checked)."""
+    from dyretkit.library.loader import load_library
+    from dyretkit.runtime.adaptation import Adaptation
+    from dyretkit.runtime.selection import Selector
+
+    f = tmp_path / "robot.json"
+    port = free_port()
+    s = Serve(tmp_path, "--foxglove-port", str(port), "--no-zenoh", "--adapt", "--adaptation", str(f))
+    c = FoxgloveClient(f"ws://127.0.0.1:{port}")
+    try:
+        c.subscribe("/events")
+        assert wait_state(c, "standing"), s.stderr()
+        cmd = c.advertise("/cmd_vel", "json", "geometry_msgs/msg/Twist")
+        drive(c, cmd, 0.05, 8.0)  # a start, a fade, and settled cycles to learn from
+        rc, report = s.stop()
+    finally:
+        c.close()
+        s.kill()
+    assert rc == 0, s.stderr()
+    assert report["adaptation"]["file"] == str(f) and report["adaptation"]["samples"] >= 1
+    a = Adaptation.for_selector(Selector(load_library(ROOT / "primitives" / "dyret-default")))
+    a.load(f)
+    assert a.gp.count.sum() == report["adaptation"]["samples"]
+    # the file is read at start-up: a foreign one is refused before the server is ready
+    f.write_text("not json")
+    bad = subprocess.run([sys.executable, "-m", "dyretkit.cli", "serve", "--foxglove-port", "-1", "--no-zenoh",
+                          "--adapt", "--adaptation", str(f)], capture_output=True, text=True, env=env(), timeout=60)
+    assert bad.returncode == 2 and "not an adaptation file" in bad.stderr and f.read_text() == "not json"

@@ -89,7 +89,15 @@ class Server:
         from dyretkit.remote.foxglove_link import FoxgloveLink
         from dyretkit.remote.zenoh_link import ZenohLink
         from dyretkit.robot import build_model
-        from dyretkit.runtime.cli import _bus, _extensions, _library, _recorder, check_outputs, runtime_config
+        from dyretkit.runtime.cli import (
+            _adaptation,
+            _bus,
+            _extensions,
+            _library,
+            _recorder,
+            check_outputs,
+            runtime_config,
+        )
 
         self.notice = notice
         if not (args.deadman > 0):
@@ -100,6 +108,9 @@ class Server:
         self.cfg = runtime_config(args, command_timeout_s=args.deadman)
         self.library = _library(args.library)
         args.realtime = True  # `dyret run`'s loopback flag: a served robot lives on the wall clock
+        self.args = args
+        # --adapt --adaptation FILE: loaded (or refused) now, learned in the worker thread, saved at the end
+        self.adaptation = _adaptation(args, self.library, self.cfg)
         if args.bus == "can" and args.emulate:
             raise UserError("--emulate runs the emulator in lockstep (simulated time); dyret serve needs the "
                             "wall clock: use --bus loopback, or the real robot's bus")
@@ -126,7 +137,8 @@ class Server:
             self.tee = Tee(self.recorder, self.live)
             from dyretkit.runtime.runtime import Runtime
 
-            self.rt = Runtime(self.library, self.bus, self.cfg, recorder=self.tee, on_notice=notice)
+            self.rt = Runtime(self.library, self.bus, self.cfg, recorder=self.tee, on_notice=notice,
+                              adaptation=self.adaptation)
         except BaseException:
             self.close()
             raise
@@ -148,6 +160,9 @@ class Server:
                 self._close_links()
                 self.recorder.close()
         report = rt.report()
+        if self.adaptation is not None and self.args.adaptation is not None:  # rt.close() drained the worker
+            self.adaptation.save(self.args.adaptation, robot=self.args.scenario or "")
+            report["adaptation"]["file"] = self.args.adaptation
         # a remote sender's every new value is a segment (Nav2: twenty a second): the summary, not the list
         report.pop("segments")
         report["segment_count"] = rt.segments.count

@@ -250,6 +250,7 @@ class Adaptation:
         self._queue: queue.Queue | None = None
         self._worker: threading.Thread | None = None
         self.on_update = None  # callback(summary dict) after each posterior update
+        self.failed: str | None = None  # why the worker thread's update raised (real-time runs)
         self._saturated = False
         self.samples = 0
         self.update_ns: list[int] = []  # compute of each posterior update (dyret bench runtime)
@@ -265,6 +266,8 @@ class Adaptation:
     def observe(self, index: int, command_z: np.ndarray, achieved_z: np.ndarray) -> None:
         """One sample: a whole steady gait cycle of primitive `index` achieved `achieved_z` (normalised);
         the walk pool learns it, and the start pool too while the gait has run since a start."""
+        if self.failed is not None:  # the worker's update failed: a fault in the loop, as it is in lockstep
+            raise RuntimeError(f"adaptation update failed: {self.failed}")
         a = np.asarray(achieved_z, dtype=np.float64)
         # a glitch, not a gait: far beyond the library's box (and a file holding it would be refused on load)
         if not np.all(np.isfinite(a)) or np.any(np.abs(a - self.labels[index]) > MAX_RESIDUAL):
@@ -319,10 +322,15 @@ class Adaptation:
         def work() -> None:
             while True:
                 item = q.get()
-                if item is None:
-                    return
-                self._learn(*item)
-                q.task_done()
+                try:
+                    if item is None:
+                        return
+                    if self.failed is None:  # after a failure nothing more is learned: the tick faults on it
+                        self._learn(*item)
+                except Exception as exc:  # noqa: BLE001 - raised into the control loop by the next observe()
+                    self.failed = f"{type(exc).__name__}: {exc}"[:300]
+                finally:
+                    q.task_done()  # always: drain() (a save, the end of a run) must never wait forever
 
         self._worker = threading.Thread(target=work, name="dyret-adaptation", daemon=True)
         self._worker.start()
@@ -340,6 +348,7 @@ class Adaptation:
             self._queue.put(None)
             self._worker.join()
             self._worker = None
+            self._queue = None  # a save after the run has nothing to wait for
 
     def reset_command(self) -> None:
         """A new command: what each gait achieved is kept, its error against the old command is not."""
