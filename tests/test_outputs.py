@@ -24,8 +24,8 @@ def _refused(capsys, argv, words):
 def test_replay_never_writes_over_the_log_it_reads(run_log, capsys):
     """`replay LOG --rrd LOG` replaced the run log with its own recording, silently."""
     before = run_log.read_bytes()
-    _refused(capsys, ["replay", str(run_log), "--rrd", str(run_log)], "is the file being read")
-    _refused(capsys, ["replay", str(run_log.parent), "--rrd", str(run_log)], "is the file being read")
+    _refused(capsys, ["replay", str(run_log), "--rrd", str(run_log)], "is the log this command reads or writes")
+    _refused(capsys, ["replay", str(run_log.parent), "--rrd", str(run_log)], "is the log this command reads or writes")
     assert run_log.read_bytes() == before
 
 

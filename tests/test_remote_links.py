@@ -109,7 +109,7 @@ def _remote_args(**kw):
     ({"zenoh_connect": ["tcp/127.0.0.1:70000"]}, "--zenoh-connect tcp/127.0.0.1:70000: expected"),
     ({"zenoh_connect": ["tcp/127.0.0.1:-1"]}, "--zenoh-connect"),
     ({"zenoh_connect": ["tcp/127.0.0.1:0"]}, "port 1-65535"),
-    ({"zenoh_listen": ["garbage"]}, "--zenoh-listen garbage: expected PROTOCOL/HOST:PORT"),
+    ({"zenoh_listen": ["garbage"]}, "--zenoh-listen garbage: expected PROTOCOL/ADDRESS"),
 ])
 def test_remote_options_a_server_must_not_start_with_are_refused(kw, words):
     from dyretkit.remote.serve import check_remote_options
