@@ -407,3 +407,13 @@ def test_serve_with_adaptation_loads_learns_and_saves_its_file(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "dyretkit.cli", "serve", "--foxglove-port", "-1", "--no-zenoh",
                           "--adapt", "--adaptation", str(f)], capture_output=True, text=True, env=env(), timeout=60)
     assert bad.returncode == 2 and "not an adaptation file" in bad.stderr and f.read_text() == "not json"
+
+
+def test_serve_refuses_an_output_it_could_not_write_before_it_is_ready(tmp_path):
+    """The same output checks as `dyret run`, before the bus opens and before any link listens."""
+    log = tmp_path / "log"
+    bad = subprocess.run([sys.executable, "-m", "dyretkit.cli", "serve", "--foxglove-port", "-1", "--no-zenoh",
+                          "--log", str(log), "--rrd", "/proc/x.rrd"], capture_output=True, text=True, env=env(),
+                         timeout=60)
+    assert bad.returncode == 2 and "/proc/x.rrd: cannot write the Rerun recording there" in bad.stderr
+    assert "ready" not in bad.stderr and not log.exists()

@@ -104,3 +104,17 @@ def test_dyret_run_on_a_scenario_walks_a_different_robot(capsys):
     assert "needs --emulate" in capsys.readouterr().err
     assert main(["run", "--scenario", "nope", "--speed", "0.05", "--quiet"]) == 2
     assert "no such scenario" in capsys.readouterr().err
+
+
+def test_a_merge_key_may_repeat_what_it_merges(tmp_path):
+    """The duplicate-key refusal is for a key written twice, not for YAML's merge (`<<`) overriding."""
+    f = tmp_path / "merged.yaml"
+    f.write_text("base: &b {friction: 0.5, payload_kg: 0.2}\nname: merged\nvariation:\n  <<: *b\n  friction: 0.6\n")
+    with pytest.raises(UserError, match="base"):  # an unknown top-level key, not a duplicate
+        load_scenario(f)
+    f.write_text("name: merged\nvariation: &v {friction: 0.6}\n")
+    assert load_scenario(f).variation.friction == 0.6
+    from dyretkit.userdata import parse_yaml
+
+    doc = parse_yaml("a: &x {p: 1, q: 2}\nb:\n  <<: *x\n  p: 3\n", "m.yaml")
+    assert doc["b"] == {"p": 3, "q": 2}
