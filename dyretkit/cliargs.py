@@ -90,9 +90,6 @@ def positive_float(text: str) -> float:
     return v
 
 
-MAX_RATE_HZ = 10_000.0  # a tick of 0.1 ms: what RuntimeConfig.rate_hz allows
-
-
 def duration_s(text: str) -> float:
     """A run's length: a positive number of seconds up to what a script's `end` may be (runtime/script.py's
     MAX_VALUE, 11 days; 1e308 overflowed the tick count with a traceback)."""
@@ -105,7 +102,9 @@ def duration_s(text: str) -> float:
 
 
 def rate_hz(text: str) -> float:
-    """A control rate: a positive number of Hz up to MAX_RATE_HZ."""
+    """A control rate: a positive number of Hz up to what RuntimeConfig.rate_hz allows (runtime/config.py)."""
+    from dyretkit.runtime.config import MAX_RATE_HZ
+
     v = positive_float(text)
     if v > MAX_RATE_HZ:
         raise argparse.ArgumentTypeError(f"at most {MAX_RATE_HZ:g} Hz, got {text}")
@@ -183,14 +182,11 @@ def open_can_bus(args: argparse.Namespace) -> Any:
     from can.cli import create_bus_from_namespace
 
     from dyretkit.bus.can_transport import construct_bus
-    from dyretkit.errors import UserError
 
     def reason(exc: BaseException) -> str:  # python-can wraps the interface's own error in an ArgumentError
         cause = exc.__cause__ or exc
         text = str(cause).strip()
         return text.splitlines()[0] if text else cause.__class__.__name__
 
-    bus, why = construct_bus(lambda: create_bus_from_namespace(args), (argparse.ArgumentError,), reason)
-    if bus is None:
-        raise UserError(f"cannot open CAN interface '{args.interface}' channel '{args.channel}': {why}")
-    return bus
+    return construct_bus(lambda: create_bus_from_namespace(args), (argparse.ArgumentError,), reason,
+                         args.interface, args.channel)

@@ -30,32 +30,30 @@ def open_can(options: CanOptions) -> can.BusABC:
         opts["fd"] = True
         if options.data_bitrate:
             opts["data_bitrate"] = options.data_bitrate
-    bus, why = construct_bus(
+    return construct_bus(
         lambda: can.Bus(interface=options.interface, channel=options.channel, bitrate=options.bitrate, **opts),
         (can.CanError, ValueError, ImportError, OSError, NotImplementedError),
-        lambda exc: str(exc).strip().splitlines()[0] if str(exc).strip() else exc.__class__.__name__)
-    if bus is None:
-        raise UserError(f"cannot open CAN interface '{options.interface}' channel '{options.channel}': {why}")
-    return bus
+        lambda exc: str(exc).strip().splitlines()[0] if str(exc).strip() else exc.__class__.__name__,
+        options.interface, options.channel)
 
 
 def construct_bus(make: Callable[[], can.BusABC], errors: tuple[type[BaseException], ...],
-                  describe: Callable[[BaseException], str]) -> tuple[can.BusABC | None, str]:
-    """`make()`'s bus, or None and `describe(error)` when it raised one of `errors`. A bus whose
-    constructor failed dies with the error's traceback, and its __del__ logs "... was not properly shut
-    down": a second line under a one-line refusal. It is collected here, with that message filtered,
-    and nothing of the error is kept."""
+                  describe: Callable[[BaseException], str], interface: str, channel: object) -> can.BusABC:
+    """`make()`'s bus; when it raises one of `errors`, the one-line refusal naming `interface` and
+    `channel` with `describe(error)`. A bus whose constructor failed dies with the error's traceback,
+    and its __del__ logs "... was not properly shut down": a second line under the refusal. It is
+    collected here, with that message filtered, and nothing of the error is kept."""
     log = logging.getLogger("can.bus")
     log.addFilter(_half_made)
     try:
         try:
-            return make(), ""
+            return make()
         except errors as exc:
             why = describe(exc)
         gc.collect()
-        return None, why
     finally:
         log.removeFilter(_half_made)
+    raise UserError(f"cannot open CAN interface '{interface}' channel '{channel}': {why}")
 
 
 def _half_made(record: logging.LogRecord) -> bool:

@@ -29,7 +29,6 @@ try:  # a flipped bit in a zstd chunk fails decompression before the CRC is chec
     _CODEC_ERRORS: tuple[type[Exception], ...] = (ZstdError,)
 except ImportError:
     _CODEC_ERRORS = ()
-# what a torn tail of a killed writer (or a cut copy) raises while records are read
 class _InvalidOpcode(McapError):
     pass
 
@@ -46,6 +45,7 @@ class _ValidOpcodes(StreamReader):
         return super()._read_record(opcode, length)
 
 
+# what a torn tail of a killed writer (or a cut copy) raises while records are read
 _TORN: tuple[type[Exception], ...] = (McapError, EOFError, struct.error, ValueError, RuntimeError,
                                       *_CODEC_ERRORS)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -93,9 +94,7 @@ def _script(args):
         if args.speed is not None or args.turn_rate is not None:
             raise UserError("--script and --speed/--turn-rate exclude each other")
         sc = load_script(args.script)
-        if args.duration is not None:
-            if not (args.duration > 0 and math.isfinite(args.duration)):
-                raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
+        if args.duration is not None:  # checked by its argparse type (cliargs.duration_s)
             sc = type(sc)(sc.steps, args.duration, sc.source)
         return sc
     if args.speed is None and args.turn_rate is None:
@@ -198,17 +197,21 @@ def runtime_config(args: argparse.Namespace, **settings: object) -> RuntimeConfi
     kw.update(settings)
     try:
         return RuntimeConfig(**kw).validate("options")
-    except UserError as exc:  # name the flag the user typed, not the setting behind it
-        text = str(exc)
-        for field, flag in _FLAG_OF.items():
-            text = text.replace(f"options.{field}:", f"{flag}:")
-        text = text.replace("options: adapt and closed_loop", "--adapt and --closed-loop")
-        raise UserError(text.replace("options.", "--")) from None
+    except UserError as exc:  # name the flags the user typed, not the settings behind them
+        text = re.sub(r"^options\.(\w+):", lambda m: f"{_flag(m[1])}:", str(exc))
+        if text.startswith("options: "):  # a rule between settings: each setting it names by its flag
+            names = "|".join(RuntimeConfig.field_names())
+            text = re.sub(rf"\b({names})\b", lambda m: _flag(m[1]), text.removeprefix("options: "))
+        raise UserError(text) from None
 
 
 # the settings a flag sets under another name (the rest are --the-setting-name)
 _FLAG_OF = {"rate_hz": "--rate", "blend_s": "--blend", "command_timeout_s": "--deadman",
             "adapt_trim": "--no-adapt-trim"}
+
+
+def _flag(setting: str) -> str:
+    return _FLAG_OF.get(setting, "--" + setting.replace("_", "-"))
 
 
 def run_command(args: argparse.Namespace) -> int:

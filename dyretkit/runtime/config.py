@@ -12,6 +12,7 @@ _HOUR = 3600.0
 _WINDOW = Number(0.0, _HOUR, open_lo=True)  # a positive duration up to an hour
 _AT_LEAST_0 = Number(0.0, 1e6)
 _FLAG = Flag()
+MAX_RATE_HZ = 10_000.0  # a tick of 0.1 ms: shorter cannot be kept (docs/runtime.md); the emulator's --rate too
 
 
 @dataclass(frozen=True)
@@ -21,7 +22,7 @@ class RuntimeConfig:
 
     # 100 Hz: the real robot's gait commands run at 30-100 Hz, 100 samples per 1 s gait cycle keep the
     # piecewise-linear spline's corners sharp, and it costs ~8 % of a 1 Mbit/s CAN bus (docs/runtime.md)
-    rate_hz: float = setting(100.0, Number(0.0, 10_000.0, open_lo=True))
+    rate_hz: float = setting(100.0, Number(0.0, MAX_RATE_HZ, open_lo=True))
     blend_s: float = setting(1.5, _WINDOW)  # switch: old and new setpoints are cross-faded over this window (docs/runtime.md)
     ramp_s: float = setting(1.0, _WINDOW)  # arming, starting and stopping ramps (measured pose <-> gait <-> rest)
     command_timeout_s: float = setting(0.5, _WINDOW)  # no fresh command for this long -> ramp to rest
