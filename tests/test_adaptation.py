@@ -22,6 +22,7 @@ from dyretkit.runtime.runtime import Runtime
 from dyretkit.runtime.scenario import load_scenario, loopback_bus
 from dyretkit.runtime.script import constant_script
 from dyretkit.runtime.selection import Selector
+from dyretkit.runtime.state import MOVING
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "primitives" / "dyret-default"
@@ -184,7 +185,7 @@ def _refused(tmp_path, text: bytes | str, lib_args=(), capsys=None) -> str:
     (lambda s: "not json at all", "bad or truncated JSON"),
     (lambda s: s.replace('"falls": 0', '"falls": 3', 1), "checksum"),
     (lambda s: s.replace("dyretkit-adaptation", "something-else"), "not an adaptation file"),
-    (lambda s: s.replace('"format_version": 2', '"format_version": 9'), "version 9"),
+    (lambda s: s.replace('"format_version": 3', '"format_version": 9'), "version 9"),
 ])
 def test_bad_files_are_refused_in_one_line_and_left_alone(learned, tmp_path, capsys, mutate, message):
     path, _ = learned
@@ -236,8 +237,8 @@ def test_a_signed_file_with_a_key_twice_or_a_version_that_is_not_an_integer_is_r
 
     _, a = learned
     body = {k: v for k, v in a.to_doc().items() if k != "sha256"}
-    twice = json.dumps({**body, "sha256": _digest(body)}).replace('"format_version": 2',
-                                                                  '"format_version": 99, "format_version": 2')
+    twice = json.dumps({**body, "sha256": _digest(body)}).replace('"format_version": 3',
+                                                                  '"format_version": 99, "format_version": 3')
     assert "duplicate key 'format_version'" in _refused(tmp_path, twice, capsys=capsys)
     for version in (True, 1.0):
         odd = {**body, "format_version": version}
@@ -371,7 +372,7 @@ def test_the_file_keeps_the_contexts_and_reads_format_1(lib, tmp_path):
     a.observe(7, z, z + 0.05)
     a.save(tmp_path / "v2.json")
     doc = json.loads((tmp_path / "v2.json").read_text())
-    assert doc["format_version"] == 2
+    assert doc["format_version"] == 3
     assert sorted((o["primitive"], o["context"]) for o in doc["observations"]) == sorted(
         [(lib.primitives[3].id, "walk"), (lib.primitives[7].id, "walk"), (lib.primitives[7].id, "start")])
     b = _fresh(lib, separate_starts=True)
@@ -465,7 +466,7 @@ def test_adapt_trim_runs_the_pi_on_the_target_without_pinning(lib):
 
         def follow(t: float, rt=rt, moved=moved, z=z) -> None:
             rt.command(0.05, 0.0)
-            if t > 2.0 and rt.target_z is not None:  # after the start: the first selection has run
+            if rt.sm.state in MOVING:  # after the start (levelling comes first): the first selection has run
                 moved[0] = max(moved[0], float(np.abs(rt.target_z - z).max()))
 
         with rt:

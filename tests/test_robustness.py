@@ -93,6 +93,8 @@ def test_scores_count_falls_as_leaving_the_cell_and_errors_over_the_upright(lab)
     # cell 0.1 rad/s x 0.03 m/s: run 1 exactly on the boundary (inside), run 2 just beyond in speed,
     # run 3 fell (on its label), the rest exact
     turn[1] += 0.1
+    while abs(turn[1] - prims[1].turn_rate) > 0.1:  # on the boundary whatever the label's last bit: t + 0.1 - t
+        turn[1] = np.nextafter(turn[1], prims[1].turn_rate)  # can round above 0.1 (it did for one label)
     speed[2] += 0.0301
     fallen = np.zeros(8, dtype=bool)
     fallen[3] = True

@@ -221,6 +221,9 @@ class RerunLog:
         moved = np.flatnonzero(np.hypot(*(learned - prior).T) > 1e-4)
         self.rec.log("adaptation/shift", rr.LineStrips2D(np.stack([prior[moved], learned[moved]], axis=1),
                                                           colors=[240, 140, 30]))
+        stance = summary.get("stance_mm")  # the levelled leg heights (runtime/stance.py), mm per leg
+        if isinstance(stance, list) and stance and all(isinstance(h, int | float) for h in stance):
+            self.rec.log("adaptation/stance_mm", rr.BarChart(np.asarray(stance, dtype=np.float64)))
         self.rec.reset_time()
         self.rows += 1
 

@@ -61,11 +61,14 @@ from scipy.linalg import cho_factor, cho_solve, solve_triangular
 from dyretkit.errors import UserError
 from dyretkit.fsutil import atomic_write_text
 from dyretkit.library.primitive import PrimitiveLibrary
+from dyretkit.robot.metadata import load_meta
 from dyretkit.userdata import MAX_JSON_BYTES, finite_float, parse_json, read_bytes, shown
 
 FORMAT = "dyretkit-adaptation"
-FORMAT_VERSION = 2  # 2: observations carry a context ("walk" or "start"); 1 (no context) is read as "walk"
-READS = (1, 2)
+# 3: an optional "stance" (the levelled leg heights, stance.py); 2: observations carry a context ("walk" or
+# "start"); 1 (no context) is read as "walk"
+FORMAT_VERSION = 3
+READS = (1, 2, 3)
 CONTEXTS = ("walk", "start")
 MAX_FILE_BYTES = MAX_JSON_BYTES  # one observation is ~200 bytes: a library of 10 000 gaits in both pools fits
 MAX_COUNT = 10 ** 9  # samples or falls of one gait: a sample is a gait cycle (~1 s), so 30 years of walking
@@ -255,6 +258,7 @@ class Adaptation:
         self.samples = 0
         self.update_ns: list[int] = []  # compute of each posterior update (dyret bench runtime)
         self.update_cpu_ns: list[int] = []
+        self.stance_mm: np.ndarray | None = None  # the levelled leg heights (stance.py), saved with the rest
 
     @classmethod
     def for_selector(cls, selector, cfg: AdaptConfig | None = None, threaded: bool = False) -> Adaptation:
@@ -434,6 +438,7 @@ class Adaptation:
             "mean_shift": (self.gp.mean.mean(axis=0) * self.width).tolist(),
             "observed": [{"id": self.ids[i], "n": int(self.gp.count[i]),
                           "std": (self.gp.std[i] * self.width).tolist()} for i in idx],
+            "stance_mm": None if self.stance_mm is None else np.round(self.stance_mm, 3).tolist(),
             "observed_start": [{"id": self.ids[i], "n": int(self.start_gp.count[i]),
                                 "learned": (self.lo + (self.labels[i] + self.start_gp.mean[i]) * self.width).tolist()}
                                for i in self.start_gp.observed()],
@@ -465,6 +470,10 @@ class Adaptation:
                 "library": {"name": lib.name, "version": lib.version, "sha256": lib.sha256},
                 "units": "residual = achieved - label, [turn_rate rad/s, speed m/s]",
                 "observations": obs}
+        if self.stance_mm is not None:
+            legs = load_meta().legs
+            body["stance"] = {"leg_height_mm": {leg: round(float(h), 4)
+                                                for leg, h in zip(legs, self.stance_mm, strict=True)}}
         return {**body, "sha256": _digest(body)}
 
     def save(self, path: str | Path, robot: str = "") -> None:
@@ -524,15 +533,39 @@ class Adaptation:
             if np.any(sumsq < 0) or np.any(sumsq > max(n, 1) * (2 * MAX_RESIDUAL) ** 2):
                 raise UserError(f"{at}.sumsq: expected a sum of squares >= 0 that fits its mean and count")
             pending.append((index[o["primitive"]], context, n, falls, mean, sumsq))
+        stance = _stance(doc.get("stance"), where)
         for i, context, n, falls, mean, sumsq in pending:
             gp = self.pool(context)
             self.falls[i] += falls
             gp.count[i] += n
             gp.sum[i] += n * mean
             gp.sumsq[i] += sumsq
+        if stance is not None:
+            self.stance_mm = stance
         self.gp.refresh()
         self.start_gp.refresh()
         self._cache = None
+
+
+def _stance(doc: object, where: str) -> np.ndarray | None:
+    """The saved leg heights (mm), checked: every leg of the robot once, each finite and within the
+    levelling's bound, so a made-up file cannot set a leg beyond what levelling itself would."""
+    from dyretkit.runtime.stance import MAX_HEIGHT_MM
+
+    if doc is None:
+        return None
+    legs = load_meta().legs
+    heights = doc.get("leg_height_mm") if isinstance(doc, dict) and set(doc) == {"leg_height_mm"} else None
+    if not isinstance(heights, dict) or set(heights) != set(legs):
+        raise UserError(f"{where}: stance: expected {{leg_height_mm: {{{', '.join(legs)}}}}}")
+    out = []
+    for leg in legs:
+        h = finite_float(heights[leg])
+        if h is None or abs(h) > MAX_HEIGHT_MM:
+            raise UserError(f"{where}: stance.leg_height_mm.{leg}: expected a number from "
+                            f"-{MAX_HEIGHT_MM:g} to {MAX_HEIGHT_MM:g} (mm)")
+        out.append(h)
+    return np.array(out)
 
 
 def _digest(body: dict) -> str:

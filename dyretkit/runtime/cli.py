@@ -55,6 +55,9 @@ def add_runtime_options(p: argparse.ArgumentParser, script: bool = True) -> None
     c.add_argument("--no-adapt-trim", dest="adapt_trim", action="store_false",
                    help="with --adapt: select by the learned model alone, without the closed loop's PI trimming "
                         "its target (the default trims; docs/runtime.md, 'Round 4')")
+    c.add_argument("--no-level", dest="level", action="store_false",
+                   help="with --adapt: do not level the robot while it stands (the default levels it first, "
+                        "then walks; docs/runtime.md, 'Round 7')")
     c.add_argument("--adaptation", metavar="FILE", default=None,
                    help="with --adapt: start from what FILE learned (if it exists) and save to it at the end")
     c.add_argument("--scenario", metavar="NAME|FILE", default=None,
@@ -189,9 +192,13 @@ def runtime_config(args: argparse.Namespace, **settings: object) -> RuntimeConfi
 
     if not (args.rate > 0 and math.isfinite(args.rate)):
         raise UserError(f"--rate must be a positive number of Hz, got {args.rate}")
-    kw = {"rate_hz": args.rate, "closed_loop": args.closed_loop, "adapt": args.adapt, "adapt_trim": args.adapt_trim}
-    if args.adaptation is not None and not args.adapt:
-        raise UserError("--adaptation FILE needs --adapt")
+    kw = {"rate_hz": args.rate, "closed_loop": args.closed_loop, "adapt": args.adapt, "adapt_trim": args.adapt_trim,
+          "level": args.level}
+    if not args.adapt:  # what only adaptation reads is refused without it, not ignored
+        for given, flag in ((args.adaptation is not None, "--adaptation FILE"), (not args.adapt_trim, "--no-adapt-trim"),
+                            (not args.level, "--no-level")):
+            if given:
+                raise UserError(f"{flag} needs --adapt")
     if args.blend is not None:
         kw["blend_s"] = args.blend
     kw.update(settings)
@@ -207,7 +214,7 @@ def runtime_config(args: argparse.Namespace, **settings: object) -> RuntimeConfi
 
 # the settings a flag sets under another name (the rest are --the-setting-name)
 _FLAG_OF = {"rate_hz": "--rate", "blend_s": "--blend", "command_timeout_s": "--deadman",
-            "adapt_trim": "--no-adapt-trim"}
+            "adapt_trim": "--no-adapt-trim", "level": "--no-level"}
 
 
 def _flag(setting: str) -> str:

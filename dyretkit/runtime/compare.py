@@ -55,6 +55,7 @@ def comparison_scripts(demo: Script | None = None) -> list[tuple[str, Script]]:
 WARMUP = ((0.05, 0.0), (0.05, 0.3), (0.05, -0.3), (0.1, 0.0), (0.02, 0.2), (0.08, -0.2))
 WARMUP_S = 5.0
 MODES = ("open", "closed", "adapt")
+LEVEL_LIMIT_S = 20.0  # the warm-up's stand for levelling: MAX_READINGS readings take ~9 s at most
 
 
 def warmup_script() -> Script:
@@ -70,8 +71,9 @@ def _config(mode: str):
 
 
 def warmed_up(library, scenario=None, warmup: Script | None = None):
-    """An adaptation that has walked `warmup` (default: WARMUP, 30 s) on the scenario's robot, as a
-    saved document (each timeline starts from a copy of it, as a second run would load the file)."""
+    """An adaptation that has stood until levelled and then walked `warmup` (default: WARMUP, 30 s) on the
+    scenario's robot, as a saved document (each timeline starts from a copy of it, as a second run would
+    load the file)."""
     from dyretkit.runtime.runtime import Runtime
     from dyretkit.runtime.scenario import loopback_bus
 
@@ -81,6 +83,11 @@ def warmed_up(library, scenario=None, warmup: Script | None = None):
         rt.command(warmup.at(t).speed, warmup.at(t).turn_rate)
 
     with rt:
+        # levelling first (stance.py): the robot stands until it is level, then walks the whole warm-up
+        for _ in range(int(LEVEL_LIMIT_S * rt.cfg.rate_hz)):
+            if rt.leveller is None or not rt.leveller.pending:
+                break
+            rt.step()
         rt.spin(warmup.end, before=follow)
     assert rt.adaptation is not None  # the "adapt" config builds one
     doc = rt.adaptation.to_doc()

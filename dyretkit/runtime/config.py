@@ -52,6 +52,10 @@ class RuntimeConfig:
     # so the integral can move faster than the closed loop's own (measured 0.2-0.8, docs/runtime.md "Round 4";
     # 0.4 since Round 5: the best mean over the changed robots, on the benchmark and on held-out timelines)
     adapt_ki: float = setting(0.4, _AT_LEAST_0)
+    # under adaptation the runtime also levels the robot while it stands (stance.py): a leg set at another
+    # length tilts the robot and scrambles the labels; the heights it finds carry every gait (docs/runtime.md
+    # "Round 7")
+    level: bool = setting(True, _FLAG)
     # report: achieved values are averaged from this long after each segment's start; None = the switch's
     # cross-fade plus one gait cycle (1.5 s by default)
     settle_s: float | None = setting(None, Maybe(Number(0.0, _HOUR)))

@@ -40,6 +40,7 @@ from dyretkit.runtime.safety import CLAMP_KINDS, SafetyLayer
 from dyretkit.runtime.script import Script
 from dyretkit.runtime.selection import Selector
 from dyretkit.runtime.setpoints import GaitGenerator, pose_source, primitive_source
+from dyretkit.runtime.stance import Leveller
 from dyretkit.runtime.state import MOVING, Action, Ramp, Source, State, StateMachine, TickInput, Transition
 from dyretkit.userdata import printable
 
@@ -83,7 +84,13 @@ class Runtime:
         self.report_sink = ReportSink(settle_s, self.achieved, lambda: self._t0_ns)
         # every record to the report, then the log: the report counts an event before a failing log says so
         self._records = Fanout(self.report_sink, self.recorder)
-        self.rest = self.meta.rest_pose.copy()
+        self.base_rest = self.meta.rest_pose.copy()
+        # levelling (stance.py) under adaptation: heights a loaded adaptation file learned are known from the start
+        self.leveller: Leveller | None = None
+        if self.adaptation is not None and c.level:
+            ev = library.evaluation_config()
+            self.leveller = Leveller(ev.femur_mm, ev.tibia_mm, self.adaptation.stance_mm)
+        self._stance_saved = 0  # the leveller's readings when its heights were last handed to adaptation
         self.gen: GaitGenerator | None = None
         self.loop = ControlLoop(self.tick, c.period_ns, bus.lockstep, self._records.loop_timing)
         self._background = BackgroundLoop(self.loop)
@@ -322,6 +329,8 @@ class Runtime:
         js, body = fb.joints, fb.body
         self._stage = "reading the robot state"
         self._read_state(t_ns, js, body, fb.health)
+        self._stage = "levelling"
+        self._level(t_ns, js, body)
         self._stage = "computing the setpoint (library contents)"
         raw = self._setpoint(t_ns, dt)
         self._stage = "the safety layer"
@@ -381,6 +390,36 @@ class Runtime:
                     self._fault("fall")
             self._upright = not fallen
 
+    @property
+    def rest(self) -> np.ndarray:
+        """The rest pose this robot stands in: the model's, plus the levelled stance's offsets."""
+        if self.leveller is None:
+            return self.base_rest
+        return self.base_rest + self.leveller.offsets()
+
+    def _offset(self) -> np.ndarray | None:
+        return None if self.leveller is None else self.leveller.offsets()
+
+    def _level(self, t_ns: int, js: JointState | None, body: BodyState | None) -> None:
+        """While the robot stands still at its rest pose, a levelling reading; a step fades to the new rest."""
+        lv = self.leveller
+        if lv is None:
+            return
+        if (self.sm.state != State.STANDING or self.gen is None or self.gen.fading or js is None
+                or body is None):
+            lv.interrupt()
+            return
+        was_pending = lv.pending
+        if lv.still(t_ns, js.position, js.effort, body.quaternion):
+            self.gen.fade_to(pose_source(self.rest, "rest"), self.cfg.ramp_s)
+            self._event("levelled", lv.stats())
+        if was_pending and not lv.pending:  # the first levelling of this run is done: say what it found
+            heights = ", ".join(f"{leg} {h:+.1f}" for leg, h in lv.stats()["leg_height_mm"].items())
+            self._notice(f"levelled after {lv.readings} reading(s) standing: leg heights {heights} mm")
+        if self.adaptation is not None and lv.readings and lv.readings != self._stance_saved:
+            self.adaptation.stance_mm = lv.heights.copy()  # saved with what adaptation learned
+            self._stance_saved = lv.readings
+
     def _hold(self) -> np.ndarray:
         if self.last_setpoint is not None:
             return self.last_setpoint
@@ -415,8 +454,10 @@ class Runtime:
         once, in the states that obey commands; while arming a command waits (its timeout starts when the
         ramp ends, possibly in this very tick)."""
         d = self.deadman
+        # a walk waits for the first levelling (a few seconds of standing); the dead-man counts meanwhile
+        level_first = self.leveller is not None and self.leveller.pending
         if m.state == State.ARMING:
-            return d.in_force and not self._is_stop(d.value)
+            return d.in_force and not self._is_stop(d.value) and not level_first
         if not m.obeys_commands:
             return False
         age = d.expire(t_ns)
@@ -424,7 +465,7 @@ class Runtime:
             self._event("command_timeout", {"age_s": age})
             if m.state in MOVING and not self._is_stop(d.value):
                 self._notice(f"no fresh command for {age:.2f} s (timeout {d.timeout_s:g} s): ramping to rest")
-        return d.fresh(t_ns) and not self._is_stop(d.value)
+        return d.fresh(t_ns) and not self._is_stop(d.value) and not (level_first and m.state == State.STANDING)
 
     # -- carrying out the state machine's transitions -------------------------------------------------
     def _apply(self, t: Transition | None, dt: float = 0.0) -> None:
@@ -570,7 +611,7 @@ class Runtime:
                               "target_speed": self.selector.denormalise(self.target_z)[1]})
         self.current_primitive = p.id
         assert self.gen is not None  # a switch happens on a running generator (starting, walking)
-        self.gen.fade_to(primitive_source(p), window_s)
+        self.gen.fade_to(primitive_source(p, self._offset()), window_s)
         self.pi.fresh = True  # the next PI sample waits for the new primitive to settle
         self._walk_since_ns = self.t_ns + int(window_s * 1e9)
 
@@ -654,6 +695,7 @@ class Runtime:
             "closed_loop": self.cfg.closed_loop,
             "adapt": self.adaptation is not None,
             "adaptation": None if self.adaptation is None else self.adaptation.stats(),
+            "stance": None if self.leveller is None else self.leveller.stats(),
             "duration_s": dur,
             "falls": sink.falls,
             "switches": sink.switches,

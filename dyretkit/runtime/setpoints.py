@@ -14,7 +14,7 @@ period, so a switch keeps the gait phase.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -31,18 +31,23 @@ class Source:
     primitive: Primitive | None = None
     pose: np.ndarray | None = None
     label: str = ""
+    offset: np.ndarray | None = None  # added to a primitive's setpoints: the levelled stance (stance.py)
+    _period: float = field(default=0.0, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        # the period is read three times a tick (mix period, each source's phase): once here, not per read
+        object.__setattr__(self, "_period", 0.0 if self.primitive is None else _period_s(self.primitive))
 
     @property
     def period(self) -> float | None:
         """The primitive's gait period (its slowest joint's); None for a pose, which has no clock."""
-        if self.primitive is None:
-            return None
-        return _period_s(self.primitive)
+        return None if self.primitive is None else self._period
 
     def at(self, phase: float) -> np.ndarray:
         """The setpoints at gait phase `phase`: a pose is the same at every phase."""
         if self.primitive is not None:
-            return setpoints(self.primitive.params, phase * _period_s(self.primitive))
+            out = setpoints(self.primitive.params, phase * self._period)
+            return out if self.offset is None else out + self.offset
         assert self.pose is not None, "a Source holds a primitive or a pose"  # primitive_source/pose_source
         return self.pose
 
@@ -51,9 +56,9 @@ def _period_s(p: Primitive) -> float:
     return float(np.max(p.params[PERIOD]))
 
 
-def primitive_source(p: Primitive) -> Source:
-    """A library primitive's spline as a source."""
-    return Source(primitive=p, label=p.id)
+def primitive_source(p: Primitive, offset: np.ndarray | None = None) -> Source:
+    """A library primitive's spline as a source, its offsets shifted by `offset` (a levelled stance)."""
+    return Source(primitive=p, label=p.id, offset=None if offset is None else np.array(offset, dtype=np.float64))
 
 
 def pose_source(pose: np.ndarray, label: str) -> Source:

@@ -1,0 +1,243 @@
+"""Levelling: how this robot stands today, learned at rest and applied to every gait as leg heights.
+
+A leg set at another length (a telescopic segment, a worn foot) does not change a single gait's
+amplitudes, but it changes every gait: the library was evolved on a robot standing level on four
+equally loaded feet (within +-5 mm per foot, the robust evaluation's range), and on a tilted robot its
+labels no longer hold (docs/runtime.md, "Round 7": 20 mm on one tibia and the mean label error goes
+from 0.003 to 0.16; levelled, 0.02). What standing shows is enough to undo it:
+
+- the IMU's roll and pitch say how far the chassis plane is from level;
+- the joint efforts say how the weight is shared. Four feet carry a rigid body in three ways that the
+  centre of mass decides (total, roll, pitch) and one it cannot: the diagonal *twist*, the load on one
+  diagonal pair minus the other. A short leg shows as a twist (46 N of 35 N body weight for 20 mm on
+  one tibia), and the nominal robot stands with none.
+
+The correction is four leg heights (mm, positive = that foot further from its hip), in three modes that
+change those three readings (roll, pitch, twist; the fourth, all legs together, changes none of them and
+is left at zero). Each height becomes a change of the leg's knee and hip-pitch offsets that moves its
+foot straight down (the leg's Jacobian at the rest pose), and the runtime adds that change to the rest
+pose and to every primitive's offsets: the gaits then run about the levelled stance. The sensitivity of
+the readings to the modes is measured once per model on the simulated nominal robot; a Newton step on
+it, bounded, converges in two or three readings (a reading is one second of standing still).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# roll, pitch and twist modes over the legs (fl, fr, bl, br): one unit is 1 mm on each leg, signed
+MODE_SIGNS = {"roll": {"left": 1.0, "right": -1.0}, "pitch": {"front": 1.0, "back": -1.0}}
+MAX_HEIGHT_MM = 25.0  # per leg: DyRET's tibia extension range is 0-100 mm, a mis-set leg a fraction of it
+MAX_STEP_MM = 4.0  # per mode and reading: a reading beyond the linear range (a foot off the ground) moves this far
+CONVERGED_MM = 0.5  # a step smaller than this on every leg: level (the nominal robot reads ~0)
+MAX_READINGS = 6  # a robot that does not level in this many readings walks as it stands (no worse than before)
+PROBE_UNITS = 1.0  # the modes are probed +-1 mm on the nominal robot to measure the sensitivity
+SETTLE_S = 2.0  # the simulated nominal robot stands this long before a probe's reading
+
+
+@dataclass(frozen=True)
+class StanceModel:
+    """What levelling needs of the robot's model: the modes, the height -> joint map, and the nominal
+    robot's readings and their sensitivity to the modes."""
+
+    legs: tuple[str, ...]
+    modes: np.ndarray  # (3, L): roll, pitch, twist over the legs, 1 mm per unit
+    to_joints: np.ndarray  # (J, L): joint offset change (rad) per mm of each leg's height
+    nominal: np.ndarray  # (3,) the nominal robot's reading at rest: roll, pitch (deg), twist (N)
+    sensitivity: np.ndarray  # (3, 3) d reading / d mode unit
+
+    def offsets(self, heights_mm: np.ndarray) -> np.ndarray:
+        """The joint offsets (rad, per joint) that set each leg `heights_mm` longer."""
+        return self.to_joints @ np.asarray(heights_mm, dtype=np.float64)
+
+    def step(self, reading: np.ndarray) -> np.ndarray:
+        """The change of leg heights (mm) that brings `reading` to the nominal robot's, one bounded
+        Newton step in the three modes."""
+        units = np.linalg.solve(self.sensitivity, np.asarray(reading) - self.nominal)
+        return -np.clip(units, -MAX_STEP_MM, MAX_STEP_MM) @ self.modes
+
+
+class Kinematics:
+    """Foot Jacobians of the model at a measured pose, to read the feet's loads from the joint efforts."""
+
+    def __init__(self, femur_mm: float = 0.0, tibia_mm: float = 0.0):
+        import mujoco
+
+        from dyretkit.robot.build import build_model
+        from dyretkit.robot.metadata import load_meta
+
+        self.meta = load_meta()
+        self.model = build_model(femur_mm, tibia_mm)
+        self.data = mujoco.MjData(self.model)
+        self._feet = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot") for leg in self.meta.legs]
+        # each leg's three joints' dofs (canonical joint order is the MJCF's, checked in tests)
+        self._dofs = [self.model.jnt_dofadr[1 + 3 * i: 4 + 3 * i] for i in range(len(self.meta.legs))]
+
+    def jacobians(self, joints: np.ndarray, quaternion: np.ndarray | None = None) -> list[np.ndarray]:
+        """Per leg, the (3, 3) world-frame Jacobian of its foot's position by its three joints."""
+        import mujoco
+
+        m, d = self.model, self.data
+        d.qpos[:] = m.qpos0
+        if quaternion is not None:
+            d.qpos[3:7] = quaternion
+        d.qpos[7:7 + len(joints)] = joints
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        out = []
+        for g, dofs in zip(self._feet, self._dofs, strict=True):
+            jp = np.zeros((3, m.nv))
+            mujoco.mj_jacGeom(m, d, jp, None, g)
+            out.append(jp[:, dofs])
+        return out
+
+    def reading(self, joints: np.ndarray, effort: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
+        """(roll deg, pitch deg, twist N) of a robot standing still: the chassis tilt from the IMU's
+        quaternion (w x y z), the diagonal load difference from the efforts (F = -J^-T tau per leg)."""
+        w, x, y, z = (float(v) for v in quaternion)
+        roll = math.degrees(math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)))
+        pitch = math.degrees(math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))))
+        loads = []
+        for i, jac in enumerate(self.jacobians(joints, quaternion)):
+            loads.append(float(-np.linalg.solve(jac.T, effort[3 * i: 3 * i + 3])[2]))
+        return np.array([roll, pitch, self._twist(np.array(loads))])
+
+    def _twist(self, loads: np.ndarray) -> float:
+        meta = self.meta
+        sign = [1.0 if (meta.side[leg] == "left") == leg.startswith("f") else -1.0 for leg in meta.legs]
+        return float(np.dot(sign, loads))
+
+    def modes(self) -> np.ndarray:
+        """(3, L) roll, pitch and twist over the legs: +-1 by side, by end, and by diagonal."""
+        meta = self.meta
+        roll = [MODE_SIGNS["roll"][meta.side[leg]] for leg in meta.legs]
+        pitch = [MODE_SIGNS["pitch"]["front" if leg.startswith("f") else "back"] for leg in meta.legs]
+        twist = [r * p for r, p in zip(roll, pitch, strict=True)]
+        return np.array([roll, pitch, twist], dtype=np.float64)
+
+    def height_map(self) -> np.ndarray:
+        """(J, L): per mm of a leg's height, its knee and hip-pitch change that moves the foot straight
+        down at the rest pose (the abduction joint is left alone)."""
+        meta = self.meta
+        out = np.zeros((len(meta.joints), len(meta.legs)))
+        for i, jac in enumerate(self.jacobians(meta.rest_pose)):
+            sagittal = jac[[0, 2]][:, 1:3]  # x and z of the foot by the leg's two pitch joints
+            dq = np.linalg.solve(sagittal, np.array([0.0, -1e-3]))
+            out[3 * i + 1: 3 * i + 3, i] = dq
+        return out
+
+
+def _stand(femur_mm: float, tibia_mm: float, kin: Kinematics, to_joints: np.ndarray,
+           heights_mm: np.ndarray) -> np.ndarray:
+    from dyretkit.robot.physics import SimRobot
+
+    robot = SimRobot(femur_mm=femur_mm, tibia_mm=tibia_mm)
+    robot.set_targets(kin.meta.rest_pose + to_joints @ heights_mm)
+    robot.step(SETTLE_S)
+    js, body = robot.joint_state(), robot.body_state()
+    return kin.reading(js.position, js.effort, body.quaternion)
+
+
+@functools.lru_cache(maxsize=4)
+def stance_model(femur_mm: float = 0.0, tibia_mm: float = 0.0) -> StanceModel:
+    """The model's levelling data, measured on the simulated nominal robot (about 0.5 s, once per process
+    and leg extension): the nominal robot's reading and the readings' sensitivity to the three modes."""
+    kin = Kinematics(femur_mm, tibia_mm)
+    modes, to_joints = kin.modes(), kin.height_map()
+    nominal = _stand(femur_mm, tibia_mm, kin, to_joints, np.zeros(len(kin.meta.legs)))
+    sens = np.zeros((3, 3))
+    for k in range(3):
+        up = _stand(femur_mm, tibia_mm, kin, to_joints, PROBE_UNITS * modes[k])
+        down = _stand(femur_mm, tibia_mm, kin, to_joints, -PROBE_UNITS * modes[k])
+        sens[:, k] = (up - down) / (2 * PROBE_UNITS)
+    return StanceModel(kin.meta.legs, modes, to_joints, nominal, sens)
+
+
+class Leveller:
+    """The runtime's side of levelling: readings while the robot stands still, a step after each, and
+    the leg heights every setpoint carries. Until the stance is known (levelled in this run, or loaded
+    from the robot's adaptation file) the runtime holds a walk command back (`pending`)."""
+
+    def __init__(self, femur_mm: float = 0.0, tibia_mm: float = 0.0, heights_mm: np.ndarray | None = None,
+                 settle_s: float = 0.75, window_s: float = 0.5):
+        self.model = stance_model(float(femur_mm), float(tibia_mm))
+        self.kin = Kinematics(femur_mm, tibia_mm)  # its own scratch data: the cached model's is shared
+        self.known = heights_mm is not None
+        self.heights = (np.zeros(len(self.model.legs)) if heights_mm is None
+                        else np.asarray(heights_mm, dtype=np.float64).copy())
+        self.settle_ns = int(settle_s * 1e9)
+        self.window_ns = int(window_s * 1e9)
+        self.readings = 0
+        self._stand_readings = 0  # readings in this stand: levelling stops when level or after MAX_READINGS
+        self.skipped = 0  # readings that were not finite (a bad effort or IMU value): never acted on
+        self._since: int | None = None
+        self._sum: list[np.ndarray] | None = None
+        self._n = 0
+
+    @property
+    def pending(self) -> bool:
+        """Whether a walk command waits for levelling: the stance is not known yet and readings are left."""
+        return not self.known and self.readings < MAX_READINGS
+
+    def offsets(self) -> np.ndarray:
+        """The joint offsets (rad) every setpoint carries: the rest pose's and every primitive's."""
+        return self.model.offsets(self.heights)
+
+    def interrupt(self) -> None:
+        """The robot is not standing still at the levelled rest: the next reading starts afresh."""
+        self._since, self._sum, self._n = None, None, 0
+        self._stand_readings = 0
+
+    def _reading_done(self) -> None:
+        self._since, self._sum, self._n = None, None, 0
+        self.readings += 1
+        self._stand_readings += 1
+
+    def still(self, t_ns: int, joints: np.ndarray, effort: np.ndarray, quaternion: np.ndarray) -> bool:
+        """One tick of standing still at the levelled rest pose; True when a reading moved the heights
+        (the runtime then fades to the new rest pose, and the next reading waits for it to settle). A
+        stand levels until a step is below CONVERGED_MM or MAX_READINGS readings were taken; the next
+        stand (after walking) checks again."""
+        if self._stand_readings >= MAX_READINGS:
+            return False
+        if self._since is None:
+            self._since = t_ns
+        if t_ns - self._since < self.settle_ns:
+            return False
+        sample = (np.asarray(joints, np.float64), np.asarray(effort, np.float64), np.asarray(quaternion, np.float64))
+        self._sum = list(sample) if self._sum is None else [a + b for a, b in zip(self._sum, sample, strict=True)]
+        self._n += 1
+        if t_ns - self._since < self.settle_ns + self.window_ns:
+            return False
+        j, e, q = (s / self._n for s in self._sum)
+        self._reading_done()  # another reading, if one is due, starts settling when the fade it causes ends
+        try:
+            reading = self.kin.reading(j, e, q / np.linalg.norm(q))
+            step = self.model.step(reading)
+        except np.linalg.LinAlgError:  # a leg stretched straight: no load can be read from it
+            reading = step = np.full(len(self.model.legs), np.nan)
+        if not np.all(np.isfinite(step)):
+            self.skipped += 1
+            self._settled_if_out()
+            return False
+        if np.max(np.abs(step)) < CONVERGED_MM:
+            self.known = True
+            self._stand_readings = MAX_READINGS  # level: nothing more to read in this stand
+            return False
+        self.heights = np.clip(self.heights + step, -MAX_HEIGHT_MM, MAX_HEIGHT_MM)
+        self._settled_if_out()
+        return True
+
+    def _settled_if_out(self) -> None:
+        """Out of readings in this stand: the robot walks with the heights it has (no worse than unlevelled)."""
+        if self._stand_readings >= MAX_READINGS:
+            self.known = True
+
+    def stats(self) -> dict:
+        """For the run's report: the heights (mm per leg), how many readings, and whether it levelled."""
+        return {"leg_height_mm": {leg: round(float(h), 3) for leg, h in zip(self.model.legs, self.heights, strict=True)},
+                "readings": self.readings, "skipped": self.skipped, "known": self.known}
