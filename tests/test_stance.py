@@ -292,3 +292,33 @@ def test_the_levelling_is_logged_to_mcap_and_drawn_in_rerun(tmp_path, capsys):
     assert last["stance_mm"] == pytest.approx(heights, abs=1e-3)
     drawn = {str(ch.entity_path) for ch in RrdReader(log / "run.rrd").stream().to_chunks()}
     assert "/adaptation/stance_mm" in drawn
+
+
+def test_a_bus_with_no_imu_walks_at_once_instead_of_waiting_to_level(lib):
+    """The real robot over CAN reports no body orientation today: levelling has nothing to read, so it
+    gives up and the walk command is obeyed (it used to wait for readings that never come). A real CanBus
+    on python-can's virtual interface, the firmware emulator in its own thread with no simulated body."""
+    import uuid
+
+    import can
+
+    from dyretkit.bus.can import CanBus
+    from dyretkit.bus.can_options import CanOptions
+    from dyretkit.can.emulator import FirmwareEmulator
+
+    ch = f"dyret-level-{uuid.uuid4().hex[:8]}"
+    emu = FirmwareEmulator(can.Bus(interface="virtual", channel=ch), None, control_period_s=0.01)
+    emu.start()
+    notices: list[str] = []
+    try:
+        bus = CanBus(CanOptions(interface="virtual", channel=ch))
+        rt = Runtime(lib, bus, RuntimeConfig(adapt=True), on_notice=notices.append)
+        states = []
+        with rt:
+            rt.spin(3.0, before=lambda t: (rt.command(0.05, 0.0), states.append(rt.sm.state)))
+            assert rt.sm.state in (State.STARTING, State.WALKING), rt.sm.state
+        assert rt.leveller.unavailable and rt.leveller.readings == 0 and np.all(rt.leveller.heights == 0)
+        assert any("levelling skipped" in n for n in notices)
+    finally:
+        emu.stop()
+        emu.bus.shutdown()

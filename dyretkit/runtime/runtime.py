@@ -405,6 +405,10 @@ class Runtime:
         lv = self.leveller
         if lv is None:
             return
+        if body is None and lv.pending and self.sm.state == State.STANDING:
+            # no IMU on this bus (the real robot over CAN today): nothing to level by, so no wait for it
+            lv.give_up("the bus reports no body orientation (IMU)")
+            self._notice("levelling skipped: the bus reports no body orientation (IMU); walking as it stands")
         if (self.sm.state != State.STANDING or self.gen is None or self.gen.fading or js is None
                 or body is None):
             lv.interrupt()

@@ -174,6 +174,7 @@ class Leveller:
         self.readings = 0
         self._stand_readings = 0  # readings in this stand: levelling stops when level or after MAX_READINGS
         self.skipped = 0  # readings that were not finite (a bad effort or IMU value): never acted on
+        self.unavailable: str | None = None  # why this robot cannot be levelled (no IMU on its bus)
         self._since: int | None = None
         self._sum: list[np.ndarray] | None = None
         self._n = 0
@@ -186,6 +187,12 @@ class Leveller:
     def offsets(self) -> np.ndarray:
         """The joint offsets (rad) every setpoint carries: the rest pose's and every primitive's."""
         return self.model.offsets(self.heights)
+
+    def give_up(self, reason: str) -> None:
+        """Levelling cannot read this robot (its bus reports no body orientation): it walks as it stands,
+        at once, instead of waiting for readings that never come."""
+        self.unavailable = reason
+        self.known = True
 
     def interrupt(self) -> None:
         """The robot is not standing still at the levelled rest: the next reading starts afresh."""
@@ -240,4 +247,5 @@ class Leveller:
     def stats(self) -> dict:
         """For the run's report: the heights (mm per leg), how many readings, and whether it levelled."""
         return {"leg_height_mm": {leg: round(float(h), 3) for leg, h in zip(self.model.legs, self.heights, strict=True)},
-                "readings": self.readings, "skipped": self.skipped, "known": self.known}
+                "readings": self.readings, "skipped": self.skipped, "known": self.known,
+                "unavailable": self.unavailable}
