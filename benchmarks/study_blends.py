@@ -19,9 +19,7 @@ About 3 minutes per scenario on one core (about 1 900 evaluations each).
 
 from __future__ import annotations
 
-import argparse
 import itertools
-import sys
 
 import numpy as np
 
@@ -99,30 +97,22 @@ def study(lib, scenario) -> dict:
             "slowed_clock_proportional": f"{sum(clock)} of {len(clock)}", "falls": int((~up).sum())}
 
 
-def main(argv: list[str] | None = None) -> int:
-    from dyretkit.errors import UserError
-    from dyretkit.library.loader import default_library_dir, load_library
-    from dyretkit.runtime.compare import fmt4
-    from dyretkit.runtime.scenario import load_scenario
+COLUMNS = ["scenario", "gaits in the region", "floor (best gait)", "best blend of two",
+           "neighbour blends near the line between", "slowed clock proportional", "falls"]
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--library", default=None, help="library directory (default: the shipped one)")
-    ap.add_argument("--scenarios", default="nominal,short-leg,low-friction,payload")
-    a = ap.parse_args(argv)
-    try:
-        lib = load_library(a.library or default_library_dir())
-        scenarios = [load_scenario(name) for name in a.scenarios.split(",")]  # all refused before any work
-        print("| scenario | gaits in the region | floor (best gait) | best blend of two | neighbour blends "
-              "near the line between | slowed clock proportional | falls |")
-        print("|---|---|---|---|---|---|---|")
-        for sc in scenarios:
-            r = study(lib, sc)
-            print(f"| {sc.name} | {r['gaits']} | {fmt4(r['floor'])} | {fmt4(r['best_blend'])} | "
-                  f"{r['neighbour_blends_between']} | {r['slowed_clock_proportional']} | {r['falls']} |", flush=True)
-    except UserError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    return 0
+
+def row(lib, sc) -> list[str]:
+    from dyretkit.runtime.compare import fmt4
+
+    r = study(lib, sc)
+    return [sc.name, str(r["gaits"]), fmt4(r["floor"]), fmt4(r["best_blend"]), r["neighbour_blends_between"],
+            r["slowed_clock_proportional"], str(r["falls"])]
+
+
+def main(argv: list[str] | None = None) -> int:
+    from dyretkit.runtime.compare import scenario_study
+
+    return scenario_study(argv, __doc__, "nominal,short-leg,low-friction,payload", COLUMNS, row)
 
 
 if __name__ == "__main__":

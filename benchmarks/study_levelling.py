@@ -17,9 +17,6 @@ About 15 s per scenario on one core.
 
 from __future__ import annotations
 
-import argparse
-import sys
-
 import numpy as np
 
 
@@ -64,32 +61,25 @@ def study(lib, scenario) -> dict:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    from dyretkit.errors import UserError
-    from dyretkit.library.loader import default_library_dir, load_library
-    from dyretkit.runtime.compare import fmt4
-    from dyretkit.runtime.scenario import load_scenario
+COLUMNS = ["scenario", "leg heights fl / fr / bl / br (mm)", "readings", "label error as stored", "levelled",
+           "floor as stored", "levelled", "falls (stored / levelled)"]
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--library", default=None, help="library directory (default: the shipped one)")
-    ap.add_argument("--scenarios", default="nominal,low-friction,weak-servos,weak-knee,blocked-servo,short-leg,payload")
-    a = ap.parse_args(argv)
-    try:
-        lib = load_library(a.library or default_library_dir())
-        scenarios = [load_scenario(name) for name in a.scenarios.split(",")]  # all refused before any work
-        print("| scenario | leg heights fl / fr / bl / br (mm) | readings | label error as stored | levelled | "
-              "floor as stored | levelled | falls (stored / levelled) |")
-        print("|---|---|---|---|---|---|---|---|")
-        for sc in scenarios:
-            r = study(lib, sc)
-            s, lv = r["as stored"], r["levelled"]
-            print(f"| {sc.name} | {' / '.join(f'{h:+.1f}' for h in r['heights_mm'])} | {r['readings']} | "
-                  f"{s['label_error']:.3f} | {lv['label_error']:.3f} | {fmt4(s['floor'])} | {fmt4(lv['floor'])} | "
-                  f"{s['falls']} / {lv['falls']} |", flush=True)
-    except UserError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    return 0
+
+def row(lib, sc) -> list[str]:
+    from dyretkit.runtime.compare import fmt4
+
+    r = study(lib, sc)
+    s, lv = r["as stored"], r["levelled"]
+    return [sc.name, " / ".join(f"{h:+.1f}" for h in r["heights_mm"]), str(r["readings"]),
+            f"{s['label_error']:.3f}", f"{lv['label_error']:.3f}", fmt4(s["floor"]), fmt4(lv["floor"]),
+            f"{s['falls']} / {lv['falls']}"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    from dyretkit.runtime.compare import scenario_study
+
+    return scenario_study(argv, __doc__, "nominal,low-friction,weak-servos,weak-knee,blocked-servo,short-leg,payload",
+                          COLUMNS, row)
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ tests/test_runtime_shipped.py assert on the same numbers.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 
 from dyretkit.resources import resource_dir
 from dyretkit.runtime.script import Script, load_script, parse_script
@@ -310,6 +311,34 @@ def scenario_table(out: dict) -> str:
         lines.append(f"| {name} | {cell(r, 'open')} | {cell(r, 'closed')} | {cell(r, 'adapt')} | {ratio} | "
                      f"{fmt4(fl)} | {x(fl, nf)} | {over} | {shared} | {falls} |")
     return "\n".join(lines)
+
+
+def scenario_study(argv: list[str] | None, doc: str, default_scenarios: str, columns: list[str],
+                   row: Callable[[object, object], list[str]]) -> int:
+    """The command line of the benchmarks/study_*.py scripts: a library, a list of scenarios (every name
+    checked before any work), and one Markdown table row per scenario as `row(library, scenario)` gives
+    it; a bad library or scenario is one line and exit 2."""
+    import sys
+
+    from dyretkit.errors import UserError
+    from dyretkit.library.loader import default_library_dir, load_library
+    from dyretkit.runtime.scenario import load_scenario
+
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--library", default=None, help="library directory (default: the shipped one)")
+    ap.add_argument("--scenarios", default=default_scenarios)
+    a = ap.parse_args(argv)
+    try:
+        lib = load_library(a.library or default_library_dir())
+        scenarios = [load_scenario(name) for name in a.scenarios.split(",")]
+        print("| " + " | ".join(columns) + " |")
+        print("|" + "---|" * len(columns))
+        for sc in scenarios:
+            print("| " + " | ".join(row(lib, sc)) + " |", flush=True)
+    except UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
