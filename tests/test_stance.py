@@ -34,6 +34,13 @@ def lib():
     return load_library(default_library_dir())
 
 
+@pytest.fixture(autouse=True)
+def _measured_afresh():
+    """Each test measures the levelling data itself (0.4 s), so a test sees what the code computes now,
+    not a value cached by an earlier test (mutation testing forks after one run has filled the cache)."""
+    stance_model.cache_clear()
+
+
 def _stand(lib, scenario, seconds=6.0, adaptation=None, **cfg):
     sc = None if scenario == "nominal" else load_scenario(scenario)
     rt = Runtime(lib, loopback_bus(sc), RuntimeConfig(adapt=True, **cfg), adaptation=adaptation)
@@ -322,3 +329,69 @@ def test_a_bus_with_no_imu_walks_at_once_instead_of_waiting_to_level(lib):
     finally:
         emu.stop()
         emu.bus.shutdown()
+
+
+def _tilted(roll_rad: float, scale: float = 1.0) -> np.ndarray:
+    return scale * np.array([np.cos(roll_rad / 2), np.sin(roll_rad / 2), 0.0, 0.0])
+
+
+def test_a_reading_is_the_mean_of_the_window_after_the_settle_exactly():
+    """Ticks every 10 ms from standing still: samples from 0.75 s to 1.25 s inclusive (51 ticks) make one
+    reading, returned on the 1.25 s tick, and it is the reading of their mean (the IMU's quaternion
+    normalised: a reading does not depend on its length)."""
+    lv = Leveller()
+    rest = lv.kin.meta.rest_pose
+    rng = np.random.default_rng(3)
+    efforts = [rng.normal(0.0, 0.5, 12) for _ in range(200)]
+    moved_at = []
+    for k in range(200):
+        if lv.still(k * 10_000_000, rest, efforts[k], _tilted(0.02, scale=2.0)):
+            moved_at.append(k)
+        if lv.readings:
+            break
+    assert k == 125 and lv.last_samples == 51
+    expected = lv.kin.reading(rest, np.mean(efforts[75:126], axis=0), _tilted(0.02))
+    np.testing.assert_allclose(lv.last_reading, expected, rtol=1e-12, atol=1e-12)
+    assert moved_at == ([125] if np.max(np.abs(lv.model.step(expected))) >= CONVERGED_MM else [])
+    assert lv.stats()["last_reading"] == pytest.approx(list(expected), abs=1e-4)
+
+
+def test_still_says_true_only_on_a_reading_that_moved_the_legs():
+    lv = Leveller()
+    rest = lv.kin.meta.rest_pose
+    said = [lv.still(k * 10_000_000, rest, np.zeros(12), _tilted(0.05)) for k in range(400)]
+    assert sum(said) == lv.readings >= 2  # a 3-degree roll, steps of at most 4 mm a mode: each reading moves
+    # the next reading settles afresh from the tick after the last (in a run, after the fade it caused)
+    assert [k for k, s in enumerate(said) if s][:2] == [125, 251]
+
+
+def test_a_leg_stretched_straight_is_skipped_not_raised():
+    """All joints at zero: each leg straight down, its foot Jacobian singular, no load can be read."""
+    lv = Leveller()
+    _feed(lv, np.zeros(12), np.ones(12), _tilted(0.0), 2.6)
+    assert lv.skipped == 2 and lv.readings == 2 and np.all(lv.heights == 0.0)
+    assert lv.last_reading is not None and np.all(np.isnan(lv.last_reading))
+    assert lv.stats()["last_reading"] == [None, None, None]
+
+
+def test_the_step_is_from_the_nominal_reading_and_bounded_both_ways():
+    m = stance_model()
+    model = type(m)(m.legs, m.modes, m.to_joints, np.array([1.0, -2.0, 30.0]), np.eye(3))
+    assert np.all(model.step(np.array([1.0, -2.0, 30.0])) == 0.0)  # the nominal robot's reading: no step
+    up = model.step(np.array([1.0 - 100.0, -2.0, 30.0]))  # far below in roll: +MAX_STEP_MM on that mode
+    np.testing.assert_allclose(up, MAX_STEP_MM * m.modes[0])
+    down = model.step(np.array([1.0, -2.0, 30.0 + 100.0]))
+    np.testing.assert_allclose(down, -MAX_STEP_MM * m.modes[2])
+    assert model.offsets(np.array([1, 0, 0, 0])).dtype == np.float64
+    np.testing.assert_array_equal(model.offsets([1, 0, 0, 0]), m.to_joints[:, 0])
+
+
+def test_the_leveller_measures_the_library_s_own_leg_extensions():
+    """A library evolved with extended legs is levelled on that model (femur and tibia as given)."""
+    from dyretkit.robot.build import build_model
+
+    lv = Leveller(femur_mm=5.0, tibia_mm=20.0)
+    assert lv.model is stance_model(5.0, 20.0) and lv.model is not stance_model()
+    ref = build_model(5.0, 20.0)
+    np.testing.assert_array_equal(lv.kin.model.geom_pos, ref.geom_pos)
+    np.testing.assert_array_equal(lv.kin.model.body_pos, ref.body_pos)

@@ -175,6 +175,8 @@ class Leveller:
         self._stand_readings = 0  # readings in this stand: levelling stops when level or after MAX_READINGS
         self.skipped = 0  # readings that were not finite (a bad effort or IMU value): never acted on
         self.unavailable: str | None = None  # why this robot cannot be levelled (no IMU on its bus)
+        self.last_reading: np.ndarray | None = None  # (roll deg, pitch deg, twist N) of the last reading
+        self.last_samples = 0  # the ticks it averaged
         self._since: int | None = None
         self._sum: list[np.ndarray] | None = None
         self._n = 0
@@ -221,12 +223,14 @@ class Leveller:
         if t_ns - self._since < self.settle_ns + self.window_ns:
             return False
         j, e, q = (s / self._n for s in self._sum)
+        self.last_samples = self._n
         self._reading_done()  # another reading, if one is due, starts settling when the fade it causes ends
         try:
             reading = self.kin.reading(j, e, q / np.linalg.norm(q))
             step = self.model.step(reading)
         except np.linalg.LinAlgError:  # a leg stretched straight: no load can be read from it
-            reading = step = np.full(len(self.model.legs), np.nan)
+            reading, step = np.full(3, np.nan), np.full(len(self.model.legs), np.nan)
+        self.last_reading = reading
         if not np.all(np.isfinite(step)):
             self.skipped += 1
             self._settled_if_out()
@@ -248,4 +252,6 @@ class Leveller:
         """For the run's report: the heights (mm per leg), how many readings, and whether it levelled."""
         return {"leg_height_mm": {leg: round(float(h), 3) for leg, h in zip(self.model.legs, self.heights, strict=True)},
                 "readings": self.readings, "skipped": self.skipped, "known": self.known,
-                "unavailable": self.unavailable}
+                "unavailable": self.unavailable,
+                "last_reading": None if self.last_reading is None else
+                [round(float(x), 4) if np.isfinite(x) else None for x in self.last_reading]}
