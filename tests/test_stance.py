@@ -224,6 +224,8 @@ def test_a_robot_that_cannot_be_levelled_stays_within_bounds_and_stops_waiting()
     tilt = np.array([np.cos(0.2), np.sin(0.2), 0.0, 0.0])  # 23 degrees of roll, forever
     _feed(lv, lv.kin.meta.rest_pose, np.zeros(12), tilt, 30.0)
     assert lv.readings == MAX_READINGS and lv.known and not lv.pending
+    assert _feed(lv, lv.kin.meta.rest_pose, np.zeros(12), tilt, 5.0, t0=5 * 10 ** 10) == 0  # this stand is done
+    assert lv.readings == MAX_READINGS
     assert np.all(np.abs(lv.heights) <= MAX_HEIGHT_MM)
     assert np.max(np.abs(lv.heights)) == pytest.approx(MAX_READINGS * MAX_STEP_MM)  # one bounded step each
     lv.interrupt()  # walked, and stands again: another stand's readings, still within the bound
@@ -234,8 +236,8 @@ def test_a_robot_that_cannot_be_levelled_stays_within_bounds_and_stops_waiting()
 
 def test_a_step_smaller_than_the_tolerance_ends_levelling():
     lv = Leveller()
-    assert lv.pending
-    _feed(lv, lv.kin.meta.rest_pose, np.zeros(12), np.array([1.0, 0, 0, 0]), 2.0)
+    assert lv.pending and lv.unavailable is None and lv.stats()["unavailable"] is None
+    assert _feed(lv, lv.kin.meta.rest_pose, np.zeros(12), np.array([1.0, 0, 0, 0]), 2.0) == 0
     model = lv.model
     step = model.step(lv.kin.reading(lv.kin.meta.rest_pose, np.zeros(12), np.array([1.0, 0, 0, 0])))
     assert np.max(np.abs(step)) < CONVERGED_MM
@@ -340,6 +342,7 @@ def test_a_reading_is_the_mean_of_the_window_after_the_settle_exactly():
     reading, returned on the 1.25 s tick, and it is the reading of their mean (the IMU's quaternion
     normalised: a reading does not depend on its length)."""
     lv = Leveller()
+    lv.interrupt()  # a stand interrupted before it began starts from nothing, too
     rest = lv.kin.meta.rest_pose
     rng = np.random.default_rng(3)
     efforts = [rng.normal(0.0, 0.5, 12) for _ in range(200)]
@@ -361,6 +364,7 @@ def test_still_says_true_only_on_a_reading_that_moved_the_legs():
     rest = lv.kin.meta.rest_pose
     said = [lv.still(k * 10_000_000, rest, np.zeros(12), _tilted(0.05)) for k in range(400)]
     assert sum(said) == lv.readings >= 2  # a 3-degree roll, steps of at most 4 mm a mode: each reading moves
+    assert lv.last_samples == 51  # the second reading averages its own window, nothing of the first
     # the next reading settles afresh from the tick after the last (in a run, after the fade it caused)
     assert [k for k, s in enumerate(said) if s][:2] == [125, 251]
 
@@ -395,3 +399,32 @@ def test_the_leveller_measures_the_library_s_own_leg_extensions():
     ref = build_model(5.0, 20.0)
     np.testing.assert_array_equal(lv.kin.model.geom_pos, ref.geom_pos)
     np.testing.assert_array_equal(lv.kin.model.body_pos, ref.body_pos)
+
+
+def test_roll_and_pitch_are_read_from_the_quaternion():
+    """A chassis rolled 0.1 rad and pitched -0.05 rad (yaw 0.7, which levelling ignores) reads exactly that."""
+    kin = Kinematics()
+    r, p, y = 0.1, -0.05, 0.7
+    cr, sr, cp, sp, cy, sy = np.cos(r / 2), np.sin(r / 2), np.cos(p / 2), np.sin(p / 2), np.cos(y / 2), np.sin(y / 2)
+    q = np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                  cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])  # ZYX, w x y z
+    reading = kin.reading(kin.meta.rest_pose, np.zeros(12), q)
+    assert reading[0] == pytest.approx(np.degrees(r), abs=1e-9)
+    assert reading[1] == pytest.approx(np.degrees(p), abs=1e-9)
+
+
+def test_the_defaults_are_the_library_s_unextended_model():
+    from dyretkit.robot.build import build_model
+
+    assert Kinematics().model is build_model() and Leveller().model is stance_model(0.0, 0.0)
+    lv = Leveller()
+    assert (lv.settle_ns, lv.window_ns) == (750_000_000, 500_000_000)
+
+
+def test_the_report_s_stance_says_what_levelling_did(lib):
+    rt = _stand(lib, "short-leg", 8.0)
+    lv = rt.leveller
+    st = rt.report()["stance"]
+    assert set(st) == {"leg_height_mm", "readings", "skipped", "known", "unavailable", "last_reading"}
+    assert st["leg_height_mm"] == {leg: round(float(h), 3) for leg, h in zip(lv.model.legs, lv.heights, strict=True)}
+    assert (st["readings"], st["skipped"], st["known"], st["unavailable"]) == (lv.readings, 0, True, None)
