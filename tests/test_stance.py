@@ -208,7 +208,7 @@ def test_a_reading_that_is_not_finite_never_moves_a_leg():
     lv = Leveller()
     q = np.array([1.0, 0.0, 0.0, 0.0])
     effort = np.full(12, np.nan)
-    _feed(lv, lv.kin.meta.rest_pose, effort, q, 10.0)
+    assert _feed(lv, lv.kin.meta.rest_pose, effort, q, 10.0) == 0  # never a step
     assert lv.skipped >= 1 and np.all(lv.heights == 0.0)
     assert not lv.pending  # after MAX_READINGS bad readings the robot walks as it stands
     lv2 = Leveller()
@@ -428,3 +428,40 @@ def test_the_report_s_stance_says_what_levelling_did(lib):
     assert set(st) == {"leg_height_mm", "readings", "skipped", "known", "unavailable", "last_reading"}
     assert st["leg_height_mm"] == {leg: round(float(h), 3) for leg, h in zip(lv.model.legs, lv.heights, strict=True)}
     assert (st["readings"], st["skipped"], st["known"], st["unavailable"]) == (lv.readings, 0, True, None)
+
+
+def _contact_loads(robot, legs) -> np.ndarray:
+    """Each foot's vertical ground force as MuJoCo's contact solver has it: the truth a load estimate from
+    joint efforts is checked against."""
+    m, d = robot.model, robot.data
+    feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot") for leg in legs]
+    out, f6 = np.zeros(len(legs)), np.zeros(6)
+    for i in range(d.ncon):
+        c = d.contact[i]
+        for k, g in enumerate(feet):
+            if g in (c.geom1, c.geom2):
+                mujoco.mj_contactForce(m, d, i, f6)
+                out[k] += (c.frame.reshape(3, 3).T @ f6[:3])[2] * (1.0 if g == c.geom2 else -1.0)
+    return out
+
+
+@pytest.mark.parametrize("scenario", ["nominal", "short-leg"])
+def test_the_loads_read_from_the_efforts_are_the_contact_forces_less_each_leg_s_own_weight(scenario):
+    """Standing still, each foot's load from its leg's efforts is the contact force on that foot less a
+    constant (the leg's own weight, which the efforts hold up): the same on a level and a tilted robot, so
+    the twist levelling reads is the contacts' twist."""
+    from dyretkit.robot.build import build_model
+    from dyretkit.robot.physics import SimRobot
+    from dyretkit.robot.variation import vary_model
+
+    kin = Kinematics()
+    model = build_model() if scenario == "nominal" else vary_model(build_model(), load_scenario(scenario).variation)
+    robot = SimRobot(model=model)
+    robot.set_targets(kin.meta.rest_pose)
+    robot.step(2.0)
+    js, body = robot.joint_state(), robot.body_state()
+    bias = kin.loads(js.position, js.effort, body.quaternion) - _contact_loads(robot, kin.meta.legs)
+    assert np.ptp(bias) < 0.7  # one constant for every leg (4.2 N here: below the leg's 0.8 kg weight)
+    assert -8.0 < bias.mean() < 0.0
+    true = _contact_loads(robot, kin.meta.legs)
+    assert kin._twist(kin.loads(js.position, js.effort, body.quaternion)) == pytest.approx(kin._twist(true), abs=1.0)

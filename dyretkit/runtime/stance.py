@@ -101,10 +101,12 @@ class Kinematics:
         w, x, y, z = (float(v) for v in quaternion)
         roll = math.degrees(math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)))
         pitch = math.degrees(math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))))
-        loads = []
-        for i, jac in enumerate(self.jacobians(joints, quaternion)):
-            loads.append(float(-np.linalg.solve(jac.T, effort[3 * i: 3 * i + 3])[2]))
-        return np.array([roll, pitch, self._twist(np.array(loads))])
+        return np.array([roll, pitch, self._twist(self.loads(joints, effort, quaternion))])
+
+    def loads(self, joints: np.ndarray, effort: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
+        """Each foot's vertical load (N, world frame) of a robot standing still, from its leg's efforts."""
+        return np.array([float(-np.linalg.solve(jac.T, effort[3 * i: 3 * i + 3])[2])
+                         for i, jac in enumerate(self.jacobians(joints, quaternion))])
 
     def _twist(self, loads: np.ndarray) -> float:
         meta = self.meta
