@@ -14,7 +14,7 @@ period, so a switch keeps the gait phase.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -32,21 +32,20 @@ class Source:
     pose: np.ndarray | None = None
     label: str = ""
     offset: np.ndarray | None = None  # added to a primitive's setpoints: the levelled stance (stance.py)
-    _period: float = field(default=0.0, init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        # the period is read three times a tick (mix period, each source's phase): once here, not per read
-        object.__setattr__(self, "_period", 0.0 if self.primitive is None else _period_s(self.primitive))
 
     @property
     def period(self) -> float | None:
         """The primitive's gait period (its slowest joint's); None for a pose, which has no clock."""
-        return None if self.primitive is None else self._period
+        # read from the primitive every time, not cached: a library value that goes bad mid-walk must reach
+        # the gait clock and fault the tick (tests/test_runtime_boundary.py)
+        if self.primitive is None:
+            return None
+        return _period_s(self.primitive)
 
     def at(self, phase: float) -> np.ndarray:
         """The setpoints at gait phase `phase`: a pose is the same at every phase."""
         if self.primitive is not None:
-            out = setpoints(self.primitive.params, phase * self._period)
+            out = setpoints(self.primitive.params, phase * _period_s(self.primitive))
             return out if self.offset is None else out + self.offset
         assert self.pose is not None, "a Source holds a primitive or a pose"  # primitive_source/pose_source
         return self.pose
