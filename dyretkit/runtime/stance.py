@@ -109,9 +109,8 @@ class Kinematics:
                          for i, jac in enumerate(self.jacobians(joints, quaternion))])
 
     def _twist(self, loads: np.ndarray) -> float:
-        meta = self.meta
-        sign = [1.0 if (meta.side[leg] == "left") == leg.startswith("f") else -1.0 for leg in meta.legs]
-        return float(np.dot(sign, loads))
+        """The diagonal load difference, by the twist mode's own signs (one definition of the diagonals)."""
+        return float(np.dot(self.modes()[2], loads))
 
     def modes(self) -> np.ndarray:
         """(3, L) roll, pitch and twist over the legs: +-1 by side, by end, and by diagonal."""
@@ -200,11 +199,14 @@ class Leveller:
 
     def interrupt(self) -> None:
         """The robot is not standing still at the levelled rest: the next reading starts afresh."""
-        self._since, self._sum, self._n = None, None, 0
+        self._new_window()
         self._stand_readings = 0
 
-    def _reading_done(self) -> None:
+    def _new_window(self) -> None:
         self._since, self._sum, self._n = None, None, 0
+
+    def _reading_done(self) -> None:
+        self._new_window()
         self.readings += 1
         self._stand_readings += 1
 
