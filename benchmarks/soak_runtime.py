@@ -32,10 +32,10 @@ def _logged(path: Path) -> dict[str, int]:
 
 def soak(minutes: float, rate_hz: float = 100.0, log_dir: Path | None = None, library=None) -> dict:
     from dyretkit.bus.loopback import LoopbackBus
+    from dyretkit.lab.bench import _library
     from dyretkit.record import Recorder, base_metadata
     from dyretkit.resources import resource_dir
     from dyretkit.runtime import Runtime, RuntimeConfig
-    from dyretkit.runtime.bench import _library
     from dyretkit.runtime.script import load_script
 
     lib = library if library is not None else _library(None)

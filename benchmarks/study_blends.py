@@ -102,7 +102,7 @@ COLUMNS = ["scenario", "gaits in the region", "floor (best gait)", "best blend o
 
 
 def row(lib, sc) -> list[str]:
-    from dyretkit.runtime.compare import fmt4
+    from dyretkit.lab.compare import fmt4
 
     r = study(lib, sc)
     return [sc.name, str(r["gaits"]), fmt4(r["floor"]), fmt4(r["best_blend"]), r["neighbour_blends_between"],
@@ -110,7 +110,7 @@ def row(lib, sc) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from dyretkit.runtime.compare import scenario_study
+    from dyretkit.lab.compare import scenario_study
 
     return scenario_study(argv, __doc__, "nominal,short-leg,low-friction,payload", COLUMNS, row)
 

@@ -22,9 +22,9 @@ import numpy as np
 
 def levelled(lib, scenario) -> tuple[np.ndarray, np.ndarray, int]:
     """The leg heights (mm) and joint offsets (rad) the runtime finds standing on the scenario's robot."""
+    from dyretkit.lab.scenario import loopback_bus
     from dyretkit.runtime import RuntimeConfig
     from dyretkit.runtime.runtime import Runtime
-    from dyretkit.runtime.scenario import loopback_bus
 
     rt = Runtime(lib, loopback_bus(None if scenario.is_nominal else scenario), RuntimeConfig(adapt=True))
     with rt:
@@ -66,7 +66,7 @@ COLUMNS = ["scenario", "leg heights fl / fr / bl / br (mm)", "readings", "label 
 
 
 def row(lib, sc) -> list[str]:
-    from dyretkit.runtime.compare import fmt4
+    from dyretkit.lab.compare import fmt4
 
     r = study(lib, sc)
     s, lv = r["as stored"], r["levelled"]
@@ -76,7 +76,7 @@ def row(lib, sc) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from dyretkit.runtime.compare import scenario_study
+    from dyretkit.lab.compare import scenario_study
 
     return scenario_study(argv, __doc__, "nominal,low-friction,weak-servos,weak-knee,blocked-servo,short-leg,payload",
                           COLUMNS, row)

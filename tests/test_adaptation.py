@@ -14,12 +14,12 @@ import pytest
 from dyretkit.bus.loopback import LoopbackBus
 from dyretkit.cli import main
 from dyretkit.errors import UserError
+from dyretkit.lab.compare import warmed_up, warmup_script
+from dyretkit.lab.scenario import load_scenario, loopback_bus
 from dyretkit.library.loader import default_library_dir, load_library
 from dyretkit.runtime import RuntimeConfig
 from dyretkit.runtime.adaptation import Adaptation, AdaptConfig, RepertoireGP
-from dyretkit.runtime.compare import warmed_up, warmup_script
 from dyretkit.runtime.runtime import Runtime
-from dyretkit.runtime.scenario import load_scenario, loopback_bus
 from dyretkit.runtime.script import constant_script
 from dyretkit.runtime.selection import Selector
 from dyretkit.runtime.state import MOVING
@@ -150,7 +150,7 @@ def test_a_reloaded_file_starts_where_the_saved_run_ended(lib, tmp_path):
     observations, remembered falls), through the file. Whether that start tracks better than a fresh run
     is the benchmark's question (docs/runtime.md "Adaptation": it did on the 1.0.0 library, -42 % on the
     weak-servo robot; on 2.0.0 it does not yet, which issue 13 leaves open)."""
-    from dyretkit.runtime.compare import warmed_up
+    from dyretkit.lab.compare import warmed_up
 
     sc = load_scenario("weak-servos")
     doc, falls = warmed_up(lib, sc, constant_script(0.05, 0.3, 30.0))
@@ -406,7 +406,7 @@ def test_bench_adaptation_is_a_dyret_bench_command(capsys):
 def test_starts_apart_is_off_by_default_and_a_real_run_learns_its_start_when_on(lib):
     """Off: a run is round 1's adaptation (nothing in the start pool). On: the 30 s warm-up's one start is
     learned in the start pool too, and every started cycle is a walked cycle as well."""
-    from dyretkit.runtime.compare import warmed_up
+    from dyretkit.lab.compare import warmed_up
 
     assert not AdaptConfig().separate_starts
     sc = load_scenario("weak-servos")
@@ -479,7 +479,7 @@ def test_adapt_trim_runs_the_pi_on_the_target_without_pinning(lib):
 def test_the_reload_benchmark_runs_the_second_run_from_each_file(lib, capsys):
     """`dyret bench adaptation --reload`: per command a fresh 10 s run against the same 10 s from a file;
     the runs are exact (lockstep) and the second run starts from what the file learned."""
-    from dyretkit.runtime.compare import RELOAD_TRY_S, reload_benchmark, reload_table, run_mode, score
+    from dyretkit.lab.compare import RELOAD_TRY_S, reload_benchmark, reload_table, run_mode, score
 
     cmd = (0.05, -0.3)
     out = reload_benchmark(lib, ["weak-servos"], commands=(cmd,))
@@ -554,7 +554,7 @@ def test_two_gaits_in_turn_reach_what_lies_between_them_and_never_less_than_one(
     """`time_shared` (the benchmark's "two gaits in turn" column): a command on the segment between two
     behaviours scores 0, one off it the L1 distance at the best share, and one beyond every pair the best
     single gait's score."""
-    from dyretkit.runtime.compare import time_shared
+    from dyretkit.lab.compare import time_shared
 
     b = np.array([[0.0, 0.0], [0.1, 0.2]])  # (speed m/s, turn rate rad/s)
     got = time_shared(b, [[0.05, 0.1], [0.05, 0.0], [0.2, 0.4], [0.025, 0.05]])
@@ -577,7 +577,7 @@ def test_two_gaits_in_turn_reach_what_lies_between_them_and_never_less_than_one(
 
 
 def test_the_floor_of_a_stop_is_zero_and_runs_are_averaged_as_the_benchmark_does():
-    from dyretkit.runtime.compare import floor_score, held
+    from dyretkit.lab.compare import floor_score, held
 
     floors = {"0.05,0": 0.02, "0.1,0.2": 0.04}
     scripts = [("a", held(((0.05, 0.0), (0.0, 0.0)), 5.0)), ("b", held(((0.1, 0.2),), 5.0))]
@@ -589,7 +589,7 @@ def test_the_floor_of_a_stop_is_zero_and_runs_are_averaged_as_the_benchmark_does
 def test_bench_reach_reports_both_floors_and_two_gaits_never_do_worse(capsys):
     """`dyret bench adaptation --reach`: per command what the best gait from rest scores on that robot,
     and what two of them walked in turn could (never more); the commands are the benchmark's."""
-    from dyretkit.runtime.compare import commands_of, comparison_scripts
+    from dyretkit.lab.compare import commands_of, comparison_scripts
 
     assert main(["bench", "adaptation", "--reach", "--scenarios", "nominal", "--json"]) == 0
     r = json.loads(capsys.readouterr().out)["nominal"]
@@ -604,7 +604,7 @@ def test_floors_when_every_gait_falls_or_one_stands_are_reported_not_a_crash(lib
     passes it on and the tables print "-", instead of a traceback from an empty minimum. One gait
     standing is its own floor for two gaits in turn."""
     import dyretkit.evaluate.evaluator as ev
-    from dyretkit.runtime.compare import floor_score, fmt4, held, reach, scenario_table, time_shared
+    from dyretkit.lab.compare import floor_score, fmt4, held, reach, scenario_table, time_shared
 
     assert (fmt4(None), fmt4(0.03), fmt4(0.12345)) == ("-", "0.0300", "0.1235")
 

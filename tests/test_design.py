@@ -56,6 +56,7 @@ STAGES: dict[str, set[str]] = {
     "export": {"library", "evolve"},  # dyretkit.library.export: reads a run directory, writes a library
     "runtime": {"library", "bus", "record"},
     "remote": {"runtime"},
+    "lab": {"runtime", "evaluate"},  # the harness that runs the runtime in simulation; never on the robot
 }
 STAGE_OF_MODULE = {"dyretkit.library.export": "export", "dyretkit.library.earlier": "export",  # earlier: a run's snapshots
                    "dyretkit.library.grid": "export"}  # grid: a run's elites on the library's grid
@@ -186,6 +187,36 @@ def test_the_can_backend_reaches_neither_the_emulator_nor_mujoco():
                 todo.append(m)
     assert {"dyretkit.bus.can_transport", "dyretkit.bus.failsafe", "dyretkit.can.protocol"} <= seen
     assert not seen & {"dyretkit.can.emulator", "dyretkit.robot.physics", "dyretkit.robot.build"}
+
+
+# Robot side and lab side (docs/architecture.md): what ships to the robot never reaches the harness that
+# measures it in simulation, the evolver or the paper's experiment, directly or through another module.
+ROBOT_SIDE = ("runtime", "bus", "remote", "estimate")
+LAB_SIDE = ("lab", "evolve", "experiment")
+
+
+def test_the_robot_side_never_imports_the_lab_side():
+    graph = import_graph()
+    robot = [m for m in graph if stage_of(m) in ROBOT_SIDE]
+    assert "dyretkit.runtime.runtime" in robot and "dyretkit.bus.can" in robot
+    bad = []
+    for start in robot:
+        seen, todo = set(), [start]
+        while todo:
+            for m in graph[todo.pop()]:
+                if m not in seen:
+                    seen.add(m)
+                    todo.append(m)
+        bad += [f"{start} reaches {m}" for m in sorted(seen) if stage_of(m) in LAB_SIDE]
+    assert bad == []
+
+
+def test_the_lab_side_is_where_the_harness_lives():
+    """The modules that measure the runtime in simulation sit under `dyretkit.lab`, not beside the tick."""
+    modules = set(import_graph())
+    assert {"dyretkit.lab.compare", "dyretkit.lab.scenario", "dyretkit.lab.sampled"} <= modules
+    assert not {"dyretkit.runtime.compare", "dyretkit.runtime.scenario", "dyretkit.runtime.sampled",
+                "dyretkit.runtime.bench"} & modules
 
 
 # --- one fall rule ---------------------------------------------------------------------------------------

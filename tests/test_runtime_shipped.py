@@ -11,9 +11,9 @@ import pytest
 
 from dyretkit.bus.loopback import LoopbackBus
 from dyretkit.cli import main
+from dyretkit.lab.compare import compare, comparison_scripts, score
 from dyretkit.library.loader import load_library
 from dyretkit.runtime import RuntimeConfig
-from dyretkit.runtime.compare import compare, comparison_scripts, score
 from dyretkit.runtime.report import SEGMENT_KEYS
 from dyretkit.runtime.runtime import play
 from dyretkit.runtime.script import load_script
@@ -79,7 +79,7 @@ def test_closed_loop_beats_open_loop_on_average_over_other_timelines(comparison)
 
 
 def test_compare_refuses_a_missing_library_in_one_line(capsys, tmp_path):
-    from dyretkit.runtime.compare import main as compare_main
+    from dyretkit.lab.compare import main as compare_main
 
     assert compare_main(["--library", str(tmp_path / "nothing")]) == 2
     assert "nothing" in capsys.readouterr().err

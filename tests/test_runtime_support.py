@@ -8,7 +8,7 @@ from functools import lru_cache
 import numpy as np
 
 from dyretkit.bus.loopback import LoopbackBus
-from dyretkit.runtime.sampled import sampled_library
+from dyretkit.lab.sampled import sampled_library
 
 
 @lru_cache(maxsize=2)

@@ -10,8 +10,7 @@ import pytest
 
 from dyretkit.cli import main
 from dyretkit.errors import UserError
-from dyretkit.robot.metadata import load_meta
-from dyretkit.runtime.scenario import (
+from dyretkit.lab.scenario import (
     NOMINAL,
     ScenarioRobot,
     load_scenario,
@@ -19,6 +18,7 @@ from dyretkit.runtime.scenario import (
     scenario_robot,
     shipped_scenarios,
 )
+from dyretkit.robot.metadata import load_meta
 
 
 def test_at_least_four_shipped_scenarios_each_a_real_change():

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from dyretkit.cli import main
+from dyretkit.lab.scenario import load_scenario, loopback_bus
 from dyretkit.library.loader import default_library_dir, load_library
 from dyretkit.runtime import RuntimeConfig
 from dyretkit.runtime.adaptation import Adaptation
 from dyretkit.runtime.runtime import Runtime
-from dyretkit.runtime.scenario import load_scenario, loopback_bus
 from dyretkit.runtime.selection import Selector
 from dyretkit.runtime.stance import (
     CONVERGED_MM,

@@ -9,9 +9,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dyretkit.robot.state import BodyState, JointState  # re-exported: the bus carries them
+from dyretkit.robot.state import BodyState, ImuSample, JointState  # re-exported: the bus carries them
 
-__all__ = ["BodyState", "Bus", "BusHealth", "Feedback", "JointCommand", "JointState"]
+__all__ = ["BodyState", "Bus", "BusHealth", "Feedback", "ImuSample", "JointCommand", "JointState"]
 
 
 @dataclass
@@ -42,6 +42,7 @@ class Feedback:
     joints: JointState | None
     body: BodyState | None
     health: BusHealth
+    imu: ImuSample | None = None  # the newest IMU reading, where the bus carries one (issue 25)
 
 
 class Bus(ABC):

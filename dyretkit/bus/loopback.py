@@ -80,7 +80,7 @@ class LoopbackBus(Bus):
         robot = self._require_open()
         if command is not None:
             self._step(robot, command)
-        return Feedback(robot.joint_state(), robot.body_state(), self.health())
+        return Feedback(robot.joint_state(), robot.body_state(), self.health(), robot.imu_sample())
 
     def _step(self, robot: SimRobot, command: JointCommand) -> None:
         self.counters["sends"] += 1

@@ -115,7 +115,7 @@ def _free_port() -> int:
 
 
 def _library() -> PrimitiveLibrary:
-    from dyretkit.runtime.bench import _library as lib
+    from dyretkit.lab.bench import _library as lib
 
     return lib(None)
 

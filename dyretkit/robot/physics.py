@@ -11,7 +11,7 @@ import numpy as np
 
 from dyretkit.robot.build import build_model
 from dyretkit.robot.fall import MIN_HEIGHT_M, TILT_LIMIT_RAD, fallen
-from dyretkit.robot.state import BodyState, JointState
+from dyretkit.robot.state import BodyState, ImuSample, JointState
 
 
 class SimRobot:
@@ -25,6 +25,7 @@ class SimRobot:
         # the knee sites the evaluator's fall rule reads (a knee on the ground is a fall)
         self._knees = np.array([i for i in range(self.model.nsite)
                                 if (self.model.site(i).name or "").endswith("_knee")], dtype=np.intp)
+        self._imu_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, "imu")
         self.reset()
 
     def reset(self) -> None:
@@ -76,6 +77,22 @@ class SimRobot:
             angular_velocity=d.xmat[1].reshape(3, 3) @ d.qvel[3:6],
             knee_heights=d.site_xpos[self._knees, 2].copy(),
         )
+
+    def imu_sample(self) -> ImuSample:
+        """The IMU site's true reading, noise-free (a bus adds the sensor model). Computed from the physics'
+        own derived quantities rather than MJCF sensors, so the model file, and with it the model hash every
+        library is checked against, stays as it is. After `mj_step` those quantities (and `qacc`) describe
+        the state at the start of the last physics step, so the reading is stamped with that time."""
+        m, d = self.model, self.data
+        mujoco.mj_rnePostConstraint(m, d)  # fills cacc: MuJoCo's accelerometer reads it the same way
+        vel, acc = np.zeros(6), np.zeros(6)
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._imu_site, vel, 1)
+        mujoco.mj_objectAcceleration(m, d, mujoco.mjtObj.mjOBJ_SITE, self._imu_site, acc, 1)
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, d.site_xmat[self._imu_site])
+        stamp = max(0.0, d.time - m.opt.timestep) if d.time > 0 else 0.0
+        return ImuSample(t_ns=int(round(stamp * 1e9)), orientation=quat, angular_velocity=vel[:3].copy(),
+                         linear_acceleration=acc[3:].copy())
 
     def fallen(self, tilt_limit: float = TILT_LIMIT_RAD, min_height: float = MIN_HEIGHT_M) -> bool:
         """The one fall rule's tilt and height tests on the true pose (as the runtime sees a body)."""

@@ -21,6 +21,18 @@ class JointState:
     fault_bits: np.ndarray | None = None  # (12,) int, per servo, where the backend knows it
 
 
+@dataclass(frozen=True)
+class ImuSample:
+    """One reading of the body's IMU as the unit reports it (the fields of `sensor_msgs/Imu`): this, not the
+    body's pose, is what the real DyRET senses (an Xsens on USB at 100 Hz, `../shared/dyret-spec.md`). The
+    orientation is the unit's own filter's, so its yaw drifts; roll and pitch are held by gravity."""
+
+    t_ns: int  # the IMU's own stamp of the reading (ns, the bus's clock)
+    orientation: np.ndarray  # (4,) w x y z: base_link in the IMU's ENU frame (REP 103)
+    angular_velocity: np.ndarray  # (3,) rad/s, base_link frame (a gyro)
+    linear_acceleration: np.ndarray  # (3,) m/s^2, base_link frame, specific force: +9.81 on z at rest
+
+
 @dataclass
 class BodyState:
     """The body's true pose and velocity: only a simulator knows these (the real robot has an IMU)."""

@@ -123,7 +123,7 @@ def _bus(args, library, period_s: float):
     femur, tibia = _extensions(args, library)
     robot = None
     if args.scenario is not None:  # the simulated robot with the scenario's physics change (scenario.py)
-        from dyretkit.runtime.scenario import load_scenario, scenario_robot
+        from dyretkit.lab.scenario import load_scenario, scenario_robot
 
         if args.bus == "can" and not args.emulate:
             raise UserError("--scenario changes the simulated robot: with --bus can it needs --emulate")

@@ -35,4 +35,4 @@ def sampled_library(counts: dict[str, int] | None = None, seed: int = 0, duratio
                        normalized_fitness=float(r.normalized_fitness[i]), layout=layouts[i])
              for i in range(len(P)) if not r.fallen[i]]
     return PrimitiveLibrary("sampled", f"0.0.{seed}", prims, dict(DEFAULT_RANGES),
-                            manifest={"made_by": "dyretkit.runtime.sampled", "seed": seed})
+                            manifest={"made_by": "dyretkit.lab.sampled", "seed": seed})

@@ -3,7 +3,7 @@
 One demo run says little about a controller that acts a few seconds into a command: whether a
 correction pays depends on how long the command lasts. So the comparison is the demo, the demo's
 commands held 6-12 s, and three random timelines; the score is what the runtime's report measures.
-`python -m dyretkit.runtime.compare [--library PATH]` prints the table in docs/runtime.md; the tests in
+`python -m dyretkit.lab.compare [--library PATH]` prints the table in docs/runtime.md; the tests in
 tests/test_runtime_shipped.py assert on the same numbers.
 """
 
@@ -75,8 +75,8 @@ def warmed_up(library, scenario=None, warmup: Script | None = None):
     """An adaptation that has stood until levelled and then walked `warmup` (default: WARMUP, 30 s) on the
     scenario's robot, as a saved document (each timeline starts from a copy of it, as a second run would
     load the file)."""
+    from dyretkit.lab.scenario import loopback_bus
     from dyretkit.runtime.runtime import Runtime
-    from dyretkit.runtime.scenario import loopback_bus
 
     warmup = warmup or warmup_script()
     rt = Runtime(library, loopback_bus(scenario), _config("adapt"))
@@ -98,8 +98,8 @@ def warmed_up(library, scenario=None, warmup: Script | None = None):
 
 def run_mode(library, script: Script, mode: str, scenario=None, learned: dict | None = None) -> dict:
     """One run of `script` on the loopback robot (lockstep: exactly repeatable) in `mode`."""
+    from dyretkit.lab.scenario import loopback_bus
     from dyretkit.runtime.runtime import play
-    from dyretkit.runtime.scenario import loopback_bus
 
     adaptation = None
     if mode == "adapt" and learned is not None:
@@ -214,7 +214,7 @@ def scenario_benchmark(library, scenarios, timelines=None, log=None, modes=MODES
     runs as they are (they keep nothing between runs). Lockstep: every number repeats exactly."""
     import time
 
-    from dyretkit.runtime.scenario import load_scenario
+    from dyretkit.lab.scenario import load_scenario
 
     scripts = comparison_scripts()
     if timelines is not None:
@@ -249,7 +249,7 @@ def reload_benchmark(library, scenarios, commands=RELOAD_COMMANDS, log=None) -> 
     """Per scenario and command: the first 10 s of a fresh adaptation against the same 10 s started from a
     file, once a file made by 30 s of that command and once the file of the 30 s warm-up (varied commands:
     what a robot walked around on yesterday knows). Lockstep, so every figure repeats exactly."""
-    from dyretkit.runtime.scenario import load_scenario
+    from dyretkit.lab.scenario import load_scenario
     from dyretkit.runtime.script import constant_script
 
     out: dict = {}
@@ -321,8 +321,8 @@ def scenario_study(argv: list[str] | None, doc: str, default_scenarios: str, col
     import sys
 
     from dyretkit.errors import UserError
+    from dyretkit.lab.scenario import load_scenario
     from dyretkit.library.loader import default_library_dir, load_library
-    from dyretkit.runtime.scenario import load_scenario
 
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--library", default=None, help="library directory (default: the shipped one)")
@@ -342,7 +342,7 @@ def scenario_study(argv: list[str] | None, doc: str, default_scenarios: str, col
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m dyretkit.runtime.compare`: the open/closed-loop table over the ten timelines."""
+    """`python -m dyretkit.lab.compare`: the open/closed-loop table over the ten timelines."""
     import sys
 
     from dyretkit.errors import UserError

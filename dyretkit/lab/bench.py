@@ -1,4 +1,4 @@
-"""`dyret bench runtime` (via `register_bench`) or `python -m dyretkit.runtime.bench`: compute per
+"""`dyret bench runtime` (via `register_bench`) or `python -m dyretkit.lab.bench`: compute per
 control tick (selection + setpoints + safety, the bus excluded) against the tick budget at 100 Hz,
 500 Hz and 1 kHz, on the real loopback robot walking a script with switches.
 
@@ -28,7 +28,7 @@ def _library(path: str | None):
         return load_library(path)
     if DEFAULT_LIBRARY.exists():
         return load_library(DEFAULT_LIBRARY)
-    from dyretkit.runtime.sampled import sampled_library
+    from dyretkit.lab.sampled import sampled_library
 
     return sampled_library()
 
@@ -207,8 +207,8 @@ def cmd_bench_adaptation(args: argparse.Namespace) -> int:
     scenario's robot (issue 13's benchmark; lockstep, so every figure repeats exactly)."""
     import sys
 
-    from dyretkit.runtime.compare import MODES, reach, scenario_benchmark, scenario_table
-    from dyretkit.runtime.scenario import load_scenario, shipped_scenarios
+    from dyretkit.lab.compare import MODES, reach, scenario_benchmark, scenario_table
+    from dyretkit.lab.scenario import load_scenario, shipped_scenarios
 
     only = [o for o in ("reach", "gp", "reload") if getattr(args, o)]
     if len(only) > 1:
@@ -261,7 +261,7 @@ def cmd_bench_adaptation(args: argparse.Namespace) -> int:
                   f"{sum(shared) / len(shared):.4f} | {r['falls']} |")
         return 0
     if args.reload:
-        from dyretkit.runtime.compare import reload_benchmark, reload_table
+        from dyretkit.lab.compare import reload_benchmark, reload_table
 
         res = reload_benchmark(lib, names, log=lambda m: print(m, file=sys.stderr, flush=True))
         print(json.dumps(res, indent=1) if args.json else reload_table(res))
@@ -305,7 +305,7 @@ def register_bench(bench_subparsers) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m dyretkit.runtime.bench`: the runtime benchmark without the `dyret` entry point."""
+    """`python -m dyretkit.lab.bench`: the runtime benchmark without the `dyret` entry point."""
     parser = argparse.ArgumentParser(prog="bench_runtime", description=__doc__)
     _add_args(parser)
     a = parser.parse_args(argv)
