@@ -9,9 +9,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dyretkit.robot.state import BodyState, ImuSample, JointState  # re-exported: the bus carries them
+from dyretkit.robot.state import (  # re-exported: the bus carries them
+    BodyState,
+    ImuSample,
+    JointState,
+    PoseSample,
+)
 
-__all__ = ["BodyState", "Bus", "BusHealth", "Feedback", "ImuSample", "JointCommand", "JointState"]
+__all__ = ["BodyState", "Bus", "BusHealth", "Feedback", "ImuSample", "JointCommand", "JointState", "PoseSample"]
 
 
 @dataclass
@@ -43,6 +48,7 @@ class Feedback:
     body: BodyState | None
     health: BusHealth
     imu: ImuSample | None = None  # the newest IMU reading, where the bus carries one (issue 25)
+    mocap: PoseSample | None = None  # the newest motion-capture pose, where a lab streams one
 
 
 class Bus(ABC):

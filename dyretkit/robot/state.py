@@ -33,6 +33,16 @@ class ImuSample:
     linear_acceleration: np.ndarray  # (3,) m/s^2, base_link frame, specific force: +9.81 on z at rest
 
 
+@dataclass(frozen=True)
+class PoseSample:
+    """One body pose from the lab's motion capture (`geometry_msgs/PoseStamped`: Qualisys, OptiTrack), where
+    a lab has it: an absolute position the robot's own sensors cannot give, fused when present."""
+
+    t_ns: int  # the capture system's stamp (ns, the bus's clock)
+    position: np.ndarray  # (3,) m, base_link's origin in the capture system's fixed frame
+    orientation: np.ndarray  # (4,) w x y z, base_link in that frame
+
+
 @dataclass
 class BodyState:
     """The body's true pose and velocity: only a simulator knows these (the real robot has an IMU)."""
