@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from dyretkit.remote import topics
-from dyretkit.remote.gate import BURST, EVENT_LIMIT_PER_KIND, MAX_RATE_HZ, CommandGate
+from dyretkit.remote.gate import EVENT_LIMIT_PER_KIND, MAX_RATE_HZ, OPERATOR, VIEWER, CommandGate
 from dyretkit.remote.live import LIVE_TOPICS, STATUS_TOPICS, LiveStream, Tee
 from dyretkit.remote.messages import BadMessage, Velocity
 
@@ -31,9 +31,11 @@ class FakeRuntime:
 
     def estop(self):
         self.estops += 1
+        self.state.value = "estop"
 
     def rearm(self):
         self.rearms += 1
+        self.state.value = "standing"
 
     def stop(self):
         return self.command(0.0, 0.0, "stop")
@@ -88,6 +90,7 @@ def test_estop_from_anyone_and_zero_before_driving_again(gate):
     g.velocity("a", v(0.1))
     g.estop("b")  # not the owner: honoured anyway
     assert rt.estops == 1
+    clock.advance(0.6)  # the robot held still long enough
     g.rearm("b")
     assert rt.rearms == 1
     assert not g.velocity("a", v(0.1))  # held forward through the re-arm: ignored
@@ -126,32 +129,101 @@ def test_a_flood_is_dropped_before_decoding(gate):
         decoded.append(1)
         return Velocity(0.1, 0.0)
 
-    sent = 10 * BURST
-    for _ in range(sent):  # all at once
+    sent = 200
+    for _ in range(sent):  # all at once: the burst passes (docs/remote.md: 20), the rest is dropped
         g.velocity("a", dec)
-    assert len(decoded) == BURST and g.counters()["rejected"] == {"rate_limited": sent - BURST}
+    assert len(decoded) == 20 and g.counters()["rejected"] == {"rate_limited": sent - 20}
     clock.advance(1.0)  # a second later the bucket is full again; a steady sender below the rate passes
     n = len(decoded)
     for _ in range(100):
         clock.advance(1.0 / (MAX_RATE_HZ / 2))
         g.velocity("a", dec)
     assert len(decoded) == n + 100
-    assert g.counters()["rejected"].get("rate_limited") == sent - BURST
+    assert g.counters()["rejected"].get("rate_limited") == sent - 20
 
 
 def test_a_rearm_the_bus_refuses_is_counted(gate):
-    g, rt, _ = gate
+    g, rt, clock = gate
 
     def refuse():
         raise OSError("bus off")
 
     rt.rearm = refuse
+    g.estop("a")
+    clock.advance(1.0)
     g.rearm("a")
     assert g.counters()["rejected"] == {"rearm_failed": 1}
 
 
+def test_a_non_owners_release_frees_nobody(gate):
+    """Mutant (issue 24): a release from a source that does not own the robot freed the owner."""
+    g, rt, clock = gate
+    assert g.velocity("a", v(0.1))
+    g.release("b")
+    assert g.counters()["owner"] == "a"
+    assert not g.velocity("b", v(0.1))
+    assert g.counters()["rejected"] == {"busy": 1}
+
+
+def test_rearm_only_from_a_settled_latch_and_not_too_often(gate):
+    g, rt, clock = gate
+    assert not g.rearm("a")  # standing: nothing to re-arm (a re-arm used to re-ramp a walking robot)
+    assert rt.rearms == 0
+    g.estop("a")
+    clock.advance(0.4)
+    assert not g.rearm("a")  # the e-stop is too recent: the held pose may still be settling
+    clock.advance(0.2)
+    assert g.rearm("a") and rt.rearms == 1
+    g.estop("a")
+    clock.advance(0.6)
+    assert not g.rearm("a")  # settled again, but a re-arm 0.6 s ago
+    clock.advance(0.5)
+    assert g.rearm("a") and rt.rearms == 2
+    assert g.counters()["rejected"] == {"rearm_not_latched": 1, "rearm_unsettled": 1, "rearm_rate_limited": 1}
+
+
+def test_an_estop_rearm_flood_ends_latched(gate):
+    """Pairs at 2 kHz (issue 24: 3 falls in 7 trials) re-arm nothing: every e-stop restarts the wait."""
+    g, rt, clock = gate
+    for _ in range(4000):  # two seconds
+        g.estop("a")
+        clock.advance(0.00025)
+        g.rearm("a")
+        clock.advance(0.00025)
+    assert rt.state.value == "estop" and rt.rearms == 0 and rt.estops == 4000
+    assert g.counters()["rejected"] == {"rearm_unsettled": 4000}
+
+
+def test_roles_with_credentials(gate):
+    events = []
+    clock = Clock()
+    g = CommandGate(None, deadman_s=0.5, clock=clock, open_access=False, on_notice=events.append)
+    rt = FakeRuntime()
+    g.attach(rt)
+    g.grant("op", OPERATOR)
+    g.grant("eye", VIEWER)
+    assert g.role("op") == OPERATOR and g.role("eye") == VIEWER and g.role("stranger") is None
+    for who in ("eye", "stranger"):
+        assert not g.velocity(who, v(0.1))
+        g.estop(who)
+        clock.advance(1.0)
+        assert not g.rearm(who)
+    assert rt.commands == [] and rt.estops == 0
+    assert g.counters()["rejected"] == {"forbidden": 3, "unauthenticated": 3}
+    assert len(events) == 6 and all(e.startswith("refused (") for e in events)  # one line each
+    assert g.velocity("op", v(0.1))
+    g.estop("op")
+    assert rt.estops == 1
+    g.release("op", forget=True)
+    assert g.role("op") is None
+    with pytest.raises(ValueError):
+        g.grant("x", "admin")
+
+
 def test_closed_gate_honours_only_estops(gate):
-    g, rt, _ = gate
+    g, rt, clock = gate
+    rt.state.value = "estop"
+    clock.advance(2.0)
     g.close()
     assert not g.velocity("a", v(0.1))
     g.rearm("a")

@@ -46,11 +46,75 @@ def test_endpoint_hosts(endpoint, host, loop):
 def test_wide_zenoh_listen_needs_the_listen_flag():
     from dyretkit.remote.serve import _check_exposure
 
-    args = SimpleNamespace(listen="127.0.0.1", zenoh=True, zenoh_listen=["tcp/0.0.0.0:7448"])
+    def a(**kw):
+        return SimpleNamespace(**{"listen": "127.0.0.1", "zenoh": True, "zenoh_listen": None, "foxglove_port": -1,
+                                  "token_file": None, "zenoh_config": None, **kw})
+
     with pytest.raises(UserError, match="--listen"):
-        _check_exposure(args)
-    _check_exposure(SimpleNamespace(listen="0.0.0.0", zenoh=True, zenoh_listen=["tcp/0.0.0.0:7448"]))
-    _check_exposure(SimpleNamespace(listen="127.0.0.1", zenoh=True, zenoh_listen=["tcp/127.0.0.1:7448"]))
+        _check_exposure(a(zenoh_listen=["tcp/0.0.0.0:7448"]))
+    _check_exposure(a(zenoh_listen=["tcp/127.0.0.1:7448"]))
+
+
+def test_nothing_listens_beyond_loopback_without_credentials(tmp_path):
+    """Issue 24: --listen 0.0.0.0 opened the robot to anyone who could reach the port."""
+    pytest.importorskip("zenoh")
+    from dyretkit.remote.serve import _check_exposure
+
+    def a(**kw):
+        return SimpleNamespace(**{"listen": "0.0.0.0", "zenoh": True, "zenoh_listen": None, "foxglove_port": 8765,
+                                  "token_file": None, "zenoh_config": None, **kw})
+
+    with pytest.raises(UserError, match="--token-file") as exc:
+        _check_exposure(a())
+    assert "\n" not in str(exc.value)
+    _check_exposure(a(token_file="tokens"))  # read (and checked) later, by the server
+    _check_exposure(a(foxglove_port=-1))  # no Foxglove server: nothing to guard
+    with pytest.raises(UserError, match="--zenoh-config"):
+        _check_exposure(a(foxglove_port=-1, zenoh_listen=["tcp/0.0.0.0:7448"]))
+    open_cfg = tmp_path / "open.json5"
+    open_cfg.write_text('{ "mode": "peer" }')
+    with pytest.raises(UserError, match="sets none of"):
+        _check_exposure(a(foxglove_port=-1, zenoh_listen=["tcp/0.0.0.0:7448"], zenoh_config=str(open_cfg)))
+    for body, what in (('{ transport: { auth: { usrpwd: { user: "robot", password: "s3cret-s3cret" } } } }',
+                        "user-password"),
+                       ('{ access_control: { enabled: true, default_permission: "deny" } }', "access control")):
+        cfg = tmp_path / "z.json5"
+        cfg.write_text(body)
+        from dyretkit.remote.zenoh_link import check_secured
+
+        assert check_secured(str(cfg)) == [what]
+        _check_exposure(a(foxglove_port=-1, zenoh_listen=["tcp/0.0.0.0:7448"], zenoh_config=str(cfg)))
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ not: [ json5")
+    with pytest.raises(UserError, match="not a zenoh config"):
+        _check_exposure(a(foxglove_port=-1, zenoh_config=str(bad)))
+
+
+def test_token_file_format_and_mode(tmp_path):
+    from dyretkit.remote.front import load_tokens, presented_token, role_of
+
+    f = tmp_path / "tokens"
+    f.write_text("# lab tokens\noperator aaaaaaaaaaaaaaaaaaaa\n\nviewer  bbbbbbbbbbbbbbbbbbbb\n")
+    f.chmod(0o644)
+    with pytest.raises(UserError, match="chmod 600"):
+        load_tokens(str(f))
+    f.chmod(0o600)
+    creds = load_tokens(str(f))
+    assert role_of(creds, "aaaaaaaaaaaaaaaaaaaa") == "operator" and role_of(creds, "bbbbbbbbbbbbbbbbbbbb") == "viewer"
+    assert role_of(creds, "aaaaaaaaaaaaaaaaaaab") is None and role_of(creds, None) is None
+    for body, words in (("admin aaaaaaaaaaaaaaaaaaaa", "line 1: expected"), ("operator short", "at least 16"),
+                        ("operator aaaaaaaaaaaaaaaaaaaa\nviewer aaaaaaaaaaaaaaaaaaaa", "the same token twice"),
+                        ("# nothing", "no token"), ("operator a b", "line 1: expected")):
+        f.write_text(body)
+        with pytest.raises(UserError, match=words) as exc:
+            load_tokens(str(f))
+        assert "\n" not in str(exc.value)
+    with pytest.raises(UserError, match="cannot read"):
+        load_tokens(str(tmp_path / "missing"))
+    assert presented_token("/", {"Authorization": "Bearer xyz"}) == "xyz"
+    assert presented_token("/?token=abc&x=1", {}) == "abc"
+    assert presented_token("/?token=abc", {"Authorization": "Basic Zm9v"}) == "abc"
+    assert presented_token("/", {"Authorization": "Bearer "}) is None
 
 
 def test_zenoh_latched_topic_answers_a_late_reader():

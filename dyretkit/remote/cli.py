@@ -16,7 +16,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "serve", help="run the robot until stopped, commanded over Foxglove WebSocket and zenoh",
         description="The runtime in real time (loopback or CAN) until Ctrl-C or SIGTERM (ramp to rest, "
-                    "disarm, log closed, exit 0). Other processes send geometry_msgs/msg/Twist on /cmd_vel "
+                    "disarm, log closed, exit 0; 1 after an e-stop, a fault or a stopped log). Other processes send geometry_msgs/msg/Twist on /cmd_vel "
                     "and watch the robot live (docs/remote.md).")
     add_runtime_options(p, script=False)
     r = p.add_argument_group("remote")
@@ -24,6 +24,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="address the Foxglove server binds (default 127.0.0.1; 0.0.0.0 for other machines)")
     r.add_argument("--foxglove-port", type=int, default=8765, metavar="PORT",
                    help="Foxglove WebSocket port (default 8765; 0: any free port; -1: no Foxglove server)")
+    r.add_argument("--token-file", metavar="FILE",
+                   help="'operator TOKEN' / 'viewer TOKEN' lines (mode 600): Foxglove clients must present "
+                        "one (Authorization: Bearer, or ?token=); required with --listen beyond loopback")
+    r.add_argument("--zenoh-config", metavar="FILE",
+                   help="a zenoh JSON5 config with TLS, user-password or access control; required for a "
+                        "--zenoh-listen beyond loopback (docs/remote.md)")
     r.add_argument("--no-zenoh", dest="zenoh", action="store_false", help="no zenoh session")
     r.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT",
                    help="zenoh endpoint to connect to, repeatable (default tcp/127.0.0.1:7447, where "

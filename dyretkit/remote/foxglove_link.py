@@ -25,7 +25,16 @@ if TYPE_CHECKING:
     from foxglove.websocket import ChannelView, Client, ClientChannel
 
 ENCODINGS = ["json", "cdr"]
-MAX_CHANNELS = 1000  # client channels remembered at once: advertising without end must not grow memory
+MAX_CHANNELS = 1000  # client channels remembered at once, all clients: advertising must not grow memory
+# One client's share of that table: no client can fill what another needs (issue 24: one client's 1000
+# channels made every other client's /dyret/estop "unadvertised"). A panel layout advertises a handful.
+MAX_CHANNELS_PER_CLIENT = 32
+# E-stop channels live in a table of their own, outside both limits above (bounded per client instead):
+# an e-stop is always heard, whatever the other clients advertised.
+MAX_ESTOP_CHANNELS_PER_CLIENT = 4
+# Behind the authenticating front (front.py) each backend connection first advertises this topic followed
+# by the process's secret and its role: how a client id learns its credential, since the SDK has no hook.
+SESSION_PREFIX = "/dyret/_session/"
 
 
 @dataclass(frozen=True)
@@ -46,7 +55,8 @@ class _Latched:
 class FoxgloveLink:
     """The WebSocket server: a command source for the gate and a sink for the live stream."""
 
-    def __init__(self, gate: CommandGate, host: str, port: int, name: str = "dyret serve"):
+    def __init__(self, gate: CommandGate, host: str, port: int, name: str = "dyret serve",
+                 session_secret: str | None = None):
         import foxglove
         from foxglove import Capability, Context
 
@@ -55,6 +65,11 @@ class FoxgloveLink:
         self._channels: list = []
         self._lock = threading.Lock()
         self._adv: dict[tuple[int, int], _Advertised] = {}
+        self._per_client: dict[int, int] = {}  # client id -> its channels in _adv
+        self._estop: dict[tuple[int, int], int] = {}  # (client, channel) of e-stop channels -> 1
+        self._estop_per_client: dict[int, int] = {}
+        self._sessions: dict[tuple[int, int], str] = {}  # (client, channel) of a session hello -> source
+        self._secret = session_secret
         self._latched: dict[int, _Latched] = {}  # channel id -> its log and last (data, t_ns)
         link = self
 
@@ -117,30 +132,87 @@ class FoxgloveLink:
         return f"foxglove:{client_id}"
 
     def _advertise(self, client_id: int, ch: ClientChannel) -> None:
+        key, source = (client_id, ch.id), self._source(client_id)
+        if ch.topic.startswith(SESSION_PREFIX):
+            self._hello(key, source, ch.topic[len(SESSION_PREFIX):])
+            return
+        refused = None
         with self._lock:
-            full = len(self._adv) >= MAX_CHANNELS
-            if not full:
-                self._adv[(client_id, ch.id)] = _Advertised(ch.topic, ch.encoding or "", ch.schema_name or "")
-        if full:  # its messages will count as "unadvertised"
-            self.gate.reject(self._source(client_id), "too_many_channels", f"{MAX_CHANNELS} advertised")
+            self._forget(key)  # a re-advertised id replaces its old channel
+            if ch.topic == topics.ESTOP:
+                if self._estop_per_client.get(client_id, 0) >= MAX_ESTOP_CHANNELS_PER_CLIENT:
+                    refused = f"{MAX_ESTOP_CHANNELS_PER_CLIENT} e-stop channels already"
+                else:
+                    self._estop[key] = 1
+                    self._estop_per_client[client_id] = self._estop_per_client.get(client_id, 0) + 1
+            elif self._per_client.get(client_id, 0) >= MAX_CHANNELS_PER_CLIENT:
+                refused = f"{MAX_CHANNELS_PER_CLIENT} advertised by this client"
+            elif len(self._adv) >= MAX_CHANNELS:
+                refused = f"{MAX_CHANNELS} advertised by all clients"
+            else:
+                self._adv[key] = _Advertised(ch.topic, ch.encoding or "", ch.schema_name or "")
+                self._per_client[client_id] = self._per_client.get(client_id, 0) + 1
+        if refused is not None:  # its messages will count as "unadvertised"
+            self.gate.reject(source, "too_many_channels", refused)
+
+    def _hello(self, key: tuple[int, int], source: str, rest: str) -> None:
+        """A backend connection of the front names its credential's role (SESSION_PREFIX says how)."""
+        import hmac
+
+        secret, _, role = rest.rpartition("/")
+        if self._secret is None or not hmac.compare_digest(secret.encode(), self._secret.encode()):
+            self.gate.reject(source, "unauthenticated", "a session hello with the wrong secret")
+            return
+        with self._lock:
+            if any(k[0] == key[0] for k in self._sessions):
+                known = True
+            else:
+                known = False
+                self._sessions[key] = source
+        if known:
+            self.gate.reject(source, "unauthenticated", "a second session hello")
+            return
+        try:
+            self.gate.grant(source, role)
+        except ValueError as exc:
+            self.gate.reject(source, "unauthenticated", str(exc))
+
+    def _forget(self, key: tuple[int, int]) -> _Advertised | None:
+        """Drop one client channel from the tables (called with the lock held); the channel, if it was one."""
+        if self._estop.pop(key, None) is not None:
+            self._estop_per_client[key[0]] -= 1
+            if not self._estop_per_client[key[0]]:
+                del self._estop_per_client[key[0]]
+        adv = self._adv.pop(key, None)
+        if adv is not None:
+            self._per_client[key[0]] -= 1
+            if not self._per_client[key[0]]:
+                del self._per_client[key[0]]
+        return adv
 
     def _unadvertise(self, client_id: int, channel_id: int) -> None:
+        key = (client_id, channel_id)
         with self._lock:
-            adv = self._adv.pop((client_id, channel_id), None)
+            session = self._sessions.pop(key, None)
+            adv = self._forget(key)
             still = any(k[0] == client_id and a.topic == topics.CMD_VEL for k, a in self._adv.items())
-        if adv is not None and adv.topic == topics.CMD_VEL and not still:
+        if session is not None:  # the front's connection closed: the client is gone
+            self.gate.release(session, forget=True)
+        elif adv is not None and adv.topic == topics.CMD_VEL and not still:
             self.gate.release(self._source(client_id))
 
     def _data(self, client_id: int, channel_id: int, data: bytes) -> None:
         source = self._source(client_id)
+        key = (client_id, channel_id)
+        if key in self._estop:  # first, before any lock: nothing else a client sends is as urgent
+            self.gate.estop(source)
+            return
         with self._lock:
-            adv = self._adv.get((client_id, channel_id))
+            adv = self._adv.get(key)
         if adv is None:
             self.gate.reject(source, "unadvertised", f"channel {channel_id}")
             return
-        if adv.topic == topics.ESTOP:
-            self.gate.estop(source)
-        elif adv.topic == topics.REARM:
+        if adv.topic == topics.REARM:
             try:
                 check_size(data)
             except ValueError as exc:

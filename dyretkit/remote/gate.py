@@ -6,9 +6,16 @@ calls the runtime's command interface. The rules (docs/remote.md):
   been silent for the dead-man timeout (or disconnects); commands from other sources meanwhile are
   ignored and counted ("busy"). This is what ROS's twist_mux would do with equal priorities, without
   mixing two teleops into one robot.
-- An e-stop is honoured from any source, any time, and latches (the runtime's own latch).
-- A re-arm is honoured from any source; after it (and after every e-stop) velocity commands are ignored
-  until the owner sends a zero command: a joystick held forward through the re-arm must not walk off.
+- An e-stop is honoured from any operator, any time, ahead of everything else, and latches (the runtime's
+  own latch). It is never rate-limited: it is the one message a flood must not crowd out.
+- A re-arm is a deliberate act: accepted only while an e-stop or fault is latched, once the robot has held
+  still for REARM_SETTLE_S since the last e-stop, and at most once per REARM_INTERVAL_S. After it (and after
+  every e-stop) velocity commands are ignored until the owner sends a zero command: a joystick held forward
+  through the re-arm must not walk off. An e-stop/re-arm flood therefore ends latched, never re-armed
+  mid-stride.
+- Roles: a viewer may only watch; an operator may command, e-stop and re-arm. Without credentials every
+  source is an operator (loopback only, serve.py); with them a source is what its credential says, and an
+  unknown one is nothing.
 - A malformed, oversized or out-of-range message is counted, logged as an event and dropped: it is not a
   command, so it neither moves the robot nor refreshes the dead-man timer.
 """
@@ -26,10 +33,21 @@ if TYPE_CHECKING:
     from dyretkit.runtime.runtime import Runtime
 
 EVENT_LIMIT_PER_KIND = 100  # events per reject kind in the log; the counters keep counting after that
+# Refusals of a credential or a role are also a line on stderr (the operator should see them at once), up to
+# this many per kind: a hostile client retrying must not fill the terminal.
+NOTICE_LIMIT_PER_KIND = 10
+SECURITY_KINDS = frozenset({"unauthenticated", "forbidden", "unauthorized"})
 # Commands per second one source may send: ROS teleops and Nav2 send 10-50, the shipped layout 10. A flood
 # beyond this is dropped before it is decoded, so it cannot take the runtime's lock from the control loop.
 MAX_RATE_HZ = 200.0
 BURST = 20  # messages a source may send back to back (a reconnecting client flushing its queue)
+# A re-arm needs the robot to have held still (the e-stop holds the setpoints) this long since the last e-stop:
+# an e-stop/re-arm flood keeps the latch, since every e-stop restarts the wait.
+REARM_SETTLE_S = 0.5
+REARM_INTERVAL_S = 1.0  # at most one accepted re-arm per this long (each one ramps the robot to rest)
+
+VIEWER, OPERATOR = "viewer", "operator"
+ROLES = (VIEWER, OPERATOR)
 
 
 class CommandGate:
@@ -38,7 +56,8 @@ class CommandGate:
     rule kept in one place holds for Foxglove and zenoh alike."""
 
     def __init__(self, runtime: Runtime | None, deadman_s: float, limits: tuple[float, float] = (MAX_SPEED, MAX_TURN_RATE),
-                 clock: Callable[[], int] = now_ns, on_notice: Callable[[str], None] | None = None):
+                 clock: Callable[[], int] = now_ns, on_notice: Callable[[str], None] | None = None,
+                 open_access: bool = True):
         self.rt = runtime
         self.limits = limits  # (|speed|, |turn rate|) beyond which a command is rejected (messages.py)
         self.deadman_ns = int(deadman_s * 1e9)
@@ -55,6 +74,11 @@ class CommandGate:
         self.rejected: dict[str, int] = {}
         self.estops = 0
         self.rearms = 0
+        # without credentials every source is an operator; with them, only what `grant` said
+        self.open_access = open_access
+        self._roles: dict[str, str] = {}
+        self._last_estop: int | None = None
+        self._last_rearm: int | None = None
 
     def attach(self, runtime: Runtime) -> None:
         """The runtime is armed: commands reach it from now on (an e-stop that came earlier applies now)."""
@@ -65,10 +89,38 @@ class CommandGate:
             runtime.estop()
             self.reject(pending, "estop_before_ready", "an e-stop came before the runtime was armed")
 
+    # -- who may do what -------------------------------------------------------------------------------
+    def grant(self, source: str, role: str) -> None:
+        """`source` authenticated as `role` (a link says so once it has checked the credential)."""
+        if role not in ROLES:
+            raise ValueError(f"unknown role {role!r}")
+        with self._lock:
+            self._roles[source] = role
+            self._event("remote_auth", {"source": source, "role": role})
+
+    def role(self, source: str) -> str | None:
+        """What `source` may do: its granted role, an operator without credentials, else None."""
+        with self._lock:
+            return self._role(source)
+
+    def _role(self, source: str) -> str | None:
+        return self._roles.get(source, OPERATOR if self.open_access else None)
+
+    def _may_act(self, source: str, what: str) -> bool:
+        """Called with the lock held: an operator may; anyone else is counted and refused."""
+        role = self._role(source)
+        if role == OPERATOR:
+            return True
+        self._count("forbidden" if role == VIEWER else "unauthenticated", source,
+                    f"{what} needs the operator role (has {role or 'no credential'})")
+        return False
+
     # -- what transports call ------------------------------------------------------------------------
     def velocity(self, source: str, decode: Callable[[], Velocity]) -> bool:
         """Decode (inside the gate, so that a decoder's BadMessage is counted here) and apply one command."""
         with self._lock:
+            if not self._may_act(source, "a command"):
+                return False
             if not self._take_token(source):
                 self._count("rate_limited", source, f"more than {MAX_RATE_HZ:g} commands/s")
                 return False
@@ -108,12 +160,17 @@ class CommandGate:
         return ok
 
     def estop(self, source: str) -> None:
-        """Any message on the e-stop topic stops the robot: its content is not looked at."""
+        """Any message on the e-stop topic from an operator stops the robot: its content is not looked at."""
+        if not self.open_access and self._roles.get(source) != OPERATOR:  # one dict read, no lock yet
+            with self._lock:
+                self._may_act(source, "an e-stop")
+            return
         rt = self.rt
         if rt is not None:
             rt.estop()  # first: the bookkeeping can wait, the robot cannot
         with self._lock:
             self.estops += 1
+            self._last_estop = self._now()
             self.needs_neutral = True
             if rt is None:
                 self._pending_estop = source
@@ -122,13 +179,27 @@ class CommandGate:
         if self.on_notice is not None:
             self.on_notice(f"e-stop from {source}")
 
-    def rearm(self, source: str) -> None:
-        """Re-arm after an e-stop, from any source; the runtime's last command becomes a stop and velocity is
-        ignored until the owner sends zero, so a joystick held forward through the re-arm does not walk
-        off."""
+    def rearm(self, source: str) -> bool:
+        """Re-arm after an e-stop or fault (the module's rules: latched, settled, not too often); the
+        runtime's last command becomes a stop and velocity is ignored until the owner sends zero, so a
+        joystick held forward through the re-arm does not walk off. True when the re-arm was made."""
         with self._lock:
             if self.closed or self.rt is None:
-                return
+                return False
+            if not self._may_act(source, "a re-arm"):
+                return False
+            t = self._now()
+            state = self.rt.state.value
+            if state not in ("estop", "fault"):
+                self._count("rearm_not_latched", source, f"nothing to re-arm: the robot is {state}")
+                return False
+            if self._last_estop is not None and t - self._last_estop < REARM_SETTLE_S * 1e9:
+                self._count("rearm_unsettled", source, f"an e-stop less than {REARM_SETTLE_S:g} s ago")
+                return False
+            if self._last_rearm is not None and t - self._last_rearm < REARM_INTERVAL_S * 1e9:
+                self._count("rearm_rate_limited", source, f"a re-arm less than {REARM_INTERVAL_S:g} s ago")
+                return False
+            self._last_rearm = t
             self._pending_estop = None
             self.rearms += 1
             self.needs_neutral = True
@@ -140,16 +211,21 @@ class CommandGate:
             self.rt.stop()
         except Exception as exc:  # a bus that refuses to arm: counted and logged, the server lives on
             self.reject(source, "rearm_failed", f"{type(exc).__name__}: {exc}")
-            return
+            return False
         if self.on_notice is not None:
             self.on_notice(f"re-arm from {source}")
+        return True
 
-    def release(self, source: str) -> None:
-        """The source went away (client disconnected or unadvertised): another may take over at once."""
+    def release(self, source: str, forget: bool = False) -> None:
+        """The source went away (client disconnected or unadvertised): another may take over at once. With
+        `forget` (disconnected) its role and rate bucket go too."""
         with self._lock:
             if self.owner == source:
                 self.owner = None
                 self._event("remote_owner", {"source": None, "previous": source})
+            if forget:
+                self._roles.pop(source, None)
+                self._bucket.pop(source, None)
 
     def reject(self, source: str, kind: str, detail: str) -> None:
         """Count (and, up to a limit per kind, log) a message a transport refused before decoding it, so every
@@ -186,6 +262,9 @@ class CommandGate:
         if n <= EVENT_LIMIT_PER_KIND:  # a flood of garbage must not flood the log too
             self._event("remote_rejected", {"reason": kind, "source": source, "detail": detail[:200],
                                             "count": n})
+        if kind in SECURITY_KINDS and self.on_notice is not None and n <= NOTICE_LIMIT_PER_KIND:
+            more = "; further ones are counted only" if n == NOTICE_LIMIT_PER_KIND else ""
+            self.on_notice(f"refused ({kind}) {source}: {detail[:120]}{more}")
 
     def _event(self, kind: str, info: dict) -> None:
         if self.rt is not None:  # before the runtime exists there is only the counter

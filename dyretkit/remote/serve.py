@@ -4,7 +4,13 @@ Start-up: library, bus and recorder exactly as `dyret run` makes them (dyretkit.
 stream beside the recorder, the Foxglove server and the zenoh session feeding one CommandGate; then arm
 (ramp to rest) and tick until SIGINT or SIGTERM. Stopping: the gate closes to everything but e-stops, the
 runtime ramps to rest and disarms while the viewers still watch, then the servers and the log close and
-the exit status is 0. A second signal during that ramp is an e-stop.
+the exit status is 0, or 1 (with the reason, as `dyret run`) when the session ended in an e-stop or a fault
+or its log stopped. A second signal during that ramp is an e-stop.
+
+Credentials (docs/remote.md, docs/decisions/0001-remote-credentials.md): nothing listens beyond loopback
+without them. With `--token-file` the SDK's server moves to a private loopback port behind the
+authenticating front (front.py); with `--zenoh-config` zenoh's own TLS, user-password or access control
+guards the session.
 """
 
 from __future__ import annotations
@@ -18,13 +24,17 @@ import sys
 import threading
 from collections.abc import Callable
 from types import FrameType
+from typing import TYPE_CHECKING
 
 from dyretkit.clock import now_ns
 from dyretkit.errors import UserError
-from dyretkit.remote.gate import CommandGate
+from dyretkit.remote.gate import OPERATOR, CommandGate
 from dyretkit.remote.live import LiveStream, Tee
 from dyretkit.remote.zenoh_link import DEFAULT_CONNECT, endpoint_host, is_loopback
 from dyretkit.userdata import shown
+
+if TYPE_CHECKING:
+    from dyretkit.remote.front import AuthFront, Credential
 
 FOREVER = 1 << 62  # ticks: the loop runs until told to stop
 STATUS_PERIOD_S = 0.5
@@ -62,14 +72,25 @@ def check_remote_options(args: argparse.Namespace) -> None:
 
 
 def _check_exposure(args: argparse.Namespace) -> None:
-    """Nothing listens beyond this machine unless --listen says so."""
+    """Nothing listens beyond this machine unless --listen says so, and nothing beyond it without
+    credentials: a token file for the Foxglove server, zenoh's own authentication for zenoh."""
     wide = not is_loopback(args.listen)
+    if wide and args.foxglove_port >= 0 and args.token_file is None:
+        raise UserError(f"--listen {shown(args.listen)}: beyond loopback the Foxglove server needs "
+                        "--token-file FILE (docs/remote.md, 'Credentials')")
     if args.zenoh:
         for ep in args.zenoh_listen or []:
             host = endpoint_host(ep)
             if not is_loopback(host) and not wide:
                 raise UserError(f"--zenoh-listen {ep}: not a loopback address; add --listen {host or '0.0.0.0'} "
                                 "to accept commands from other machines")
+            if not is_loopback(host) and args.zenoh_config is None:
+                raise UserError(f"--zenoh-listen {ep}: beyond loopback zenoh needs --zenoh-config FILE with "
+                                "TLS, user-password or access control (docs/remote.md, 'Credentials')")
+    if args.zenoh and args.zenoh_config is not None:
+        from dyretkit.remote.zenoh_link import check_secured
+
+        check_secured(args.zenoh_config)
 
 
 def zenoh_endpoints(args: argparse.Namespace) -> tuple[list[str], list[str]]:
@@ -122,15 +143,34 @@ class Server:
         self.foxglove: FoxgloveLink | None = None
         self.zenoh: ZenohLink | None = None
         self._last_state: str | None = None
+        self.close_error: str | None = None
         self._next_status = 0
-        self.gate = CommandGate(None, args.deadman, (args.max_speed, args.max_turn_rate), on_notice=notice)
+        self.creds: list[Credential] | None = None
+        self.front: AuthFront | None = None
+        if args.token_file is not None:
+            from dyretkit.remote.front import load_tokens
+
+            self.creds = load_tokens(args.token_file)
+        self.gate = CommandGate(None, args.deadman, (args.max_speed, args.max_turn_rate), on_notice=notice,
+                                open_access=self.creds is None)
+        self.gate.grant("signal", OPERATOR)  # the terminal's second Ctrl-C
+        if args.zenoh:  # who may put on the command keys is zenoh's access control's to decide
+            self.gate.grant("zenoh", OPERATOR)
         try:
             if args.foxglove_port >= 0:
-                self.foxglove = FoxgloveLink(self.gate, args.listen, args.foxglove_port)
+                if self.creds is None:
+                    self.foxglove = FoxgloveLink(self.gate, args.listen, args.foxglove_port)
+                else:  # the SDK's server on a private port, the front where the user asked
+                    from dyretkit.remote.front import AuthFront
+
+                    secret = AuthFront.new_secret()
+                    self.foxglove = FoxgloveLink(self.gate, "127.0.0.1", 0, session_secret=secret)
+                    self.front = AuthFront(self.gate, self.creds, args.listen, args.foxglove_port,
+                                           self.foxglove.port, secret, notice)
                 self.links.append(self.foxglove)
             if args.zenoh:
                 listen, connect = zenoh_endpoints(args)
-                self.zenoh = ZenohLink(self.gate, listen, connect, args.namespace)
+                self.zenoh = ZenohLink(self.gate, listen, connect, args.namespace, config_file=args.zenoh_config)
                 self.links.append(self.zenoh)
             # the robot the viewers draw: the run's leg lengths, as in the log's URDF
             self.live = LiveStream(self.links, model=build_model(*_extensions(args, self.library)))
@@ -158,7 +198,10 @@ class Server:
                 rt.close()  # ramp to rest and disarm, streamed live; then the bus closes
             finally:
                 self._close_links()
-                self.recorder.close()
+                try:
+                    self.recorder.close()
+                except OSError as exc:  # the log's footer did not fit: the log reads as a killed one
+                    self.close_error = f"{type(exc).__name__}: {exc}"
         report = rt.report()
         if self.adaptation is not None and self.args.adaptation is not None:  # rt.close() drained the worker
             self.adaptation.save(self.args.adaptation, robot=self.args.scenario or "")
@@ -188,6 +231,12 @@ class Server:
         self.recorder.close()
 
     def _close_links(self) -> None:
+        if self.front is not None:  # first: no client reaches the server while it closes
+            try:
+                self.front.close()
+            except Exception as exc:  # noqa: BLE001 - closing the rest (and the log) matters more
+                self.notice(f"closing the front: {exc}")
+            self.front = None
         for link in reversed(self.links):
             try:
                 link.close()
@@ -226,7 +275,9 @@ def serve_command(args: argparse.Namespace) -> int:
         if server is None:  # never: only the server's run loop calls this
             return
         parts = []
-        if server.foxglove is not None:
+        if server.front is not None:
+            parts.append(f"foxglove ws://{args.listen}:{server.front.port} (token required)")
+        elif server.foxglove is not None:
             parts.append(f"foxglove ws://{args.listen}:{server.foxglove.port}")
         if server.zenoh is not None:
             listen, connect = zenoh_endpoints(args)
@@ -247,4 +298,6 @@ def serve_command(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=1, default=str))
     else:
         print(summary(report))
-    return 0
+    from dyretkit.runtime.cli import _exit_status
+
+    return _exit_status(report, args.log, server.close_error)

@@ -26,13 +26,13 @@ class FoxgloveClient:
     """A test and benchmark client that talks to `dyret serve` as the Foxglove app does (the module says why
     it exists)."""
 
-    def __init__(self, url: str, timeout_s: float = 10.0):
+    def __init__(self, url: str, timeout_s: float = 10.0, headers: dict[str, str] | None = None):
         from websockets.sync.client import connect
         from websockets.typing import Subprotocol
 
         self._stack = contextlib.ExitStack()
         self.ws = self._stack.enter_context(connect(url, subprotocols=[Subprotocol(SUBPROTOCOL)], open_timeout=timeout_s,
-                                                    max_size=None))
+                                                    max_size=None, additional_headers=headers))
         self.channels: dict[str, dict] = {}  # server topic -> its advertisement
         self.received: dict[str, collections.deque] = collections.defaultdict(lambda: collections.deque(maxlen=5000))
         self.statuses: list[dict] = []

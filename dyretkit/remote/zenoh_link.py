@@ -18,6 +18,7 @@ from dyretkit.remote import topics
 from dyretkit.remote.gate import CommandGate
 from dyretkit.remote.live import Publish, watched
 from dyretkit.remote.messages import decode_cdr
+from dyretkit.userdata import shown
 
 if TYPE_CHECKING:
     import zenoh
@@ -46,12 +47,55 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-def session_config(listen: list[str], connect: list[str]) -> zenoh.Config:
-    """A peer-mode zenoh config with exactly the given endpoints and no multicast scouting: the robot is
-    reachable where the user said, and nowhere else."""
+def _user_config(path: str) -> zenoh.Config:
     import zenoh
 
-    c = zenoh.Config()
+    try:
+        return zenoh.Config.from_file(path)
+    except (zenoh.ZError, OSError, ValueError) as exc:
+        first = str(exc).split(" at /", 1)[0].splitlines()[0][:200] if str(exc) else type(exc).__name__
+        raise UserError(f"--zenoh-config {shown(path)}: not a zenoh config ({first})") from None
+
+
+def _set(c: zenoh.Config, key: str) -> object:
+    try:
+        return json.loads(c.get_json(key))
+    except Exception:  # noqa: BLE001 - a key this zenoh does not know is not set
+        return None
+
+
+def secured_by(c: zenoh.Config) -> list[str]:
+    """What in a zenoh config authenticates a peer: user-password, TLS with client certificates, or access
+    control (zenoh's own: docs/remote.md, 'Credentials'). Empty when nothing does."""
+    found = []
+    usrpwd = _set(c, "transport/auth/usrpwd")
+    if isinstance(usrpwd, dict) and (usrpwd.get("dictionary_file") or (usrpwd.get("user") and usrpwd.get("password"))):
+        found.append("user-password")
+    tls = _set(c, "transport/link/tls")
+    if isinstance(tls, dict) and tls.get("enable_mtls") and (tls.get("root_ca_certificate") or tls.get("root_ca_certificate_base64")):
+        found.append("mutual TLS")
+    if _set(c, "access_control/enabled") is True and _set(c, "access_control/default_permission") == "deny":
+        found.append("access control")
+    return found
+
+
+def check_secured(path: str) -> list[str]:
+    """Refuse a --zenoh-config that authenticates nobody (UserError); what it uses otherwise."""
+    found = secured_by(_user_config(path))
+    if not found:
+        raise UserError(f"--zenoh-config {shown(path)}: sets none of transport/auth/usrpwd (user and password, "
+                        "or a dictionary_file), transport/link/tls with enable_mtls and a root CA, or "
+                        "access_control with default_permission 'deny'")
+    return found
+
+
+def session_config(listen: list[str], connect: list[str], config_file: str | None = None) -> zenoh.Config:
+    """A peer-mode zenoh config with exactly the given endpoints and no multicast scouting: the robot is
+    reachable where the user said, and nowhere else. A --zenoh-config file's credentials and access control
+    are kept; its mode, scouting and endpoints are replaced by these."""
+    import zenoh
+
+    c = _user_config(config_file) if config_file is not None else zenoh.Config()
     c.insert_json5("mode", '"peer"')
     c.insert_json5("scouting/multicast/enabled", "false")
     c.insert_json5("listen/endpoints", json.dumps(listen))  # [] overrides a peer's default tcp/[::]:0
@@ -62,14 +106,15 @@ def session_config(listen: list[str], connect: list[str]) -> zenoh.Config:
 class ZenohLink:
     """One zenoh session: subscribers feeding the gate, publishers for the live stream."""
 
-    def __init__(self, gate: CommandGate, listen: list[str], connect: list[str], namespace: str = ""):
+    def __init__(self, gate: CommandGate, listen: list[str], connect: list[str], namespace: str = "",
+                 config_file: str | None = None):
         import zenoh
 
         self.gate = gate
         self.namespace = namespace
         self.source = "zenoh"  # one source: several ROS publishers on cmd_vel are ROS's to mux (twist_mux)
         try:
-            self.session = zenoh.open(session_config(listen, connect))
+            self.session = zenoh.open(session_config(listen, connect, config_file))
         except zenoh.ZError as exc:
             first = str(exc).split(" at /", 1)[0]
             raise UserError(f"zenoh: cannot open a session (listen {listen}, connect {connect}): {first}") from None
