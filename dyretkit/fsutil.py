@@ -170,15 +170,36 @@ def exclusive_lock(path: Path, what: str) -> Iterator[Path]:
     path = Path(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
-        lock = path / LOCK_FILE
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, FILE_MODE)
     except OSError as exc:
         raise UserError(f"{path}: cannot lock the {what} ({exc.strerror})") from None
+    with _flocked(path / LOCK_FILE, path, what) as lock:
+        yield lock
+
+
+@contextlib.contextmanager
+def exclusive_file_lock(path: str | Path, what: str) -> Iterator[Path]:
+    """`exclusive_lock` for one file that is read at the start of a run and replaced at its end (the
+    adaptation file): the lock is a hidden file beside it, `.NAME.lock`, because the file itself is
+    replaced by a rename (`atomic_write_bytes`) and a lock on its old inode would not stop a run that opens
+    the new one. Taken on the file a write lands on (`write_target`), so two names of one file (a symlink)
+    are one lock. Yields the lock file's path."""
+    target = write_target(path)
+    with _flocked(target.parent / f".{target.name}.lock", Path(path), what) as lock:
+        yield lock
+
+
+@contextlib.contextmanager
+def _flocked(lock: Path, shown: Path, what: str) -> Iterator[Path]:
+    """The one lock of the project: `flock(LOCK_EX | LOCK_NB)` on `lock`, refused in one line naming `shown`."""
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, FILE_MODE)
+    except OSError as exc:
+        raise UserError(f"{shown}: cannot lock the {what} ({exc.strerror})") from None
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise UserError(f"{path}: {what} is in use by another process (lock {lock})") from None
+            raise UserError(f"{shown}: {what} is in use by another process (lock {lock})") from None
         try:
             yield lock
         finally:

@@ -132,9 +132,21 @@ def test_levelling_is_part_of_adaptation_and_can_be_turned_off(lib):
     assert Runtime(lib, loopback_bus(), RuntimeConfig(closed_loop=True)).leveller is None
 
 
-def test_the_heights_persist_and_a_loaded_stance_walks_at_once(lib, tmp_path):
-    """Saved with what adaptation learned; a second run starts levelled and does not wait to walk."""
+def _ticks_to_walk(rt, limit=1000) -> int:
+    ticks = 0
+    with rt:
+        while rt.sm.state not in (State.STARTING, State.WALKING) and ticks < limit:
+            rt.command(0.05, 0.0)
+            rt.step()
+            ticks += 1
+    return ticks
+
+
+def test_the_heights_persist_and_a_loaded_stance_is_confirmed_by_one_reading(lib, tmp_path):
+    """Saved with what adaptation learned; a second run starts from them, and one reading confirms them
+    (issue 24: a loaded stance is a starting point the robot verifies, never a command)."""
     first = _stand(lib, "short-leg", 8.0)
+    assert first.leveller.readings >= 3  # the short leg takes three readings from scratch
     path = tmp_path / "robot.json"
     first.adaptation.save(path)
     doc = json.loads(path.read_text())
@@ -144,15 +156,15 @@ def test_the_heights_persist_and_a_loaded_stance_walks_at_once(lib, tmp_path):
     a = Adaptation.for_selector(Selector(lib))
     a.load(path)
     rt = Runtime(lib, loopback_bus(load_scenario("short-leg")), RuntimeConfig(adapt=True), adaptation=a)
-    assert rt.leveller.known and not rt.leveller.pending
+    assert rt.leveller.verifying and rt.leveller.pending  # not trusted before the robot stood on it
     np.testing.assert_allclose(rt.leveller.heights, first.leveller.heights, atol=1e-3)
-    ticks = 0
-    with rt:
-        while rt.sm.state not in (State.STARTING, State.WALKING) and ticks < 200:
-            rt.command(0.05, 0.0)
-            rt.step()
-            ticks += 1
-    assert ticks < 150  # the arming ramp (1 s) and no levelling wait
+    ticks = _ticks_to_walk(rt)
+    lv = rt.leveller
+    assert lv.discarded is None and not lv.verifying and lv.readings <= 2  # confirmed, then at most one step
+    np.testing.assert_allclose(lv.heights, first.leveller.heights, atol=1.0)
+    # the arming ramp (1 s) and a reading (0.75 s settle + 0.5 s window) at least; levelling from scratch
+    # takes 677 ticks (3 readings, 2 fades), from the saved stance 452 (a 0.5 mm step, then level)
+    assert 100 + 125 <= ticks < 500
 
 
 def _signed_stance(lib, stance) -> str:
@@ -164,7 +176,13 @@ def _signed_stance(lib, stance) -> str:
 
 
 @pytest.mark.parametrize("stance, message", [
-    ({"leg_height_mm": {"fl": 0, "fr": 30.0, "bl": 0, "br": 0}}, "stance.leg_height_mm.fr: expected a number from -25 to 25"),
+    ({"leg_height_mm": {"fl": 30.0, "fr": -30.0, "bl": -30.0, "br": 30.0}},
+     "stance.leg_height_mm: not a stance levelling produces: expected each leg from -25 to 25 mm"),
+    # every leg 10 mm longer: the fourth mode, which levelling never moves (issue 24: bounds are those
+    # levelling itself can produce; 25 mm on all four was accepted)
+    ({"leg_height_mm": {"fl": 10.0, "fr": 10.0, "bl": 10.0, "br": 10.0}},
+     "expected the four heights summing to zero (levelling never moves all legs together), not +40 mm"),
+    ({"leg_height_mm": {"fl": 0.0, "fr": 0.0, "bl": 0.0, "br": 0.002}}, "summing to zero"),
     ({"leg_height_mm": {"fl": 0, "fr": "1", "bl": 0, "br": 0}}, "stance.leg_height_mm.fr: expected a number"),
     ({"leg_height_mm": {"fl": 0, "fr": 1e400, "bl": 0, "br": 0}}, "not an adaptation file"),
     ({"leg_height_mm": {"fl": 0, "fr": 0, "bl": 0}}, "stance: expected {leg_height_mm: {fl, fr, bl, br}}"),
@@ -425,9 +443,10 @@ def test_the_report_s_stance_says_what_levelling_did(lib):
     rt = _stand(lib, "short-leg", 8.0)
     lv = rt.leveller
     st = rt.report()["stance"]
-    assert set(st) == {"leg_height_mm", "readings", "skipped", "known", "unavailable", "last_reading"}
+    assert set(st) == {"leg_height_mm", "readings", "skipped", "known", "unavailable", "last_reading", "discarded"}
     assert st["leg_height_mm"] == {leg: round(float(h), 3) for leg, h in zip(lv.model.legs, lv.heights, strict=True)}
     assert (st["readings"], st["skipped"], st["known"], st["unavailable"]) == (lv.readings, 0, True, None)
+    assert st["discarded"] is None  # no file, nothing to discard
 
 
 def _contact_loads(robot, legs) -> np.ndarray:

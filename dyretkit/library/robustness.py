@@ -29,6 +29,10 @@ from dyretkit.schema import Custom, Field, ListOf, Maybe, Number, Record, Text, 
 from dyretkit.userdata import read_yaml
 
 PERCENTILES = (50, 90)
+# seeds of one condition: a share or a p90 over 1000 seeds is within ~1.5 points of its limit, and every seed
+# is a re-simulation of every gait (1000 x 291 gaits is ~4 h on this 2-core machine); 100 000 seeds were
+# read, expanded into 29 million runs in memory before the first progress tick, and never finished
+MAX_SEEDS = 1000
 
 
 def suites_dir() -> Path:
@@ -77,7 +81,8 @@ def suite_path(text: str, option: str = "--suite") -> Path:
 _VARIATION_DOC = Custom(lambda v, where: _mapping_or_empty(v, where), "a mapping of variation fields")
 CONDITION = Record({
     "name": Field(fmt.NAME),
-    "seeds": Field(Maybe(ListOf(Number(0, 2 ** 63, integer=True, open_hi=True), min_len=1, distinct=True)), None),
+    "seeds": Field(Maybe(ListOf(Number(0, 2 ** 63, integer=True, open_hi=True), min_len=1, max_len=MAX_SEEDS,
+                                distinct=True)), None),
     "variation": Field(_VARIATION_DOC, {}),
 })
 SUITE = Record({"name": Field(fmt.NAME), "description": Field(Text(), ""),

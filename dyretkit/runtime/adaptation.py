@@ -46,6 +46,7 @@ one line, `save` writes atomically.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
@@ -59,7 +60,7 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
 from dyretkit.errors import UserError
-from dyretkit.fsutil import atomic_write_text
+from dyretkit.fsutil import atomic_write_text, exclusive_file_lock
 from dyretkit.library.primitive import PrimitiveLibrary
 from dyretkit.robot.metadata import load_meta
 from dyretkit.userdata import MAX_JSON_BYTES, finite_float, parse_json, read_bytes, shown
@@ -73,6 +74,11 @@ CONTEXTS = ("walk", "start")
 MAX_FILE_BYTES = MAX_JSON_BYTES  # one observation is ~200 bytes: a library of 10 000 gaits in both pools fits
 MAX_COUNT = 10 ** 9  # samples or falls of one gait: a sample is a gait cycle (~1 s), so 30 years of walking
 MAX_RESIDUAL = 10.0  # normalised units (the library's box = 1)
+# every key the format has (older versions have fewer): any other is refused, never silently dropped (a
+# key this reader does not know is either a mistake or a newer writer's, and a re-save would erase it)
+KEYS = ("format", "format_version", "robot", "library", "units", "observations", "stance", "sha256")
+LIBRARY_KEYS = ("name", "version", "sha256")
+OBSERVATION_KEYS = ("primitive", "context", "n", "falls", "mean", "sumsq")
 
 
 @dataclass(frozen=True)
@@ -259,6 +265,7 @@ class Adaptation:
         self.update_ns: list[int] = []  # compute of each posterior update (dyret bench runtime)
         self.update_cpu_ns: list[int] = []
         self.stance_mm: np.ndarray | None = None  # the levelled leg heights (stance.py), saved with the rest
+        self._held = contextlib.ExitStack()  # the adaptation file's lock, while a run uses the file
 
     @classmethod
     def for_selector(cls, selector, cfg: AdaptConfig | None = None, threaded: bool = False) -> Adaptation:
@@ -452,6 +459,16 @@ class Adaptation:
         return {"ids": self.ids, "prior": phys(self.labels), "learned": phys(self.predicted())}
 
     # -- persistence ---------------------------------------------------------------------------------
+    def lock(self, path: str | Path) -> None:
+        """Claim `path` for this run until `unlock` (or the process ends): a second run on the same file is
+        refused in one line, at once, instead of both learning and the last to save erasing the other's
+        samples (docs/decisions/0002-adaptation-file-trust.md: refusal, not a merge on save)."""
+        self._held.enter_context(exclusive_file_lock(path, "adaptation file"))
+
+    def unlock(self) -> None:
+        """Let another run use the file (after the save)."""
+        self._held.close()
+
     def to_doc(self, robot: str = "") -> dict:
         """What was learned as the versioned, checksummed JSON document of `--adaptation FILE` (never pickle),
         tied to this library's name, version and hash."""
@@ -491,9 +508,11 @@ class Adaptation:
         """Restore a saved document after checking it belongs to this library; anything wrong is one line
         naming `where`, and nothing is applied until the whole document has been read."""
         lib = self.library
+        _known_keys(doc, KEYS, where)
         saved = doc.get("library")
         if not isinstance(saved, dict):
             raise UserError(f"{where}: no 'library' entry: not an adaptation file")
+        _known_keys(saved, LIBRARY_KEYS, f"{where}: library")
         if (saved.get("name"), saved.get("version")) != (lib.name, lib.version) or saved.get("sha256") != lib.sha256:
             raise UserError(f"{where}: learned for library '{saved.get('name')}' {saved.get('version')} "
                             f"({str(saved.get('sha256'))[:12]}), not '{lib.name}' {lib.version} "
@@ -507,6 +526,7 @@ class Adaptation:
             at = f"{where}: observations[{k}]"
             if not isinstance(o, dict) or not isinstance(o.get("primitive"), str) or o["primitive"] not in index:
                 raise UserError(f"{at}: expected {{primitive, n, mean, sumsq}} naming a primitive of the library")
+            _known_keys(o, OBSERVATION_KEYS, at)
             context = o.get("context", "walk")
             if context not in CONTEXTS:
                 raise UserError(f"{at}.context: expected one of {', '.join(CONTEXTS)}")
@@ -548,9 +568,10 @@ class Adaptation:
 
 
 def _stance(doc: object, where: str) -> np.ndarray | None:
-    """The saved leg heights (mm), checked: every leg of the robot once, each finite and within the
-    levelling's bound, so a made-up file cannot set a leg beyond what levelling itself would."""
-    from dyretkit.runtime.stance import MAX_HEIGHT_MM
+    """The saved leg heights (mm), checked: every leg of the robot once, each finite, and together a
+    stance levelling itself can produce (`stance.reachable`), so a made-up file cannot set a leg beyond
+    what levelling would. Even then it is only where levelling starts: the first reading verifies it."""
+    from dyretkit.runtime.stance import reachable
 
     if doc is None:
         return None
@@ -561,11 +582,20 @@ def _stance(doc: object, where: str) -> np.ndarray | None:
     out = []
     for leg in legs:
         h = finite_float(heights[leg])
-        if h is None or abs(h) > MAX_HEIGHT_MM:
-            raise UserError(f"{where}: stance.leg_height_mm.{leg}: expected a number from "
-                            f"-{MAX_HEIGHT_MM:g} to {MAX_HEIGHT_MM:g} (mm)")
+        if h is None:
+            raise UserError(f"{where}: stance.leg_height_mm.{leg}: expected a number (mm)")
         out.append(h)
+    why = reachable(np.array(out))
+    if why is not None:
+        raise UserError(f"{where}: stance.leg_height_mm: not a stance levelling produces: expected {why}")
     return np.array(out)
+
+
+def _known_keys(d: dict, keys: tuple[str, ...], where: str) -> None:
+    unknown = sorted(set(d) - set(keys))
+    if unknown:
+        raise UserError(f"{where}: unknown key '{shown(unknown[0], 40)}' (this format has {', '.join(keys)}): "
+                        "refused rather than dropped")
 
 
 def _digest(body: dict) -> str:
@@ -586,7 +616,9 @@ def _parse(raw: bytes, p: Path) -> dict:
     if type(version) is not int or version not in READS:  # true and 1.0 are not versions
         raise UserError(f"{p}: adaptation format version {shown(version, 20)}, this "
                         f"dyretkit reads {', '.join(map(str, READS))}")
-    stored = doc.pop("sha256", None)
+    if "sha256" not in doc:
+        raise UserError(f"{p}: no \"sha256\": every adaptation file is saved with its checksum; refusing it")
+    stored = doc.pop("sha256")
     if stored != _digest(doc):
         raise UserError(f"{p}: adaptation file checksum mismatch (edited or corrupt): refusing it")
     return doc

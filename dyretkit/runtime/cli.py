@@ -181,8 +181,13 @@ def _adaptation(args, library, cfg):
     a = Adaptation.for_selector(Selector(library), threaded=args.realtime or args.bus == "can" and not args.emulate)
     if args.adaptation is not None:
         check_writable(args.adaptation, "adaptation file")  # a run's learning is not lost at its end
-        if Path(args.adaptation).exists():  # (a FIFO or a device too: the reader refuses it)
-            a.load(args.adaptation)
+        a.lock(args.adaptation)  # one run per file: a second is refused now, held until the run saved
+        try:
+            if Path(args.adaptation).exists():  # (a FIFO or a device too: the reader refuses it)
+                a.load(args.adaptation)
+        except BaseException:
+            a.unlock()  # refused: the file is free again (a later command in this process may use it)
+            raise
     return a
 
 
@@ -224,17 +229,27 @@ def _flag(setting: str) -> str:
 def run_command(args: argparse.Namespace) -> int:
     """`dyret run`: check the library and the options before any bus or log exists, play the script, print the
     report; exit 1 for a run that ended in a fault or an e-stop or whose log stopped."""
-    from tqdm import tqdm
-
     from dyretkit.runtime.guard import check_library
-    from dyretkit.runtime.report import format_text, json_report
-    from dyretkit.runtime.runtime import play
 
     cfg = runtime_config(args)
     script = _script(args)
     library = _library(args.library)
     check_library(library, cfg.period_s)  # before a bus or a log exists (Runtime checks again)
     adaptation = _adaptation(args, library, cfg)  # a bad or foreign file is refused before anything runs
+    try:
+        return _run(args, library, cfg, script, adaptation)
+    finally:
+        if adaptation is not None:
+            adaptation.unlock()
+
+
+def _run(args: argparse.Namespace, library, cfg: RuntimeConfig, script, adaptation) -> int:
+    """`run_command` once the adaptation file (if any) is this run's."""
+    from tqdm import tqdm
+
+    from dyretkit.runtime.report import format_text, json_report
+    from dyretkit.runtime.runtime import play
+
     check_outputs(args)
     bus = _bus(args, library, cfg.period_s)
     bar = tqdm(total=int(round(script.end * cfg.rate_hz)), unit="tick", disable=args.quiet or None,

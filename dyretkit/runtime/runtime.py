@@ -91,6 +91,7 @@ class Runtime:
             ev = library.evaluation_config()
             self.leveller = Leveller(ev.femur_mm, ev.tibia_mm, self.adaptation.stance_mm)
         self._stance_saved = 0  # the leveller's readings when its heights were last handed to adaptation
+        self._discard_told = False  # the notice that the file's stance was discarded has been given
         self.gen: GaitGenerator | None = None
         self.loop = ControlLoop(self.tick, c.period_ns, bus.lockstep, self._records.loop_timing)
         self._background = BackgroundLoop(self.loop)
@@ -407,8 +408,10 @@ class Runtime:
             return
         if body is None and lv.pending and self.sm.state == State.STANDING:
             # no IMU on this bus (the real robot over CAN today): nothing to level by, so no wait for it
-            lv.give_up("the bus reports no body orientation (IMU)")
+            if lv.give_up("the bus reports no body orientation (IMU)") and self.gen is not None:
+                self.gen.fade_to(pose_source(self.rest, "rest"), self.cfg.ramp_s)  # the file's stance dropped
             self._notice("levelling skipped: the bus reports no body orientation (IMU); walking as it stands")
+            self._told_discarded()
         if (self.sm.state != State.STANDING or self.gen is None or self.gen.fading or js is None
                 or body is None):
             lv.interrupt()
@@ -417,12 +420,25 @@ class Runtime:
         if lv.still(t_ns, js.position, js.effort, body.quaternion):
             self.gen.fade_to(pose_source(self.rest, "rest"), self.cfg.ramp_s)
             self._event("levelled", lv.stats())
+        self._told_discarded()
         if was_pending and not lv.pending:  # the first levelling of this run is done: say what it found
             heights = ", ".join(f"{leg} {h:+.1f}" for leg, h in lv.stats()["leg_height_mm"].items())
             self._notice(f"levelled after {lv.readings} reading(s) standing: leg heights {heights} mm")
         if self.adaptation is not None and lv.readings and lv.readings != self._stance_saved:
             self.adaptation.stance_mm = lv.heights.copy()  # saved with what adaptation learned
             self._stance_saved = lv.readings
+
+    def _told_discarded(self) -> None:
+        """Once, when the adaptation file's stance was discarded: an event and a notice saying why."""
+        lv = self.leveller
+        if lv is None or lv.discarded is None or self._discard_told:
+            return
+        self._discard_told = True
+        d = lv.discarded
+        heights = ", ".join(f"{leg} {h:+.1f}" for leg, h in zip(lv.model.legs, d["leg_height_mm"], strict=True))
+        self._event("stance_discarded", d)
+        self._notice(f"the adaptation file's stance ({heights} mm) discarded: {d['why']}; "
+                     + ("levelling afresh" if lv.pending else "walking as it stands"))
 
     def _hold(self) -> np.ndarray:
         if self.last_setpoint is not None:

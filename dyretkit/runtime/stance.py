@@ -37,6 +37,31 @@ CONVERGED_MM = 0.5  # a step smaller than this on every leg: level (the nominal 
 MAX_READINGS = 6  # a robot that does not level in this many readings walks as it stands (no worse than before)
 PROBE_UNITS = 1.0  # the modes are probed +-1 mm on the nominal robot to measure the sensitivity
 SETTLE_S = 2.0  # the simulated nominal robot stands this long before a probe's reading
+# A stance from the adaptation file is a starting point, verified by the first reading at it: one that reads
+# farther from the nominal robot than this in any mode is discarded and levelling starts afresh. In mm of a
+# mode at the nominal robot's sensitivity: 0.62 deg of roll, 0.54 deg of pitch, 27 N of twist (four times
+# CONVERGED_MM: a stance saved by a run on this robot reads within CONVERGED_MM of level)
+VERIFY_MM = 2.0
+SUM_TOLERANCE_MM = 1e-3  # the four heights of a saved stance sum to zero within the file's 4-decimal rounding
+
+
+def reachable(heights_mm: np.ndarray) -> str | None:
+    """Why `heights_mm` is not a stance levelling can produce (None when it is): levelling moves the roll,
+    pitch and twist modes only, so the four heights always sum to zero (all legs together is never
+    moved), and it keeps every leg within MAX_HEIGHT_MM (`bounded`). The adaptation file's bound."""
+    h = np.asarray(heights_mm, dtype=np.float64)
+    if not np.all(np.isfinite(h)) or np.max(np.abs(h)) > MAX_HEIGHT_MM:
+        return f"each leg from -{MAX_HEIGHT_MM:g} to {MAX_HEIGHT_MM:g} mm"
+    if abs(float(np.sum(h))) > SUM_TOLERANCE_MM:
+        return f"the four heights summing to zero (levelling never moves all legs together), not {np.sum(h):+.4g} mm"
+    return None
+
+
+def bounded(heights_mm: np.ndarray) -> np.ndarray:
+    """`heights_mm` scaled back until every leg is within MAX_HEIGHT_MM: a scale, not a per-leg clip, so
+    the heights stay a sum of the three modes (`reachable`)."""
+    peak = float(np.max(np.abs(heights_mm)))
+    return heights_mm if peak <= MAX_HEIGHT_MM else heights_mm * (MAX_HEIGHT_MM / peak)
 
 
 @dataclass(frozen=True)
@@ -54,11 +79,14 @@ class StanceModel:
         """The joint offsets (rad, per joint) that set each leg `heights_mm` longer."""
         return self.to_joints @ np.asarray(heights_mm, dtype=np.float64)
 
+    def off_level(self, reading: np.ndarray) -> np.ndarray:
+        """How far `reading` is from the nominal robot's, in mm of each mode (roll, pitch, twist)."""
+        return np.linalg.solve(self.sensitivity, np.asarray(reading) - self.nominal)
+
     def step(self, reading: np.ndarray) -> np.ndarray:
         """The change of leg heights (mm) that brings `reading` to the nominal robot's, one bounded
         Newton step in the three modes."""
-        units = np.linalg.solve(self.sensitivity, np.asarray(reading) - self.nominal)
-        return -np.clip(units, -MAX_STEP_MM, MAX_STEP_MM) @ self.modes
+        return -np.clip(self.off_level(reading), -MAX_STEP_MM, MAX_STEP_MM) @ self.modes
 
 
 class Kinematics:
@@ -161,15 +189,20 @@ def stance_model(femur_mm: float = 0.0, tibia_mm: float = 0.0) -> StanceModel:
 class Leveller:
     """The runtime's side of levelling: readings while the robot stands still, a step after each, and
     the leg heights every setpoint carries. Until the stance is known (levelled in this run, or loaded
-    from the robot's adaptation file) the runtime holds a walk command back (`pending`)."""
+    from the robot's adaptation file and confirmed by the first reading) the runtime holds a walk command
+    back (`pending`). A loaded stance is a prior, never a command: a first reading farther than VERIFY_MM
+    from level discards it (`discarded`), and so does a robot that cannot be read at all."""
 
     def __init__(self, femur_mm: float = 0.0, tibia_mm: float = 0.0, heights_mm: np.ndarray | None = None,
                  settle_s: float = 0.75, window_s: float = 0.5):
         self.model = stance_model(float(femur_mm), float(tibia_mm))
         self.kin = Kinematics(femur_mm, tibia_mm)  # its own scratch data: the cached model's is shared
-        self.known = heights_mm is not None
+        self.known = False
         self.heights = (np.zeros(len(self.model.legs)) if heights_mm is None
                         else np.asarray(heights_mm, dtype=np.float64).copy())
+        self.verifying = heights_mm is not None  # a loaded stance, until a reading at it confirms it
+        self.discarded: dict | None = None  # a loaded stance the robot disagreed with, and why
+        self._afresh_at = 0  # the readings taken when levelling (re)started: pending counts from here
         self.settle_ns = int(settle_s * 1e9)
         self.window_ns = int(window_s * 1e9)
         self.readings = 0
@@ -185,17 +218,30 @@ class Leveller:
     @property
     def pending(self) -> bool:
         """Whether a walk command waits for levelling: the stance is not known yet and readings are left."""
-        return not self.known and self.readings < MAX_READINGS
+        return not self.known and self.readings - self._afresh_at < MAX_READINGS
 
     def offsets(self) -> np.ndarray:
         """The joint offsets (rad) every setpoint carries: the rest pose's and every primitive's."""
         return self.model.offsets(self.heights)
 
-    def give_up(self, reason: str) -> None:
+    def give_up(self, reason: str) -> bool:
         """Levelling cannot read this robot (its bus reports no body orientation): it walks as it stands,
-        at once, instead of waiting for readings that never come."""
+        at once, instead of waiting for readings that never come. A loaded stance nothing can verify is
+        dropped; True when that moved the legs (the runtime fades to the new rest)."""
         self.unavailable = reason
         self.known = True
+        return self._discard(f"it cannot be verified ({reason})", None) if self.verifying else False
+
+    def _discard(self, why: str, reading: np.ndarray | None) -> bool:
+        """Drop the loaded stance: back to the model's own, levelling afresh. True: the legs moved."""
+        self.discarded = {"leg_height_mm": [round(float(h), 3) for h in self.heights], "why": why,
+                          "reading": None if reading is None else [round(float(x), 4) for x in reading]}
+        self.verifying = False
+        moved = bool(np.any(self.heights != 0.0))
+        self.heights = np.zeros_like(self.heights)
+        self._stand_readings = 0
+        self._afresh_at = self.readings
+        return moved
 
     def interrupt(self) -> None:
         """The robot is not standing still at the levelled rest: the next reading starts afresh."""
@@ -237,25 +283,37 @@ class Leveller:
         self.last_reading = reading
         if not np.all(np.isfinite(step)):
             self.skipped += 1
-            self._settled_if_out()
-            return False
+            return self._settled_if_out()
+        if self.verifying:
+            off = self.model.off_level(reading)
+            if np.max(np.abs(off)) > VERIFY_MM:
+                return self._discard(f"the robot stands {np.max(np.abs(off)):.1f} mm off level at it "
+                                     f"(tolerance {VERIFY_MM:g} mm)", reading)
+            self.verifying = False  # this robot's stance: levelling goes on from it
         if np.max(np.abs(step)) < CONVERGED_MM:
             self.known = True
             self._stand_readings = MAX_READINGS  # level: nothing more to read in this stand
             return False
-        self.heights = np.clip(self.heights + step, -MAX_HEIGHT_MM, MAX_HEIGHT_MM)
+        self.heights = bounded(self.heights + step)
         self._settled_if_out()
         return True
 
-    def _settled_if_out(self) -> None:
-        """Out of readings in this stand: the robot walks with the heights it has (no worse than unlevelled)."""
-        if self._stand_readings >= MAX_READINGS:
-            self.known = True
+    def _settled_if_out(self) -> bool:
+        """Out of readings in this stand: the robot walks with the heights it has (no worse than unlevelled),
+        but never with a loaded stance no reading confirmed. True when that dropped it (the legs moved)."""
+        if self._stand_readings < MAX_READINGS:
+            return False
+        self.known = True
+        if not self.verifying:
+            return False
+        moved = self._discard("no reading at it was finite", None)
+        self._stand_readings = MAX_READINGS  # walks as it stands, unlevelled; the next stand reads again
+        return moved
 
     def stats(self) -> dict:
         """For the run's report: the heights (mm per leg), how many readings, and whether it levelled."""
         return {"leg_height_mm": {leg: round(float(h), 3) for leg, h in zip(self.model.legs, self.heights, strict=True)},
                 "readings": self.readings, "skipped": self.skipped, "known": self.known,
-                "unavailable": self.unavailable,
+                "unavailable": self.unavailable, "discarded": self.discarded,
                 "last_reading": None if self.last_reading is None else
                 [round(float(x), 4) if np.isfinite(x) else None for x in self.last_reading]}
