@@ -61,7 +61,9 @@ def bounded(heights_mm: np.ndarray) -> np.ndarray:
     """`heights_mm` scaled back until every leg is within MAX_HEIGHT_MM: a scale, not a per-leg clip, so
     the heights stay a sum of the three modes (`reachable`)."""
     peak = float(np.max(np.abs(heights_mm)))
-    return heights_mm if peak <= MAX_HEIGHT_MM else heights_mm * (MAX_HEIGHT_MM / peak)
+    if peak <= MAX_HEIGHT_MM:
+        return heights_mm
+    return np.clip(heights_mm * (MAX_HEIGHT_MM / peak), -MAX_HEIGHT_MM, MAX_HEIGHT_MM)  # the clip: rounding only
 
 
 @dataclass(frozen=True)

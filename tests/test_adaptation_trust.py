@@ -1,0 +1,337 @@
+"""The adaptation file is a prior, never a command (issue 24, docs/decisions/0002-adaptation-file-trust.md):
+one run per file, a stance the robot does not confirm is discarded, bounds are levelling's own, the file
+always carries its checksum and no key is silently dropped; and the numbers that guard the learning
+(`MAX_RESIDUAL`, the trust region) are pinned by what they do, not by reading them."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import select
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dyretkit.cli import main
+from dyretkit.errors import UserError
+from dyretkit.library.loader import load_library
+from dyretkit.runtime.adaptation import Adaptation
+from dyretkit.runtime.selection import Selector
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "primitives" / "dyret-default"
+DEMO = ROOT / "sim" / "scripts" / "demo.yaml"
+
+
+@pytest.fixture(scope="module")
+def lib():
+    return load_library(SHIPPED)
+
+
+def _fresh(lib) -> Adaptation:
+    return Adaptation.for_selector(Selector(lib))
+
+
+def _resigned(body: dict) -> str:
+    """What an attacker with the file does: change it, then recompute the plain sha256 over the canonical
+    JSON (written here from the format's description, not with dyretkit's own helper)."""
+    body = {k: v for k, v in body.items() if k != "sha256"}
+    canonical = json.dumps(body, sort_keys=True, separators=(",", ":")).encode()
+    return json.dumps({**body, "sha256": hashlib.sha256(canonical).hexdigest()})
+
+
+def _one_line_refusal(capsys, argv: list[str]) -> str:
+    rc = main(argv)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "Traceback" not in err, err
+    return err
+
+
+def _run_args(f: Path, *more: str) -> list[str]:
+    return ["run", "--adapt", "--adaptation", str(f), "--speed", "0.05", "--duration", "1", "--quiet", *more]
+
+
+# -- one run per file -----------------------------------------------------------------------------------
+def _cli(*argv: str, **kw) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([sys.executable, "-m", "dyretkit.cli", *argv], cwd=ROOT, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
+
+
+def _wait_for_line(p: subprocess.Popen, words: str, timeout_s: float) -> str:
+    """Read `p`'s stderr until a line holding `words` (the run has started and holds the file)."""
+    assert p.stderr is not None
+    deadline = time.monotonic() + timeout_s
+    seen = []
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([p.stderr], [], [], 0.5)
+        if ready:
+            line = p.stderr.readline()
+            if not line:
+                break
+            seen.append(line)
+            if words in line:
+                return line
+    raise AssertionError(f"no {words!r} from the first run within {timeout_s} s: {''.join(seen)[-2000:]}")
+
+
+def test_a_second_run_on_the_same_file_is_refused_in_one_line_and_the_first_keeps_its_learning(lib, tmp_path):
+    """Two real processes. Both exited 0 and the file kept the last writer's samples (issue 24, break 4):
+    the second is now refused at once, exit 2, one line, and the first run's learning is saved whole.
+    Once the first has ended the file is free, and a third run adds to it."""
+    f = tmp_path / "robot.json"
+    first = _cli("run", "--adapt", "--realtime", "--speed", "0.05", "--duration", "20", "--quiet",
+                 "--adaptation", str(f))
+    try:
+        _wait_for_line(first, "levelled after", 120)  # it is running: it took the file before the bus opened
+        second = subprocess.run([sys.executable, "-m", "dyretkit.cli", *_run_args(f)], cwd=ROOT, text=True,
+                                capture_output=True, timeout=120)
+        assert first.poll() is None, "the first run ended before the second was tried: the test proves nothing"
+        err = second.stderr.strip()
+        assert second.returncode == 2 and len(err.splitlines()) == 1, second.stderr
+        assert err == (f"dyret: error: {f}: adaptation file is in use by another process "
+                       f"(lock {tmp_path / '.robot.json.lock'})")
+        assert not f.exists()  # the refused run wrote nothing
+        out, rest = first.communicate(timeout=120)
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    assert first.returncode == 0, rest
+    a = _fresh(lib)
+    a.load(f)
+    learned = int(a.gp.count.sum())
+    assert learned >= 5  # the first run's 20 s of walking, all of it
+    third = subprocess.run([sys.executable, "-m", "dyretkit.cli", *_run_args(f, "--duration", "8")], cwd=ROOT,
+                           text=True, capture_output=True, timeout=180)
+    assert third.returncode == 0, third.stderr
+    b = _fresh(lib)
+    b.load(f)
+    assert int(b.gp.count.sum()) > learned  # merged into what the first learned, nothing lost
+
+
+def test_the_lock_is_one_per_file_whatever_name_reaches_it_and_is_freed_by_unlock(lib, tmp_path):
+    f = tmp_path / "robot.json"
+    link = tmp_path / "link.json"
+    link.symlink_to(f)
+    a, b = _fresh(lib), _fresh(lib)
+    a.lock(f)
+    with pytest.raises(UserError, match="adaptation file is in use by another process"):
+        b.lock(link)  # a symlink to it is the same file
+    a.unlock()
+    b.lock(link)
+    b.unlock()
+
+
+def test_a_refused_file_is_not_left_locked_in_the_process(lib, tmp_path, capsys):
+    """The lock is taken before the file is read; a refused file must free it, or every later command of
+    this process on it would be told the file is in use."""
+    f = tmp_path / "robot.json"
+    f.write_text("not json")
+    assert "not an adaptation file" in _one_line_refusal(capsys, _run_args(f))
+    f.unlink()
+    assert main(_run_args(f)) == 0 and f.exists()
+    capsys.readouterr()
+
+
+# -- the stance is a prior --------------------------------------------------------------------------------
+def _stance_file(lib, tmp_path, heights) -> Path:
+    doc = _fresh(lib).to_doc()
+    doc["stance"] = {"leg_height_mm": dict(zip(("fl", "fr", "bl", "br"), heights, strict=True))}
+    f = tmp_path / "robot.json"
+    f.write_text(_resigned(doc))
+    return f
+
+
+def test_a_re_signed_stance_the_robot_disagrees_with_is_discarded_and_the_demo_does_not_fall(lib, tmp_path, capsys):
+    """Issue 24, break 5, reproduced: the file re-signed with a stance of one leg 25 mm long (the other
+    three 8.3 mm short, so the four sum to zero and it is a stance levelling could have made). Before,
+    levelling was skipped and the demo ended in `fault (fall)` (339 clamps). Now the first reading at it
+    reads 12 mm off level, the stance is discarded with a notice and an event, levelling runs afresh and
+    the demo walks to the end."""
+    f = _stance_file(lib, tmp_path, [25.0, -8.3333, -8.3333, -8.3334])
+    rc = main(["run", "--adapt", "--adaptation", str(f), "--script", str(DEMO), "--quiet", "--json"])
+    out = capsys.readouterr()
+    report = json.loads(out.out)
+    assert rc == 0 and report["falls"] == 0 and report["final_state"] == "standing", out.err
+    notices = [line for line in out.err.splitlines() if "discarded" in line]
+    assert len(notices) == 1 and notices[0].startswith(
+        "dyret: the adaptation file's stance (fl +25.0, fr -8.3, bl -8.3, br -8.3 mm) discarded: the robot "
+        "stands "), out.err
+    assert "levelling afresh" in notices[0]
+    assert report["events"]["stance_discarded"] == 1
+    st = report["stance"]
+    assert st["discarded"]["leg_height_mm"] == [25.0, -8.333, -8.333, -8.333]
+    assert max(abs(h) for h in st["leg_height_mm"].values()) < 2.0  # levelled afresh: the nominal robot
+    saved = json.loads(f.read_text())["stance"]["leg_height_mm"]
+    assert saved == pytest.approx(st["leg_height_mm"], abs=1e-3)  # the file now holds what the robot measured
+
+
+def test_a_stance_levelling_cannot_produce_is_refused_before_the_robot_moves(lib, tmp_path, capsys):
+    """The variant of the attack that fell even more surely (one leg 25 mm long, three 25 mm short) moves
+    all four legs together, which levelling never does: refused at load, the file left as it was."""
+    f = _stance_file(lib, tmp_path, [25.0, -25.0, -25.0, -25.0])
+    text = f.read_text()
+    err = _one_line_refusal(capsys, _run_args(f))
+    assert "stance.leg_height_mm: not a stance levelling produces: expected the four heights summing to zero" in err
+    assert f.read_text() == text
+
+
+def test_a_loaded_stance_confirmed_by_the_robot_is_kept_and_levelled_on(lib):
+    """The other side of the tolerance: a stance 1 mm in roll off the nominal robot's is this robot's (the
+    reading is within VERIFY_MM), so levelling goes on from it instead of discarding it."""
+    from dyretkit.lab.scenario import loopback_bus
+    from dyretkit.runtime import RuntimeConfig
+    from dyretkit.runtime.runtime import Runtime
+    from dyretkit.runtime.state import State
+
+    a = _fresh(lib)
+    a.stance_mm = np.array([1.0, -1.0, 1.0, -1.0])
+    rt = Runtime(lib, loopback_bus(), RuntimeConfig(adapt=True), adaptation=a)
+    with rt:
+        while rt.sm.state != State.WALKING and rt.t_ns < 10e9:
+            rt.command(0.05, 0.0)
+            rt.step()
+    lv = rt.leveller
+    assert lv.discarded is None and not lv.verifying and lv.known
+    assert lv.readings >= 2  # confirmed, then a step back towards level from it
+    assert np.max(np.abs(lv.heights)) < 0.6
+
+
+def test_a_stance_on_a_robot_that_cannot_be_read_is_dropped_not_walked_on(lib):
+    """No IMU (the real robot over CAN today): nothing can confirm the file's stance, so it walks as it
+    stands, on the model's own stance, and says so."""
+    from dyretkit.runtime.stance import Leveller
+
+    lv = Leveller(heights_mm=np.array([2.0, -2.0, 2.0, -2.0]))
+    assert lv.pending and lv.verifying
+    assert lv.give_up("no IMU") is True  # the legs move back: the runtime fades
+    assert not lv.pending and lv.known and np.all(lv.heights == 0.0)
+    assert lv.discarded["why"] == "it cannot be verified (no IMU)"
+    assert lv.discarded["leg_height_mm"] == [2.0, -2.0, 2.0, -2.0]
+
+
+def test_a_stance_no_reading_could_confirm_is_dropped_when_the_readings_run_out():
+    from dyretkit.runtime.stance import MAX_READINGS, Leveller
+
+    lv = Leveller(heights_mm=np.array([2.0, -2.0, 2.0, -2.0]))
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    moved = [lv.still(k * 10_000_000, lv.kin.meta.rest_pose, np.full(12, np.nan), q)
+             for k in range(int(MAX_READINGS * 1.25 * 100) + 10)]
+    assert lv.skipped == MAX_READINGS and lv.known and not lv.pending
+    assert sum(moved) == 1 and np.all(lv.heights == 0.0)  # one fade back, on the last reading
+    assert lv.discarded["why"] == "no reading at it was finite"
+
+
+def test_levelling_never_produces_a_stance_the_file_would_refuse():
+    """One definition of the bound: what `bounded` leaves is what `reachable` accepts, for any step."""
+    from dyretkit.runtime.stance import MAX_HEIGHT_MM, bounded, reachable
+
+    rng = np.random.default_rng(0)
+    modes = np.array([[1, -1, 1, -1], [1, 1, -1, -1], [1, -1, -1, 1]], dtype=float)
+    for _ in range(200):
+        h = bounded(rng.uniform(-40, 40, 3) @ modes)
+        assert reachable(h) is None and np.max(np.abs(h)) <= MAX_HEIGHT_MM + 1e-12
+    assert reachable(np.array([MAX_HEIGHT_MM, -MAX_HEIGHT_MM, 0.0, 0.0])) is None  # the edge is inside
+    assert reachable(np.array([MAX_HEIGHT_MM + 1e-6, -MAX_HEIGHT_MM - 1e-6, 0.0, 0.0])) is not None
+    assert reachable(np.array([0.0, 0.0, 0.0, 0.0009])) is None  # the file's rounding
+    assert reachable(np.array([0.0, 0.0, 0.0, np.nan])) is not None
+    h = bounded(np.array([50.0, -50.0, 10.0, -10.0]))
+    np.testing.assert_allclose(h, [25.0, -25.0, 5.0, -5.0])  # scaled whole, not clipped leg by leg
+
+
+# -- the file itself --------------------------------------------------------------------------------------
+def test_a_file_without_its_checksum_is_refused(lib, tmp_path, capsys):
+    doc = _fresh(lib).to_doc()
+    doc.pop("sha256")
+    f = tmp_path / "robot.json"
+    f.write_text(json.dumps(doc))
+    err = _one_line_refusal(capsys, _run_args(f))
+    assert err == f'dyret: error: {f}: no "sha256": every adaptation file is saved with its checksum; refusing it'
+
+
+@pytest.mark.parametrize("where, at", [
+    ("top", ""), ("library", ": library"), ("observation", ": observations[0]"),
+])
+def test_an_unknown_key_is_refused_never_dropped(lib, tmp_path, capsys, where, at):
+    """A key this reader does not know was read past and erased by the next save."""
+    a = _fresh(lib)
+    a.observe(1, np.array([0.5, 0.5]), a.labels[1] + 0.01)
+    doc = a.to_doc()
+    target = {"top": doc, "library": doc["library"], "observation": doc["observations"][0]}[where]
+    target["calibration"] = 1
+    f = tmp_path / "robot.json"
+    f.write_text(_resigned(doc))
+    err = _one_line_refusal(capsys, _run_args(f))
+    assert f"{f}{at}: unknown key 'calibration' (this format has " in err, err
+    assert err.endswith("refused rather than dropped")
+
+
+def test_a_mean_residual_just_past_ten_boxes_is_refused_and_just_inside_is_read(lib, tmp_path, capsys):
+    """`MAX_RESIDUAL` (10 boxes) by its effect: 10.5 boxes is a made-up file, 9.5 is read."""
+    a = _fresh(lib)
+    a.observe(1, np.array([0.5, 0.5]), a.labels[1] + 0.01)
+    doc = a.to_doc()
+    w = a.width
+    for boxes, refused in ((10.5, True), (9.5, False)):
+        mean = [boxes * float(w[0]), 0.0]
+        doc["observations"][0] = {**doc["observations"][0], "n": 1, "mean": mean, "sumsq": [mean[0] ** 2, 0.0]}
+        f = tmp_path / f"robot-{boxes}.json"
+        f.write_text(_resigned(doc))
+        b = _fresh(lib)
+        if refused:
+            with pytest.raises(UserError, match=r"observations\[0\]\.mean: more than 10 times the library's box"):
+                b.load(f)
+        else:
+            b.load(f)
+            assert b.gp.sum[1][0] == pytest.approx(boxes)
+
+
+def test_a_sample_just_past_ten_boxes_from_its_label_is_a_glitch_and_one_inside_is_learned(lib):
+    a = _fresh(lib)
+    z = np.array([0.5, 0.5])
+    a.observe(1, z, a.labels[1] + np.array([10.5, 0.0]))
+    assert a.samples == 0 and a.gp.count[1] == 0
+    a.observe(1, z, a.labels[1] + np.array([9.5, 0.0]))
+    assert a.samples == 1 and a.gp.count[1] == 1
+
+
+def test_a_far_gait_learned_to_do_the_command_exactly_is_still_not_chosen(lib):
+    """The trust region by its effect: a gait labelled far from the command, learned to do exactly that
+    command, is not picked on the GP's word (it was: on a blocked servo it picked a gait labelled 0.6 rad/s
+    away and the robot fell). The choice stays among the gaits labelled within 1.5 of the library's cells."""
+    a = _fresh(lib)
+    dims = lib.grid_dims
+    cell = max(1.0 / dims[0], 1.0 / dims[1])
+    z = np.clip(a.labels[0] + np.array([0.5 * cell, 0.5 * cell]), 0.0, 1.0)
+    d = np.hypot(*(a.labels - z).T)
+    far = int(np.argmax(d))  # the gait labelled farthest from the command
+    assert d[far] > 3 * 1.5 * cell
+    for _ in range(8):
+        a.observe(far, z, z)  # it does the command exactly, measured eight times
+    a.drain()
+    assert np.hypot(*(a.predicted()[far] - z)) < 0.01  # the GP believes it
+    near = np.flatnonzero(d <= 1.5 * cell)
+    assert len(near) >= 1 and np.min(np.hypot(*(a.predicted()[near] - z).T)) > 0.02  # the near ones miss more
+    choice = a.choose(z, None, 0.05)
+    assert choice.index != far and d[choice.index] <= 1.5 * cell
+
+
+# -- robustness suites ------------------------------------------------------------------------------------
+def test_a_suite_of_100_000_seeds_is_refused_in_one_line_before_anything_runs(tmp_path):
+    """It was read, expanded into millions of runs in memory before the progress bar's first tick, and ran
+    for days. A subprocess, so the old code fails by its timeout instead of running on."""
+    suite = tmp_path / "many.yaml"
+    suite.write_text("conditions:\n  - name: noise\n    seeds: [" + ", ".join(map(str, range(100_000)))
+                     + "]\n    variation: {start_noise_rad: 1.0e-4}\n")
+    done = subprocess.run([sys.executable, "-m", "dyretkit.cli", "library", "robustness", str(SHIPPED),
+                           "--suite", str(suite), "--workers", "1"], capture_output=True, text=True, timeout=120,
+                          cwd=ROOT)
+    err = done.stderr.strip()
+    assert done.returncode == 2 and len(err.splitlines()) == 1, done.stderr[-2000:]
+    assert err.endswith("conditions[0].seeds: expected a list of 1 to 1000 item(s), got 100000"), err
