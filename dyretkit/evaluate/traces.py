@@ -11,16 +11,10 @@ import numpy as np
 
 from dyretkit.evaluate.config import EvalConfig
 from dyretkit.evaluate.result import EvalResult
+from dyretkit.robot.fall import yaw_of  # its one definition, beside up_z (callers import it from here too)
 
 POS, QUAT, LINVEL, ANGMOM, KNEES = slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13), slice(13, 25)
 NSENSOR = 28
-
-
-def yaw_of(quat: np.ndarray) -> np.ndarray:
-    """Heading (rad) of w-x-y-z quaternions, any leading shape: the turn-rate descriptor is the change of this
-    angle, so every consumer of traces takes it from one formula."""
-    w, x, y, z = (quat[..., i] for i in range(4))
-    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def fallen_mask(samples: np.ndarray, cfg: EvalConfig) -> np.ndarray:

@@ -1,11 +1,13 @@
-"""`dyret replay`: a run log (ours, from the simulator or the robot, or a ROS 2 log another tool wrote) or an
-evolve log -> a Rerun recording.
+"""`dyret replay`: a run log (ours, from the simulator or the robot, a ROS 2 log another tool wrote, or a ROS 1
+bag of the DyRET lab's) or an evolve log -> a Rerun recording.
 
 A run log drives the same `RerunLog` as a live run, so a replayed log and a live `.rrd` have the same entities,
 blueprint and application id (open a simulator replay and a robot replay together and Rerun lists both under
 one blueprint, side by side). Topics are matched to what the recording draws (a *role*) by our topic names,
 then, in a log dyretkit did not write, by message type; `--topic-map TOPIC=ROLE` decides the rest. The result
-says per topic what was drawn and what was skipped and why; a log with nothing to draw is an error.
+says per topic what was drawn and what was skipped and why; a log with nothing to draw is an error. A ROS 1
+bag is read by `ros1.Ros1Reader` into the same entries; DyRET's own messages (dyret_msgs) get roles of their
+own, and its IMU and motion capture are turned into our frames (docs/replay-ros1.md).
 """
 
 from __future__ import annotations
@@ -23,11 +25,14 @@ from tqdm import tqdm
 
 from dyretkit.errors import UserError
 from dyretkit.fsutil import atomic_path
+from dyretkit.record import dyret_msgs as dm
 from dyretkit.record.reader import LogEntry, LogReader
 from dyretkit.record.recorder import model_from_bytes
 from dyretkit.record.rerun_log import RerunLog, open_stream
 from dyretkit.record.robot3d import RobotPoser
+from dyretkit.record.ros1 import Ros1Reader, header_stamp_ns, is_ros1_bag
 from dyretkit.record.schemas import EVOLVE_TOPICS, MODEL_ATTACHMENT, RUN_METADATA, RUN_TOPICS
+from dyretkit.record.sensorlog import GAIT_PERIOD_S, MocapRates
 from dyretkit.robot import build_model, load_meta, model_hash
 
 BATCH_NS = 1_000_000_000  # send a Rerun batch per second of log time
@@ -55,18 +60,26 @@ ROLE_TYPES: dict[str, frozenset[str]] = {
     "events": frozenset({STRING}),
     "loop_timing": frozenset({STRING}),
     "adaptation": frozenset({STRING}),              # the runtime's posterior per update (runtime/adaptation.py)
+    "dyret_state": frozenset({dm.STATE}),           # DyRET's joints: positions, velocities, currents, ...
+    "dyret_command": frozenset({dm.POSE}),          # DyRET's joint setpoints
+    "mocap": frozenset({POSE_STAMPED}),             # a body pose, and the speed and turn rate it implies
 }
 ROLES = (*ROLE_TYPES, SKIP)
 # what each role draws: one topic per quantity (the first whose message is drawn), except that several TF
 # topics (/tf and /tf_static) may share the body pose
-DRAWS = {role: (role,) for role in ROLE_TYPES} | {"odometry": ("achieved", "body_pose")}
+DRAWS = {role: (role,) for role in ROLE_TYPES} | {"odometry": ("achieved", "body_pose"),
+                                                  "mocap": ("achieved", "body_pose"),
+                                                  "dyret_state": ("joint_states", "joint_setpoints")}
 # our topic names (with their type from RUN_TOPICS), in any log
 OUR_ROLES = {"/command": "command", "/achieved": "achieved", "/joint_setpoints": "joint_setpoints",
              "/joint_states": "joint_states", "/body/pose": "body_pose", "/primitive/switch": "primitive_switch",
              "/events": "events", "/loop_timing": "loop_timing", "/adaptation": "adaptation"}
 # a log dyretkit did not write: by message type
 TYPE_ROLES = {JOINT_STATE: "joint_states", TWIST: "command", TWIST_STAMPED: "command", ODOMETRY: "odometry",
-              IMU: "imu", TF: "body_pose", POSE_STAMPED: "body_pose"}
+              IMU: "imu", TF: "body_pose", POSE_STAMPED: "body_pose", dm.STATE: "dyret_state",
+              dm.POSE: "dyret_command"}
+# a DyRET bag: its motion capture is the reference pose, and implies the achieved speed and turn rate
+DYRET_TYPE_ROLES = TYPE_ROLES | {POSE_STAMPED: "mocap"}
 CHASSIS_FRAMES = ("base", "base_link")  # TF child frames taken as the chassis (ours, then ROS's convention)
 
 
@@ -122,7 +135,32 @@ def parse_topic_map(items: list[str] | None) -> dict[str, str]:
     return out
 
 
-def _model_for(reader: LogReader, femur_mm: float | None, tibia_mm: float | None) -> tuple[mujoco.MjModel, str]:
+def _leg_lengths(reader: Ros1Reader) -> tuple[float, float, str]:
+    """A DyRET bag's leg extensions (mm) from its first State: the mean femur and tibia extension over the four
+    legs (as DyRET's own controller averages them), clamped to what the model can be built with."""
+    topics = {k for k, v in reader.topics.items() if v == dm.STATE}
+    first = next(reader.entries(topics=topics), None) if topics else None
+    if first is None:
+        return 0.0, 0.0, " (no State in the bag: leg extensions 0 mm)"
+    ext = np.array([p.position for p in first.msg.prismatic], dtype=np.float64)
+    if len(ext) != 8 or not np.all(np.isfinite(ext)):
+        return 0.0, 0.0, " (State.prismatic is not 8 finite lengths: leg extensions 0 mm)"
+    limits = load_meta().extension_limits
+    out = []
+    for key, value in (("femur_mm", float(ext[0::2].mean())), ("tibia_mm", float(ext[1::2].mean()))):
+        lo, hi = limits.get(key, (0.0, 0.0))
+        out.append(min(max(value, lo), hi))
+    note = "" if np.allclose(out, [ext[0::2].mean(), ext[1::2].mean()]) else " (clamped to the model's range)"
+    return out[0], out[1], f" from the bag's first State{note}"
+
+
+def _model_for(reader: LogReader | Ros1Reader, femur_mm: float | None,
+               tibia_mm: float | None) -> tuple[mujoco.MjModel, str]:
+    if isinstance(reader, Ros1Reader):
+        f, t, note = _leg_lengths(reader)
+        f, t = (femur_mm if femur_mm is not None else f), (tibia_mm if tibia_mm is not None else t)
+        note = "" if femur_mm is not None or tibia_mm is not None else note
+        return build_model(f, t), f"build_model(femur_mm={f:g}, tibia_mm={t:g}){note}"
     if femur_mm is None and tibia_mm is None and MODEL_ATTACHMENT in reader.attachments:
         try:
             return model_from_bytes(reader.attachments[MODEL_ATTACHMENT]), "attachment"
@@ -159,11 +197,18 @@ class _Dispatch:
     """Decoded ROS 2 messages -> RerunLog calls. Each topic gets a role at its first message; a handler
     returns None when it drew the message, else why not."""
 
-    def __init__(self, rlog: RerunLog, joints: tuple[str, ...], topic_map: Mapping[str, str], ours: bool):
+    def __init__(self, rlog: RerunLog, joints: tuple[str, ...], topic_map: Mapping[str, str], ours: bool,
+                 dyret: bool = False, state_setpoints: bool = False, gait_period_s: float = GAIT_PERIOD_S):
         self.rlog = rlog
         self.joints = joints
         self.topic_map = topic_map
         self.ours = ours  # a dyretkit run log: its /tf, /diagnostics, ... repeat what is drawn from our topics
+        self.dyret = dyret  # a DyRET bag: its IMU and motion capture are in DyRET's frames
+        self.state_setpoints = state_setpoints  # no command topic: State.set_point draws the setpoint plots
+        self._mocap_rates = MocapRates(gait_period_s)
+        self._servo = dm.servo_to_canonical()
+        self._status = np.zeros(len(joints), dtype=np.int64)
+        rlog.extension_names = tuple(f"{leg}_{seg}" for leg in dm.PRISMATIC_LEGS for seg in ("femur", "tibia"))
         self.topics: dict[str, TopicSummary] = {}
         self.owner: dict[str, str] = {}  # role -> the topic drawing it
         self._order: dict[tuple[str, ...], np.ndarray | None] = {}
@@ -171,7 +216,8 @@ class _Dispatch:
             "joint_states": self._joint_states, "joint_setpoints": self._joint_setpoints,
             "command": self._command, "achieved": self._achieved, "body_pose": self._body_pose,
             "odometry": self._odometry, "imu": self._imu, "primitive_switch": self._switch,
-            "events": self._events, "loop_timing": self._loop_timing, "adaptation": self._adaptation}
+            "events": self._events, "loop_timing": self._loop_timing, "adaptation": self._adaptation,
+            "dyret_state": self._dyret_state, "dyret_command": self._dyret_command, "mocap": self._mocap}
 
     def _canonical(self, names: Sequence[str], values: Sequence[float]) -> np.ndarray | None:
         key = tuple(names)
@@ -200,8 +246,8 @@ class _Dispatch:
         elif self.ours:
             s.reason = "kept in the log, not drawn" if topic in RUN_TOPICS else f"no role for {datatype}"
             return s
-        elif datatype in TYPE_ROLES:
-            role = TYPE_ROLES[datatype]
+        elif datatype in (roles := DYRET_TYPE_ROLES if self.dyret else TYPE_ROLES):
+            role = roles[datatype]
         else:
             s.reason = f"no role for {datatype}; draw it with --topic-map {topic}=ROLE"
             return s
@@ -245,6 +291,10 @@ class _Dispatch:
         if q is None:
             return "joint names are not this robot's"
         self.rlog.joint_positions(t, q)
+        for quantity in ("velocity", "effort"):  # where the message has them for every joint
+            values = self._canonical(msg.name, getattr(msg, quantity))
+            if values is not None:
+                self.rlog.joint_series(t, quantity, values)
         return None
 
     def _joint_setpoints(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
@@ -271,8 +321,14 @@ class _Dispatch:
             p, o = tr.translation, tr.rotation
             self.rlog.body(t, np.array([p.x, p.y, p.z]), np.array([o.w, o.x, o.y, o.z]))
             return None
-        self.rlog.body(t, *_pose(msg, datatype))
+        self.rlog.body(t, *self._pose(msg, datatype))
         return None
+
+    def _pose(self, msg: SimpleNamespace, datatype: str) -> tuple[np.ndarray, np.ndarray]:
+        p, q = _pose(msg, datatype)
+        if self.dyret and datatype == POSE_STAMPED:
+            return dm.vector_to_ours(p), dm.body_quat_to_ours(q, world_too=True)[0]
+        return p, q
 
     def _odometry(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
         self.rlog.achieved(t, *_twist(msg, datatype))
@@ -281,7 +337,48 @@ class _Dispatch:
 
     def _imu(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
         w, a = msg.angular_velocity, msg.linear_acceleration
-        self.rlog.imu(t, (w.x, w.y, w.z), (a.x, a.y, a.z))
+        wv, av = np.array([w.x, w.y, w.z]), np.array([a.x, a.y, a.z])
+        if self.dyret:
+            wv, av = dm.vector_to_ours(wv), dm.vector_to_ours(av)
+        self.rlog.imu(t, tuple(wv), tuple(av))
+        return None
+
+    def _mocap(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
+        p, q = self._pose(msg, datatype)
+        self.rlog.body(t, p, q)
+        rates = self._mocap_rates.update(header_stamp_ns(msg) or t, p, q)
+        if rates is not None:
+            self.rlog.achieved(t, *rates)
+        return None
+
+    def _dyret_state(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
+        rev = msg.revolute
+        if len(rev) != len(self.joints):
+            return f"{len(rev)} revolute joints, not {len(self.joints)}"
+        a = np.array([[r.position, r.velocity, r.current, r.temperature, r.set_point, r.status] for r in rev],
+                     dtype=np.float64)[self._servo]
+        self.rlog.joint_positions(t, a[:, 0])
+        if self.state_setpoints:
+            self.rlog.setpoints(t, a[:, 4])
+        for k, quantity in ((1, "velocity"), (2, "current"), (3, "temperature")):
+            self.rlog.joint_series(t, quantity, a[:, k])
+        ext = np.array([p.position for p in msg.prismatic], dtype=np.float64)
+        if len(ext) == len(self.rlog.extension_names):
+            self.rlog.joint_series(t, "extension", ext)
+        status = a[:, 5].astype(np.int64)
+        for j in np.flatnonzero(status != self._status):  # each change of a servo's status, once
+            code = int(status[j])
+            self.rlog.event(t, "servo_status", {"joint": self.joints[j], "status": code,
+                                                "meaning": dm.STATUS_NAMES.get(code, "unknown code")
+                                                if code else "cleared"})
+        self._status = status
+        return None
+
+    def _dyret_command(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
+        q = np.asarray(msg.revolute, dtype=np.float64)
+        if len(q) != len(self.joints):
+            return f"{len(q)} revolute setpoints (a prismatic-only command)"
+        self.rlog.setpoints(t, q[self._servo])
         return None
 
     @staticmethod
@@ -325,11 +422,13 @@ class _Dispatch:
         return None
 
 
-def _nothing_drawn(log: Path, result: ReplayResult) -> UserError:
+def _nothing_drawn(log: Path, result: ReplayResult, bag: bool = False) -> UserError:
+    expected = f" (none of DyRET's topics {', '.join(dm.TOPICS)})" if bag else ""
     if not result.topics:
-        return UserError(f"{log}: nothing to draw: the log holds no ROS 2 (cdr) message")
+        return UserError(f"{log}: nothing to draw: the log holds no "
+                         f"{'message' if bag else 'ROS 2 (cdr) message'}{expected}")
     skipped = "; ".join(f"{k}: {t.messages} x {t.datatype} ({t.reason})" for k, t in result.topics.items())
-    return UserError(f"{log}: nothing to draw: {skipped}; map a topic with --topic-map TOPIC=ROLE "
+    return UserError(f"{log}: nothing to draw{expected}: {skipped}; map a topic with --topic-map TOPIC=ROLE "
                      f"(roles: {', '.join(ROLE_TYPES)})")
 
 
@@ -341,12 +440,22 @@ def _is_evolve(reader: LogReader, first: LogEntry | None) -> bool:
 
 def replay(log: Path, *, rrd: Path | None = None, spawn: bool = False, connect: str | None = None,
            femur_mm: float | None = None, tibia_mm: float | None = None, progress: bool = True,
-           topic_map: Mapping[str, str] | None = None) -> ReplayResult:
-    """Turn a run or evolve log (ours, or another ROS 2 MCAP) into a Rerun recording: to an .rrd, a spawned
-    viewer or a running one. Foreign topics are matched to roles by type, or by `topic_map`."""
+           topic_map: Mapping[str, str] | None = None, gait_period_s: float = GAIT_PERIOD_S) -> ReplayResult:
+    """Turn a run or evolve log (ours, another ROS 2 MCAP, or a ROS 1 bag) into a Rerun recording: to an .rrd,
+    a spawned viewer or a running one. Foreign topics are matched to roles by type, or by `topic_map`;
+    `gait_period_s` is the window of the speed and turn rate a motion-capture topic implies."""
     log = Path(log)
     if rrd is None and not spawn and not connect:
         raise UserError("replay needs an output: --rrd OUT, --spawn or --connect ADDRESS")
+    if not gait_period_s > 0:
+        raise UserError(f"--gait-period {gait_period_s}: must be positive")
+    if log.is_file() and is_ros1_bag(log):
+        bag = Ros1Reader(log)
+        with tqdm(total=log.stat().st_size, unit="B", unit_scale=True, desc=f"replay {log.name}",
+                  disable=not progress or None) as bag_bar:
+            return _replay_run(bag, bag.entries(progress=bag_bar), rrd=rrd, spawn=spawn, connect=connect,
+                               femur_mm=femur_mm, tibia_mm=tibia_mm, topic_map=dict(topic_map or {}),
+                               gait_period_s=gait_period_s)
     reader = LogReader(log)
     bar = tqdm(total=log.stat().st_size, unit="B", unit_scale=True, desc=f"replay {log.name}",
                disable=not progress or None)
@@ -358,20 +467,25 @@ def replay(log: Path, *, rrd: Path | None = None, spawn: bool = False, connect: 
                 raise UserError("--topic-map is for run logs; an evolve log has its own two topics")
             return _replay_evolve([(reader, _chain(first, entries))], rrd=rrd, spawn=spawn, connect=connect)
         return _replay_run(reader, _chain(first, entries), rrd=rrd, spawn=spawn, connect=connect,
-                           femur_mm=femur_mm, tibia_mm=tibia_mm, topic_map=dict(topic_map or {}))
+                           femur_mm=femur_mm, tibia_mm=tibia_mm, topic_map=dict(topic_map or {}),
+                           gait_period_s=gait_period_s)
     finally:
         bar.close()
 
 
-def _replay_run(reader: LogReader, entries: Iterable[LogEntry], *, rrd: Path | None, spawn: bool, connect: str | None,
-                femur_mm: float | None, tibia_mm: float | None, topic_map: dict[str, str]) -> ReplayResult:
+def _replay_run(reader: LogReader | Ros1Reader, entries: Iterable[LogEntry], *, rrd: Path | None, spawn: bool,
+                connect: str | None, femur_mm: float | None, tibia_mm: float | None, topic_map: dict[str, str],
+                gait_period_s: float = GAIT_PERIOD_S) -> ReplayResult:
     joints = load_meta().joints
     result = ReplayResult()
     model, result.model_source = _model_for(reader, femur_mm, tibia_mm)
     with atomic_path(rrd, follow_links=True) if rrd is not None else contextlib.nullcontext() as tmp:
         stream = open_stream(rrd=tmp, connect=connect, spawn=spawn, joints=joints, application_id="dyret_run")
         rlog = RerunLog(stream, RobotPoser(model, joints), joints, reader.metadata.get(RUN_METADATA))
-        dispatch = _Dispatch(rlog, joints, topic_map, ours=RUN_METADATA in reader.metadata)
+        dyret = isinstance(reader, Ros1Reader) and reader.is_dyret
+        commands = isinstance(reader, Ros1Reader) and dm.POSE in reader.topics.values()
+        dispatch = _Dispatch(rlog, joints, topic_map, ours=RUN_METADATA in reader.metadata, dyret=dyret,
+                             state_setpoints=dyret and not commands, gait_period_s=gait_period_s)
         batch_end = None
         try:
             for entry in entries:
@@ -395,7 +509,7 @@ def _replay_run(reader: LogReader, entries: Iterable[LogEntry], *, rrd: Path | N
                 raise UserError(f"--topic-map: {', '.join(missing)} not in {reader.path} "
                                 f"(its topics: {', '.join(dispatch.topics) or 'none'})")
             if not result.drawn:
-                raise _nothing_drawn(reader.path, result)
+                raise _nothing_drawn(reader.path, result, bag=isinstance(reader, Ros1Reader))
         finally:
             rlog.close()
     result.truncated = reader.truncated

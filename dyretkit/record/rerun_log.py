@@ -29,13 +29,20 @@ CLOSE_TIMEOUT_S = 5.0
 TIMELINE = "time"  # duration since the first message of the run
 SETPOINT_COLOR = [230, 120, 20]
 MEASURED_COLOR = [40, 110, 220]
-EVENT_LEVEL = {"clamp": "WARN", "watchdog": "ERROR", "fault": "ERROR", "estop": "ERROR"}
+TRAIL_POINTS = 5000
+EVENT_LEVEL = {"clamp": "WARN", "watchdog": "ERROR", "fault": "ERROR", "estop": "ERROR", "servo_status": "WARN"}
+# per-joint quantities beside the position plots, where a log has them (entity `joint_<quantity>/<joint>`)
+JOINT_QUANTITIES = {"velocity": "velocity (rad/s)", "effort": "effort (N·m)", "current": "current (A)",
+                    "temperature": "temperature (°C)", "extension": "leg extension (mm)"}
 
 
-def blueprint(joints: tuple[str, ...], imu: bool = False) -> rrb.Blueprint:
-    """`imu`: a log with an IMU topic (a foreign log, dyret replay) gets its plots in the middle column."""
+def blueprint(joints: tuple[str, ...], imu: bool = False, quantities: Sequence[str] = ()) -> rrb.Blueprint:
+    """`imu`: a log with an IMU topic (a foreign log, dyret replay) gets its plots in the middle column;
+    `quantities` (of JOINT_QUANTITIES) that a log has get a tab each beside the joint positions."""
     imu_views = [rrb.TimeSeriesView(origin="imu", name="IMU: angular velocity (rad/s), acceleration (m/s²)")]
     joint_views = [rrb.TimeSeriesView(origin=f"joints/{j}", name=j) for j in joints]
+    positions = rrb.Grid(*joint_views, grid_columns=3, name="joints: setpoint vs measured (rad)")
+    tabs = [rrb.TimeSeriesView(origin=f"joint_{q}", name=JOINT_QUANTITIES[q]) for q in quantities]
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
@@ -50,7 +57,7 @@ def blueprint(joints: tuple[str, ...], imu: bool = False) -> rrb.Blueprint:
                 rrb.TimeSeriesView(origin="loop", name="loop timing (ms)"),
                 *(imu_views if imu else []),
             ),
-            rrb.Grid(*joint_views, grid_columns=3, name="joints: setpoint vs measured (rad)"),
+            rrb.Tabs(positions, *tabs) if tabs else positions,
             column_shares=[3, 2, 4],
         ),
         collapse_panels=False,
@@ -146,10 +153,14 @@ class RerunLog:
         self.joints = joints
         self.t0: int | None = None
         self.rows = 0
+        self.extension_names: tuple[str, ...] = ()  # names of the `extension` joint_series values
         self._s = {k: _Series() for k in ("command", "achieved", "setpoints", "joints", "body", "loop",
                                           "events", "switch", "imu")}
         self._last_body: tuple[int, np.ndarray, np.ndarray] | None = None
         self._imu_seen = False
+        self._quantities: dict[str, _Series] = {}  # joint_series, in the order first seen
+        self._trail: list[np.ndarray] = []  # body positions, drawn once as the trajectory at close
+        self._trail_seen, self._trail_stride = 0, 1
         self._jobs: deque = deque()
         for j in joints:
             rec.log(f"joints/{j}/setpoint", rr.SeriesLines(names="setpoint", colors=SETPOINT_COLOR), static=True)
@@ -190,6 +201,20 @@ class RerunLog:
     def body(self, t_ns: int, position: np.ndarray, quaternion_wxyz: np.ndarray) -> None:
         """Queue a chassis pose sample; the 3D robot is posed from it and the joint samples."""
         self._s["body"].add(self._time(t_ns), (position, quaternion_wxyz))
+        self._trail_seen += 1
+        if self._trail_seen % self._trail_stride == 0:  # bounded memory over any length of run
+            self._trail.append(np.asarray(position, dtype=np.float64))
+            if len(self._trail) >= 2 * TRAIL_POINTS:
+                self._trail = self._trail[::2]
+                self._trail_stride *= 2
+
+    def joint_series(self, t_ns: int, quantity: str, values: np.ndarray) -> None:
+        """Queue one per-joint quantity (of JOINT_QUANTITIES: values in canonical order; `extension` per
+        extension name of `extension_names`); a quantity's first sample adds its tab to the blueprint."""
+        if quantity not in self._quantities:
+            self._quantities[quantity] = _Series()
+            self.rec.send_blueprint(blueprint(self.joints, imu=self._imu_seen, quantities=tuple(self._quantities)))
+        self._quantities[quantity].add(self._time(t_ns), np.asarray(values, dtype=np.float64))
 
     def loop_timing(self, t_ns: int, period_ns: int, jitter_ns: int, overrun: bool) -> None:
         """Queue a control-loop timing sample (period, jitter, overrun)."""
@@ -231,7 +256,7 @@ class RerunLog:
         """An IMU sample (foreign logs; the DyRET runtime logs none yet): 6 plots, and the view for them."""
         if not self._s["imu"].t and not self._imu_seen:
             self._imu_seen = True
-            self.rec.send_blueprint(blueprint(self.joints, imu=True))
+            self.rec.send_blueprint(blueprint(self.joints, imu=True, quantities=tuple(self._quantities)))
         self._s["imu"].add(self._time(t_ns), (*angular_velocity, *linear_acceleration))
 
     # -- batches -------------------------------------------------------------------------------------
@@ -287,6 +312,14 @@ class RerunLog:
             for k, name in enumerate(("angular_velocity/x", "angular_velocity/y", "angular_velocity/z",
                                       "linear_acceleration/x", "linear_acceleration/y", "linear_acceleration/z")):
                 self._scalars(f"imu/{name}", t, a[:, k])
+        for quantity, series in self._quantities.items():
+            t, v = series.take()
+            if len(t):
+                a = np.asarray(v, dtype=np.float64)
+                names = self.extension_names if quantity == "extension" else self.joints
+                for j, name in enumerate(names):
+                    if np.isfinite(a[:, j]).any():  # a channel the log does not know (NaN) draws nothing
+                        self._scalars(f"joint_{quantity}/{name}", t, a[:, j])
         t, v = s["switch"].take()
         if len(t):
             self._jobs.append(partial(self._send_built, "primitive", t, rr.StateChange.columns, {"state": v}))
@@ -332,6 +365,9 @@ class RerunLog:
         otherwise hold the run's exit forever."""
         self.flush()
         self.drain()
+        if len(self._trail) > 1:  # the body's path over the whole log, as one line (< 2 * TRAIL_POINTS points)
+            self.rec.log("world/trajectory", rr.LineStrips3D([np.asarray(self._trail)], colors=[[40, 160, 80]], radii=0.003),
+                         static=True)
         # Bounded: with a live viewer that is gone (or never came) an unbounded flush waits forever.
         try:
             self.rec.flush(timeout_sec=CLOSE_TIMEOUT_S)

@@ -37,7 +37,7 @@ class CdrWriter(Protocol):
         ...
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of w x y z quaternions, row by row."""
     aw, ax, ay, az = a.T
     bw, bx, by, bz = b.T
@@ -58,7 +58,7 @@ class JointTransforms:
         pure_axis = np.concatenate([np.zeros((len(joints), 1)), [j.axis for j in joints]], axis=1)
         wxyz_to_xyzw = [1, 2, 3, 0]
         self._cos_term = q_body[:, wxyz_to_xyzw]
-        self._sin_term = _quat_mul(q_body, pure_axis)[:, wxyz_to_xyzw]
+        self._sin_term = quat_mul(q_body, pure_axis)[:, wxyz_to_xyzw]
         self._values = np.zeros((len(joints), 7))
         self._values[:, :3] = [j.pos for j in joints]
 

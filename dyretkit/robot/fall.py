@@ -18,6 +18,14 @@ def up_z(quaternion: np.ndarray) -> np.ndarray:
     return 1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2)
 
 
+def yaw_of(quat: np.ndarray) -> np.ndarray:
+    """Heading (rad) of w-x-y-z quaternions, any leading shape: the turn-rate descriptor is the change of this
+    angle, so every consumer (the evaluator's traces, the runtime, a replayed log's motion capture) takes it
+    from one formula."""
+    w, x, y, z = (quat[..., i] for i in range(4))
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
 def fallen(quaternion: np.ndarray, height: np.ndarray | float, knees_z: np.ndarray | None = None, *,
            tilt_limit_rad: float = TILT_LIMIT_RAD, min_height_m: float = MIN_HEIGHT_M,
            knee_min_height_m: float = KNEE_MIN_HEIGHT_M) -> np.ndarray:
