@@ -207,6 +207,8 @@ class Recorder(NullRecorder):
         self.robot_topics.joints(t_ns, state.position)
         if self.rerun:
             self.rerun.joint_positions(t_ns, state.position)
+            self.rerun.joint_series(t_ns, "velocity", state.velocity)
+            self.rerun.joint_series(t_ns, "effort", state.effort)
         self._tick()
 
     @_locked

@@ -481,7 +481,8 @@ def _replay_run(reader: LogReader | Ros1Reader, entries: Iterable[LogEntry], *, 
     model, result.model_source = _model_for(reader, femur_mm, tibia_mm)
     with atomic_path(rrd, follow_links=True) if rrd is not None else contextlib.nullcontext() as tmp:
         stream = open_stream(rrd=tmp, connect=connect, spawn=spawn, joints=joints, application_id="dyret_run")
-        rlog = RerunLog(stream, RobotPoser(model, joints), joints, reader.metadata.get(RUN_METADATA))
+        meta = reader.description() if isinstance(reader, Ros1Reader) else reader.metadata.get(RUN_METADATA)
+        rlog = RerunLog(stream, RobotPoser(model, joints), joints, meta)
         dyret = isinstance(reader, Ros1Reader) and reader.is_dyret
         commands = isinstance(reader, Ros1Reader) and dm.POSE in reader.topics.values()
         dispatch = _Dispatch(rlog, joints, topic_map, ours=RUN_METADATA in reader.metadata, dyret=dyret,

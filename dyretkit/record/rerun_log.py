@@ -36,7 +36,11 @@ JOINT_QUANTITIES = {"velocity": "velocity (rad/s)", "effort": "effort (N·m)", "
                     "temperature": "temperature (°C)", "extension": "leg extension (mm)"}
 
 
-def blueprint(joints: tuple[str, ...], imu: bool = False, quantities: Sequence[str] = ()) -> rrb.Blueprint:
+DEFAULT_QUANTITIES = ("velocity", "effort")  # every run log of ours has them: in the first blueprint
+
+
+def blueprint(joints: tuple[str, ...], imu: bool = False,
+              quantities: Sequence[str] = DEFAULT_QUANTITIES) -> rrb.Blueprint:
     """`imu`: a log with an IMU topic (a foreign log, dyret replay) gets its plots in the middle column;
     `quantities` (of JOINT_QUANTITIES) that a log has get a tab each beside the joint positions."""
     imu_views = [rrb.TimeSeriesView(origin="imu", name="IMU: angular velocity (rad/s), acceleration (m/s²)")]
@@ -158,6 +162,7 @@ class RerunLog:
                                           "events", "switch", "imu")}
         self._last_body: tuple[int, np.ndarray, np.ndarray] | None = None
         self._imu_seen = False
+        self._sent_views: tuple[bool, tuple[str, ...]] = (False, DEFAULT_QUANTITIES)  # the stream's blueprint
         self._quantities: dict[str, _Series] = {}  # joint_series, in the order first seen
         self._trail: list[np.ndarray] = []  # body positions, drawn once as the trajectory at close
         self._trail_seen, self._trail_stride = 0, 1
@@ -213,7 +218,6 @@ class RerunLog:
         extension name of `extension_names`); a quantity's first sample adds its tab to the blueprint."""
         if quantity not in self._quantities:
             self._quantities[quantity] = _Series()
-            self.rec.send_blueprint(blueprint(self.joints, imu=self._imu_seen, quantities=tuple(self._quantities)))
         self._quantities[quantity].add(self._time(t_ns), np.asarray(values, dtype=np.float64))
 
     def loop_timing(self, t_ns: int, period_ns: int, jitter_ns: int, overrun: bool) -> None:
@@ -254,9 +258,7 @@ class RerunLog:
 
     def imu(self, t_ns: int, angular_velocity: Sequence[float], linear_acceleration: Sequence[float]) -> None:
         """An IMU sample (foreign logs; the DyRET runtime logs none yet): 6 plots, and the view for them."""
-        if not self._s["imu"].t and not self._imu_seen:
-            self._imu_seen = True
-            self.rec.send_blueprint(blueprint(self.joints, imu=True, quantities=tuple(self._quantities)))
+        self._imu_seen = True
         self._s["imu"].add(self._time(t_ns), (*angular_velocity, *linear_acceleration))
 
     # -- batches -------------------------------------------------------------------------------------
@@ -277,9 +279,18 @@ class RerunLog:
     def _scalars(self, path: str, t: np.ndarray, values: np.ndarray) -> None:
         self._jobs.append(partial(self._send_built, path, t, rr.Scalars.columns, {"scalars": values}))
 
+    def _views(self) -> tuple[bool, tuple[str, ...]]:
+        """What the blueprint shows beyond the default: the IMU, and the joint quantities in order."""
+        extra = tuple(q for q in self._quantities if q not in DEFAULT_QUANTITIES)
+        return self._imu_seen, (*DEFAULT_QUANTITIES, *extra)
+
     def flush(self) -> None:
         """Take everything buffered into the send queue (the sends happen in `pump` or `drain`)."""
         s = self._s
+        views = self._views()
+        if views != self._sent_views:  # a log with an IMU or more joint quantities: one new blueprint
+            self._sent_views = views
+            self.rec.send_blueprint(blueprint(self.joints, imu=views[0], quantities=views[1]))
         for key in ("command", "achieved"):
             t, v = s[key].take()
             if len(t):

@@ -82,6 +82,12 @@ class Ros1Reader:
             self.topics = {c.topic: c.msgtype for c in bag.connections}
             self.message_count = bag.message_count
 
+    def description(self) -> dict[str, str]:
+        """The bag's facts for a recording's metadata table (a ROS 1 bag carries no metadata of ours)."""
+        return {"log": f"ROS 1 bag {self.path.name}", "messages": str(self.message_count),
+                "conventions": "DyRET's (docs/replay-ros1.md)" if self.is_dyret else "REP 103 as written",
+                **{f"topic {k}": v for k, v in sorted(self.topics.items())}}
+
     @property
     def is_dyret(self) -> bool:
         """A bag with a dyret_common message: its IMU and motion capture are in DyRET's frames."""
