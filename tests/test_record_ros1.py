@@ -271,6 +271,15 @@ def test_a_truncated_bag_is_one_line_and_draws_nothing(tmp_path, capsys):
     _fails_in_one_line(capsys, cut, tmp_path / "cut.rrd", "truncated", "rosbag reindex")
 
 
+def test_a_damaged_chunk_is_one_line_and_draws_nothing(tmp_path, capsys):
+    data = bytearray(SHIPPED.read_bytes())
+    middle = len(data) // 3
+    data[middle:middle + 200] = bytes(200)  # inside the compressed chunk data; the index at the end is intact
+    bag = tmp_path / "flipped.bag"
+    bag.write_bytes(bytes(data))
+    _fails_in_one_line(capsys, bag, tmp_path / "flipped.rrd", "damaged: a chunk does not read")
+
+
 def test_a_bag_whose_recorder_was_killed_has_no_index_and_says_so(tmp_path, capsys):
     data = bytearray(SHIPPED.read_bytes())
     at = data.index(b"index_pos=") + len(b"index_pos=")

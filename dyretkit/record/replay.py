@@ -139,7 +139,11 @@ def _leg_lengths(reader: Ros1Reader) -> tuple[float, float, str]:
     """A DyRET bag's leg extensions (mm) from its first State: the mean femur and tibia extension over the four
     legs (as DyRET's own controller averages them), clamped to what the model can be built with."""
     topics = {k for k, v in reader.topics.items() if v == dm.STATE}
-    first = next(reader.entries(topics=topics), None) if topics else None
+    first = None
+    if topics:
+        states = reader.entries(topics=topics)
+        first = next(states, None)
+        states.close()  # the bag is closed now, not when the generator is collected
     if first is None:
         return 0.0, 0.0, " (no State in the bag: leg extensions 0 mm)"
     ext = np.array([p.position for p in first.msg.prismatic], dtype=np.float64)

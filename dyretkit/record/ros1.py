@@ -13,7 +13,7 @@ decode.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator
 from contextlib import closing
 from dataclasses import dataclass, field
 from functools import partial
@@ -132,7 +132,8 @@ class Ros1Reader:
             out[c.id] = partial(use.deserialize_ros1, typename=c.msgtype)
         return out
 
-    def entries(self, progress: tqdm | None = None, topics: set[str] | None = None) -> Iterator[LogEntry]:
+    def entries(self, progress: tqdm | None = None,
+                topics: set[str] | None = None) -> Generator[LogEntry, None, None]:
         """Decoded messages in record-time order (`topics`: only these). Raises UserError on a damaged chunk or
         a topic whose header stamps go backwards."""
         self.skipped = {}
@@ -151,7 +152,7 @@ class Ros1Reader:
                 except (ReaderError, AssertionError, ValueError, KeyError, OSError, EOFError) as exc:
                     first = (str(exc).strip().splitlines() or [exc.__class__.__name__])[0]
                     raise UserError(f"{self.path}: damaged: a chunk does not read after {n} messages ({first}); "
-                                    f"{REINDEX}") from None
+                                    "its data is corrupt, copy the bag from the robot again") from None
                 if item is None:
                     break
                 conn, t, data = item

@@ -31,6 +31,7 @@ from dyretkit.robot.state import ImuSample, PoseSample
 GAIT_PERIOD_S = 1.0  # the gait period of the paper's gaits and our library's: the default averaging window
 JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+MOCAP_TOPICS = (dm.MOCAP_TOPIC, "/mocap/pose", "/mocap")  # preferred over any other pose topic
 SETPOINT_TOPICS = frozenset({"/joint_setpoints"})  # our logs' commanded joints: JointState, but not measured
 
 
@@ -155,7 +156,7 @@ class _Collect:
         self.joints = load_meta().joints
         self.rows: dict[str, list] = {k: [] for k in ("t", "q", "v", "e", "i", "T", "sp")}
         self.imu: list[ImuSample] = []
-        self.mocap: list[PoseSample] = []
+        self.poses: dict[str, list[PoseSample]] = {}  # PoseStamped topic -> its poses
         self.topics: dict[str, str] = {}
         self._order = dm.servo_to_canonical()
         self._nm_per_amp = dm.nm_per_amp()
@@ -197,11 +198,20 @@ class _Collect:
             if self.dyret:
                 q, w, a = dm.body_quat_to_ours(q, world_too=False)[0], dm.vector_to_ours(w), dm.vector_to_ours(a)
             self.imu.append(ImuSample(_stamp(e), q, w, a))
-        elif e.datatype == POSE_STAMPED and self._claim("mocap", e.topic):
+        elif e.datatype == POSE_STAMPED:
             p, q = _xyz(e.msg.pose.position), _wxyz(e.msg.pose.orientation)
             if self.dyret:
                 p, q = dm.vector_to_ours(p), dm.body_quat_to_ours(q, world_too=True)[0]
-            self.mocap.append(PoseSample(_stamp(e), p, q))
+            self.poses.setdefault(e.topic, []).append(PoseSample(_stamp(e), p, q))
+
+    def mocap(self) -> list[PoseSample]:
+        """The motion capture: a capture topic where the log has one, else its first pose topic (in our MCAP,
+        `/body/pose`, the simulator's truth)."""
+        if not self.poses:
+            return []
+        topic = next((t for t in MOCAP_TOPICS if t in self.poses), next(iter(self.poses)))
+        self.topics["mocap"] = topic
+        return self.poses[topic]
 
     def _index(self, names: tuple[str, ...]) -> np.ndarray | None:
         if names not in self._names:
@@ -240,9 +250,10 @@ def read_sensor_log(path: Path, gait_period_s: float = GAIT_PERIOD_S) -> SensorL
     q, v, eff = arr("q"), arr("v"), arr("e")
     assert q is not None and v is not None and eff is not None  # one row each per joint message
     joints = JointSeries(np.asarray(r["t"], dtype=np.int64)[order], q, v, eff, arr("i"), arr("T"), arr("sp"))
-    if c.mocap:
-        speed, turn = mocap_rates(np.array([p.t_ns for p in c.mocap]), np.array([p.position for p in c.mocap]),
-                                  np.array([p.orientation for p in c.mocap]), gait_period_s)
+    mocap = c.mocap()
+    if mocap:
+        speed, turn = mocap_rates(np.array([p.t_ns for p in mocap]), np.array([p.position for p in mocap]),
+                                  np.array([p.orientation for p in mocap]), gait_period_s)
     else:
         speed = turn = np.zeros(0)
-    return SensorLog(path, kind, joints, c.imu, c.mocap, speed, turn, float(gait_period_s), c.topics)
+    return SensorLog(path, kind, joints, c.imu, mocap, speed, turn, float(gait_period_s), c.topics)
