@@ -72,17 +72,20 @@ def test_the_bag_replays_with_the_robot_moving_as_full_as_the_run_s_own_mcap(run
     rows, chunks = rows_and_chunks(run["bag_rrd"])
     mrows, _ = rows_and_chunks(run["mcap_rrd"])
     missing = sorted(set(mrows) - set(rows))
-    assert missing == sorted(f"/joint_effort/{j}" for j in META.joints)  # the bag has currents (A) instead
+    assert missing == ["/joint_effort"]  # the bag has currents (A) instead
+    assert rows["/joint_current"] == TICKS + 1 and rows["/joint_velocity"] == TICKS + 1  # + the line names
     for j in META.joints:
-        assert rows[f"/joint_current/{j}"] == TICKS and rows[f"/joint_velocity/{j}"] == TICKS
         assert rows[f"/joints/{j}/setpoint"] == TICKS + 1 and rows[f"/joints/{j}/measured"] == TICKS + 1
-        assert f"/joint_temperature/{j}" not in rows  # the simulator knows no temperature: NaN, not drawn
-    assert rows["/joint_extension/fl_femur"] == TICKS and rows["/imu/linear_acceleration/z"] == TICKS
+    assert "/joint_temperature" not in rows  # the simulator knows no temperature: NaN, not drawn
+    assert rows["/joint_extension"] == TICKS + 1 and rows["/imu/linear_acceleration/z"] == TICKS
     assert rows["/world/robot/fl_tibia"] == TICKS == mrows["/world/robot/fl_tibia"]
     assert rows["/world/trajectory"] == 1 and rows["/speed/achieved"] > TICKS - 110  # after one gait period
     _, feet = column(chunks["/world/robot/fl_tibia"], "Transform3D:translation")
     assert np.ptp(np.array([f[0] for f in feet]), axis=0).max() > 0.05  # the leg moves
-    np.testing.assert_allclose(scalars(chunks["/joint_extension/fr_tibia"]), TIBIA_MM)
+    ext = np.array(column(chunks["/joint_extension"], "Scalars:scalars")[1])
+    assert ext.shape == (TICKS, 8)
+    np.testing.assert_allclose(ext[:, 0::2], FEMUR_MM)  # legs in servo order, femur then tibia
+    np.testing.assert_allclose(ext[:, 1::2], TIBIA_MM)
     ratio = run["bag_rrd"].stat().st_size / run["mcap_rrd"].stat().st_size
     print(f"entities: bag {len(rows)}, mcap {len(mrows)}; rrd size ratio bag/mcap {ratio:.2f}")
     assert len(rows) > len(mrows) and 1.0 < ratio < 2.0
@@ -91,8 +94,12 @@ def test_the_bag_replays_with_the_robot_moving_as_full_as_the_run_s_own_mcap(run
 def test_the_bag_s_joints_match_the_mcap_s_within_float32(run):
     _, bag = rows_and_chunks(run["bag_rrd"])
     _, mcap = rows_and_chunks(run["mcap_rrd"])
+    a = np.array(column(bag["/joint_velocity"], "Scalars:scalars")[1])
+    b = np.array(column(mcap["/joint_velocity"], "Scalars:scalars")[1])
+    assert a.shape == b.shape == (TICKS, 12)
+    np.testing.assert_allclose(a, b, rtol=2**-23, atol=2**-23 * np.abs(b).max())
     for j in META.joints:
-        for path in (f"/joints/{j}/measured", f"/joint_velocity/{j}", f"/world/robot/{j[:2]}_tibia"):
+        for path in (f"/joints/{j}/measured", f"/world/robot/{j[:2]}_tibia"):
             if path.startswith("/world"):
                 a = np.array([x[0] for x in column(bag[path], "Transform3D:translation")[1]])
                 b = np.array([x[0] for x in column(mcap[path], "Transform3D:translation")[1]])

@@ -31,7 +31,8 @@ SETPOINT_COLOR = [230, 120, 20]
 MEASURED_COLOR = [40, 110, 220]
 TRAIL_POINTS = 5000
 EVENT_LEVEL = {"clamp": "WARN", "watchdog": "ERROR", "fault": "ERROR", "estop": "ERROR", "servo_status": "WARN"}
-# per-joint quantities beside the position plots, where a log has them (entity `joint_<quantity>/<joint>`)
+# per-joint quantities beside the position plots, where a log has them (entity `joint_<quantity>`, a line per
+# joint: one send per batch for all twelve)
 JOINT_QUANTITIES = {"velocity": "velocity (rad/s)", "effort": "effort (N·m)", "current": "current (A)",
                     "temperature": "temperature (°C)", "extension": "leg extension (mm)"}
 
@@ -164,6 +165,7 @@ class RerunLog:
         self._imu_seen = False
         self._sent_views: tuple[bool, tuple[str, ...]] = (False, DEFAULT_QUANTITIES)  # the stream's blueprint
         self._quantities: dict[str, _Series] = {}  # joint_series, in the order first seen
+        self._styled: set[str] = set()  # quantities whose line names are logged
         self._trail: list[np.ndarray] = []  # body positions, drawn once as the trajectory at close
         self._trail_seen, self._trail_stride = 0, 1
         self._jobs: deque = deque()
@@ -325,12 +327,13 @@ class RerunLog:
                 self._scalars(f"imu/{name}", t, a[:, k])
         for quantity, series in self._quantities.items():
             t, v = series.take()
-            if len(t):
-                a = np.asarray(v, dtype=np.float64)
-                names = self.extension_names if quantity == "extension" else self.joints
-                for j, name in enumerate(names):
-                    if np.isfinite(a[:, j]).any():  # a channel the log does not know (NaN) draws nothing
-                        self._scalars(f"joint_{quantity}/{name}", t, a[:, j])
+            a = np.asarray(v, dtype=np.float64)
+            if len(t) and np.isfinite(a).any():  # a quantity the log does not know (all NaN) draws nothing
+                if quantity not in self._styled:  # one entity, a named line per joint: one send per batch
+                    self._styled.add(quantity)
+                    names = self.extension_names if quantity == "extension" else self.joints
+                    self.rec.log(f"joint_{quantity}", rr.SeriesLines(names=list(names)), static=True)
+                self._scalars(f"joint_{quantity}", t, a)
         t, v = s["switch"].take()
         if len(t):
             self._jobs.append(partial(self._send_built, "primitive", t, rr.StateChange.columns, {"state": v}))
