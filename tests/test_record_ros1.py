@@ -262,14 +262,50 @@ def test_servo_status_codes_are_events_once_per_change(tmp_path):
     assert levels == ["WARN", "WARN"]
 
 
-def test_a_bag_without_a_command_topic_draws_the_state_s_set_points(tmp_path):
+def test_a_bag_without_a_command_topic_draws_the_state_s_set_points(tmp_path, capsys):
     out = tmp_path / "sp.rrd"
-    replay(write_bag(tmp_path / "sp.bag"), rrd=out, progress=False)
+    assert dyret_main(["replay", str(write_bag(tmp_path / "sp.bag")), "--rrd", str(out)]) == 0
+    assert "missing: /dyret/command, /dyret/sensor/pose (DyRET's topics this bag does not have)" in \
+        capsys.readouterr().out
     rows, chunks = rows_and_chunks(out)
     np.testing.assert_allclose(scalars(chunks["/joints/bl_j1/setpoint"]), META.rest_pose[7], rtol=1e-6)
     # the IMU turned into our axes: DyRET's +y (forward) angular velocity is our +x
     np.testing.assert_allclose(scalars(chunks["/imu/angular_velocity/x"]), 0.1)
     np.testing.assert_allclose(scalars(chunks["/imu/angular_velocity/y"]), 0.0, atol=1e-12)
+
+
+OLD_REVOLUTE = ("float32 position\nfloat32 velocity\nfloat32 current\nfloat32 voltage\nfloat32 temperature\n"
+                "float32 set_point\nuint8 status\n")  # dyret_common before 2018-06-27: no `error` field
+
+
+def test_an_older_dyret_common_is_read_with_the_bag_s_own_definition(tmp_path):
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    old = get_typestore(Stores.ROS1_NOETIC)
+    types = get_types_from_msg(OLD_REVOLUTE, dm.REVOLUTE_STATE)
+    types |= get_types_from_msg("float32 position\nfloat32 set_point\n", dm.PRISMATIC_STATE)
+    types |= get_types_from_msg(dm.MSG_TEXT[dm.STATE], dm.STATE)
+    old.register(types)
+    msgdef, md5 = old.generate_msgdef(dm.STATE)
+    assert md5 != STORE.generate_msgdef(dm.STATE)[1]
+    w = Writer(tmp_path / "old.bag")
+    w.open()
+    conn = w.add_connection(dm.STATE_TOPIC, dm.STATE, msgdef=msgdef, md5sum=md5)
+    OT = old.types
+    q = META.rest_pose[dm.canonical_to_servo()]
+    for k in range(20):
+        t = T0_NS + k * 10_000_000
+        msg = OT[dm.STATE](header=_header(t), prismatic=[OT[dm.PRISMATIC_STATE](5.0, 5.0)] * 8, revolute=[
+            OT[dm.REVOLUTE_STATE](float(q[i]), 0.0, 0.2, 12.0, 35.0, float(q[i]), 0) for i in range(12)])
+        w.write(conn, t, old.serialize_ros1(msg, dm.STATE))
+    w.close()
+    out = tmp_path / "old.rrd"
+    result = replay(tmp_path / "old.bag", rrd=out, progress=False)
+    assert result.topics[dm.STATE_TOPIC].drawn == 20 and "femur_mm=5, tibia_mm=5" in result.model_source
+    _, chunks = rows_and_chunks(out)
+    np.testing.assert_allclose(scalars(chunks["/joints/br_j2/measured"]), META.rest_pose[11], rtol=1e-6)
+    log = read_sensor_log(tmp_path / "old.bag")
+    np.testing.assert_allclose(log.joints.temperature, 35.0)
 
 
 def test_a_truncated_bag_is_one_line_and_draws_nothing(tmp_path, capsys):

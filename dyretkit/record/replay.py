@@ -105,6 +105,7 @@ class ReplayResult:
     model_source: str = ""
     last_t_ns: int | None = None
     kind: str = "run"  # or "evolve"
+    missing: list[str] = field(default_factory=list)  # DyRET's topics a DyRET bag does not have
 
     @property
     def drawn(self) -> int:
@@ -116,7 +117,9 @@ class ReplayResult:
         drawn = [f"{k} {t.drawn} ({t.role})" for k, t in self.topics.items() if t.drawn]
         skipped = [f"{k} {t.messages - t.drawn} ({t.reason})" for k, t in self.topics.items()
                    if t.messages > t.drawn]
-        return [f"drawn: {', '.join(drawn) or 'nothing'}", *([f"skipped: {', '.join(skipped)}"] if skipped else [])]
+        missing = [f"missing: {', '.join(self.missing)} (DyRET's topics this bag does not have)"] if self.missing else []
+        return [f"drawn: {', '.join(drawn) or 'nothing'}", *([f"skipped: {', '.join(skipped)}"] if skipped else []),
+                *missing]
 
 
 def parse_topic_map(items: list[str] | None) -> dict[str, str]:
@@ -518,6 +521,8 @@ def _replay_run(reader: LogReader | Ros1Reader, entries: Iterable[LogEntry], *, 
         finally:
             rlog.close()
     result.truncated = reader.truncated
+    if isinstance(reader, Ros1Reader) and reader.is_dyret:
+        result.missing = [t for t in dm.TOPICS if t not in reader.topics]
     return result
 
 
