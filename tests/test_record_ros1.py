@@ -423,3 +423,14 @@ def test_the_generator_is_seeded_and_reproducible(tmp_path):
     same = read_sensor_log(tmp_path / "a.bag")
     np.testing.assert_array_equal(other.joints.position, same.joints.position)  # the seed is the capture noise's
     assert not np.array_equal(other.mocap[0].position, same.mocap[0].position)
+
+
+def test_the_generator_command_writes_a_bag_and_refuses_a_bad_length(tmp_path, capsys):
+    from dyretkit.lab.dyretbag import main
+
+    assert main([str(tmp_path / "g.bag"), "--seconds", "0.3", "--mcap", str(tmp_path / "g")]) == 0
+    assert capsys.readouterr().out.startswith(f"wrote {tmp_path / 'g.bag'} (")
+    assert read_sensor_log(tmp_path / "g" / "run.mcap").joints.position.shape == (30, 12)
+    assert main([str(tmp_path / "h.bag"), "--seconds", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "must be positive" in err and not (tmp_path / "h.bag").exists()
