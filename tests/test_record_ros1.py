@@ -214,13 +214,16 @@ def _imu(t: int):
                           linear_acceleration_covariance=np.zeros(9))
 
 
-def write_bag(path: Path, n: int = 50, *, state: bool = True, imu_stamp=None, extra=(), status_at=None) -> Path:
+def write_bag(path: Path, n: int = 50, *, state: bool = True, imu_stamp=None, extra=(), status_at=None,
+              command: bool = False) -> Path:
     w = Writer(path)
     w.open()
     conns = {}
     if state:
         conns["s"] = w.add_connection(dm.STATE_TOPIC, dm.STATE, typestore=STORE)
         conns["i"] = w.add_connection(dm.IMU_TOPIC, dm.IMU_TYPE, typestore=STORE)
+    if command:
+        conns["c"] = w.add_connection(dm.COMMAND_TOPIC, dm.POSE, typestore=STORE)
     for topic, kind, msgdef, md5 in extra:
         conns[topic] = w.add_connection(topic, kind, msgdef=msgdef, md5sum=md5)
     for k in range(n):
@@ -232,6 +235,10 @@ def write_bag(path: Path, n: int = 50, *, state: bool = True, imu_stamp=None, ex
             w.write(conns["s"], t, STORE.serialize_ros1(_state(t, status), dm.STATE))
             stamp = imu_stamp(k, t) if imu_stamp else t
             w.write(conns["i"], t, STORE.serialize_ros1(_imu(stamp), dm.IMU_TYPE))
+        if command:  # after the state: the command's setpoints are still the ones drawn
+            cmd = T[dm.POSE](header=_header(t), revolute=np.full(12, 0.1 * k, dtype=np.float32),
+                             prismatic=np.zeros(0, dtype=np.float32))
+            w.write(conns["c"], t + 1, STORE.serialize_ros1(cmd, dm.POSE))
         for topic, kind, _, _ in extra:
             data = STORE.serialize_ros1(T["std_msgs/msg/String"](data=f"m{k}"), "std_msgs/msg/String") \
                 if kind == "std_msgs/msg/String" else b"\x01\x02\x03"
@@ -272,6 +279,14 @@ def test_a_bag_without_a_command_topic_draws_the_state_s_set_points(tmp_path, ca
     # the IMU turned into our axes: DyRET's +y (forward) angular velocity is our +x
     np.testing.assert_allclose(scalars(chunks["/imu/angular_velocity/x"]), 0.1)
     np.testing.assert_allclose(scalars(chunks["/imu/angular_velocity/y"]), 0.0, atol=1e-12)
+
+
+def test_the_command_draws_the_setpoints_whichever_topic_comes_first(tmp_path):
+    out = tmp_path / "cmd.rrd"
+    result = replay(write_bag(tmp_path / "cmd.bag", command=True), rrd=out, progress=False)
+    assert result.topics[dm.COMMAND_TOPIC].drawn == 50 and result.topics[dm.STATE_TOPIC].drawn == 50
+    _, chunks = rows_and_chunks(out)
+    np.testing.assert_allclose(scalars(chunks["/joints/fl_j0/setpoint"]), 0.1 * np.arange(50), rtol=1e-6)
 
 
 OLD_REVOLUTE = ("float32 position\nfloat32 velocity\nfloat32 current\nfloat32 voltage\nfloat32 temperature\n"

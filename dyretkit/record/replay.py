@@ -69,7 +69,8 @@ ROLES = (*ROLE_TYPES, SKIP)
 # topics (/tf and /tf_static) may share the body pose
 DRAWS = {role: (role,) for role in ROLE_TYPES} | {"odometry": ("achieved", "body_pose"),
                                                   "mocap": ("achieved", "body_pose"),
-                                                  "dyret_state": ("joint_states", "joint_setpoints")}
+                                                  "dyret_state": ("joint_states",),  # set points: state_setpoints
+                                                  "dyret_command": ("joint_setpoints",)}
 # our topic names (with their type from RUN_TOPICS), in any log
 OUR_ROLES = {"/command": "command", "/achieved": "achieved", "/joint_setpoints": "joint_setpoints",
              "/joint_states": "joint_states", "/body/pose": "body_pose", "/primitive/switch": "primitive_switch",
@@ -201,8 +202,8 @@ def _pose(msg: SimpleNamespace, datatype: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _Dispatch:
-    """Decoded ROS 2 messages -> RerunLog calls. Each topic gets a role at its first message; a handler
-    returns None when it drew the message, else why not."""
+    """Decoded messages (ROS 2, or ROS 1 from a bag) -> RerunLog calls. Each topic gets a role at its first
+    message; a handler returns None when it drew the message, else why not."""
 
     def __init__(self, rlog: RerunLog, joints: tuple[str, ...], topic_map: Mapping[str, str], ours: bool,
                  dyret: bool = False, state_setpoints: bool = False, gait_period_s: float = GAIT_PERIOD_S):
