@@ -197,13 +197,15 @@ def _header(t: int, frame: str = "base_link"):
                                     nanosec=t % 10**9), frame_id=frame)
 
 
-def _state(t: int, status: np.ndarray | None = None):
+def _state(t: int, status: np.ndarray | None = None, stamped: bool = True):
     q = META.rest_pose[dm.canonical_to_servo()]
     s = np.zeros(12, dtype=int) if status is None else status
     rev = [T[dm.REVOLUTE_STATE](position=float(q[k]), velocity=0.0, current=0.1, voltage=12.0, temperature=40.0,
                                 set_point=float(q[k]), error=0.0, status=int(s[k])) for k in range(12)]
     pri = [T[dm.PRISMATIC_STATE](position=0.0, set_point=0.0, error=0.0) for _ in range(8)]
-    return T[dm.STATE](header=_header(t), revolute=rev, prismatic=pri)
+    header = _header(t) if stamped else T["std_msgs/msg/Header"](
+        seq=0, stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="")  # as hardware_manager
+    return T[dm.STATE](header=header, revolute=rev, prismatic=pri)
 
 
 def _imu(t: int):
@@ -215,7 +217,7 @@ def _imu(t: int):
 
 
 def write_bag(path: Path, n: int = 50, *, state: bool = True, imu_stamp=None, extra=(), status_at=None,
-              command: bool = False) -> Path:
+              command: bool = False, stamped: bool = True) -> Path:
     w = Writer(path)
     w.open()
     conns = {}
@@ -232,7 +234,7 @@ def write_bag(path: Path, n: int = 50, *, state: bool = True, imu_stamp=None, ex
             status = np.zeros(12, dtype=int)
             if status_at is not None and status_at[0] <= k < status_at[1]:
                 status[status_at[2]] = status_at[3]
-            w.write(conns["s"], t, STORE.serialize_ros1(_state(t, status), dm.STATE))
+            w.write(conns["s"], t, STORE.serialize_ros1(_state(t, status, stamped), dm.STATE))
             stamp = imu_stamp(k, t) if imu_stamp else t
             w.write(conns["i"], t, STORE.serialize_ros1(_imu(stamp), dm.IMU_TYPE))
         if command:  # after the state: the command's setpoints are still the ones drawn
@@ -287,6 +289,15 @@ def test_the_command_draws_the_setpoints_whichever_topic_comes_first(tmp_path):
     assert result.topics[dm.COMMAND_TOPIC].drawn == 50 and result.topics[dm.STATE_TOPIC].drawn == 50
     _, chunks = rows_and_chunks(out)
     np.testing.assert_allclose(scalars(chunks["/joints/fl_j0/setpoint"]), 0.1 * np.arange(50), rtol=1e-6)
+
+
+def test_an_unstamped_state_as_hardware_manager_writes_it_is_on_the_record_time(tmp_path):
+    log = read_sensor_log(write_bag(tmp_path / "unstamped.bag", stamped=False))
+    np.testing.assert_array_equal(log.joints.t_ns, T0_NS + np.arange(50) * 10_000_000)
+    np.testing.assert_allclose(log.joints.position, np.tile(META.rest_pose, (50, 1)), rtol=1e-6)
+    np.testing.assert_allclose(log.joints.temperature, 40.0)
+    assert [s.t_ns for s in log.imu] == list(log.joints.t_ns)
+    np.testing.assert_allclose(log.imu[0].angular_velocity, [0.1, 0.0, 0.0])  # DyRET's forward axis is our x
 
 
 OLD_REVOLUTE = ("float32 position\nfloat32 velocity\nfloat32 current\nfloat32 voltage\nfloat32 temperature\n"
