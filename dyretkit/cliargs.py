@@ -190,3 +190,57 @@ def open_can_bus(args: argparse.Namespace) -> Any:
 
     return construct_bus(lambda: create_bus_from_namespace(args), (argparse.ArgumentError,), reason,
                          args.interface, args.channel)
+
+
+# -- the sensors (docs/sensing.md) ------------------------------------------------------------------------
+def add_sensor_arguments(parser: argparse.ArgumentParser) -> None:
+    """`--imu`, `--mocap`, the sensors' zenoh endpoints, the simulated IMU's rate and the noise seed, for
+    `dyret run` and `dyret serve`."""
+    g = parser.add_argument_group("sensors (docs/sensing.md)")
+    g.add_argument("--imu", metavar="can|zenoh[:KEY]|none", default=None,
+                   help="where the IMU comes from (default: the bus's own: loopback's simulated Xsens, the CAN "
+                        "IMU frames); zenoh: sensor_msgs/Imu on KEY (default dyret/sensor/imu, the topic "
+                        "DyRET's Xsens driver publishes); none: no IMU")
+    g.add_argument("--mocap", metavar="KEY", default=None,
+                   help="motion capture: geometry_msgs/PoseStamped on this zenoh key")
+    g.add_argument("--sensor-connect", metavar="ENDPOINT", action="append", default=None,
+                   help="zenoh endpoint the sensor session connects to (repeatable; default tcp/127.0.0.1:7447)")
+    g.add_argument("--sensor-listen", metavar="ENDPOINT", action="append", default=None,
+                   help="zenoh endpoint the sensor session listens on (repeatable; default none)")
+    g.add_argument("--imu-rate", type=positive_float, default=100.0,
+                   help="simulated IMU output rate, Hz (default 100, DyRET's Xsens)")
+    g.add_argument("--seed", type=seed, default=0, help="seed of the simulated sensors' noise (default 0)")
+
+
+def sensed_bus(args: argparse.Namespace, bus: Any) -> Any:
+    """`bus` behind the sensors the flags chose (`dyretkit.bus.sensing.SensedBus`), with the simulator's
+    truth tapped for the log where the bus is simulated (loopback, CAN --emulate): the truth goes to the
+    recorder only (`SensedBus.record_to`), never into the runtime's feedback."""
+    from dyretkit.bus.sensing import LatestSamples, SensedBus, check_key, parse_imu
+
+    choice = parse_imu(getattr(args, "imu", None), args.bus)
+    mocap_key = getattr(args, "mocap", None)
+    if mocap_key is not None:
+        check_key(mocap_key, "--mocap KEY")
+    external = close = None
+    if choice.kind == "zenoh" or mocap_key:
+        from dyretkit.remote.sensors import ZenohSensors
+
+        external = LatestSamples()
+        source = ZenohSensors(external, choice.key or None, mocap_key, args.sensor_connect, args.sensor_listen)
+        close = source.close
+    return SensedBus(bus, choice, external, mocap=bool(mocap_key), truth=truth_tap(bus), close=close)
+
+
+def truth_tap(bus: Any) -> Any:
+    """The simulator's true body state of a simulated bus, read at call time (loopback makes its robot on
+    open), for the log only: loopback's robot, or the CAN emulator's (held beside the bus as its peer,
+    never read through the wire). None for a real robot, which has no truth to tap."""
+    if getattr(bus, "lockstep", False) is False and not hasattr(bus, "robot"):
+        return None  # a real bus: nothing simulated behind it
+
+    def truth() -> Any:
+        sim = getattr(bus, "robot", None) or getattr(getattr(bus, "peer", None), "robot", None)
+        return sim.body_state() if sim is not None else None
+
+    return truth

@@ -14,12 +14,13 @@ def test_can_load_prints_the_table_and_refuses_an_over_budget_rate(capsys):
     assert main(["can", "load", "--rate", "100"]) == 0
     out = capsys.readouterr().out
     assert "| 0x100 | SETPOINT_0 | HOST | 8 | 100 | 135.0 | 1.35 |" in out
-    assert "**16.81**" in out
+    assert "| 0x241 | IMU_GYRO | FIRMWARE | 8 | 100 | 135.0 | 1.35 |" in out  # the IMU at its own 100 Hz
+    assert "**20.87**" in out  # 16.81 % before the IMU frames (4.05 %)
     assert main(["can", "load", "--rate", "500"]) == 2
     cap = capsys.readouterr()
-    assert "**81.61**" in cap.out
-    assert cap.err.startswith("dyret: error: CAN bus load 81.6 % exceeds the 70 % limit")
-    assert main(["can", "load", "--rate", "500", "--fd"]) == 0
+    assert "**85.66**" in cap.out
+    assert cap.err.startswith("dyret: error: CAN bus load 85.7 % exceeds the 70 % limit")
+    assert main(["can", "load", "--rate", "480", "--fd"]) == 0  # FD: 495 Hz is the most within 70 %
 
 
 def test_can_generate_check_reports_current_files(capsys):

@@ -11,6 +11,7 @@ import pytest
 from dyretkit.bus.base import JointCommand
 from dyretkit.bus.registry import can_bus, open_bus
 from dyretkit.can.codec import Codec
+from dyretkit.cliargs import truth_tap
 from dyretkit.gait import builtin_layout, setpoints
 from dyretkit.robot import load_meta
 from dyretkit.robot.physics import SimRobot
@@ -44,14 +45,16 @@ def _direct(seq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _over_bus(bus, seq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Drive any lockstep Bus with the script; (body pose per tick, measured joints per tick)."""
+    """Drive any lockstep Bus with the script; (body pose per tick, from the lab's truth tap beside the bus,
+    never the bus itself: measured joints per tick)."""
     body, measured = [], []
+    truth = truth_tap(bus)
     bus.arm()
     for k, x in enumerate(seq):
         bus.send(JointCommand(t_ns=(k + 1) * int(DT * 1e9), position=x, seq=k))
         js = bus.receive()
         assert js is not None and js.t_ns == (k + 1) * int(DT * 1e9)  # simulated time, one period a send
-        b = bus.body()
+        b = truth()
         body.append(np.concatenate([b.position, b.quaternion]))
         measured.append(js.position)
     return np.array(body), np.array(measured)

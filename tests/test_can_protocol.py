@@ -159,17 +159,19 @@ def test_budget_scales_with_rate_and_errors_with_the_numbers():
     db = load_database()
     l100 = total_load(load_table(db, 100))
     l200 = total_load(load_table(db, 200))
-    per_tick = sum(r.load for r in load_table(db, 100) if r.rate_hz == 100)
+    per_tick = sum(r.load for r in load_table(db, 200) if r.rate_hz == 200) / 2  # at 100 Hz
     assert l200 - l100 == pytest.approx(per_tick)
-    # control-rate frames: 3 setpoint + 9 telemetry frames of 135 bits
+    # control-rate frames: 3 setpoint + 9 telemetry frames of 135 bits; the IMU's 3 run at its own 100 Hz
     assert per_tick == pytest.approx(12 * 135 * 100 / 1e6)
+    imu = [r for r in load_table(db, 200) if r.name.startswith("IMU_")]
+    assert [r.rate_hz for r in imu] == [100.0] * 3 and sum(r.load for r in imu) == pytest.approx(3 * 135 * 100 / 1e6)
     hz = max_rate(db)
     assert total_load(load_table(db, hz)) == pytest.approx(0.7)
     check_budget(db, hz * 0.99)
     with pytest.raises(UserError) as err:
         check_budget(db, 500)
     msg = str(err.value)
-    assert "81.6 %" in msg and "70 %" in msg and "500 Hz" in msg and f"{hz:.0f} Hz" in msg
+    assert "85.7 %" in msg and "70 %" in msg and "500 Hz" in msg and f"{hz:.0f} Hz" in msg
     assert not math.isclose(total_load(load_table(db, 100, fd=True)), l100)
 
 
@@ -180,7 +182,7 @@ def test_canbus_refuses_to_open_over_budget():
     # the same rate fits with a higher limit, or on CAN-FD with a fast data phase
     with can_bus(interface="virtual", channel=f"t-{uuid.uuid4().hex}", control_period_s=1 / 500,
                 bus_load_limit=0.9) as ok:
-        assert ok.bus_load == pytest.approx(0.816, abs=1e-3)
+        assert ok.bus_load == pytest.approx(0.857, abs=1e-3)
 
 
 @pytest.mark.parametrize("kwargs,match", [

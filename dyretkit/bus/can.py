@@ -14,7 +14,9 @@ emulator, handed in by `bus.registry` for `--emulate`; this module does not know
 runs in this process on a second python-can bus on the same channel: each `cycle` with a command makes it
 step one control period and answer, and the bus waits (bounded) for that answer, reading the frames on the
 caller's thread (no Notifier thread: every frame is handled in a fixed order, and no thread hand-off costs
-time). `body()` then returns the simulated body; on the real robot it returns None (no ground truth).
+time). The IMU comes over the wire like the joints (IMU_* frames, assembled by their `imu_seq`); the bus
+never reads the peer's robot (`body()` is None here as on the real robot: the simulator's truth reaches
+the log through the CLI's truth tap, `dyretkit.bus.sensing`, never through this bus).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from typing import TYPE_CHECKING, Protocol
 import can
 import numpy as np
 
-from dyretkit.bus.base import BodyState, Bus, BusHealth, Feedback, JointCommand, JointState
+from dyretkit.bus.base import Bus, BusHealth, Feedback, ImuSample, JointCommand, JointState
 from dyretkit.bus.can_options import LOG_SUFFIXES, CanOptions
 from dyretkit.bus.can_transport import CanTransport
 from dyretkit.bus.failsafe import FailsafeLimits, HostFailsafe
@@ -53,7 +55,7 @@ class LockstepPeer(Protocol):
     it, keeps the host's backend free of the emulator and of MuJoCo; the bus owns it once handed in and
     closes it with itself."""
 
-    robot: SimRobot | None  # the simulated robot behind it (the body's ground truth), if any
+    robot: SimRobot | None  # the simulated robot behind it: its model for a recorder; the bus reads no state
 
     def announce(self) -> None:
         """Say what a booting firmware says (telemetry and a heartbeat), before the first setpoint."""
@@ -103,6 +105,8 @@ class CanBus(Bus):
         self.telemetry = P.SequenceAssembler(len(TELEM_NAMES), self._count, "stale_telemetry",
                                              "incomplete_telemetry")
         self._latest: JointState | None = None
+        self.imu_parts = P.SequenceAssembler(len(P.IMU_FRAMES), self._count, "stale_imu", "incomplete_imu")
+        self._imu: ImuSample | None = None
         self._temperature = np.full(P.NSERVOS, np.nan)
         self._fault_bits = np.zeros(P.NSERVOS, dtype=np.int64)
         self._last_fw_hb: int | None = None
@@ -188,7 +192,7 @@ class CanBus(Bus):
             self._service_peer()
         self._await_telemetry()
         with self._lock:
-            return Feedback(self._latest, self.body(), self._health_locked())
+            return Feedback(self._latest, None, self._health_locked(), self._imu)
 
     def send(self, command: JointCommand) -> None:
         self._require_open()
@@ -275,6 +279,8 @@ class CanBus(Bus):
                 self._on_heartbeat(d.values, now)
             elif d.name in TELEM_NAMES:
                 self._on_telemetry(d.name, d.values, now)
+            elif d.name in P.IMU_FRAMES:
+                self._on_imu(d.name, d.values, now)
             elif d.name.startswith("TELEM_STATUS_"):
                 for key, v in d.values.items():
                     s = int(key[1:3])
@@ -319,6 +325,26 @@ class CanBus(Bus):
         self.failsafe.telemetry(now)
         self._count("telemetry_sets")
         self._cond.notify_all()
+
+    def _on_imu(self, name: str, values: dict[str, float], now: int) -> None:
+        """Fold one IMU frame in; a whole sample becomes the newest `Feedback.imu`, stamped with the host's
+        time of its arrival as joint telemetry is. A sample the unit flagged as faulty, or whose quaternion
+        is far from unit length (quantisation leaves it within 1e-3), is counted and not used."""
+        parts = self.imu_parts.add(int(values["imu_seq"]), name, values)
+        if parts is None:
+            return
+        q = np.array([parts["IMU_QUAT"][f"q{c}"] for c in "wxyz"])
+        gyro = np.array([parts["IMU_GYRO"][f"gyro_{c}"] for c in "xyz"])
+        accel = np.array([parts["IMU_ACCEL"][f"accel_{c}"] for c in "xyz"])
+        status = int(parts["IMU_GYRO"]["imu_status"])
+        n = float(np.linalg.norm(q))
+        if status & P.IMU_STATUS_FAULT or abs(n - 1.0) > 0.01:
+            self._count("imu_rejected")
+            return
+        if status & P.IMU_STATUS_RANGE:
+            self._count("imu_saturated")
+        self._imu = ImuSample(t_ns=now, orientation=q / n, angular_velocity=gyro, linear_acceleration=accel)
+        self._count("imu_samples")
 
     def _arrived(self, after_seq: int | None) -> bool:
         last = self.telemetry.last
@@ -376,9 +402,11 @@ class CanBus(Bus):
         robot = self.peer.robot if self.peer is not None else None
         return robot.model if robot is not None else None
 
-    def body(self) -> BodyState | None:
-        robot = self.peer.robot if self.peer is not None else None
-        return robot.body_state() if robot is not None else None
+    @property
+    def imu(self) -> ImuSample | None:
+        """The newest whole IMU sample off the wire (None before the first, and on firmware without one)."""
+        with self._lock:
+            return self._imu
 
     # -- faults ---------------------------------------------------------------------------------
     def _fault(self, reason: str) -> None:

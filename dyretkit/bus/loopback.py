@@ -1,7 +1,9 @@
 """The loopback backend: the MuJoCo robot behind the bus interface.
 
 Setpoints drive the simulated servos (the same model and actuators as the evaluator); the bus returns
-the measured joints and, unlike a real robot, the body's true pose and velocity. Two ways to run:
+the measured joints and the IMU as an Xsens-class unit reports it (`robot.imu_noise`: noise, bias, yaw
+drift, at the unit's rate, seeded), and still, unlike a real robot, the body's true pose and velocity in
+`Feedback.body` until the runtime reads the state estimate instead (issue 25). Two ways to run:
 
 - lockstep (default): every `send` advances the simulation by exactly one control period, so a run is
   as fast as the machine allows and repeatable;
@@ -18,6 +20,7 @@ import numpy as np
 
 from dyretkit.bus.base import BodyState, Bus, BusHealth, Feedback, JointCommand, JointState
 from dyretkit.clock import now_ns
+from dyretkit.robot.imu_noise import XSENS_MTI30, ImuNoiseSpec, SimulatedImu
 from dyretkit.robot.physics import SimRobot
 
 if TYPE_CHECKING:
@@ -35,7 +38,8 @@ class LoopbackBus(Bus):
     name = "loopback"
 
     def __init__(self, lockstep: bool = True, control_period_s: float = 0.01, realtime: bool = False,
-                 femur_mm: float = 0.0, tibia_mm: float = 0.0, robot: SimRobot | None = None):
+                 femur_mm: float = 0.0, tibia_mm: float = 0.0, robot: SimRobot | None = None,
+                 imu_noise: ImuNoiseSpec = XSENS_MTI30, seed: int = 0):
         if not control_period_s > 0:
             raise ValueError("control_period_s must be positive")
         self.lockstep = bool(lockstep and not realtime)
@@ -43,6 +47,9 @@ class LoopbackBus(Bus):
         self.femur_mm = femur_mm
         self.tibia_mm = tibia_mm
         self.robot = robot
+        self.imu_noise = imu_noise.validate()
+        self.seed = int(seed)
+        self.imu: SimulatedImu | None = None
         self._open = False
         self._estopped = False
         self._disarmed = False
@@ -62,6 +69,7 @@ class LoopbackBus(Bus):
             self.robot = SimRobot(femur_mm=self.femur_mm, tibia_mm=self.tibia_mm)
         self._t0_ns = now_ns()
         self._steps = 0
+        self.imu = SimulatedImu(self.imu_noise, self.seed)  # the same noise again for the same seed
         self._open = True
 
     def close(self) -> None:
@@ -80,7 +88,9 @@ class LoopbackBus(Bus):
         robot = self._require_open()
         if command is not None:
             self._step(robot, command)
-        return Feedback(robot.joint_state(), robot.body_state(), self.health(), robot.imu_sample())
+        assert self.imu is not None  # made by open
+        return Feedback(robot.joint_state(), robot.body_state(), self.health(),
+                        self.imu.read(robot.time_ns, robot.imu_sample))
 
     def _step(self, robot: SimRobot, command: JointCommand) -> None:
         self.counters["sends"] += 1

@@ -124,6 +124,27 @@ class Codec:
             out.append(self.encode(f"TELEM_{short}_{g}", vals))
         return out
 
+    def imu_frames(self, orientation: np.ndarray, gyro: np.ndarray, accel: np.ndarray, seq: int,
+                   status: int = 0) -> tuple[list[can.Message], int]:
+        """The firmware side's IMU sample as its three frames of one `imu_seq`, each value saturated to its
+        signal's range first (as the firmware must: a spike must not make the sample unsendable); the frames
+        and the status byte sent, with IMU_STATUS_RANGE set where anything was saturated."""
+        values: dict[str, dict[str, float]] = {"IMU_QUAT": {}, "IMU_GYRO": {}, "IMU_ACCEL": {}}
+        for name, prefix, vec in (("IMU_QUAT", "q", orientation), ("IMU_GYRO", "gyro_", gyro),
+                                  ("IMU_ACCEL", "accel_", accel)):
+            axes = "wxyz" if name == "IMU_QUAT" else "xyz"
+            for c, v in zip(axes, np.asarray(vec, dtype=np.float64), strict=True):
+                lo, hi = self.signal_range(name, f"{prefix}{c}")
+                if not np.isfinite(v):  # a unit that says NaN has failed: the sample goes out flagged
+                    status |= P.IMU_STATUS_FAULT
+                    v = 0.0
+                x = min(max(float(v), lo), hi)
+                if x != v:
+                    status |= P.IMU_STATUS_RANGE
+                values[name][f"{prefix}{c}"] = x
+        values["IMU_GYRO"]["imu_status"] = status
+        return [self.encode(n, {**v, "imu_seq": seq & 0xFF}) for n, v in values.items()], status
+
     def signal_range(self, name: str, signal: str) -> tuple[float, float]:
         """The DBC's [min, max] of one signal: the emulator saturates to it as the firmware would."""
         s = self._by_name[name].get_signal_by_name(signal)

@@ -25,7 +25,9 @@ import numpy as np
 from dyretkit.can import protocol as P
 from dyretkit.can.codec import Codec, Decoded
 from dyretkit.clock import now_ns
+from dyretkit.robot.imu_noise import SimulatedImu
 from dyretkit.robot.physics import SimRobot
+from dyretkit.robot.state import ImuSample
 
 AMBIENT_C = 35.0  # the emulator has no thermal model: every servo reports this temperature
 
@@ -37,7 +39,7 @@ class FirmwareEmulator:
 
     def __init__(self, bus: can.BusABC, robot: SimRobot | None = None, *, control_period_s: float = 0.01,
                  fd: bool = False, codec: Codec | None = None, clock: Callable[[], int] | None = None,
-                 record: bool = False):
+                 record: bool = False, imu: SimulatedImu | None = None):
         if control_period_s <= 0:
             raise ValueError("control period must be positive")
         self.bus = bus
@@ -56,6 +58,11 @@ class FirmwareEmulator:
         self.watchdog_ns = P.DEFAULT_WATCHDOG_MS * 1_000_000
         self.counters: dict[str, int] = {}
         self.record = record
+        # the IMU the firmware relays (IMU_* frames at the unit's rate), read through the noise model; only
+        # with a simulated robot behind it (the kinematic servo model has no body to sense)
+        self.imu = imu if robot is not None else None
+        self._imu_seq = 0
+        self._imu_sent: ImuSample | None = None
         self.received: list[np.ndarray] = []  # decoded setpoint sets (canonical), before the firmware's limits
         self.trips: list[tuple[int, int]] = []  # (time of the last setpoint set, time of the trip), ns
         self.setpoints = P.SequenceAssembler(P.GROUPS, self._count, "stale_setpoints", "incomplete_sets")
@@ -208,6 +215,7 @@ class FirmwareEmulator:
             self._pos = self._pos + step
             self._vel = step / self.period_s
             pos, vel, eff = self._pos, self._vel, np.zeros_like(self._pos)
+        self._send_imu()  # before the telemetry: a lockstep host reads up to the telemetry, the IMU with it
         self._send_telemetry(pos, vel, eff)
         self._tick += 1
         if self._tick % self._every == 0:
@@ -216,6 +224,7 @@ class FirmwareEmulator:
     def announce(self) -> None:
         """Telemetry and a heartbeat without moving: what the firmware says when it boots."""
         js = self.robot.joint_state() if self.robot is not None else None
+        self._send_imu()
         if js is not None:
             self._send_telemetry(js.position, js.velocity, js.effort)
         else:
@@ -249,6 +258,25 @@ class FirmwareEmulator:
                     vals[f"s{s:02d}_faults"] = int(faults[s])
                 frames.append(c.encode(f"TELEM_STATUS_{g}", vals))
         self._tm_seq = (self._tm_seq + 1) & 0xFF
+        for f in frames:
+            self._tx(f)
+
+    def _send_imu(self) -> None:
+        """The IMU's newest sample as its three frames, when the unit has made a new one since the last
+        sent (at its own rate: every tick at 100 Hz control and 100 Hz IMU)."""
+        if self.imu is None or self.robot is None:
+            return
+        robot = self.robot
+        sample = self.imu.read(robot.time_ns, robot.imu_sample)
+        if sample is None or sample is self._imu_sent:
+            return
+        self._imu_sent = sample
+        frames, status = self.codec.imu_frames(sample.orientation, sample.angular_velocity,
+                                               sample.linear_acceleration, self._imu_seq)
+        if status:
+            self._count("imu_saturated")
+        self._imu_seq = (self._imu_seq + 1) & 0xFF
+        self._count("imu_samples")
         for f in frames:
             self._tx(f)
 

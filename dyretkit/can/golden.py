@@ -89,6 +89,11 @@ def golden_lines(meta: RobotMeta | None = None) -> list[GoldenLine]:
     out.append(_frame(frames, "ARM", arm))
     out.append(_frame(frames, "ARM", {**arm, "arm_request": 0, "arm_seq": 5}))
     out.append(_frame(frames, "ESTOP", {"estop_source": 0, "estop_reason": 7}))
+    # one IMU sample (three frames of imu_seq 254): a tilted, turned body, then the ends of the ranges
+    out.append(_frame(frames, "IMU_QUAT", {"qw": 7990, "qx": 120, "qy": -300, "qz": 0, "imu_seq": 254}))
+    out.append(_frame(frames, "IMU_GYRO", {"gyro_x": 10, "gyro_y": -25, "gyro_z": 32000, "imu_status": 1,
+                                           "imu_seq": 254}))
+    out.append(_frame(frames, "IMU_ACCEL", {"accel_x": -40, "accel_y": 32000, "accel_z": 1962, "imu_seq": 254}))
 
     def reject(name: str, base: GoldenLine, bad: dict[str, int]) -> GoldenLine:
         f = frames[name]
@@ -105,8 +110,13 @@ def golden_lines(meta: RobotMeta | None = None) -> list[GoldenLine]:
     out.append(reject("FW_HEARTBEAT", next(x for x in out if x.name == "FW_HEARTBEAT"), {"fw_state": 7}))
     out.append(reject("TELEM_VEL_0", next(x for x in out if x.name == "TELEM_VEL_0"), {"s00_velocity": 8191}))
     out.append(reject("HOST_HEARTBEAT", next(x for x in out if x.name == "HOST_HEARTBEAT"), {"host_state": 5}))
+    out.append(reject("IMU_QUAT", next(x for x in out if x.name == "IMU_QUAT"), {"qw": 8001}))
+    out.append(reject("IMU_GYRO", next(x for x in out if x.name == "IMU_GYRO"), {"gyro_x": -32001}))
+    out.append(reject("IMU_ACCEL", next(x for x in out if x.name == "IMU_ACCEL"), {"accel_z": 32767}))
     out.append(GoldenLine("short", "SETPOINT_0", out[0].frame_id, 7, out[0].data[:7], {}))
     out.append(GoldenLine("short", "ARM", arm_line.frame_id, 4, arm_line.data[:4], {}))
+    imu = next(x for x in out if x.name == "IMU_GYRO")
+    out.append(GoldenLine("short", "IMU_GYRO", imu.frame_id, 6, imu.data[:6], {}))
     return out
 
 

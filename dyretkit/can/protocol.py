@@ -197,6 +197,21 @@ ID_TELEM_POS = 0x200  # + group
 ID_TELEM_VEL = 0x210
 ID_TELEM_EFF = 0x220
 ID_TELEM_STATUS = 0x230
+ID_IMU_QUAT = 0x240  # the IMU sample, three frames of one imu_seq (docs/can-protocol.md, "IMU")
+ID_IMU_GYRO = 0x241
+ID_IMU_ACCEL = 0x242
+
+# The IMU relayed by the firmware: a quaternion component per 14 bits (1.2e-4, 0.007 deg; the unit's own
+# roll/pitch error is 1 deg), gyro in 0.5 mrad/s over +-16.4 rad/s (the Xsens range is 450 deg/s = 7.9 rad/s;
+# its white noise is 5 mrad/s a sample), specific force in 5 mm/s^2 over +-164 m/s^2 (its 16 g range; the
+# white noise is 8 mm/s^2 a sample). The unit's rate, not the control rate: 100 Hz on DyRET.
+QUAT_SCALE = 0.000125
+GYRO_SCALE, GYRO_LIMIT = 0.0005, 16.0
+ACCEL_SCALE, ACCEL_LIMIT = 0.005, 160.0
+IMU_PERIOD_MS = 10
+IMU_FRAMES = ("IMU_QUAT", "IMU_GYRO", "IMU_ACCEL")
+IMU_STATUS_RANGE = 1 << 0  # a reading was saturated to the DBC range
+IMU_STATUS_FAULT = 1 << 1  # the unit reported an error (or stopped answering the firmware)
 
 
 def _sid(s: int) -> str:
@@ -277,4 +292,20 @@ def frames(joint_names: list[str]) -> list[Frame]:
                             "bit0 overheat, bit1 overload, bit2 range, bit3 hold"))
         out.append(Frame(ID_TELEM_STATUS + g, f"TELEM_STATUS_{g}", 8, "FIRMWARE", "fixed",
                          int(STATUS_PERIOD_S * 1000), tuple(sigs)))
+    seq = Sig("imu_seq", 56, 8, False, 1, 0, 0, 255, "", "sequence counter, +1 per IMU sample, wraps")
+    out.append(Frame(ID_IMU_QUAT, "IMU_QUAT", 8, "FIRMWARE", "fixed", IMU_PERIOD_MS, (
+        *(Sig(f"q{c}", 14 * k, 14, True, QUAT_SCALE, 0.0, -1.0, 1.0, "",
+              f"orientation {c} (base_link in the IMU's ENU frame, the unit's own filter)")
+          for k, c in enumerate("wxyz")), seq),
+        comment="IMU sample part 1 of 3: orientation quaternion. Used when all three IMU frames of one "
+                "imu_seq have arrived."))
+    out.append(Frame(ID_IMU_GYRO, "IMU_GYRO", 8, "FIRMWARE", "fixed", IMU_PERIOD_MS, (
+        *(Sig(f"gyro_{c}", 16 * k, 16, True, GYRO_SCALE, 0.0, -GYRO_LIMIT, GYRO_LIMIT, "rad/s",
+              f"angular velocity about base_link {c}") for k, c in enumerate("xyz")),
+        Sig("imu_status", 48, 8, False, 1, 0, 0, 3, "", "bit0 range (saturated), bit1 unit fault"), seq),
+        comment="IMU sample part 2 of 3: angular velocity (gyro), base_link frame."))
+    out.append(Frame(ID_IMU_ACCEL, "IMU_ACCEL", 8, "FIRMWARE", "fixed", IMU_PERIOD_MS, (
+        *(Sig(f"accel_{c}", 16 * k, 16, True, ACCEL_SCALE, 0.0, -ACCEL_LIMIT, ACCEL_LIMIT, "m/s^2",
+              f"specific force along base_link {c} (+9.81 on z at rest)") for k, c in enumerate("xyz")), seq),
+        comment="IMU sample part 3 of 3: linear acceleration (specific force), base_link frame."))
     return out

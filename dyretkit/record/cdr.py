@@ -102,6 +102,30 @@ class StampedDoublesEncoder:
                          self._doubles.pack(*values)))
 
 
+class OdometryEncoder:
+    """nav_msgs/msg/Odometry with fixed frame ids: per message the pose (position, orientation x y z w), its
+    36 covariances, the twist (linear, angular) and its 36 covariances, 85 float64 after the two strings."""
+
+    def __init__(self, frame_id: str, child_frame_id: str):
+        c = _Cdr()
+        c.raw(b"\0" * 8)
+        c.string(frame_id)
+        c.string(child_frame_id)
+        c.align(8)
+        self._tail = c.bytes()[4 + 8:]
+        self._doubles = struct.Struct("<85d")
+        self._zeros = (0.0,) * 36
+
+    def __call__(self, t_ns: int, position: ArrayLike, quat_xyzw: ArrayLike, linear: ArrayLike,
+                 angular: ArrayLike, pose_cov: Sequence[float] | None = None,
+                 twist_cov: Sequence[float] | None = None) -> bytes:
+        pc = self._zeros if pose_cov is None else tuple(float(x) for x in pose_cov)
+        tc = self._zeros if twist_cov is None else tuple(float(x) for x in twist_cov)
+        vec = [np.asarray(v, dtype=np.float64).tolist() for v in (position, quat_xyzw, linear, angular)]
+        values = (*vec[0], *vec[1], *pc, *vec[2], *vec[3], *tc)
+        return b"".join((ENCAPSULATION, _STAMP.pack(t_ns // NS, t_ns % NS), self._tail, self._doubles.pack(*values)))
+
+
 def string_msg(text: str) -> bytes:
     """std_msgs/msg/String."""
     data = text.encode()

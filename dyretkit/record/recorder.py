@@ -22,18 +22,39 @@ import numpy as np
 from dyretkit.clock import now_ns
 from dyretkit.errors import UserError
 from dyretkit.fsutil import atomic_path, exclusive_lock
-from dyretkit.record.cdr import CanFrameEncoder, JointStateEncoder, StampedDoublesEncoder, string_msg
+from dyretkit.record.cdr import (
+    CanFrameEncoder,
+    JointStateEncoder,
+    OdometryEncoder,
+    StampedDoublesEncoder,
+    string_msg,
+)
 from dyretkit.record.mcap_log import McapLog, json_text
 from dyretkit.record.null import NullRecorder  # noqa: F401 - re-exported (one definition, in null.py)
 from dyretkit.record.rerun_log import RerunLog, open_stream, viewer_url
 from dyretkit.record.robot3d import RobotPoser
 from dyretkit.record.robot_topics import RobotTopics
-from dyretkit.record.schemas import LATCHED_TOPICS, MODEL_ATTACHMENT, RUN_METADATA, RUN_TOPICS, WORLD_FRAME
+from dyretkit.record.schemas import (
+    BASE_FRAME,
+    LATCHED_TOPICS,
+    MODEL_ATTACHMENT,
+    RUN_METADATA,
+    RUN_TOPICS,
+    WORLD_FRAME,
+)
 from dyretkit.robot import build_model, load_meta
-from dyretkit.robot.state import BodyState, JointState
+from dyretkit.robot.imu_noise import DRIVER_COVARIANCE
+from dyretkit.robot.state import BodyState, ImuSample, JointState
 
 RUN_LOG = "run.mcap"
 LIVE_BATCH_S = 0.25  # a live viewer gets Rerun batches this often, whatever the MCAP flush period
+
+
+def quat_matrix(q_wxyz: np.ndarray) -> np.ndarray:
+    """The rotation matrix of a w x y z quaternion (MuJoCo's own conversion)."""
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, np.asarray(q_wxyz, dtype=np.float64))
+    return m.reshape(3, 3)
 
 
 def model_bytes(model: mujoco.MjModel) -> bytes:
@@ -111,6 +132,8 @@ class Recorder(NullRecorder):
         self._world_twist = StampedDoublesEncoder(6, WORLD_FRAME)
         self._pose = StampedDoublesEncoder(7, WORLD_FRAME)
         self._can = CanFrameEncoder()
+        self._imu = StampedDoublesEncoder(37, BASE_FRAME)
+        self._truth = OdometryEncoder(WORLD_FRAME, BASE_FRAME)
         self._stack = contextlib.ExitStack()
         self._lock = threading.Lock()
         self.rerun: RerunLog | None = None
@@ -218,6 +241,23 @@ class Recorder(NullRecorder):
         self.robot_topics.base(t_ns, p, q)
         if self.rerun:
             self.rerun.body(t_ns, p, q)
+        self._tick()
+
+    @_locked
+    def imu(self, t_ns: int, sample: ImuSample) -> None:
+        q, w, a = sample.orientation, sample.angular_velocity, sample.linear_acceleration
+        oc, wc, ac = DRIVER_COVARIANCE
+        self.mcap.write_cdr("/imu", self._imu(t_ns, q[1], q[2], q[3], q[0], *oc, w[0], w[1], w[2], *wc,
+                                              a[0], a[1], a[2], *ac), t_ns)
+        self._tick()
+
+    @_locked
+    def ground_truth(self, t_ns: int, body: BodyState) -> None:
+        q = body.quaternion
+        rot = quat_matrix(q)  # body -> world: the twist goes into base_link (REP 105) by its transpose
+        self.mcap.write_cdr("/ground_truth/odom", self._truth(
+            t_ns, body.position, (q[1], q[2], q[3], q[0]), rot.T @ body.linear_velocity,
+            rot.T @ body.angular_velocity), t_ns)
         self._tick()
 
     @_locked

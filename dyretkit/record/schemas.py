@@ -62,6 +62,23 @@ MSGDEFS: dict[str, str] = {
           "string hardware_id\ndiagnostic_msgs/KeyValue[] values\n"),
          ("diagnostic_msgs/KeyValue", "string key\nstring value\n")],
     ),
+    "sensor_msgs/msg/Imu": _msgdef(
+        "std_msgs/Header header\ngeometry_msgs/Quaternion orientation\nfloat64[9] orientation_covariance\n"
+        "geometry_msgs/Vector3 angular_velocity\nfloat64[9] angular_velocity_covariance\n"
+        "geometry_msgs/Vector3 linear_acceleration\nfloat64[9] linear_acceleration_covariance\n",
+        [*_HEADER_DEPS, ("geometry_msgs/Quaternion", _QUATERNION), ("geometry_msgs/Vector3", _VECTOR3)],
+    ),
+    "nav_msgs/msg/Odometry": _msgdef(
+        "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/PoseWithCovariance pose\n"
+        "geometry_msgs/TwistWithCovariance twist\n",
+        [*_HEADER_DEPS,
+         ("geometry_msgs/PoseWithCovariance", "geometry_msgs/Pose pose\nfloat64[36] covariance\n"),
+         ("geometry_msgs/Pose", "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n"),
+         ("geometry_msgs/Point", _POINT), ("geometry_msgs/Quaternion", _QUATERNION),
+         ("geometry_msgs/TwistWithCovariance", "geometry_msgs/Twist twist\nfloat64[36] covariance\n"),
+         ("geometry_msgs/Twist", "geometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n"),
+         ("geometry_msgs/Vector3", _VECTOR3)],
+    ),
     "dyret_msgs/msg/CanFrame": _msgdef(
         "# One CAN or CAN-FD frame as seen by the host. frame_id: the bus channel.\n"
         "std_msgs/Header header\nuint32 arbitration_id\nbool is_rx\nbool is_fd\nuint8[] data\n",
@@ -80,6 +97,8 @@ RUN_TOPICS: dict[str, str] = {
     "/servo_status": "std_msgs/msg/String",               # JSON {"temperature", "fault_bits"} where known
     "/body/pose": "geometry_msgs/msg/PoseStamped",        # world frame, simulator only
     "/body/twist": "geometry_msgs/msg/TwistStamped",      # world frame, simulator only
+    "/imu": "sensor_msgs/msg/Imu",                        # each IMU sample the runtime was handed (base_link)
+    "/ground_truth/odom": "nav_msgs/msg/Odometry",        # simulator truth: world -> base_link, twist in base_link
     "/events": "std_msgs/msg/String",                     # JSON {"kind", ...info}: clamp, fault, estop, ...
     "/loop_timing": "std_msgs/msg/String",                # JSON {"period_ns", "jitter_ns", "overrun"}
     "/can/frames": "dyret_msgs/msg/CanFrame",
@@ -102,3 +121,4 @@ EVOLVE_TOPICS: dict[str, str] = {
 RUN_METADATA = "dyret_run"          # MCAP metadata record name for the run's key/values
 MODEL_ATTACHMENT = "model.mjb"      # the exact MuJoCo model of the run (binary MJB), when the recorder had it
 WORLD_FRAME = "world"
+BASE_FRAME = "base_link"  # REP 105's body frame: the IMU's and the odometry's child frame

@@ -139,3 +139,35 @@ def decode(data: bytes, encoding: str, schema_name: str = "",
         stamped = True if schema_name in STAMPED_NAMES else False if schema_name in TWIST_NAMES else None
         return decode_cdr(data, stamped, limits)
     raise BadMessage("unsupported", f"encoding '{encoding[:40]}' (use json or cdr)")
+
+
+# -- sensors in (sensor_msgs/Imu from DyRET's Xsens driver, geometry_msgs/PoseStamped from motion capture) ----
+IMU_DOUBLES = 37  # orientation (4), its covariance (9), angular velocity (3), (9), linear acceleration (3), (9)
+POSE_DOUBLES = 7  # position (3), orientation x y z w (4)
+
+
+def decode_stamped_doubles(data: bytes, count: int, what: str) -> tuple[int, str, tuple[float, ...]]:
+    """A CDR message that is a std_msgs/Header then exactly `count` float64 (sensor_msgs/Imu,
+    geometry_msgs/PoseStamped): (header stamp in ns, frame_id, the numbers). Lengths are exact: a message
+    one byte off is not the type it claims to be."""
+    check_size(data)
+    if len(data) < 4 or data[:2] not in (_CDR_BE, _CDR_LE):
+        raise BadMessage("malformed", "not CDR (no plain-CDR encapsulation header)")
+    end = "<" if data[:2] == _CDR_LE else ">"
+    body = data[4:]
+    if len(body) < 12:
+        raise BadMessage("malformed", f"{what} of {len(data)} bytes is too short")
+    sec, nsec, n = struct.unpack_from(end + "iII", body, 0)
+    off = 12 + n
+    if n < 1 or off > len(body) or body[off - 1] != 0:
+        raise BadMessage("malformed", f"{what} header's frame_id is not a terminated string")
+    if nsec >= 1_000_000_000:
+        raise BadMessage("malformed", f"{what} stamp has {nsec} ns in a second")
+    try:
+        frame = body[12:off - 1].decode()
+    except UnicodeDecodeError:
+        raise BadMessage("malformed", f"{what} frame_id is not UTF-8") from None
+    off += -off % 8
+    if len(body) != off + 8 * count:
+        raise BadMessage("malformed", f"{what} of {len(data)} bytes (expected {4 + off + 8 * count})")
+    return sec * 1_000_000_000 + nsec, frame, struct.unpack_from(f"{end}{count}d", body, off)

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from dyretkit.cliargs import add_bus_arguments, bus_options, duration_s
+from dyretkit.cliargs import add_bus_arguments, add_sensor_arguments, bus_options, duration_s, sensed_bus
 from dyretkit.errors import UserError
 from dyretkit.fsutil import RERUN_MAGIC, check_output, check_writable
 from dyretkit.library.location import DEFAULT_LIBRARY as DEFAULT_LIBRARY_NAME
@@ -78,6 +78,7 @@ def add_runtime_options(p: argparse.ArgumentParser, script: bool = True) -> None
     o.add_argument("--rerun-connect", metavar="ADDR", default=None, help="stream live to a Rerun viewer")
     if script:
         o.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_sensor_arguments(p)
     add_bus_arguments(p)
 
 
@@ -128,12 +129,18 @@ def _bus(args, library, period_s: float):
         if args.bus == "can" and not args.emulate:
             raise UserError("--scenario changes the simulated robot: with --bus can it needs --emulate")
         robot = scenario_robot(load_scenario(args.scenario), femur, tibia, period_s)
+    from dyretkit.robot.imu_noise import XSENS_MTI30, with_rate
+
+    sensors = {"imu_noise": with_rate(XSENS_MTI30, getattr(args, "imu_rate", 100.0)),
+               "seed": getattr(args, "seed", 0)}
     if args.bus == "loopback":
-        return open_bus("loopback", lockstep=not args.realtime, realtime=args.realtime,
-                        control_period_s=period_s, femur_mm=femur, tibia_mm=tibia, robot=robot)
-    extra = {} if robot is None else {"robot": robot}
-    return open_bus("can", **bus_options(args), emulate=args.emulate, log_path=args.can_log,
-                    control_period_s=period_s, **extra)
+        bus = open_bus("loopback", lockstep=not args.realtime, realtime=args.realtime,
+                       control_period_s=period_s, femur_mm=femur, tibia_mm=tibia, robot=robot, **sensors)
+    else:
+        extra = {} if robot is None else {"robot": robot}
+        bus = open_bus("can", **bus_options(args), emulate=args.emulate, log_path=args.can_log,
+                       control_period_s=period_s, **extra, **sensors)
+    return sensed_bus(args, bus)
 
 
 def _recorder(args, library, bus, cfg):
@@ -155,8 +162,13 @@ def _recorder(args, library, bus, cfg):
                  "library_sha256": str(library.sha256), "bus": args.bus, "femur_mm": str(femur_mm),
                  "tibia_mm": str(tibia_mm), "rate_hz": str(cfg.rate_hz), "closed_loop": str(cfg.closed_loop),
                  "adapt": str(cfg.adapt), "scenario": str(args.scenario or "nominal")})
-    return Recorder(Path(args.log), metadata=meta, rrd=Path(args.rrd) if args.rrd else None,
-                    rerun_connect=args.rerun_connect, model=model)
+    meta["imu"] = bus.choice.label
+    meta["sensor_seed"] = str(getattr(args, "seed", 0))
+    recorder = Recorder(Path(args.log), metadata=meta, rrd=Path(args.rrd) if args.rrd else None,
+                        rerun_connect=args.rerun_connect, model=model)
+    if hasattr(bus, "record_to"):  # the sensors' samples and the simulator's truth go to the log
+        bus.record_to(recorder)
+    return recorder
 
 
 def check_outputs(args: argparse.Namespace) -> None:
@@ -226,6 +238,7 @@ def run_command(args: argparse.Namespace) -> int:
     report; exit 1 for a run that ended in a fault or an e-stop or whose log stopped."""
     from tqdm import tqdm
 
+    from dyretkit.bus.sensing import imu_notice
     from dyretkit.runtime.guard import check_library
     from dyretkit.runtime.report import format_text, json_report
     from dyretkit.runtime.runtime import play
@@ -237,6 +250,9 @@ def run_command(args: argparse.Namespace) -> int:
     adaptation = _adaptation(args, library, cfg)  # a bad or foreign file is refused before anything runs
     check_outputs(args)
     bus = _bus(args, library, cfg.period_s)
+    notice = imu_notice(bus.choice)
+    if notice:
+        tqdm.write(f"dyret: {notice}", file=sys.stderr)
     bar = tqdm(total=int(round(script.end * cfg.rate_hz)), unit="tick", disable=args.quiet or None,
                file=sys.stderr, desc="dyret run")
     close_error = None

@@ -4086,3 +4086,518 @@ bool dyret_telem_status_2_s11_faults_is_in_phys_range(double value)
 {
     return ((value >= 0.0) && (value <= 255.0));
 }
+
+int dyret_imu_quat_pack(
+    uint8_t *dst_p,
+    const struct dyret_imu_quat_t *src_p,
+    size_t size)
+{
+    uint16_t qw;
+    uint16_t qx;
+    uint16_t qy;
+    uint16_t qz;
+
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    memset(&dst_p[0], 0, 8);
+
+    qw = (uint16_t)src_p->qw;
+    dst_p[0] |= pack_left_shift_u16(qw, 0u, 0xffu);
+    dst_p[1] |= pack_right_shift_u16(qw, 8u, 0x3fu);
+    qx = (uint16_t)src_p->qx;
+    dst_p[1] |= pack_left_shift_u16(qx, 6u, 0xc0u);
+    dst_p[2] |= pack_right_shift_u16(qx, 2u, 0xffu);
+    dst_p[3] |= pack_right_shift_u16(qx, 10u, 0x0fu);
+    qy = (uint16_t)src_p->qy;
+    dst_p[3] |= pack_left_shift_u16(qy, 4u, 0xf0u);
+    dst_p[4] |= pack_right_shift_u16(qy, 4u, 0xffu);
+    dst_p[5] |= pack_right_shift_u16(qy, 12u, 0x03u);
+    qz = (uint16_t)src_p->qz;
+    dst_p[5] |= pack_left_shift_u16(qz, 2u, 0xfcu);
+    dst_p[6] |= pack_right_shift_u16(qz, 6u, 0xffu);
+    dst_p[7] |= pack_left_shift_u8(src_p->imu_seq, 0u, 0xffu);
+
+    return (8);
+}
+
+int dyret_imu_quat_unpack(
+    struct dyret_imu_quat_t *dst_p,
+    const uint8_t *src_p,
+    size_t size)
+{
+    uint16_t qw;
+    uint16_t qx;
+    uint16_t qy;
+    uint16_t qz;
+
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    qw = unpack_right_shift_u16(src_p[0], 0u, 0xffu);
+    qw |= unpack_left_shift_u16(src_p[1], 8u, 0x3fu);
+
+    if ((qw & (1u << 13)) != 0u) {
+        qw |= 0xc000u;
+    }
+
+    dst_p->qw = (int16_t)qw;
+    qx = unpack_right_shift_u16(src_p[1], 6u, 0xc0u);
+    qx |= unpack_left_shift_u16(src_p[2], 2u, 0xffu);
+    qx |= unpack_left_shift_u16(src_p[3], 10u, 0x0fu);
+
+    if ((qx & (1u << 13)) != 0u) {
+        qx |= 0xc000u;
+    }
+
+    dst_p->qx = (int16_t)qx;
+    qy = unpack_right_shift_u16(src_p[3], 4u, 0xf0u);
+    qy |= unpack_left_shift_u16(src_p[4], 4u, 0xffu);
+    qy |= unpack_left_shift_u16(src_p[5], 12u, 0x03u);
+
+    if ((qy & (1u << 13)) != 0u) {
+        qy |= 0xc000u;
+    }
+
+    dst_p->qy = (int16_t)qy;
+    qz = unpack_right_shift_u16(src_p[5], 2u, 0xfcu);
+    qz |= unpack_left_shift_u16(src_p[6], 6u, 0xffu);
+
+    if ((qz & (1u << 13)) != 0u) {
+        qz |= 0xc000u;
+    }
+
+    dst_p->qz = (int16_t)qz;
+    dst_p->imu_seq = unpack_right_shift_u8(src_p[7], 0u, 0xffu);
+
+    return (0);
+}
+
+int dyret_imu_quat_init(struct dyret_imu_quat_t *msg_p)
+{
+    if (msg_p == NULL) return -1;
+
+    memset(msg_p, 0, sizeof(struct dyret_imu_quat_t));
+
+    return 0;
+}
+
+int16_t dyret_imu_quat_qw_encode(double value)
+{
+    return (int16_t)(round(value / 0.000125));
+}
+
+double dyret_imu_quat_qw_decode(int16_t value)
+{
+    return ((double)value * 0.000125);
+}
+
+bool dyret_imu_quat_qw_is_in_range(int16_t value)
+{
+    return ((value >= -8000) && (value <= 8000));
+}
+
+bool dyret_imu_quat_qw_is_in_phys_range(double value)
+{
+    return ((value >= -1.0) && (value <= 1.0));
+}
+
+int16_t dyret_imu_quat_qx_encode(double value)
+{
+    return (int16_t)(round(value / 0.000125));
+}
+
+double dyret_imu_quat_qx_decode(int16_t value)
+{
+    return ((double)value * 0.000125);
+}
+
+bool dyret_imu_quat_qx_is_in_range(int16_t value)
+{
+    return ((value >= -8000) && (value <= 8000));
+}
+
+bool dyret_imu_quat_qx_is_in_phys_range(double value)
+{
+    return ((value >= -1.0) && (value <= 1.0));
+}
+
+int16_t dyret_imu_quat_qy_encode(double value)
+{
+    return (int16_t)(round(value / 0.000125));
+}
+
+double dyret_imu_quat_qy_decode(int16_t value)
+{
+    return ((double)value * 0.000125);
+}
+
+bool dyret_imu_quat_qy_is_in_range(int16_t value)
+{
+    return ((value >= -8000) && (value <= 8000));
+}
+
+bool dyret_imu_quat_qy_is_in_phys_range(double value)
+{
+    return ((value >= -1.0) && (value <= 1.0));
+}
+
+int16_t dyret_imu_quat_qz_encode(double value)
+{
+    return (int16_t)(round(value / 0.000125));
+}
+
+double dyret_imu_quat_qz_decode(int16_t value)
+{
+    return ((double)value * 0.000125);
+}
+
+bool dyret_imu_quat_qz_is_in_range(int16_t value)
+{
+    return ((value >= -8000) && (value <= 8000));
+}
+
+bool dyret_imu_quat_qz_is_in_phys_range(double value)
+{
+    return ((value >= -1.0) && (value <= 1.0));
+}
+
+uint8_t dyret_imu_quat_imu_seq_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double dyret_imu_quat_imu_seq_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool dyret_imu_quat_imu_seq_is_in_range(uint8_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool dyret_imu_quat_imu_seq_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 255.0));
+}
+
+int dyret_imu_gyro_pack(
+    uint8_t *dst_p,
+    const struct dyret_imu_gyro_t *src_p,
+    size_t size)
+{
+    uint16_t gyro_x;
+    uint16_t gyro_y;
+    uint16_t gyro_z;
+
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    memset(&dst_p[0], 0, 8);
+
+    gyro_x = (uint16_t)src_p->gyro_x;
+    dst_p[0] |= pack_left_shift_u16(gyro_x, 0u, 0xffu);
+    dst_p[1] |= pack_right_shift_u16(gyro_x, 8u, 0xffu);
+    gyro_y = (uint16_t)src_p->gyro_y;
+    dst_p[2] |= pack_left_shift_u16(gyro_y, 0u, 0xffu);
+    dst_p[3] |= pack_right_shift_u16(gyro_y, 8u, 0xffu);
+    gyro_z = (uint16_t)src_p->gyro_z;
+    dst_p[4] |= pack_left_shift_u16(gyro_z, 0u, 0xffu);
+    dst_p[5] |= pack_right_shift_u16(gyro_z, 8u, 0xffu);
+    dst_p[6] |= pack_left_shift_u8(src_p->imu_status, 0u, 0xffu);
+    dst_p[7] |= pack_left_shift_u8(src_p->imu_seq, 0u, 0xffu);
+
+    return (8);
+}
+
+int dyret_imu_gyro_unpack(
+    struct dyret_imu_gyro_t *dst_p,
+    const uint8_t *src_p,
+    size_t size)
+{
+    uint16_t gyro_x;
+    uint16_t gyro_y;
+    uint16_t gyro_z;
+
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    gyro_x = unpack_right_shift_u16(src_p[0], 0u, 0xffu);
+    gyro_x |= unpack_left_shift_u16(src_p[1], 8u, 0xffu);
+    dst_p->gyro_x = (int16_t)gyro_x;
+    gyro_y = unpack_right_shift_u16(src_p[2], 0u, 0xffu);
+    gyro_y |= unpack_left_shift_u16(src_p[3], 8u, 0xffu);
+    dst_p->gyro_y = (int16_t)gyro_y;
+    gyro_z = unpack_right_shift_u16(src_p[4], 0u, 0xffu);
+    gyro_z |= unpack_left_shift_u16(src_p[5], 8u, 0xffu);
+    dst_p->gyro_z = (int16_t)gyro_z;
+    dst_p->imu_status = unpack_right_shift_u8(src_p[6], 0u, 0xffu);
+    dst_p->imu_seq = unpack_right_shift_u8(src_p[7], 0u, 0xffu);
+
+    return (0);
+}
+
+int dyret_imu_gyro_init(struct dyret_imu_gyro_t *msg_p)
+{
+    if (msg_p == NULL) return -1;
+
+    memset(msg_p, 0, sizeof(struct dyret_imu_gyro_t));
+
+    return 0;
+}
+
+int16_t dyret_imu_gyro_gyro_x_encode(double value)
+{
+    return (int16_t)(round(value / 0.0005));
+}
+
+double dyret_imu_gyro_gyro_x_decode(int16_t value)
+{
+    return ((double)value * 0.0005);
+}
+
+bool dyret_imu_gyro_gyro_x_is_in_range(int16_t value)
+{
+    return ((value >= -32000) && (value <= 32000));
+}
+
+bool dyret_imu_gyro_gyro_x_is_in_phys_range(double value)
+{
+    return ((value >= -16.0) && (value <= 16.0));
+}
+
+int16_t dyret_imu_gyro_gyro_y_encode(double value)
+{
+    return (int16_t)(round(value / 0.0005));
+}
+
+double dyret_imu_gyro_gyro_y_decode(int16_t value)
+{
+    return ((double)value * 0.0005);
+}
+
+bool dyret_imu_gyro_gyro_y_is_in_range(int16_t value)
+{
+    return ((value >= -32000) && (value <= 32000));
+}
+
+bool dyret_imu_gyro_gyro_y_is_in_phys_range(double value)
+{
+    return ((value >= -16.0) && (value <= 16.0));
+}
+
+int16_t dyret_imu_gyro_gyro_z_encode(double value)
+{
+    return (int16_t)(round(value / 0.0005));
+}
+
+double dyret_imu_gyro_gyro_z_decode(int16_t value)
+{
+    return ((double)value * 0.0005);
+}
+
+bool dyret_imu_gyro_gyro_z_is_in_range(int16_t value)
+{
+    return ((value >= -32000) && (value <= 32000));
+}
+
+bool dyret_imu_gyro_gyro_z_is_in_phys_range(double value)
+{
+    return ((value >= -16.0) && (value <= 16.0));
+}
+
+uint8_t dyret_imu_gyro_imu_status_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double dyret_imu_gyro_imu_status_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool dyret_imu_gyro_imu_status_is_in_range(uint8_t value)
+{
+    return (value <= 3u);
+}
+
+bool dyret_imu_gyro_imu_status_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 3.0));
+}
+
+uint8_t dyret_imu_gyro_imu_seq_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double dyret_imu_gyro_imu_seq_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool dyret_imu_gyro_imu_seq_is_in_range(uint8_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool dyret_imu_gyro_imu_seq_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 255.0));
+}
+
+int dyret_imu_accel_pack(
+    uint8_t *dst_p,
+    const struct dyret_imu_accel_t *src_p,
+    size_t size)
+{
+    uint16_t accel_x;
+    uint16_t accel_y;
+    uint16_t accel_z;
+
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    memset(&dst_p[0], 0, 8);
+
+    accel_x = (uint16_t)src_p->accel_x;
+    dst_p[0] |= pack_left_shift_u16(accel_x, 0u, 0xffu);
+    dst_p[1] |= pack_right_shift_u16(accel_x, 8u, 0xffu);
+    accel_y = (uint16_t)src_p->accel_y;
+    dst_p[2] |= pack_left_shift_u16(accel_y, 0u, 0xffu);
+    dst_p[3] |= pack_right_shift_u16(accel_y, 8u, 0xffu);
+    accel_z = (uint16_t)src_p->accel_z;
+    dst_p[4] |= pack_left_shift_u16(accel_z, 0u, 0xffu);
+    dst_p[5] |= pack_right_shift_u16(accel_z, 8u, 0xffu);
+    dst_p[7] |= pack_left_shift_u8(src_p->imu_seq, 0u, 0xffu);
+
+    return (8);
+}
+
+int dyret_imu_accel_unpack(
+    struct dyret_imu_accel_t *dst_p,
+    const uint8_t *src_p,
+    size_t size)
+{
+    uint16_t accel_x;
+    uint16_t accel_y;
+    uint16_t accel_z;
+
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    accel_x = unpack_right_shift_u16(src_p[0], 0u, 0xffu);
+    accel_x |= unpack_left_shift_u16(src_p[1], 8u, 0xffu);
+    dst_p->accel_x = (int16_t)accel_x;
+    accel_y = unpack_right_shift_u16(src_p[2], 0u, 0xffu);
+    accel_y |= unpack_left_shift_u16(src_p[3], 8u, 0xffu);
+    dst_p->accel_y = (int16_t)accel_y;
+    accel_z = unpack_right_shift_u16(src_p[4], 0u, 0xffu);
+    accel_z |= unpack_left_shift_u16(src_p[5], 8u, 0xffu);
+    dst_p->accel_z = (int16_t)accel_z;
+    dst_p->imu_seq = unpack_right_shift_u8(src_p[7], 0u, 0xffu);
+
+    return (0);
+}
+
+int dyret_imu_accel_init(struct dyret_imu_accel_t *msg_p)
+{
+    if (msg_p == NULL) return -1;
+
+    memset(msg_p, 0, sizeof(struct dyret_imu_accel_t));
+
+    return 0;
+}
+
+int16_t dyret_imu_accel_accel_x_encode(double value)
+{
+    return (int16_t)(round(value / 0.005));
+}
+
+double dyret_imu_accel_accel_x_decode(int16_t value)
+{
+    return ((double)value * 0.005);
+}
+
+bool dyret_imu_accel_accel_x_is_in_range(int16_t value)
+{
+    return ((value >= -32000) && (value <= 32000));
+}
+
+bool dyret_imu_accel_accel_x_is_in_phys_range(double value)
+{
+    return ((value >= -160.0) && (value <= 160.0));
+}
+
+int16_t dyret_imu_accel_accel_y_encode(double value)
+{
+    return (int16_t)(round(value / 0.005));
+}
+
+double dyret_imu_accel_accel_y_decode(int16_t value)
+{
+    return ((double)value * 0.005);
+}
+
+bool dyret_imu_accel_accel_y_is_in_range(int16_t value)
+{
+    return ((value >= -32000) && (value <= 32000));
+}
+
+bool dyret_imu_accel_accel_y_is_in_phys_range(double value)
+{
+    return ((value >= -160.0) && (value <= 160.0));
+}
+
+int16_t dyret_imu_accel_accel_z_encode(double value)
+{
+    return (int16_t)(round(value / 0.005));
+}
+
+double dyret_imu_accel_accel_z_decode(int16_t value)
+{
+    return ((double)value * 0.005);
+}
+
+bool dyret_imu_accel_accel_z_is_in_range(int16_t value)
+{
+    return ((value >= -32000) && (value <= 32000));
+}
+
+bool dyret_imu_accel_accel_z_is_in_phys_range(double value)
+{
+    return ((value >= -160.0) && (value <= 160.0));
+}
+
+uint8_t dyret_imu_accel_imu_seq_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double dyret_imu_accel_imu_seq_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool dyret_imu_accel_imu_seq_is_in_range(uint8_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool dyret_imu_accel_imu_seq_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 255.0));
+}

@@ -65,6 +65,9 @@ extern "C" {
 #define DYRET_TELEM_STATUS_0_FRAME_ID (0x230u)
 #define DYRET_TELEM_STATUS_1_FRAME_ID (0x231u)
 #define DYRET_TELEM_STATUS_2_FRAME_ID (0x232u)
+#define DYRET_IMU_QUAT_FRAME_ID (0x240u)
+#define DYRET_IMU_GYRO_FRAME_ID (0x241u)
+#define DYRET_IMU_ACCEL_FRAME_ID (0x242u)
 
 /* Frame lengths in bytes. */
 #define DYRET_ESTOP_LENGTH (2u)
@@ -87,6 +90,9 @@ extern "C" {
 #define DYRET_TELEM_STATUS_0_LENGTH (8u)
 #define DYRET_TELEM_STATUS_1_LENGTH (8u)
 #define DYRET_TELEM_STATUS_2_LENGTH (8u)
+#define DYRET_IMU_QUAT_LENGTH (8u)
+#define DYRET_IMU_GYRO_LENGTH (8u)
+#define DYRET_IMU_ACCEL_LENGTH (8u)
 
 /* Extended or standard frame types. */
 #define DYRET_ESTOP_IS_EXTENDED (0)
@@ -109,6 +115,9 @@ extern "C" {
 #define DYRET_TELEM_STATUS_0_IS_EXTENDED (0)
 #define DYRET_TELEM_STATUS_1_IS_EXTENDED (0)
 #define DYRET_TELEM_STATUS_2_IS_EXTENDED (0)
+#define DYRET_IMU_QUAT_IS_EXTENDED (0)
+#define DYRET_IMU_GYRO_IS_EXTENDED (0)
+#define DYRET_IMU_ACCEL_IS_EXTENDED (0)
 
 /* Frame cycle times in milliseconds. */
 #define DYRET_HOST_HEARTBEAT_CYCLE_TIME_MS (100u)
@@ -129,6 +138,9 @@ extern "C" {
 #define DYRET_TELEM_STATUS_0_CYCLE_TIME_MS (100u)
 #define DYRET_TELEM_STATUS_1_CYCLE_TIME_MS (100u)
 #define DYRET_TELEM_STATUS_2_CYCLE_TIME_MS (100u)
+#define DYRET_IMU_QUAT_CYCLE_TIME_MS (10u)
+#define DYRET_IMU_GYRO_CYCLE_TIME_MS (10u)
+#define DYRET_IMU_ACCEL_CYCLE_TIME_MS (10u)
 
 /* Signal choices. */
 #define DYRET_ESTOP_ESTOP_SOURCE_HOST_CHOICE (0u)
@@ -169,6 +181,9 @@ extern "C" {
 #define DYRET_TELEM_STATUS_0_NAME "TELEM_STATUS_0"
 #define DYRET_TELEM_STATUS_1_NAME "TELEM_STATUS_1"
 #define DYRET_TELEM_STATUS_2_NAME "TELEM_STATUS_2"
+#define DYRET_IMU_QUAT_NAME "IMU_QUAT"
+#define DYRET_IMU_GYRO_NAME "IMU_GYRO"
+#define DYRET_IMU_ACCEL_NAME "IMU_ACCEL"
 
 /* Signal Names. */
 #define DYRET_ESTOP_ESTOP_SOURCE_NAME "estop_source"
@@ -284,6 +299,20 @@ extern "C" {
 #define DYRET_TELEM_STATUS_2_S10_FAULTS_NAME "s10_faults"
 #define DYRET_TELEM_STATUS_2_S11_TEMPERATURE_NAME "s11_temperature"
 #define DYRET_TELEM_STATUS_2_S11_FAULTS_NAME "s11_faults"
+#define DYRET_IMU_QUAT_QW_NAME "qw"
+#define DYRET_IMU_QUAT_QX_NAME "qx"
+#define DYRET_IMU_QUAT_QY_NAME "qy"
+#define DYRET_IMU_QUAT_QZ_NAME "qz"
+#define DYRET_IMU_QUAT_IMU_SEQ_NAME "imu_seq"
+#define DYRET_IMU_GYRO_GYRO_X_NAME "gyro_x"
+#define DYRET_IMU_GYRO_GYRO_Y_NAME "gyro_y"
+#define DYRET_IMU_GYRO_GYRO_Z_NAME "gyro_z"
+#define DYRET_IMU_GYRO_IMU_STATUS_NAME "imu_status"
+#define DYRET_IMU_GYRO_IMU_SEQ_NAME "imu_seq"
+#define DYRET_IMU_ACCEL_ACCEL_X_NAME "accel_x"
+#define DYRET_IMU_ACCEL_ACCEL_Y_NAME "accel_y"
+#define DYRET_IMU_ACCEL_ACCEL_Z_NAME "accel_z"
+#define DYRET_IMU_ACCEL_IMU_SEQ_NAME "imu_seq"
 
 /**
  * Signals in message ESTOP.
@@ -1446,6 +1475,159 @@ struct dyret_telem_status_2_t {
      * Offset: 0
      */
     uint8_t s11_faults;
+};
+
+/**
+ * Signals in message IMU_QUAT.
+ *
+ * IMU sample part 1 of 3: orientation quaternion. Used when all three IMU frames of one imu_seq have arrived.
+ *
+ * All signal values are as on the CAN bus.
+ */
+struct dyret_imu_quat_t {
+    /**
+     * orientation w (base_link in the IMU's ENU frame, the unit's own filter)
+     *
+     * Range: -8000..8000 (-1..1 -)
+     * Scale: 0.000125
+     * Offset: 0
+     */
+    int16_t qw;
+
+    /**
+     * orientation x (base_link in the IMU's ENU frame, the unit's own filter)
+     *
+     * Range: -8000..8000 (-1..1 -)
+     * Scale: 0.000125
+     * Offset: 0
+     */
+    int16_t qx;
+
+    /**
+     * orientation y (base_link in the IMU's ENU frame, the unit's own filter)
+     *
+     * Range: -8000..8000 (-1..1 -)
+     * Scale: 0.000125
+     * Offset: 0
+     */
+    int16_t qy;
+
+    /**
+     * orientation z (base_link in the IMU's ENU frame, the unit's own filter)
+     *
+     * Range: -8000..8000 (-1..1 -)
+     * Scale: 0.000125
+     * Offset: 0
+     */
+    int16_t qz;
+
+    /**
+     * sequence counter, +1 per IMU sample, wraps
+     *
+     * Range: 0..255 (0..255 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t imu_seq;
+};
+
+/**
+ * Signals in message IMU_GYRO.
+ *
+ * IMU sample part 2 of 3: angular velocity (gyro), base_link frame.
+ *
+ * All signal values are as on the CAN bus.
+ */
+struct dyret_imu_gyro_t {
+    /**
+     * angular velocity about base_link x
+     *
+     * Range: -32000..32000 (-16..16 rad/s)
+     * Scale: 0.0005
+     * Offset: 0
+     */
+    int16_t gyro_x;
+
+    /**
+     * angular velocity about base_link y
+     *
+     * Range: -32000..32000 (-16..16 rad/s)
+     * Scale: 0.0005
+     * Offset: 0
+     */
+    int16_t gyro_y;
+
+    /**
+     * angular velocity about base_link z
+     *
+     * Range: -32000..32000 (-16..16 rad/s)
+     * Scale: 0.0005
+     * Offset: 0
+     */
+    int16_t gyro_z;
+
+    /**
+     * bit0 range (saturated), bit1 unit fault
+     *
+     * Range: 0..3 (0..3 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t imu_status;
+
+    /**
+     * sequence counter, +1 per IMU sample, wraps
+     *
+     * Range: 0..255 (0..255 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t imu_seq;
+};
+
+/**
+ * Signals in message IMU_ACCEL.
+ *
+ * IMU sample part 3 of 3: linear acceleration (specific force), base_link frame.
+ *
+ * All signal values are as on the CAN bus.
+ */
+struct dyret_imu_accel_t {
+    /**
+     * specific force along base_link x (+9.81 on z at rest)
+     *
+     * Range: -32000..32000 (-160..160 m/s^2)
+     * Scale: 0.005
+     * Offset: 0
+     */
+    int16_t accel_x;
+
+    /**
+     * specific force along base_link y (+9.81 on z at rest)
+     *
+     * Range: -32000..32000 (-160..160 m/s^2)
+     * Scale: 0.005
+     * Offset: 0
+     */
+    int16_t accel_y;
+
+    /**
+     * specific force along base_link z (+9.81 on z at rest)
+     *
+     * Range: -32000..32000 (-160..160 m/s^2)
+     * Scale: 0.005
+     * Offset: 0
+     */
+    int16_t accel_z;
+
+    /**
+     * sequence counter, +1 per IMU sample, wraps
+     *
+     * Range: 0..255 (0..255 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t imu_seq;
 };
 
 /**
@@ -6707,6 +6889,677 @@ bool dyret_telem_status_2_s11_faults_is_in_range(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool dyret_telem_status_2_s11_faults_is_in_phys_range(double value);
+
+/**
+ * Pack message IMU_QUAT.
+ *
+ * @param[out] dst_p Buffer to pack the message into.
+ * @param[in] src_p Data to pack.
+ * @param[in] size Size of dst_p.
+ *
+ * @return Size of packed data, or negative error code.
+ */
+int dyret_imu_quat_pack(
+    uint8_t *dst_p,
+    const struct dyret_imu_quat_t *src_p,
+    size_t size);
+
+/**
+ * Unpack message IMU_QUAT.
+ *
+ * @param[out] dst_p Object to unpack the message into.
+ * @param[in] src_p Message to unpack.
+ * @param[in] size Size of src_p.
+ *
+ * @return zero(0) or negative error code.
+ */
+int dyret_imu_quat_unpack(
+    struct dyret_imu_quat_t *dst_p,
+    const uint8_t *src_p,
+    size_t size);
+
+/**
+ * Init message fields to default values from IMU_QUAT.
+ *
+ * @param[in] msg_p Message to init.
+ *
+ * @return zero(0) on success or (-1) in case of nullptr argument.
+ */
+int dyret_imu_quat_init(struct dyret_imu_quat_t *msg_p);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int16_t dyret_imu_quat_qw_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double dyret_imu_quat_qw_decode(int16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_quat_qw_is_in_range(int16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_quat_qw_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int16_t dyret_imu_quat_qx_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double dyret_imu_quat_qx_decode(int16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_quat_qx_is_in_range(int16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_quat_qx_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int16_t dyret_imu_quat_qy_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double dyret_imu_quat_qy_decode(int16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_quat_qy_is_in_range(int16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_quat_qy_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int16_t dyret_imu_quat_qz_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double dyret_imu_quat_qz_decode(int16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_quat_qz_is_in_range(int16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_quat_qz_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t dyret_imu_quat_imu_seq_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double dyret_imu_quat_imu_seq_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_quat_imu_seq_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_quat_imu_seq_is_in_phys_range(double value);
+
+/**
+ * Pack message IMU_GYRO.
+ *
+ * @param[out] dst_p Buffer to pack the message into.
+ * @param[in] src_p Data to pack.
+ * @param[in] size Size of dst_p.
+ *
+ * @return Size of packed data, or negative error code.
+ */
+int dyret_imu_gyro_pack(
+    uint8_t *dst_p,
+    const struct dyret_imu_gyro_t *src_p,
+    size_t size);
+
+/**
+ * Unpack message IMU_GYRO.
+ *
+ * @param[out] dst_p Object to unpack the message into.
+ * @param[in] src_p Message to unpack.
+ * @param[in] size Size of src_p.
+ *
+ * @return zero(0) or negative error code.
+ */
+int dyret_imu_gyro_unpack(
+    struct dyret_imu_gyro_t *dst_p,
+    const uint8_t *src_p,
+    size_t size);
+
+/**
+ * Init message fields to default values from IMU_GYRO.
+ *
+ * @param[in] msg_p Message to init.
+ *
+ * @return zero(0) on success or (-1) in case of nullptr argument.
+ */
+int dyret_imu_gyro_init(struct dyret_imu_gyro_t *msg_p);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int16_t dyret_imu_gyro_gyro_x_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double dyret_imu_gyro_gyro_x_decode(int16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_gyro_gyro_x_is_in_range(int16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_gyro_gyro_x_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int16_t dyret_imu_gyro_gyro_y_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double dyret_imu_gyro_gyro_y_decode(int16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_gyro_gyro_y_is_in_range(int16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_gyro_gyro_y_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int16_t dyret_imu_gyro_gyro_z_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double dyret_imu_gyro_gyro_z_decode(int16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_gyro_gyro_z_is_in_range(int16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_gyro_gyro_z_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t dyret_imu_gyro_imu_status_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double dyret_imu_gyro_imu_status_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_gyro_imu_status_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_gyro_imu_status_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t dyret_imu_gyro_imu_seq_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double dyret_imu_gyro_imu_seq_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_gyro_imu_seq_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_gyro_imu_seq_is_in_phys_range(double value);
+
+/**
+ * Pack message IMU_ACCEL.
+ *
+ * @param[out] dst_p Buffer to pack the message into.
+ * @param[in] src_p Data to pack.
+ * @param[in] size Size of dst_p.
+ *
+ * @return Size of packed data, or negative error code.
+ */
+int dyret_imu_accel_pack(
+    uint8_t *dst_p,
+    const struct dyret_imu_accel_t *src_p,
+    size_t size);
+
+/**
+ * Unpack message IMU_ACCEL.
+ *
+ * @param[out] dst_p Object to unpack the message into.
+ * @param[in] src_p Message to unpack.
+ * @param[in] size Size of src_p.
+ *
+ * @return zero(0) or negative error code.
+ */
+int dyret_imu_accel_unpack(
+    struct dyret_imu_accel_t *dst_p,
+    const uint8_t *src_p,
+    size_t size);
+
+/**
+ * Init message fields to default values from IMU_ACCEL.
+ *
+ * @param[in] msg_p Message to init.
+ *
+ * @return zero(0) on success or (-1) in case of nullptr argument.
+ */
+int dyret_imu_accel_init(struct dyret_imu_accel_t *msg_p);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int16_t dyret_imu_accel_accel_x_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double dyret_imu_accel_accel_x_decode(int16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_accel_accel_x_is_in_range(int16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_accel_accel_x_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int16_t dyret_imu_accel_accel_y_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double dyret_imu_accel_accel_y_decode(int16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_accel_accel_y_is_in_range(int16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_accel_accel_y_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int16_t dyret_imu_accel_accel_z_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double dyret_imu_accel_accel_z_decode(int16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_accel_accel_z_is_in_range(int16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_accel_accel_z_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t dyret_imu_accel_imu_seq_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double dyret_imu_accel_imu_seq_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_accel_imu_seq_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool dyret_imu_accel_imu_seq_is_in_phys_range(double value);
 
 
 #ifdef __cplusplus

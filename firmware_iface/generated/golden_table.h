@@ -575,6 +575,81 @@ static int golden_unpack_telem_status_2(const uint8_t *in, size_t size, double *
     in_range[7] = dyret_telem_status_2_s11_faults_is_in_range(m.s11_faults);
     return 0;
 }
+static int golden_pack_imu_quat(const double *v, uint8_t *out, size_t size) {
+    struct dyret_imu_quat_t m;
+    dyret_imu_quat_init(&m);
+    m.qw = dyret_imu_quat_qw_encode(v[0]);
+    m.qx = dyret_imu_quat_qx_encode(v[1]);
+    m.qy = dyret_imu_quat_qy_encode(v[2]);
+    m.qz = dyret_imu_quat_qz_encode(v[3]);
+    m.imu_seq = dyret_imu_quat_imu_seq_encode(v[4]);
+    return dyret_imu_quat_pack(out, &m, size);
+}
+static int golden_unpack_imu_quat(const uint8_t *in, size_t size, double *v, int *in_range) {
+    struct dyret_imu_quat_t m;
+    int r = dyret_imu_quat_unpack(&m, in, size);
+    if (r != 0) return r;
+    v[0] = dyret_imu_quat_qw_decode(m.qw);
+    in_range[0] = dyret_imu_quat_qw_is_in_range(m.qw);
+    v[1] = dyret_imu_quat_qx_decode(m.qx);
+    in_range[1] = dyret_imu_quat_qx_is_in_range(m.qx);
+    v[2] = dyret_imu_quat_qy_decode(m.qy);
+    in_range[2] = dyret_imu_quat_qy_is_in_range(m.qy);
+    v[3] = dyret_imu_quat_qz_decode(m.qz);
+    in_range[3] = dyret_imu_quat_qz_is_in_range(m.qz);
+    v[4] = dyret_imu_quat_imu_seq_decode(m.imu_seq);
+    in_range[4] = dyret_imu_quat_imu_seq_is_in_range(m.imu_seq);
+    return 0;
+}
+static int golden_pack_imu_gyro(const double *v, uint8_t *out, size_t size) {
+    struct dyret_imu_gyro_t m;
+    dyret_imu_gyro_init(&m);
+    m.gyro_x = dyret_imu_gyro_gyro_x_encode(v[0]);
+    m.gyro_y = dyret_imu_gyro_gyro_y_encode(v[1]);
+    m.gyro_z = dyret_imu_gyro_gyro_z_encode(v[2]);
+    m.imu_status = dyret_imu_gyro_imu_status_encode(v[3]);
+    m.imu_seq = dyret_imu_gyro_imu_seq_encode(v[4]);
+    return dyret_imu_gyro_pack(out, &m, size);
+}
+static int golden_unpack_imu_gyro(const uint8_t *in, size_t size, double *v, int *in_range) {
+    struct dyret_imu_gyro_t m;
+    int r = dyret_imu_gyro_unpack(&m, in, size);
+    if (r != 0) return r;
+    v[0] = dyret_imu_gyro_gyro_x_decode(m.gyro_x);
+    in_range[0] = dyret_imu_gyro_gyro_x_is_in_range(m.gyro_x);
+    v[1] = dyret_imu_gyro_gyro_y_decode(m.gyro_y);
+    in_range[1] = dyret_imu_gyro_gyro_y_is_in_range(m.gyro_y);
+    v[2] = dyret_imu_gyro_gyro_z_decode(m.gyro_z);
+    in_range[2] = dyret_imu_gyro_gyro_z_is_in_range(m.gyro_z);
+    v[3] = dyret_imu_gyro_imu_status_decode(m.imu_status);
+    in_range[3] = dyret_imu_gyro_imu_status_is_in_range(m.imu_status);
+    v[4] = dyret_imu_gyro_imu_seq_decode(m.imu_seq);
+    in_range[4] = dyret_imu_gyro_imu_seq_is_in_range(m.imu_seq);
+    return 0;
+}
+static int golden_pack_imu_accel(const double *v, uint8_t *out, size_t size) {
+    struct dyret_imu_accel_t m;
+    dyret_imu_accel_init(&m);
+    m.accel_x = dyret_imu_accel_accel_x_encode(v[0]);
+    m.accel_y = dyret_imu_accel_accel_y_encode(v[1]);
+    m.accel_z = dyret_imu_accel_accel_z_encode(v[2]);
+    m.imu_seq = dyret_imu_accel_imu_seq_encode(v[3]);
+    return dyret_imu_accel_pack(out, &m, size);
+}
+static int golden_unpack_imu_accel(const uint8_t *in, size_t size, double *v, int *in_range) {
+    struct dyret_imu_accel_t m;
+    int r = dyret_imu_accel_unpack(&m, in, size);
+    if (r != 0) return r;
+    v[0] = dyret_imu_accel_accel_x_decode(m.accel_x);
+    in_range[0] = dyret_imu_accel_accel_x_is_in_range(m.accel_x);
+    v[1] = dyret_imu_accel_accel_y_decode(m.accel_y);
+    in_range[1] = dyret_imu_accel_accel_y_is_in_range(m.accel_y);
+    v[2] = dyret_imu_accel_accel_z_decode(m.accel_z);
+    in_range[2] = dyret_imu_accel_accel_z_is_in_range(m.accel_z);
+    v[3] = dyret_imu_accel_imu_seq_decode(m.imu_seq);
+    in_range[3] = dyret_imu_accel_imu_seq_is_in_range(m.imu_seq);
+    return 0;
+}
 
 static const struct golden_msg GOLDEN_MSGS[] = {
     {"ESTOP", 0x001u, 2, 2, {"estop_source", "estop_reason"}, {1.0, 1.0}, golden_pack_estop, golden_unpack_estop},
@@ -597,7 +672,10 @@ static const struct golden_msg GOLDEN_MSGS[] = {
     {"TELEM_STATUS_0", 0x230u, 8, 8, {"s00_temperature", "s00_faults", "s01_temperature", "s01_faults", "s02_temperature", "s02_faults", "s03_temperature", "s03_faults"}, {0.5, 1.0, 0.5, 1.0, 0.5, 1.0, 0.5, 1.0}, golden_pack_telem_status_0, golden_unpack_telem_status_0},
     {"TELEM_STATUS_1", 0x231u, 8, 8, {"s04_temperature", "s04_faults", "s05_temperature", "s05_faults", "s06_temperature", "s06_faults", "s07_temperature", "s07_faults"}, {0.5, 1.0, 0.5, 1.0, 0.5, 1.0, 0.5, 1.0}, golden_pack_telem_status_1, golden_unpack_telem_status_1},
     {"TELEM_STATUS_2", 0x232u, 8, 8, {"s08_temperature", "s08_faults", "s09_temperature", "s09_faults", "s10_temperature", "s10_faults", "s11_temperature", "s11_faults"}, {0.5, 1.0, 0.5, 1.0, 0.5, 1.0, 0.5, 1.0}, golden_pack_telem_status_2, golden_unpack_telem_status_2},
+    {"IMU_QUAT", 0x240u, 8, 5, {"qw", "qx", "qy", "qz", "imu_seq"}, {0.000125, 0.000125, 0.000125, 0.000125, 1.0}, golden_pack_imu_quat, golden_unpack_imu_quat},
+    {"IMU_GYRO", 0x241u, 8, 5, {"gyro_x", "gyro_y", "gyro_z", "imu_status", "imu_seq"}, {0.0005, 0.0005, 0.0005, 1.0, 1.0}, golden_pack_imu_gyro, golden_unpack_imu_gyro},
+    {"IMU_ACCEL", 0x242u, 8, 4, {"accel_x", "accel_y", "accel_z", "imu_seq"}, {0.005, 0.005, 0.005, 1.0}, golden_pack_imu_accel, golden_unpack_imu_accel},
 };
-static const int GOLDEN_NMSGS = 20;
+static const int GOLDEN_NMSGS = 23;
 
 #endif
