@@ -28,6 +28,7 @@ from dyretkit.robot.state import ImuSample
 
 DEG = math.pi / 180.0
 G0 = 9.80665  # m/s^2 per g (the datasheets give accelerometer figures in g)
+DRAW_BATCH = 256  # samples' worth of normal draws taken from the generator at once
 SEED_STREAM = 0x1A5E  # the IMU's own stream of the run seed: other seeded draws do not shift its noise
 
 
@@ -75,21 +76,14 @@ NOISE_FREE = ImuNoiseSpec(gyro_noise_density=0.0, gyro_bias_stability=0.0, accel
                           accel_bias_stability=0.0, tilt_std=0.0, yaw_noise_density=0.0)
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
-
-
-def error_quaternion(roll: float, pitch: float, yaw: float) -> np.ndarray:
+def _error_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
     """The world-frame rotation (w x y z) by the filter's errors, yaw about world z applied last: what turns
     the true orientation into the reported one (`q_reported = q_err * q_true`)."""
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return np.array([cy * cp * cr + sy * sp * sr, cy * cp * sr - sy * sp * cr,
-                     cy * sp * cr + sy * cp * sr, sy * cp * cr - cy * sp * sr])
+    return (cy * cp * cr + sy * sp * sr, cy * cp * sr - sy * sp * cr,
+            cy * sp * cr + sy * cp * sr, sy * cp * cr - cy * sp * sr)
 
 
 class ImuNoise:
@@ -111,28 +105,46 @@ class ImuNoise:
         self._tilt_drive = spec.tilt_std * math.sqrt(1.0 - self._tilt_decay ** 2)
         self._yaw_white = spec.yaw_noise_density * math.sqrt(dt)
         # the turn-on state: biases and the tilt error from their stationary spreads, yaw where it started
-        self.gyro_bias = self.rng.normal(0.0, 1.0, 3) * spec.gyro_bias_stability
-        self.accel_bias = self.rng.normal(0.0, 1.0, 3) * spec.accel_bias_stability
-        self.tilt = self.rng.normal(0.0, 1.0, 2) * spec.tilt_std
+        z0 = (self.rng.standard_normal(8)).tolist()
+        self.gyro_bias: tuple[float, ...] = tuple(spec.gyro_bias_stability * x for x in z0[0:3])
+        self.accel_bias: tuple[float, ...] = tuple(spec.accel_bias_stability * x for x in z0[3:6])
+        self.tilt: tuple[float, ...] = tuple(spec.tilt_std * x for x in z0[6:8])
         self.yaw = 0.0
         self.samples = 0
+        self._draws: list[list[float]] = []
+        self._next = 0
 
     def apply(self, truth: ImuSample) -> ImuSample:
         """The reading the unit reports for the true motion `truth`, then the error state one period on.
-        Fifteen normal draws per sample, always, in one fixed order."""
-        z = self.rng.standard_normal(15)
-        gyro = truth.angular_velocity + self.gyro_bias + self._gyro_white * z[0:3]
-        accel = truth.linear_acceleration + self.accel_bias + self._accel_white * z[3:6]
-        q_err = error_quaternion(self.tilt[0], self.tilt[1], self.yaw)
-        q = _quat_mul(q_err, np.asarray(truth.orientation, dtype=np.float64))
-        q /= np.linalg.norm(q)
-        if q[0] < 0:  # one hemisphere, as the true orientation is reported
-            q = -q
+        Fifteen normal draws per sample, always, in one fixed order (drawn 256 samples at a time). Written in Python floats: on 3- and
+        4-vectors numpy's per-call overhead is most of the cost (docs/sensing.md, "Cost")."""
+        if self._next >= len(self._draws):  # the draws come in batches: one numpy call per 256 samples
+            self._draws = self.rng.standard_normal((DRAW_BATCH, 15)).tolist()
+            self._next = 0
+        z = self._draws[self._next]
+        self._next += 1
+        gb, ab = self.gyro_bias, self.accel_bias
+        gw, aw = self._gyro_white, self._accel_white
+        w, a = truth.angular_velocity.tolist(), truth.linear_acceleration.tolist()
+        gyro = np.array([w[0] + gb[0] + gw * z[0], w[1] + gb[1] + gw * z[1], w[2] + gb[2] + gw * z[2]])
+        accel = np.array([a[0] + ab[0] + aw * z[3], a[1] + ab[1] + aw * z[4], a[2] + ab[2] + aw * z[5]])
+        ew, ex, ey, ez = _error_quaternion(self.tilt[0], self.tilt[1], self.yaw)
+        tw, tx, ty, tz = truth.orientation.tolist()
+        qw = ew * tw - ex * tx - ey * ty - ez * tz
+        qx = ew * tx + ex * tw + ey * tz - ez * ty
+        qy = ew * ty - ex * tz + ey * tw + ez * tx
+        qz = ew * tz + ex * ty - ey * tx + ez * tw
+        n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        if qw < 0:  # one hemisphere, as the true orientation is reported
+            n = -n
+        q = np.array([qw / n, qx / n, qy / n, qz / n])
         # the error state moves on by one output period
-        self.yaw += self.gyro_bias[2] * self._dt + self._yaw_white * z[6]
-        self.tilt = self._tilt_decay * self.tilt + self._tilt_drive * z[7:9]
-        self.gyro_bias = self.gyro_bias + self._gyro_walk * z[9:12]
-        self.accel_bias = self.accel_bias + self._accel_walk * z[12:15]
+        self.yaw += gb[2] * self._dt + self._yaw_white * z[6]
+        k, d = self._tilt_decay, self._tilt_drive
+        self.tilt = (k * self.tilt[0] + d * z[7], k * self.tilt[1] + d * z[8])
+        g, h = self._gyro_walk, self._accel_walk
+        self.gyro_bias = (gb[0] + g * z[9], gb[1] + g * z[10], gb[2] + g * z[11])
+        self.accel_bias = (ab[0] + h * z[12], ab[1] + h * z[13], ab[2] + h * z[14])
         self.samples += 1
         return ImuSample(t_ns=truth.t_ns, orientation=q, angular_velocity=gyro, linear_acceleration=accel)
 
