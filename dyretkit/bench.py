@@ -21,7 +21,7 @@ from dyretkit.procutil import worker_count
 if TYPE_CHECKING:
     from dyretkit.robot.variation import Variation
 
-BENCH_MODULES: list[str] = ["dyretkit.lab.bench", "dyretkit.can.bench", "dyretkit.record.bench",
+BENCH_MODULES: list[str] = ["dyretkit.lab.bench", "dyretkit.can.bench", "dyretkit.record.bench", "dyretkit.bus.bench",
                             "dyretkit.remote.bench"]
 
 

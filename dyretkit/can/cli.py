@@ -26,7 +26,8 @@ from dyretkit.userdata import printable
 OLD_SPELLINGS = {"emulator": "can emulator"}  # registered too, without help: `dyret --help` does not list them
 _EMULATOR_DESCRIPTION = ("The robot's firmware as the CAN protocol specifies it (docs/can-protocol.md), on a "
                          "python-can bus in real time: announces itself, answers arming, applies setpoints "
-                         "through its watchdog and sends telemetry; with --physics the servos are MuJoCo's.")
+                         "through its watchdog and sends telemetry; with --physics the servos are MuJoCo's and the "
+                         "IMU frames relay the simulated Xsens.")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -127,13 +128,16 @@ def cmd_emulator(args: argparse.Namespace) -> int:
 
     from dyretkit.can.emulator import FirmwareEmulator
 
-    robot = None
-    if args.physics:
+    robot = imu = None
+    if args.physics:  # the MuJoCo robot, and the IMU it carries relayed in the IMU frames (seed 0)
+        from dyretkit.robot.imu_noise import XSENS_MTI30, SimulatedImu
         from dyretkit.robot.physics import SimRobot
 
         robot = SimRobot()
+        imu = SimulatedImu(XSENS_MTI30, seed=0)
     bus = open_can_bus(args)
-    emu = FirmwareEmulator(bus, robot, control_period_s=1.0 / args.rate, fd=bool(getattr(args, "fd", False)))
+    emu = FirmwareEmulator(bus, robot, control_period_s=1.0 / args.rate, fd=bool(getattr(args, "fd", False)),
+                           imu=imu)
     stop = threading.Event()
     try:
         emu.announce()

@@ -115,6 +115,11 @@ class Server:
             raise UserError("--emulate runs the emulator in lockstep (simulated time); dyret serve needs the "
                             "wall clock: use --bus loopback, or the real robot's bus")
         self.bus = _bus(args, self.library, self.cfg.period_s)
+        from dyretkit.bus.sensing import imu_notice
+
+        said = imu_notice(self.bus.choice)  # --imu none / zenoh: told at start, as `dyret run` tells it
+        if said:
+            notice(said)
         if self.bus.lockstep:  # a backend on simulated time would serve a robot faster than the wall clock
             raise UserError(f"bus '{self.bus.name}' runs in lockstep (simulated time); dyret serve needs the wall clock")
         self.recorder = _recorder(args, self.library, self.bus, self.cfg)
