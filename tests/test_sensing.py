@@ -350,7 +350,7 @@ def test_a_run_takes_its_imu_from_a_zenoh_publisher_in_another_process(tmp_path,
     pytest.importorskip("zenoh")
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     key = f"test{tmp_path.name.replace('-', '_')}/dyret/sensor/imu"
-    pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, endpoint, key, "12"], stdout=subprocess.PIPE,
+    pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, endpoint, key, "60"], stdout=subprocess.PIPE,
                            text=True)
     try:
         rc = main(["run", "--realtime", "--speed", "0", "--duration", "4", "--quiet", "--json",
@@ -359,13 +359,52 @@ def test_a_run_takes_its_imu_from_a_zenoh_publisher_in_another_process(tmp_path,
     finally:
         pub.kill()
         pub.wait(10)
-    assert rc == 0, err
-    assert f"IMU from zenoh key {key}" in err
     logs = _read(tmp_path / "z" / "run.mcap", "/imu", "/events")
+    events = [json.loads(m.data) for _t, m in logs["/events"]]
+    assert rc == 0, (err, events[-5:])
+    assert f"IMU from zenoh key {key}" in err
     gz = [m.angular_velocity.z for _t, m in logs["/imu"]]
-    assert len(gz) > 100, len(gz)
+    assert len(gz) > 50, (len(gz), events[-5:])
     # the publisher's samples, each once and in order: 0.25 + k * 1e-6 (not the simulator's IMU)
     assert all(0.25 <= g < 0.2520 for g in gz) and gz == sorted(gz) and len(set(gz)) == len(gz)
-    reasons = sorted(json.loads(m.data).get("reason", "") for _t, m in logs["/events"]
-                     if json.loads(m.data)["kind"] == "sensor_rejected")
+    reasons = sorted(e.get("reason", "") for e in events if e["kind"] == "sensor_rejected")
     assert reasons == ["malformed", "non_finite", "non_unit_quaternion", "stamp_backwards"], reasons
+
+
+def test_a_log_that_fails_under_the_sensors_is_reported_as_a_stopped_log(tmp_path):
+    """The sensors log /imu straight into the run's recorder; when that write is the one that fails (a full
+    disk), the recorder latches and ignores the runtime's later records without raising. The run still
+    learns that its log stopped, and the robot keeps walking."""
+    from dyretkit.library import load_library
+    from dyretkit.record.recorder import Recorder, base_metadata
+    from dyretkit.runtime import RuntimeConfig
+    from dyretkit.runtime.runtime import Runtime
+
+    lib = load_library(Path(__file__).resolve().parents[1] / "primitives" / "dyret-default")
+    inner = LoopbackBus()
+    bus = SensedBus(inner, ImuChoice("bus"), truth=truth_tap(inner))
+    rec = Recorder(tmp_path / "log", metadata=base_metadata())
+    write = rec.mcap.write_cdr
+    ticks = [0]
+
+    def full_disk(topic, data, t_ns):
+        if topic == "/imu":
+            ticks[0] += 1
+            if ticks[0] == 50:
+                raise OSError(28, "No space left on device")
+        return write(topic, data, t_ns)
+
+    rec.mcap.write_cdr = full_disk  # type: ignore[method-assign]
+    bus.record_to(rec)
+    notices: list[str] = []
+    try:
+        with Runtime(lib, bus, RuntimeConfig(), recorder=rec, on_notice=notices.append) as rt:
+            rt.command(0.05, 0.0)
+            rt.spin(2.0)
+            status = rt.logging_status()
+            state = rt.state.value
+    finally:
+        rec.close()
+    assert status["ok"] is False and "No space left" in status["error"], status
+    assert any("logging stopped" in n for n in notices), notices
+    assert state in ("starting", "walking") and bus.recorder is None

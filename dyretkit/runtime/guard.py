@@ -87,6 +87,12 @@ class GuardedRecorder(NullRecorder):
             setattr(self, name, self._wrap(name, target) if target is not None else _nothing)
 
     def _wrap(self, name: str, method: Callable[..., object]) -> Callable[..., None]:
+        inner: Any = self.inner
+        # a recorder that latches its failure (`record.Recorder.failed`) may have failed under another caller
+        # (the sensors' log, `bus.sensing.SensedBus`): it then ignores this call without raising, and the run
+        # must still learn that its log stopped
+        latches = isinstance(getattr(inner, "failed", 0), str | type(None))
+
         def call(*args: Any, **kwargs: Any) -> None:
             if self.error is not None:
                 return
@@ -94,6 +100,10 @@ class GuardedRecorder(NullRecorder):
                 method(*args, **kwargs)
             except Exception as exc:
                 self.error, self.failed_in = describe(exc), name
+                self._on_failure(name, self.error)
+                return
+            if latches and inner.failed is not None:
+                self.error, self.failed_in = printable(str(inner.failed), 160), name
                 self._on_failure(name, self.error)
 
         return call
