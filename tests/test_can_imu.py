@@ -181,3 +181,19 @@ def test_imu_frames_of_another_layout_are_malformed_not_an_imu():
         for m in (good[0], good[2]):
             bus.on_frame(m)
         assert bus.imu is None and bus.counters["malformed_frames"] == 1
+
+
+def test_the_host_backend_has_no_way_to_the_simulated_state_in_its_source():
+    """Beside the run above: nowhere in the CAN host's source is a simulated robot's state read (the
+    method calls and MuJoCo arrays a side channel would need); `robot` is named only for its model."""
+    import ast
+    from pathlib import Path
+
+    import dyretkit.bus.can as host
+
+    tree = ast.parse(Path(host.__file__).read_text())
+    reads = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
+    assert not reads & {"body_state", "imu_sample", "joint_state", "qpos", "qvel", "xmat", "data", "sensordata"}
+    robot_uses = [n for n in ast.walk(tree) if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name)
+                  and n.value.id == "robot"]
+    assert {n.attr for n in robot_uses} == {"model"}
