@@ -408,3 +408,20 @@ def test_a_log_that_fails_under_the_sensors_is_reported_as_a_stopped_log(tmp_pat
     assert status["ok"] is False and "No space left" in status["error"], status
     assert any("logging stopped" in n for n in notices), notices
     assert state in ("starting", "walking") and bus.recorder is None
+
+
+def test_sensor_garbage_and_a_quiet_imu_are_warnings_in_diagnostics(tmp_path):
+    from dyretkit.record.recorder import Recorder, base_metadata
+
+    with Recorder(tmp_path / "d", metadata=base_metadata()) as rec:
+        for i in range(250):
+            t = i * 10_000_000
+            if i == 30:
+                rec.event(t, "sensor_rejected", {"stream": "imu", "reason": "non_finite", "detail": ""})
+            if i == 130:
+                rec.event(t, "imu_stale", {"source": "zenoh:k", "silent_s": 0.11})
+            rec.loop_timing(t, 10_000_000, 0, False)
+    statuses = [[s for s in m.status if s.name == "dyret/runtime"][0]
+                for _t, m in _read(tmp_path / "d" / "run.mcap", "/diagnostics")["/diagnostics"]]
+    assert [int.from_bytes(s.level) if isinstance(s.level, bytes) else s.level for s in statuses] == [1, 1, 0]  # WARN
+    assert "1 sensor_rejected" in statuses[0].message and "1 imu_stale" in statuses[1].message

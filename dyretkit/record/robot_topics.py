@@ -25,7 +25,7 @@ DIAG_PERIOD_NS = NS  # one DiagnosticArray per second of log time, as ROS's diag
 OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
 HARDWARE_ID = "dyret"
 ALARM_STATES = {"fault", "estop"}
-WARN_EVENTS = {"clamp", "watchdog", "fall"}
+WARN_EVENTS = {"clamp", "watchdog", "fall", "sensor_rejected", "imu_stale"}  # the last two: docs/sensing.md
 
 
 class CdrWriter(Protocol):
