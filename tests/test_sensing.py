@@ -295,7 +295,7 @@ PUBLISHER = textwrap.dedent("""
 
     TS = get_typestore(Stores.ROS2_HUMBLE)
     T = TS.types
-    endpoint, key, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
+    endpoint, key, seconds, mocap_key = sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4]
 
     def imu(stamp, q=(0.0, 0.0, 0.0, 1.0), gz=0.25):
         m = T["sensor_msgs/msg/Imu"](
@@ -308,6 +308,14 @@ PUBLISHER = textwrap.dedent("""
             linear_acceleration_covariance=np.zeros(9))
         return bytes(TS.serialize_cdr(m, "sensor_msgs/msg/Imu"))
 
+    def pose(stamp, x):
+        m = T["geometry_msgs/msg/PoseStamped"](
+            header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=stamp // 10**9,
+                                            nanosec=stamp % 10**9), frame_id="qualisys"),
+            pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x, 2.0, 0.45),
+                                             orientation=T["geometry_msgs/msg/Quaternion"](0.0, 0.0, 0.0, 1.0)))
+        return bytes(TS.serialize_cdr(m, "geometry_msgs/msg/PoseStamped"))
+
     c = zenoh.Config()
     c.insert_json5("mode", '"peer"')
     c.insert_json5("scouting/multicast/enabled", "false")
@@ -315,6 +323,7 @@ PUBLISHER = textwrap.dedent("""
     c.insert_json5("connect/endpoints", "[]")
     s = zenoh.open(c)
     pub = s.declare_publisher(key)
+    mocap = s.declare_publisher(mocap_key)
     deadline = time.monotonic() + 60
     while not pub.matching_status.matching and time.monotonic() < deadline:
         time.sleep(0.02)
@@ -334,6 +343,8 @@ PUBLISHER = textwrap.dedent("""
             pub.put(imu(stamp - 10**9))  # a stamp going backwards
         else:
             pub.put(imu(stamp, gz=0.25 + k * 1e-6))
+        if k % 2 == 0:
+            mocap.put(pose(stamp, 1.0 + k * 1e-4))  # a 50 Hz capture system
         k += 1
         time.sleep(0.01)
     s.close()
@@ -350,16 +361,18 @@ def test_a_run_takes_its_imu_from_a_zenoh_publisher_in_another_process(tmp_path,
     pytest.importorskip("zenoh")
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     key = f"test{tmp_path.name.replace('-', '_')}/dyret/sensor/imu"
-    pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, endpoint, key, "60"], stdout=subprocess.PIPE,
-                           text=True)
+    mocap_key = key.replace("dyret/sensor/imu", "qualisys/dyret/pose")
+    pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, endpoint, key, "60", mocap_key],
+                           stdout=subprocess.PIPE, text=True)
     try:
         rc = main(["run", "--realtime", "--speed", "0", "--duration", "4", "--quiet", "--json",
-                   "--log", str(tmp_path / "z"), "--imu", f"zenoh:{key}", "--sensor-connect", endpoint])
+                   "--log", str(tmp_path / "z"), "--imu", f"zenoh:{key}", "--mocap", mocap_key,
+                   "--sensor-connect", endpoint])
         err = capsys.readouterr().err
     finally:
         pub.kill()
         pub.wait(10)
-    logs = _read(tmp_path / "z" / "run.mcap", "/imu", "/events")
+    logs = _read(tmp_path / "z" / "run.mcap", "/imu", "/events", "/mocap/pose")
     events = [json.loads(m.data) for _t, m in logs["/events"]]
     assert rc == 0, (err, events[-5:])
     assert f"IMU from zenoh key {key}" in err
@@ -369,6 +382,10 @@ def test_a_run_takes_its_imu_from_a_zenoh_publisher_in_another_process(tmp_path,
     assert all(0.25 <= g < 0.2520 for g in gz) and gz == sorted(gz) and len(set(gz)) == len(gz)
     reasons = sorted(e.get("reason", "") for e in events if e["kind"] == "sensor_rejected")
     assert reasons == ["malformed", "non_finite", "non_unit_quaternion", "stamp_backwards"], reasons
+    # the capture system's poses too, each once, in its own frame
+    xs = [m.pose.position.x for _t, m in logs["/mocap/pose"]]
+    assert len(xs) > 25 and xs == sorted(xs) and len(set(xs)) == len(xs) and all(1.0 <= x < 1.1 for x in xs)
+    assert {m.header.frame_id for _t, m in logs["/mocap/pose"]} == {"mocap"}
 
 
 def test_a_log_that_fails_under_the_sensors_is_reported_as_a_stopped_log(tmp_path):

@@ -8,8 +8,9 @@ capture, when one is streamed. External samples arrive on other threads into `La
 keeps the newest valid one and turns garbage away (undecodable, NaN, a non-unit quaternion, a stamp going
 backwards): each case is counted in the bus's health counters and logged as an event, never raised.
 
-It also logs what the sensors delivered (/imu, each sample once) and, where the CLI hands it a truth tap
-(a function returning the simulator's `BodyState`), the simulator's truth as /ground_truth/odom. The truth
+It also logs what the sensors delivered (/imu and /mocap/pose, each sample once) and, where the CLI hands
+it a truth tap (a function returning the simulator's `BodyState`), the simulator's truth as
+/ground_truth/odom. The truth
 goes to the recorder only: it is never put into a `Feedback`.
 """
 
@@ -184,6 +185,8 @@ class SensedBus(Bus):
         self._t_ns = 0
         self._logged_imu: ImuSample | None = None
         self._pending_imu: ImuSample | None = None
+        self._logged_mocap: PoseSample | None = None
+        self._pending_mocap: PoseSample | None = None
         self._pending_truth: BodyState | None = None
         self._last_new_ns: int | None = None
         self._stale = False
@@ -270,6 +273,9 @@ class SensedBus(Bus):
         if imu is not None and imu is not self._logged_imu:
             self._logged_imu = imu
             self._pending_imu = imu
+        if mocap is not None and mocap is not self._logged_mocap:
+            self._logged_mocap = mocap
+            self._pending_mocap = mocap
         if self._truth is not None and self.recorder is not None:
             self._pending_truth = self._truth()
         return Feedback(fb.joints, fb.body, self._with_counters(fb.health, ext_counters), imu, mocap)
@@ -278,6 +284,9 @@ class SensedBus(Bus):
         if self._pending_imu is not None:
             self._log("imu", t, self._pending_imu)
             self._pending_imu = None
+        if self._pending_mocap is not None:
+            self._log("mocap", t, self._pending_mocap)
+            self._pending_mocap = None
         if self._pending_truth is not None:
             self._log("ground_truth", t, self._pending_truth)
             self._pending_truth = None

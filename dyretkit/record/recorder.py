@@ -37,6 +37,7 @@ from dyretkit.record.robot_topics import RobotTopics
 from dyretkit.record.schemas import (
     BASE_FRAME,
     LATCHED_TOPICS,
+    MOCAP_FRAME,
     MODEL_ATTACHMENT,
     RUN_METADATA,
     RUN_TOPICS,
@@ -44,7 +45,7 @@ from dyretkit.record.schemas import (
 )
 from dyretkit.robot import build_model, load_meta
 from dyretkit.robot.imu_noise import DRIVER_COVARIANCE
-from dyretkit.robot.state import BodyState, ImuSample, JointState
+from dyretkit.robot.state import BodyState, ImuSample, JointState, PoseSample
 
 RUN_LOG = "run.mcap"
 LIVE_BATCH_S = 0.25  # a live viewer gets Rerun batches this often, whatever the MCAP flush period
@@ -134,6 +135,7 @@ class Recorder(NullRecorder):
         self._can = CanFrameEncoder()
         self._imu = StampedDoublesEncoder(37, BASE_FRAME)
         self._truth = OdometryEncoder(WORLD_FRAME, BASE_FRAME)
+        self._mocap = StampedDoublesEncoder(7, MOCAP_FRAME)
         self._stack = contextlib.ExitStack()
         self._lock = threading.Lock()
         self.rerun: RerunLog | None = None
@@ -249,6 +251,12 @@ class Recorder(NullRecorder):
         oc, wc, ac = DRIVER_COVARIANCE
         self.mcap.write_cdr("/imu", self._imu(t_ns, q[1], q[2], q[3], q[0], *oc, w[0], w[1], w[2], *wc,
                                               a[0], a[1], a[2], *ac), t_ns)
+        self._tick()
+
+    @_locked
+    def mocap(self, t_ns: int, pose: PoseSample) -> None:
+        p, q = pose.position, pose.orientation
+        self.mcap.write_cdr("/mocap/pose", self._mocap(t_ns, p[0], p[1], p[2], q[1], q[2], q[3], q[0]), t_ns)
         self._tick()
 
     @_locked

@@ -98,6 +98,7 @@ RUN_TOPICS: dict[str, str] = {
     "/body/pose": "geometry_msgs/msg/PoseStamped",        # world frame, simulator only
     "/body/twist": "geometry_msgs/msg/TwistStamped",      # world frame, simulator only
     "/imu": "sensor_msgs/msg/Imu",                        # each IMU sample the runtime was handed (base_link)
+    "/mocap/pose": "geometry_msgs/msg/PoseStamped",       # each motion-capture pose handed on (frame `mocap`)
     "/ground_truth/odom": "nav_msgs/msg/Odometry",        # simulator truth: world -> base_link, twist in base_link
     "/events": "std_msgs/msg/String",                     # JSON {"kind", ...info}: clamp, fault, estop, ...
     "/loop_timing": "std_msgs/msg/String",                # JSON {"period_ns", "jitter_ns", "overrun"}
@@ -121,4 +122,5 @@ EVOLVE_TOPICS: dict[str, str] = {
 RUN_METADATA = "dyret_run"          # MCAP metadata record name for the run's key/values
 MODEL_ATTACHMENT = "model.mjb"      # the exact MuJoCo model of the run (binary MJB), when the recorder had it
 WORLD_FRAME = "world"
-BASE_FRAME = "base_link"  # REP 105's body frame: the IMU's and the odometry's child frame
+BASE_FRAME = "base_link"
+MOCAP_FRAME = "mocap"  # the motion-capture system's fixed frame (its own origin, not REP 105's odom or map)  # REP 105's body frame: the IMU's and the odometry's child frame
