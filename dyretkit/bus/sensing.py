@@ -154,6 +154,11 @@ class LatestSamples:
                                                q / np.linalg.norm(q))
                 self._count("mocap_samples")
 
+    def counts(self) -> dict[str, int]:
+        """The counters now (what `take` hands over, without taking the events)."""
+        with self._lock:
+            return dict(self.counters)
+
     def take(self) -> tuple[ImuSample | None, PoseSample | None, dict[str, int], list[tuple[int, str, dict]]]:
         """The newest of each, the counters, and the events queued since the last take (once a tick)."""
         with self._lock:
@@ -233,7 +238,8 @@ class SensedBus(Bus):
         self.inner.disarm()
 
     def health(self) -> BusHealth:
-        return self._with_counters(self.inner.health(), {})
+        ext = self.external.counts() if self.external is not None else {}
+        return self._with_counters(self.inner.health(), ext)
 
     def _with_counters(self, health: BusHealth, extra: dict[str, int]) -> BusHealth:
         if not (self.counters or extra):
