@@ -442,3 +442,29 @@ def test_sensor_garbage_and_a_quiet_imu_are_warnings_in_diagnostics(tmp_path):
                 for _t, m in _read(tmp_path / "d" / "run.mcap", "/diagnostics")["/diagnostics"]]
     assert [int.from_bytes(s.level) if isinstance(s.level, bytes) else s.level for s in statuses] == [1, 1, 0]  # WARN
     assert "1 sensor_rejected" in statuses[0].message and "1 imu_stale" in statuses[1].message
+
+
+def test_the_live_stream_publishes_each_imu_sample_as_the_log_writes_it(tmp_path):
+    """`dyret serve` hands the sensors' records to the log and the live stream together (`Tee`): the live
+    /imu is the log's bytes, which ROS 2's own type decodes."""
+    from dyretkit.record.recorder import Recorder, base_metadata
+    from dyretkit.remote.live import LiveStream, Tee
+
+    class ListSink:
+        def __init__(self) -> None:
+            self.sent: list[tuple[str, bytes]] = []
+
+        def declare(self, topic, datatype, msgdef, latched=False):
+            return lambda data, t: self.sent.append((topic, data))
+
+    sink = ListSink()
+    sample = ImuSample(0, np.array([0.8, 0.0, 0.0, 0.6]), np.array([0.1, -0.2, 0.3]), np.array([0.0, 0.5, 9.8]))
+    with Recorder(tmp_path / "t", metadata=base_metadata()) as rec:
+        Tee(rec, LiveStream([sink])).imu(1_500_000_000, sample)
+    live = [d for topic, d in sink.sent if topic == "/imu"]
+    logged = _read(tmp_path / "t" / "run.mcap", "/imu")["/imu"]
+    assert len(live) == 1 and len(logged) == 1
+    msg = TS.deserialize_cdr(live[0], "sensor_msgs/msg/Imu")
+    assert msg.header.frame_id == "base_link" and (msg.orientation.w, msg.orientation.z) == (0.8, 0.6)
+    assert (msg.angular_velocity.y, msg.linear_acceleration.z) == (-0.2, 9.8)
+    assert logged[0][1].orientation.z == 0.6 and logged[0][0] == 1_500_000_000

@@ -14,6 +14,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
+from dyretkit.robot.state import ImuSample
+
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE; alignment counts from after these four bytes
 NS = 1_000_000_000
 _STAMP = struct.Struct("<iI")
@@ -100,6 +102,24 @@ class StampedDoublesEncoder:
     def __call__(self, t_ns: int, *values: float) -> bytes:
         return b"".join((ENCAPSULATION, _STAMP.pack(t_ns // NS, t_ns % NS), self._tail,
                          self._doubles.pack(*values)))
+
+
+class ImuEncoder:
+    """sensor_msgs/msg/Imu of one `ImuSample` (w x y z orientation to ROS's x y z w) with constant
+    covariances: header, then 37 float64 (orientation 4, its 9, angular velocity 3, its 9, linear
+    acceleration 3, its 9). The run log and the live stream both encode /imu with it."""
+
+    def __init__(self, frame_id: str, covariance: Sequence[Sequence[float]]):
+        self._doubles = StampedDoublesEncoder(37, frame_id)
+        self._cov = [tuple(float(x) for x in c) for c in covariance]
+        if [len(c) for c in self._cov] != [9, 9, 9]:
+            raise ValueError("an Imu's covariances are three 3x3 matrices, row-major")
+
+    def __call__(self, t_ns: int, sample: ImuSample) -> bytes:
+        w, x, y, z = sample.orientation.tolist()
+        oc, gc, ac = self._cov
+        return self._doubles(t_ns, x, y, z, w, *oc, *sample.angular_velocity.tolist(), *gc,
+                             *sample.linear_acceleration.tolist(), *ac)
 
 
 class OdometryEncoder:

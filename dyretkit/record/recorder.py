@@ -24,6 +24,7 @@ from dyretkit.errors import UserError
 from dyretkit.fsutil import atomic_path, exclusive_lock
 from dyretkit.record.cdr import (
     CanFrameEncoder,
+    ImuEncoder,
     JointStateEncoder,
     OdometryEncoder,
     StampedDoublesEncoder,
@@ -133,7 +134,7 @@ class Recorder(NullRecorder):
         self._world_twist = StampedDoublesEncoder(6, WORLD_FRAME)
         self._pose = StampedDoublesEncoder(7, WORLD_FRAME)
         self._can = CanFrameEncoder()
-        self._imu = StampedDoublesEncoder(37, BASE_FRAME)
+        self._imu = ImuEncoder(BASE_FRAME, DRIVER_COVARIANCE)
         self._truth = OdometryEncoder(WORLD_FRAME, BASE_FRAME)
         self._mocap = StampedDoublesEncoder(7, MOCAP_FRAME)
         self._stack = contextlib.ExitStack()
@@ -247,10 +248,7 @@ class Recorder(NullRecorder):
 
     @_locked
     def imu(self, t_ns: int, sample: ImuSample) -> None:
-        q, w, a = sample.orientation, sample.angular_velocity, sample.linear_acceleration
-        oc, wc, ac = DRIVER_COVARIANCE
-        self.mcap.write_cdr("/imu", self._imu(t_ns, q[1], q[2], q[3], q[0], *oc, w[0], w[1], w[2], *wc,
-                                              a[0], a[1], a[2], *ac), t_ns)
+        self.mcap.write_cdr("/imu", self._imu(t_ns, sample), t_ns)
         self._tick()
 
     @_locked

@@ -15,20 +15,21 @@ from typing import Any, Protocol
 import mujoco
 import numpy as np
 
-from dyretkit.record.cdr import JointStateEncoder, StampedDoublesEncoder, string_msg
+from dyretkit.record.cdr import ImuEncoder, JointStateEncoder, StampedDoublesEncoder, string_msg
 from dyretkit.record.mcap_log import json_text
 from dyretkit.record.null import RecorderLike
 from dyretkit.record.robot_topics import RobotTopics
-from dyretkit.record.schemas import LATCHED_TOPICS, MSGDEFS, RUN_TOPICS, WORLD_FRAME
+from dyretkit.record.schemas import BASE_FRAME, LATCHED_TOPICS, MSGDEFS, RUN_TOPICS, WORLD_FRAME
 from dyretkit.robot import build_model, load_meta
-from dyretkit.robot.state import BodyState, JointState
+from dyretkit.robot.imu_noise import DRIVER_COVARIANCE
+from dyretkit.robot.state import BodyState, ImuSample, JointState
 
 # The run log's topics that go live. Not the raw CAN frames (a thousand a second, for a bus analyser, not
 # a dashboard), servo status or loop timing (the log keeps them; the live view shows their consequences).
 # The robot in 3D for a viewer without dyretkit (Foxglove's 3D panel, RViz through the bridge): the URDF and
 # the fixed frames (latched: re-sent to a viewer that subscribes later) and /tf per joint state and body pose.
 LIVE_TOPICS = ("/command", "/achieved", "/primitive/switch", "/joint_setpoints", "/joint_states",
-               "/body/pose", "/body/twist", "/events", "/robot_description", "/tf_static", "/tf")
+               "/body/pose", "/body/twist", "/imu", "/events", "/robot_description", "/tf_static", "/tf")
 
 # Live only (not in the log, whose /events already hold every change): the state and the gate's view,
 # twice a second and on every change, so that a viewer connecting late sees where the robot is at once.
@@ -79,6 +80,7 @@ class LiveStream:
         self._twist = StampedDoublesEncoder(6)
         self._world_twist = StampedDoublesEncoder(6, WORLD_FRAME)
         self._pose = StampedDoublesEncoder(7, WORLD_FRAME)
+        self._imu = ImuEncoder(BASE_FRAME, DRIVER_COVARIANCE)
         self._pub: dict[str, list[Publish]] = {}
         sinks = list(sinks)
         topics = tuple(topics)
@@ -149,6 +151,10 @@ class LiveStream:
         if self.robot is not None and self._wanted("/tf"):
             self.robot.base(t_ns, p, q)
 
+    def imu(self, t_ns: int, sample: ImuSample) -> None:
+        """Each IMU sample the runtime was handed on /imu, as the log encodes it (bus.sensing logs it)."""
+        self._send("/imu", self._imu(t_ns, sample), t_ns)
+
     def event(self, t_ns: int, kind: str, info: dict) -> None:
         """An event on /events."""
         self._send("/events", string_msg(json_text({"kind": kind, **info})), t_ns)
@@ -172,12 +178,17 @@ class LiveStream:
         """Nothing to close: the sinks belong to whoever made them (`dyret serve`)."""
 
 
+def _ignore(*args: Any, **kwargs: Any) -> None:
+    return None
+
+
 class Tee:
     """The run's recorder and the live stream as one recorder. A call the stream does not know (a channel
     the recorder gained later) goes to the recorder only; the live side never raises into the control
-    loop: a viewer's failure is counted, not propagated."""
+    loop: a viewer's failure is counted, not propagated. A recorder without one of the live channels (one
+    written before the channel existed, such as `imu`) still gets the rest, and the viewers that one."""
 
-    _LIVE = ("command", "achieved", "switch", "setpoints", "joint_state", "body", "event")
+    _LIVE = ("command", "achieved", "switch", "setpoints", "joint_state", "body", "imu", "event")
 
     def __init__(self, recorder: RecorderLike, live: LiveStream) -> None:
         self.recorder = recorder
@@ -185,7 +196,7 @@ class Tee:
         self.live_errors = 0
         self.last_live_error: str | None = None
         for name in self._LIVE:
-            setattr(self, name, self._both(getattr(recorder, name), getattr(live, name)))
+            setattr(self, name, self._both(getattr(recorder, name, _ignore), getattr(live, name)))
 
     def _both(self, rec: Callable[..., None], live: Callable[..., None]) -> Callable[..., None]:
         def call(*args: Any, **kwargs: Any) -> None:

@@ -140,6 +140,7 @@ class Server:
             # the robot the viewers draw: the run's leg lengths, as in the log's URDF
             self.live = LiveStream(self.links, model=build_model(*_extensions(args, self.library)))
             self.tee = Tee(self.recorder, self.live)
+            self.bus.record_to(self.tee)  # the sensors' /imu goes to the log and the viewers alike
             from dyretkit.runtime.runtime import Runtime
 
             self.rt = Runtime(self.library, self.bus, self.cfg, recorder=self.tee, on_notice=notice,
