@@ -14,6 +14,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
+from dyretkit.robot.state import ImuSample
+
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE; alignment counts from after these four bytes
 NS = 1_000_000_000
 _STAMP = struct.Struct("<iI")
@@ -100,6 +102,48 @@ class StampedDoublesEncoder:
     def __call__(self, t_ns: int, *values: float) -> bytes:
         return b"".join((ENCAPSULATION, _STAMP.pack(t_ns // NS, t_ns % NS), self._tail,
                          self._doubles.pack(*values)))
+
+
+class ImuEncoder:
+    """sensor_msgs/msg/Imu of one `ImuSample` (w x y z orientation to ROS's x y z w) with constant
+    covariances: header, then 37 float64 (orientation 4, its 9, angular velocity 3, its 9, linear
+    acceleration 3, its 9). The run log and the live stream both encode /imu with it."""
+
+    def __init__(self, frame_id: str, covariance: Sequence[Sequence[float]]):
+        self._doubles = StampedDoublesEncoder(37, frame_id)
+        self._cov = [tuple(float(x) for x in c) for c in covariance]
+        if [len(c) for c in self._cov] != [9, 9, 9]:
+            raise ValueError("an Imu's covariances are three 3x3 matrices, row-major")
+
+    def __call__(self, t_ns: int, sample: ImuSample) -> bytes:
+        w, x, y, z = sample.orientation.tolist()
+        oc, gc, ac = self._cov
+        return self._doubles(t_ns, x, y, z, w, *oc, *sample.angular_velocity.tolist(), *gc,
+                             *sample.linear_acceleration.tolist(), *ac)
+
+
+class OdometryEncoder:
+    """nav_msgs/msg/Odometry with fixed frame ids: per message the pose (position, orientation x y z w), its
+    36 covariances, the twist (linear, angular) and its 36 covariances, 85 float64 after the two strings."""
+
+    def __init__(self, frame_id: str, child_frame_id: str):
+        c = _Cdr()
+        c.raw(b"\0" * 8)
+        c.string(frame_id)
+        c.string(child_frame_id)
+        c.align(8)
+        self._tail = c.bytes()[4 + 8:]
+        self._doubles = struct.Struct("<85d")
+        self._zeros = (0.0,) * 36
+
+    def __call__(self, t_ns: int, position: ArrayLike, quat_xyzw: ArrayLike, linear: ArrayLike,
+                 angular: ArrayLike, pose_cov: Sequence[float] | None = None,
+                 twist_cov: Sequence[float] | None = None) -> bytes:
+        pc = self._zeros if pose_cov is None else tuple(float(x) for x in pose_cov)
+        tc = self._zeros if twist_cov is None else tuple(float(x) for x in twist_cov)
+        vec = [np.asarray(v, dtype=np.float64).tolist() for v in (position, quat_xyzw, linear, angular)]
+        values = (*vec[0], *vec[1], *pc, *vec[2], *vec[3], *tc)
+        return b"".join((ENCAPSULATION, _STAMP.pack(t_ns // NS, t_ns % NS), self._tail, self._doubles.pack(*values)))
 
 
 def string_msg(text: str) -> bytes:

@@ -136,6 +136,11 @@ class Server:
             raise UserError("--emulate runs the emulator in lockstep (simulated time); dyret serve needs the "
                             "wall clock: use --bus loopback, or the real robot's bus")
         self.bus = _bus(args, self.library, self.cfg.period_s)
+        from dyretkit.bus.sensing import imu_notice
+
+        said = imu_notice(self.bus.choice)  # --imu none / zenoh: told at start, as `dyret run` tells it
+        if said:
+            notice(said)
         if self.bus.lockstep:  # a backend on simulated time would serve a robot faster than the wall clock
             raise UserError(f"bus '{self.bus.name}' runs in lockstep (simulated time); dyret serve needs the wall clock")
         self.recorder = _recorder(args, self.library, self.bus, self.cfg)
@@ -175,6 +180,7 @@ class Server:
             # the robot the viewers draw: the run's leg lengths, as in the log's URDF
             self.live = LiveStream(self.links, model=build_model(*_extensions(args, self.library)))
             self.tee = Tee(self.recorder, self.live)
+            self.bus.record_to(self.tee)  # the sensors' /imu goes to the log and the viewers alike
             from dyretkit.runtime.runtime import Runtime
 
             self.rt = Runtime(self.library, self.bus, self.cfg, recorder=self.tee, on_notice=notice,
