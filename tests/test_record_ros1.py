@@ -440,6 +440,10 @@ def test_the_shipped_bag_is_small_replays_and_is_what_the_generator_writes(tmp_p
     np.testing.assert_array_equal(a.joints.t_ns, b.joints.t_ns)
     np.testing.assert_allclose(a.joints.position, b.joints.position, atol=1e-6)
     np.testing.assert_allclose(a.speed, b.speed, atol=1e-6)
+    # the IMU as the sensor model gives it (noise, bias, drift), not the simulator's truth
+    ga = np.array([s.angular_velocity for s in a.imu])
+    np.testing.assert_allclose(ga, np.array([s.angular_velocity for s in b.imu]), atol=1e-6)
+    assert np.std(ga[:50, 0]) > 1e-4  # standing still, a real gyro's white noise shows
 
 
 def test_the_generator_is_seeded_and_reproducible(tmp_path):

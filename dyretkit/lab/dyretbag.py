@@ -69,7 +69,7 @@ def generate(bag: Path, *, seconds: float = 6.0, seed: int = 0, mcap_dir: Path |
     to_servo = dm.canonical_to_servo()
     amps = 1.0 / dm.nm_per_amp()
     prismatic = np.array([femur_mm, tibia_mm] * 4, dtype=np.float32)
-    bus = LoopbackBus(femur_mm=femur_mm, tibia_mm=tibia_mm)
+    bus = LoopbackBus(femur_mm=femur_mm, tibia_mm=tibia_mm, seed=seed)  # the IMU noise, seeded too
     rec = None
     with atomic_path(bag) as tmp, bus:
         tmp.unlink()  # the writer refuses an existing file
@@ -136,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("bag", type=Path)
     ap.add_argument("--seconds", type=float, default=6.0)
-    ap.add_argument("--seed", type=int, default=0, help="seeds the motion-capture noise")
+    ap.add_argument("--seed", type=int, default=0, help="seeds the IMU and motion-capture noise")
     ap.add_argument("--mcap", type=Path, default=None, metavar="DIR", help="also write DIR/run.mcap")
     ap.add_argument("--femur-mm", type=float, default=0.0)
     ap.add_argument("--tibia-mm", type=float, default=0.0)
