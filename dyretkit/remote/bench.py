@@ -40,11 +40,15 @@ class _Probe:
         self.lock = threading.Lock()
         self.states: list[tuple[int, str]] = []
         self.sent: list[tuple[int, np.ndarray]] = []
+        self.falls: list[tuple[int, str]] = []  # (time, the state before it)
 
     def event(self, t_ns: int, kind: str, info: dict) -> None:
         if kind == "state":
             with self.lock:
                 self.states.append((t_ns, info["to"]))
+        elif kind == "fall":
+            with self.lock:
+                self.falls.append((t_ns, self.states[-1][1] if self.states else ""))
 
     def setpoints(self, t_ns: int, position: np.ndarray) -> None:
         with self.lock:
@@ -294,6 +298,9 @@ def _add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trials", type=int, default=15, help="commands for the latency (default 15)")
     p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per streaming case")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--hostile", action="store_true",
+                   help="instead: every attack of issue 24 against a walking robot (dyretkit/remote/hostile.py); "
+                        "--seconds under attack, --trials e-stop trials; exit 1 if a criterion fails")
     p.set_defaults(func=run)
 
 
@@ -311,7 +318,13 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run both measurements and print them (or `--json`)."""
+    """Run both measurements and print them (or `--json`); with `--hostile`, the hostile-client benchmark."""
+    if args.hostile:
+        from dyretkit.remote.hostile import bench_hostile, format_text
+
+        r = bench_hostile(args.seconds, args.trials)
+        print(json.dumps(r, indent=1) if args.json else format_text(r))
+        return 0 if all(r["pass"].values()) else 1
     lat = bench_latency(args.trials)
     rows = bench_streaming(args.seconds)
     if args.json:

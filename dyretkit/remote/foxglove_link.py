@@ -35,6 +35,9 @@ MAX_ESTOP_CHANNELS_PER_CLIENT = 4
 # Behind the authenticating front (front.py) each backend connection first advertises this topic followed
 # by the process's secret and its role: how a client id learns its credential, since the SDK has no hook.
 SESSION_PREFIX = "/dyret/_session/"
+# The front process's refusal reports (front.py, _Reports), accepted only from the connection whose hello
+# said `front`.
+FRONT_TOPIC = "/dyret/_front"
 
 
 @dataclass(frozen=True)
@@ -70,6 +73,7 @@ class FoxgloveLink:
         self._estop_per_client: dict[int, int] = {}
         self._sessions: dict[tuple[int, int], str] = {}  # (client, channel) of a session hello -> source
         self._secret = session_secret
+        self._front_client: int | None = None
         self._latched: dict[int, _Latched] = {}  # channel id -> its log and last (data, t_ns)
         link = self
 
@@ -172,6 +176,9 @@ class FoxgloveLink:
         if known:
             self.gate.reject(source, "unauthenticated", "a second session hello")
             return
+        if role == "front":  # the front's control connection: its reports, no role of its own
+            self._front_client = key[0]
+            return
         try:
             self.gate.grant(source, role)
         except ValueError as exc:
@@ -212,6 +219,10 @@ class FoxgloveLink:
         if adv is None:
             self.gate.reject(source, "unadvertised", f"channel {channel_id}")
             return
+        if adv.topic == FRONT_TOPIC:
+            if client_id == self._front_client:
+                self._front_reports(data)
+            return
         if adv.topic == topics.REARM:
             try:
                 check_size(data)
@@ -222,6 +233,17 @@ class FoxgloveLink:
         elif adv.topic == topics.CMD_VEL:
             self.gate.velocity(source, lambda: decode(data, adv.encoding, adv.schema_name, self.gate.limits))
         # other topics a client may publish (a layout's own) are not ours: ignored, not counted
+
+    def _front_reports(self, data: bytes) -> None:
+        """[[source, kind, detail, count], ...] from the front process, into the gate's counters."""
+        import json
+
+        try:
+            rows = json.loads(data)
+            for source, kind, detail, n in rows:
+                self.gate.reject(str(source)[:80], str(kind)[:40], str(detail), max(1, int(n)))
+        except (ValueError, TypeError) as exc:
+            self.gate.reject("front", "malformed", f"a front report: {exc}")
 
     def close(self) -> None:
         """Close the live channels and stop the server."""

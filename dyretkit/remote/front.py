@@ -29,7 +29,7 @@ from urllib.parse import parse_qs, urlsplit
 
 from dyretkit.errors import UserError
 from dyretkit.remote import topics
-from dyretkit.remote.gate import OPERATOR, ROLES, VIEWER, CommandGate
+from dyretkit.remote.gate import OPERATOR, ROLES, VIEWER
 from dyretkit.userdata import shown
 
 if TYPE_CHECKING:
@@ -39,10 +39,16 @@ if TYPE_CHECKING:
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 MIN_TOKEN_CHARS = 16  # a token is a secret: `openssl rand -hex 16` gives 32 characters
-MAX_CONNECTIONS = 32  # clients at once: each costs a backend connection and its buffers
+# Clients at once, per role: each costs a backend connection and its buffers. Kept apart so that viewers
+# (the many) can never take the operators' places (the few, and the e-stop among them).
+MAX_CONNECTIONS = {VIEWER: 24, OPERATOR: 8}
+SLOW_READER_S = 0.5  # a send to a client that waited this long: counted once per connection (slow_reader)
 MAX_FRAME_BYTES = 1 << 16  # a client frame beyond this closes the connection (commands are < 4 KiB)
-MAX_FRAMES_PER_S = 1000.0  # frames one connection may send (e-stops exempt): a 10 kHz flood is dropped here
-FRAME_BURST = 200
+# Frames one connection may send on (e-stops exempt): a 10 kHz flood is dropped here, in the front's process,
+# and what reaches the robot's process is bounded by connections x this. The gate takes 200 commands/s.
+MAX_FRAMES_PER_S = 250.0
+FRAME_BURST = 50
+REPORT_PERIOD_S = 0.1  # the front process sends its refusal counts to the robot's process this often
 MAX_SUBSCRIPTIONS = 64  # per connection (the server has about 20 channels)
 MAX_CHANNELS = 32  # per connection, as the link's own per-client limit
 HELLO_CHANNEL = 0xFFFFFFFF  # the session hello's channel id, never a client's (one it advertises is dropped)
@@ -129,18 +135,17 @@ class _Bucket:
 class AuthFront:
     """The listening side of the Foxglove server when credentials are configured (the module says how)."""
 
-    def __init__(self, gate: CommandGate, creds: list[Credential], host: str, port: int, backend_port: int,
-                 secret: str, notice: Callable[[str], None] | None = None):
+    def __init__(self, report: Callable[[str, str, str], None], creds: list[Credential], host: str, port: int,
+                 backend_port: int, secret: str):
         try:
             import websockets  # noqa: F401
         except ImportError:
             raise UserError("--token-file needs the websockets package: pip install 'websockets>=13'") from None
-        self.gate = gate
+        self.report = report  # (source, kind, detail): the gate's reject, through the control connection
         self.creds = creds
         self.backend = f"ws://127.0.0.1:{backend_port}"
         self.secret = secret
-        self.notice = notice
-        self.connections = 0
+        self.connections = {role: 0 for role in ROLES}
         self.dropped: dict[str, int] = {}  # what the front itself dropped, by kind (also in the gate's counters)
         self._loop = asyncio.new_event_loop()
         self._server: Server | None = None
@@ -150,7 +155,7 @@ class AuthFront:
         async def start() -> None:
             from websockets.asyncio.server import serve
 
-            self._server = await serve(self._handle, host, port, process_request=self._check,
+            self._server = await serve(self._handle, host, port, process_response=self._check,
                                        subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
                                        max_size=MAX_FRAME_BYTES, max_queue=16, ping_interval=None,
                                        compression=None)
@@ -182,7 +187,7 @@ class AuthFront:
     # -- the upgrade ---------------------------------------------------------------------------------------
     def _refuse(self, connection: ServerConnection, kind: str, status: int, detail: str) -> Response:
         peer = self._peer(connection)
-        self.gate.reject(f"front:{peer}", kind, detail)  # the event, and (gate.SECURITY_KINDS) the line
+        self.report(f"front:{peer}", kind, detail)  # the event, and (gate.SECURITY_KINDS) the line
         self.dropped[kind] = self.dropped.get(kind, 0) + 1
         return connection.respond(status, f"{detail}\n")
 
@@ -191,23 +196,28 @@ class AuthFront:
         addr = connection.remote_address
         return f"{addr[0]}:{addr[1]}" if isinstance(addr, tuple) else str(addr)
 
-    def _check(self, connection: ServerConnection, request: Request) -> Response | None:
+    def _check(self, connection: ServerConnection, request: Request, response: Response) -> Response | None:
+        """After websockets accepted the upgrade (and before it answers): the token, the role's places."""
+        if response.status_code != 101:  # not a WebSocket upgrade at all: websockets' own answer stands
+            return None
         token = presented_token(request.path, request.headers)
         role = role_of(self.creds, token)
         if role is None:
             return self._refuse(connection, "unauthorized", 401,
                                 "no token" if token is None else "unknown token")
-        if self.connections >= MAX_CONNECTIONS:
-            return self._refuse(connection, "too_many_connections", 503, f"{MAX_CONNECTIONS} clients already")
+        if self.connections[role] >= MAX_CONNECTIONS[role]:
+            return self._refuse(connection, "too_many_connections", 503,
+                                f"{MAX_CONNECTIONS[role]} {role} connections already")
+        self.connections[role] += 1  # here, in the loop's one thread: the next upgrade sees it
         connection.dyret_role = role  # type: ignore[attr-defined]  # read back in _handle
         return None
 
     # -- the relay -------------------------------------------------------------------------------------------
     async def _handle(self, client: ServerConnection) -> None:
         from websockets.asyncio.client import connect
+        from websockets.exceptions import ConnectionClosed
 
         role = getattr(client, "dyret_role", VIEWER)
-        self.connections += 1
         try:
             async with connect(self.backend, subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
                                max_size=None, ping_interval=None, compression=None) as backend:
@@ -218,23 +228,31 @@ class AuthFront:
                 down = asyncio.ensure_future(self._down(backend, client))
                 try:
                     await self._up(client, backend, role)
+                except ConnectionClosed as exc:
+                    if exc.sent is not None and exc.sent.code == 1009:  # websockets closed it: max_size
+                        self._drop(self._peer(client), "oversized_frame", f"a frame over {MAX_FRAME_BYTES} bytes")
                 finally:
                     down.cancel()
         except Exception:  # noqa: BLE001 - one client's broken connection is that client's
             pass
         finally:
-            self.connections -= 1
+            self.connections[role] -= 1
 
     async def _down(self, backend: ClientConnection, client: ServerConnection) -> None:
         """Server to client: a client that reads slowly blocks only its own relay (the SDK then drops its
         data-plane messages, as for any slow client)."""
+        slow = False
         async for msg in backend:
+            t = time.monotonic()
             await client.send(msg)
+            if not slow and time.monotonic() - t > SLOW_READER_S:
+                slow = True
+                self._drop(self._peer(client), "slow_reader", f"a send waited over {SLOW_READER_S:g} s")
         await client.close()
 
     def _drop(self, peer: str, kind: str, detail: str) -> None:
         self.dropped[kind] = self.dropped.get(kind, 0) + 1
-        self.gate.reject(f"front:{peer}", kind, detail)
+        self.report(f"front:{peer}", kind, detail)
 
     async def _up(self, client: ServerConnection, backend: ClientConnection, role: str) -> None:
         """Client to server, with this connection's quotas (the module says which)."""
@@ -331,3 +349,112 @@ class AuthFront:
             self._loop.call_soon_threadsafe(self._loop.stop)
         self._thread.join(timeout=10)
 
+
+
+class _Reports:
+    """The front process's refusals, counted here and sent to the robot's process every REPORT_PERIOD_S on
+    a control connection of its own (session role `front`, topic `foxglove_link.FRONT_TOPIC`): one message a
+    tenth of a second whatever the flood, so the counters and events stay the gate's."""
+
+    def __init__(self, backend: str, secret: str):
+        from websockets.sync.client import connect
+
+        from dyretkit.remote.foxglove_link import FRONT_TOPIC, SESSION_PREFIX
+
+        self._lock = threading.Lock()
+        self._pending: dict[tuple[str, str], list] = {}  # (source, kind) -> [count, first detail]
+        self.ws = connect(backend, subprotocols=[SUBPROTOCOL], max_size=None)  # type: ignore[list-item]
+        self.ws.send(json.dumps({"op": "advertise", "channels": [
+            {"id": HELLO_CHANNEL, "topic": f"{SESSION_PREFIX}{secret}/front", "encoding": "json", "schemaName": ""},
+            {"id": 1, "topic": FRONT_TOPIC, "encoding": "json", "schemaName": ""}]}))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="front-reports", daemon=True)
+        self._thread.start()
+
+    def report(self, source: str, kind: str, detail: str) -> None:
+        with self._lock:
+            entry = self._pending.setdefault((source, kind), [0, detail])
+            entry[0] += 1
+
+    def _run(self) -> None:
+        while not self._stop.wait(REPORT_PERIOD_S):
+            self.flush()
+
+    def flush(self) -> None:
+        with self._lock:
+            batch, self._pending = self._pending, {}
+        if batch:
+            rows = [[source, kind, detail, n] for (source, kind), (n, detail) in batch.items()]
+            self.ws.send(_CLIENT_DATA.pack(1, 1) + json.dumps(rows).encode())
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self.flush()
+        self.ws.close()
+
+
+def main() -> int:
+    """`python -m dyretkit.remote.front`, started by `dyret serve`: its settings and secrets arrive on stdin
+    (one JSON line, never in the arguments, which `ps` shows); it prints `ready PORT` or `error: ...`, and
+    runs until its stdin closes (the server stopping, or dying)."""
+    import sys
+
+    cfg = json.loads(sys.stdin.readline())
+    creds = [Credential(role, token) for role, token in cfg["creds"]]
+    try:
+        reports = _Reports(f"ws://127.0.0.1:{cfg['backend_port']}", cfg["secret"])
+        front = AuthFront(reports.report, creds, cfg["host"], cfg["port"], cfg["backend_port"], cfg["secret"])
+    except UserError as exc:
+        print(f"error: {exc}", flush=True)
+        return 2
+    except OSError as exc:
+        print(f"error: cannot reach the Foxglove server ({exc})", flush=True)
+        return 2
+    print(f"ready {front.port}", flush=True)
+    sys.stdin.read()
+    front.close()
+    reports.close()
+    return 0
+
+
+class FrontProcess:
+    """The front in a process of its own (docs/decisions/0001-remote-credentials.md): a flood is parsed and
+    dropped there, on its own interpreter lock, and never competes with the control loop for the robot
+    process's."""
+
+    def __init__(self, creds: list[Credential], host: str, port: int, backend_port: int, secret: str):
+        import os
+        import subprocess
+        import sys
+
+        env = dict(os.environ)
+        root = str(Path(__file__).resolve().parents[2])
+        env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+        self.proc = subprocess.Popen([sys.executable, "-m", "dyretkit.remote.front"], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, text=True, env=env)
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self.proc.stdin.write(json.dumps({"creds": [[c.role, c.token] for c in creds], "host": host, "port": port,
+                                          "backend_port": backend_port, "secret": secret}) + "\n")
+        self.proc.stdin.flush()
+        line = self.proc.stdout.readline().strip()
+        if not line.startswith("ready "):
+            self.close()
+            raise UserError(line.removeprefix("error: ") if line else "the authenticating front did not start")
+        self.port = int(line.split()[1])
+
+    def close(self) -> None:
+        """Close its stdin (it stops listening and exits); kill it if it does not."""
+        import subprocess
+
+        try:
+            if self.proc.stdin is not None:
+                self.proc.stdin.close()
+            self.proc.wait(timeout=10)
+        except (OSError, subprocess.TimeoutExpired):
+            self.proc.kill()
+            self.proc.wait()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -227,11 +227,11 @@ class CommandGate:
                 self._roles.pop(source, None)
                 self._bucket.pop(source, None)
 
-    def reject(self, source: str, kind: str, detail: str) -> None:
-        """Count (and, up to a limit per kind, log) a message a transport refused before decoding it, so every
-        drop shows up in the same counters."""
+    def reject(self, source: str, kind: str, detail: str, n: int = 1) -> None:
+        """Count (and, up to a limit per kind, log) `n` messages a transport refused before decoding them, so
+        every drop shows up in the same counters (the front process reports its refusals in batches)."""
         with self._lock:
-            self._count(kind, source, detail)
+            self._count(kind, source, detail, n)
 
     def close(self) -> None:
         """From now on (shutdown: ramping to rest) only e-stops are honoured."""
@@ -256,8 +256,8 @@ class CommandGate:
         self._bucket[source] = (tokens - 1.0 if ok else tokens, t)
         return ok
 
-    def _count(self, kind: str, source: str, detail: str) -> None:
-        n = self.rejected.get(kind, 0) + 1
+    def _count(self, kind: str, source: str, detail: str, times: int = 1) -> None:
+        n = self.rejected.get(kind, 0) + times
         self.rejected[kind] = n
         if n <= EVENT_LIMIT_PER_KIND:  # a flood of garbage must not flood the log too
             self._event("remote_rejected", {"reason": kind, "source": source, "detail": detail[:200],

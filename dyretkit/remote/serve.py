@@ -34,7 +34,7 @@ from dyretkit.remote.zenoh_link import DEFAULT_CONNECT, endpoint_host, is_loopba
 from dyretkit.userdata import shown
 
 if TYPE_CHECKING:
-    from dyretkit.remote.front import AuthFront, Credential
+    from dyretkit.remote.front import Credential, FrontProcess
 
 FOREVER = 1 << 62  # ticks: the loop runs until told to stop
 STATUS_PERIOD_S = 0.5
@@ -146,7 +146,7 @@ class Server:
         self.close_error: str | None = None
         self._next_status = 0
         self.creds: list[Credential] | None = None
-        self.front: AuthFront | None = None
+        self.front: FrontProcess | None = None
         if args.token_file is not None:
             from dyretkit.remote.front import load_tokens
 
@@ -161,12 +161,12 @@ class Server:
                 if self.creds is None:
                     self.foxglove = FoxgloveLink(self.gate, args.listen, args.foxglove_port)
                 else:  # the SDK's server on a private port, the front where the user asked
-                    from dyretkit.remote.front import AuthFront
+                    from dyretkit.remote.front import AuthFront, FrontProcess
 
                     secret = AuthFront.new_secret()
                     self.foxglove = FoxgloveLink(self.gate, "127.0.0.1", 0, session_secret=secret)
-                    self.front = AuthFront(self.gate, self.creds, args.listen, args.foxglove_port,
-                                           self.foxglove.port, secret, notice)
+                    self.front = FrontProcess(self.creds, args.listen, args.foxglove_port, self.foxglove.port,
+                                              secret)
                 self.links.append(self.foxglove)
             if args.zenoh:
                 listen, connect = zenoh_endpoints(args)
