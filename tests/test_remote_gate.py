@@ -356,3 +356,143 @@ def test_shipped_layout_is_current_and_fits_the_deadman():
     from dyretkit.robot.urdf import robot_description
 
     assert three_d["followTf"] == robot_description(build_model()).root
+
+
+# -- every event, notice and counter of a scripted session (mutation testing, docs/testing.md) -----------
+def test_a_scripted_session_logs_exactly_what_happened():
+    clock = Clock()
+    notices: list[str] = []
+    g = CommandGate(None, deadman_s=0.5, clock=clock, on_notice=notices.append, open_access=False,
+                    limits=(0.5, 1.0))
+    assert g.limits == (0.5, 1.0) and g.deadman_ns == 500_000_000
+    g.grant("op", OPERATOR)  # before the runtime: no event, but the role holds
+    g.estop("op")  # before the runtime: applied on attach
+    assert not g.velocity("op", v(0.1))
+    rt = FakeRuntime()
+    rt.state.value = "disarmed"
+    g.attach(rt)
+    assert rt.estops == 1
+    g.grant("eye", VIEWER)
+    clock.advance(1.0)
+    assert not g.velocity("eye", v(0.1))  # a viewer
+    assert not g.velocity("op", v(0.1))  # awaiting zero after the early e-stop
+    assert g.velocity("op", v(0.0))
+    assert g.velocity("op", v(0.2))
+    clock.advance(0.5)  # exactly the dead-man time: still the owner's
+    g.grant("b", OPERATOR)
+    assert not g.velocity("b", v(0.1))
+    clock.advance(0.001)
+    assert g.velocity("b", v(0.0))  # now b takes over
+
+    def bug():
+        raise KeyError("x" * 100)
+
+    assert not g.velocity("b", bug)
+    g.estop("b")
+    rt.state.value = "estop"
+    clock.advance(0.5)  # exactly the settle time: accepted
+    assert g.rearm("b")
+    g.release("b")
+    assert g.counters() == {"accepted": 3, "rejected": {"not_ready": 1, "estop_before_ready": 1, "forbidden": 1,
+                                                        "awaiting_zero": 1, "busy": 1, "malformed": 1},
+                            "estops": 2, "rearms": 1, "owner": None}
+    assert rt.commands == [(0.0, 0.0, "remote:op"), (0.2, 0.0, "remote:op"), (0.0, 0.0, "remote:b"),
+                           (0.0, 0.0, "stop")]
+    assert rt.events == [
+        ("remote_rejected", {"reason": "estop_before_ready", "source": "op",
+                             "detail": "an e-stop came before the runtime was armed", "count": 1}),
+        ("remote_auth", {"source": "eye", "role": "viewer"}),
+        ("remote_rejected", {"reason": "forbidden", "source": "eye",
+                             "detail": "a command needs the operator role (has viewer)", "count": 1}),
+        ("remote_owner", {"source": "op", "previous": None}),
+        ("remote_rejected", {"reason": "awaiting_zero", "source": "op",
+                             "detail": "after an e-stop or re-arm, send a zero command first", "count": 1}),
+        ("remote_auth", {"source": "b", "role": "operator"}),
+        ("remote_rejected", {"reason": "busy", "source": "b", "detail": "op is commanding", "count": 1}),
+        ("remote_owner", {"source": "b", "previous": "op"}),
+        ("remote_rejected", {"reason": "malformed", "source": "b", "detail": "KeyError: '" + "x" * 79, "count": 1}),
+        ("remote_estop", {"source": "b"}),
+        ("remote_rearm", {"source": "b", "state": "estop"}),
+        ("remote_owner", {"source": None, "previous": "b"}),
+    ]
+    assert notices == ["refused (forbidden) eye: a command needs the operator role (has viewer)",
+                       "e-stop from b", "re-arm from b"]
+
+
+def test_refusals_of_every_kind_name_their_source_and_reason():
+    clock = Clock()
+    g = CommandGate(None, deadman_s=0.5, clock=clock, open_access=False)
+    assert not g.velocity("x", v(0.1))  # before the runtime, with no credential
+    rt = FakeRuntime()
+    g.attach(rt)
+    g.grant("op", OPERATOR)
+    g.estop("nobody")
+    assert not g.rearm("nobody")
+    g.estop("op")
+    rt.state.value = "estop"
+    assert not g.rearm("op")
+    clock.advance(0.5)
+    assert g.rearm("op")
+    rt.state.value = "fault"  # a fault is re-armed as an e-stop is
+    clock.advance(0.999)
+    assert not g.rearm("op")
+    clock.advance(0.001)
+    assert g.rearm("op")
+    assert not g.rearm("op")  # standing again: nothing to re-arm
+    for _ in range(25):
+        g.velocity("op", v(0.0))
+    refused = [(info["reason"], info["source"], info["detail"]) for kind, info in rt.events
+               if kind == "remote_rejected"]
+    assert refused == [
+        ("unauthenticated", "x", "a command needs the operator role (has no credential)"),  # noted before attach
+        ("unauthenticated", "nobody", "an e-stop needs the operator role (has no credential)"),
+        ("unauthenticated", "nobody", "a re-arm needs the operator role (has no credential)"),
+        ("rearm_unsettled", "op", "an e-stop less than 0.5 s ago"),
+        ("rearm_rate_limited", "op", "a re-arm less than 1 s ago"),
+        ("rearm_not_latched", "op", "nothing to re-arm: the robot is standing"),
+        ("rate_limited", "op", "more than 200 commands/s"),
+        ("rate_limited", "op", "more than 200 commands/s"),
+        ("rate_limited", "op", "more than 200 commands/s"),
+        ("rate_limited", "op", "more than 200 commands/s"),
+        ("rate_limited", "op", "more than 200 commands/s"),
+    ][1:]
+    assert g.counters()["rejected"] == {"unauthenticated": 3, "rearm_unsettled": 1, "rearm_rate_limited": 1,
+                                        "rearm_not_latched": 1, "rate_limited": 5}
+    assert rt.estops == 1 and g.counters()["estops"] == 1 and g.counters()["rearms"] == 2
+
+
+def test_the_zero_command_threshold_is_the_runtimes_stop_epsilon(gate):
+    g, rt, clock = gate
+    g.estop("a")
+    for cmd in ((2e-3, 0.0), (0.0, -2e-3)):
+        assert not g.velocity("a", v(*cmd))
+    assert g.velocity("a", v(1e-3, -1e-3))  # within stop_epsilon (1e-3): a zero
+    assert g.velocity("a", v(0.1))
+
+
+def test_the_bucket_refills_at_the_rate_and_is_per_source(gate):
+    g, rt, clock = gate
+    for _ in range(20):
+        assert g.velocity("a", v(0.1))
+    assert not g.velocity("a", v(0.1))
+    clock.advance(0.5 / MAX_RATE_HZ)
+    assert not g.velocity("a", v(0.1))  # half a token
+    clock.advance(0.5 / MAX_RATE_HZ)
+    assert g.velocity("a", v(0.1))
+    assert not g.velocity("b", v(0.1))  # b has a full bucket: refused as busy (a owns), not rate-limited
+    assert g.counters()["rejected"] == {"rate_limited": 2, "busy": 1}
+
+
+def test_forgetting_a_source_forgets_its_role_and_bucket():
+    clock = Clock()
+    g = CommandGate(None, deadman_s=0.5, clock=clock, open_access=False)
+    g.attach(FakeRuntime())
+    g.grant("op", OPERATOR)
+    for _ in range(20):
+        g.velocity("op", v(0.1))
+    g.release("op")
+    assert g.role("op") == OPERATOR  # released, not forgotten
+    g.release("op", forget=True)
+    assert g.role("op") is None
+    g.grant("op", OPERATOR)
+    assert g.velocity("op", v(0.1))  # a fresh bucket

@@ -145,3 +145,65 @@ def test_random_bytes_only_ever_raise_bad_message():
             except BadMessage:
                 continue
             assert abs(v.speed) <= 1.0 and abs(v.turn_rate) <= 2.0
+
+
+# -- the edges (mutation testing, docs/testing.md) ------------------------------------------------------
+def _detail(fn, *args, **kw) -> tuple[str, str]:
+    with pytest.raises(BadMessage) as exc:
+        fn(*args, **kw)
+    return exc.value.kind, exc.value.detail
+
+
+def test_bad_message_says_its_kind_and_detail():
+    assert str(BadMessage("malformed", "why")) == "malformed: why"
+
+
+def test_size_limit_is_inclusive():
+    from dyretkit.remote.messages import check_size
+
+    check_size(bytes(MAX_MESSAGE_BYTES))
+    assert _detail(check_size, bytes(MAX_MESSAGE_BYTES + 1)) == ("oversized", f"{MAX_MESSAGE_BYTES + 1} bytes "
+                                                                               f"(limit {MAX_MESSAGE_BYTES})")
+
+
+def test_limits_are_inclusive_and_passed_through():
+    assert decode_json(b'{"linear": {"x": 1.0}, "angular": {"z": -2.0}}') == Velocity(1.0, -2.0)
+    assert decode_cdr(twist_cdr(-1.0, 2.0)) == Velocity(-1.0, 2.0)
+    tight = (0.1, 0.2)
+    for enc, data in (("json", b'{"linear": {"x": 0.15}}'), ("cdr", twist_cdr(0.15, 0.0)),
+                      ("ros2", twist_cdr(0.0, 0.25))):
+        assert _detail(decode, data, enc, "", tight)[0] == "out_of_range"
+    assert decode(twist_cdr(0.1, 0.2), "ros2", "", tight) == Velocity(0.1, 0.2)
+
+
+def test_cdr_short_messages_say_why():
+    assert _detail(decode_cdr, b"\x00\x01\x00\x00") == ("malformed", "TwistStamped of 4 bytes is too short")
+    assert _detail(decode_cdr, b"\x00\x01\x00")[1] == "not CDR (no plain-CDR encapsulation header)"
+    body12 = b"\x00\x01\x00\x00" + bytes(8) + struct.pack("<I", 0)
+    assert _detail(decode_cdr, body12) == ("malformed", "TwistStamped header's frame_id is not a terminated string")
+    # a frame id that ends exactly where the body ends: no room for the twist
+    end = b"\x00\x01\x00\x00" + bytes(8) + struct.pack("<I", 4) + b"abc\0"
+    assert _detail(decode_cdr, end) == ("malformed", "TwistStamped of 20 bytes (expected 68)")
+
+
+def test_cdr_frame_id_must_be_terminated_where_its_length_says():
+    good = stamped_cdr(0.1, 0.0, "abcd")
+    n_at = 4 + 8  # the string's length, after the encapsulation and the stamp
+    assert struct.unpack_from("<I", good, n_at)[0] == 5
+    bad = bytearray(good)
+    bad[n_at + 4 + 4] = ord("e")  # the NUL replaced: the string runs on into the padding
+    assert _detail(decode_cdr, bytes(bad)) == ("malformed", "TwistStamped header's frame_id is not a terminated string")
+
+
+@pytest.mark.parametrize("frame", ["abc", "abcdefghijk", "a" * 19])  # 12 + len + NUL on an 8-byte boundary
+def test_cdr_twist_stamped_aligned_frame_ids(frame):
+    assert decode_cdr(stamped_cdr(0.1, -0.2, frame)) == Velocity(0.1, -0.2)
+
+
+def test_the_schema_name_decides_stamped_or_not():
+    stamped, plain = stamped_cdr(0.1, 0.0, "base_link"), twist_cdr(0.1, 0.0)
+    assert decode(stamped, "cdr", "geometry_msgs/msg/TwistStamped") == Velocity(0.1, 0.0)
+    assert decode(plain, "cdr", "geometry_msgs/Twist") == Velocity(0.1, 0.0)
+    assert _detail(decode, stamped, "cdr", "geometry_msgs/msg/Twist")[0] == "malformed"  # said Twist: not one
+    assert _detail(decode, plain, "cdr", "geometry_msgs/TwistStamped")[0] == "malformed"
+    assert decode(stamped, "cdr", "some/Other") == Velocity(0.1, 0.0)  # unknown name: by length

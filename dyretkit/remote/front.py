@@ -42,12 +42,16 @@ MIN_TOKEN_CHARS = 16  # a token is a secret: `openssl rand -hex 16` gives 32 cha
 # Clients at once, per role: each costs a backend connection and its buffers. Kept apart so that viewers
 # (the many) can never take the operators' places (the few, and the e-stop among them).
 MAX_CONNECTIONS = {VIEWER: 24, OPERATOR: 8}
-SLOW_READER_S = 0.5  # a send to a client that waited this long: counted once per connection (slow_reader)
+SLOW_READER_S = 2.0  # a client that takes no data for this long is disconnected (slow_reader)
 MAX_FRAME_BYTES = 1 << 16  # a client frame beyond this closes the connection (commands are < 4 KiB)
 # Frames one connection may send on (e-stops exempt): a 10 kHz flood is dropped here, in the front's process,
-# and what reaches the robot's process is bounded by connections x this. The gate takes 200 commands/s.
-MAX_FRAMES_PER_S = 250.0
+# and what reaches the robot's process is bounded by connections x this (Teleop sends 10/s, Nav2 20).
+MAX_FRAMES_PER_S = 100.0
 FRAME_BURST = 50
+# A connection over its rate has every THROTTLE_EVERY-th dropped frame followed by a pause in reading it: a
+# flood costs the front at most THROTTLE_EVERY / THROTTLE_S frames a second to read and drop, not its all.
+THROTTLE_EVERY = 50
+THROTTLE_S = 0.05
 REPORT_PERIOD_S = 0.1  # the front process sends its refusal counts to the robot's process this often
 MAX_SUBSCRIPTIONS = 64  # per connection (the server has about 20 channels)
 MAX_CHANNELS = 32  # per connection, as the link's own per-client limit
@@ -241,13 +245,13 @@ class AuthFront:
     async def _down(self, backend: ClientConnection, client: ServerConnection) -> None:
         """Server to client: a client that reads slowly blocks only its own relay (the SDK then drops its
         data-plane messages, as for any slow client)."""
-        slow = False
         async for msg in backend:
-            t = time.monotonic()
-            await client.send(msg)
-            if not slow and time.monotonic() - t > SLOW_READER_S:
-                slow = True
-                self._drop(self._peer(client), "slow_reader", f"a send waited over {SLOW_READER_S:g} s")
+            try:
+                await asyncio.wait_for(client.send(msg), SLOW_READER_S)
+            except TimeoutError:
+                self._drop(self._peer(client), "slow_reader", f"not reading for {SLOW_READER_S:g} s: disconnected")
+                client.transport.abort()  # its buffers go with it; the robot's process never waited on it
+                return
         await client.close()
 
     def _drop(self, peer: str, kind: str, detail: str) -> None:
@@ -261,22 +265,23 @@ class AuthFront:
         estops: set[int] = set()
         channels: set[int] = set()
         subscriptions: set[int] = set()
+        over = 0
         async for msg in client:
-            if isinstance(msg, bytes):
-                if len(msg) >= _CLIENT_DATA.size and msg[0] == 1:
-                    if role != OPERATOR:
-                        self._drop(peer, "forbidden", "a viewer sent data")
-                        continue
-                    if _CLIENT_DATA.unpack_from(msg)[1] in estops:  # an e-stop: no quota, no delay
-                        await backend.send(msg)
-                        continue
-                if not bucket.take():
-                    self._drop(peer, "rate_limited", f"more than {MAX_FRAMES_PER_S:g} frames/s")
+            if isinstance(msg, bytes) and len(msg) >= _CLIENT_DATA.size and msg[0] == 1:
+                if role != OPERATOR:
+                    self._drop(peer, "forbidden", "a viewer sent data")
                     continue
-                await backend.send(msg)
-                continue
+                if _CLIENT_DATA.unpack_from(msg)[1] in estops:  # an e-stop: no quota, no delay
+                    await backend.send(msg)
+                    continue
             if not bucket.take():
                 self._drop(peer, "rate_limited", f"more than {MAX_FRAMES_PER_S:g} frames/s")
+                over += 1
+                if over % THROTTLE_EVERY == 0:  # a flood: stop reading it a while (TCP slows the sender)
+                    await asyncio.sleep(THROTTLE_S)
+                continue
+            if isinstance(msg, bytes):
+                await backend.send(msg)
                 continue
             out = self._text(peer, msg, role, estops, channels, subscriptions)
             if out is not None:

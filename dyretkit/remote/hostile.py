@@ -39,7 +39,7 @@ ATTACKS: dict[str, tuple[str, ...]] = {
     "garbage": ("malformed", "non_finite"),
     "oversized": ("oversized", "oversized_frame"),
     "nan_inf": ("non_finite",),
-    "flood_10khz": ("rate_limited",),
+    "flood_10khz": ("rate_limited", "out_of_range"),
     "many_clients": ("too_many_connections",),
     "slowloris": ("slow_reader",),
 }
@@ -134,7 +134,9 @@ elif attack == "oversized":
 elif attack == "flood_10khz":
     c = FoxgloveClient(url, headers=H(op))
     cmd = c.advertise("/cmd_vel")
-    msg = json.dumps({"linear": {"x": 0.3}, "angular": {"z": 0.0}}).encode()
+    # beyond --max-speed: the flood never takes the robot from the walking client (an operator's valid
+    # commands would, once the walking client lags a dead-man time: one owner at a time, docs/remote.md)
+    msg = json.dumps({"linear": {"x": 5.0}, "angular": {"z": 0.0}}).encode()
     def burst():
         for _ in range(100):
             c.publish(cmd, msg)
@@ -226,6 +228,15 @@ class _Attacker:
             self.proc.wait()
 
 
+def _cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) a live process has used so far (Linux /proc; 0 elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
 def _pct(xs: list[float], q: float) -> float | None:
     return float(np.percentile(xs, q)) if xs else None
 
@@ -286,6 +297,7 @@ def bench_hostile(seconds: float = 20.0, trials: int = 5, latched_estops: int = 
     estop_latched: list[float] = []
     flood_rearms = -1
     flood_state = ""
+    cpu: dict[str, float] = {}
     marks: list[tuple[int, str]] = [(0, "start-up")]
 
     def wait_state(states: tuple[str, ...], timeout_s: float = 20.0) -> bool:
@@ -329,7 +341,11 @@ def bench_hostile(seconds: float = 20.0, trials: int = 5, latched_estops: int = 
             a.ready()
         n_sends = len(sends)
         marks.append((now_ns(), "under attack"))
+        cpu0 = {"robot": time.process_time(), "front": _cpu_s(front.proc.pid),
+                "attackers": sum(_cpu_s(a.proc.pid) for a in attackers)}
         time.sleep(seconds)
+        cpu = {"robot": time.process_time() - cpu0["robot"], "front": _cpu_s(front.proc.pid) - cpu0["front"],
+               "attackers": sum(_cpu_s(a.proc.pid) for a in attackers) - cpu0["attackers"]}
         walk_pairs = _pairs(sends[n_sends:], accepted, probe)
         # phase 2: e-stops from a second client under the same load
         marks.append((now_ns(), "e-stop trials"))
@@ -360,7 +376,8 @@ def bench_hostile(seconds: float = 20.0, trials: int = 5, latched_estops: int = 
             r = a.result(total + 60)
             results[r["attack"]] = r
         # phase 3: the e-stop/re-arm flood while walking
-        assert wait_state(("walking",), 10.0), "not walking before the flood"
+        if not wait_state(("walking",), 10.0):
+            raise RuntimeError(f"not walking before the flood ({rt.state.value}, owner {gate.counters()['owner']})")
         rearms_before = gate.counters()["rearms"]
         marks.append((now_ns(), "e-stop/re-arm flood"))
         flood = _Attacker(FLOOD, url, flood_s)
@@ -401,6 +418,8 @@ def bench_hostile(seconds: float = 20.0, trials: int = 5, latched_estops: int = 
                                "p99": _pct(walking, 99), "max": max(walking) if walking else None},
         "flood": {"state_after": flood_state, "rearms_during": flood_rearms},
         "attacks": summary, "rejected": rejected,
+        "cpu_share_under_attack": {k: v / seconds for k, v in cpu.items()},
+        "load_average": os.getloadavg()[0],
         "loop": rt.loop.stats.to_dict(),
         "pass": {"falls": report["falls"] == 0,
                  "estop_p99_le_50ms": bool(every) and float(np.percentile(every, 99)) <= 50.0,
@@ -459,6 +478,9 @@ def format_text(r: dict) -> str:
     for name, a in r["attacks"].items():
         refused = ", ".join(f"{k} {v}" for k, v in a["refused"].items())
         lines.append(f"    {name:<18} sent {a['sent']:>7}; {refused}{'' if a['delivered'] else '  NOT DELIVERED'}")
+    cs = r["cpu_share_under_attack"]
+    lines.append(f"  CPU under attack (cores): robot process {cs.get('robot', 0):.2f}, front {cs.get('front', 0):.2f}, "
+                 f"attackers {cs.get('attackers', 0):.2f}; machine load average {r['load_average']:.1f}")
     lp = r["loop"]
     lines.append(f"  the control loop meanwhile: jitter p99 {lp['jitter_p99_us'] / 1e3:.2f} ms, max "
                  f"{lp['jitter_max_us'] / 1e3:.2f} ms, {lp['skipped_ticks']} ticks skipped")
