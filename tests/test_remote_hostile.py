@@ -234,3 +234,19 @@ def test_serve_exits_1_when_its_log_stopped(tmp_path):
             proc.kill()
     assert proc.returncode == 1, err
     assert "Traceback" not in err and "dyret: logging stopped" in err
+
+
+def test_the_hostile_benchmark_short_delivers_every_attack_and_nothing_falls():
+    """`dyret bench serve --hostile`, short: every attack reaches the server and is refused (its counters say
+    so), the flood ends latched, and the robot does not fall. The latency criteria are the benchmark's, not
+    a test's (timing on a shared machine; docs/remote.md has the figures)."""
+    pytest.importorskip("zenoh")
+    from dyretkit.remote.hostile import ATTACKS, FLOOD, bench_hostile
+
+    r = bench_hostile(seconds=4.0, trials=1, latched_estops=3, flood_s=1.5)
+    assert set(r["attacks"]) == {*ATTACKS, FLOOD}
+    undelivered = {name: a for name, a in r["attacks"].items() if not a["delivered"]}
+    assert not undelivered, undelivered
+    assert r["falls"] == 0, r["falls_in"]
+    assert r["flood"] == {"state_after": "estop", "rearms_during": 0}
+    assert r["estop_to_bus_ms"]["n"] == 4 and r["command_to_tick_ms"]["n_walking"] > 10

@@ -17,6 +17,7 @@ import asyncio
 import hmac
 import json
 import secrets
+import socket
 import stat
 import struct
 import threading
@@ -41,7 +42,8 @@ SUBPROTOCOL = "foxglove.sdk.v1"
 MIN_TOKEN_CHARS = 16  # a token is a secret: `openssl rand -hex 16` gives 32 characters
 # Clients at once, per role: each costs a backend connection and its buffers. Kept apart so that viewers
 # (the many) can never take the operators' places (the few, and the e-stop among them).
-MAX_CONNECTIONS = {VIEWER: 24, OPERATOR: 8}
+MAX_CONNECTIONS = {VIEWER: 24, OPERATOR: 12}
+SEND_BUFFER_BYTES = 1 << 16
 SLOW_READER_S = 2.0  # a client that takes no data for this long is disconnected (slow_reader)
 MAX_FRAME_BYTES = 1 << 16  # a client frame beyond this closes the connection (commands are < 4 KiB)
 # Frames one connection may send on (e-stops exempt): a 10 kHz flood is dropped here, in the front's process,
@@ -245,14 +247,23 @@ class AuthFront:
     async def _down(self, backend: ClientConnection, client: ServerConnection) -> None:
         """Server to client: a client that reads slowly blocks only its own relay (the SDK then drops its
         data-plane messages, as for any slow client)."""
-        async for msg in backend:
-            try:
-                await asyncio.wait_for(client.send(msg), SLOW_READER_S)
-            except TimeoutError:
-                self._drop(self._peer(client), "slow_reader", f"not reading for {SLOW_READER_S:g} s: disconnected")
-                client.transport.abort()  # its buffers go with it; the robot's process never waited on it
-                return
-        await client.close()
+        from websockets.exceptions import ConnectionClosed
+
+        sock = client.transport.get_extra_info("socket")
+        if sock is not None:  # what the kernel holds for one client is bounded too (a few ticks of data)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
+        try:
+            async for msg in backend:
+                try:
+                    await asyncio.wait_for(client.send(msg), SLOW_READER_S)
+                except TimeoutError:
+                    self._drop(self._peer(client), "slow_reader",
+                               f"not reading for {SLOW_READER_S:g} s: disconnected")
+                    client.transport.abort()  # its buffers go with it; the robot's process never waited on it
+                    return
+            await client.close()
+        except ConnectionClosed:
+            return
 
     def _drop(self, peer: str, kind: str, detail: str) -> None:
         self.dropped[kind] = self.dropped.get(kind, 0) + 1
