@@ -241,7 +241,7 @@ def test_the_hostile_benchmark_short_delivers_every_attack_and_nothing_falls():
     so), the flood ends latched, and the robot does not fall. The latency criteria are the benchmark's, not
     a test's (timing on a shared machine; docs/remote.md has the figures)."""
     pytest.importorskip("zenoh")
-    from dyretkit.remote.hostile import ATTACKS, FLOOD, bench_hostile
+    from dyretkit.remote.bench import ATTACKS, FLOOD, bench_hostile
 
     r = bench_hostile(seconds=4.0, trials=1, latched_estops=3, flood_s=1.5)
     assert set(r["attacks"]) == {*ATTACKS, FLOOD}
