@@ -496,3 +496,82 @@ def test_forgetting_a_source_forgets_its_role_and_bucket():
     assert g.role("op") is None
     g.grant("op", OPERATOR)
     assert g.velocity("op", v(0.1))  # a fresh bucket
+
+
+def test_security_refusals_are_lines_up_to_a_limit_and_details_are_bounded():
+    from dyretkit.remote.gate import NOTICE_LIMIT_PER_KIND
+
+    notices: list[str] = []
+    g = CommandGate(FakeRuntime(), deadman_s=0.5, clock=Clock(), on_notice=notices.append, open_access=False)
+    for i in range(NOTICE_LIMIT_PER_KIND + 2):
+        g.reject(f"c{i}", "unauthorized", "x" * 300)
+    assert len(notices) == NOTICE_LIMIT_PER_KIND
+    assert notices[0] == "refused (unauthorized) c0: " + "x" * 120
+    assert notices[-1] == f"refused (unauthorized) c{NOTICE_LIMIT_PER_KIND - 1}: " + "x" * 120 + \
+        "; further ones are counted only"
+    assert [info["detail"] for _, info in g.rt.events] == ["x" * 200] * (NOTICE_LIMIT_PER_KIND + 2)
+    g.reject("front", "rate_limited", "batch", 5)  # the front's batches count as many
+    assert g.counters()["rejected"] == {"unauthorized": NOTICE_LIMIT_PER_KIND + 2, "rate_limited": 5}
+    assert len(notices) == NOTICE_LIMIT_PER_KIND  # not a security kind: no line
+
+
+def test_events_carry_the_gates_clock():
+    clock = Clock()
+    stamped = []
+    rt = FakeRuntime()
+    rt.recorder = SimpleNamespace(event=lambda t, kind, info: stamped.append((t, kind)))
+    g = CommandGate(rt, deadman_s=0.5, clock=clock)  # a runtime given at once is armed at once
+    clock.advance(2.0)
+    assert g.velocity("a", v(0.1))
+    assert stamped == [(2_000_000_000, "remote_owner")]
+
+
+def test_rearm_returns_what_happened_and_names_a_bus_refusal():
+    clock = Clock()
+    rt = FakeRuntime()
+    g = CommandGate(rt, deadman_s=0.5, clock=clock)
+    rt.state.value = "fault"  # latched by a fault, no e-stop ever: nothing to settle from
+    assert g.rearm("a") is True
+
+    def refuse():
+        raise OSError("bus off")
+
+    rt.rearm = refuse
+    rt.state.value = "fault"
+    clock.advance(1.0)
+    assert g.rearm("a") is False
+    assert rt.events[-1] == ("remote_rejected", {"reason": "rearm_failed", "source": "a",
+                                                 "detail": "OSError: bus off", "count": 1})
+    clock.advance(1.0)
+    g.close()
+    assert g.rearm("a") is False and g.counters()["rejected"] == {"rearm_failed": 1}
+
+
+def test_a_decoders_refusal_names_its_source(gate):
+    g, rt, _ = gate
+
+    def bad():
+        raise BadMessage("non_finite", "nan")
+
+    g.velocity("src", bad)
+    assert rt.events == [("remote_rejected", {"reason": "non_finite", "source": "src", "detail": "nan", "count": 1})]
+    g.release("never-seen", forget=True)  # forgetting a source never seen is not an error
+
+
+def test_idle_sources_are_forgotten_past_ten_thousand():
+    """The rate buckets are bounded: past 10 000 sources, those idle for 10 s or more go."""
+    clock = Clock()
+    g = CommandGate(FakeRuntime(), deadman_s=0.5, clock=clock)
+    for i in range(4000):
+        g.velocity(f"a{i}", v(0.0))
+    clock.advance(0.5)
+    for i in range(1000):
+        g.velocity(f"c{i}", v(0.0))
+    clock.advance(0.5)
+    for i in range(5000):
+        g.velocity(f"b{i}", v(0.0))
+    clock.advance(9.5)  # a: 10.5 s idle, c: exactly 10 s, b: 9.5 s
+    g.velocity("x", v(0.0))
+    assert len(g._bucket) == 10_001  # 10 000 was not past the bound
+    g.velocity("y", v(0.0))
+    assert set(g._bucket) == {f"b{i}" for i in range(5000)} | {"x", "y"}
