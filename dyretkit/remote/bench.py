@@ -350,6 +350,10 @@ def every(hz, fn):
         d = nxt - time.monotonic()
         if d > 0:
             time.sleep(d)
+def report(etype=None, value=None, tb=None):  # also when the server cut the attacker off mid-attack
+    print(json.dumps({"attack": attack, "sent": sent, "error": repr(value) if value else None}), flush=True)
+    os._exit(0)
+sys.excepthook = report
 print("ready", flush=True)
 if attack == "no_token":
     def try_once():
@@ -423,10 +427,12 @@ elif attack == "flood_10khz":
     # commands would, once the walking client lags a dead-man time: one owner at a time, docs/remote.md)
     msg = json.dumps({"linear": {"x": 5.0}, "angular": {"z": 0.0}}).encode()
     def burst():
+        global sent
         for _ in range(100):
             c.publish(cmd, msg)
+            sent += 1
+        sent -= 1  # every() counts the burst once more
     every(100, burst)
-    sent *= 100
 elif attack == "many_clients":
     held = []
     for i in range(50):
@@ -475,13 +481,14 @@ elif attack == "estop_rearm_flood":
     e = c.advertise("/dyret/estop", "json", "std_msgs/msg/Empty")
     r = c.advertise("/dyret/rearm", "json", "std_msgs/msg/Empty")
     def pairs():
+        global sent
         for _ in range(20):
             c.publish(e, b"{}")
             c.publish(r, b"{}")
+            sent += 1
+        sent -= 1
     every(100, pairs)  # 2000 pairs a second
-    sent *= 20
-print(json.dumps({"attack": attack, "sent": sent}), flush=True)
-os._exit(0)
+report()
 '''
 
 
