@@ -23,9 +23,9 @@ OPERATOR_TOKEN = "op-" + "a1" * 12
 VIEWER_TOKEN = "view-" + "b2" * 12
 
 
-def _serve(tmp_path, *extra):
+def _serve(tmp_path, *extra, zenoh=False):
     port = free_port()
-    s = Serve(tmp_path, "--foxglove-port", str(port), "--no-zenoh", *extra)
+    s = Serve(tmp_path, "--foxglove-port", str(port), *([] if zenoh else ["--no-zenoh"]), *extra)
     s.port = port
     return s
 
@@ -250,3 +250,52 @@ def test_the_hostile_benchmark_short_delivers_every_attack_and_nothing_falls():
     assert r["falls"] == 0, r["falls_in"]
     assert r["flood"] == {"state_after": "estop", "rearms_during": 0}
     assert r["estop_to_bus_ms"]["n"] == 4 and r["command_to_tick_ms"]["n_walking"] > 10
+
+
+_ZENOH_ESTOP = """
+import json, os, sys, time
+import zenoh
+endpoint, user, password = sys.argv[1], sys.argv[2], sys.argv[3]
+c = zenoh.Config()
+c.insert_json5("mode", '"peer"')
+c.insert_json5("scouting/multicast/enabled", "false")
+c.insert_json5("listen/endpoints", "[]")
+c.insert_json5("connect/endpoints", json.dumps([endpoint]))
+if user:
+    c.insert_json5("transport/auth/usrpwd", json.dumps({"user": user, "password": password}))
+s = zenoh.open(c)
+time.sleep(1.5)  # the session connects, if the robot lets it
+for _ in range(5):
+    s.put("dyret/estop", b"")
+    time.sleep(0.1)
+os._exit(0)
+"""
+
+
+def test_zenoh_user_password_from_the_config_file_keeps_strangers_out(tmp_path):
+    """--zenoh-config hands zenoh its own authentication: a peer without the password, or with a wrong one,
+    is not let in and its e-stop never arrives; one with it e-stops the robot."""
+    pytest.importorskip("zenoh")
+    users = tmp_path / "zenoh-users.txt"
+    users.write_text("operator:zenoh-operator-secret\n")
+    cfg = tmp_path / "zenoh.json5"
+    cfg.write_text('{ transport: { auth: { usrpwd: { user: "robot", password: "robot-secret-robot", '
+                   f'dictionary_file: "{users}" }} }} }} }}')
+    zport = free_port()
+    ep = f"tcp/127.0.0.1:{zport}"
+    s = _serve(tmp_path, "--zenoh-listen", ep, "--zenoh-config", str(cfg), zenoh=True)
+    c = FoxgloveClient(f"ws://127.0.0.1:{s.port}")
+    try:
+        c.subscribe("/events")
+        assert wait_state(c, "standing"), s.stderr()
+        for user, password in (("", ""), ("operator", "not-the-password")):
+            subprocess.run([sys.executable, "-c", _ZENOH_ESTOP, ep, user, password], env=env(), timeout=60)
+            assert "estop" not in states(c)
+        subprocess.run([sys.executable, "-c", _ZENOH_ESTOP, ep, "operator", "zenoh-operator-secret"], env=env(),
+                       timeout=60)
+        assert wait_state(c, "estop", timeout_s=10.0), states(c)
+        rc, report = s.stop()
+    finally:
+        c.close()
+        s.kill()
+    assert rc == 1 and report["remote"]["estops"] == 5
