@@ -785,14 +785,15 @@ def _add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per streaming case")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--hostile", action="store_true",
-                   help="instead: every attack of issue 24 against a walking robot (dyretkit/remote/hostile.py); "
+                   help="instead: every attack of issue 24 against a walking robot (docs/remote.md, 'Hostile clients'); "
                         "--seconds under attack, --trials e-stop trials; exit 1 if a criterion fails")
     p.set_defaults(func=run)
 
 
 def register_bench(bench_subparsers: argparse._SubParsersAction) -> None:
     """Add `dyret bench serve`."""
-    _add_args(bench_subparsers.add_parser("serve", help="remote command latency and live-stream cost per tick"))
+    _add_args(bench_subparsers.add_parser(
+        "serve", help="remote command latency and live-stream cost per tick; --hostile: every attack at once"))
 
 
 def main(argv: list[str] | None = None) -> int:
