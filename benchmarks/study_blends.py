@@ -1,6 +1,6 @@
 """Could the runtime fill the gaps between a library's gaits by holding a mix of two, or by slowing one?
 
-docs/runtime.md, "Round 5" rests on these numbers. Every gait of a library shares the controller's phases,
+docs/decisions/0013-no-blending-no-alternating-pairs.md rests on these numbers. Every gait of a library shares the controller's phases,
 duty and offsets and differs in amplitudes, so a mix of two gaits at one phase is the gait with the mean
 amplitudes, and slowing the gait clock is the gait with a longer period. Both are walked here 10 s from
 rest, as the library's own evaluation walks a gait, on each scenario's robot:

@@ -1,6 +1,6 @@
 """Do a library's labels hold again on a robot the runtime has levelled?
 
-docs/runtime.md, "Round 7" rests on these numbers. Per scenario, the runtime (with adaptation, so with
+docs/decisions/0014-level-the-robot-before-walking.md rests on these numbers. Per scenario, the runtime (with adaptation, so with
 levelling) stands on the scenario's loopback robot until it is level; then every gait of the library is
 walked 10 s from rest, as the library's own evaluation (and `--reach`) walks it, once as
 the library stores it and once with the levelled heights' offsets added (what the runtime sends):

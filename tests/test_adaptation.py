@@ -423,7 +423,7 @@ def test_starts_apart_is_off_by_default_and_a_real_run_learns_its_start_when_on(
 
 def test_adapt_trim_is_the_default_and_the_flag_turns_it_off():
     """`--adapt` trims by default (on the 10 x 10 library the PI steers between gaits a cell apart:
-    docs/runtime.md, "Round 4"); `--no-adapt-trim` selects by the model alone, as before."""
+    docs/decisions/0012-adaptation-trims-its-target.md); `--no-adapt-trim` selects by the model alone, as before."""
     import argparse
 
     from dyretkit.runtime.cli import add_runtime_options, runtime_config
@@ -436,7 +436,7 @@ def test_adapt_trim_is_the_default_and_the_flag_turns_it_off():
 
 
 def test_the_trim_has_its_own_gain_and_the_closed_loop_keeps_its_own(lib):
-    """Under adaptation the PI that trims the target runs at `adapt_ki` (0.4: measured in Round 5); the
+    """Under adaptation the PI that trims the target runs at `adapt_ki` (0.4: docs/decisions/0012); the
     closed loop's PI keeps `ki` (0.3), whatever adapt_ki says."""
     cfg = RuntimeConfig()
     assert (cfg.ki, cfg.adapt_ki) == (0.3, 0.4)
@@ -448,7 +448,7 @@ def test_the_trim_has_its_own_gain_and_the_closed_loop_keeps_its_own(lib):
 
 
 def test_adapt_trim_runs_the_pi_on_the_target_without_pinning(lib):
-    """`adapt_trim` (the default since 3.0.0, docs/runtime.md "Round 4"): the closed loop's PI sees
+    """`adapt_trim` (the default since 3.0.0, docs/decisions/0012-adaptation-trims-its-target.md): the closed loop's PI sees
     adaptation's samples and moves the target the GP picks for; it never pins (adaptation keeps its own
     per-gait memory)."""
     from dyretkit.runtime.closed_loop import DescriptorPI
@@ -521,7 +521,7 @@ def test_the_trust_region_is_counted_in_the_librarys_own_cells(lib):
 def test_a_sample_under_a_new_command_covers_none_of_the_old(lib, mode):
     """A PI sample is one whole gait cycle; the first one after a command change must lie wholly under
     the new command. Before the fix a cycle that ended just after a change was the old command's gait
-    measured against the new one, and the trim wound up at its limit at once (docs/runtime.md, "Round 5")."""
+    measured against the new one, and the trim wound up at its limit at once (docs/decisions/0012-adaptation-trims-its-target.md)."""
     rt = Runtime(lib, LoopbackBus(), RuntimeConfig(closed_loop=mode == "closed", adapt=mode == "adapt"))
     # small changes, so the gait is kept (no switch delays the next sample), at times off the gait clock,
     # so the cycle due next ends at a different point after each change

@@ -1,4 +1,4 @@
-"""Levelling (issue 13, docs/runtime.md "Round 7"): a robot with a leg at another length is levelled
+"""Levelling (issue 13, docs/decisions/0014-level-the-robot-before-walking.md): a robot with a leg at another length is levelled
 while it stands, the heights carry every gait, they persist in the adaptation file, and nothing the
 levelling reads can move a leg beyond its bound."""
 
@@ -261,7 +261,7 @@ def test_an_adaptation_option_without_adapt_is_refused_not_ignored(capsys, flag)
 
 
 def test_the_levelling_study_runs_as_written_and_the_labels_hold_again_levelled(capsys):
-    """`python benchmarks/study_levelling.py` (README, docs/runtime.md "Round 7"): on the short-leg robot
+    """`python benchmarks/study_levelling.py` (README, docs/decisions/0014-level-the-robot-before-walking.md): on the short-leg robot
     the gaits walked with the levelled heights do what their labels say far more closely than as stored,
     and on the nominal robot levelling changes nothing."""
     import importlib.util

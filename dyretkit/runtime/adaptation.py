@@ -92,11 +92,11 @@ class AdaptConfig:
     fall_weight: float = 0.5  # cost per unit fall_rate (library spread, when stored)
     fall_penalty: float = 1.0  # a gait that fell on this robot: as if it were 20 cells from the command
     # candidates: labels within 1.5 cells of the library's own grid of the command (else the 8 nearest); in
-    # the library's cells because its gaits lie that far apart (docs/runtime.md "Round 4": on 3.0.0's 10x10
+    # the library's cells because its gaits lie that far apart (docs/decisions/0012: on 3.0.0's 10x10
     # grid the 20x20 radius left one candidate and a gait that missed stayed chosen)
     trust_cells: float = 1.5
     # learn cycles since a start apart from cycles after a switch: off, it changed the benchmark by -4..+18 %
-    # and did not make a reloaded file start better (docs/runtime.md "Round 2 on 2.0.0")
+    # and did not make a reloaded file start better (docs/decisions/0011)
     separate_starts: bool = False
 
     def validate(self) -> AdaptConfig:

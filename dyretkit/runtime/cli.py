@@ -54,10 +54,10 @@ def add_runtime_options(p: argparse.ArgumentParser, script: bool = True) -> None
                    help="learn how each primitive behaves on this robot and select by it (docs/runtime.md)")
     c.add_argument("--no-adapt-trim", dest="adapt_trim", action="store_false",
                    help="with --adapt: select by the learned model alone, without the closed loop's PI trimming "
-                        "its target (the default trims; docs/runtime.md, 'Round 4')")
+                        "its target (the default trims; docs/decisions/0012)")
     c.add_argument("--no-level", dest="level", action="store_false",
                    help="with --adapt: do not level the robot while it stands (the default levels it first, "
-                        "then walks; docs/runtime.md, 'Round 7')")
+                        "then walks; docs/decisions/0014)")
     c.add_argument("--adaptation", metavar="FILE", default=None,
                    help="with --adapt: start from what FILE learned (if it exists) and save to it at the end")
     c.add_argument("--scenario", metavar="NAME|FILE", default=None,

@@ -46,15 +46,15 @@ class RuntimeConfig:
     # selection picks by it; sampled like the closed loop, excludes it (docs/runtime.md "Adaptation")
     adapt: bool = setting(False, _FLAG)
     # under adaptation the closed loop's PI also trims the target the model picks for: on a library whose
-    # gaits lie a 10x10 cell apart it steers between them (docs/runtime.md, "Round 4")
+    # gaits lie a 10x10 cell apart it steers between them (docs/decisions/0012)
     adapt_trim: bool = setting(True, _FLAG)
     # the PI's gain when it trims adaptation's target: the model has already picked a gait near the command,
-    # so the integral can move faster than the closed loop's own (measured 0.2-0.8, docs/runtime.md "Round 4";
-    # 0.4 since Round 5: the best mean over the changed robots, on the benchmark and on held-out timelines)
+    # so the integral can move faster than the closed loop's own (measured 0.2-0.8, docs/decisions/0012;
+    # 0.4 since then: the best mean over the changed robots, on the benchmark and on held-out timelines)
     adapt_ki: float = setting(0.4, _AT_LEAST_0)
     # under adaptation the runtime also levels the robot while it stands (stance.py): a leg set at another
-    # length tilts the robot and scrambles the labels; the heights it finds carry every gait (docs/runtime.md
-    # "Round 7")
+    # length tilts the robot and scrambles the labels; the heights it finds carry every gait (docs/decisions/
+    # 0014-level-the-robot-before-walking.md)
     level: bool = setting(True, _FLAG)
     # report: achieved values are averaged from this long after each segment's start; None = the switch's
     # cross-fade plus one gait cycle (1.5 s by default)

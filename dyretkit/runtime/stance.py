@@ -3,7 +3,7 @@
 A leg set at another length (a telescopic segment, a worn foot) does not change a single gait's
 amplitudes, but it changes every gait: the library was evolved on a robot standing level on four
 equally loaded feet (within +-5 mm per foot, the robust evaluation's range), and on a tilted robot its
-labels no longer hold (docs/runtime.md, "Round 7": 20 mm on one tibia and the mean label error goes
+labels no longer hold (docs/decisions/0014: 20 mm on one tibia and the mean label error goes
 from 0.003 to 0.16; levelled, 0.02). What standing shows is enough to undo it:
 
 - the IMU's roll and pitch say how far the chassis plane is from level;
