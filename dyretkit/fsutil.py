@@ -159,14 +159,22 @@ def atomic_path(path: str | Path, follow_links: bool = False) -> Iterator[Path]:
 LOCK_FILE = ".lock"
 
 
+def _same_file(fd: int, path: Path) -> bool:
+    try:
+        a, b = os.fstat(fd), os.stat(path)
+    except OSError:
+        return False
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
+
+
 @contextlib.contextmanager
 def exclusive_lock(path: Path, what: str) -> Iterator[Path]:
     """Hold an exclusive advisory lock on directory `path` for the block (created if missing).
 
     Two writers on one directory (two `dyret evolve --out`, two Recorders) would interleave their files;
     the second one fails at once instead, before it writes anything. `flock` is released by the kernel when
-    the process dies, so a killed run never leaves a stale lock behind (the lock file itself stays: it is
-    empty and harmless). Yields the lock file's path."""
+    the process dies, so a killed run never leaves a stale lock behind (the lock file of a killed run stays:
+    it is empty and harmless; a block that ends, however it ends, removes it). Yields the lock file's path."""
     path = Path(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
@@ -179,9 +187,15 @@ def exclusive_lock(path: Path, what: str) -> Iterator[Path]:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             raise UserError(f"{path}: {what} is in use by another process (lock {lock})") from None
+        if not _same_file(fd, lock):  # its holder removed it between our open and our flock: it was in use
+            raise UserError(f"{path}: {what} is in use by another process (lock {lock})")
         try:
             yield lock
         finally:
+            # removed while still held: a finished directory does not look in use, and a writer that
+            # opened the old file meanwhile fails its non-blocking lock as it would have anyway
+            with contextlib.suppress(OSError):
+                lock.unlink()
             fcntl.flock(fd, fcntl.LOCK_UN)
     finally:
         os.close(fd)

@@ -30,3 +30,42 @@ def resource_dir(name: str) -> Path:
     if checkout.is_dir() and (REPO / "pyproject.toml").is_file():
         return checkout
     return SHIPPED / name
+
+
+OUTSIDE = "..."  # stands for "a folder outside the repository and the working directory" in a recorded path
+
+
+def portable_path(path: str | os.PathLike[str], base: Path | None = None) -> str:
+    """A path as a product file or a run record stores it: relative to `base` (a run directory) or the
+    repository or the working directory when it lies below one, else `.../NAME`, its last component (the
+    run's id for a run directory). A machine's folder layout is not provenance (issue 26), and a file
+    shipped with the repository must not carry one."""
+    text = os.fspath(path)
+    p = Path(text)
+    if not p.is_absolute():
+        return text
+    p = Path(os.path.normpath(p))
+    for root in (base, REPO, Path.cwd()):
+        if root is None:
+            continue
+        try:
+            return p.relative_to(Path(os.path.normpath(Path(root).resolve()))).as_posix() or "."
+        except ValueError:
+            continue
+    return f"{OUTSIDE}/{p.name}" if p.name else OUTSIDE
+
+
+def portable_command(argv: list[str]) -> str:
+    """A command line as a record stores it (`shlex.join`): the program as its name, and every argument
+    that is an absolute path, alone or after `--flag=`, through `portable_path`."""
+    import shlex
+
+    def word(w: str) -> str:
+        flag, eq, value = w.partition("=")
+        if eq and flag.startswith("-") and value.startswith("/"):
+            return f"{flag}={portable_path(value)}"
+        return portable_path(w) if w.startswith("/") else w
+
+    if not argv:
+        return ""
+    return shlex.join([Path(argv[0]).name, *(word(w) for w in argv[1:])])

@@ -14,7 +14,7 @@ import json
 import math
 import re
 import reprlib
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -308,3 +308,12 @@ def reject_unknown_keys(mapping: dict, known: Iterable[str], where: str, what: s
         names = sorted(map(str, unknown))
         listed = ", ".join(shown(n) for n in names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
         raise UserError(f"{where}: unknown {what} {listed} (known: {', '.join(sorted(known))})")
+
+
+def did_you_mean(word: str, known: Sequence[str]) -> str:
+    """' did you mean 'quick'?' when `word` is a likely misspelling of one of `known` (difflib's ratio, as
+    git and argparse suggest), else ''. Shown through `shown`, so a hostile name cannot flood the line."""
+    import difflib
+
+    close = difflib.get_close_matches(str(word), [str(k) for k in known], n=1, cutoff=0.6)
+    return f" did you mean '{shown(close[0])}'?" if close else ""

@@ -314,7 +314,7 @@ def test_cli_saves_learns_across_commands_and_logs(tmp_path, capsys):
                       "- {t: 8, speed: 0.05, turn_rate: -0.3}\n")
     f = tmp_path / "robot.json"
     assert main(["run", "--adapt", "--adaptation", str(f), "--scenario", "low-friction", "--script",
-                 str(script), "--quiet", "--json", "--log", str(tmp_path / "log")]) == 0
+                 str(script), "--quiet", "--json", "--log-dir", str(tmp_path / "log")]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["adapt"] and rep["adaptation"]["samples"] >= 3 and rep["adaptation"]["file"] == str(f)
     doc = json.loads(f.read_text())

@@ -484,7 +484,7 @@ def test_json_state_nested_or_redirected_is_one_line(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def mcap_log(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("log")
-    assert main(["run", "--speed", "0.05", "--duration", "1", "--log", str(d), "--quiet"]) == 0
+    assert main(["run", "--speed", "0.05", "--duration", "1", "--log-dir", str(d), "--quiet"]) == 0
     return d / "run.mcap"
 
 

@@ -11,7 +11,7 @@ from dyretkit.cli import main
 @pytest.fixture(scope="module")
 def run_log(tmp_path_factory):
     d = tmp_path_factory.mktemp("log") / "lg"
-    assert main(["run", "--quiet", "--speed", "0.1", "--duration", "1", "--log", str(d)]) == 0
+    assert main(["run", "--quiet", "--speed", "0.1", "--duration", "1", "--log-dir", str(d)]) == 0
     return d / "run.mcap"
 
 
@@ -31,7 +31,7 @@ def test_replay_never_writes_over_the_log_it_reads(run_log, capsys):
 
 def test_an_rrd_over_a_file_that_is_not_a_recording_is_refused_and_a_recording_is_replaced(run_log, tmp_path, capsys):
     before = run_log.read_bytes()
-    _refused(capsys, ["run", "--quiet", "--speed", "0.1", "--duration", "1", "--log", str(tmp_path / "new"),
+    _refused(capsys, ["run", "--quiet", "--speed", "0.1", "--duration", "1", "--log-dir", str(tmp_path / "new"),
                       "--rrd", str(run_log)], "exists and is not a Rerun recording")
     assert run_log.read_bytes() == before and not (tmp_path / "new").exists()
     out = tmp_path / "out.rrd"
@@ -45,7 +45,7 @@ def test_an_unwritable_rrd_is_refused_before_the_run_and_leaves_no_log(tmp_path,
     """It was blamed on run.mcap, after a torn run.mcap had been written (the next run then refused the
     directory as holding a log)."""
     log = tmp_path / "lg"
-    _refused(capsys, ["run", "--quiet", "--speed", "0.1", "--duration", "1", "--log", str(log),
+    _refused(capsys, ["run", "--quiet", "--speed", "0.1", "--duration", "1", "--log-dir", str(log),
                       "--rrd", "/proc/x.rrd"], "/proc/x.rrd: cannot write the Rerun recording there")
     assert not log.exists()
 
@@ -135,7 +135,7 @@ def test_an_rrd_named_as_the_log_the_command_is_about_to_write_is_refused(tmp_pa
     """The log did not exist yet, so a check of existing files passed, and the recording was renamed over
     the log at the end: the run's only log became a Rerun file."""
     log = tmp_path / "lg"
-    _refused(capsys, ["run", "--quiet", "--speed", "0.1", "--duration", "1", "--log", str(log),
+    _refused(capsys, ["run", "--quiet", "--speed", "0.1", "--duration", "1", "--log-dir", str(log),
                       "--rrd", str(log / "run.mcap")], "is the log this command reads or writes")
     assert not log.exists()
     out = tmp_path / "ev"

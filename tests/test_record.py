@@ -19,7 +19,7 @@ from dyretkit.cli import main as dyret_main
 from dyretkit.errors import UserError
 from dyretkit.record import NullRecorder, Recorder, simrun
 from dyretkit.record.replay import replay
-from dyretkit.record.schemas import LATCHED_TOPICS, MODEL_ATTACHMENT, RUN_METADATA, RUN_TOPICS
+from dyretkit.record.schemas import CLOCK_METADATA, LATCHED_TOPICS, MODEL_ATTACHMENT, RUN_METADATA, RUN_TOPICS
 from dyretkit.robot import build_model, load_meta
 from dyretkit.robot.physics import SimRobot
 
@@ -90,7 +90,8 @@ def test_mcap_reader_reads_every_channel_with_expected_counts(sim_log):
     assert attachments == [MODEL_ATTACHMENT]
     # content: the same simulation without a recorder ends at the same joint positions
     sim = simrun.run(NullRecorder(), SECONDS)
-    assert joints[-1][0] == sim.robot.time_ns
+    offset = int(meta[CLOCK_METADATA]["offset_ns"])  # stamps are epoch: the simulated time plus one offset
+    assert joints[-1][0] - offset == sim.robot.time_ns
     np.testing.assert_allclose(joints[-1][1], sim.robot.joint_state().position, rtol=0, atol=1e-12)
     assert joints[0][2] == list(load_meta().joints)
 
@@ -315,8 +316,11 @@ def test_frames_from_another_thread_interleave_safely(tmp_path):
         th.join()
     counts: Counter = Counter()
     with open(tmp_path / "run.mcap", "rb") as fh:
-        for _, channel, _, msg in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        offset = int({m.name: m.metadata for m in reader.iter_metadata()}[CLOCK_METADATA]["offset_ns"])
+        for _, channel, _, msg in reader.iter_decoded_messages():
             counts[channel.topic] += 1
-            if channel.topic == "/can/frames":
-                assert bytes(msg.data) == bytes([msg.header.stamp.nanosec % 256] * 8)
+            if channel.topic == "/can/frames":  # the frame sent at caller time i carries i's bytes
+                i = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec - offset
+                assert bytes(msg.data) == bytes([i % 256] * 8)
     assert counts == {"/can/frames": n, "/joint_setpoints": n, **dict.fromkeys(LATCHED_TOPICS, 1)}

@@ -85,10 +85,11 @@ def test_urdf_parses_with_the_robot_s_links_joints_limits_and_leg_lengths():
     revolute = [n for n, j in joints.items() if j.get("type") == "revolute"]
     assert revolute == list(meta.joints)
     bodies = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, model.nbody)}
-    assert bodies <= set(links) and {"imu", "fl_knee"} <= set(links)
+    assert "base" in bodies and "base" not in links  # the chassis is REP 105's base_link in the URDF
+    assert bodies - {"base"} <= set(links) and {"base_link", "imu", "fl_knee"} <= set(links)
     children = [j.find("child").get("link") for j in joints.values()]
     assert len(children) == len(set(children)) == len(links) - 1  # a tree: every link but the root has a parent
-    assert set(links) - set(children) == {"base"}
+    assert set(links) - set(children) == {"base_link"}  # REP 105 (the MJCF body is `base`)
     for name in meta.joints:
         j = joints[name]
         lim = j.find("limit")
@@ -102,7 +103,7 @@ def test_urdf_parses_with_the_robot_s_links_joints_limits_and_leg_lengths():
     assert float(foot.find("origin").get("xyz").split()[2]) == pytest.approx(-(0.225 + TIBIA_MM / 1000))
     assert foot.find("geometry/sphere") is not None
     assert links["fl_femur"].find("visual/geometry/cylinder") is not None  # capsule -> cylinder
-    assert float(links["base"].find("inertial/mass").get("value")) == pytest.approx(0.68)
+    assert float(links["base_link"].find("inertial/mass").get("value")) == pytest.approx(0.68)
 
 
 def test_rpy_round_trips_mujoco_quaternions():
@@ -125,7 +126,7 @@ def test_latched_topics_come_first_with_the_urdf_and_static_frames(run):
     assert first[0][1] == first[1][1] == first[2][1]  # stamped with the first message's time
     assert ET.fromstring(first[0][2].data).get("name") == "dyret"
     static = {t.child_frame_id: t.header.frame_id for t in first[1][2].transforms}
-    assert static["imu"] == "base" and static["fl_knee"] == "fl_tibia"
+    assert static["imu"] == "base_link" and static["fl_knee"] == "fl_tibia"
     assert "durability: 1" in first[0][3].metadata["offered_qos_profiles"]  # transient local
 
 
@@ -204,7 +205,8 @@ def test_rerun_s_own_mcap_loader_draws_the_robot_from_urdf_and_tf(run):
                 edges[child[0]] = parent[0]
                 rotations[child[0]].append(quat[0])
     model = build_model(FEMUR_MM, TIBIA_MM)
-    assert {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, model.nbody)} <= geometry_frames
+    bodies = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, model.nbody)}
+    assert bodies - {"base"} | {"base_link"} <= geometry_frames  # the MJCF's `base` is REP 105's base_link
     for frame in geometry_frames:
         seen = 0
         while frame != "world":
@@ -220,7 +222,7 @@ def test_a_runtime_run_reports_the_bus_counters_and_its_state(tmp_path):
     """Through `dyret run --log`: the runtime hands the bus's health to the recorder while armed."""
     from dyretkit.cli import main as dyret_main
 
-    assert dyret_main(["run", "--speed", "0.1", "--duration", "2", "--log", str(tmp_path), "--quiet"]) == 0
+    assert dyret_main(["run", "--speed", "0.1", "--duration", "2", "--log-dir", str(tmp_path), "--quiet"]) == 0
     last: dict[str, tuple] = {}
     for topic, _, msg, _ in _messages(tmp_path / "run.mcap"):
         if topic == "/diagnostics":
@@ -238,7 +240,7 @@ def test_a_body_without_a_joint_is_a_fixed_link_and_a_ball_joint_is_refused():
     camera = spec.body("base").add_body(name="camera", pos=[0.2, 0.0, 0.05])
     camera.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.01, 0.02, 0.01], mass=0.05)
     d = robot_description(spec.compile())
-    assert [(f.parent, f.child) for f in d.fixed if f.child == "camera"] == [("base", "camera")]
+    assert [(f.parent, f.child) for f in d.fixed if f.child == "camera"] == [("base_link", "camera")]
     joint = next(j for j in ET.fromstring(d.urdf).findall("joint") if j.find("child").get("link") == "camera")
     assert joint.get("type") == "fixed" and joint.find("origin").get("xyz") == "0.2 0 0.05"
     camera.add_joint(type=mujoco.mjtJoint.mjJNT_BALL, range=[0.0, 1.0])

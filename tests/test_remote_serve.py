@@ -51,7 +51,7 @@ class Serve:
         self.log_dir = tmp / "log"
         self.stderr_path = tmp / "serve.stderr"
         self.err = open(self.stderr_path, "w")  # noqa: SIM115 - closed in stop()
-        cmd = [sys.executable, "-m", "dyretkit.cli", "serve", "--log", str(self.log_dir), "--json", *extra]
+        cmd = [sys.executable, "-m", "dyretkit.cli", "serve", "--log-dir", str(self.log_dir), "--json", *extra]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self.err, env=env(), text=True)
         deadline = time.monotonic() + STARTUP_S
         while "ready" not in self.stderr():
@@ -413,7 +413,7 @@ def test_serve_refuses_an_output_it_could_not_write_before_it_is_ready(tmp_path)
     """The same output checks as `dyret run`, before the bus opens and before any link listens."""
     log = tmp_path / "log"
     bad = subprocess.run([sys.executable, "-m", "dyretkit.cli", "serve", "--foxglove-port", "-1", "--no-zenoh",
-                          "--log", str(log), "--rrd", "/proc/x.rrd"], capture_output=True, text=True, env=env(),
+                          "--log-dir", str(log), "--rrd", "/proc/x.rrd"], capture_output=True, text=True, env=env(),
                          timeout=60)
     assert bad.returncode == 2 and "/proc/x.rrd: cannot write the Rerun recording there" in bad.stderr
     assert "ready" not in bad.stderr and not log.exists()

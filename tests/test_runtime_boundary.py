@@ -105,7 +105,7 @@ def test_disk_full_under_a_real_file_size_limit_ends_in_a_safe_stop_and_exit_1(t
     """The issue's reproduction: a real-time run whose `ulimit -f` lets the log start (its header and model
     take ~35 kB, then ~55 kB per 1 s chunk) and refuses it a few seconds in (EFBIG)."""
     run = tmp_path / "log"
-    out = _dyret(["run", "--realtime", "--speed", "0.05", "--duration", "6", "--log", str(run), "--quiet",
+    out = _dyret(["run", "--realtime", "--speed", "0.05", "--duration", "6", "--log-dir", str(run), "--quiet",
                   "--json"], fsize_kb=200)
     assert out.returncode == 1, out.stderr
     assert "Traceback" not in out.stderr

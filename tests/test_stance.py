@@ -290,7 +290,7 @@ def test_the_levelling_is_logged_to_mcap_and_drawn_in_rerun(tmp_path, capsys):
 
     log = tmp_path / "log"
     assert main(["run", "--adapt", "--scenario", "short-leg", "--speed", "0.05", "--turn-rate", "0.2",
-                 "--duration", "12", "--quiet", "--json", "--log", str(log), "--rrd", str(log / "run.rrd")]) == 0
+                 "--duration", "12", "--quiet", "--json", "--log-dir", str(log), "--rrd", str(log / "run.rrd")]) == 0
     rep = json.loads(capsys.readouterr().out)
     heights = [rep["stance"]["leg_height_mm"][leg] for leg in ("fl", "fr", "bl", "br")]
     entries = list(LogReader(log / "run.mcap").entries())

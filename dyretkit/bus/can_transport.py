@@ -53,7 +53,17 @@ def construct_bus(make: Callable[[], can.BusABC], errors: tuple[type[BaseExcepti
         gc.collect()
     finally:
         log.removeFilter(_half_made)
-    raise UserError(f"cannot open CAN interface '{interface}' channel '{channel}': {why}")
+    raise UserError(f"cannot open CAN interface '{interface}' channel '{channel}': {why}{next_step(interface, channel)}")
+
+
+def next_step(interface: str, channel: object) -> str:
+    """What to try after a bus that would not open: bring the interface up, or run the whole stack without
+    hardware (the firmware emulator on python-can's in-process virtual bus)."""
+    if interface == "virtual":
+        return ""
+    up = (f"; is it up? (ip link set {channel} up type can bitrate 1000000)"
+          if interface == "socketcan" else "")
+    return f"{up}; without CAN hardware: --interface virtual --emulate"
 
 
 def _half_made(record: logging.LogRecord) -> bool:

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 import time
 from pathlib import Path
 
 from dyretkit.cliargs import count, positive_int, seed
 from dyretkit.errors import UserError
+from dyretkit.resources import portable_command
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -45,7 +45,7 @@ def handle(args: argparse.Namespace) -> int:
         v = getattr(args, name)
         if v is not None and v < (1 if name == "init" else 0):
             raise UserError(f"--{name} must be >= {1 if name == 'init' else 0}, got {v}")
-    command_line = shlex.join(["dyret", *sys.argv[1:]])
+    command_line = portable_command(["dyret", *sys.argv[1:]])
     if args.resume:
         given = [f"--{n}" for n in ("config", "out", "evals", "init", "seed") if getattr(args, n) is not None]
         if given:

@@ -18,7 +18,7 @@ from dyretkit.gait import Layout, builtin_layout
 from dyretkit.gait.layout import layout_from_spec
 from dyretkit.resources import resource_dir
 from dyretkit.schema import OMIT, Custom, Field, ListOf, MapOf, Maybe, Number, Record, Text, Where
-from dyretkit.userdata import finite_float, read_yaml, shown
+from dyretkit.userdata import did_you_mean, finite_float, read_yaml, shown
 
 SIM_DIR = resource_dir("sim")
 PAPER_CONFIGS = ("simple", "medium", "complex", "incremental", "incremental2", "incremental3")
@@ -280,7 +280,8 @@ def resolve_config_path(name_or_path: str | Path) -> Path:
         return p
     if str(name_or_path) in CONFIG_NAMES:
         return SIM_DIR / f"{name_or_path}.yaml"
-    raise UserError(f"unknown config '{name_or_path}' (known: {', '.join(CONFIG_NAMES)}, or a path to a .yaml file)")
+    raise UserError(f"unknown config '{name_or_path}';{did_you_mean(str(name_or_path), CONFIG_NAMES)} "
+                    f"(known: {', '.join(CONFIG_NAMES)}, or a path to a .yaml file)")
 
 
 def load_config(name_or_path: str | Path = "quick", evals: int | None = None, init: int | None = None,

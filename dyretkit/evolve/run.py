@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
@@ -38,8 +38,11 @@ from dyretkit.evolve.plots import save_heatmap, save_metric_curves
 from dyretkit.evolve.rundir import ArchiveSnapshot, save_archive
 from dyretkit.fsutil import RERUN_MAGIC, atomic_write_text, check_output, exclusive_lock
 from dyretkit.procutil import git_commit
+from dyretkit.resources import portable_command
 from dyretkit.robot import load_meta, model_hash
 from dyretkit.userdata import printable, read_json, read_yaml
+
+LABEL_PIECE = 25  # robust labels per progress step (each is every scenario of one genome)
 
 if TYPE_CHECKING:
     from dyretkit.record.evolve_log import EvolveLogger
@@ -238,7 +241,8 @@ class _Run:
         return min(self.cfg.batch, left)
 
     # -- one generation ------------------------------------------------------------------------------
-    def _full_labels(self, backend: Backend, params: np.ndarray, screen: EvalResult) -> EvalResult:
+    def _full_labels(self, backend: Backend, params: np.ndarray, screen: EvalResult,
+                     labelling: Callable[[int], Any] | None = None) -> EvalResult:
         """Robust evaluation at a fraction of its cost: every genome first meets its first scenario; of the
         genomes that stayed up and beat their cell's elite on that showing, the best of each cell meets all
         scenarios. The elite is compared by its label before the spread penalty (a one-scenario screen has
@@ -266,7 +270,20 @@ class _Run:
         order = cand[np.lexsort((cand, -screen.fitness[cand], cells[cand]))]  # (uncapped: all candidates)
         first = np.r_[True, cells[order][1:] != cells[order][:-1]]
         picked = np.sort(order[first])
-        labels = backend.evaluate(params[picked])
+        # in pieces, so that a progress bar moves through what can take minutes (the initial population's
+        # labels: `dyret evolve --evals 0`); evaluation is per-genome deterministic, so the pieces change
+        # no result
+        shown = labelling(len(picked)) if labelling is not None else None
+        parts = []
+        try:
+            for lo in range(0, len(picked), LABEL_PIECE):
+                parts.append(backend.evaluate(params[picked[lo:lo + LABEL_PIECE]]))
+                if shown is not None:
+                    shown.update(len(parts[-1]))
+        finally:
+            if shown is not None:
+                shown.close()
+        labels = EvalResult.concat(parts)
         self.st.steps["full"] += int(labels.steps.sum())
         res = screen.with_rows(picked, labels)
         winner = {int(c): int(i) for c, i in zip(cells[picked], picked, strict=True)}
@@ -278,7 +295,10 @@ class _Run:
             res.fitness[shadows] = np.nextafter(np.minimum(screen.fitness[shadows], res.fitness[w]), -np.inf)
         return res
 
-    def generation(self, backend: Backend, on_evaluated: Callable[[int], object] | None = None) -> dict:
+    def generation(self, backend: Backend, on_evaluated: Callable[[int], object] | None = None,
+                   labelling: Callable[[int], Any] | None = None) -> dict:
+        """One generation (the first: the initial population). `on_evaluated(n)` after each piece of the
+        screen; `labelling(total)` opens a progress bar (update, close) for the robust labels."""
         size = self.next_size()
         self.emitter.next_size = size
         t0 = time.perf_counter()
@@ -296,7 +316,7 @@ class _Run:
         res = EvalResult.concat(parts)
         self.st.steps["screen"] += int(res.steps.sum())
         if screen is not None:
-            res = self._full_labels(backend, params, res)
+            res = self._full_labels(backend, params, res, labelling)
         meas = res.measures()
         if not (np.all(np.isfinite(res.fitness)) and np.all(np.isfinite(meas))):
             raise RuntimeError("evaluator returned non-finite fitness or descriptors")
@@ -359,13 +379,13 @@ def _run_locked(cfg: EvolveConfig | None, out: Path, workers: int | None, dask_a
         if rrd is not None:
             raise UserError(f"{out}: the run is complete, nothing is evolved to record; draw its log with "
                             f"`dyret replay {out} --rrd FILE`")
-        done = _Run(cfg, out, "none", snapshot_every, command_line or " ".join(sys.argv))
+        done = _Run(cfg, out, "none", snapshot_every, command_line or portable_command(sys.argv))
         if not _restored(done, out):  # it would start over and overwrite a finished run's provenance
             raise UserError(f"{out}: the run is complete but its checkpoint is missing: nothing to resume")
         return RunResult(archive=snapshot_of(done.archive, done.plan, done.st.stage), metrics=done.st.rows,
                          out_dir=out, config=cfg, upgrades=done.st.upgrades, elapsed_s=done.st.elapsed_s)
     backend = open_backend(cfg.eval, workers=workers, dask_address=dask_address)
-    run = _Run(cfg, out, backend.name, snapshot_every, command_line or " ".join(sys.argv))
+    run = _Run(cfg, out, backend.name, snapshot_every, command_line or portable_command(sys.argv))
     logger = None
     try:
         resumed = resume and _restored(run, out)
@@ -446,6 +466,11 @@ def _loop(run: _Run, backend: Backend, progress: bool, logger: EvolveLogger | No
     done_now = (cfg.init if st.generation >= 0 else 0) + st.done
     extent = (*cfg.turn_range, *cfg.speed_range)
     snap = snapshot_of(run.archive, run.plan, st.stage) if st.generation >= 0 else None
+    def labelling(n: int) -> tqdm:
+        """The second bar: the full labels of a generation's candidates (all scenarios each)."""
+        return tqdm(total=n, unit="label", disable=not progress, dynamic_ncols=True, leave=False, position=1,
+                    desc="  robust labels", file=sys.stderr)
+
     with tqdm(total=total, initial=done_now, unit="eval", disable=not progress, dynamic_ncols=True,
               desc=f"evolve {cfg.name}", file=sys.stderr) as bar:
         while st.generation < 0 or st.done < cfg.evals:
@@ -455,7 +480,7 @@ def _loop(run: _Run, backend: Backend, progress: bool, logger: EvolveLogger | No
                         _write_snapshot(run, snap, ev["generation"], ev["from"])
                     bar.write(f"generation {ev['generation']}: upgrade {ev['from']} -> {ev['to']} ({ev['reason']}, "
                               f"{ev['evals_after_init']} evaluations after the initial population)")
-            row = run.generation(backend, on_evaluated=bar.update)
+            row = run.generation(backend, on_evaluated=bar.update, labelling=labelling)
             snap = run._snap
             gen = st.generation
             atomic_write_text(run.out / "metrics.csv", _metrics_csv(st.rows))

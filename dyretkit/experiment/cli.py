@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 from pathlib import Path
 
@@ -12,6 +11,7 @@ from dyretkit.errors import UserError
 from dyretkit.experiment.design import Experiment
 from dyretkit.experiment.runner import Runner, reap_orphans
 from dyretkit.fsutil import exclusive_lock
+from dyretkit.resources import portable_command
 
 PAPER = "simple,medium,complex,incremental,incremental2,incremental3"
 
@@ -67,7 +67,7 @@ def handle(args: argparse.Namespace) -> int:
     configs = [c.strip() for c in args.configs.split(",") if c.strip()]
     if not configs:
         raise UserError("--configs: no configuration given")
-    command = shlex.join(["dyret", *sys.argv[1:]])
+    command = portable_command(["dyret", *sys.argv[1:]])
     exp = Experiment(configs=configs, reps=args.reps, seed=args.seed, evals=args.evals, init=args.init,
                      snapshot_every=args.snapshot_every)
     if out.exists() and not out.is_dir():

@@ -21,7 +21,7 @@ from dyretkit.resources import resource_dir
 from dyretkit.robot.physics import SimRobot
 from dyretkit.robot.variation import Variation, perturb_state, vary_model
 from dyretkit.schema import Custom, Text, Where, load, record_of, setting
-from dyretkit.userdata import read_yaml
+from dyretkit.userdata import did_you_mean, read_yaml
 
 
 def scenarios_dir() -> Path:
@@ -63,8 +63,9 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if not (text.endswith((".yaml", ".yml")) or path.is_file()):
         path = scenarios_dir() / f"{text}.yaml"
         if not path.is_file():
-            known = ", ".join(["nominal", *shipped_scenarios()])
-            raise UserError(f"--scenario {text}: no such scenario (shipped: {known}; or give a YAML file)")
+            names = ["nominal", *shipped_scenarios()]
+            raise UserError(f"--scenario {text}: no such scenario;{did_you_mean(text, names)} "
+                            f"(shipped: {', '.join(names)}; or give a YAML file)")
     doc = read_yaml(path, "scenario file")
     if not isinstance(doc, dict):
         raise UserError(f"{path}: a scenario is a mapping with {', '.join(record_of(Scenario).fields)}")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 import warnings
 from collections.abc import Callable
@@ -12,6 +11,7 @@ from pathlib import Path
 from dyretkit.cliargs import count, fraction, grid_dims
 from dyretkit.errors import UserError
 from dyretkit.library.location import library_argument
+from dyretkit.resources import portable_command
 
 
 def _warned(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
@@ -51,7 +51,7 @@ def _export_command(args: argparse.Namespace) -> str:
         cmd += ["--grid", f"{args.grid[0]}x{args.grid[1]}"]
     if args.allow_incomplete:
         cmd.append("--allow-incomplete")
-    return shlex.join(cmd)
+    return portable_command(cmd)
 
 
 def _cmd_export(args: argparse.Namespace) -> int:

@@ -32,6 +32,7 @@ from dyretkit.library.primitive import Primitive, PrimitiveLibrary, Spread, spli
 from dyretkit.library.robustness import Suite, grid_cell, load_suite
 from dyretkit.library.writer import write_library
 from dyretkit.procutil import git_commit  # noqa: F401 - also re-exported
+from dyretkit.resources import portable_command, portable_path
 from dyretkit.robot import RobotMeta, load_meta, model_hash
 from dyretkit.userdata import finite_float, finite_range, read_json, read_yaml, shown
 
@@ -59,10 +60,16 @@ def jsonable(value: Any, where: str = "value") -> Any:  # JSON in, JSON out
 
 def command_text(cmd: object) -> str:
     """A recorded command line (a list of arguments or already a string) as one shell-quoted string, so
-    provenance reads the same whichever way the run stored it."""
+    provenance reads the same whichever way the run stored it; its paths as `portable_command` records
+    them (a run made before that kept its machine's)."""
     if isinstance(cmd, list):
-        return shlex.join(str(c) for c in cmd)
-    return str(cmd) if cmd is not None else ""
+        return portable_command([str(c) for c in cmd])
+    if cmd is None:
+        return ""
+    try:
+        return portable_command(shlex.split(str(cmd)))
+    except ValueError:  # not shell syntax: kept as written
+        return str(cmd)
 
 
 def _sha_file(path: Path) -> str:
@@ -348,10 +355,11 @@ def build_library(run_dir: str | Path, name: str, version: str, min_normalized_f
         "scenario_evaluation": split_evaluation(cfg)[1],
         "selection": selection,
         "provenance": {
-            "run": jsonable({k: run[k] for k in RUN_PROVENANCE_KEYS if k in run}, "run.json"),
+            "run": jsonable({k: command_text(run[k]) if k == "command_line" else run[k]
+                             for k in RUN_PROVENANCE_KEYS if k in run}, "run.json"),
             "run_config": jsonable(config, "config.yaml"),
             "export": {"command_line": command_line, "git_commit": git_commit(), "toolkit_version": __version__,
-                       "run_dir": str(run_dir), "archive_sha256": _sha_file(run_dir / "archive.npz")},
+                       "run_dir": portable_path(run_dir), "run_id": Path(run_dir).name, "archive_sha256": _sha_file(run_dir / "archive.npz")},
             "commands": [c for c in (evolve_cmd, command_line) if c],
         },
     }

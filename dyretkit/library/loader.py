@@ -27,7 +27,7 @@ from dyretkit.library import format as fmt
 from dyretkit.library.location import DEFAULT_LIBRARY, library_argument, primitives_dir  # noqa: F401
 from dyretkit.library.primitive import Primitive, PrimitiveLibrary, Spread, evaluation_config
 from dyretkit.robot import RobotMeta, load_meta, model_hash
-from dyretkit.userdata import finite_float, parse_json, printable
+from dyretkit.userdata import did_you_mean, finite_float, parse_json, printable
 
 
 class LibraryWarning(UserWarning):
@@ -39,13 +39,30 @@ def default_library_dir() -> Path:
     return resolve_library_dir(primitives_dir() / DEFAULT_LIBRARY)
 
 
+def library_names() -> list[str]:
+    """The libraries under primitives/ (each a directory of version directories), by name."""
+    root = primitives_dir()
+    return sorted(d.name for d in root.iterdir() if d.is_dir() and not d.name.startswith(".")) \
+        if root.is_dir() else []
+
+
+def _libraries_hint(p: Path) -> str:
+    """For a bare name that is no library: the likely one, and the list of what there is."""
+    if len(p.parts) != 1:
+        return ""
+    names = library_names()
+    return (f";{did_you_mean(p.name, names)} (libraries in primitives/: {', '.join(names) or 'none'}; or give "
+            "a library directory)")
+
+
 def find_library(text: str | Path) -> Path:
     """A library argument as a user writes it (`location.library_argument`: a path, or a library name under
     primitives/), resolved to a version directory, or one line saying neither exists."""
     p = library_argument(text)
     if p.exists():
         return resolve_library_dir(p)
-    raise UserError(f"{text}: no such library directory, nor a library of that name in {primitives_dir()}")
+    raise UserError(f"{text}: no such library directory, nor a library of that name in primitives/"
+                    f"{_libraries_hint(Path(text))}")
 
 
 def _versions(d: Path) -> list[Path]:
@@ -96,7 +113,7 @@ def _names(names: list[str], n: int = 4) -> str:
 
 def _resolve(p: Path) -> Path:
     if not p.exists():
-        raise UserError(f"{p}: no such library directory")
+        raise UserError(f"{p}: no such library directory{_libraries_hint(p)}")
     if p.is_file():
         if p.name in (fmt.MANIFEST, fmt.MANIFEST_SHA):
             return p.parent

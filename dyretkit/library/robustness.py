@@ -23,10 +23,10 @@ from dyretkit.evaluate.result import EvalResult
 from dyretkit.library import format as fmt
 from dyretkit.library.primitive import PrimitiveLibrary
 from dyretkit.procutil import worker_count
-from dyretkit.resources import resource_dir
+from dyretkit.resources import portable_path, resource_dir
 from dyretkit.robot.variation import Variation
 from dyretkit.schema import Custom, Field, ListOf, Maybe, Number, Record, Text, Where
-from dyretkit.userdata import read_yaml
+from dyretkit.userdata import did_you_mean, read_yaml
 
 PERCENTILES = (50, 90)
 
@@ -68,8 +68,8 @@ def suite_path(text: str, option: str = "--suite") -> Path:
             raise UserError(f"{option} {text}: suite file not found")
         return p
     if not fmt.NAME_RE.match(text) or not (suites_dir() / f"{text}.yaml").is_file():
-        raise UserError(f"{option} {text}: unknown suite (known: {', '.join(suite_names()) or 'none'}; "
-                        "or give a .yaml file)")
+        raise UserError(f"{option} {text}: unknown suite;{did_you_mean(text, suite_names())} "
+                        f"(known: {', '.join(suite_names()) or 'none'}; or give a .yaml file)")
     return suites_dir() / f"{text}.yaml"
 
 
@@ -162,7 +162,7 @@ class RobustnessReport:
     def to_dict(self) -> dict:
         """The report as JSON (`--json`)."""
         return {"library": self.library, "version": self.version, "sha256": self.sha256, "suite": self.suite,
-                "suite_path": self.suite_path, "gaits": self.gaits,
+                "suite_path": portable_path(self.suite_path) if self.suite_path else self.suite_path, "gaits": self.gaits,
                 "cell_width": {"turn_rate": self.cell[0], "speed": self.cell[1]},
                 "conditions": [c.to_dict() for c in self.conditions], "evaluations": self.evaluations,
                 "seconds": round(self.seconds, 2), "workers": self.workers}

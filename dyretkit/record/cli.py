@@ -23,7 +23,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "robot's joint names, TFMessage, Twist/TwistStamped, Odometry, Imu); --topic-map decides "
                     "the rest. The summary says what was drawn and what was skipped, per topic.")
     p.add_argument("log", type=Path, metavar="LOG",
-                   help="run.mcap, evolve.mcap, any ROS 2 .mcap, or a directory holding run.mcap or evolve.mcap")
+                   help="run.mcap, evolve.mcap, any ROS 2 .mcap, a directory holding run.mcap or evolve.mcap, or a "
+                        "log root (--log ROOT): its newest run")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--rrd", type=Path, metavar="OUT", help="write this .rrd (default: LOG.replay.rrd beside the log)")
     out.add_argument("--spawn", action="store_true", help="open a Rerun viewer and stream to it")
@@ -42,13 +43,21 @@ def _replay(args: argparse.Namespace) -> int:
 
     topic_map = parse_topic_map(args.topic_map)
     evolve_dir = False
+    if args.log.is_dir() and not (args.log / "run.mcap").is_file() and not (args.log / "evolve.mcap").is_file():
+        from dyretkit.record.recorder import newest_run_dir
+
+        newest = newest_run_dir(args.log)  # a log root (`--log ROOT`): its newest run
+        if newest is not None:
+            print(f"dyret replay: the newest run under {args.log}: {newest.name}", file=sys.stderr)
+            args.log = newest
     if args.log.is_dir():  # a run directory: its run.mcap, or an evolve run's segments
         if (args.log / "run.mcap").is_file():
             args.log = args.log / "run.mcap"
         elif (args.log / "evolve.mcap").is_file():
             evolve_dir = True
         else:
-            raise UserError(f"{args.log}: a directory without run.mcap or evolve.mcap; give the log file")
+            raise UserError(f"{args.log}: a directory without run.mcap, evolve.mcap or runs (run-*/run.mcap); "
+                            "give the log file")
     rrd = args.rrd
     if rrd is None and not args.spawn and not args.connect:
         rrd = args.log / "evolve.replay.rrd" if evolve_dir else args.log.with_suffix(".replay.rrd")

@@ -15,7 +15,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 from matplotlib import colormaps
 
-from dyretkit.clock import now_ns
+from dyretkit.clock import EpochStamps, now_ns
 from dyretkit.errors import UserError
 from dyretkit.fsutil import atomic_path
 from dyretkit.record.mcap_log import McapLog, to_json
@@ -81,6 +81,7 @@ class EvolveLogger:
         self.mcap = McapLog(log_segment(self.run_dir), EVOLVE_TOPICS, metadata=metadata,
                             metadata_name=EVOLVE_METADATA)
         self._stack.callback(self.mcap.close)
+        self.stamps = EpochStamps()  # log times in epoch ns, as a run log's (docs/reference/logs.md)
         self.rec: rr.RecordingStream | None = None
         if rrd is not None:
             tmp = self._stack.enter_context(atomic_path(rrd, follow_links=True))
@@ -102,7 +103,7 @@ class EvolveLogger:
         grid = np.asarray(fitness_grid, dtype=np.float64)
         if grid.ndim != 2:
             raise UserError(f"archive grid must be 2-D (turn, speed), got shape {grid.shape}")
-        t = now_ns()
+        t = self.stamps(now_ns())
         doc = {"gen": int(gen), "evals": int(evals), "stage": stage,
                "metrics": {k: float(v) for k, v in metrics.items()}, "extent": [float(x) for x in extent]}
         self.mcap.write("/evolve/generation", to_json(doc), t)

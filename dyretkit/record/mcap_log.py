@@ -104,6 +104,11 @@ class McapLog:
         if hook is not None:
             hook(t_ns)
 
+    def metadata(self, name: str, values: dict[str, str]) -> None:
+        """A metadata record written now (the run's own is written at open): readers find it by name."""
+        if not self.closed:
+            self._writer.add_metadata(name, {str(k): str(v) for k, v in values.items()})
+
     def attach(self, name: str, media_type: str, data: bytes, t_ns: int) -> None:
         """Store a file in the log (the compiled model), so a log alone is enough to replay it."""
         self._writer.add_attachment(create_time=t_ns, log_time=t_ns, name=name, media_type=media_type, data=data)

@@ -1,7 +1,8 @@
 """The recorder every stage hands its messages to: run.mcap always, a Rerun recording when asked.
 
-The caller's `t_ns` is the one clock: it is the MCAP log time, the ROS header stamp and the Rerun time, so
-the MCAP and the `.rrd` of a run line up exactly. Everything is written from the caller's thread (no
+The caller's `t_ns` (monotonic, or a lockstep simulator's time) becomes one epoch stamp (`clock.EpochStamps`,
+one offset per log, recorded in the `dyret_clock` metadata): it is the MCAP log time, the ROS header stamp
+and the Rerun time, so the MCAP and the `.rrd` of a run line up exactly. Everything is written from the caller's thread (no
 background writer to race with a kill); the periodic flush costs one chunk compression a second.
 """
 
@@ -12,6 +13,7 @@ import functools
 import sys
 import tempfile
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Concatenate, ParamSpec
@@ -19,7 +21,7 @@ from typing import Any, Concatenate, ParamSpec
 import mujoco
 import numpy as np
 
-from dyretkit.clock import now_ns
+from dyretkit.clock import EpochStamps, now_ns, stamped
 from dyretkit.errors import UserError
 from dyretkit.fsutil import atomic_path, exclusive_lock
 from dyretkit.record.cdr import CanFrameEncoder, JointStateEncoder, StampedDoublesEncoder, string_msg
@@ -28,12 +30,61 @@ from dyretkit.record.null import NullRecorder  # noqa: F401 - re-exported (one d
 from dyretkit.record.rerun_log import RerunLog, open_stream, viewer_url
 from dyretkit.record.robot3d import RobotPoser
 from dyretkit.record.robot_topics import RobotTopics
-from dyretkit.record.schemas import LATCHED_TOPICS, MODEL_ATTACHMENT, RUN_METADATA, RUN_TOPICS, WORLD_FRAME
+from dyretkit.record.schemas import (
+    BASE_FRAME,
+    CAN_FRAME,
+    CLOCK_METADATA,
+    LATCHED_TOPICS,
+    MODEL_ATTACHMENT,
+    RUN_METADATA,
+    RUN_TOPICS,
+    WORLD_FRAME,
+)
 from dyretkit.robot import build_model, load_meta
 from dyretkit.robot.state import BodyState, JointState
 
 RUN_LOG = "run.mcap"
+RUN_PREFIX = "run-"  # a run directory under a log root: run-YYYYMMDD-HHMMSS[-N], its name the run's id
 LIVE_BATCH_S = 0.25  # a live viewer gets Rerun batches this often, whatever the MCAP flush period
+
+
+def new_run_dir(root: Path, now: float | None = None) -> Path:
+    """A fresh run directory under the log root `root` (made here, so two runs never get one): named for the
+    start time, `-2`, `-3`, ... when a run already started in that second (docs/reference/logs.md)."""
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(now))
+    root = Path(root)
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"{root}: cannot make the log root ({exc.strerror or exc})") from None
+    if not root.is_dir():
+        raise UserError(f"{root}: not a directory (--log takes a directory the runs go under)")
+    for n in range(1, 1000):
+        run = root / f"{RUN_PREFIX}{stamp}{'' if n == 1 else f'-{n}'}"
+        try:
+            run.mkdir()
+            return run
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise UserError(f"{run}: cannot make the run directory ({exc.strerror or exc})") from None
+    raise UserError(f"{root}: a thousand runs started in the second {stamp}")
+
+
+def newest_run_dir(root: Path) -> Path | None:
+    """The newest run under a log root (names sort by start time), or None if it holds none."""
+    runs = sorted((d for d in Path(root).glob(f"{RUN_PREFIX}*") if (d / RUN_LOG).is_file()),
+                  key=lambda d: _run_order(d.name))
+    return runs[-1] if runs else None
+
+
+def _run_order(name: str) -> tuple[str, int]:
+    """run-20261223-150000-10 after run-20261223-150000-9 (a string sort would put it first)."""
+    base = name.removeprefix(RUN_PREFIX)
+    parts = base.split("-")
+    if len(parts) == 3 and parts[2].isdigit():
+        return "-".join(parts[:2]), int(parts[2])
+    return base, 1
 
 
 def model_bytes(model: mujoco.MjModel) -> bytes:
@@ -56,14 +107,14 @@ def base_metadata(argv: list[str] | None = None, model: mujoco.MjModel | None = 
     name, version and hash). `model_hash` is of the model files; `model_sha256_mjb` of the compiled model."""
     import datetime
     import hashlib
-    import shlex
 
     from dyretkit import __version__
+    from dyretkit.resources import portable_command
     from dyretkit.robot import model_hash
 
     meta = {
         "toolkit_version": __version__,
-        "command_line": shlex.join(sys.argv if argv is None else argv),
+        "command_line": portable_command(sys.argv if argv is None else argv),
         "model_hash": model_hash(),
         "mujoco_version": mujoco.__version__,
         "started_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
@@ -105,12 +156,15 @@ class Recorder(NullRecorder):
                  rerun_connect: str | None = None, model: mujoco.MjModel | None = None,
                  flush_period_s: float = 1.0):
         self.run_dir = Path(run_dir)
+        self._made_dir = not self.run_dir.exists()  # a start that fails removes what it made
         self.joints = load_meta().joints
-        self._joints = JointStateEncoder(self.joints)
-        self._twist = StampedDoublesEncoder(6)
+        self._joints = JointStateEncoder(self.joints, BASE_FRAME)
+        self._twist = StampedDoublesEncoder(6, BASE_FRAME)
+        self.stamps = EpochStamps()
+        self.stamps.on_first = self._clock_metadata
         self._world_twist = StampedDoublesEncoder(6, WORLD_FRAME)
         self._pose = StampedDoublesEncoder(7, WORLD_FRAME)
-        self._can = CanFrameEncoder()
+        self._can = CanFrameEncoder(CAN_FRAME)
         self._stack = contextlib.ExitStack()
         self._lock = threading.Lock()
         self.rerun: RerunLog | None = None
@@ -123,10 +177,12 @@ class Recorder(NullRecorder):
                 self.mcap.abandon()
             with contextlib.suppress(Exception):
                 self._stack.__exit__(*sys.exc_info())
+            self._remove_made()
             raise UserError(f"{self.run_dir / RUN_LOG}: cannot write the log ({exc.strerror or exc})") from None
         except BaseException:
             # a half-opened recorder closes its log and removes its temp .rrd (atomic_path sees the error)
             self._stack.__exit__(*sys.exc_info())
+            self._remove_made()
             raise
 
     def _open(self, metadata: dict[str, str], rrd: Path | None, rerun_connect: str | None,
@@ -144,7 +200,7 @@ class Recorder(NullRecorder):
         self._stack.callback(self.mcap.close)
         self._open_robot_topics(model, metadata)
         if model is not None:
-            self.mcap.attach(MODEL_ATTACHMENT, "application/x-mujoco-mjb", model_bytes(model), now_ns())
+            self.mcap.attach(MODEL_ATTACHMENT, "application/x-mujoco-mjb", model_bytes(model), time.time_ns())
         self._rerun_period = int(min(flush_period_s, LIVE_BATCH_S if rerun_connect else flush_period_s) * 1e9)
         self._rerun_next = now_ns() + self._rerun_period
         if rrd is not None or rerun_connect:
@@ -164,9 +220,16 @@ class Recorder(NullRecorder):
         self.mcap.on_first = self.robot_topics.start
         self._stack.callback(self.robot_topics.close)  # before the MCAP closes (LIFO)
 
+    def _clock_metadata(self, offset_ns: int, first_ns: int) -> None:
+        """At the first stamp: how this log's stamps relate to the loop's clock (subtract `offset_ns` from a
+        stamp to get the caller's time back: monotonic, or simulated in lockstep)."""
+        self.mcap.metadata(CLOCK_METADATA, {"stamps": "epoch", "offset_ns": str(offset_ns),
+                                            "first_source_ns": str(first_ns)})
+
     # -- channels ------------------------------------------------------------------------------------
     # Encoded by dyretkit.record.cdr (byte-identical to mcap_ros2, a tenth of the cost; tested).
     @_locked
+    @stamped
     def command(self, t_ns: int, speed: float, turn_rate: float) -> None:
         self.mcap.write_cdr("/command", self._twist(t_ns, speed, 0.0, 0.0, 0.0, 0.0, turn_rate), t_ns)
         if self.rerun:
@@ -174,6 +237,7 @@ class Recorder(NullRecorder):
         self._tick()
 
     @_locked
+    @stamped
     def achieved(self, t_ns: int, speed: float, turn_rate: float) -> None:
         self.mcap.write_cdr("/achieved", self._twist(t_ns, speed, 0.0, 0.0, 0.0, 0.0, turn_rate), t_ns)
         if self.rerun:
@@ -181,6 +245,7 @@ class Recorder(NullRecorder):
         self._tick()
 
     @_locked
+    @stamped
     def switch(self, t_ns: int, from_id: str | None, to_id: str, info: dict) -> None:
         self.mcap.write_cdr("/primitive/switch", string_msg(json_text({"from": from_id, "to": to_id, **info})),
                             t_ns)
@@ -189,6 +254,7 @@ class Recorder(NullRecorder):
         self._tick()
 
     @_locked
+    @stamped
     def setpoints(self, t_ns: int, position: np.ndarray) -> None:
         position = np.asarray(position, dtype=np.float64)
         self.mcap.write_cdr("/joint_setpoints", self._joints(t_ns, position), t_ns)
@@ -198,6 +264,7 @@ class Recorder(NullRecorder):
         self._tick()
 
     @_locked
+    @stamped
     def joint_state(self, t_ns: int, state: JointState) -> None:
         self.mcap.write_cdr("/joint_states", self._joints(t_ns, state.position, state.velocity, state.effort),
                             t_ns)
@@ -210,6 +277,7 @@ class Recorder(NullRecorder):
         self._tick()
 
     @_locked
+    @stamped
     def body(self, t_ns: int, body: BodyState) -> None:
         p, q = body.position, body.quaternion
         v, w = body.linear_velocity, body.angular_velocity
@@ -221,6 +289,7 @@ class Recorder(NullRecorder):
         self._tick()
 
     @_locked
+    @stamped
     def event(self, t_ns: int, kind: str, info: dict) -> None:
         self.mcap.write_cdr("/events", string_msg(json_text({"kind": kind, **info})), t_ns)
         self.robot_topics.diagnostics.event(kind, info)
@@ -229,6 +298,7 @@ class Recorder(NullRecorder):
         self._tick()
 
     @_locked
+    @stamped
     def loop_timing(self, t_ns: int, period_ns: int, jitter_ns: int, overrun: bool) -> None:
         text = f'{{"period_ns":{int(period_ns)},"jitter_ns":{int(jitter_ns)},"overrun":{"true" if overrun else "false"}}}'
         self.mcap.write_cdr("/loop_timing", string_msg(text), t_ns)
@@ -238,6 +308,7 @@ class Recorder(NullRecorder):
         self._tick()
 
     @_locked
+    @stamped
     def can_frame(self, t_ns: int, arbitration_id: int, data: bytes, is_rx: bool, is_fd: bool = False) -> None:
         self.mcap.write_cdr("/can/frames", self._can(t_ns, int(arbitration_id), bool(is_rx), bool(is_fd),
                                                      bytes(data)), t_ns)
@@ -245,6 +316,7 @@ class Recorder(NullRecorder):
         self._tick()
 
     @_locked
+    @stamped
     def adaptation(self, t_ns: int, summary: dict) -> None:
         """The adaptation's posterior after an update (dyretkit.runtime.adaptation.Adaptation.summary)."""
         self.mcap.write_cdr("/adaptation", string_msg(json_text(summary)), t_ns)
@@ -281,6 +353,30 @@ class Recorder(NullRecorder):
         with contextlib.suppress(Exception):
             self._stack.close()
         self.rerun = None
+
+    def _remove_made(self) -> None:
+        """After a start that failed: the log this recorder began and the directory it made go again."""
+        if getattr(self, "mcap", None) is not None:
+            with contextlib.suppress(OSError):
+                (self.run_dir / RUN_LOG).unlink()
+        if self._made_dir:
+            with contextlib.suppress(OSError):  # not empty (someone else's file): it stays
+                self.run_dir.rmdir()
+
+    def discard(self) -> None:
+        """Undo a recorder whose run never started (a later part of the start-up failed): nothing it began is
+        left behind, no log, no lock, no directory it made, no .rrd."""
+        with self._lock:
+            if self.closed:
+                return
+            self.closed = True
+            if self.failed is None:
+                self.mcap.abandon()
+                with contextlib.suppress(Exception):
+                    err = RuntimeError("the start failed")
+                    self._stack.__exit__(RuntimeError, err, None)  # atomic_path drops the temp .rrd
+            self.rerun = None
+            self._remove_made()
 
     def close(self) -> None:
         """Idempotent; call it in `finally` (or use the recorder as a context manager). A failed recorder

@@ -18,7 +18,7 @@ from mcap_ros2._dynamic import serialize_dynamic
 
 from dyretkit.record.cdr import TFMessageEncoder, string_msg
 from dyretkit.record.mcap_log import NS, header
-from dyretkit.record.schemas import MSGDEFS, RUN_TOPICS, WORLD_FRAME
+from dyretkit.record.schemas import BASE_FRAME, MSGDEFS, RUN_TOPICS, WORLD_FRAME
 from dyretkit.robot.urdf import RobotDescription, robot_description
 
 DIAG_PERIOD_NS = NS  # one DiagnosticArray per second of log time, as ROS's diagnostic_updater publishes
@@ -121,7 +121,7 @@ class Diagnostics:
         status = [self._loop_status(), self._bus_status(), self._runtime_status()]
         self.next_t = t_ns + DIAG_PERIOD_NS
         self._reset_window()
-        return {"header": header(t_ns), "status": status}
+        return {"header": header(t_ns, BASE_FRAME), "status": status}
 
     @staticmethod
     def _status(level: int, name: str, message: str, values: dict) -> dict:

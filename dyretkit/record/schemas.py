@@ -8,6 +8,8 @@ with no extra package. Only the raw CAN frame has no standard ROS 2 type that ho
 
 from __future__ import annotations
 
+from dyretkit.robot.frames import BASE_LINK, WORLD
+
 _SEP = "=" * 80 + "\n"
 
 _TIME = "int32 sec\nuint32 nanosec\n"
@@ -101,4 +103,7 @@ EVOLVE_TOPICS: dict[str, str] = {
 
 RUN_METADATA = "dyret_run"          # MCAP metadata record name for the run's key/values
 MODEL_ATTACHMENT = "model.mjb"      # the exact MuJoCo model of the run (binary MJB), when the recorder had it
-WORLD_FRAME = "world"
+WORLD_FRAME = WORLD  # the simulator's fixed frame (dyretkit/robot/frames.py)
+BASE_FRAME = BASE_LINK  # the chassis; every stamped message of the robot itself is in it
+CAN_FRAME = "can"  # /can/frames: the bus, not a place (a header must name something)
+CLOCK_METADATA = "dyret_clock"  # the MCAP metadata record of the stamps' offset (docs/reference/logs.md)

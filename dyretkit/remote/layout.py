@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from dyretkit.remote import topics
+from dyretkit.robot.frames import BASE_LINK
 
 if TYPE_CHECKING:
     import foxglove.layouts as fl
@@ -76,7 +77,7 @@ def build() -> fl.Layout:
     robot3d = fl.ThreeDeeConfig(
         # the view follows the chassis: `base` is the URDF's root, so this works on the real robot (no
         # world frame, /tf has only the joints) as on the simulator (world -> base from /tf as well)
-        follow_tf="base", follow_mode="follow-position",
+        follow_tf=BASE_LINK, follow_mode="follow-position",
         # 30-odd link frames would hide the robot under their axes: off, one click in the panel turns them on
         scene=fl.BaseRendererSceneSettings(transforms=fl.BaseRendererTransforms(visible=False)),
         topics={

@@ -15,11 +15,12 @@ from typing import Any, Protocol
 import mujoco
 import numpy as np
 
+from dyretkit.clock import EpochStamps, stamped
 from dyretkit.record.cdr import JointStateEncoder, StampedDoublesEncoder, string_msg
 from dyretkit.record.mcap_log import json_text
 from dyretkit.record.null import RecorderLike
 from dyretkit.record.robot_topics import RobotTopics
-from dyretkit.record.schemas import LATCHED_TOPICS, MSGDEFS, RUN_TOPICS, WORLD_FRAME
+from dyretkit.record.schemas import BASE_FRAME, LATCHED_TOPICS, MSGDEFS, RUN_TOPICS, WORLD_FRAME
 from dyretkit.robot import build_model, load_meta
 from dyretkit.robot.state import BodyState, JointState
 
@@ -71,12 +72,14 @@ class LiveStream:
     """The recorder interface (dyretkit.record.NullRecorder's methods), published instead of written."""
 
     def __init__(self, sinks: Iterable[Sink], topics: Iterable[str] = LIVE_TOPICS,
-                 model: mujoco.MjModel | None = None):
+                 model: mujoco.MjModel | None = None, stamps: EpochStamps | None = None):
         """`model`: the run's compiled model (its leg lengths), as the recorder gets it; the URDF and /tf
-        are made from it by the recorder's own RobotTopics."""
+        are made from it by the recorder's own RobotTopics. `stamps`: the run log's, so a live message and
+        its logged copy carry one stamp (a stream of its own otherwise)."""
         self.joints = load_meta().joints
-        self._joints = JointStateEncoder(self.joints)
-        self._twist = StampedDoublesEncoder(6)
+        self.stamps = stamps if stamps is not None else EpochStamps()
+        self._joints = JointStateEncoder(self.joints, BASE_FRAME)
+        self._twist = StampedDoublesEncoder(6, BASE_FRAME)
         self._world_twist = StampedDoublesEncoder(6, WORLD_FRAME)
         self._pose = StampedDoublesEncoder(7, WORLD_FRAME)
         self._pub: dict[str, list[Publish]] = {}
@@ -113,24 +116,29 @@ class LiveStream:
             p(data, t_ns)
         self.sent[topic] += 1
 
+    @stamped
     def command(self, t_ns: int, speed: float, turn_rate: float) -> None:
         """The commanded velocity on /command, as the log encodes it."""
         self._send("/command", self._twist(t_ns, speed, 0.0, 0.0, 0.0, 0.0, turn_rate), t_ns)
 
+    @stamped
     def achieved(self, t_ns: int, speed: float, turn_rate: float) -> None:
         """The delivered velocity on /achieved."""
         self._send("/achieved", self._twist(t_ns, speed, 0.0, 0.0, 0.0, 0.0, turn_rate), t_ns)
 
+    @stamped
     def switch(self, t_ns: int, from_id: str | None, to_id: str, info: dict) -> None:
         """A primitive switch on /primitive/switch."""
         self._send("/primitive/switch", string_msg(json_text({"from": from_id, "to": to_id, **info})), t_ns)
 
+    @stamped
     def setpoints(self, t_ns: int, position: np.ndarray) -> None:
         """Joint setpoints on /joint_setpoints (the latched topics go out first, at the first message)."""
         if not self._started:
             self._start(t_ns)
         self._send("/joint_setpoints", self._joints(t_ns, position), t_ns)
 
+    @stamped
     def joint_state(self, t_ns: int, state: JointState) -> None:
         """Measured joints on /joint_states, and /tf from them only while someone subscribes to /tf (computing
         it for nobody doubled the stream's cost per tick)."""
@@ -140,6 +148,7 @@ class LiveStream:
         if self.robot is not None and self._wanted("/tf"):
             self.robot.joints(t_ns, state.position)
 
+    @stamped
     def body(self, t_ns: int, body: BodyState) -> None:
         """The chassis pose and twist, and the base transform on /tf while /tf is wanted."""
         p, q = body.position, body.quaternion
@@ -149,19 +158,23 @@ class LiveStream:
         if self.robot is not None and self._wanted("/tf"):
             self.robot.base(t_ns, p, q)
 
+    @stamped
     def event(self, t_ns: int, kind: str, info: dict) -> None:
         """An event on /events."""
         self._send("/events", string_msg(json_text({"kind": kind, **info})), t_ns)
 
+    @stamped
     def status(self, t_ns: int, state: str, remote: dict) -> None:
         """The runtime state and the gate's counters on /dyret/state and /dyret/remote, for the layout's
         status panel."""
         self._send("/dyret/state", string_msg(state), t_ns)
         self._send("/dyret/remote", string_msg(json_text(remote)), t_ns)
 
+    @stamped
     def loop_timing(self, t_ns: int, period_ns: int, jitter_ns: int, overrun: bool) -> None:
         """Not a live topic (`LIVE_TOPICS`): the loop's timing is kept by the run log."""
 
+    @stamped
     def can_frame(self, t_ns: int, arbitration_id: int, data: bytes, is_rx: bool, is_fd: bool = False) -> None:
         """Not a live topic: raw CAN frames are kept by the run log."""
 

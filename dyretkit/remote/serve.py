@@ -18,6 +18,7 @@ import sys
 import threading
 from collections.abc import Callable
 from types import FrameType
+from typing import Any
 
 from dyretkit.clock import now_ns
 from dyretkit.errors import UserError
@@ -111,13 +112,10 @@ class Server:
         self.args = args
         # --adapt --adaptation FILE: loaded (or refused) now, learned in the worker thread, saved at the end
         self.adaptation = _adaptation(args, self.library, self.cfg)
-        if args.bus == "can" and args.emulate:
-            raise UserError("--emulate runs the emulator in lockstep (simulated time); dyret serve needs the "
-                            "wall clock: use --bus loopback, or the real robot's bus")
         self.bus = _bus(args, self.library, self.cfg.period_s)
         if self.bus.lockstep:  # a backend on simulated time would serve a robot faster than the wall clock
             raise UserError(f"bus '{self.bus.name}' runs in lockstep (simulated time); dyret serve needs the wall clock")
-        self.recorder = _recorder(args, self.library, self.bus, self.cfg)
+        self.recorder: Any = None  # made last: a start that fails (a port taken) writes no log
         self.links: list[FoxgloveLink | ZenohLink] = []
         self.foxglove: FoxgloveLink | None = None
         self.zenoh: ZenohLink | None = None
@@ -132,8 +130,10 @@ class Server:
                 listen, connect = zenoh_endpoints(args)
                 self.zenoh = ZenohLink(self.gate, listen, connect, args.namespace)
                 self.links.append(self.zenoh)
-            # the robot the viewers draw: the run's leg lengths, as in the log's URDF
-            self.live = LiveStream(self.links, model=build_model(*_extensions(args, self.library)))
+            self.recorder = _recorder(args, self.library, self.bus, self.cfg, notice=notice)
+            # the robot the viewers draw: the run's leg lengths, as in the log's URDF; the log's stamps
+            self.live = LiveStream(self.links, model=build_model(*_extensions(args, self.library)),
+                                   stamps=getattr(self.recorder, "stamps", None))
             self.tee = Tee(self.recorder, self.live)
             from dyretkit.runtime.runtime import Runtime
 
@@ -185,7 +185,8 @@ class Server:
     def close(self) -> None:
         """Undo a start-up that never ran (the bus was not opened)."""
         self._close_links()
-        self.recorder.close()
+        if self.recorder is not None:
+            self.recorder.discard()  # a run that never started leaves no log behind
 
     def _close_links(self) -> None:
         for link in reversed(self.links):

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from dyretkit.errors import UserError
+from dyretkit.robot.frames import BASE_LINK
 from dyretkit.robot.metadata import RobotMeta, load_meta
 
 ROBOT_NAME = "dyret"
@@ -130,7 +131,7 @@ def robot_description(model: mujoco.MjModel, meta: RobotMeta | None = None) -> R
     roots = [b for b in range(1, model.nbody) if model.body_parentid[b] == 0]
     if len(roots) != 1:
         raise UserError(f"URDF: expected one body under the world, found {len(roots)}")
-    root = body_names[roots[0]]
+    body_names[roots[0]] = root = BASE_LINK  # REP 105's name for the chassis; the MJCF calls it `base`
     joint_of: dict[str, UrdfJoint] = {}
     fixed: list[UrdfFrame] = []
     lower = dict(zip(meta.joints, meta.lower, strict=True))
@@ -142,7 +143,7 @@ def robot_description(model: mujoco.MjModel, meta: RobotMeta | None = None) -> R
     for b in range(1, model.nbody):
         name, parent = body_names[b], int(model.body_parentid[b])
         if parent == 0:
-            continue  # the free-floating chassis: its pose is `world -> base` on /tf
+            continue  # the free-floating chassis: its pose is `world -> base_link` on /tf
         jnts = [j for j in range(model.njnt) if model.jnt_bodyid[j] == b]
         if len(jnts) > 1 or (jnts and model.jnt_type[jnts[0]] != mujoco.mjtJoint.mjJNT_HINGE):
             raise UserError(f"URDF: body '{name}' needs at most one hinge joint (DyRET's MJCF, docs/model.md)")

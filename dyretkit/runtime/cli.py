@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import re
@@ -36,7 +37,7 @@ def add_runtime_options(p: argparse.ArgumentParser, script: bool = True) -> None
     script and its clock (its commands come from outside, in real time)."""
     p.add_argument("--library", metavar="PATH", default=None,
                    help="library name under primitives/ or directory "
-                        f"(default: newest version under {DEFAULT_LIBRARY})")
+                        f"(default: the newest version of {DEFAULT_LIBRARY_NAME})")
     p.add_argument("--bus", choices=("loopback", "can"), default="loopback",
                    help="loopback: the MuJoCo robot in this process (default); "
                         "can: python-can, see the CAN options")
@@ -69,11 +70,18 @@ def add_runtime_options(p: argparse.ArgumentParser, script: bool = True) -> None
     c.add_argument("--femur-mm", type=float, default=None, help="loopback leg extension (default: the library's)")
     c.add_argument("--tibia-mm", type=float, default=None, help="loopback leg extension (default: the library's)")
     k = p.add_argument_group("CAN (--bus can; the bus itself: python-can's flags, below)")
-    k.add_argument("--emulate", action="store_true", help="run the firmware emulator (MuJoCo) on the bus")
+    if script:  # the emulator runs in lockstep (simulated time): dyret serve lives on the wall clock
+        k.add_argument("--emulate", action="store_true", help="run the firmware emulator (MuJoCo) on the bus")
+    else:
+        p.set_defaults(emulate=False)
     k.add_argument("--can-log", metavar="FILE", default=None, help="write every frame (.asc/.blf/.log)")
     o = p.add_argument_group("output")
     o.add_argument("--json", action="store_true", help="print the report as one JSON object")
-    o.add_argument("--log", metavar="DIR", default=None, help="record the run (run.mcap) into DIR")
+    logs = o.add_mutually_exclusive_group()
+    logs.add_argument("--log", metavar="ROOT", default=None,
+                      help="record the run (run.mcap) into a new directory ROOT/run-<start time> (one per run)")
+    logs.add_argument("--log-dir", metavar="DIR", default=None,
+                      help="record the run into DIR itself, which must not hold a run log yet")
     o.add_argument("--rrd", metavar="FILE", default=None, help="also write a Rerun recording")
     o.add_argument("--rerun-connect", metavar="ADDR", default=None, help="stream live to a Rerun viewer")
     if script:
@@ -136,17 +144,28 @@ def _bus(args, library, period_s: float):
                     control_period_s=period_s, **extra)
 
 
-def _recorder(args, library, bus, cfg):
+def log_requested(args: argparse.Namespace) -> bool:
+    """Whether the run is recorded: `--log ROOT` or `--log-dir DIR`."""
+    return getattr(args, "log", None) is not None or getattr(args, "log_dir", None) is not None
+
+
+def _recorder(args, library, bus, cfg, notice=None):
+    """The run's recorder; its directory is made here, the last step of a start (docs/reference/logs.md):
+    `--log ROOT` a new ROOT/run-<start time>, `--log-dir DIR` DIR itself."""
     from dyretkit.runtime.recording import NullRecorder, Recorder
 
-    if args.log is None:
+    if not log_requested(args):
         if args.rrd or args.rerun_connect:
-            raise UserError("--rrd and --rerun-connect need --log DIR (run.mcap is the source of truth)")
+            raise UserError("--rrd and --rerun-connect need --log ROOT or --log-dir DIR "
+                            "(run.mcap is the source of truth)")
         return NullRecorder()
     if Recorder is None:
         raise UserError("--log needs dyretkit.record, which is not installed in this build")
-    from dyretkit.record.recorder import base_metadata  # where Recorder comes from too; typed, not lazy
+    from dyretkit.record.recorder import base_metadata, new_run_dir  # typed, not lazy
     from dyretkit.robot import build_model
+
+    run_dir = Path(args.log_dir) if args.log_dir is not None else new_run_dir(Path(args.log))
+    args.run_dir = run_dir  # where the exit status points a reader whose log stopped
 
     femur_mm, tibia_mm = _extensions(args, library)
     model = build_model(femur_mm, tibia_mm)
@@ -154,9 +173,17 @@ def _recorder(args, library, bus, cfg):
     meta.update({"library": library.name, "library_version": library.version,
                  "library_sha256": str(library.sha256), "bus": args.bus, "femur_mm": str(femur_mm),
                  "tibia_mm": str(tibia_mm), "rate_hz": str(cfg.rate_hz), "closed_loop": str(cfg.closed_loop),
-                 "adapt": str(cfg.adapt), "scenario": str(args.scenario or "nominal")})
-    return Recorder(Path(args.log), metadata=meta, rrd=Path(args.rrd) if args.rrd else None,
-                    rerun_connect=args.rerun_connect, model=model)
+                 "adapt": str(cfg.adapt), "scenario": str(args.scenario or "nominal"), "run_id": run_dir.name})
+    try:
+        recorder = Recorder(run_dir, metadata=meta, rrd=Path(args.rrd) if args.rrd else None,
+                            rerun_connect=args.rerun_connect, model=model)
+    except BaseException:
+        if args.log_dir is None:  # the directory new_run_dir made: a start that failed leaves nothing
+            with contextlib.suppress(OSError):
+                run_dir.rmdir()
+        raise
+    (notice or (lambda m: print(f"dyret: {m}", file=sys.stderr)))(f"logging to {run_dir}")
+    return recorder
 
 
 def check_outputs(args: argparse.Namespace) -> None:
@@ -165,7 +192,7 @@ def check_outputs(args: argparse.Namespace) -> None:
     can be written to is refused now rather than after the run, naming the file (it was blamed on the
     run log, and left a torn one behind)."""
     if getattr(args, "rrd", None):
-        log = (Path(args.log) / "run.mcap",) if getattr(args, "log", None) else ()
+        log = (Path(args.log_dir) / "run.mcap",) if getattr(args, "log_dir", None) else ()
         check_output(args.rrd, "Rerun recording", RERUN_MAGIC, log)
     if getattr(args, "can_log", None):
         check_output(args.can_log, "CAN log")
@@ -241,10 +268,13 @@ def run_command(args: argparse.Namespace) -> int:
                file=sys.stderr, desc="dyret run")
     close_error = None
     try:
-        recorder = _recorder(args, library, bus, cfg)
+        def notice(m: str) -> None:
+            tqdm.write(f"dyret: {m}", file=sys.stderr)
+
+        recorder = _recorder(args, library, bus, cfg, notice=notice)
         try:
-            report = play(library, bus, script, cfg, recorder=recorder, progress=bar,
-                          on_notice=lambda m: tqdm.write(f"dyret: {m}", file=sys.stderr), adaptation=adaptation)
+            report = play(library, bus, script, cfg, recorder=recorder, progress=bar, on_notice=notice,
+                          adaptation=adaptation)
         finally:
             try:
                 recorder.close()
@@ -259,10 +289,10 @@ def run_command(args: argparse.Namespace) -> int:
         print(json.dumps(json_report(report), indent=1))
     else:
         print(format_text(report))
-    return _exit_status(report, args.log, close_error)
+    return _exit_status(report, getattr(args, "run_dir", None), close_error)
 
 
-def _exit_status(report: dict, log: str | None, close_error: str | None) -> int:
+def _exit_status(report: dict, log: Path | None, close_error: str | None) -> int:
     """0 for a run that ended where it should; 1, with one line each on stderr, for a run that ended in
     a fault or an e-stop, or whose log stopped (the run itself went on: docs/runtime.md)."""
     from dyretkit.userdata import printable
@@ -275,7 +305,7 @@ def _exit_status(report: dict, log: str | None, close_error: str | None) -> int:
     logging = report.get("logging") or {}
     error = logging.get("error") or close_error
     if error:
-        assert log is not None, "only a run with --log DIR has a log that can stop"
+        assert log is not None, "only a run with a log has a log that can stop"
         at = logging.get("stopped_at_s")
         when = f" at {at:.2f} s" if at is not None else " while closing the log"
         print(f"dyret: logging stopped{when} ({printable(error, 200)}); {Path(log) / 'run.mcap'} ends there "

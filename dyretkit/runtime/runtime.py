@@ -244,14 +244,16 @@ class Runtime:
 
     # -- driving the loop ----------------------------------------------------------------------------
     def spin(self, duration_s: float, before: Callable[[float], None] | None = None,
-             progress: Any = None) -> int:
+             progress: Any = None, end_on_latch: bool = False) -> int:
         """Run the control loop for `duration_s` (simulated in lockstep, wall-clock otherwise).
 
         Without `before`, the command in force when the spin starts is held for its whole length: the
         caller is blocked in here and cannot re-issue it, so the dead-man timeout could only fire as a false
         alarm (`rt.command(0.05, 0.0); rt.spin(5.0)` walks for 5 s). With `before(t)` the callback is the
         controller and the timeout applies. If `before` raises, the robot ramps to rest, disarms and
-        latches a fault, and then the exception is raised here."""
+        latches a fault, and then the exception is raised here. With `end_on_latch` the spin ends as soon as
+        a fault or an e-stop has latched and the robot is disarmed (a script has nothing left to do: `dyret
+        run` on a bus whose firmware never answers stopped after 100 ms, then ticked out its duration)."""
         n = int(round(duration_s * self.cfg.rate_hz))
         failed: list[Exception] = []
         if before is None:
@@ -274,7 +276,7 @@ class Runtime:
                         self._software_fault(f"the command callback raised {describe(exc)}")
 
         def until() -> bool:
-            return bool(failed) and not self.sm.armed
+            return (bool(failed) or end_on_latch and self.sm.latched) and not self.sm.armed
 
         done = self.loop.run(n, before=step, until=until, progress=GuardedProgress(progress))
         if failed:
@@ -724,7 +726,7 @@ def play(library: PrimitiveLibrary, bus: Bus, script: Script, config: RuntimeCon
             s = script.at(t)
             rt.command(s.speed, s.turn_rate, s.label)
 
-        rt.spin(script.end, before=before, progress=progress)
+        rt.spin(script.end, before=before, progress=progress, end_on_latch=True)
         report = rt.report()
     if rt.sm.latched and not report["final_reason"]:  # the stop in close() faulted: the report says so
         report.update(final_state=rt.sm.state.value, final_reason=rt.sm.reason)
