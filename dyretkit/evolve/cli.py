@@ -11,15 +11,18 @@ from dyretkit.cliargs import count, positive_int, seed
 from dyretkit.errors import UserError
 from dyretkit.resources import portable_command
 
+DEFAULT_CONFIG = "quick"
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add `dyret evolve`."""
     p = sub.add_parser("evolve", help="evolve a gait repertoire (MAP-Elites with incremental upgrades)",
                        description="Evolve a repertoire of gaits with MAP-Elites and incremental layout upgrades. "
-                                   "With no arguments: the 'quick' config (about 6 minutes on 2 cores).")
-    p.add_argument("--config", default=None, metavar="NAME|FILE",
-                   help="simple, medium, complex, incremental, incremental2, incremental3, quick (default), "
-                        "or a YAML file")
+                                   f"With no arguments: the '{DEFAULT_CONFIG}' config (about 6 minutes on 2 cores).")
+    from dyretkit.evolve.config import CONFIG_NAMES  # the names the loader takes: help cannot drift from them
+
+    names = ", ".join(f"{n} (default)" if n == DEFAULT_CONFIG else n for n in CONFIG_NAMES)
+    p.add_argument("--config", default=None, metavar="NAME|FILE", help=f"{names}, or a YAML file")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="run directory (default runs/evolve-<config>-<timestamp>)")
     p.add_argument("--evals", type=count, default=None, metavar="N",
@@ -54,7 +57,7 @@ def handle(args: argparse.Namespace) -> int:
         if not out.is_dir():
             raise UserError(f"--resume {out}: no such run directory")
     else:
-        cfg = load_config(args.config or "quick", evals=args.evals, init=args.init, seed=args.seed)
+        cfg = load_config(args.config or DEFAULT_CONFIG, evals=args.evals, init=args.init, seed=args.seed)
         out = Path(args.out) if args.out else Path("runs") / f"evolve-{cfg.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     t0 = time.perf_counter()
     res = run_evolution(cfg, out, workers=args.workers, dask_address=args.dask, resume=bool(args.resume),

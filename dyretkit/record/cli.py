@@ -31,7 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     out.add_argument("--connect", metavar="ADDRESS", help="stream to a running viewer (host:port or rerun+http URL)")
     p.add_argument("--topic-map", action="append", metavar="TOPIC=ROLE", default=None,
                    help="draw TOPIC as ROLE (repeatable): joint_states, joint_setpoints, command, achieved, "
-                        "body_pose, odometry, imu, primitive_switch, events, loop_timing, or skip")
+                        "body_pose, odometry, imu, primitive_switch, events, loop_timing, adaptation, or skip")
     p.add_argument("--femur-mm", type=float, default=None,
                    help="leg extension for the 3D model when the log carries none (default: from the log)")
     p.add_argument("--tibia-mm", type=float, default=None, help="as --femur-mm")

@@ -8,6 +8,7 @@ import json
 import math
 import re
 import sys
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -62,8 +63,8 @@ def add_runtime_options(p: argparse.ArgumentParser, script: bool = True) -> None
     c.add_argument("--adaptation", metavar="FILE", default=None,
                    help="with --adapt: start from what FILE learned (if it exists) and save to it at the end")
     c.add_argument("--scenario", metavar="NAME|FILE", default=None,
-                   help="simulated robot (loopback, or CAN --emulate) with a physics change: a name under "
-                        "sim/scenarios/ or a YAML file")
+                   help=f"simulated robot ({'loopback, or CAN --emulate' if script else 'loopback'}) with a physics "
+                        "change: a name under sim/scenarios/ or a YAML file")
     c.add_argument("--blend", type=float, default=None, metavar="S", help="switch cross-fade window, s")
     if script:
         c.add_argument("--realtime", action="store_true", help="loopback: run at wall-clock speed")
@@ -248,6 +249,19 @@ def _flag(setting: str) -> str:
     return _FLAG_OF.get(setting, "--" + setting.replace("_", "-"))
 
 
+class RunWarning(UserWarning):
+    """A run that will do less than its command asks (printed as one `dyret: warning:` line)."""
+
+
+def warn_short_run(end_s: float, cfg: RuntimeConfig) -> None:
+    """A run that ends while the robot is still arming cannot walk: say so before it starts, not only as
+    "final state: arming" after it."""
+    if 0 < end_s < cfg.ramp_s:
+        warnings.warn(RunWarning(f"the run ({end_s:g} s) ends before the arming ramp does ({cfg.ramp_s:g} s): "
+                                 f"the robot will not walk; give --duration over {cfg.ramp_s + 0.5:g} s"),
+                      stacklevel=2)
+
+
 def run_command(args: argparse.Namespace) -> int:
     """`dyret run`: check the library and the options before any bus or log exists, play the script, print the
     report; exit 1 for a run that ended in a fault or an e-stop or whose log stopped."""
@@ -259,6 +273,7 @@ def run_command(args: argparse.Namespace) -> int:
 
     cfg = runtime_config(args)
     script = _script(args)
+    warn_short_run(script.end, cfg)
     library = _library(args.library)
     check_library(library, cfg.period_s)  # before a bus or a log exists (Runtime checks again)
     adaptation = _adaptation(args, library, cfg)  # a bad or foreign file is refused before anything runs
