@@ -7,6 +7,7 @@ offset fixed at the first stamp (docs/reference/logs.md, docs/decisions/0017).""
 from __future__ import annotations
 
 import functools
+import threading
 import time
 from collections.abc import Callable
 from typing import Concatenate, ParamSpec, Protocol, TypeVar
@@ -33,13 +34,20 @@ class EpochStamps:
     def __init__(self) -> None:
         self.offset_ns: int | None = None
         self.on_first: Callable[[int, int], None] | None = None  # (offset_ns, first caller time): e.g. metadata
+        self._first = threading.Lock()  # two threads' first stamps (a CAN receive thread, the loop) agree
 
     def __call__(self, t_ns: int) -> int:
-        if self.offset_ns is None:
-            self.offset_ns = time.time_ns() - int(t_ns)
-            if self.on_first is not None:
-                self.on_first(self.offset_ns, int(t_ns))
-        return to_epoch_ns(t_ns, self.offset_ns)
+        offset: int | None = self.offset_ns
+        if offset is None:
+            with self._first:
+                fixed_here = self.offset_ns is None
+                if self.offset_ns is None:
+                    self.offset_ns = time.time_ns() - int(t_ns)
+                offset = self.offset_ns
+            assert offset is not None
+            if fixed_here and self.on_first is not None:  # outside the lock: the hook may take the log's own
+                self.on_first(offset, int(t_ns))
+        return to_epoch_ns(t_ns, offset)
 
 
 class _Stamped(Protocol):

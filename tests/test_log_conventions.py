@@ -173,3 +173,18 @@ def test_a_log_with_the_old_conventions_still_replays(tmp_path, capsys):
 def test_log_and_log_dir_exclude_each_other(argv, capsys):
     assert main(["run", "--speed", "0", "--quiet", *argv]) == 2
     assert "not allowed with argument" in capsys.readouterr().err
+
+
+def test_epoch_stamps_keep_the_callers_intervals_and_fix_one_offset_at_the_first_stamp():
+    from dyretkit.clock import EpochStamps
+
+    seen = []
+    stamps = EpochStamps()
+    stamps.on_first = lambda offset, first: seen.append((offset, first))
+    before = time.time_ns()
+    a = stamps(0)  # a lockstep simulator's clock starts at zero
+    b = stamps(10_000_000)
+    assert before <= a <= time.time_ns() and b - a == 10_000_000
+    assert seen == [(stamps.offset_ns, 0)]  # told once
+    stamps(20_000_000)
+    assert len(seen) == 1

@@ -166,7 +166,7 @@ class Recorder(NullRecorder):
         self._pose = StampedDoublesEncoder(7, WORLD_FRAME)
         self._can = CanFrameEncoder(CAN_FRAME)
         self._stack = contextlib.ExitStack()
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # re-entered by _clock_metadata, which a live stream sharing the stamps may call
         self.rerun: RerunLog | None = None
         self.closed = False
         self.failed: str | None = None  # why logging stopped ("OSError: [Errno 28] ..."), once it has
@@ -223,8 +223,9 @@ class Recorder(NullRecorder):
     def _clock_metadata(self, offset_ns: int, first_ns: int) -> None:
         """At the first stamp: how this log's stamps relate to the loop's clock (subtract `offset_ns` from a
         stamp to get the caller's time back: monotonic, or simulated in lockstep)."""
-        self.mcap.metadata(CLOCK_METADATA, {"stamps": "epoch", "offset_ns": str(offset_ns),
-                                            "first_source_ns": str(first_ns)})
+        with self._lock:
+            self.mcap.metadata(CLOCK_METADATA, {"stamps": "epoch", "offset_ns": str(offset_ns),
+                                                "first_source_ns": str(first_ns)})
 
     # -- channels ------------------------------------------------------------------------------------
     # Encoded by dyretkit.record.cdr (byte-identical to mcap_ros2, a tenth of the cost; tested).
