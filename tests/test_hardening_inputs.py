@@ -358,7 +358,7 @@ def test_dyret_run_skips_an_empty_newest_version_with_one_warning_line(exported,
     root = tmp_path / "p"
     shutil.copytree(exported.parent, root / "lab")
     (root / "lab" / "9.0.0").mkdir()
-    assert main(["run", "--library", str(root / "lab"), "--speed", "0.05", "--duration", "0.3", "--quiet"]) == 0
+    assert main(["run", "--library", str(root / "lab"), "--speed", "0.05", "--duration", "1", "--quiet"]) == 0
     out = capsys.readouterr()
     assert "library lab 1.0.0" in out.out
     assert [ln for ln in out.err.splitlines() if ln] == [

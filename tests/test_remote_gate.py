@@ -206,7 +206,9 @@ def test_live_stream_sends_the_logs_bytes_and_never_raises_into_the_loop():
     tee = Tee(Rec(), live)
     tee.achieved(5_000_000_001, 0.2, -0.1)
     msg = ts.deserialize_cdr(sink.sent[-1][1], "geometry_msgs/msg/TwistStamped")
-    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (5, 1)
+    stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+    assert stamp - live.stamps.offset_ns == 5_000_000_001  # epoch: the caller's time plus the stream's offset
+    assert msg.header.frame_id == "base_link"
     assert (msg.twist.linear.x, msg.twist.angular.z) == (0.2, -0.1)
     tee.diagnostics(1, "x")
     assert calls[-1] == ("diagnostics", (1, "x"))
@@ -246,7 +248,8 @@ def test_live_tf_is_computed_only_while_someone_subscribes_and_latched_topics_go
     live.joint_state(8, state)
     assert [t for t, _ in sink.sent][3:] == ["/joint_states", "/tf"]
     tf = ts.deserialize_cdr(sink.sent[-1][1], "tf2_msgs/msg/TFMessage").transforms
-    assert len(tf) == 12 and {t.header.stamp.nanosec for t in tf} == {8}
+    epoch = {t.header.stamp.sec * 10**9 + t.header.stamp.nanosec - live.stamps.offset_ns for t in tf}
+    assert len(tf) == 12 and epoch == {8}
 
 
 # -- the shipped layout --------------------------------------------------------------------------------
