@@ -118,3 +118,12 @@ def test_every_dyret_command_in_the_docs_parses_as_written(page):
         except Exception as exc:  # noqa: BLE001 - a UserError: the parser refused it
             bad.append(f"{line}  ({exc})")
     assert not bad
+
+
+def test_the_readme_python_example_runs_as_written():
+    """The README's Python block, executed as it stands (tests/test_runtime_boundary.py checks what it does)."""
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    assert len(blocks) == 1
+    scope: dict = {}
+    exec(compile(blocks[0], "README.md", "exec"), scope)  # noqa: S102 - our own README, not user input
+    assert scope["rt"].report()["segments"][0]["achieved_speed"] > 0.01
