@@ -70,6 +70,10 @@ def test_help_lists_the_choices_the_code_accepts():
     assert {w.strip(" ,.") for w in re.split(r",| or ", roles) if w.strip(" ,.")} == set(ROLES)
     modes = _help("bench", "adaptation").split("comma-separated of ", 1)[1].split(" ", 1)[0]
     assert set(modes.split(",")) == set(MODES)
+    from dyretkit.bus.registry import BACKENDS
+
+    for command in ("run", "serve"):
+        assert f"--bus {{{','.join(BACKENDS)}}}" in _help(command)  # argparse's choices are the registry's
 
 
 def test_serve_help_offers_no_flag_serve_refuses():
