@@ -311,9 +311,9 @@ def reject_unknown_keys(mapping: dict, known: Iterable[str], where: str, what: s
 
 
 def did_you_mean(word: str, known: Sequence[str]) -> str:
-    """' did you mean 'quick'?' when `word` is a likely misspelling of one of `known` (difflib's ratio, as
+    """'; did you mean 'quick'?' when `word` is a likely misspelling of one of `known` (difflib's ratio, as
     git and argparse suggest), else ''. Shown through `shown`, so a hostile name cannot flood the line."""
     import difflib
 
     close = difflib.get_close_matches(str(word), [str(k) for k in known], n=1, cutoff=0.6)
-    return f" did you mean '{shown(close[0])}'?" if close else ""
+    return f"; did you mean '{shown(close[0])}'?" if close else ""

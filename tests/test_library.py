@@ -20,6 +20,7 @@ from dyretkit.library.export import build_library
 from dyretkit.library.loader import LibraryWarning, load_library, resolve_library_dir
 from dyretkit.library.report import diff
 from dyretkit.library.writer import write_library
+from dyretkit.resources import portable_path
 from dyretkit.robot import load_meta, model_hash
 
 
@@ -88,8 +89,8 @@ def test_manifest_records_provenance_and_both_commands(run_dir, shipped_like):
     m = load_library(shipped_like).manifest
     run = json.loads((run_dir / "run.json").read_text())
     cmds = m["provenance"]["commands"]
-    assert cmds[0] == "dyret evolve --config library-test --out " + str(run_dir)
-    assert cmds[1].startswith(f"dyret export {run_dir} --name lab --version 1.0.0 --out ")
+    assert cmds[0] == "dyret evolve --config library-test --out " + portable_path(run_dir)  # no machine path
+    assert cmds[1].startswith(f"dyret export {portable_path(run_dir)} --name lab --version 1.0.0 --out ")
     assert m["provenance"]["run"]["seed"] == run["seed"]
     assert m["provenance"]["run_config"]["name"] == "library-test"
     assert {**m["evaluation"], **m["scenario_evaluation"]} == run["eval"]

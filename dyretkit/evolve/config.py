@@ -280,7 +280,7 @@ def resolve_config_path(name_or_path: str | Path) -> Path:
         return p
     if str(name_or_path) in CONFIG_NAMES:
         return SIM_DIR / f"{name_or_path}.yaml"
-    raise UserError(f"unknown config '{name_or_path}';{did_you_mean(str(name_or_path), CONFIG_NAMES)} "
+    raise UserError(f"unknown config '{name_or_path}'{did_you_mean(str(name_or_path), CONFIG_NAMES)} "
                     f"(known: {', '.join(CONFIG_NAMES)}, or a path to a .yaml file)")
 
 

@@ -64,7 +64,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         path = scenarios_dir() / f"{text}.yaml"
         if not path.is_file():
             names = ["nominal", *shipped_scenarios()]
-            raise UserError(f"--scenario {text}: no such scenario;{did_you_mean(text, names)} "
+            raise UserError(f"--scenario {text}: no such scenario{did_you_mean(text, names)} "
                             f"(shipped: {', '.join(names)}; or give a YAML file)")
     doc = read_yaml(path, "scenario file")
     if not isinstance(doc, dict):

@@ -51,7 +51,7 @@ def _libraries_hint(p: Path) -> str:
     if len(p.parts) != 1:
         return ""
     names = library_names()
-    return (f";{did_you_mean(p.name, names)} (libraries in primitives/: {', '.join(names) or 'none'}; or give "
+    return (f"{did_you_mean(p.name, names)} (libraries in primitives/: {', '.join(names) or 'none'}; or give "
             "a library directory)")
 
 

@@ -68,7 +68,7 @@ def suite_path(text: str, option: str = "--suite") -> Path:
             raise UserError(f"{option} {text}: suite file not found")
         return p
     if not fmt.NAME_RE.match(text) or not (suites_dir() / f"{text}.yaml").is_file():
-        raise UserError(f"{option} {text}: unknown suite;{did_you_mean(text, suite_names())} "
+        raise UserError(f"{option} {text}: unknown suite{did_you_mean(text, suite_names())} "
                         f"(known: {', '.join(suite_names()) or 'none'}; or give a .yaml file)")
     return suites_dir() / f"{text}.yaml"
 
