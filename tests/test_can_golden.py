@@ -81,8 +81,8 @@ def c_exe(tmp_path_factory):
     """The C golden test, compiled once with gcc from the committed generated codec."""
     tmp_path = tmp_path_factory.mktemp("c")
     gcc = shutil.which("gcc")
-    if gcc is None:  # a declared requirement (README, Set up): without it the C codec goes untested
-        pytest.fail("gcc not found: the C codec test needs it (README: Set up; .ci/run installs it)")
+    if gcc is None:  # a declared requirement (README, Quickstart): without it the C codec goes untested
+        pytest.fail("gcc not found: the C codec test needs it (README: Quickstart; .ci/run installs it)")
     exe = tmp_path / "test_golden"
     gen = generated_dir()
     cmd = [gcc, "-std=c99", "-O1", "-Wall", "-Wextra", "-Werror", f"-I{gen}",
