@@ -215,7 +215,7 @@ def test_a_failing_recorder_stops_the_sensor_log_not_the_bus():
 
 # -- dyret run, read back ------------------------------------------------------------------------------------
 def _run(tmp: Path, *extra: str) -> tuple[int, dict]:
-    args = ["run", "--speed", "0.1", "--duration", "1.5", "--quiet", "--json", "--log", str(tmp), *extra]
+    args = ["run", "--speed", "0.1", "--duration", "1.5", "--quiet", "--json", "--log-dir", str(tmp), *extra]
     return main(args), _read(tmp / "run.mcap", "/imu", "/ground_truth/odom", "/body/twist", "/joint_states",
                              "/events")
 
@@ -366,7 +366,7 @@ def test_a_run_takes_its_imu_from_a_zenoh_publisher_in_another_process(tmp_path,
                            stdout=subprocess.PIPE, text=True)
     try:
         rc = main(["run", "--realtime", "--speed", "0", "--duration", "4", "--quiet", "--json",
-                   "--log", str(tmp_path / "z"), "--imu", f"zenoh:{key}", "--mocap", mocap_key,
+                   "--log-dir", str(tmp_path / "z"), "--imu", f"zenoh:{key}", "--mocap", mocap_key,
                    "--sensor-connect", endpoint])
         err = capsys.readouterr().err
     finally:
