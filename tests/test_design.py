@@ -54,7 +54,8 @@ STAGES: dict[str, set[str]] = {
     "experiment": {"evolve"},
     "library": {"evaluate"},
     "export": {"library", "evolve"},  # dyretkit.library.export: reads a run directory, writes a library
-    "runtime": {"library", "bus", "record"},
+    "estimate": {"bus"},  # the state estimator: bus feedback in, an Estimate out (robot side)
+    "runtime": {"library", "bus", "record", "estimate"},
     "remote": {"runtime"},
     "lab": {"runtime", "evaluate"},  # the harness that runs the runtime in simulation; never on the robot
 }
@@ -225,11 +226,11 @@ def test_one_fall_rule_in_evaluator_runtime_and_simulator():
     """The evaluator's traces, the runtime's body check and the simulated robot give the verdict of
     `dyretkit.robot.fall.fallen` on the same poses; EvalConfig's defaults are that module's thresholds."""
     import numpy as np
+    from estimate_helpers import estimate_of
 
     from dyretkit.evaluate.config import EvalConfig
     from dyretkit.evaluate.traces import KNEES, NSENSOR, QUAT, fallen_mask
     from dyretkit.robot import fall
-    from dyretkit.robot.state import BodyState
     from dyretkit.runtime.measure import Achieved
 
     cfg = EvalConfig()
@@ -247,12 +248,56 @@ def test_one_fall_rule_in_evaluator_runtime_and_simulator():
     expected = fall.fallen(quat, height, knees)
     assert 0 < expected.sum() < n
     assert np.array_equal(fallen_mask(samples, cfg)[:, 0], expected)
-    body_only = fall.fallen(quat, height)
-    achieved = Achieved(1)
-    z3 = np.zeros(3)
-    got = [achieved.fallen(BodyState(0, np.array([0.0, 0.0, h]), q, z3, z3))
-           for q, h in zip(quat, height, strict=True)]
-    assert got == list(body_only)
+    achieved = Achieved(1)  # the runtime's check, on the estimate (tilt, height, knees from kinematics)
+    got = [achieved.fallen(estimate_of(q, h, k)) for q, h, k in zip(quat, height, knees, strict=True)]
+    assert got == list(expected)
+
+
+# --- the robot side senses, it is not told the truth (issue 25) ------------------------------------------
+
+TRUTH_NAMES = {"BodyState", "body_state"}  # the simulator's truth: a type and SimRobot's method
+TRUTH_ATTRIBUTES = {"body", "body_state", "knee_heights_true"}
+
+
+def truth_reads(paths) -> list[str]:
+    """Every mention of the simulator's body truth in `paths`: the BodyState type or an import of it, and
+    any `.body` / `.body_state` attribute (Feedback.body, bus.body(), SimRobot.body_state())."""
+    out = []
+    for path in paths:
+        tree = ast.parse(path.read_text(), str(path))
+        for node in ast.walk(tree):
+            where = f"{path.relative_to(REPO)}:{getattr(node, 'lineno', 0)}"
+            if isinstance(node, ast.Name) and node.id in TRUTH_NAMES:
+                out.append(f"{where} names {node.id}")
+            elif isinstance(node, ast.Attribute) and node.attr in TRUTH_ATTRIBUTES | TRUTH_NAMES:
+                out.append(f"{where} reads .{node.attr}")
+            elif isinstance(node, ast.ImportFrom):
+                out += [f"{where} imports {a.name}" for a in node.names if a.name in TRUTH_NAMES]
+            elif isinstance(node, ast.ClassDef):
+                out += [f"{where} defines {node.name}.{f.name}() (a recorder of truth)" for f in node.body
+                        if isinstance(f, ast.FunctionDef) and f.name in TRUTH_ATTRIBUTES]
+    return out
+
+
+def test_the_robot_side_reads_no_simulator_truth():
+    """The runtime, the estimator and the remote side act on what DyRET senses (joints, IMU, mocap), never
+    on `Feedback.body` / `bus.body()` / `BodyState`: only a simulator knows those."""
+    paths = [p for pkg in ("runtime", "estimate", "remote") for p in sorted((REPO / "dyretkit" / pkg).rglob("*.py"))]
+    assert len(paths) > 20
+    assert truth_reads(paths) == []
+
+
+def test_the_truth_check_sees_a_read_of_the_body(tmp_path):
+    """The check above is not vacuous: each form of reading the truth is caught."""
+    bad = REPO / "tests" / f"_truth_probe_{os.getpid()}.py"
+    bad.write_text("from dyretkit.robot.state import BodyState\n"
+                   "def f(fb, bus, robot) -> BodyState:\n    return fb.body, bus.body(), robot.body_state()\n"
+                   "class Sink:\n    def body(self, t_ns, body): ...\n")
+    try:
+        found = truth_reads([bad])
+    finally:
+        bad.unlink()
+    assert len(found) == 6, found
 
 
 # --- what a newcomer meets first -------------------------------------------------------------------------

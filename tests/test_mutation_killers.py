@@ -9,7 +9,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dyretkit.bus.base import BodyState
 from dyretkit.bus.loopback import LoopbackBus
 from dyretkit.evaluate.config import EvalConfig
 from dyretkit.evaluate.traces import KNEES, NSENSOR, fallen_mask, first_fall, score
@@ -272,21 +271,20 @@ def test_a_knee_on_the_ground_is_a_fall_in_the_evaluator():
     assert not fallen_mask(x, CFG).any()
 
 
-def _body(knees=None, z=0.4) -> BodyState:
-    return BodyState(0, np.array([0.0, 0.0, z]), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.zeros(3),
-                     knee_heights=None if knees is None else np.asarray(knees, dtype=float))
+def _body(knees=None, z=0.4, q=(1.0, 0.0, 0.0, 0.0)):
+    from estimate_helpers import estimate_of
+
+    return estimate_of(np.asarray(q), z, knees)
 
 
 def test_a_knee_on_the_ground_is_a_fall_in_the_runtime():
-    """The runtime's copy of the rule read tilt and height only; the simulated buses report knee heights."""
+    """The runtime's copy of the rule read tilt and height only; now it reads the estimate, whose knee
+    heights come from the leg kinematics and the estimated height."""
     a = Achieved(10)
     assert not a.fallen(_body([0.2, 0.2, 0.2, 0.2]))
     assert a.fallen(_body([0.2, 0.2, EvalConfig().knee_min_height_m - 1e-3, 0.2]))
-    assert not a.fallen(_body(None))  # a bus without knee heights: tilt and height only
     assert a.fallen(_body(None, z=EvalConfig().min_height_m - 1e-3))
-    tilted = _body([0.2] * 4)
-    tilted.quaternion = np.array([np.cos(0.45), np.sin(0.45), 0.0, 0.0])  # rolled 0.9 rad > 0.785
-    assert a.fallen(tilted)
+    assert a.fallen(_body([0.2] * 4, q=(np.cos(0.45), np.sin(0.45), 0.0, 0.0)))  # rolled 0.9 rad > 0.785
 
 
 def test_the_loopback_body_reports_the_evaluators_knee_heights():

@@ -5,9 +5,9 @@ No MuJoCo: the sink is driven with the calls a run makes."""
 from __future__ import annotations
 
 import numpy as np
+from estimate_helpers import estimate_of
 
 from dyretkit.record.null import RECORDER_METHODS, NullRecorder, RecorderLike
-from dyretkit.robot.state import BodyState
 from dyretkit.runtime.guard import GuardedRecorder
 from dyretkit.runtime.measure import Achieved
 from dyretkit.runtime.recording import Fanout
@@ -18,11 +18,9 @@ def _sink(t0: int | None = 0, settle_s: float = 0.0, keep: int = 1000) -> Report
     return ReportSink(settle_s, Achieved(4), lambda: t0, keep)
 
 
-def _body(t_ns: int, yaw: float, speed: float) -> BodyState:
+def _body(t_ns: int, yaw: float, speed: float):
     q = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
-    return BodyState(t_ns=t_ns, position=np.array([0.0, 0.0, 0.2]), quaternion=q,
-                     linear_velocity=np.array([speed * np.cos(yaw), speed * np.sin(yaw), 0.0]),
-                     angular_velocity=np.zeros(3))
+    return estimate_of(q, 0.3, t_ns=t_ns, velocity=(speed, 0.0, 0.0))
 
 
 def test_every_recorder_satisfies_the_one_protocol_and_the_method_list_comes_from_it():

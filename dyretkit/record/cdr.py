@@ -157,3 +157,37 @@ class TFMessageEncoder:
             parts += (p[2 * i], stamp, p[2 * i + 1], data[56 * i:56 * i + 56])
         parts.append(self._tail)
         return b"".join(parts)
+
+
+class OdometryEncoder:
+    """nav_msgs/msg/Odometry with fixed frame ids (REP 105: `odom` -> `base_link`); per message the pose
+    (x y z, quaternion x y z w), its 6x6 covariance, the twist (base_link frame: linear, angular) and its
+    6x6 covariance, 85 float64 after a constant head."""
+
+    def __init__(self, frame_id: str, child_frame_id: str):
+        c = _Cdr()
+        c.raw(b"\0" * 8)
+        c.string(frame_id)
+        c.string(child_frame_id)
+        c.align(8)
+        self._head = c.bytes()[4 + 8:]
+        self._doubles = struct.Struct("<85d")
+
+    def __call__(self, t_ns: int, values: Sequence[float] | np.ndarray) -> bytes:
+        return b"".join((ENCAPSULATION, _STAMP.pack(t_ns // NS, t_ns % NS), self._head,
+                         np.ascontiguousarray(values, dtype="<f8").tobytes()))
+
+
+def odometry_values(position: ArrayLike, quaternion: ArrayLike, velocity: ArrayLike, angular_velocity: ArrayLike,
+                    pose_covariance: ArrayLike, twist_covariance: ArrayLike) -> np.ndarray:
+    """The 85 doubles of an Odometry in field order, from a w x y z quaternion (ROS writes x y z w)."""
+    q = np.asarray(quaternion, dtype=np.float64)
+    out = np.empty(85)
+    out[0:3] = position
+    out[3:6] = q[1:4]
+    out[6] = q[0]
+    out[7:43] = np.asarray(pose_covariance, dtype=np.float64).reshape(36)
+    out[43:46] = velocity
+    out[46:49] = angular_velocity
+    out[49:85] = np.asarray(twist_covariance, dtype=np.float64).reshape(36)
+    return out

@@ -22,13 +22,27 @@ import numpy as np
 from dyretkit.clock import now_ns
 from dyretkit.errors import UserError
 from dyretkit.fsutil import atomic_path, exclusive_lock
-from dyretkit.record.cdr import CanFrameEncoder, JointStateEncoder, StampedDoublesEncoder, string_msg
+from dyretkit.record.cdr import (
+    CanFrameEncoder,
+    JointStateEncoder,
+    OdometryEncoder,
+    StampedDoublesEncoder,
+    odometry_values,
+    string_msg,
+)
 from dyretkit.record.mcap_log import McapLog, json_text
 from dyretkit.record.null import NullRecorder  # noqa: F401 - re-exported (one definition, in null.py)
 from dyretkit.record.rerun_log import RerunLog, open_stream, viewer_url
 from dyretkit.record.robot3d import RobotPoser
 from dyretkit.record.robot_topics import RobotTopics
-from dyretkit.record.schemas import LATCHED_TOPICS, MODEL_ATTACHMENT, RUN_METADATA, RUN_TOPICS, WORLD_FRAME
+from dyretkit.record.schemas import (
+    LATCHED_TOPICS,
+    MODEL_ATTACHMENT,
+    ODOM_FRAME,
+    RUN_METADATA,
+    RUN_TOPICS,
+    WORLD_FRAME,
+)
 from dyretkit.robot import build_model, load_meta
 from dyretkit.robot.state import BodyState, JointState
 
@@ -161,6 +175,7 @@ class Recorder(NullRecorder):
         first message, with its time."""
         self.robot_topics = RobotTopics(self.mcap, model if model is not None else build_model(),
                                         bus=str(metadata.get("bus", "")))
+        self._odom = OdometryEncoder(ODOM_FRAME, self.robot_topics.description.root)
         self.mcap.on_first = self.robot_topics.start
         self._stack.callback(self.robot_topics.close)  # before the MCAP closes (LIFO)
 
@@ -215,9 +230,17 @@ class Recorder(NullRecorder):
         v, w = body.linear_velocity, body.angular_velocity
         self.mcap.write_cdr("/body/pose", self._pose(t_ns, p[0], p[1], p[2], q[1], q[2], q[3], q[0]), t_ns)
         self.mcap.write_cdr("/body/twist", self._world_twist(t_ns, v[0], v[1], v[2], w[0], w[1], w[2]), t_ns)
-        self.robot_topics.base(t_ns, p, q)
+        self._tick()
+
+    @_locked
+    def odom(self, t_ns: int, position: np.ndarray, quaternion: np.ndarray, velocity: np.ndarray,
+             angular_velocity: np.ndarray, pose_covariance: np.ndarray, twist_covariance: np.ndarray) -> None:
+        self.mcap.write_cdr("/odom", self._odom(t_ns, odometry_values(position, quaternion, velocity,
+                                                                       angular_velocity, pose_covariance,
+                                                                       twist_covariance)), t_ns)
+        self.robot_topics.base(t_ns, position, quaternion)
         if self.rerun:
-            self.rerun.body(t_ns, p, q)
+            self.rerun.body(t_ns, position, quaternion)
         self._tick()
 
     @_locked

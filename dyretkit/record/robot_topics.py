@@ -1,9 +1,9 @@
 """The topics that let a viewer with no dyretkit draw a run: `/robot_description`, `/tf_static`, `/tf` and
 `/diagnostics` (docs/logging.md, "For other viewers").
 
-`/tf` repeats what `/joint_states` and `/body/pose` already hold, in the form ROS tools read: one transform
+`/tf` repeats what `/joint_states` and `/odom` already hold, in the form ROS tools read: one transform
 per moving joint (parent link -> child link, from the measured joint position and the URDF's joint table)
-and `world -> base` where the backend knows the chassis pose. The joint transforms are one numpy expression
+and `odom -> base` from the robot's own estimate (REP 105). The joint transforms are one numpy expression
 and one template fill per tick (`cdr.TFMessageEncoder`), so the cost stays a few microseconds.
 """
 
@@ -18,7 +18,7 @@ from mcap_ros2._dynamic import serialize_dynamic
 
 from dyretkit.record.cdr import TFMessageEncoder, string_msg
 from dyretkit.record.mcap_log import NS, header
-from dyretkit.record.schemas import MSGDEFS, RUN_TOPICS, WORLD_FRAME
+from dyretkit.record.schemas import MSGDEFS, ODOM_FRAME, RUN_TOPICS
 from dyretkit.robot.urdf import RobotDescription, robot_description
 
 DIAG_PERIOD_NS = NS  # one DiagnosticArray per second of log time, as ROS's diagnostic_updater publishes
@@ -172,7 +172,7 @@ class RobotTopics:
         self.description = robot_description(model)
         self.joint_tf = JointTransforms(self.description)
         self._joints = TFMessageEncoder(self.joint_tf.frames)
-        self._base = TFMessageEncoder([(WORLD_FRAME, self.description.root)])
+        self._base = TFMessageEncoder([(ODOM_FRAME, self.description.root)])
         self._base_values = np.zeros((1, 7))
         fixed = self.description.fixed
         self._static = TFMessageEncoder([(f.parent, f.child) for f in fixed])
@@ -195,7 +195,8 @@ class RobotTopics:
         self.mcap.write_cdr("/tf", self._joints(t_ns, self.joint_tf(position)), t_ns)
 
     def base(self, t_ns: int, position: np.ndarray, quat_wxyz: np.ndarray) -> None:
-        """The world-to-base transform on /tf, where the bus reports a chassis pose."""
+        """The odom-to-base transform on /tf from the robot's estimate (REP 105; simulator truth never goes
+        to /tf)."""
         v = self._base_values[0]
         v[:3] = position
         v[3:6] = quat_wxyz[1:]

@@ -62,6 +62,17 @@ MSGDEFS: dict[str, str] = {
           "string hardware_id\ndiagnostic_msgs/KeyValue[] values\n"),
          ("diagnostic_msgs/KeyValue", "string key\nstring value\n")],
     ),
+    "nav_msgs/msg/Odometry": _msgdef(
+        "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/PoseWithCovariance pose\n"
+        "geometry_msgs/TwistWithCovariance twist\n",
+        [*_HEADER_DEPS,
+         ("geometry_msgs/PoseWithCovariance", "geometry_msgs/Pose pose\nfloat64[36] covariance\n"),
+         ("geometry_msgs/Pose", "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n"),
+         ("geometry_msgs/Point", _POINT), ("geometry_msgs/Quaternion", _QUATERNION),
+         ("geometry_msgs/TwistWithCovariance", "geometry_msgs/Twist twist\nfloat64[36] covariance\n"),
+         ("geometry_msgs/Twist", "geometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n"),
+         ("geometry_msgs/Vector3", _VECTOR3)],
+    ),
     "dyret_msgs/msg/CanFrame": _msgdef(
         "# One CAN or CAN-FD frame as seen by the host. frame_id: the bus channel.\n"
         "std_msgs/Header header\nuint32 arbitration_id\nbool is_rx\nbool is_fd\nuint8[] data\n",
@@ -80,13 +91,14 @@ RUN_TOPICS: dict[str, str] = {
     "/servo_status": "std_msgs/msg/String",               # JSON {"temperature", "fault_bits"} where known
     "/body/pose": "geometry_msgs/msg/PoseStamped",        # world frame, simulator only
     "/body/twist": "geometry_msgs/msg/TwistStamped",      # world frame, simulator only
+    "/odom": "nav_msgs/msg/Odometry",                     # the robot's estimate: odom -> base_link (REP 105)
     "/events": "std_msgs/msg/String",                     # JSON {"kind", ...info}: clamp, fault, estop, ...
     "/loop_timing": "std_msgs/msg/String",                # JSON {"period_ns", "jitter_ns", "overrun"}
     "/can/frames": "dyret_msgs/msg/CanFrame",
     # For viewers that know ROS but not dyretkit (Foxglove, Rerun's MCAP loader, RViz); docs/logging.md.
     "/robot_description": "std_msgs/msg/String",          # URDF of the run's model, once, before the first tick
     "/tf_static": "tf2_msgs/msg/TFMessage",               # fixed frames (sites), once, before the first tick
-    "/tf": "tf2_msgs/msg/TFMessage",                      # joints per measured state; world -> base per body pose
+    "/tf": "tf2_msgs/msg/TFMessage",                      # joints per measured state; odom -> base per estimate
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",  # loop, bus and runtime health, once a second
     "/adaptation": "std_msgs/msg/String",                 # JSON posterior summary per update (runtime/adaptation.py)
 }
@@ -102,3 +114,4 @@ EVOLVE_TOPICS: dict[str, str] = {
 RUN_METADATA = "dyret_run"          # MCAP metadata record name for the run's key/values
 MODEL_ATTACHMENT = "model.mjb"      # the exact MuJoCo model of the run (binary MJB), when the recorder had it
 WORLD_FRAME = "world"
+ODOM_FRAME = "odom"  # REP 105: the robot's dead-reckoned frame, continuous, drifting

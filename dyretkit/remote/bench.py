@@ -69,8 +69,8 @@ kind, address = sys.argv[1], sys.argv[2]
 if kind == "foxglove":
     from dyretkit.remote.wsclient import FoxgloveClient
     c = FoxgloveClient(address)
-    c.subscribe("/joint_setpoints", "/joint_states", "/achieved", "/command", "/events", "/body/pose",
-                "/body/twist", "/tf", "/tf_static", "/robot_description")  # what the shipped layout shows
+    c.subscribe("/joint_setpoints", "/joint_states", "/achieved", "/command", "/events", "/odom",
+                "/tf", "/tf_static", "/robot_description")  # what the shipped layout shows
     count = lambda: sum(len(c.messages(t)) for t in list(c.received))
 else:
     import zenoh

@@ -75,14 +75,14 @@ def build() -> fl.Layout:
     ])
     robot3d = fl.ThreeDeeConfig(
         # the view follows the chassis: `base` is the URDF's root, so this works on the real robot (no
-        # world frame, /tf has only the joints) as on the simulator (world -> base from /tf as well)
+        # world frame: odom -> base on /tf comes from the estimate, on the robot as on the simulator)
         follow_tf="base", follow_mode="follow-position",
         # 30-odd link frames would hide the robot under their axes: off, one click in the panel turns them on
         scene=fl.BaseRendererSceneSettings(transforms=fl.BaseRendererTransforms(visible=False)),
         topics={
             "/robot_description": fl.BaseRendererUrdfTopicSettings(
                 visible=True, control_mode="transforms", display_mode="visual", fallback_color="#90a4ae"),
-            "/body/pose": fl.BaseRendererPoseTopicSettings(visible=True, type="axis", axis_scale=0.3),
+            "/odom": fl.BaseRendererPoseTopicSettings(visible=True, type="axis", axis_scale=0.3),
         })
     view = fl.SplitContainer(direction="column", items=[
         fl.SplitItem(proportion=2, content=fl.ThreeDeePanel(title="Robot", config=robot3d)),

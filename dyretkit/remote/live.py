@@ -15,20 +15,26 @@ from typing import Any, Protocol
 import mujoco
 import numpy as np
 
-from dyretkit.record.cdr import JointStateEncoder, StampedDoublesEncoder, string_msg
+from dyretkit.record.cdr import (
+    JointStateEncoder,
+    OdometryEncoder,
+    StampedDoublesEncoder,
+    odometry_values,
+    string_msg,
+)
 from dyretkit.record.mcap_log import json_text
 from dyretkit.record.null import RecorderLike
 from dyretkit.record.robot_topics import RobotTopics
-from dyretkit.record.schemas import LATCHED_TOPICS, MSGDEFS, RUN_TOPICS, WORLD_FRAME
+from dyretkit.record.schemas import LATCHED_TOPICS, MSGDEFS, ODOM_FRAME, RUN_TOPICS
 from dyretkit.robot import build_model, load_meta
-from dyretkit.robot.state import BodyState, JointState
+from dyretkit.robot.state import JointState
 
 # The run log's topics that go live. Not the raw CAN frames (a thousand a second, for a bus analyser, not
 # a dashboard), servo status or loop timing (the log keeps them; the live view shows their consequences).
 # The robot in 3D for a viewer without dyretkit (Foxglove's 3D panel, RViz through the bridge): the URDF and
-# the fixed frames (latched: re-sent to a viewer that subscribes later) and /tf per joint state and body pose.
+# the fixed frames (latched: re-sent to a viewer that subscribes later) and /tf per joint state and estimate.
 LIVE_TOPICS = ("/command", "/achieved", "/primitive/switch", "/joint_setpoints", "/joint_states",
-               "/body/pose", "/body/twist", "/events", "/robot_description", "/tf_static", "/tf")
+               "/odom", "/events", "/robot_description", "/tf_static", "/tf")
 
 # Live only (not in the log, whose /events already hold every change): the state and the gate's view,
 # twice a second and on every change, so that a viewer connecting late sees where the robot is at once.
@@ -60,6 +66,13 @@ class Sink(Protocol):
         ...
 
 
+def robot_root(model: mujoco.MjModel | None) -> str:
+    """The chassis link's name (`/odom`'s child frame) when no RobotTopics was made for the stream."""
+    from dyretkit.robot.urdf import robot_description
+
+    return robot_description(model if model is not None else build_model()).root
+
+
 class _Writer:
     """What RobotTopics writes into (McapLog's one method), published instead: the log's code, live."""
 
@@ -77,8 +90,6 @@ class LiveStream:
         self.joints = load_meta().joints
         self._joints = JointStateEncoder(self.joints)
         self._twist = StampedDoublesEncoder(6)
-        self._world_twist = StampedDoublesEncoder(6, WORLD_FRAME)
-        self._pose = StampedDoublesEncoder(7, WORLD_FRAME)
         self._pub: dict[str, list[Publish]] = {}
         sinks = list(sinks)
         topics = tuple(topics)
@@ -93,6 +104,8 @@ class LiveStream:
         if "/tf" in topics or "/robot_description" in topics:
             self.robot = RobotTopics(_Writer(self._send), model if model is not None else build_model())
         self._started = self.robot is None
+        root = self.robot.description.root if self.robot is not None else robot_root(model)
+        self._odom = OdometryEncoder(ODOM_FRAME, root)
 
     def _wanted(self, topic: str) -> bool:
         """Whether any sink has a subscriber on `topic` (a sink that cannot tell says yes): /tf is computed
@@ -140,14 +153,13 @@ class LiveStream:
         if self.robot is not None and self._wanted("/tf"):
             self.robot.joints(t_ns, state.position)
 
-    def body(self, t_ns: int, body: BodyState) -> None:
-        """The chassis pose and twist, and the base transform on /tf while /tf is wanted."""
-        p, q = body.position, body.quaternion
-        v, w = body.linear_velocity, body.angular_velocity
-        self._send("/body/pose", self._pose(t_ns, p[0], p[1], p[2], q[1], q[2], q[3], q[0]), t_ns)
-        self._send("/body/twist", self._world_twist(t_ns, v[0], v[1], v[2], w[0], w[1], w[2]), t_ns)
+    def odom(self, t_ns: int, position: np.ndarray, quaternion: np.ndarray, velocity: np.ndarray,
+             angular_velocity: np.ndarray, pose_covariance: np.ndarray, twist_covariance: np.ndarray) -> None:
+        """The estimate on /odom, and odom -> base on /tf while /tf is wanted (as the log writes them)."""
+        self._send("/odom", self._odom(t_ns, odometry_values(position, quaternion, velocity, angular_velocity,
+                                                             pose_covariance, twist_covariance)), t_ns)
         if self.robot is not None and self._wanted("/tf"):
-            self.robot.base(t_ns, p, q)
+            self.robot.base(t_ns, position, quaternion)
 
     def event(self, t_ns: int, kind: str, info: dict) -> None:
         """An event on /events."""
@@ -177,7 +189,7 @@ class Tee:
     the recorder gained later) goes to the recorder only; the live side never raises into the control
     loop: a viewer's failure is counted, not propagated."""
 
-    _LIVE = ("command", "achieved", "switch", "setpoints", "joint_state", "body", "event")
+    _LIVE = ("command", "achieved", "switch", "setpoints", "joint_state", "odom", "event")
 
     def __init__(self, recorder: RecorderLike, live: LiveStream) -> None:
         self.recorder = recorder

@@ -1,5 +1,5 @@
-"""What the robot achieved, with the evaluator's definitions: yaw rate from the body quaternion
-(`dyretkit.evaluate.traces.yaw_of`, wrapped differences) and speed along the body's heading."""
+"""What the robot achieved, with the evaluator's definitions applied to the robot's own estimate
+(dyretkit.estimate): yaw rate as the wrapped differences of the estimated yaw, speed along the heading."""
 
 from __future__ import annotations
 
@@ -7,10 +7,9 @@ from collections import deque
 
 import numpy as np
 
+from dyretkit.estimate import Estimate
 from dyretkit.evaluate.config import EvalConfig
-from dyretkit.evaluate.traces import yaw_of
 from dyretkit.robot.fall import fallen
-from dyretkit.robot.state import BodyState
 
 
 class Achieved:
@@ -50,16 +49,15 @@ class Achieved:
         """Yaw rate (rad/s) averaged over the window; 0.0 until two ticks have given one."""
         return self._sum_turn / len(self._turn) if self._turn else 0.0
 
-    def update(self, body: BodyState) -> None:
-        """One tick's body state; the turn rate needs two, so the averages start from the second."""
-        yaw = float(yaw_of(np.asarray(body.quaternion)))
-        heading = np.array([np.cos(yaw), np.sin(yaw)])
-        self.speed = float(np.dot(np.asarray(body.linear_velocity)[:2], heading))
-        if self._yaw is not None and self._t_ns is not None and body.t_ns > self._t_ns:  # both set together
+    def update(self, est: Estimate) -> None:
+        """One tick's estimate; the turn rate needs two, so the averages start from the second."""
+        yaw = float(est.yaw)
+        self.speed = est.forward_speed
+        if self._yaw is not None and self._t_ns is not None and est.t_ns > self._t_ns:  # both set together
             dyaw = float(np.angle(np.exp(1j * (yaw - self._yaw))))
-            self.turn_rate = dyaw / ((body.t_ns - self._t_ns) * 1e-9)
+            self.turn_rate = dyaw / ((est.t_ns - self._t_ns) * 1e-9)
             self.valid = True
-        self._yaw, self._t_ns = yaw, body.t_ns
+        self._yaw, self._t_ns = yaw, est.t_ns
         if not self.valid:
             return
         for buf, value, attr in ((self._speed, self.speed, "_sum_speed"), (self._turn, self.turn_rate, "_sum_turn")):
@@ -68,10 +66,9 @@ class Achieved:
             buf.append(value)
             setattr(self, attr, getattr(self, attr) + value)
 
-    def fallen(self, body: BodyState) -> bool:
-        """The one fall rule with the evaluator's limits; its knee test where the bus reports knee heights
-        (the simulated buses do; a real robot's IMU does not)."""
-        knees = None if body.knee_heights is None else np.asarray(body.knee_heights)
-        return bool(fallen(np.asarray(body.quaternion), body.position[2], knees,
+    def fallen(self, est: Estimate) -> bool:
+        """The one fall rule with the evaluator's limits on the estimate: tilt from the IMU, height from the
+        leg kinematics, and the knee test on knee heights from the kinematics and that height."""
+        return bool(fallen(est.quaternion, est.height, est.knee_heights,
                            tilt_limit_rad=self._fall.tilt_limit_rad, min_height_m=self._fall.min_height_m,
                            knee_min_height_m=self._fall.knee_min_height_m))

@@ -23,7 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from dyretkit.bus.base import BodyState, Bus, BusHealth, Feedback, JointCommand, JointState
+from dyretkit.bus.base import Bus, BusHealth, Feedback, JointCommand, JointState
+from dyretkit.estimate import Estimate, Estimator
+from dyretkit.estimate.imu_check import LOST_S
 from dyretkit.library.primitive import PrimitiveLibrary
 from dyretkit.robot.metadata import RobotMeta, load_meta
 from dyretkit.runtime import state as machine
@@ -85,11 +87,15 @@ class Runtime:
         # every record to the report, then the log: the report counts an event before a failing log says so
         self._records = Fanout(self.report_sink, self.recorder)
         self.base_rest = self.meta.rest_pose.copy()
+        # the body as the robot's own sensors tell it (estimate/): everything below reads this, never truth
+        self.estimator = Estimator(*_leg_extensions(library), on_event=self._event)
+        self.estimate: Estimate | None = None
+        self._no_imu_said = False  # the operator was told this bus gives no IMU
+        self._imu_lost = False  # the IMU was lost while armed (a fault, once per loss)
         # levelling (stance.py) under adaptation: heights a loaded adaptation file learned are known from the start
         self.leveller: Leveller | None = None
         if self.adaptation is not None and c.level:
-            ev = library.evaluation_config()
-            self.leveller = Leveller(ev.femur_mm, ev.tibia_mm, self.adaptation.stance_mm)
+                self.leveller = Leveller(*_leg_extensions(library), self.adaptation.stance_mm)
         self._stance_saved = 0  # the leveller's readings when its heights were last handed to adaptation
         self.gen: GaitGenerator | None = None
         self.loop = ControlLoop(self.tick, c.period_ns, bus.lockstep, self._records.loop_timing)
@@ -326,11 +332,13 @@ class Runtime:
             fb = self.bus.cycle(None)
             bus_ns[0] += time.perf_counter_ns() - b0
         self._feedback = None  # used once: if this tick's cycle raises, the next one reads afresh
-        js, body = fb.joints, fb.body
+        js = fb.joints
+        self._stage = "estimating the body"
+        est = self.estimate = self.estimator.update(t_ns, dt, js, fb.imu, fb.mocap, self.last_setpoint)
         self._stage = "reading the robot state"
-        self._read_state(t_ns, js, body, fb.health)
+        self._read_state(t_ns, js, est, fb.health)
         self._stage = "levelling"
-        self._level(t_ns, js, body)
+        self._level(t_ns, js, est)
         self._stage = "computing the setpoint (library contents)"
         raw = self._setpoint(t_ns, dt)
         self._stage = "the safety layer"
@@ -346,9 +354,9 @@ class Runtime:
         bus_ns[0] += time.perf_counter_ns() - b0
         self._apply(self.sm.after_send)  # a fault's ramp has sent its last pose: disarm now
         self._stage = "bookkeeping"
-        self._record(t_ns, sp, js, body)
+        self._record(t_ns, sp, js, est)
 
-    def _read_state(self, t_ns: int, js: JointState | None, body: BodyState | None,
+    def _read_state(self, t_ns: int, js: JointState | None, est: Estimate | None,
                     health: BusHealth) -> None:
         if js is not None:
             if np.all(np.isfinite(js.position)):
@@ -379,16 +387,38 @@ class Runtime:
                 else:
                     self._fault(f"telemetry lost: no joint state for {(t_ns - seen) / 1e9:.3f} s "
                                 f"(limit {limit:g} s)")
-        if body is not None:
-            self.achieved.update(body)
-            fallen = self.achieved.fallen(body)
+        self._imu_watch(t_ns)
+        if est is not None and est.valid:
+            self.achieved.update(est)
+            fallen = self.achieved.fallen(est)
             if fallen and self._upright:
-                self._event("fall", {"z": float(body.position[2])})
+                self._event("fall", {"z": float(est.height), "roll": float(est.roll), "pitch": float(est.pitch)})
                 if self.adaptation is not None and self.selector.current is not None:
                     self.adaptation.fell(self.selector.current)
                 if self.sm.armed:
                     self._fault("fall")
             self._upright = not fallen
+
+    def _imu_watch(self, t_ns: int) -> None:
+        """No good IMU sample for `imu_check.LOST_S`: with none since the start the runtime says so once and
+        runs open loop; losing one it had while armed, it can no longer check the fall rule, so it ramps to
+        rest and disarms (docs/estimation.md, "Bad and missing IMU data")."""
+        imu = self.estimator.imu
+        if not imu.lost(t_ns):
+            self._imu_lost = False
+            return
+        if not imu.ever:
+            if not self._no_imu_said and self._t0_ns is not None and t_ns - self._t0_ns >= LOST_S * 1e9:
+                self._no_imu_said = True
+                self._event("no_imu", {"after_s": round((t_ns - self._t0_ns) / 1e9, 3)})
+                self._notice("no IMU on this bus: running open loop (no closed loop, adaptation measurements, "
+                             "levelling or fall rule); the safety layer, telemetry and bus checks still apply")
+            return
+        if self.sm.armed and not self._imu_lost:
+            self._imu_lost = True
+            age = imu.age_s(t_ns) or 0.0
+            self._software_fault(f"IMU lost: no good sample for {age:.2f} s (limit {LOST_S:g} s), "
+                                 f"the fall rule can no longer be checked")
 
     @property
     def rest(self) -> np.ndarray:
@@ -400,21 +430,22 @@ class Runtime:
     def _offset(self) -> np.ndarray | None:
         return None if self.leveller is None else self.leveller.offsets()
 
-    def _level(self, t_ns: int, js: JointState | None, body: BodyState | None) -> None:
+    def _level(self, t_ns: int, js: JointState | None, est: Estimate | None) -> None:
         """While the robot stands still at its rest pose, a levelling reading; a step fades to the new rest."""
         lv = self.leveller
         if lv is None:
             return
-        if body is None and lv.pending and self.sm.state == State.STANDING:
-            # no IMU on this bus (the real robot over CAN today): nothing to level by, so no wait for it
+        tilt = est is not None and est.valid
+        if not tilt and lv.pending and self.sm.state == State.STANDING and self._no_imu_said:
+            # no IMU on this bus: nothing to level by, so no wait for it
             lv.give_up("the bus reports no body orientation (IMU)")
             self._notice("levelling skipped: the bus reports no body orientation (IMU); walking as it stands")
         if (self.sm.state != State.STANDING or self.gen is None or self.gen.fading or js is None
-                or body is None):
+                or est is None or not tilt):
             lv.interrupt()
             return
         was_pending = lv.pending
-        if lv.still(t_ns, js.position, js.effort, body.quaternion):
+        if lv.still(t_ns, js.position, js.effort, est.quaternion):
             self.gen.fade_to(pose_source(self.rest, "rest"), self.cfg.ramp_s)
             self._event("levelled", lv.stats())
         if was_pending and not lv.pending:  # the first levelling of this run is done: say what it found
@@ -584,6 +615,8 @@ class Runtime:
     def _cycle_sample(self) -> np.ndarray | None:
         """One sample per whole gait cycle of one primitive, after its cross-fade (closed_loop.py): the
         achieved (turn rate, speed), normalised, when a cycle has just completed, else None."""
+        if self.estimate is None or not self.estimate.valid:  # no IMU: open loop, nothing measured
+            return None
         steady = self.sm.state == State.WALKING and self.gen is not None and not self.gen.fading
         wait = self.gait_period_s * (self.cfg.pi_settle_cycles if self.pi.fresh else 1.0)
         if not (steady and self.t_ns - self._walk_since_ns >= wait * 1e9 - 1):
@@ -669,14 +702,15 @@ class Runtime:
         else:
             warnings.warn(msg, RuntimeWarning, stacklevel=2)
 
-    def _record(self, t_ns: int, sp: np.ndarray, js, body) -> None:
+    def _record(self, t_ns: int, sp: np.ndarray, js: JointState | None, est: Estimate | None) -> None:
         rec = self._records
         rec.setpoints(t_ns, sp)
         if js is not None:
             rec.joint_state(t_ns, js)
-        if body is not None:
-            rec.body(t_ns, body)
-            if self.achieved.valid:
+        if est is not None:
+            rec.odom(t_ns, est.position, est.quaternion, est.velocity, est.angular_velocity,
+                     est.pose_covariance(), est.twist_covariance())
+            if self.achieved.valid and est.valid:
                 rec.achieved(t_ns, self.achieved.mean_speed, self.achieved.mean_turn_rate)
 
     # -- the report ----------------------------------------------------------------------------------
@@ -700,6 +734,7 @@ class Runtime:
             "adapt": self.adaptation is not None,
             "adaptation": None if self.adaptation is None else self.adaptation.stats(),
             "stance": None if self.leveller is None else self.leveller.stats(),
+            "estimate": self.estimator.stats(),
             "duration_s": dur,
             "falls": sink.falls,
             "switches": sink.switches,
@@ -712,6 +747,15 @@ class Runtime:
             "logging": self.logging_status(),
             **sink.segment_report(),
         }
+
+
+def _leg_extensions(library: PrimitiveLibrary) -> tuple[float, float]:
+    """The femur and tibia extensions (mm) the library was evolved on: the legs' geometry the estimator and
+    levelling read. A library written without an evaluation section (tests, hand-made) has the model's."""
+    if not isinstance(library.manifest.get("evaluation"), dict):
+        return 0.0, 0.0
+    ev = library.evaluation_config()
+    return float(ev.femur_mm), float(ev.tibia_mm)
 
 
 def play(library: PrimitiveLibrary, bus: Bus, script: Script, config: RuntimeConfig | None = None,

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dyretkit.estimate.kinematics import LegKinematics
+
 # roll, pitch and twist modes over the legs (fl, fr, bl, br): one unit is 1 mm on each leg, signed
 MODE_SIGNS = {"roll": {"left": 1.0, "right": -1.0}, "pitch": {"front": 1.0, "back": -1.0}}
 MAX_HEIGHT_MM = 25.0  # per leg: DyRET's tibia extension range is 0-100 mm, a mis-set leg a fraction of it
@@ -61,39 +63,9 @@ class StanceModel:
         return -np.clip(units, -MAX_STEP_MM, MAX_STEP_MM) @ self.modes
 
 
-class Kinematics:
-    """Foot Jacobians of the model at a measured pose, to read the feet's loads from the joint efforts."""
-
-    def __init__(self, femur_mm: float = 0.0, tibia_mm: float = 0.0):
-        import mujoco
-
-        from dyretkit.robot.build import build_model
-        from dyretkit.robot.metadata import load_meta
-
-        self.meta = load_meta()
-        self.model = build_model(femur_mm, tibia_mm)
-        self.data = mujoco.MjData(self.model)
-        self._feet = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot") for leg in self.meta.legs]
-        # each leg's three joints' dofs (canonical joint order is the MJCF's, checked in tests)
-        self._dofs = [self.model.jnt_dofadr[1 + 3 * i: 4 + 3 * i] for i in range(len(self.meta.legs))]
-
-    def jacobians(self, joints: np.ndarray, quaternion: np.ndarray | None = None) -> list[np.ndarray]:
-        """Per leg, the (3, 3) world-frame Jacobian of its foot's position by its three joints."""
-        import mujoco
-
-        m, d = self.model, self.data
-        d.qpos[:] = m.qpos0
-        if quaternion is not None:
-            d.qpos[3:7] = quaternion
-        d.qpos[7:7 + len(joints)] = joints
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        out = []
-        for g, dofs in zip(self._feet, self._dofs, strict=True):
-            jp = np.zeros((3, m.nv))
-            mujoco.mj_jacGeom(m, d, jp, None, g)
-            out.append(jp[:, dofs])
-        return out
+class Kinematics(LegKinematics):
+    """The legs' geometry (estimate.kinematics, one definition) with what levelling reads from it: the
+    tilt and the diagonal load of a robot standing still, the three modes and the height map."""
 
     def reading(self, joints: np.ndarray, effort: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
         """(roll deg, pitch deg, twist N) of a robot standing still: the chassis tilt from the IMU's
@@ -102,11 +74,6 @@ class Kinematics:
         roll = math.degrees(math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)))
         pitch = math.degrees(math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))))
         return np.array([roll, pitch, self._twist(self.loads(joints, effort, quaternion))])
-
-    def loads(self, joints: np.ndarray, effort: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
-        """Each foot's vertical load (N, world frame) of a robot standing still, from its leg's efforts."""
-        return np.array([float(-np.linalg.solve(jac.T, effort[3 * i: 3 * i + 3])[2])
-                         for i, jac in enumerate(self.jacobians(joints, quaternion))])
 
     def _twist(self, loads: np.ndarray) -> float:
         """The diagonal load difference, by the twist mode's own signs (one definition of the diagonals)."""
@@ -139,8 +106,8 @@ def _stand(femur_mm: float, tibia_mm: float, kin: Kinematics, to_joints: np.ndar
     robot = SimRobot(femur_mm=femur_mm, tibia_mm=tibia_mm)
     robot.set_targets(kin.meta.rest_pose + to_joints @ heights_mm)
     robot.step(SETTLE_S)
-    js, body = robot.joint_state(), robot.body_state()
-    return kin.reading(js.position, js.effort, body.quaternion)
+    js, imu = robot.joint_state(), robot.imu_sample()  # the IMU sits at the chassis origin, unrotated
+    return kin.reading(js.position, js.effort, imu.orientation)
 
 
 @functools.lru_cache(maxsize=4)

@@ -1,0 +1,391 @@
+"""The robot's own estimate of its body, from what DyRET senses: joint angles, velocities and efforts, the
+Xsens IMU and, in a lab, motion capture (docs/estimation.md).
+
+- Roll and pitch are the IMU's own (its filter holds them to gravity: the driver declares 1 degree).
+- Yaw is the gyro integrated, bias-corrected, not the IMU's yaw: the Xsens declares 9 degrees on yaw
+  (magnetometer-aided, and an indoor robot's servos and steel bend the field), and the runtime controls a
+  yaw *rate*, which the gyro measures directly. The gyro's bias is estimated while the robot stands still
+  on four feet (a zero-rate update), so the integrated yaw drifts by what the bias does after that; the
+  odom frame may drift (REP 105), and motion capture, when present, pins it.
+- Base velocity, position and height come from the leg kinematics and the IMU's acceleration in the
+  linear Kalman filter of `leg_filter`, with contact probabilities from the gait's phase and the joint
+  efforts (`contact`).
+- Bad IMU data is refused and counted (`imu_check`); without it the filter predicts on, its covariance
+  growing, and after `imu_check.LOST_S` the estimate says it is not valid.
+
+It is numpy on one scratch MuJoCo model (the legs' geometry), a fixed amount of work per tick, and
+deterministic: the same inputs give the same estimate bit for bit."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dyretkit.estimate.contact import FLOOR, fuse, load_probability, phase_probability
+from dyretkit.estimate.imu_check import ImuCheck
+from dyretkit.estimate.kinematics import LegKinematics
+from dyretkit.estimate.leg_filter import POSITION_ROW, AxisFilter, leg_rows
+from dyretkit.robot.state import ImuSample, JointState, PoseSample
+
+GRAVITY = 9.81
+# The Xsens MTi's driver (DyRET's hardware launch files, ../shared/dyret-spec.md) declares these
+TILT_STD_RAD = math.radians(1.0)
+GYRO_VAR = 4e-4  # (rad/s)^2 per sample
+ACCEL_VAR = 4e-4  # (m/s^2)^2 per sample
+# the filter's own noise (tuned on seed 1 of `dyret bench estimate`, reported on seed 2)
+Q_ACCEL = 0.5  # (m/s^2)^2 s: what the accelerometer misses (vibration, the chassis flexing), its noise
+Q_ACCEL_NO_IMU = 50.0  # with no acceleration input, the base may accelerate as a walking robot does
+Q_FOOT = 1e-4  # m^2/s: a stance foot's slip
+R_FOOT_POS = 0.004 ** 2  # m^2: the legs' kinematics (servo angle resolution, link flex)
+R_FOOT_VEL = 0.03 ** 2  # (m/s)^2: the kinematic velocity (servo velocity readings)
+R_FOOT_HEIGHT = 0.005 ** 2  # m^2: a stance foot is on the floor (a flat floor)
+SUSPECT = 1e4  # a swinging foot's variances are this many times larger (legged_control's "high suspect")
+R_MOCAP_POS = 0.002 ** 2  # m^2: a Qualisys/OptiTrack marker body
+R_MOCAP_YAW = math.radians(0.5) ** 2
+# the gyro's bias: a random walk (Xsens MTi in-run bias stability ~10 deg/h), learned standing still
+BIAS_VAR0 = 0.02 ** 2  # (rad/s)^2: the turn-on bias is unknown to this
+BIAS_WALK = 1e-8  # (rad/s)^2/s
+SLIP_M_S = 0.05  # a foot whose kinematic base velocity is this far from the best-loaded foot's is sliding
+STILL_JOINT_RAD_S = 0.05
+STILL_ACCEL = 0.3  # m/s^2 off gravity
+STILL_CONTACT = 0.9
+TILT_WALK = 1e-3  # rad^2/s: roll/pitch variance growth without the IMU
+YAW_WALK = 1e-3
+
+
+@dataclass
+class Estimate:
+    """The body as the robot estimates it, with covariances (odom frame: REP 105; body frame: base_link)."""
+
+    t_ns: int
+    velocity: np.ndarray  # (3,) m/s, base_link frame
+    velocity_cov: np.ndarray  # (3, 3)
+    angular_velocity: np.ndarray  # (3,) rad/s, base_link frame: the gyro, bias removed
+    yaw_rate: float  # rad/s, of the odom yaw
+    yaw_rate_var: float
+    roll: float
+    pitch: float
+    yaw: float  # odom frame
+    attitude_var: np.ndarray  # (3,) roll, pitch, yaw variances
+    height: float  # m, base_link origin above the floor under the stance feet
+    height_var: float
+    position: np.ndarray  # (3,) m, odom frame
+    position_cov: np.ndarray  # (3, 3)
+    contacts: np.ndarray  # (4,) probability, per leg (fl fr bl br)
+    contacts_var: np.ndarray  # (4,)
+    knee_heights: np.ndarray  # (4,) m above the floor: kinematics and the estimated height
+    imu_ok: bool  # a good IMU sample is fresh (within imu_check.STALE_S)
+    valid: bool  # the IMU is not lost: velocity, yaw rate and tilt can be acted on
+    counts: dict[str, int] = field(default_factory=dict)
+
+    def pose_covariance(self) -> np.ndarray:
+        """6x6 of (x y z, roll pitch yaw), nav_msgs/Odometry's pose covariance (correlations left out)."""
+        out = np.zeros((6, 6))
+        out[:3, :3] = self.position_cov
+        out[3:, 3:] = np.diag(self.attitude_var)
+        return out
+
+    def twist_covariance(self) -> np.ndarray:
+        """6x6 of (linear, angular) in base_link, nav_msgs/Odometry's twist covariance."""
+        out = np.zeros((6, 6))
+        out[:3, :3] = self.velocity_cov
+        out[3:, 3:] = np.eye(3) * self.yaw_rate_var
+        return out
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        """w x y z of base_link in odom, from roll, pitch and yaw."""
+        return quat_from_rpy(self.roll, self.pitch, self.yaw)
+
+    @property
+    def odom_velocity(self) -> np.ndarray:
+        """(3,) m/s in the odom frame."""
+        return rotation(self.roll, self.pitch, self.yaw) @ self.velocity
+
+    @property
+    def forward_speed(self) -> float:
+        """Speed along the heading in the floor's plane: the evaluator's speed descriptor, per tick."""
+        v = self.odom_velocity
+        return float(v[0] * math.cos(self.yaw) + v[1] * math.sin(self.yaw))
+
+
+def rotation(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll): base_link to odom."""
+    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
+                              math.cos(yaw), math.sin(yaw))
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def quat_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """w x y z of Rz(yaw) Ry(pitch) Rx(roll)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
+
+
+def roll_pitch_yaw(q: np.ndarray) -> tuple[float, float, float]:
+    """Roll, pitch, yaw of a w x y z quaternion (normalised first), Rz Ry Rx."""
+    w, x, y, z = (float(v) for v in np.asarray(q, dtype=np.float64) / float(np.sqrt(np.dot(q, q))))
+    return (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+            math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
+            math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class Estimator:
+    """One `update` a tick; deterministic. `on_event(kind, info)` hears refused sensor data."""
+
+    def __init__(self, femur_mm: float = 0.0, tibia_mm: float = 0.0,
+                 on_event: Callable[[str, dict], None] | None = None):
+        self.kin = LegKinematics(femur_mm, tibia_mm)
+        self.imu = ImuCheck(on_event)
+        self.on_event = on_event
+        self.xy = AxisFilter(2)
+        self.z = AxisFilter(1)
+        self._Hxy, self._Hz = leg_rows(False), leg_rows(True)
+        self.initialised = False
+        self.roll = self.pitch = self.yaw = 0.0
+        self.att_var = np.array([TILT_STD_RAD ** 2, TILT_STD_RAD ** 2, 0.0])
+        self.bias = np.zeros(3)
+        self.bias_var = BIAS_VAR0
+        self.omega = np.zeros(3)  # bias-corrected body rate of the last good sample
+        self.yaw_rate = 0.0
+        self.accel = np.zeros(3)  # odom-frame acceleration (gravity removed) of the last good sample
+        self.contacts = np.full(4, 0.5)
+        self.loads = np.zeros(4)
+        self.trust = np.zeros(4)  # how far each foot's kinematics is believed this tick (0..1)
+        self.still_ticks = 0
+        self.mocap_stamp: int | None = None
+        self._mocap_align: tuple[float, np.ndarray] | None = None  # yaw offset and translation mocap -> odom
+        self.mocap_used = 0
+        self.mocap_refused = 0
+        self.last: Estimate | None = None
+        self._raw_omega = np.zeros(3)
+        self._specific_force: np.ndarray | None = None
+        self._knees_body: np.ndarray | None = None  # the last knees (body frame) the legs gave
+
+    # -- one tick ------------------------------------------------------------------------------------
+    def update(self, t_ns: int, dt: float, joints: JointState | None, imu: ImuSample | None,
+               mocap: PoseSample | None = None, setpoint: np.ndarray | None = None) -> Estimate | None:
+        """This tick's estimate, or None before the first finite joint state (no legs, no estimate)."""
+        good = self.imu.accept(t_ns, imu)
+        if joints is None or not (np.all(np.isfinite(joints.position)) and np.all(np.isfinite(joints.velocity))
+                                  and np.all(np.isfinite(joints.effort))):
+            return self._hold(t_ns, dt, good)
+        q = np.asarray(joints.position, dtype=np.float64)
+        qd = np.asarray(joints.velocity, dtype=np.float64)
+        feet, knees, jac = self.kin.legs(q)
+        if good is not None:
+            self._attitude(good, dt)
+        elif self.initialised:
+            self._no_attitude(dt)
+        R = rotation(self.roll, self.pitch, self.yaw)
+        self.contacts, self.loads = self._contacts(q, jac, np.asarray(joints.effort, dtype=np.float64), setpoint)
+        if not self.initialised:
+            if good is None and not self.imu.lost(t_ns) and self.imu.ever:
+                return None
+            self._initialise(R, feet)
+        self._bias(good, qd)
+        self._filter(dt, R, feet, jac, qd, good is not None)
+        if mocap is not None:
+            self._mocap(mocap)
+            R = rotation(self.roll, self.pitch, self.yaw)
+        self.last = self._estimate(t_ns, R, knees)
+        return self.last
+
+    def _hold(self, t_ns: int, dt: float, good: ImuSample | None) -> Estimate | None:
+        """No usable joints this tick: predict on the IMU alone (covariance grows), legs untouched."""
+        if not self.initialised or self.last is None:
+            return None
+        if good is not None:
+            self._attitude(good, dt)
+        else:
+            self._no_attitude(dt)
+        self.contacts = np.full(4, FLOOR)
+        R = rotation(self.roll, self.pitch, self.yaw)
+        self._predict(dt, good is not None)
+        self.last = self._estimate(t_ns, R, self._knees_body)
+        return self.last
+
+    # -- orientation ---------------------------------------------------------------------------------
+    def _attitude(self, s: ImuSample, dt: float) -> None:
+        roll, pitch, imu_yaw = roll_pitch_yaw(s.orientation)
+        w = np.asarray(s.angular_velocity, dtype=np.float64)
+        self.roll, self.pitch = roll, pitch
+        self.att_var[:2] = TILT_STD_RAD ** 2
+        if not self.initialised:
+            self.yaw = imu_yaw  # odom starts at the IMU's heading
+        self._raw_omega = w
+        self.omega = w - self.bias
+        cp = max(math.cos(pitch), 1e-3)
+        self.yaw_rate = (math.sin(roll) * self.omega[1] + math.cos(roll) * self.omega[2]) / cp
+        if self.initialised:
+            self.yaw = _wrap(self.yaw + self.yaw_rate * dt)
+            self.att_var[2] += (GYRO_VAR + self.bias_var) * dt * dt + self.bias_var * dt * dt
+        f = np.asarray(s.linear_acceleration, dtype=np.float64)
+        self._specific_force = f
+        self.accel = rotation(roll, pitch, self.yaw) @ f - np.array([0.0, 0.0, GRAVITY])
+
+    def _no_attitude(self, dt: float) -> None:
+        """No IMU this tick: hold roll, pitch and the yaw rate's integral; their variances grow."""
+        self.att_var[:2] += TILT_WALK * dt
+        self.att_var[2] += YAW_WALK * dt
+        self.accel = np.zeros(3)
+        self._specific_force = None
+
+    def _bias(self, good: ImuSample | None, qd: np.ndarray) -> None:
+        """Standing still on four feet the body does not turn: what the gyro reads is its bias."""
+        self.bias_var += BIAS_WALK * 0.01
+        if good is None or self._specific_force is None:
+            self.still_ticks = 0
+            return
+        still = (float(np.max(np.abs(qd))) < STILL_JOINT_RAD_S and float(np.min(self.contacts)) > STILL_CONTACT
+                 and abs(float(np.linalg.norm(self._specific_force)) - GRAVITY) < STILL_ACCEL
+                 and float(np.max(np.abs(self._raw_omega - self.bias))) < 0.1)
+        self.still_ticks = self.still_ticks + 1 if still else 0
+        if self.still_ticks < 10:  # a tenth of a second still: not a pause between two steps
+            return
+        k = self.bias_var / (self.bias_var + GYRO_VAR)
+        self.bias = self.bias + k * (self._raw_omega - self.bias)
+        self.bias_var *= 1.0 - k
+
+    # -- legs ----------------------------------------------------------------------------------------
+    def _contacts(self, q: np.ndarray, jac: np.ndarray, effort: np.ndarray,
+                  setpoint: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        try:
+            loads = -np.linalg.solve(np.transpose(jac, (0, 2, 1)), effort.reshape(4, 3, 1))[:, 2, 0]
+        except np.linalg.LinAlgError:  # a leg stretched straight: its load cannot be read
+            loads = np.zeros(4)
+        p_load = load_probability(loads)
+        phase = None
+        if setpoint is not None and np.all(np.isfinite(setpoint)):
+            phase = phase_probability(self.kin.feet(np.asarray(setpoint, dtype=np.float64))[:, 2])
+        return fuse(p_load, phase), loads
+
+    def _initialise(self, R: np.ndarray, feet: np.ndarray) -> None:
+        world = feet @ R.T
+        h = -float(np.mean(world[:, 2])) + self.kin.foot_radius
+        self.xy.x[:] = 0.0
+        self.z.x[:] = 0.0
+        self.z.x[0, 0] = h
+        self.xy.x[2:, :] = world[:, :2]
+        self.z.x[2:, 0] = world[:, 2] + h
+        self.initialised = True
+
+    def _predict(self, dt: float, with_imu: bool) -> None:
+        q_foot = Q_FOOT / np.maximum(self.trust, 1.0 / SUSPECT)
+        qa = Q_ACCEL if with_imu else Q_ACCEL_NO_IMU
+        self.xy.predict(dt, self.accel[:2], qa, q_foot)
+        self.z.predict(dt, self.accel[2:], qa, q_foot)
+
+    def _filter(self, dt: float, R: np.ndarray, feet: np.ndarray, jac: np.ndarray, qd: np.ndarray,
+                with_imu: bool) -> None:
+        rel = -(feet @ R.T)  # base minus foot, odom axes
+        # a stance foot does not move: the base moves against what the leg does and the body turns
+        foot_vel_body = np.einsum("lij,lj->li", jac, qd.reshape(4, 3)) + np.cross(self.omega, feet)
+        vel = -(foot_vel_body @ R.T)
+        self.trust = self._trust(vel)
+        self._predict(dt, with_imu)
+        inflate = 1.0 / np.maximum(self.trust, 1.0 / SUSPECT)
+        r = np.concatenate([R_FOOT_POS * np.ones(4), R_FOOT_VEL * inflate])
+        self.xy.update(self._Hxy, np.concatenate([rel[:, :2], vel[:, :2]]), r)
+        zr = np.concatenate([r, R_FOOT_HEIGHT * inflate])
+        zm = np.concatenate([rel[:, 2], vel[:, 2], np.full(4, self.kin.foot_radius)])[:, None]
+        self.z.update(self._Hz, zm, zr)
+
+    def _trust(self, vel: np.ndarray) -> np.ndarray:
+        """How far each foot is believed to stand still (docs/estimation.md, "Slip"). DyRET's gaits drag
+        their feet: a foot on the ground slides, and the lighter its load the more it slides (friction is
+        proportional to load). So a foot's trust is its contact probability times its share of the
+        heaviest load, squared, and a foot whose base velocity disagrees with the heaviest-loaded foot's
+        by more than SLIP_M_S loses it."""
+        c, loads = self.contacts, self.loads
+        top = float(np.max(loads))
+        if top <= 0.0:
+            return np.zeros(4)
+        share = np.clip(loads / top, 0.0, 1.0)
+        w = c * share * share
+        ref = vel[int(np.argmax(loads)), :2]
+        d2 = np.sum((vel[:, :2] - ref) ** 2, axis=1)
+        return np.asarray(w * np.exp(-d2 / SLIP_M_S ** 2))
+
+    def _mocap(self, m: PoseSample) -> None:
+        """Motion capture, where the lab streams it: aligned to odom at its first sample, then a position
+        and a yaw measurement (odom stays continuous: the alignment is fixed, not re-estimated)."""
+        p = np.asarray(m.position, dtype=np.float64)
+        q = np.asarray(m.orientation, dtype=np.float64)
+        if (self.mocap_stamp is not None and m.t_ns <= self.mocap_stamp) or not (
+                p.shape == (3,) and q.shape == (4,) and np.all(np.isfinite(p)) and np.all(np.isfinite(q))
+                and abs(float(np.sqrt(q @ q)) - 1.0) <= 0.01):
+            if self.mocap_stamp is None or m.t_ns != self.mocap_stamp:
+                self.mocap_refused += 1
+            return
+        self.mocap_stamp = m.t_ns
+        myaw = roll_pitch_yaw(q)[2]
+        here = np.array([self.xy.x[0, 0], self.xy.x[0, 1], self.z.x[0, 0]])
+        if self._mocap_align is None:
+            dyaw = _wrap(self.yaw - myaw)
+            c, s = math.cos(dyaw), math.sin(dyaw)
+            self._mocap_align = (dyaw, here - np.array([c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]]))
+        dyaw, t = self._mocap_align
+        c, s = math.cos(dyaw), math.sin(dyaw)
+        z = np.array([c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]]) + t
+        r = np.array([R_MOCAP_POS])
+        self.xy.update(POSITION_ROW, z[None, :2], r)
+        self.z.update(POSITION_ROW, z[None, 2:], r)
+        k = self.att_var[2] / (self.att_var[2] + R_MOCAP_YAW)
+        self.yaw = _wrap(self.yaw + k * _wrap(myaw + dyaw - self.yaw))
+        self.att_var[2] *= 1.0 - k
+        self.mocap_used += 1
+
+    # -- output --------------------------------------------------------------------------------------
+    def _estimate(self, t_ns: int, R: np.ndarray, knees: np.ndarray | None) -> Estimate:
+        xy, z = self.xy, self.z
+        c = self.contacts
+        # the floor under the stance feet (the feet's centres are a radius above it)
+        w = c / float(np.sum(c))
+        floor = float(w @ z.x[2:, 0]) - self.kin.foot_radius
+        height = float(z.x[0, 0]) - floor
+        wvar = float(np.dot(w * w, np.diag(z.P)[2:]))
+        v_odom_cov = np.diag([xy.P[1, 1], xy.P[1, 1], z.P[1, 1]])
+        if knees is not None:
+            self._knees_body = knees
+        kb = self._knees_body if self._knees_body is not None else np.zeros((4, 3))
+        knee_heights = height + (kb @ R.T)[:, 2]
+        v_odom = np.array([xy.x[1, 0], xy.x[1, 1], z.x[1, 0]])
+        return Estimate(
+            t_ns=t_ns,
+            velocity=R.T @ v_odom,
+            velocity_cov=R.T @ v_odom_cov @ R,
+            angular_velocity=self.omega.copy(),
+            yaw_rate=float(self.yaw_rate),
+            yaw_rate_var=GYRO_VAR + self.bias_var,
+            roll=self.roll, pitch=self.pitch, yaw=self.yaw,
+            attitude_var=self.att_var.copy(),
+            height=height,
+            height_var=float(z.P[0, 0]) + wvar,
+            position=np.array([xy.x[0, 0], xy.x[0, 1], z.x[0, 0]]),
+            position_cov=np.diag([xy.P[0, 0], xy.P[0, 0], z.P[0, 0]]),
+            contacts=c.copy(),
+            contacts_var=c * (1.0 - c),
+            knee_heights=knee_heights,
+            imu_ok=self.imu.age_s(t_ns) is not None and (self.imu.age_s(t_ns) or 0.0) <= 0.05,
+            valid=not self.imu.lost(t_ns),
+            counts=dict(self.imu.counts),
+        )
+
+    def stats(self) -> dict:
+        """For the run's report: refused sensor data by reason, the gyro bias learned, mocap use."""
+        return {"imu_refused": dict(sorted(self.imu.counts.items())), "imu_seen": self.imu.ever,
+                "gyro_bias_rad_s": [round(float(b), 6) for b in self.bias],
+                "mocap_used": self.mocap_used, "mocap_refused": self.mocap_refused}

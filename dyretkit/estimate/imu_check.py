@@ -1,0 +1,92 @@
+"""What the estimator accepts from the IMU, and what it does with the rest.
+
+A sample is used only when it is new (its own stamp moved forward), finite and carries a unit quaternion.
+Everything else is counted by its reason and reported as an event when a run of bad samples starts (not
+at every tick of it, which would flood the log at 100 Hz); the estimator then predicts without the IMU, so
+its covariance grows. How long the estimator has gone without a good sample (`age_s`) is what the runtime
+acts on (docs/estimation.md, "Bad and missing IMU data")."""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable
+
+import numpy as np
+
+from dyretkit.robot.state import ImuSample
+
+UNIT_TOLERANCE = 0.01  # |q| within 1 % of 1: an IMU's filter output is normalised; beyond that it is garbage
+STALE_S = 0.05  # five IMU periods at 100 Hz without a new good sample: stale (an event; covariance grows)
+LOST_S = 0.25  # no good sample this long: the IMU is lost (the runtime drops to open loop / ramps to rest)
+
+# the reasons a sample is not used, as the counts and events name them
+REASONS = ("missing", "repeated", "backwards", "not_finite", "not_unit", "stale", "lost")
+
+
+class ImuCheck:
+    """Keeps the last good stamp, counts what was refused and why, and says how old the good data is."""
+
+    def __init__(self, on_event: Callable[[str, dict], None] | None = None):
+        self.on_event = on_event
+        self.counts: Counter[str] = Counter()
+        self.last_stamp: int | None = None  # the IMU's stamp of the last good sample
+        self.last_good_ns: int | None = None  # the tick time it was accepted at
+        self.ever = False  # a good sample was seen in this run
+        self._bad_run: str | None = None  # the reason of the bad run in progress (one event per run)
+        self._stale = False
+        self._lost = False
+
+    def accept(self, t_ns: int, imu: ImuSample | None) -> ImuSample | None:
+        """The sample if it is good and new, else None (counted, and an event at the start of a bad run)."""
+        reason = self._reason(imu)
+        if reason is None:
+            assert imu is not None
+            self.last_stamp, self.last_good_ns, self.ever = imu.t_ns, t_ns, True
+            self._bad_run, self._stale, self._lost = None, False, False
+            return imu
+        self.counts[reason] += 1
+        if reason not in ("repeated", "missing") and reason != self._bad_run:
+            self._bad_run = reason
+            self._event("imu_invalid", {"reason": reason, "count": self.counts[reason]})
+        age = self.age_s(t_ns)
+        if age is not None and age > STALE_S and not self._stale:
+            self._stale = True
+            self.counts["stale"] += 1
+            self._event("imu_stale", {"age_s": round(age, 4), "reason": reason})
+        if age is not None and age > LOST_S and not self._lost:
+            self._lost = True
+            self.counts["lost"] += 1
+            self._event("imu_lost", {"age_s": round(age, 4), "reason": reason})
+        return None
+
+    def age_s(self, t_ns: int) -> float | None:
+        """Seconds since the last good sample was accepted (tick time), None before the first."""
+        return None if self.last_good_ns is None else (t_ns - self.last_good_ns) * 1e-9
+
+    def lost(self, t_ns: int) -> bool:
+        """Good data is older than LOST_S (or there never was any)."""
+        age = self.age_s(t_ns)
+        return age is None or age > LOST_S
+
+    def _reason(self, imu: ImuSample | None) -> str | None:
+        if imu is None:
+            return "missing"
+        q = np.asarray(imu.orientation, dtype=np.float64)
+        w = np.asarray(imu.angular_velocity, dtype=np.float64)
+        a = np.asarray(imu.linear_acceleration, dtype=np.float64)
+        if q.shape != (4,) or w.shape != (3,) or a.shape != (3,):
+            return "not_finite"
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(w)) and np.all(np.isfinite(a))):
+            return "not_finite"
+        if abs(float(np.sqrt(q @ q)) - 1.0) > UNIT_TOLERANCE:
+            return "not_unit"
+        if self.last_stamp is not None:
+            if imu.t_ns == self.last_stamp:
+                return "repeated"
+            if imu.t_ns < self.last_stamp:
+                return "backwards"
+        return None
+
+    def _event(self, kind: str, info: dict) -> None:
+        if self.on_event is not None:
+            self.on_event(kind, info)

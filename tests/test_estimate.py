@@ -1,0 +1,255 @@
+"""The state estimator (dyretkit.estimate, issue 25): the filter's algebra, what it does with bad IMU data,
+and the runtime on it: on the real loopback physics, with the IMU perturbed by tests/estimate_helpers."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from estimate_helpers import NoisyImu, noisy_bus
+
+from dyretkit.bus.loopback import LoopbackBus
+from dyretkit.estimate import Estimator
+from dyretkit.estimate.imu_check import LOST_S, STALE_S, ImuCheck
+from dyretkit.estimate.leg_filter import AxisFilter, N, leg_rows
+from dyretkit.library.loader import default_library_dir, load_library
+from dyretkit.robot.physics import SimRobot
+from dyretkit.robot.state import ImuSample, PoseSample
+from dyretkit.robot.urdf import quat_to_rpy
+from dyretkit.runtime import Runtime, RuntimeConfig, State
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    return load_library(default_library_dir())
+
+
+# -- the filter ------------------------------------------------------------------------------------------
+
+def test_the_per_axis_filter_is_the_18_state_filter():
+    """With the same diagonal noise on every axis the Cheetah filter's three axes do not couple: three 6-state
+    filters (x and y sharing one covariance) give the 18-state filter's estimate and covariance."""
+    rng = np.random.default_rng(4)
+    xy, z = AxisFilter(2), AxisFilter(1)
+    full_x = np.zeros(3 * N)
+    full_P = np.kron(xy.P, np.eye(3))  # state order (state, axis)
+    Hxy, Hz = leg_rows(False), leg_rows(True)
+    dt = 0.01
+    for _ in range(30):
+        a = rng.normal(size=3)
+        qf = rng.uniform(1e-5, 1.0, 4)
+        xy.predict(dt, a[:2], 0.5, qf)
+        z.predict(dt, a[2:], 0.5, qf)
+        F = np.eye(N)
+        F[0, 1] = dt
+        b = np.zeros(N)
+        b[0], b[1] = 0.5 * dt * dt, dt
+        Q = np.zeros((N, N))
+        Q[:2, :2] = 0.5 * np.array([[dt ** 3 / 3, dt ** 2 / 2], [dt ** 2 / 2, dt]])
+        Q[2:, 2:] = np.diag(qf * dt)
+        F3, Q3 = np.kron(F, np.eye(3)), np.kron(Q, np.eye(3))
+        full_x = F3 @ full_x + np.kron(b[:, None], np.eye(3)) @ a
+        full_P = F3 @ full_P @ F3.T + Q3
+        zm = rng.normal(size=(12, 3))
+        r = rng.uniform(1e-5, 1e-2, 12)
+        xy.update(Hxy, zm[:8, :2], r[:8])
+        z.update(Hz, zm[:, 2:], r)
+        # the full filter: x and y see 8 rows, z 12; stack per axis
+        rows, zs, rs = [], [], []
+        for k in range(3):
+            H = Hz if k == 2 else Hxy
+            for i, h in enumerate(H):
+                row = np.zeros(3 * N)
+                row[k::3] = h
+                rows.append(row)
+                zs.append(zm[i, k])
+                rs.append(r[i])
+        H3, z3, R3 = np.array(rows), np.array(zs), np.diag(rs)
+        S = H3 @ full_P @ H3.T + R3
+        K = full_P @ H3.T @ np.linalg.inv(S)
+        full_x = full_x + K @ (z3 - H3 @ full_x)
+        full_P = (np.eye(3 * N) - K @ H3) @ full_P
+    got_x = np.stack([xy.x[:, 0], xy.x[:, 1], z.x[:, 0]], axis=1).reshape(-1)
+    np.testing.assert_allclose(got_x, full_x, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(xy.P, full_P[0::3, 0::3], rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(z.P, full_P[2::3, 2::3], rtol=1e-6, atol=1e-12)
+
+
+# -- bad IMU data ----------------------------------------------------------------------------------------
+
+def _imu(t_ns, q=(1.0, 0.0, 0.0, 0.0), w=(0.0, 0.0, 0.0), a=(0.0, 0.0, 9.81)):
+    return ImuSample(t_ns, np.asarray(q, float), np.asarray(w, float), np.asarray(a, float))
+
+
+@pytest.mark.parametrize("bad, reason", [
+    (_imu(20, q=(np.nan, 0.0, 0.0, 1.0)), "not_finite"),
+    (_imu(20, w=(0.0, np.inf, 0.0)), "not_finite"),
+    (_imu(20, q=(1.0, 0.2, 0.0, 0.0)), "not_unit"),
+    (_imu(5), "backwards"),
+    (_imu(10), "repeated"),
+    (None, "missing"),
+])
+def test_each_kind_of_bad_imu_sample_is_refused_and_counted(bad, reason):
+    events = []
+    chk = ImuCheck(lambda k, i: events.append((k, i)))
+    assert chk.accept(0, _imu(10)) is not None
+    assert chk.accept(10_000_000, bad) is None
+    assert chk.counts[reason] == 1
+    if reason not in ("repeated", "missing"):
+        assert events == [("imu_invalid", {"reason": reason, "count": 1})]
+    # a run of the same bad data is one event, counted each time; then stale and lost, each once
+    t = 10_000_000
+    while t < (LOST_S + 0.05) * 1e9:
+        t += 10_000_000
+        chk.accept(t, bad)
+    kinds = [k for k, _ in events]
+    assert kinds.count("imu_invalid") == (0 if reason in ("repeated", "missing") else 1)
+    assert kinds.count("imu_stale") == 1 and kinds.count("imu_lost") == 1
+    assert chk.lost(t) and chk.counts[reason] > 20
+
+
+def test_the_estimate_grows_uncertain_without_the_imu_and_says_it_is_not_valid():
+    """The estimator never keeps a silently wrong estimate: without good IMU data its covariance grows,
+    `imu_ok` goes false after STALE_S and `valid` after LOST_S; good data brings it back."""
+    robot = SimRobot()
+    robot.set_targets(robot.joint_state().position)
+    est = Estimator()
+    t, dt = 0, 0.01
+    for _ in range(100):
+        robot.step(dt)
+        t += 10_000_000
+        e = est.update(t, dt, robot.joint_state(), robot.imu_sample())
+    assert e is not None and e.valid and e.imu_ok
+    var0, tilt0, h0 = float(e.velocity_cov[0, 0]), float(e.attitude_var[0]), e.height
+    nan = dataclasses.replace(robot.imu_sample(), orientation=np.array([np.nan, 0, 0, 1.0]))
+    seen = []
+    for _ in range(40):
+        robot.step(dt)
+        t += 10_000_000
+        e = est.update(t, dt, robot.joint_state(), nan)
+        seen.append((e.imu_ok, e.valid, float(e.velocity_cov[0, 0])))
+    assert seen[0][0] and not seen[int(STALE_S / dt) + 1][0]  # fresh for STALE_S, then not
+    assert seen[int(LOST_S / dt) - 1][1] and not seen[-1][1]  # valid until LOST_S
+    assert seen[-1][2] > var0 and e.attitude_var[0] > 2 * tilt0  # the covariances grew
+    assert e.counts["not_finite"] == 40 and abs(e.height - h0) < 0.02  # the legs still hold the height
+    for _ in range(3):
+        robot.step(dt)
+        t += 10_000_000
+        e = est.update(t, dt, robot.joint_state(), robot.imu_sample())
+    assert e.valid and e.imu_ok
+
+
+def test_the_estimate_is_deterministic():
+    def run():
+        robot = SimRobot()
+        est = Estimator()
+        noise = NoisyImu(seed=7)
+        out = []
+        for k in range(150):
+            robot.set_targets(robot.joint_state().position + 0.05 * np.sin(0.1 * k))
+            robot.step(0.01)
+            e = est.update(k * 10_000_000, 0.01, robot.joint_state(), noise(robot.imu_sample()))
+            out.append(np.concatenate([e.velocity, e.position, [e.yaw, e.height], e.contacts]))
+        return np.array(out)
+
+    assert np.array_equal(run(), run())
+
+
+# -- the runtime on the estimate -------------------------------------------------------------------------
+
+def _walk(lib, bus, seconds, command=(0.06, 0.0), cfg=None, collect=None, **kw):
+    rt = Runtime(lib, bus, cfg or RuntimeConfig(), **kw)
+    with rt:
+        def before(t):
+            rt.command(*command)
+            if collect is not None:
+                collect(rt)
+        rt.spin(seconds, before=before)
+        return rt, rt.report()
+
+
+def test_walking_on_a_noisy_biased_imu_the_estimate_follows_the_truth(shipped):
+    """A shipped gait on the loopback, the IMU with white noise and a 0.02 rad/s gyro bias on yaw: the
+    bias is learned while standing, the yaw follows the truth, the height is within a centimetre, and the
+    gait-cycle-averaged speed within the accuracy docs/estimation.md reports for this gait."""
+    bus = noisy_bus(LoopbackBus(), NoisyImu(seed=1, gyro_bias=(0.003, -0.004, 0.02)))
+    rows = []
+
+    def collect(rt):
+        e, b = rt.estimate, bus.robot.body_state()
+        if e is not None and rt.state == State.WALKING:
+            yaw = quat_to_rpy(b.quaternion)[2]
+            v = b.linear_velocity
+            rows.append((e.forward_speed, v[0] * np.cos(yaw) + v[1] * np.sin(yaw), e.yaw, yaw, e.height,
+                         b.position[2]))
+    rt, rep = _walk(shipped, bus, 12.0, command=(0.06, 0.0), collect=collect)
+    assert rep["falls"] == 0
+    bias = rt.estimator.bias
+    assert abs(bias[2] - 0.02) < 0.004, bias
+    a = np.array(rows)
+    yaw_drift = np.angle(np.exp(1j * ((a[-1, 2] - a[0, 2]) - (a[-1, 3] - a[0, 3]))))
+    assert abs(yaw_drift) < 0.05  # over ~8 s of walking, with a 0.02 rad/s bias left uncorrected: 0.16
+    assert np.max(np.abs(a[:, 4] - a[:, 5])) < 0.01
+    cycle = 100
+    n = len(a) // cycle * cycle
+    est, true = a[:n, 0].reshape(-1, cycle).mean(1), a[:n, 1].reshape(-1, cycle).mean(1)
+    assert np.median(np.abs(est - true)) < 0.03
+
+
+def test_a_lost_imu_while_walking_ramps_to_rest_and_faults_with_its_reason(shipped):
+    bus = LoopbackBus()
+    inner = bus.cycle
+    state = {"t": 0}
+
+    def cycle(command):
+        fb = inner(command)
+        state["t"] += 1
+        return fb if state["t"] < 400 else dataclasses.replace(fb, imu=None)
+    bus.cycle = cycle
+    notices = []
+    rt, rep = _walk(shipped, bus, 8.0, on_notice=notices.append)
+    assert rep["final_state"] == "fault"
+    assert "IMU lost" in rep["final_reason"] and "fall rule" in rep["final_reason"]
+    assert rep["events"].get("imu_lost") == 1 and rep["events"].get("software_fault") == 1
+    assert rep["estimate"]["imu_refused"]["missing"] > 0
+
+
+def test_no_imu_at_all_runs_open_loop_and_says_so(shipped):
+    bus = LoopbackBus()
+    inner = bus.cycle
+    bus.cycle = lambda command: dataclasses.replace(inner(command), imu=None)
+    notices = []
+    cfg = RuntimeConfig(closed_loop=True)
+    rt, rep = _walk(shipped, bus, 6.0, cfg=cfg, on_notice=notices.append)
+    assert any("no IMU on this bus" in n for n in notices)
+    assert rep["events"].get("no_imu") == 1 and "software_fault" not in rep["events"]
+    assert rep["final_state"] != "fault" and rt.pi.samples == 0  # open loop: nothing measured
+
+
+def test_motion_capture_pins_the_odom_drift(shipped):
+    """With mocap (here the simulator's pose, as a lab's capture system would give it) a gyro bias the
+    standing phase could not learn (it starts after standing) does not turn into drift."""
+    def run(with_mocap):
+        bus = LoopbackBus()
+        inner = bus.cycle
+        k = {"n": 0}
+
+        def cycle(command):
+            fb = inner(command)
+            k["n"] += 1
+            imu = fb.imu
+            if imu is not None and k["n"] > 300:  # a bias that appears mid-walk
+                imu = dataclasses.replace(imu, angular_velocity=imu.angular_velocity + np.array([0, 0, 0.05]))
+            s = bus.robot.body_state()  # test side: truth stands in for the capture system
+            mocap = PoseSample(s.t_ns, s.position, s.quaternion) if with_mocap else None
+            return dataclasses.replace(fb, imu=imu, mocap=mocap)
+        bus.cycle = cycle
+        rt, _ = _walk(shipped, bus, 10.0)
+        truth = quat_to_rpy(bus.robot.body_state().quaternion)[2]
+        return abs(float(np.angle(np.exp(1j * (rt.estimate.yaw - truth))))), rt.estimator.mocap_used
+
+    drift, used = run(False)
+    pinned, used_m = run(True)
+    assert used == 0 and used_m > 500
+    assert drift > 0.15 and pinned < 0.02
