@@ -21,8 +21,8 @@ from dyretkit.procutil import worker_count
 if TYPE_CHECKING:
     from dyretkit.robot.variation import Variation
 
-BENCH_MODULES: list[str] = ["dyretkit.lab.bench", "dyretkit.can.bench", "dyretkit.record.bench",
-                            "dyretkit.remote.bench"]
+BENCH_MODULES: list[str] = ["dyretkit.lab.bench", "dyretkit.lab.estimate_bench", "dyretkit.can.bench",
+                            "dyretkit.record.bench", "dyretkit.remote.bench"]
 
 
 def raw_step_rate(params: np.ndarray, duration_s: float, threads: int = 1,

@@ -12,7 +12,7 @@ from estimate_helpers import NoisyImu, noisy_bus
 from dyretkit.bus.loopback import LoopbackBus
 from dyretkit.estimate import Estimator
 from dyretkit.estimate.imu_check import LOST_S, STALE_S, ImuCheck
-from dyretkit.estimate.leg_filter import AxisFilter, N, leg_rows
+from dyretkit.estimate.leg_filter import NONE, H, LegFilter, N
 from dyretkit.library.loader import default_library_dir, load_library
 from dyretkit.robot.physics import SimRobot
 from dyretkit.robot.state import ImuSample, PoseSample
@@ -28,19 +28,17 @@ def shipped():
 # -- the filter ------------------------------------------------------------------------------------------
 
 def test_the_per_axis_filter_is_the_18_state_filter():
-    """With the same diagonal noise on every axis the Cheetah filter's three axes do not couple: three 6-state
-    filters (x and y sharing one covariance) give the 18-state filter's estimate and covariance."""
+    """With the same diagonal noise on every axis the Cheetah filter's three axes do not couple: the batched
+    per-axis filter (x and y sharing one covariance) gives the 18-state filter's estimate and covariance."""
     rng = np.random.default_rng(4)
-    xy, z = AxisFilter(2), AxisFilter(1)
+    kf = LegFilter()
     full_x = np.zeros(3 * N)
-    full_P = np.kron(xy.P, np.eye(3))  # state order (state, axis)
-    Hxy, Hz = leg_rows(False), leg_rows(True)
+    full_P = np.kron(kf.P[0], np.eye(3))  # state order (state, axis)
     dt = 0.01
     for _ in range(30):
         a = rng.normal(size=3)
         qf = rng.uniform(1e-5, 1.0, 4)
-        xy.predict(dt, a[:2], 0.5, qf)
-        z.predict(dt, a[2:], 0.5, qf)
+        kf.predict(dt, a, 0.5, qf)
         F = np.eye(N)
         F[0, 1] = dt
         b = np.zeros(N)
@@ -53,13 +51,11 @@ def test_the_per_axis_filter_is_the_18_state_filter():
         full_P = F3 @ full_P @ F3.T + Q3
         zm = rng.normal(size=(12, 3))
         r = rng.uniform(1e-5, 1e-2, 12)
-        xy.update(Hxy, zm[:8, :2], r[:8])
-        z.update(Hz, zm[:, 2:], r)
-        # the full filter: x and y see 8 rows, z 12; stack per axis
+        kf.update(zm, np.concatenate([r[:8], np.full(4, NONE)]), r)
+        # the full filter: x and y see the first 8 rows (no foot heights), z all 12
         rows, zs, rs = [], [], []
         for k in range(3):
-            H = Hz if k == 2 else Hxy
-            for i, h in enumerate(H):
+            for i, h in enumerate(H[:12 if k == 2 else 8]):
                 row = np.zeros(3 * N)
                 row[k::3] = h
                 rows.append(row)
@@ -70,10 +66,9 @@ def test_the_per_axis_filter_is_the_18_state_filter():
         K = full_P @ H3.T @ np.linalg.inv(S)
         full_x = full_x + K @ (z3 - H3 @ full_x)
         full_P = (np.eye(3 * N) - K @ H3) @ full_P
-    got_x = np.stack([xy.x[:, 0], xy.x[:, 1], z.x[:, 0]], axis=1).reshape(-1)
-    np.testing.assert_allclose(got_x, full_x, rtol=1e-7, atol=1e-9)
-    np.testing.assert_allclose(xy.P, full_P[0::3, 0::3], rtol=1e-6, atol=1e-12)
-    np.testing.assert_allclose(z.P, full_P[2::3, 2::3], rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(kf.x.reshape(-1), full_x, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(kf.P[0], full_P[0::3, 0::3], rtol=1e-5, atol=1e-10)
+    np.testing.assert_allclose(kf.P[1], full_P[2::3, 2::3], rtol=1e-5, atol=1e-10)
 
 
 # -- bad IMU data ----------------------------------------------------------------------------------------

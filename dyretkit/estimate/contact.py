@@ -11,6 +11,8 @@ dynamic load (docs/estimation.md, "Contact")."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 LOAD_N = 3.0  # a foot carrying more than this (N, of about 35 N body weight) is likely on the ground
@@ -20,28 +22,22 @@ LIFT_SCALE_M = 0.003
 FLOOR = 0.02  # no evidence is ever certain: probabilities stay in [FLOOR, 1 - FLOOR]
 
 
-def _sigmoid(x: np.ndarray) -> np.ndarray:
-    return 1.0 / (1.0 + np.exp(-np.clip(x, -30.0, 30.0)))
+_LOGIT = math.log((1.0 - FLOOR) / FLOOR)  # the evidence of one source is bounded by FLOOR
 
 
-def load_probability(loads: np.ndarray) -> np.ndarray:
-    """P(contact | load along the body's z), per foot."""
-    return _sigmoid((np.asarray(loads) - LOAD_N) / LOAD_SCALE_N)
+def load_logit(loads: np.ndarray) -> np.ndarray:
+    """log-odds of contact given the load along the body's z, per foot, bounded."""
+    return np.clip((loads - LOAD_N) * (1.0 / LOAD_SCALE_N), -_LOGIT, _LOGIT)
 
 
-def phase_probability(commanded_feet_z: np.ndarray | None) -> np.ndarray | None:
-    """P(contact | commanded foot height in the body frame), per foot; None without a setpoint."""
-    if commanded_feet_z is None:
-        return None
-    lift = np.asarray(commanded_feet_z) - float(np.min(commanded_feet_z))
-    return _sigmoid((LIFT_M - lift) / LIFT_SCALE_M)
+def phase_logit(commanded_feet_z: np.ndarray) -> np.ndarray:
+    """log-odds of contact given the commanded foot height in the body frame, per foot, bounded."""
+    lift = commanded_feet_z - float(commanded_feet_z.min())
+    return np.clip((LIFT_M - lift) * (1.0 / LIFT_SCALE_M), -_LOGIT, _LOGIT)
 
 
-def fuse(p_load: np.ndarray, p_phase: np.ndarray | None) -> np.ndarray:
-    """The two as independent evidence on an even prior (their odds multiply), kept off 0 and 1."""
-    a = np.clip(p_load, FLOOR, 1.0 - FLOOR)
-    if p_phase is None:
-        return a
-    b = np.clip(p_phase, FLOOR, 1.0 - FLOOR)
-    p = a * b / (a * b + (1.0 - a) * (1.0 - b))
-    return np.clip(p, FLOOR, 1.0 - FLOOR)
+def fuse(load: np.ndarray, phase: np.ndarray | None) -> np.ndarray:
+    """The two as independent evidence on an even prior (their log-odds add), kept within FLOOR of 0 and 1.
+    Without a setpoint (none sent yet) the load alone."""
+    x = load if phase is None else np.clip(load + phase, -_LOGIT, _LOGIT)
+    return 1.0 / (1.0 + np.exp(-x))

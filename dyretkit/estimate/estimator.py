@@ -24,10 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dyretkit.estimate.contact import FLOOR, fuse, load_probability, phase_probability
-from dyretkit.estimate.imu_check import ImuCheck
+from dyretkit.estimate.contact import FLOOR, fuse, load_logit, phase_logit
+from dyretkit.estimate.imu_check import LOST_S, STALE_S, ImuCheck
 from dyretkit.estimate.kinematics import LegKinematics
-from dyretkit.estimate.leg_filter import POSITION_ROW, AxisFilter, leg_rows
+from dyretkit.estimate.leg_filter import NONE, LegFilter
 from dyretkit.robot.state import ImuSample, JointState, PoseSample
 
 GRAVITY = 9.81
@@ -150,9 +150,10 @@ class Estimator:
         self.kin = LegKinematics(femur_mm, tibia_mm)
         self.imu = ImuCheck(on_event)
         self.on_event = on_event
-        self.xy = AxisFilter(2)
-        self.z = AxisFilter(1)
-        self._Hxy, self._Hz = leg_rows(False), leg_rows(True)
+        self.kf = LegFilter()
+        self._r_xy = np.full(12, NONE)
+        self._r_z = np.zeros(12)
+        self._z = np.zeros((12, 3))
         self.initialised = False
         self.roll = self.pitch = self.yaw = 0.0
         self.att_var = np.array([TILT_STD_RAD ** 2, TILT_STD_RAD ** 2, 0.0])
@@ -179,18 +180,20 @@ class Estimator:
                mocap: PoseSample | None = None, setpoint: np.ndarray | None = None) -> Estimate | None:
         """This tick's estimate, or None before the first finite joint state (no legs, no estimate)."""
         good = self.imu.accept(t_ns, imu)
-        if joints is None or not (np.all(np.isfinite(joints.position)) and np.all(np.isfinite(joints.velocity))
-                                  and np.all(np.isfinite(joints.effort))):
+        if joints is None:
             return self._hold(t_ns, dt, good)
         q = np.asarray(joints.position, dtype=np.float64)
         qd = np.asarray(joints.velocity, dtype=np.float64)
+        effort = np.asarray(joints.effort, dtype=np.float64)
+        if not math.isfinite(float(q.sum() + qd.sum() + effort.sum())):  # a NaN or inf anywhere
+            return self._hold(t_ns, dt, good)
         feet, knees, jac = self.kin.legs(q)
         if good is not None:
             self._attitude(good, dt)
         elif self.initialised:
             self._no_attitude(dt)
         R = rotation(self.roll, self.pitch, self.yaw)
-        self.contacts, self.loads = self._contacts(q, jac, np.asarray(joints.effort, dtype=np.float64), setpoint)
+        self.contacts, self.loads = self._contacts(q, jac, effort, setpoint)
         if not self.initialised:
             if good is None and not self.imu.lost(t_ns) and self.imu.ever:
                 return None
@@ -266,42 +269,44 @@ class Estimator:
             loads = -np.linalg.solve(np.transpose(jac, (0, 2, 1)), effort.reshape(4, 3, 1))[:, 2, 0]
         except np.linalg.LinAlgError:  # a leg stretched straight: its load cannot be read
             loads = np.zeros(4)
-        p_load = load_probability(loads)
         phase = None
-        if setpoint is not None and np.all(np.isfinite(setpoint)):
-            phase = phase_probability(self.kin.feet(np.asarray(setpoint, dtype=np.float64))[:, 2])
-        return fuse(p_load, phase), loads
+        if setpoint is not None and math.isfinite(float(np.sum(setpoint))):
+            phase = phase_logit(self.kin.feet(np.asarray(setpoint, dtype=np.float64))[:, 2])
+        return fuse(load_logit(loads), phase), loads
 
     def _initialise(self, R: np.ndarray, feet: np.ndarray) -> None:
         world = feet @ R.T
         h = -float(np.mean(world[:, 2])) + self.kin.foot_radius
-        self.xy.x[:] = 0.0
-        self.z.x[:] = 0.0
-        self.z.x[0, 0] = h
-        self.xy.x[2:, :] = world[:, :2]
-        self.z.x[2:, 0] = world[:, 2] + h
+        x = self.kf.x
+        x[:] = 0.0
+        x[0, 2] = h
+        x[2:] = world
+        x[2:, 2] += h
         self.initialised = True
 
     def _predict(self, dt: float, with_imu: bool) -> None:
         q_foot = Q_FOOT / np.maximum(self.trust, 1.0 / SUSPECT)
-        qa = Q_ACCEL if with_imu else Q_ACCEL_NO_IMU
-        self.xy.predict(dt, self.accel[:2], qa, q_foot)
-        self.z.predict(dt, self.accel[2:], qa, q_foot)
+        self.kf.predict(dt, self.accel, Q_ACCEL if with_imu else Q_ACCEL_NO_IMU, q_foot)
 
     def _filter(self, dt: float, R: np.ndarray, feet: np.ndarray, jac: np.ndarray, qd: np.ndarray,
                 with_imu: bool) -> None:
-        rel = -(feet @ R.T)  # base minus foot, odom axes
+        z = self._z
+        z[:4] = feet @ -R.T  # base minus foot, odom axes
         # a stance foot does not move: the base moves against what the leg does and the body turns
-        foot_vel_body = np.einsum("lij,lj->li", jac, qd.reshape(4, 3)) + np.cross(self.omega, feet)
-        vel = -(foot_vel_body @ R.T)
-        self.trust = self._trust(vel)
+        wx, wy, wz = (float(v) for v in self.omega)
+        turn = np.array([[0.0, -wz, wy], [wz, 0.0, -wx], [-wy, wx, 0.0]])  # omega x
+        foot_vel_body = (jac @ qd.reshape(4, 3, 1))[:, :, 0] + feet @ turn.T
+        z[4:8] = foot_vel_body @ -R.T
+        z[8:, 2] = self.kin.foot_radius
+        self.trust = self._trust(z[4:8])
         self._predict(dt, with_imu)
         inflate = 1.0 / np.maximum(self.trust, 1.0 / SUSPECT)
-        r = np.concatenate([R_FOOT_POS * np.ones(4), R_FOOT_VEL * inflate])
-        self.xy.update(self._Hxy, np.concatenate([rel[:, :2], vel[:, :2]]), r)
-        zr = np.concatenate([r, R_FOOT_HEIGHT * inflate])
-        zm = np.concatenate([rel[:, 2], vel[:, 2], np.full(4, self.kin.foot_radius)])[:, None]
-        self.z.update(self._Hz, zm, zr)
+        r = self._r_z
+        r[:4] = R_FOOT_POS
+        r[4:8] = R_FOOT_VEL * inflate
+        r[8:] = R_FOOT_HEIGHT * inflate
+        self._r_xy[:8] = r[:8]
+        self.kf.update(z, self._r_xy, r)
 
     def _trust(self, vel: np.ndarray) -> np.ndarray:
         """How far each foot is believed to stand still (docs/estimation.md, "Slip"). DyRET's gaits drag
@@ -313,11 +318,10 @@ class Estimator:
         top = float(np.max(loads))
         if top <= 0.0:
             return np.zeros(4)
-        share = np.clip(loads / top, 0.0, 1.0)
-        w = c * share * share
-        ref = vel[int(np.argmax(loads)), :2]
-        d2 = np.sum((vel[:, :2] - ref) ** 2, axis=1)
-        return np.asarray(w * np.exp(-d2 / SLIP_M_S ** 2))
+        share = np.maximum(loads, 0.0) * (1.0 / top)
+        dv = vel[:, :2] - vel[int(np.argmax(loads)), :2]
+        d2 = dv[:, 0] * dv[:, 0] + dv[:, 1] * dv[:, 1]
+        return np.asarray(c * share * share * np.exp(d2 * (-1.0 / SLIP_M_S ** 2)))
 
     def _mocap(self, m: PoseSample) -> None:
         """Motion capture, where the lab streams it: aligned to odom at its first sample, then a position
@@ -332,7 +336,7 @@ class Estimator:
             return
         self.mocap_stamp = m.t_ns
         myaw = roll_pitch_yaw(q)[2]
-        here = np.array([self.xy.x[0, 0], self.xy.x[0, 1], self.z.x[0, 0]])
+        here = self.kf.x[0].copy()
         if self._mocap_align is None:
             dyaw = _wrap(self.yaw - myaw)
             c, s = math.cos(dyaw), math.sin(dyaw)
@@ -340,9 +344,7 @@ class Estimator:
         dyaw, t = self._mocap_align
         c, s = math.cos(dyaw), math.sin(dyaw)
         z = np.array([c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]]) + t
-        r = np.array([R_MOCAP_POS])
-        self.xy.update(POSITION_ROW, z[None, :2], r)
-        self.z.update(POSITION_ROW, z[None, 2:], r)
+        self.kf.position(z, R_MOCAP_POS)
         k = self.att_var[2] / (self.att_var[2] + R_MOCAP_YAW)
         self.yaw = _wrap(self.yaw + k * _wrap(myaw + dyaw - self.yaw))
         self.att_var[2] *= 1.0 - k
@@ -350,38 +352,39 @@ class Estimator:
 
     # -- output --------------------------------------------------------------------------------------
     def _estimate(self, t_ns: int, R: np.ndarray, knees: np.ndarray | None) -> Estimate:
-        xy, z = self.xy, self.z
+        x, P = self.kf.x, self.kf.P
         c = self.contacts
         # the floor under the stance feet (the feet's centres are a radius above it)
         w = c / float(np.sum(c))
-        floor = float(w @ z.x[2:, 0]) - self.kin.foot_radius
-        height = float(z.x[0, 0]) - floor
-        wvar = float(np.dot(w * w, np.diag(z.P)[2:]))
-        v_odom_cov = np.diag([xy.P[1, 1], xy.P[1, 1], z.P[1, 1]])
+        floor = float(w @ x[2:, 2]) - self.kin.foot_radius
+        height = float(x[0, 2]) - floor
+        pxy, pz = P[0], P[1]
+        wvar = float((w * w) @ pz[2:, 2:].diagonal())
         if knees is not None:
             self._knees_body = knees
         kb = self._knees_body if self._knees_body is not None else np.zeros((4, 3))
-        knee_heights = height + (kb @ R.T)[:, 2]
-        v_odom = np.array([xy.x[1, 0], xy.x[1, 1], z.x[1, 0]])
+        knee_heights = height + kb @ R[2]
+        vv = np.array([pxy[1, 1], pxy[1, 1], pz[1, 1]])
+        age = self.imu.age_s(t_ns)
         return Estimate(
             t_ns=t_ns,
-            velocity=R.T @ v_odom,
-            velocity_cov=R.T @ v_odom_cov @ R,
+            velocity=x[1] @ R,
+            velocity_cov=(R.T * vv) @ R,
             angular_velocity=self.omega.copy(),
             yaw_rate=float(self.yaw_rate),
             yaw_rate_var=GYRO_VAR + self.bias_var,
             roll=self.roll, pitch=self.pitch, yaw=self.yaw,
             attitude_var=self.att_var.copy(),
             height=height,
-            height_var=float(z.P[0, 0]) + wvar,
-            position=np.array([xy.x[0, 0], xy.x[0, 1], z.x[0, 0]]),
-            position_cov=np.diag([xy.P[0, 0], xy.P[0, 0], z.P[0, 0]]),
-            contacts=c.copy(),
+            height_var=float(pz[0, 0]) + wvar,
+            position=x[0].copy(),
+            position_cov=np.diag([pxy[0, 0], pxy[0, 0], pz[0, 0]]),
+            contacts=c,
             contacts_var=c * (1.0 - c),
             knee_heights=knee_heights,
-            imu_ok=self.imu.age_s(t_ns) is not None and (self.imu.age_s(t_ns) or 0.0) <= 0.05,
-            valid=not self.imu.lost(t_ns),
-            counts=dict(self.imu.counts),
+            imu_ok=age is not None and age <= STALE_S,
+            valid=age is not None and age <= LOST_S,
+            counts=self.imu.counts,
         )
 
     def stats(self) -> dict:

@@ -8,6 +8,7 @@ acts on (docs/estimation.md, "Bad and missing IMU data")."""
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Callable
 
@@ -76,7 +77,7 @@ class ImuCheck:
         a = np.asarray(imu.linear_acceleration, dtype=np.float64)
         if q.shape != (4,) or w.shape != (3,) or a.shape != (3,):
             return "not_finite"
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(w)) and np.all(np.isfinite(a))):
+        if not math.isfinite(float(q.sum() + w.sum() + a.sum())):  # a NaN or inf anywhere
             return "not_finite"
         if abs(float(np.sqrt(q @ q)) - 1.0) > UNIT_TOLERANCE:
             return "not_unit"

@@ -1,0 +1,270 @@
+"""`dyret bench estimate`: the robot's state estimate (dyretkit.estimate) against the simulator's truth.
+
+The shipped library's gaits walk on the lockstep loopback, nominal and under every shipped scenario
+(sim/scenarios/), a few commands each; every tick the runtime's estimate is compared with the truth the
+loopback knows (the lab side may read it; the runtime never does). Reported per scenario and overall:
+the gait-cycle-averaged forward-speed and yaw-rate error (median, p90), the height error, the dead-reckoned
+drift per minute, the fall rule's false alarms on the estimate, and the estimator's cost per tick; as text,
+`--json`, and with `--png PATH` a picture of estimate against truth over time.
+
+The IMU perturbation here (`--gyro-std`, `--gyro-bias`) is white noise and a constant gyro bias laid on the
+loopback's noise-free IMU, standing in for the sensing branch's Xsens model until the buses carry it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+COMMANDS = ((0.06, 0.0), (0.05, 0.15), (0.05, -0.15))
+TARGETS = {"speed_median": 0.005, "speed_p90": 0.01, "yaw_rate_median": 0.01, "yaw_rate_p90": 0.03}
+
+
+def _yaw(q: np.ndarray) -> float:
+    w, x, y, z = (float(v) for v in q)
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def _perturb(bus, seed: int, gyro_std: float, gyro_bias: float, accel_std: float):
+    """White noise on gyro and accelerometer and a constant bias on every gyro axis, seeded."""
+    rng = np.random.default_rng(seed)
+    bias = np.array([0.5, -0.5, 1.0]) * gyro_bias
+    inner = bus.cycle
+
+    def cycle(command):
+        fb = inner(command)
+        s = fb.imu
+        if s is None:
+            return fb
+        s = dataclasses.replace(s, angular_velocity=s.angular_velocity + bias + rng.normal(0, gyro_std, 3),
+                                linear_acceleration=s.linear_acceleration + rng.normal(0, accel_std, 3))
+        return dataclasses.replace(fb, imu=s)
+
+    bus.cycle = cycle
+    return bus
+
+
+def run_one(library, scenario, command, seconds: float, seed: int, gyro_std: float, gyro_bias: float,
+            accel_std: float) -> dict:
+    """One walk: per-tick estimate and truth, and the estimator's time per update."""
+    from dyretkit.evaluate.config import EvalConfig
+    from dyretkit.lab.scenario import loopback_bus
+    from dyretkit.robot.fall import fallen
+    from dyretkit.runtime import Runtime, RuntimeConfig, State
+
+    bus = _perturb(loopback_bus(scenario), seed, gyro_std, gyro_bias, accel_std)
+    rt = Runtime(library, bus, RuntimeConfig())
+    est = rt.estimator
+    cost: list[int] = []
+    update = est.update
+
+    def timed(*a, **k):
+        t0 = time.thread_time_ns()
+        out = update(*a, **k)
+        cost.append(time.thread_time_ns() - t0)
+        return out
+
+    est.update = timed  # type: ignore[method-assign]
+    rows: list[tuple] = []
+    fall_cfg = EvalConfig()
+    with rt:
+        def before(t: float) -> None:
+            rt.command(*command)
+            e = rt.estimate
+            robot = bus.robot
+            if e is None or robot is None:
+                return
+            b = robot.body_state()
+            truth_fallen = bool(fallen(b.quaternion, b.position[2], b.knee_heights,
+                                       tilt_limit_rad=fall_cfg.tilt_limit_rad, min_height_m=fall_cfg.min_height_m,
+                                       knee_min_height_m=fall_cfg.knee_min_height_m))
+            yaw = _yaw(b.quaternion)
+            v = b.linear_velocity
+            rows.append((t, rt.state == State.WALKING, e.forward_speed, v[0] * math.cos(yaw) + v[1] * math.sin(yaw),
+                         e.yaw, yaw, e.height, float(b.position[2]), e.position[0], e.position[1],
+                         float(b.position[0]), float(b.position[1]), rt.achieved.fallen(e), truth_fallen))
+        rt.spin(seconds, before=before)
+        report = rt.report()
+    return {"rows": np.array(rows, dtype=np.float64), "cost_ns": np.array(cost[10:]), "period": rt.gait_period_s,
+            "falls": report["falls"], "rate_hz": rt.cfg.rate_hz, "bias": est.bias.tolist()}
+
+
+def _cycle_errors(r: np.ndarray, ticks: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per whole gait cycle while walking: |mean speed error| and |mean yaw-rate error|."""
+    walk = r[r[:, 1] > 0]
+    n = len(walk) // ticks * ticks
+    if n == 0:
+        return np.zeros(0), np.zeros(0)
+    w = walk[:n].reshape(-1, ticks, walk.shape[1])
+    speed = np.abs(w[:, :, 2].mean(1) - w[:, :, 3].mean(1))
+    dt = (w[:, -1, 0] - w[:, 0, 0])
+    d_est = np.angle(np.exp(1j * (w[:, -1, 4] - w[:, 0, 4])))
+    d_true = np.angle(np.exp(1j * (w[:, -1, 5] - w[:, 0, 5])))
+    yaw_rate = np.abs(d_est - d_true) / np.maximum(dt, 1e-9)
+    return speed, yaw_rate
+
+
+def _drift_per_min(r: np.ndarray) -> float:
+    """Horizontal distance between estimate and truth at the end, both from the start of walking, the
+    truth turned into the odom frame by the start's heading difference, per minute walked."""
+    walk = r[r[:, 1] > 0]
+    if len(walk) < 2:
+        return 0.0
+    a, b = walk[0], walk[-1]
+    off = a[4] - a[5]
+    c, s = math.cos(off), math.sin(off)
+    dt_true = np.array([b[10] - a[10], b[11] - a[11]])
+    dt_true = np.array([c * dt_true[0] - s * dt_true[1], s * dt_true[0] + c * dt_true[1]])
+    d_est = np.array([b[8] - a[8], b[9] - a[9]])
+    minutes = (b[0] - a[0]) / 60.0
+    return float(np.hypot(*(d_est - dt_true)) / max(minutes, 1e-9))
+
+
+def _onsets(flags: np.ndarray) -> int:
+    f = flags.astype(bool)
+    return int(np.sum(f[1:] & ~f[:-1]) + (1 if len(f) and f[0] else 0))
+
+
+def summarise(runs: list[dict]) -> dict:
+    """Pooled statistics over runs (each a `run_one` result)."""
+    speed, yaw_rate, height, drift, false_alarms, falls, cost, walked = [], [], [], [], 0, 0, [], 0.0
+    for run in runs:
+        r = run["rows"]
+        if not len(r):
+            continue
+        ticks = max(1, int(round(run["period"] * run["rate_hz"])))
+        s, y = _cycle_errors(r, ticks)
+        speed.append(s)
+        yaw_rate.append(y)
+        walk = r[r[:, 1] > 0]
+        height.append(np.abs(walk[:, 6] - walk[:, 7]))
+        drift.append(_drift_per_min(r))
+        false_alarms += _onsets((r[:, 12] > 0) & (r[:, 13] == 0))
+        falls += _onsets(r[:, 13] > 0)
+        cost.append(run["cost_ns"])
+        walked += float(len(walk)) / run["rate_hz"]
+    def cat(xs: list) -> np.ndarray:
+        return np.concatenate(xs) if xs else np.zeros(0)
+    sp, yr, h, c = cat(speed), cat(yaw_rate), cat(height), cat(cost)
+
+    def q(a, p):
+        return float(np.percentile(a, p)) if len(a) else float("nan")
+    return {"cycles": len(sp), "walked_s": round(walked, 1),
+            "speed_error_m_s": {"median": q(sp, 50), "p90": q(sp, 90)},
+            "yaw_rate_error_rad_s": {"median": q(yr, 50), "p90": q(yr, 90)},
+            "height_error_m": {"median": q(h, 50), "p90": q(h, 90), "max": float(h.max()) if len(h) else float("nan")},
+            "drift_m_per_min": {"median": float(np.median(drift)) if drift else float("nan"),
+                                "max": float(np.max(drift)) if drift else float("nan")},
+            "true_falls": falls, "false_alarms": false_alarms,
+            "cost_us": {"median": q(c, 50) / 1e3, "p99": q(c, 99) / 1e3}}
+
+
+def bench_estimate(library, scenarios: list[str], seconds: float, seed: int, gyro_std: float, gyro_bias: float,
+                   accel_std: float, commands=COMMANDS, png: Path | None = None) -> dict:
+    """Every scenario x command; the summary per scenario and over all."""
+    from dyretkit.lab.scenario import load_scenario
+
+    per: dict[str, dict] = {}
+    everything: list[dict] = []
+    first: dict | None = None
+    for name in scenarios:
+        sc = None if name == "nominal" else load_scenario(name)
+        runs = [run_one(library, sc, cmd, seconds, seed + k, gyro_std, gyro_bias, accel_std)
+                for k, cmd in enumerate(commands)]
+        per[name] = summarise(runs)
+        everything += runs
+        first = first or {"scenario": name, "command": commands[0], **runs[0]}
+    out = {"seed": seed, "seconds": seconds, "commands": [list(c) for c in commands],
+           "imu": {"gyro_std": gyro_std, "gyro_bias": gyro_bias, "accel_std": accel_std},
+           "targets": TARGETS, "scenarios": per, "all": summarise(everything)}
+    if png is not None and first is not None:
+        _draw(first, png)
+        out["png"] = str(png)
+    return out
+
+
+def _draw(run: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dyretkit.fsutil import atomic_path
+
+    r = run["rows"]
+    t = r[:, 0]
+    fig, ax = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    ticks = max(1, int(round(run["period"] * run["rate_hz"])))
+    k = np.ones(ticks) / ticks
+    ax[0].plot(t, np.convolve(r[:, 2], k, "same"), label="estimate (one gait cycle mean)")
+    ax[0].plot(t, np.convolve(r[:, 3], k, "same"), label="truth", ls="--")
+    ax[0].set_ylabel("forward speed m/s")
+    ax[0].legend(fontsize=8)
+    ax[1].plot(t, np.unwrap(r[:, 4]) - r[0, 4], label="estimate")
+    ax[1].plot(t, np.unwrap(r[:, 5]) - r[0, 5], label="truth", ls="--")
+    ax[1].set_ylabel("yaw rad")
+    ax[2].plot(t, r[:, 6], label="estimate")
+    ax[2].plot(t, r[:, 7], label="truth", ls="--")
+    ax[2].set_ylabel("height m")
+    ax[2].set_xlabel("s")
+    fig.suptitle(f"estimate vs truth: {run['scenario']}, command {run['command']}")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=90)
+    plt.close(fig)
+
+
+def _print(res: dict) -> None:
+    tg = res["targets"]
+    print(f"estimate vs truth, seed {res['seed']}, {res['seconds']:g} s per command, IMU {res['imu']}")
+    print(f"{'scenario':<14}{'cycles':>7}{'speed med':>10}{'p90':>8}{'yaw-rate med':>13}{'p90':>8}"
+          f"{'height med':>11}{'drift m/min':>12}{'false alarms':>13}{'falls':>6}{'cost us':>8}")
+    for name, s in [*res["scenarios"].items(), ("all", res["all"])]:
+        print(f"{name:<14}{s['cycles']:>7}{s['speed_error_m_s']['median']:>10.4f}{s['speed_error_m_s']['p90']:>8.4f}"
+              f"{s['yaw_rate_error_rad_s']['median']:>13.4f}{s['yaw_rate_error_rad_s']['p90']:>8.4f}"
+              f"{s['height_error_m']['median']:>11.4f}{s['drift_m_per_min']['median']:>12.3f}"
+              f"{s['false_alarms']:>13}{s['true_falls']:>6}{s['cost_us']['median']:>8.1f}")
+    print(f"targets: speed median <= {tg['speed_median']}, p90 <= {tg['speed_p90']}; yaw rate median <= "
+          f"{tg['yaw_rate_median']}, p90 <= {tg['yaw_rate_p90']}; 0 false alarms")
+
+
+def cmd_bench_estimate(args: argparse.Namespace) -> int:
+    """`dyret bench estimate`."""
+    from dyretkit.errors import UserError
+    from dyretkit.lab.bench import _library
+    from dyretkit.lab.scenario import shipped_scenarios
+
+    names = ["nominal", *shipped_scenarios()] if args.scenarios is None else [
+        s.strip() for s in args.scenarios.split(",") if s.strip()]
+    known = {"nominal", *shipped_scenarios()}
+    for n in names:
+        if n not in known and not Path(n).exists():
+            raise UserError(f"--scenarios: unknown scenario {n!r} (shipped: {', '.join(sorted(known))})")
+    res = bench_estimate(_library(args.library), names, args.seconds, args.seed, args.gyro_std, args.gyro_bias,
+                         args.accel_std, png=Path(args.png) if args.png else None)
+    if args.json:
+        print(json.dumps(res, indent=1))
+    else:
+        _print(res)
+    return 0
+
+
+def register_bench(bench_subparsers) -> None:
+    """`dyret bench estimate`."""
+    p = bench_subparsers.add_parser("estimate", help="the state estimate against simulator truth (issue 25)")
+    p.add_argument("--library", metavar="PATH", default=None, help="library (default: the shipped one)")
+    p.add_argument("--scenarios", default=None, help="comma-separated (default: nominal and every shipped one)")
+    p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per command (3 commands)")
+    p.add_argument("--seed", type=int, default=2, help="IMU noise seed (tuned on 1, reported on 2)")
+    p.add_argument("--gyro-std", type=float, default=0.02, help="gyro white noise, rad/s (Xsens: var 4e-4)")
+    p.add_argument("--gyro-bias", type=float, default=0.01, help="constant gyro bias, rad/s (on z; half on x, y)")
+    p.add_argument("--accel-std", type=float, default=0.02, help="accelerometer white noise, m/s^2")
+    p.add_argument("--png", default=None, help="write estimate vs truth over time of the first run here")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.set_defaults(func=cmd_bench_estimate)
