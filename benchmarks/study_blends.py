@@ -50,7 +50,7 @@ def _proportional(full: np.ndarray, slowed: np.ndarray, rates) -> bool:
 
 def study(lib, scenario) -> dict:
     from dyretkit.evaluate.evaluator import evaluate_params
-    from dyretkit.runtime import compare as C
+    from dyretkit.lab import compare as C
 
     prims = lib.primitives
     idx = _region(lib)

@@ -37,7 +37,7 @@ def levelled(lib, scenario) -> tuple[np.ndarray, np.ndarray, int]:
 def study(lib, scenario) -> dict:
     from dyretkit.evaluate.evaluator import evaluate_params
     from dyretkit.gait.spline import OFFSET
-    from dyretkit.runtime import compare as C
+    from dyretkit.lab import compare as C
 
     heights, offsets, readings = levelled(lib, scenario)
     idx = list(range(len(lib.primitives)))  # every gait, as `dyret bench adaptation --reach` walks them

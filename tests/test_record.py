@@ -26,7 +26,7 @@ from dyretkit.robot.physics import SimRobot
 SECONDS = 2.0
 TICKS = int(SECONDS / simrun.TICK_S)
 PER_TICK = ["/command", "/achieved", "/joint_setpoints", "/joint_states", "/body/pose", "/body/twist",
-            "/loop_timing", "/can/frames"]
+            "/odom", "/loop_timing", "/can/frames"]
 METADATA = {"library": "default", "library_version": "1", "library_hash": "abc", "model_hash": "m0",
             "command_line": "dyret run --log x", "toolkit_version": "0.1.0"}
 

@@ -145,9 +145,9 @@ def test_tf_chains_to_mujoco_s_foot_positions_and_moves(run):
             assert tr.header.stamp.sec * 10**9 + tr.header.stamp.nanosec == t
             latest[tr.child_frame_id] = (tr.header.frame_id, _tf_matrix(tr))
         per_tick[t] += len(msg.transforms)
-        if len(msg.transforms) == 1:  # world -> base comes after the joints of the same tick
+        if len(msg.transforms) == 1:  # odom -> base comes after the joints of the same tick
             m, frame = np.eye(4), "fl_tibia"
-            while frame != "world":
+            while frame != "odom":
                 parent, local = latest[frame]
                 m, frame = local @ m, parent
             feet.append((m @ foot_local)[:3])
@@ -207,7 +207,7 @@ def test_rerun_s_own_mcap_loader_draws_the_robot_from_urdf_and_tf(run):
     assert {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, model.nbody)} <= geometry_frames
     for frame in geometry_frames:
         seen = 0
-        while frame != "world":
+        while frame != "odom":
             frame = edges[frame]
             seen += 1
             assert seen < 10, "a cycle in the frames"

@@ -365,9 +365,9 @@ def test_live_robot_description_and_tf_reach_late_subscribers_and_move_while_wal
                           t.transform.rotation.w] for t in m] for m in joint_msgs])
         assert np.allclose(np.linalg.norm(rot, axis=2), 1.0)
         assert np.ptp(rot, axis=0).max() > 0.05  # the joints move: the 3D robot walks
-        base = [m[0] for m in tfs if len(m) == 1 and m[0].header.frame_id == "world"]
+        base = [m[0] for m in tfs if len(m) == 1 and m[0].header.frame_id == "odom"]
         x = [t.transform.translation.x for t in base]
-        assert len(base) > 100 and max(x) - x[0] > 0.05  # and the chassis goes forward (simulator)
+        assert len(base) > 100 and max(x) - x[0] > 0.05  # and the chassis goes forward (the estimate, odom)
     finally:
         early.close()
         if late is not None:

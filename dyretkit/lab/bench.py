@@ -54,7 +54,25 @@ def _components(rt, n: int = 2000) -> dict:
     for _ in range(n):
         safety.filter(q)
     out["safety_us"] = (time.perf_counter_ns() - t) / n / 1e3
+    out["estimate_us"] = _estimate_cost(rt, n)
     return out
+
+
+def _estimate_cost(rt, n: int) -> float:
+    """The state estimator's update alone (µs, on the same clock as the tick), on the robot's last feedback
+    with a fresh IMU stamp each time (a repeated stamp would take the cheaper refused path)."""
+    import dataclasses
+
+    fb = rt.bus.cycle(None)
+    if fb.imu is None:
+        return float("nan")
+    est, sp = rt.estimator, rt.last_setpoint
+    samples = [dataclasses.replace(fb.imu, t_ns=fb.imu.t_ns + 1_000 * (k + 1)) for k in range(n)]
+    t0 = rt.t_ns
+    t = time.perf_counter_ns()
+    for k in range(n):
+        est.update(t0 + 1_000 * (k + 1), 0.01, fb.joints, samples[k], None, sp)
+    return (time.perf_counter_ns() - t) / n / 1e3
 
 
 def bench_runtime(library=None, seconds: float = 6.0, rates=RATES, adapt_rates=(100.0,),
@@ -112,14 +130,15 @@ def _bench(library, seconds: float, rates, adapt_rates) -> list[dict]:
 
 def _print(rows: list[dict]) -> None:
     print(f"{'rate Hz':>7} {'budget us':>9} {'mean us':>8} {'p50 us':>7} {'p99 us':>7} {'max us':>8} "
-          f"{'share %':>7} {'select us':>9} {'spline us':>9} {'safety us':>9}  "
+          f"{'share %':>7} {'select us':>9} {'spline us':>9} {'safety us':>9} {'estimate us':>11}  "
           "(per tick; bus and physics excluded)")
     for r in rows:
         tag = (f" adapt ({r['updates']} updates, worst {r['update_max_us']:.0f} us wall, cpu mean "
                f"{r['update_cpu_mean_us']:.0f} max {r['update_cpu_max_us']:.0f} us)" if r.get("adapt") else "")
         print(f"{r['rate_hz']:>7.0f} {r['budget_us']:>9.0f} {r['mean_us']:>8.1f} {r['p50_us']:>7.1f} "
               f"{r['p99_us']:>7.1f} {r['max_us']:>8.1f} {100 * r['mean_share_of_budget']:>7.1f} "
-              f"{r['selection_us']:>9.1f} {r['setpoints_us']:>9.1f} {r['safety_us']:>9.1f}{tag}")
+              f"{r['selection_us']:>9.1f} {r['setpoints_us']:>9.1f} {r['safety_us']:>9.1f} "
+              f"{r['estimate_us']:>11.1f}{tag}")
 
 
 def cmd_bench_runtime(args: argparse.Namespace) -> int:

@@ -50,8 +50,11 @@ def _perturb(bus, seed: int, gyro_std: float, gyro_bias: float, accel_std: float
     return bus
 
 
+PUSH_AT_S, PUSH_S, PUSH_NM = 4.0, 0.3, 25.0  # a roll torque on the chassis that tips the robot over
+
+
 def run_one(library, scenario, command, seconds: float, seed: int, gyro_std: float, gyro_bias: float,
-            accel_std: float) -> dict:
+            accel_std: float, push: bool = False) -> dict:
     """One walk: per-tick estimate and truth, and the estimator's time per update."""
     from dyretkit.evaluate.config import EvalConfig
     from dyretkit.lab.scenario import loopback_bus
@@ -80,6 +83,8 @@ def run_one(library, scenario, command, seconds: float, seed: int, gyro_std: flo
             robot = bus.robot
             if e is None or robot is None:
                 return
+            if push:  # the lab's hand: a roll torque on the chassis (body 1) for PUSH_S
+                robot.data.xfrc_applied[1, 3] = PUSH_NM if PUSH_AT_S <= t < PUSH_AT_S + PUSH_S else 0.0
             b = robot.body_state()
             truth_fallen = bool(fallen(b.quaternion, b.position[2], b.knee_heights,
                                        tilt_limit_rad=fall_cfg.tilt_limit_rad, min_height_m=fall_cfg.min_height_m,
@@ -131,6 +136,24 @@ def _onsets(flags: np.ndarray) -> int:
     return int(np.sum(f[1:] & ~f[:-1]) + (1 if len(f) and f[0] else 0))
 
 
+def fall_delays(runs: list[dict]) -> dict:
+    """Pushed runs: the estimate's fall verdict against the truth's, the delay of its first onset."""
+    delays, missed = [], 0
+    for run in runs:
+        r = run["rows"]
+        truth = np.flatnonzero(r[:, 13] > 0)
+        if not len(truth):
+            continue
+        est = np.flatnonzero(r[truth[0]:, 12] > 0)
+        if not len(est):
+            missed += 1
+            continue
+        delays.append(float(r[truth[0] + est[0], 0] - r[truth[0], 0]))
+    return {"falls": len(delays) + missed, "detected": len(delays), "missed": missed,
+            "delay_s": {"median": float(np.median(delays)) if delays else float("nan"),
+                        "max": float(np.max(delays)) if delays else float("nan")}}
+
+
 def summarise(runs: list[dict]) -> dict:
     """Pooled statistics over runs (each a `run_one` result)."""
     speed, yaw_rate, height, drift, false_alarms, falls, cost, walked = [], [], [], [], 0, 0, [], 0.0
@@ -172,17 +195,22 @@ def bench_estimate(library, scenarios: list[str], seconds: float, seed: int, gyr
 
     per: dict[str, dict] = {}
     everything: list[dict] = []
+    pushes: list[dict] = []
     first: dict | None = None
     for name in scenarios:
         sc = None if name == "nominal" else load_scenario(name)
         runs = [run_one(library, sc, cmd, seconds, seed + k, gyro_std, gyro_bias, accel_std)
                 for k, cmd in enumerate(commands)]
         per[name] = summarise(runs)
+        pushed = run_one(library, sc, commands[0], PUSH_AT_S + 3.0, seed + 100, gyro_std, gyro_bias, accel_std,
+                         push=True)
+        per[name]["pushed"] = fall_delays([pushed])
+        pushes.append(pushed)
         everything += runs
         first = first or {"scenario": name, "command": commands[0], **runs[0]}
     out = {"seed": seed, "seconds": seconds, "commands": [list(c) for c in commands],
            "imu": {"gyro_std": gyro_std, "gyro_bias": gyro_bias, "accel_std": accel_std},
-           "targets": TARGETS, "scenarios": per, "all": summarise(everything)}
+           "targets": TARGETS, "scenarios": per, "all": {**summarise(everything), "pushed": fall_delays(pushes)}}
     if png is not None and first is not None:
         _draw(first, png)
         out["png"] = str(png)
@@ -224,12 +252,14 @@ def _print(res: dict) -> None:
     tg = res["targets"]
     print(f"estimate vs truth, seed {res['seed']}, {res['seconds']:g} s per command, IMU {res['imu']}")
     print(f"{'scenario':<14}{'cycles':>7}{'speed med':>10}{'p90':>8}{'yaw-rate med':>13}{'p90':>8}"
-          f"{'height med':>11}{'drift m/min':>12}{'false alarms':>13}{'falls':>6}{'cost us':>8}")
+          f"{'height med':>11}{'drift m/min':>12}{'false alarms':>13}{'falls':>6}{'cost us':>8}"
+          f"{'pushed: detected':>17}{'delay s':>8}")
     for name, s in [*res["scenarios"].items(), ("all", res["all"])]:
         print(f"{name:<14}{s['cycles']:>7}{s['speed_error_m_s']['median']:>10.4f}{s['speed_error_m_s']['p90']:>8.4f}"
               f"{s['yaw_rate_error_rad_s']['median']:>13.4f}{s['yaw_rate_error_rad_s']['p90']:>8.4f}"
               f"{s['height_error_m']['median']:>11.4f}{s['drift_m_per_min']['median']:>12.3f}"
-              f"{s['false_alarms']:>13}{s['true_falls']:>6}{s['cost_us']['median']:>8.1f}")
+              f"{s['false_alarms']:>13}{s['true_falls']:>6}{s['cost_us']['median']:>8.1f}"
+              f"{s['pushed']['detected']:>11}/{s['pushed']['falls']:<5}{s['pushed']['delay_s']['max']:>8.3f}")
     print(f"targets: speed median <= {tg['speed_median']}, p90 <= {tg['speed_p90']}; yaw rate median <= "
           f"{tg['yaw_rate_median']}, p90 <= {tg['yaw_rate_p90']}; 0 false alarms")
 

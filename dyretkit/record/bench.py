@@ -28,8 +28,8 @@ class _Tape(NullRecorder):
         self.calls: list[list[tuple[str, tuple, dict]]] = [[]]
 
     def __getattribute__(self, name: str) -> Any:
-        if name in ("command", "switch", "setpoints", "joint_state", "body", "achieved", "event", "loop_timing",
-                    "can_frame"):
+        if name in ("command", "switch", "setpoints", "joint_state", "body", "odom", "achieved", "event",
+                    "loop_timing", "can_frame"):
             calls = object.__getattribute__(self, "calls")
             return lambda *a, **kw: calls[-1].append((name, a, kw))
         return object.__getattribute__(self, name)

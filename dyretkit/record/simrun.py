@@ -57,6 +57,10 @@ class SimRun:
         js, body = r.joint_state(), r.body_state()
         rec.joint_state(t, js)
         rec.body(t, body)
+        # the fixture has no estimator: its /odom (and odom -> base on /tf) is the truth, a perfect estimate
+        rot = r.data.xmat[1].reshape(3, 3)
+        rec.odom(t, body.position, body.quaternion, rot.T @ body.linear_velocity, rot.T @ body.angular_velocity,
+                 np.zeros((6, 6)), np.zeros((6, 6)))
         w = body.quaternion
         yaw = np.arctan2(2 * (w[0] * w[3] + w[1] * w[2]), 1 - 2 * (w[2] ** 2 + w[3] ** 2))
         speed = float(body.linear_velocity[0] * np.cos(yaw) + body.linear_velocity[1] * np.sin(yaw))
