@@ -48,7 +48,8 @@ R_MOCAP_YAW = math.radians(0.5) ** 2
 # the gyro's bias: a random walk (Xsens MTi in-run bias stability ~10 deg/h), learned standing still
 BIAS_VAR0 = 0.02 ** 2  # (rad/s)^2: the turn-on bias is unknown to this
 BIAS_WALK = 1e-8  # (rad/s)^2/s
-SLIP_M_S = 0.05  # a foot whose kinematic base velocity is this far from the best-loaded foot's is sliding
+SLIP_M_S = 0.03  # a foot whose kinematic base velocity is this far from the best-loaded foot's is sliding
+PREDICTION_WEIGHT = 0.5  # the filter's prediction votes like half a fully loaded standing foot
 STILL_JOINT_RAD_S = 0.05
 STILL_ACCEL = 0.3  # m/s^2 off gravity
 STILL_CONTACT = 0.9
@@ -298,8 +299,8 @@ class Estimator:
         foot_vel_body = (jac @ qd.reshape(4, 3, 1))[:, :, 0] + feet @ turn.T
         z[4:8] = foot_vel_body @ -R.T
         z[8:, 2] = self.kin.foot_radius
-        self.trust = self._trust(z[4:8])
         self._predict(dt, with_imu)
+        self.trust = self._trust(z[4:8], self.kf.x[1])
         inflate = 1.0 / np.maximum(self.trust, 1.0 / SUSPECT)
         r = self._r_z
         r[:4] = R_FOOT_POS
@@ -308,20 +309,25 @@ class Estimator:
         self._r_xy[:8] = r[:8]
         self.kf.update(z, self._r_xy, r)
 
-    def _trust(self, vel: np.ndarray) -> np.ndarray:
-        """How far each foot is believed to stand still (docs/estimation.md, "Slip"). DyRET's gaits drag
-        their feet: a foot on the ground slides, and the lighter its load the more it slides (friction is
-        proportional to load). So a foot's trust is its contact probability times its share of the
-        heaviest load, squared, and a foot whose base velocity disagrees with the heaviest-loaded foot's
-        by more than SLIP_M_S loses it."""
-        c, loads = self.contacts, self.loads
-        top = float(np.max(loads))
-        if top <= 0.0:
-            return np.zeros(4)
-        share = np.maximum(loads, 0.0) * (1.0 / top)
-        dv = vel[:, :2] - vel[int(np.argmax(loads)), :2]
-        d2 = dv[:, 0] * dv[:, 0] + dv[:, 1] * dv[:, 1]
-        return np.asarray(c * share * share * np.exp(d2 * (-1.0 / SLIP_M_S ** 2)))
+    def _trust(self, vel: np.ndarray, predicted: np.ndarray) -> np.ndarray:
+        """How far each foot is believed to stand still (docs/estimation.md, "Trust"). DyRET's gaits drag
+        their feet: a foot on the ground slides, the less the more load it carries (friction grows with
+        load), but even a loaded foot slides at times. So a foot's weight is its contact probability times
+        its share of the heaviest load, squared; and the base velocity each foot implies is checked against
+        the others' and the filter's prediction (the IMU's acceleration since the last tick): the candidate
+        the most weight agrees with (within SLIP_M_S) is the reference, and a foot keeps its weight in
+        proportion to its agreement with it. One sliding foot, however loaded, is outvoted by two standing
+        ones, or by one and the prediction."""
+        w = np.empty(5)
+        w[:4] = self.contacts
+        w[4] = PREDICTION_WEIGHT
+        cand = np.empty((5, 2))
+        cand[:4] = vel[:, :2]
+        cand[4] = predicted[:2]
+        dv = cand[:, None, :] - cand[None, :, :]
+        agree = np.exp((dv * dv).sum(axis=2) * (-1.0 / SLIP_M_S ** 2))  # (5, 5)
+        ref = int(np.argmax(agree @ w))
+        return np.asarray(w[:4] * agree[ref, :4])
 
     def _mocap(self, m: PoseSample) -> None:
         """Motion capture, where the lab streams it: aligned to odom at its first sample, then a position

@@ -267,8 +267,8 @@ def _print(res: dict) -> None:
 def cmd_bench_estimate(args: argparse.Namespace) -> int:
     """`dyret bench estimate`."""
     from dyretkit.errors import UserError
-    from dyretkit.lab.bench import _library
     from dyretkit.lab.scenario import shipped_scenarios
+    from dyretkit.library.loader import default_library_dir, load_library
 
     names = ["nominal", *shipped_scenarios()] if args.scenarios is None else [
         s.strip() for s in args.scenarios.split(",") if s.strip()]
@@ -276,7 +276,7 @@ def cmd_bench_estimate(args: argparse.Namespace) -> int:
     for n in names:
         if n not in known and not Path(n).exists():
             raise UserError(f"--scenarios: unknown scenario {n!r} (shipped: {', '.join(sorted(known))})")
-    res = bench_estimate(_library(args.library), names, args.seconds, args.seed, args.gyro_std, args.gyro_bias,
+    res = bench_estimate(load_library(args.library or default_library_dir()), names, args.seconds, args.seed, args.gyro_std, args.gyro_bias,
                          args.accel_std, png=Path(args.png) if args.png else None)
     if args.json:
         print(json.dumps(res, indent=1))
