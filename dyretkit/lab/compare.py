@@ -108,7 +108,37 @@ def run_mode(library, script: Script, mode: str, scenario=None, learned: dict | 
 
         adaptation = Adaptation.for_selector(Selector(library))
         adaptation.load_doc(learned)
-    return play(library, loopback_bus(scenario), script, _config(mode), adaptation=adaptation)
+    return play(library, loopback_bus(scenario), script, _config(mode), adaptation=adaptation,
+                prepare=scored_on_truth)
+
+
+def scored_on_truth(rt) -> None:
+    """The report's tracking (what `score` reads) measured on the simulator's truth, while the runtime acts
+    on its estimate: a benchmark scores what the robot did, not what it believed (issue 25). The truth of
+    each exchange is taken when the runtime takes that exchange's estimate (the next tick), so the two
+    measures line up tick for tick."""
+    import numpy as np
+
+    from dyretkit.evaluate.traces import yaw_of
+    from dyretkit.runtime.measure import Achieved
+
+    truth = Achieved(rt.achieved.window)
+    rt.report_sink.measure = truth
+    bus = rt.bus
+    inner = bus.cycle
+    pending: list = []
+
+    def cycle(command):
+        if pending:  # the state the runtime acted on this tick, as the simulator knows it
+            b = pending.pop()
+            yaw = float(yaw_of(np.asarray(b.quaternion)))
+            v = b.linear_velocity
+            truth.add(b.t_ns, yaw, float(v[0] * np.cos(yaw) + v[1] * np.sin(yaw)))
+        fb = inner(command)
+        pending[:] = [] if fb.body is None else [fb.body]
+        return fb
+
+    bus.cycle = cycle
 
 
 def compare(library, scripts=None, scenario=None, modes=("open", "closed"), learned: dict | None = None) -> list[dict]:

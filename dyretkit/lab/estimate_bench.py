@@ -26,11 +26,6 @@ COMMANDS = ((0.06, 0.0), (0.05, 0.15), (0.05, -0.15))
 TARGETS = {"speed_median": 0.005, "speed_p90": 0.01, "yaw_rate_median": 0.01, "yaw_rate_p90": 0.03}
 
 
-def _yaw(q: np.ndarray) -> float:
-    w, x, y, z = (float(v) for v in q)
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-
-
 def _perturb(bus, seed: int, gyro_std: float, gyro_bias: float, accel_std: float):
     """White noise on gyro and accelerometer and a constant bias on every gyro axis, seeded."""
     rng = np.random.default_rng(seed)
@@ -57,6 +52,7 @@ def run_one(library, scenario, command, seconds: float, seed: int, gyro_std: flo
             accel_std: float, push: bool = False) -> dict:
     """One walk: per-tick estimate and truth, and the estimator's time per update."""
     from dyretkit.evaluate.config import EvalConfig
+    from dyretkit.evaluate.traces import yaw_of
     from dyretkit.lab.scenario import loopback_bus
     from dyretkit.robot.fall import fallen
     from dyretkit.runtime import Runtime, RuntimeConfig, State
@@ -89,7 +85,7 @@ def run_one(library, scenario, command, seconds: float, seed: int, gyro_std: flo
             truth_fallen = bool(fallen(b.quaternion, b.position[2], b.knee_heights,
                                        tilt_limit_rad=fall_cfg.tilt_limit_rad, min_height_m=fall_cfg.min_height_m,
                                        knee_min_height_m=fall_cfg.knee_min_height_m))
-            yaw = _yaw(b.quaternion)
+            yaw = float(yaw_of(np.asarray(b.quaternion)))
             v = b.linear_velocity
             rows.append((t, rt.state == State.WALKING, e.forward_speed, v[0] * math.cos(yaw) + v[1] * math.sin(yaw),
                          e.yaw, yaw, e.height, float(b.position[2]), e.position[0], e.position[1],

@@ -51,13 +51,17 @@ class Achieved:
 
     def update(self, est: Estimate) -> None:
         """One tick's estimate; the turn rate needs two, so the averages start from the second."""
-        yaw = float(est.yaw)
-        self.speed = est.forward_speed
-        if self._yaw is not None and self._t_ns is not None and est.t_ns > self._t_ns:  # both set together
+        self.add(est.t_ns, float(est.yaw), est.forward_speed)
+
+    def add(self, t_ns: int, yaw: float, speed: float) -> None:
+        """One tick's heading (rad) and forward speed (m/s): `update`'s work, for a measure of something
+        other than the estimate (a lab scoring a run on the simulator's truth)."""
+        self.speed = speed
+        if self._yaw is not None and self._t_ns is not None and t_ns > self._t_ns:  # both set together
             dyaw = float(np.angle(np.exp(1j * (yaw - self._yaw))))
-            self.turn_rate = dyaw / ((est.t_ns - self._t_ns) * 1e-9)
+            self.turn_rate = dyaw / ((t_ns - self._t_ns) * 1e-9)
             self.valid = True
-        self._yaw, self._t_ns = yaw, est.t_ns
+        self._yaw, self._t_ns = yaw, t_ns
         if not self.valid:
             return
         for buf, value, attr in ((self._speed, self.speed, "_sum_speed"), (self._turn, self.turn_rate, "_sum_turn")):

@@ -760,9 +760,13 @@ def _leg_extensions(library: PrimitiveLibrary) -> tuple[float, float]:
 
 def play(library: PrimitiveLibrary, bus: Bus, script: Script, config: RuntimeConfig | None = None,
          recorder: RecorderLike | None = None, progress: Any = None,
-         on_notice: Callable[[str], None] | None = None, adaptation: Adaptation | None = None) -> dict:
-    """Walk `script` (dyretkit.runtime.script.Script) on `bus`; the report of the run. What `dyret run` does."""
+         on_notice: Callable[[str], None] | None = None, adaptation: Adaptation | None = None,
+         prepare: Callable[[Runtime], None] | None = None) -> dict:
+    """Walk `script` (dyretkit.runtime.script.Script) on `bus`; the report of the run. What `dyret run` does.
+    `prepare(runtime)` runs before the bus opens (a lab harness scoring the run on the simulator's truth)."""
     rt = Runtime(library, bus, config, recorder=recorder, on_notice=on_notice, adaptation=adaptation)
+    if prepare is not None:
+        prepare(rt)
     with rt:
         def before(t: float) -> None:
             s = script.at(t)
