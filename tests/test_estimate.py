@@ -253,3 +253,15 @@ def test_motion_capture_pins_the_odom_drift(shipped):
     # the yaw update's gain is small (the capture's 0.5 degrees against a gyro the filter trusts), so a
     # bias it was not told of leaves a steady lag of about 0.02 rad; without mocap the yaw runs away
     assert drift > 0.15 and pinned < 0.04
+
+
+def test_the_gyro_bias_is_learned_on_a_robot_standing_on_a_diagonal(shipped):
+    """A robot with a short leg stands on one diagonal pair (the other two feet read 0.23): the standing
+    still that learns the gyro's bias must not need four loaded feet (it did, and learned nothing there)."""
+    from dyretkit.lab.scenario import load_scenario, loopback_bus
+
+    bus = noisy_bus(loopback_bus(load_scenario("short-leg")), NoisyImu(seed=3, gyro_bias=(0.0, 0.0, 0.01)))
+    rt = Runtime(shipped, bus, RuntimeConfig())
+    with rt:
+        rt.spin(1.5)  # arming: the ramp to rest, then standing
+    assert abs(rt.estimator.bias[2] - 0.01) < 0.005, rt.estimator.bias

@@ -52,7 +52,7 @@ SLIP_M_S = 0.03  # a foot whose kinematic base velocity is this far from the bes
 PREDICTION_WEIGHT = 1.0  # the filter's prediction votes like one standing foot
 STILL_JOINT_RAD_S = 0.05
 STILL_ACCEL = 0.3  # m/s^2 off gravity
-STILL_CONTACT = 0.9
+STILL_CONTACT = 0.5
 TILT_WALK = 1e-3  # rad^2/s: roll/pitch variance growth without the IMU
 YAW_WALK = 1e-3
 
@@ -248,12 +248,14 @@ class Estimator:
         self._specific_force = None
 
     def _bias(self, good: ImuSample | None, qd: np.ndarray) -> None:
-        """Standing still on four feet the body does not turn: what the gyro reads is its bias."""
+        """Standing still the body does not turn: what the gyro reads is its bias."""
         self.bias_var += BIAS_WALK * 0.01
         if good is None or self._specific_force is None:
             self.still_ticks = 0
             return
-        still = (float(np.max(np.abs(qd))) < STILL_JOINT_RAD_S and float(np.min(self.contacts)) > STILL_CONTACT
+        # two feet down, not four: a robot on a short leg stands on a diagonal pair (the short-leg scenario
+        # reads 0.98, 0.23, 0.23, 0.98 at rest); the joints still and 1 g say it does not move
+        still = (float(np.max(np.abs(qd))) < STILL_JOINT_RAD_S and int(np.sum(self.contacts > STILL_CONTACT)) >= 2
                  and abs(float(np.linalg.norm(self._specific_force)) - GRAVITY) < STILL_ACCEL
                  and float(np.max(np.abs(self._raw_omega - self.bias))) < 0.1)
         self.still_ticks = self.still_ticks + 1 if still else 0
