@@ -201,9 +201,16 @@ def test_live_stream_sends_the_logs_bytes_and_never_raises_into_the_loop():
         def diagnostics(self, *a):  # a channel the stream does not know
             calls.append(("diagnostics", a))
 
-        command = switch = joint_state = body = event = achieved
+        command = switch = joint_state = odom = event = achieved
 
     tee = Tee(Rec(), live)
+    # the estimate goes live as the log has it: nav_msgs/Odometry, odom -> the chassis link (REP 105)
+    tee.odom(7_000_000_000, np.array([1.0, 2.0, 0.3]), np.array([1.0, 0.0, 0.0, 0.0]), np.array([0.1, 0.0, 0.0]),
+             np.zeros(3), np.eye(6) * 1e-4, np.eye(6) * 4e-4)
+    topic, raw = next((t, d) for t, d, *_ in reversed(sink.sent) if t == "/odom")
+    odom = ts.deserialize_cdr(raw, "nav_msgs/msg/Odometry")
+    assert (odom.header.frame_id, odom.child_frame_id) == ("odom", "base")
+    assert (odom.pose.pose.position.x, odom.twist.twist.linear.x, odom.pose.covariance[0]) == (1.0, 0.1, 1e-4)
     tee.achieved(5_000_000_001, 0.2, -0.1)
     msg = ts.deserialize_cdr(sink.sent[-1][1], "geometry_msgs/msg/TwistStamped")
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (5, 1)

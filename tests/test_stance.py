@@ -325,7 +325,7 @@ def test_a_bus_with_no_imu_walks_at_once_instead_of_waiting_to_level(lib):
         states = []
         with rt:
             rt.spin(3.0, before=lambda t: (rt.command(0.05, 0.0), states.append(rt.sm.state)))
-            assert rt.sm.state in (State.STARTING, State.WALKING), rt.sm.state
+            assert rt.sm.state in (State.STARTING, State.WALKING), (rt.sm.state, rt.sm.reason, notices)
         assert rt.leveller.unavailable and rt.leveller.readings == 0 and np.all(rt.leveller.heights == 0)
         assert any("levelling skipped" in n for n in notices)
     finally:
