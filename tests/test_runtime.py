@@ -258,9 +258,6 @@ def test_demo_script_is_straight_left_right_faster_stop():
 
 
 # -- the scripted run --------------------------------------------------------------------------------
-@pytest.mark.xfail(strict=True, reason="issue 25: the tracking report now reads the state estimate, whose "
-                   "forward speed is off by up to 0.055 m/s on this sampled library's sliding gaits "
-                   "(docs/estimation.md, 'What limits the accuracy'); on truth it was within 0.04")
 def test_scripted_run_tracks_commands_without_a_fall():
     """The demo timeline on the in-memory library (the shipped library: test_runtime_shipped.py)."""
     rep = play(library(), SpyLoopback(), load_script("sim/scripts/demo.yaml"), RuntimeConfig())
