@@ -62,7 +62,8 @@ ROLES = (*ROLE_TYPES, SKIP)
 DRAWS = {role: (role,) for role in ROLE_TYPES} | {"odometry": ("achieved", "body_pose")}
 # our topic names (with their type from RUN_TOPICS), in any log
 OUR_ROLES = {"/command": "command", "/achieved": "achieved", "/joint_setpoints": "joint_setpoints",
-             "/joint_states": "joint_states", "/body/pose": "body_pose", "/primitive/switch": "primitive_switch",
+             "/joint_states": "joint_states", "/body/pose": "body_pose", "/odom": "body_pose",
+             "/primitive/switch": "primitive_switch",
              "/events": "events", "/loop_timing": "loop_timing", "/adaptation": "adaptation"}
 # a log dyretkit did not write: by message type
 TYPE_ROLES = {JOINT_STATE: "joint_states", TWIST: "command", TWIST_STAMPED: "command", ODOMETRY: "odometry",
