@@ -30,6 +30,7 @@ from dyretkit.record.cdr import (
     JointStateEncoder,
     OdometryEncoder,
     StampedDoublesEncoder,
+    odometry_values,
     string_msg,
 )
 from dyretkit.record.mcap_log import McapLog, json_text
@@ -44,6 +45,7 @@ from dyretkit.record.schemas import (
     LATCHED_TOPICS,
     MOCAP_FRAME,
     MODEL_ATTACHMENT,
+    ODOM_FRAME,
     RUN_METADATA,
     RUN_TOPICS,
     WORLD_FRAME,
@@ -55,6 +57,9 @@ from dyretkit.robot.state import BodyState, ImuSample, JointState, PoseSample
 RUN_LOG = "run.mcap"
 RUN_PREFIX = "run-"  # a run directory under a log root: run-YYYYMMDD-HHMMSS[-N], its name the run's id
 LIVE_BATCH_S = 0.25  # a live viewer gets Rerun batches this often, whatever the MCAP flush period
+
+
+_NO_COVARIANCE = np.zeros(36)  # the simulator's truth is exact: ROS writes that as zeros (REP 145 leaves -1 for unknown)
 
 
 def quat_matrix(q_wxyz: np.ndarray) -> np.ndarray:
@@ -236,6 +241,7 @@ class Recorder(NullRecorder):
         first message, with its time."""
         self.robot_topics = RobotTopics(self.mcap, model if model is not None else build_model(),
                                         bus=str(metadata.get("bus", "")))
+        self._odom = OdometryEncoder(ODOM_FRAME, self.robot_topics.description.root)
         self.mcap.on_first = self.robot_topics.start
         self._stack.callback(self.robot_topics.close)  # before the MCAP closes (LIFO)
 
@@ -305,9 +311,17 @@ class Recorder(NullRecorder):
         v, w = body.linear_velocity, body.angular_velocity
         self.mcap.write_cdr("/body/pose", self._pose(t_ns, p[0], p[1], p[2], q[1], q[2], q[3], q[0]), t_ns)
         self.mcap.write_cdr("/body/twist", self._world_twist(t_ns, v[0], v[1], v[2], w[0], w[1], w[2]), t_ns)
-        self.robot_topics.base(t_ns, p, q)
+        self._tick()
+
+    @_locked
+    def odom(self, t_ns: int, position: np.ndarray, quaternion: np.ndarray, velocity: np.ndarray,
+             angular_velocity: np.ndarray, pose_covariance: np.ndarray, twist_covariance: np.ndarray) -> None:
+        self.mcap.write_cdr("/odom", self._odom(t_ns, odometry_values(position, quaternion, velocity,
+                                                                       angular_velocity, pose_covariance,
+                                                                       twist_covariance)), t_ns)
+        self.robot_topics.base(t_ns, position, quaternion)
         if self.rerun:
-            self.rerun.body(t_ns, p, q)
+            self.rerun.body(t_ns, position, quaternion)
         self._tick()
 
     @_locked
@@ -328,9 +342,9 @@ class Recorder(NullRecorder):
     def ground_truth(self, t_ns: int, body: BodyState) -> None:
         q = body.quaternion
         rot = quat_matrix(q)  # body -> world: the twist goes into base_link (REP 105) by its transpose
-        self.mcap.write_cdr("/ground_truth/odom", self._truth(
-            t_ns, body.position, (q[1], q[2], q[3], q[0]), rot.T @ body.linear_velocity,
-            rot.T @ body.angular_velocity), t_ns)
+        self.mcap.write_cdr("/ground_truth/odom", self._truth(t_ns, odometry_values(
+            body.position, q, rot.T @ body.linear_velocity, rot.T @ body.angular_velocity, _NO_COVARIANCE,
+            _NO_COVARIANCE)), t_ns)
         self._tick()
 
     @_locked

@@ -8,7 +8,7 @@ with no extra package. Only the raw CAN frame has no standard ROS 2 type that ho
 
 from __future__ import annotations
 
-from dyretkit.robot.frames import BASE_LINK, WORLD
+from dyretkit.robot.frames import BASE_LINK, ODOM, WORLD
 
 _SEP = "=" * 80 + "\n"
 
@@ -102,13 +102,14 @@ RUN_TOPICS: dict[str, str] = {
     "/imu": "sensor_msgs/msg/Imu",                        # each IMU sample the runtime was handed (base_link)
     "/mocap/pose": "geometry_msgs/msg/PoseStamped",       # each motion-capture pose handed on (frame `mocap`)
     "/ground_truth/odom": "nav_msgs/msg/Odometry",        # simulator truth: world -> base_link, twist in base_link
+    "/odom": "nav_msgs/msg/Odometry",                     # the robot's estimate: odom -> base_link (REP 105)
     "/events": "std_msgs/msg/String",                     # JSON {"kind", ...info}: clamp, fault, estop, ...
     "/loop_timing": "std_msgs/msg/String",                # JSON {"period_ns", "jitter_ns", "overrun"}
     "/can/frames": "dyret_msgs/msg/CanFrame",
     # For viewers that know ROS but not dyretkit (Foxglove, Rerun's MCAP loader, RViz); docs/logging.md.
     "/robot_description": "std_msgs/msg/String",          # URDF of the run's model, once, before the first tick
     "/tf_static": "tf2_msgs/msg/TFMessage",               # fixed frames (sites), once, before the first tick
-    "/tf": "tf2_msgs/msg/TFMessage",                      # joints per measured state; world -> base per body pose
+    "/tf": "tf2_msgs/msg/TFMessage",                      # joints per measured state; odom -> base per estimate
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",  # loop, bus and runtime health, once a second
     "/adaptation": "std_msgs/msg/String",                 # JSON posterior summary per update (runtime/adaptation.py)
 }
@@ -128,3 +129,4 @@ BASE_FRAME = BASE_LINK  # the chassis; every stamped message of the robot itself
 CAN_FRAME = "can"  # /can/frames: the bus, not a place (a header must name something)
 CLOCK_METADATA = "dyret_clock"  # the MCAP metadata record of the stamps' offset (docs/reference/logs.md)
 MOCAP_FRAME = "mocap"  # the motion-capture system's fixed frame (its own origin, not REP 105's odom or map)
+ODOM_FRAME = ODOM  # REP 105: the robot's dead-reckoned frame, continuous, drifting
