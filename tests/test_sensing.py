@@ -468,3 +468,25 @@ def test_the_live_stream_publishes_each_imu_sample_as_the_log_writes_it(tmp_path
     assert msg.header.frame_id == "base_link" and (msg.orientation.w, msg.orientation.z) == (0.8, 0.6)
     assert (msg.angular_velocity.y, msg.linear_acceleration.z) == (-0.2, 9.8)
     assert logged[0][1].orientation.z == 0.6 and logged[0][0] == 1_500_000_000
+
+
+def test_replay_draws_the_estimate_against_the_simulators_truth(tmp_path):
+    """Issue 25, "The log": `dyret replay` of a loopback run draws the robot's own estimate (/odom) and,
+    beside it in grey, the simulator's truth (/ground_truth/odom): speed, turn rate and path, close to each
+    other on a walk."""
+    from test_record import column, rrd_rows
+
+    log = tmp_path / "walk"
+    assert main(["run", "--speed", "0.1", "--duration", "6", "--quiet", "--json", "--log-dir", str(log)]) == 0
+    rrd = tmp_path / "walk.rrd"
+    assert main(["replay", str(log), "--rrd", str(rrd)]) == 0
+    rows, chunks = rrd_rows(rrd)
+    assert rows["/speed/truth"] > 100 and rows["/speed/achieved"] > 100
+    assert "/world/truth_trajectory" in rows and "/world/trajectory" in rows
+    t_true, v_true = column(chunks["/speed/truth"], "Scalars:scalars")
+    t_est, v_est = column(chunks["/speed/achieved"], "Scalars:scalars")
+    true = np.array([v[0] for v in v_true])
+    est = np.array([v[0] for v in v_est])
+    late = t_true > t_true[0] + 3e9  # walking by then
+    assert 0.05 < np.mean(true[late]) < 0.15
+    assert abs(np.mean(est[t_est > t_est[0] + 3e9]) - np.mean(true[late])) < 0.03

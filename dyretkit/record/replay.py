@@ -63,6 +63,7 @@ ROLE_TYPES: dict[str, frozenset[str]] = {
     "dyret_state": frozenset({dm.STATE}),           # DyRET's joints: positions, velocities, currents, ...
     "dyret_command": frozenset({dm.POSE}),          # DyRET's joint setpoints
     "mocap": frozenset({POSE_STAMPED}),             # a body pose, and the speed and turn rate it implies
+    "ground_truth": frozenset({ODOMETRY}),          # the simulator's truth, drawn grey beside the estimate
 }
 ROLES = (*ROLE_TYPES, SKIP)
 # what each role draws: one topic per quantity (the first whose message is drawn), except that several TF
@@ -75,7 +76,8 @@ DRAWS = {role: (role,) for role in ROLE_TYPES} | {"odometry": ("achieved", "body
 OUR_ROLES = {"/command": "command", "/achieved": "achieved", "/joint_setpoints": "joint_setpoints",
              "/joint_states": "joint_states", "/body/pose": "body_pose", "/odom": "body_pose",
              "/primitive/switch": "primitive_switch",
-             "/events": "events", "/loop_timing": "loop_timing", "/adaptation": "adaptation"}
+             "/events": "events", "/loop_timing": "loop_timing", "/adaptation": "adaptation",
+             "/ground_truth/odom": "ground_truth", "/imu": "imu"}
 # a log dyretkit did not write: by message type
 TYPE_ROLES = {JOINT_STATE: "joint_states", TWIST: "command", TWIST_STAMPED: "command", ODOMETRY: "odometry",
               IMU: "imu", TF: "body_pose", POSE_STAMPED: "body_pose", dm.STATE: "dyret_state",
@@ -226,7 +228,8 @@ class _Dispatch:
             "command": self._command, "achieved": self._achieved, "body_pose": self._body_pose,
             "odometry": self._odometry, "imu": self._imu, "primitive_switch": self._switch,
             "events": self._events, "loop_timing": self._loop_timing, "adaptation": self._adaptation,
-            "dyret_state": self._dyret_state, "dyret_command": self._dyret_command, "mocap": self._mocap}
+            "dyret_state": self._dyret_state, "dyret_command": self._dyret_command, "mocap": self._mocap,
+            "ground_truth": self._ground_truth}
 
     def _canonical(self, names: Sequence[str], values: Sequence[float]) -> np.ndarray | None:
         key = tuple(names)
@@ -342,6 +345,11 @@ class _Dispatch:
     def _odometry(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
         self.rlog.achieved(t, *_twist(msg, datatype))
         self.rlog.body(t, *_pose(msg, datatype))
+        return None
+
+    def _ground_truth(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:
+        p, _ = _pose(msg, datatype)
+        self.rlog.truth(t, p, *_twist(msg, datatype))
         return None
 
     def _imu(self, t: int, msg: SimpleNamespace, datatype: str) -> str | None:

@@ -29,6 +29,7 @@ CLOSE_TIMEOUT_S = 5.0
 TIMELINE = "time"  # duration since the first message of the run
 SETPOINT_COLOR = [230, 120, 20]
 MEASURED_COLOR = [40, 110, 220]
+TRUTH_COLOR = [150, 150, 150]  # the simulator's truth, drawn grey beside what the robot estimated
 TRAIL_POINTS = 5000
 EVENT_LEVEL = {"clamp": "WARN", "watchdog": "ERROR", "fault": "ERROR", "estop": "ERROR", "servo_status": "WARN"}
 # per-joint quantities beside the position plots, where a log has them (entity `joint_<quantity>`, a line per
@@ -159,7 +160,7 @@ class RerunLog:
         self.t0: int | None = None
         self.rows = 0
         self.extension_names: tuple[str, ...] = ()  # names of the `extension` joint_series values
-        self._s = {k: _Series() for k in ("command", "achieved", "setpoints", "joints", "body", "loop",
+        self._s = {k: _Series() for k in ("command", "achieved", "truth", "setpoints", "joints", "body", "loop",
                                           "events", "switch", "imu")}
         self._last_body: tuple[int, np.ndarray, np.ndarray] | None = None
         self._imu_seen = False
@@ -168,6 +169,8 @@ class RerunLog:
         self._styled: set[str] = set()  # quantities whose line names are logged
         self._trail: list[np.ndarray] = []  # body positions, drawn once as the trajectory at close
         self._trail_seen, self._trail_stride = 0, 1
+        self._truth_trail: list[np.ndarray] = []  # the simulator's true path (/ground_truth/odom), beside it
+        self._truth_seen, self._truth_stride = 0, 1
         self._jobs: deque = deque()
         for j in joints:
             rec.log(f"joints/{j}/setpoint", rr.SeriesLines(names="setpoint", colors=SETPOINT_COLOR), static=True)
@@ -175,6 +178,7 @@ class RerunLog:
         for q in ("speed", "turn_rate"):
             rec.log(f"{q}/commanded", rr.SeriesLines(names="commanded", colors=SETPOINT_COLOR), static=True)
             rec.log(f"{q}/achieved", rr.SeriesLines(names="achieved", colors=MEASURED_COLOR), static=True)
+            rec.log(f"{q}/truth", rr.SeriesLines(names="truth (simulator)", colors=TRUTH_COLOR), static=True)
         rec.log("loop/overrun", rr.SeriesPoints(names="overrun", colors=[220, 30, 30]), static=True)
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         if poser is not None:
@@ -196,6 +200,18 @@ class RerunLog:
     def achieved(self, t_ns: int, speed: float, turn_rate: float) -> None:
         """Queue a delivered-velocity sample (sent in batches, not per tick)."""
         self._s["achieved"].add(self._time(t_ns), (speed, turn_rate))
+
+    def truth(self, t_ns: int, position: np.ndarray, speed: float, turn_rate: float) -> None:
+        """Queue the simulator's truth (a run log's /ground_truth/odom): its speed and turn rate beside the
+        estimate's `achieved`, and its path beside the estimate's trajectory, so a replay shows how far the
+        robot's own estimate is from what happened."""
+        self._s["truth"].add(self._time(t_ns), (speed, turn_rate))
+        self._truth_seen += 1
+        if self._truth_seen % self._truth_stride == 0:
+            self._truth_trail.append(np.asarray(position, dtype=np.float64))
+            if len(self._truth_trail) >= 2 * TRAIL_POINTS:
+                self._truth_trail = self._truth_trail[::2]
+                self._truth_stride *= 2
 
     def setpoints(self, t_ns: int, position: np.ndarray) -> None:
         """Queue joint setpoints for the plots beside the measured positions."""
@@ -293,11 +309,11 @@ class RerunLog:
         if views != self._sent_views:  # a log with an IMU or more joint quantities: one new blueprint
             self._sent_views = views
             self.rec.send_blueprint(blueprint(self.joints, imu=views[0], quantities=views[1]))
-        for key in ("command", "achieved"):
+        for key in ("command", "achieved", "truth"):
             t, v = s[key].take()
             if len(t):
                 a = np.asarray(v, dtype=np.float64)
-                label = "commanded" if key == "command" else "achieved"
+                label = {"command": "commanded"}.get(key, key)
                 self._scalars(f"speed/{label}", t, a[:, 0])
                 self._scalars(f"turn_rate/{label}", t, a[:, 1])
         tb, vb = s["body"].take()
@@ -382,6 +398,9 @@ class RerunLog:
         if len(self._trail) > 1:  # the body's path over the whole log, as one line (< 2 * TRAIL_POINTS points)
             self.rec.log("world/trajectory", rr.LineStrips3D([np.asarray(self._trail)], colors=[[40, 160, 80]], radii=0.003),
                          static=True)
+        if len(self._truth_trail) > 1:
+            self.rec.log("world/truth_trajectory", rr.LineStrips3D([np.asarray(self._truth_trail)],
+                                                                   colors=[TRUTH_COLOR], radii=0.003), static=True)
         # Bounded: with a live viewer that is gone (or never came) an unbounded flush waits forever.
         try:
             self.rec.flush(timeout_sec=CLOSE_TIMEOUT_S)
