@@ -29,9 +29,9 @@ from dyretkit.schema import Custom, Field, ListOf, Maybe, Number, Record, Text, 
 from dyretkit.userdata import read_yaml
 
 PERCENTILES = (50, 90)
-# seeds of one condition: a share or a p90 over 1000 seeds is within ~1.5 points of its limit, and every seed
-# is a re-simulation of every gait (1000 x 291 gaits is ~4 h on this 2-core machine); 100 000 seeds were
-# read, expanded into 29 million runs in memory before the first progress tick, and never finished
+# seeds of one condition: a share over 1000 seeds is within ~2 points of its limit, and every seed is a
+# re-simulation of every gait (1000 x the 56 gaits of 3.0.0: hours on a 2-core machine); 100 000 seeds were
+# read and expanded into 5.6 million runs in memory before the first progress tick (docs/robustness.md)
 MAX_SEEDS = 1000
 
 
