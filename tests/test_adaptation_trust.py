@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import select
 import subprocess
 import sys
@@ -160,10 +161,9 @@ def test_a_re_signed_stance_the_robot_disagrees_with_is_discarded_and_the_demo_d
     report = json.loads(out.out)
     assert rc == 0 and report["falls"] == 0 and report["final_state"] == "standing", out.err
     notices = [line for line in out.err.splitlines() if "discarded" in line]
-    assert len(notices) == 1 and notices[0].startswith(
-        "dyret: the adaptation file's stance (fl +25.0, fr -8.3, bl -8.3, br -8.3 mm) discarded: the robot "
-        "stands "), out.err
-    assert "levelling afresh" in notices[0]
+    assert len(notices) == 1 and re.fullmatch(
+        r"dyret: the adaptation file's stance \(fl \+25\.0, fr -8\.3, bl -8\.3, br -8\.3 mm\) discarded: the robot "
+        r"stands 1\d\.\d mm off level at it \(tolerance 2 mm\); levelling afresh", notices[0]), out.err
     assert report["events"]["stance_discarded"] == 1
     st = report["stance"]
     assert st["discarded"]["leg_height_mm"] == [25.0, -8.333, -8.333, -8.333]
@@ -214,6 +214,46 @@ def test_a_stance_on_a_robot_that_cannot_be_read_is_dropped_not_walked_on(lib):
     assert not lv.pending and lv.known and np.all(lv.heights == 0.0)
     assert lv.discarded["why"] == "it cannot be verified (no IMU)"
     assert lv.discarded["leg_height_mm"] == [2.0, -2.0, 2.0, -2.0]
+
+
+def _tilted(roll_rad: float) -> np.ndarray:
+    return np.array([np.cos(roll_rad / 2), np.sin(roll_rad / 2), 0.0, 0.0])  # w x y z, about x
+
+
+def test_a_discarded_stance_levels_afresh_with_a_full_set_of_readings():
+    """The first reading at a loaded stance reads 5 degrees of roll (16 mm of the roll mode): discarded,
+    the legs back to zero, and levelling gets MAX_READINGS readings of its own before the robot walks as
+    it stands, as a run without a file would."""
+    from dyretkit.runtime.stance import MAX_READINGS, Leveller
+
+    lv = Leveller(heights_mm=np.array([3.0, -3.0, 3.0, -3.0]))
+    rest, dt = lv.kin.meta.rest_pose, 10_000_000
+    t = 0
+    moved = False
+    while lv.readings == 0:
+        moved = lv.still(t, rest, np.zeros(12), _tilted(np.radians(5.0)))
+        t += dt
+    assert moved and not lv.verifying and np.all(lv.heights == 0.0) and lv.pending
+    assert lv.discarded["leg_height_mm"] == [3.0, -3.0, 3.0, -3.0]
+    assert lv.discarded["why"].startswith("the robot stands 1") and lv.discarded["why"].endswith(
+        " mm off level at it (tolerance 2 mm)")
+    assert lv.discarded["reading"][0] == pytest.approx(5.0, abs=1e-3)
+    lv.interrupt()  # the runtime's fade back to the rest pose
+    pending = []
+    while not lv.known:
+        lv.still(t, rest, np.full(12, np.nan), _tilted(0.0))
+        pending.append(lv.pending)
+        t += dt
+    assert lv.readings == 1 + MAX_READINGS and lv.skipped == MAX_READINGS  # a full set after the discard
+    assert not lv.pending and pending.count(False) == 1  # waited until the last of them
+    assert lv.discarded["leg_height_mm"] == [3.0, -3.0, 3.0, -3.0]  # still the first discard's record
+
+
+def test_a_zero_stance_that_cannot_be_verified_moves_nothing():
+    from dyretkit.runtime.stance import Leveller
+
+    lv = Leveller(heights_mm=np.zeros(4))
+    assert lv.give_up("no IMU") is False and lv.discarded is not None  # dropped, but no leg moved
 
 
 def test_a_stance_no_reading_could_confirm_is_dropped_when_the_readings_run_out():
@@ -335,3 +375,80 @@ def test_a_suite_of_100_000_seeds_is_refused_in_one_line_before_anything_runs(tm
     err = done.stderr.strip()
     assert done.returncode == 2 and len(err.splitlines()) == 1, done.stderr[-2000:]
     assert err.endswith("conditions[0].seeds: expected a list of 1 to 1000 item(s), got 100000"), err
+
+
+# -- choose, against the rule its docstring states ----------------------------------------------------------
+def _reference_choice(a: Adaptation, z: np.ndarray, current: int | None, reach: float):
+    """The selection rule as adaptation.py's docstring states it, written out per gait: predicted
+    b_i = label_i + mean_i; cost |clip(z) - b_i| - kappa |std_i| + fall_weight fall_rate_i + fall_penalty
+    (if it fell here); only gaits labelled within the trust radius (else the 8 nearest); the current gait
+    stays when its last error is good enough or it is within the hysteresis of the best; saturated when
+    the command is outside the box or no candidate comes within `reach`."""
+    import math
+
+    c = a.cfg
+    zc = [min(max(float(v), 0.0), 1.0) for v in z]
+    pool = a.start_gp if a.starting else a.gp
+    rows = []
+    for i in range(len(a.ids)):
+        mean, std = pool.mean[i], pool.std[i]
+        if not a.starting and a.since_start and current == i:
+            mean, std = a.start_gp.mean[i], a.start_gp.std[i]
+        b = (a.labels[i][0] + mean[0], a.labels[i][1] + mean[1])
+        err = math.hypot(b[0] - zc[0], b[1] - zc[1])
+        cost = (err - c.kappa * math.hypot(std[0], std[1]) + c.fall_weight * a.fall_rate[i]
+                + (c.fall_penalty if a.falls[i] > 0 else 0.0))
+        rows.append((cost, err, b, math.hypot(a.labels[i][0] - zc[0], a.labels[i][1] - zc[1])))
+    inside = [d <= a.trust_radius for *_, d in rows]
+    if not any(inside):
+        eighth = sorted(d for *_, d in rows)[min(7, len(rows) - 1)]
+        inside = [d <= eighth for *_, d in rows]
+    cands = [i for i in range(len(rows)) if inside[i]]
+    best = min(cands, key=lambda i: (rows[i][0], i))
+    if current is not None and current != best and inside[current]:
+        settled = a.last_error.get(current)
+        if (settled is not None and settled <= c.good_enough) or rows[current][0] <= rows[best][0] + c.hysteresis:
+            best = current
+    outside = any(v < 0.0 or v > 1.0 for v in z)
+    return best, rows[best][0], rows[best][2], outside or min(rows[i][1] for i in cands) > reach
+
+
+@pytest.mark.parametrize("cfg", [{}, {"separate_starts": True, "trust_cells": 0.5}, {"trust_cells": 3.0}])
+def test_every_choice_is_the_stated_rule_through_a_run_of_changes(lib, cfg):
+    """Random learning, falls, starts, commands (some outside the box) and current gaits, and after each
+    change `choose` must give what the rule gives for that state: the cache never answers for an older
+    state, and each term of the cost, the trust region and the hysteresis are what the docstring says."""
+    from dyretkit.runtime.adaptation import AdaptConfig
+
+    rng = np.random.default_rng(7)
+    a = Adaptation.for_selector(Selector(lib), AdaptConfig(**cfg))
+    n = len(a.ids)
+    z, current, reach = np.array([0.5, 0.5]), None, 0.05
+    kinds = set()
+    for step in range(160):
+        kind = ["observe", "fell", "command", "current", "start", "reach", "good"][step % 7]
+        if kind == "observe":
+            i = int(rng.integers(n))
+            a.observe(i, z, a.labels[i] + rng.normal(0.0, 0.05, 2))
+        elif kind == "fell" and rng.random() < 0.3:
+            a.fell(int(rng.integers(n)))
+        elif kind == "command":
+            z = rng.uniform(-0.3, 1.3, 2) if rng.random() < 0.3 else rng.uniform(0.0, 1.0, 2)
+        elif kind == "current":
+            current = None if rng.random() < 0.2 else int(rng.integers(n))
+        elif kind == "start":
+            a.phase(bool(rng.random() < 0.5))
+            if rng.random() < 0.5:
+                a.since_start = bool(rng.random() < 0.5)
+        elif kind == "reach":
+            reach = float(rng.uniform(0.0, 0.3))
+        elif kind == "good" and current is not None:
+            a.observe(current, z, z + rng.normal(0.0, 0.01, 2))  # its last error: good enough, or nearly
+        got = a.choose(z, current, reach)
+        want = _reference_choice(a, z, current, reach)
+        assert (got.index, got.saturated) == (want[0], want[3]), (step, kind)
+        assert got.cost == pytest.approx(want[1], abs=1e-12) and got.predicted == pytest.approx(want[2], abs=1e-12)
+        kinds.add((kind, got.index))
+        again = a.choose(z, current, reach)  # asked twice: the same answer (from the cache)
+        assert again is got
+    assert len({i for _, i in kinds}) >= 5  # the run went through many different choices

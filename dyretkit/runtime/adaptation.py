@@ -378,7 +378,8 @@ class Adaptation:
         a start, which is judged by the start pool (how it is actually running)."""
         z = np.asarray(z, dtype=np.float64)
         key = (z.tobytes(), self.gp.version, self.start_gp.version, current, self.starting, self.since_start,
-               self.last_error.get(current) if current is not None else None, int(self.falls.sum()))
+               self.last_error.get(current) if current is not None else None, int(self.falls.sum()),
+               reach_radius)  # every input of the answer: a cached one is never another question's
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
         c = self.cfg
