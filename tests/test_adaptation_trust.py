@@ -237,7 +237,9 @@ def test_a_discarded_stance_levels_afresh_with_a_full_set_of_readings():
     assert lv.discarded["leg_height_mm"] == [3.0, -3.0, 3.0, -3.0]
     assert lv.discarded["why"].startswith("the robot stands 1") and lv.discarded["why"].endswith(
         " mm off level at it (tolerance 2 mm)")
+    assert lv.discarded["reading"] == [round(float(x), 4) for x in lv.last_reading]  # what it read, to 4 places
     assert lv.discarded["reading"][0] == pytest.approx(5.0, abs=1e-3)
+    assert lv.verifying is False
     lv.interrupt()  # the runtime's fade back to the rest pose
     pending = []
     while not lv.known:
@@ -254,6 +256,8 @@ def test_a_zero_stance_that_cannot_be_verified_moves_nothing():
 
     lv = Leveller(heights_mm=np.zeros(4))
     assert lv.give_up("no IMU") is False and lv.discarded is not None  # dropped, but no leg moved
+    fresh = Leveller()  # no file: nothing to drop, nothing moves
+    assert fresh.give_up("no IMU") is False and fresh.discarded is None and fresh.known
 
 
 def test_a_stance_no_reading_could_confirm_is_dropped_when_the_readings_run_out():
