@@ -240,7 +240,6 @@ def test_a_discarded_stance_levels_afresh_with_a_full_set_of_readings():
     assert lv.discarded["reading"] == [round(float(x), 4) for x in lv.last_reading]  # what it read, to 4 places
     assert lv.discarded["reading"][0] == pytest.approx(5.0, abs=1e-3)
     assert lv.verifying is False
-    lv.interrupt()  # the runtime's fade back to the rest pose
     pending = []
     while not lv.known:
         lv.still(t, rest, np.full(12, np.nan), _tilted(0.0))
@@ -284,6 +283,8 @@ def test_levelling_never_produces_a_stance_the_file_would_refuse():
     assert reachable(np.array([MAX_HEIGHT_MM, -MAX_HEIGHT_MM, 0.0, 0.0])) is None  # the edge is inside
     assert reachable(np.array([MAX_HEIGHT_MM + 1e-6, -MAX_HEIGHT_MM - 1e-6, 0.0, 0.0])) is not None
     assert reachable(np.array([0.0, 0.0, 0.0, 0.0009])) is None  # the file's rounding
+    assert reachable(np.array([0.0, 0.0, 0.0, 0.001])) is None  # the tolerance itself is inside
+    assert reachable(np.array([0.0, 0.0, 0.0, 0.0011])) is not None
     assert reachable(np.array([0.0, 0.0, 0.0, np.nan])) is not None
     h = bounded(np.array([50.0, -50.0, 10.0, -10.0]))
     np.testing.assert_allclose(h, [25.0, -25.0, 5.0, -5.0])  # scaled whole, not clipped leg by leg
@@ -456,3 +457,13 @@ def test_every_choice_is_the_stated_rule_through_a_run_of_changes(lib, cfg):
         again = a.choose(z, current, reach)  # asked twice: the same answer (from the cache)
         assert again is got
     assert len({i for _, i in kinds}) >= 5  # the run went through many different choices
+
+
+def test_a_truncated_file_is_named_once_with_the_json_reader_s_reason(lib, tmp_path, capsys):
+    """The reader's own message is re-worded, not nested: the file's name once, then why."""
+    text = json.dumps(_fresh(lib).to_doc())
+    f = tmp_path / "robot.json"
+    f.write_text(text[: len(text) // 2])
+    err = _one_line_refusal(capsys, _run_args(f))
+    assert err.startswith(f"dyret: error: {f}: not an adaptation file (bad or truncated JSON: "), err
+    assert err.count(str(f)) == 1 and "None" not in err, err
