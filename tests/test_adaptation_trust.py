@@ -467,3 +467,48 @@ def test_a_truncated_file_is_named_once_with_the_json_reader_s_reason(lib, tmp_p
     err = _one_line_refusal(capsys, _run_args(f))
     assert err.startswith(f"dyret: error: {f}: not an adaptation file (bad or truncated JSON: "), err
     assert err.count(str(f)) == 1 and "None" not in err, err
+
+
+def test_the_size_limit_and_the_words_for_a_file_that_is_not_one(lib, tmp_path, capsys):
+    """A 2 MiB file (past the 1 MiB of a config, inside the 64 MiB of an adaptation file) is read and
+    judged as JSON; a FIFO is refused as not an adaptation file, in those words."""
+    big = tmp_path / "big.json"
+    big.write_bytes(b" " * (2 * 1024 * 1024))
+    err = _one_line_refusal(capsys, _run_args(big))
+    assert "not an adaptation file (bad or truncated JSON" in err, err
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    err = _one_line_refusal(capsys, _run_args(fifo))
+    assert err == f"dyret: error: {fifo}: not a regular file, so not a adaptation file", err
+
+
+def test_a_good_enough_sample_is_heeded_before_the_worker_has_learned_it(lib):
+    """In real time the update runs in a worker thread: a sample's error (which keeps a good-enough gait)
+    is known at once, its posterior later. A choice cached before the sample must not answer after it."""
+    import threading
+
+    a = Adaptation.for_selector(Selector(lib), threaded=True)
+    gate, entered = threading.Event(), threading.Event()
+
+    def hold(_summary):
+        entered.set()
+        gate.wait(30)
+
+    z = a.labels[1] + 0.01
+    a.on_update = hold
+    a.observe(0, z, a.labels[0] + 0.01)  # the worker learns it, then waits in `hold`
+    try:
+        assert entered.wait(30)
+        a.on_update = None
+        best = a.choose(z, None, 0.05).index
+        near = [c for c in range(len(a.ids)) if np.hypot(*(a.labels[c] - z)) <= a.trust_radius]  # candidates
+        stays = [c for c in near if c != best and a.choose(z, c, 0.05).index == best]
+        assert stays, "no gait the choice would leave: the test proves nothing"
+        c = stays[0]
+        version = a.gp.version
+        a.observe(c, z, z)  # it did the command exactly: good enough, keep it (learned later, in the worker)
+        assert a.gp.version == version  # not learned yet
+        assert a.choose(z, c, 0.05).index == c
+    finally:
+        gate.set()
+        a.close()
