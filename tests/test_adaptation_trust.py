@@ -231,14 +231,14 @@ def test_a_discarded_stance_levels_afresh_with_a_full_set_of_readings():
     t = 0
     moved = False
     while lv.readings == 0:
-        moved = lv.still(t, rest, np.zeros(12), _tilted(np.radians(5.0)))
+        moved = lv.still(t, rest, np.zeros(12), _tilted(np.radians(5.123456)))
         t += dt
     assert moved and not lv.verifying and np.all(lv.heights == 0.0) and lv.pending
     assert lv.discarded["leg_height_mm"] == [3.0, -3.0, 3.0, -3.0]
     assert lv.discarded["why"].startswith("the robot stands 1") and lv.discarded["why"].endswith(
         " mm off level at it (tolerance 2 mm)")
     assert lv.discarded["reading"] == [round(float(x), 4) for x in lv.last_reading]  # what it read, to 4 places
-    assert lv.discarded["reading"][0] == pytest.approx(5.0, abs=1e-3)
+    assert lv.discarded["reading"][0] == 5.1235  # to 4 places
     assert lv.verifying is False
     pending = []
     while not lv.known:
