@@ -418,29 +418,40 @@ def _reference_choice(a: Adaptation, z: np.ndarray, current: int | None, reach: 
     return best, rows[best][0], rows[best][2], outside or min(rows[i][1] for i in cands) > reach
 
 
-@pytest.mark.parametrize("cfg", [{}, {"separate_starts": True, "trust_cells": 0.5}, {"trust_cells": 3.0}])
-def test_every_choice_is_the_stated_rule_through_a_run_of_changes(lib, cfg):
-    """Random learning, falls, starts, commands (some outside the box) and current gaits, and after each
-    change `choose` must give what the rule gives for that state: the cache never answers for an older
-    state, and each term of the cost, the trust region and the hysteresis are what the docstring says."""
+@pytest.mark.parametrize("cfg, gaits", [({}, None), ({"separate_starts": True, "trust_cells": 0.5}, None),
+                                        ({"trust_cells": 3.0}, None), ({"trust_cells": 0.0}, 5)])
+def test_every_choice_is_the_stated_rule_through_a_run_of_changes(lib, cfg, gaits):
+    """Random learning, falls, starts, commands (some outside the box, some on its edge), small nudges of
+    the command with the chosen gait kept as the current one (as the runtime does), and after each change
+    `choose` must give what the rule gives for that state: the cache never answers for an older state,
+    and each term of the cost, the trust region (and its fallback to the 8 nearest, on a library of 5)
+    and the hysteresis are what the docstring says."""
+    from dataclasses import replace
+
     from dyretkit.runtime.adaptation import AdaptConfig
 
     rng = np.random.default_rng(7)
-    a = Adaptation.for_selector(Selector(lib), AdaptConfig(**cfg))
+    library = lib if gaits is None else replace(lib, primitives=lib.primitives[:gaits])
+    a = Adaptation.for_selector(Selector(library), AdaptConfig(**cfg))
     n = len(a.ids)
-    z, current, reach = np.array([0.5, 0.5]), None, 0.05
-    kinds = set()
-    for step in range(160):
-        kind = ["observe", "fell", "command", "current", "start", "reach", "good"][step % 7]
+    z, current, reach, last = np.array([0.5, 0.5]), None, 0.05, None
+    seen, kept = set(), 0
+    for step in range(240):
+        kind = ["observe", "fell", "command", "current", "start", "reach", "good", "nudge"][step % 8]
         if kind == "observe":
             i = int(rng.integers(n))
             a.observe(i, z, a.labels[i] + rng.normal(0.0, 0.05, 2))
         elif kind == "fell" and rng.random() < 0.3:
             a.fell(int(rng.integers(n)))
         elif kind == "command":
-            z = rng.uniform(-0.3, 1.3, 2) if rng.random() < 0.3 else rng.uniform(0.0, 1.0, 2)
+            r = rng.random()
+            z = rng.uniform(-0.3, 1.3, 2) if r < 0.3 else rng.uniform(0.0, 1.0, 2)
+            if r > 0.8:  # exactly on the box's edge: inside, not saturated by being outside
+                z[int(rng.integers(2))] = float(rng.integers(2))
         elif kind == "current":
-            current = None if rng.random() < 0.2 else int(rng.integers(n))
+            r = rng.random()
+            near = np.flatnonzero(np.hypot(*(a.labels - np.clip(z, 0, 1)).T) <= max(a.trust_radius, 0.2))
+            current = (None if r < 0.2 else last if r < 0.6 or len(near) == 0 else int(rng.choice(near)))
         elif kind == "start":
             a.phase(bool(rng.random() < 0.5))
             if rng.random() < 0.5:
@@ -449,14 +460,19 @@ def test_every_choice_is_the_stated_rule_through_a_run_of_changes(lib, cfg):
             reach = float(rng.uniform(0.0, 0.3))
         elif kind == "good" and current is not None:
             a.observe(current, z, z + rng.normal(0.0, 0.01, 2))  # its last error: good enough, or nearly
+        elif kind == "nudge":
+            z = np.clip(z + rng.normal(0.0, 0.02, 2), 0.0, 1.0)
+            current = last
         got = a.choose(z, current, reach)
         want = _reference_choice(a, z, current, reach)
         assert (got.index, got.saturated) == (want[0], want[3]), (step, kind)
         assert got.cost == pytest.approx(want[1], abs=1e-12) and got.predicted == pytest.approx(want[2], abs=1e-12)
-        kinds.add((kind, got.index))
+        seen.add(got.index)
+        kept += current is not None and got.index == current
         again = a.choose(z, current, reach)  # asked twice: the same answer (from the cache)
         assert again is got
-    assert len({i for _, i in kinds}) >= 5  # the run went through many different choices
+        last = got.index
+    assert len(seen) >= min(5, n) and kept >= 20  # many different choices, and many a current gait kept
 
 
 def test_a_truncated_file_is_named_once_with_the_json_reader_s_reason(lib, tmp_path, capsys):
