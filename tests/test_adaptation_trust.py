@@ -198,7 +198,7 @@ def test_a_loaded_stance_confirmed_by_the_robot_is_kept_and_levelled_on(lib):
             rt.command(0.05, 0.0)
             rt.step()
     lv = rt.leveller
-    assert lv.discarded is None and not lv.verifying and lv.known
+    assert lv.discarded is None and lv.verifying is False and lv.known
     assert lv.readings >= 2  # confirmed, then a step back towards level from it
     assert np.max(np.abs(lv.heights)) < 0.6
 
