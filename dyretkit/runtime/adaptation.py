@@ -40,8 +40,11 @@ and cheap enough: the worst tick is measured) or in a worker thread when the loo
 the selection reads the last published posterior and never waits for an update.
 
 Persistence: a versioned JSON file (no pickle) holding the pooled observations, checksummed and tied to
-the library's name, version and content hash; `load` refuses a foreign, corrupt or truncated file in
-one line, `save` writes atomically.
+the library's name, version and content hash; `load` refuses a foreign, corrupt or truncated file, one
+without its checksum or with a key the format does not have, in one line, `save` writes atomically, and
+`lock` keeps a second run off the file. The file is a prior, never a command (docs/adaptation-file.md,
+docs/decisions/0002-adaptation-file-trust.md): its checksum is no signature, so a stance read from it is
+only where levelling starts, and the robot's first reading confirms or discards it (stance.py).
 """
 
 from __future__ import annotations
