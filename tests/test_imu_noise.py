@@ -74,9 +74,10 @@ def test_roll_and_pitch_stay_within_the_declared_error_while_yaw_drifts():
         rolls += list(r) + list(p)
         yaws_1.append(_angles(out[600].orientation)[2])
         yaws_10.append(_angles(out[-1].orientation)[2])
-    # roll and pitch: bounded at the driver's 1 deg std (gravity holds them), however long the run
-    assert np.std(rolls) == pytest.approx(1.0 * DEG, rel=0.25)
-    assert np.max(np.abs(rolls)) < 5 * DEG
+    # roll and pitch: bounded at the datasheet's 0.2 deg std (gravity holds them), however long the run
+    assert np.std(rolls) == pytest.approx(XSENS_MTI30.tilt_std, rel=0.25)
+    assert XSENS_MTI30.tilt_std == pytest.approx(0.2 * DEG)
+    assert np.max(np.abs(rolls)) < 5 * XSENS_MTI30.tilt_std
     # yaw: the integral of the gyro's z bias (18 deg/h std), so its spread grows with time: about
     # 0.3 deg after one minute and 3 deg after ten
     s1, s10 = np.std(yaws_1), np.std(yaws_10)

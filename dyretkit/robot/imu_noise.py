@@ -43,7 +43,7 @@ class ImuNoiseSpec:
     accel_noise_density: float = 80e-6 * G0  # m/s^2/sqrt(Hz)
     accel_bias_stability: float = 40e-6 * G0  # m/s^2, in-run
     bias_walk_s: float = 3600.0  # a bias random-walks by its in-run stability over this long
-    tilt_std: float = 1.0 * DEG  # rad, roll and pitch error (the driver's declared std)
+    tilt_std: float = 0.2 * DEG  # rad, roll and pitch error (the driver's declared std)
     tilt_correlation_s: float = 10.0  # s, how long a roll/pitch error lasts before gravity corrects it
     yaw_noise_density: float = 0.03 * DEG  # rad/s/sqrt(Hz) of white rate noise integrated into yaw
 

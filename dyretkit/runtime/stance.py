@@ -44,6 +44,10 @@ SETTLE_S = 2.0  # the simulated nominal robot stands this long before a probe's 
 # mode at the nominal robot's sensitivity: 0.62 deg of roll, 0.54 deg of pitch, 27 N of twist (four times
 # CONVERGED_MM: a stance saved by a run on this robot reads within CONVERGED_MM of level)
 VERIFY_MM = 2.0
+# The IMU's roll and pitch are only as good as its filter: an Xsens MTi-30 states 0.2 deg static accuracy
+# (docs/model.md, "The IMU"). A tilt within twice that is not told apart from level, so levelling does not
+# chase the sensor's own error (each reading would move the legs by it, and never converge).
+TILT_DEADBAND_DEG = 0.4
 SUM_TOLERANCE_MM = 1e-3  # the four heights of a saved stance sum to zero within the file's 4-decimal rounding
 
 
@@ -84,8 +88,13 @@ class StanceModel:
         return self.to_joints @ np.asarray(heights_mm, dtype=np.float64)
 
     def off_level(self, reading: np.ndarray) -> np.ndarray:
-        """How far `reading` is from the nominal robot's, in mm of each mode (roll, pitch, twist)."""
-        return np.linalg.solve(self.sensitivity, np.asarray(reading) - self.nominal)
+        """How far `reading` is from the nominal robot's, in mm of each mode (roll, pitch, twist); a tilt
+        within TILT_DEADBAND_DEG of the nominal robot's counts as none (the IMU cannot tell it from level),
+        and a larger one counts by what lies beyond it."""
+        diff = np.asarray(reading, dtype=np.float64) - self.nominal
+        tilt = diff[:2]
+        diff = np.concatenate([np.sign(tilt) * np.maximum(np.abs(tilt) - TILT_DEADBAND_DEG, 0.0), diff[2:]])
+        return np.linalg.solve(self.sensitivity, diff)
 
     def step(self, reading: np.ndarray) -> np.ndarray:
         """The change of leg heights (mm) that brings `reading` to the nominal robot's, one bounded
