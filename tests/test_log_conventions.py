@@ -19,7 +19,8 @@ from dyretkit.cli import main
 
 STORE = get_typestore(Stores.ROS2_HUMBLE)
 ROS_TYPES = {"geometry_msgs/msg/TwistStamped", "sensor_msgs/msg/JointState", "geometry_msgs/msg/PoseStamped",
-             "tf2_msgs/msg/TFMessage", "diagnostic_msgs/msg/DiagnosticArray", "std_msgs/msg/String"}
+             "tf2_msgs/msg/TFMessage", "diagnostic_msgs/msg/DiagnosticArray", "std_msgs/msg/String",
+             "nav_msgs/msg/Odometry", "sensor_msgs/msg/Imu"}
 
 
 def _messages(path: Path):
@@ -64,7 +65,7 @@ def test_a_run_log_has_epoch_stamps_base_link_and_a_frame_on_every_stamped_messa
     assert before - 60 < min(stamps) and max(stamps) < time.time() + 60  # wall-clock epoch, not since boot
     assert "base_link" in tf_children and "base" not in tf_children
     assert {("/joint_states", "base_link"), ("/achieved", "base_link"), ("/command", "base_link"),
-            ("/body/pose", "world")} <= frames
+            ("/odom", "odom"), ("/ground_truth/odom", "world"), ("/imu", "base_link")} <= frames
     clock = _metadata(log)["dyret_clock"]
     assert clock["stamps"] == "epoch" and int(clock["offset_ns"]) > 1_600_000_000 * 10**9
 

@@ -281,7 +281,7 @@ def test_live_stream_sends_the_logs_bytes_and_never_raises_into_the_loop():
              np.zeros(3), np.eye(6) * 1e-4, np.eye(6) * 4e-4)
     topic, raw = next((t, d) for t, d, *_ in reversed(sink.sent) if t == "/odom")
     odom = ts.deserialize_cdr(raw, "nav_msgs/msg/Odometry")
-    assert (odom.header.frame_id, odom.child_frame_id) == ("odom", "base")
+    assert (odom.header.frame_id, odom.child_frame_id) == ("odom", "base_link")
     assert (odom.pose.pose.position.x, odom.twist.twist.linear.x, odom.pose.covariance[0]) == (1.0, 0.1, 1e-4)
     tee.achieved(5_000_000_001, 0.2, -0.1)
     msg = ts.deserialize_cdr(sink.sent[-1][1], "geometry_msgs/msg/TwistStamped")

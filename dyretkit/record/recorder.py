@@ -314,6 +314,7 @@ class Recorder(NullRecorder):
         self._tick()
 
     @_locked
+    @stamped
     def odom(self, t_ns: int, position: np.ndarray, quaternion: np.ndarray, velocity: np.ndarray,
              angular_velocity: np.ndarray, pose_covariance: np.ndarray, twist_covariance: np.ndarray) -> None:
         self.mcap.write_cdr("/odom", self._odom(t_ns, odometry_values(position, quaternion, velocity,
