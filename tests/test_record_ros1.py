@@ -115,7 +115,8 @@ def test_sensor_log_reads_the_bag_and_the_mcap_into_the_same_arrays(run):
     assert bag.kind == "ros1" and bag.topics == {"joints": "/dyret/state", "imu": "/dyret/sensor/imu",
                                                  "mocap": "/dyret/sensor/pose"}
     assert mcap.topics == {"joints": "/joint_states", "mocap": "/body/pose"}
-    np.testing.assert_array_equal(bag.joints.t_ns, mcap.joints.t_ns)
+    # the same ticks; the bag is stamped from DyRET's era, the MCAP in the epoch time it was written
+    np.testing.assert_array_equal(bag.joints.t_ns - bag.joints.t_ns[0], mcap.joints.t_ns - mcap.joints.t_ns[0])
     for name in ("position", "velocity", "effort"):
         a, b = getattr(bag.joints, name), getattr(mcap.joints, name)
         np.testing.assert_allclose(a, b, rtol=2**-22, atol=2**-23 * np.abs(b).max(), err_msg=name)

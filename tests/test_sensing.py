@@ -228,26 +228,31 @@ def _quat_matrix(q_xyzw) -> np.ndarray:
 
 
 def test_a_loopback_run_logs_every_tick_s_imu_and_the_truth_in_ros_conventions(tmp_path, capsys):
-    rc, logs = _run(tmp_path / "a")
+    rc, logs = _run(tmp_path / "a", "--turn-rate", "0.4", "--duration", "4")
     assert rc == 0, capsys.readouterr().err
-    imu, truth, body = logs["/imu"], logs["/ground_truth/odom"], dict(logs["/body/twist"])
+    imu, truth = logs["/imu"], logs["/ground_truth/odom"]
     ticks = len(logs["/joint_states"])
     assert len(imu) == ticks and len(truth) == ticks  # one IMU sample (100 Hz) and one truth per tick
     for t, m in imu:
         assert m.header.frame_id == "base_link" and m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == t
         assert m.orientation_covariance[8] == pytest.approx(0.15708) and m.angular_velocity_covariance[0] == 4e-4
-    walked = 0
-    for t, m in truth:
-        assert m.header.frame_id == "world" and m.child_frame_id == "base_link"
-        o = m.pose.pose.orientation
+    # the twist is in base_link (REP 105): turned back into the world it is the truth's own path's rate of
+    # change (central differences of its positions), while turning, where world and body frames differ
+    ts = np.array([t for t, _m in truth], dtype=np.float64) * 1e-9
+    pos = np.array([[m.pose.pose.position.x, m.pose.pose.position.y] for _t, m in truth])
+    frames = {(m.header.frame_id, m.child_frame_id) for _t, m in truth}
+    assert frames == {("world", "base_link")}
+    errs, yaws = [], []
+    for k in range(1, len(truth) - 1):
+        m = truth[k][1]
+        o, lin = m.pose.pose.orientation, m.twist.twist.linear
         rot = _quat_matrix((o.x, o.y, o.z, o.w))
-        if t in body:  # the twist is in base_link (REP 105): the world twist turned into the body
-            w = body[t].twist
-            v_world = np.array([w.linear.x, w.linear.y, w.linear.z])
-            lin = m.twist.twist.linear
-            assert np.allclose(rot.T @ v_world, [lin.x, lin.y, lin.z], atol=1e-9)
-            walked += 1
-    assert walked > 100
+        v_world = (rot @ [lin.x, lin.y, lin.z])[:2]
+        fd = (pos[k + 1] - pos[k - 1]) / (ts[k + 1] - ts[k - 1])
+        errs.append(np.abs(v_world - fd).max())
+        yaws.append(np.arctan2(rot[1, 0], rot[0, 0]))
+    assert np.ptp(yaws) > 0.3  # it turned: a twist left in the world frame would not match
+    assert float(np.median(errs)) < 0.01
     kinds = [json.loads(m.data)["kind"] for _t, m in logs["/events"]]
     assert "sensors" in kinds
 
@@ -281,7 +286,7 @@ def test_imu_none_is_said_at_start(tmp_path, capsys):
 @pytest.mark.parametrize("flags, match", [(["--imu", "can"], "--bus can"), (["--imu", "zenoh:a/**"], "wildcards"),
                                           (["--mocap", "*"], "--mocap")])
 def test_sensor_flags_that_cannot_work_are_one_line_errors(flags, match, capsys):
-    assert main(["run", "--speed", "0", "--duration", "0.2", "--quiet", *flags]) == 2
+    assert main(["run", "--speed", "0", "--duration", "2", "--quiet", *flags]) == 2
     err = capsys.readouterr().err
     assert match in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
 
@@ -460,14 +465,16 @@ def test_the_live_stream_publishes_each_imu_sample_as_the_log_writes_it(tmp_path
     sink = ListSink()
     sample = ImuSample(0, np.array([0.8, 0.0, 0.0, 0.6]), np.array([0.1, -0.2, 0.3]), np.array([0.0, 0.5, 9.8]))
     with Recorder(tmp_path / "t", metadata=base_metadata()) as rec:
-        Tee(rec, LiveStream([sink])).imu(1_500_000_000, sample)
+        Tee(rec, LiveStream([sink], stamps=rec.stamps)).imu(1_500_000_000, sample)  # as dyret serve shares them
     live = [d for topic, d in sink.sent if topic == "/imu"]
     logged = _read(tmp_path / "t" / "run.mcap", "/imu")["/imu"]
     assert len(live) == 1 and len(logged) == 1
     msg = TS.deserialize_cdr(live[0], "sensor_msgs/msg/Imu")
     assert msg.header.frame_id == "base_link" and (msg.orientation.w, msg.orientation.z) == (0.8, 0.6)
     assert (msg.angular_velocity.y, msg.linear_acceleration.z) == (-0.2, 9.8)
-    assert logged[0][1].orientation.z == 0.6 and logged[0][0] == 1_500_000_000
+    # one stamp on both, the run's time turned into epoch time (docs/reference/logs.md)
+    stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+    assert logged[0][1].orientation.z == 0.6 and logged[0][0] == stamp > 1_600_000_000 * 10**9
 
 
 def test_replay_draws_the_estimate_against_the_simulators_truth(tmp_path):

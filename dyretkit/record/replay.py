@@ -78,6 +78,8 @@ OUR_ROLES = {"/command": "command", "/achieved": "achieved", "/joint_setpoints":
              "/primitive/switch": "primitive_switch",
              "/events": "events", "/loop_timing": "loop_timing", "/adaptation": "adaptation",
              "/ground_truth/odom": "ground_truth", "/imu": "imu"}
+# topics another robot's log names the same but means more by: its /odom draws the achieved speed too
+THEIR_ODOM = frozenset({"/odom"})
 # a log dyretkit did not write: by message type
 TYPE_ROLES = {JOINT_STATE: "joint_states", TWIST: "command", TWIST_STAMPED: "command", ODOMETRY: "odometry",
               IMU: "imu", TF: "body_pose", POSE_STAMPED: "body_pose", dm.STATE: "dyret_state",
@@ -253,7 +255,7 @@ class _Dispatch:
             if datatype not in ROLE_TYPES[role]:
                 raise UserError(f"--topic-map {topic}={role}: {topic} holds {datatype}; {role} takes "
                                 f"{', '.join(sorted(ROLE_TYPES[role]))}")
-        elif RUN_TOPICS.get(topic) == datatype and topic in OUR_ROLES:
+        elif RUN_TOPICS.get(topic) == datatype and topic in OUR_ROLES and (self.ours or topic not in THEIR_ODOM):
             role = OUR_ROLES[topic]
         elif self.ours:
             s.reason = "kept in the log, not drawn" if topic in RUN_TOPICS else f"no role for {datatype}"
