@@ -25,6 +25,7 @@ COMMAND_MODULES = [
     "dyretkit.can.cli",
     "dyretkit.runtime.cli",
     "dyretkit.remote.cli",
+    "dyretkit.lab.cli",
 ]
 
 

@@ -32,6 +32,8 @@ GAIT_PERIOD_S = 1.0  # the gait period of the paper's gaits and our library's: t
 JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 MOCAP_TOPICS = (dm.MOCAP_TOPIC, "/mocap/pose", "/mocap")  # preferred over any other pose topic
+ODOMETRY = "nav_msgs/msg/Odometry"
+TRUTH_TOPIC = "/ground_truth/odom"  # our simulated runs' truth: the reference where no capture system ran
 SETPOINT_TOPICS = frozenset({"/joint_setpoints"})  # our logs' commanded joints: JointState, but not measured
 
 
@@ -198,6 +200,10 @@ class _Collect:
             if self.dyret:
                 q, w, a = dm.body_quat_to_ours(q, world_too=False)[0], dm.vector_to_ours(w), dm.vector_to_ours(a)
             self.imu.append(ImuSample(_stamp(e), q, w, a))
+        elif e.datatype == ODOMETRY and e.topic == TRUTH_TOPIC:
+            pose = e.msg.pose.pose
+            self.poses.setdefault(e.topic, []).append(PoseSample(_stamp(e), _xyz(pose.position),
+                                                                 _wxyz(pose.orientation)))
         elif e.datatype == POSE_STAMPED:
             p, q = _xyz(e.msg.pose.position), _wxyz(e.msg.pose.orientation)
             if self.dyret:
@@ -205,11 +211,11 @@ class _Collect:
             self.poses.setdefault(e.topic, []).append(PoseSample(_stamp(e), p, q))
 
     def mocap(self) -> list[PoseSample]:
-        """The motion capture: a capture topic where the log has one, else its first pose topic (in our MCAP,
-        `/body/pose`, the simulator's truth)."""
+        """The motion capture: a capture topic where the log has one, else the simulator's truth
+        (`/ground_truth/odom` in our MCAP), else its first pose topic (`/body/pose` in older logs)."""
         if not self.poses:
             return []
-        topic = next((t for t in MOCAP_TOPICS if t in self.poses), next(iter(self.poses)))
+        topic = next((t for t in (*MOCAP_TOPICS, TRUTH_TOPIC) if t in self.poses), next(iter(self.poses)))
         self.topics["mocap"] = topic
         return self.poses[topic]
 

@@ -1,0 +1,78 @@
+"""Issue 28, item 2: `dyret estimate LOG` runs the robot's state estimator over a recorded log (a DyRET ROS 1
+bag, or our run MCAP) and judges it against the log's motion capture or simulator truth."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dyretkit.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+BAG = REPO / "docs" / "data" / "dyret-sim.bag"
+
+
+def _json(capsys) -> dict:
+    return json.loads(capsys.readouterr().out)
+
+
+def test_the_example_bag_is_estimated_against_its_motion_capture(tmp_path, capsys):
+    png = tmp_path / "estimate.png"
+    assert main(["estimate", str(BAG), "--json", "--png", str(png)]) == 0
+    fig = _json(capsys)
+    assert fig["reference"] == "/dyret/sensor/pose" and fig["cycles"] >= 4 and fig["ticks"] >= 500
+    # the targets of issue 25 on a short simulated walk: the estimator is judged, not fitted, here
+    assert fig["speed_error_m_s"]["median"] < 0.01 and fig["yaw_rate_error_rad_s"]["median"] < 0.02
+    assert fig["height_error_m"]["median"] < 0.01
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_run_log_is_estimated_against_its_truth_and_offline_agrees_with_the_run_itself(tmp_path, capsys):
+    """The same estimator offline on the run's logged joints and IMU gives what the runtime estimated online
+    (its /odom), per gait cycle, within what the setpoints the log lacks (contact from phase) can move it."""
+    from test_sensing import _read
+
+    from dyretkit.lab.offline import run_estimator
+    from dyretkit.record.sensorlog import mocap_rates, read_sensor_log
+
+    log = tmp_path / "walk"
+    assert main(["run", "--speed", "0.12", "--turn-rate", "0.3", "--duration", "8", "--quiet", "--json",
+                 "--log-dir", str(log)]) == 0
+    capsys.readouterr()
+    assert main(["estimate", str(log), "--json"]) == 0
+    fig = _json(capsys)
+    assert fig["reference"] == "/ground_truth/odom" and fig["cycles"] >= 6
+    assert fig["speed_error_m_s"]["median"] < 0.01
+    offline = run_estimator(read_sensor_log(log / "run.mcap"))
+    odom = _read(log / "run.mcap", "/odom")["/odom"]
+    t = np.array([s for s, _m in odom], dtype=np.int64)
+    p = np.array([[m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z] for _s, m in odom])
+    q = np.array([[m.pose.pose.orientation.w, m.pose.pose.orientation.x, m.pose.pose.orientation.y,
+                   m.pose.pose.orientation.z] for _s, m in odom])
+    online_speed, _turn = mocap_rates(t, p, q)
+    walked = offline.t_s > 3.0
+    ends = t[0] + (offline.t_s[walked] * 1e9).astype(np.int64)
+    k = np.searchsorted(t, ends, side="right") - 1
+    assert np.all(np.abs(online_speed[k] - offline.speed[walked]) < 0.01)
+
+
+@pytest.mark.parametrize("damage", ["truncated", "no imu"])
+def test_a_log_the_estimator_cannot_judge_is_one_line_and_exit_2(tmp_path, capsys, damage):
+    bag = tmp_path / "bad.bag"
+    if damage == "truncated":
+        bag.write_bytes(BAG.read_bytes()[: len(BAG.read_bytes()) // 2])
+        args = ["estimate", str(bag)]
+    else:  # a run log without an IMU: nothing to estimate the body from
+        log = tmp_path / "noimu"
+        assert main(["run", "--imu", "none", "--speed", "0.1", "--duration", "2", "--quiet", "--log-dir",
+                     str(log)]) == 0
+        capsys.readouterr()
+        args = ["estimate", str(log)]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("dyret: error:") and "Traceback" not in err[0]
+    shutil.rmtree(tmp_path, ignore_errors=True)
