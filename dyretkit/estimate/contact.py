@@ -12,8 +12,7 @@ dynamic load (docs/estimation.md, "Contact")."""
 from __future__ import annotations
 
 import math
-
-import numpy as np
+from collections.abc import Sequence
 
 LOAD_N = 3.0  # a foot carrying more than this (N, of about 35 N body weight) is likely on the ground
 LOAD_SCALE_N = 1.0
@@ -25,19 +24,25 @@ FLOOR = 0.02  # no evidence is ever certain: probabilities stay in [FLOOR, 1 - F
 _LOGIT = math.log((1.0 - FLOOR) / FLOOR)  # the evidence of one source is bounded by FLOOR
 
 
-def load_logit(loads: np.ndarray) -> np.ndarray:
+def _clip(v: float) -> float:
+    return -_LOGIT if v < -_LOGIT else (_LOGIT if v > _LOGIT else v)
+
+
+# Per foot, in plain floats: four numbers a tick, where numpy's per-call overhead is most of the cost.
+
+def load_logit(loads: Sequence[float]) -> list[float]:
     """log-odds of contact given the load along the body's z, per foot, bounded."""
-    return np.clip((loads - LOAD_N) * (1.0 / LOAD_SCALE_N), -_LOGIT, _LOGIT)
+    return [_clip((float(v) - LOAD_N) * (1.0 / LOAD_SCALE_N)) for v in loads]
 
 
-def phase_logit(commanded_feet_z: np.ndarray) -> np.ndarray:
+def phase_logit(commanded_feet_z: Sequence[float]) -> list[float]:
     """log-odds of contact given the commanded foot height in the body frame, per foot, bounded."""
-    lift = commanded_feet_z - float(commanded_feet_z.min())
-    return np.clip((LIFT_M - lift) * (1.0 / LIFT_SCALE_M), -_LOGIT, _LOGIT)
+    lowest = float(min(commanded_feet_z))
+    return [_clip((LIFT_M - (float(z) - lowest)) * (1.0 / LIFT_SCALE_M)) for z in commanded_feet_z]
 
 
-def fuse(load: np.ndarray, phase: np.ndarray | None) -> np.ndarray:
+def fuse(load: Sequence[float], phase: Sequence[float] | None) -> list[float]:
     """The two as independent evidence on an even prior (their log-odds add), kept within FLOOR of 0 and 1.
     Without a setpoint (none sent yet) the load alone."""
-    x = load if phase is None else np.clip(load + phase, -_LOGIT, _LOGIT)
-    return 1.0 / (1.0 + np.exp(-x))
+    x = list(load) if phase is None else [_clip(a + b) for a, b in zip(load, phase, strict=True)]
+    return [1.0 / (1.0 + math.exp(-v)) for v in x]

@@ -13,8 +13,10 @@ Xsens IMU and, in a lab, motion capture (docs/estimation.md).
 - Bad IMU data is refused and counted (`imu_check`); without it the filter predicts on, its covariance
   growing, and after `imu_check.LOST_S` the estimate says it is not valid.
 
-It is numpy on one scratch MuJoCo model (the legs' geometry), a fixed amount of work per tick, and
-deterministic: the same inputs give the same estimate bit for bit."""
+It is a fixed amount of work per tick, and deterministic: the same inputs give the same estimate bit for
+bit. It runs in the tick's budget (docs/estimation.md, "Cost"): the legs are closed-form kinematics, the
+many 3- and 4-vectors are plain Python floats (numpy's per-call overhead is larger than their arithmetic),
+and numpy is left to the filter's covariances."""
 
 from __future__ import annotations
 
@@ -26,7 +28,7 @@ import numpy as np
 
 from dyretkit.estimate.contact import FLOOR, fuse, load_logit, phase_logit
 from dyretkit.estimate.imu_check import LOST_S, STALE_S, ImuCheck
-from dyretkit.estimate.kinematics import LegKinematics
+from dyretkit.estimate.kinematics import LegKinematics, LegPose, foot_load
 from dyretkit.estimate.leg_filter import NONE, LegFilter
 from dyretkit.robot.state import ImuSample, JointState, PoseSample
 
@@ -115,11 +117,16 @@ class Estimate:
 
 def rotation(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """R = Rz(yaw) Ry(pitch) Rx(roll): base_link to odom."""
+    return np.array(_rot(roll, pitch, yaw)).reshape(3, 3)
+
+
+def _rot(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
+    """`rotation`, row-major in plain floats."""
     cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
                               math.cos(yaw), math.sin(yaw))
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
+    return (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+            sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+            -sp, cp * sr, cp * cr)
 
 
 def quat_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -133,7 +140,9 @@ def quat_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 def roll_pitch_yaw(q: np.ndarray) -> tuple[float, float, float]:
     """Roll, pitch, yaw of a w x y z quaternion (normalised first), Rz Ry Rx."""
-    w, x, y, z = (float(v) for v in np.asarray(q, dtype=np.float64) / float(np.sqrt(np.dot(q, q))))
+    w, x, y, z = (float(v) for v in np.asarray(q, dtype=np.float64).tolist())
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
     return (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
             math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
             math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
@@ -152,29 +161,28 @@ class Estimator:
         self.imu = ImuCheck(on_event)
         self.on_event = on_event
         self.kf = LegFilter()
-        self._r_xy = np.full(12, NONE)
-        self._r_z = np.zeros(12)
         self._z = np.zeros((12, 3))
+        self._z[8:, 2] = self.kin.foot_radius  # a stance foot's centre is a radius above the floor
         self.initialised = False
         self.roll = self.pitch = self.yaw = 0.0
         self.att_var = np.array([TILT_STD_RAD ** 2, TILT_STD_RAD ** 2, 0.0])
         self.bias = np.zeros(3)
         self.bias_var = BIAS_VAR0
-        self.omega = np.zeros(3)  # bias-corrected body rate of the last good sample
+        self.omega = [0.0, 0.0, 0.0]  # bias-corrected body rate of the last good sample
         self.yaw_rate = 0.0
-        self.accel = np.zeros(3)  # odom-frame acceleration (gravity removed) of the last good sample
-        self.contacts = np.full(4, 0.5)
-        self.loads = np.zeros(4)
-        self.trust = np.zeros(4)  # how far each foot's kinematics is believed this tick (0..1)
+        self.accel = [0.0, 0.0, 0.0]  # odom-frame acceleration (gravity removed) of the last good sample
+        self.contacts = [0.5] * 4
+        self.loads = [0.0] * 4
+        self.trust = [0.0] * 4  # how far each foot's kinematics is believed this tick (0..1)
         self.still_ticks = 0
         self.mocap_stamp: int | None = None
         self._mocap_align: tuple[float, np.ndarray] | None = None  # yaw offset and translation mocap -> odom
         self.mocap_used = 0
         self.mocap_refused = 0
         self.last: Estimate | None = None
-        self._raw_omega = np.zeros(3)
-        self._specific_force: np.ndarray | None = None
-        self._knees_body: np.ndarray | None = None  # the last knees (body frame) the legs gave
+        self._raw_omega = [0.0, 0.0, 0.0]
+        self._specific_force: list[float] | None = None
+        self._knees_body: list | None = None  # the last knees (body frame) the legs gave
 
     # -- one tick ------------------------------------------------------------------------------------
     def update(self, t_ns: int, dt: float, joints: JointState | None, imu: ImuSample | None,
@@ -183,28 +191,28 @@ class Estimator:
         good = self.imu.accept(t_ns, imu)
         if joints is None:
             return self._hold(t_ns, dt, good)
-        q = np.asarray(joints.position, dtype=np.float64)
-        qd = np.asarray(joints.velocity, dtype=np.float64)
-        effort = np.asarray(joints.effort, dtype=np.float64)
-        if not math.isfinite(float(q.sum() + qd.sum() + effort.sum())):  # a NaN or inf anywhere
+        q = np.asarray(joints.position, dtype=np.float64).tolist()
+        qd = np.asarray(joints.velocity, dtype=np.float64).tolist()
+        effort = np.asarray(joints.effort, dtype=np.float64).tolist()
+        if not math.isfinite(sum(q) + sum(qd) + sum(effort)):  # a NaN or inf anywhere
             return self._hold(t_ns, dt, good)
-        feet, knees, jac = self.kin.legs(q)
+        legs = self.kin.leg_poses(q)
         if good is not None:
             self._attitude(good, dt)
         elif self.initialised:
             self._no_attitude(dt)
-        R = rotation(self.roll, self.pitch, self.yaw)
-        self.contacts, self.loads = self._contacts(q, jac, effort, setpoint)
+        R = _rot(self.roll, self.pitch, self.yaw)
+        self.contacts, self.loads = self._contacts(legs, effort, setpoint)
         if not self.initialised:
             if good is None and not self.imu.lost(t_ns) and self.imu.ever:
                 return None
-            self._initialise(R, feet)
+            self._initialise(R, legs)
         self._bias(good, qd)
-        self._filter(dt, R, feet, jac, qd, good is not None)
+        self._filter(dt, R, legs, qd, good is not None)
         if mocap is not None:
             self._mocap(mocap)
-            R = rotation(self.roll, self.pitch, self.yaw)
-        self.last = self._estimate(t_ns, R, knees)
+            R = _rot(self.roll, self.pitch, self.yaw)
+        self.last = self._estimate(t_ns, R, [leg[1] for leg in legs])
         return self.last
 
     def _hold(self, t_ns: int, dt: float, good: ImuSample | None) -> Estimate | None:
@@ -215,8 +223,8 @@ class Estimator:
             self._attitude(good, dt)
         else:
             self._no_attitude(dt)
-        self.contacts = np.full(4, FLOOR)
-        R = rotation(self.roll, self.pitch, self.yaw)
+        self.contacts = [FLOOR] * 4
+        R = _rot(self.roll, self.pitch, self.yaw)
         self._predict(dt, good is not None)
         self.last = self._estimate(t_ns, R, self._knees_body)
         return self.last
@@ -224,30 +232,32 @@ class Estimator:
     # -- orientation ---------------------------------------------------------------------------------
     def _attitude(self, s: ImuSample, dt: float) -> None:
         roll, pitch, imu_yaw = roll_pitch_yaw(s.orientation)
-        w = np.asarray(s.angular_velocity, dtype=np.float64)
+        w = np.asarray(s.angular_velocity, dtype=np.float64).tolist()
         self.roll, self.pitch = roll, pitch
         self.att_var[:2] = TILT_STD_RAD ** 2
         if not self.initialised:
             self.yaw = imu_yaw  # odom starts at the IMU's heading
         self._raw_omega = w
-        self.omega = w - self.bias
+        b = self.bias.tolist()
+        self.omega = om = [w[0] - b[0], w[1] - b[1], w[2] - b[2]]
         cp = max(math.cos(pitch), 1e-3)
-        self.yaw_rate = (math.sin(roll) * self.omega[1] + math.cos(roll) * self.omega[2]) / cp
+        self.yaw_rate = (math.sin(roll) * om[1] + math.cos(roll) * om[2]) / cp
         if self.initialised:
             self.yaw = _wrap(self.yaw + self.yaw_rate * dt)
             self.att_var[2] += (GYRO_VAR + self.bias_var) * dt * dt + self.bias_var * dt * dt
-        f = np.asarray(s.linear_acceleration, dtype=np.float64)
-        self._specific_force = f
-        self.accel = rotation(roll, pitch, self.yaw) @ f - np.array([0.0, 0.0, GRAVITY])
+        fx, fy, fz = self._specific_force = np.asarray(s.linear_acceleration, dtype=np.float64).tolist()
+        r = _rot(roll, pitch, self.yaw)
+        self.accel = [r[0] * fx + r[1] * fy + r[2] * fz, r[3] * fx + r[4] * fy + r[5] * fz,
+                      r[6] * fx + r[7] * fy + r[8] * fz - GRAVITY]
 
     def _no_attitude(self, dt: float) -> None:
         """No IMU this tick: hold roll, pitch and the yaw rate's integral; their variances grow."""
         self.att_var[:2] += TILT_WALK * dt
         self.att_var[2] += YAW_WALK * dt
-        self.accel = np.zeros(3)
+        self.accel = [0.0, 0.0, 0.0]
         self._specific_force = None
 
-    def _bias(self, good: ImuSample | None, qd: np.ndarray) -> None:
+    def _bias(self, good: ImuSample | None, qd: list[float]) -> None:
         """Standing still the body does not turn: what the gyro reads is its bias."""
         self.bias_var += BIAS_WALK * 0.01
         if good is None or self._specific_force is None:
@@ -255,30 +265,34 @@ class Estimator:
             return
         # two feet down, not four: a robot on a short leg stands on a diagonal pair (the short-leg scenario
         # reads 0.98, 0.23, 0.23, 0.98 at rest); the joints still and 1 g say it does not move
-        still = (float(np.max(np.abs(qd))) < STILL_JOINT_RAD_S and int(np.sum(self.contacts > STILL_CONTACT)) >= 2
-                 and abs(float(np.linalg.norm(self._specific_force)) - GRAVITY) < STILL_ACCEL
-                 and float(np.max(np.abs(self._raw_omega - self.bias))) < 0.1)
+        f, w, b = self._specific_force, self._raw_omega, self.bias.tolist()
+        still = (max(abs(v) for v in qd) < STILL_JOINT_RAD_S and sum(c > STILL_CONTACT for c in self.contacts) >= 2
+                 and abs(math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) - GRAVITY) < STILL_ACCEL
+                 and max(abs(w[0] - b[0]), abs(w[1] - b[1]), abs(w[2] - b[2])) < 0.1)
         self.still_ticks = self.still_ticks + 1 if still else 0
         if self.still_ticks < 10:  # a tenth of a second still: not a pause between two steps
             return
         k = self.bias_var / (self.bias_var + GYRO_VAR)
-        self.bias = self.bias + k * (self._raw_omega - self.bias)
+        self.bias = self.bias + k * (np.asarray(self._raw_omega) - self.bias)
         self.bias_var *= 1.0 - k
 
     # -- legs ----------------------------------------------------------------------------------------
-    def _contacts(self, q: np.ndarray, jac: np.ndarray, effort: np.ndarray,
-                  setpoint: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        try:
-            loads = -np.linalg.solve(np.transpose(jac, (0, 2, 1)), effort.reshape(4, 3, 1))[:, 2, 0]
-        except np.linalg.LinAlgError:  # a leg stretched straight: its load cannot be read
-            loads = np.zeros(4)
+    def _contacts(self, legs: list[LegPose], effort: list[float],
+                  setpoint: np.ndarray | None) -> tuple[list[float], list[float]]:
+        loads = [foot_load(leg[2], effort[3 * i], effort[3 * i + 1], effort[3 * i + 2])
+                 for i, leg in enumerate(legs)]
+        if None in loads:  # a leg stretched straight: its load cannot be read
+            loads = [0.0] * 4
         phase = None
-        if setpoint is not None and math.isfinite(float(np.sum(setpoint))):
-            phase = phase_logit(self.kin.feet(np.asarray(setpoint, dtype=np.float64))[:, 2])
-        return fuse(load_logit(loads), phase), loads
+        if setpoint is not None:
+            sp = np.asarray(setpoint, dtype=np.float64).tolist()
+            if math.isfinite(sum(sp)):
+                phase = phase_logit(self.kin.feet_z(sp))
+        read = [float(v) for v in loads if v is not None]
+        return fuse(load_logit(read), phase), read
 
-    def _initialise(self, R: np.ndarray, feet: np.ndarray) -> None:
-        world = feet @ R.T
+    def _initialise(self, R: tuple[float, ...], legs: list[LegPose]) -> None:
+        world = np.array([leg[0] for leg in legs]) @ np.array(R).reshape(3, 3).T
         h = -float(np.mean(world[:, 2])) + self.kin.foot_radius
         x = self.kf.x
         x[:] = 0.0
@@ -288,30 +302,37 @@ class Estimator:
         self.initialised = True
 
     def _predict(self, dt: float, with_imu: bool) -> None:
-        q_foot = Q_FOOT / np.maximum(self.trust, 1.0 / SUSPECT)
+        q_foot = [Q_FOOT / max(t, 1.0 / SUSPECT) for t in self.trust]
         self.kf.predict(dt, self.accel, Q_ACCEL if with_imu else Q_ACCEL_NO_IMU, q_foot)
 
-    def _filter(self, dt: float, R: np.ndarray, feet: np.ndarray, jac: np.ndarray, qd: np.ndarray,
+    def _filter(self, dt: float, R: tuple[float, ...], legs: list[LegPose], qd: list[float],
                 with_imu: bool) -> None:
+        r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
+        wx, wy, wz = self.omega
+        rows = []
+        vel = []
+        for i, (f, _knee, j) in enumerate(legs):
+            fx, fy, fz = f
+            # base minus foot, odom axes
+            rows.append((-(r0 * fx + r1 * fy + r2 * fz), -(r3 * fx + r4 * fy + r5 * fz),
+                         -(r6 * fx + r7 * fy + r8 * fz)))
+            # a stance foot does not move: the base moves against what the leg does and the body turns
+            a, b, c = qd[3 * i], qd[3 * i + 1], qd[3 * i + 2]
+            vx = j[0] * a + j[1] * b + j[2] * c + (wy * fz - wz * fy)
+            vy = j[3] * a + j[4] * b + j[5] * c + (wz * fx - wx * fz)
+            vz = j[6] * a + j[7] * b + j[8] * c + (wx * fy - wy * fx)
+            vel.append((-(r0 * vx + r1 * vy + r2 * vz), -(r3 * vx + r4 * vy + r5 * vz),
+                        -(r6 * vx + r7 * vy + r8 * vz)))
         z = self._z
-        z[:4] = feet @ -R.T  # base minus foot, odom axes
-        # a stance foot does not move: the base moves against what the leg does and the body turns
-        wx, wy, wz = (float(v) for v in self.omega)
-        turn = np.array([[0.0, -wz, wy], [wz, 0.0, -wx], [-wy, wx, 0.0]])  # omega x
-        foot_vel_body = (jac @ qd.reshape(4, 3, 1))[:, :, 0] + feet @ turn.T
-        z[4:8] = foot_vel_body @ -R.T
-        z[8:, 2] = self.kin.foot_radius
+        z[:8] = rows + vel
         self._predict(dt, with_imu)
-        self.trust = self._trust(z[4:8], self.kf.x[1])
-        inflate = 1.0 / np.maximum(self.trust, 1.0 / SUSPECT)
-        r = self._r_z
-        r[:4] = R_FOOT_POS
-        r[4:8] = R_FOOT_VEL * inflate
-        r[8:] = R_FOOT_HEIGHT * inflate
-        self._r_xy[:8] = r[:8]
-        self.kf.update(z, self._r_xy, r)
+        self.trust = self._trust(vel, self.kf.x[1, :2].tolist())
+        inflate = [1.0 / max(t, 1.0 / SUSPECT) for t in self.trust]
+        r_vel = [R_FOOT_VEL * v for v in inflate]
+        self.kf.update(z, [R_FOOT_POS] * 4 + r_vel + [NONE] * 4,
+                       [R_FOOT_POS] * 4 + r_vel + [R_FOOT_HEIGHT * v for v in inflate])
 
-    def _trust(self, vel: np.ndarray, predicted: np.ndarray) -> np.ndarray:
+    def _trust(self, vel: list, predicted: list[float]) -> list[float]:
         """How far each foot is believed to stand still (docs/estimation.md, "Trust"). DyRET's gaits drag
         their feet: a foot on the ground slides, the less the more load it carries (friction grows with
         load), but even a loaded foot slides at times. So a foot's weight is its contact probability times
@@ -320,16 +341,19 @@ class Estimator:
         the most weight agrees with (within SLIP_M_S) is the reference, and a foot keeps its weight in
         proportion to its agreement with it. One sliding foot, however loaded, is outvoted by two standing
         ones, or by one and the prediction."""
-        w = np.empty(5)
-        w[:4] = self.contacts
-        w[4] = PREDICTION_WEIGHT
-        cand = np.empty((5, 2))
-        cand[:4] = vel[:, :2]
-        cand[4] = predicted[:2]
-        dv = cand[:, None, :] - cand[None, :, :]
-        agree = np.exp((dv * dv).sum(axis=2) * (-1.0 / SLIP_M_S ** 2))  # (5, 5)
-        ref = int(np.argmax(agree @ w))
-        return np.asarray(w[:4] * agree[ref, :4])
+        w = [*self.contacts, PREDICTION_WEIGHT]
+        cand = [(v[0], v[1]) for v in vel]
+        cand.append((predicted[0], predicted[1]))
+        scale = -1.0 / SLIP_M_S ** 2
+        agree = [[1.0] * 5 for _ in range(5)]
+        for a in range(5):
+            ax, ay = cand[a]
+            for b in range(a + 1, 5):
+                dx, dy = ax - cand[b][0], ay - cand[b][1]
+                agree[a][b] = agree[b][a] = math.exp((dx * dx + dy * dy) * scale)
+        score = [sum(g * wj for g, wj in zip(row, w, strict=True)) for row in agree]
+        ref = score.index(max(score))
+        return [w[i] * agree[ref][i] for i in range(4)]
 
     def _mocap(self, m: PoseSample) -> None:
         """Motion capture, where the lab streams it: aligned to odom at its first sample, then a position
@@ -359,36 +383,41 @@ class Estimator:
         self.mocap_used += 1
 
     # -- output --------------------------------------------------------------------------------------
-    def _estimate(self, t_ns: int, R: np.ndarray, knees: np.ndarray | None) -> Estimate:
+    def _estimate(self, t_ns: int, Rr: tuple[float, ...], knees: list | None) -> Estimate:
         x, P = self.kf.x, self.kf.P
         c = self.contacts
         # the floor under the stance feet (the feet's centres are a radius above it)
-        w = c / float(np.sum(c))
-        floor = float(w @ x[2:, 2]) - self.kin.foot_radius
+        total = sum(c)
+        w = [v / total for v in c]
+        pz_flat = P[1].ravel().tolist()
+        feet_z = x[2:, 2].tolist()
+        floor = sum(wi * fz for wi, fz in zip(w, feet_z, strict=True)) - self.kin.foot_radius
         height = float(x[0, 2]) - floor
-        pxy, pz = P[0], P[1]
-        wvar = float((w * w) @ pz[2:, 2:].diagonal())
+        wvar = sum(wi * wi * pz_flat[(2 + i) * 7] for i, wi in enumerate(w))
         if knees is not None:
             self._knees_body = knees
-        kb = self._knees_body if self._knees_body is not None else np.zeros((4, 3))
-        knee_heights = height + kb @ R[2]
-        vv = np.array([pxy[1, 1], pxy[1, 1], pz[1, 1]])
+        kb = self._knees_body if self._knees_body is not None else [(0.0, 0.0, 0.0)] * 4
+        _, _, _, _, _, _, u0, u1, u2 = Rr
+        knee_heights = np.array([height + (k[0] * u0 + k[1] * u1 + k[2] * u2) for k in kb])
+        R = np.array(Rr).reshape(3, 3)
+        pxy = P[0]
+        vv = np.array([pxy[1, 1], pxy[1, 1], pz_flat[7]])
         age = self.imu.age_s(t_ns)
         return Estimate(
             t_ns=t_ns,
             velocity=x[1] @ R,
             velocity_cov=(R.T * vv) @ R,
-            angular_velocity=self.omega.copy(),
+            angular_velocity=np.array(self.omega),
             yaw_rate=float(self.yaw_rate),
             yaw_rate_var=GYRO_VAR + self.bias_var,
             roll=self.roll, pitch=self.pitch, yaw=self.yaw,
             attitude_var=self.att_var.copy(),
             height=height,
-            height_var=float(pz[0, 0]) + wvar,
+            height_var=pz_flat[0] + wvar,
             position=x[0].copy(),
-            position_cov=np.diag([pxy[0, 0], pxy[0, 0], pz[0, 0]]),
-            contacts=c,
-            contacts_var=c * (1.0 - c),
+            position_cov=np.diag([pxy[0, 0], pxy[0, 0], pz_flat[0]]),
+            contacts=np.array(c),
+            contacts_var=np.array([v * (1.0 - v) for v in c]),
             knee_heights=knee_heights,
             imu_ok=age is not None and age <= STALE_S,
             valid=age is not None and age <= LOST_S,

@@ -1,83 +1,84 @@
-"""The legs' geometry from the robot's MuJoCo model: where each foot and knee is in the body frame for
-measured joint angles, and each foot's Jacobian. This is the robot's geometry (computed from the model at
-start-up), not its state: the estimator, levelling and the fall rule's knee test all read it, so it is
-defined once, here.
+"""The legs' geometry: where each foot and knee is in the body frame for measured joint angles, and each
+foot's Jacobian. This is the robot's geometry, not its state: the estimator, levelling and the fall rule's
+knee test all read it, so it is defined once, here.
 
-The base is put at the origin with no rotation before the model's kinematics run, so the world frame of
-that scratch `MjData` *is* the body frame; a caller that wants world-frame vectors rotates them itself (or
-passes the orientation, as levelling's loads do)."""
+The link offsets are read from the robot's MuJoCo model at start-up (so a leg extension is the model's
+own), and the kinematics is then written out in closed form: every DyRET leg is an abduction hinge about
+the body's x, then two pitch hinges about the leg's y (hip and knee), with no rotated bodies between. Per
+tick that is a few dozen multiplications per leg in plain Python floats; a MuJoCo pass (mj_kinematics,
+mj_comPos and a mj_jacGeom per foot) or numpy on 3-vectors costs ten times as much in call overhead alone.
+`tests/test_estimate.py` checks it against MuJoCo's own kinematics and Jacobians at random angles; the
+constructor refuses a model whose legs are not of this shape.
+
+Vectors are in the body frame; a caller that wants world-frame vectors rotates them itself (or passes the
+orientation, as levelling's loads do)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+Vec = tuple[float, float, float]
+# one leg at one pose: foot centre, knee, and the foot Jacobian row-major (d foot_r / d q_c at 3 r + c)
+LegPose = tuple[Vec, Vec, tuple[float, ...]]
 
 
 class LegKinematics:
-    """Foot and knee positions and foot Jacobians of the model at a measured pose (one scratch MjData)."""
+    """Closed-form foot and knee positions and foot Jacobians of the model's legs."""
 
     def __init__(self, femur_mm: float = 0.0, tibia_mm: float = 0.0):
-        import mujoco
-
         from dyretkit.robot.build import build_model
         from dyretkit.robot.metadata import load_meta
 
         self.meta = load_meta()
         self.model = build_model(femur_mm, tibia_mm)
-        self.data = mujoco.MjData(self.model)
+        self._chains = [_chain(self.model, leg, i) for i, leg in enumerate(self.meta.legs)]
         m = self.model
-        self._feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot") for leg in self.meta.legs]
-        self._knees = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{leg}_knee") for leg in self.meta.legs]
+        import mujoco
+
+        foot = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{self.meta.legs[0]}_foot")
         # the foot is a sphere: it touches the ground one radius below its centre
-        self.foot_radius = float(m.geom_size[self._feet[0], 0])
-        # each leg's three joints' dofs (canonical joint order is the MJCF's, checked in tests)
-        self._dofs = [m.jnt_dofadr[1 + 3 * i: 4 + 3 * i] for i in range(len(self.meta.legs))]
-        self._jp = np.zeros((3, m.nv))
+        self.foot_radius = float(m.geom_size[foot, 0])
 
-    def _pose(self, joints: np.ndarray, quaternion: np.ndarray | None = None) -> None:
-        import mujoco
+    # -- plain floats: the estimator's tick ------------------------------------------------------------
+    def leg_poses(self, q: list[float]) -> list[LegPose]:
+        """Per leg, (foot, knee, Jacobian) in the body frame, for the joint angles `q` (canonical order)."""
+        return [_leg(c, q[3 * i], q[3 * i + 1], q[3 * i + 2]) for i, c in enumerate(self._chains)]
 
-        m, d = self.model, self.data
-        d.qpos[:] = m.qpos0
-        d.qpos[0:3] = 0.0
-        if quaternion is not None:
-            d.qpos[3:7] = quaternion
-        d.qpos[7:7 + len(joints)] = joints
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-
-    def _foot_jacobians(self) -> list[np.ndarray]:
-        import mujoco
-
+    def feet_z(self, q: list[float]) -> list[float]:
+        """Per leg, the foot centre's body-frame height for `q` (a setpoint: where the gait puts the feet)."""
         out = []
-        for g, dofs in zip(self._feet, self._dofs, strict=True):
-            self._jp[:] = 0.0
-            mujoco.mj_jacGeom(self.model, self.data, self._jp, None, g)
-            out.append(self._jp[:, dofs].copy())
+        for i, (h, o1, o2, o3, _s) in enumerate(self._chains):
+            q0, q1, q12 = q[3 * i], q[3 * i + 1], q[3 * i + 1] + q[3 * i + 2]
+            c0, s0 = math.cos(q0), math.sin(q0)
+            c1, s1 = math.cos(q1), math.sin(q1)
+            c12, s12 = math.cos(q12), math.sin(q12)
+            # the leg's frame after the abduction: y and z of femur, tibia and foot offsets, summed
+            y = o1[1] + o2[1] + o3[1]
+            z = o1[2] + (-s1 * o2[0] + c1 * o2[2]) + (-s12 * o3[0] + c12 * o3[2])
+            out.append(h[2] + s0 * y + c0 * z)
         return out
 
+    # -- numpy: start-up and levelling -------------------------------------------------------------------
     def jacobians(self, joints: np.ndarray, quaternion: np.ndarray | None = None) -> list[np.ndarray]:
         """Per leg, the (3, 3) Jacobian of its foot's position by its three joints: in the body frame, or
         in the world frame when the body's `quaternion` (w x y z) is given."""
-        self._pose(joints, quaternion)
-        return self._foot_jacobians()
+        jac = [np.array(j).reshape(3, 3) for _f, _k, j in self.leg_poses(np.asarray(joints, float).tolist())]
+        if quaternion is None:
+            return jac
+        R = _quat_matrix(np.asarray(quaternion, dtype=np.float64))
+        return [R @ j for j in jac]
 
     def legs(self, joints: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Body frame, one model pass: foot centres (L, 3), knees (L, 3) and foot Jacobians (L, 3, 3)."""
-        self._pose(joints)
-        d = self.data
-        return (d.geom_xpos[self._feet].copy(), d.site_xpos[self._knees].copy(),
-                np.stack(self._foot_jacobians()))
+        """Body frame: foot centres (L, 3), knees (L, 3) and foot Jacobians (L, 3, 3)."""
+        poses = self.leg_poses(np.asarray(joints, float).tolist())
+        return (np.array([p[0] for p in poses]), np.array([p[1] for p in poses]),
+                np.array([p[2] for p in poses]).reshape(-1, 3, 3))
 
     def feet(self, joints: np.ndarray) -> np.ndarray:
         """Body frame foot centres (L, 3) for `joints` (a setpoint: where the gait puts the feet)."""
-        import mujoco
-
-        m, d = self.model, self.data
-        d.qpos[:] = m.qpos0
-        d.qpos[0:3] = 0.0
-        d.qpos[7:7 + len(joints)] = joints
-        mujoco.mj_kinematics(m, d)
-        return d.geom_xpos[self._feet].copy()
+        return np.array([p[0] for p in self.leg_poses(np.asarray(joints, float).tolist())])
 
     def loads(self, joints: np.ndarray, effort: np.ndarray, quaternion: np.ndarray | None = None) -> np.ndarray:
         """Each foot's load along z (N; world z with the `quaternion`, body z without) of a robot standing
@@ -89,3 +90,88 @@ class LegKinematics:
         """`loads` from Jacobians already computed (the estimator's tick computes them once)."""
         return np.array([float(-np.linalg.solve(jac.T, effort[3 * i: 3 * i + 3])[2])
                          for i, jac in enumerate(jacobians)])
+
+
+def foot_load(j: tuple[float, ...], t0: float, t1: float, t2: float) -> float | None:
+    """The load along z of a foot with the (row-major) Jacobian `j` and its leg's efforts: F = -J^-T tau,
+    whose z is -(r0 x r1) . tau / det J for J's rows r0, r1, r2 (Cramer). None for a singular leg (a leg
+    stretched straight: its load cannot be read)."""
+    cx = j[1] * j[5] - j[2] * j[4]
+    cy = j[2] * j[3] - j[0] * j[5]
+    cz = j[0] * j[4] - j[1] * j[3]
+    det = j[6] * cx + j[7] * cy + j[8] * cz
+    if det == 0.0 or not math.isfinite(det):
+        return None
+    return -(cx * t0 + cy * t1 + cz * t2) / det
+
+
+def _leg(chain: tuple, q0: float, q1: float, q2: float) -> LegPose:
+    h, o1, o2, o3, s = chain
+    c0, s0 = math.cos(q0), math.sin(q0)
+    c1, s1 = math.cos(q1), math.sin(q1)
+    q12 = q1 + q2
+    c12, s12 = math.cos(q12), math.sin(q12)
+    # in the leg's frame after the abduction (Rx(q0) applied at the end): femur origin a, tibia origin b,
+    # foot f, knee k
+    ax, ay, az = o1
+    bx = ax + c1 * o2[0] + s1 * o2[2]
+    by = ay + o2[1]
+    bz = az - s1 * o2[0] + c1 * o2[2]
+    fx = bx + c12 * o3[0] + s12 * o3[2]
+    fy = by + o3[1]
+    fz = bz - s12 * o3[0] + c12 * o3[2]
+    kx = bx + c12 * s[0] + s12 * s[2]
+    ky = by + s[1]
+    kz = bz - s12 * s[0] + c12 * s[2]
+    foot = (h[0] + fx, h[1] + c0 * fy - s0 * fz, h[2] + s0 * fy + c0 * fz)
+    knee = (h[0] + kx, h[1] + c0 * ky - s0 * kz, h[2] + s0 * ky + c0 * kz)
+    # columns: x x (foot - hip); a1 x (foot - femur origin) and a1 x (foot - tibia origin), a1 = Rx(q0) y
+    dy, dz = foot[1] - h[1], foot[2] - h[2]
+    d1x, d2x = fx - ax, fx - bx
+    # (foot - femur origin) and (foot - tibia origin) in the body frame: Rx(q0) of the leg-frame difference
+    d1y, d1z = c0 * (fy - ay) - s0 * (fz - az), s0 * (fy - ay) + c0 * (fz - az)
+    d2y, d2z = c0 * (fy - by) - s0 * (fz - bz), s0 * (fy - by) + c0 * (fz - bz)
+    # (0, c0, s0) x (dx, dy, dz) = (c0 dz - s0 dy, s0 dx, -c0 dx)
+    jac = (0.0, c0 * d1z - s0 * d1y, c0 * d2z - s0 * d2y,
+           -dz, s0 * d1x, s0 * d2x,
+           dy, -c0 * d1x, -c0 * d2x)
+    return foot, knee, jac
+
+
+def _chain(m, leg: str, i: int) -> tuple:
+    """The leg's offsets from the model (hip in the body, femur in hip, tibia in femur, foot and knee in
+    tibia), after checking the leg has the shape the closed form assumes."""
+    import mujoco
+
+    def bid(name: str) -> int:
+        return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+
+    hip, femur, tibia = bid(f"{leg}_hip"), bid(f"{leg}_femur"), bid(f"{leg}_tibia")
+    foot = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot")
+    knee = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{leg}_knee")
+    axes = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0))
+    ok = (min(hip, femur, tibia, foot, knee) >= 0 and m.body_parentid[femur] == hip
+          and m.body_parentid[tibia] == femur and m.geom_bodyid[foot] == tibia and m.site_bodyid[knee] == tibia
+          and m.body_parentid[hip] == 1)
+    for k, b in enumerate((hip, femur, tibia)):
+        j = m.body_jntadr[b]
+        ok = ok and (m.body_jntnum[b] == 1 and m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
+                     and j == 1 + 3 * i + k and np.allclose(m.jnt_axis[j], axes[k], atol=0, rtol=0)
+                     and not np.any(m.jnt_pos[j]) and np.array_equal(m.body_quat[b], [1.0, 0.0, 0.0, 0.0]))
+    if not ok:
+        raise ValueError(f"leg {leg}: not an x hinge then two y hinges with unrotated links; "
+                         "the closed-form kinematics does not apply to this model")
+
+    def vec(a) -> Vec:
+        return float(a[0]), float(a[1]), float(a[2])
+
+    return (vec(m.body_pos[hip]), vec(m.body_pos[femur]), vec(m.body_pos[tibia]), vec(m.geom_pos[foot]),
+            vec(m.site_pos[knee]))
+
+
+def _quat_matrix(q: np.ndarray) -> np.ndarray:
+    """The rotation matrix of a w x y z quaternion (normalised first, as MuJoCo does)."""
+    w, x, y, z = (float(v) for v in q / float(np.sqrt(q @ q)))
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])

@@ -36,49 +36,79 @@ def measurement_matrix() -> np.ndarray:
 
 
 H = measurement_matrix()
-_FEET = np.arange(2, N)
 _POSITION = np.eye(N)[:1]  # an absolute base position (motion capture)
+# The four velocity rows measure the same state with diagonal noise: their inverse-variance mean, with
+# the variance 1 / sum(1 / r), is the same evidence in one row (a sufficient statistic), so an update
+# solves 9 rows, not 12: positions, the mean velocity, the foot heights.
+# x-y have no foot-height rows (the floor says nothing of where a foot is along it): their rows are zero
+# in x-y's copy of the 9 rows, with a unit variance, so they are exactly no measurement (a huge variance
+# instead, 1e12, leaves S too ill-conditioned to solve well over many ticks).
+_ROWS9 = [0, 1, 2, 3, 4, 8, 9, 10, 11]
+H9 = np.stack([H[_ROWS9], H[_ROWS9]])
+H9[0, NF + 1:] = 0.0
+H9T = H9.transpose(0, 2, 1).copy()
+# P's flat (N * N) indices of the process noise: the base's position/velocity block, the feet's diagonal
+_Q_FLAT = np.array([0, 1, N, N + 1] + [(2 + i) * (N + 1) for i in range(NF)])
 
 
 class LegFilter:
-    """The filter's state `x` (N, 3): columns x, y, z; covariances `P` (2, N, N): x-y's and z's."""
+    """The filter's state `x` (N, 3): columns x, y, z; covariances `P` (2, N, N): x-y's and z's. Updated
+    in place (no per-tick allocation of the state)."""
 
     def __init__(self, p0: float = 1e-4):
         self.x = np.zeros((N, 3))
         self.P = np.stack([np.eye(N) * p0, np.eye(N) * p0])
+        self._z9 = np.zeros((9, 3))
+        self._r9 = np.zeros((2, 9))
 
-    def predict(self, dt: float, accel: np.ndarray, q_accel: float, q_foot: np.ndarray) -> None:
+    def predict(self, dt: float, accel, q_accel: float, q_foot) -> None:
         """Constant acceleration over the tick (`accel`, odom x y z); feet stay, with `q_foot` (per foot,
         m^2/s) process noise, large for a foot in the air or sliding."""
         x, P = self.x, self.P
-        x[0] += dt * x[1] + (0.5 * dt * dt) * accel
-        x[1] += dt * accel
+        a = np.asarray(accel, dtype=np.float64)
+        x[0] += dt * x[1] + (0.5 * dt * dt) * a
+        x[1] += dt * a
         # F P F^T with F = I + dt e0 e1^T: two row/column operations instead of two 6x6 products
         P[:, 0, :] += dt * P[:, 1, :]
         P[:, :, 0] += dt * P[:, :, 1]
         # white acceleration noise through the base's two states (the discrete Wiener process model)
-        P[:, :2, :2] += q_accel * np.array([[dt ** 3 / 3.0, dt * dt / 2.0], [dt * dt / 2.0, dt]])
-        P[:, _FEET, _FEET] += q_foot * dt
+        # and the feet's own, in one indexed add
+        c = q_accel * dt * dt / 2.0
+        P.reshape(2, N * N)[:, _Q_FLAT] += [q_accel * dt ** 3 / 3.0, c, c, q_accel * dt,
+                                            *(float(v) * dt for v in q_foot)]
 
-    def update(self, z: np.ndarray, r_xy: np.ndarray, r_z: np.ndarray) -> None:
+    def update(self, z: np.ndarray, r_xy, r_z) -> None:
         """The legs' rows `z` (M, 3) with variances per row for x-y (`r_xy`) and z (`r_z`)."""
-        P = self.P
-        PHt = P @ H.T  # (2, N, M)
-        S = H @ PHt
-        S[:, np.arange(M), np.arange(M)] += np.stack([r_xy, r_z])
-        K = np.linalg.solve(S, PHt.transpose(0, 2, 1)).transpose(0, 2, 1)  # S symmetric: K = P H^T S^-1
-        innov = z - H @ self.x
-        self.x[:, :2] += K[0] @ innov[:, :2]
-        self.x[:, 2:] += K[1] @ innov[:, 2:]
-        self.P = P - K @ PHt.transpose(0, 2, 1)
+        P, z9, r9 = self.P, self._z9, self._r9
+        wxy = [1.0 / float(v) for v in r_xy[NF:2 * NF]]
+        wz = [1.0 / float(v) for v in r_z[NF:2 * NF]]
+        sxy, sz = sum(wxy), sum(wz)
+        zv = z[NF:2 * NF]
+        z9[:NF] = z[:NF]
+        z9[NF, 0] = sum(w * float(v) for w, v in zip(wxy, zv[:, 0], strict=True)) / sxy
+        z9[NF, 1] = sum(w * float(v) for w, v in zip(wxy, zv[:, 1], strict=True)) / sxy
+        z9[NF, 2] = sum(w * float(v) for w, v in zip(wz, zv[:, 2], strict=True)) / sz
+        z9[NF + 1:] = z[2 * NF:]
+        r9[0, :NF], r9[1, :NF] = r_xy[:NF], r_z[:NF]
+        r9[0, NF], r9[1, NF] = 1.0 / sxy, 1.0 / sz
+        r9[0, NF + 1:], r9[1, NF + 1:] = 1.0, r_z[2 * NF:]  # x-y: no foot-height rows (r_xy's are ignored)
+        PHt = P @ H9T  # (2, N, 9)
+        S = H9 @ PHt
+        S.reshape(2, 81)[:, ::10] += r9
+        Kt = np.linalg.solve(S, PHt.transpose(0, 2, 1))  # (2, 9, N): S symmetric, K = P H^T S^-1 = Kt^T
+        self.x[:, :2] += Kt[0].T @ (z9[:, :2] - H9[0] @ self.x[:, :2])
+        self.x[:, 2] += Kt[1].T @ (z9[:, 2] - H9[1] @ self.x[:, 2])
+        # K (H P) with H P taken as PHt^T: the form whose rounding keeps P symmetric (P H^T S^-1 H P as
+        # (PHt Kt) lets an asymmetry double every tick until the filter diverges)
+        P -= Kt.transpose(0, 2, 1) @ PHt.transpose(0, 2, 1)
 
     def position(self, z: np.ndarray, r: float) -> None:
         """An absolute base position (odom x y z, variance `r` on each): motion capture."""
         P = self.P
-        PHt = P[:, :, :1]  # (2, N, 1)
+        PHt = P[:, :, :1].copy()  # (2, N, 1)
         S = P[:, :1, :1] + r
         K = PHt / S
         innov = z - self.x[0]
         self.x[:, :2] += K[0] @ innov[None, :2]
         self.x[:, 2:] += K[1] @ innov[None, 2:]
-        self.P = P - K @ PHt.transpose(0, 2, 1)
+        P -= K @ PHt.transpose(0, 2, 1)

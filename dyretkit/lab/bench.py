@@ -58,9 +58,13 @@ def _components(rt, n: int = 2000) -> dict:
     return out
 
 
-def _estimate_cost(rt, n: int) -> float:
+ESTIMATE_BUDGET_US = 100.0  # sensors plus estimator: 1 % of the 100 Hz tick (issue 25)
+
+
+def _estimate_cost(rt, n: int, repeats: int = 5) -> float:
     """The state estimator's update alone (µs, on the same clock as the tick), on the robot's last feedback
-    with a fresh IMU stamp each time (a repeated stamp would take the cheaper refused path)."""
+    with a fresh IMU stamp each time (a repeated stamp would take the cheaper refused path): the median of
+    `repeats` runs of n / repeats updates, so one preempted run does not set the figure."""
     import dataclasses
 
     fb = rt.bus.cycle(None)
@@ -69,10 +73,22 @@ def _estimate_cost(rt, n: int) -> float:
     est, sp = rt.estimator, rt.last_setpoint
     samples = [dataclasses.replace(fb.imu, t_ns=fb.imu.t_ns + 1_000 * (k + 1)) for k in range(n)]
     t0 = rt.t_ns
-    t = time.perf_counter_ns()
-    for k in range(n):
-        est.update(t0 + 1_000 * (k + 1), 0.01, fb.joints, samples[k], None, sp)
-    return (time.perf_counter_ns() - t) / n / 1e3
+    per = max(1, n // repeats)
+    clock = runtime_clock()
+    runs = []
+    for r in range(repeats):
+        t = clock()
+        for k in range(r * per, (r + 1) * per):
+            est.update(t0 + 1_000 * (k + 1), 0.01, fb.joints, samples[k], None, sp)
+        runs.append((clock() - t) / per / 1e3)
+    return float(np.median(runs))
+
+
+def runtime_clock():
+    """The clock the runtime's tick is timed on (the thread's CPU clock under `--cpu`)."""
+    import dyretkit.runtime.runtime as runtime_module
+
+    return runtime_module.time.perf_counter_ns
 
 
 def bench_runtime(library=None, seconds: float = 6.0, rates=RATES, adapt_rates=(100.0,),
@@ -139,6 +155,10 @@ def _print(rows: list[dict]) -> None:
               f"{r['p99_us']:>7.1f} {r['max_us']:>8.1f} {100 * r['mean_share_of_budget']:>7.1f} "
               f"{r['selection_us']:>9.1f} {r['setpoints_us']:>9.1f} {r['safety_us']:>9.1f} "
               f"{r['estimate_us']:>11.1f}{tag}")
+    if rows:
+        est = float(np.median([r["estimate_us"] for r in rows]))
+        print(f"estimator update: {est:.1f} us (median of the rows, each the median of 5 runs) against its "
+              f"budget of {ESTIMATE_BUDGET_US:.0f} us (1 % of the 100 Hz tick)")
 
 
 def cmd_bench_runtime(args: argparse.Namespace) -> int:
