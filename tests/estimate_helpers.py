@@ -1,6 +1,6 @@
-"""Test helpers for the estimator: an `Estimate` of a given pose, and the IMU perturbation the estimator's
-tests and benchmark add themselves (white noise, a constant gyro bias) until the buses carry the sensor
-model of the sensing branch. Not a noise model of the package: tests only."""
+"""Test helpers for the estimator: an `Estimate` of a given pose, and a gyro bias of a test's choosing laid
+on the bus's IMU. The noise itself is the buses' own sensor model (`robot.imu_noise`); these helpers add
+none."""
 
 from __future__ import annotations
 
@@ -24,30 +24,28 @@ def estimate_of(quaternion, height: float, knees=None, t_ns: int = 0, velocity=(
                     imu_ok=True, valid=True)
 
 
-class NoisyImu:
-    """White noise on the gyro and accelerometer (the Xsens driver's declared variance, 4e-4) and a constant
-    gyro bias, seeded: what the estimator must cope with, applied to a noise-free sample."""
+class GyroBias:
+    """A constant gyro bias laid on a reading that already went through the bus's sensor model
+    (`robot.imu_noise`): what a test needs to see the estimator learn a bias of a size it chose. The
+    Xsens model's own bias (in-run stability 18 deg/h, about 1e-4 rad/s) is too small to test learning."""
 
-    def __init__(self, seed: int = 0, gyro_bias=(0.0, 0.0, 0.02), gyro_std: float = 0.02, accel_std: float = 0.02):
-        self.rng = np.random.default_rng(seed)
+    def __init__(self, gyro_bias=(0.0, 0.0, 0.02)):
         self.bias = np.asarray(gyro_bias, dtype=np.float64)
-        self.gyro_std, self.accel_std = gyro_std, accel_std
 
     def __call__(self, s: ImuSample | None) -> ImuSample | None:
         if s is None:
             return None
-        w = s.angular_velocity + self.bias + self.rng.normal(0.0, self.gyro_std, 3)
-        a = s.linear_acceleration + self.rng.normal(0.0, self.accel_std, 3)
-        return dataclasses.replace(s, angular_velocity=w, linear_acceleration=a)
+        return dataclasses.replace(s, angular_velocity=s.angular_velocity + self.bias)
 
 
-def noisy_bus(bus, noise: NoisyImu):
-    """Wrap a bus's `cycle` so its Feedback.imu passes through `noise` (the bus is otherwise unchanged)."""
+def biased_bus(bus, bias: GyroBias):
+    """Wrap a bus's `cycle` so its Feedback.imu (already the sensor model's noisy reading) also carries
+    `bias`; the bus is otherwise unchanged."""
     inner = bus.cycle
 
     def cycle(command):
         fb = inner(command)
-        return dataclasses.replace(fb, imu=noise(fb.imu))
+        return dataclasses.replace(fb, imu=bias(fb.imu))
 
     bus.cycle = cycle
     return bus

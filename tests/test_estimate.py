@@ -1,5 +1,5 @@
 """The state estimator (dyretkit.estimate, issue 25): the filter's algebra, what it does with bad IMU data,
-and the runtime on it: on the real loopback physics, with the IMU perturbed by tests/estimate_helpers."""
+and the runtime on it: on the real loopback physics, the IMU through the buses' sensor model."""
 
 from __future__ import annotations
 
@@ -7,13 +7,14 @@ import dataclasses
 
 import numpy as np
 import pytest
-from estimate_helpers import NoisyImu, noisy_bus
+from estimate_helpers import GyroBias, biased_bus
 
 from dyretkit.bus.loopback import LoopbackBus
 from dyretkit.estimate import Estimator
 from dyretkit.estimate.imu_check import LOST_S, STALE_S, ImuCheck
 from dyretkit.estimate.leg_filter import NONE, H, LegFilter, N
 from dyretkit.library.loader import default_library_dir, load_library
+from dyretkit.robot.imu_noise import XSENS_MTI30, ImuNoise
 from dyretkit.robot.physics import SimRobot
 from dyretkit.robot.state import ImuSample, PoseSample
 from dyretkit.robot.urdf import quat_to_rpy
@@ -139,7 +140,7 @@ def test_the_estimate_is_deterministic():
     def run():
         robot = SimRobot()
         est = Estimator()
-        noise = NoisyImu(seed=7)
+        noise = ImuNoise(XSENS_MTI30, seed=7).apply
         out = []
         for k in range(150):
             robot.set_targets(robot.joint_state().position + 0.05 * np.sin(0.1 * k))
@@ -165,12 +166,12 @@ def _walk(lib, bus, seconds, command=(0.06, 0.0), cfg=None, collect=None, **kw):
 
 
 def test_walking_on_a_noisy_biased_imu_the_estimate_follows_the_truth(shipped):
-    """A shipped gait on the loopback, the IMU with white noise and a 0.02 rad/s gyro bias on yaw: the
+    """A shipped gait on the loopback, the IMU through its sensor model plus a 0.02 rad/s gyro bias on yaw: the
     bias is learned in the one second the robot stands while arming (about two thirds of it here: the
     ramp to rest moves the body too), so the yaw drifts less than half as fast as on the raw gyro; the
     height is within a centimetre, and the gait-cycle-averaged speed within the accuracy
     docs/estimation.md reports."""
-    bus = noisy_bus(LoopbackBus(), NoisyImu(seed=1, gyro_bias=(0.003, -0.004, 0.02)))
+    bus = biased_bus(LoopbackBus(seed=1), GyroBias((0.003, -0.004, 0.02)))
     rows = []
 
     def collect(rt):
@@ -260,7 +261,7 @@ def test_the_gyro_bias_is_learned_on_a_robot_standing_on_a_diagonal(shipped):
     still that learns the gyro's bias must not need four loaded feet (it did, and learned nothing there)."""
     from dyretkit.lab.scenario import load_scenario, loopback_bus
 
-    bus = noisy_bus(loopback_bus(load_scenario("short-leg")), NoisyImu(seed=3, gyro_bias=(0.0, 0.0, 0.01)))
+    bus = biased_bus(loopback_bus(load_scenario("short-leg"), seed=3), GyroBias((0.0, 0.0, 0.01)))
     rt = Runtime(shipped, bus, RuntimeConfig())
     with rt:
         rt.spin(1.5)  # arming: the ramp to rest, then standing

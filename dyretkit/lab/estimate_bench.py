@@ -7,8 +7,8 @@ the gait-cycle-averaged forward-speed and yaw-rate error (median, p90), the heig
 drift per minute, the fall rule's false alarms on the estimate, and the estimator's cost per tick; as text,
 `--json`, and with `--png PATH` a picture of estimate against truth over time.
 
-The IMU perturbation here (`--gyro-std`, `--gyro-bias`) is white noise and a constant gyro bias laid on the
-loopback's noise-free IMU, standing in for the sensing branch's Xsens model until the buses carry it.
+The IMU is the loopback's own: the Xsens-class sensor model every simulated bus reads through
+(`robot.imu_noise`, docs/sensing.md), seeded by `--seed`, so the benchmark adds no noise of its own.
 """
 
 from __future__ import annotations
@@ -26,30 +26,10 @@ COMMANDS = ((0.06, 0.0), (0.05, 0.15), (0.05, -0.15))
 TARGETS = {"speed_median": 0.005, "speed_p90": 0.01, "yaw_rate_median": 0.01, "yaw_rate_p90": 0.03}
 
 
-def _perturb(bus, seed: int, gyro_std: float, gyro_bias: float, accel_std: float):
-    """White noise on gyro and accelerometer and a constant bias on every gyro axis, seeded."""
-    rng = np.random.default_rng(seed)
-    bias = np.array([0.5, -0.5, 1.0]) * gyro_bias
-    inner = bus.cycle
-
-    def cycle(command):
-        fb = inner(command)
-        s = fb.imu
-        if s is None:
-            return fb
-        s = dataclasses.replace(s, angular_velocity=s.angular_velocity + bias + rng.normal(0, gyro_std, 3),
-                                linear_acceleration=s.linear_acceleration + rng.normal(0, accel_std, 3))
-        return dataclasses.replace(fb, imu=s)
-
-    bus.cycle = cycle
-    return bus
-
-
 PUSH_AT_S, PUSH_S, PUSH_NM = 4.0, 0.3, 25.0  # a roll torque on the chassis that tips the robot over
 
 
-def run_one(library, scenario, command, seconds: float, seed: int, gyro_std: float, gyro_bias: float,
-            accel_std: float, push: bool = False) -> dict:
+def run_one(library, scenario, command, seconds: float, seed: int, push: bool = False) -> dict:
     """One walk: per-tick estimate and truth, and the estimator's time per update."""
     from dyretkit.evaluate.config import EvalConfig
     from dyretkit.evaluate.traces import yaw_of
@@ -57,7 +37,7 @@ def run_one(library, scenario, command, seconds: float, seed: int, gyro_std: flo
     from dyretkit.robot.fall import fallen
     from dyretkit.runtime import Runtime, RuntimeConfig, State
 
-    bus = _perturb(loopback_bus(scenario), seed, gyro_std, gyro_bias, accel_std)
+    bus = loopback_bus(scenario, seed=seed)  # its IMU through the sensor model, this run's seed
     rt = Runtime(library, bus, RuntimeConfig())
     est = rt.estimator
     cost: list[int] = []
@@ -184,10 +164,11 @@ def summarise(runs: list[dict]) -> dict:
             "cost_us": {"median": q(c, 50) / 1e3, "p99": q(c, 99) / 1e3}}
 
 
-def bench_estimate(library, scenarios: list[str], seconds: float, seed: int, gyro_std: float, gyro_bias: float,
-                   accel_std: float, commands=COMMANDS, png: Path | None = None) -> dict:
+def bench_estimate(library, scenarios: list[str], seconds: float, seed: int, commands=COMMANDS,
+                   png: Path | None = None) -> dict:
     """Every scenario x command; the summary per scenario and over all."""
     from dyretkit.lab.scenario import load_scenario
+    from dyretkit.robot.imu_noise import XSENS_MTI30
 
     per: dict[str, dict] = {}
     everything: list[dict] = []
@@ -195,17 +176,15 @@ def bench_estimate(library, scenarios: list[str], seconds: float, seed: int, gyr
     first: dict | None = None
     for name in scenarios:
         sc = None if name == "nominal" else load_scenario(name)
-        runs = [run_one(library, sc, cmd, seconds, seed + k, gyro_std, gyro_bias, accel_std)
-                for k, cmd in enumerate(commands)]
+        runs = [run_one(library, sc, cmd, seconds, seed + k) for k, cmd in enumerate(commands)]
         per[name] = summarise(runs)
-        pushed = run_one(library, sc, commands[0], PUSH_AT_S + 3.0, seed + 100, gyro_std, gyro_bias, accel_std,
-                         push=True)
+        pushed = run_one(library, sc, commands[0], PUSH_AT_S + 3.0, seed + 100, push=True)
         per[name]["pushed"] = fall_delays([pushed])
         pushes.append(pushed)
         everything += runs
         first = first or {"scenario": name, "command": commands[0], **runs[0]}
     out = {"seed": seed, "seconds": seconds, "commands": [list(c) for c in commands],
-           "imu": {"gyro_std": gyro_std, "gyro_bias": gyro_bias, "accel_std": accel_std},
+           "imu": {"model": "robot.imu_noise.XSENS_MTI30", **dataclasses.asdict(XSENS_MTI30)},
            "targets": TARGETS, "scenarios": per, "all": {**summarise(everything), "pushed": fall_delays(pushes)}}
     if png is not None and first is not None:
         _draw(first, png)
@@ -246,7 +225,8 @@ def _draw(run: dict, path: Path) -> None:
 
 def _print(res: dict) -> None:
     tg = res["targets"]
-    print(f"estimate vs truth, seed {res['seed']}, {res['seconds']:g} s per command, IMU {res['imu']}")
+    print(f"estimate vs truth, seed {res['seed']}, {res['seconds']:g} s per command, IMU: the loopback's "
+          f"sensor model ({res['imu']['model']})")
     print(f"{'scenario':<14}{'cycles':>7}{'speed med':>10}{'p90':>8}{'yaw-rate med':>13}{'p90':>8}"
           f"{'height med':>11}{'drift m/min':>12}{'false alarms':>13}{'falls':>6}{'cost us':>8}"
           f"{'pushed: detected':>17}{'delay s':>8}")
@@ -272,8 +252,8 @@ def cmd_bench_estimate(args: argparse.Namespace) -> int:
     for n in names:
         if n not in known and not Path(n).exists():
             raise UserError(f"--scenarios: unknown scenario {n!r} (shipped: {', '.join(sorted(known))})")
-    res = bench_estimate(load_library(args.library or default_library_dir()), names, args.seconds, args.seed, args.gyro_std, args.gyro_bias,
-                         args.accel_std, png=Path(args.png) if args.png else None)
+    res = bench_estimate(load_library(args.library or default_library_dir()), names, args.seconds, args.seed,
+                         png=Path(args.png) if args.png else None)
     if args.json:
         print(json.dumps(res, indent=1))
     else:
@@ -287,10 +267,8 @@ def register_bench(bench_subparsers) -> None:
     p.add_argument("--library", metavar="PATH", default=None, help="library (default: the shipped one)")
     p.add_argument("--scenarios", default=None, help="comma-separated (default: nominal and every shipped one)")
     p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per command (3 commands)")
-    p.add_argument("--seed", type=int, default=2, help="IMU noise seed (tuned on 1, reported on 2)")
-    p.add_argument("--gyro-std", type=float, default=0.02, help="gyro white noise, rad/s (Xsens: var 4e-4)")
-    p.add_argument("--gyro-bias", type=float, default=0.01, help="constant gyro bias, rad/s (on z; half on x, y)")
-    p.add_argument("--accel-std", type=float, default=0.02, help="accelerometer white noise, m/s^2")
+    p.add_argument("--seed", type=int, default=2,
+                   help="the loopback IMU model's seed (tuned on 1, reported on 2); run k of a scenario uses seed + k")
     p.add_argument("--png", default=None, help="write estimate vs truth over time of the first run here")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=cmd_bench_estimate)
