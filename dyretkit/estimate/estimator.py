@@ -346,14 +346,16 @@ class Estimator:
         cand.append((predicted[0], predicted[1]))
         scale = -1.0 / SLIP_M_S ** 2
         agree = [[1.0] * 5 for _ in range(5)]
-        for a in range(5):
+        for a in range(4):
             ax, ay = cand[a]
+            row = agree[a]
             for b in range(a + 1, 5):
                 dx, dy = ax - cand[b][0], ay - cand[b][1]
-                agree[a][b] = agree[b][a] = math.exp((dx * dx + dy * dy) * scale)
-        score = [sum(g * wj for g, wj in zip(row, w, strict=True)) for row in agree]
-        ref = score.index(max(score))
-        return [w[i] * agree[ref][i] for i in range(4)]
+                row[b] = agree[b][a] = math.exp((dx * dx + dy * dy) * scale)
+        w0, w1, w2, w3, w4 = w
+        score = [g[0] * w0 + g[1] * w1 + g[2] * w2 + g[3] * w3 + g[4] * w4 for g in agree]
+        ref = agree[score.index(max(score))]
+        return [w0 * ref[0], w1 * ref[1], w2 * ref[2], w3 * ref[3]]
 
     def _mocap(self, m: PoseSample) -> None:
         """Motion capture, where the lab streams it: aligned to odom at its first sample, then a position
@@ -384,38 +386,40 @@ class Estimator:
 
     # -- output --------------------------------------------------------------------------------------
     def _estimate(self, t_ns: int, Rr: tuple[float, ...], knees: list | None) -> Estimate:
-        x, P = self.kf.x, self.kf.P
+        xl = self.kf.x.tolist()
+        pf = self.kf.P.ravel().tolist()  # x-y's 6x6 then z's, row-major
+        pxy_p, pxy_v, pz_p, pz_v = pf[0], pf[7], pf[36], pf[43]
         c = self.contacts
         # the floor under the stance feet (the feet's centres are a radius above it)
         total = sum(c)
         w = [v / total for v in c]
-        pz_flat = P[1].ravel().tolist()
-        feet_z = x[2:, 2].tolist()
-        floor = sum(wi * fz for wi, fz in zip(w, feet_z, strict=True)) - self.kin.foot_radius
-        height = float(x[0, 2]) - floor
-        wvar = sum(wi * wi * pz_flat[(2 + i) * 7] for i, wi in enumerate(w))
+        floor = sum(w[i] * xl[2 + i][2] for i in range(4)) - self.kin.foot_radius
+        height = xl[0][2] - floor
+        wvar = sum(w[i] * w[i] * pf[36 + (2 + i) * 7] for i in range(4))
         if knees is not None:
             self._knees_body = knees
         kb = self._knees_body if self._knees_body is not None else [(0.0, 0.0, 0.0)] * 4
-        _, _, _, _, _, _, u0, u1, u2 = Rr
+        r0, r1, r2, r3, r4, r5, u0, u1, u2 = Rr
         knee_heights = np.array([height + (k[0] * u0 + k[1] * u1 + k[2] * u2) for k in kb])
-        R = np.array(Rr).reshape(3, 3)
-        pxy = P[0]
-        vv = np.array([pxy[1, 1], pxy[1, 1], pz_flat[7]])
+        v0, v1, v2 = xl[1]
+        # R^T diag(a, a, b) R, R's rows orthonormal: a I + (b - a) u u^T with u R's last row
+        d = pz_v - pxy_v
         age = self.imu.age_s(t_ns)
         return Estimate(
             t_ns=t_ns,
-            velocity=x[1] @ R,
-            velocity_cov=(R.T * vv) @ R,
+            velocity=np.array([r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2]),
+            velocity_cov=np.array([[pxy_v + d * u0 * u0, d * u0 * u1, d * u0 * u2],
+                                   [d * u1 * u0, pxy_v + d * u1 * u1, d * u1 * u2],
+                                   [d * u2 * u0, d * u2 * u1, pxy_v + d * u2 * u2]]),
             angular_velocity=np.array(self.omega),
             yaw_rate=float(self.yaw_rate),
             yaw_rate_var=GYRO_VAR + self.bias_var,
             roll=self.roll, pitch=self.pitch, yaw=self.yaw,
             attitude_var=self.att_var.copy(),
             height=height,
-            height_var=pz_flat[0] + wvar,
-            position=x[0].copy(),
-            position_cov=np.diag([pxy[0, 0], pxy[0, 0], pz_flat[0]]),
+            height_var=pz_p + wvar,
+            position=np.array(xl[0]),
+            position_cov=np.array([[pxy_p, 0.0, 0.0], [0.0, pxy_p, 0.0], [0.0, 0.0, pz_p]]),
             contacts=np.array(c),
             contacts_var=np.array([v * (1.0 - v) for v in c]),
             knee_heights=knee_heights,

@@ -77,9 +77,10 @@ class ImuCheck:
         a = np.asarray(imu.linear_acceleration, dtype=np.float64)
         if q.shape != (4,) or w.shape != (3,) or a.shape != (3,):
             return "not_finite"
-        if not math.isfinite(float(q.sum() + w.sum() + a.sum())):  # a NaN or inf anywhere
+        ql = q.tolist()  # plain floats: on 3- and 4-vectors numpy's per-call overhead is most of the cost
+        if not math.isfinite(sum(ql) + sum(w.tolist()) + sum(a.tolist())):  # a NaN or inf anywhere
             return "not_finite"
-        if abs(float(np.sqrt(q @ q)) - 1.0) > UNIT_TOLERANCE:
+        if abs(math.sqrt(sum(v * v for v in ql)) - 1.0) > UNIT_TOLERANCE:
             return "not_unit"
         if self.last_stamp is not None:
             if imu.t_ns == self.last_stamp:

@@ -10,10 +10,9 @@ are inflated by its trust, so the filter lets it move and ignores what it says a
 With diagonal noise (the same for x, y and z, as in legged_control) nothing couples the three axes: the
 18-state filter is exactly three 6-state filters (base p, base v, four feet), and x and y, which see the
 same noise, share one covariance. So a tick runs two 6x6 covariances (x-y, and z, which alone has the
-foot-height rows: on x-y those rows carry a variance of 1e12, i.e. nothing) as one batched numpy
-expression, a fraction of the 18x18 filter's cost with its estimates (tests/test_estimate.py checks them
-against the 18-state filter). Every numpy call costs a microsecond or more here, so the expressions are
-few and batched rather than clear and many."""
+foot-height rows) as batched numpy expressions, a fraction of the 18x18 filter's cost with its estimates
+(tests/test_estimate.py checks them against the 18-state filter). Every numpy call costs a microsecond or
+more here, so the expressions are few and batched rather than clear and many."""
 
 from __future__ import annotations
 
@@ -37,78 +36,71 @@ def measurement_matrix() -> np.ndarray:
 
 H = measurement_matrix()
 _POSITION = np.eye(N)[:1]  # an absolute base position (motion capture)
-# The four velocity rows measure the same state with diagonal noise: their inverse-variance mean, with
-# the variance 1 / sum(1 / r), is the same evidence in one row (a sufficient statistic), so an update
-# solves 9 rows, not 12: positions, the mean velocity, the foot heights.
-# x-y have no foot-height rows (the floor says nothing of where a foot is along it): their rows are zero
-# in x-y's copy of the 9 rows, with a unit variance, so they are exactly no measurement (a huge variance
-# instead, 1e12, leaves S too ill-conditioned to solve well over many ticks).
-_ROWS9 = [0, 1, 2, 3, 4, 8, 9, 10, 11]
-H9 = np.stack([H[_ROWS9], H[_ROWS9]])
-H9[0, NF + 1:] = 0.0
-H9T = H9.transpose(0, 2, 1).copy()
 # P's flat (N * N) indices of the process noise: the base's position/velocity block, the feet's diagonal
 _Q_FLAT = np.array([0, 1, N, N + 1] + [(2 + i) * (N + 1) for i in range(NF)])
 
 
 class LegFilter:
-    """The filter's state `x` (N, 3): columns x, y, z; covariances `P` (2, N, N): x-y's and z's. Updated
-    in place (no per-tick allocation of the state)."""
+    """The filter's state `x` (N, 3): columns x, y, z; covariances `P` (2, N, N): x-y's and z's.
+
+    The update is written in information form, which gives the same estimate as the covariance form
+    (P+ = (P^-1 + H^T R^-1 H)^-1, x+ = P+ (P^-1 x + H^T R^-1 z)): with diagonal R and these rows H^T R^-1 H
+    is three small products, so a tick costs two batched 6x6 inversions and a few products, where the
+    covariance form solves a 12x12 system per axis and builds the rows' products around it. x-y have no foot-height
+    rows (the floor says nothing of where a foot is along it): `r_xy`'s last four are not read."""
 
     def __init__(self, p0: float = 1e-4):
         self.x = np.zeros((N, 3))
         self.P = np.stack([np.eye(N) * p0, np.eye(N) * p0])
-        self._z9 = np.zeros((9, 3))
-        self._r9 = np.zeros((2, 9))
+        self._F_dt = float("nan")
+        self._F = np.eye(N)
 
     def predict(self, dt: float, accel, q_accel: float, q_foot) -> None:
         """Constant acceleration over the tick (`accel`, odom x y z); feet stay, with `q_foot` (per foot,
         m^2/s) process noise, large for a foot in the air or sliding."""
-        x, P = self.x, self.P
-        a = np.asarray(accel, dtype=np.float64)
-        x[0] += dt * x[1] + (0.5 * dt * dt) * a
-        x[1] += dt * a
-        # F P F^T with F = I + dt e0 e1^T: two row/column operations instead of two 6x6 products
-        P[:, 0, :] += dt * P[:, 1, :]
-        P[:, :, 0] += dt * P[:, :, 1]
+        x = self.x
+        (p0, p1, p2), (v0, v1, v2) = x[:2].tolist()
+        a0, a1, a2 = (float(v) for v in accel)
+        h = 0.5 * dt * dt
+        x[:2] = ((p0 + dt * v0 + h * a0, p1 + dt * v1 + h * a1, p2 + dt * v2 + h * a2),
+                 (v0 + dt * a0, v1 + dt * a1, v2 + dt * a2))
+        if dt != self._F_dt:  # F = I + dt e0 e1^T (the tick is nearly always the same)
+            self._F = np.eye(N)
+            self._F[0, 1] = dt
+            self._F_dt = dt
+        F = self._F
+        P = F @ self.P @ F.T
         # white acceleration noise through the base's two states (the discrete Wiener process model)
         # and the feet's own, in one indexed add
         c = q_accel * dt * dt / 2.0
         P.reshape(2, N * N)[:, _Q_FLAT] += [q_accel * dt ** 3 / 3.0, c, c, q_accel * dt,
                                             *(float(v) * dt for v in q_foot)]
+        self.P = P
 
     def update(self, z: np.ndarray, r_xy, r_z) -> None:
         """The legs' rows `z` (M, 3) with variances per row for x-y (`r_xy`) and z (`r_z`)."""
-        P, z9, r9 = self.P, self._z9, self._r9
-        wxy = [1.0 / float(v) for v in r_xy[NF:2 * NF]]
-        wz = [1.0 / float(v) for v in r_z[NF:2 * NF]]
-        sxy, sz = sum(wxy), sum(wz)
-        zv = z[NF:2 * NF]
-        z9[:NF] = z[:NF]
-        z9[NF, 0] = sum(w * float(v) for w, v in zip(wxy, zv[:, 0], strict=True)) / sxy
-        z9[NF, 1] = sum(w * float(v) for w, v in zip(wxy, zv[:, 1], strict=True)) / sxy
-        z9[NF, 2] = sum(w * float(v) for w, v in zip(wz, zv[:, 2], strict=True)) / sz
-        z9[NF + 1:] = z[2 * NF:]
-        r9[0, :NF], r9[1, :NF] = r_xy[:NF], r_z[:NF]
-        r9[0, NF], r9[1, NF] = 1.0 / sxy, 1.0 / sz
-        r9[0, NF + 1:], r9[1, NF + 1:] = 1.0, r_z[2 * NF:]  # x-y: no foot-height rows (r_xy's are ignored)
-        PHt = P @ H9T  # (2, N, 9)
-        S = H9 @ PHt
-        S.reshape(2, 81)[:, ::10] += r9
-        Kt = np.linalg.solve(S, PHt.transpose(0, 2, 1))  # (2, 9, N): S symmetric, K = P H^T S^-1 = Kt^T
-        self.x[:, :2] += Kt[0].T @ (z9[:, :2] - H9[0] @ self.x[:, :2])
-        self.x[:, 2] += Kt[1].T @ (z9[:, 2] - H9[1] @ self.x[:, 2])
-        # K (H P) with H P taken as PHt^T: the form whose rounding keeps P symmetric (P H^T S^-1 H P as
-        # (PHt Kt) lets an asymmetry double every tick until the filter diverges)
-        P -= Kt.transpose(0, 2, 1) @ PHt.transpose(0, 2, 1)
+        # R^-1 per row and covariance; x-y's foot-height rows weigh nothing (they are not x-y's rows)
+        rinv = np.array([[1.0 / float(r) for r in r_xy[:2 * NF]] + [0.0] * NF,
+                         [1.0 / float(r) for r in r_z]])
+        HtR = H.T * rinv[:, None, :]  # (2, N, M): H^T R^-1
+        info = HtR @ H
+        g = HtR @ z  # (2, N, 3): H^T R^-1 z (x-y's for columns x and y, z's for z; the other columns unused)
+        Y = np.linalg.inv(self.P)
+        b = Y @ self.x + g  # (2, N, 3)
+        Y += info
+        P = np.linalg.inv(Y)
+        xb = P @ b
+        self.x[:, :2] = xb[0, :, :2]
+        self.x[:, 2] = xb[1, :, 2]
+        self.P = P
 
     def position(self, z: np.ndarray, r: float) -> None:
         """An absolute base position (odom x y z, variance `r` on each): motion capture."""
         P = self.P
-        PHt = P[:, :, :1].copy()  # (2, N, 1)
+        PHt = P[:, :, :1]  # (2, N, 1)
         S = P[:, :1, :1] + r
         K = PHt / S
         innov = z - self.x[0]
         self.x[:, :2] += K[0] @ innov[None, :2]
         self.x[:, 2:] += K[1] @ innov[None, 2:]
-        P -= K @ PHt.transpose(0, 2, 1)
+        self.P = P - K @ PHt.transpose(0, 2, 1)
