@@ -312,3 +312,20 @@ def test_the_closed_form_legs_are_mujocos_kinematics(femur_mm, tibia_mm):
             want = -np.linalg.solve(jac_body[i].T, effort[3 * i: 3 * i + 3])[2]
             got = foot_load(tuple(jac_body[i].ravel()), *effort[3 * i: 3 * i + 3])
             assert got is not None and abs(got - want) <= 1e-9 * max(1.0, abs(want))
+
+
+def test_a_stance_foot_within_the_servo_velocity_noise_keeps_its_trust_and_a_sliding_one_loses_it():
+    """The slip gate is wider than the kinematic velocity's own noise (R_FOOT_VEL, 0.03 m/s std from the
+    servos' velocity readings): a standing foot that reads 0.035 m/s off the others is noise and keeps
+    most of its weight (at a 0.03 m/s gate it kept a quarter, and on the Xsens model's IMU low friction's
+    speed p90 was 0.0102-0.012 m/s on seeds 1-2); a foot sliding at 0.2 m/s is still outvoted."""
+    from dyretkit.estimate.estimator import R_FOOT_VEL
+
+    est = Estimator()
+    est.contacts = [0.98, 0.98, 0.98, 0.98]
+    noisy = est._trust([(0.10, 0.0, 0.0), (0.10, 0.0, 0.0), (0.10 + 0.035, 0.0, 0.0), (0.10, 0.01, 0.0)],
+                       [0.10, 0.0])
+    assert min(noisy) > 0.5, noisy
+    assert 1.5 * R_FOOT_VEL ** 0.5 > 0.035  # the offset is within the noise
+    sliding = est._trust([(0.10, 0.0, 0.0), (0.10, 0.0, 0.0), (0.30, 0.0, 0.0), (0.10, 0.01, 0.0)], [0.10, 0.0])
+    assert sliding[2] < 0.01 and min(sliding[0], sliding[1], sliding[3]) > 0.9, sliding

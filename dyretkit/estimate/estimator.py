@@ -50,7 +50,7 @@ R_MOCAP_YAW = math.radians(0.5) ** 2
 # the gyro's bias: a random walk (Xsens MTi in-run bias stability ~10 deg/h), learned standing still
 BIAS_VAR0 = 0.02 ** 2  # (rad/s)^2: the turn-on bias is unknown to this
 BIAS_WALK = 1e-8  # (rad/s)^2/s
-SLIP_M_S = 0.03  # a foot whose kinematic base velocity is this far from the best-loaded foot's is sliding
+SLIP_M_S = 0.05  # a foot whose base velocity is this far from the reference is sliding (1.7x R_FOOT_VEL's std: tuned, seed 1)
 PREDICTION_WEIGHT = 1.0  # the filter's prediction votes like one standing foot
 STILL_JOINT_RAD_S = 0.05
 STILL_ACCEL = 0.3  # m/s^2 off gravity
