@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import select
 import subprocess
 import sys
@@ -160,10 +161,9 @@ def test_a_re_signed_stance_the_robot_disagrees_with_is_discarded_and_the_demo_d
     report = json.loads(out.out)
     assert rc == 0 and report["falls"] == 0 and report["final_state"] == "standing", out.err
     notices = [line for line in out.err.splitlines() if "discarded" in line]
-    assert len(notices) == 1 and notices[0].startswith(
-        "dyret: the adaptation file's stance (fl +25.0, fr -8.3, bl -8.3, br -8.3 mm) discarded: the robot "
-        "stands "), out.err
-    assert "levelling afresh" in notices[0]
+    assert len(notices) == 1 and re.fullmatch(
+        r"dyret: the adaptation file's stance \(fl \+25\.0, fr -8\.3, bl -8\.3, br -8\.3 mm\) discarded: the robot "
+        r"stands 1\d\.\d mm off level at it \(tolerance 2 mm\); levelling afresh", notices[0]), out.err
     assert report["events"]["stance_discarded"] == 1
     st = report["stance"]
     assert st["discarded"]["leg_height_mm"] == [25.0, -8.333, -8.333, -8.333]
@@ -198,7 +198,7 @@ def test_a_loaded_stance_confirmed_by_the_robot_is_kept_and_levelled_on(lib):
             rt.command(0.05, 0.0)
             rt.step()
     lv = rt.leveller
-    assert lv.discarded is None and not lv.verifying and lv.known
+    assert lv.discarded is None and lv.verifying is False and lv.known
     assert lv.readings >= 2  # confirmed, then a step back towards level from it
     assert np.max(np.abs(lv.heights)) < 0.6
 
@@ -214,6 +214,49 @@ def test_a_stance_on_a_robot_that_cannot_be_read_is_dropped_not_walked_on(lib):
     assert not lv.pending and lv.known and np.all(lv.heights == 0.0)
     assert lv.discarded["why"] == "it cannot be verified (no IMU)"
     assert lv.discarded["leg_height_mm"] == [2.0, -2.0, 2.0, -2.0]
+
+
+def _tilted(roll_rad: float) -> np.ndarray:
+    return np.array([np.cos(roll_rad / 2), np.sin(roll_rad / 2), 0.0, 0.0])  # w x y z, about x
+
+
+def test_a_discarded_stance_levels_afresh_with_a_full_set_of_readings():
+    """The first reading at a loaded stance reads 5 degrees of roll (16 mm of the roll mode): discarded,
+    the legs back to zero, and levelling gets MAX_READINGS readings of its own before the robot walks as
+    it stands, as a run without a file would."""
+    from dyretkit.runtime.stance import MAX_READINGS, Leveller
+
+    lv = Leveller(heights_mm=np.array([3.0, -3.0, 3.0, -3.0]))
+    rest, dt = lv.kin.meta.rest_pose, 10_000_000
+    t = 0
+    moved = False
+    while lv.readings == 0:
+        moved = lv.still(t, rest, np.zeros(12), _tilted(np.radians(5.123456)))
+        t += dt
+    assert moved and not lv.verifying and np.all(lv.heights == 0.0) and lv.pending
+    assert lv.discarded["leg_height_mm"] == [3.0, -3.0, 3.0, -3.0]
+    assert lv.discarded["why"].startswith("the robot stands 1") and lv.discarded["why"].endswith(
+        " mm off level at it (tolerance 2 mm)")
+    assert lv.discarded["reading"] == [round(float(x), 4) for x in lv.last_reading]  # what it read, to 4 places
+    assert lv.discarded["reading"][0] == 5.1235  # to 4 places
+    assert lv.verifying is False
+    pending = []
+    while not lv.known:
+        lv.still(t, rest, np.full(12, np.nan), _tilted(0.0))
+        pending.append(lv.pending)
+        t += dt
+    assert lv.readings == 1 + MAX_READINGS and lv.skipped == MAX_READINGS  # a full set after the discard
+    assert not lv.pending and pending.count(False) == 1  # waited until the last of them
+    assert lv.discarded["leg_height_mm"] == [3.0, -3.0, 3.0, -3.0]  # still the first discard's record
+
+
+def test_a_zero_stance_that_cannot_be_verified_moves_nothing():
+    from dyretkit.runtime.stance import Leveller
+
+    lv = Leveller(heights_mm=np.zeros(4))
+    assert lv.give_up("no IMU") is False and lv.discarded is not None  # dropped, but no leg moved
+    fresh = Leveller()  # no file: nothing to drop, nothing moves
+    assert fresh.give_up("no IMU") is False and fresh.discarded is None and fresh.known
 
 
 def test_a_stance_no_reading_could_confirm_is_dropped_when_the_readings_run_out():
@@ -240,6 +283,8 @@ def test_levelling_never_produces_a_stance_the_file_would_refuse():
     assert reachable(np.array([MAX_HEIGHT_MM, -MAX_HEIGHT_MM, 0.0, 0.0])) is None  # the edge is inside
     assert reachable(np.array([MAX_HEIGHT_MM + 1e-6, -MAX_HEIGHT_MM - 1e-6, 0.0, 0.0])) is not None
     assert reachable(np.array([0.0, 0.0, 0.0, 0.0009])) is None  # the file's rounding
+    assert reachable(np.array([0.0, 0.0, 0.0, 0.001])) is None  # the tolerance itself is inside
+    assert reachable(np.array([0.0, 0.0, 0.0, 0.0011])) is not None
     assert reachable(np.array([0.0, 0.0, 0.0, np.nan])) is not None
     h = bounded(np.array([50.0, -50.0, 10.0, -10.0]))
     np.testing.assert_allclose(h, [25.0, -25.0, 5.0, -5.0])  # scaled whole, not clipped leg by leg
@@ -335,3 +380,151 @@ def test_a_suite_of_100_000_seeds_is_refused_in_one_line_before_anything_runs(tm
     err = done.stderr.strip()
     assert done.returncode == 2 and len(err.splitlines()) == 1, done.stderr[-2000:]
     assert err.endswith("conditions[0].seeds: expected a list of 1 to 1000 item(s), got 100000"), err
+
+
+# -- choose, against the rule its docstring states ----------------------------------------------------------
+def _reference_choice(a: Adaptation, z: np.ndarray, current: int | None, reach: float):
+    """The selection rule as adaptation.py's docstring states it, written out per gait: predicted
+    b_i = label_i + mean_i; cost |clip(z) - b_i| - kappa |std_i| + fall_weight fall_rate_i + fall_penalty
+    (if it fell here); only gaits labelled within the trust radius (else the 8 nearest); the current gait
+    stays when its last error is good enough or it is within the hysteresis of the best; saturated when
+    the command is outside the box or no candidate comes within `reach`."""
+    import math
+
+    c = a.cfg
+    zc = [min(max(float(v), 0.0), 1.0) for v in z]
+    pool = a.start_gp if a.starting else a.gp
+    rows = []
+    for i in range(len(a.ids)):
+        mean, std = pool.mean[i], pool.std[i]
+        if not a.starting and a.since_start and current == i:
+            mean, std = a.start_gp.mean[i], a.start_gp.std[i]
+        b = (a.labels[i][0] + mean[0], a.labels[i][1] + mean[1])
+        err = math.hypot(b[0] - zc[0], b[1] - zc[1])
+        cost = (err - c.kappa * math.hypot(std[0], std[1]) + c.fall_weight * a.fall_rate[i]
+                + (c.fall_penalty if a.falls[i] > 0 else 0.0))
+        rows.append((cost, err, b, math.hypot(a.labels[i][0] - zc[0], a.labels[i][1] - zc[1])))
+    inside = [d <= a.trust_radius for *_, d in rows]
+    if not any(inside):
+        eighth = sorted(d for *_, d in rows)[min(7, len(rows) - 1)]
+        inside = [d <= eighth for *_, d in rows]
+    cands = [i for i in range(len(rows)) if inside[i]]
+    best = min(cands, key=lambda i: (rows[i][0], i))
+    if current is not None and current != best and inside[current]:
+        settled = a.last_error.get(current)
+        if (settled is not None and settled <= c.good_enough) or rows[current][0] <= rows[best][0] + c.hysteresis:
+            best = current
+    outside = any(v < 0.0 or v > 1.0 for v in z)
+    return best, rows[best][0], rows[best][2], outside or min(rows[i][1] for i in cands) > reach
+
+
+@pytest.mark.parametrize("cfg, gaits", [({}, None), ({"separate_starts": True, "trust_cells": 0.5}, None),
+                                        ({"trust_cells": 3.0}, None), ({"trust_cells": 0.0}, 5)])
+def test_every_choice_is_the_stated_rule_through_a_run_of_changes(lib, cfg, gaits):
+    """Random learning, falls, starts, commands (some outside the box, some on its edge), small nudges of
+    the command with the chosen gait kept as the current one (as the runtime does), and after each change
+    `choose` must give what the rule gives for that state: the cache never answers for an older state,
+    and each term of the cost, the trust region (and its fallback to the 8 nearest, on a library of 5)
+    and the hysteresis are what the docstring says."""
+    from dataclasses import replace
+
+    from dyretkit.runtime.adaptation import AdaptConfig
+
+    rng = np.random.default_rng(7)
+    library = lib if gaits is None else replace(lib, primitives=lib.primitives[:gaits])
+    a = Adaptation.for_selector(Selector(library), AdaptConfig(**cfg))
+    n = len(a.ids)
+    z, current, reach, last = np.array([0.5, 0.5]), None, 0.05, None
+    seen, kept = set(), 0
+    for step in range(240):
+        kind = ["observe", "fell", "command", "current", "start", "reach", "good", "nudge"][step % 8]
+        if kind == "observe":
+            i = int(rng.integers(n))
+            a.observe(i, z, a.labels[i] + rng.normal(0.0, 0.05, 2))
+        elif kind == "fell" and rng.random() < 0.3:
+            a.fell(int(rng.integers(n)))
+        elif kind == "command":
+            r = rng.random()
+            z = rng.uniform(-0.3, 1.3, 2) if r < 0.3 else rng.uniform(0.0, 1.0, 2)
+            if r > 0.8:  # exactly on the box's edge: inside, not saturated by being outside
+                z[int(rng.integers(2))] = float(rng.integers(2))
+        elif kind == "current":
+            r = rng.random()
+            near = np.flatnonzero(np.hypot(*(a.labels - np.clip(z, 0, 1)).T) <= max(a.trust_radius, 0.2))
+            current = (None if r < 0.2 else last if r < 0.6 or len(near) == 0 else int(rng.choice(near)))
+        elif kind == "start":
+            a.phase(bool(rng.random() < 0.5))
+            if rng.random() < 0.5:
+                a.since_start = bool(rng.random() < 0.5)
+        elif kind == "reach":
+            reach = float(rng.uniform(0.0, 0.3))
+        elif kind == "good" and current is not None:
+            a.observe(current, z, z + rng.normal(0.0, 0.01, 2))  # its last error: good enough, or nearly
+        elif kind == "nudge":
+            z = np.clip(z + rng.normal(0.0, 0.02, 2), 0.0, 1.0)
+            current = last
+        got = a.choose(z, current, reach)
+        want = _reference_choice(a, z, current, reach)
+        assert (got.index, got.saturated) == (want[0], want[3]), (step, kind)
+        assert got.cost == pytest.approx(want[1], abs=1e-12) and got.predicted == pytest.approx(want[2], abs=1e-12)
+        seen.add(got.index)
+        kept += current is not None and got.index == current
+        again = a.choose(z, current, reach)  # asked twice: the same answer (from the cache)
+        assert again is got
+        last = got.index
+    assert len(seen) >= min(5, n) and kept >= 20  # many different choices, and many a current gait kept
+
+
+def test_a_truncated_file_is_named_once_with_the_json_reader_s_reason(lib, tmp_path, capsys):
+    """The reader's own message is re-worded, not nested: the file's name once, then why."""
+    text = json.dumps(_fresh(lib).to_doc())
+    f = tmp_path / "robot.json"
+    f.write_text(text[: len(text) // 2])
+    err = _one_line_refusal(capsys, _run_args(f))
+    assert err.startswith(f"dyret: error: {f}: not an adaptation file (bad or truncated JSON: "), err
+    assert err.count(str(f)) == 1 and "None" not in err, err
+
+
+def test_the_size_limit_and_the_words_for_a_file_that_is_not_one(lib, tmp_path, capsys):
+    """A 2 MiB file (past the 1 MiB of a config, inside the 64 MiB of an adaptation file) is read and
+    judged as JSON; a FIFO is refused as not an adaptation file, in those words."""
+    big = tmp_path / "big.json"
+    big.write_bytes(b" " * (2 * 1024 * 1024))
+    err = _one_line_refusal(capsys, _run_args(big))
+    assert "not an adaptation file (bad or truncated JSON" in err, err
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    err = _one_line_refusal(capsys, _run_args(fifo))
+    assert err == f"dyret: error: {fifo}: not a regular file, so not a adaptation file", err
+
+
+def test_a_good_enough_sample_is_heeded_before_the_worker_has_learned_it(lib):
+    """In real time the update runs in a worker thread: a sample's error (which keeps a good-enough gait)
+    is known at once, its posterior later. A choice cached before the sample must not answer after it."""
+    import threading
+
+    a = Adaptation.for_selector(Selector(lib), threaded=True)
+    gate, entered = threading.Event(), threading.Event()
+
+    def hold(_summary):
+        entered.set()
+        gate.wait(30)
+
+    z = a.labels[1] + 0.01
+    a.on_update = hold
+    a.observe(0, z, a.labels[0] + 0.01)  # the worker learns it, then waits in `hold`
+    try:
+        assert entered.wait(30)
+        a.on_update = None
+        best = a.choose(z, None, 0.05).index
+        near = [c for c in range(len(a.ids)) if np.hypot(*(a.labels[c] - z)) <= a.trust_radius]  # candidates
+        stays = [c for c in near if c != best and a.choose(z, c, 0.05).index == best]
+        assert stays, "no gait the choice would leave: the test proves nothing"
+        c = stays[0]
+        version = a.gp.version
+        a.observe(c, z, z)  # it did the command exactly: good enough, keep it (learned later, in the worker)
+        assert a.gp.version == version  # not learned yet
+        assert a.choose(z, c, 0.05).index == c
+    finally:
+        gate.set()
+        a.close()
