@@ -1,5 +1,5 @@
 """The state estimator (dyretkit.estimate, issue 25): the filter's algebra, what it does with bad IMU data,
-and the runtime on it: on the real loopback physics, with the IMU perturbed by tests/estimate_helpers."""
+and the runtime on it: on the real loopback physics, the IMU through the buses' sensor model."""
 
 from __future__ import annotations
 
@@ -7,13 +7,14 @@ import dataclasses
 
 import numpy as np
 import pytest
-from estimate_helpers import NoisyImu, noisy_bus
+from estimate_helpers import GyroBias, biased_bus
 
 from dyretkit.bus.loopback import LoopbackBus
 from dyretkit.estimate import Estimator
 from dyretkit.estimate.imu_check import LOST_S, STALE_S, ImuCheck
 from dyretkit.estimate.leg_filter import NONE, H, LegFilter, N
 from dyretkit.library.loader import default_library_dir, load_library
+from dyretkit.robot.imu_noise import XSENS_MTI30, ImuNoise
 from dyretkit.robot.physics import SimRobot
 from dyretkit.robot.state import ImuSample, PoseSample
 from dyretkit.robot.urdf import quat_to_rpy
@@ -139,7 +140,7 @@ def test_the_estimate_is_deterministic():
     def run():
         robot = SimRobot()
         est = Estimator()
-        noise = NoisyImu(seed=7)
+        noise = ImuNoise(XSENS_MTI30, seed=7).apply
         out = []
         for k in range(150):
             robot.set_targets(robot.joint_state().position + 0.05 * np.sin(0.1 * k))
@@ -165,12 +166,12 @@ def _walk(lib, bus, seconds, command=(0.06, 0.0), cfg=None, collect=None, **kw):
 
 
 def test_walking_on_a_noisy_biased_imu_the_estimate_follows_the_truth(shipped):
-    """A shipped gait on the loopback, the IMU with white noise and a 0.02 rad/s gyro bias on yaw: the
+    """A shipped gait on the loopback, the IMU through its sensor model plus a 0.02 rad/s gyro bias on yaw: the
     bias is learned in the one second the robot stands while arming (about two thirds of it here: the
     ramp to rest moves the body too), so the yaw drifts less than half as fast as on the raw gyro; the
     height is within a centimetre, and the gait-cycle-averaged speed within the accuracy
     docs/estimation.md reports."""
-    bus = noisy_bus(LoopbackBus(), NoisyImu(seed=1, gyro_bias=(0.003, -0.004, 0.02)))
+    bus = biased_bus(LoopbackBus(seed=1), GyroBias((0.003, -0.004, 0.02)))
     rows = []
 
     def collect(rt):
@@ -260,8 +261,71 @@ def test_the_gyro_bias_is_learned_on_a_robot_standing_on_a_diagonal(shipped):
     still that learns the gyro's bias must not need four loaded feet (it did, and learned nothing there)."""
     from dyretkit.lab.scenario import load_scenario, loopback_bus
 
-    bus = noisy_bus(loopback_bus(load_scenario("short-leg")), NoisyImu(seed=3, gyro_bias=(0.0, 0.0, 0.01)))
+    bus = biased_bus(loopback_bus(load_scenario("short-leg"), seed=3), GyroBias((0.0, 0.0, 0.01)))
     rt = Runtime(shipped, bus, RuntimeConfig())
     with rt:
         rt.spin(1.5)  # arming: the ramp to rest, then standing
     assert abs(rt.estimator.bias[2] - 0.01) < 0.005, rt.estimator.bias
+
+
+# -- the legs' closed-form kinematics --------------------------------------------------------------------
+
+@pytest.mark.parametrize("femur_mm, tibia_mm", [(0.0, 0.0), (20.0, 15.0)])
+def test_the_closed_form_legs_are_mujocos_kinematics(femur_mm, tibia_mm):
+    """At random joint angles and body orientations, the closed-form feet, knees and foot Jacobians (body
+    and world frame) equal MuJoCo's mj_kinematics positions and mj_jacGeom Jacobians within 1e-9."""
+    import mujoco
+
+    from dyretkit.estimate.kinematics import LegKinematics, foot_load
+
+    kin = LegKinematics(femur_mm, tibia_mm)
+    m = kin.model
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        q = rng.uniform(-1.5, 1.5, 12)
+        quat = rng.normal(size=4)
+        quat /= np.linalg.norm(quat)
+        d.qpos[:] = m.qpos0
+        d.qpos[:3] = 0.0
+        d.qpos[3:7] = quat
+        d.qpos[7:] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        R = d.xmat[1].reshape(3, 3)
+        feet, knees, jac_body = kin.legs(q)
+        jac_world = kin.jacobians(q, quat)
+        feet_z = kin.feet_z(q.tolist())
+        effort = rng.normal(size=12)
+        for i, leg in enumerate(kin.meta.legs):
+            g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot")
+            s = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{leg}_knee")
+            jp = np.zeros((3, m.nv))
+            mujoco.mj_jacGeom(m, d, jp, None, g)
+            J = jp[:, m.jnt_dofadr[1 + 3 * i]: m.jnt_dofadr[1 + 3 * i] + 3]
+            np.testing.assert_allclose(R @ feet[i], d.geom_xpos[g], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(R @ knees[i], d.site_xpos[s], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(jac_world[i], J, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(R @ jac_body[i], J, rtol=0, atol=1e-9)
+            assert abs(feet_z[i] - feet[i, 2]) < 1e-12
+            # the load by Cramer's rule is numpy's solve of J^T F = -tau
+            want = -np.linalg.solve(jac_body[i].T, effort[3 * i: 3 * i + 3])[2]
+            got = foot_load(tuple(jac_body[i].ravel()), *effort[3 * i: 3 * i + 3])
+            assert got is not None and abs(got - want) <= 1e-9 * max(1.0, abs(want))
+
+
+def test_a_stance_foot_within_the_servo_velocity_noise_keeps_its_trust_and_a_sliding_one_loses_it():
+    """The slip gate is wider than the kinematic velocity's own noise (R_FOOT_VEL, 0.03 m/s std from the
+    servos' velocity readings): a standing foot that reads 0.035 m/s off the others is noise and keeps
+    most of its weight (at a 0.03 m/s gate it kept a quarter, and on the Xsens model's IMU low friction's
+    speed p90 was 0.0102-0.012 m/s on seeds 1-2); a foot sliding at 0.2 m/s is still outvoted."""
+    from dyretkit.estimate.estimator import R_FOOT_VEL
+
+    est = Estimator()
+    est.contacts = [0.98, 0.98, 0.98, 0.98]
+    noisy = est._trust([(0.10, 0.0, 0.0), (0.10, 0.0, 0.0), (0.10 + 0.035, 0.0, 0.0), (0.10, 0.01, 0.0)],
+                       [0.10, 0.0])
+    assert min(noisy) > 0.5, noisy
+    assert 1.5 * R_FOOT_VEL ** 0.5 > 0.035  # the offset is within the noise
+    sliding = est._trust([(0.10, 0.0, 0.0), (0.10, 0.0, 0.0), (0.30, 0.0, 0.0), (0.10, 0.01, 0.0)], [0.10, 0.0])
+    assert sliding[2] < 0.01 and min(sliding[0], sliding[1], sliding[3]) > 0.9, sliding

@@ -10,10 +10,9 @@ are inflated by its trust, so the filter lets it move and ignores what it says a
 With diagonal noise (the same for x, y and z, as in legged_control) nothing couples the three axes: the
 18-state filter is exactly three 6-state filters (base p, base v, four feet), and x and y, which see the
 same noise, share one covariance. So a tick runs two 6x6 covariances (x-y, and z, which alone has the
-foot-height rows: on x-y those rows carry a variance of 1e12, i.e. nothing) as one batched numpy
-expression, a fraction of the 18x18 filter's cost with its estimates (tests/test_estimate.py checks them
-against the 18-state filter). Every numpy call costs a microsecond or more here, so the expressions are
-few and batched rather than clear and many."""
+foot-height rows) as batched numpy expressions, a fraction of the 18x18 filter's cost with its estimates
+(tests/test_estimate.py checks them against the 18-state filter). Every numpy call costs a microsecond or
+more here, so the expressions are few and batched rather than clear and many."""
 
 from __future__ import annotations
 
@@ -36,41 +35,64 @@ def measurement_matrix() -> np.ndarray:
 
 
 H = measurement_matrix()
-_FEET = np.arange(2, N)
 _POSITION = np.eye(N)[:1]  # an absolute base position (motion capture)
+# P's flat (N * N) indices of the process noise: the base's position/velocity block, the feet's diagonal
+_Q_FLAT = np.array([0, 1, N, N + 1] + [(2 + i) * (N + 1) for i in range(NF)])
 
 
 class LegFilter:
-    """The filter's state `x` (N, 3): columns x, y, z; covariances `P` (2, N, N): x-y's and z's."""
+    """The filter's state `x` (N, 3): columns x, y, z; covariances `P` (2, N, N): x-y's and z's.
+
+    The update is written in information form, which gives the same estimate as the covariance form
+    (P+ = (P^-1 + H^T R^-1 H)^-1, x+ = P+ (P^-1 x + H^T R^-1 z)): with diagonal R and these rows H^T R^-1 H
+    is three small products, so a tick costs two batched 6x6 inversions and a few products, where the
+    covariance form solves a 12x12 system per axis and builds the rows' products around it. x-y have no foot-height
+    rows (the floor says nothing of where a foot is along it): `r_xy`'s last four are not read."""
 
     def __init__(self, p0: float = 1e-4):
         self.x = np.zeros((N, 3))
         self.P = np.stack([np.eye(N) * p0, np.eye(N) * p0])
+        self._F_dt = float("nan")
+        self._F = np.eye(N)
 
-    def predict(self, dt: float, accel: np.ndarray, q_accel: float, q_foot: np.ndarray) -> None:
+    def predict(self, dt: float, accel, q_accel: float, q_foot) -> None:
         """Constant acceleration over the tick (`accel`, odom x y z); feet stay, with `q_foot` (per foot,
         m^2/s) process noise, large for a foot in the air or sliding."""
-        x, P = self.x, self.P
-        x[0] += dt * x[1] + (0.5 * dt * dt) * accel
-        x[1] += dt * accel
-        # F P F^T with F = I + dt e0 e1^T: two row/column operations instead of two 6x6 products
-        P[:, 0, :] += dt * P[:, 1, :]
-        P[:, :, 0] += dt * P[:, :, 1]
+        x = self.x
+        (p0, p1, p2), (v0, v1, v2) = x[:2].tolist()
+        a0, a1, a2 = (float(v) for v in accel)
+        h = 0.5 * dt * dt
+        x[:2] = ((p0 + dt * v0 + h * a0, p1 + dt * v1 + h * a1, p2 + dt * v2 + h * a2),
+                 (v0 + dt * a0, v1 + dt * a1, v2 + dt * a2))
+        if dt != self._F_dt:  # F = I + dt e0 e1^T (the tick is nearly always the same)
+            self._F = np.eye(N)
+            self._F[0, 1] = dt
+            self._F_dt = dt
+        F = self._F
+        P = F @ self.P @ F.T
         # white acceleration noise through the base's two states (the discrete Wiener process model)
-        P[:, :2, :2] += q_accel * np.array([[dt ** 3 / 3.0, dt * dt / 2.0], [dt * dt / 2.0, dt]])
-        P[:, _FEET, _FEET] += q_foot * dt
+        # and the feet's own, in one indexed add
+        c = q_accel * dt * dt / 2.0
+        P.reshape(2, N * N)[:, _Q_FLAT] += [q_accel * dt ** 3 / 3.0, c, c, q_accel * dt,
+                                            *(float(v) * dt for v in q_foot)]
+        self.P = P
 
-    def update(self, z: np.ndarray, r_xy: np.ndarray, r_z: np.ndarray) -> None:
+    def update(self, z: np.ndarray, r_xy, r_z) -> None:
         """The legs' rows `z` (M, 3) with variances per row for x-y (`r_xy`) and z (`r_z`)."""
-        P = self.P
-        PHt = P @ H.T  # (2, N, M)
-        S = H @ PHt
-        S[:, np.arange(M), np.arange(M)] += np.stack([r_xy, r_z])
-        K = np.linalg.solve(S, PHt.transpose(0, 2, 1)).transpose(0, 2, 1)  # S symmetric: K = P H^T S^-1
-        innov = z - H @ self.x
-        self.x[:, :2] += K[0] @ innov[:, :2]
-        self.x[:, 2:] += K[1] @ innov[:, 2:]
-        self.P = P - K @ PHt.transpose(0, 2, 1)
+        # R^-1 per row and covariance; x-y's foot-height rows weigh nothing (they are not x-y's rows)
+        rinv = np.array([[1.0 / float(r) for r in r_xy[:2 * NF]] + [0.0] * NF,
+                         [1.0 / float(r) for r in r_z]])
+        HtR = H.T * rinv[:, None, :]  # (2, N, M): H^T R^-1
+        info = HtR @ H
+        g = HtR @ z  # (2, N, 3): H^T R^-1 z (x-y's for columns x and y, z's for z; the other columns unused)
+        Y = np.linalg.inv(self.P)
+        b = Y @ self.x + g  # (2, N, 3)
+        Y += info
+        P = np.linalg.inv(Y)
+        xb = P @ b
+        self.x[:, :2] = xb[0, :, :2]
+        self.x[:, 2] = xb[1, :, 2]
+        self.P = P
 
     def position(self, z: np.ndarray, r: float) -> None:
         """An absolute base position (odom x y z, variance `r` on each): motion capture."""
