@@ -36,7 +36,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--topic-map", action="append", metavar="TOPIC=ROLE", default=None,
                    help="draw TOPIC as ROLE (repeatable): joint_states, joint_setpoints, command, achieved, "
                         "body_pose, odometry, imu, primitive_switch, events, loop_timing, adaptation, dyret_state, "
-                        "dyret_command, mocap, or skip")
+                        "dyret_command, mocap, ground_truth, or skip")
     p.add_argument("--femur-mm", type=float, default=None,
                    help="leg extension for the 3D model when the log carries none (default: from the log)")
     p.add_argument("--tibia-mm", type=float, default=None, help="as --femur-mm")
