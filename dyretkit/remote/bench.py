@@ -26,7 +26,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, TYPE_CHECKING
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -116,6 +116,19 @@ def _watcher(kind: str, address: str) -> _Watcher:
     return _Watcher(kind, proc, proc.stdin, proc.stdout)
 
 
+def _time_estops(bus: Any) -> list[int]:
+    """Wrap the bus's e-stop so each call's time is kept (the list returned): when the bus was told to stop."""
+    stamps: list[int] = []
+    bus_estop = bus.estop
+
+    def estop_timed() -> None:
+        stamps.append(now_ns())
+        bus_estop()
+
+    bus.estop = estop_timed  # wrapped to time when the bus stops (any bus: loopback here)
+    return stamps
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -162,14 +175,7 @@ def bench_latency(trials: int = 15, rate_hz: float = 100.0, seed: int = 0) -> di
     live = LiveStream([fox])
     bus = LoopbackBus(control_period_s=cfg.period_s, lockstep=False, realtime=True)
     rt = Runtime(lib, bus, cfg, recorder=Tee(probe, live))
-    estop_bus: list[int] = []
-    bus_estop = bus.estop
-
-    def estop_timed() -> None:
-        estop_bus.append(now_ns())
-        bus_estop()
-
-    bus.estop = estop_timed  # type: ignore[method-assign]  # wrapped to time when the bus stops
+    estop_bus = _time_estops(bus)
     client = FoxgloveClient(f"ws://127.0.0.1:{fox.port}")
     applied, changed = [], []
     try:
@@ -570,14 +576,7 @@ def bench_hostile(seconds: float = 20.0, trials: int = 5, latched_estops: int = 
     live = LiveStream([fox])
     bus = LoopbackBus(control_period_s=cfg.period_s, lockstep=False, realtime=True)
     rt = Runtime(lib, bus, cfg, recorder=Tee(probe, live))
-    bus_estops: list[int] = []
-    bus_estop = bus.estop
-
-    def estop_timed() -> None:
-        bus_estops.append(now_ns())
-        bus_estop()
-
-    bus.estop = estop_timed  # type: ignore[method-assign]  # to time when the bus stops
+    bus_estops = _time_estops(bus)
     walker_source = [""]
     sends: list[int] = []
     speed = [0.15]
