@@ -148,6 +148,23 @@ class _Series:
         return t, v
 
 
+class _Trail:
+    """A path over a whole log in bounded memory: every `stride`-th position, the stride doubled (and every
+    other point kept) whenever 2 * TRAIL_POINTS are held, so any length of run draws as one line."""
+
+    def __init__(self) -> None:
+        self.points: list[np.ndarray] = []
+        self._seen, self._stride = 0, 1
+
+    def add(self, position: np.ndarray) -> None:
+        self._seen += 1
+        if self._seen % self._stride == 0:
+            self.points.append(np.asarray(position, dtype=np.float64))
+            if len(self.points) >= 2 * TRAIL_POINTS:
+                self.points = self.points[::2]
+                self._stride *= 2
+
+
 class RerunLog:
     """The run's Rerun side: joint plots and the posed 3-D robot, sent in columns (much cheaper per value
     than `rr.log`), fed by the recorder and by replay alike."""
@@ -167,10 +184,8 @@ class RerunLog:
         self._sent_views: tuple[bool, tuple[str, ...]] = (False, DEFAULT_QUANTITIES)  # the stream's blueprint
         self._quantities: dict[str, _Series] = {}  # joint_series, in the order first seen
         self._styled: set[str] = set()  # quantities whose line names are logged
-        self._trail: list[np.ndarray] = []  # body positions, drawn once as the trajectory at close
-        self._trail_seen, self._trail_stride = 0, 1
-        self._truth_trail: list[np.ndarray] = []  # the simulator's true path (/ground_truth/odom), beside it
-        self._truth_seen, self._truth_stride = 0, 1
+        self._trail = _Trail()  # body positions, drawn once as the trajectory at close
+        self._truth_trail = _Trail()  # the simulator's true path (/ground_truth/odom), beside it
         self._jobs: deque = deque()
         for j in joints:
             rec.log(f"joints/{j}/setpoint", rr.SeriesLines(names="setpoint", colors=SETPOINT_COLOR), static=True)
@@ -206,12 +221,7 @@ class RerunLog:
         estimate's `achieved`, and its path beside the estimate's trajectory, so a replay shows how far the
         robot's own estimate is from what happened."""
         self._s["truth"].add(self._time(t_ns), (speed, turn_rate))
-        self._truth_seen += 1
-        if self._truth_seen % self._truth_stride == 0:
-            self._truth_trail.append(np.asarray(position, dtype=np.float64))
-            if len(self._truth_trail) >= 2 * TRAIL_POINTS:
-                self._truth_trail = self._truth_trail[::2]
-                self._truth_stride *= 2
+        self._truth_trail.add(position)
 
     def setpoints(self, t_ns: int, position: np.ndarray) -> None:
         """Queue joint setpoints for the plots beside the measured positions."""
@@ -224,12 +234,7 @@ class RerunLog:
     def body(self, t_ns: int, position: np.ndarray, quaternion_wxyz: np.ndarray) -> None:
         """Queue a chassis pose sample; the 3D robot is posed from it and the joint samples."""
         self._s["body"].add(self._time(t_ns), (position, quaternion_wxyz))
-        self._trail_seen += 1
-        if self._trail_seen % self._trail_stride == 0:  # bounded memory over any length of run
-            self._trail.append(np.asarray(position, dtype=np.float64))
-            if len(self._trail) >= 2 * TRAIL_POINTS:
-                self._trail = self._trail[::2]
-                self._trail_stride *= 2
+        self._trail.add(position)
 
     def joint_series(self, t_ns: int, quantity: str, values: np.ndarray) -> None:
         """Queue one per-joint quantity (of JOINT_QUANTITIES: values in canonical order; `extension` per
@@ -395,11 +400,11 @@ class RerunLog:
         otherwise hold the run's exit forever."""
         self.flush()
         self.drain()
-        if len(self._trail) > 1:  # the body's path over the whole log, as one line (< 2 * TRAIL_POINTS points)
-            self.rec.log("world/trajectory", rr.LineStrips3D([np.asarray(self._trail)], colors=[[40, 160, 80]], radii=0.003),
+        if len(self._trail.points) > 1:  # the body's path over the whole log, as one line
+            self.rec.log("world/trajectory", rr.LineStrips3D([np.asarray(self._trail.points)], colors=[[40, 160, 80]], radii=0.003),
                          static=True)
-        if len(self._truth_trail) > 1:
-            self.rec.log("world/truth_trajectory", rr.LineStrips3D([np.asarray(self._truth_trail)],
+        if len(self._truth_trail.points) > 1:
+            self.rec.log("world/truth_trajectory", rr.LineStrips3D([np.asarray(self._truth_trail.points)],
                                                                    colors=[TRUTH_COLOR], radii=0.003), static=True)
         # Bounded: with a live viewer that is gone (or never came) an unbounded flush waits forever.
         try:
