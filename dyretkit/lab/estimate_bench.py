@@ -98,13 +98,23 @@ def _drift_per_min(r: np.ndarray) -> float:
     if len(walk) < 2:
         return 0.0
     a, b = walk[0], walk[-1]
-    off = a[4] - a[5]
-    c, s = math.cos(off), math.sin(off)
-    dt_true = np.array([b[10] - a[10], b[11] - a[11]])
-    dt_true = np.array([c * dt_true[0] - s * dt_true[1], s * dt_true[0] + c * dt_true[1]])
-    d_est = np.array([b[8] - a[8], b[9] - a[9]])
-    minutes = (b[0] - a[0]) / 60.0
-    return float(np.hypot(*(d_est - dt_true)) / max(minutes, 1e-9))
+    return end_drift_per_min(np.array([b[8] - a[8], b[9] - a[9]]), np.array([b[10] - a[10], b[11] - a[11]]),
+                             a[4] - a[5], b[0] - a[0])
+
+
+def end_drift_per_min(d_est: np.ndarray, d_true: np.ndarray, heading_offset: float, seconds: float) -> float:
+    """How far the estimate's horizontal displacement ends from the truth's, the truth's turned into the
+    odom frame by the start's heading difference (estimate minus truth), per minute: the benchmark's drift,
+    and `dyret estimate`'s on a log."""
+    c, s = math.cos(heading_offset), math.sin(heading_offset)
+    d_true = np.array([c * d_true[0] - s * d_true[1], s * d_true[0] + c * d_true[1]])
+    return float(np.hypot(*(np.asarray(d_est) - d_true)) / max(seconds / 60.0, 1e-9))
+
+
+def median_p90(a: np.ndarray) -> dict:
+    """The figures every error is reported by (NaN where there is nothing to measure)."""
+    return {"median": float(np.percentile(a, 50)) if len(a) else float("nan"),
+            "p90": float(np.percentile(a, 90)) if len(a) else float("nan")}
 
 
 def _onsets(flags: np.ndarray) -> int:
@@ -155,9 +165,8 @@ def summarise(runs: list[dict]) -> dict:
     def q(a, p):
         return float(np.percentile(a, p)) if len(a) else float("nan")
     return {"cycles": len(sp), "walked_s": round(walked, 1),
-            "speed_error_m_s": {"median": q(sp, 50), "p90": q(sp, 90)},
-            "yaw_rate_error_rad_s": {"median": q(yr, 50), "p90": q(yr, 90)},
-            "height_error_m": {"median": q(h, 50), "p90": q(h, 90), "max": float(h.max()) if len(h) else float("nan")},
+            "speed_error_m_s": median_p90(sp), "yaw_rate_error_rad_s": median_p90(yr),
+            "height_error_m": {**median_p90(h), "max": float(h.max()) if len(h) else float("nan")},
             "drift_m_per_min": {"median": float(np.median(drift)) if drift else float("nan"),
                                 "max": float(np.max(drift)) if drift else float("nan")},
             "true_falls": falls, "false_alarms": false_alarms,

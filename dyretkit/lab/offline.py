@@ -101,34 +101,32 @@ def run_estimator(log, gait_period_s: float | None = None) -> OfflineEstimate:
 
 
 def _drift(st: np.ndarray, pos: np.ndarray, log, period: float) -> float:
-    """The estimate's horizontal position error at the end, the reference's start pose aligned to the
-    estimate's (odom starts where the robot stood), per minute of log."""
+    """The estimate's horizontal position error at the end, the reference's start aligned to the estimate's
+    (odom starts where the robot stood, heading zero), per minute of log: the benchmark's drift."""
+    from dyretkit.lab.estimate_bench import end_drift_per_min
     from dyretkit.record.sensorlog import newest_at
     from dyretkit.robot.fall import yaw_of
 
-    ref_t = log.mocap_t_ns
-    i0, i1 = newest_at(ref_t, np.array([st[0], st[-1]]))
+    i0, i1 = newest_at(log.mocap_t_ns, np.array([st[0], st[-1]]))
     if i0 < 0 or i1 < 0 or st[-1] - st[0] < 1e9:
         return float("nan")
-    p0, p1 = log.mocap[int(i0)].position[:2], log.mocap[int(i1)].position[:2]
-    yaw0 = float(yaw_of(np.asarray(log.mocap[int(i0)].orientation)[None])[0])
-    c, s = math.cos(-yaw0), math.sin(-yaw0)
-    moved = np.array([[c, -s], [s, c]]) @ (p1 - p0)  # the reference's path in the start's heading frame
-    est = pos[-1, :2] - pos[0, :2]
-    minutes = (st[-1] - st[0]) * 1e-9 / 60.0
-    return float(np.linalg.norm(est - moved) / minutes)
+    ref0, ref1 = log.mocap[int(i0)], log.mocap[int(i1)]
+    yaw0 = float(yaw_of(np.asarray(ref0.orientation)[None])[0])
+    return end_drift_per_min(pos[-1, :2] - pos[0, :2], ref1.position[:2] - ref0.position[:2], -yaw0,
+                             (st[-1] - st[0]) * 1e-9)
 
 
 def figures(r: OfflineEstimate) -> dict:
     """The benchmark's figures: median and p90 of the per-cycle errors, height, drift."""
-    def stats(a: np.ndarray) -> dict:
-        a = np.abs(a[np.isfinite(a)])
-        return {"median": float(np.median(a)), "p90": float(np.quantile(a, 0.9))} if len(a) else \
-            {"median": None, "p90": None}
+    from dyretkit.lab.estimate_bench import median_p90
+
+    def abs_finite(a: np.ndarray) -> np.ndarray:
+        return np.abs(a[np.isfinite(a)])
 
     return {"cycles": int(len(r.t_s)), "ticks": r.ticks, "reference": r.reference,
-            "speed_error_m_s": stats(r.speed - r.speed_ref), "yaw_rate_error_rad_s": stats(r.turn_rate - r.turn_rate_ref),
-            "height_error_m": stats(r.height_err), "drift_m_per_min": r.drift_m_per_min,
+            "speed_error_m_s": median_p90(abs_finite(r.speed - r.speed_ref)),
+            "yaw_rate_error_rad_s": median_p90(abs_finite(r.turn_rate - r.turn_rate_ref)),
+            "height_error_m": median_p90(abs_finite(r.height_err)), "drift_m_per_min": r.drift_m_per_min,
             "refused_imu": r.refused_imu}
 
 
@@ -162,7 +160,7 @@ def draw(r: OfflineEstimate, path: Path) -> None:
 def format_text(fig: dict) -> str:
     """The figures as a few lines a person reads."""
     def row(name: str, d: dict, unit: str) -> str:
-        if d["median"] is None:
+        if not math.isfinite(d["median"]):
             return f"  {name}: -"
         return f"  {name}: median {d['median']:.4f} {unit}, p90 {d['p90']:.4f} {unit}"
 
@@ -174,10 +172,7 @@ def format_text(fig: dict) -> str:
 
 
 def to_json(fig: dict) -> str:
-    """The figures as JSON (NaN written as null)."""
-    def clean(v):
-        if isinstance(v, dict):
-            return {k: clean(x) for k, x in v.items()}
-        return None if isinstance(v, float) and not math.isfinite(v) else v
+    """The figures as strict JSON (NaN written as null, as `dyret run --json` writes it)."""
+    from dyretkit.runtime.report import json_report
 
-    return json.dumps(clean(fig), indent=1)
+    return json.dumps(json_report(fig), indent=1)
