@@ -6,11 +6,13 @@ reach); the servers and clients are the real ones, talking over 127.0.0.1."""
 
 from __future__ import annotations
 
+import json
 import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 
 from dyretkit.bus.loopback import LoopbackBus
 from dyretkit.record.null import NullRecorder
@@ -93,3 +95,16 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def usrpwd_config(path: Path, user: str, password: str, peers: dict[str, str] | None = None) -> str:
+    """A --zenoh-config file with zenoh's user-password authentication, as an operator writes one: the
+    credentials this side presents and, for the robot, the dictionary of the peers it lets in (written beside
+    it). The robot and its peers in the tests are all made from this, so they differ only in what they know."""
+    auth: dict[str, str] = {"user": user, "password": password}
+    if peers is not None:
+        users = path.with_name(path.stem + "-users.txt")
+        users.write_text("".join(f"{u}:{pw}\n" for u, pw in peers.items()))
+        auth["dictionary_file"] = str(users)
+    path.write_text(json.dumps({"transport": {"auth": {"usrpwd": auth}}}))
+    return str(path)

@@ -16,6 +16,7 @@ pytest.importorskip("foxglove")
 pytest.importorskip("websockets")
 pytestmark = pytest.mark.realtime  # wall-clock loops: one real-time test at a time (tests/conftest.py)
 
+from remote_inproc import usrpwd_config  # noqa: E402
 from test_remote_serve import Serve, drive, env, free_port, states, wait_state  # noqa: E402
 
 from dyretkit.remote.wsclient import FoxgloveClient  # noqa: E402
@@ -254,17 +255,11 @@ def test_the_hostile_benchmark_short_delivers_every_attack_and_nothing_falls():
 
 
 _ZENOH_ESTOP = """
-import json, os, sys, time
+import os, sys, time
 import zenoh
-endpoint, user, password = sys.argv[1], sys.argv[2], sys.argv[3]
-c = zenoh.Config()
-c.insert_json5("mode", '"peer"')
-c.insert_json5("scouting/multicast/enabled", "false")
-c.insert_json5("listen/endpoints", "[]")
-c.insert_json5("connect/endpoints", json.dumps([endpoint]))
-if user:
-    c.insert_json5("transport/auth/usrpwd", json.dumps({"user": user, "password": password}))
-s = zenoh.open(c)
+from dyretkit.remote.zenoh_link import session_config
+endpoint, config_file = sys.argv[1], sys.argv[2] or None
+s = zenoh.open(session_config([], [endpoint], config_file))
 time.sleep(1.5)  # the session connects, if the robot lets it
 for _ in range(5):
     s.put("dyret/estop", b"")
@@ -277,23 +272,20 @@ def test_zenoh_user_password_from_the_config_file_keeps_strangers_out(tmp_path):
     """--zenoh-config hands zenoh its own authentication: a peer without the password, or with a wrong one,
     is not let in and its e-stop never arrives; one with it e-stops the robot."""
     pytest.importorskip("zenoh")
-    users = tmp_path / "zenoh-users.txt"
-    users.write_text("operator:zenoh-operator-secret\n")
-    cfg = tmp_path / "zenoh.json5"
-    cfg.write_text('{ transport: { auth: { usrpwd: { user: "robot", password: "robot-secret-robot", '
-                   f'dictionary_file: "{users}" }} }} }} }}')
+    cfg = usrpwd_config(tmp_path / "zenoh.json5", "robot", "robot-secret-robot",
+                        {"operator": "zenoh-operator-secret"})
     zport = free_port()
     ep = f"tcp/127.0.0.1:{zport}"
-    s = _serve(tmp_path, "--zenoh-listen", ep, "--zenoh-config", str(cfg), zenoh=True)
+    s = _serve(tmp_path, "--zenoh-listen", ep, "--zenoh-config", cfg, zenoh=True)
     c = FoxgloveClient(f"ws://127.0.0.1:{s.port}")
     try:
         c.subscribe("/events")
         assert wait_state(c, "standing"), s.stderr()
-        for user, password in (("", ""), ("operator", "not-the-password")):
-            subprocess.run([sys.executable, "-c", _ZENOH_ESTOP, ep, user, password], env=env(), timeout=60)
+        for stranger in ("", usrpwd_config(tmp_path / "wrong.json5", "operator", "not-the-password")):
+            subprocess.run([sys.executable, "-c", _ZENOH_ESTOP, ep, stranger], env=env(), timeout=60)
             assert "estop" not in states(c)
-        subprocess.run([sys.executable, "-c", _ZENOH_ESTOP, ep, "operator", "zenoh-operator-secret"], env=env(),
-                       timeout=60)
+        friend = usrpwd_config(tmp_path / "friend.json5", "operator", "zenoh-operator-secret")
+        subprocess.run([sys.executable, "-c", _ZENOH_ESTOP, ep, friend], env=env(), timeout=60)
         assert wait_state(c, "estop", timeout_s=10.0), states(c)
         rc, report = s.stop()
     finally:

@@ -12,7 +12,7 @@ import pytest
 
 zenoh = pytest.importorskip("zenoh")
 
-from remote_inproc import Robot, free_port, robot, settle, until  # noqa: E402
+from remote_inproc import Robot, free_port, robot, settle, until, usrpwd_config  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
 from dyretkit.errors import UserError  # noqa: E402
@@ -216,27 +216,20 @@ def test_a_config_file_zenoh_cannot_read_is_one_line(tmp_path):
     assert str(exc.value) == "zenoh: cannot open a session (listen ['tcp/127.0.0.1:x'], connect []): invalid port value"
 
 
-def _peer(ep: str, user: str = "", password: str = ""):
-    c = session_config([], [ep])
-    if user:
-        c.insert_json5("transport/auth/usrpwd", json.dumps({"user": user, "password": password}))
-    return zenoh.open(c)
+def _peer(ep: str, config_file: str | None = None):
+    return zenoh.open(session_config([], [ep], config_file))
 
 
 def test_a_zenoh_config_with_user_password_lets_in_only_a_peer_that_has_them(tmp_path):
     """The --zenoh-config that `dyret serve --listen` beyond loopback needs: zenoh's user-password
     authentication keeps a peer without the password (or with a wrong one) out, so its commands and
     e-stops never arrive; a peer with it commands."""
-    users = tmp_path / "users.txt"
-    users.write_text("operator:operator-secret-1\n")
-    cfg = tmp_path / "zenoh.json5"
-    cfg.write_text('{ transport: { auth: { usrpwd: { user: "robot", password: "robot-secret-1", '
-                   f'dictionary_file: "{users}" }} }} }} }}')
+    cfg = usrpwd_config(tmp_path / "zenoh.json5", "robot", "robot-secret-1", {"operator": "operator-secret-1"})
     r = robot()
     ep = f"tcp/127.0.0.1:{free_port()}"
-    link = ZenohLink(r.gate, [ep], [], config_file=str(cfg))
-    strangers = [_peer(ep), _peer(ep, "operator", "not-the-secret")]
-    friend = _peer(ep, "operator", "operator-secret-1")
+    link = ZenohLink(r.gate, [ep], [], config_file=cfg)
+    strangers = [_peer(ep), _peer(ep, usrpwd_config(tmp_path / "wrong.json5", "operator", "not-the-secret"))]
+    friend = _peer(ep, usrpwd_config(tmp_path / "friend.json5", "operator", "operator-secret-1"))
     try:
         assert until(lambda: (friend.put("cmd_vel", twist(0.0, 0.0)), r.gate.accepted >= 1)[1], 10), r.rejected()
         for s in strangers:
