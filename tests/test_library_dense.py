@@ -1,10 +1,7 @@
 """dyret-default 4.0.0, the dense library of issue 27 (docs/decisions/0020-dense-library-per-condition-labels.md):
 the run's 20 x 20 grid, every gait with its condition table, within its servos' no-load speed and certified not
 to fall under the default suite. It ships beside 3.0.0, which stays the default until issue 27's command-space
-map passes. Like tests/test_library_shipped.py these fail, not skip, when it is missing.
-
-Not collected yet (the file name does not start with `test_`): the run 4.0.0 comes from is not complete.
-The commit that ships primitives/dyret-default/4.0.0 renames this file to tests/test_library_dense.py."""
+map passes. Like tests/test_library_shipped.py these fail, not skip, when it is missing."""
 
 from __future__ import annotations
 
