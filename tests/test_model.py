@@ -122,6 +122,29 @@ def test_holding_torque_saturates_at_stall(load, holds):
         assert abs(d.qpos[7 + i] - meta.rest_pose[i]) > 0.1
 
 
+def test_the_wrapped_angle_of_one_value_is_the_vectorised_definition():
+    """The runtime's turn rate wraps one heading change a tick in plain floats (`wrap_angle_one`); it is the
+    vectorised definition's value bit for bit (the evaluator's, and the runtime's own before: the angle of
+    exp(1j d) of a Python float), signed zeros, subnormals, huge values and non-finite ones included."""
+    import math
+    import warnings
+
+    from dyretkit.robot.fall import wrap_angle, wrap_angle_one
+
+    rng = np.random.default_rng(9)
+    special = [0.0, -0.0, 5e-324, -5e-324, 2.2e-308, math.pi, -math.pi, 2 * math.pi, -2 * math.pi,
+               math.nextafter(math.pi, 4.0), 1e-300, 1e16, -1e300, 1.7e308, math.inf, -math.inf, math.nan]
+    values = special + rng.uniform(-7.0, 7.0, 20000).tolist() + (rng.normal(size=2000) * 1e-9).tolist()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # exp(1j inf) is NaN, with numpy's warning
+        old = [float(np.angle(np.exp(1j * d))) for d in values]  # the tick's expression before
+        batch = wrap_angle(np.array(values)).tolist()
+        one = [wrap_angle_one(d) for d in values]
+    same = [np.array(v).tobytes() for v in old]
+    assert [np.array(v).tobytes() for v in one] == same
+    assert [np.array(v).tobytes() for v in batch] == same
+
+
 def test_the_fall_rule_of_one_pose_is_the_vectorised_rule():
     """The runtime's tick asks the fall rule about one pose (plain floats); its verdict is the vectorised
     rule's (the evaluator's) for every pose, NaN, infinities and values on the limits included."""

@@ -105,6 +105,55 @@ def test_switch_keeps_phase_and_does_not_jump():
         0.01 / (1.0 * (1 - k / 50) + 2.0 * (k / 50)) for k in range(50))) % 1.0, abs=1e-9)
 
 
+def test_the_mix_in_plain_floats_is_the_mix_of_the_sources_arrays():
+    """The tick sums the mix in plain floats (`Source.values`); it is the numpy sum of the sources' arrays
+    (`Source.at`) bit for bit, through fades of three and four sources, with levelled offsets, poses, and
+    bad parameters (NaN, infinite, zero and subnormal periods, duty 0 and 1)."""
+    import warnings
+
+    from dyretkit.runtime.setpoints import pose_source, row_max
+
+    def by_arrays(g):
+        (w0, s0), *rest = g.weights()
+        out = w0 * s0.at(g.phase)
+        for w, s in rest:
+            out = out + w * s.at(g.phase)
+        return out
+
+    def same(a, b):
+        return np.array_equal(a, b, equal_nan=True) and np.array_equal(np.signbit(a), np.signbit(b))
+
+    rng = np.random.default_rng(4)
+    special = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1e300, 5e-324]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # numpy's own inf/nan on the bad values
+        for k in range(300):
+            prims = []
+            for j in range(3):
+                p = _prim(j, 0, 0, amp=float(rng.uniform(0, 0.3)), period=float(rng.uniform(0.5, 2)))
+                p.params[1:3] = rng.uniform(0, 1, (2, 12))
+                if (k + j) % 4 == 0:
+                    p.params[rng.integers(5), rng.integers(12)] = special[(k + j) % len(special)]
+                if k % 9 == 0:
+                    p.params[2, rng.integers(12)] = float(k % 2)
+                prims.append(p)
+            offset = None if k % 2 else rng.normal(size=12) * 0.01
+            g = GaitGenerator(pose_source(rng.normal(size=12), "measured"))
+            for p in prims:
+                g.fade_to(primitive_source(p, offset), 0.2)
+                for _ in range(int(rng.integers(1, 15))):
+                    try:
+                        g.advance(0.01)
+                    except (ArithmeticError, ZeroDivisionError):  # a bad period stops the clock: move it
+                        g.phase = float(rng.uniform(0.0, 1.0))
+                    assert same(g.output(), by_arrays(g))
+                    for _w, src in g.weights():
+                        assert same(np.array(src.values(g.phase)), src.at(g.phase))
+                assert np.array_equal(row_max(p.params[4].tolist()), p.params[4].max(), equal_nan=True)
+            g.fade_to(pose_source(np.zeros(12), "rest"), 0.1)
+            assert same(g.output(), by_arrays(g))
+
+
 def test_start_ramps_from_measured_pose_and_stop_ramps_to_rest():
     import mujoco
 

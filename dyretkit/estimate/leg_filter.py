@@ -58,7 +58,11 @@ class LegFilter:
         self._F_dt = float("nan")
         self._F = np.eye(N)
         self._F_T = self._F.T
-        self._Hz = np.concatenate((H, np.zeros((M, 3))), axis=1)  # [H | z], z written per update
+        self._zH = np.concatenate((np.zeros((M, 3)), H), axis=1)  # [z | H], z written per update
+        # [I | H^T R^-1 z | H^T R^-1 H] per covariance, its last part written per update: P times it is
+        # [P | P g | P J], the right-hand side and (with I added) the matrix of the update's one solve
+        self._rhs = np.zeros((2, N, 2 * N + 3))
+        self._rhs[:, :, :N] = _EYE
 
     def predict(self, dt: float, accel, q_accel: float, q_foot) -> None:
         """Constant acceleration over the tick (`accel`, odom x y z); feet stay, with `q_foot` (per foot,
@@ -89,15 +93,16 @@ class LegFilter:
         """The legs' rows `z` (M, 3) with variances per row for x-y (`r_xy`) and z (`r_z`)."""
         # R^-1 per row and covariance; x-y's foot-height rows weigh nothing (they are not x-y's rows)
         rinv = np.array([[[1.0 / r for r in r_xy[:2 * NF]] + [0.0] * NF], [[1.0 / r for r in r_z]]])
-        Hz = self._Hz
-        Hz[:, N:] = z
-        # P H^T R^-1 [H | z]: [P H^T R^-1 H | P H^T R^-1 z], then [A | b] with A = I + P H^T R^-1 H and
-        # b = x + P H^T R^-1 z (x-y's for columns x and y, z's for z; the other columns unused)
-        P = self.P
-        Ab = P @ ((_H_T * rinv) @ Hz)
-        Ab[:, :, :N] += _EYE
-        Ab[:, :, N:] += self.x
-        sol = np.linalg.solve(Ab[:, :, :N], np.concatenate((P, Ab[:, :, N:]), axis=2))
+        zH = self._zH
+        zH[:, :3] = z
+        # [g | J] = H^T R^-1 [z | H], written into its place; then P [I | g | J] = [P | P g | P J], and
+        # [A | b] with A = I + P J and b = x + P g (x-y's for columns x and y, z's for z; the other
+        # columns unused): one solve of A against [P | b]. The same products as each written apart.
+        rhs = self._rhs
+        np.matmul(_H_T * rinv, zH, out=rhs[:, :, N:])
+        Pr = self.P @ rhs
+        Pr[:, :, N:N + 3] += self.x
+        sol = np.linalg.solve(Pr[:, :, N + 3:] + _EYE, Pr[:, :, :N + 3])
         self.P = sol[:, :, :N]
         self.x[:, :2] = sol[0, :, N:N + 2]
         self.x[:, 2] = sol[1, :, N + 2]

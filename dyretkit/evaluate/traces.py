@@ -11,7 +11,7 @@ import numpy as np
 
 from dyretkit.evaluate.config import EvalConfig
 from dyretkit.evaluate.result import EvalResult
-from dyretkit.robot.fall import yaw_of  # its one definition, beside up_z (callers import it from here too)
+from dyretkit.robot.fall import wrap_angle, yaw_of  # yaw_of: its one definition, beside up_z
 
 POS, QUAT, LINVEL, ANGMOM, KNEES = slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13), slice(13, 25)
 NSENSOR = 28
@@ -49,7 +49,7 @@ def score(samples: np.ndarray, cfg: EvalConfig, steps: np.ndarray | None = None,
     count = valid.sum(axis=1)
 
     yaw = yaw_of(samples[..., QUAT])
-    dyaw = np.angle(np.exp(1j * np.diff(yaw, axis=1)))  # wrapped to (-pi, pi]
+    dyaw = wrap_angle(np.diff(yaw, axis=1))
     dvalid = valid[:, 1:]
     dcount = dvalid.sum(axis=1)
     turn_rate = np.where(dcount > 0, (dyaw / dt * dvalid).sum(axis=1) / np.maximum(dcount, 1), 0.0)

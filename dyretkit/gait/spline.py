@@ -64,10 +64,17 @@ def setpoints(params: np.ndarray, t: np.ndarray | float) -> np.ndarray:
 
 def _one(params: np.ndarray, t: float) -> np.ndarray:
     """`setpoints` of one (5, J) parameter set at one time, in plain floats: on 12 joints numpy's per-call
-    overhead is most of the cost. The same operations in the same order as the vectorised path, so the
-    same bits (tests/test_gait.py checks them, NaN and infinite parameters included)."""
+    overhead is most of the cost."""
+    return np.array(one_of_rows(params.tolist(), t))
+
+
+def one_of_rows(rows: list[list[float]], t: float) -> list[float]:
+    """`_one` of the parameter rows as plain floats (`params.tolist()`: a caller that reads the period from
+    the same rows converts them once). The same operations in the same order as the vectorised path, so
+    the same bits (tests/test_gait.py checks them, NaN and infinite parameters included); a zero period
+    raises ZeroDivisionError, where the vectorised path gives inf/nan."""
     out = []
-    for amp, phase, duty, off, period in zip(*params.tolist(), strict=True):
+    for amp, phase, duty, off, period in zip(*rows, strict=True):
         tau = t / period - phase
         tau = tau - (math.floor(tau) if math.isfinite(tau) else tau)  # np.floor: inf - inf and nan are nan
         if tau < duty:
@@ -75,4 +82,4 @@ def _one(params: np.ndarray, t: float) -> np.ndarray:
         else:
             frac = 1.0 - (tau - duty) / (1.0 - duty if duty < 1 else 1.0)
         out.append(off + amp * (2.0 * frac - 1.0))
-    return np.array(out)
+    return out

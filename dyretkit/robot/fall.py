@@ -5,6 +5,8 @@ simulated robot all call `fallen`; the thresholds' defaults are defined here onc
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 TILT_LIMIT_RAD = 0.785  # roll or pitch beyond ~45 degrees
@@ -24,6 +26,23 @@ def yaw_of(quat: np.ndarray) -> np.ndarray:
     from one formula."""
     w, x, y, z = (quat[..., i] for i in range(4))
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def wrap_angle(d: np.ndarray | float) -> np.ndarray:
+    """An angle difference wrapped to (-pi, pi], as the turn-rate descriptor takes a change of heading
+    (`yaw_of`): the angle of exp(i d), so a wrap-around is no jump."""
+    return np.angle(np.exp(1j * np.asarray(d)))
+
+
+def wrap_angle_one(d: float) -> float:
+    """`wrap_angle` of one float (the runtime's tick), in plain floats: atan2(sin d, cos d), which is what
+    numpy's complex exp and angle compute from the C library's sin, cos and atan2; d + 0.0 is the sign
+    Python's 1j * d gives a zero. The same bits (tests/test_model.py checks them, zeros, huge values and
+    non-finite ones included); a non-finite d takes numpy's path (NaN, and its warning)."""
+    d = d + 0.0
+    if not math.isfinite(d):
+        return float(wrap_angle(d))
+    return math.atan2(math.sin(d), math.cos(d))
 
 
 def fallen(quaternion: np.ndarray, height: np.ndarray | float, knees_z: np.ndarray | None = None, *,

@@ -5,11 +5,9 @@ from __future__ import annotations
 
 from collections import deque
 
-import numpy as np
-
 from dyretkit.estimate import Estimate
 from dyretkit.evaluate.config import EvalConfig
-from dyretkit.robot.fall import fallen
+from dyretkit.robot.fall import fallen, wrap_angle_one
 
 
 class Achieved:
@@ -58,17 +56,21 @@ class Achieved:
         other than the estimate (a lab scoring a run on the simulator's truth)."""
         self.speed = speed
         if self._yaw is not None and self._t_ns is not None and t_ns > self._t_ns:  # both set together
-            dyaw = float(np.angle(np.exp(1j * (yaw - self._yaw))))
-            self.turn_rate = dyaw / ((t_ns - self._t_ns) * 1e-9)
+            self.turn_rate = wrap_angle_one(yaw - self._yaw) / ((t_ns - self._t_ns) * 1e-9)
             self.valid = True
         self._yaw, self._t_ns = yaw, t_ns
         if not self.valid:
             return
-        for buf, value, attr in ((self._speed, self.speed, "_sum_speed"), (self._turn, self.turn_rate, "_sum_turn")):
-            if len(buf) == buf.maxlen:
-                setattr(self, attr, getattr(self, attr) - buf[0])
-            buf.append(value)
-            setattr(self, attr, getattr(self, attr) + value)
+        # the two windows' running sums, written out (a tick's work: no loop over attribute names)
+        speeds, turns = self._speed, self._turn
+        if len(speeds) == self.window:
+            self._sum_speed = self._sum_speed - speeds[0]
+        speeds.append(speed)
+        self._sum_speed = self._sum_speed + speed
+        if len(turns) == self.window:
+            self._sum_turn = self._sum_turn - turns[0]
+        turns.append(self.turn_rate)
+        self._sum_turn = self._sum_turn + self.turn_rate
 
     def fallen(self, est: Estimate) -> bool:
         """The one fall rule with the evaluator's limits on the estimate: tilt from the IMU, height from the

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dyretkit.gait.spline import PERIOD, setpoints
+from dyretkit.gait.spline import PERIOD, one_of_rows, setpoints
 from dyretkit.library.primitive import Primitive
 
 MAX_SOURCES = 4  # a mix keeps at most this many sources (the smallest weights are dropped)
@@ -50,9 +50,35 @@ class Source:
         assert self.pose is not None, "a Source holds a primitive or a pose"  # primitive_source/pose_source
         return self.pose
 
+    def values(self, phase: float) -> list[float]:
+        """`at` as plain floats, the same operations (the tick's mix is summed in floats: on 12 joints
+        numpy's per-call overhead is most of the cost). The period and the spline come from one reading
+        of the primitive's parameters, every call (`period`)."""
+        p = self.primitive
+        if p is None:
+            assert self.pose is not None, "a Source holds a primitive or a pose"
+            return self.pose.tolist()
+        params = p.params
+        if not (type(params) is np.ndarray and params.dtype == np.float64 and params.shape == (5, params.shape[-1])):
+            return self.at(phase).tolist()  # not one float64 parameter set: the vectorised path's handling
+        rows = params.tolist()
+        try:
+            out = one_of_rows(rows, phase * row_max(rows[PERIOD]))
+        except ZeroDivisionError:  # a zero period: numpy's inf/nan
+            return self.at(phase).tolist()
+        return out if self.offset is None else [a + b for a, b in zip(out, self.offset.tolist(), strict=True)]
+
 
 def _period_s(p: Primitive) -> float:
     return float(p.params[PERIOD].max())  # ndarray.max: np.max's NaN, without its dispatch
+
+
+def row_max(row: list[float]) -> float:
+    """`_period_s` of a period row already converted to floats: ndarray.max's value, NaN if any is NaN."""
+    m = max(row)
+    if m == m and all(v == v for v in row):
+        return m
+    return math.nan
 
 
 def primitive_source(p: Primitive, offset: np.ndarray | None = None) -> Source:
@@ -115,19 +141,22 @@ class GaitGenerator:
 
     # -- one tick --------------------------------------------------------------------------------------
     def output(self) -> np.ndarray:
-        """The mix at the current phase; summed in the mix's order, so a run is bit-identical."""
+        """The mix at the current phase; summed in the mix's order, so a run is bit-identical (in plain
+        floats: the same products and sums as numpy's on the sources' arrays)."""
         (w0, s0), *rest = self.weights()  # never empty: the target is always in the mix
-        out = w0 * s0.at(self.phase)
+        phase = self.phase
+        out = [w0 * v for v in s0.values(phase)]
         for w, s in rest:
-            out = out + w * s.at(self.phase)
-        return out
+            out = [a + w * b for a, b in zip(out, s.values(phase), strict=True)]
+        return np.array(out)
 
     def period(self) -> float:
         """The clock's period now: the weighted period of the gait sources (nominal if only poses)."""
         num = den = 0.0
         for w, s in self.weights():
-            if s.period is not None:
-                num += w * s.period
+            p = s.period
+            if p is not None:
+                num += w * p
                 den += w
         return num / den if den > 0 else self.nominal_period_s
 
