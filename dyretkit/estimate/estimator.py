@@ -30,7 +30,7 @@ import numpy as np
 from dyretkit.estimate.contact import FLOOR, fuse, load_logit, phase_logit
 from dyretkit.estimate.imu_check import LOST_S, STALE_S, ImuCheck
 from dyretkit.estimate.kinematics import LegKinematics, LegPose, foot_load
-from dyretkit.estimate.leg_filter import NONE, LegFilter
+from dyretkit.estimate.leg_filter import NONE, LegFilter, N
 from dyretkit.robot.state import ImuSample, JointState, PoseSample
 
 GRAVITY = 9.81
@@ -399,42 +399,52 @@ class Estimator:
     # -- output --------------------------------------------------------------------------------------
     def _estimate(self, t_ns: int, Rr: tuple[float, ...], knees: list | None) -> Estimate:
         xl = self.kf.x.tolist()
-        pxy, pz = self.kf.P.tolist()  # x-y's 6x6 and z's
-        pxy_p, pxy_v, pz_p, pz_v = pxy[0][0], pxy[1][1], pz[0][0], pz[1][1]
+        pxy, pz = self.kf.P.reshape(2, -1)[:, ::N + 1].tolist()  # the diagonals of x-y's 6x6 and z's
+        pxy_p, pxy_v, pz_p, pz_v = pxy[0], pxy[1], pz[0], pz[1]
         c = self.contacts
         # the floor under the stance feet (the feet's centres are a radius above it)
         total = sum(c)
-        w = [v / total for v in c]
-        floor = sum(w[i] * xl[2 + i][2] for i in range(4)) - self.kin.foot_radius
+        w0, w1, w2, w3 = (v / total for v in c)
+        # sum() of a tuple rather than of a generator: the same sum (whatever sum() does), a fifth of the cost
+        floor = sum((w0 * xl[2][2], w1 * xl[3][2], w2 * xl[4][2], w3 * xl[5][2])) - self.kin.foot_radius
         height = xl[0][2] - floor
-        wvar = sum(w[i] * w[i] * pz[2 + i][2 + i] for i in range(4))
+        wvar = sum((w0 * w0 * pz[2], w1 * w1 * pz[3], w2 * w2 * pz[4], w3 * w3 * pz[5]))
         if knees is not None:
             self._knees_body = knees
         kb = self._knees_body if self._knees_body is not None else [(0.0, 0.0, 0.0)] * 4
         r0, r1, r2, r3, r4, r5, u0, u1, u2 = Rr
-        knee_heights = np.array([height + (k[0] * u0 + k[1] * u1 + k[2] * u2) for k in kb])
         v0, v1, v2 = xl[1]
         # R^T diag(a, a, b) R, R's rows orthonormal: a I + (b - a) u u^T with u R's last row
         d = pz_v - pxy_v
         age = self.imu.age_s(t_ns)
+        # the estimate's arrays are views of one array made from one list: one numpy call, not eleven (its
+        # per-call overhead is most of the cost); no consumer writes into an estimate
+        om, av = self.omega, self.att_var
+        base = np.array([
+            r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2,
+            pxy_v + d * u0 * u0, d * u0 * u1, d * u0 * u2,
+            d * u1 * u0, pxy_v + d * u1 * u1, d * u1 * u2,
+            d * u2 * u0, d * u2 * u1, pxy_v + d * u2 * u2,
+            om[0], om[1], om[2], av[0], av[1], av[2], xl[0][0], xl[0][1], xl[0][2],
+            pxy_p, 0.0, 0.0, 0.0, pxy_p, 0.0, 0.0, 0.0, pz_p,
+            *c, *[v * (1.0 - v) for v in c],
+            *[height + (k[0] * u0 + k[1] * u1 + k[2] * u2) for k in kb]])
         return Estimate(
             t_ns=t_ns,
-            velocity=np.array([r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2]),
-            velocity_cov=np.array([pxy_v + d * u0 * u0, d * u0 * u1, d * u0 * u2,
-                                   d * u1 * u0, pxy_v + d * u1 * u1, d * u1 * u2,
-                                   d * u2 * u0, d * u2 * u1, pxy_v + d * u2 * u2]).reshape(3, 3),
-            angular_velocity=np.array(self.omega),
+            velocity=base[0:3],
+            velocity_cov=base[3:12].reshape(3, 3),
+            angular_velocity=base[12:15],
             yaw_rate=float(self.yaw_rate),
             yaw_rate_var=GYRO_VAR + self.bias_var,
             roll=self.roll, pitch=self.pitch, yaw=self.yaw,
-            attitude_var=np.array(self.att_var),
+            attitude_var=base[15:18],
             height=height,
             height_var=pz_p + wvar,
-            position=np.array(xl[0]),
-            position_cov=np.array([pxy_p, 0.0, 0.0, 0.0, pxy_p, 0.0, 0.0, 0.0, pz_p]).reshape(3, 3),
-            contacts=np.array(c),
-            contacts_var=np.array([v * (1.0 - v) for v in c]),
-            knee_heights=knee_heights,
+            position=base[18:21],
+            position_cov=base[21:30].reshape(3, 3),
+            contacts=base[30:34],
+            contacts_var=base[34:38],
+            knee_heights=base[38:42],
             imu_ok=age is not None and age <= STALE_S,
             valid=age is not None and age <= LOST_S,
             counts=self.imu.counts,
