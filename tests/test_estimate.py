@@ -386,3 +386,62 @@ def test_a_stance_foot_within_the_servo_velocity_noise_keeps_its_trust_and_a_sli
     assert 1.5 * R_FOOT_VEL ** 0.5 > 0.035  # the offset is within the noise
     sliding = est._trust([(0.10, 0.0, 0.0), (0.10, 0.0, 0.0), (0.30, 0.0, 0.0), (0.10, 0.01, 0.0)], [0.10, 0.0])
     assert sliding[2] < 0.01 and min(sliding[0], sliding[1], sliding[3]) > 0.9, sliding
+
+
+def test_the_odometry_covariances_are_their_blocks():
+    """The log's nav_msgs/Odometry covariances (built from one list a tick): the 3x3 block of position or
+    velocity, then the attitude's or the yaw rate's variance on the last three diagonal entries, zero
+    elsewhere, the values' own bits (NaN, infinite, signed zeros, subnormals included)."""
+    from estimate_helpers import estimate_of
+
+    rng = np.random.default_rng(11)
+    special = [np.nan, np.inf, -np.inf, -0.0, 5e-324, 1e300]
+    for k in range(200):
+        pos, vel, att = rng.normal(size=(3, 3)), rng.normal(size=(3, 3)), rng.uniform(0, 1, 3)
+        yaw_var = float(rng.uniform(0, 1)) if k % 4 else special[k % len(special)]
+        if k % 3 == 0:
+            pos[k % 3, (k // 3) % 3] = special[k % len(special)]
+            att[k % 3] = special[(k + 1) % len(special)]
+        e = dataclasses.replace(estimate_of([1.0, 0.0, 0.0, 0.0], 0.3), position_cov=pos, velocity_cov=vel,
+                                attitude_var=att, yaw_rate_var=yaw_var)
+        for got, block, diag in ((e.pose_covariance(), pos, att), (e.twist_covariance(), vel, [yaw_var] * 3)):
+            want = np.zeros((6, 6))
+            want[:3, :3] = block
+            want[[3, 4, 5], [3, 4, 5]] = diag
+            assert got.shape == (6, 6) and got.dtype == np.float64
+            assert got.tobytes() == want.tobytes()
+
+
+def test_the_written_out_vote_is_the_pairwise_vote():
+    """The trust vote written out (`estimator.vote`) is the pairwise loop it replaced, bit for bit: the
+    agreement matrix, the weighted scores, the first best reference, on random feet with ties, NaN and
+    infinite velocities included."""
+    import math
+
+    from dyretkit.estimate.estimator import PREDICTION_WEIGHT, SLIP_M_S, vote
+
+    def loop(contacts, vel, predicted):  # Estimator._trust before it was written out
+        w = [*contacts, PREDICTION_WEIGHT]
+        cand = [(v[0], v[1]) for v in vel] + [(predicted[0], predicted[1])]
+        scale = -1.0 / SLIP_M_S ** 2
+        agree = [[1.0] * 5 for _ in range(5)]
+        for a in range(4):
+            for b in range(a + 1, 5):
+                dx, dy = cand[a][0] - cand[b][0], cand[a][1] - cand[b][1]
+                agree[a][b] = agree[b][a] = math.exp((dx * dx + dy * dy) * scale)
+        score = [g[0] * w[0] + g[1] * w[1] + g[2] * w[2] + g[3] * w[3] + g[4] * w[4] for g in agree]
+        ref = agree[score.index(max(score))]
+        return [w[i] * ref[i] for i in range(4)]
+
+    rng = np.random.default_rng(12)
+    special = [math.nan, math.inf, -math.inf, 0.0, -0.0]
+    for k in range(3000):
+        contacts = rng.uniform(0.02, 0.98, 4).tolist()
+        vel = [tuple(v) for v in (rng.normal(size=(4, 3)) * (0.02 if k % 2 else 0.2)).tolist()]
+        predicted = (rng.normal(size=2) * 0.05).tolist()
+        if k % 5 == 0:
+            vel[k % 4] = vel[(k + 1) % 4]  # two feet agreeing exactly
+        if k % 11 == 0:
+            vel[k % 4] = (special[k % 5], vel[k % 4][1], 0.0)
+        got, want = vote(contacts, vel, predicted), loop(contacts, vel, predicted)
+        assert np.array(got).tobytes() == np.array(want).tobytes(), (contacts, vel, predicted)

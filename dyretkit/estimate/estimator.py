@@ -87,17 +87,12 @@ class Estimate:
 
     def pose_covariance(self) -> np.ndarray:
         """6x6 of (x y z, roll pitch yaw), nav_msgs/Odometry's pose covariance (correlations left out)."""
-        out = np.zeros((6, 6))
-        out[:3, :3] = self.position_cov
-        out.ravel()[21::7] = self.attitude_var  # the diagonal's last three
-        return out
+        return _odometry_covariance(self.position_cov, np.asarray(self.attitude_var, dtype=np.float64).tolist())
 
     def twist_covariance(self) -> np.ndarray:
         """6x6 of (linear, angular) in base_link, nav_msgs/Odometry's twist covariance."""
-        out = np.zeros((6, 6))
-        out[:3, :3] = self.velocity_cov
-        out.ravel()[21::7] = self.yaw_rate_var
-        return out
+        v = float(self.yaw_rate_var)
+        return _odometry_covariance(self.velocity_cov, [v, v, v])
 
     @functools.cached_property
     def quaternion(self) -> np.ndarray:
@@ -117,6 +112,14 @@ class Estimate:
         """Speed along the heading in the floor's plane: the evaluator's speed descriptor, per tick."""
         v = self.odom_velocity
         return float(v[0] * math.cos(self.yaw) + v[1] * math.sin(self.yaw))
+
+
+def _odometry_covariance(linear: np.ndarray, angular: list[float]) -> np.ndarray:
+    """[[linear, 0], [0, diag(angular)]] (6x6) from one list: the log asks for two a tick."""
+    (a, b, c), (d, e, f), (g, h, i) = np.asarray(linear, dtype=np.float64).tolist()
+    r, p, y = angular
+    return np.array([a, b, c, 0.0, 0.0, 0.0, d, e, f, 0.0, 0.0, 0.0, g, h, i, 0.0, 0.0, 0.0,
+                     0.0, 0.0, 0.0, r, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, p, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, y]).reshape(6, 6)
 
 
 def rotation(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -150,6 +153,33 @@ def roll_pitch_yaw(q: np.ndarray) -> tuple[float, float, float]:
     return (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
             math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
             math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def vote(contacts: list[float], vel: list, predicted: list[float]) -> list[float]:
+    """`Estimator._trust`'s vote (the feet's base velocities and the prediction, x and y), written out: the
+    agreement of every pair once (a 5x5 symmetric matrix with a unit diagonal), each candidate's score its
+    row times the weights summed left to right, the first best candidate the reference."""
+    w0, w1, w2, w3 = contacts
+    w4 = PREDICTION_WEIGHT
+    (x0, y0, _), (x1, y1, _), (x2, y2, _), (x3, y3, _) = vel
+    x4, y4 = predicted[0], predicted[1]
+    scale = -1.0 / SLIP_M_S ** 2
+    exp = math.exp
+    e01 = exp(((x0 - x1) * (x0 - x1) + (y0 - y1) * (y0 - y1)) * scale)
+    e02 = exp(((x0 - x2) * (x0 - x2) + (y0 - y2) * (y0 - y2)) * scale)
+    e03 = exp(((x0 - x3) * (x0 - x3) + (y0 - y3) * (y0 - y3)) * scale)
+    e04 = exp(((x0 - x4) * (x0 - x4) + (y0 - y4) * (y0 - y4)) * scale)
+    e12 = exp(((x1 - x2) * (x1 - x2) + (y1 - y2) * (y1 - y2)) * scale)
+    e13 = exp(((x1 - x3) * (x1 - x3) + (y1 - y3) * (y1 - y3)) * scale)
+    e14 = exp(((x1 - x4) * (x1 - x4) + (y1 - y4) * (y1 - y4)) * scale)
+    e23 = exp(((x2 - x3) * (x2 - x3) + (y2 - y3) * (y2 - y3)) * scale)
+    e24 = exp(((x2 - x4) * (x2 - x4) + (y2 - y4) * (y2 - y4)) * scale)
+    e34 = exp(((x3 - x4) * (x3 - x4) + (y3 - y4) * (y3 - y4)) * scale)
+    rows = ((1.0, e01, e02, e03, e04), (e01, 1.0, e12, e13, e14), (e02, e12, 1.0, e23, e24),
+            (e03, e13, e23, 1.0, e34), (e04, e14, e24, e34, 1.0))
+    score = [g[0] * w0 + g[1] * w1 + g[2] * w2 + g[3] * w3 + g[4] * w4 for g in rows]
+    ref = rows[score.index(max(score))]
+    return [w0 * ref[0], w1 * ref[1], w2 * ref[2], w3 * ref[3]]
 
 
 def _wrap(a: float) -> float:
@@ -353,21 +383,7 @@ class Estimator:
         the most weight agrees with (within SLIP_M_S) is the reference, and a foot keeps its weight in
         proportion to its agreement with it. One sliding foot, however loaded, is outvoted by two standing
         ones, or by one and the prediction."""
-        w = [*self.contacts, PREDICTION_WEIGHT]
-        cand = [(v[0], v[1]) for v in vel]
-        cand.append((predicted[0], predicted[1]))
-        scale = -1.0 / SLIP_M_S ** 2
-        agree = [[1.0] * 5 for _ in range(5)]
-        for a in range(4):
-            ax, ay = cand[a]
-            row = agree[a]
-            for b in range(a + 1, 5):
-                dx, dy = ax - cand[b][0], ay - cand[b][1]
-                row[b] = agree[b][a] = math.exp((dx * dx + dy * dy) * scale)
-        w0, w1, w2, w3, w4 = w
-        score = [g[0] * w0 + g[1] * w1 + g[2] * w2 + g[3] * w3 + g[4] * w4 for g in agree]
-        ref = agree[score.index(max(score))]
-        return [w0 * ref[0], w1 * ref[1], w2 * ref[2], w3 * ref[3]]
+        return vote(self.contacts, vel, predicted)
 
     def _mocap(self, m: PoseSample) -> None:
         """Motion capture, where the lab streams it: aligned to odom at its first sample, then a position
