@@ -16,7 +16,7 @@ from dyretkit.estimate.leg_filter import NONE, H, LegFilter, N
 from dyretkit.library.loader import default_library_dir, load_library
 from dyretkit.robot.imu_noise import XSENS_MTI30, ImuNoise
 from dyretkit.robot.physics import SimRobot
-from dyretkit.robot.state import ImuSample, PoseSample
+from dyretkit.robot.state import ImuSample, JointState, PoseSample
 from dyretkit.robot.urdf import quat_to_rpy
 from dyretkit.runtime import Runtime, RuntimeConfig, State
 
@@ -445,3 +445,27 @@ def test_the_written_out_vote_is_the_pairwise_vote():
             vel[k % 4] = (special[k % 5], vel[k % 4][1], 0.0)
         got, want = vote(contacts, vel, predicted), loop(contacts, vel, predicted)
         assert np.array(got).tobytes() == np.array(want).tobytes(), (contacts, vel, predicted)
+
+
+def test_an_estimates_arrays_are_read_only_and_separate():
+    """The estimator's arrays share one buffer (one numpy call a tick): a write into one raises rather than
+    changing another field; each has its own shape."""
+    from dyretkit.estimate.kinematics import LegKinematics
+
+    kin = LegKinematics()
+    rest = kin.meta.rest_pose
+    est = Estimator()
+    js = JointState(0, rest.copy(), np.zeros(12), np.zeros(12))
+    imu = ImuSample(0, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.array([0.0, 0.0, 9.81]))
+    e = est.update(0, 0.01, js, imu, None, rest)
+    assert e is not None
+    shapes = {"velocity": (3,), "velocity_cov": (3, 3), "angular_velocity": (3,), "attitude_var": (3,),
+              "position": (3,), "position_cov": (3, 3), "contacts": (4,), "contacts_var": (4,),
+              "knee_heights": (4,)}
+    before = {f: np.array(getattr(e, f)) for f in shapes}
+    for f, shape in shapes.items():
+        a = getattr(e, f)
+        assert a.shape == shape and a.dtype == np.float64
+        with pytest.raises(ValueError):
+            a[(0,) * a.ndim] = 123.0
+    assert all(np.array_equal(getattr(e, f), before[f]) for f in shapes)

@@ -434,7 +434,8 @@ class Estimator:
         d = pz_v - pxy_v
         age = self.imu.age_s(t_ns)
         # the estimate's arrays are views of one array made from one list: one numpy call, not eleven (its
-        # per-call overhead is most of the cost); no consumer writes into an estimate
+        # per-call overhead is most of the cost); read-only, as they share it (a write raises, never
+        # changes another field)
         om, av = self.omega, self.att_var
         base = np.array([
             r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2,
@@ -445,6 +446,7 @@ class Estimator:
             pxy_p, 0.0, 0.0, 0.0, pxy_p, 0.0, 0.0, 0.0, pz_p,
             *c, *[v * (1.0 - v) for v in c],
             *[height + (k[0] * u0 + k[1] * u1 + k[2] * u2) for k in kb]])
+        base.flags.writeable = False
         return Estimate(
             t_ns=t_ns,
             velocity=base[0:3],
