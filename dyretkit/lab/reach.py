@@ -339,7 +339,7 @@ def draw_map(doc: dict, png: str | Path, library: PrimitiveLibrary | None = None
     lib = doc["library"]
     fig.suptitle(f"{lib['name']} {lib['version']}: command -> achieved (green reached, red missed inside the "
                  "reach, grey outside, x fell)", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.3 / fig.get_figheight()))  # room for the title over the panels
     with atomic_path(png, follow_links=True) as tmp:
         fig.savefig(tmp, format="png")
     plt.close(fig)
