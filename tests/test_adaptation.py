@@ -103,6 +103,33 @@ def test_good_enough_keeps_the_current_gait(lib):
     assert a.choose(z, cur, 0.1).index == cur
 
 
+def test_one_cycle_that_misses_by_less_than_a_cell_does_not_move_the_choice_a_second_does(lib):
+    """One gait cycle differs from the next by up to two cells, far more than the estimate's error, so a
+    choice made on one cycle is made on noise (and flipped on the estimate's 0.002 m/s: docs/estimation.md
+    "Downstream"). A gait whose first cycle under the command missed by less than `leave_error` (one cell)
+    stays for its second; the same miss measured twice moves the choice, a larger one moves it at once,
+    and a new command starts the count again."""
+    z = Selector(lib).normalise(0.0, 0.1)  # straight ahead at 0.1 m/s
+
+    def after(miss, cycles, **kw):
+        a = _fresh(lib, **kw)
+        first = a.choose(z, None, 0.1).index
+        for _ in range(cycles):
+            a.observe(first, z, z + np.array(miss))
+        return a, first, a.choose(z, first, 0.1).index
+
+    slow = [0.0, -0.04]  # 0.024 m/s slower than the command: more than good_enough, under a cell
+    a, first, chosen = after(slow, 1)
+    assert chosen == first
+    assert after(slow, 1, min_samples=1)[2] != first  # the one-cycle rule (main before this) left at once
+    assert after(slow, 2)[2] != first
+    assert after([0.0, -0.08], 1)[2] != first  # more than a cell: leave at once
+    a.reset_command()  # a new command: its cycles are counted afresh, what the gait did is kept
+    a.observe(first, z, z + np.array(slow))
+    assert a.command_errors == {first: [pytest.approx(0.04)]}
+    assert a.choose(z, first, 0.1).index == first and a.gp.count[first] == 2
+
+
 def test_threaded_updates_give_the_inline_posterior(lib):
     rng = np.random.default_rng(1)
     obs = [(int(i), rng.normal(0.5, 0.2, 2)) for i in rng.choice(len(lib.primitives), 20)]

@@ -388,7 +388,8 @@ def _reference_choice(a: Adaptation, z: np.ndarray, current: int | None, reach: 
     """The selection rule as adaptation.py's docstring states it, written out per gait: predicted
     b_i = label_i + mean_i; cost |clip(z) - b_i| - kappa |std_i| + fall_weight fall_rate_i + fall_penalty
     (if it fell here); only gaits labelled within the trust radius (else the 8 nearest); the current gait
-    stays when its last error is good enough or it is within the hysteresis of the best; saturated when
+    stays when it has fewer than `min_samples` cycles under this command, none missing by more than
+    `leave_error`, when its last error is good enough or it is within the hysteresis of the best; saturated when
     the command is outside the box or no candidate comes within `reach`."""
     import math
 
@@ -413,7 +414,9 @@ def _reference_choice(a: Adaptation, z: np.ndarray, current: int | None, reach: 
     best = min(cands, key=lambda i: (rows[i][0], i))
     if current is not None and current != best and inside[current]:
         settled = a.last_error.get(current)
-        if (settled is not None and settled <= c.good_enough) or rows[current][0] <= rows[best][0] + c.hysteresis:
+        seen = a.command_errors.get(current, [])
+        young = 0 < len(seen) < c.min_samples and max(seen) <= c.leave_error
+        if young or (settled is not None and settled <= c.good_enough) or rows[current][0] <= rows[best][0] + c.hysteresis:
             best = current
     outside = any(v < 0.0 or v > 1.0 for v in z)
     return best, rows[best][0], rows[best][2], outside or min(rows[i][1] for i in cands) > reach
@@ -504,7 +507,11 @@ def test_a_good_enough_sample_is_heeded_before_the_worker_has_learned_it(lib):
     is known at once, its posterior later. A choice cached before the sample must not answer after it."""
     import threading
 
-    a = Adaptation.for_selector(Selector(lib), threaded=True)
+    from dyretkit.runtime.adaptation import AdaptConfig
+
+    # one sample may move the choice (min_samples 1): the one gait this test finds the choice leaving is the
+    # one it has just observed once
+    a = Adaptation.for_selector(Selector(lib), AdaptConfig(min_samples=1), threaded=True)
     gate, entered = threading.Event(), threading.Event()
 
     def hold(_summary):

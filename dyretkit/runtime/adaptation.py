@@ -37,9 +37,11 @@ the chosen condition's); cost
 (a lower confidence bound on the tracking error: ITE's UCB, optimism about primitives not yet tried),
 plus `fall_weight x fall_rate` where the library stores one and `fall_penalty` for a gait the robot
 fell with here (remembered in the file). The current primitive stays unless another's
-cost is lower by `hysteresis` (a switch costs a fade and a start transient), and it stays whatever the
+cost is lower by `hysteresis` (a switch costs a fade and a start transient), it stays whatever the
 others promise while its own last measured error is under `good_enough` (ITE's stopping criterion: stop
-searching when a behaviour is good enough).
+searching when a behaviour is good enough), and it stays until it has `min_samples` cycles under the
+command unless one of them missed by more than `leave_error` (one cycle's spread is larger than what tells
+gaits apart: a choice made on it flips on a sensor's small error, docs/estimation.md "Downstream").
 
 Exact GP in numpy rather than scikit-learn: same posterior (tested), 3-5x cheaper per update at the
 sizes the runtime sees (10-30 observed gaits) (docs/runtime.md "Adaptation"). Updates run inline in lockstep (deterministic,
@@ -120,6 +122,14 @@ class AdaptConfig:
     # better than the labels by this log-likelihood (nats; 3 = 20:1 odds), and replaces another condition
     # only by as much: a robot that matches no condition keeps the labels (docs/decisions/0021)
     prior_margin: float = 3.0
+    # the current gait is left on what it measured only once it has this many cycles under the command in
+    # force, unless a cycle missed by more than `leave_error` (one cell, the closed loop's deadband: a
+    # one-cycle sample is noisier than that). One cycle of a gait differs from the next by up to two cells
+    # on the truth, so a choice made on one flipped on the estimate's 0.002 m/s (docs/estimation.md
+    # "Downstream"); 1 is the old rule. Two cells kept the robot on too few gaits for the priors to be told
+    # apart in 20 s (tests/test_adaptation_priors.py)
+    min_samples: int = 2
+    leave_error: float = 0.05
 
     def validate(self) -> AdaptConfig:
         """Every field a finite, non-negative number (a flag a boolean): a config built in code gets the
@@ -370,6 +380,7 @@ class Adaptation:
         dims = library.grid_dims or (20, 20)  # a library built in code: the evolve default's grid
         self.trust_radius = self.cfg.trust_cells * max(1.0 / dims[0], 1.0 / dims[1])  # normalised units
         self.last_error: dict[int, float] = {}  # primitive -> |command - achieved| of its last sample
+        self.command_errors: dict[int, list[float]] = {}  # primitive -> its samples' errors under this command
         self.falls = np.zeros(len(self.ids), dtype=np.int64)  # falls seen here while it was selected
         self._cache: tuple | None = None
         self.threaded = threaded
@@ -403,6 +414,7 @@ class Adaptation:
         self.samples += 1
         self.starting = False  # the start's first measured cycle: from now on what was learned decides
         self.last_error[index] = float(np.hypot(*(np.asarray(command_z) - a)))
+        self.command_errors.setdefault(index, []).append(self.last_error[index])
         residual = a - self.labels[index]
         contexts = ("walk", "start") if self.since_start else ("walk",)
         if self.threaded:
@@ -516,6 +528,7 @@ class Adaptation:
     def reset_command(self) -> None:
         """A new command: what each gait achieved is kept, its error against the old command is not."""
         self.last_error.clear()
+        self.command_errors.clear()
         self._cache = None
         self._saturated = False
 
@@ -531,7 +544,8 @@ class Adaptation:
         a start, which is judged by the start pool (how it is actually running)."""
         z = np.asarray(z, dtype=np.float64)
         key = (z.tobytes(), self.gp.version, self.start_gp.version, current, self.starting, self.since_start,
-               self.last_error.get(current) if current is not None else None, int(self.falls.sum()),
+               self.last_error.get(current) if current is not None else None,
+               len(self.command_errors.get(current, ())) if current is not None else 0, int(self.falls.sum()),
                reach_radius)  # every input of the answer: a cached one is never another question's
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
@@ -558,7 +572,11 @@ class Adaptation:
         best = int(np.argmin(cost))
         if current is not None and current != best and np.isfinite(cost[current]):
             settled = self.last_error.get(current)
-            if (settled is not None and settled <= c.good_enough) or cost[current] <= cost[best] + c.hysteresis:
+            # measured, but too few cycles to tell its miss from its spread, none of them far off: stay
+            seen = self.command_errors.get(current, ())
+            young = 0 < len(seen) < c.min_samples and max(seen) <= c.leave_error
+            if (young or (settled is not None and settled <= c.good_enough)
+                    or cost[current] <= cost[best] + c.hysteresis):
                 best = current
         outside = bool(np.any(z < 0.0) or np.any(z > 1.0))
         choice = Choice(best, float(cost[best]), pred[best].copy(),
