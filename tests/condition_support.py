@@ -39,13 +39,11 @@ def with_conditions(lib: PrimitiveLibrary, conditions: list[Condition], workers:
     return replace(lib, primitives=[replace(p, conditions=t) for p, t in zip(lib.primitives, tables, strict=True)])
 
 
-def decisions(lib: PrimitiveLibrary, scenario: str | None, seconds: float = 20.0, hook=None,
-              cfg=None) -> dict:
+def decisions(lib: PrimitiveLibrary, scenario: str | None, seconds: float = 20.0, hook=None) -> dict:
     """What adaptation decided over `seconds` of the compare warm-up on a scenario's lockstep loopback robot
     (after levelling): every switch (tick time, from, to) and a digest of the final posterior. Uses only
     what main had before issue 27's adaptation (so the same function ran there made the golden file).
-    `hook(rt, t0_ns)` is called once levelled, before the walk (to watch the run); `cfg`: adaptation's
-    AdaptConfig (None: the defaults)."""
+    `hook(rt, t0_ns)` is called once levelled, before the walk (to watch the run)."""
     import hashlib
 
     from dyretkit.lab.compare import LEVEL_LIMIT_S, warmup_script
@@ -60,12 +58,8 @@ def decisions(lib: PrimitiveLibrary, scenario: str | None, seconds: float = 20.0
         def switch(self, t_ns: int, from_id, to_id, info) -> None:
             switches.append([int(t_ns), from_id, to_id])
 
-    from dyretkit.runtime.adaptation import Adaptation
-    from dyretkit.runtime.selection import Selector
-
-    adaptation = None if cfg is None else Adaptation.for_selector(Selector(lib), cfg)
     rt = Runtime(lib, loopback_bus(None if scenario is None else load_scenario(scenario)),
-                 RuntimeConfig(adapt=True), recorder=Switches(), adaptation=adaptation)
+                 RuntimeConfig(adapt=True), recorder=Switches())
     w = warmup_script()
     with rt:
         for _ in range(int(LEVEL_LIMIT_S * rt.cfg.rate_hz)):

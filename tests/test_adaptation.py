@@ -103,30 +103,31 @@ def test_good_enough_keeps_the_current_gait(lib):
     assert a.choose(z, cur, 0.1).index == cur
 
 
-def test_one_cycle_that_misses_by_less_than_a_cell_does_not_move_the_choice_a_second_does(lib):
+def test_with_min_samples_two_one_cycle_that_misses_by_less_than_two_cells_does_not_move_the_choice(lib):
     """One gait cycle differs from the next by up to two cells, far more than the estimate's error, so a
     choice made on one cycle is made on noise (and flipped on the estimate's 0.002 m/s: docs/estimation.md
-    "Downstream"). A gait whose first cycle under the command missed by less than `leave_error` (one cell)
-    stays for its second; the same miss measured twice moves the choice, a larger one moves it at once,
-    and a new command starts the count again."""
-    z = Selector(lib).normalise(0.0, 0.1)  # straight ahead at 0.1 m/s
+    "Downstream"). With `min_samples` 2 a gait whose first cycle under the command missed by less than
+    `leave_error` (two cells) stays for its second; the same miss measured twice moves the choice, a larger
+    one moves it at once, and a new command starts the count again. The default (1) is the one-cycle rule."""
+    sel = Selector(lib)
+    z = sel.normalise(0.3, 0.05)
 
-    def after(miss, cycles, **kw):
+    def after(offset, cycles, **kw):
         a = _fresh(lib, **kw)
         first = a.choose(z, None, 0.1).index
         for _ in range(cycles):
-            a.observe(first, z, z + np.array(miss))
+            a.observe(first, z, a.labels[first] + np.array(offset))
         return a, first, a.choose(z, first, 0.1).index
 
-    slow = [0.0, -0.04]  # 0.024 m/s slower than the command: more than good_enough, under a cell
-    a, first, chosen = after(slow, 1)
+    slow = [0.0, -0.06]  # 0.069 from the command: more than good_enough, under two cells
+    a, first, chosen = after(slow, 1, min_samples=2)
     assert chosen == first
-    assert after(slow, 1, min_samples=1)[2] != first  # the one-cycle rule (main before this) left at once
-    assert after(slow, 2)[2] != first
-    assert after([0.0, -0.08], 1)[2] != first  # more than a cell: leave at once
+    assert after(slow, 1)[2] != first  # the default, the one-cycle rule: left at once
+    assert after(slow, 2, min_samples=2)[2] != first
+    assert after([0.0, -0.12], 1, min_samples=2)[2] != first  # a miss no cycle-to-cycle spread explains
     a.reset_command()  # a new command: its cycles are counted afresh, what the gait did is kept
-    a.observe(first, z, z + np.array(slow))
-    assert a.command_errors == {first: [pytest.approx(0.04)]}
+    a.observe(first, z, a.labels[first] + np.array(slow))
+    assert a.command_errors == {first: [pytest.approx(float(np.hypot(*(z - a.labels[first] - slow))))]}
     assert a.choose(z, first, 0.1).index == first and a.gp.count[first] == 2
 
 

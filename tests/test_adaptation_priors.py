@@ -84,14 +84,10 @@ def test_without_a_condition_table_every_decision_is_the_one_made_before_priors(
     `condition_support.decisions` with commit 36660e4's runtime/adaptation.py copied over today's tree: the
     estimate it adapts on is today's, so the file is remade that way whenever the estimator changes). The
     library is 3.0.0 without its spread: the spread fix changes 3.0.0 on purpose, and this checks that
-    nothing else does. The file was made with the one-cycle rule of those days (a gait left on one cycle's
-    sample), so it is checked with `min_samples` 1: the two-cycle default changes the decisions on purpose
-    (docs/estimation.md "Downstream")."""
-    from dyretkit.runtime.adaptation import AdaptConfig
-
+    nothing else does."""
     want = json.loads((DATA / "adaptation-decisions-before-priors.json").read_text())
     bare = replace(lib, primitives=[replace(p, spread=None) for p in lib.primitives])
-    got = decisions(bare, want["scenario"], want["seconds"], cfg=AdaptConfig(min_samples=1))
+    got = decisions(bare, want["scenario"], want["seconds"])
     assert got["switches"] == want["switches"] and len(got["switches"]) >= 3
     assert got["posterior_sha256"] == want["posterior_sha256"] and got["samples"] == want["samples"]
 

@@ -423,6 +423,7 @@ def _reference_choice(a: Adaptation, z: np.ndarray, current: int | None, reach: 
 
 
 @pytest.mark.parametrize("cfg, gaits", [({}, None), ({"separate_starts": True, "trust_cells": 0.5}, None),
+                                        ({"min_samples": 2}, None),
                                         ({"trust_cells": 3.0}, None), ({"trust_cells": 0.0}, 5)])
 def test_every_choice_is_the_stated_rule_through_a_run_of_changes(lib, cfg, gaits):
     """Random learning, falls, starts, commands (some outside the box, some on its edge), small nudges of
@@ -507,11 +508,7 @@ def test_a_good_enough_sample_is_heeded_before_the_worker_has_learned_it(lib):
     is known at once, its posterior later. A choice cached before the sample must not answer after it."""
     import threading
 
-    from dyretkit.runtime.adaptation import AdaptConfig
-
-    # one sample may move the choice (min_samples 1): the one gait this test finds the choice leaving is the
-    # one it has just observed once
-    a = Adaptation.for_selector(Selector(lib), AdaptConfig(min_samples=1), threaded=True)
+    a = Adaptation.for_selector(Selector(lib), threaded=True)
     gate, entered = threading.Event(), threading.Event()
 
     def hold(_summary):

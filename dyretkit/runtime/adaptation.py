@@ -39,9 +39,10 @@ plus `fall_weight x fall_rate` where the library stores one and `fall_penalty` f
 fell with here (remembered in the file). The current primitive stays unless another's
 cost is lower by `hysteresis` (a switch costs a fade and a start transient), it stays whatever the
 others promise while its own last measured error is under `good_enough` (ITE's stopping criterion: stop
-searching when a behaviour is good enough), and it stays until it has `min_samples` cycles under the
-command unless one of them missed by more than `leave_error` (one cycle's spread is larger than what tells
-gaits apart: a choice made on it flips on a sensor's small error, docs/estimation.md "Downstream").
+searching when a behaviour is good enough); with `min_samples` > 1 (off by default) it also stays until it
+has that many cycles under the command, unless one of them missed by more than `leave_error` (one cycle's
+spread is larger than what tells gaits apart: a choice made on it flips on a sensor's small error,
+docs/estimation.md "Downstream").
 
 Exact GP in numpy rather than scikit-learn: same posterior (tested), 3-5x cheaper per update at the
 sizes the runtime sees (10-30 observed gaits) (docs/runtime.md "Adaptation"). Updates run inline in lockstep (deterministic,
@@ -122,14 +123,14 @@ class AdaptConfig:
     # better than the labels by this log-likelihood (nats; 3 = 20:1 odds), and replaces another condition
     # only by as much: a robot that matches no condition keeps the labels (docs/decisions/0021)
     prior_margin: float = 3.0
-    # the current gait is left on what it measured only once it has this many cycles under the command in
-    # force, unless a cycle missed by more than `leave_error` (one cell, the closed loop's deadband: a
-    # one-cycle sample is noisier than that). One cycle of a gait differs from the next by up to two cells
-    # on the truth, so a choice made on one flipped on the estimate's 0.002 m/s (docs/estimation.md
-    # "Downstream"); 1 is the old rule. Two cells kept the robot on too few gaits for the priors to be told
-    # apart in 20 s (tests/test_adaptation_priors.py)
-    min_samples: int = 2
-    leave_error: float = 0.05
+    # with min_samples 2 the current gait is left on what it measured only once it has two cycles under the
+    # command in force, unless a cycle missed by more than `leave_error` (two cells). One cycle of a gait
+    # differs from the next by up to two cells on the truth, and a choice made on one flips on the
+    # estimate's 0.002 m/s (docs/estimation.md "Downstream"). Off (1, the one-cycle rule) by default: on
+    # fresh timelines it bettered adaptation on the estimate and on the truth, but the robot then walks too
+    # few gaits in 20 s for the priors to be told apart (blocked servo, payload: tests/test_adaptation_priors.py)
+    min_samples: int = 1
+    leave_error: float = 0.1
 
     def validate(self) -> AdaptConfig:
         """Every field a finite, non-negative number (a flag a boolean): a config built in code gets the
