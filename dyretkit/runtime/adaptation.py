@@ -127,8 +127,9 @@ class AdaptConfig:
     # command in force, unless a cycle missed by more than `leave_error` (two cells). One cycle of a gait
     # differs from the next by up to two cells on the truth, and a choice made on one flips on the
     # estimate's 0.002 m/s (docs/estimation.md "Downstream"). Off (1, the one-cycle rule) by default: on
-    # fresh timelines it bettered 13 of 16 runs (estimate and truth), but the robot then walks too few
-    # gaits in 20 s for the priors to be told apart (blocked servo, payload: tests/test_adaptation_priors.py)
+    # fresh timelines it bettered 13 of 16 runs on four robots (estimate and truth), but the payload robot
+    # fell with it once, and the robot walks too few gaits in 20 s for the priors to be told apart
+    # (blocked servo, payload: tests/test_adaptation_priors.py)
     min_samples: int = 1
     leave_error: float = 0.1
 
