@@ -7,6 +7,7 @@ these exist so that mutation testing reaches the link.)"""
 from __future__ import annotations
 
 import json
+import struct
 
 import pytest
 
@@ -72,6 +73,29 @@ def test_a_command_is_decoded_by_its_advertisement_and_reaches_the_runtime(serve
     assert r.gate.accepted == 1 and sum(r.rejected().values()) == 1
 
 
+def test_a_channel_decodes_only_the_type_it_advertised(served):
+    """A CDR channel advertised as TwistStamped takes no Twist: 52 bytes that are a valid Twist are not a
+    TwistStamped (its header alone is 16 more), so they are malformed, not a command read from the wrong
+    bytes. And a channel advertised with no encoding is refused naming what it advertised."""
+    r, link, connect = served
+    c = connect()
+    stamped = c.advertise("/cmd_vel", "cdr", "geometry_msgs/msg/TwistStamped")
+    twist = struct.pack("<4s6d", b"\x00\x01\x00\x00", 0.1, 0.0, 0.0, 0.0, 0.0, 0.2)  # a CDR Twist, 52 bytes
+    c.publish(stamped, twist)
+    assert until(lambda: r.rejected("malformed") == 1), r.rejected()
+    assert r.events("remote_rejected")[-1]["detail"] == "TwistStamped header's frame_id is not a terminated string"
+    plain = c.advertise("/cmd_vel", "cdr", "geometry_msgs/msg/Twist")
+    c.publish(plain, twist)  # the same bytes on a Twist channel: a command
+    assert until(lambda: r.gate.accepted == 1), r.rejected()
+    assert r.rt.deadman.value == (0.1, 0.2)
+    c.send_raw(json.dumps({"op": "advertise", "channels": [{"id": 99, "topic": "/cmd_vel", "encoding": "",
+                                                            "schemaName": ""}]}))
+    settle()
+    c.publish(99, b"{}")
+    assert until(lambda: r.rejected("unsupported") == 1), r.rejected()
+    assert r.events("remote_rejected")[-1]["detail"] == "encoding '' (use json or cdr)"
+
+
 def test_the_gates_limits_are_the_decoders(served):
     r, link, connect = served
     r.gate.limits = (0.2, 0.5)  # as --max-speed 0.2 --max-turn-rate 0.5 set them
@@ -110,28 +134,83 @@ def test_each_client_has_its_own_share_of_channels_and_estop_channels(served):
     c, d = connect(), connect()
     for _ in range(fl.MAX_CHANNELS_PER_CLIENT):
         c.advertise("/cmd_vel")
-    again = c.advertise("/cmd_vel")
+    c.advertise("/cmd_vel")
     assert until(lambda: r.rejected("too_many_channels") == 1)
     assert r.events("remote_rejected")[-1]["detail"] == f"{fl.MAX_CHANNELS_PER_CLIENT} advertised by this client"
+    assert r.events("remote_rejected")[-1]["source"].startswith("foxglove:")  # who asked, in the log
     d.publish_twist(d.advertise("/cmd_vel"), 0.1, 0.0)  # another client is not crowded out
     assert until(lambda: r.gate.accepted == 1), r.rejected()
-    c.unadvertise(1)  # one place free again: the refused channel can be advertised anew
-    c.send_raw(json.dumps({"op": "advertise", "channels": [
-        {"id": again, "topic": "/cmd_vel", "encoding": "json", "schemaName": "geometry_msgs/msg/Twist"}]}))
+    c.unadvertise(1)  # one place free again, and only one
+    c.advertise("/cmd_vel")
     settle()
     assert r.rejected("too_many_channels") == 1
-    stops = [c.advertise("/dyret/estop", "json", EMPTY) for _ in range(fl.MAX_ESTOP_CHANNELS_PER_CLIENT + 1)]
+    c.advertise("/cmd_vel")
     assert until(lambda: r.rejected("too_many_channels") == 2)
+    stops = [c.advertise("/dyret/estop", "json", EMPTY) for _ in range(fl.MAX_ESTOP_CHANNELS_PER_CLIENT + 1)]
+    assert until(lambda: r.rejected("too_many_channels") == 3)
     assert r.events("remote_rejected")[-1]["detail"] == f"{fl.MAX_ESTOP_CHANNELS_PER_CLIENT} e-stop channels already"
     c.publish(stops[-1], b"")  # the refused fifth one: not an e-stop
     assert until(lambda: r.rejected("unadvertised") == 1)
     assert r.rt.state.value != "estop"
-    c.unadvertise(stops[0])  # withdrawn: it frees a place
+    c.unadvertise(stops[0])  # withdrawn: it frees one place, and only one
     fresh = c.advertise("/dyret/estop", "json", EMPTY)
     settle()
+    assert r.rejected("too_many_channels") == 3
+    c.advertise("/dyret/estop", "json", EMPTY)
+    assert until(lambda: r.rejected("too_many_channels") == 4)
     c.publish(fresh, b"")
     assert until(lambda: r.rt.state.value == "estop")
-    assert r.rejected("too_many_channels") == 2 and r.gate.estops == 1
+    assert r.rejected("too_many_channels") == 4 and r.gate.estops == 1
+
+
+def test_a_quota_of_one_is_one_channel(served, monkeypatch):
+    """The per-client quotas count from nothing: a client's first channel of each kind is always taken."""
+    monkeypatch.setattr(fl, "MAX_CHANNELS_PER_CLIENT", 1)
+    monkeypatch.setattr(fl, "MAX_ESTOP_CHANNELS_PER_CLIENT", 1)
+    r, link, connect = served
+    c = connect()
+    cmd, estop = c.advertise("/cmd_vel"), c.advertise("/dyret/estop", "json", EMPTY)
+    c.advertise("/cmd_vel")
+    c.advertise("/dyret/estop", "json", EMPTY)
+    assert until(lambda: r.rejected("too_many_channels") == 2), r.rejected()
+    c.publish_twist(cmd, 0.0, 0.0)
+    assert until(lambda: r.gate.accepted == 1), r.rejected()
+    c.publish(estop, b"")
+    assert until(lambda: r.rt.state.value == "estop")
+
+
+def test_two_links_in_one_process_keep_their_channels_apart(served):
+    """Each link has its own foxglove context: a second server in the process (another robot's, a test's)
+    never streams this one's topics, nor this one another's."""
+    r, link, connect = served
+    other = FoxgloveLink(CommandGate(None, 0.5), "127.0.0.1", 0)
+    try:
+        link.declare("/mine", "std_msgs/msg/String", "string data")
+        other.declare("/theirs", "std_msgs/msg/String", "string data")
+        c = connect()
+        d = FoxgloveClient(f"ws://127.0.0.1:{other.port}")
+        try:
+            assert c.wait_for(lambda: "/mine" in c.channels, 5) and d.wait_for(lambda: "/theirs" in d.channels, 5)
+            settle()
+            assert "/theirs" not in c.channels and "/mine" not in d.channels
+        finally:
+            d.close()
+    finally:
+        other.close()
+
+
+def test_the_link_listens_on_the_address_it_is_given():
+    """`--listen` names the address: the link binds there, not at the SDK's default (127.0.0.1)."""
+    gate = CommandGate(None, 0.5)
+    link = FoxgloveLink(gate, "127.0.0.2", 0)
+    try:
+        c = FoxgloveClient(f"ws://127.0.0.2:{link.port}", timeout_s=5)
+        try:
+            assert c.wait_for(lambda: c.server_info is not None, 5)
+        finally:
+            c.close()
+    finally:
+        link.close()
 
 
 def test_an_unadvertised_channel_gives_its_place_back(served):
@@ -173,9 +252,12 @@ def test_unadvertising_the_last_command_channel_frees_the_robot(served):
     c.unadvertise(a)
     settle()
     assert r.gate.counters()["owner"] == owner  # it still has a command channel
+    theirs = d.advertise("/cmd_vel")  # another client's command channel, and c's own channel of another topic,
+    c.advertise("/my/layout/topic")    # do not keep c the owner
+    settle()
     c.unadvertise(b)
     assert until(lambda: r.gate.counters()["owner"] is None)
-    d.publish_twist(d.advertise("/cmd_vel"), 0.2, 0.0)  # another client takes over at once
+    d.publish_twist(theirs, 0.2, 0.0)  # another client takes over at once
     assert until(lambda: r.gate.accepted == 2)
     assert r.gate.counters()["owner"] != owner
     d.unadvertise(d.advertise("/dyret/estop", "json", EMPTY))
@@ -223,10 +305,12 @@ def test_a_session_hello_grants_its_role_once_and_only_with_the_secret():
         _hello(eye, f"{SECRET}/operator")  # a second hello cannot upgrade a viewer
         assert until(lambda: r.rejected("unauthenticated") == 2)
         assert r.events("remote_rejected")[-1]["detail"] == "a second session hello"
+        assert r.events("remote_rejected")[-1]["source"] == roles["viewer"]  # the client that asked
         assert r.gate.role(roles["viewer"]) == "viewer"
         _hello(nobody, f"{SECRET}/admin")
         assert until(lambda: r.rejected("unauthenticated") == 3)
         assert r.events("remote_rejected")[-1]["detail"] == "unknown role 'admin'"
+        assert r.events("remote_rejected")[-1]["source"].startswith("foxglove:")
         for c in (eye, liar, nobody):
             c.publish(c.advertise("/dyret/estop", "json", EMPTY), b"")
             c.publish_twist(c.advertise("/cmd_vel"), 0.0, 0.0)
