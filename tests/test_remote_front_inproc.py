@@ -6,11 +6,13 @@ its own process behind `dyret serve`; these exist so that mutation testing reach
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import select
 import socket
 import stat
+import struct
 import threading
 import time
 import urllib.error
@@ -63,6 +65,61 @@ class Served:
         with pytest.raises(InvalidStatus) as exc:
             FoxgloveClient(url, headers=headers)
         return exc.value.response.status_code, exc.value.response.body.decode()
+
+
+def _upgraded(port: int, token: str) -> socket.socket:
+    """A raw socket that has done the WebSocket upgrade with `token`: it sends frames exactly as written, as a
+    hostile client would, without a client library's flow control."""
+    sock = socket.create_connection(("127.0.0.1", port))
+    key = base64.b64encode(os.urandom(16)).decode()
+    sock.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                  f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+                  f"Sec-WebSocket-Protocol: foxglove.sdk.v1\r\nAuthorization: Bearer {token}\r\n\r\n").encode())
+    got = b""
+    while b"\r\n\r\n" not in got:
+        got += sock.recv(4096)
+    assert got.startswith(b"HTTP/1.1 101 "), got
+    return sock
+
+
+def _frame(payload: bytes, first: int = 0x82) -> bytes:
+    """One client frame (FIN and binary unless `first` says otherwise), masked with a zero key."""
+    n = len(payload)
+    size = bytes([0x80 | n]) if n < 126 else bytes([0x80 | 126]) + struct.pack(">H", n)
+    return bytes([first]) + size + b"\0\0\0\0" + payload
+
+
+def _close_code(sock: socket.socket) -> int:
+    """Read server frames until the close frame; answer it and hang up as a client must; its status code."""
+    sock.settimeout(5)
+    buf = b""
+    while True:
+        while len(buf) < 2:
+            buf += sock.recv(65536)
+        n, head = buf[1] & 0x7F, 2
+        if n == 126:
+            n, head = struct.unpack(">H", buf[2:4])[0] if len(buf) >= 4 else -1, 4
+        elif n == 127:
+            n, head = struct.unpack(">Q", buf[2:10])[0] if len(buf) >= 10 else -1, 10
+        if n < 0 or len(buf) < head + n:
+            buf += sock.recv(65536)
+            continue
+        opcode, payload, buf = buf[0] & 0x0F, buf[head:head + n], buf[head + n:]
+        if opcode == 0x8:
+            sock.sendall(_frame(payload, first=0x88))
+            sock.shutdown(socket.SHUT_WR)  # and end the TCP connection, as a browser does
+            return int(struct.unpack(">H", payload[:2])[0])
+
+
+def _tx_queue(local_port: int, remote_port: int) -> int:
+    """The bytes the kernel holds to send on the TCP socket from `local_port` to `remote_port` (Linux)."""
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        with open(table) as f:
+            for row in f.read().splitlines()[1:]:
+                cols = row.split()
+                if int(cols[1].rsplit(":", 1)[1], 16) == local_port and int(cols[2].rsplit(":", 1)[1], 16) == remote_port:
+                    return int(cols[4].split(":")[0], 16)
+    return 0
 
 
 @pytest.fixture
@@ -118,6 +175,19 @@ def test_an_operator_token_drives_and_estops(served, how):
     assert s.r.rejected() == {}
 
 
+def test_the_front_speaks_foxglove_and_compresses_nothing(served):
+    """The Foxglove app asks for the `foxglove.sdk.v1` subprotocol and needs it granted. It (and this client)
+    also offers permessage-deflate, which the front declines: compressing would cost the front, in the
+    process that relays every e-stop, a zlib context per connection (hundreds of kB each) and the inflating
+    of every frame a flood sends (a 64 KiB frame limit then counts inflated bytes, a few hundred kB of
+    traffic); and the deflating of every live message for every viewer, on a link that is 127.0.0.1 or a
+    lab's LAN, where bytes are cheap and the front's CPU is not."""
+    c = served.connect(OPERATOR)
+    assert c.ws.subprotocol == "foxglove.sdk.v1"
+    assert "permessage-deflate" in c.ws.request.headers.get("Sec-WebSocket-Extensions", "")  # offered
+    assert c.ws.response.headers.get("Sec-WebSocket-Extensions") is None  # and not granted
+
+
 def test_scheme_and_query_when_the_header_is_not_a_bearer(served):
     s = served
     c = FoxgloveClient(s.url + f"/?token={OPERATOR}", headers={"Authorization": "Basic Zm9vOmJhcg=="})
@@ -169,6 +239,19 @@ def test_viewers_and_operators_have_places_apart(served, monkeypatch):
     s.connect(VIEWER)
     op.publish_twist(op.advertise("/cmd_vel"), 0.0, 0.0)
     assert until(lambda: s.r.gate.accepted == 1)
+
+
+def test_a_roles_places_count_every_connection(served, monkeypatch):
+    monkeypatch.setattr(fr, "MAX_CONNECTIONS", {"viewer": 2, "operator": 1})
+    s = served
+    eyes = [s.connect(VIEWER), s.connect(VIEWER, "query")]
+    assert s.front.connections["viewer"] == 2
+    assert s.refused(VIEWER) == (503, "2 viewer connections already\n")  # the third is one too many
+    eyes[0].close()
+    assert until(lambda: s.front.connections["viewer"] == 1)
+    s.connect(VIEWER)
+    assert s.refused(VIEWER, "query") == (503, "2 viewer connections already\n")
+    assert until(lambda: s.r.rejected("too_many_connections") == 2)
 
 
 def test_subscriptions_per_connection(served, monkeypatch):
@@ -242,7 +325,8 @@ def test_a_client_cannot_touch_the_session_hello(served):
         {"id": fr.HELLO_CHANNEL, "topic": "/cmd_vel", "encoding": "json", "schemaName": ""},
         {"id": "7", "topic": "/cmd_vel", "encoding": "json", "schemaName": ""}, "junk",
         {"id": 9, "topic": "/cmd_vel", "encoding": "json", "schemaName": ""}]}))  # the good one is kept
-    op.send_raw(json.dumps({"op": "advertise", "channels": "junk"}))
+    for junk in ("junk", 5, None, {"id": 3}):  # not a list: nothing advertised, the connection lives on
+        op.send_raw(json.dumps({"op": "advertise", "channels": junk}))
     op.send_raw(json.dumps({"op": "unadvertise", "channelIds": [fr.HELLO_CHANNEL]}))
     op.send_raw("not json")  # the SDK answers it with a status
     op.send_raw(json.dumps(["op"]))
@@ -266,6 +350,7 @@ def test_the_frame_rate_quota_never_holds_back_an_estop(served, monkeypatch):
     assert until(lambda: s.r.rejected("rate_limited") == 2), s.r.rejected()
     assert s.r.gate.accepted == 2
     assert s.r.events("remote_rejected")[-1]["detail"] == "more than 0.001 frames/s"
+    assert s.r.events("remote_rejected")[-1]["source"].startswith("front:127.0.0.1:")
     c.publish(estop, b"")
     assert until(lambda: s.r.rt.state.value == "estop")
     c.advertise("/cmd_vel")  # a text frame counts too
@@ -287,23 +372,26 @@ def test_a_large_server_message_reaches_the_client_through_the_front(served):
 
 
 def test_a_flood_is_read_slowly(served, monkeypatch):
-    """Every THROTTLE_EVERY-th dropped frame pauses reading that connection: what comes after waits."""
+    """Every THROTTLE_EVERY-th dropped frame, and only that one, pauses reading the connection: what comes
+    after waits in the socket (an e-stop too: it is read in its turn)."""
     monkeypatch.setattr(fr, "FRAME_BURST", 2)
     monkeypatch.setattr(fr, "MAX_FRAMES_PER_S", 1e-3)
-    monkeypatch.setattr(fr, "THROTTLE_EVERY", 2)
-    monkeypatch.setattr(fr, "THROTTLE_S", 1.5)
+    monkeypatch.setattr(fr, "THROTTLE_EVERY", 4)
+    monkeypatch.setattr(fr, "THROTTLE_S", 2.0)
     s = served
     c = s.connect(OPERATOR)
-    cmd = c.advertise("/cmd_vel")
+    cmd = c.advertise("/cmd_vel")  # the burst's two frames
     estop = c.advertise("/dyret/estop", "json", EMPTY)
-    c.publish_twist(cmd, 0.0, 0.0)  # dropped (1)
-    assert until(lambda: s.r.rejected("rate_limited") == 1)
-    settle(0.3)
-    c.publish_twist(cmd, 0.0, 0.0)  # dropped (2): reading stops for THROTTLE_S
+    for _ in range(6):
+        c.publish_twist(cmd, 0.0, 0.0)  # all dropped: the fourth pauses reading
     c.publish(estop, b"")
-    time.sleep(0.5)
-    assert s.r.rt.state.value != "estop"  # not read yet (without the pause it arrives within milliseconds)
+    assert until(lambda: s.r.rejected("rate_limited") == 4, 1.5), s.r.rejected()  # before any pause ends
+    last = s.r.events("remote_rejected")[-1]
+    assert last["detail"] == "more than 0.001 frames/s" and last["source"].startswith("front:127.0.0.1:")
+    settle(0.3)
+    assert s.r.rejected("rate_limited") == 4 and s.r.rt.state.value != "estop"  # not read yet
     assert until(lambda: s.r.rt.state.value == "estop", 10)
+    assert until(lambda: s.r.rejected("rate_limited") == 6)  # and the two after it, in their turn
 
 
 def test_a_frame_over_the_limit_closes_the_connection(served):
@@ -316,6 +404,56 @@ def test_a_frame_over_the_limit_closes_the_connection(served):
     assert s.r.events("remote_rejected")[-1]["source"].startswith("front:127.0.0.1:")
     assert until(lambda: s.front.connections["operator"] == 0)
     s.connect(OPERATOR)
+
+
+def test_a_client_that_breaks_the_protocol_is_closed_and_not_called_oversized(served):
+    """A frame with a reserved bit set (no extension was agreed) closes the connection with 1002; the
+    refusal counters say only what happened, so it is not counted as an oversized frame."""
+    s = served
+    sock = _upgraded(s.front.port, OPERATOR)
+    try:
+        sock.sendall(_frame(b"\x01\x01\x00\x00\x00", first=0xC2))  # FIN, RSV1, binary
+        assert _close_code(sock) == 1002  # the client is told: a protocol error
+        assert until(lambda: s.front.connections["operator"] == 0)
+        settle()
+        assert s.r.rejected("oversized_frame") == 0 and s.front.dropped == {}, s.r.rejected()
+    finally:
+        sock.close()
+    s.connect(OPERATOR)  # its place is free
+
+
+def test_a_flood_waits_in_the_kernel_not_in_the_fronts_memory(served, monkeypatch):
+    """While a connection's reading is paused (the throttle), websockets keeps at most 16 of its frames;
+    the rest stay in the sockets' buffers, where TCP stops the sender. Without that bound the front would
+    read a flood into its own memory as fast as the client sends it (64 MB in a fraction of a second)."""
+    monkeypatch.setattr(fr, "FRAME_BURST", 1)
+    monkeypatch.setattr(fr, "MAX_FRAMES_PER_S", 1e-3)
+    monkeypatch.setattr(fr, "THROTTLE_EVERY", 1)
+    monkeypatch.setattr(fr, "THROTTLE_S", 2.0)
+    s = served
+    sock = _upgraded(s.front.port, OPERATOR)
+    frame = _frame(b"\x01" + struct.pack("<I", 1) + b"\0" * 60_000)
+    try:
+        sock.sendall(frame * 2)  # the first passes; the second is dropped and reading pauses
+        assert until(lambda: s.r.rejected("rate_limited") == 1), s.r.rejected()
+        sock.setblocking(False)
+        sent, buf, blocked = 0, frame * 16, None
+        while sent < 64 << 20:
+            try:
+                n = sock.send(buf)
+            except BlockingIOError:  # the kernel's buffers are full: wait a little in case the front reads on
+                blocked = blocked or time.monotonic()
+                if time.monotonic() - blocked > 0.3:
+                    break
+                time.sleep(0.005)
+                continue
+            sent, buf, blocked = sent + n, buf[n:] or frame * 16, None
+        assert sent < 24 << 20, f"{sent / 2**20:.1f} MB read while paused"
+    finally:
+        monkeypatch.setattr(fr, "THROTTLE_S", 0.0)  # what is queued is dropped at once now
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        sock.close()
+    assert until(lambda: s.front.connections["operator"] == 0, 10)
 
 
 def test_a_client_that_stops_reading_is_disconnected(served, monkeypatch):
@@ -341,10 +479,15 @@ def test_a_client_that_stops_reading_is_disconnected(served, monkeypatch):
         settle(0.3)
         blob = b"x" * 200_000
         deadline = time.monotonic() + 20
+        held = 0  # the most the kernel held for it on the front's side
         while s.r.rejected("slow_reader") == 0 and time.monotonic() < deadline:
             publish(blob, 1)
             time.sleep(0.01)
+            held = max(held, _tx_queue(s.front.port, sock.getsockname()[1]))
         assert s.r.rejected("slow_reader") == 1, s.r.rejected()
+        # bounded by SO_SNDBUF (the kernel doubles it) instead of TCP's autotuning (MBs on loopback): what a
+        # stalled viewer costs the machine is a few ticks of data, whatever it subscribed to
+        assert 0 < held <= 2 * fr.SEND_BUFFER_BYTES, held
         assert s.r.events("remote_rejected")[-1]["detail"] == "not reading for 0.3 s: disconnected"
         assert s.r.events("remote_rejected")[-1]["source"].startswith("front:127.0.0.1:")
         # its place is free at once (it stayed taken for the 10 s close timeout of the backend connection)
@@ -355,8 +498,9 @@ def test_a_client_that_stops_reading_is_disconnected(served, monkeypatch):
 
 def test_close_stops_listening_and_a_port_in_use_is_a_user_error(served):
     s = served
-    with pytest.raises(UserError, match=f"^--foxglove-port {s.front.port}: cannot listen on 127.0.0.1:{s.front.port} "):
+    with pytest.raises(UserError, match=f"^--foxglove-port {s.front.port}: cannot listen on 127.0.0.1:{s.front.port} ") as exc:
         AuthFront(s.reports.report, CREDS, "127.0.0.1", s.front.port, s.link.port, "x")
+    assert "address already in use" in str(exc.value).lower()  # the reason, in the same line
     c = s.connect(OPERATOR)
     s.front.close()
     assert c.wait_for(lambda: c._closed, 5)
