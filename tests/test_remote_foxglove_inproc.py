@@ -369,6 +369,26 @@ def test_the_fronts_reports_count_only_from_the_front_connection(served):
     other.publish(och, json.dumps(rows).encode())
     settle()
     assert r.rejected("unauthorized") == 3 and r.rejected("malformed") == 3
+    hello = _hello(other, f"{SECRET}/front")  # a second front (the secret leaked) is refused; the first reports on
+    assert until(lambda: r.rejected("unauthenticated") == 1)
+    assert r.events("remote_rejected")[-1]["detail"] == "a second front"
+    assert r.events("remote_rejected")[-1]["source"].startswith("foxglove:")
+    other.publish(och, json.dumps(rows).encode())
+    front.publish(ch, json.dumps(rows[:1]).encode())
+    assert until(lambda: r.rejected("unauthorized") == 6), r.rejected()
+    settle()
+    assert r.rejected("unauthorized") == 6
+    other.unadvertise(hello)  # another session ending frees nothing: the front is still the front
+    _hello(connect(), f"{SECRET}/front")
+    assert until(lambda: r.rejected("unauthenticated") == 2)
+    front.unadvertise(1)  # the front's connection closed: a new front may take its place
+    late = connect()
+    _hello(late, f"{SECRET}/front")
+    lch = late.advertise(FRONT_TOPIC, "json", "")
+    settle()
+    late.publish(lch, json.dumps(rows[:1]).encode())
+    assert until(lambda: r.rejected("unauthorized") == 9), r.rejected()
+    assert r.rejected("unauthenticated") == 2
 
 
 def test_a_latched_channel_resends_its_last_message_to_each_new_subscriber(served):

@@ -259,6 +259,8 @@ def test_subscriptions_per_connection(served, monkeypatch):
     s = served
     pubs = {t: s.link.declare(t, "std_msgs/msg/String", "string data") for t in ("/a", "/b", "/c")}
     c = s.connect(VIEWER)
+    junk = json.dumps({"op": "subscribe", "subscriptions": ["junk", 7, {"id": "x"}, {"channelId": 1}]})
+    c.ws.send(junk)  # not subscriptions: they take no place (they once took two, keyed None and "x")
     c.subscribe("/a", "/b", "/c")  # ids 1, 2, 3: the third is over the quota
     assert until(lambda: s.r.rejected("too_many_subscriptions") == 1)
     settle(0.3)
@@ -269,17 +271,16 @@ def test_subscriptions_per_connection(served, monkeypatch):
     assert until(lambda: s.r.rejected("too_many_subscriptions") == 2)
     assert s.r.events("remote_rejected")[-1]["detail"] == "2 by this connection"
     assert s.r.events("remote_rejected")[-1]["source"].startswith("front:127.0.0.1:")
-    c.ws.send(json.dumps({"op": "subscribe", "subscriptions": ["junk", 7]}))  # not subscriptions: over the quota
-    assert until(lambda: s.r.rejected("too_many_subscriptions") == 4)  # counted, and the connection lives on
+    c.ws.send(junk)  # at the quota: still not counted, and the connection lives on
     c.ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": [1]}))
     c._subs[5] = "/c"
-    c.ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 5, "channelId": c.channels["/c"]["id"]}]}))
+    c.ws.send(json.dumps({"op": "subscribe", "subscriptions": ["junk", {"id": 5, "channelId": c.channels["/c"]["id"]}]}))
     settle(0.3)
     for t, p in pubs.items():
         p(t.encode(), 1)
     assert c.wait_for(lambda: len(c.received["/b"]) == 1 and len(c.received["/c"]) == 1, 5)
     settle()
-    assert c.messages("/a") == [] and s.r.rejected("too_many_subscriptions") == 4
+    assert c.messages("/a") == [] and s.r.rejected("too_many_subscriptions") == 2
 
 
 def test_channels_per_connection_and_estop_channels_apart(served, monkeypatch):

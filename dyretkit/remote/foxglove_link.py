@@ -177,7 +177,12 @@ class FoxgloveLink:
             self.gate.reject(source, "unauthenticated", "a second session hello")
             return
         if role == "front":  # the front's control connection: its reports, no role of its own
-            self._front_client = key[0]
+            with self._lock:
+                taken = self._front_client is not None
+                if not taken:
+                    self._front_client = key[0]
+            if taken:  # `dyret serve` starts one front: a second would silence the first's reports
+                self.gate.reject(source, "unauthenticated", "a second front")
             return
         try:
             self.gate.grant(source, role)
@@ -201,6 +206,8 @@ class FoxgloveLink:
         key = (client_id, channel_id)
         with self._lock:
             session = self._sessions.pop(key, None)
+            if session is not None and client_id == self._front_client:
+                self._front_client = None  # that front is gone: a new one may say hello
             adv = self._forget(key)
             still = any(k[0] == client_id and a.topic == topics.CMD_VEL for k, a in self._adv.items())
         if session is not None:  # the front's connection closed: the client is gone

@@ -343,8 +343,10 @@ class AuthFront:
             kept = []
             for sub in doc["subscriptions"]:
                 sid = sub.get("id") if isinstance(sub, dict) else None
+                if not isinstance(sid, int):
+                    continue  # not a subscription (the SDK would refuse it): it takes no place
                 if sid in subscriptions or len(subscriptions) < MAX_SUBSCRIPTIONS:
-                    subscriptions.add(sid)  # type: ignore[arg-type]
+                    subscriptions.add(sid)
                     kept.append(sub)
                 else:
                     self._drop(peer, "too_many_subscriptions", f"{MAX_SUBSCRIPTIONS} by this connection")
@@ -424,12 +426,14 @@ def main() -> int:
     creds = [Credential(role, token) for role, token in cfg["creds"]]
     try:
         reports = _Reports(f"ws://127.0.0.1:{cfg['backend_port']}", cfg["secret"])
-        front = AuthFront(reports.report, creds, cfg["host"], cfg["port"], cfg["backend_port"], cfg["secret"])
-    except UserError as exc:
-        print(f"error: {exc}", flush=True)
-        return 2
     except OSError as exc:
         print(f"error: cannot reach the Foxglove server ({exc})", flush=True)
+        return 2
+    try:
+        front = AuthFront(reports.report, creds, cfg["host"], cfg["port"], cfg["backend_port"], cfg["secret"])
+    except UserError as exc:
+        reports.close()  # its hello made this process the front: a front that failed must not stay one
+        print(f"error: {exc}", flush=True)
         return 2
     print(f"ready {front.port}", flush=True)
     sys.stdin.read()
