@@ -163,6 +163,52 @@ def test_each_client_has_its_own_share_of_channels_and_estop_channels(served):
     assert r.rejected("too_many_channels") == 4 and r.gate.estops == 1
 
 
+def test_a_clients_estop_quota_is_its_own_whatever_ids_the_others_choose(served):
+    """Channel ids are the client's to choose, so one may equal another client's id (the SDK numbers clients
+    1, 2, ...): withdrawing it never frees or resets anybody's e-stop places but its own client's."""
+    r, link, connect = served
+    a, b = connect(), connect()
+    ids = []
+    for c in (a, b):  # each client's id, from the source of a refusal it causes
+        c.send_raw(json.dumps({"op": "advertise", "channels": [{"id": 999, "topic": "/cmd_vel", "encoding": "json",
+                                                                "schemaName": "geometry_msgs/msg/Twist"}]}))
+        settle()
+        c.publish(999, b"not json")
+        assert until(lambda: r.rejected("malformed") == len(ids) + 1)
+        ids.append(int(r.events("remote_rejected")[-1]["source"].split(":")[1]))
+    id_a, id_b = ids
+
+    def estop(c: FoxgloveClient, cid: int) -> None:
+        c.send_raw(json.dumps({"op": "advertise", "channels": [{"id": cid, "topic": "/dyret/estop",
+                                                                "encoding": "json", "schemaName": EMPTY}]}))
+
+    def refused(n: int) -> None:
+        settle()
+        assert until(lambda: r.rejected("too_many_channels") == n), r.rejected()
+        settle()
+        assert r.rejected("too_many_channels") == n
+
+    estop(b, id_a)  # b's channel numbered as a's id, withdrawn
+    settle()
+    b.unadvertise(id_a)
+    for cid in (id_b, 201, 202, 203):  # a at its four, one of them numbered as b's id
+        estop(a, cid)
+    settle()
+    a.unadvertise(id_b)
+    estop(a, 204)  # the place freed, and no more
+    estop(a, 205)
+    refused(1)
+    for cid in (301, 302, 303, 304):  # b at its four
+        estop(b, cid)
+    settle()
+    a.unadvertise(201)
+    estop(a, id_b)
+    for cid in (202, 203, 204, id_b):  # a withdraws all its own, b's id last
+        a.unadvertise(cid)
+    estop(b, 305)  # b is still at its four
+    refused(2)
+
+
 def test_a_quota_of_one_is_one_channel(served, monkeypatch):
     """The per-client quotas count from nothing: a client's first channel of each kind is always taken."""
     monkeypatch.setattr(fl, "MAX_CHANNELS_PER_CLIENT", 1)
