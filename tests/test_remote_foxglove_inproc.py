@@ -163,7 +163,7 @@ def test_each_client_has_its_own_share_of_channels_and_estop_channels(served):
     assert r.rejected("too_many_channels") == 4 and r.gate.estops == 1
 
 
-def test_a_clients_estop_quota_is_its_own_whatever_ids_the_others_choose(served):
+def test_a_clients_estop_quota_is_its_own_whatever_ids_the_others_choose(served, monkeypatch):
     """Channel ids are the client's to choose, so one may equal another client's id (the SDK numbers clients
     1, 2, ...): withdrawing it never frees or resets anybody's e-stop places but its own client's."""
     r, link, connect = served
@@ -205,8 +205,19 @@ def test_a_clients_estop_quota_is_its_own_whatever_ids_the_others_choose(served)
     estop(a, id_b)
     for cid in (202, 203, 204, id_b):  # a withdraws all its own, b's id last
         a.unadvertise(cid)
+    settle()  # (clients are handled apart: a's withdrawals first)
     estop(b, 305)  # b is still at its four
     refused(2)
+    monkeypatch.setattr(fl, "MAX_CHANNELS_PER_CLIENT", 2)  # and so for command channels (999 is each one's first)
+    command = {"topic": "/cmd_vel", "encoding": "json", "schemaName": "geometry_msgs/msg/Twist"}
+    b.send_raw(json.dumps({"op": "advertise", "channels": [{"id": 400, **command}]}))  # b at its two
+    a.send_raw(json.dumps({"op": "advertise", "channels": [{"id": id_b, **command}]}))
+    settle()
+    a.unadvertise(999)
+    a.unadvertise(id_b)  # a's last, numbered as b's id
+    settle()
+    b.send_raw(json.dumps({"op": "advertise", "channels": [{"id": 401, **command}]}))
+    refused(3)
 
 
 def test_a_quota_of_one_is_one_channel(served, monkeypatch):
