@@ -26,9 +26,8 @@ import numpy as np
 
 def same_walk(library, scenario, state: str = "truth", seed: int = 12, seconds: float | None = None) -> dict:
     """Per sample adaptation took: primitive, the truth's and the estimate's (turn rate, speed) of that cycle."""
-    from dyretkit.evaluate.traces import yaw_of
     from dyretkit.lab import compare as C
-    from dyretkit.lab.truth_state import act_on_truth
+    from dyretkit.lab.truth_state import act_on_truth, body_tap, yaw_and_forward_speed
     from dyretkit.runtime.measure import Achieved
     from dyretkit.runtime.runtime import Runtime
 
@@ -36,15 +35,8 @@ def same_walk(library, scenario, state: str = "truth", seed: int = 12, seconds: 
     rt = Runtime(library, C._bus(scenario, seed), C._config("adapt"))
     shadow = Achieved(rt.achieved.window)  # fed the state the runtime does not act on
     raw_update = rt.estimator.update
-    bus = rt.bus
-    raw_cycle = bus.cycle
-    body: list = [None]
+    body = body_tap(rt.bus)
     last_raw: list = [None]
-
-    def cycle(command):
-        fb = raw_cycle(command)
-        body[0] = fb.body
-        return fb
 
     def update(t_ns, dt, joints, imu, mocap=None, setpoint=None):
         e = raw_update(t_ns, dt, joints, imu, mocap, setpoint)
@@ -53,13 +45,9 @@ def same_walk(library, scenario, state: str = "truth", seed: int = 12, seconds: 
             if state == "truth":  # the runtime acts on the truth: the shadow reads the estimate
                 shadow.update(e)
             elif body[0] is not None:  # the runtime acts on the estimate: the shadow reads the truth
-                b = body[0]
-                yaw = float(yaw_of(np.asarray(b.quaternion)))
-                v = b.linear_velocity
-                shadow.add(t_ns, yaw, float(v[0] * math.cos(yaw) + v[1] * math.sin(yaw)))
+                shadow.add(t_ns, *yaw_and_forward_speed(body[0]))
         return e
 
-    bus.cycle = cycle
     rt.estimator.update = update
     if state == "truth":
         act_on_truth(rt)  # wraps ours: the runtime reads the truth, our wrapper still sees the raw estimate
@@ -129,6 +117,9 @@ def main(argv: list[str] | None = None) -> int:
         r["summary"] = summary(r["samples"])
         out.append(r)
         s = r["summary"]
+        if not s["samples"]:  # a walk too short for one gait cycle under a command
+            print(f"{name} ({a.state}, seed {a.seed}): no samples in {a.seconds} s, falls {r['falls']}", flush=True)
+            continue
         print(f"{name} ({a.state}, seed {a.seed}): {s['samples']} samples, falls {r['falls']}; estimate - truth: "
               f"speed bias {s['speed']['bias']:+.4f} std {s['speed']['std']:.4f} max {s['speed']['max_abs']:.4f} m/s, "
               f"turn bias {s['turn_rate']['bias']:+.4f} std {s['turn_rate']['std']:.4f} "

@@ -150,28 +150,21 @@ def scored_on_truth(rt) -> None:
     on its estimate: a benchmark scores what the robot did, not what it believed (issue 25). The truth of
     each exchange is taken when the runtime takes that exchange's estimate (the next tick), so the two
     measures line up tick for tick."""
-    import numpy as np
-
-    from dyretkit.evaluate.traces import yaw_of
+    from dyretkit.lab.truth_state import body_tap, yaw_and_forward_speed
     from dyretkit.runtime.measure import Achieved
 
     truth = Achieved(rt.achieved.window)
     rt.report_sink.measure = truth
-    bus = rt.bus
-    inner = bus.cycle
-    pending: list = []
+    body = body_tap(rt.bus)
+    tapped = rt.bus.cycle
 
     def cycle(command):
-        if pending:  # the state the runtime acted on this tick, as the simulator knows it
-            b = pending.pop()
-            yaw = float(yaw_of(np.asarray(b.quaternion)))
-            v = b.linear_velocity
-            truth.add(b.t_ns, yaw, float(v[0] * np.cos(yaw) + v[1] * np.sin(yaw)))
-        fb = inner(command)
-        pending[:] = [] if fb.body is None else [fb.body]
-        return fb
+        b, body[0] = body[0], None
+        if b is not None:  # the state the runtime acted on this tick, as the simulator knows it
+            truth.add(b.t_ns, *yaw_and_forward_speed(b))
+        return tapped(command)
 
-    bus.cycle = cycle
+    rt.bus.cycle = cycle
 
 
 def compare(library, scripts=None, scenario=None, modes=("open", "closed"), learned: dict | None = None,

@@ -45,25 +45,46 @@ def truth_estimate(est: Estimate, body: BodyState) -> Estimate:
         position_cov=np.zeros((3, 3)), knee_heights=knees.copy())
 
 
+def body_tap(bus) -> list[BodyState | None]:
+    """Wrap a simulated bus's `cycle` so that the truth of the latest exchange (its feedback's `body`) is
+    kept in the returned one-slot list: the one way the lab reads the truth beside what the runtime gets."""
+    inner = bus.cycle
+    body: list[BodyState | None] = [None]
+
+    def cycle(command):
+        fb = inner(command)
+        body[0] = fb.body
+        return fb
+
+    bus.cycle = cycle
+    return body
+
+
+def yaw_and_forward_speed(body: BodyState) -> tuple[float, float]:
+    """The true heading and the world velocity along it: what `Achieved.add` takes, as the runtime's own
+    measure derives them from its estimate."""
+    import numpy as np
+
+    from dyretkit.evaluate.traces import yaw_of
+
+    yaw = float(yaw_of(np.asarray(body.quaternion)))
+    v = body.linear_velocity
+    return yaw, float(v[0] * np.cos(yaw) + v[1] * np.sin(yaw))
+
+
 def act_on_truth(rt) -> None:
     """Make runtime `rt` (not yet opened, on a simulated bus whose feedback carries `body`) act on the
     truth of each exchange instead of its estimate. The truth of the feedback a tick reads is the one its
     estimate would have been made from, so the two modes line up tick for tick."""
-    bus, est = rt.bus, rt.estimator
-    inner_cycle, inner_update = bus.cycle, est.update
-    body: list[BodyState | None] = [None]
-
-    def cycle(command):
-        fb = inner_cycle(command)
-        body[0] = fb.body
-        return fb
+    est = rt.estimator
+    inner_update = est.update
+    body = body_tap(rt.bus)
 
     def update(t_ns, dt, joints, imu, mocap=None, setpoint=None):
         e = inner_update(t_ns, dt, joints, imu, mocap, setpoint)
         b = body[0]
         return e if e is None or b is None else truth_estimate(e, b)
 
-    bus.cycle = cycle
     est.update = update
 
 
