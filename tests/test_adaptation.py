@@ -131,6 +131,20 @@ def test_with_min_samples_two_one_cycle_that_misses_by_less_than_two_cells_does_
     assert a.choose(z, first, 0.1).index == first and a.gp.count[first] == 2
 
 
+def test_a_command_held_for_hours_keeps_only_the_cycles_the_rule_reads(lib):
+    """The runtime observes a cycle a second for as long as a command stands: what `min_samples` keeps per
+    gait must not grow with it (a robot walking one command all day), and what it keeps decides as before."""
+    sel = Selector(lib)
+    z = sel.normalise(0.3, 0.05)
+    for n in (1, 2, 3):
+        a = _fresh(lib, min_samples=n)
+        first = a.choose(z, None, 0.1).index
+        for _ in range(500):
+            a.observe(first, z, a.labels[first] + np.array([0.0, -0.06]))
+        assert len(a.command_errors[first]) == n
+        assert a.gp.count[first] == 500  # every cycle still reaches the GP
+
+
 def test_threaded_updates_give_the_inline_posterior(lib):
     rng = np.random.default_rng(1)
     obs = [(int(i), rng.normal(0.5, 0.2, 2)) for i in rng.choice(len(lib.primitives), 20)]

@@ -382,7 +382,7 @@ class Adaptation:
         dims = library.grid_dims or (20, 20)  # a library built in code: the evolve default's grid
         self.trust_radius = self.cfg.trust_cells * max(1.0 / dims[0], 1.0 / dims[1])  # normalised units
         self.last_error: dict[int, float] = {}  # primitive -> |command - achieved| of its last sample
-        self.command_errors: dict[int, list[float]] = {}  # primitive -> its samples' errors under this command
+        self.command_errors: dict[int, list[float]] = {}  # primitive -> its first min_samples errors under this command
         self.falls = np.zeros(len(self.ids), dtype=np.int64)  # falls seen here while it was selected
         self._cache: tuple | None = None
         self.threaded = threaded
@@ -416,7 +416,9 @@ class Adaptation:
         self.samples += 1
         self.starting = False  # the start's first measured cycle: from now on what was learned decides
         self.last_error[index] = float(np.hypot(*(np.asarray(command_z) - a)))
-        self.command_errors.setdefault(index, []).append(self.last_error[index])
+        errors = self.command_errors.setdefault(index, [])
+        if len(errors) < self.cfg.min_samples:  # the rule reads no more: a command held for hours stays small
+            errors.append(self.last_error[index])
         residual = a - self.labels[index]
         contexts = ("walk", "start") if self.since_start else ("walk",)
         if self.threaded:
