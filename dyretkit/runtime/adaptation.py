@@ -209,7 +209,6 @@ class RepertoireGP:
     def __init__(self, points: np.ndarray, prior_std: np.ndarray, cfg: AdaptConfig,
                  origin: np.ndarray | None = None):
         self.points = np.asarray(points, dtype=np.float64)  # (N, 2) labels, normalised
-        self.prior_std = np.asarray(prior_std, dtype=np.float64)  # (N, 2)
         # where "standing still" is: the linear part of the kernel is proportional to the label from here
         self.origin = np.zeros(2) if origin is None else np.asarray(origin, dtype=np.float64)
         self.cfg = cfg
@@ -218,11 +217,10 @@ class RepertoireGP:
         self.sum = np.zeros((n, 2))  # sum of residuals
         self.sumsq = np.zeros((n, 2))
         self._centred = self.points - self.origin
-        self.prior_var = (self.prior_std ** 2 * (1.0 + cfg.shared)
-                          + cfg.slope_std ** 2 * np.sum(self._centred ** 2, axis=1)[:, None])
-        # the prior mean's offset from the label (normalised): zero for the library's labels, a condition's
-        # label - the label when that condition is the prior (`use_prior`); the pooled sums stay against the label
-        self.offset = np.zeros((n, 2))
+        # the prior std (N, 2), its variance, and the prior mean's offset from the label (normalised): zero
+        # for the library's labels, a condition's label - the label when that condition is the prior
+        # (`use_prior`); the pooled sums stay against the label
+        self.use_prior(prior_std, np.zeros((n, 2)))
         # (posterior mean residual from the prior mean, posterior std, the prior mean = label + offset), one
         # tuple replaced whole: a reader in another thread never pairs one prior's residual with another's mean
         self.published = (np.zeros((n, 2)), np.sqrt(self.prior_var), self.points)
