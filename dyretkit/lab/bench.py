@@ -386,14 +386,12 @@ def cmd_bench_reach(args: argparse.Namespace) -> int:
         if args.png.suffix.lower() != ".png":
             raise UserError(f"--png {args.png}: expected a .png file name")
         check_writable(args.png, "PNG")
-    from dyretkit.library.location import library_argument
+    from dyretkit.library.location import library_argument, refuse_inside
 
     lib = _library(None if args.library is None else str(library_argument(args.library)))
     if len(lib.primitives) == 0:
         raise UserError(f"library {lib.name} {lib.version}: no gaits to map")
     if args.png is not None:
-        from dyretkit.library.report import refuse_inside
-
         refuse_inside(lib, args.png)
     doc = reach_benchmark(lib, names, modes, tuple(args.grid), span, args.hold, args.warmup, args.seed,
                           qd=not args.no_qd, qd_runs=args.qd_runs,
@@ -411,8 +409,8 @@ def _add_reach_args(p: argparse.ArgumentParser) -> None:
     from dyretkit.lab.reach import DEFAULT_GRID, DEFAULT_HOLD_S, DEFAULT_WARMUP_S
 
     p.add_argument("library", nargs="?", metavar="LIB", default=None,
-                   help="a library path, or a name under primitives/ (dyret-default: its newest version; "
-                        "default: the shipped one)")
+                   help="a library path, or a name under primitives/ (dyret-default: the version its "
+                        "default-version file names, else its newest; default: dyret-default)")
     p.add_argument("--grid", type=grid_dims, default=DEFAULT_GRID, metavar="TURNxSPEED",
                    help="commands along turn rate and speed (default 7x7)")
     p.add_argument("--span", default=None, metavar="SPEED,TURN_RATE",

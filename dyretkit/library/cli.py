@@ -10,7 +10,7 @@ from pathlib import Path
 
 from dyretkit.cliargs import count, fraction, grid_dims
 from dyretkit.errors import UserError
-from dyretkit.library.location import library_argument
+from dyretkit.library.location import library_argument, refuse_inside
 from dyretkit.resources import portable_command
 
 
@@ -115,8 +115,6 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     suite = load_suite(args.suite)  # a bad suite is refused before the library is read or anything runs
     lib = load_library(library_argument(args.library), allow_model_mismatch=args.allow_model_mismatch)
     if args.png:
-        from dyretkit.library.report import refuse_inside
-
         refuse_inside(lib, args.png)
     report = run_suite(lib, suite, workers=args.workers or None, limit=args.limit or None)
     from dyretkit.library.conditions import condition_shifts, table_lines
@@ -146,7 +144,8 @@ def _cmd_diff(args: argparse.Namespace) -> int:
 
 
 _PATH_HELP = ("a library's name under primitives/ (e.g. dyret-default), a version directory, a library "
-              "directory (newest version) or a primitives/ root holding one library")
+              "directory (the version its default-version file names, else its newest) or a primitives/ root "
+              "holding one library")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -221,7 +220,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                     "the share of runs within one grid cell of their labels, the share that fell, "
                                     "and p50/p90 of |delta speed| and |delta turn rate| (docs/robustness.md).")
     p.add_argument("library", metavar="LIB", help="a library path, or a library name under primitives/ "
-                                                 "(e.g. dyret-default: its newest version)")
+                                                 "(e.g. dyret-default: its default-version, else its newest)")
     p.add_argument("--suite", default="default", metavar="NAME|FILE",
                    help="a suite of sim/suites/ by name, or a suite YAML file (default: default)")
     p.add_argument("--limit", type=count, default=0, metavar="N",
