@@ -188,7 +188,7 @@ class LiveStream:
     @stamped
     def adaptation(self, t_ns: int, summary: dict) -> None:
         """The adaptation's posterior after an update on /adaptation, as the log writes it (the JSON of
-        `Adaptation.summary`: its `prior` is the condition in use and every prior's weight)."""
+        `Adaptation.summary`: its `priors` hold the condition in use and every prior's weight)."""
         self._send("/adaptation", string_msg(json_text(summary)), t_ns)
 
     @stamped
