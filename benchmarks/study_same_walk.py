@@ -74,10 +74,7 @@ def same_walk(library, scenario, state: str = "truth", seed: int = 12, seconds: 
         rt.command(warm.at(t).speed, warm.at(t).turn_rate)
 
     with rt:
-        for _ in range(int(C.LEVEL_LIMIT_S * rt.cfg.rate_hz)):
-            if rt.leveller is None or not rt.leveller.pending:
-                break
-            rt.step()
+        C.stand_until_level(rt)
         rt.spin(warm.end, before=follow)
     return {"scenario": scenario.name, "state": state, "seed": seed, "falls": rt.falls, "samples": rows}
 

@@ -46,7 +46,7 @@ def decisions(lib: PrimitiveLibrary, scenario: str | None, seconds: float = 20.0
     `hook(rt, t0_ns)` is called once levelled, before the walk (to watch the run)."""
     import hashlib
 
-    from dyretkit.lab.compare import LEVEL_LIMIT_S, warmup_script
+    from dyretkit.lab.compare import stand_until_level, warmup_script
     from dyretkit.lab.scenario import loopback_bus
     from dyretkit.record.null import NullRecorder
     from dyretkit.runtime import RuntimeConfig
@@ -62,10 +62,7 @@ def decisions(lib: PrimitiveLibrary, scenario: str | None, seconds: float = 20.0
                  RuntimeConfig(adapt=True), recorder=Switches())
     w = warmup_script()
     with rt:
-        for _ in range(int(LEVEL_LIMIT_S * rt.cfg.rate_hz)):
-            if rt.leveller is None or not rt.leveller.pending:
-                break
-            rt.step()
+        stand_until_level(rt)
         if hook is not None:
             hook(rt, rt.t_ns)
         rt.spin(seconds, before=lambda t: rt.command(w.at(t).speed, w.at(t).turn_rate))

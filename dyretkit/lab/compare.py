@@ -91,6 +91,15 @@ def _bus(scenario, seed: int | None):
     return loopback_bus(scenario) if seed is None else loopback_bus(scenario, seed=seed)
 
 
+def stand_until_level(rt) -> None:
+    """Levelling first (stance.py): an opened runtime stands until its leveller is done, or LEVEL_LIMIT_S
+    has passed, so a warm-up walks on the levelled stance."""
+    for _ in range(int(LEVEL_LIMIT_S * rt.cfg.rate_hz)):
+        if rt.leveller is None or not rt.leveller.pending:
+            break
+        rt.step()
+
+
 def warmed_up(library, scenario=None, warmup: Script | None = None, state: str = "estimate",
               seed: int | None = None):
     """An adaptation that has stood until levelled and then walked `warmup` (default: WARMUP, 30 s) on the
@@ -108,11 +117,7 @@ def warmed_up(library, scenario=None, warmup: Script | None = None, state: str =
         rt.command(warmup.at(t).speed, warmup.at(t).turn_rate)
 
     with rt:
-        # levelling first (stance.py): the robot stands until it is level, then walks the whole warm-up
-        for _ in range(int(LEVEL_LIMIT_S * rt.cfg.rate_hz)):
-            if rt.leveller is None or not rt.leveller.pending:
-                break
-            rt.step()
+        stand_until_level(rt)  # then it walks the whole warm-up
         rt.spin(warmup.end, before=follow)
     assert rt.adaptation is not None  # the "adapt" config builds one
     doc = rt.adaptation.to_doc()
