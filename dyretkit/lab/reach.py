@@ -145,6 +145,7 @@ def walk_map(library: PrimitiveLibrary, commands: np.ndarray, mode: str, scenari
     it was reached and whether the robot fell; a fall ends the run and leaves the rest unwalked (None)."""
     from dyretkit.lab.scenario import NOMINAL
     from dyretkit.runtime import RuntimeConfig
+    from dyretkit.runtime.setpoints import library_period_s
 
     if mode not in MODES:
         raise UserError(f"mode {mode!r}: choose from {', '.join(MODES)}")
@@ -153,7 +154,7 @@ def walk_map(library: PrimitiveLibrary, commands: np.ndarray, mode: str, scenari
     learned, warm_falls = (warmed_up(library, sc, warmup_script(warmup_s))
                            if mode == "adapt" and warmup_s > 0 else (None, 0))
     order = command_order(len(commands), seed)
-    period = float(np.median([float(np.max(p.params[4])) for p in library.primitives]))
+    period = library_period_s(library.primitives)  # the runtime's own gait cycle
     cfg = RuntimeConfig()
     settle = measured_settle_s(hold_s, period, cfg.blend_s + period)
     report = run_mode(library, map_script(commands, order, hold_s), mode, sc, learned, settle_s=settle)

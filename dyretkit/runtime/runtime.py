@@ -41,7 +41,7 @@ from dyretkit.runtime.report import ReportSink, Segments
 from dyretkit.runtime.safety import CLAMP_KINDS, SafetyLayer
 from dyretkit.runtime.script import Script
 from dyretkit.runtime.selection import Selector
-from dyretkit.runtime.setpoints import GaitGenerator, pose_source, primitive_source
+from dyretkit.runtime.setpoints import GaitGenerator, library_period_s, pose_source, primitive_source
 from dyretkit.runtime.stance import Leveller
 from dyretkit.runtime.state import MOVING, Action, Ramp, Source, State, StateMachine, TickInput, Transition
 from dyretkit.userdata import printable
@@ -79,8 +79,7 @@ class Runtime:
             # adaptation.py declares on_update as None (its type is the callback's or None)
             log = self.recorder
             self.adaptation.on_update = lambda summary: log.adaptation(self.t_ns, summary)  # type: ignore[assignment]
-        periods = [float(np.max(p.params[4])) for p in library.primitives]
-        self.gait_period_s = float(np.median(periods))
+        self.gait_period_s = library_period_s(library.primitives)
         self.achieved = Achieved(round(self.gait_period_s * c.rate_hz))
         settle_s = c.settle_s if c.settle_s is not None else c.blend_s + self.gait_period_s
         self.report_sink = ReportSink(settle_s, self.achieved, lambda: self._t0_ns)

@@ -69,6 +69,13 @@ class Source:
         return out if self.offset is None else [a + b for a, b in zip(out, self.offset.tolist(), strict=True)]
 
 
+def library_period_s(primitives) -> float:
+    """The median gait period of a library's primitives: the runtime's one gait cycle (its clock when only
+    poses play, the achieved measure's window, the report's settling), which a benchmark's holds are
+    measured in too."""
+    return float(np.median([float(np.max(p.params[PERIOD])) for p in primitives]))
+
+
 def _period_s(p: Primitive) -> float:
     return float(p.params[PERIOD].max())  # ndarray.max: np.max's NaN, without its dispatch
 
