@@ -170,7 +170,10 @@ def walk_map(library: PrimitiveLibrary, commands: np.ndarray, mode: str, scenari
         fell.append(f)
         reached.append(bool(ok_a and a is not None and not f and abs(a[0] - v) <= TOLERANCE[0] + 1e-12
                             and abs(a[1] - w) <= TOLERANCE[1] + 1e-12))
+    guard = report.get("tip_guard") or {}
     return {"achieved": achieved, "reached": reached, "fell": fell, "falls": int(report["falls"]),
+            "guard_trips": int(guard.get("trips", 0)), "tripped_on": list(guard.get("tripped_on", [])),
+            "turn_cap": guard.get("turn_cap"),
             "warmup_falls": int(warm_falls), "walked": sum(a is not None for a in achieved),
             "order": order, "settle_s": settle, "gait_period_s": period,
             "seconds": time.perf_counter() - t0}

@@ -382,6 +382,7 @@ class Adaptation:
         self.last_error: dict[int, float] = {}  # primitive -> |command - achieved| of its last sample
         self.command_errors: dict[int, list[float]] = {}  # primitive -> its first min_samples errors under this command
         self.falls = np.zeros(len(self.ids), dtype=np.int64)  # falls seen here while it was selected
+        self.avoid: np.ndarray | None = None  # (N,) bool: gaits not to choose (the runtime's tip_guard mask)
         self._cache: tuple | None = None
         self.threaded = threaded
         self._queue: queue.Queue | None = None
@@ -548,7 +549,7 @@ class Adaptation:
         key = (z.tobytes(), self.gp.version, self.start_gp.version, current, self.starting, self.since_start,
                self.last_error.get(current) if current is not None else None,
                len(self.command_errors.get(current, ())) if current is not None else 0, int(self.falls.sum()),
-               reach_radius)  # every input of the answer: a cached one is never another question's
+               reach_radius, None if self.avoid is None else self.avoid.tobytes())  # every input of the answer: a cached one is never another question's
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
         c = self.cfg
@@ -571,6 +572,8 @@ class Adaptation:
         if far.all():
             far = label_d > np.sort(label_d)[min(7, len(label_d) - 1)]
         cost = np.where(far, np.inf, cost)
+        if self.avoid is not None and np.isfinite(np.where(self.avoid, np.inf, cost)).any():
+            cost = np.where(self.avoid, np.inf, cost)  # the runtime's tip guard (tip_guard.py)
         best = int(np.argmin(cost))
         if current is not None and current != best and np.isfinite(cost[current]):
             settled = self.last_error.get(current)

@@ -56,6 +56,18 @@ class RuntimeConfig:
     # length tilts the robot and scrambles the labels; the heights it finds carry every gait (docs/decisions/
     # 0014-level-the-robot-before-walking.md)
     level: bool = setting(True, _FLAG)
+    # the tip guard (tip_guard.py, docs/decisions/0022): gaits whose condition table shows a fall rate of at
+    # least `avoid_table_falls` under any condition are never selected (None: the table is not read), and
+    # a tilt of the estimate beyond `guard_tilt_rad` (or a knee below `guard_knee_m`) while walking avoids
+    # the gait it was walking from then on: selection cross-fades to the best one left (None: no such test)
+    tip_guard: bool = setting(True, _FLAG)
+    avoid_table_falls: float | None = setting(0.5, Maybe(Number(0.0, 1.0, open_lo=True)))
+    guard_tilt_rad: float | None = setting(0.3, Maybe(Number(0.0, 0.785, open_lo=True)))
+    guard_knee_m: float | None = setting(None, Maybe(Number(0.0, 1.0)))
+    # ... and every gait labelled a turn at least as fast as the tripped one's, less this (rad/s; None: only
+    # that gait), though never those turning slower than `guard_turn_floor`: the robot's safe turn envelope
+    guard_turn_margin: float | None = setting(0.1, Maybe(_AT_LEAST_0))
+    guard_turn_floor: float = setting(0.3, _AT_LEAST_0)
     # report: achieved values are averaged from this long after each segment's start; None = the switch's
     # cross-fade plus one gait cycle (1.5 s by default)
     settle_s: float | None = setting(None, Maybe(Number(0.0, _HOUR)))

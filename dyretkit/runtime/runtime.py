@@ -44,6 +44,7 @@ from dyretkit.runtime.selection import Selector
 from dyretkit.runtime.setpoints import GaitGenerator, library_period_s, pose_source, primitive_source
 from dyretkit.runtime.stance import Leveller
 from dyretkit.runtime.state import MOVING, Action, Ramp, Source, State, StateMachine, TickInput, Transition
+from dyretkit.runtime.tip_guard import TipGuard
 from dyretkit.userdata import printable
 
 
@@ -73,6 +74,15 @@ class Runtime:
         # what adaptation learned carries over when one is handed in (a loaded file, an earlier run)
         self.adaptation = adaptation if adaptation is not None else (
             Adaptation.for_selector(self.selector, threaded=not bus.lockstep) if c.adapt else None)
+        # the tip guard's avoid mask is the selector's and adaptation's (tip_guard.py)
+        self.tip_guard: TipGuard | None = None
+        if c.tip_guard:
+            self.tip_guard = TipGuard(library, c.guard_tilt_rad, c.guard_knee_m, c.avoid_table_falls,
+                                      c.guard_turn_margin, c.guard_turn_floor)
+            self.selector.avoid = self.tip_guard.avoid
+            if self.adaptation is not None:
+                self.adaptation.avoid = self.tip_guard.avoid
+        self._guard_latched = False  # the estimate is beyond the guard's limits (it tripped on entering)
         self.t_ns = 0  # time of the current (or last) tick
         # the summary is built only when a real recorder will write it (the guard wraps every recorder)
         if self.adaptation is not None and type(self.recorder.inner) is not NullRecorder:
@@ -402,6 +412,30 @@ class Runtime:
                 if self.sm.armed:
                     self._fault("fall")
             self._upright = not fallen
+            if not fallen and self.tip_guard is not None and self.sm.state == State.WALKING:
+                self._guard_check(t_ns, est)
+
+    def _guard_check(self, t_ns: int, est: Estimate) -> None:
+        """The tip guard (tip_guard.py): a tilt or a knee near the fall rule's limits while walking avoids
+        the gaits in the mix from now on, so selection cross-fades to the best gait left. It trips once per
+        excursion: not again until the estimate is back inside the guard's limits."""
+        g = self.tip_guard
+        assert g is not None and self.gen is not None
+        reason = g.check(est)
+        if reason is None or self._guard_latched:
+            self._guard_latched = reason is not None
+            return
+        self._guard_latched = True
+        gaits = [s.label for w, s in self.gen.weights() if s.primitive is not None and w >= 0.25]
+        if self.current_primitive is not None and self.current_primitive not in gaits:
+            gaits.append(self.current_primitive)
+        g.trips += 1
+        new = g.avoid_gaits(gaits)
+        self._event("tip_guard", {"reason": reason, "gaits": gaits, "avoided": new})
+        self._notice(f"tip guard: {reason} on {', '.join(gaits) or 'rest'}; avoiding "
+                     f"{', '.join(new) if new else 'nothing new'} from now on")
+        if new:
+            self.pi.reset()  # the closed loop may hold (pin) an avoided gait: its memory goes
 
     def _imu_watch(self, t_ns: int) -> None:
         """No good IMU sample for `imu_check.LOST_S`: with none since the start the runtime says so once and
@@ -754,6 +788,7 @@ class Runtime:
             "adaptation": None if self.adaptation is None else self.adaptation.stats(),
             "stance": None if self.leveller is None else self.leveller.stats(),
             "estimate": self.estimator.stats(),
+            "tip_guard": None if self.tip_guard is None else self.tip_guard.stats(),
             "duration_s": dur,
             "falls": sink.falls,
             "switches": sink.switches,

@@ -82,6 +82,9 @@ class Selector:
             std = np.array([[x.turn_rate_std, x.speed_std] for x in sp], dtype=np.float64) / self.width
             self.spread = spread_weight * np.hypot(std[:, 0], std[:, 1])
             self.fall_rate = fall_weight * np.array([x.fall_rate for x in sp], dtype=np.float64)
+        # (N,) bool, gaits selection must not pick unless every gait is (tip_guard.TipGuard's mask, shared
+        # with it: the memo below keys on its contents); None: none
+        self.avoid: np.ndarray | None = None
         self.current: int | None = None
         self._saturated = False
         self._memo: tuple[tuple, tuple[int, float, float]] | None = None  # the last pick, by its inputs
@@ -109,7 +112,8 @@ class Selector:
         outside = t < 0.0 or s < 0.0 or t > 1.0 or s > 1.0
         # the pick is a function of the clipped target and the current primitive: a target held from one
         # tick to the next (a command stands for seconds at 100 Hz) is the last pick again, not re-searched
-        key = (min(max(t, 0.0), 1.0), min(max(s, 0.0), 1.0), self.current)
+        key = (min(max(t, 0.0), 1.0), min(max(s, 0.0), 1.0), self.current,
+               None if self.avoid is None else self.avoid.tobytes())
         memo = self._memo
         if memo is not None and memo[0] == key:
             best, best_d, nearest = memo[1]
@@ -127,18 +131,27 @@ class Selector:
         dist, idx = self.tree.query(zc, k=self.k)
         dist = np.atleast_1d(dist)
         idx = np.atleast_1d(idx)
+        if self.avoid is not None and self.avoid[idx].any() and not self.avoid.all():
+            # the nearest gaits not avoided: as many neighbours as asked for, among the allowed ones
+            dist, idx = self.tree.query(zc, k=len(self.points))
+            dist, idx = np.atleast_1d(dist), np.atleast_1d(idx)
+            keep = ~self.avoid[idx]
+            dist, idx = dist[keep][:self.k], idx[keep][:self.k]
         if self.spread is None:
             near = dist <= dist[0] + self.tie_tolerance
             cand = idx[near]
             best = int(cand[np.argmax(self.fitness[cand])])
             best_d = float(np.hypot(*(self.points[best] - zc)))
-            if self.current is not None and self.current != best:
+            if self.current is not None and self.current != best and self._allowed(self.current):
                 cur_d = float(np.hypot(*(self.points[self.current] - zc)))
                 if cur_d <= best_d + self.hysteresis:
                     best, best_d = self.current, cur_d
         else:
             best, best_d = self._by_cost(zc, dist, idx)
         return best, best_d, float(dist[0])
+
+    def _allowed(self, index: int) -> bool:
+        return self.avoid is None or not bool(self.avoid[index]) or bool(self.avoid.all())
 
     def cost(self, index: int | np.ndarray, zc: np.ndarray) -> np.ndarray:
         """Expected normalised miss of primitive(s) `index` at target `zc` (spread libraries only)."""
@@ -152,7 +165,7 @@ class Selector:
         cost = self.cost(cand, zc)
         tied = cand[cost <= cost.min() + self.tie_tolerance]
         best = int(tied[np.argmax(self.fitness[tied])])
-        if (self.current is not None and self.current != best
+        if (self.current is not None and self.current != best and self._allowed(self.current)
                 and float(self.cost(self.current, zc)) <= float(self.cost(best, zc)) + self.hysteresis):
             best = self.current
         return best, float(np.hypot(*(self.points[best] - zc)))
