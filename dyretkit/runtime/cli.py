@@ -60,6 +60,10 @@ def add_runtime_options(p: argparse.ArgumentParser, script: bool = True) -> None
     c.add_argument("--no-level", dest="level", action="store_false",
                    help="with --adapt: do not level the robot while it stands (the default levels it first, "
                         "then walks; docs/decisions/0014)")
+    c.add_argument("--no-tip-guard", dest="tip_guard", action="store_false",
+                   help="do not keep the robot off the gaits that tip it (the default avoids the gaits the "
+                        "library's condition table shows falling, and the ones the robot tilts on; "
+                        "docs/decisions/0022)")
     c.add_argument("--adaptation", metavar="FILE", default=None,
                    help="with --adapt: start from what FILE learned (if it exists) and save to it at the end")
     c.add_argument("--scenario", metavar="NAME|FILE", default=None,
@@ -237,7 +241,7 @@ def runtime_config(args: argparse.Namespace, **settings: object) -> RuntimeConfi
     if not (args.rate > 0 and math.isfinite(args.rate)):
         raise UserError(f"--rate must be a positive number of Hz, got {args.rate}")
     kw = {"rate_hz": args.rate, "closed_loop": args.closed_loop, "adapt": args.adapt, "adapt_trim": args.adapt_trim,
-          "level": args.level}
+          "level": args.level, "tip_guard": getattr(args, "tip_guard", True)}
     if not args.adapt:  # what only adaptation reads is refused without it, not ignored
         for given, flag in ((args.adaptation is not None, "--adaptation FILE"), (not args.adapt_trim, "--no-adapt-trim"),
                             (not args.level, "--no-level")):
@@ -258,7 +262,8 @@ def runtime_config(args: argparse.Namespace, **settings: object) -> RuntimeConfi
 
 # the settings a flag sets under another name (the rest are --the-setting-name)
 _FLAG_OF = {"rate_hz": "--rate", "blend_s": "--blend", "command_timeout_s": "--deadman",
-            "adapt_trim": "--no-adapt-trim", "level": "--no-level"}
+            "adapt_trim": "--no-adapt-trim", "level": "--no-level",
+            "tip_guard": "--no-tip-guard"}
 
 
 def _flag(setting: str) -> str:
