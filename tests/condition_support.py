@@ -58,8 +58,10 @@ def decisions(lib: PrimitiveLibrary, scenario: str | None, seconds: float = 20.0
         def switch(self, t_ns: int, from_id, to_id, info) -> None:
             switches.append([int(t_ns), from_id, to_id])
 
+    # adaptation alone: the tip guard (docs/decisions/0022) takes the test table's marginal gait (p0057, which
+    # falls under one condition) out of the walk, and the figures of decision 0021 were measured with it
     rt = Runtime(lib, loopback_bus(None if scenario is None else load_scenario(scenario)),
-                 RuntimeConfig(adapt=True), recorder=Switches())
+                 RuntimeConfig(adapt=True, tip_guard=False), recorder=Switches())
     w = warmup_script()
     with rt:
         stand_until_level(rt)

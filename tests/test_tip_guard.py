@@ -112,3 +112,19 @@ def test_the_marginal_set_comes_from_the_table(dense):
 def test_guard_settings_are_checked(bad):
     with pytest.raises(UserError):
         RuntimeConfig(**bad).validate()
+
+
+def test_a_trip_on_a_fast_turn_caps_the_turn_rate_a_slow_one_only_its_gait(dense):
+    from dyretkit.runtime.tip_guard import TipGuard
+
+    g = TipGuard(dense, 0.3, None, None, turn_margin=0.1, turn_floor=0.3)
+    turn = {p.id: abs(p.turn_rate) for p in dense.primitives}
+    slow = min((p for p in dense.primitives if abs(p.turn_rate) < 0.2), key=lambda p: abs(p.speed))
+    assert g.avoid_gaits([slow.id]) == [slow.id] and g.turn_cap is None
+    fast = dense.by_id("p0050")  # -0.734 rad/s: tripped on the payload robot (docs/decisions/0022)
+    new = g.avoid_gaits([fast.id])
+    cap = abs(fast.turn_rate) - 0.1
+    assert g.turn_cap == pytest.approx(cap)
+    assert set(new) == {pid for pid, w in turn.items() if w >= cap} and fast.id in new
+    assert not any(g.avoid[i] for i, p in enumerate(dense.primitives) if p.id != slow.id and turn[p.id] < cap)
+    assert g.stats()["tripped_on"] == [slow.id, fast.id] and g.stats()["avoided"] == len(new) + 1
