@@ -4,18 +4,20 @@ The command-space map's falls were all on fast turns at the rim of the command s
 differs from the model (a payload, a short leg, a blocked servo). Two things were known before each fall,
 on the robot's own side, and the runtime used neither:
 
-* the library's condition table (`Primitive.conditions`) said that most of the gaits it fell with tip
-  over, from rest, under some simulated condition: a gait that falls on one floor or body is marginal on
+* the library's condition table (`Primitive.conditions`) said that the gait of two of them (p0061) tips
+  over from rest under two simulated conditions: a gait that falls on one floor or body is marginal on
   the next one, whatever the robot actually is;
-* the estimate's tilt climbed far past what a steady gait shows (under 0.15 rad on the nominal robot)
-  before it reached the fall rule's 0.785 rad: a fraction of a second to a few seconds ahead.
+* a marginal gait tilts the robot far past what a steady gait does (at most 0.27 rad over the nominal
+  robot's map), often cycles before the tilt reaches the fall rule's 0.785 rad.
 
 So this guard keeps a per-gait "avoid" mask that selection honours (`Selector.avoid`, adaptation's
 `avoid`): the table's marginal gaits from the start, and every gait the robot was walking when the
-estimate's tilt crossed `trip_tilt_rad` or a knee came within `trip_knee_m` of the floor. On such a
-trip the runtime also fades to the rest pose (every foot down, the widest support it has), holds it
-for a moment, then picks again among the gaits not avoided. Everything here is a function of the
-estimate and the library: deterministic in lockstep, the same on the robot and in simulation.
+estimate's tilt crossed `trip_tilt_rad` or a knee came below `trip_knee_m`, with (after a trip on a fast
+turn) every gait turning about as fast. Selection then switches to the best gait left. It does not try to
+catch a topple under way: fading to the rest pose, or a longer cross-fade, did not stop one (measured,
+decision 0022); what it wins is that a gait or a turn rate that once tilted the robot that far is not
+walked again. Everything here is a function of the estimate and the library: deterministic in lockstep,
+the same on the robot and in simulation.
 """
 
 from __future__ import annotations
@@ -49,8 +51,8 @@ def tilt_of(est: Estimate) -> float:
 
 
 class TipGuard:
-    """The avoid mask and the trip test (module docstring). `version` changes whenever the mask does, so
-    a selector's memo of its last pick is not reused across a change."""
+    """The avoid mask and the trip test (module docstring). The mask is changed in place only: the selector
+    and adaptation hold the same array (and key their memos on its contents)."""
 
     def __init__(self, library: PrimitiveLibrary, trip_tilt_rad: float | None, trip_knee_m: float | None,
                  table_fall_rate: float | None, turn_margin: float | None = None, turn_floor: float = 0.0):
@@ -64,7 +66,6 @@ class TipGuard:
         self.trip_knee_m = trip_knee_m
         self.marginal = table_marginal(library, table_fall_rate)
         self.avoid = self.marginal.copy()
-        self.version = 0
         self.trips = 0
         self.tripped: list[str] = []  # the gaits walked when the guard tripped, in order
 
@@ -98,8 +99,6 @@ class TipGuard:
             mask |= self.abs_turn >= self.turn_cap
         fresh = mask & ~self.avoid
         self.avoid |= fresh  # in place: the selector and adaptation hold this very array
-        if fresh.any():
-            self.version += 1
         return [self.ids[i] for i in np.flatnonzero(fresh)]
 
     def stats(self) -> dict:
