@@ -18,12 +18,13 @@ class ReferenceLegFilter(LegFilter):
     `position` were not changed by that pass, so they are the live filter's own)."""
 
     def predict(self, dt: float, accel, q_accel: float, q_foot) -> None:
-        x = self.x
+        x = np.array(self.x)  # the live filter keeps its state in plain floats
         (p0, p1, p2), (v0, v1, v2) = x[:2].tolist()
         a0, a1, a2 = (float(v) for v in accel)
         h = 0.5 * dt * dt
         x[:2] = ((p0 + dt * v0 + h * a0, p1 + dt * v1 + h * a1, p2 + dt * v2 + h * a2),
                  (v0 + dt * a0, v1 + dt * a1, v2 + dt * a2))
+        self.x = x.tolist()
         F = np.eye(N)
         F[0, 1] = dt
         P = F @ self.P @ F.T
@@ -39,10 +40,11 @@ class ReferenceLegFilter(LegFilter):
         info = HtR @ H
         g = HtR @ np.asarray(z, dtype=np.float64)
         Y = np.linalg.inv(self.P)
-        b = Y @ self.x + g
+        b = Y @ np.array(self.x) + g
         Y += info
         P = np.linalg.inv(Y)
         xb = P @ b
-        self.x[:, :2] = xb[0, :, :2]
-        self.x[:, 2] = xb[1, :, 2]
+        x = xb[0].copy()
+        x[:, 2] = xb[1, :, 2]
+        self.x = x.tolist()
         self.P = P

@@ -67,7 +67,7 @@ def test_the_per_axis_filter_is_the_18_state_filter():
         K = full_P @ H3.T @ np.linalg.inv(S)
         full_x = full_x + K @ (z3 - H3 @ full_x)
         full_P = (np.eye(3 * N) - K @ H3) @ full_P
-    np.testing.assert_allclose(kf.x.reshape(-1), full_x, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(np.reshape(kf.x, -1), full_x, rtol=1e-6, atol=1e-8)
     np.testing.assert_allclose(kf.P[0], full_P[0::3, 0::3], rtol=1e-5, atol=1e-10)
     np.testing.assert_allclose(kf.P[1], full_P[2::3, 2::3], rtol=1e-5, atol=1e-10)
 

@@ -46,3 +46,28 @@ def fuse(load: Sequence[float], phase: Sequence[float] | None) -> list[float]:
     Without a setpoint (none sent yet) the load alone."""
     x = list(load) if phase is None else [_clip(a + b) for a, b in zip(load, phase, strict=True)]
     return [1.0 / (1.0 + math.exp(-v)) for v in x]
+
+
+def probabilities(loads: Sequence[float], commanded_feet_z: Sequence[float] | None) -> list[float]:
+    """`fuse(load_logit(loads), phase_logit(commanded_feet_z))` (the load alone without a setpoint) in one
+    loop: the same operations in the same order, so the same probabilities bit for bit (the estimator's
+    tick, where each comprehension and call costs more than its arithmetic)."""
+    lim = _LOGIT
+    exp = math.exp
+    out = []
+    if commanded_feet_z is None:
+        for v in loads:
+            a = (float(v) - LOAD_N) * (1.0 / LOAD_SCALE_N)
+            a = -lim if a < -lim else (lim if a > lim else a)
+            out.append(1.0 / (1.0 + exp(-a)))
+        return out
+    lowest = float(min(commanded_feet_z))
+    for v, z in zip(loads, commanded_feet_z, strict=True):
+        a = (float(v) - LOAD_N) * (1.0 / LOAD_SCALE_N)
+        a = -lim if a < -lim else (lim if a > lim else a)
+        b = (LIFT_M - (float(z) - lowest)) * (1.0 / LIFT_SCALE_M)
+        b = -lim if b < -lim else (lim if b > lim else b)
+        s = a + b
+        s = -lim if s < -lim else (lim if s > lim else s)
+        out.append(1.0 / (1.0 + exp(-s)))
+    return out

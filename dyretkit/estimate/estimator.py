@@ -27,10 +27,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dyretkit.estimate.contact import FLOOR, fuse, load_logit, phase_logit
+from dyretkit.estimate.contact import FLOOR, probabilities
 from dyretkit.estimate.imu_check import LOST_S, STALE_S, ImuCheck
 from dyretkit.estimate.kinematics import LegKinematics, LegPose, foot_load
-from dyretkit.estimate.leg_filter import NONE, LegFilter, N
+from dyretkit.estimate.leg_filter import NONE, LegFilter
 from dyretkit.robot.state import ImuSample, JointState, PoseSample
 
 GRAVITY = 9.81
@@ -109,9 +109,41 @@ class Estimate:
 
     @property
     def forward_speed(self) -> float:
-        """Speed along the heading in the floor's plane: the evaluator's speed descriptor, per tick."""
-        v = self.odom_velocity
-        return float(v[0] * math.cos(self.yaw) + v[1] * math.sin(self.yaw))
+        """Speed along the heading in the floor's plane: the evaluator's speed descriptor, per tick (the odom
+        velocity's first two rows in plain floats)."""
+        v0, v1, v2 = np.asarray(self.velocity, dtype=np.float64).tolist()
+        r = _rot(self.roll, self.pitch, self.yaw)
+        return ((r[0] * v0 + r[1] * v1 + r[2] * v2) * math.cos(self.yaw)
+                + (r[3] * v0 + r[4] * v1 + r[5] * v2) * math.sin(self.yaw))
+
+
+_COLD = frozenset(("velocity_cov", "angular_velocity", "attitude_var", "position", "position_cov", "contacts",
+                   "contacts_var"))
+
+
+class _TickEstimate(Estimate):
+    """The estimator's `Estimate`: the fields a tick reads are set when it is made, the others (`_COLD`: the
+    covariances, position, contacts, which only the log reads) computed from the kept inputs when one of them
+    is first read, all at once, as views of one read-only array. A run without a log never builds them.
+    Made by `Estimator._estimate` without `__init__`; `dataclasses.replace` builds a whole one."""
+
+    def __getattr__(self, name: str):
+        d = self.__dict__
+        if name not in _COLD or "_cold" not in d:
+            raise AttributeError(name)
+        pxy_v, dv, u0, u1, u2, om, a0, a1, a2, x, pxy_p, pz_p, c = d.pop("_cold")
+        # R^T diag(a, a, b) R, R's rows orthonormal: a I + (b - a) u u^T with u R's last row
+        cold = np.array([pxy_v + dv * u0 * u0, dv * u0 * u1, dv * u0 * u2,
+                         dv * u1 * u0, pxy_v + dv * u1 * u1, dv * u1 * u2,
+                         dv * u2 * u0, dv * u2 * u1, pxy_v + dv * u2 * u2,
+                         om[0], om[1], om[2], a0, a1, a2, x[0], x[1], x[2],
+                         pxy_p, 0.0, 0.0, 0.0, pxy_p, 0.0, 0.0, 0.0, pz_p,
+                         *c, *[v * (1.0 - v) for v in c]])
+        cold.flags.writeable = False
+        d.update(velocity_cov=cold[0:9].reshape(3, 3), angular_velocity=cold[9:12], attitude_var=cold[12:15],
+                 position=cold[15:18], position_cov=cold[18:27].reshape(3, 3), contacts=cold[27:31],
+                 contacts_var=cold[31:35])
+        return d[name]
 
 
 def _odometry_covariance(linear: np.ndarray, angular: list[float]) -> np.ndarray:
@@ -182,6 +214,9 @@ def vote(contacts: list[float], vel: list, predicted: list[float]) -> list[float
     return [w0 * ref[0], w1 * ref[1], w2 * ref[2], w3 * ref[3]]
 
 
+_LOW_TRUST = 1.0 / SUSPECT  # the least trust a foot has: its noise is inflated SUSPECT times at most
+
+
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
@@ -232,10 +267,11 @@ class Estimator:
             return self._hold(t_ns, dt, good)
         legs = self.kin.leg_poses(q)
         if good is not None:
-            self._attitude(dt)
-        elif self.initialised:
-            self._no_attitude(dt)
-        R = _rot(self.roll, self.pitch, self.yaw)
+            R = self._attitude(dt)  # the rotation it computed, of this tick's roll, pitch and yaw
+        else:
+            if self.initialised:
+                self._no_attitude(dt)
+            R = _rot(self.roll, self.pitch, self.yaw)
         self.contacts, self.loads = self._contacts(legs, effort, setpoint)
         if not self.initialised:
             if good is None and not self.imu.lost(t_ns) and self.imu.ever:
@@ -264,9 +300,9 @@ class Estimator:
         return self.last
 
     # -- orientation ---------------------------------------------------------------------------------
-    def _attitude(self, dt: float) -> None:
+    def _attitude(self, dt: float) -> tuple[float, ...]:
         """A good IMU sample (the one `imu.accept` just took): roll and pitch, the yaw rate and yaw, and the
-        acceleration in odom."""
+        acceleration in odom; the rotation of the new roll, pitch and yaw (`_rot`)."""
         q, w, f = self.imu.values  # the accepted sample's, as plain floats
         roll, pitch, imu_yaw = roll_pitch_yaw(q)
         self.roll, self.pitch = roll, pitch
@@ -285,6 +321,7 @@ class Estimator:
         r = _rot(roll, pitch, self.yaw)
         self.accel = [r[0] * fx + r[1] * fy + r[2] * fz, r[3] * fx + r[4] * fy + r[5] * fz,
                       r[6] * fx + r[7] * fy + r[8] * fz - GRAVITY]
+        return r
 
     def _no_attitude(self, dt: float) -> None:
         """No IMU this tick: hold roll, pitch and the yaw rate's integral; their variances grow."""
@@ -315,30 +352,29 @@ class Estimator:
     # -- legs ----------------------------------------------------------------------------------------
     def _contacts(self, legs: list[LegPose], effort: list[float],
                   setpoint: np.ndarray | None) -> tuple[list[float], list[float]]:
-        loads = [foot_load(leg[2], effort[3 * i], effort[3 * i + 1], effort[3 * i + 2])
-                 for i, leg in enumerate(legs)]
-        if None in loads:  # a leg stretched straight: its load cannot be read
-            loads = [0.0] * 4
-        phase = None
+        loads = []
+        for i in range(4):
+            v = foot_load(legs[i][2], effort[3 * i], effort[3 * i + 1], effort[3 * i + 2])
+            if v is None:  # a leg stretched straight: its load cannot be read
+                loads = [0.0] * 4
+                break
+            loads.append(v)
+        feet_z = None
         if setpoint is not None:
-            sp = np.asarray(setpoint, dtype=np.float64).tolist()
+            sp = setpoint.tolist() if type(setpoint) is np.ndarray else np.asarray(setpoint, np.float64).tolist()
             if math.isfinite(sum(sp)):
-                phase = phase_logit(self.kin.feet_z(sp))
-        read = [float(v) for v in loads if v is not None]
-        return fuse(load_logit(read), phase), read
+                feet_z = self.kin.feet_z(sp)
+        return probabilities(loads, feet_z), loads
 
     def _initialise(self, R: tuple[float, ...], legs: list[LegPose]) -> None:
         world = np.array([leg[0] for leg in legs]) @ np.array(R).reshape(3, 3).T
         h = -float(np.mean(world[:, 2])) + self.kin.foot_radius
-        x = self.kf.x
-        x[:] = 0.0
-        x[0, 2] = h
-        x[2:] = world
-        x[2:, 2] += h
+        self.kf.x = [[0.0, 0.0, h], [0.0, 0.0, 0.0], *([a, b, c + h] for a, b, c in world.tolist())]
         self.initialised = True
 
     def _predict(self, dt: float, with_imu: bool) -> None:
-        q_foot = [Q_FOOT / max(t, 1.0 / SUSPECT) for t in self.trust]
+        low = _LOW_TRUST
+        q_foot = [Q_FOOT / (low if low > t else t) for t in self.trust]  # max(t, low), as max() orders it
         self.kf.predict(dt, self.accel, Q_ACCEL if with_imu else Q_ACCEL_NO_IMU, q_foot)
 
     def _filter(self, dt: float, R: tuple[float, ...], legs: list[LegPose], q: list[float], qd: list[float],
@@ -348,8 +384,8 @@ class Estimator:
         rr = self.kin.foot_radius
         rows = []
         vel = []
-        for i, (f, _knee, j) in enumerate(legs):
-            fx, fy, fz = f
+        for i in range(4):
+            (fx, fy, fz), _knee, j = legs[i]
             # base minus foot, odom axes
             rows.append((-(r0 * fx + r1 * fy + r2 * fz), -(r3 * fx + r4 * fy + r5 * fz),
                          -(r6 * fx + r7 * fy + r8 * fz)))
@@ -368,8 +404,9 @@ class Estimator:
             vel.append((-(r0 * vx + r1 * vy + r2 * vz), -(r3 * vx + r4 * vy + r5 * vz),
                         -(r6 * vx + r7 * vy + r8 * vz)))
         self._predict(dt, with_imu)
-        self.trust = self._trust(vel, self.kf.x[1, :2].tolist())
-        inflate = [1.0 / max(t, 1.0 / SUSPECT) for t in self.trust]
+        self.trust = self._trust(vel, self.kf.x[1])
+        low = _LOW_TRUST
+        inflate = [1.0 / (low if low > t else t) for t in self.trust]
         r_vel = [R_FOOT_VEL * v for v in inflate]
         self.kf.update(rows + vel + self._floor_rows, [R_FOOT_POS] * 4 + r_vel + [NONE] * 4,
                        [R_FOOT_POS] * 4 + r_vel + [R_FOOT_HEIGHT * v for v in inflate])
@@ -398,7 +435,7 @@ class Estimator:
             return
         self.mocap_stamp = m.t_ns
         myaw = roll_pitch_yaw(q)[2]
-        here = self.kf.x[0].copy()
+        here = np.array(self.kf.x[0])
         if self._mocap_align is None:
             dyaw = _wrap(self.yaw - myaw)
             c, s = math.cos(dyaw), math.sin(dyaw)
@@ -414,8 +451,8 @@ class Estimator:
 
     # -- output --------------------------------------------------------------------------------------
     def _estimate(self, t_ns: int, Rr: tuple[float, ...], knees: list | None) -> Estimate:
-        xl = self.kf.x.tolist()
-        pxy, pz = self.kf.P.reshape(2, -1)[:, ::N + 1].tolist()  # the diagonals of x-y's 6x6 and z's
+        xl = self.kf.x
+        pxy, pz = self.kf.P.diagonal(0, 1, 2).tolist()  # the diagonals of x-y's 6x6 and z's
         pxy_p, pxy_v, pz_p, pz_v = pxy[0], pxy[1], pz[0], pz[1]
         c = self.contacts
         # the floor under the stance feet (the feet's centres are a radius above it)
@@ -430,43 +467,25 @@ class Estimator:
         kb = self._knees_body if self._knees_body is not None else [(0.0, 0.0, 0.0)] * 4
         r0, r1, r2, r3, r4, r5, u0, u1, u2 = Rr
         v0, v1, v2 = xl[1]
-        # R^T diag(a, a, b) R, R's rows orthonormal: a I + (b - a) u u^T with u R's last row
-        d = pz_v - pxy_v
+        d = pz_v - pxy_v  # velocity_cov's: R^T diag(a, a, b) R = a I + (b - a) u u^T (`_TickEstimate`)
         age = self.imu.age_s(t_ns)
-        # the estimate's arrays are views of one array made from one list: one numpy call, not eleven (its
-        # per-call overhead is most of the cost); read-only, as they share it (a write raises, never
-        # changes another field)
-        om, av = self.omega, self.att_var
-        base = np.array([
-            r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2,
-            pxy_v + d * u0 * u0, d * u0 * u1, d * u0 * u2,
-            d * u1 * u0, pxy_v + d * u1 * u1, d * u1 * u2,
-            d * u2 * u0, d * u2 * u1, pxy_v + d * u2 * u2,
-            om[0], om[1], om[2], av[0], av[1], av[2], xl[0][0], xl[0][1], xl[0][2],
-            pxy_p, 0.0, 0.0, 0.0, pxy_p, 0.0, 0.0, 0.0, pz_p,
-            *c, *[v * (1.0 - v) for v in c],
-            *[height + (k[0] * u0 + k[1] * u1 + k[2] * u2) for k in kb]])
-        base.flags.writeable = False
-        return Estimate(
-            t_ns=t_ns,
-            velocity=base[0:3],
-            velocity_cov=base[3:12].reshape(3, 3),
-            angular_velocity=base[12:15],
-            yaw_rate=float(self.yaw_rate),
-            yaw_rate_var=GYRO_VAR + self.bias_var,
-            roll=self.roll, pitch=self.pitch, yaw=self.yaw,
-            attitude_var=base[15:18],
-            height=height,
-            height_var=pz_p + wvar,
-            position=base[18:21],
-            position_cov=base[21:30].reshape(3, 3),
-            contacts=base[30:34],
-            contacts_var=base[34:38],
-            knee_heights=base[38:42],
-            imu_ok=age is not None and age <= STALE_S,
-            valid=age is not None and age <= LOST_S,
-            counts=self.imu.counts,
-        )
+        # velocity and the knees (what a tick reads: the speed, the fall rule) are views of one array made
+        # from one list, read-only (a write raises, never changes another field); the rest (covariances,
+        # position, contacts: what the log reads) when first read (`_TickEstimate`)
+        av = self.att_var
+        hot = np.array([r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2,
+                        *[height + (k[0] * u0 + k[1] * u1 + k[2] * u2) for k in kb]])
+        hot.flags.writeable = False
+        e = _TickEstimate.__new__(_TickEstimate)
+        e.__dict__.update(
+            t_ns=t_ns, velocity=hot[0:3], yaw_rate=float(self.yaw_rate), yaw_rate_var=GYRO_VAR + self.bias_var,
+            roll=self.roll, pitch=self.pitch, yaw=self.yaw, height=height, height_var=pz_p + wvar,
+            knee_heights=hot[3:7], imu_ok=age is not None and age <= STALE_S,
+            valid=age is not None and age <= LOST_S, counts=self.imu.counts,
+            # the inputs of the rest, as values (the estimator's lists change after this tick)
+            _cold=(pxy_v, d, u0, u1, u2, tuple(self.omega), av[0], av[1], av[2], tuple(xl[0]), pxy_p, pz_p,
+                   tuple(c)))
+        return e
 
     def stats(self) -> dict:
         """For the run's report: refused sensor data by reason, the gyro bias learned, mocap use."""

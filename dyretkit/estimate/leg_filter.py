@@ -35,77 +35,71 @@ def measurement_matrix() -> np.ndarray:
 
 
 H = measurement_matrix()
-_POSITION = np.eye(N)[:1]  # an absolute base position (motion capture)
-_H_T = H.T.copy()
 _EYE = np.eye(N)
 
 
 class LegFilter:
-    """The filter's state `x` (N, 3): columns x, y, z; covariances `P` (2, N, N): x-y's and z's.
+    """The filter's state `x` (N lists of x, y, z: base position, base velocity, four feet, odom frame, plain
+    floats: the estimator reads it every tick); covariances `P` (2, N, N): x-y's and z's.
 
-    The update is the information form's (P+ = (P^-1 + H^T R^-1 H)^-1, x+ = P+ (P^-1 x + H^T R^-1 z)),
-    which is the covariance form's estimate, computed without inverting P: with A = I + P H^T R^-1 H,
-    P+ = A^-1 P and x+ = A^-1 (x + P H^T R^-1 z), one batched solve of A for both. With diagonal R and
-    these rows H^T R^-1 H is three small products, so a tick costs one batched 6x6 solve and a few
-    products (a numpy call costs a microsecond or more here: the cost is the number of calls), where the
-    covariance form solves a 12x12 system per axis and builds the rows' products around it. x-y have no
+    The update is the information form's (P+ = (P^-1 + H^T R^-1 H)^-1), computed without inverting P: with
+    A = I + P J, J = H^T R^-1 H, P+ = A^-1 P and x+ = x + A^-1 P g, g = H^T R^-1 (z - H x) (the same
+    estimate as A^-1 (x + P H^T R^-1 z), written as a correction of x). J and g are written out in plain
+    floats (H's rows are p - f_i, v and f_i: J has 14 non-zeros per covariance), so a tick costs one batched
+    product P [I | g | J], one add and one batched solve (a numpy call costs a microsecond or more here: the
+    cost is the number of calls), where the covariance form solves a 12x12 system per axis. x-y have no
     foot-height rows (the floor says nothing of where a foot is along it): `r_xy`'s last four are not read.
     tests/test_estimate.py checks it against the information form written out (two inversions)."""
 
     def __init__(self, p0: float = 1e-4):
-        self.x = np.zeros((N, 3))
+        self.x: list[list[float]] = [[0.0, 0.0, 0.0] for _ in range(N)]
         self.P = np.stack([np.eye(N) * p0, np.eye(N) * p0])
         self._F_dt = float("nan")
-        self._F = np.eye(N)
-        self._F_T = self._F.T
-        self._zH = np.concatenate((np.zeros((M, 3)), H), axis=1)  # [z | H], z written per update
-        # [I | H^T R^-1 z | H^T R^-1 H] per covariance, its last part written per update: P times it is
-        # [P | P g | P J], the right-hand side and (with I added) the matrix of the update's one solve
-        self._rhs = np.zeros((2, N, 2 * N + 3))
-        self._rhs[:, :, :N] = _EYE
+        self._FF_T = np.eye(N * N)
+        self._rhs = _rhs_template()  # [I | g | J], g and J's non-zeros written per update
 
     def predict(self, dt: float, accel, q_accel: float, q_foot) -> None:
         """Constant acceleration over the tick (`accel`, odom x y z); feet stay, with `q_foot` (per foot,
         m^2/s) process noise, large for a foot in the air or sliding."""
-        x = self.x
-        (p0, p1, p2), (v0, v1, v2) = x[:2].tolist()
+        p, v = self.x[0], self.x[1]
         a0, a1, a2 = accel
         h = 0.5 * dt * dt
-        x[:2] = ((p0 + dt * v0 + h * a0, p1 + dt * v1 + h * a1, p2 + dt * v2 + h * a2),
-                 (v0 + dt * a0, v1 + dt * a1, v2 + dt * a2))
+        self.x[0] = [p[0] + dt * v[0] + h * a0, p[1] + dt * v[1] + h * a1, p[2] + dt * v[2] + h * a2]
+        self.x[1] = [v[0] + dt * a0, v[1] + dt * a1, v[2] + dt * a2]
         if dt != self._F_dt:  # F = I + dt e0 e1^T (the tick is nearly always the same)
-            self._F = np.eye(N)
-            self._F[0, 1] = dt
-            self._F_T = self._F.T
+            F = np.eye(N)
+            F[0, 1] = dt
+            # F P F^T of the row-major flattened P is (F kron F) vec(P): one product, not two
+            self._FF_T = np.kron(F, F).T.copy()
             self._F_dt = dt
-        P = self._F @ self.P @ self._F_T
+        P = self.P.reshape(2, N * N) @ self._FF_T
         # white acceleration noise through the base's two states (the discrete Wiener process model)
         # and the feet's own: one 6x6 for both covariances (an indexed add costs more than adding zeros)
         c = q_accel * dt * dt / 2.0
-        q = [0.0] * (N * N)
-        q[0], q[1], q[N], q[N + 1] = q_accel * dt ** 3 / 3.0, c, c, q_accel * dt
-        for i in range(NF):
-            q[(2 + i) * (N + 1)] = q_foot[i] * dt
-        P += np.array(q).reshape(N, N)
-        self.P = P
+        f0, f1, f2, f3 = q_foot
+        P += np.array([q_accel * dt ** 3 / 3.0, c, 0.0, 0.0, 0.0, 0.0,
+                       c, q_accel * dt, 0.0, 0.0, 0.0, 0.0,
+                       0.0, 0.0, f0 * dt, 0.0, 0.0, 0.0,
+                       0.0, 0.0, 0.0, f1 * dt, 0.0, 0.0,
+                       0.0, 0.0, 0.0, 0.0, f2 * dt, 0.0,
+                       0.0, 0.0, 0.0, 0.0, 0.0, f3 * dt])
+        self.P = P.reshape(2, N, N)
 
-    def update(self, z: np.ndarray, r_xy, r_z) -> None:
-        """The legs' rows `z` (M, 3) with variances per row for x-y (`r_xy`) and z (`r_z`)."""
-        # R^-1 per row and covariance; x-y's foot-height rows weigh nothing (they are not x-y's rows)
-        rinv = np.array([[[1.0 / r for r in r_xy[:2 * NF]] + [0.0] * NF], [[1.0 / r for r in r_z]]])
-        zH = self._zH
-        zH[:, :3] = z
-        # [g | J] = H^T R^-1 [z | H], written into its place; then P [I | g | J] = [P | P g | P J], and
-        # [A | b] with A = I + P J and b = x + P g (x-y's for columns x and y, z's for z; the other
-        # columns unused): one solve of A against [P | b]. The same products as each written apart.
+    def update(self, z, r_xy, r_z) -> None:
+        """The legs' rows `z` (M rows of x y z: p - f_i, then v per foot, then f_i) with variances per row for
+        x-y (`r_xy`) and z (`r_z`)."""
+        x = self.x
         rhs = self._rhs
-        np.matmul(_H_T * rinv, zH, out=rhs[:, :, N:])
-        Pr = self.P @ rhs
-        Pr[:, :, N:N + 3] += self.x
-        sol = np.linalg.solve(Pr[:, :, N + 3:] + _EYE, Pr[:, :, :N + 3])
+        rhs.reshape(-1)[_VARYING] = _information(z, x, r_xy, r_z)
+        # P [I | g | J] = [P | P g | P J] (+ I on the last part: A = I + P J); one solve of A against [P | P g]
+        Pr = np.matmul(self.P, rhs)
+        Pr += _EYE_J
+        sol = np.linalg.solve(Pr[:, :, N + 2:], Pr[:, :, :N + 2])
         self.P = sol[:, :, :N]
-        self.x[:, :2] = sol[0, :, N:N + 2]
-        self.x[:, 2] = sol[1, :, N + 2]
+        dxy, dz = sol[:, :, N:].tolist()
+        for i in range(N):
+            xi, (dx, dy), d = x[i], dxy[i], dz[i][0]
+            x[i] = [xi[0] + dx, xi[1] + dy, xi[2] + d]
 
     def position(self, z: np.ndarray, r: float) -> None:
         """An absolute base position (odom x y z, variance `r` on each): motion capture."""
@@ -113,7 +107,72 @@ class LegFilter:
         PHt = P[:, :, :1]  # (2, N, 1)
         S = P[:, :1, :1] + r
         K = PHt / S
-        innov = z - self.x[0]
-        self.x[:, :2] += K[0] @ innov[None, :2]
-        self.x[:, 2:] += K[1] @ innov[None, 2:]
+        innov = z - np.array(self.x[0])
+        dxy = (K[0] @ innov[None, :2]).tolist()
+        dz = (K[1] @ innov[None, 2:]).tolist()
+        self.x = [[xi[0] + a[0], xi[1] + a[1], xi[2] + b[0]] for xi, a, b in zip(self.x, dxy, dz, strict=True)]
         self.P = P - K @ PHt.transpose(0, 2, 1)
+
+
+_COLS = 2 * N + 2  # [I | g (two columns: x and y for x-y, z and a zero for z) | J]
+_G = N  # g's first column
+_J = N + 2  # J's first column
+
+
+def _rhs_template() -> np.ndarray:
+    rhs = np.zeros((2, N, _COLS))
+    rhs[:, :, :N] = np.eye(N)
+    return rhs
+
+
+def _varying() -> np.ndarray:
+    """Where `_information`'s values go in the flat (2, N, _COLS) [I | g | J], in its order: per covariance
+    g (N rows of two), J[0, 0], J[1, 1], J[0, 2+i], J[2+i, 0], J[2+i, 2+i]."""
+    idx = []
+    for k in range(2):
+        def at(r: int, c: int, k: int = k) -> int:
+            return (k * N + r) * _COLS + c
+        idx += [at(r, _G + c) for r in range(N) for c in range(2)]
+        idx += [at(0, _J), at(1, _J + 1)]
+        idx += [at(0, _J + 2 + i) for i in range(NF)] + [at(2 + i, _J) for i in range(NF)]
+        idx += [at(2 + i, _J + 2 + i) for i in range(NF)]
+    return np.array(idx)
+
+
+_VARYING = _varying()
+# I added to P J's columns (the other columns get + 0.0): A = I + P J in one full-array add
+_EYE_J = np.concatenate((np.zeros((N, _J)), np.eye(N)), axis=1)
+
+
+def _information(z, x: list[list[float]], r_xy, r_z) -> list[float]:
+    """g = H^T R^-1 (z - H x) and J = H^T R^-1 H's non-zeros for both covariances (`_varying`'s order),
+    written out for H's rows (p - f_i, v, f_i) and diagonal R: x-y's g in two columns, z's in one (and a
+    zero); x-y have no foot-height rows."""
+    (px, py, pz), (vx, vy, vz) = x[0], x[1]
+    gpx = gpy = gvx = gvy = gpz = gvz = sa = sb = saz = sbz = 0.0
+    feet_xy: list[float] = []
+    feet_z: list[float] = []
+    a_xy: list[float] = []
+    a_z: list[float] = []
+    c_z: list[float] = []
+    for i in range(NF):
+        a, b, az, bz, c = 1.0 / r_xy[i], 1.0 / r_xy[NF + i], 1.0 / r_z[i], 1.0 / r_z[NF + i], 1.0 / r_z[2 * NF + i]
+        (fx, fy, fz), zp, zv = x[2 + i], z[i], z[NF + i]
+        ex, ey, ez = a * (zp[0] - (px - fx)), a * (zp[1] - (py - fy)), az * (zp[2] - (pz - fz))
+        gpx += ex
+        gpy += ey
+        gpz += ez
+        gvx += b * (zv[0] - vx)
+        gvy += b * (zv[1] - vy)
+        gvz += bz * (zv[2] - vz)
+        sa += a
+        sb += b
+        saz += az
+        sbz += bz
+        feet_xy += (-ex, -ey)
+        feet_z += (-ez + c * (z[2 * NF + i][2] - fz), 0.0)
+        a_xy.append(-a)
+        a_z.append(-az)
+        c_z.append(az + c)
+    return [gpx, gpy, gvx, gvy, *feet_xy, sa, sb, *a_xy, *a_xy, *(-v for v in a_xy),
+            gpz, 0.0, gvz, 0.0, *feet_z, saz, sbz, *a_z, *a_z, *c_z]

@@ -63,6 +63,8 @@ class Runtime:
         self.recorder = GuardedRecorder(recorder if recorder is not None else NullRecorder(),
                                         self._logging_stopped)
         self.on_notice = on_notice
+        # a recorder that writes something (the report's accounts take no odometry): else `/odom` is not built
+        self._logs = type(self.recorder.inner) is not NullRecorder
         c = self.cfg
         self.selector = Selector(library, c.tie_tolerance, c.hysteresis, c.reach_radius, c.neighbours)
         self.safety = SafetyLayer(c.period_s, self.meta, c.rate_margin, c.limit_margin_rad, self._event)
@@ -75,7 +77,7 @@ class Runtime:
             Adaptation.for_selector(self.selector, threaded=not bus.lockstep) if c.adapt else None)
         self.t_ns = 0  # time of the current (or last) tick
         # the summary is built only when a real recorder will write it (the guard wraps every recorder)
-        if self.adaptation is not None and type(self.recorder.inner) is not NullRecorder:
+        if self.adaptation is not None and self._logs:
             # adaptation.py declares on_update as None (its type is the callback's or None)
             log = self.recorder
             self.adaptation.on_update = lambda summary: log.adaptation(self.t_ns, summary)  # type: ignore[assignment]
@@ -727,8 +729,9 @@ class Runtime:
         if js is not None:
             rec.joint_state(t_ns, js)
         if est is not None:
-            rec.odom(t_ns, est.position, est.quaternion, est.velocity, est.angular_velocity,
-                     est.pose_covariance(), est.twist_covariance())
+            if self._logs and self.recorder.error is None:  # the covariances are built for a log only
+                rec.odom(t_ns, est.position, est.quaternion, est.velocity, est.angular_velocity,
+                         est.pose_covariance(), est.twist_covariance())
             if self.achieved.valid and est.valid:
                 rec.achieved(t_ns, self.achieved.mean_speed, self.achieved.mean_turn_rate)
 
