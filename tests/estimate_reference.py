@@ -14,8 +14,8 @@ _Q_FLAT = np.array([0, 1, N, N + 1] + [(2 + i) * (N + 1) for i in range(NF)])
 
 
 class ReferenceLegFilter(LegFilter):
-    """`LegFilter` with predict and update computed as before the cost pass (its state, start and mocap
-    `position` were not changed by that pass, so they are the live filter's own)."""
+    """`LegFilter` with predict and update (`correct`) computed as before the cost passes (its start and mocap
+    `position` are the live filter's own)."""
 
     def predict(self, dt: float, accel, q_accel: float, q_foot) -> None:
         x = np.array(self.x)  # the live filter keeps its state in plain floats
@@ -33,12 +33,15 @@ class ReferenceLegFilter(LegFilter):
                                             *(float(v) * dt for v in q_foot)]
         self.P = P
 
-    def update(self, z, r_xy, r_z) -> None:
-        rinv = np.array([[1.0 / float(r) for r in r_xy[:2 * NF]] + [0.0] * NF,
-                         [1.0 / float(r) for r in r_z]])
+    def correct(self, rel, vel, heights, w_xy, w_z) -> None:
+        # the live filter's `update` hands its rows' weights (inverse variances) to `correct`, as the
+        # estimator does
+        rinv = np.array([[float(w) for w in w_xy] + [0.0] * NF, [float(w) for w in w_z]])
+        z = np.array([*(list(r) for r in rel), *(list(v) for v in vel), *([0.0, 0.0, h] for h in heights)],
+                     dtype=np.float64)
         HtR = H.T * rinv[:, None, :]
         info = HtR @ H
-        g = HtR @ np.asarray(z, dtype=np.float64)
+        g = HtR @ z
         Y = np.linalg.inv(self.P)
         b = Y @ np.array(self.x) + g
         Y += info

@@ -28,9 +28,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dyretkit.estimate.contact import FLOOR, probabilities
-from dyretkit.estimate.imu_check import LOST_S, STALE_S, ImuCheck
+from dyretkit.estimate.imu_check import LOST_S, STALE_S, ImuCheck, float_list
 from dyretkit.estimate.kinematics import LegKinematics, LegPose, foot_load
-from dyretkit.estimate.leg_filter import NONE, LegFilter
+from dyretkit.estimate.leg_filter import LegFilter
 from dyretkit.robot.state import ImuSample, JointState, PoseSample
 
 GRAVITY = 9.81
@@ -230,8 +230,8 @@ class Estimator:
         self.imu = ImuCheck(on_event)
         self.on_event = on_event
         self.kf = LegFilter()
-        # the feet's height rows: a stance foot's centre is a radius above the floor
-        self._floor_rows = [(0.0, 0.0, self.kin.foot_radius)] * 4
+        # the feet's heights: a stance foot's centre is a radius above the floor
+        self._floor = [self.kin.foot_radius] * 4
         self.initialised = False
         self.roll = self.pitch = self.yaw = 0.0
         self.att_var = [TILT_STD_RAD ** 2, TILT_STD_RAD ** 2, 0.0]  # roll, pitch, yaw variances
@@ -260,9 +260,7 @@ class Estimator:
         good = self.imu.accept(t_ns, imu)
         if joints is None:
             return self._hold(t_ns, dt, good)
-        q = np.asarray(joints.position, dtype=np.float64).tolist()
-        qd = np.asarray(joints.velocity, dtype=np.float64).tolist()
-        effort = np.asarray(joints.effort, dtype=np.float64).tolist()
+        q, qd, effort = float_list(joints.position), float_list(joints.velocity), float_list(joints.effort)
         if not math.isfinite(sum(q) + sum(qd) + sum(effort)):  # a NaN or inf anywhere
             return self._hold(t_ns, dt, good)
         legs = self.kin.leg_poses(q)
@@ -405,11 +403,14 @@ class Estimator:
                         -(r6 * vx + r7 * vy + r8 * vz)))
         self._predict(dt, with_imu)
         self.trust = self._trust(vel, self.kf.x[1])
+        # a row's weight is its inverse variance: a foot's velocity and height rows weigh its trust (at
+        # least 1 / SUSPECT) over their variances
         low = _LOW_TRUST
-        inflate = [1.0 / (low if low > t else t) for t in self.trust]
-        r_vel = [R_FOOT_VEL * v for v in inflate]
-        self.kf.update(rows + vel + self._floor_rows, [R_FOOT_POS] * 4 + r_vel + [NONE] * 4,
-                       [R_FOOT_POS] * 4 + r_vel + [R_FOOT_HEIGHT * v for v in inflate])
+        t0, t1, t2, t3 = (low if low > t else t for t in self.trust)
+        wv, wh, wp = 1.0 / R_FOOT_VEL, 1.0 / R_FOOT_HEIGHT, 1.0 / R_FOOT_POS
+        w_vel = [t0 * wv, t1 * wv, t2 * wv, t3 * wv]
+        self.kf.correct(rows, vel, self._floor, [wp, wp, wp, wp, *w_vel],
+                        [wp, wp, wp, wp, *w_vel, t0 * wh, t1 * wh, t2 * wh, t3 * wh])
 
     def _trust(self, vel: list, predicted: list[float]) -> list[float]:
         """How far each foot is believed to stand still (docs/estimation.md, "Trust"). DyRET's gaits drag

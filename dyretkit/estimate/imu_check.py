@@ -78,15 +78,14 @@ class ImuCheck:
     def _reason(self, imu: ImuSample | None) -> str | None:
         if imu is None:
             return "missing"
-        q = np.asarray(imu.orientation, dtype=np.float64)
-        w = np.asarray(imu.angular_velocity, dtype=np.float64)
-        a = np.asarray(imu.linear_acceleration, dtype=np.float64)
-        if q.shape != (4,) or w.shape != (3,) or a.shape != (3,):
+        q, w, a = float_list(imu.orientation), float_list(imu.angular_velocity), float_list(imu.linear_acceleration)
+        if len(q) != 4 or len(w) != 3 or len(a) != 3:
             return "not_finite"
-        ql, wl, al = q.tolist(), w.tolist(), a.tolist()  # plain floats: numpy's per-call overhead is most of the cost
+        ql, wl, al = q, w, a  # plain floats: numpy's per-call overhead is most of the cost
         if not math.isfinite(sum(ql) + sum(wl) + sum(al)):  # a NaN or inf anywhere
             return "not_finite"
-        if abs(math.sqrt(sum(v * v for v in ql)) - 1.0) > UNIT_TOLERANCE:
+        q0, q1, q2, q3 = ql
+        if abs(math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3) - 1.0) > UNIT_TOLERANCE:
             return "not_unit"
         if self.last_stamp is not None:
             if imu.t_ns == self.last_stamp:
@@ -99,3 +98,10 @@ class ImuCheck:
     def _event(self, kind: str, info: dict) -> None:
         if self.on_event is not None:
             self.on_event(kind, info)
+
+
+def float_list(v) -> list:
+    """A sample's vector as a list of floats (a 1-D float64 array, the buses' own, converted in one call);
+    anything not one-dimensional gives a list of its rows, which the length checks refuse."""
+    a = v if type(v) is np.ndarray and v.dtype == np.float64 else np.asarray(v, dtype=np.float64)
+    return a.tolist() if a.ndim == 1 else [a.tolist()]

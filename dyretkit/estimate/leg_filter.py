@@ -16,7 +16,17 @@ more here, so the expressions are few and batched rather than clear and many."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+try:  # the LAPACK solve np.linalg.solve calls, without its wrapper (its checks and error-state context cost
+    # more than the 6x6 solves themselves: 9 against 4 us here); the same results bit for bit
+    from numpy.linalg import _umath_linalg
+
+    _gesv = _umath_linalg.solve  # float64 in, float64 out (its "dd->d" loop)
+except (ImportError, AttributeError):  # pragma: no cover - a numpy without it
+    _gesv = np.linalg.solve
 
 NF = 4  # feet
 N = 2 + NF  # per axis: base position, base velocity, foot positions
@@ -87,16 +97,28 @@ class LegFilter:
 
     def update(self, z, r_xy, r_z) -> None:
         """The legs' rows `z` (M rows of x y z: p - f_i, then v per foot, then f_i) with variances per row for
-        x-y (`r_xy`) and z (`r_z`)."""
+        x-y (`r_xy`, its last four not read) and z (`r_z`)."""
+        self.correct(z[:NF], z[NF:2 * NF], [row[2] for row in z[2 * NF:]], [1.0 / r for r in r_xy[:2 * NF]],
+                     [1.0 / r for r in r_z])
+
+    def correct(self, rel, vel, heights, w_xy, w_z) -> None:
+        """`update` given each row's weight (its inverse variance): the feet's positions relative to the base
+        `rel` (4 of x y z), the base velocity each foot says `vel` (4 of x y z), the feet's heights (4), and
+        the weights of these rows for x-y (`w_xy`: 4 positions, 4 velocities) and z (`w_z`: 4 positions, 4
+        velocities, 4 heights)."""
         x = self.x
         rhs = self._rhs
-        rhs.reshape(-1)[_VARYING] = _information(z, x, r_xy, r_z)
+        rhs.reshape(-1)[_VARYING] = _information(rel, vel, heights, x, w_xy, w_z)
         # P [I | g | J] = [P | P g | P J] (+ I on the last part: A = I + P J); one solve of A against [P | P g]
         Pr = np.matmul(self.P, rhs)
         Pr += _EYE_J
-        sol = np.linalg.solve(Pr[:, :, N + 2:], Pr[:, :, :N + 2])
-        self.P = sol[:, :, :N]
+        A, B = Pr[:, :, N + 2:], Pr[:, :, :N + 2]
+        sol = _gesv(A, B)
         dxy, dz = sol[:, :, N:].tolist()
+        if not math.isfinite(sum(sum(r) for r in dxy) + sum(r[0] for r in dz)):
+            sol = np.linalg.solve(A, B)  # what numpy's checked solve says of it (a singular A raises)
+            dxy, dz = sol[:, :, N:].tolist()
+        self.P = sol[:, :, :N]
         for i in range(N):
             xi, (dx, dy), d = x[i], dxy[i], dz[i][0]
             x[i] = [xi[0] + dx, xi[1] + dy, xi[2] + d]
@@ -144,10 +166,10 @@ _VARYING = _varying()
 _EYE_J = np.concatenate((np.zeros((N, _J)), np.eye(N)), axis=1)
 
 
-def _information(z, x: list[list[float]], r_xy, r_z) -> list[float]:
+def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> list[float]:
     """g = H^T R^-1 (z - H x) and J = H^T R^-1 H's non-zeros for both covariances (`_varying`'s order),
-    written out for H's rows (p - f_i, v, f_i) and diagonal R: x-y's g in two columns, z's in one (and a
-    zero); x-y have no foot-height rows."""
+    written out for H's rows (p - f_i, v, f_i) and diagonal R (`LegFilter.correct`'s weights): x-y's g in
+    two columns, z's in one (and a zero); x-y have no foot-height rows."""
     (px, py, pz), (vx, vy, vz) = x[0], x[1]
     gpx = gpy = gvx = gvy = gpz = gvz = sa = sb = saz = sbz = 0.0
     feet_xy: list[float] = []
@@ -156,8 +178,8 @@ def _information(z, x: list[list[float]], r_xy, r_z) -> list[float]:
     a_z: list[float] = []
     c_z: list[float] = []
     for i in range(NF):
-        a, b, az, bz, c = 1.0 / r_xy[i], 1.0 / r_xy[NF + i], 1.0 / r_z[i], 1.0 / r_z[NF + i], 1.0 / r_z[2 * NF + i]
-        (fx, fy, fz), zp, zv = x[2 + i], z[i], z[NF + i]
+        a, b, az, bz, c = w_xy[i], w_xy[NF + i], w_z[i], w_z[NF + i], w_z[2 * NF + i]
+        (fx, fy, fz), zp, zv = x[2 + i], rel[i], vel[i]
         ex, ey, ez = a * (zp[0] - (px - fx)), a * (zp[1] - (py - fy)), az * (zp[2] - (pz - fz))
         gpx += ex
         gpy += ey
@@ -170,7 +192,7 @@ def _information(z, x: list[list[float]], r_xy, r_z) -> list[float]:
         saz += az
         sbz += bz
         feet_xy += (-ex, -ey)
-        feet_z += (-ez + c * (z[2 * NF + i][2] - fz), 0.0)
+        feet_z += (-ez + c * (heights[i] - fz), 0.0)
         a_xy.append(-a)
         a_z.append(-az)
         c_z.append(az + c)
