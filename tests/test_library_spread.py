@@ -419,3 +419,34 @@ def test_export_within_servo_speed_leaves_out_exactly_the_gaits_that_outrun_a_se
     over = int((peak > limit).any(axis=1).sum())
     assert sel["excluded_overspeed"] == over and sel["exported"] == int(alive.sum()) - over
     assert "beyond a servo's no-load speed" in capsys.readouterr().out
+
+
+def test_the_nearest_search_is_the_trees_answer():
+    """`Selector.nearest` (every point searched) answers what the k-d tree did: the same indices in the same
+    order and the same distances bit for bit, on the shipped libraries (56 and 338 gaits) and a random one
+    with duplicate points, whose equal distances come in index order; with k the whole library too."""
+    root = Path(__file__).resolve().parents[1] / "primitives" / "dyret-default"
+    rng = np.random.default_rng(21)
+    rows = [(float(t), float(s), None, 1.0) for t, s in zip(rng.uniform(-1, 1, 40), rng.uniform(-0.3, 0.3, 40),
+                                                             strict=True)]
+    rows += rows[:10]  # ten points twice: ties
+    selectors = [Selector(load_library(root / v)) for v in ("3.0.0", "4.0.0")]
+    selectors += [Selector(_lib(rows)), Selector(_lib(rows[:5]), neighbours=8)]
+    ties = 0
+    for sel in selectors:
+        for _ in range(400):
+            zc = np.clip(rng.uniform(-0.2, 1.2, 2), 0.0, 1.0)
+            dist, idx = sel.nearest(zc)
+            want_d, want_i = (np.atleast_1d(a) for a in sel.tree.query(zc, k=sel.k))
+            assert dist.tobytes() == want_d.tobytes()
+            assert len(idx) == sel.k and list(idx) == sorted(idx, key=lambda i: (dist[list(idx).index(i)], i))
+            # where no other gait of the library is at the same distance, the same gait at the same place
+            every = np.sqrt(((sel.points - zc) ** 2).sum(axis=1))
+            distinct = np.array([np.sum(every == d) == 1 for d in dist])
+            assert np.array_equal(idx[distinct], want_i[distinct])
+            ties += int(np.sum(~distinct))
+    # a target on a duplicated point: both copies at distance 0, the lower index first
+    sel = selectors[2]
+    dist, idx = sel.nearest(sel.points[3])
+    assert dist[0] == dist[1] == 0.0 and list(idx[:2]) == [3, 43]
+    assert ties > 0

@@ -162,8 +162,9 @@ def _varying() -> np.ndarray:
 
 
 _VARYING = _varying()
-# I added to P J's columns (the other columns get + 0.0): A = I + P J in one full-array add
-_EYE_J = np.concatenate((np.zeros((N, _J)), np.eye(N)), axis=1)
+# I added to P J's columns (the other columns get + 0.0): A = I + P J in one add of two whole arrays (a third
+# of the cost of a broadcast one)
+_EYE_J = np.broadcast_to(np.concatenate((np.zeros((N, _J)), np.eye(N)), axis=1), (2, N, _COLS)).copy()
 
 
 def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> list[float]:

@@ -124,9 +124,7 @@ class Selector:
 
     def _search(self, zc: np.ndarray) -> tuple[int, float, float]:
         """The pick for the clipped target `zc`: its index and distance, and the nearest primitive's distance."""
-        dist, idx = self.tree.query(zc, k=self.k)
-        dist = np.atleast_1d(dist)
-        idx = np.atleast_1d(idx)
+        dist, idx = self.nearest(zc)
         if self.spread is None:
             near = dist <= dist[0] + self.tie_tolerance
             cand = idx[near]
@@ -139,6 +137,18 @@ class Selector:
         else:
             best, best_d = self._by_cost(zc, dist, idx)
         return best, best_d, float(dist[0])
+
+    def nearest(self, zc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The `k` primitives nearest to `zc`: their distances, ascending, and indices (equal distances in
+        index order). What `tree.query(zc, k)` answers, the same distances bit for bit (sqrt(dx^2 + dy^2)),
+        by a search of every point: on a library's few hundred points four numpy calls cost a third of the
+        tree's query (tests/test_library_spread.py compares the two)."""
+        d = self.points - zc
+        d2 = (d * d).sum(axis=1)
+        k = self.k
+        near = np.argpartition(d2, k - 1)[:k] if k < len(d2) else np.arange(len(d2))
+        pairs = sorted(zip(d2[near].tolist(), near.tolist(), strict=True))
+        return np.sqrt([p[0] for p in pairs]), np.array([p[1] for p in pairs], dtype=np.intp)
 
     def cost(self, index: int | np.ndarray, zc: np.ndarray) -> np.ndarray:
         """Expected normalised miss of primitive(s) `index` at target `zc` (spread libraries only)."""
