@@ -469,3 +469,91 @@ def test_an_estimates_arrays_are_read_only_and_separate():
         with pytest.raises(ValueError):
             a[(0,) * a.ndim] = 123.0
     assert all(np.array_equal(getattr(e, f), before[f]) for f in shapes)
+
+
+# -- the cost passes' fast paths against their definitions ----------------------------------------------
+
+def test_an_estimates_log_fields_are_its_own_ticks_when_read_later():
+    """The estimator's `Estimate` builds its covariances, position and contacts (what only the log reads)
+    when first read: read ticks later, they are still the values of their own tick, equal to their
+    definitions from the filter's state at that tick (R^T diag(P) R, the diagonals, c (1 - c)); a replace
+    carries them."""
+    from dyretkit.estimate.estimator import rotation
+    from dyretkit.estimate.kinematics import LegKinematics
+
+    rest = LegKinematics().meta.rest_pose
+    rng = np.random.default_rng(13)
+    est = Estimator()
+    kept = []
+    for k in range(40):
+        q = rest + rng.normal(size=12) * 0.02
+        js = JointState(k * 10_000_000, q, rng.normal(size=12) * 0.1, rng.normal(size=12))
+        quat = np.array([1.0, 0.02 * np.sin(k), 0.01, 0.0])
+        imu = ImuSample(k * 10_000_000, quat / np.linalg.norm(quat), rng.normal(size=3) * 0.1,
+                        np.array([0.1, 0.0, 9.81]) + rng.normal(size=3) * 0.2)
+        e = est.update(k * 10_000_000, 0.01, js, imu, None, q)
+        assert e is not None
+        R = rotation(e.roll, e.pitch, e.yaw)
+        pxy, pz = est.kf.P[0].copy(), est.kf.P[1].copy()
+        c = np.array(est.contacts)
+        want = {"velocity_cov": R.T @ np.diag([pxy[1, 1], pxy[1, 1], pz[1, 1]]) @ R,
+                "position": np.array(est.kf.x[0]), "position_cov": np.diag([pxy[0, 0], pxy[0, 0], pz[0, 0]]),
+                "contacts": c, "contacts_var": c * (1.0 - c), "attitude_var": np.array(est.att_var),
+                "angular_velocity": np.array(est.omega)}
+        kept.append((e, want))
+    for e, want in kept:  # read after the estimator has moved on
+        for f, w in want.items():
+            got = getattr(e, f)
+            if f == "velocity_cov":
+                np.testing.assert_allclose(got, w, rtol=0, atol=1e-15 * float(np.max(np.abs(w))))
+            else:
+                assert got.tobytes() == w.tobytes(), f
+        copy = dataclasses.replace(e)
+        assert all(getattr(copy, f).tobytes() == getattr(e, f).tobytes() for f in want)
+    fresh = est.last
+    assert fresh is not None and fresh.position.tobytes() == np.array(est.kf.x[0]).tobytes()
+
+
+def test_the_fused_contact_probabilities_are_the_three_steps():
+    """`contact.probabilities` (one loop) is `fuse(load_logit, phase_logit)` bit for bit: random loads and
+    commanded heights, with and without a setpoint, NaN, infinite and clipped values included."""
+    from dyretkit.estimate.contact import fuse, load_logit, phase_logit, probabilities
+
+    rng = np.random.default_rng(14)
+    special = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1e300, 3.0]
+    for k in range(2000):
+        loads = (rng.normal(size=4) * (2.0 if k % 2 else 20.0) + 3.0).tolist()
+        feet = (rng.normal(size=4) * 0.01 - 0.2).tolist()
+        if k % 7 == 0:
+            loads[k % 4] = special[k % len(special)]
+        if k % 11 == 0:
+            feet[(k + 1) % 4] = special[(k // 11) % len(special)]
+        for phase in (feet, None):
+            want = fuse(load_logit(loads), None if phase is None else phase_logit(phase))
+            got = probabilities(loads, phase)
+            assert np.array(got).tobytes() == np.array(want).tobytes(), (loads, phase)
+
+
+def test_the_filters_solve_is_numpys_and_a_singular_one_still_raises():
+    """The filter calls numpy's LAPACK solve without `np.linalg.solve`'s wrapper: the same solutions bit for
+    bit; a singular system (an exactly zero row of A = I + P J) still raises numpy's LinAlgError, and a
+    NaN covariance gives what np.linalg.solve gives (NaN, no error)."""
+    from dyretkit.estimate import leg_filter
+
+    rng = np.random.default_rng(15)
+    for _ in range(200):
+        a = rng.normal(size=(2, N, N)) + 4 * np.eye(N)
+        b = rng.normal(size=(2, N, N + 2))
+        assert leg_filter._gesv(a, b).tobytes() == np.linalg.solve(a, b).tobytes()
+    rows = [(0.0, 0.0, 0.0)] * 4
+    w_xy, w_z = [1.0] * 8, [1.0] * 12
+    kf = LegFilter()
+    kf.P = np.zeros((2, N, N))
+    kf.P[:, 1, 1] = -0.25  # P J's row 1 is -e1 (J[1, 1] = 4): A's row 1 is zero
+    with pytest.raises(np.linalg.LinAlgError):
+        kf.correct(rows, rows, [0.0] * 4, w_xy, w_z)
+    kf = LegFilter()
+    kf.P = kf.P.copy()
+    kf.P[0, 0, 0] = np.nan
+    kf.correct(rows, [(0.1, 0.1, 0.1)] * 4, [0.0] * 4, w_xy, w_z)
+    assert np.isnan(kf.x[0][0]) and np.isfinite(kf.x[0][2])
