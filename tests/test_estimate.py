@@ -536,7 +536,8 @@ def test_the_fused_contact_probabilities_are_the_three_steps():
 
 def test_the_filters_solve_is_numpys_and_a_singular_one_still_raises():
     """The filter calls numpy's LAPACK solve without `np.linalg.solve`'s wrapper: the same solutions bit for
-    bit; a singular system (an exactly zero row of A = I + P J) still raises numpy's LinAlgError, and a
+    bit; a singular system (an exactly zero row of A = I + P J) still raises numpy's LinAlgError (after the
+    unchecked solve's RuntimeWarning), and a
     NaN covariance gives what np.linalg.solve gives (NaN, no error)."""
     from dyretkit.estimate import leg_filter
 
@@ -550,7 +551,8 @@ def test_the_filters_solve_is_numpys_and_a_singular_one_still_raises():
     kf = LegFilter()
     kf.P = np.zeros((2, N, N))
     kf.P[:, 1, 1] = -0.25  # P J's row 1 is -e1 (J[1, 1] = 4): A's row 1 is zero
-    with pytest.raises(np.linalg.LinAlgError):
+    # LAPACK's own warning (the unchecked solve's NaN), then numpy's error from the checked one
+    with pytest.warns(RuntimeWarning, match="invalid value"), pytest.raises(np.linalg.LinAlgError):
         kf.correct(rows, rows, [0.0] * 4, w_xy, w_z)
     kf = LegFilter()
     kf.P = kf.P.copy()

@@ -453,7 +453,7 @@ class Estimator:
     # -- output --------------------------------------------------------------------------------------
     def _estimate(self, t_ns: int, Rr: tuple[float, ...], knees: list | None) -> Estimate:
         xl = self.kf.x
-        pxy, pz = self.kf.P.diagonal(0, 1, 2).tolist()  # the diagonals of x-y's 6x6 and z's
+        pxy, pz = self.kf.variances()  # the diagonals of x-y's 6x6 and z's
         pxy_p, pxy_v, pz_p, pz_v = pxy[0], pxy[1], pz[0], pz[1]
         c = self.contacts
         # the floor under the stance feet (the feet's centres are a radius above it)

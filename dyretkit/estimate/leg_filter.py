@@ -63,10 +63,37 @@ class LegFilter:
 
     def __init__(self, p0: float = 1e-4):
         self.x: list[list[float]] = [[0.0, 0.0, 0.0] for _ in range(N)]
-        self.P = np.stack([np.eye(N) * p0, np.eye(N) * p0])
+        # the packed buffer, per covariance: the last solve's [P+ | x's correction] row-major (N rows of N + 2),
+        # then the process noise's five intensities (q_accel and the feet's): the next predict is one product
+        # of it (`_noise_map`)
+        self._packed = np.zeros((2, _PACKED + 5))
+        self._sol = self._packed[:, :_PACKED].reshape(2, N, N + 2)  # a view: the solve writes here
+        self._sol[:, :, :N] = np.eye(N) * p0
+        self._P: np.ndarray | None = None  # P when it is not the packed one (predicted, set, motion capture)
+        self._packed_floats: list[list[float]] | None = None  # the packed buffer as floats, after a solve
         self._F_dt = float("nan")
-        self._FF_T = np.eye(N * N)
+        self._map = np.zeros((_PACKED + 5, N * N))
         self._rhs = _rhs_template()  # [I | g | J], g and J's non-zeros written per update
+
+    @property
+    def P(self) -> np.ndarray:
+        """The covariances (2, N, N): x-y's and z's. After an update a view of the filter's buffer (valid until
+        the next update: copy it to keep it)."""
+        return self._sol[:, :, :N] if self._P is None else self._P
+
+    @P.setter
+    def P(self, value: np.ndarray) -> None:
+        self._P = value
+        self._packed_floats = None
+
+    def variances(self) -> tuple[list[float], list[float]]:
+        """The diagonals of x-y's and z's covariances, as floats (from the last solve's floats when P is its)."""
+        f = self._packed_floats
+        if self._P is None and f is not None:
+            a, b = f
+            return [a[i * (N + 3)] for i in range(N)], [b[i * (N + 3)] for i in range(N)]
+        d = self.P.diagonal(0, 1, 2).tolist()
+        return d[0], d[1]
 
     def predict(self, dt: float, accel, q_accel: float, q_foot) -> None:
         """Constant acceleration over the tick (`accel`, odom x y z); feet stay, with `q_foot` (per foot,
@@ -76,24 +103,17 @@ class LegFilter:
         h = 0.5 * dt * dt
         self.x[0] = [p[0] + dt * v[0] + h * a0, p[1] + dt * v[1] + h * a1, p[2] + dt * v[2] + h * a2]
         self.x[1] = [v[0] + dt * a0, v[1] + dt * a1, v[2] + dt * a2]
-        if dt != self._F_dt:  # F = I + dt e0 e1^T (the tick is nearly always the same)
-            F = np.eye(N)
-            F[0, 1] = dt
-            # F P F^T of the row-major flattened P is (F kron F) vec(P): one product, not two
-            self._FF_T = np.kron(F, F).T.copy()
+        if dt != self._F_dt:  # the tick is nearly always the same
+            self._map = _noise_map(dt)
             self._F_dt = dt
-        P = self.P.reshape(2, N * N) @ self._FF_T
-        # white acceleration noise through the base's two states (the discrete Wiener process model)
-        # and the feet's own: one 6x6 for both covariances (an indexed add costs more than adding zeros)
-        c = q_accel * dt * dt / 2.0
+        if self._P is not None:  # a covariance not in the packed buffer: put it there
+            self._sol[:, :, :N] = self._P
+            self._sol[:, :, N:] = 0.0
         f0, f1, f2, f3 = q_foot
-        P += np.array([q_accel * dt ** 3 / 3.0, c, 0.0, 0.0, 0.0, 0.0,
-                       c, q_accel * dt, 0.0, 0.0, 0.0, 0.0,
-                       0.0, 0.0, f0 * dt, 0.0, 0.0, 0.0,
-                       0.0, 0.0, 0.0, f1 * dt, 0.0, 0.0,
-                       0.0, 0.0, 0.0, 0.0, f2 * dt, 0.0,
-                       0.0, 0.0, 0.0, 0.0, 0.0, f3 * dt])
-        self.P = P.reshape(2, N, N)
+        self._packed[:, _PACKED:] = (q_accel, f0, f1, f2, f3)
+        # F P F^T + Q of the row-major flattened P in one product: (F kron F) vec(P) plus the noise's
+        # intensities times their patterns (the discrete Wiener process model for the base, dt q per foot)
+        self.P = (self._packed @ self._map).reshape(2, N, N)
 
     def update(self, z, r_xy, r_z) -> None:
         """The legs' rows `z` (M rows of x y z: p - f_i, then v per foot, then f_i) with variances per row for
@@ -110,17 +130,24 @@ class LegFilter:
         rhs = self._rhs
         rhs.reshape(-1)[_VARYING] = _information(rel, vel, heights, x, w_xy, w_z)
         # P [I | g | J] = [P | P g | P J] (+ I on the last part: A = I + P J); one solve of A against [P | P g]
+        # into the packed buffer: [P+ | A^-1 P g], read back as floats in one call
         Pr = np.matmul(self.P, rhs)
         Pr += _EYE_J
         A, B = Pr[:, :, N + 2:], Pr[:, :, :N + 2]
-        sol = _gesv(A, B)
-        dxy, dz = sol[:, :, N:].tolist()
-        if not math.isfinite(sum(sum(r) for r in dxy) + sum(r[0] for r in dz)):
-            sol = np.linalg.solve(A, B)  # what numpy's checked solve says of it (a singular A raises)
-            dxy, dz = sol[:, :, N:].tolist()
-        self.P = sol[:, :, :N]
+        _gesv(A, B, out=self._sol)
+        self._P = None
+        f = self._packed_floats = self._packed.tolist()
+        a, b = f
+        dxy = [(a[i * (N + 2) + N], a[i * (N + 2) + N + 1]) for i in range(N)]
+        dz = [b[i * (N + 2) + N] for i in range(N)]
+        if not math.isfinite(sum(d[0] + d[1] for d in dxy) + sum(dz)):
+            self._sol[...] = np.linalg.solve(A, B)  # what numpy's checked solve says of it (a singular A raises)
+            f = self._packed_floats = self._packed.tolist()
+            a, b = f
+            dxy = [(a[i * (N + 2) + N], a[i * (N + 2) + N + 1]) for i in range(N)]
+            dz = [b[i * (N + 2) + N] for i in range(N)]
         for i in range(N):
-            xi, (dx, dy), d = x[i], dxy[i], dz[i][0]
+            xi, (dx, dy), d = x[i], dxy[i], dz[i]
             x[i] = [xi[0] + dx, xi[1] + dy, xi[2] + d]
 
     def position(self, z: np.ndarray, r: float) -> None:
@@ -137,6 +164,24 @@ class LegFilter:
 
 
 _COLS = 2 * N + 2  # [I | g (two columns: x and y for x-y, z and a zero for z) | J]
+_PACKED = N * (N + 2)  # a solve's [P+ | correction], row-major
+
+
+def _noise_map(dt: float) -> np.ndarray:
+    """(_PACKED + 5, N * N): the packed buffer [P | correction | q_accel, q_foot] to vec(F P F^T + Q), F = I +
+    dt e0 e1^T: (F kron F)^T on P's entries (vec(F P F^T) = (F kron F) vec(P), row-major), zero on the
+    correction's, and each noise intensity's pattern: q_accel [[dt^3/3, dt^2/2], [dt^2/2, dt]] on the base,
+    q_foot_i dt on foot i."""
+    F = np.eye(N)
+    F[0, 1] = dt
+    FF_T = np.kron(F, F).T
+    m = np.zeros((_PACKED + 5, N * N))
+    for i in range(N):
+        m[i * (N + 2): i * (N + 2) + N] = FF_T[i * N: i * N + N]
+    m[_PACKED, [0, 1, N, N + 1]] = dt ** 3 / 3.0, dt * dt / 2.0, dt * dt / 2.0, dt
+    for i in range(NF):
+        m[_PACKED + 1 + i, (2 + i) * (N + 1)] = dt
+    return m
 _G = N  # g's first column
 _J = N + 2  # J's first column
 
