@@ -53,6 +53,48 @@ def test_filter_counts_each_kind():
     assert s.counts == {"nonfinite": 1, "joint_limit": 1, "rate_limit": 1}
 
 
+class _NumpySafety(SafetyLayer):
+    """The filter as it was written in numpy before the plain-float clamps, verbatim: the oracle."""
+
+    def filter(self, setpoint: np.ndarray) -> np.ndarray:
+        q = np.array(setpoint, dtype=np.float64, copy=True).reshape(-1)
+        prev = self.previous
+        if not math.isfinite(float(q.sum())):
+            bad = ~np.isfinite(q)
+            if bad.any():
+                self._count("nonfinite", bad)
+                q[bad] = prev[bad] if prev is not None else self.meta.rest_pose[bad]
+        clipped = np.minimum(np.maximum(q, self.lower), self.upper)
+        self._count("joint_limit", clipped != q)
+        q = clipped
+        if prev is not None:
+            step = q - prev
+            limited = np.minimum(np.maximum(step, -self.max_step), self.max_step)
+            self._count("rate_limit", limited != step)
+            q = prev + limited
+        self.previous = q
+        return q.copy()
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.lists(st.one_of(wild, st.sampled_from([0.0, -0.0])), min_size=12, max_size=12), min_size=1,
+                max_size=30), st.booleans())
+def test_the_plain_float_clamps_are_the_numpy_filter(seq, reference):
+    """The filter's clamps in plain floats give the numpy filter's setpoints bit for bit (signed zeros,
+    limits, steps, NaN and infinities held), the same counts and the same events in the same order."""
+    events: tuple[list, list] = ([], [])
+    new = SafetyLayer(PERIOD, META, on_event=lambda k, i: events[0].append((k, i)))
+    old = _NumpySafety(PERIOD, META, on_event=lambda k, i: events[1].append((k, i)))
+    for s in (new, old):
+        s.reset_reference(META.rest_pose if reference else None)
+    for raw in seq:
+        a, b = new.filter(np.array(raw)), old.filter(np.array(raw))
+        assert a.tobytes() == b.tobytes() and new.previous.tobytes() == old.previous.tobytes()
+        a[0] = 99.0  # the caller's copy: the layer's own reference does not move
+        assert new.previous[0] != 99.0
+    assert new.counts == old.counts and new.ticks_clamped == old.ticks_clamped and events[0] == events[1]
+
+
 # commands a high-level controller might send between two ticks: nothing, one, or a burst
 command = st.tuples(st.one_of(st.floats(-0.3, 0.3), wild), st.one_of(st.floats(-1.0, 1.0), wild))
 tick_commands = st.lists(command, min_size=0, max_size=4)

@@ -35,37 +35,61 @@ class SafetyLayer:
         self.ticks_clamped = dict.fromkeys(CLAMP_KINDS, 0)
         self.on_event = on_event
         self.previous: np.ndarray | None = None
+        # the limits and the previous setpoint as floats: the tick's clamps are twelve comparisons each, in
+        # plain floats (a numpy call costs more than its arithmetic here, the more so inside the loop)
+        self._limits = list(zip(self.lower.tolist(), self.upper.tolist(), self.max_step.tolist(), strict=True))
+        self._previous: list[float] | None = None
 
     def reset_reference(self, pose: np.ndarray | None) -> None:
         """Rate-limit the next setpoint against `pose` (the measured pose when nothing was sent yet)."""
         self.previous = None if pose is None else np.clip(np.asarray(pose, dtype=np.float64),
                                                           self.lower, self.upper)
+        self._previous = None if self.previous is None else self.previous.tolist()
 
     def _count(self, kind: str, mask: np.ndarray) -> None:
-        n = int(np.count_nonzero(mask))
-        if n:
-            self.counts[kind] += n
+        self._clamped(kind, np.flatnonzero(mask).tolist())
+
+    def _clamped(self, kind: str, joints: list[int]) -> None:
+        """`joints` (indices, ascending) were clamped this tick by `kind`."""
+        if joints:
+            self.counts[kind] += len(joints)
             self.ticks_clamped[kind] += 1
             if self.on_event is not None:
-                self.on_event("clamp", {"kind": kind, "joints": [self.meta.joints[i] for i in np.flatnonzero(mask)]})
+                self.on_event("clamp", {"kind": kind, "joints": [self.meta.joints[i] for i in joints]})
 
     def filter(self, setpoint: np.ndarray) -> np.ndarray:
         """The setpoint that may leave the runtime this tick."""
         q = np.array(setpoint, dtype=np.float64, copy=True).reshape(-1)
         prev = self.previous
-        if not math.isfinite(float(q.sum())):  # a NaN or inf somewhere (or finite values summing past the range)
+        ql = q.tolist()
+        if not math.isfinite(sum(ql)):  # a NaN or inf somewhere (or finite values summing past the range)
             bad = ~np.isfinite(q)
             if bad.any():
                 self._count("nonfinite", bad)
                 q[bad] = prev[bad] if prev is not None else self.meta.rest_pose[bad]
-        # np.clip's own definition (minimum of maximum) without its wrapper's cost, on finite values
-        clipped = np.minimum(np.maximum(q, self.lower), self.upper)
-        self._count("joint_limit", clipped != q)
-        q = clipped
-        if prev is not None:
-            step = q - prev
-            limited = np.minimum(np.maximum(step, -self.max_step), self.max_step)
-            self._count("rate_limit", limited != step)
-            q = prev + limited
-        self.previous = q
-        return q.copy()
+                ql = q.tolist()
+        # np.clip's definition, np.minimum(np.maximum(q, lower), upper), on finite floats: np.maximum(a, b) is
+        # a if a > b else b, np.minimum(a, b) a if a < b else b (signed zeros included; no NaN gets here)
+        out = []
+        limited: list[int] = []
+        for i, (v, (lo, hi, _step)) in enumerate(zip(ql, self._limits, strict=True)):
+            c = v if v > lo else lo
+            c = c if c < hi else hi
+            if c != v:
+                limited.append(i)
+            out.append(c)
+        self._clamped("joint_limit", limited)
+        last = self._previous
+        if last is not None:
+            rated: list[int] = []
+            for i, (c, p, (_lo, _hi, m)) in enumerate(zip(out, last, self._limits, strict=True)):
+                step = c - p
+                d = step if step > -m else -m
+                d = d if d < m else m
+                if d != step:
+                    rated.append(i)
+                out[i] = p + d
+            self._clamped("rate_limit", rated)
+        self._previous = out
+        self.previous = np.array(out)
+        return np.array(out)
