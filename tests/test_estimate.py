@@ -478,7 +478,7 @@ def test_an_estimates_log_fields_are_its_own_ticks_when_read_later():
     when first read: read ticks later, they are still the values of their own tick, equal to their
     definitions from the filter's state at that tick (R^T diag(P) R, the diagonals, c (1 - c)); a replace
     carries them."""
-    from dyretkit.estimate.estimator import rotation
+    from dyretkit.estimate.estimator import quat_from_rpy, rotation
     from dyretkit.estimate.kinematics import LegKinematics
 
     rest = LegKinematics().meta.rest_pose
@@ -500,6 +500,8 @@ def test_an_estimates_log_fields_are_its_own_ticks_when_read_later():
                 "position": np.array(est.kf.x[0]), "position_cov": np.diag([pxy[0, 0], pxy[0, 0], pz[0, 0]]),
                 "contacts": c, "contacts_var": c * (1.0 - c), "attitude_var": np.array(est.att_var),
                 "angular_velocity": np.array(est.omega)}
+        want_q = quat_from_rpy(e.roll, e.pitch, e.yaw)
+        assert e.quaternion.tobytes() == want_q.tobytes() and e.quaternion_wxyz == want_q.tolist()
         kept.append((e, want))
     for e, want in kept:  # read after the estimator has moved on
         for f, w in want.items():

@@ -146,9 +146,9 @@ def test_the_wrapped_angle_of_one_value_is_the_vectorised_definition():
 
 
 def test_the_fall_rule_of_one_pose_is_the_vectorised_rule():
-    """The runtime's tick asks the fall rule about one pose (plain floats); its verdict is the vectorised
-    rule's (the evaluator's) for every pose, NaN, infinities and values on the limits included."""
-    from dyretkit.robot.fall import KNEE_MIN_HEIGHT_M, MIN_HEIGHT_M, fallen
+    """The runtime's tick asks the fall rule about one pose (plain floats, `fallen_one`); its verdict is the
+    vectorised rule's (the evaluator's) for every pose, NaN, infinities and values on the limits included."""
+    from dyretkit.robot.fall import KNEE_MIN_HEIGHT_M, MIN_HEIGHT_M, fallen, fallen_one
 
     rng = np.random.default_rng(8)
     special = [np.nan, np.inf, -np.inf, MIN_HEIGHT_M, KNEE_MIN_HEIGHT_M, 0.0]
@@ -164,3 +164,5 @@ def test_the_fall_rule_of_one_pose_is_the_vectorised_rule():
             one = fallen(q, h, kn, tilt_limit_rad=tilt)
             batch = fallen(q[None], np.array([h]), None if kn is None else kn[None], tilt_limit_rad=tilt)[0]
             assert bool(one) == bool(batch), (q, h, kn, tilt)
+            floats = fallen_one(q.tolist(), h, None if kn is None else kn.tolist(), tilt)
+            assert type(floats) is bool and floats == bool(batch), (q, h, kn, tilt)

@@ -96,11 +96,16 @@ class Estimate:
 
     @functools.cached_property
     def quaternion(self) -> np.ndarray:
-        """w x y z of base_link in odom, from roll, pitch and yaw (computed once: the fall rule, levelling
-        and the log each ask for it every tick; read-only, as it is shared)."""
-        q = quat_from_rpy(self.roll, self.pitch, self.yaw)
+        """w x y z of base_link in odom, from roll, pitch and yaw (computed once: levelling and the log each
+        ask for it every tick; read-only, as it is shared)."""
+        q = np.array(self.quaternion_wxyz)
         q.flags.writeable = False
         return q
+
+    @functools.cached_property
+    def quaternion_wxyz(self) -> list[float]:
+        """`quaternion` as floats (the fall rule's tick reads these; the same values)."""
+        return quat_wxyz(self.roll, self.pitch, self.yaw)
 
     @property
     def odom_velocity(self) -> np.ndarray:
@@ -170,11 +175,16 @@ def _rot(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
 
 def quat_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """w x y z of Rz(yaw) Ry(pitch) Rx(roll)."""
+    return np.array(quat_wxyz(roll, pitch, yaw))
+
+
+def quat_wxyz(roll: float, pitch: float, yaw: float) -> list[float]:
+    """`quat_from_rpy` as floats."""
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
+    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
 
 
 def roll_pitch_yaw(q: np.ndarray) -> tuple[float, float, float]:
@@ -236,6 +246,7 @@ class Estimator:
         self.roll = self.pitch = self.yaw = 0.0
         self.att_var = [TILT_STD_RAD ** 2, TILT_STD_RAD ** 2, 0.0]  # roll, pitch, yaw variances
         self.bias = np.zeros(3)
+        self._bias_f = [0.0, 0.0, 0.0]  # `bias` as floats (the tick reads these)
         self.bias_var = BIAS_VAR0
         self.omega = [0.0, 0.0, 0.0]  # bias-corrected body rate of the last good sample
         self.yaw_rate = 0.0
@@ -308,7 +319,7 @@ class Estimator:
         if not self.initialised:
             self.yaw = imu_yaw  # odom starts at the IMU's heading
         self._raw_omega = w
-        b = self.bias.tolist()
+        b = self._bias_f
         self.omega = om = [w[0] - b[0], w[1] - b[1], w[2] - b[2]]
         cp = max(math.cos(pitch), 1e-3)
         self.yaw_rate = (math.sin(roll) * om[1] + math.cos(roll) * om[2]) / cp
@@ -336,7 +347,7 @@ class Estimator:
             return
         # two feet down, not four: a robot on a short leg stands on a diagonal pair (the short-leg scenario
         # reads 0.98, 0.23, 0.23, 0.98 at rest); the joints still and 1 g say it does not move
-        f, w, b = self._specific_force, self._raw_omega, self.bias.tolist()
+        f, w, b = self._specific_force, self._raw_omega, self._bias_f
         still = (max(abs(v) for v in qd) < STILL_JOINT_RAD_S and sum(c > STILL_CONTACT for c in self.contacts) >= 2
                  and abs(math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) - GRAVITY) < STILL_ACCEL
                  and max(abs(w[0] - b[0]), abs(w[1] - b[1]), abs(w[2] - b[2])) < 0.1)
@@ -345,6 +356,7 @@ class Estimator:
             return
         k = self.bias_var / (self.bias_var + GYRO_VAR)
         self.bias = self.bias + k * (np.asarray(self._raw_omega) - self.bias)
+        self._bias_f = self.bias.tolist()
         self.bias_var *= 1.0 - k
 
     # -- legs ----------------------------------------------------------------------------------------

@@ -6,6 +6,7 @@ simulated robot all call `fallen`; the thresholds' defaults are defined here onc
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -69,8 +70,15 @@ _COS: dict[float, float] = {}  # np.cos of the tilt limits asked for (a handful)
 
 def _fallen_one(q: list[float], height: float, knees: list[float] | None, tilt_limit_rad: float,
                 min_height_m: float, knee_min_height_m: float) -> np.ndarray:
-    """`fallen` of one pose (the runtime's tick) in plain floats, the same operations and comparisons (x * x
-    is numpy's square, the limit's cosine numpy's), so the same verdict (tests/test_model.py)."""
+    """`fallen` of one pose as `fallen`'s numpy bool."""
+    return np.bool_(fallen_one(q, height, knees, tilt_limit_rad, min_height_m, knee_min_height_m))  # type: ignore[return-value]
+
+
+def fallen_one(q: Sequence[float], height: float, knees: Sequence[float] | None, tilt_limit_rad: float = TILT_LIMIT_RAD,
+               min_height_m: float = MIN_HEIGHT_M, knee_min_height_m: float = KNEE_MIN_HEIGHT_M) -> bool:
+    """`fallen` of one pose (the runtime's tick) in plain floats: the quaternion `q` (w x y z) and the knees
+    as float sequences (knees None: no knee test). The same operations and comparisons (x * x is numpy's
+    square, the limit's cosine numpy's), so the same verdict (tests/test_model.py)."""
     limit = _COS.get(tilt_limit_rad)
     if limit is None:
         limit = _COS[tilt_limit_rad] = float(np.cos(tilt_limit_rad))
@@ -78,4 +86,4 @@ def _fallen_one(q: list[float], height: float, knees: list[float] | None, tilt_l
     out = 1.0 - 2.0 * (x * x + y * y) < limit or height < min_height_m
     if knees is not None:
         out = out or any(k < knee_min_height_m for k in knees)
-    return np.bool_(out)  # type: ignore[return-value]
+    return out

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 from collections import deque
 
+import numpy as np
+
 from dyretkit.estimate import Estimate
 from dyretkit.evaluate.config import EvalConfig
-from dyretkit.robot.fall import fallen, wrap_angle_one
+from dyretkit.robot.fall import fallen_one, wrap_angle_one
 
 
 class Achieved:
@@ -75,6 +77,6 @@ class Achieved:
     def fallen(self, est: Estimate) -> bool:
         """The one fall rule with the evaluator's limits on the estimate: tilt from the IMU, height from the
         leg kinematics, and the knee test on knee heights from the kinematics and that height."""
-        return bool(fallen(est.quaternion, est.height, est.knee_heights,
-                           tilt_limit_rad=self._fall.tilt_limit_rad, min_height_m=self._fall.min_height_m,
-                           knee_min_height_m=self._fall.knee_min_height_m))
+        f = self._fall  # `fallen` of one pose in plain floats (`fall.fallen_one`: the same verdict)
+        return fallen_one(est.quaternion_wxyz, float(est.height), np.asarray(est.knee_heights, np.float64).tolist(),
+                          f.tilt_limit_rad, f.min_height_m, f.knee_min_height_m)
