@@ -474,10 +474,10 @@ def test_an_estimates_arrays_are_read_only_and_separate():
 # -- the cost passes' fast paths against their definitions ----------------------------------------------
 
 def test_an_estimates_log_fields_are_its_own_ticks_when_read_later():
-    """The estimator's `Estimate` builds its covariances, position and contacts (what only the log reads)
-    when first read: read ticks later, they are still the values of their own tick, equal to their
-    definitions from the filter's state at that tick (R^T diag(P) R, the diagonals, c (1 - c)); a replace
-    carries them."""
+    """The estimator's `Estimate` builds its arrays (covariances, position, contacts, velocity and knees:
+    the tick reads the last two as floats) when first read: read ticks later, they are still the values of
+    their own tick, equal to their definitions from the filter's state at that tick (R^T v, R^T diag(P) R,
+    the diagonals, c (1 - c)) and to its floats; a replace carries them."""
     from dyretkit.estimate.estimator import quat_from_rpy, rotation
     from dyretkit.estimate.kinematics import LegKinematics
 
@@ -499,19 +499,23 @@ def test_an_estimates_log_fields_are_its_own_ticks_when_read_later():
         want = {"velocity_cov": R.T @ np.diag([pxy[1, 1], pxy[1, 1], pz[1, 1]]) @ R,
                 "position": np.array(est.kf.x[0]), "position_cov": np.diag([pxy[0, 0], pxy[0, 0], pz[0, 0]]),
                 "contacts": c, "contacts_var": c * (1.0 - c), "attitude_var": np.array(est.att_var),
-                "angular_velocity": np.array(est.omega)}
+                "angular_velocity": np.array(est.omega), "velocity": R.T @ np.array(est.kf.x[1]),
+                "knee_heights": np.array(e.knee_floats())}
+        assert len(e.knee_floats()) == 4 and len(e.velocity_floats()) == 3
         want_q = quat_from_rpy(e.roll, e.pitch, e.yaw)
         assert e.quaternion.tobytes() == want_q.tobytes() and e.quaternion_wxyz == want_q.tolist()
         kept.append((e, want))
     for e, want in kept:  # read after the estimator has moved on
         for f, w in want.items():
             got = getattr(e, f)
-            if f == "velocity_cov":
-                np.testing.assert_allclose(got, w, rtol=0, atol=1e-15 * float(np.max(np.abs(w))))
+            if f in ("velocity_cov", "velocity"):
+                np.testing.assert_allclose(got, w, rtol=0, atol=2e-16 * float(np.max(np.abs(w))) * 4)
             else:
                 assert got.tobytes() == w.tobytes(), f
+        assert e.velocity.tolist() == e.velocity_floats() and e.knee_heights.tolist() == e.knee_floats()
         copy = dataclasses.replace(e)
         assert all(getattr(copy, f).tobytes() == getattr(e, f).tobytes() for f in want)
+        assert copy.velocity_floats() == e.velocity_floats() and copy.forward_speed == e.forward_speed
     fresh = est.last
     assert fresh is not None and fresh.position.tobytes() == np.array(est.kf.x[0]).tobytes()
 

@@ -107,6 +107,14 @@ class Estimate:
         """`quaternion` as floats (the fall rule's tick reads these; the same values)."""
         return quat_wxyz(self.roll, self.pitch, self.yaw)
 
+    def velocity_floats(self) -> list[float]:
+        """`velocity` as floats (the tick's forward speed reads these)."""
+        return np.asarray(self.velocity, dtype=np.float64).tolist()
+
+    def knee_floats(self) -> list[float]:
+        """`knee_heights` as floats (the tick's fall rule reads these)."""
+        return np.asarray(self.knee_heights, dtype=np.float64).tolist()
+
     @property
     def odom_velocity(self) -> np.ndarray:
         """(3,) m/s in the odom frame."""
@@ -116,39 +124,48 @@ class Estimate:
     def forward_speed(self) -> float:
         """Speed along the heading in the floor's plane: the evaluator's speed descriptor, per tick (the odom
         velocity's first two rows in plain floats)."""
-        v0, v1, v2 = np.asarray(self.velocity, dtype=np.float64).tolist()
+        v0, v1, v2 = self.velocity_floats()
         r = _rot(self.roll, self.pitch, self.yaw)
         return ((r[0] * v0 + r[1] * v1 + r[2] * v2) * math.cos(self.yaw)
                 + (r[3] * v0 + r[4] * v1 + r[5] * v2) * math.sin(self.yaw))
 
 
-_COLD = frozenset(("velocity_cov", "angular_velocity", "attitude_var", "position", "position_cov", "contacts",
-                   "contacts_var"))
+_ARRAYS = frozenset(("velocity", "velocity_cov", "angular_velocity", "attitude_var", "position", "position_cov",
+                     "contacts", "contacts_var", "knee_heights"))
 
 
 class _TickEstimate(Estimate):
-    """The estimator's `Estimate`: the fields a tick reads are set when it is made, the others (`_COLD`: the
-    covariances, position, contacts, which only the log reads) computed from the kept inputs when one of them
-    is first read, all at once, as views of one read-only array. A run without a log never builds them.
-    Made by `Estimator._estimate` without `__init__`; `dataclasses.replace` builds a whole one."""
+    """The estimator's `Estimate`: its floats are set when it is made, its arrays (`_ARRAYS`) computed from
+    the kept values when one of them is first read, all at once, as read-only views of one array. A tick
+    reads the velocity and the knees as floats (`velocity_floats`, `knee_floats`: the forward speed, the fall
+    rule), so a run without a log builds no array. Made by `Estimator._estimate` without `__init__`;
+    `dataclasses.replace` builds a whole one."""
 
     def __getattr__(self, name: str):
         d = self.__dict__
-        if name not in _COLD or "_cold" not in d:
+        if name not in _ARRAYS or "_cold" not in d:
             raise AttributeError(name)
         pxy_v, dv, u0, u1, u2, om, a0, a1, a2, x, pxy_p, pz_p, c = d.pop("_cold")
         # R^T diag(a, a, b) R, R's rows orthonormal: a I + (b - a) u u^T with u R's last row
-        cold = np.array([pxy_v + dv * u0 * u0, dv * u0 * u1, dv * u0 * u2,
-                         dv * u1 * u0, pxy_v + dv * u1 * u1, dv * u1 * u2,
-                         dv * u2 * u0, dv * u2 * u1, pxy_v + dv * u2 * u2,
-                         om[0], om[1], om[2], a0, a1, a2, x[0], x[1], x[2],
-                         pxy_p, 0.0, 0.0, 0.0, pxy_p, 0.0, 0.0, 0.0, pz_p,
-                         *c, *[v * (1.0 - v) for v in c]])
-        cold.flags.writeable = False
-        d.update(velocity_cov=cold[0:9].reshape(3, 3), angular_velocity=cold[9:12], attitude_var=cold[12:15],
-                 position=cold[15:18], position_cov=cold[18:27].reshape(3, 3), contacts=cold[27:31],
-                 contacts_var=cold[31:35])
+        a = np.array([*d["_v"], pxy_v + dv * u0 * u0, dv * u0 * u1, dv * u0 * u2,
+                      dv * u1 * u0, pxy_v + dv * u1 * u1, dv * u1 * u2,
+                      dv * u2 * u0, dv * u2 * u1, pxy_v + dv * u2 * u2,
+                      om[0], om[1], om[2], a0, a1, a2, x[0], x[1], x[2],
+                      pxy_p, 0.0, 0.0, 0.0, pxy_p, 0.0, 0.0, 0.0, pz_p,
+                      *c, *[v * (1.0 - v) for v in c], *d["_knees"]])
+        a.flags.writeable = False
+        d.update(velocity=a[0:3], velocity_cov=a[3:12].reshape(3, 3), angular_velocity=a[12:15],
+                 attitude_var=a[15:18], position=a[18:21], position_cov=a[21:30].reshape(3, 3),
+                 contacts=a[30:34], contacts_var=a[34:38], knee_heights=a[38:42])
         return d[name]
+
+    def velocity_floats(self) -> list[float]:
+        v = self.__dict__.get("_v")
+        return list(v) if v is not None else super().velocity_floats()
+
+    def knee_floats(self) -> list[float]:
+        k = self.__dict__.get("_knees")
+        return list(k) if k is not None else super().knee_floats()
 
 
 def _odometry_covariance(linear: np.ndarray, angular: list[float]) -> np.ndarray:
@@ -482,20 +499,17 @@ class Estimator:
         v0, v1, v2 = xl[1]
         d = pz_v - pxy_v  # velocity_cov's: R^T diag(a, a, b) R = a I + (b - a) u u^T (`_TickEstimate`)
         age = self.imu.age_s(t_ns)
-        # velocity and the knees (what a tick reads: the speed, the fall rule) are views of one array made
-        # from one list, read-only (a write raises, never changes another field); the rest (covariances,
-        # position, contacts: what the log reads) when first read (`_TickEstimate`)
+        # the estimate's floats now, its arrays (covariances, position, contacts: what the log reads) when
+        # first read (`_TickEstimate`), from these values (the estimator's lists change after this tick)
         av = self.att_var
-        hot = np.array([r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2,
-                        *[height + (k[0] * u0 + k[1] * u1 + k[2] * u2) for k in kb]])
-        hot.flags.writeable = False
         e = _TickEstimate.__new__(_TickEstimate)
         e.__dict__.update(
-            t_ns=t_ns, velocity=hot[0:3], yaw_rate=float(self.yaw_rate), yaw_rate_var=GYRO_VAR + self.bias_var,
+            t_ns=t_ns, yaw_rate=float(self.yaw_rate), yaw_rate_var=GYRO_VAR + self.bias_var,
             roll=self.roll, pitch=self.pitch, yaw=self.yaw, height=height, height_var=pz_p + wvar,
-            knee_heights=hot[3:7], imu_ok=age is not None and age <= STALE_S,
-            valid=age is not None and age <= LOST_S, counts=self.imu.counts,
-            # the inputs of the rest, as values (the estimator's lists change after this tick)
+            imu_ok=age is not None and age <= STALE_S, valid=age is not None and age <= LOST_S,
+            counts=self.imu.counts,
+            _v=(r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2),
+            _knees=tuple([height + (k[0] * u0 + k[1] * u1 + k[2] * u2) for k in kb]),
             _cold=(pxy_v, d, u0, u1, u2, tuple(self.omega), av[0], av[1], av[2], tuple(xl[0]), pxy_p, pz_p,
                    tuple(c)))
         return e

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 from collections import deque
 
-import numpy as np
-
 from dyretkit.estimate import Estimate
 from dyretkit.evaluate.config import EvalConfig
 from dyretkit.robot.fall import fallen_one, wrap_angle_one
@@ -78,5 +76,5 @@ class Achieved:
         """The one fall rule with the evaluator's limits on the estimate: tilt from the IMU, height from the
         leg kinematics, and the knee test on knee heights from the kinematics and that height."""
         f = self._fall  # `fallen` of one pose in plain floats (`fall.fallen_one`: the same verdict)
-        return fallen_one(est.quaternion_wxyz, float(est.height), np.asarray(est.knee_heights, np.float64).tolist(),
-                          f.tilt_limit_rad, f.min_height_m, f.knee_min_height_m)
+        return fallen_one(est.quaternion_wxyz, float(est.height), est.knee_floats(), f.tilt_limit_rad,
+                          f.min_height_m, f.knee_min_height_m)
