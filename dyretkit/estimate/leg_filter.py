@@ -74,11 +74,17 @@ class LegFilter:
         self._F_dt = float("nan")
         self._map = np.zeros((_PACKED + 5, N * N))
         self._rhs = _rhs_template()  # [I | g | J], g and J's non-zeros written per update
+        self._rhs_flat = self._rhs.reshape(-1)
+        # the products' buffers and their views, made once: a tick allocates and slices nothing
+        self._Pm_flat = np.zeros((2, N * N))
+        self._Pm = self._Pm_flat.reshape(2, N, N)  # the predicted covariances
+        self._Pr = np.zeros((2, N, _COLS))  # P [I | g | J] + [0 | 0 | I]
+        self._A, self._B = self._Pr[:, :, N + 2:], self._Pr[:, :, :N + 2]
 
     @property
     def P(self) -> np.ndarray:
-        """The covariances (2, N, N): x-y's and z's. After an update a view of the filter's buffer (valid until
-        the next update: copy it to keep it)."""
+        """The covariances (2, N, N): x-y's and z's. After a predict or an update a view of one of the filter's
+        buffers, valid until the next of either: copy it to keep it."""
         return self._sol[:, :, :N] if self._P is None else self._P
 
     @P.setter
@@ -113,7 +119,8 @@ class LegFilter:
         self._packed[:, _PACKED:] = (q_accel, f0, f1, f2, f3)
         # F P F^T + Q of the row-major flattened P in one product: (F kron F) vec(P) plus the noise's
         # intensities times their patterns (the discrete Wiener process model for the base, dt q per foot)
-        self.P = (self._packed @ self._map).reshape(2, N, N)
+        np.matmul(self._packed, self._map, out=self._Pm_flat)
+        self.P = self._Pm
 
     def update(self, z, r_xy, r_z) -> None:
         """The legs' rows `z` (M rows of x y z: p - f_i, then v per foot, then f_i) with variances per row for
@@ -127,13 +134,12 @@ class LegFilter:
         the weights of these rows for x-y (`w_xy`: 4 positions, 4 velocities) and z (`w_z`: 4 positions, 4
         velocities, 4 heights)."""
         x = self.x
-        rhs = self._rhs
-        rhs.reshape(-1)[_VARYING] = _information(rel, vel, heights, x, w_xy, w_z)
+        self._rhs_flat[_VARYING] = _information(rel, vel, heights, x, w_xy, w_z)
         # P [I | g | J] = [P | P g | P J] (+ I on the last part: A = I + P J); one solve of A against [P | P g]
         # into the packed buffer: [P+ | A^-1 P g], read back as floats in one call
-        Pr = np.matmul(self.P, rhs)
+        Pr = np.matmul(self.P, self._rhs, out=self._Pr)
         Pr += _EYE_J
-        A, B = Pr[:, :, N + 2:], Pr[:, :, :N + 2]
+        A, B = self._A, self._B
         _gesv(A, B, out=self._sol)
         self._P = None
         f = self._packed_floats = self._packed.tolist()
