@@ -100,8 +100,11 @@ class ImuCheck:
             self.on_event(kind, info)
 
 
+_F64 = np.dtype(np.float64)  # one object: `is` is its test (a byte-swapped float64 is converted)
+
+
 def float_list(v) -> list:
     """A sample's vector as a list of floats (a 1-D float64 array, the buses' own, converted in one call);
     anything not one-dimensional gives a list of its rows, which the length checks refuse."""
-    a = v if type(v) is np.ndarray and v.dtype == np.float64 else np.asarray(v, dtype=np.float64)
+    a = v if type(v) is np.ndarray and v.dtype is _F64 else np.asarray(v, dtype=np.float64)
     return a.tolist() if a.ndim == 1 else [a.tolist()]
