@@ -565,3 +565,46 @@ def test_the_filters_solve_is_numpys_and_a_singular_one_still_raises():
     kf.P[0, 0, 0] = np.nan
     kf.correct(rows, [(0.1, 0.1, 0.1)] * 4, [0.0] * 4, w_xy, w_z)
     assert np.isnan(kf.x[0][0]) and np.isfinite(kf.x[0][2])
+
+
+def test_a_run_without_a_log_builds_no_odometry_and_a_logged_one_does(monkeypatch):
+    """With no recorder the tick builds nothing only a log takes (`/odom`'s covariances, the estimate's arrays);
+    a recorder gets its odometry, joint states and bus health every tick as before."""
+    from dyretkit.estimate import estimator
+    from dyretkit.record.null import NullRecorder
+
+    built = []
+    real = estimator.Estimate.pose_covariance
+    monkeypatch.setattr(estimator.Estimate, "pose_covariance", lambda self: built.append(1) or real(self))
+
+    class Log(NullRecorder):
+        def __init__(self):
+            self.calls: dict[str, int] = {}
+
+        def _seen(self, name):
+            self.calls[name] = self.calls.get(name, 0) + 1
+
+        def odom(self, t_ns, *args):
+            assert args[0].shape == (3,) and args[4].shape == (6, 6)
+            self._seen("odom")
+
+        def joint_state(self, t_ns, state):
+            self._seen("joint_state")
+
+        def bus_health(self, t_ns, health):
+            self._seen("bus_health")
+
+    lib = load_library(default_library_dir())
+    for recorder in (None, Log()):
+        built.clear()
+        rt = Runtime(lib, LoopbackBus(seed=1), RuntimeConfig(), recorder=recorder)
+        with rt:
+            rt.command(0.05, 0.0)
+            rt.spin(0.3)
+        assert rt.estimate is not None
+        if recorder is None:
+            assert built == [] and "_cold" in rt.estimate.__dict__  # nothing read its arrays
+        else:
+            ticks = len(built)
+            assert ticks >= 30 and recorder.calls["odom"] == ticks and recorder.calls["joint_state"] >= ticks
+            assert recorder.calls["bus_health"] >= 30

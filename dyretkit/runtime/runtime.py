@@ -63,7 +63,8 @@ class Runtime:
         self.recorder = GuardedRecorder(recorder if recorder is not None else NullRecorder(),
                                         self._logging_stopped)
         self.on_notice = on_notice
-        # a recorder that writes something (the report's accounts take no odometry): else `/odom` is not built
+        # a recorder that writes something: else the tick builds only what the report's accounts take (no
+        # joint states, odometry, achieved measure or bus health: ReportSink keeps none of them)
         self._logs = type(self.recorder.inner) is not NullRecorder
         c = self.cfg
         self.selector = Selector(library, c.tie_tolerance, c.hysteresis, c.reach_radius, c.neighbours)
@@ -372,7 +373,8 @@ class Runtime:
                 self._fault("non-finite joint state from the bus")
         if self.sm.armed:
             # the bus's own diagnosis first: it says more than "no joint state" (e.g. no firmware at all)
-            self.recorder.bus_health(t_ns, health)  # for the log's /diagnostics
+            if self._logs:
+                self.recorder.bus_health(t_ns, health)  # for the log's /diagnostics
             if not health.ok:
                 self._fault("bus unhealthy: " + "; ".join(health.faults))
         if self.sm.armed:
@@ -725,13 +727,14 @@ class Runtime:
 
     def _record(self, t_ns: int, sp: np.ndarray, js: JointState | None, est: Estimate | None) -> None:
         rec = self._records
-        rec.setpoints(t_ns, sp)
+        rec.setpoints(t_ns, sp)  # the report's segments take these
+        if not self._logs or self.recorder.error is not None:  # the rest only a log takes: nothing to build
+            return
         if js is not None:
             rec.joint_state(t_ns, js)
         if est is not None:
-            if self._logs and self.recorder.error is None:  # the covariances are built for a log only
-                rec.odom(t_ns, est.position, est.quaternion, est.velocity, est.angular_velocity,
-                         est.pose_covariance(), est.twist_covariance())
+            rec.odom(t_ns, est.position, est.quaternion, est.velocity, est.angular_velocity,
+                     est.pose_covariance(), est.twist_covariance())
             if self.achieved.valid and est.valid:
                 rec.achieved(t_ns, self.achieved.mean_speed, self.achieved.mean_turn_rate)
 
