@@ -154,6 +154,42 @@ def test_the_mix_in_plain_floats_is_the_mix_of_the_sources_arrays():
             assert same(g.output(), by_arrays(g))
 
 
+def test_the_gait_clock_after_an_output_is_the_clock_read_afresh():
+    """`advance` right after `output` takes the periods that output's reading of the parameters gave; the
+    clock is the one that reads every primitive's period afresh, bit for bit, through fades of three
+    sources, poses, levelled offsets and bad periods (NaN, infinite, zero, subnormal: the same error)."""
+    import warnings
+
+    from dyretkit.runtime.setpoints import pose_source
+
+    rng = np.random.default_rng(5)
+    special = [np.nan, np.inf, 0.0, -0.0, 5e-324, 1e300]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for k in range(200):
+            prims = [_prim(j, 0, 0, amp=0.1, period=float(rng.uniform(0.5, 2))) for j in range(3)]
+            if k % 3 == 0:
+                prims[k % 3].params[4, rng.integers(12)] = special[k % len(special)]
+            offset = None if k % 2 else rng.normal(size=12) * 0.01
+            start = rng.normal(size=12)
+            read, fresh = GaitGenerator(pose_source(start, "measured")), GaitGenerator(pose_source(start, "m"))
+            for p in prims:
+                for g in (read, fresh):
+                    g.fade_to(primitive_source(p, offset), 0.2)
+                for _ in range(int(rng.integers(1, 12))):
+                    read.output()  # `fresh` is never output: its clock reads the periods itself
+                    outcome = []
+                    for g in (read, fresh):
+                        try:
+                            g.advance(0.01)
+                            outcome.append(g.phase)
+                        except (ArithmeticError, ZeroDivisionError) as exc:
+                            outcome.append(type(exc))
+                            g.phase = 0.25
+                    assert outcome[0] == outcome[1] or (outcome[0] != outcome[0] and outcome[1] != outcome[1])
+                    assert read.phase == fresh.phase
+
+
 def test_start_ramps_from_measured_pose_and_stop_ramps_to_rest():
     import mujoco
 

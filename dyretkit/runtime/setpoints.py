@@ -54,19 +54,27 @@ class Source:
         """`at` as plain floats, the same operations (the tick's mix is summed in floats: on 12 joints
         numpy's per-call overhead is most of the cost). The period and the spline come from one reading
         of the primitive's parameters, every call (`period`)."""
+        return self.read(phase)[0]
+
+    def read(self, phase: float) -> tuple[list[float], float | None | bool]:
+        """`values`, and the `period` that reading gave (`period`'s value; False where the reading did not
+        give it: read it afresh)."""
         p = self.primitive
         if p is None:
             assert self.pose is not None, "a Source holds a primitive or a pose"
-            return self.pose.tolist()
+            return self.pose.tolist(), None
         params = p.params
         if not (type(params) is np.ndarray and params.dtype == np.float64 and params.shape == (5, params.shape[-1])):
-            return self.at(phase).tolist()  # not one float64 parameter set: the vectorised path's handling
+            return self.at(phase).tolist(), False  # not one float64 parameter set: the vectorised path's handling
         rows = params.tolist()
+        period = row_max(rows[PERIOD])
         try:
-            out = one_of_rows(rows, phase * row_max(rows[PERIOD]))
+            out = one_of_rows(rows, phase * period)
         except ZeroDivisionError:  # a zero period: numpy's inf/nan
-            return self.at(phase).tolist()
-        return out if self.offset is None else [a + b for a, b in zip(out, self.offset.tolist(), strict=True)]
+            return self.at(phase).tolist(), False
+        if self.offset is not None:
+            out = [a + b for a, b in zip(out, self.offset.tolist(), strict=True)]
+        return out, period
 
 
 def library_period_s(primitives) -> float:
@@ -109,6 +117,7 @@ class GaitGenerator:
         self._to: Source = start
         self._alpha = 1.0  # fade progress 0 -> 1
         self._rate = 0.0  # alpha per second
+        self._read: tuple | None = None  # the last output's phase, fade, sources and the periods it read
 
     # -- the mix -----------------------------------------------------------------------------------------
     def weights(self) -> list[tuple[float, Source]]:
@@ -150,18 +159,32 @@ class GaitGenerator:
     def output(self) -> np.ndarray:
         """The mix at the current phase; summed in the mix's order, so a run is bit-identical (in plain
         floats: the same products and sums as numpy's on the sources' arrays)."""
-        (w0, s0), *rest = self.weights()  # never empty: the target is always in the mix
+        mix = self.weights()  # never empty: the target is always in the mix
         phase = self.phase
-        out = [w0 * v for v in s0.values(phase)]
+        (w0, s0), *rest = mix
+        v, p = s0.read(phase)
+        periods = [p]
+        out = [w0 * a for a in v]
         for w, s in rest:
-            out = [a + w * b for a, b in zip(out, s.values(phase), strict=True)]
+            v, p = s.read(phase)
+            periods.append(p)
+            out = [a + w * b for a, b in zip(out, v, strict=True)]
+        # the periods this reading gave, for this tick's `advance` (the same values `period` reads)
+        self._read = (phase, self._alpha, [s for _, s in mix], periods)
         return np.array(out)
 
     def period(self) -> float:
-        """The clock's period now: the weighted period of the gait sources (nominal if only poses)."""
+        """The clock's period now: the weighted period of the gait sources (nominal if only poses). Right
+        after `output`, at its phase and mix, the periods its reading of the parameters gave."""
+        mix = self.weights()
+        read = self._read
+        cached = None
+        if read is not None and read[0] == self.phase and read[1] == self._alpha and len(read[2]) == len(mix) \
+                and all(a is b for a, (_, b) in zip(read[2], mix, strict=True)):
+            cached = read[3]
         num = den = 0.0
-        for w, s in self.weights():
-            p = s.period
+        for k, (w, s) in enumerate(mix):
+            p = cached[k] if cached is not None and cached[k] is not False else s.period
             if p is not None:
                 num += w * p
                 den += w
@@ -171,6 +194,7 @@ class GaitGenerator:
         """Move the shared phase by `dt` seconds at the mix's weighted period and the fade by its rate; a
         period that makes the phase non-finite raises instead of sending NaN setpoints."""
         period = self.period()
+        self._read = None
         phase = (self.phase + dt / period) % 1.0  # a zero period raises ZeroDivisionError here
         if not math.isfinite(phase):  # a subnormal period: NaN phase, every setpoint NaN from now on
             raise ArithmeticError(f"gait clock is not finite (period {period!r} s)")
