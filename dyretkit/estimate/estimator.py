@@ -365,7 +365,9 @@ class Estimator:
         # two feet down, not four: a robot on a short leg stands on a diagonal pair (the short-leg scenario
         # reads 0.98, 0.23, 0.23, 0.98 at rest); the joints still and 1 g say it does not move
         f, w, b = self._specific_force, self._raw_omega, self._bias_f
-        still = (max(abs(v) for v in qd) < STILL_JOINT_RAD_S and sum(c > STILL_CONTACT for c in self.contacts) >= 2
+        # every |qd| below the limit: the largest below it and the smallest above minus it (qd is finite here)
+        still = (max(qd) < STILL_JOINT_RAD_S and min(qd) > -STILL_JOINT_RAD_S
+                 and sum(c > STILL_CONTACT for c in self.contacts) >= 2
                  and abs(math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) - GRAVITY) < STILL_ACCEL
                  and max(abs(w[0] - b[0]), abs(w[1] - b[1]), abs(w[2] - b[2])) < 0.1)
         self.still_ticks = self.still_ticks + 1 if still else 0
