@@ -503,7 +503,7 @@ def test_an_estimates_log_fields_are_its_own_ticks_when_read_later():
                 "knee_heights": np.array(e.knee_floats())}
         assert len(e.knee_floats()) == 4 and len(e.velocity_floats()) == 3
         want_q = quat_from_rpy(e.roll, e.pitch, e.yaw)
-        assert e.quaternion.tobytes() == want_q.tobytes() and e.quaternion_wxyz == want_q.tolist()
+        assert e.quaternion.tobytes() == want_q.tobytes() and list(e.quaternion_wxyz) == want_q.tolist()
         kept.append((e, want))
     for e, want in kept:  # read after the estimator has moved on
         for f, w in want.items():

@@ -103,9 +103,9 @@ class Estimate:
         return q
 
     @functools.cached_property
-    def quaternion_wxyz(self) -> list[float]:
+    def quaternion_wxyz(self) -> tuple[float, ...]:
         """`quaternion` as floats (the fall rule's tick reads these; the same values)."""
-        return quat_wxyz(self.roll, self.pitch, self.yaw)
+        return tuple(quat_wxyz(self.roll, self.pitch, self.yaw))
 
     def velocity_floats(self) -> list[float]:
         """`velocity` as floats (the tick's forward speed reads these)."""

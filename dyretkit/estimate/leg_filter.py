@@ -45,7 +45,6 @@ def measurement_matrix() -> np.ndarray:
 
 
 H = measurement_matrix()
-_EYE = np.eye(N)
 
 
 class LegFilter:
@@ -188,6 +187,8 @@ def _noise_map(dt: float) -> np.ndarray:
     for i in range(NF):
         m[_PACKED + 1 + i, (2 + i) * (N + 1)] = dt
     return m
+
+
 _G = N  # g's first column
 _J = N + 2  # J's first column
 
