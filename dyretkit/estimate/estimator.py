@@ -102,10 +102,15 @@ class Estimate:
         q.flags.writeable = False
         return q
 
-    @functools.cached_property
+    @property
     def quaternion_wxyz(self) -> tuple[float, ...]:
-        """`quaternion` as floats (the fall rule's tick reads these; the same values)."""
-        return tuple(quat_wxyz(self.roll, self.pitch, self.yaw))
+        """`quaternion` as floats (the fall rule's tick reads these; the same values), computed once (kept
+        in the instance: a cached_property's lock costs more than the arithmetic here)."""
+        d = self.__dict__
+        q = d.get("_quaternion_wxyz")
+        if q is None:
+            q = d["_quaternion_wxyz"] = tuple(quat_wxyz(self.roll, self.pitch, self.yaw))
+        return q
 
     def velocity_floats(self) -> list[float]:
         """`velocity` as floats (the tick's forward speed reads these)."""
