@@ -14,16 +14,17 @@ _Q_FLAT = np.array([0, 1, N, N + 1] + [(2 + i) * (N + 1) for i in range(NF)])
 
 
 class ReferenceLegFilter(LegFilter):
-    """`LegFilter` with predict and update computed as before the cost pass (its state, start and mocap
-    `position` were not changed by that pass, so they are the live filter's own)."""
+    """`LegFilter` with predict and update (`correct`) computed as before the cost passes (its start and mocap
+    `position` are the live filter's own)."""
 
     def predict(self, dt: float, accel, q_accel: float, q_foot) -> None:
-        x = self.x
+        x = np.array(self.x)  # the live filter keeps its state in plain floats
         (p0, p1, p2), (v0, v1, v2) = x[:2].tolist()
         a0, a1, a2 = (float(v) for v in accel)
         h = 0.5 * dt * dt
         x[:2] = ((p0 + dt * v0 + h * a0, p1 + dt * v1 + h * a1, p2 + dt * v2 + h * a2),
                  (v0 + dt * a0, v1 + dt * a1, v2 + dt * a2))
+        self.x = x.tolist()
         F = np.eye(N)
         F[0, 1] = dt
         P = F @ self.P @ F.T
@@ -32,17 +33,21 @@ class ReferenceLegFilter(LegFilter):
                                             *(float(v) * dt for v in q_foot)]
         self.P = P
 
-    def update(self, z, r_xy, r_z) -> None:
-        rinv = np.array([[1.0 / float(r) for r in r_xy[:2 * NF]] + [0.0] * NF,
-                         [1.0 / float(r) for r in r_z]])
+    def correct(self, rel, vel, heights, w_xy, w_z) -> None:
+        # the live filter's `update` hands its rows' weights (inverse variances) to `correct`, as the
+        # estimator does
+        rinv = np.array([[float(w) for w in w_xy] + [0.0] * NF, [float(w) for w in w_z]])
+        z = np.array([*(list(r) for r in rel), *(list(v) for v in vel), *([0.0, 0.0, h] for h in heights)],
+                     dtype=np.float64)
         HtR = H.T * rinv[:, None, :]
         info = HtR @ H
-        g = HtR @ np.asarray(z, dtype=np.float64)
+        g = HtR @ z
         Y = np.linalg.inv(self.P)
-        b = Y @ self.x + g
+        b = Y @ np.array(self.x) + g
         Y += info
         P = np.linalg.inv(Y)
         xb = P @ b
-        self.x[:, :2] = xb[0, :, :2]
-        self.x[:, 2] = xb[1, :, 2]
+        x = xb[0].copy()
+        x[:, 2] = xb[1, :, 2]
+        self.x = x.tolist()
         self.P = P

@@ -67,7 +67,7 @@ def test_the_per_axis_filter_is_the_18_state_filter():
         K = full_P @ H3.T @ np.linalg.inv(S)
         full_x = full_x + K @ (z3 - H3 @ full_x)
         full_P = (np.eye(3 * N) - K @ H3) @ full_P
-    np.testing.assert_allclose(kf.x.reshape(-1), full_x, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(np.reshape(kf.x, -1), full_x, rtol=1e-6, atol=1e-8)
     np.testing.assert_allclose(kf.P[0], full_P[0::3, 0::3], rtol=1e-5, atol=1e-10)
     np.testing.assert_allclose(kf.P[1], full_P[2::3, 2::3], rtol=1e-5, atol=1e-10)
 
@@ -469,3 +469,144 @@ def test_an_estimates_arrays_are_read_only_and_separate():
         with pytest.raises(ValueError):
             a[(0,) * a.ndim] = 123.0
     assert all(np.array_equal(getattr(e, f), before[f]) for f in shapes)
+
+
+# -- the cost passes' fast paths against their definitions ----------------------------------------------
+
+def test_an_estimates_log_fields_are_its_own_ticks_when_read_later():
+    """The estimator's `Estimate` builds its arrays (covariances, position, contacts, velocity and knees:
+    the tick reads the last two as floats) when first read: read ticks later, they are still the values of
+    their own tick, equal to their definitions from the filter's state at that tick (R^T v, R^T diag(P) R,
+    the diagonals, c (1 - c)) and to its floats; a replace carries them."""
+    from dyretkit.estimate.estimator import quat_from_rpy, rotation
+    from dyretkit.estimate.kinematics import LegKinematics
+
+    rest = LegKinematics().meta.rest_pose
+    rng = np.random.default_rng(13)
+    est = Estimator()
+    kept = []
+    for k in range(40):
+        q = rest + rng.normal(size=12) * 0.02
+        js = JointState(k * 10_000_000, q, rng.normal(size=12) * 0.1, rng.normal(size=12))
+        quat = np.array([1.0, 0.02 * np.sin(k), 0.01, 0.0])
+        imu = ImuSample(k * 10_000_000, quat / np.linalg.norm(quat), rng.normal(size=3) * 0.1,
+                        np.array([0.1, 0.0, 9.81]) + rng.normal(size=3) * 0.2)
+        e = est.update(k * 10_000_000, 0.01, js, imu, None, q)
+        assert e is not None
+        R = rotation(e.roll, e.pitch, e.yaw)
+        pxy, pz = est.kf.P[0].copy(), est.kf.P[1].copy()
+        c = np.array(est.contacts)
+        want = {"velocity_cov": R.T @ np.diag([pxy[1, 1], pxy[1, 1], pz[1, 1]]) @ R,
+                "position": np.array(est.kf.x[0]), "position_cov": np.diag([pxy[0, 0], pxy[0, 0], pz[0, 0]]),
+                "contacts": c, "contacts_var": c * (1.0 - c), "attitude_var": np.array(est.att_var),
+                "angular_velocity": np.array(est.omega), "velocity": R.T @ np.array(est.kf.x[1]),
+                "knee_heights": np.array(e.knee_floats())}
+        assert len(e.knee_floats()) == 4 and len(e.velocity_floats()) == 3
+        want_q = quat_from_rpy(e.roll, e.pitch, e.yaw)
+        assert e.quaternion.tobytes() == want_q.tobytes() and list(e.quaternion_wxyz) == want_q.tolist()
+        kept.append((e, want))
+    for e, want in kept:  # read after the estimator has moved on
+        for f, w in want.items():
+            got = getattr(e, f)
+            if f in ("velocity_cov", "velocity"):
+                np.testing.assert_allclose(got, w, rtol=0, atol=2e-16 * float(np.max(np.abs(w))) * 4)
+            else:
+                assert got.tobytes() == w.tobytes(), f
+        assert e.velocity.tolist() == e.velocity_floats() and e.knee_heights.tolist() == e.knee_floats()
+        copy = dataclasses.replace(e)
+        assert all(getattr(copy, f).tobytes() == getattr(e, f).tobytes() for f in want)
+        assert copy.velocity_floats() == e.velocity_floats() and copy.forward_speed == e.forward_speed
+    fresh = est.last
+    assert fresh is not None and fresh.position.tobytes() == np.array(est.kf.x[0]).tobytes()
+
+
+def test_the_fused_contact_probabilities_are_the_three_steps():
+    """`contact.probabilities` (one loop) is `fuse(load_logit, phase_logit)` bit for bit: random loads and
+    commanded heights, with and without a setpoint, NaN, infinite and clipped values included."""
+    from dyretkit.estimate.contact import fuse, load_logit, phase_logit, probabilities
+
+    rng = np.random.default_rng(14)
+    special = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1e300, 3.0]
+    for k in range(2000):
+        loads = (rng.normal(size=4) * (2.0 if k % 2 else 20.0) + 3.0).tolist()
+        feet = (rng.normal(size=4) * 0.01 - 0.2).tolist()
+        if k % 7 == 0:
+            loads[k % 4] = special[k % len(special)]
+        if k % 11 == 0:
+            feet[(k + 1) % 4] = special[(k // 11) % len(special)]
+        for phase in (feet, None):
+            want = fuse(load_logit(loads), None if phase is None else phase_logit(phase))
+            got = probabilities(loads, phase)
+            assert np.array(got).tobytes() == np.array(want).tobytes(), (loads, phase)
+
+
+def test_the_filters_solve_is_numpys_and_a_singular_one_still_raises():
+    """The filter calls numpy's LAPACK solve without `np.linalg.solve`'s wrapper: the same solutions bit for
+    bit; a singular system (an exactly zero row of A = I + P J) still raises numpy's LinAlgError (after the
+    unchecked solve's RuntimeWarning), and a
+    NaN covariance gives what np.linalg.solve gives (NaN, no error)."""
+    from dyretkit.estimate import leg_filter
+
+    rng = np.random.default_rng(15)
+    for _ in range(200):
+        a = rng.normal(size=(2, N, N)) + 4 * np.eye(N)
+        b = rng.normal(size=(2, N, N + 2))
+        assert leg_filter._gesv(a, b).tobytes() == np.linalg.solve(a, b).tobytes()
+        out = np.empty_like(b)  # the fallback on a numpy without the private solve: the same, into `out`
+        assert leg_filter.public_solve(a, b, out=out) is out and out.tobytes() == np.linalg.solve(a, b).tobytes()
+    rows = [(0.0, 0.0, 0.0)] * 4
+    w_xy, w_z = [1.0] * 8, [1.0] * 12
+    kf = LegFilter()
+    kf.P = np.zeros((2, N, N))
+    kf.P[:, 1, 1] = -0.25  # P J's row 1 is -e1 (J[1, 1] = 4): A's row 1 is zero
+    # LAPACK's own warning (the unchecked solve's NaN), then numpy's error from the checked one
+    with pytest.warns(RuntimeWarning, match="invalid value"), pytest.raises(np.linalg.LinAlgError):
+        kf.correct(rows, rows, [0.0] * 4, w_xy, w_z)
+    kf = LegFilter()
+    kf.P = kf.P.copy()
+    kf.P[0, 0, 0] = np.nan
+    kf.correct(rows, [(0.1, 0.1, 0.1)] * 4, [0.0] * 4, w_xy, w_z)
+    assert np.isnan(kf.x[0][0]) and np.isfinite(kf.x[0][2])
+
+
+def test_a_run_without_a_log_builds_no_odometry_and_a_logged_one_does(monkeypatch):
+    """With no recorder the tick builds nothing only a log takes (`/odom`'s covariances, the estimate's arrays);
+    a recorder gets its odometry, joint states and bus health every tick as before."""
+    from dyretkit.estimate import estimator
+    from dyretkit.record.null import NullRecorder
+
+    built = []
+    real = estimator.Estimate.pose_covariance
+    monkeypatch.setattr(estimator.Estimate, "pose_covariance", lambda self: built.append(1) or real(self))
+
+    class Log(NullRecorder):
+        def __init__(self):
+            self.calls: dict[str, int] = {}
+
+        def _seen(self, name):
+            self.calls[name] = self.calls.get(name, 0) + 1
+
+        def odom(self, t_ns, *args):
+            assert args[0].shape == (3,) and args[4].shape == (6, 6)
+            self._seen("odom")
+
+        def joint_state(self, t_ns, state):
+            self._seen("joint_state")
+
+        def bus_health(self, t_ns, health):
+            self._seen("bus_health")
+
+    lib = load_library(default_library_dir())
+    for recorder in (None, Log()):
+        built.clear()
+        rt = Runtime(lib, LoopbackBus(seed=1), RuntimeConfig(), recorder=recorder)
+        with rt:
+            rt.command(0.05, 0.0)
+            rt.spin(0.3)
+        assert rt.estimate is not None
+        if recorder is None:
+            assert built == [] and "_cold" in rt.estimate.__dict__  # nothing read its arrays
+        else:
+            ticks = len(built)
+            assert ticks >= 30 and recorder.calls["odom"] == ticks and recorder.calls["joint_state"] >= ticks
+            assert recorder.calls["bus_health"] >= 30

@@ -27,10 +27,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dyretkit.estimate.contact import FLOOR, fuse, load_logit, phase_logit
-from dyretkit.estimate.imu_check import LOST_S, STALE_S, ImuCheck
+from dyretkit.estimate.contact import FLOOR, probabilities
+from dyretkit.estimate.imu_check import LOST_S, STALE_S, ImuCheck, float_list
 from dyretkit.estimate.kinematics import LegKinematics, LegPose, foot_load
-from dyretkit.estimate.leg_filter import NONE, LegFilter, N
+from dyretkit.estimate.leg_filter import LegFilter
 from dyretkit.robot.state import ImuSample, JointState, PoseSample
 
 GRAVITY = 9.81
@@ -96,11 +96,29 @@ class Estimate:
 
     @functools.cached_property
     def quaternion(self) -> np.ndarray:
-        """w x y z of base_link in odom, from roll, pitch and yaw (computed once: the fall rule, levelling
-        and the log each ask for it every tick; read-only, as it is shared)."""
-        q = quat_from_rpy(self.roll, self.pitch, self.yaw)
+        """w x y z of base_link in odom, from roll, pitch and yaw (computed once: levelling and the log each
+        ask for it every tick; read-only, as it is shared)."""
+        q = np.array(self.quaternion_wxyz)
         q.flags.writeable = False
         return q
+
+    @property
+    def quaternion_wxyz(self) -> tuple[float, ...]:
+        """`quaternion` as floats (the fall rule's tick reads these; the same values), computed once (kept
+        in the instance: a cached_property's lock costs more than the arithmetic here)."""
+        d = self.__dict__
+        q = d.get("_quaternion_wxyz")
+        if q is None:
+            q = d["_quaternion_wxyz"] = tuple(quat_wxyz(self.roll, self.pitch, self.yaw))
+        return q
+
+    def velocity_floats(self) -> list[float]:
+        """`velocity` as floats (the tick's forward speed reads these)."""
+        return np.asarray(self.velocity, dtype=np.float64).tolist()
+
+    def knee_floats(self) -> list[float]:
+        """`knee_heights` as floats (the tick's fall rule reads these)."""
+        return np.asarray(self.knee_heights, dtype=np.float64).tolist()
 
     @property
     def odom_velocity(self) -> np.ndarray:
@@ -109,9 +127,50 @@ class Estimate:
 
     @property
     def forward_speed(self) -> float:
-        """Speed along the heading in the floor's plane: the evaluator's speed descriptor, per tick."""
-        v = self.odom_velocity
-        return float(v[0] * math.cos(self.yaw) + v[1] * math.sin(self.yaw))
+        """Speed along the heading in the floor's plane: the evaluator's speed descriptor, per tick (the odom
+        velocity's first two rows in plain floats)."""
+        v0, v1, v2 = self.velocity_floats()
+        r = _rot(self.roll, self.pitch, self.yaw)
+        return ((r[0] * v0 + r[1] * v1 + r[2] * v2) * math.cos(self.yaw)
+                + (r[3] * v0 + r[4] * v1 + r[5] * v2) * math.sin(self.yaw))
+
+
+_ARRAYS = frozenset(("velocity", "velocity_cov", "angular_velocity", "attitude_var", "position", "position_cov",
+                     "contacts", "contacts_var", "knee_heights"))
+
+
+class _TickEstimate(Estimate):
+    """The estimator's `Estimate`: its floats are set when it is made, its arrays (`_ARRAYS`) computed from
+    the kept values when one of them is first read, all at once, as read-only views of one array. A tick
+    reads the velocity and the knees as floats (`velocity_floats`, `knee_floats`: the forward speed, the fall
+    rule), so a run without a log builds no array. Made by `Estimator._estimate` without `__init__`;
+    `dataclasses.replace` builds a whole one."""
+
+    def __getattr__(self, name: str):
+        d = self.__dict__
+        if name not in _ARRAYS or "_cold" not in d:
+            raise AttributeError(name)
+        pxy_v, dv, u0, u1, u2, om, a0, a1, a2, x, pxy_p, pz_p, c = d.pop("_cold")
+        # R^T diag(a, a, b) R, R's rows orthonormal: a I + (b - a) u u^T with u R's last row
+        a = np.array([*d["_v"], pxy_v + dv * u0 * u0, dv * u0 * u1, dv * u0 * u2,
+                      dv * u1 * u0, pxy_v + dv * u1 * u1, dv * u1 * u2,
+                      dv * u2 * u0, dv * u2 * u1, pxy_v + dv * u2 * u2,
+                      om[0], om[1], om[2], a0, a1, a2, x[0], x[1], x[2],
+                      pxy_p, 0.0, 0.0, 0.0, pxy_p, 0.0, 0.0, 0.0, pz_p,
+                      *c, *[v * (1.0 - v) for v in c], *d["_knees"]])
+        a.flags.writeable = False
+        d.update(velocity=a[0:3], velocity_cov=a[3:12].reshape(3, 3), angular_velocity=a[12:15],
+                 attitude_var=a[15:18], position=a[18:21], position_cov=a[21:30].reshape(3, 3),
+                 contacts=a[30:34], contacts_var=a[34:38], knee_heights=a[38:42])
+        return d[name]
+
+    def velocity_floats(self) -> list[float]:
+        v = self.__dict__.get("_v")
+        return list(v) if v is not None else super().velocity_floats()
+
+    def knee_floats(self) -> list[float]:
+        k = self.__dict__.get("_knees")
+        return list(k) if k is not None else super().knee_floats()
 
 
 def _odometry_covariance(linear: np.ndarray, angular: list[float]) -> np.ndarray:
@@ -138,11 +197,16 @@ def _rot(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
 
 def quat_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """w x y z of Rz(yaw) Ry(pitch) Rx(roll)."""
+    return np.array(quat_wxyz(roll, pitch, yaw))
+
+
+def quat_wxyz(roll: float, pitch: float, yaw: float) -> list[float]:
+    """`quat_from_rpy` as floats."""
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
+    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
 
 
 def roll_pitch_yaw(q: np.ndarray) -> tuple[float, float, float]:
@@ -182,6 +246,9 @@ def vote(contacts: list[float], vel: list, predicted: list[float]) -> list[float
     return [w0 * ref[0], w1 * ref[1], w2 * ref[2], w3 * ref[3]]
 
 
+_LOW_TRUST = 1.0 / SUSPECT  # the least trust a foot has: its noise is inflated SUSPECT times at most
+
+
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
@@ -195,12 +262,13 @@ class Estimator:
         self.imu = ImuCheck(on_event)
         self.on_event = on_event
         self.kf = LegFilter()
-        # the feet's height rows: a stance foot's centre is a radius above the floor
-        self._floor_rows = [(0.0, 0.0, self.kin.foot_radius)] * 4
+        # the feet's heights: a stance foot's centre is a radius above the floor
+        self._floor = [self.kin.foot_radius] * 4
         self.initialised = False
         self.roll = self.pitch = self.yaw = 0.0
         self.att_var = [TILT_STD_RAD ** 2, TILT_STD_RAD ** 2, 0.0]  # roll, pitch, yaw variances
         self.bias = np.zeros(3)
+        self._bias_f = [0.0, 0.0, 0.0]  # `bias` as floats (the tick reads these)
         self.bias_var = BIAS_VAR0
         self.omega = [0.0, 0.0, 0.0]  # bias-corrected body rate of the last good sample
         self.yaw_rate = 0.0
@@ -225,17 +293,16 @@ class Estimator:
         good = self.imu.accept(t_ns, imu)
         if joints is None:
             return self._hold(t_ns, dt, good)
-        q = np.asarray(joints.position, dtype=np.float64).tolist()
-        qd = np.asarray(joints.velocity, dtype=np.float64).tolist()
-        effort = np.asarray(joints.effort, dtype=np.float64).tolist()
+        q, qd, effort = float_list(joints.position), float_list(joints.velocity), float_list(joints.effort)
         if not math.isfinite(sum(q) + sum(qd) + sum(effort)):  # a NaN or inf anywhere
             return self._hold(t_ns, dt, good)
         legs = self.kin.leg_poses(q)
         if good is not None:
-            self._attitude(dt)
-        elif self.initialised:
-            self._no_attitude(dt)
-        R = _rot(self.roll, self.pitch, self.yaw)
+            R = self._attitude(dt)  # the rotation it computed, of this tick's roll, pitch and yaw
+        else:
+            if self.initialised:
+                self._no_attitude(dt)
+            R = _rot(self.roll, self.pitch, self.yaw)
         self.contacts, self.loads = self._contacts(legs, effort, setpoint)
         if not self.initialised:
             if good is None and not self.imu.lost(t_ns) and self.imu.ever:
@@ -264,9 +331,9 @@ class Estimator:
         return self.last
 
     # -- orientation ---------------------------------------------------------------------------------
-    def _attitude(self, dt: float) -> None:
+    def _attitude(self, dt: float) -> tuple[float, ...]:
         """A good IMU sample (the one `imu.accept` just took): roll and pitch, the yaw rate and yaw, and the
-        acceleration in odom."""
+        acceleration in odom; the rotation of the new roll, pitch and yaw (`_rot`)."""
         q, w, f = self.imu.values  # the accepted sample's, as plain floats
         roll, pitch, imu_yaw = roll_pitch_yaw(q)
         self.roll, self.pitch = roll, pitch
@@ -274,7 +341,7 @@ class Estimator:
         if not self.initialised:
             self.yaw = imu_yaw  # odom starts at the IMU's heading
         self._raw_omega = w
-        b = self.bias.tolist()
+        b = self._bias_f
         self.omega = om = [w[0] - b[0], w[1] - b[1], w[2] - b[2]]
         cp = max(math.cos(pitch), 1e-3)
         self.yaw_rate = (math.sin(roll) * om[1] + math.cos(roll) * om[2]) / cp
@@ -285,6 +352,7 @@ class Estimator:
         r = _rot(roll, pitch, self.yaw)
         self.accel = [r[0] * fx + r[1] * fy + r[2] * fz, r[3] * fx + r[4] * fy + r[5] * fz,
                       r[6] * fx + r[7] * fy + r[8] * fz - GRAVITY]
+        return r
 
     def _no_attitude(self, dt: float) -> None:
         """No IMU this tick: hold roll, pitch and the yaw rate's integral; their variances grow."""
@@ -301,8 +369,10 @@ class Estimator:
             return
         # two feet down, not four: a robot on a short leg stands on a diagonal pair (the short-leg scenario
         # reads 0.98, 0.23, 0.23, 0.98 at rest); the joints still and 1 g say it does not move
-        f, w, b = self._specific_force, self._raw_omega, self.bias.tolist()
-        still = (max(abs(v) for v in qd) < STILL_JOINT_RAD_S and sum(c > STILL_CONTACT for c in self.contacts) >= 2
+        f, w, b = self._specific_force, self._raw_omega, self._bias_f
+        # every |qd| below the limit: the largest below it and the smallest above minus it (qd is finite here)
+        still = (max(qd) < STILL_JOINT_RAD_S and min(qd) > -STILL_JOINT_RAD_S
+                 and sum(c > STILL_CONTACT for c in self.contacts) >= 2
                  and abs(math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) - GRAVITY) < STILL_ACCEL
                  and max(abs(w[0] - b[0]), abs(w[1] - b[1]), abs(w[2] - b[2])) < 0.1)
         self.still_ticks = self.still_ticks + 1 if still else 0
@@ -310,35 +380,35 @@ class Estimator:
             return
         k = self.bias_var / (self.bias_var + GYRO_VAR)
         self.bias = self.bias + k * (np.asarray(self._raw_omega) - self.bias)
+        self._bias_f = self.bias.tolist()
         self.bias_var *= 1.0 - k
 
     # -- legs ----------------------------------------------------------------------------------------
     def _contacts(self, legs: list[LegPose], effort: list[float],
                   setpoint: np.ndarray | None) -> tuple[list[float], list[float]]:
-        loads = [foot_load(leg[2], effort[3 * i], effort[3 * i + 1], effort[3 * i + 2])
-                 for i, leg in enumerate(legs)]
-        if None in loads:  # a leg stretched straight: its load cannot be read
-            loads = [0.0] * 4
-        phase = None
+        loads = []
+        for i in range(4):
+            v = foot_load(legs[i][2], effort[3 * i], effort[3 * i + 1], effort[3 * i + 2])
+            if v is None:  # a leg stretched straight: its load cannot be read
+                loads = [0.0] * 4
+                break
+            loads.append(v)
+        feet_z = None
         if setpoint is not None:
-            sp = np.asarray(setpoint, dtype=np.float64).tolist()
+            sp = setpoint.tolist() if type(setpoint) is np.ndarray else np.asarray(setpoint, np.float64).tolist()
             if math.isfinite(sum(sp)):
-                phase = phase_logit(self.kin.feet_z(sp))
-        read = [float(v) for v in loads if v is not None]
-        return fuse(load_logit(read), phase), read
+                feet_z = self.kin.feet_z(sp)
+        return probabilities(loads, feet_z), loads
 
     def _initialise(self, R: tuple[float, ...], legs: list[LegPose]) -> None:
         world = np.array([leg[0] for leg in legs]) @ np.array(R).reshape(3, 3).T
         h = -float(np.mean(world[:, 2])) + self.kin.foot_radius
-        x = self.kf.x
-        x[:] = 0.0
-        x[0, 2] = h
-        x[2:] = world
-        x[2:, 2] += h
+        self.kf.x = [[0.0, 0.0, h], [0.0, 0.0, 0.0], *([a, b, c + h] for a, b, c in world.tolist())]
         self.initialised = True
 
     def _predict(self, dt: float, with_imu: bool) -> None:
-        q_foot = [Q_FOOT / max(t, 1.0 / SUSPECT) for t in self.trust]
+        low = _LOW_TRUST
+        q_foot = [Q_FOOT / (low if low > t else t) for t in self.trust]  # max(t, low), as max() orders it
         self.kf.predict(dt, self.accel, Q_ACCEL if with_imu else Q_ACCEL_NO_IMU, q_foot)
 
     def _filter(self, dt: float, R: tuple[float, ...], legs: list[LegPose], q: list[float], qd: list[float],
@@ -348,8 +418,8 @@ class Estimator:
         rr = self.kin.foot_radius
         rows = []
         vel = []
-        for i, (f, _knee, j) in enumerate(legs):
-            fx, fy, fz = f
+        for i in range(4):
+            (fx, fy, fz), _knee, j = legs[i]
             # base minus foot, odom axes
             rows.append((-(r0 * fx + r1 * fy + r2 * fz), -(r3 * fx + r4 * fy + r5 * fz),
                          -(r6 * fx + r7 * fy + r8 * fz)))
@@ -368,11 +438,15 @@ class Estimator:
             vel.append((-(r0 * vx + r1 * vy + r2 * vz), -(r3 * vx + r4 * vy + r5 * vz),
                         -(r6 * vx + r7 * vy + r8 * vz)))
         self._predict(dt, with_imu)
-        self.trust = self._trust(vel, self.kf.x[1, :2].tolist())
-        inflate = [1.0 / max(t, 1.0 / SUSPECT) for t in self.trust]
-        r_vel = [R_FOOT_VEL * v for v in inflate]
-        self.kf.update(rows + vel + self._floor_rows, [R_FOOT_POS] * 4 + r_vel + [NONE] * 4,
-                       [R_FOOT_POS] * 4 + r_vel + [R_FOOT_HEIGHT * v for v in inflate])
+        self.trust = self._trust(vel, self.kf.x[1])
+        # a row's weight is its inverse variance: a foot's velocity and height rows weigh its trust (at
+        # least 1 / SUSPECT) over their variances
+        low = _LOW_TRUST
+        t0, t1, t2, t3 = (low if low > t else t for t in self.trust)
+        wv, wh, wp = 1.0 / R_FOOT_VEL, 1.0 / R_FOOT_HEIGHT, 1.0 / R_FOOT_POS
+        w_vel = [t0 * wv, t1 * wv, t2 * wv, t3 * wv]
+        self.kf.correct(rows, vel, self._floor, [wp, wp, wp, wp, *w_vel],
+                        [wp, wp, wp, wp, *w_vel, t0 * wh, t1 * wh, t2 * wh, t3 * wh])
 
     def _trust(self, vel: list, predicted: list[float]) -> list[float]:
         """How far each foot is believed to stand still (docs/estimation.md, "Trust"). DyRET's gaits drag
@@ -398,7 +472,7 @@ class Estimator:
             return
         self.mocap_stamp = m.t_ns
         myaw = roll_pitch_yaw(q)[2]
-        here = self.kf.x[0].copy()
+        here = np.array(self.kf.x[0])
         if self._mocap_align is None:
             dyaw = _wrap(self.yaw - myaw)
             c, s = math.cos(dyaw), math.sin(dyaw)
@@ -414,8 +488,8 @@ class Estimator:
 
     # -- output --------------------------------------------------------------------------------------
     def _estimate(self, t_ns: int, Rr: tuple[float, ...], knees: list | None) -> Estimate:
-        xl = self.kf.x.tolist()
-        pxy, pz = self.kf.P.reshape(2, -1)[:, ::N + 1].tolist()  # the diagonals of x-y's 6x6 and z's
+        xl = self.kf.x
+        pxy, pz = self.kf.variances()  # the diagonals of x-y's 6x6 and z's
         pxy_p, pxy_v, pz_p, pz_v = pxy[0], pxy[1], pz[0], pz[1]
         c = self.contacts
         # the floor under the stance feet (the feet's centres are a radius above it)
@@ -430,43 +504,22 @@ class Estimator:
         kb = self._knees_body if self._knees_body is not None else [(0.0, 0.0, 0.0)] * 4
         r0, r1, r2, r3, r4, r5, u0, u1, u2 = Rr
         v0, v1, v2 = xl[1]
-        # R^T diag(a, a, b) R, R's rows orthonormal: a I + (b - a) u u^T with u R's last row
-        d = pz_v - pxy_v
+        d = pz_v - pxy_v  # velocity_cov's: R^T diag(a, a, b) R = a I + (b - a) u u^T (`_TickEstimate`)
         age = self.imu.age_s(t_ns)
-        # the estimate's arrays are views of one array made from one list: one numpy call, not eleven (its
-        # per-call overhead is most of the cost); read-only, as they share it (a write raises, never
-        # changes another field)
-        om, av = self.omega, self.att_var
-        base = np.array([
-            r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2,
-            pxy_v + d * u0 * u0, d * u0 * u1, d * u0 * u2,
-            d * u1 * u0, pxy_v + d * u1 * u1, d * u1 * u2,
-            d * u2 * u0, d * u2 * u1, pxy_v + d * u2 * u2,
-            om[0], om[1], om[2], av[0], av[1], av[2], xl[0][0], xl[0][1], xl[0][2],
-            pxy_p, 0.0, 0.0, 0.0, pxy_p, 0.0, 0.0, 0.0, pz_p,
-            *c, *[v * (1.0 - v) for v in c],
-            *[height + (k[0] * u0 + k[1] * u1 + k[2] * u2) for k in kb]])
-        base.flags.writeable = False
-        return Estimate(
-            t_ns=t_ns,
-            velocity=base[0:3],
-            velocity_cov=base[3:12].reshape(3, 3),
-            angular_velocity=base[12:15],
-            yaw_rate=float(self.yaw_rate),
-            yaw_rate_var=GYRO_VAR + self.bias_var,
-            roll=self.roll, pitch=self.pitch, yaw=self.yaw,
-            attitude_var=base[15:18],
-            height=height,
-            height_var=pz_p + wvar,
-            position=base[18:21],
-            position_cov=base[21:30].reshape(3, 3),
-            contacts=base[30:34],
-            contacts_var=base[34:38],
-            knee_heights=base[38:42],
-            imu_ok=age is not None and age <= STALE_S,
-            valid=age is not None and age <= LOST_S,
+        # the estimate's floats now, its arrays (covariances, position, contacts: what the log reads) when
+        # first read (`_TickEstimate`), from these values (the estimator's lists change after this tick)
+        av = self.att_var
+        e = _TickEstimate.__new__(_TickEstimate)
+        e.__dict__.update(
+            t_ns=t_ns, yaw_rate=float(self.yaw_rate), yaw_rate_var=GYRO_VAR + self.bias_var,
+            roll=self.roll, pitch=self.pitch, yaw=self.yaw, height=height, height_var=pz_p + wvar,
+            imu_ok=age is not None and age <= STALE_S, valid=age is not None and age <= LOST_S,
             counts=self.imu.counts,
-        )
+            _v=(r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2),
+            _knees=tuple([height + (k[0] * u0 + k[1] * u1 + k[2] * u2) for k in kb]),
+            _cold=(pxy_v, d, u0, u1, u2, tuple(self.omega), av[0], av[1], av[2], tuple(xl[0]), pxy_p, pz_p,
+                   tuple(c)))
+        return e
 
     def stats(self) -> dict:
         """For the run's report: refused sensor data by reason, the gyro bias learned, mocap use."""

@@ -16,7 +16,27 @@ more here, so the expressions are few and batched rather than clear and many."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+
+def public_solve(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """`np.linalg.solve` written into `out`: the filter's solve on a numpy without the private one."""
+    x = np.linalg.solve(a, b)
+    if out is None:
+        return x
+    out[...] = x
+    return out
+
+
+try:  # the LAPACK solve np.linalg.solve calls, without its wrapper (its checks and error-state context cost
+    # more than the 6x6 solves themselves: 9 against 4 us here); the same results bit for bit
+    from numpy.linalg import _umath_linalg
+
+    _gesv = _umath_linalg.solve  # float64 in, float64 out (its "dd->d" loop)
+except (ImportError, AttributeError):  # pragma: no cover - a numpy without it (public_solve is tested)
+    _gesv = public_solve
 
 NF = 4  # feet
 N = 2 + NF  # per axis: base position, base velocity, foot positions
@@ -35,77 +55,115 @@ def measurement_matrix() -> np.ndarray:
 
 
 H = measurement_matrix()
-_POSITION = np.eye(N)[:1]  # an absolute base position (motion capture)
-_H_T = H.T.copy()
-_EYE = np.eye(N)
 
 
 class LegFilter:
-    """The filter's state `x` (N, 3): columns x, y, z; covariances `P` (2, N, N): x-y's and z's.
+    """The filter's state `x` (N lists of x, y, z: base position, base velocity, four feet, odom frame, plain
+    floats: the estimator reads it every tick); covariances `P` (2, N, N): x-y's and z's.
 
-    The update is the information form's (P+ = (P^-1 + H^T R^-1 H)^-1, x+ = P+ (P^-1 x + H^T R^-1 z)),
-    which is the covariance form's estimate, computed without inverting P: with A = I + P H^T R^-1 H,
-    P+ = A^-1 P and x+ = A^-1 (x + P H^T R^-1 z), one batched solve of A for both. With diagonal R and
-    these rows H^T R^-1 H is three small products, so a tick costs one batched 6x6 solve and a few
-    products (a numpy call costs a microsecond or more here: the cost is the number of calls), where the
-    covariance form solves a 12x12 system per axis and builds the rows' products around it. x-y have no
+    The update is the information form's (P+ = (P^-1 + H^T R^-1 H)^-1), computed without inverting P: with
+    A = I + P J, J = H^T R^-1 H, P+ = A^-1 P and x+ = x + A^-1 P g, g = H^T R^-1 (z - H x) (the same
+    estimate as A^-1 (x + P H^T R^-1 z), written as a correction of x). J and g are written out in plain
+    floats (H's rows are p - f_i, v and f_i: J has 14 non-zeros per covariance), so a tick costs one batched
+    product P [I | g | J], one add and one batched solve (a numpy call costs a microsecond or more here: the
+    cost is the number of calls), where the covariance form solves a 12x12 system per axis. x-y have no
     foot-height rows (the floor says nothing of where a foot is along it): `r_xy`'s last four are not read.
     tests/test_estimate.py checks it against the information form written out (two inversions)."""
 
     def __init__(self, p0: float = 1e-4):
-        self.x = np.zeros((N, 3))
-        self.P = np.stack([np.eye(N) * p0, np.eye(N) * p0])
+        self.x: list[list[float]] = [[0.0, 0.0, 0.0] for _ in range(N)]
+        # the packed buffer, per covariance: the last solve's [P+ | x's correction] row-major (N rows of N + 2),
+        # then the process noise's five intensities (q_accel and the feet's): the next predict is one product
+        # of it (`_noise_map`)
+        self._packed = np.zeros((2, _PACKED + 5))
+        self._sol = self._packed[:, :_PACKED].reshape(2, N, N + 2)  # a view: the solve writes here
+        self._sol[:, :, :N] = np.eye(N) * p0
+        self._P: np.ndarray | None = None  # P when it is not the packed one (predicted, set, motion capture)
+        self._packed_floats: list[list[float]] | None = None  # the packed buffer as floats, after a solve
         self._F_dt = float("nan")
-        self._F = np.eye(N)
-        self._F_T = self._F.T
-        self._zH = np.concatenate((np.zeros((M, 3)), H), axis=1)  # [z | H], z written per update
-        # [I | H^T R^-1 z | H^T R^-1 H] per covariance, its last part written per update: P times it is
-        # [P | P g | P J], the right-hand side and (with I added) the matrix of the update's one solve
-        self._rhs = np.zeros((2, N, 2 * N + 3))
-        self._rhs[:, :, :N] = _EYE
+        self._map = np.zeros((_PACKED + 5, N * N))
+        self._rhs = _rhs_template()  # [I | g | J], g and J's non-zeros written per update
+        self._rhs_flat = self._rhs.reshape(-1)
+        # the products' buffers and their views, made once: a tick allocates and slices nothing
+        self._Pm_flat = np.zeros((2, N * N))
+        self._Pm = self._Pm_flat.reshape(2, N, N)  # the predicted covariances
+        self._Pr = np.zeros((2, N, _COLS))  # P [I | g | J] + [0 | 0 | I]
+        self._A, self._B = self._Pr[:, :, N + 2:], self._Pr[:, :, :N + 2]
+
+    @property
+    def P(self) -> np.ndarray:
+        """The covariances (2, N, N): x-y's and z's. After a predict or an update a view of one of the filter's
+        buffers, valid until the next of either: copy it to keep it."""
+        return self._sol[:, :, :N] if self._P is None else self._P
+
+    @P.setter
+    def P(self, value: np.ndarray) -> None:
+        self._P = value
+        self._packed_floats = None
+
+    def variances(self) -> tuple[list[float], list[float]]:
+        """The diagonals of x-y's and z's covariances, as floats (from the last solve's floats when P is its)."""
+        f = self._packed_floats
+        if self._P is None and f is not None:
+            a, b = f
+            return [a[i * (N + 3)] for i in range(N)], [b[i * (N + 3)] for i in range(N)]
+        d = self.P.diagonal(0, 1, 2).tolist()
+        return d[0], d[1]
 
     def predict(self, dt: float, accel, q_accel: float, q_foot) -> None:
         """Constant acceleration over the tick (`accel`, odom x y z); feet stay, with `q_foot` (per foot,
         m^2/s) process noise, large for a foot in the air or sliding."""
-        x = self.x
-        (p0, p1, p2), (v0, v1, v2) = x[:2].tolist()
+        p, v = self.x[0], self.x[1]
         a0, a1, a2 = accel
         h = 0.5 * dt * dt
-        x[:2] = ((p0 + dt * v0 + h * a0, p1 + dt * v1 + h * a1, p2 + dt * v2 + h * a2),
-                 (v0 + dt * a0, v1 + dt * a1, v2 + dt * a2))
-        if dt != self._F_dt:  # F = I + dt e0 e1^T (the tick is nearly always the same)
-            self._F = np.eye(N)
-            self._F[0, 1] = dt
-            self._F_T = self._F.T
+        self.x[0] = [p[0] + dt * v[0] + h * a0, p[1] + dt * v[1] + h * a1, p[2] + dt * v[2] + h * a2]
+        self.x[1] = [v[0] + dt * a0, v[1] + dt * a1, v[2] + dt * a2]
+        if dt != self._F_dt:  # the tick is nearly always the same
+            self._map = _noise_map(dt)
             self._F_dt = dt
-        P = self._F @ self.P @ self._F_T
-        # white acceleration noise through the base's two states (the discrete Wiener process model)
-        # and the feet's own: one 6x6 for both covariances (an indexed add costs more than adding zeros)
-        c = q_accel * dt * dt / 2.0
-        q = [0.0] * (N * N)
-        q[0], q[1], q[N], q[N + 1] = q_accel * dt ** 3 / 3.0, c, c, q_accel * dt
-        for i in range(NF):
-            q[(2 + i) * (N + 1)] = q_foot[i] * dt
-        P += np.array(q).reshape(N, N)
-        self.P = P
+        if self._P is not None:  # a covariance not in the packed buffer: put it there
+            self._sol[:, :, :N] = self._P
+            self._sol[:, :, N:] = 0.0
+        f0, f1, f2, f3 = q_foot
+        self._packed[:, _PACKED:] = (q_accel, f0, f1, f2, f3)
+        # F P F^T + Q of the row-major flattened P in one product: (F kron F) vec(P) plus the noise's
+        # intensities times their patterns (the discrete Wiener process model for the base, dt q per foot)
+        np.matmul(self._packed, self._map, out=self._Pm_flat)
+        self.P = self._Pm
 
-    def update(self, z: np.ndarray, r_xy, r_z) -> None:
-        """The legs' rows `z` (M, 3) with variances per row for x-y (`r_xy`) and z (`r_z`)."""
-        # R^-1 per row and covariance; x-y's foot-height rows weigh nothing (they are not x-y's rows)
-        rinv = np.array([[[1.0 / r for r in r_xy[:2 * NF]] + [0.0] * NF], [[1.0 / r for r in r_z]]])
-        zH = self._zH
-        zH[:, :3] = z
-        # [g | J] = H^T R^-1 [z | H], written into its place; then P [I | g | J] = [P | P g | P J], and
-        # [A | b] with A = I + P J and b = x + P g (x-y's for columns x and y, z's for z; the other
-        # columns unused): one solve of A against [P | b]. The same products as each written apart.
-        rhs = self._rhs
-        np.matmul(_H_T * rinv, zH, out=rhs[:, :, N:])
-        Pr = self.P @ rhs
-        Pr[:, :, N:N + 3] += self.x
-        sol = np.linalg.solve(Pr[:, :, N + 3:] + _EYE, Pr[:, :, :N + 3])
-        self.P = sol[:, :, :N]
-        self.x[:, :2] = sol[0, :, N:N + 2]
-        self.x[:, 2] = sol[1, :, N + 2]
+    def update(self, z, r_xy, r_z) -> None:
+        """The legs' rows `z` (M rows of x y z: p - f_i, then v per foot, then f_i) with variances per row for
+        x-y (`r_xy`, its last four not read) and z (`r_z`)."""
+        self.correct(z[:NF], z[NF:2 * NF], [row[2] for row in z[2 * NF:]], [1.0 / r for r in r_xy[:2 * NF]],
+                     [1.0 / r for r in r_z])
+
+    def correct(self, rel, vel, heights, w_xy, w_z) -> None:
+        """`update` given each row's weight (its inverse variance): the feet's positions relative to the base
+        `rel` (4 of x y z), the base velocity each foot says `vel` (4 of x y z), the feet's heights (4), and
+        the weights of these rows for x-y (`w_xy`: 4 positions, 4 velocities) and z (`w_z`: 4 positions, 4
+        velocities, 4 heights)."""
+        x = self.x
+        self._rhs_flat[_VARYING] = _information(rel, vel, heights, x, w_xy, w_z)
+        # P [I | g | J] = [P | P g | P J] (+ I on the last part: A = I + P J); one solve of A against [P | P g]
+        # into the packed buffer: [P+ | A^-1 P g], read back as floats in one call
+        Pr = np.matmul(self.P, self._rhs, out=self._Pr)
+        Pr += _EYE_J
+        A, B = self._A, self._B
+        _gesv(A, B, out=self._sol)
+        self._P = None
+        f = self._packed_floats = self._packed.tolist()
+        a, b = f
+        dxy = [(a[i * (N + 2) + N], a[i * (N + 2) + N + 1]) for i in range(N)]
+        dz = [b[i * (N + 2) + N] for i in range(N)]
+        if not math.isfinite(sum(d[0] + d[1] for d in dxy) + sum(dz)):
+            self._sol[...] = np.linalg.solve(A, B)  # what numpy's checked solve says of it (a singular A raises)
+            f = self._packed_floats = self._packed.tolist()
+            a, b = f
+            dxy = [(a[i * (N + 2) + N], a[i * (N + 2) + N + 1]) for i in range(N)]
+            dz = [b[i * (N + 2) + N] for i in range(N)]
+        for i in range(N):
+            xi, (dx, dy), d = x[i], dxy[i], dz[i]
+            x[i] = [xi[0] + dx, xi[1] + dy, xi[2] + d]
 
     def position(self, z: np.ndarray, r: float) -> None:
         """An absolute base position (odom x y z, variance `r` on each): motion capture."""
@@ -113,7 +171,93 @@ class LegFilter:
         PHt = P[:, :, :1]  # (2, N, 1)
         S = P[:, :1, :1] + r
         K = PHt / S
-        innov = z - self.x[0]
-        self.x[:, :2] += K[0] @ innov[None, :2]
-        self.x[:, 2:] += K[1] @ innov[None, 2:]
+        innov = z - np.array(self.x[0])
+        dxy = (K[0] @ innov[None, :2]).tolist()
+        dz = (K[1] @ innov[None, 2:]).tolist()
+        self.x = [[xi[0] + a[0], xi[1] + a[1], xi[2] + b[0]] for xi, a, b in zip(self.x, dxy, dz, strict=True)]
         self.P = P - K @ PHt.transpose(0, 2, 1)
+
+
+_COLS = 2 * N + 2  # [I | g (two columns: x and y for x-y, z and a zero for z) | J]
+_PACKED = N * (N + 2)  # a solve's [P+ | correction], row-major
+
+
+def _noise_map(dt: float) -> np.ndarray:
+    """(_PACKED + 5, N * N): the packed buffer [P | correction | q_accel, q_foot] to vec(F P F^T + Q), F = I +
+    dt e0 e1^T: (F kron F)^T on P's entries (vec(F P F^T) = (F kron F) vec(P), row-major), zero on the
+    correction's, and each noise intensity's pattern: q_accel [[dt^3/3, dt^2/2], [dt^2/2, dt]] on the base,
+    q_foot_i dt on foot i."""
+    F = np.eye(N)
+    F[0, 1] = dt
+    FF_T = np.kron(F, F).T
+    m = np.zeros((_PACKED + 5, N * N))
+    for i in range(N):
+        m[i * (N + 2): i * (N + 2) + N] = FF_T[i * N: i * N + N]
+    m[_PACKED, [0, 1, N, N + 1]] = dt ** 3 / 3.0, dt * dt / 2.0, dt * dt / 2.0, dt
+    for i in range(NF):
+        m[_PACKED + 1 + i, (2 + i) * (N + 1)] = dt
+    return m
+
+
+_G = N  # g's first column
+_J = N + 2  # J's first column
+
+
+def _rhs_template() -> np.ndarray:
+    rhs = np.zeros((2, N, _COLS))
+    rhs[:, :, :N] = np.eye(N)
+    return rhs
+
+
+def _varying() -> np.ndarray:
+    """Where `_information`'s values go in the flat (2, N, _COLS) [I | g | J], in its order: per covariance
+    g (N rows of two), J[0, 0], J[1, 1], J[0, 2+i], J[2+i, 0], J[2+i, 2+i]."""
+    idx = []
+    for k in range(2):
+        def at(r: int, c: int, k: int = k) -> int:
+            return (k * N + r) * _COLS + c
+        idx += [at(r, _G + c) for r in range(N) for c in range(2)]
+        idx += [at(0, _J), at(1, _J + 1)]
+        idx += [at(0, _J + 2 + i) for i in range(NF)] + [at(2 + i, _J) for i in range(NF)]
+        idx += [at(2 + i, _J + 2 + i) for i in range(NF)]
+    return np.array(idx)
+
+
+_VARYING = _varying()
+# I added to P J's columns (the other columns get + 0.0): A = I + P J in one add of two whole arrays (a third
+# of the cost of a broadcast one)
+_EYE_J = np.broadcast_to(np.concatenate((np.zeros((N, _J)), np.eye(N)), axis=1), (2, N, _COLS)).copy()
+
+
+def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> list[float]:
+    """g = H^T R^-1 (z - H x) and J = H^T R^-1 H's non-zeros for both covariances (`_varying`'s order),
+    written out for H's rows (p - f_i, v, f_i) and diagonal R (`LegFilter.correct`'s weights): x-y's g in
+    two columns, z's in one (and a zero); x-y have no foot-height rows."""
+    (px, py, pz), (vx, vy, vz) = x[0], x[1]
+    gpx = gpy = gvx = gvy = gpz = gvz = sa = sb = saz = sbz = 0.0
+    feet_xy: list[float] = []
+    feet_z: list[float] = []
+    a_xy: list[float] = []
+    a_z: list[float] = []
+    c_z: list[float] = []
+    for i in range(NF):
+        a, b, az, bz, c = w_xy[i], w_xy[NF + i], w_z[i], w_z[NF + i], w_z[2 * NF + i]
+        (fx, fy, fz), zp, zv = x[2 + i], rel[i], vel[i]
+        ex, ey, ez = a * (zp[0] - (px - fx)), a * (zp[1] - (py - fy)), az * (zp[2] - (pz - fz))
+        gpx += ex
+        gpy += ey
+        gpz += ez
+        gvx += b * (zv[0] - vx)
+        gvy += b * (zv[1] - vy)
+        gvz += bz * (zv[2] - vz)
+        sa += a
+        sb += b
+        saz += az
+        sbz += bz
+        feet_xy += (-ex, -ey)
+        feet_z += (-ez + c * (heights[i] - fz), 0.0)
+        a_xy.append(-a)
+        a_z.append(-az)
+        c_z.append(az + c)
+    return [gpx, gpy, gvx, gvy, *feet_xy, sa, sb, *a_xy, *a_xy, *(-v for v in a_xy),
+            gpz, 0.0, gvz, 0.0, *feet_z, saz, sbz, *a_z, *a_z, *c_z]

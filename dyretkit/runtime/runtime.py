@@ -64,6 +64,9 @@ class Runtime:
         self.recorder = GuardedRecorder(recorder if recorder is not None else NullRecorder(),
                                         self._logging_stopped)
         self.on_notice = on_notice
+        # a recorder that writes something: else the tick builds only what the report's accounts take (no
+        # joint states, odometry, achieved measure or bus health: ReportSink keeps none of them)
+        self._logs = type(self.recorder.inner) is not NullRecorder
         c = self.cfg
         self.selector = Selector(library, c.tie_tolerance, c.hysteresis, c.reach_radius, c.neighbours)
         self.safety = SafetyLayer(c.period_s, self.meta, c.rate_margin, c.limit_margin_rad, self._event)
@@ -85,7 +88,7 @@ class Runtime:
         self._guard_latched = False  # the estimate is beyond the guard's limits (it tripped on entering)
         self.t_ns = 0  # time of the current (or last) tick
         # the summary is built only when a real recorder will write it (the guard wraps every recorder)
-        if self.adaptation is not None and type(self.recorder.inner) is not NullRecorder:
+        if self.adaptation is not None and self._logs:
             # adaptation.py declares on_update as None (its type is the callback's or None)
             log = self.recorder
             self.adaptation.on_update = lambda summary: log.adaptation(self.t_ns, summary)  # type: ignore[assignment]
@@ -380,7 +383,8 @@ class Runtime:
                 self._fault("non-finite joint state from the bus")
         if self.sm.armed:
             # the bus's own diagnosis first: it says more than "no joint state" (e.g. no firmware at all)
-            self.recorder.bus_health(t_ns, health)  # for the log's /diagnostics
+            if self._logs:
+                self.recorder.bus_health(t_ns, health)  # for the log's /diagnostics
             if not health.ok:
                 self._fault("bus unhealthy: " + "; ".join(health.faults))
         if self.sm.armed:
@@ -757,7 +761,9 @@ class Runtime:
 
     def _record(self, t_ns: int, sp: np.ndarray, js: JointState | None, est: Estimate | None) -> None:
         rec = self._records
-        rec.setpoints(t_ns, sp)
+        rec.setpoints(t_ns, sp)  # the report's segments take these
+        if not self._logs or self.recorder.error is not None:  # the rest only a log takes: nothing to build
+            return
         if js is not None:
             rec.joint_state(t_ns, js)
         if est is not None:

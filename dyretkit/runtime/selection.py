@@ -128,15 +128,7 @@ class Selector:
 
     def _search(self, zc: np.ndarray) -> tuple[int, float, float]:
         """The pick for the clipped target `zc`: its index and distance, and the nearest primitive's distance."""
-        dist, idx = self.tree.query(zc, k=self.k)
-        dist = np.atleast_1d(dist)
-        idx = np.atleast_1d(idx)
-        if self.avoid is not None and self.avoid[idx].any() and not self.avoid.all():
-            # the nearest gaits not avoided: as many neighbours as asked for, among the allowed ones
-            dist, idx = self.tree.query(zc, k=len(self.points))
-            dist, idx = np.atleast_1d(dist), np.atleast_1d(idx)
-            keep = ~self.avoid[idx]
-            dist, idx = dist[keep][:self.k], idx[keep][:self.k]
+        dist, idx = self.nearest(zc)
         if self.spread is None:
             near = dist <= dist[0] + self.tie_tolerance
             cand = idx[near]
@@ -152,6 +144,24 @@ class Selector:
 
     def _allowed(self, index: int) -> bool:
         return self.avoid is None or not bool(self.avoid[index]) or bool(self.avoid.all())
+
+    def nearest(self, zc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The `k` primitives nearest to `zc` that selection may pick (the tip guard's `avoid` mask left out,
+        unless it leaves none): their distances, ascending, and indices (equal distances in index order).
+        What `tree.query(zc, k)` answers on the allowed points, the same distances bit for bit (sqrt(dx^2 +
+        dy^2)), by a search of every point: on a library's few hundred points four numpy calls cost a third
+        of the tree's query (tests/test_library_spread.py compares the two)."""
+        d = self.points - zc
+        d2 = (d * d).sum(axis=1)
+        allowed = None
+        if self.avoid is not None and self.avoid.any() and not self.avoid.all():
+            allowed = np.flatnonzero(~self.avoid)
+            d2 = d2[allowed]
+        k = min(self.k, len(d2))
+        near = np.argpartition(d2, k - 1)[:k] if k < len(d2) else np.arange(len(d2))
+        pairs = sorted(zip(d2[near].tolist(), near.tolist(), strict=True))
+        idx = np.array([p[1] for p in pairs], dtype=np.intp)
+        return np.sqrt([p[0] for p in pairs]), idx if allowed is None else allowed[idx]
 
     def cost(self, index: int | np.ndarray, zc: np.ndarray) -> np.ndarray:
         """Expected normalised miss of primitive(s) `index` at target `zc` (spread libraries only)."""
