@@ -131,6 +131,38 @@ def test_with_min_samples_two_one_cycle_that_misses_by_less_than_two_cells_does_
     assert a.choose(z, first, 0.1).index == first and a.gp.count[first] == 2
 
 
+def test_a_gait_that_measures_worse_than_one_before_it_sends_adaptation_back_to_that_one_to_stay(lib):
+    """The closed loop's pin, under adaptation (docs/decisions/0023): the first gait misses, the GP moves
+    to a neighbour; when that one measures worse under the same command, the first is taken back and kept
+    whatever the model then promises, until the command changes. A cycle that began under the old command
+    (`whole=False`) is learned but measures no gait against the new one. With `pin` off: the model decides."""
+    sel = Selector(lib)
+    z = sel.normalise(0.3, 0.05)
+
+    def walk(**kw):
+        a = _fresh(lib, trust_cells=2.0, **kw)
+        first = a.choose(z, None, 0.1).index
+        a.observe(first, z, a.labels[first] + np.array([-0.08, -0.04]))  # misses: the GP moves on
+        second = a.choose(z, first, 0.1).index
+        assert second != first
+        a.observe(second, z, a.labels[second] + np.array([0.0, -0.12]))  # worse than the first
+        return a, first, second, a.choose(z, second, 0.1).index
+
+    a, first, second, back = walk()
+    assert back == first and a.pinned == first
+    for _ in range(5):  # however the model's view of it changes, the pinned gait stays for this command
+        a.observe(first, z, a.labels[first] + np.array([-0.1, -0.06]))
+        assert a.choose(z, first, 0.1).index == first
+    a.reset_command()  # a new command: nothing pinned, every gait is judged afresh
+    assert a.pinned is None and a.command_measured == {}
+    _, _, _, unpinned = walk(pin=False)
+    assert unpinned != first  # the model alone: it explores on rather than going back
+    b = _fresh(lib, trust_cells=2.0)
+    g = b.choose(z, None, 0.1).index
+    b.observe(g, z, b.labels[g] + np.array([0.0, 0.0]), whole=False)  # half under the old command
+    assert b.command_measured == {} and b.gp.count[g] == 1
+
+
 def test_a_command_held_for_hours_keeps_only_the_cycles_the_rule_reads(lib):
     """The runtime observes a cycle a second for as long as a command stands: what `min_samples` keeps per
     gait must not grow with it (a robot walking one command all day), and what it keeps decides as before."""
@@ -754,3 +786,37 @@ def test_a_failed_update_in_the_worker_never_hangs_and_faults_the_next_tick(lib)
     with pytest.raises(RuntimeError, match="adaptation update failed: OSError: disk full"):
         a.observe(1, np.array([0.5, 0.5]), a.labels[1] + 0.01)
     a.close()  # returns too
+
+
+def test_under_adaptation_a_switch_waits_for_the_cycle_start(lib):
+    """`adapt_cycle_switch` (docs/decisions/0023): a command changed mid-cycle is answered with a cross-fade
+    that begins at the gait clock's next cycle start, never later than one cycle; with the flag off the
+    fade begins at once, wherever in the cycle the command came."""
+    phases = {}
+    for on in (True, False):
+        rt = Runtime(lib, LoopbackBus(), RuntimeConfig(adapt=True, level=False, adapt_cycle_switch=on))
+        seen: list[tuple[float, float, float]] = []  # (time of the switch, the command's time, phase at it)
+        last = [None]
+
+        def follow(t: float, rt=rt, seen=seen, last=last) -> None:
+            rt.command(*((0.05, 0.0) if t < 4.37 else (0.05, 0.3) if t < 8.71 else (0.1, -0.3)))
+            if rt.gen is not None and rt.current_primitive != last[0] and last[0] is not None:
+                step = rt.cfg.period_s / rt.gen.period()
+                # the switch ran in the tick before, ahead of that tick's advance of the gait clock
+                seen.append((t, 4.37 if t < 8.71 else 8.71, (rt.gen.phase - step) % 1.0))
+            last[0] = rt.current_primitive
+
+        with rt:
+            rt.spin(12.0, before=follow)
+        assert seen, "the commands make the runtime switch"
+        phases[on] = seen
+    for t, given, phase in phases[True]:
+        assert min(phase, 1.0 - phase) < 1e-6
+        assert t - given <= lib_period(lib) + 0.02
+    assert any(min(p, 1.0 - p) > 0.05 for _, _, p in phases[False])
+
+
+def lib_period(lib) -> float:
+    from dyretkit.runtime.setpoints import library_period_s
+
+    return library_period_s(lib.primitives)

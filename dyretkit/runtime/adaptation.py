@@ -132,12 +132,17 @@ class AdaptConfig:
     # (blocked servo, payload: tests/test_adaptation_priors.py)
     min_samples: int = 1
     leave_error: float = 0.1
+    # the closed loop's pin (closed_loop.py), under adaptation: once a gait walked under the command in force
+    # measures worse than one walked before it under that command, the best-measured gait is taken back
+    # and kept until the command changes. Without it the GP went on to untried neighbours it was optimistic
+    # about, and each costs a fade and a start transient (docs/decisions/0023)
+    pin: bool = True
 
     def validate(self) -> AdaptConfig:
         """Every field a finite, non-negative number (a flag a boolean): a config built in code gets the
         same one-line refusal a file would."""
         for k, v in asdict(self).items():
-            if k == "separate_starts":
+            if k in ("separate_starts", "pin"):
                 if not isinstance(v, bool):
                     raise UserError(f"adaptation.{k}: must be true or false, got {v!r}")
                 continue
@@ -381,6 +386,9 @@ class Adaptation:
         self.trust_radius = self.cfg.trust_cells * max(1.0 / dims[0], 1.0 / dims[1])  # normalised units
         self.last_error: dict[int, float] = {}  # primitive -> |command - achieved| of its last sample
         self.command_errors: dict[int, list[float]] = {}  # primitive -> its first min_samples errors under this command
+        # primitive -> its last error over a whole cycle under the command in force (the pin's memory)
+        self.command_measured: dict[int, float] = {}
+        self.pinned: int | None = None  # the best-measured gait under this command, kept once another measured worse
         self.falls = np.zeros(len(self.ids), dtype=np.int64)  # falls seen here while it was selected
         self._cache: tuple | None = None
         self.threaded = threaded
@@ -402,9 +410,11 @@ class Adaptation:
         return cls(selector.library, selector.lo, selector.width, cfg, threaded)
 
     # -- learning ------------------------------------------------------------------------------------
-    def observe(self, index: int, command_z: np.ndarray, achieved_z: np.ndarray) -> None:
+    def observe(self, index: int, command_z: np.ndarray, achieved_z: np.ndarray, whole: bool = True) -> None:
         """One sample: a whole steady gait cycle of primitive `index` achieved `achieved_z` (normalised);
-        the walk pool learns it, and the start pool too while the gait has run since a start."""
+        the walk pool learns it, and the start pool too while the gait has run since a start. `whole`: the
+        cycle ran entirely under the command in force (only such a cycle measures the gait against it, for
+        the pin; the model learns every cycle, since what a gait does does not depend on the command)."""
         if self.failed is not None:  # the worker's update failed: a fault in the loop, as it is in lockstep
             raise RuntimeError(f"adaptation update failed: {self.failed}")
         a = np.asarray(achieved_z, dtype=np.float64)
@@ -417,6 +427,12 @@ class Adaptation:
         errors = self.command_errors.setdefault(index, [])
         if len(errors) < self.cfg.min_samples:  # the rule reads no more: a command held for hours stays small
             errors.append(self.last_error[index])
+        if whole and self.cfg.pin and self.pinned is None:
+            self.command_measured[index] = self.last_error[index]
+            best = min(self.command_measured, key=self.command_measured.__getitem__)
+            if best != index:  # it measured worse than a gait walked before it under this command
+                self.pinned = best
+                self._cache = None
         residual = a - self.labels[index]
         contexts = ("walk", "start") if self.since_start else ("walk",)
         if self.threaded:
@@ -531,6 +547,8 @@ class Adaptation:
         """A new command: what each gait achieved is kept, its error against the old command is not."""
         self.last_error.clear()
         self.command_errors.clear()
+        self.command_measured.clear()
+        self.pinned = None
         self._cache = None
         self._saturated = False
 
@@ -548,7 +566,7 @@ class Adaptation:
         key = (z.tobytes(), self.gp.version, self.start_gp.version, current, self.starting, self.since_start,
                self.last_error.get(current) if current is not None else None,
                len(self.command_errors.get(current, ())) if current is not None else 0, int(self.falls.sum()),
-               reach_radius)  # every input of the answer: a cached one is never another question's
+               reach_radius, self.pinned)  # every input of the answer: a cached one is never another question's
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
         c = self.cfg
@@ -572,7 +590,9 @@ class Adaptation:
             far = label_d > np.sort(label_d)[min(7, len(label_d) - 1)]
         cost = np.where(far, np.inf, cost)
         best = int(np.argmin(cost))
-        if current is not None and current != best and np.isfinite(cost[current]):
+        if self.pinned is not None and not self.falls[self.pinned]:
+            best = self.pinned  # the best-measured gait under this command: kept until the command changes
+        elif current is not None and current != best and np.isfinite(cost[current]):
             settled = self.last_error.get(current)
             # measured, but too few cycles to tell its miss from its spread, none of them far off: stay
             seen = self.command_errors.get(current, ())

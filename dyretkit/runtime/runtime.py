@@ -606,16 +606,16 @@ class Runtime:
         command_z = z = self.selector.normalise(turn, speed)
         adapt = self.adaptation is not None
         meas = self._cycle_sample() if allow_pi and (self.cfg.closed_loop or adapt) else None
+        # the whole cycle the sample averages (one gait period, just ended) ran under this command
+        whole = self.t_ns - int(self.gait_period_s * 1e9) >= self._command_since_ns
         if self.cfg.closed_loop or (adapt and self.cfg.adapt_trim):
-            if (meas is not None and self.selector.current is not None  # a steady cycle has a primitive
-                    # ... and the whole cycle it averages (one gait period, just ended) under this command
-                    and self.t_ns - int(self.gait_period_s * 1e9) >= self._command_since_ns):
+            if meas is not None and self.selector.current is not None and whole:  # a steady cycle has a primitive
                 # under adaptation the PI only trims the target between the gaits the model picks from
                 self.pi.update(z, meas, self.selector.current, pin=not adapt)
             z = self.pi.target(z)
         self.target_z = z
         if adapt:
-            sel = self._adapted(command_z, z, meas, start=not allow_pi)
+            sel = self._adapted(command_z, z, meas, start=not allow_pi, whole=whole)
         elif self.cfg.closed_loop and self.pi.pinned is not None:
             sel = self.selector.pin(self.pi.pinned, z)
         else:
@@ -644,20 +644,38 @@ class Runtime:
         self.pi.fresh = False
         return self.selector.normalise(self.achieved.mean_turn_rate, self.achieved.mean_speed)
 
-    def _adapted(self, command_z: np.ndarray, z: np.ndarray, meas: np.ndarray | None, start: bool):
+    def _adapted(self, command_z: np.ndarray, z: np.ndarray, meas: np.ndarray | None, start: bool,
+                 whole: bool = True):
         """Adaptation (adaptation.py): learn from each steady cycle, pick by the learned behaviour; with
-        `separate_starts`, a start from standing is chosen by (and learned into) the start pool."""
+        `separate_starts`, a start from standing is chosen by (and learned into) the start pool. `whole`:
+        the sample's cycle ran entirely under the command in force (what the pin compares gaits on)."""
         a = self.adaptation
         assert a is not None
         a.phase(start)
         if meas is not None and self.selector.current is not None:
-            a.observe(self.selector.current, command_z, meas)
+            a.observe(self.selector.current, command_z, meas, whole)
         return a.select(self.selector, z)
 
     def _select(self, t_ns: int, dt: float) -> None:
+        walking = self.selector.current
         sel = self._selection(dt)
         if sel.primitive.id != self.current_primitive:
+            if self._wait_for_cycle_start(dt):
+                self.selector.current = walking  # the gait that still runs: its next sample is its own
+                return
             self._switch_to(sel, self.cfg.blend_s)
+
+    def _wait_for_cycle_start(self, dt: float) -> bool:
+        """Under adaptation (`adapt_cycle_switch`), a switch waits for the gait clock's next cycle start:
+        the cross-fade then begins where every primitive's cycle begins, as its label was measured from.
+        A switch begun elsewhere in the cycle lands a gait in another, often worse, steady walk: the closed
+        loop, whose command changes fall on the cycle start in the benchmark, scored 17 % worse with its
+        switches a quarter cycle later (docs/decisions/0023)."""
+        if not (self.adaptation is not None and self.cfg.adapt_cycle_switch and self.gen is not None):
+            return False
+        step = dt / self.gen.period() if dt > 0 else 0.0
+        phase = self.gen.phase
+        return not (phase < step or 1.0 - phase < 1e-9)
 
     def _switch_to(self, sel, window_s: float) -> None:
         p = sel.primitive
