@@ -39,7 +39,7 @@ def with_conditions(lib: PrimitiveLibrary, conditions: list[Condition], workers:
     return replace(lib, primitives=[replace(p, conditions=t) for p, t in zip(lib.primitives, tables, strict=True)])
 
 
-def decisions(lib: PrimitiveLibrary, scenario: str | None, seconds: float = 20.0, hook=None) -> dict:
+def decisions(lib: PrimitiveLibrary, scenario: str | None, seconds: float = 20.0, hook=None, **config) -> dict:
     """What adaptation decided over `seconds` of the compare warm-up on a scenario's lockstep loopback robot
     (after levelling): every switch (tick time, from, to) and a digest of the final posterior. Uses only
     what main had before issue 27's adaptation (so the same function ran there made the golden file).
@@ -59,7 +59,7 @@ def decisions(lib: PrimitiveLibrary, scenario: str | None, seconds: float = 20.0
             switches.append([int(t_ns), from_id, to_id])
 
     rt = Runtime(lib, loopback_bus(None if scenario is None else load_scenario(scenario)),
-                 RuntimeConfig(adapt=True), recorder=Switches())
+                 RuntimeConfig(adapt=True, **config), recorder=Switches())
     w = warmup_script()
     with rt:
         stand_until_level(rt)

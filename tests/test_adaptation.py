@@ -135,12 +135,13 @@ def test_a_gait_that_measures_worse_than_one_before_it_sends_adaptation_back_to_
     """The closed loop's pin, under adaptation (docs/decisions/0023): the first gait misses, the GP moves
     to a neighbour; when that one measures worse under the same command, the first is taken back and kept
     whatever the model then promises, until the command changes. A cycle that began under the old command
-    (`whole=False`) is learned but measures no gait against the new one. With `pin` off: the model decides."""
+    (`whole=False`) is learned but measures no gait against the new one. With `pin` off (the default,
+    measured worse): the model decides."""
     sel = Selector(lib)
     z = sel.normalise(0.3, 0.05)
 
-    def walk(**kw):
-        a = _fresh(lib, trust_cells=2.0, **kw)
+    def walk(pin=True):
+        a = _fresh(lib, trust_cells=2.0, pin=pin)
         first = a.choose(z, None, 0.1).index
         a.observe(first, z, a.labels[first] + np.array([-0.08, -0.04]))  # misses: the GP moves on
         second = a.choose(z, first, 0.1).index
@@ -157,7 +158,8 @@ def test_a_gait_that_measures_worse_than_one_before_it_sends_adaptation_back_to_
     assert a.pinned is None and a.command_measured == {}
     _, _, _, unpinned = walk(pin=False)
     assert unpinned != first  # the model alone: it explores on rather than going back
-    b = _fresh(lib, trust_cells=2.0)
+    assert not AdaptConfig().pin
+    b = _fresh(lib, trust_cells=2.0, pin=True)
     g = b.choose(z, None, 0.1).index
     b.observe(g, z, b.labels[g] + np.array([0.0, 0.0]), whole=False)  # half under the old command
     assert b.command_measured == {} and b.gp.count[g] == 1
@@ -788,35 +790,60 @@ def test_a_failed_update_in_the_worker_never_hangs_and_faults_the_next_tick(lib)
     a.close()  # returns too
 
 
-def test_under_adaptation_a_switch_waits_for_the_cycle_start(lib):
+def test_under_adaptation_a_commands_first_switch_waits_for_the_cycle_start(lib):
     """`adapt_cycle_switch` (docs/decisions/0023): a command changed mid-cycle is answered with a cross-fade
     that begins at the gait clock's next cycle start, never later than one cycle; with the flag off the
     fade begins at once, wherever in the cycle the command came."""
-    phases = {}
+    changes = (4.37, 8.71)
+    firsts = {}
     for on in (True, False):
         rt = Runtime(lib, LoopbackBus(), RuntimeConfig(adapt=True, level=False, adapt_cycle_switch=on))
-        seen: list[tuple[float, float, float]] = []  # (time of the switch, the command's time, phase at it)
+        seen: dict[float, tuple[float, float]] = {}  # command time -> (its first switch's time, phase at it)
         last = [None]
 
         def follow(t: float, rt=rt, seen=seen, last=last) -> None:
-            rt.command(*((0.05, 0.0) if t < 4.37 else (0.05, 0.3) if t < 8.71 else (0.1, -0.3)))
-            if rt.gen is not None and rt.current_primitive != last[0] and last[0] is not None:
+            rt.command(*((0.05, 0.0) if t < changes[0] else (0.05, 0.3) if t < changes[1] else (0.1, -0.3)))
+            if rt.gen is not None and last[0] is not None and rt.current_primitive != last[0]:
+                given = max((c for c in changes if c < t), default=None)
                 step = rt.cfg.period_s / rt.gen.period()
                 # the switch ran in the tick before, ahead of that tick's advance of the gait clock
-                seen.append((t, 4.37 if t < 8.71 else 8.71, (rt.gen.phase - step) % 1.0))
+                if given is not None and given not in seen:
+                    seen[given] = (t, (rt.gen.phase - step) % 1.0)
             last[0] = rt.current_primitive
 
         with rt:
             rt.spin(12.0, before=follow)
-        assert seen, "the commands make the runtime switch"
-        phases[on] = seen
-    for t, given, phase in phases[True]:
+        assert set(seen) == set(changes), "each command change makes the runtime switch"
+        firsts[on] = seen
+    for given, (t, phase) in firsts[True].items():
         assert min(phase, 1.0 - phase) < 1e-6
         assert t - given <= lib_period(lib) + 0.02
-    assert any(min(p, 1.0 - p) > 0.05 for _, _, p in phases[False])
+    assert any(min(p, 1.0 - p) > 0.05 for _, p in firsts[False].values())
 
 
 def lib_period(lib) -> float:
     from dyretkit.runtime.setpoints import library_period_s
 
     return library_period_s(lib.primitives)
+
+
+def test_the_benchmark_scores_every_hold_over_whole_gait_cycles(lib):
+    """`dyret bench adaptation` (compare.compare) measures each hold over a whole number of gait cycles, as
+    the reach map does: over 5.5 cycles the half cycle's sway decided the score, and adaptation, whose walk
+    starts after its levelling stand, had its half cycle in another part of the gait than the closed loop
+    (docs/decisions/0023). Holds of unequal length keep the runtime's own settling."""
+    from dyretkit.lab.compare import compare, held, run_mode, score, whole_cycle_settle_s
+
+    period = lib_period(lib)
+    script = held(((0.05, 0.0), (0.05, 0.3)), 4.0)
+    settle = whole_cycle_settle_s(lib, script)
+    assert settle is not None and (4.0 - settle) / period == pytest.approx(1.0, abs=1e-5)
+    assert whole_cycle_settle_s(lib, held(((0.05, 0.0),), 8.0)) == pytest.approx(3.0, abs=1e-5)  # five cycles
+    uneven = replace(script, end=9.0)
+    assert whole_cycle_settle_s(lib, uneven) is None
+    row = compare(lib, [("two holds", script)], modes=("open",))[0]
+    whole = run_mode(lib, script, "open", settle_s=settle)
+    assert row["open"] == score(whole)
+    for seg in whole["segments"]:
+        assert seg["measured_ticks"] == round(period * 100)  # one whole cycle at 100 Hz
+    assert score(run_mode(lib, script, "open")) != row["open"]

@@ -84,10 +84,11 @@ def test_without_a_condition_table_every_decision_is_the_one_made_before_priors(
     `condition_support.decisions` with commit 36660e4's runtime/adaptation.py copied over today's tree: the
     estimate it adapts on is today's, so the file is remade that way whenever the estimator changes). The
     library is 3.0.0 without its spread: the spread fix changes 3.0.0 on purpose, and this checks that
-    nothing else does."""
+    nothing else does. Switches wait for no cycle start here (`adapt_cycle_switch` off, what that code did:
+    decision 0023 changes when a switch begins on purpose)."""
     want = json.loads((DATA / "adaptation-decisions-before-priors.json").read_text())
     bare = replace(lib, primitives=[replace(p, spread=None) for p in lib.primitives])
-    got = decisions(bare, want["scenario"], want["seconds"])
+    got = decisions(bare, want["scenario"], want["seconds"], adapt_cycle_switch=False)
     assert got["switches"] == want["switches"] and len(got["switches"]) >= 3
     assert got["posterior_sha256"] == want["posterior_sha256"] and got["samples"] == want["samples"]
 

@@ -10,7 +10,9 @@ tests/test_runtime_shipped.py assert on the same numbers.
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Callable
+from itertools import pairwise
 
 from dyretkit.resources import resource_dir
 from dyretkit.runtime.script import Script, load_script, parse_script
@@ -44,6 +46,33 @@ def score(report: dict) -> float:
     """Mean normalised error: speed over the archive's 0.6 m/s, turn rate over its 2 rad/s."""
     t = report["tracking"]
     return t["mean_abs_error_speed"] / SCORE_SCALE[0] + t["mean_abs_error_turn_rate"] / SCORE_SCALE[1]
+
+
+def measured_settle_s(hold_s: float, gait_period_s: float, default_settle_s: float) -> float:
+    """The report's settling time for a hold: the rest of the hold after it is a whole number of gait
+    cycles (at least one), so the achieved figure is a gait-cycle average and the within-cycle sway does
+    not bias it; as many cycles as fit after the runtime's own settling (the switch's fade, one cycle)."""
+    cycles = max(1, math.floor((hold_s - default_settle_s) / gait_period_s + 1e-9))
+    cycles = min(cycles, max(1, math.floor(hold_s / gait_period_s + 1e-9)))
+    # the last tick of a hold is one control period before its end: keep the span a whole number of ticks
+    return max(0.0, hold_s - cycles * gait_period_s - 1e-6)
+
+
+def whole_cycle_settle_s(library, script: Script) -> float | None:
+    """The report's settling time for `script` when its commands are all held equally long (every script of
+    this benchmark): the measured rest of each hold is then a whole number of gait cycles (`measured_settle_s`,
+    the reach map's rule). With 8 s holds and the runtime's 2.5 s settling, 5.5 cycles were averaged, and
+    the half cycle's sway decided the score: the closed loop alone, its walk started a quarter cycle later,
+    scored 17 % worse (docs/decisions/0023). None (the runtime's default) when the holds differ."""
+    from dyretkit.runtime import RuntimeConfig
+    from dyretkit.runtime.setpoints import library_period_s
+
+    times = [s.t for s in script.steps] + [script.end]
+    holds = {round(b - a, 9) for a, b in pairwise(times)}
+    if len(holds) != 1:
+        return None
+    period = library_period_s(library.primitives)
+    return measured_settle_s(holds.pop(), period, RuntimeConfig().blend_s + period)
 
 
 def held(steps, seg_s: float) -> Script:
@@ -178,7 +207,8 @@ def compare(library, scripts=None, scenario=None, modes=("open", "closed"), lear
     starts from (`warmed_up`), none = a fresh GP; `state` and `seed` as `run_mode`'s."""
     rows = []
     for name, sc in scripts or comparison_scripts(seed=seed):
-        reps = {m: run_mode(library, sc, m, scenario, learned, state, seed) for m in modes}
+        settle = whole_cycle_settle_s(library, sc)
+        reps = {m: run_mode(library, sc, m, scenario, learned, state, seed, settle) for m in modes}
         row = {"name": name, **{m: score(reps[m]) for m in modes},
                "switches": tuple(reps[m]["switches"] for m in modes),
                "falls": sum(reps[m]["falls"] for m in modes)}

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from dyretkit.errors import UserError
-from dyretkit.lab.compare import MODES, run_mode, warmed_up, warmup_script
+from dyretkit.lab.compare import MODES, measured_settle_s, run_mode, warmed_up, warmup_script
 from dyretkit.library.primitive import PrimitiveLibrary
 from dyretkit.runtime.script import Script, parse_script
 
@@ -104,16 +104,6 @@ def hull_outline(library: PrimitiveLibrary) -> np.ndarray | None:
         return None
     pts = labels[hull.vertices]
     return np.vstack([pts, pts[:1]])
-
-
-def measured_settle_s(hold_s: float, gait_period_s: float, default_settle_s: float) -> float:
-    """The report's settling time for a hold: the rest of the hold after it is a whole number of gait
-    cycles (at least one), so the achieved figure is a gait-cycle average and the within-cycle sway does
-    not bias it; as many cycles as fit after the runtime's own settling (the switch's fade, one cycle)."""
-    cycles = max(1, math.floor((hold_s - default_settle_s) / gait_period_s + 1e-9))
-    cycles = min(cycles, max(1, math.floor(hold_s / gait_period_s + 1e-9)))
-    # the last tick of a hold is one control period before its end: keep the span a whole number of ticks
-    return max(0.0, hold_s - cycles * gait_period_s - 1e-6)
 
 
 def command_order(n: int, seed: int) -> list[int]:

@@ -134,9 +134,10 @@ class AdaptConfig:
     leave_error: float = 0.1
     # the closed loop's pin (closed_loop.py), under adaptation: once a gait walked under the command in force
     # measures worse than one walked before it under that command, the best-measured gait is taken back
-    # and kept until the command changes. Without it the GP went on to untried neighbours it was optimistic
-    # about, and each costs a fade and a start transient (docs/decisions/0023)
-    pin: bool = True
+    # and kept until the command changes. Off: measured, it did worse (the reach map of 4.0.0 33 of 49
+    # against 35, the nominal timelines of four tuning seeds worse or equal on each: docs/decisions/0023);
+    # going back costs a fade too, and one cycle's error is no sure ranking of two gaits
+    pin: bool = False
 
     def validate(self) -> AdaptConfig:
         """Every field a finite, non-negative number (a flag a boolean): a config built in code gets the

@@ -52,9 +52,8 @@ class RuntimeConfig:
     # so the integral can move faster than the closed loop's own (measured 0.2-0.8, docs/decisions/0012;
     # 0.4 since then: the best mean over the changed robots, on the benchmark and on held-out timelines)
     adapt_ki: float = setting(0.4, _AT_LEAST_0)
-    # under adaptation a switch waits for the gait clock's next cycle start (at most one gait cycle), where
-    # every primitive's cycle and its label's measurement begin: a cross-fade begun a quarter cycle later
-    # cost the closed loop 17 % of its score (docs/decisions/0023)
+    # under adaptation a command's first switch waits for the gait clock's next cycle start (at most one gait
+    # cycle), so the fade begins in step with the gait (docs/decisions/0023: the 4.0.0 reach map, nominal)
     adapt_cycle_switch: bool = setting(True, _FLAG)
     # under adaptation the runtime also levels the robot while it stands (stance.py): a leg set at another
     # length tilts the robot and scrambles the labels; the heights it finds carry every gait (docs/decisions/

@@ -110,6 +110,7 @@ class Runtime:
         self.last_setpoint: np.ndarray | None = None
         self._walk_since_ns = 0
         self._command_since_ns = 0  # when the command in force was given
+        self._last_switch_ns = -1  # when the last switch began (a command's first switch waits: adapt_cycle_switch)
         self._upright = True
         self.current_primitive: str | None = None
         self.target_z = np.zeros(2)
@@ -666,12 +667,14 @@ class Runtime:
             self._switch_to(sel, self.cfg.blend_s)
 
     def _wait_for_cycle_start(self, dt: float) -> bool:
-        """Under adaptation (`adapt_cycle_switch`), a switch waits for the gait clock's next cycle start:
-        the cross-fade then begins where every primitive's cycle begins, as its label was measured from.
-        A switch begun elsewhere in the cycle lands a gait in another, often worse, steady walk: the closed
-        loop, whose command changes fall on the cycle start in the benchmark, scored 17 % worse with its
-        switches a quarter cycle later (docs/decisions/0023)."""
+        """Under adaptation (`adapt_cycle_switch`), the first switch under a new command waits for the gait
+        clock's next cycle start (at most one cycle), where every primitive's cycle begins: the fade then
+        begins in step with the gait, as the closed loop's do when its commands come on the cycle. Measured
+        on the 4.0.0 reach map (decision 0023); a switch a sample asks for goes at once (making those wait
+        too did better on the map, but then the blocked-servo robot's prior was not found within 20 s)."""
         if not (self.adaptation is not None and self.cfg.adapt_cycle_switch and self.gen is not None):
+            return False
+        if self._last_switch_ns >= self._command_since_ns:  # not the command's first switch
             return False
         step = dt / self.gen.period() if dt > 0 else 0.0
         phase = self.gen.phase
@@ -684,6 +687,7 @@ class Runtime:
                               "target_turn_rate": self.selector.denormalise(self.target_z)[0],
                               "target_speed": self.selector.denormalise(self.target_z)[1]})
         self.current_primitive = p.id
+        self._last_switch_ns = self.t_ns
         assert self.gen is not None  # a switch happens on a running generator (starting, walking)
         self.gen.fade_to(primitive_source(p, self._offset()), window_s)
         self.pi.fresh = True  # the next PI sample waits for the new primitive to settle
