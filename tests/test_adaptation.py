@@ -22,6 +22,7 @@ from dyretkit.runtime.adaptation import Adaptation, AdaptConfig, RepertoireGP
 from dyretkit.runtime.runtime import Runtime
 from dyretkit.runtime.script import constant_script
 from dyretkit.runtime.selection import Selector
+from dyretkit.runtime.setpoints import library_period_s
 from dyretkit.runtime.state import MOVING
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -822,8 +823,6 @@ def test_under_adaptation_a_commands_first_switch_waits_for_the_cycle_start(lib)
 
 
 def lib_period(lib) -> float:
-    from dyretkit.runtime.setpoints import library_period_s
-
     return library_period_s(lib.primitives)
 
 
