@@ -42,7 +42,9 @@ others promise while its own last measured error is under `good_enough` (ITE's s
 searching when a behaviour is good enough); with `min_samples` > 1 (off by default) it also stays until it
 has that many cycles under the command, unless one of them missed by more than `leave_error` (one cycle's
 spread is larger than what tells gaits apart: a choice made on it flips on a sensor's small error,
-docs/estimation.md "Downstream").
+docs/estimation.md "Downstream"). With `pin` (off by default: measured worse, docs/decisions/0023) a gait
+that measures worse under the command than one walked before it sends the choice back to that one until
+the command changes, as the closed loop's PI does.
 
 Exact GP in numpy rather than scikit-learn: same posterior (tested), 3-5x cheaper per update at the
 sizes the runtime sees (10-30 observed gaits) (docs/runtime.md "Adaptation"). Updates run inline in lockstep (deterministic,
@@ -135,7 +137,7 @@ class AdaptConfig:
     # the closed loop's pin (closed_loop.py), under adaptation: once a gait walked under the command in force
     # measures worse than one walked before it under that command, the best-measured gait is taken back
     # and kept until the command changes. Off: measured, it did worse (the reach map of 4.0.0 33 of 49
-    # against 35, the nominal timelines of four tuning seeds worse or equal on each: docs/decisions/0023);
+    # against 35, the nominal timelines of five tuning seeds worse or equal on each: docs/decisions/0023);
     # going back costs a fade too, and one cycle's error is no sure ranking of two gaits
     pin: bool = False
 
