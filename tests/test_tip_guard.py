@@ -128,3 +128,32 @@ def test_a_trip_on_a_fast_turn_caps_the_turn_rate_a_slow_one_only_its_gait(dense
     assert set(new) == {pid for pid, w in turn.items() if w >= cap} and fast.id in new
     assert not any(g.avoid[i] for i, p in enumerate(dense.primitives) if p.id != slow.id and turn[p.id] < cap)
     assert g.stats()["tripped_on"] == [slow.id, fast.id] and g.stats()["avoided"] == len(new) + 1
+
+
+def test_under_adaptation_leaving_a_tripped_gait_does_not_wait_for_the_cycle_start(dense):
+    """Adaptation makes a command's first switch wait for the gait cycle's start (decision 0023); a switch
+    away from a gait the guard has just avoided is a safety switch and goes on the tick of the trip, even
+    while a new command's first switch is waiting."""
+    rt = Runtime(dense, loopback_bus(load_scenario("nominal")), RuntimeConfig(adapt=True, guard_tilt_rad=0.02))
+    assert rt.tip_guard is not None
+    switches: list[tuple[int, str]] = []
+    inner = rt._switch_to
+
+    def switch(sel, window_s):
+        switches.append((rt.t_ns, sel.primitive.id))
+        inner(sel, window_s)
+
+    rt._switch_to = switch  # type: ignore[method-assign]
+    with rt:
+        rt.tip_guard.trip_tilt_rad = None  # no trips while the first command walks
+        rt.command(0.1, 0.0)
+        rt.spin(4.0)
+        walking, trips = rt.current_primitive, rt.tip_guard.trips
+        period_ns = int(rt.gait_period_s * 1e9)
+        rt.command(-0.1, 0.5)  # another gait: its first switch waits for the cycle start ...
+        rt.tip_guard.trip_tilt_rad = 0.02  # ... and the guard trips on the gait still walking
+        t0 = rt.t_ns
+        rt.spin(0.05)
+        assert rt.tip_guard.trips == trips + 1 and walking in rt.tip_guard.tripped
+        left = [t for t, _ in switches if t > t0]
+    assert left and left[0] - t0 <= 20_000_000 < period_ns  # within two ticks, not at the next cycle start

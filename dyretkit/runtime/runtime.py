@@ -699,10 +699,15 @@ class Runtime:
         walking = self.selector.current
         sel = self._selection(dt)
         if sel.primitive.id != self.current_primitive:
-            if self._wait_for_cycle_start(dt):
+            if self._wait_for_cycle_start(dt) and not self._avoided(walking):
                 self.selector.current = walking  # the gait that still runs: its next sample is its own
                 return
             self._switch_to(sel, self.cfg.blend_s)
+
+    def _avoided(self, index: int | None) -> bool:
+        """Whether the tip guard now avoids gait `index`: leaving it is a safety switch, made at once."""
+        g = self.tip_guard
+        return g is not None and index is not None and bool(g.avoid[index])
 
     def _wait_for_cycle_start(self, dt: float) -> bool:
         """Under adaptation (`adapt_cycle_switch`), the first switch under a new command waits for the gait
