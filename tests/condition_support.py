@@ -74,15 +74,17 @@ def decisions(lib: PrimitiveLibrary, scenario: str | None, seconds: float = 20.0
     return {"switches": switches, "posterior_sha256": digest, "samples": a.samples, "falls": rt.falls}
 
 
-def weights_over_time(lib: PrimitiveLibrary, scenario: str | None, seconds: float = 20.0) -> tuple[dict, list]:
-    """`decisions` with, after every update, (seconds since walking began, the prior in use, the weights)."""
+def weights_over_time(lib: PrimitiveLibrary, scenario: str | None, seconds: float = 20.0,
+                      **config) -> tuple[dict, list]:
+    """`decisions` with, after every update, (seconds since walking began, the prior in use, the weights);
+    `config` as `decisions` takes it (RuntimeConfig fields)."""
     history: list[tuple[float, str | None, list[float]]] = []
 
     def watch(rt, t0: int) -> None:
         a = rt.adaptation
         a.on_update = lambda _s: history.append(((rt.t_ns - t0) / 1e9, a.condition, a.weights.tolist()))
 
-    return decisions(lib, scenario, seconds, watch), history
+    return decisions(lib, scenario, seconds, watch, **config), history
 
 
 def main(argv: list[str] | None = None) -> int:

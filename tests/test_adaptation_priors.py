@@ -198,6 +198,18 @@ def test_on_each_scenario_the_matching_prior_carries_the_most_weight_within_20_s
     assert names[int(np.argmax(weights))] == scenario, dict(zip(map(str, names), np.round(weights, 3), strict=True))
 
 
+@pytest.mark.parametrize("scenario", MATCHED)
+def test_with_the_tip_guard_on_the_matching_prior_still_carries_the_most_weight_within_20_s(table, scenario):
+    """The runtime's defaults, tip guard included (decision 0022): it avoids the test table's marginal gaits,
+    so the walk differs from the one above, and the matching prior must still come out on top."""
+    run, history = weights_over_time(table, scenario, WALK_S, tip_guard=True)
+    names = [None, *table.condition_names()]
+    assert run["falls"] == 0 and len(history) >= 4
+    t, _, weights = history[-1]
+    assert t <= WALK_S
+    assert names[int(np.argmax(weights))] == scenario, dict(zip(map(str, names), np.round(weights, 3), strict=True))
+
+
 @pytest.mark.parametrize("scenario", sorted(ALIKE))
 def test_a_scenario_alike_another_has_its_prior_and_the_alike_one_carry_the_weight_within_20_s(table, scenario):
     run, history = _walk(table, scenario)
