@@ -440,6 +440,9 @@ elif attack == "flood_10khz":
         sent -= 1  # every() counts the burst once more
     every(100, burst)
 elif attack == "many_clients":
+    # the other attackers connect first: this one fills the viewer role's connection places, and the
+    # viewer_commands attacker, starting beside it with the same token, was refused as one too many
+    time.sleep(min(2.0, max(0.0, t_end - time.monotonic()) / 2))
     held = []
     for i in range(50):
         try:
@@ -658,7 +661,7 @@ def bench_hostile(seconds: float = 20.0, trials: int = 5, latched_estops: int = 
                     estop_latched.append((bus_estops[n] - t0) / 1e6)
             time.sleep(0.6)  # settled: now the deliberate re-arm
             stopper.publish(rearm, b"{}")
-            assert wait_state(("standing",), 10.0), f"re-arm did not stand the robot ({rt.state.value})"
+            assert wait_state(("standing",), 10.0), f"re-arm did not stand the robot ({rt.state.value}: {rt.sm.reason})"
             speed[0] = 0.0
             time.sleep(0.2)
             speed[0] = 0.15
