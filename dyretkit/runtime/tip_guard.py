@@ -29,6 +29,7 @@ import numpy as np
 
 from dyretkit.estimate import Estimate
 from dyretkit.library.primitive import PrimitiveLibrary
+from dyretkit.robot.fall import up_z
 
 
 def table_marginal(library: PrimitiveLibrary, fall_rate: float | None) -> np.ndarray:
@@ -45,8 +46,7 @@ def table_marginal(library: PrimitiveLibrary, fall_rate: float | None) -> np.nda
 def tilt_of(est: Estimate) -> float:
     """The body's tilt from upright (rad), as the fall rule measures it: the angle of the body's up axis
     from the world's (roll and pitch combined)."""
-    q = est.quaternion
-    up = 1.0 - 2.0 * (float(q[1]) ** 2 + float(q[2]) ** 2)
+    up = float(up_z(est.quaternion))
     return math.acos(min(1.0, max(-1.0, up)))
 
 
