@@ -11,9 +11,12 @@ its scenarios; 4.0.0's `conditions`, the condition of the scenario's name):
 
     python benchmarks/study_long_walks.py [--scenarios nominal,payload] [--library PATH]
 
-About 20 s per scenario for 3.0.0's 56 gaits and 3 minutes for 4.0.0's 338 on one core.
-`avoided_from_start` runs a benchmark as if the table had marked such gaits (the experiment of the
-decision): the tip guard then avoids them from the start, as it avoids the table's marginal gaits.
+About 20 s per scenario for 3.0.0's 56 gaits and 3 minutes for 4.0.0's 338 on one core. The experiment
+of the decision runs a `dyret` command as if the library's table had marked such gaits
+(`avoided_from_start`: the tip guard then avoids them from the start, as it avoids the table's marginal
+gaits), e.g.:
+
+    python benchmarks/study_long_walks.py avoid p0002,p0023,p0066,p0057 bench adaptation --scenarios payload --modes closed,adapt --timelines 7,8,9 --seed 22 --state estimate
 """
 
 from __future__ import annotations
@@ -84,8 +87,20 @@ def row(lib, sc) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import sys
+
     from dyretkit.lab.compare import scenario_study
 
+    args = sys.argv[1:] if argv is None else argv
+    if args[:1] == ["avoid"]:
+        from dyretkit.cli import main as dyret
+
+        ids = [pid for pid in (args[1] if len(args) > 1 else "").split(",") if pid]
+        if not ids or len(args) < 3:
+            print("error: avoid: expected IDS (comma-separated gait ids) and a dyret command", file=sys.stderr)
+            return 2
+        with avoided_from_start(ids):
+            return dyret(args[2:])
     return scenario_study(argv, __doc__, "nominal,low-friction,weak-servos,weak-knee,blocked-servo,short-leg,payload",
                           COLUMNS, row)
 

@@ -58,3 +58,10 @@ def test_a_bad_scenario_is_one_line_and_exit_2(study, capsys):
     assert study.main(["--scenarios", "no-such-robot"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error:") and len(err.splitlines()) == 1
+
+
+def test_avoid_without_gaits_or_command_is_one_line_and_exit_2(study, capsys):
+    for argv in (["avoid"], ["avoid", "p0066"], ["avoid", ",", "bench", "adaptation"]):
+        assert study.main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("error: avoid:") and len(err.splitlines()) == 1
