@@ -188,8 +188,11 @@ def rotation(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 def _rot(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
     """`rotation`, row-major in plain floats."""
-    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
-                              math.cos(yaw), math.sin(yaw))
+    return _rot_cs(math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw))
+
+
+def _rot_cs(cr: float, sr: float, cp: float, sp: float, cy: float, sy: float) -> tuple[float, ...]:
+    """`_rot` of the angles' cosines and sines (the attitude's tick has them already)."""
     return (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
             sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
             -sp, cp * sr, cp * cr)
@@ -247,6 +250,7 @@ def vote(contacts: list[float], vel: list, predicted: list[float]) -> list[float
 
 
 _LOW_TRUST = 1.0 / SUSPECT  # the least trust a foot has: its noise is inflated SUSPECT times at most
+_W_POS, _W_VEL, _W_HEIGHT = 1.0 / R_FOOT_POS, 1.0 / R_FOOT_VEL, 1.0 / R_FOOT_HEIGHT  # the rows' weights
 
 
 def _wrap(a: float) -> float:
@@ -313,8 +317,8 @@ class Estimator:
         if mocap is not None:
             self._mocap(mocap)
             R = _rot(self.roll, self.pitch, self.yaw)
-        self.last = self._estimate(t_ns, R, [leg[1] for leg in legs])
-        return self.last
+        self.last = e = self._estimate(t_ns, R, [legs[0][1], legs[1][1], legs[2][1], legs[3][1]])
+        return e
 
     def _hold(self, t_ns: int, dt: float, good: ImuSample | None) -> Estimate | None:
         """No usable joints this tick: predict on the IMU alone (covariance grows), legs untouched."""
@@ -341,15 +345,16 @@ class Estimator:
         if not self.initialised:
             self.yaw = imu_yaw  # odom starts at the IMU's heading
         self._raw_omega = w
-        b = self._bias_f
-        self.omega = om = [w[0] - b[0], w[1] - b[1], w[2] - b[2]]
-        cp = max(math.cos(pitch), 1e-3)
-        self.yaw_rate = (math.sin(roll) * om[1] + math.cos(roll) * om[2]) / cp
+        b0, b1, b2 = self._bias_f
+        self.omega = [w[0] - b0, o1 := w[1] - b1, o2 := w[2] - b2]
+        cr, sr, cp = math.cos(roll), math.sin(roll), math.cos(pitch)
+        self.yaw_rate = yaw_rate = (sr * o1 + cr * o2) / (cp if cp > 1e-3 else 1e-3)  # max(cp, 1e-3)
         if self.initialised:
-            self.yaw = _wrap(self.yaw + self.yaw_rate * dt)
+            self.yaw = _wrap(self.yaw + yaw_rate * dt)
             self.att_var[2] += (GYRO_VAR + self.bias_var) * dt * dt + self.bias_var * dt * dt
         fx, fy, fz = self._specific_force = f
-        r = _rot(roll, pitch, self.yaw)
+        yaw = self.yaw
+        r = _rot_cs(cr, sr, cp, math.sin(pitch), math.cos(yaw), math.sin(yaw))
         self.accel = [r[0] * fx + r[1] * fy + r[2] * fz, r[3] * fx + r[4] * fy + r[5] * fz,
                       r[6] * fx + r[7] * fy + r[8] * fz - GRAVITY]
         return r
@@ -387,8 +392,8 @@ class Estimator:
     def _contacts(self, legs: list[LegPose], effort: list[float],
                   setpoint: np.ndarray | None) -> tuple[list[float], list[float]]:
         loads = []
-        for i in range(4):
-            v = foot_load(legs[i][2], effort[3 * i], effort[3 * i + 1], effort[3 * i + 2])
+        for (_f, _k, j), t0, t1, t2 in zip(legs, effort[0::3], effort[1::3], effort[2::3], strict=True):
+            v = foot_load(j, t0, t1, t2)
             if v is None:  # a leg stretched straight: its load cannot be read
                 loads = [0.0] * 4
                 break
@@ -408,42 +413,46 @@ class Estimator:
 
     def _predict(self, dt: float, with_imu: bool) -> None:
         low = _LOW_TRUST
-        q_foot = [Q_FOOT / (low if low > t else t) for t in self.trust]  # max(t, low), as max() orders it
-        self.kf.predict(dt, self.accel, Q_ACCEL if with_imu else Q_ACCEL_NO_IMU, q_foot)
+        t0, t1, t2, t3 = self.trust  # max(t, low), as max() orders it
+        self.kf.predict(dt, self.accel, Q_ACCEL if with_imu else Q_ACCEL_NO_IMU,
+                        (Q_FOOT / (low if low > t0 else t0), Q_FOOT / (low if low > t1 else t1),
+                         Q_FOOT / (low if low > t2 else t2), Q_FOOT / (low if low > t3 else t3)))
 
     def _filter(self, dt: float, R: tuple[float, ...], legs: list[LegPose], q: list[float], qd: list[float],
                 with_imu: bool) -> None:
         r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
         wx, wy, wz = self.omega
         rr = self.kin.foot_radius
+        cos, sin = math.cos, math.sin
         rows = []
         vel = []
-        for i in range(4):
-            (fx, fy, fz), _knee, j = legs[i]
+        for ((fx, fy, fz), _knee, (j0, j1, j2, j3, j4, j5, j6, j7, j8)), a, b, c, q0 in zip(
+                legs, qd[0::3], qd[1::3], qd[2::3], q[0::3], strict=True):
             # base minus foot, odom axes
             rows.append((-(r0 * fx + r1 * fy + r2 * fz), -(r3 * fx + r4 * fy + r5 * fz),
                          -(r6 * fx + r7 * fy + r8 * fz)))
             # a stance foot does not move: the base moves against what the leg does and the body turns
-            a, b, c = qd[3 * i], qd[3 * i + 1], qd[3 * i + 2]
-            vx = j[0] * a + j[1] * b + j[2] * c + (wy * fz - wz * fy)
-            vy = j[3] * a + j[4] * b + j[5] * c + (wz * fx - wx * fz)
-            vz = j[6] * a + j[7] * b + j[8] * c + (wx * fy - wy * fx)
+            vx = j0 * a + j1 * b + j2 * c + (wy * fz - wz * fy)
+            vy = j3 * a + j4 * b + j5 * c + (wz * fx - wx * fz)
+            vz = j6 * a + j7 * b + j8 * c + (wx * fy - wy * fx)
             # the foot is a sphere fixed to the tibia: standing, it rolls, so its centre moves at
             # omega_tibia x (radius * up) while the contact point stays (docs/estimation.md, "Rolling feet")
-            ca, sa = math.cos(q[3 * i]), math.sin(q[3 * i])
-            ox, oy, oz = wx + a, wy + (b + c) * ca, wz + (b + c) * sa
+            bc = b + c
+            ox, oy, oz = wx + a, wy + bc * cos(q0), wz + bc * sin(q0)
             vx -= rr * (oy * r8 - oz * r7)
             vy -= rr * (oz * r6 - ox * r8)
             vz -= rr * (ox * r7 - oy * r6)
             vel.append((-(r0 * vx + r1 * vy + r2 * vz), -(r3 * vx + r4 * vy + r5 * vz),
                         -(r6 * vx + r7 * vy + r8 * vz)))
         self._predict(dt, with_imu)
-        self.trust = self._trust(vel, self.kf.x[1])
+        self.trust = vote(self.contacts, vel, self.kf.x[1])
         # a row's weight is its inverse variance: a foot's velocity and height rows weigh its trust (at
         # least 1 / SUSPECT) over their variances
         low = _LOW_TRUST
-        t0, t1, t2, t3 = (low if low > t else t for t in self.trust)
-        wv, wh, wp = 1.0 / R_FOOT_VEL, 1.0 / R_FOOT_HEIGHT, 1.0 / R_FOOT_POS
+        t0, t1, t2, t3 = self.trust
+        t0, t1, t2, t3 = (low if low > t0 else t0, low if low > t1 else t1, low if low > t2 else t2,
+                          low if low > t3 else t3)
+        wp, wv, wh = _W_POS, _W_VEL, _W_HEIGHT
         w_vel = [t0 * wv, t1 * wv, t2 * wv, t3 * wv]
         self.kf.correct(rows, vel, self._floor, [wp, wp, wp, wp, *w_vel],
                         [wp, wp, wp, wp, *w_vel, t0 * wh, t1 * wh, t2 * wh, t3 * wh])
@@ -490,35 +499,39 @@ class Estimator:
     def _estimate(self, t_ns: int, Rr: tuple[float, ...], knees: list | None) -> Estimate:
         xl = self.kf.x
         pxy, pz = self.kf.variances()  # the diagonals of x-y's 6x6 and z's
-        pxy_p, pxy_v, pz_p, pz_v = pxy[0], pxy[1], pz[0], pz[1]
+        pz_p, pz_v, pz2, pz3, pz4, pz5 = pz
         c = self.contacts
+        c0, c1, c2, c3 = c
         # the floor under the stance feet (the feet's centres are a radius above it)
         total = sum(c)
-        w0, w1, w2, w3 = (v / total for v in c)
+        w0, w1, w2, w3 = c0 / total, c1 / total, c2 / total, c3 / total
         # sum() of a tuple rather than of a generator: the same sum (whatever sum() does), a fifth of the cost
         floor = sum((w0 * xl[2][2], w1 * xl[3][2], w2 * xl[4][2], w3 * xl[5][2])) - self.kin.foot_radius
         height = xl[0][2] - floor
-        wvar = sum((w0 * w0 * pz[2], w1 * w1 * pz[3], w2 * w2 * pz[4], w3 * w3 * pz[5]))
+        wvar = sum((w0 * w0 * pz2, w1 * w1 * pz3, w2 * w2 * pz4, w3 * w3 * pz5))
         if knees is not None:
             self._knees_body = knees
         kb = self._knees_body if self._knees_body is not None else [(0.0, 0.0, 0.0)] * 4
         r0, r1, r2, r3, r4, r5, u0, u1, u2 = Rr
         v0, v1, v2 = xl[1]
-        d = pz_v - pxy_v  # velocity_cov's: R^T diag(a, a, b) R = a I + (b - a) u u^T (`_TickEstimate`)
+        (k0, k1, k2), (k3, k4, k5), (k6, k7, k8), (k9, k10, k11) = kb
         age = self.imu.age_s(t_ns)
         # the estimate's floats now, its arrays (covariances, position, contacts: what the log reads) when
-        # first read (`_TickEstimate`), from these values (the estimator's lists change after this tick)
+        # first read (`_TickEstimate`), from these values (the estimator's lists change after this tick);
+        # velocity_cov's: R^T diag(a, a, b) R = a I + (b - a) u u^T
         av = self.att_var
+        pxy_v = pxy[1]
         e = _TickEstimate.__new__(_TickEstimate)
-        e.__dict__.update(
-            t_ns=t_ns, yaw_rate=float(self.yaw_rate), yaw_rate_var=GYRO_VAR + self.bias_var,
-            roll=self.roll, pitch=self.pitch, yaw=self.yaw, height=height, height_var=pz_p + wvar,
-            imu_ok=age is not None and age <= STALE_S, valid=age is not None and age <= LOST_S,
-            counts=self.imu.counts,
-            _v=(r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2),
-            _knees=tuple([height + (k[0] * u0 + k[1] * u1 + k[2] * u2) for k in kb]),
-            _cold=(pxy_v, d, u0, u1, u2, tuple(self.omega), av[0], av[1], av[2], tuple(xl[0]), pxy_p, pz_p,
-                   tuple(c)))
+        e.__dict__ = {
+            "t_ns": t_ns, "yaw_rate": float(self.yaw_rate), "yaw_rate_var": GYRO_VAR + self.bias_var,
+            "roll": self.roll, "pitch": self.pitch, "yaw": self.yaw, "height": height, "height_var": pz_p + wvar,
+            "imu_ok": age is not None and age <= STALE_S, "valid": age is not None and age <= LOST_S,
+            "counts": self.imu.counts,
+            "_v": (r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2),
+            "_knees": (height + (k0 * u0 + k1 * u1 + k2 * u2), height + (k3 * u0 + k4 * u1 + k5 * u2),
+                       height + (k6 * u0 + k7 * u1 + k8 * u2), height + (k9 * u0 + k10 * u1 + k11 * u2)),
+            "_cold": (pxy_v, pz_v - pxy_v, u0, u1, u2, tuple(self.omega), av[0], av[1], av[2], tuple(xl[0]),
+                      pxy[0], pz_p, (c0, c1, c2, c3))}
         return e
 
     def stats(self) -> dict:

@@ -34,6 +34,7 @@ class LegKinematics:
         self.meta = load_meta()
         self.model = build_model(femur_mm, tibia_mm)
         self._chains = [_chain(self.model, leg, i) for i, leg in enumerate(self.meta.legs)]
+        self._flat = [_flat(c) for c in self._chains]
         m = self.model
         import mujoco
 
@@ -44,20 +45,22 @@ class LegKinematics:
     # -- plain floats: the estimator's tick ------------------------------------------------------------
     def leg_poses(self, q: list[float]) -> list[LegPose]:
         """Per leg, (foot, knee, Jacobian) in the body frame, for the joint angles `q` (canonical order)."""
-        return [_leg(c, q[3 * i], q[3 * i + 1], q[3 * i + 2]) for i, c in enumerate(self._chains)]
+        f0, f1, f2, f3 = self._flat
+        return [_leg(f0, q[0], q[1], q[2]), _leg(f1, q[3], q[4], q[5]), _leg(f2, q[6], q[7], q[8]),
+                _leg(f3, q[9], q[10], q[11])]
 
     def feet_z(self, q: list[float]) -> list[float]:
         """Per leg, the foot centre's body-frame height for `q` (a setpoint: where the gait puts the feet)."""
         out = []
-        for i, (h, o1, o2, o3, _s) in enumerate(self._chains):
-            q0, q1, q12 = q[3 * i], q[3 * i + 1], q[3 * i + 1] + q[3 * i + 2]
-            c0, s0 = math.cos(q0), math.sin(q0)
-            c1, s1 = math.cos(q1), math.sin(q1)
-            c12, s12 = math.cos(q12), math.sin(q12)
-            # the leg's frame after the abduction: y and z of femur, tibia and foot offsets, summed
-            y = o1[1] + o2[1] + o3[1]
-            z = o1[2] + (-s1 * o2[0] + c1 * o2[2]) + (-s12 * o3[0] + c12 * o3[2])
-            out.append(h[2] + s0 * y + c0 * z)
+        cos, sin = math.cos, math.sin
+        for i, (_hx, _hy, hz, _ax, _ay, az, o20, o22, o30, o32, *_rest, y) in enumerate(self._flat):
+            q0, q1 = q[3 * i], q[3 * i + 1]
+            q12 = q1 + q[3 * i + 2]
+            c1, s1, c12, s12 = cos(q1), sin(q1), cos(q12), sin(q12)
+            # the leg's frame after the abduction: y (a constant: `_flat`) and z of femur, tibia and foot
+            # offsets, summed
+            z = az + (-s1 * o20 + c1 * o22) + (-s12 * o30 + c12 * o32)
+            out.append(hz + sin(q0) * y + cos(q0) * z)
         return out
 
     # -- numpy: start-up and levelling -------------------------------------------------------------------
@@ -105,37 +108,45 @@ def foot_load(j: tuple[float, ...], t0: float, t1: float, t2: float) -> float | 
     return -(cx * t0 + cy * t1 + cz * t2) / det
 
 
-def _leg(chain: tuple, q0: float, q1: float, q2: float) -> LegPose:
+def _flat(chain: tuple) -> tuple[float, ...]:
+    """A leg's offsets (`_chain`) as the flat floats `_leg` unpacks at once, with the sums that do not depend
+    on the joints computed here, once, in the order `_leg` would (so the same values)."""
     h, o1, o2, o3, s = chain
+    by = o1[1] + o2[1]
+    fy = by + o3[1]
+    return (*h, *o1, o2[0], o2[2], o3[0], o3[2], s[0], s[2], fy, by + s[1], fy - o1[1], fy - by,
+            o1[1] + o2[1] + o3[1])
+
+
+def _leg(c: tuple[float, ...], q0: float, q1: float, q2: float) -> LegPose:
+    """One leg's pose from its flat offsets (`_flat`)."""
+    hx, hy, hz, ax, _ay, az, o20, o22, o30, o32, s0_, s2_, fy, ky, fya, fyb, _y = c
     c0, s0 = math.cos(q0), math.sin(q0)
     c1, s1 = math.cos(q1), math.sin(q1)
     q12 = q1 + q2
     c12, s12 = math.cos(q12), math.sin(q12)
     # in the leg's frame after the abduction (Rx(q0) applied at the end): femur origin a, tibia origin b,
-    # foot f, knee k
-    ax, ay, az = o1
-    bx = ax + c1 * o2[0] + s1 * o2[2]
-    by = ay + o2[1]
-    bz = az - s1 * o2[0] + c1 * o2[2]
-    fx = bx + c12 * o3[0] + s12 * o3[2]
-    fy = by + o3[1]
-    fz = bz - s12 * o3[0] + c12 * o3[2]
-    kx = bx + c12 * s[0] + s12 * s[2]
-    ky = by + s[1]
-    kz = bz - s12 * s[0] + c12 * s[2]
-    foot = (h[0] + fx, h[1] + c0 * fy - s0 * fz, h[2] + s0 * fy + c0 * fz)
-    knee = (h[0] + kx, h[1] + c0 * ky - s0 * kz, h[2] + s0 * ky + c0 * kz)
+    # foot f, knee k (their y do not depend on the joints: fy, ky)
+    bx = ax + c1 * o20 + s1 * o22
+    bz = az - s1 * o20 + c1 * o22
+    fx = bx + c12 * o30 + s12 * o32
+    fz = bz - s12 * o30 + c12 * o32
+    kx = bx + c12 * s0_ + s12 * s2_
+    kz = bz - s12 * s0_ + c12 * s2_
+    f1, f2 = hy + c0 * fy - s0 * fz, hz + s0 * fy + c0 * fz
+    foot = (hx + fx, f1, f2)
+    knee = (hx + kx, hy + c0 * ky - s0 * kz, hz + s0 * ky + c0 * kz)
     # columns: x x (foot - hip); a1 x (foot - femur origin) and a1 x (foot - tibia origin), a1 = Rx(q0) y
-    dy, dz = foot[1] - h[1], foot[2] - h[2]
+    dy, dz = f1 - hy, f2 - hz
     d1x, d2x = fx - ax, fx - bx
     # (foot - femur origin) and (foot - tibia origin) in the body frame: Rx(q0) of the leg-frame difference
-    d1y, d1z = c0 * (fy - ay) - s0 * (fz - az), s0 * (fy - ay) + c0 * (fz - az)
-    d2y, d2z = c0 * (fy - by) - s0 * (fz - bz), s0 * (fy - by) + c0 * (fz - bz)
+    za, zb = fz - az, fz - bz
+    d1y, d1z = c0 * fya - s0 * za, s0 * fya + c0 * za
+    d2y, d2z = c0 * fyb - s0 * zb, s0 * fyb + c0 * zb
     # (0, c0, s0) x (dx, dy, dz) = (c0 dz - s0 dy, s0 dx, -c0 dx)
-    jac = (0.0, c0 * d1z - s0 * d1y, c0 * d2z - s0 * d2y,
-           -dz, s0 * d1x, s0 * d2x,
-           dy, -c0 * d1x, -c0 * d2x)
-    return foot, knee, jac
+    return foot, knee, (0.0, c0 * d1z - s0 * d1y, c0 * d2z - s0 * d2y,
+                        -dz, s0 * d1x, s0 * d2x,
+                        dy, -c0 * d1x, -c0 * d2x)
 
 
 def _chain(m, leg: str, i: int) -> tuple:

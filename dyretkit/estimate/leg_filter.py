@@ -77,6 +77,7 @@ class LegFilter:
         # of it (`_noise_map`)
         self._packed = np.zeros((2, _PACKED + 5))
         self._sol = self._packed[:, :_PACKED].reshape(2, N, N + 2)  # a view: the solve writes here
+        self._noise = self._packed[:, _PACKED:]  # a view: the process noise's intensities
         self._sol[:, :, :N] = np.eye(N) * p0
         self._P: np.ndarray | None = None  # P when it is not the packed one (predicted, set, motion capture)
         self._packed_floats: list[list[float]] | None = None  # the packed buffer as floats, after a solve
@@ -106,18 +107,19 @@ class LegFilter:
         f = self._packed_floats
         if self._P is None and f is not None:
             a, b = f
-            return [a[i * (N + 3)] for i in range(N)], [b[i * (N + 3)] for i in range(N)]
+            return a[0:_PACKED:N + 3], b[0:_PACKED:N + 3]
         d = self.P.diagonal(0, 1, 2).tolist()
         return d[0], d[1]
 
     def predict(self, dt: float, accel, q_accel: float, q_foot) -> None:
         """Constant acceleration over the tick (`accel`, odom x y z); feet stay, with `q_foot` (per foot,
         m^2/s) process noise, large for a foot in the air or sliding."""
-        p, v = self.x[0], self.x[1]
+        x = self.x
+        (p0, p1, p2), (v0, v1, v2) = x[0], x[1]
         a0, a1, a2 = accel
         h = 0.5 * dt * dt
-        self.x[0] = [p[0] + dt * v[0] + h * a0, p[1] + dt * v[1] + h * a1, p[2] + dt * v[2] + h * a2]
-        self.x[1] = [v[0] + dt * a0, v[1] + dt * a1, v[2] + dt * a2]
+        x[0] = [p0 + dt * v0 + h * a0, p1 + dt * v1 + h * a1, p2 + dt * v2 + h * a2]
+        x[1] = [v0 + dt * a0, v1 + dt * a1, v2 + dt * a2]
         if dt != self._F_dt:  # the tick is nearly always the same
             self._map = _noise_map(dt)
             self._F_dt = dt
@@ -125,11 +127,11 @@ class LegFilter:
             self._sol[:, :, :N] = self._P
             self._sol[:, :, N:] = 0.0
         f0, f1, f2, f3 = q_foot
-        self._packed[:, _PACKED:] = (q_accel, f0, f1, f2, f3)
+        self._noise[...] = (q_accel, f0, f1, f2, f3)
         # F P F^T + Q of the row-major flattened P in one product: (F kron F) vec(P) plus the noise's
         # intensities times their patterns (the discrete Wiener process model for the base, dt q per foot)
         np.matmul(self._packed, self._map, out=self._Pm_flat)
-        self.P = self._Pm
+        self._P, self._packed_floats = self._Pm, None
 
     def update(self, z, r_xy, r_z) -> None:
         """The legs' rows `z` (M rows of x y z: p - f_i, then v per foot, then f_i) with variances per row for
@@ -146,24 +148,19 @@ class LegFilter:
         self._rhs_flat[_VARYING] = _information(rel, vel, heights, x, w_xy, w_z)
         # P [I | g | J] = [P | P g | P J] (+ I on the last part: A = I + P J); one solve of A against [P | P g]
         # into the packed buffer: [P+ | A^-1 P g], read back as floats in one call
-        Pr = np.matmul(self.P, self._rhs, out=self._Pr)
+        Pr = np.matmul(self._sol[:, :, :N] if self._P is None else self._P, self._rhs, out=self._Pr)
         Pr += _EYE_J
         A, B = self._A, self._B
         _gesv(A, B, out=self._sol)
         self._P = None
-        f = self._packed_floats = self._packed.tolist()
-        a, b = f
-        dxy = [(a[i * (N + 2) + N], a[i * (N + 2) + N + 1]) for i in range(N)]
-        dz = [b[i * (N + 2) + N] for i in range(N)]
-        if not math.isfinite(sum(d[0] + d[1] for d in dxy) + sum(dz)):
+        a, b = self._packed_floats = self._packed.tolist()
+        # the corrections: column N (x; z) and N + 1 (y) of each packed row
+        dx, dy, dz = a[N:_PACKED:N + 2], a[N + 1:_PACKED:N + 2], b[N:_PACKED:N + 2]
+        if not math.isfinite(sum(dx) + sum(dy) + sum(dz)):
             self._sol[...] = np.linalg.solve(A, B)  # what numpy's checked solve says of it (a singular A raises)
-            f = self._packed_floats = self._packed.tolist()
-            a, b = f
-            dxy = [(a[i * (N + 2) + N], a[i * (N + 2) + N + 1]) for i in range(N)]
-            dz = [b[i * (N + 2) + N] for i in range(N)]
-        for i in range(N):
-            xi, (dx, dy), d = x[i], dxy[i], dz[i]
-            x[i] = [xi[0] + dx, xi[1] + dy, xi[2] + d]
+            a, b = self._packed_floats = self._packed.tolist()
+            dx, dy, dz = a[N:_PACKED:N + 2], a[N + 1:_PACKED:N + 2], b[N:_PACKED:N + 2]
+        x[:] = [[x0 + d0, x1 + d1, x2 + d2] for (x0, x1, x2), d0, d1, d2 in zip(x, dx, dy, dz, strict=True)]
 
     def position(self, z: np.ndarray, r: float) -> None:
         """An absolute base position (odom x y z, variance `r` on each): motion capture."""
@@ -210,16 +207,20 @@ def _rhs_template() -> np.ndarray:
 
 
 def _varying() -> np.ndarray:
-    """Where `_information`'s values go in the flat (2, N, _COLS) [I | g | J], in its order: per covariance
-    g (N rows of two), J[0, 0], J[1, 1], J[0, 2+i], J[2+i, 0], J[2+i, 2+i]."""
+    """Where `_information`'s values go in the flat (2, N, _COLS) [I | g | J], in its order: per foot i, x-y's
+    g[2+i] (two columns), J[0, 2+i], J[2+i, 0], J[2+i, 2+i], then z's g[2+i] and the same three of J; then
+    x-y's g[0], g[1] (two columns each), J[0, 0], J[1, 1] and z's g[0], g[1], J[0, 0], J[1, 1]. z's g has one
+    column: the template's zero second column is never written."""
+    def at(k: int, r: int, c: int) -> int:
+        return (k * N + r) * _COLS + c
+
     idx = []
-    for k in range(2):
-        def at(r: int, c: int, k: int = k) -> int:
-            return (k * N + r) * _COLS + c
-        idx += [at(r, _G + c) for r in range(N) for c in range(2)]
-        idx += [at(0, _J), at(1, _J + 1)]
-        idx += [at(0, _J + 2 + i) for i in range(NF)] + [at(2 + i, _J) for i in range(NF)]
-        idx += [at(2 + i, _J + 2 + i) for i in range(NF)]
+    for i in range(NF):
+        f = 2 + i
+        idx += [at(0, f, _G), at(0, f, _G + 1), at(0, 0, _J + f), at(0, f, _J), at(0, f, _J + f),
+                at(1, f, _G), at(1, 0, _J + f), at(1, f, _J), at(1, f, _J + f)]
+    idx += [at(0, 0, _G), at(0, 0, _G + 1), at(0, 1, _G), at(0, 1, _G + 1), at(0, 0, _J), at(0, 1, _J + 1),
+            at(1, 0, _G), at(1, 1, _G), at(1, 0, _J), at(1, 1, _J + 1)]
     return np.array(idx)
 
 
@@ -232,32 +233,24 @@ _EYE_J = np.broadcast_to(np.concatenate((np.zeros((N, _J)), np.eye(N)), axis=1),
 def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> list[float]:
     """g = H^T R^-1 (z - H x) and J = H^T R^-1 H's non-zeros for both covariances (`_varying`'s order),
     written out for H's rows (p - f_i, v, f_i) and diagonal R (`LegFilter.correct`'s weights): x-y's g in
-    two columns, z's in one (and a zero); x-y have no foot-height rows."""
+    two columns, z's in one; x-y have no foot-height rows."""
     (px, py, pz), (vx, vy, vz) = x[0], x[1]
     gpx = gpy = gvx = gvy = gpz = gvz = sa = sb = saz = sbz = 0.0
-    feet_xy: list[float] = []
-    feet_z: list[float] = []
-    a_xy: list[float] = []
-    a_z: list[float] = []
-    c_z: list[float] = []
-    for i in range(NF):
-        a, b, az, bz, c = w_xy[i], w_xy[NF + i], w_z[i], w_z[NF + i], w_z[2 * NF + i]
-        (fx, fy, fz), zp, zv = x[2 + i], rel[i], vel[i]
-        ex, ey, ez = a * (zp[0] - (px - fx)), a * (zp[1] - (py - fy)), az * (zp[2] - (pz - fz))
+    out: list[float] = []
+    for (fx, fy, fz), (zp0, zp1, zp2), (zv0, zv1, zv2), h, a, b, az, bz, c in zip(
+            x[2:], rel, vel, heights, w_xy[:NF], w_xy[NF:], w_z[:NF], w_z[NF:2 * NF], w_z[2 * NF:], strict=True):
+        ex, ey, ez = a * (zp0 - (px - fx)), a * (zp1 - (py - fy)), az * (zp2 - (pz - fz))
         gpx += ex
         gpy += ey
         gpz += ez
-        gvx += b * (zv[0] - vx)
-        gvy += b * (zv[1] - vy)
-        gvz += bz * (zv[2] - vz)
+        gvx += b * (zv0 - vx)
+        gvy += b * (zv1 - vy)
+        gvz += bz * (zv2 - vz)
         sa += a
         sb += b
         saz += az
         sbz += bz
-        feet_xy += (-ex, -ey)
-        feet_z += (-ez + c * (heights[i] - fz), 0.0)
-        a_xy.append(-a)
-        a_z.append(-az)
-        c_z.append(az + c)
-    return [gpx, gpy, gvx, gvy, *feet_xy, sa, sb, *a_xy, *a_xy, *(-v for v in a_xy),
-            gpz, 0.0, gvz, 0.0, *feet_z, saz, sbz, *a_z, *a_z, *c_z]
+        na, naz = -a, -az
+        out += (-ex, -ey, na, na, a, -ez + c * (h - fz), naz, naz, az + c)
+    out += (gpx, gpy, gvx, gvy, sa, sb, gpz, gvz, saz, sbz)
+    return out
