@@ -22,6 +22,7 @@ FLOOR = 0.02  # no evidence is ever certain: probabilities stay in [FLOOR, 1 - F
 
 
 _LOGIT = math.log((1.0 - FLOOR) / FLOOR)  # the evidence of one source is bounded by FLOOR
+_INV_LOAD_SCALE, _INV_LIFT_SCALE = 1.0 / LOAD_SCALE_N, 1.0 / LIFT_SCALE_M  # `load_logit`'s and `phase_logit`'s
 
 
 def _clip(v: float) -> float:
@@ -55,17 +56,19 @@ def probabilities(loads: Sequence[float], commanded_feet_z: Sequence[float] | No
     lim = _LOGIT
     exp = math.exp
     out = []
+    n0, inv_n = LOAD_N, _INV_LOAD_SCALE
     if commanded_feet_z is None:
         for v in loads:
-            a = (float(v) - LOAD_N) * (1.0 / LOAD_SCALE_N)
+            a = (float(v) - n0) * inv_n
             a = -lim if a < -lim else (lim if a > lim else a)
             out.append(1.0 / (1.0 + exp(-a)))
         return out
     lowest = float(min(commanded_feet_z))
+    lift, inv_l = LIFT_M, _INV_LIFT_SCALE
     for v, z in zip(loads, commanded_feet_z, strict=True):
-        a = (float(v) - LOAD_N) * (1.0 / LOAD_SCALE_N)
+        a = (float(v) - n0) * inv_n
         a = -lim if a < -lim else (lim if a > lim else a)
-        b = (LIFT_M - (float(z) - lowest)) * (1.0 / LIFT_SCALE_M)
+        b = (lift - (float(z) - lowest)) * inv_l
         b = -lim if b < -lim else (lim if b > lim else b)
         s = a + b
         s = -lim if s < -lim else (lim if s > lim else s)

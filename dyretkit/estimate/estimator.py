@@ -242,11 +242,23 @@ def vote(contacts: list[float], vel: list, predicted: list[float]) -> list[float
     e23 = exp(((x2 - x3) * (x2 - x3) + (y2 - y3) * (y2 - y3)) * scale)
     e24 = exp(((x2 - x4) * (x2 - x4) + (y2 - y4) * (y2 - y4)) * scale)
     e34 = exp(((x3 - x4) * (x3 - x4) + (y3 - y4) * (y3 - y4)) * scale)
-    rows = ((1.0, e01, e02, e03, e04), (e01, 1.0, e12, e13, e14), (e02, e12, 1.0, e23, e24),
-            (e03, e13, e23, 1.0, e34), (e04, e14, e24, e34, 1.0))
-    score = [g[0] * w0 + g[1] * w1 + g[2] * w2 + g[3] * w3 + g[4] * w4 for g in rows]
-    ref = rows[score.index(max(score))]
-    return [w0 * ref[0], w1 * ref[1], w2 * ref[2], w3 * ref[3]]
+    # each candidate's score: its row of the agreements (a unit diagonal: 1.0 * w is w) times the weights
+    s0 = w0 + e01 * w1 + e02 * w2 + e03 * w3 + e04 * w4
+    s1 = e01 * w0 + w1 + e12 * w2 + e13 * w3 + e14 * w4
+    s2 = e02 * w0 + e12 * w1 + w2 + e23 * w3 + e24 * w4
+    s3 = e03 * w0 + e13 * w1 + e23 * w2 + w3 + e34 * w4
+    s4 = e04 * w0 + e14 * w1 + e24 * w2 + e34 * w3 + w4
+    # the first best (as max() then index() find it: a later candidate replaces it only when strictly better)
+    ref, best = (w0, w1 * e01, w2 * e02, w3 * e03), s0
+    if s1 > best:
+        ref, best = (w0 * e01, w1, w2 * e12, w3 * e13), s1
+    if s2 > best:
+        ref, best = (w0 * e02, w1 * e12, w2, w3 * e23), s2
+    if s3 > best:
+        ref, best = (w0 * e03, w1 * e13, w2 * e23, w3), s3
+    if s4 > best:
+        ref = (w0 * e04, w1 * e14, w2 * e24, w3 * e34)
+    return list(ref)
 
 
 _LOW_TRUST = 1.0 / SUSPECT  # the least trust a foot has: its noise is inflated SUSPECT times at most

@@ -35,6 +35,9 @@ class LegKinematics:
         self.model = build_model(femur_mm, tibia_mm)
         self._chains = [_chain(self.model, leg, i) for i, leg in enumerate(self.meta.legs)]
         self._flat = [_flat(c) for c in self._chains]
+        # what `feet_z` reads of each leg: the hip's z, the femur origin's, the femur's and tibia's x and z
+        # offsets, and the y of the leg's frame (hz, az, o2 x z, o3 x z, y)
+        self._z_chains = [(c[2], c[5], c[6], c[7], c[8], c[9], c[16]) for c in self._flat]
         m = self.model
         import mujoco
 
@@ -53,13 +56,12 @@ class LegKinematics:
         """Per leg, the foot centre's body-frame height for `q` (a setpoint: where the gait puts the feet)."""
         out = []
         cos, sin = math.cos, math.sin
-        for i, (_hx, _hy, hz, _ax, _ay, az, o20, o22, o30, o32, *_rest, y) in enumerate(self._flat):
-            q0, q1 = q[3 * i], q[3 * i + 1]
-            q12 = q1 + q[3 * i + 2]
-            c1, s1, c12, s12 = cos(q1), sin(q1), cos(q12), sin(q12)
+        for (hz, az, o20, o22, o30, o32, y), q0, q1, q2 in zip(self._z_chains, q[0::3], q[1::3], q[2::3],
+                                                                strict=True):
+            q12 = q1 + q2
             # the leg's frame after the abduction: y (a constant: `_flat`) and z of femur, tibia and foot
             # offsets, summed
-            z = az + (-s1 * o20 + c1 * o22) + (-s12 * o30 + c12 * o32)
+            z = az + (-sin(q1) * o20 + cos(q1) * o22) + (-sin(q12) * o30 + cos(q12) * o32)
             out.append(hz + sin(q0) * y + cos(q0) * z)
         return out
 

@@ -17,6 +17,7 @@ more here, so the expressions are few and batched rather than clear and many."""
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 
@@ -80,16 +81,22 @@ class LegFilter:
         self._noise = self._packed[:, _PACKED:]  # a view: the process noise's intensities
         self._sol[:, :, :N] = np.eye(N) * p0
         self._P: np.ndarray | None = None  # P when it is not the packed one (predicted, set, motion capture)
-        self._packed_floats: list[list[float]] | None = None  # the packed buffer as floats, after a solve
+        # what a tick reads of the packed buffer after a solve, as floats (`_READ`'s order): the diagonals and
+        # the corrections
+        self._packed_floats: tuple[float, ...] | None = None
         self._F_dt = float("nan")
         self._map = np.zeros((_PACKED + 5, N * N))
         self._rhs = _rhs_template()  # [I | g | J], g and J's non-zeros written per update
         self._rhs_flat = self._rhs.reshape(-1)
+        self._values = np.zeros(len(_VARYING))  # `_information`'s values, packed here as float64, then scattered
         # the products' buffers and their views, made once: a tick allocates and slices nothing
         self._Pm_flat = np.zeros((2, N * N))
         self._Pm = self._Pm_flat.reshape(2, N, N)  # the predicted covariances
         self._Pr = np.zeros((2, N, _COLS))  # P [I | g | J] + [0 | 0 | I]
         self._A, self._B = self._Pr[:, :, N + 2:], self._Pr[:, :, :N + 2]
+        # per covariance: the predicted P, [I | g | J] and their product (2-D: `np.dot` is BLAS's dgemm, as the
+        # batched matmul's is per matrix, without the batched call's cost)
+        self._slices = [(self._Pm[k], self._rhs[k], self._Pr[k]) for k in range(2)]
 
     @property
     def P(self) -> np.ndarray:
@@ -106,8 +113,7 @@ class LegFilter:
         """The diagonals of x-y's and z's covariances, as floats (from the last solve's floats when P is its)."""
         f = self._packed_floats
         if self._P is None and f is not None:
-            a, b = f
-            return a[0:_PACKED:N + 3], b[0:_PACKED:N + 3]
+            return list(f[0:3 * N:3]), list(f[3 * N::2])
         d = self.P.diagonal(0, 1, 2).tolist()
         return d[0], d[1]
 
@@ -127,10 +133,13 @@ class LegFilter:
             self._sol[:, :, :N] = self._P
             self._sol[:, :, N:] = 0.0
         f0, f1, f2, f3 = q_foot
-        self._noise[...] = (q_accel, f0, f1, f2, f3)
+        packed = self._packed  # the noise's intensities into both rows' last five (written in place)
+        _NOISE.pack_into(packed, _NOISE_AT[0], q_accel, f0, f1, f2, f3)
+        _NOISE.pack_into(packed, _NOISE_AT[1], q_accel, f0, f1, f2, f3)
         # F P F^T + Q of the row-major flattened P in one product: (F kron F) vec(P) plus the noise's
-        # intensities times their patterns (the discrete Wiener process model for the base, dt q per foot)
-        np.matmul(self._packed, self._map, out=self._Pm_flat)
+        # intensities times their patterns (the discrete Wiener process model for the base, dt q per foot);
+        # np.dot of 2-D arrays is the same dgemm as np.matmul's, with less of numpy's dispatch around it
+        np.dot(packed, self._map, out=self._Pm_flat)
         self._P, self._packed_floats = self._Pm, None
 
     def update(self, z, r_xy, r_z) -> None:
@@ -145,21 +154,29 @@ class LegFilter:
         the weights of these rows for x-y (`w_xy`: 4 positions, 4 velocities) and z (`w_z`: 4 positions, 4
         velocities, 4 heights)."""
         x = self.x
-        self._rhs_flat[_VARYING] = _information(rel, vel, heights, x, w_xy, w_z)
+        # g and J's values, packed as float64 in one call (no list conversion), then scattered into [I | g | J]
+        values = self._values
+        _VALUES.pack_into(values, 0, *_information(rel, vel, heights, x, w_xy, w_z))
+        self._rhs_flat[_VARYING] = values
         # P [I | g | J] = [P | P g | P J] (+ I on the last part: A = I + P J); one solve of A against [P | P g]
-        # into the packed buffer: [P+ | A^-1 P g], read back as floats in one call
-        Pr = np.matmul(self._sol[:, :, :N] if self._P is None else self._P, self._rhs, out=self._Pr)
+        # into the packed buffer: [P+ | A^-1 P g], of which the diagonals and the corrections are read back
+        if self._P is self._Pm:  # the predicted P: one dgemm per covariance
+            (p0, r0, o0), (p1, r1, o1) = self._slices
+            np.dot(p0, r0, out=o0)
+            np.dot(p1, r1, out=o1)
+            Pr = self._Pr
+        else:
+            Pr = np.matmul(self._sol[:, :, :N] if self._P is None else self._P, self._rhs, out=self._Pr)
         Pr += _EYE_J
         A, B = self._A, self._B
         _gesv(A, B, out=self._sol)
         self._P = None
-        a, b = self._packed_floats = self._packed.tolist()
-        # the corrections: column N (x; z) and N + 1 (y) of each packed row
-        dx, dy, dz = a[N:_PACKED:N + 2], a[N + 1:_PACKED:N + 2], b[N:_PACKED:N + 2]
+        f = self._packed_floats = _READ.unpack_from(self._packed)
+        dx, dy, dz = f[1:3 * N:3], f[2:3 * N:3], f[3 * N + 1::2]  # column N (x; z) and N + 1 (y) of each row
         if not math.isfinite(sum(dx) + sum(dy) + sum(dz)):
             self._sol[...] = np.linalg.solve(A, B)  # what numpy's checked solve says of it (a singular A raises)
-            a, b = self._packed_floats = self._packed.tolist()
-            dx, dy, dz = a[N:_PACKED:N + 2], a[N + 1:_PACKED:N + 2], b[N:_PACKED:N + 2]
+            f = self._packed_floats = _READ.unpack_from(self._packed)
+            dx, dy, dz = f[1:3 * N:3], f[2:3 * N:3], f[3 * N + 1::2]
         x[:] = [[x0 + d0, x1 + d1, x2 + d2] for (x0, x1, x2), d0, d1, d2 in zip(x, dx, dy, dz, strict=True)]
 
     def position(self, z: np.ndarray, r: float) -> None:
@@ -177,6 +194,23 @@ class LegFilter:
 
 _COLS = 2 * N + 2  # [I | g (two columns: x and y for x-y, z and a zero for z) | J]
 _PACKED = N * (N + 2)  # a solve's [P+ | correction], row-major
+_ROW = _PACKED + 5  # the packed buffer's row: [P+ | correction], then the five noise intensities
+_NOISE = struct.Struct("=5d")  # the five intensities, written into the buffer's memory (float64, native order)
+_NOISE_AT = (8 * _PACKED, 8 * (_ROW + _PACKED))  # their byte offsets in each row
+
+
+def _read_format() -> struct.Struct:
+    """Of the packed buffer, what a tick reads (the rest skipped as padding): per row i of x-y's, P[i, i] and
+    the two corrections; then per row of z's, P[i, i] and its correction."""
+    at = [k * _ROW + i * (N + 2) + c for k in range(2) for i in range(N) for c in ((i, N, N + 1) if k == 0 else (i, N))]
+    fmt, pos = "=", 0
+    for a in at:
+        fmt += f"{8 * (a - pos)}xd" if a > pos else "d"
+        pos = a + 1
+    return struct.Struct(fmt)
+
+
+_READ = _read_format()
 
 
 def _noise_map(dt: float) -> np.ndarray:
@@ -225,6 +259,7 @@ def _varying() -> np.ndarray:
 
 
 _VARYING = _varying()
+_VALUES = struct.Struct(f"={len(_VARYING)}d")
 # I added to P J's columns (the other columns get + 0.0): A = I + P J in one add of two whole arrays (a third
 # of the cost of a broadcast one)
 _EYE_J = np.broadcast_to(np.concatenate((np.zeros((N, _J)), np.eye(N)), axis=1), (2, N, _COLS)).copy()
