@@ -610,3 +610,27 @@ def test_a_run_without_a_log_builds_no_odometry_and_a_logged_one_does(monkeypatc
             ticks = len(built)
             assert ticks >= 30 and recorder.calls["odom"] == ticks and recorder.calls["joint_state"] >= ticks
             assert recorder.calls["bus_health"] >= 30
+
+
+def test_the_filters_per_covariance_products_are_the_batched_product_bit_for_bit():
+    """After a predict the filter multiplies each covariance by its [I | g | J] with a 2-D `np.dot` (BLAS's
+    dgemm, as the batched `np.matmul` is per matrix, at less dispatch cost); any other P (set, or motion
+    capture's) takes the batched product. Both give the same x and P bit for bit, tick after tick, and the
+    variances read back from the solve are P's diagonals."""
+    rng = np.random.default_rng(21)
+    fast, batched = LegFilter(), LegFilter()
+    for _ in range(200):
+        accel = rng.normal(size=3).tolist()
+        q_foot = rng.uniform(1e-5, 1.0, 4).tolist()
+        rows, vel = rng.normal(size=(4, 3)) * 0.1, rng.normal(size=(4, 3)) * 0.1
+        w_xy, w_z = rng.uniform(1.0, 1e5, 8).tolist(), rng.uniform(1.0, 1e5, 12).tolist()
+        heights = rng.uniform(0.0, 0.02, 4).tolist()
+        for kf in (fast, batched):
+            kf.predict(0.01, accel, 0.5, q_foot)
+        batched.P = batched.P.copy()  # the same values, not the predicted buffer: the batched product
+        for kf in (fast, batched):
+            kf.correct(rows.tolist(), vel.tolist(), heights, w_xy, w_z)
+        assert np.array(fast.x).tobytes() == np.array(batched.x).tobytes()
+        assert fast.P.tobytes() == batched.P.tobytes()
+        pxy, pz = fast.variances()
+        assert pxy == fast.P[0].diagonal().tolist() and pz == fast.P[1].diagonal().tolist()

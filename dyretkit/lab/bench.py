@@ -86,6 +86,29 @@ def _estimate_cost(rt, n: int, repeats: int = 5) -> float:
     return float(np.median(runs))
 
 
+def _timed_estimator(rt) -> list[int]:
+    """Time the runtime's own calls of `Estimator.update` (the tick's clock), by wrapping the estimator's
+    method where the tick calls it: the estimator's cost inside the tick, its caches as the tick leaves them,
+    beside the tight loop of `_estimate_cost`, where they stay warm and the same feedback repeats. The
+    wrapper adds its two clock reads to the tick's figure; `_untime_estimator` removes it."""
+    est, clock, out = rt.estimator, runtime_clock(), []
+    update = est.update
+
+    def timed(*a, **k):
+        t = clock()
+        try:
+            return update(*a, **k)
+        finally:
+            out.append(clock() - t)
+
+    est.update = timed
+    return out
+
+
+def _untime_estimator(rt) -> None:
+    rt.estimator.__dict__.pop("update", None)
+
+
 def runtime_clock():
     """The clock the runtime's tick is timed on (the thread's CPU clock under `--cpu`)."""
     import dyretkit.runtime.runtime as runtime_module
@@ -124,12 +147,19 @@ def _bench(library, seconds: float, rates, adapt_rates) -> list[dict]:
             # adaptation learns once per steady gait cycle: walk long enough for a few dozen updates
             n = int((max(seconds, 30.0) if adapt else seconds) * rate)
             rt.loop.stats.compute_ns.clear()
-            for i in range(n):
-                s, w = cmds[(3 * i) // n]
-                rt.command(s, w)
-                rt.step()
+            in_tick = _timed_estimator(rt)
+            try:
+                for i in range(n):
+                    s, w = cmds[(3 * i) // n]
+                    rt.command(s, w)
+                    rt.step()
+            finally:
+                _untime_estimator(rt)
             c = np.array(rt.loop.stats.compute_ns[-n:], dtype=np.float64) / 1e3
             comp = _components(rt)
+            e = np.array(in_tick[-n:] or [0], dtype=np.float64) / 1e3
+            comp["estimate_in_tick_us"] = float(e.mean())
+            comp["estimate_in_tick_p50_us"] = float(np.median(e))
         budget = 1e6 / rate
         ad = rt.adaptation
         upd = np.array(ad.update_ns if ad is not None else [0], dtype=np.float64) / 1e3
@@ -148,19 +178,21 @@ def _bench(library, seconds: float, rates, adapt_rates) -> list[dict]:
 
 def _print(rows: list[dict]) -> None:
     print(f"{'rate Hz':>7} {'budget us':>9} {'mean us':>8} {'p50 us':>7} {'p99 us':>7} {'max us':>8} "
-          f"{'share %':>7} {'select us':>9} {'spline us':>9} {'safety us':>9} {'estimate us':>11}  "
-          "(per tick; bus and physics excluded)")
+          f"{'share %':>7} {'select us':>9} {'spline us':>9} {'safety us':>9} {'estimate us':>11} "
+          f"{'in tick':>8}  (per tick; bus and physics excluded)")
     for r in rows:
         tag = (f" adapt ({r['updates']} updates, worst {r['update_max_us']:.0f} us wall, cpu mean "
                f"{r['update_cpu_mean_us']:.0f} max {r['update_cpu_max_us']:.0f} us)" if r.get("adapt") else "")
         print(f"{r['rate_hz']:>7.0f} {r['budget_us']:>9.0f} {r['mean_us']:>8.1f} {r['p50_us']:>7.1f} "
               f"{r['p99_us']:>7.1f} {r['max_us']:>8.1f} {100 * r['mean_share_of_budget']:>7.1f} "
               f"{r['selection_us']:>9.1f} {r['setpoints_us']:>9.1f} {r['safety_us']:>9.1f} "
-              f"{r['estimate_us']:>11.1f}{tag}")
+              f"{r['estimate_us']:>11.1f} {r['estimate_in_tick_us']:>8.1f}{tag}")
     if rows:
         est = float(np.median([r["estimate_us"] for r in rows]))
-        print(f"estimator update: {est:.1f} us (median of the rows, each the median of 5 runs) against its "
-              f"budget of {ESTIMATE_BUDGET_US:.0f} us (1 % of the 100 Hz tick)")
+        tick = float(np.median([r["estimate_in_tick_us"] for r in rows]))
+        print(f"estimator update: {est:.1f} us alone (a tight loop: median of the rows, each the median of 5 "
+              f"runs), {tick:.1f} us inside the tick (median of the rows, each the mean over its walk), against "
+              f"its budget of {ESTIMATE_BUDGET_US:.0f} us (1 % of the 100 Hz tick)")
 
 
 def cmd_bench_runtime(args: argparse.Namespace) -> int:

@@ -1,0 +1,41 @@
+"""`dyret bench runtime` (dyretkit/lab/bench.py): what it reports of the estimator's cost."""
+
+from __future__ import annotations
+
+import math
+
+from dyretkit.estimate.estimator import Estimator
+from dyretkit.lab.bench import _library, _print, bench_runtime
+
+
+def test_the_bench_times_the_estimator_inside_the_tick_and_alone(capsys):
+    """Each row carries the estimator's update timed where the runtime's tick calls it (`estimate_in_tick_us`,
+    the mean over the walk, and its median) beside the tight loop's `estimate_us`, both against the 100 us
+    budget in the text; the timing wrapper is gone after the walk, so the tight loop times the estimator
+    alone."""
+    rows = bench_runtime(_library(None), seconds=0.3, rates=(100.0,), adapt_rates=(), cpu=True)
+    (row,) = rows
+    for key in ("estimate_us", "estimate_in_tick_us", "estimate_in_tick_p50_us"):
+        assert math.isfinite(row[key]) and row[key] > 0.0, (key, row[key])
+    # the estimator is part of the tick: its mean inside the tick is below the tick's mean
+    assert row["estimate_in_tick_us"] < row["mean_us"]
+    _print(rows)
+    out = capsys.readouterr().out
+    assert "inside the tick" in out and "alone" in out and "budget of 100 us" in out
+
+
+def test_the_in_tick_timer_leaves_the_estimators_own_update():
+    """The wrapper is the instance's for the walk only: afterwards `update` is the class's method again."""
+    from dyretkit.bus.loopback import LoopbackBus
+    from dyretkit.lab.bench import _timed_estimator, _untime_estimator
+    from dyretkit.runtime import Runtime, RuntimeConfig
+
+    rt = Runtime(_library(None), LoopbackBus(control_period_s=0.01), RuntimeConfig(rate_hz=100.0))
+    with rt:
+        times = _timed_estimator(rt)
+        for _ in range(5):
+            rt.step()
+        _untime_estimator(rt)
+        rt.step()
+    assert len(times) == 5 and all(t > 0 for t in times)
+    assert rt.estimator.update.__func__ is Estimator.update
