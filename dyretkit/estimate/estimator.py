@@ -319,13 +319,14 @@ class Estimator:
             if self.initialised:
                 self._no_attitude(dt)
             R = _rot(self.roll, self.pitch, self.yaw)
-        self.contacts, self.loads = self._contacts(legs, effort, setpoint)
+        rows, vel, loads = self._legs(R, legs, q, qd, effort)
+        self.contacts, self.loads = self._contacts(loads, setpoint)
         if not self.initialised:
             if good is None and not self.imu.lost(t_ns) and self.imu.ever:
                 return None
             self._initialise(R, legs)
         self._bias(good, qd)
-        self._filter(dt, R, legs, q, qd, good is not None)
+        self._filter(dt, rows, vel, good is not None)
         if mocap is not None:
             self._mocap(mocap)
             R = _rot(self.roll, self.pitch, self.yaw)
@@ -401,15 +402,7 @@ class Estimator:
         self.bias_var *= 1.0 - k
 
     # -- legs ----------------------------------------------------------------------------------------
-    def _contacts(self, legs: list[LegPose], effort: list[float],
-                  setpoint: np.ndarray | None) -> tuple[list[float], list[float]]:
-        loads = []
-        for (_f, _k, j), t0, t1, t2 in zip(legs, effort[0::3], effort[1::3], effort[2::3], strict=True):
-            v = foot_load(j, t0, t1, t2)
-            if v is None:  # a leg stretched straight: its load cannot be read
-                loads = [0.0] * 4
-                break
-            loads.append(v)
+    def _contacts(self, loads: list[float], setpoint: np.ndarray | None) -> tuple[list[float], list[float]]:
         feet_z = None
         if setpoint is not None:
             sp = setpoint.tolist() if type(setpoint) is np.ndarray else np.asarray(setpoint, np.float64).tolist()
@@ -430,17 +423,27 @@ class Estimator:
                         (Q_FOOT / (low if low > t0 else t0), Q_FOOT / (low if low > t1 else t1),
                          Q_FOOT / (low if low > t2 else t2), Q_FOOT / (low if low > t3 else t3)))
 
-    def _filter(self, dt: float, R: tuple[float, ...], legs: list[LegPose], q: list[float], qd: list[float],
-                with_imu: bool) -> None:
+    def _legs(self, R: tuple[float, ...], legs: list[LegPose], q: list[float], qd: list[float],
+              effort: list[float]) -> tuple[list, list, list[float]]:
+        """Per foot, in one pass: the measurement rows (base minus foot, odom axes), the base velocity the
+        foot says if it stands, and its load (all four 0.0 when a leg is stretched straight: a singular leg's
+        load cannot be read)."""
         r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
         wx, wy, wz = self.omega
         rr = self.kin.foot_radius
         cos, sin = math.cos, math.sin
         rows = []
         vel = []
-        for ((fx, fy, fz), _knee, (j0, j1, j2, j3, j4, j5, j6, j7, j8)), a, b, c, q0 in zip(
-                legs, qd[0::3], qd[1::3], qd[2::3], q[0::3], strict=True):
-            # base minus foot, odom axes
+        loads: list[float] = []
+        readable = True
+        for ((fx, fy, fz), _knee, j), a, b, c, q0, e0, e1, e2 in zip(
+                legs, qd[0::3], qd[1::3], qd[2::3], q[0::3], effort[0::3], effort[1::3], effort[2::3], strict=True):
+            load = foot_load(j, e0, e1, e2)
+            if load is None:
+                readable = False
+            else:
+                loads.append(load)
+            j0, j1, j2, j3, j4, j5, j6, j7, j8 = j
             rows.append((-(r0 * fx + r1 * fy + r2 * fz), -(r3 * fx + r4 * fy + r5 * fz),
                          -(r6 * fx + r7 * fy + r8 * fz)))
             # a stance foot does not move: the base moves against what the leg does and the body turns
@@ -456,6 +459,9 @@ class Estimator:
             vz -= rr * (ox * r7 - oy * r6)
             vel.append((-(r0 * vx + r1 * vy + r2 * vz), -(r3 * vx + r4 * vy + r5 * vz),
                         -(r6 * vx + r7 * vy + r8 * vz)))
+        return rows, vel, loads if readable else [0.0] * 4
+
+    def _filter(self, dt: float, rows: list, vel: list, with_imu: bool) -> None:
         self._predict(dt, with_imu)
         self.trust = vote(self.contacts, vel, self.kf.x[1])
         # a row's weight is its inverse variance: a foot's velocity and height rows weigh its trust (at
