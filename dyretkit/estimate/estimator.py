@@ -261,6 +261,30 @@ def vote(contacts: list[float], vel: list, predicted: list[float]) -> list[float
     return list(ref)
 
 
+def _foot(R: tuple[float, ...], wx: float, wy: float, wz: float, rr: float, foot: tuple[float, float, float],
+          j: tuple[float, ...], a: float, b: float, c: float, q0: float, e0: float, e1: float,
+          e2: float) -> tuple[tuple[float, float, float], tuple[float, float, float], float | None]:
+    """One foot's measurement row (base minus foot, odom axes), the base velocity it says if it stands (its
+    joints' rates a, b, c, its abduction angle q0, the body rate w), and its load (`foot_load` of its efforts)."""
+    r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
+    fx, fy, fz = foot
+    j0, j1, j2, j3, j4, j5, j6, j7, j8 = j
+    # a stance foot does not move: the base moves against what the leg does and the body turns
+    vx = j0 * a + j1 * b + j2 * c + (wy * fz - wz * fy)
+    vy = j3 * a + j4 * b + j5 * c + (wz * fx - wx * fz)
+    vz = j6 * a + j7 * b + j8 * c + (wx * fy - wy * fx)
+    # the foot is a sphere fixed to the tibia: standing, it rolls, so its centre moves at omega_tibia x
+    # (radius * up) while the contact point stays (docs/estimation.md, "Rolling feet")
+    bc = b + c
+    ox, oy, oz = wx + a, wy + bc * math.cos(q0), wz + bc * math.sin(q0)
+    vx -= rr * (oy * r8 - oz * r7)
+    vy -= rr * (oz * r6 - ox * r8)
+    vz -= rr * (ox * r7 - oy * r6)
+    return ((-(r0 * fx + r1 * fy + r2 * fz), -(r3 * fx + r4 * fy + r5 * fz), -(r6 * fx + r7 * fy + r8 * fz)),
+            (-(r0 * vx + r1 * vy + r2 * vz), -(r3 * vx + r4 * vy + r5 * vz), -(r6 * vx + r7 * vy + r8 * vz)),
+            foot_load(j, e0, e1, e2))
+
+
 _LOW_TRUST = 1.0 / SUSPECT  # the least trust a foot has: its noise is inflated SUSPECT times at most
 _W_POS, _W_VEL, _W_HEIGHT = 1.0 / R_FOOT_POS, 1.0 / R_FOOT_VEL, 1.0 / R_FOOT_HEIGHT  # the rows' weights
 
@@ -425,41 +449,18 @@ class Estimator:
 
     def _legs(self, R: tuple[float, ...], legs: list[LegPose], q: list[float], qd: list[float],
               effort: list[float]) -> tuple[list, list, list[float]]:
-        """Per foot, in one pass: the measurement rows (base minus foot, odom axes), the base velocity the
-        foot says if it stands, and its load (all four 0.0 when a leg is stretched straight: a singular leg's
-        load cannot be read)."""
-        r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
+        """Per foot (`_foot`): the measurement rows (base minus foot, odom axes), the base velocity the foot
+        says if it stands, and its load (all four 0.0 when a leg is stretched straight: a singular leg's
+        load cannot be read). Four calls written out: a loop's slicing and unpacking cost more here."""
         wx, wy, wz = self.omega
         rr = self.kin.foot_radius
-        cos, sin = math.cos, math.sin
-        rows = []
-        vel = []
-        loads: list[float] = []
-        readable = True
-        for ((fx, fy, fz), _knee, j), a, b, c, q0, e0, e1, e2 in zip(
-                legs, qd[0::3], qd[1::3], qd[2::3], q[0::3], effort[0::3], effort[1::3], effort[2::3], strict=True):
-            load = foot_load(j, e0, e1, e2)
-            if load is None:
-                readable = False
-            else:
-                loads.append(load)
-            j0, j1, j2, j3, j4, j5, j6, j7, j8 = j
-            rows.append((-(r0 * fx + r1 * fy + r2 * fz), -(r3 * fx + r4 * fy + r5 * fz),
-                         -(r6 * fx + r7 * fy + r8 * fz)))
-            # a stance foot does not move: the base moves against what the leg does and the body turns
-            vx = j0 * a + j1 * b + j2 * c + (wy * fz - wz * fy)
-            vy = j3 * a + j4 * b + j5 * c + (wz * fx - wx * fz)
-            vz = j6 * a + j7 * b + j8 * c + (wx * fy - wy * fx)
-            # the foot is a sphere fixed to the tibia: standing, it rolls, so its centre moves at
-            # omega_tibia x (radius * up) while the contact point stays (docs/estimation.md, "Rolling feet")
-            bc = b + c
-            ox, oy, oz = wx + a, wy + bc * cos(q0), wz + bc * sin(q0)
-            vx -= rr * (oy * r8 - oz * r7)
-            vy -= rr * (oz * r6 - ox * r8)
-            vz -= rr * (ox * r7 - oy * r6)
-            vel.append((-(r0 * vx + r1 * vy + r2 * vz), -(r3 * vx + r4 * vy + r5 * vz),
-                        -(r6 * vx + r7 * vy + r8 * vz)))
-        return rows, vel, loads if readable else [0.0] * 4
+        (f0, _, j0), (f1, _, j1), (f2, _, j2), (f3, _, j3) = legs
+        a = _foot(R, wx, wy, wz, rr, f0, j0, qd[0], qd[1], qd[2], q[0], effort[0], effort[1], effort[2])
+        b = _foot(R, wx, wy, wz, rr, f1, j1, qd[3], qd[4], qd[5], q[3], effort[3], effort[4], effort[5])
+        c = _foot(R, wx, wy, wz, rr, f2, j2, qd[6], qd[7], qd[8], q[6], effort[6], effort[7], effort[8])
+        d = _foot(R, wx, wy, wz, rr, f3, j3, qd[9], qd[10], qd[11], q[9], effort[9], effort[10], effort[11])
+        loads = [a[2], b[2], c[2], d[2]]
+        return [a[0], b[0], c[0], d[0]], [a[1], b[1], c[1], d[1]], [0.0] * 4 if None in loads else loads
 
     def _filter(self, dt: float, rows: list, vel: list, with_imu: bool) -> None:
         self._predict(dt, with_imu)

@@ -54,16 +54,9 @@ class LegKinematics:
 
     def feet_z(self, q: list[float]) -> list[float]:
         """Per leg, the foot centre's body-frame height for `q` (a setpoint: where the gait puts the feet)."""
-        out = []
-        cos, sin = math.cos, math.sin
-        for (hz, az, o20, o22, o30, o32, y), q0, q1, q2 in zip(self._z_chains, q[0::3], q[1::3], q[2::3],
-                                                                strict=True):
-            q12 = q1 + q2
-            # the leg's frame after the abduction: y (a constant: `_flat`) and z of femur, tibia and foot
-            # offsets, summed
-            z = az + (-sin(q1) * o20 + cos(q1) * o22) + (-sin(q12) * o30 + cos(q12) * o32)
-            out.append(hz + sin(q0) * y + cos(q0) * z)
-        return out
+        c0, c1, c2, c3 = self._z_chains
+        return [_foot_z(c0, q[0], q[1], q[2]), _foot_z(c1, q[3], q[4], q[5]), _foot_z(c2, q[6], q[7], q[8]),
+                _foot_z(c3, q[9], q[10], q[11])]
 
     # -- numpy: start-up and levelling -------------------------------------------------------------------
     def jacobians(self, joints: np.ndarray, quaternion: np.ndarray | None = None) -> list[np.ndarray]:
@@ -108,6 +101,16 @@ def foot_load(j: tuple[float, ...], t0: float, t1: float, t2: float) -> float | 
     if det == 0.0 or not math.isfinite(det):
         return None
     return -(cx * t0 + cy * t1 + cz * t2) / det
+
+
+def _foot_z(c: tuple[float, ...], q0: float, q1: float, q2: float) -> float:
+    """One foot centre's body-frame height from its leg's `_z_chains` entry."""
+    hz, az, o20, o22, o30, o32, y = c
+    q12 = q1 + q2
+    # the leg's frame after the abduction: y (a constant: `_flat`) and z of femur, tibia and foot offsets,
+    # summed
+    z = az + (-math.sin(q1) * o20 + math.cos(q1) * o22) + (-math.sin(q12) * o30 + math.cos(q12) * o32)
+    return hz + math.sin(q0) * y + math.cos(q0) * z
 
 
 def _flat(chain: tuple) -> tuple[float, ...]:

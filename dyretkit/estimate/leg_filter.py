@@ -172,12 +172,18 @@ class LegFilter:
         _gesv(A, B, out=self._sol)
         self._P = None
         f = self._packed_floats = _READ.unpack_from(self._packed)
-        dx, dy, dz = f[1:3 * N:3], f[2:3 * N:3], f[3 * N + 1::2]  # column N (x; z) and N + 1 (y) of each row
-        if not math.isfinite(sum(dx) + sum(dy) + sum(dz)):
+        # the corrections: per row of x-y's, columns N (x) and N + 1 (y); per row of z's, column N (`_READ`)
+        (_, a0, b0, _, a1, b1, _, a2, b2, _, a3, b3, _, a4, b4, _, a5, b5,
+         _, c0, _, c1, _, c2, _, c3, _, c4, _, c5) = f
+        if not math.isfinite(a0 + a1 + a2 + a3 + a4 + a5 + b0 + b1 + b2 + b3 + b4 + b5
+                             + c0 + c1 + c2 + c3 + c4 + c5):
             self._sol[...] = np.linalg.solve(A, B)  # what numpy's checked solve says of it (a singular A raises)
             f = self._packed_floats = _READ.unpack_from(self._packed)
-            dx, dy, dz = f[1:3 * N:3], f[2:3 * N:3], f[3 * N + 1::2]
-        x[:] = [[x0 + d0, x1 + d1, x2 + d2] for (x0, x1, x2), d0, d1, d2 in zip(x, dx, dy, dz, strict=True)]
+            (_, a0, b0, _, a1, b1, _, a2, b2, _, a3, b3, _, a4, b4, _, a5, b5,
+             _, c0, _, c1, _, c2, _, c3, _, c4, _, c5) = f
+        (p0, p1, p2), (v0, v1, v2), (f00, f01, f02), (f10, f11, f12), (f20, f21, f22), (f30, f31, f32) = x
+        x[:] = [[p0 + a0, p1 + b0, p2 + c0], [v0 + a1, v1 + b1, v2 + c1], [f00 + a2, f01 + b2, f02 + c2],
+                [f10 + a3, f11 + b3, f12 + c3], [f20 + a4, f21 + b4, f22 + c4], [f30 + a5, f31 + b5, f32 + c5]]
 
     def position(self, z: np.ndarray, r: float) -> None:
         """An absolute base position (odom x y z, variance `r` on each): motion capture."""
@@ -268,24 +274,31 @@ _EYE_J = np.broadcast_to(np.concatenate((np.zeros((N, _J)), np.eye(N)), axis=1),
 def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> list[float]:
     """g = H^T R^-1 (z - H x) and J = H^T R^-1 H's non-zeros for both covariances (`_varying`'s order),
     written out for H's rows (p - f_i, v, f_i) and diagonal R (`LegFilter.correct`'s weights): x-y's g in
-    two columns, z's in one; x-y have no foot-height rows."""
-    (px, py, pz), (vx, vy, vz) = x[0], x[1]
-    gpx = gpy = gvx = gvy = gpz = gvz = sa = sb = saz = sbz = 0.0
-    out: list[float] = []
-    for (fx, fy, fz), (zp0, zp1, zp2), (zv0, zv1, zv2), h, a, b, az, bz, c in zip(
-            x[2:], rel, vel, heights, w_xy[:NF], w_xy[NF:], w_z[:NF], w_z[NF:2 * NF], w_z[2 * NF:], strict=True):
-        ex, ey, ez = a * (zp0 - (px - fx)), a * (zp1 - (py - fy)), az * (zp2 - (pz - fz))
-        gpx += ex
-        gpy += ey
-        gpz += ez
-        gvx += b * (zv0 - vx)
-        gvy += b * (zv1 - vy)
-        gvz += bz * (zv2 - vz)
-        sa += a
-        sb += b
-        saz += az
-        sbz += bz
-        na, naz = -a, -az
-        out += (-ex, -ey, na, na, a, -ez + c * (h - fz), naz, naz, az + c)
-    out += (gpx, gpy, gvx, gvy, sa, sb, gpz, gvz, saz, sbz)
-    return out
+    two columns, z's in one; x-y have no foot-height rows. Per foot i, with a, b the x-y weights of its
+    position and velocity rows, az, bz, c z's (and its height row's): e = a (z_p - (p - f_i)) (x, y; az for
+    z), then x-y's g[2+i] = -e, J[0, 2+i] = J[2+i, 0] = -a, J[2+i, 2+i] = a, and z's g[2+i] = -e_z + c (h_i -
+    f_iz), J's -az, -az and az + c; g[0] sums the e, g[1] b (z_v - v), J[0, 0] the a, J[1, 1] the b. Written
+    out foot by foot, the sums from 0.0 in foot order (a loop's `+=`), rather than looped: a loop's list
+    building and unpacking cost more than the arithmetic."""
+    (px, py, pz), (vx, vy, vz), (f0x, f0y, f0z), (f1x, f1y, f1z), (f2x, f2y, f2z), (f3x, f3y, f3z) = x
+    (r0x, r0y, r0z), (r1x, r1y, r1z), (r2x, r2y, r2z), (r3x, r3y, r3z) = rel
+    (u0x, u0y, u0z), (u1x, u1y, u1z), (u2x, u2y, u2z), (u3x, u3y, u3z) = vel
+    h0, h1, h2, h3 = heights
+    a0, a1, a2, a3, b0, b1, b2, b3 = w_xy
+    az0, az1, az2, az3, bz0, bz1, bz2, bz3, c0, c1, c2, c3 = w_z
+    ex0, ey0, ez0 = a0 * (r0x - (px - f0x)), a0 * (r0y - (py - f0y)), az0 * (r0z - (pz - f0z))
+    ex1, ey1, ez1 = a1 * (r1x - (px - f1x)), a1 * (r1y - (py - f1y)), az1 * (r1z - (pz - f1z))
+    ex2, ey2, ez2 = a2 * (r2x - (px - f2x)), a2 * (r2y - (py - f2y)), az2 * (r2z - (pz - f2z))
+    ex3, ey3, ez3 = a3 * (r3x - (px - f3x)), a3 * (r3y - (py - f3y)), az3 * (r3z - (pz - f3z))
+    # the sums from 0.0, foot by foot (as `+=` from 0.0 adds them)
+    return [-ex0, -ey0, -a0, -a0, a0, -ez0 + c0 * (h0 - f0z), -az0, -az0, az0 + c0,
+            -ex1, -ey1, -a1, -a1, a1, -ez1 + c1 * (h1 - f1z), -az1, -az1, az1 + c1,
+            -ex2, -ey2, -a2, -a2, a2, -ez2 + c2 * (h2 - f2z), -az2, -az2, az2 + c2,
+            -ex3, -ey3, -a3, -a3, a3, -ez3 + c3 * (h3 - f3z), -az3, -az3, az3 + c3,
+            0.0 + ex0 + ex1 + ex2 + ex3, 0.0 + ey0 + ey1 + ey2 + ey3,
+            0.0 + b0 * (u0x - vx) + b1 * (u1x - vx) + b2 * (u2x - vx) + b3 * (u3x - vx),
+            0.0 + b0 * (u0y - vy) + b1 * (u1y - vy) + b2 * (u2y - vy) + b3 * (u3y - vy),
+            0.0 + a0 + a1 + a2 + a3, 0.0 + b0 + b1 + b2 + b3,
+            0.0 + ez0 + ez1 + ez2 + ez3,
+            0.0 + bz0 * (u0z - vz) + bz1 * (u1z - vz) + bz2 * (u2z - vz) + bz3 * (u3z - vz),
+            0.0 + az0 + az1 + az2 + az3, 0.0 + bz0 + bz1 + bz2 + bz3]
