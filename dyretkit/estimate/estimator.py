@@ -464,7 +464,7 @@ class Estimator:
 
     def _filter(self, dt: float, rows: list, vel: list, with_imu: bool) -> None:
         self._predict(dt, with_imu)
-        self.trust = vote(self.contacts, vel, self.kf.x[1])
+        self.trust = self._trust(vel, self.kf.x[1])
         # a row's weight is its inverse variance: a foot's velocity and height rows weigh its trust (at
         # least 1 / SUSPECT) over their variances
         low = _LOW_TRUST

@@ -65,9 +65,10 @@ class LegFilter:
     The update is the information form's (P+ = (P^-1 + H^T R^-1 H)^-1), computed without inverting P: with
     A = I + P J, J = H^T R^-1 H, P+ = A^-1 P and x+ = x + A^-1 P g, g = H^T R^-1 (z - H x) (the same
     estimate as A^-1 (x + P H^T R^-1 z), written as a correction of x). J and g are written out in plain
-    floats (H's rows are p - f_i, v and f_i: J has 14 non-zeros per covariance), so a tick costs one batched
-    product P [I | g | J], one add and one batched solve (a numpy call costs a microsecond or more here: the
-    cost is the number of calls), where the covariance form solves a 12x12 system per axis. x-y have no
+    floats (H's rows are p - f_i, v and f_i: J has 14 non-zeros per covariance), so a tick costs one product
+    P [I | g | J] per covariance, one add and one batched solve (a numpy call costs a microsecond or more here:
+    the cost is the number of calls; floats go in and out of numpy's memory with `struct`, not lists), where
+    the covariance form solves a 12x12 system per axis. x-y have no
     foot-height rows (the floor says nothing of where a foot is along it): `r_xy`'s last four are not read.
     tests/test_estimate.py checks it against the information form written out (two inversions)."""
 
@@ -78,7 +79,6 @@ class LegFilter:
         # of it (`_noise_map`)
         self._packed = np.zeros((2, _PACKED + 5))
         self._sol = self._packed[:, :_PACKED].reshape(2, N, N + 2)  # a view: the solve writes here
-        self._noise = self._packed[:, _PACKED:]  # a view: the process noise's intensities
         self._sol[:, :, :N] = np.eye(N) * p0
         self._P: np.ndarray | None = None  # P when it is not the packed one (predicted, set, motion capture)
         # what a tick reads of the packed buffer after a solve, as floats (`_READ`'s order): the diagonals and
