@@ -634,3 +634,33 @@ def test_the_filters_per_covariance_products_are_the_batched_product_bit_for_bit
         assert fast.P.tobytes() == batched.P.tobytes()
         pxy, pz = fast.variances()
         assert pxy == fast.P[0].diagonal().tolist() and pz == fast.P[1].diagonal().tolist()
+
+
+def test_the_packed_right_hand_side_is_i_g_and_j_of_hs_definition():
+    """The filter writes [I | g | J] whole into its buffer (`leg_filter._RHS`: the written entries as float64,
+    the constant zeros as padding): it is I, g = H^T W (z - H x) and J = H^T W H of H's rows (p - f_i, v, f_i)
+    and the rows' weights W, computed here with numpy (x-y without the foot-height rows; z's g one column)."""
+    from dyretkit.estimate import leg_filter
+
+    rng = np.random.default_rng(8)
+    for _ in range(50):
+        kf = LegFilter()
+        kf.x = rng.normal(size=(N, 3)).tolist()
+        rel, vel = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
+        heights = rng.normal(size=4)
+        w_xy, w_z = rng.uniform(0.5, 2.0, 8), rng.uniform(0.5, 2.0, 12)
+        vals = leg_filter._information([tuple(r) for r in rel.tolist()], [tuple(r) for r in vel.tolist()],
+                                       heights.tolist(), kf.x, w_xy.tolist(), w_z.tolist())
+        buf = np.full((2, N, 2 * N + 2), np.nan)
+        leg_filter._RHS.pack_into(buf, 0, *vals)
+        x = np.array(kf.x)
+        for k, (rows, w) in enumerate(((8, w_xy), (12, w_z))):
+            Hk, W = H[:rows], np.diag(w)
+            axes = (0, 1) if k == 0 else (2,)
+            z = np.concatenate([rel, vel, np.column_stack([heights] * 3)])[:rows]
+            g = np.column_stack([Hk.T @ W @ (z[:, a] - Hk @ x[:, a]) for a in axes])
+            want = np.zeros((N, 2 * N + 2))
+            want[:, :N] = np.eye(N)
+            want[:, N:N + len(axes)] = g
+            want[:, N + 2:] = Hk.T @ W @ Hk
+            np.testing.assert_allclose(buf[k], want, rtol=1e-12, atol=1e-12)

@@ -86,9 +86,7 @@ class LegFilter:
         self._packed_floats: tuple[float, ...] | None = None
         self._F_dt = float("nan")
         self._map = np.zeros((_PACKED + 5, N * N))
-        self._rhs = _rhs_template()  # [I | g | J], g and J's non-zeros written per update
-        self._rhs_flat = self._rhs.reshape(-1)
-        self._values = np.zeros(len(_VARYING))  # `_information`'s values, packed here as float64, then scattered
+        self._rhs = _rhs_template()  # [I | g | J], written whole per update (`_RHS`)
         # the products' buffers and their views, made once: a tick allocates and slices nothing
         self._Pm_flat = np.zeros((2, N * N))
         self._Pm = self._Pm_flat.reshape(2, N, N)  # the predicted covariances
@@ -154,10 +152,8 @@ class LegFilter:
         the weights of these rows for x-y (`w_xy`: 4 positions, 4 velocities) and z (`w_z`: 4 positions, 4
         velocities, 4 heights)."""
         x = self.x
-        # g and J's values, packed as float64 in one call (no list conversion), then scattered into [I | g | J]
-        values = self._values
-        _VALUES.pack_into(values, 0, *_information(rel, vel, heights, x, w_xy, w_z))
-        self._rhs_flat[_VARYING] = values
+        # [I | g | J] written as float64 into its buffer's memory in one call (its zeros as padding)
+        _RHS.pack_into(self._rhs, 0, *_information(rel, vel, heights, x, w_xy, w_z))
         # P [I | g | J] = [P | P g | P J] (+ I on the last part: A = I + P J); one solve of A against [P | P g]
         # into the packed buffer: [P+ | A^-1 P g], of which the diagonals and the corrections are read back
         if self._P is self._Pm:  # the predicted P: one dgemm per covariance
@@ -246,38 +242,40 @@ def _rhs_template() -> np.ndarray:
     return rhs
 
 
-def _varying() -> np.ndarray:
-    """Where `_information`'s values go in the flat (2, N, _COLS) [I | g | J], in its order: per foot i, x-y's
-    g[2+i] (two columns), J[0, 2+i], J[2+i, 0], J[2+i, 2+i], then z's g[2+i] and the same three of J; then
-    x-y's g[0], g[1] (two columns each), J[0, 0], J[1, 1] and z's g[0], g[1], J[0, 0], J[1, 1]. z's g has one
-    column: the template's zero second column is never written."""
-    def at(k: int, r: int, c: int) -> int:
-        return (k * N + r) * _COLS + c
-
+def _written() -> list[int]:
+    """Where [I | g | J] (flat (2, N, _COLS), row-major) is not a constant zero, in order: per covariance and
+    row r, I's one, then g's (two columns for x-y, one for z), then J's non-zeros: row 0 J[0, 0] and J[0, 2+i],
+    row 1 J[1, 1], row 2+i J[2+i, 0] and J[2+i, 2+i]. `_information` gives its values in this order."""
     idx = []
-    for i in range(NF):
-        f = 2 + i
-        idx += [at(0, f, _G), at(0, f, _G + 1), at(0, 0, _J + f), at(0, f, _J), at(0, f, _J + f),
-                at(1, f, _G), at(1, 0, _J + f), at(1, f, _J), at(1, f, _J + f)]
-    idx += [at(0, 0, _G), at(0, 0, _G + 1), at(0, 1, _G), at(0, 1, _G + 1), at(0, 0, _J), at(0, 1, _J + 1),
-            at(1, 0, _G), at(1, 1, _G), at(1, 0, _J), at(1, 1, _J + 1)]
-    return np.array(idx)
+    for k in range(2):
+        for r in range(N):
+            j = [0, *(2 + i for i in range(NF))] if r == 0 else ([1] if r == 1 else [0, r])
+            idx += [(k * N + r) * _COLS + c for c in (r, *((_G, _G + 1) if k == 0 else (_G,)), *(_J + c for c in j))]
+    return idx
 
 
-_VARYING = _varying()
-_VALUES = struct.Struct(f"={len(_VARYING)}d")
+def _rhs_format() -> struct.Struct:
+    """[I | g | J] packed whole: its `_written` entries as float64, the constant zeros as padding (zero bytes)."""
+    fmt, pos = "=", 0
+    for a in _written():
+        fmt += f"{8 * (a - pos)}xd" if a > pos else "d"
+        pos = a + 1
+    return struct.Struct(fmt + f"{8 * (2 * N * _COLS - pos)}x")
+
+
+_RHS = _rhs_format()
 # I added to P J's columns (the other columns get + 0.0): A = I + P J in one add of two whole arrays (a third
 # of the cost of a broadcast one)
 _EYE_J = np.broadcast_to(np.concatenate((np.zeros((N, _J)), np.eye(N)), axis=1), (2, N, _COLS)).copy()
 
 
 def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> list[float]:
-    """g = H^T R^-1 (z - H x) and J = H^T R^-1 H's non-zeros for both covariances (`_varying`'s order),
-    written out for H's rows (p - f_i, v, f_i) and diagonal R (`LegFilter.correct`'s weights): x-y's g in
-    two columns, z's in one; x-y have no foot-height rows. Per foot i, with a, b the x-y weights of its
-    position and velocity rows, az, bz, c z's (and its height row's): e = a (z_p - (p - f_i)) (x, y; az for
-    z), then x-y's g[2+i] = -e, J[0, 2+i] = J[2+i, 0] = -a, J[2+i, 2+i] = a, and z's g[2+i] = -e_z + c (h_i -
-    f_iz), J's -az, -az and az + c; g[0] sums the e, g[1] b (z_v - v), J[0, 0] the a, J[1, 1] the b. Written
+    """[I | g | J] for both covariances (`_written`'s order: I's ones, g = H^T R^-1 (z - H x), J = H^T R^-1 H's
+    non-zeros), written out for H's rows (p - f_i, v, f_i) and diagonal R (`LegFilter.correct`'s weights):
+    x-y's g in two columns, z's in one; x-y have no foot-height rows. Per foot i, with a, b the x-y weights of
+    its position and velocity rows, az, bz, c z's (and its height row's): e = a (z_p - (p - f_i)) (x, y; az
+    for z), then x-y's g[2+i] = -e, J[2+i, 0] = J[0, 2+i] = -a, J[2+i, 2+i] = a, and z's g[2+i] = -e_z + c
+    (h_i - f_iz), J's -az and az + c; g[0] sums the e, g[1] b (z_v - v), J[0, 0] the a, J[1, 1] the b. Written
     out foot by foot, the sums from 0.0 in foot order (a loop's `+=`), rather than looped: a loop's list
     building and unpacking cost more than the arithmetic."""
     (px, py, pz), (vx, vy, vz), (f0x, f0y, f0z), (f1x, f1y, f1z), (f2x, f2y, f2z), (f3x, f3y, f3z) = x
@@ -290,15 +288,20 @@ def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> list[flo
     ex1, ey1, ez1 = a1 * (r1x - (px - f1x)), a1 * (r1y - (py - f1y)), az1 * (r1z - (pz - f1z))
     ex2, ey2, ez2 = a2 * (r2x - (px - f2x)), a2 * (r2y - (py - f2y)), az2 * (r2z - (pz - f2z))
     ex3, ey3, ez3 = a3 * (r3x - (px - f3x)), a3 * (r3y - (py - f3y)), az3 * (r3z - (pz - f3z))
-    # the sums from 0.0, foot by foot (as `+=` from 0.0 adds them)
-    return [-ex0, -ey0, -a0, -a0, a0, -ez0 + c0 * (h0 - f0z), -az0, -az0, az0 + c0,
-            -ex1, -ey1, -a1, -a1, a1, -ez1 + c1 * (h1 - f1z), -az1, -az1, az1 + c1,
-            -ex2, -ey2, -a2, -a2, a2, -ez2 + c2 * (h2 - f2z), -az2, -az2, az2 + c2,
-            -ex3, -ey3, -a3, -a3, a3, -ez3 + c3 * (h3 - f3z), -az3, -az3, az3 + c3,
-            0.0 + ex0 + ex1 + ex2 + ex3, 0.0 + ey0 + ey1 + ey2 + ey3,
-            0.0 + b0 * (u0x - vx) + b1 * (u1x - vx) + b2 * (u2x - vx) + b3 * (u3x - vx),
-            0.0 + b0 * (u0y - vy) + b1 * (u1y - vy) + b2 * (u2y - vy) + b3 * (u3y - vy),
-            0.0 + a0 + a1 + a2 + a3, 0.0 + b0 + b1 + b2 + b3,
-            0.0 + ez0 + ez1 + ez2 + ez3,
-            0.0 + bz0 * (u0z - vz) + bz1 * (u1z - vz) + bz2 * (u2z - vz) + bz3 * (u3z - vz),
-            0.0 + az0 + az1 + az2 + az3, 0.0 + bz0 + bz1 + bz2 + bz3]
+    return [
+        # x-y: the base's position row and velocity row, then the feet's
+        1.0, 0.0 + ex0 + ex1 + ex2 + ex3, 0.0 + ey0 + ey1 + ey2 + ey3, 0.0 + a0 + a1 + a2 + a3, -a0, -a1, -a2, -a3,
+        1.0, 0.0 + b0 * (u0x - vx) + b1 * (u1x - vx) + b2 * (u2x - vx) + b3 * (u3x - vx),
+        0.0 + b0 * (u0y - vy) + b1 * (u1y - vy) + b2 * (u2y - vy) + b3 * (u3y - vy), 0.0 + b0 + b1 + b2 + b3,
+        1.0, -ex0, -ey0, -a0, a0,
+        1.0, -ex1, -ey1, -a1, a1,
+        1.0, -ex2, -ey2, -a2, a2,
+        1.0, -ex3, -ey3, -a3, a3,
+        # z
+        1.0, 0.0 + ez0 + ez1 + ez2 + ez3, 0.0 + az0 + az1 + az2 + az3, -az0, -az1, -az2, -az3,
+        1.0, 0.0 + bz0 * (u0z - vz) + bz1 * (u1z - vz) + bz2 * (u2z - vz) + bz3 * (u3z - vz),
+        0.0 + bz0 + bz1 + bz2 + bz3,
+        1.0, -ez0 + c0 * (h0 - f0z), -az0, az0 + c0,
+        1.0, -ez1 + c1 * (h1 - f1z), -az1, az1 + c1,
+        1.0, -ez2 + c2 * (h2 - f2z), -az2, az2 + c2,
+        1.0, -ez3 + c3 * (h3 - f3z), -az3, az3 + c3]
