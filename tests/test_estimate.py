@@ -637,9 +637,10 @@ def test_the_filters_per_covariance_products_are_the_batched_product_bit_for_bit
 
 
 def test_the_packed_right_hand_side_is_i_g_and_j_of_hs_definition():
-    """The filter writes [I | g | J] whole into its buffer (`leg_filter._RHS`: the written entries as float64,
-    the constant zeros as padding): it is I, g = H^T W (z - H x) and J = H^T W H of H's rows (p - f_i, v, f_i)
-    and the rows' weights W, computed here with numpy (x-y without the foot-height rows; z's g one column)."""
+    """The filter writes each covariance's [I | g | J] whole into its buffer (`leg_filter._RHS_XY`, `_RHS_Z`:
+    the written entries as float64, the constant zeros as padding, the [0 | 0 | I] rows below untouched): it
+    is I, g = H^T W (z - H x) and J = H^T W H of H's rows (p - f_i, v, f_i) and the rows' weights W, computed
+    here with numpy (x-y without the foot-height rows; z's g one column)."""
     from dyretkit.estimate import leg_filter
 
     rng = np.random.default_rng(8)
@@ -649,10 +650,12 @@ def test_the_packed_right_hand_side_is_i_g_and_j_of_hs_definition():
         rel, vel = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
         heights = rng.normal(size=4)
         w_xy, w_z = rng.uniform(0.5, 2.0, 8), rng.uniform(0.5, 2.0, 12)
-        vals = leg_filter._information([tuple(r) for r in rel.tolist()], [tuple(r) for r in vel.tolist()],
-                                       heights.tolist(), kf.x, w_xy.tolist(), w_z.tolist())
-        buf = np.full((2, N, 2 * N + 2), np.nan)
-        leg_filter._RHS.pack_into(buf, 0, *vals)
+        v_xy, v_z = leg_filter._information([tuple(r) for r in rel.tolist()], [tuple(r) for r in vel.tolist()],
+                                            heights.tolist(), kf.x, w_xy.tolist(), w_z.tolist())
+        buf = np.full((2, 2 * N, 2 * N + 2), np.nan)
+        leg_filter._RHS_XY.pack_into(buf, 0, *v_xy)
+        leg_filter._RHS_Z.pack_into(buf, leg_filter._RHS_Z_AT, *v_z)
+        assert np.isnan(buf[:, N:]).all()
         x = np.array(kf.x)
         for k, (rows, w) in enumerate(((8, w_xy), (12, w_z))):
             Hk, W = H[:rows], np.diag(w)
@@ -663,4 +666,4 @@ def test_the_packed_right_hand_side_is_i_g_and_j_of_hs_definition():
             want[:, :N] = np.eye(N)
             want[:, N:N + len(axes)] = g
             want[:, N + 2:] = Hk.T @ W @ Hk
-            np.testing.assert_allclose(buf[k], want, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(buf[k, :N], want, rtol=1e-12, atol=1e-12)

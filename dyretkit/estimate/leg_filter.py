@@ -75,9 +75,10 @@ class LegFilter:
     def __init__(self, p0: float = 1e-4):
         self.x: list[list[float]] = [[0.0, 0.0, 0.0] for _ in range(N)]
         # the packed buffer, per covariance: the last solve's [P+ | x's correction] row-major (N rows of N + 2),
-        # then the process noise's five intensities (q_accel and the feet's): the next predict is one product
-        # of it (`_noise_map`)
-        self._packed = np.zeros((2, _PACKED + 5))
+        # then the process noise's five intensities (q_accel and the feet's) and a constant one: the next
+        # predict is one product of it (`_noise_map`)
+        self._packed = np.zeros((2, _ROW))
+        self._packed[:, _ROW - 1] = 1.0
         self._sol = self._packed[:, :_PACKED].reshape(2, N, N + 2)  # a view: the solve writes here
         self._sol[:, :, :N] = np.eye(N) * p0
         self._P: np.ndarray | None = None  # P when it is not the packed one (predicted, set, motion capture)
@@ -85,16 +86,20 @@ class LegFilter:
         # the corrections
         self._packed_floats: tuple[float, ...] | None = None
         self._F_dt = float("nan")
-        self._map = np.zeros((_PACKED + 5, N * N))
-        self._rhs = _rhs_template()  # [I | g | J], written whole per update (`_RHS`)
+        self._map = np.zeros((_ROW, 2 * N * N))
+        # per covariance [[I | g | J], [0 | 0 | I]]: the top written whole per update (`_RHS`), the bottom fixed
+        self._rhs2 = np.concatenate((_rhs_template(), np.broadcast_to(_EYE_J, (2, N, _COLS))), axis=1)
+        self._rhs = self._rhs2[:, :N]  # [I | g | J]
         # the products' buffers and their views, made once: a tick allocates and slices nothing
-        self._Pm_flat = np.zeros((2, N * N))
-        self._Pm = self._Pm_flat.reshape(2, N, N)  # the predicted covariances
+        self._PI_flat = np.zeros((2, 2 * N * N))  # the predict's product: per covariance [P | I], row-major
+        self._PI = self._PI_flat.reshape(2, N, 2 * N)
+        self._Pm = self._PI[:, :, :N]  # the predicted covariances
         self._Pr = np.zeros((2, N, _COLS))  # P [I | g | J] + [0 | 0 | I]
         self._A, self._B = self._Pr[:, :, N + 2:], self._Pr[:, :, :N + 2]
-        # per covariance: the predicted P, [I | g | J] and their product (2-D: `np.dot` is BLAS's dgemm, as the
-        # batched matmul's is per matrix, without the batched call's cost)
-        self._slices = [(self._Pm[k], self._rhs[k], self._Pr[k]) for k in range(2)]
+        # per covariance: [P | I], [[I | g | J], [0 | 0 | I]] and their product [P | P g | P J + I] (2-D:
+        # `np.dot` is BLAS's dgemm, as the batched matmul's is per matrix, without the batched call's cost; the
+        # identity's products come after P's, so A = P J + I is the sum an add after the product would give)
+        self._slices = [(self._PI[k], self._rhs2[k], self._Pr[k]) for k in range(2)]
 
     @property
     def P(self) -> np.ndarray:
@@ -137,7 +142,7 @@ class LegFilter:
         # F P F^T + Q of the row-major flattened P in one product: (F kron F) vec(P) plus the noise's
         # intensities times their patterns (the discrete Wiener process model for the base, dt q per foot);
         # np.dot of 2-D arrays is the same dgemm as np.matmul's, with less of numpy's dispatch around it
-        np.dot(packed, self._map, out=self._Pm_flat)
+        np.dot(packed, self._map, out=self._PI_flat)
         self._P, self._packed_floats = self._Pm, None
 
     def update(self, z, r_xy, r_z) -> None:
@@ -152,18 +157,20 @@ class LegFilter:
         the weights of these rows for x-y (`w_xy`: 4 positions, 4 velocities) and z (`w_z`: 4 positions, 4
         velocities, 4 heights)."""
         x = self.x
-        # [I | g | J] written as float64 into its buffer's memory in one call (its zeros as padding)
-        _RHS.pack_into(self._rhs, 0, *_information(rel, vel, heights, x, w_xy, w_z))
+        # [I | g | J] written as float64 into its buffers' memory, one call per covariance (zeros as padding)
+        v_xy, v_z = _information(rel, vel, heights, x, w_xy, w_z)
+        rhs2 = self._rhs2
+        _RHS_XY.pack_into(rhs2, 0, *v_xy)
+        _RHS_Z.pack_into(rhs2, _RHS_Z_AT, *v_z)
         # P [I | g | J] = [P | P g | P J] (+ I on the last part: A = I + P J); one solve of A against [P | P g]
         # into the packed buffer: [P+ | A^-1 P g], of which the diagonals and the corrections are read back
-        if self._P is self._Pm:  # the predicted P: one dgemm per covariance
+        if self._P is self._Pm:  # the predicted P: [P | I] [[I | g | J], [0 | 0 | I]], one dgemm per covariance
             (p0, r0, o0), (p1, r1, o1) = self._slices
             np.dot(p0, r0, out=o0)
             np.dot(p1, r1, out=o1)
-            Pr = self._Pr
         else:
             Pr = np.matmul(self._sol[:, :, :N] if self._P is None else self._P, self._rhs, out=self._Pr)
-        Pr += _EYE_J
+            Pr += _EYE_J
         A, B = self._A, self._B
         _gesv(A, B, out=self._sol)
         self._P = None
@@ -196,7 +203,7 @@ class LegFilter:
 
 _COLS = 2 * N + 2  # [I | g (two columns: x and y for x-y, z and a zero for z) | J]
 _PACKED = N * (N + 2)  # a solve's [P+ | correction], row-major
-_ROW = _PACKED + 5  # the packed buffer's row: [P+ | correction], then the five noise intensities
+_ROW = _PACKED + 6  # the packed buffer's row: [P+ | correction], the five noise intensities, a one
 _NOISE = struct.Struct("=5d")  # the five intensities, written into the buffer's memory (float64, native order)
 _NOISE_AT = (8 * _PACKED, 8 * (_ROW + _PACKED))  # their byte offsets in each row
 
@@ -216,20 +223,23 @@ _READ = _read_format()
 
 
 def _noise_map(dt: float) -> np.ndarray:
-    """(_PACKED + 5, N * N): the packed buffer [P | correction | q_accel, q_foot] to vec(F P F^T + Q), F = I +
-    dt e0 e1^T: (F kron F)^T on P's entries (vec(F P F^T) = (F kron F) vec(P), row-major), zero on the
-    correction's, and each noise intensity's pattern: q_accel [[dt^3/3, dt^2/2], [dt^2/2, dt]] on the base,
-    q_foot_i dt on foot i."""
+    """(_ROW, 2 N N): the packed buffer [P | correction | q_accel, q_foot | 1] to [F P F^T + Q | I] (per row
+    of N + N, row-major), F = I + dt e0 e1^T: (F kron F)^T on P's entries (vec(F P F^T) = (F kron F) vec(P),
+    row-major), zero on the correction's, each noise intensity's pattern (q_accel [[dt^3/3, dt^2/2], [dt^2/2,
+    dt]] on the base, q_foot_i dt on foot i), and the constant one to I's ones."""
     F = np.eye(N)
     F[0, 1] = dt
     FF_T = np.kron(F, F).T
-    m = np.zeros((_PACKED + 5, N * N))
+    m = np.zeros((_ROW, N, 2 * N))  # by output row and column: P's columns, then I's
     for i in range(N):
-        m[i * (N + 2): i * (N + 2) + N] = FF_T[i * N: i * N + N]
-    m[_PACKED, [0, 1, N, N + 1]] = dt ** 3 / 3.0, dt * dt / 2.0, dt * dt / 2.0, dt
+        m[i * (N + 2): i * (N + 2) + N, :, :N] = FF_T[i * N: i * N + N].reshape(N, N, N)
+    for r, c in ((0, 0), (0, 1), (1, 0), (1, 1)):
+        m[_PACKED, r, c] = dt ** 3 / 3.0 if r == c == 0 else (dt if r == c == 1 else dt * dt / 2.0)
     for i in range(NF):
-        m[_PACKED + 1 + i, (2 + i) * (N + 1)] = dt
-    return m
+        m[_PACKED + 1 + i, 2 + i, 2 + i] = dt
+    for r in range(N):
+        m[_ROW - 1, r, N + r] = 1.0
+    return m.reshape(_ROW, 2 * N * N)
 
 
 _G = N  # g's first column
@@ -242,34 +252,36 @@ def _rhs_template() -> np.ndarray:
     return rhs
 
 
-def _written() -> list[int]:
-    """Where [I | g | J] (flat (2, N, _COLS), row-major) is not a constant zero, in order: per covariance and
-    row r, I's one, then g's (two columns for x-y, one for z), then J's non-zeros: row 0 J[0, 0] and J[0, 2+i],
-    row 1 J[1, 1], row 2+i J[2+i, 0] and J[2+i, 2+i]. `_information` gives its values in this order."""
+def _written(k: int) -> list[int]:
+    """Where covariance k's [I | g | J] (N rows of _COLS, row-major) is not a constant zero, in order: per row
+    r, I's one, then g's (two columns for x-y, k = 0; one for z), then J's non-zeros: row 0 J[0, 0] and
+    J[0, 2+i], row 1 J[1, 1], row 2+i J[2+i, 0] and J[2+i, 2+i]. `_information` gives its values in this
+    order."""
     idx = []
-    for k in range(2):
-        for r in range(N):
-            j = [0, *(2 + i for i in range(NF))] if r == 0 else ([1] if r == 1 else [0, r])
-            idx += [(k * N + r) * _COLS + c for c in (r, *((_G, _G + 1) if k == 0 else (_G,)), *(_J + c for c in j))]
+    for r in range(N):
+        j = [0, *(2 + i for i in range(NF))] if r == 0 else ([1] if r == 1 else [0, r])
+        idx += [r * _COLS + c for c in (r, *((_G, _G + 1) if k == 0 else (_G,)), *(_J + c for c in j))]
     return idx
 
 
-def _rhs_format() -> struct.Struct:
-    """[I | g | J] packed whole: its `_written` entries as float64, the constant zeros as padding (zero bytes)."""
+def _rhs_format(k: int) -> struct.Struct:
+    """Covariance k's [I | g | J] packed whole: its `_written` entries as float64, the constant zeros as
+    padding (zero bytes); the rows of [0 | 0 | I] below it are not touched."""
     fmt, pos = "=", 0
-    for a in _written():
+    for a in _written(k):
         fmt += f"{8 * (a - pos)}xd" if a > pos else "d"
         pos = a + 1
-    return struct.Struct(fmt + f"{8 * (2 * N * _COLS - pos)}x")
+    return struct.Struct(fmt + f"{8 * (N * _COLS - pos)}x")
 
 
-_RHS = _rhs_format()
+_RHS_XY, _RHS_Z = _rhs_format(0), _rhs_format(1)
+_RHS_Z_AT = 8 * 2 * N * _COLS  # z's block: after x-y's [[I | g | J], [0 | 0 | I]]
 # I added to P J's columns (the other columns get + 0.0): A = I + P J in one add of two whole arrays (a third
 # of the cost of a broadcast one)
 _EYE_J = np.broadcast_to(np.concatenate((np.zeros((N, _J)), np.eye(N)), axis=1), (2, N, _COLS)).copy()
 
 
-def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> list[float]:
+def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> tuple[list[float], list[float]]:
     """[I | g | J] for both covariances (`_written`'s order: I's ones, g = H^T R^-1 (z - H x), J = H^T R^-1 H's
     non-zeros), written out for H's rows (p - f_i, v, f_i) and diagonal R (`LegFilter.correct`'s weights):
     x-y's g in two columns, z's in one; x-y have no foot-height rows. Per foot i, with a, b the x-y weights of
@@ -288,7 +300,7 @@ def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> list[flo
     ex1, ey1, ez1 = a1 * (r1x - (px - f1x)), a1 * (r1y - (py - f1y)), az1 * (r1z - (pz - f1z))
     ex2, ey2, ez2 = a2 * (r2x - (px - f2x)), a2 * (r2y - (py - f2y)), az2 * (r2z - (pz - f2z))
     ex3, ey3, ez3 = a3 * (r3x - (px - f3x)), a3 * (r3y - (py - f3y)), az3 * (r3z - (pz - f3z))
-    return [
+    return ([
         # x-y: the base's position row and velocity row, then the feet's
         1.0, 0.0 + ex0 + ex1 + ex2 + ex3, 0.0 + ey0 + ey1 + ey2 + ey3, 0.0 + a0 + a1 + a2 + a3, -a0, -a1, -a2, -a3,
         1.0, 0.0 + b0 * (u0x - vx) + b1 * (u1x - vx) + b2 * (u2x - vx) + b3 * (u3x - vx),
@@ -296,7 +308,7 @@ def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> list[flo
         1.0, -ex0, -ey0, -a0, a0,
         1.0, -ex1, -ey1, -a1, a1,
         1.0, -ex2, -ey2, -a2, a2,
-        1.0, -ex3, -ey3, -a3, a3,
+        1.0, -ex3, -ey3, -a3, a3], [
         # z
         1.0, 0.0 + ez0 + ez1 + ez2 + ez3, 0.0 + az0 + az1 + az2 + az3, -az0, -az1, -az2, -az3,
         1.0, 0.0 + bz0 * (u0z - vz) + bz1 * (u1z - vz) + bz2 * (u2z - vz) + bz3 * (u3z - vz),
@@ -304,4 +316,4 @@ def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> list[flo
         1.0, -ez0 + c0 * (h0 - f0z), -az0, az0 + c0,
         1.0, -ez1 + c1 * (h1 - f1z), -az1, az1 + c1,
         1.0, -ez2 + c2 * (h2 - f2z), -az2, az2 + c2,
-        1.0, -ez3 + c3 * (h3 - f3z), -az3, az3 + c3]
+        1.0, -ez3 + c3 * (h3 - f3z), -az3, az3 + c3])
