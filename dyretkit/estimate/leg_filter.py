@@ -66,9 +66,9 @@ class LegFilter:
     A = I + P J, J = H^T R^-1 H, P+ = A^-1 P and x+ = x + A^-1 P g, g = H^T R^-1 (z - H x) (the same
     estimate as A^-1 (x + P H^T R^-1 z), written as a correction of x). J and g are written out in plain
     floats (H's rows are p - f_i, v and f_i: J has 14 non-zeros per covariance), so a tick costs one product
-    P [I | g | J] per covariance, one add and one batched solve (a numpy call costs a microsecond or more here:
-    the cost is the number of calls; floats go in and out of numpy's memory with `struct`, not lists), where
-    the covariance form solves a 12x12 system per axis. x-y have no
+    [P | I] [[I | g | J], [0 | 0 | I]] = [P | P g | P J + I] per covariance and one batched solve (a numpy
+    call costs a microsecond or more here: the cost is the number of calls; floats go in and out of numpy's
+    memory with `struct`, not lists), where the covariance form solves a 12x12 system per axis. x-y have no
     foot-height rows (the floor says nothing of where a foot is along it): `r_xy`'s last four are not read.
     tests/test_estimate.py checks it against the information form written out (two inversions)."""
 
@@ -276,8 +276,8 @@ def _rhs_format(k: int) -> struct.Struct:
 
 _RHS_XY, _RHS_Z = _rhs_format(0), _rhs_format(1)
 _RHS_Z_AT = 8 * 2 * N * _COLS  # z's block: after x-y's [[I | g | J], [0 | 0 | I]]
-# I added to P J's columns (the other columns get + 0.0): A = I + P J in one add of two whole arrays (a third
-# of the cost of a broadcast one)
+# [0 | 0 | I]: below [I | g | J] in the product that gives A = P J + I, and added after the product of a P
+# the predict did not make (the other columns get + 0.0)
 _EYE_J = np.broadcast_to(np.concatenate((np.zeros((N, _J)), np.eye(N)), axis=1), (2, N, _COLS)).copy()
 
 
