@@ -285,6 +285,7 @@ def _foot(R: tuple[float, ...], wx: float, wy: float, wz: float, rr: float, foot
             foot_load(j, e0, e1, e2))
 
 
+_TILT_VAR = TILT_STD_RAD ** 2
 _LOW_TRUST = 1.0 / SUSPECT  # the least trust a foot has: its noise is inflated SUSPECT times at most
 _W_POS, _W_VEL, _W_HEIGHT = 1.0 / R_FOOT_POS, 1.0 / R_FOOT_VEL, 1.0 / R_FOOT_HEIGHT  # the rows' weights
 
@@ -378,7 +379,7 @@ class Estimator:
         q, w, f = self.imu.values  # the accepted sample's, as plain floats
         roll, pitch, imu_yaw = roll_pitch_yaw(q)
         self.roll, self.pitch = roll, pitch
-        self.att_var[0] = self.att_var[1] = TILT_STD_RAD ** 2
+        self.att_var[0] = self.att_var[1] = _TILT_VAR
         if not self.initialised:
             self.yaw = imu_yaw  # odom starts at the IMU's heading
         self._raw_omega = w

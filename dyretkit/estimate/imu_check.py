@@ -44,12 +44,11 @@ class ImuCheck:
     def accept(self, t_ns: int, imu: ImuSample | None) -> ImuSample | None:
         """The sample if it is good and new, else None (counted, and an event at the start of a bad run)."""
         reason = self._reason(imu)
-        if reason is None:
+        if reason is None:  # (`_reason` set `_checked`)
             assert imu is not None
             self.last_stamp, self.last_good_ns, self.ever = imu.t_ns, t_ns, True
             self._bad_run, self._stale, self._lost = None, False, False
-            assert self._checked is not None  # set by _reason on a good sample
-            self.values = self._checked
+            self.values = self._checked  # type: ignore[assignment]
             return imu
         self.counts[reason] += 1
         if reason not in ("repeated", "missing") and reason != self._bad_run:
@@ -81,10 +80,10 @@ class ImuCheck:
         q, w, a = float_list(imu.orientation), float_list(imu.angular_velocity), float_list(imu.linear_acceleration)
         if len(q) != 4 or len(w) != 3 or len(a) != 3:
             return "not_finite"
-        ql, wl, al = q, w, a  # plain floats: numpy's per-call overhead is most of the cost
-        if not math.isfinite(sum(ql) + sum(wl) + sum(al)):  # a NaN or inf anywhere
+        # plain floats: numpy's per-call overhead is most of the cost
+        if not math.isfinite(sum(q) + sum(w) + sum(a)):  # a NaN or inf anywhere
             return "not_finite"
-        q0, q1, q2, q3 = ql
+        q0, q1, q2, q3 = q
         if abs(math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3) - 1.0) > UNIT_TOLERANCE:
             return "not_unit"
         if self.last_stamp is not None:
@@ -92,7 +91,7 @@ class ImuCheck:
                 return "repeated"
             if imu.t_ns < self.last_stamp:
                 return "backwards"
-        self._checked = (ql, wl, al)
+        self._checked = (q, w, a)
         return None
 
     def _event(self, kind: str, info: dict) -> None:
