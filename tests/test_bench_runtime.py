@@ -39,3 +39,14 @@ def test_the_in_tick_timer_leaves_the_estimators_own_update():
         rt.step()
     assert len(times) == 5 and all(t > 0 for t in times)
     assert rt.estimator.update.__func__ is Estimator.update
+    # an instance's own wrapper (another benchmark's) is put back, not dropped
+    calls = []
+
+    def own(*a, **k):
+        calls.append(1)
+        return Estimator.update(rt.estimator, *a, **k)
+
+    rt.estimator.update = own
+    _timed_estimator(rt)
+    _untime_estimator(rt)
+    assert rt.estimator.update is own

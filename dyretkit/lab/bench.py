@@ -101,12 +101,17 @@ def _timed_estimator(rt) -> list[int]:
         finally:
             out.append(clock() - t)
 
+    timed.prior = est.__dict__.get("update")  # type: ignore[attr-defined]  # an instance's own, if it had one
     est.update = timed
     return out
 
 
 def _untime_estimator(rt) -> None:
-    rt.estimator.__dict__.pop("update", None)
+    """Undo `_timed_estimator`: the estimator's `update` is what it was before."""
+    d = rt.estimator.__dict__
+    prior = getattr(d.pop("update", None), "prior", None)
+    if prior is not None:
+        d["update"] = prior
 
 
 def runtime_clock():
