@@ -610,3 +610,60 @@ def test_a_run_without_a_log_builds_no_odometry_and_a_logged_one_does(monkeypatc
             ticks = len(built)
             assert ticks >= 30 and recorder.calls["odom"] == ticks and recorder.calls["joint_state"] >= ticks
             assert recorder.calls["bus_health"] >= 30
+
+
+def test_the_filters_per_covariance_products_are_the_batched_product_bit_for_bit():
+    """After a predict the filter multiplies each covariance by its [I | g | J] with a 2-D `np.dot` (BLAS's
+    dgemm, as the batched `np.matmul` is per matrix, at less dispatch cost); any other P (set, or motion
+    capture's) takes the batched product. Both give the same x and P bit for bit, tick after tick, and the
+    variances read back from the solve are P's diagonals."""
+    rng = np.random.default_rng(21)
+    fast, batched = LegFilter(), LegFilter()
+    for _ in range(200):
+        accel = rng.normal(size=3).tolist()
+        q_foot = rng.uniform(1e-5, 1.0, 4).tolist()
+        rows, vel = rng.normal(size=(4, 3)) * 0.1, rng.normal(size=(4, 3)) * 0.1
+        w_xy, w_z = rng.uniform(1.0, 1e5, 8).tolist(), rng.uniform(1.0, 1e5, 12).tolist()
+        heights = rng.uniform(0.0, 0.02, 4).tolist()
+        for kf in (fast, batched):
+            kf.predict(0.01, accel, 0.5, q_foot)
+        batched.P = batched.P.copy()  # the same values, not the predicted buffer: the batched product
+        for kf in (fast, batched):
+            kf.correct(rows.tolist(), vel.tolist(), heights, w_xy, w_z)
+        assert np.array(fast.x).tobytes() == np.array(batched.x).tobytes()
+        assert fast.P.tobytes() == batched.P.tobytes()
+        pxy, pz = fast.variances()
+        assert pxy == fast.P[0].diagonal().tolist() and pz == fast.P[1].diagonal().tolist()
+
+
+def test_the_packed_right_hand_side_is_i_g_and_j_of_hs_definition():
+    """The filter writes each covariance's [I | g | J] whole into its buffer (`leg_filter._RHS_XY`, `_RHS_Z`:
+    the written entries as float64, the constant zeros as padding, the [0 | 0 | I] rows below untouched): it
+    is I, g = H^T W (z - H x) and J = H^T W H of H's rows (p - f_i, v, f_i) and the rows' weights W, computed
+    here with numpy (x-y without the foot-height rows; z's g one column)."""
+    from dyretkit.estimate import leg_filter
+
+    rng = np.random.default_rng(8)
+    for _ in range(50):
+        kf = LegFilter()
+        kf.x = rng.normal(size=(N, 3)).tolist()
+        rel, vel = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
+        heights = rng.normal(size=4)
+        w_xy, w_z = rng.uniform(0.5, 2.0, 8), rng.uniform(0.5, 2.0, 12)
+        v_xy, v_z = leg_filter._information([tuple(r) for r in rel.tolist()], [tuple(r) for r in vel.tolist()],
+                                            heights.tolist(), kf.x, w_xy.tolist(), w_z.tolist())
+        buf = np.full((2, 2 * N, 2 * N + 2), np.nan)
+        leg_filter._RHS_XY.pack_into(buf, 0, *v_xy)
+        leg_filter._RHS_Z.pack_into(buf, leg_filter._RHS_Z_AT, *v_z)
+        assert np.isnan(buf[:, N:]).all()
+        x = np.array(kf.x)
+        for k, (rows, w) in enumerate(((8, w_xy), (12, w_z))):
+            Hk, W = H[:rows], np.diag(w)
+            axes = (0, 1) if k == 0 else (2,)
+            z = np.concatenate([rel, vel, np.column_stack([heights] * 3)])[:rows]
+            g = np.column_stack([Hk.T @ W @ (z[:, a] - Hk @ x[:, a]) for a in axes])
+            want = np.zeros((N, 2 * N + 2))
+            want[:, :N] = np.eye(N)
+            want[:, N:N + len(axes)] = g
+            want[:, N + 2:] = Hk.T @ W @ Hk
+            np.testing.assert_allclose(buf[k, :N], want, rtol=1e-12, atol=1e-12)

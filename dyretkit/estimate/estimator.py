@@ -188,8 +188,11 @@ def rotation(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 def _rot(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
     """`rotation`, row-major in plain floats."""
-    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
-                              math.cos(yaw), math.sin(yaw))
+    return _rot_cs(math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw))
+
+
+def _rot_cs(cr: float, sr: float, cp: float, sp: float, cy: float, sy: float) -> tuple[float, ...]:
+    """`_rot` of the angles' cosines and sines (the attitude's tick has them already)."""
     return (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
             sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
             -sp, cp * sr, cp * cr)
@@ -239,14 +242,52 @@ def vote(contacts: list[float], vel: list, predicted: list[float]) -> list[float
     e23 = exp(((x2 - x3) * (x2 - x3) + (y2 - y3) * (y2 - y3)) * scale)
     e24 = exp(((x2 - x4) * (x2 - x4) + (y2 - y4) * (y2 - y4)) * scale)
     e34 = exp(((x3 - x4) * (x3 - x4) + (y3 - y4) * (y3 - y4)) * scale)
-    rows = ((1.0, e01, e02, e03, e04), (e01, 1.0, e12, e13, e14), (e02, e12, 1.0, e23, e24),
-            (e03, e13, e23, 1.0, e34), (e04, e14, e24, e34, 1.0))
-    score = [g[0] * w0 + g[1] * w1 + g[2] * w2 + g[3] * w3 + g[4] * w4 for g in rows]
-    ref = rows[score.index(max(score))]
-    return [w0 * ref[0], w1 * ref[1], w2 * ref[2], w3 * ref[3]]
+    # each candidate's score: its row of the agreements (a unit diagonal: 1.0 * w is w) times the weights
+    s0 = w0 + e01 * w1 + e02 * w2 + e03 * w3 + e04 * w4
+    s1 = e01 * w0 + w1 + e12 * w2 + e13 * w3 + e14 * w4
+    s2 = e02 * w0 + e12 * w1 + w2 + e23 * w3 + e24 * w4
+    s3 = e03 * w0 + e13 * w1 + e23 * w2 + w3 + e34 * w4
+    s4 = e04 * w0 + e14 * w1 + e24 * w2 + e34 * w3 + w4
+    # the first best (as max() then index() find it: a later candidate replaces it only when strictly better)
+    ref, best = (w0, w1 * e01, w2 * e02, w3 * e03), s0
+    if s1 > best:
+        ref, best = (w0 * e01, w1, w2 * e12, w3 * e13), s1
+    if s2 > best:
+        ref, best = (w0 * e02, w1 * e12, w2, w3 * e23), s2
+    if s3 > best:
+        ref, best = (w0 * e03, w1 * e13, w2 * e23, w3), s3
+    if s4 > best:
+        ref = (w0 * e04, w1 * e14, w2 * e24, w3 * e34)
+    return list(ref)
 
 
+def _foot(R: tuple[float, ...], wx: float, wy: float, wz: float, rr: float, foot: tuple[float, float, float],
+          j: tuple[float, ...], a: float, b: float, c: float, q0: float, e0: float, e1: float,
+          e2: float) -> tuple[tuple[float, float, float], tuple[float, float, float], float | None]:
+    """One foot's measurement row (base minus foot, odom axes), the base velocity it says if it stands (its
+    joints' rates a, b, c, its abduction angle q0, the body rate w), and its load (`foot_load` of its efforts)."""
+    r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
+    fx, fy, fz = foot
+    j0, j1, j2, j3, j4, j5, j6, j7, j8 = j
+    # a stance foot does not move: the base moves against what the leg does and the body turns
+    vx = j0 * a + j1 * b + j2 * c + (wy * fz - wz * fy)
+    vy = j3 * a + j4 * b + j5 * c + (wz * fx - wx * fz)
+    vz = j6 * a + j7 * b + j8 * c + (wx * fy - wy * fx)
+    # the foot is a sphere fixed to the tibia: standing, it rolls, so its centre moves at omega_tibia x
+    # (radius * up) while the contact point stays (docs/estimation.md, "Rolling feet")
+    bc = b + c
+    ox, oy, oz = wx + a, wy + bc * math.cos(q0), wz + bc * math.sin(q0)
+    vx -= rr * (oy * r8 - oz * r7)
+    vy -= rr * (oz * r6 - ox * r8)
+    vz -= rr * (ox * r7 - oy * r6)
+    return ((-(r0 * fx + r1 * fy + r2 * fz), -(r3 * fx + r4 * fy + r5 * fz), -(r6 * fx + r7 * fy + r8 * fz)),
+            (-(r0 * vx + r1 * vy + r2 * vz), -(r3 * vx + r4 * vy + r5 * vz), -(r6 * vx + r7 * vy + r8 * vz)),
+            foot_load(j, e0, e1, e2))
+
+
+_TILT_VAR = TILT_STD_RAD ** 2
 _LOW_TRUST = 1.0 / SUSPECT  # the least trust a foot has: its noise is inflated SUSPECT times at most
+_W_POS, _W_VEL, _W_HEIGHT = 1.0 / R_FOOT_POS, 1.0 / R_FOOT_VEL, 1.0 / R_FOOT_HEIGHT  # the rows' weights
 
 
 def _wrap(a: float) -> float:
@@ -303,18 +344,19 @@ class Estimator:
             if self.initialised:
                 self._no_attitude(dt)
             R = _rot(self.roll, self.pitch, self.yaw)
-        self.contacts, self.loads = self._contacts(legs, effort, setpoint)
+        rows, vel, loads = self._legs(R, legs, q, qd, effort)
+        self.contacts, self.loads = self._contacts(loads, setpoint)
         if not self.initialised:
             if good is None and not self.imu.lost(t_ns) and self.imu.ever:
                 return None
             self._initialise(R, legs)
         self._bias(good, qd)
-        self._filter(dt, R, legs, q, qd, good is not None)
+        self._filter(dt, rows, vel, good is not None)
         if mocap is not None:
             self._mocap(mocap)
             R = _rot(self.roll, self.pitch, self.yaw)
-        self.last = self._estimate(t_ns, R, [leg[1] for leg in legs])
-        return self.last
+        self.last = e = self._estimate(t_ns, R, [legs[0][1], legs[1][1], legs[2][1], legs[3][1]])
+        return e
 
     def _hold(self, t_ns: int, dt: float, good: ImuSample | None) -> Estimate | None:
         """No usable joints this tick: predict on the IMU alone (covariance grows), legs untouched."""
@@ -337,19 +379,20 @@ class Estimator:
         q, w, f = self.imu.values  # the accepted sample's, as plain floats
         roll, pitch, imu_yaw = roll_pitch_yaw(q)
         self.roll, self.pitch = roll, pitch
-        self.att_var[0] = self.att_var[1] = TILT_STD_RAD ** 2
+        self.att_var[0] = self.att_var[1] = _TILT_VAR
         if not self.initialised:
             self.yaw = imu_yaw  # odom starts at the IMU's heading
         self._raw_omega = w
-        b = self._bias_f
-        self.omega = om = [w[0] - b[0], w[1] - b[1], w[2] - b[2]]
-        cp = max(math.cos(pitch), 1e-3)
-        self.yaw_rate = (math.sin(roll) * om[1] + math.cos(roll) * om[2]) / cp
+        b0, b1, b2 = self._bias_f
+        self.omega = [w[0] - b0, o1 := w[1] - b1, o2 := w[2] - b2]
+        cr, sr, cp = math.cos(roll), math.sin(roll), math.cos(pitch)
+        self.yaw_rate = yaw_rate = (sr * o1 + cr * o2) / (cp if cp > 1e-3 else 1e-3)  # max(cp, 1e-3)
         if self.initialised:
-            self.yaw = _wrap(self.yaw + self.yaw_rate * dt)
+            self.yaw = _wrap(self.yaw + yaw_rate * dt)
             self.att_var[2] += (GYRO_VAR + self.bias_var) * dt * dt + self.bias_var * dt * dt
         fx, fy, fz = self._specific_force = f
-        r = _rot(roll, pitch, self.yaw)
+        yaw = self.yaw
+        r = _rot_cs(cr, sr, cp, math.sin(pitch), math.cos(yaw), math.sin(yaw))
         self.accel = [r[0] * fx + r[1] * fy + r[2] * fz, r[3] * fx + r[4] * fy + r[5] * fz,
                       r[6] * fx + r[7] * fy + r[8] * fz - GRAVITY]
         return r
@@ -384,15 +427,7 @@ class Estimator:
         self.bias_var *= 1.0 - k
 
     # -- legs ----------------------------------------------------------------------------------------
-    def _contacts(self, legs: list[LegPose], effort: list[float],
-                  setpoint: np.ndarray | None) -> tuple[list[float], list[float]]:
-        loads = []
-        for i in range(4):
-            v = foot_load(legs[i][2], effort[3 * i], effort[3 * i + 1], effort[3 * i + 2])
-            if v is None:  # a leg stretched straight: its load cannot be read
-                loads = [0.0] * 4
-                break
-            loads.append(v)
+    def _contacts(self, loads: list[float], setpoint: np.ndarray | None) -> tuple[list[float], list[float]]:
         feet_z = None
         if setpoint is not None:
             sp = setpoint.tolist() if type(setpoint) is np.ndarray else np.asarray(setpoint, np.float64).tolist()
@@ -408,42 +443,36 @@ class Estimator:
 
     def _predict(self, dt: float, with_imu: bool) -> None:
         low = _LOW_TRUST
-        q_foot = [Q_FOOT / (low if low > t else t) for t in self.trust]  # max(t, low), as max() orders it
-        self.kf.predict(dt, self.accel, Q_ACCEL if with_imu else Q_ACCEL_NO_IMU, q_foot)
+        t0, t1, t2, t3 = self.trust  # max(t, low), as max() orders it
+        self.kf.predict(dt, self.accel, Q_ACCEL if with_imu else Q_ACCEL_NO_IMU,
+                        (Q_FOOT / (low if low > t0 else t0), Q_FOOT / (low if low > t1 else t1),
+                         Q_FOOT / (low if low > t2 else t2), Q_FOOT / (low if low > t3 else t3)))
 
-    def _filter(self, dt: float, R: tuple[float, ...], legs: list[LegPose], q: list[float], qd: list[float],
-                with_imu: bool) -> None:
-        r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
+    def _legs(self, R: tuple[float, ...], legs: list[LegPose], q: list[float], qd: list[float],
+              effort: list[float]) -> tuple[list, list, list[float]]:
+        """Per foot (`_foot`): the measurement rows (base minus foot, odom axes), the base velocity the foot
+        says if it stands, and its load (all four 0.0 when a leg is stretched straight: a singular leg's
+        load cannot be read). Four calls written out: a loop's slicing and unpacking cost more here."""
         wx, wy, wz = self.omega
         rr = self.kin.foot_radius
-        rows = []
-        vel = []
-        for i in range(4):
-            (fx, fy, fz), _knee, j = legs[i]
-            # base minus foot, odom axes
-            rows.append((-(r0 * fx + r1 * fy + r2 * fz), -(r3 * fx + r4 * fy + r5 * fz),
-                         -(r6 * fx + r7 * fy + r8 * fz)))
-            # a stance foot does not move: the base moves against what the leg does and the body turns
-            a, b, c = qd[3 * i], qd[3 * i + 1], qd[3 * i + 2]
-            vx = j[0] * a + j[1] * b + j[2] * c + (wy * fz - wz * fy)
-            vy = j[3] * a + j[4] * b + j[5] * c + (wz * fx - wx * fz)
-            vz = j[6] * a + j[7] * b + j[8] * c + (wx * fy - wy * fx)
-            # the foot is a sphere fixed to the tibia: standing, it rolls, so its centre moves at
-            # omega_tibia x (radius * up) while the contact point stays (docs/estimation.md, "Rolling feet")
-            ca, sa = math.cos(q[3 * i]), math.sin(q[3 * i])
-            ox, oy, oz = wx + a, wy + (b + c) * ca, wz + (b + c) * sa
-            vx -= rr * (oy * r8 - oz * r7)
-            vy -= rr * (oz * r6 - ox * r8)
-            vz -= rr * (ox * r7 - oy * r6)
-            vel.append((-(r0 * vx + r1 * vy + r2 * vz), -(r3 * vx + r4 * vy + r5 * vz),
-                        -(r6 * vx + r7 * vy + r8 * vz)))
+        (f0, _, j0), (f1, _, j1), (f2, _, j2), (f3, _, j3) = legs
+        a = _foot(R, wx, wy, wz, rr, f0, j0, qd[0], qd[1], qd[2], q[0], effort[0], effort[1], effort[2])
+        b = _foot(R, wx, wy, wz, rr, f1, j1, qd[3], qd[4], qd[5], q[3], effort[3], effort[4], effort[5])
+        c = _foot(R, wx, wy, wz, rr, f2, j2, qd[6], qd[7], qd[8], q[6], effort[6], effort[7], effort[8])
+        d = _foot(R, wx, wy, wz, rr, f3, j3, qd[9], qd[10], qd[11], q[9], effort[9], effort[10], effort[11])
+        loads = [a[2], b[2], c[2], d[2]]
+        return [a[0], b[0], c[0], d[0]], [a[1], b[1], c[1], d[1]], [0.0] * 4 if None in loads else loads
+
+    def _filter(self, dt: float, rows: list, vel: list, with_imu: bool) -> None:
         self._predict(dt, with_imu)
         self.trust = self._trust(vel, self.kf.x[1])
         # a row's weight is its inverse variance: a foot's velocity and height rows weigh its trust (at
         # least 1 / SUSPECT) over their variances
         low = _LOW_TRUST
-        t0, t1, t2, t3 = (low if low > t else t for t in self.trust)
-        wv, wh, wp = 1.0 / R_FOOT_VEL, 1.0 / R_FOOT_HEIGHT, 1.0 / R_FOOT_POS
+        t0, t1, t2, t3 = self.trust
+        t0, t1, t2, t3 = (low if low > t0 else t0, low if low > t1 else t1, low if low > t2 else t2,
+                          low if low > t3 else t3)
+        wp, wv, wh = _W_POS, _W_VEL, _W_HEIGHT
         w_vel = [t0 * wv, t1 * wv, t2 * wv, t3 * wv]
         self.kf.correct(rows, vel, self._floor, [wp, wp, wp, wp, *w_vel],
                         [wp, wp, wp, wp, *w_vel, t0 * wh, t1 * wh, t2 * wh, t3 * wh])
@@ -490,35 +519,39 @@ class Estimator:
     def _estimate(self, t_ns: int, Rr: tuple[float, ...], knees: list | None) -> Estimate:
         xl = self.kf.x
         pxy, pz = self.kf.variances()  # the diagonals of x-y's 6x6 and z's
-        pxy_p, pxy_v, pz_p, pz_v = pxy[0], pxy[1], pz[0], pz[1]
+        pz_p, pz_v, pz2, pz3, pz4, pz5 = pz
         c = self.contacts
+        c0, c1, c2, c3 = c
         # the floor under the stance feet (the feet's centres are a radius above it)
         total = sum(c)
-        w0, w1, w2, w3 = (v / total for v in c)
+        w0, w1, w2, w3 = c0 / total, c1 / total, c2 / total, c3 / total
         # sum() of a tuple rather than of a generator: the same sum (whatever sum() does), a fifth of the cost
         floor = sum((w0 * xl[2][2], w1 * xl[3][2], w2 * xl[4][2], w3 * xl[5][2])) - self.kin.foot_radius
         height = xl[0][2] - floor
-        wvar = sum((w0 * w0 * pz[2], w1 * w1 * pz[3], w2 * w2 * pz[4], w3 * w3 * pz[5]))
+        wvar = sum((w0 * w0 * pz2, w1 * w1 * pz3, w2 * w2 * pz4, w3 * w3 * pz5))
         if knees is not None:
             self._knees_body = knees
         kb = self._knees_body if self._knees_body is not None else [(0.0, 0.0, 0.0)] * 4
         r0, r1, r2, r3, r4, r5, u0, u1, u2 = Rr
         v0, v1, v2 = xl[1]
-        d = pz_v - pxy_v  # velocity_cov's: R^T diag(a, a, b) R = a I + (b - a) u u^T (`_TickEstimate`)
+        (k0, k1, k2), (k3, k4, k5), (k6, k7, k8), (k9, k10, k11) = kb
         age = self.imu.age_s(t_ns)
         # the estimate's floats now, its arrays (covariances, position, contacts: what the log reads) when
-        # first read (`_TickEstimate`), from these values (the estimator's lists change after this tick)
+        # first read (`_TickEstimate`), from these values (the estimator's lists change after this tick);
+        # velocity_cov's: R^T diag(a, a, b) R = a I + (b - a) u u^T
         av = self.att_var
+        pxy_v = pxy[1]
         e = _TickEstimate.__new__(_TickEstimate)
-        e.__dict__.update(
-            t_ns=t_ns, yaw_rate=float(self.yaw_rate), yaw_rate_var=GYRO_VAR + self.bias_var,
-            roll=self.roll, pitch=self.pitch, yaw=self.yaw, height=height, height_var=pz_p + wvar,
-            imu_ok=age is not None and age <= STALE_S, valid=age is not None and age <= LOST_S,
-            counts=self.imu.counts,
-            _v=(r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2),
-            _knees=tuple([height + (k[0] * u0 + k[1] * u1 + k[2] * u2) for k in kb]),
-            _cold=(pxy_v, d, u0, u1, u2, tuple(self.omega), av[0], av[1], av[2], tuple(xl[0]), pxy_p, pz_p,
-                   tuple(c)))
+        e.__dict__ = {
+            "t_ns": t_ns, "yaw_rate": float(self.yaw_rate), "yaw_rate_var": GYRO_VAR + self.bias_var,
+            "roll": self.roll, "pitch": self.pitch, "yaw": self.yaw, "height": height, "height_var": pz_p + wvar,
+            "imu_ok": age is not None and age <= STALE_S, "valid": age is not None and age <= LOST_S,
+            "counts": self.imu.counts,
+            "_v": (r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2),
+            "_knees": (height + (k0 * u0 + k1 * u1 + k2 * u2), height + (k3 * u0 + k4 * u1 + k5 * u2),
+                       height + (k6 * u0 + k7 * u1 + k8 * u2), height + (k9 * u0 + k10 * u1 + k11 * u2)),
+            "_cold": (pxy_v, pz_v - pxy_v, u0, u1, u2, tuple(self.omega), av[0], av[1], av[2], tuple(xl[0]),
+                      pxy[0], pz_p, (c0, c1, c2, c3))}
         return e
 
     def stats(self) -> dict:

@@ -17,6 +17,7 @@ more here, so the expressions are few and batched rather than clear and many."""
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 
@@ -64,31 +65,41 @@ class LegFilter:
     The update is the information form's (P+ = (P^-1 + H^T R^-1 H)^-1), computed without inverting P: with
     A = I + P J, J = H^T R^-1 H, P+ = A^-1 P and x+ = x + A^-1 P g, g = H^T R^-1 (z - H x) (the same
     estimate as A^-1 (x + P H^T R^-1 z), written as a correction of x). J and g are written out in plain
-    floats (H's rows are p - f_i, v and f_i: J has 14 non-zeros per covariance), so a tick costs one batched
-    product P [I | g | J], one add and one batched solve (a numpy call costs a microsecond or more here: the
-    cost is the number of calls), where the covariance form solves a 12x12 system per axis. x-y have no
+    floats (H's rows are p - f_i, v and f_i: J has 14 non-zeros per covariance), so a tick costs one product
+    [P | I] [[I | g | J], [0 | 0 | I]] = [P | P g | P J + I] per covariance and one batched solve (a numpy
+    call costs a microsecond or more here: the cost is the number of calls; floats go in and out of numpy's
+    memory with `struct`, not lists), where the covariance form solves a 12x12 system per axis. x-y have no
     foot-height rows (the floor says nothing of where a foot is along it): `r_xy`'s last four are not read.
     tests/test_estimate.py checks it against the information form written out (two inversions)."""
 
     def __init__(self, p0: float = 1e-4):
         self.x: list[list[float]] = [[0.0, 0.0, 0.0] for _ in range(N)]
         # the packed buffer, per covariance: the last solve's [P+ | x's correction] row-major (N rows of N + 2),
-        # then the process noise's five intensities (q_accel and the feet's): the next predict is one product
-        # of it (`_noise_map`)
-        self._packed = np.zeros((2, _PACKED + 5))
+        # then the process noise's five intensities (q_accel and the feet's) and a constant one: the next
+        # predict is one product of it (`_noise_map`)
+        self._packed = np.zeros((2, _ROW))
+        self._packed[:, _ROW - 1] = 1.0
         self._sol = self._packed[:, :_PACKED].reshape(2, N, N + 2)  # a view: the solve writes here
         self._sol[:, :, :N] = np.eye(N) * p0
         self._P: np.ndarray | None = None  # P when it is not the packed one (predicted, set, motion capture)
-        self._packed_floats: list[list[float]] | None = None  # the packed buffer as floats, after a solve
+        # what a tick reads of the packed buffer after a solve, as floats (`_READ`'s order): the diagonals and
+        # the corrections
+        self._packed_floats: tuple[float, ...] | None = None
         self._F_dt = float("nan")
-        self._map = np.zeros((_PACKED + 5, N * N))
-        self._rhs = _rhs_template()  # [I | g | J], g and J's non-zeros written per update
-        self._rhs_flat = self._rhs.reshape(-1)
+        self._map = np.zeros((_ROW, 2 * N * N))
+        # per covariance [[I | g | J], [0 | 0 | I]]: the top written whole per update (`_RHS`), the bottom fixed
+        self._rhs2 = np.concatenate((_rhs_template(), np.broadcast_to(_EYE_J, (2, N, _COLS))), axis=1)
+        self._rhs = self._rhs2[:, :N]  # [I | g | J]
         # the products' buffers and their views, made once: a tick allocates and slices nothing
-        self._Pm_flat = np.zeros((2, N * N))
-        self._Pm = self._Pm_flat.reshape(2, N, N)  # the predicted covariances
+        self._PI_flat = np.zeros((2, 2 * N * N))  # the predict's product: per covariance [P | I], row-major
+        self._PI = self._PI_flat.reshape(2, N, 2 * N)
+        self._Pm = self._PI[:, :, :N]  # the predicted covariances
         self._Pr = np.zeros((2, N, _COLS))  # P [I | g | J] + [0 | 0 | I]
         self._A, self._B = self._Pr[:, :, N + 2:], self._Pr[:, :, :N + 2]
+        # per covariance: [P | I], [[I | g | J], [0 | 0 | I]] and their product [P | P g | P J + I] (2-D:
+        # `np.dot` is BLAS's dgemm, as the batched matmul's is per matrix, without the batched call's cost; the
+        # identity's products come after P's, so A = P J + I is the sum an add after the product would give)
+        self._slices = [(self._PI[k], self._rhs2[k], self._Pr[k]) for k in range(2)]
 
     @property
     def P(self) -> np.ndarray:
@@ -105,19 +116,19 @@ class LegFilter:
         """The diagonals of x-y's and z's covariances, as floats (from the last solve's floats when P is its)."""
         f = self._packed_floats
         if self._P is None and f is not None:
-            a, b = f
-            return [a[i * (N + 3)] for i in range(N)], [b[i * (N + 3)] for i in range(N)]
+            return list(f[0:3 * N:3]), list(f[3 * N::2])
         d = self.P.diagonal(0, 1, 2).tolist()
         return d[0], d[1]
 
     def predict(self, dt: float, accel, q_accel: float, q_foot) -> None:
         """Constant acceleration over the tick (`accel`, odom x y z); feet stay, with `q_foot` (per foot,
         m^2/s) process noise, large for a foot in the air or sliding."""
-        p, v = self.x[0], self.x[1]
+        x = self.x
+        (p0, p1, p2), (v0, v1, v2) = x[0], x[1]
         a0, a1, a2 = accel
         h = 0.5 * dt * dt
-        self.x[0] = [p[0] + dt * v[0] + h * a0, p[1] + dt * v[1] + h * a1, p[2] + dt * v[2] + h * a2]
-        self.x[1] = [v[0] + dt * a0, v[1] + dt * a1, v[2] + dt * a2]
+        x[0] = [p0 + dt * v0 + h * a0, p1 + dt * v1 + h * a1, p2 + dt * v2 + h * a2]
+        x[1] = [v0 + dt * a0, v1 + dt * a1, v2 + dt * a2]
         if dt != self._F_dt:  # the tick is nearly always the same
             self._map = _noise_map(dt)
             self._F_dt = dt
@@ -125,11 +136,14 @@ class LegFilter:
             self._sol[:, :, :N] = self._P
             self._sol[:, :, N:] = 0.0
         f0, f1, f2, f3 = q_foot
-        self._packed[:, _PACKED:] = (q_accel, f0, f1, f2, f3)
+        packed = self._packed  # the noise's intensities into both rows' last five (written in place)
+        _NOISE.pack_into(packed, _NOISE_AT[0], q_accel, f0, f1, f2, f3)
+        _NOISE.pack_into(packed, _NOISE_AT[1], q_accel, f0, f1, f2, f3)
         # F P F^T + Q of the row-major flattened P in one product: (F kron F) vec(P) plus the noise's
-        # intensities times their patterns (the discrete Wiener process model for the base, dt q per foot)
-        np.matmul(self._packed, self._map, out=self._Pm_flat)
-        self.P = self._Pm
+        # intensities times their patterns (the discrete Wiener process model for the base, dt q per foot);
+        # np.dot of 2-D arrays is the same dgemm as np.matmul's, with less of numpy's dispatch around it
+        np.dot(packed, self._map, out=self._PI_flat)
+        self._P, self._packed_floats = self._Pm, None
 
     def update(self, z, r_xy, r_z) -> None:
         """The legs' rows `z` (M rows of x y z: p - f_i, then v per foot, then f_i) with variances per row for
@@ -143,27 +157,36 @@ class LegFilter:
         the weights of these rows for x-y (`w_xy`: 4 positions, 4 velocities) and z (`w_z`: 4 positions, 4
         velocities, 4 heights)."""
         x = self.x
-        self._rhs_flat[_VARYING] = _information(rel, vel, heights, x, w_xy, w_z)
+        # [I | g | J] written as float64 into its buffers' memory, one call per covariance (zeros as padding)
+        v_xy, v_z = _information(rel, vel, heights, x, w_xy, w_z)
+        rhs2 = self._rhs2
+        _RHS_XY.pack_into(rhs2, 0, *v_xy)
+        _RHS_Z.pack_into(rhs2, _RHS_Z_AT, *v_z)
         # P [I | g | J] = [P | P g | P J] (+ I on the last part: A = I + P J); one solve of A against [P | P g]
-        # into the packed buffer: [P+ | A^-1 P g], read back as floats in one call
-        Pr = np.matmul(self.P, self._rhs, out=self._Pr)
-        Pr += _EYE_J
+        # into the packed buffer: [P+ | A^-1 P g], of which the diagonals and the corrections are read back
+        if self._P is self._Pm:  # the predicted P: [P | I] [[I | g | J], [0 | 0 | I]], one dgemm per covariance
+            (p0, r0, o0), (p1, r1, o1) = self._slices
+            np.dot(p0, r0, out=o0)
+            np.dot(p1, r1, out=o1)
+        else:
+            Pr = np.matmul(self._sol[:, :, :N] if self._P is None else self._P, self._rhs, out=self._Pr)
+            Pr += _EYE_J
         A, B = self._A, self._B
         _gesv(A, B, out=self._sol)
         self._P = None
-        f = self._packed_floats = self._packed.tolist()
-        a, b = f
-        dxy = [(a[i * (N + 2) + N], a[i * (N + 2) + N + 1]) for i in range(N)]
-        dz = [b[i * (N + 2) + N] for i in range(N)]
-        if not math.isfinite(sum(d[0] + d[1] for d in dxy) + sum(dz)):
+        f = self._packed_floats = _READ.unpack_from(self._packed)
+        # the corrections: per row of x-y's, columns N (x) and N + 1 (y); per row of z's, column N (`_READ`)
+        (_, a0, b0, _, a1, b1, _, a2, b2, _, a3, b3, _, a4, b4, _, a5, b5,
+         _, c0, _, c1, _, c2, _, c3, _, c4, _, c5) = f
+        if not math.isfinite(a0 + a1 + a2 + a3 + a4 + a5 + b0 + b1 + b2 + b3 + b4 + b5
+                             + c0 + c1 + c2 + c3 + c4 + c5):
             self._sol[...] = np.linalg.solve(A, B)  # what numpy's checked solve says of it (a singular A raises)
-            f = self._packed_floats = self._packed.tolist()
-            a, b = f
-            dxy = [(a[i * (N + 2) + N], a[i * (N + 2) + N + 1]) for i in range(N)]
-            dz = [b[i * (N + 2) + N] for i in range(N)]
-        for i in range(N):
-            xi, (dx, dy), d = x[i], dxy[i], dz[i]
-            x[i] = [xi[0] + dx, xi[1] + dy, xi[2] + d]
+            f = self._packed_floats = _READ.unpack_from(self._packed)
+            (_, a0, b0, _, a1, b1, _, a2, b2, _, a3, b3, _, a4, b4, _, a5, b5,
+             _, c0, _, c1, _, c2, _, c3, _, c4, _, c5) = f
+        (p0, p1, p2), (v0, v1, v2), (f00, f01, f02), (f10, f11, f12), (f20, f21, f22), (f30, f31, f32) = x
+        x[:] = [[p0 + a0, p1 + b0, p2 + c0], [v0 + a1, v1 + b1, v2 + c1], [f00 + a2, f01 + b2, f02 + c2],
+                [f10 + a3, f11 + b3, f12 + c3], [f20 + a4, f21 + b4, f22 + c4], [f30 + a5, f31 + b5, f32 + c5]]
 
     def position(self, z: np.ndarray, r: float) -> None:
         """An absolute base position (odom x y z, variance `r` on each): motion capture."""
@@ -180,23 +203,43 @@ class LegFilter:
 
 _COLS = 2 * N + 2  # [I | g (two columns: x and y for x-y, z and a zero for z) | J]
 _PACKED = N * (N + 2)  # a solve's [P+ | correction], row-major
+_ROW = _PACKED + 6  # the packed buffer's row: [P+ | correction], the five noise intensities, a one
+_NOISE = struct.Struct("=5d")  # the five intensities, written into the buffer's memory (float64, native order)
+_NOISE_AT = (8 * _PACKED, 8 * (_ROW + _PACKED))  # their byte offsets in each row
+
+
+def _read_format() -> struct.Struct:
+    """Of the packed buffer, what a tick reads (the rest skipped as padding): per row i of x-y's, P[i, i] and
+    the two corrections; then per row of z's, P[i, i] and its correction."""
+    at = [k * _ROW + i * (N + 2) + c for k in range(2) for i in range(N) for c in ((i, N, N + 1) if k == 0 else (i, N))]
+    fmt, pos = "=", 0
+    for a in at:
+        fmt += f"{8 * (a - pos)}xd" if a > pos else "d"
+        pos = a + 1
+    return struct.Struct(fmt)
+
+
+_READ = _read_format()
 
 
 def _noise_map(dt: float) -> np.ndarray:
-    """(_PACKED + 5, N * N): the packed buffer [P | correction | q_accel, q_foot] to vec(F P F^T + Q), F = I +
-    dt e0 e1^T: (F kron F)^T on P's entries (vec(F P F^T) = (F kron F) vec(P), row-major), zero on the
-    correction's, and each noise intensity's pattern: q_accel [[dt^3/3, dt^2/2], [dt^2/2, dt]] on the base,
-    q_foot_i dt on foot i."""
+    """(_ROW, 2 N N): the packed buffer [P | correction | q_accel, q_foot | 1] to [F P F^T + Q | I] (per row
+    of N + N, row-major), F = I + dt e0 e1^T: (F kron F)^T on P's entries (vec(F P F^T) = (F kron F) vec(P),
+    row-major), zero on the correction's, each noise intensity's pattern (q_accel [[dt^3/3, dt^2/2], [dt^2/2,
+    dt]] on the base, q_foot_i dt on foot i), and the constant one to I's ones."""
     F = np.eye(N)
     F[0, 1] = dt
     FF_T = np.kron(F, F).T
-    m = np.zeros((_PACKED + 5, N * N))
+    m = np.zeros((_ROW, N, 2 * N))  # by output row and column: P's columns, then I's
     for i in range(N):
-        m[i * (N + 2): i * (N + 2) + N] = FF_T[i * N: i * N + N]
-    m[_PACKED, [0, 1, N, N + 1]] = dt ** 3 / 3.0, dt * dt / 2.0, dt * dt / 2.0, dt
+        m[i * (N + 2): i * (N + 2) + N, :, :N] = FF_T[i * N: i * N + N].reshape(N, N, N)
+    for r, c in ((0, 0), (0, 1), (1, 0), (1, 1)):
+        m[_PACKED, r, c] = dt ** 3 / 3.0 if r == c == 0 else (dt if r == c == 1 else dt * dt / 2.0)
     for i in range(NF):
-        m[_PACKED + 1 + i, (2 + i) * (N + 1)] = dt
-    return m
+        m[_PACKED + 1 + i, 2 + i, 2 + i] = dt
+    for r in range(N):
+        m[_ROW - 1, r, N + r] = 1.0
+    return m.reshape(_ROW, 2 * N * N)
 
 
 _G = N  # g's first column
@@ -209,55 +252,68 @@ def _rhs_template() -> np.ndarray:
     return rhs
 
 
-def _varying() -> np.ndarray:
-    """Where `_information`'s values go in the flat (2, N, _COLS) [I | g | J], in its order: per covariance
-    g (N rows of two), J[0, 0], J[1, 1], J[0, 2+i], J[2+i, 0], J[2+i, 2+i]."""
+def _written(k: int) -> list[int]:
+    """Where covariance k's [I | g | J] (N rows of _COLS, row-major) is not a constant zero, in order: per row
+    r, I's one, then g's (two columns for x-y, k = 0; one for z), then J's non-zeros: row 0 J[0, 0] and
+    J[0, 2+i], row 1 J[1, 1], row 2+i J[2+i, 0] and J[2+i, 2+i]. `_information` gives its values in this
+    order."""
     idx = []
-    for k in range(2):
-        def at(r: int, c: int, k: int = k) -> int:
-            return (k * N + r) * _COLS + c
-        idx += [at(r, _G + c) for r in range(N) for c in range(2)]
-        idx += [at(0, _J), at(1, _J + 1)]
-        idx += [at(0, _J + 2 + i) for i in range(NF)] + [at(2 + i, _J) for i in range(NF)]
-        idx += [at(2 + i, _J + 2 + i) for i in range(NF)]
-    return np.array(idx)
+    for r in range(N):
+        j = [0, *(2 + i for i in range(NF))] if r == 0 else ([1] if r == 1 else [0, r])
+        idx += [r * _COLS + c for c in (r, *((_G, _G + 1) if k == 0 else (_G,)), *(_J + c for c in j))]
+    return idx
 
 
-_VARYING = _varying()
-# I added to P J's columns (the other columns get + 0.0): A = I + P J in one add of two whole arrays (a third
-# of the cost of a broadcast one)
+def _rhs_format(k: int) -> struct.Struct:
+    """Covariance k's [I | g | J] packed whole: its `_written` entries as float64, the constant zeros as
+    padding (zero bytes); the rows of [0 | 0 | I] below it are not touched."""
+    fmt, pos = "=", 0
+    for a in _written(k):
+        fmt += f"{8 * (a - pos)}xd" if a > pos else "d"
+        pos = a + 1
+    return struct.Struct(fmt + f"{8 * (N * _COLS - pos)}x")
+
+
+_RHS_XY, _RHS_Z = _rhs_format(0), _rhs_format(1)
+_RHS_Z_AT = 8 * 2 * N * _COLS  # z's block: after x-y's [[I | g | J], [0 | 0 | I]]
+# [0 | 0 | I]: below [I | g | J] in the product that gives A = P J + I, and added after the product of a P
+# the predict did not make (the other columns get + 0.0)
 _EYE_J = np.broadcast_to(np.concatenate((np.zeros((N, _J)), np.eye(N)), axis=1), (2, N, _COLS)).copy()
 
 
-def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> list[float]:
-    """g = H^T R^-1 (z - H x) and J = H^T R^-1 H's non-zeros for both covariances (`_varying`'s order),
-    written out for H's rows (p - f_i, v, f_i) and diagonal R (`LegFilter.correct`'s weights): x-y's g in
-    two columns, z's in one (and a zero); x-y have no foot-height rows."""
-    (px, py, pz), (vx, vy, vz) = x[0], x[1]
-    gpx = gpy = gvx = gvy = gpz = gvz = sa = sb = saz = sbz = 0.0
-    feet_xy: list[float] = []
-    feet_z: list[float] = []
-    a_xy: list[float] = []
-    a_z: list[float] = []
-    c_z: list[float] = []
-    for i in range(NF):
-        a, b, az, bz, c = w_xy[i], w_xy[NF + i], w_z[i], w_z[NF + i], w_z[2 * NF + i]
-        (fx, fy, fz), zp, zv = x[2 + i], rel[i], vel[i]
-        ex, ey, ez = a * (zp[0] - (px - fx)), a * (zp[1] - (py - fy)), az * (zp[2] - (pz - fz))
-        gpx += ex
-        gpy += ey
-        gpz += ez
-        gvx += b * (zv[0] - vx)
-        gvy += b * (zv[1] - vy)
-        gvz += bz * (zv[2] - vz)
-        sa += a
-        sb += b
-        saz += az
-        sbz += bz
-        feet_xy += (-ex, -ey)
-        feet_z += (-ez + c * (heights[i] - fz), 0.0)
-        a_xy.append(-a)
-        a_z.append(-az)
-        c_z.append(az + c)
-    return [gpx, gpy, gvx, gvy, *feet_xy, sa, sb, *a_xy, *a_xy, *(-v for v in a_xy),
-            gpz, 0.0, gvz, 0.0, *feet_z, saz, sbz, *a_z, *a_z, *c_z]
+def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> tuple[list[float], list[float]]:
+    """[I | g | J] for both covariances (`_written`'s order: I's ones, g = H^T R^-1 (z - H x), J = H^T R^-1 H's
+    non-zeros), written out for H's rows (p - f_i, v, f_i) and diagonal R (`LegFilter.correct`'s weights):
+    x-y's g in two columns, z's in one; x-y have no foot-height rows. Per foot i, with a, b the x-y weights of
+    its position and velocity rows, az, bz, c z's (and its height row's): e = a (z_p - (p - f_i)) (x, y; az
+    for z), then x-y's g[2+i] = -e, J[2+i, 0] = J[0, 2+i] = -a, J[2+i, 2+i] = a, and z's g[2+i] = -e_z + c
+    (h_i - f_iz), J's -az and az + c; g[0] sums the e, g[1] b (z_v - v), J[0, 0] the a, J[1, 1] the b. Written
+    out foot by foot, the sums from 0.0 in foot order (a loop's `+=`), rather than looped: a loop's list
+    building and unpacking cost more than the arithmetic."""
+    (px, py, pz), (vx, vy, vz), (f0x, f0y, f0z), (f1x, f1y, f1z), (f2x, f2y, f2z), (f3x, f3y, f3z) = x
+    (r0x, r0y, r0z), (r1x, r1y, r1z), (r2x, r2y, r2z), (r3x, r3y, r3z) = rel
+    (u0x, u0y, u0z), (u1x, u1y, u1z), (u2x, u2y, u2z), (u3x, u3y, u3z) = vel
+    h0, h1, h2, h3 = heights
+    a0, a1, a2, a3, b0, b1, b2, b3 = w_xy
+    az0, az1, az2, az3, bz0, bz1, bz2, bz3, c0, c1, c2, c3 = w_z
+    ex0, ey0, ez0 = a0 * (r0x - (px - f0x)), a0 * (r0y - (py - f0y)), az0 * (r0z - (pz - f0z))
+    ex1, ey1, ez1 = a1 * (r1x - (px - f1x)), a1 * (r1y - (py - f1y)), az1 * (r1z - (pz - f1z))
+    ex2, ey2, ez2 = a2 * (r2x - (px - f2x)), a2 * (r2y - (py - f2y)), az2 * (r2z - (pz - f2z))
+    ex3, ey3, ez3 = a3 * (r3x - (px - f3x)), a3 * (r3y - (py - f3y)), az3 * (r3z - (pz - f3z))
+    return ([
+        # x-y: the base's position row and velocity row, then the feet's
+        1.0, 0.0 + ex0 + ex1 + ex2 + ex3, 0.0 + ey0 + ey1 + ey2 + ey3, 0.0 + a0 + a1 + a2 + a3, -a0, -a1, -a2, -a3,
+        1.0, 0.0 + b0 * (u0x - vx) + b1 * (u1x - vx) + b2 * (u2x - vx) + b3 * (u3x - vx),
+        0.0 + b0 * (u0y - vy) + b1 * (u1y - vy) + b2 * (u2y - vy) + b3 * (u3y - vy), 0.0 + b0 + b1 + b2 + b3,
+        1.0, -ex0, -ey0, -a0, a0,
+        1.0, -ex1, -ey1, -a1, a1,
+        1.0, -ex2, -ey2, -a2, a2,
+        1.0, -ex3, -ey3, -a3, a3], [
+        # z
+        1.0, 0.0 + ez0 + ez1 + ez2 + ez3, 0.0 + az0 + az1 + az2 + az3, -az0, -az1, -az2, -az3,
+        1.0, 0.0 + bz0 * (u0z - vz) + bz1 * (u1z - vz) + bz2 * (u2z - vz) + bz3 * (u3z - vz),
+        0.0 + bz0 + bz1 + bz2 + bz3,
+        1.0, -ez0 + c0 * (h0 - f0z), -az0, az0 + c0,
+        1.0, -ez1 + c1 * (h1 - f1z), -az1, az1 + c1,
+        1.0, -ez2 + c2 * (h2 - f2z), -az2, az2 + c2,
+        1.0, -ez3 + c3 * (h3 - f3z), -az3, az3 + c3])
