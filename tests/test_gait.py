@@ -152,3 +152,39 @@ def test_one_parameter_set_at_one_time_is_the_vectorised_spline_bit_for_bit():
             assert np.array_equal(got, want, equal_nan=True) and np.array_equal(np.signbit(got), np.signbit(want))
             if not np.any(p[PERIOD] == 0.0):
                 assert np.array_equal(spline._one(p, t), want, equal_nan=True)
+
+
+def test_the_columns_path_is_one_of_rows_bit_for_bit_or_hands_back():
+    """The tick's spline on pre-read columns (duties in (0, 1)) gives `one_of_rows`'s bits, signed zeros
+    included, or raises the errors its caller hands back to `one_of_rows` with (a non-finite cycle phase, a
+    zero period); a duty of 0 or 1 or NaN gets no columns at all."""
+    import math
+
+    from dyretkit.gait import spline
+
+    rng = np.random.default_rng(1)
+    special = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1e300, 5e-324, -1e-300]
+    handed_back = 0
+    for k in range(3000):
+        p = rng.uniform(-2, 2, (5, 12))
+        p[DUTY] = rng.uniform(0, 1, 12)
+        p[PERIOD] = rng.uniform(0.2, 3, 12)
+        if k % 3 == 0:
+            p[rng.integers(5), rng.integers(12)] = special[k % len(special)]
+        t = float([rng.uniform(-5, 50), 0.0, -0.0, 1e9, 0.25 * rng.integers(0, 30)][k % 5])
+        rows = p.tolist()
+        cols = spline.columns(rows)
+        if not all(0.0 < d < 1.0 for d in rows[DUTY]):
+            assert cols is None
+            continue
+        assert cols is not None
+        try:
+            got = spline.one_of_columns(cols, t)
+        except (OverflowError, ValueError, ZeroDivisionError):
+            handed_back += 1
+            tau = [t / q - ph if q != 0 else math.inf for q, ph in zip(rows[PERIOD], rows[PHASE], strict=True)]
+            assert not all(math.isfinite(x) for x in tau)  # only where one_of_rows takes numpy's way
+            continue
+        want = spline.one_of_rows(rows, t)
+        assert np.array_equal(got, want, equal_nan=True) and np.array_equal(np.signbit(got), np.signbit(want))
+    assert handed_back > 0

@@ -154,6 +154,24 @@ def test_the_mix_in_plain_floats_is_the_mix_of_the_sources_arrays():
             assert same(g.output(), by_arrays(g))
 
 
+def test_a_primitive_changed_in_place_is_read_afresh_the_next_tick():
+    """The tick keeps each gait's parameters as floats by their contents: a value changed in place (a
+    resealed library, a bad write) is what the very next reading gives, setpoints and period alike."""
+    p = _prim(0, 0, 0, amp=0.2, period=1.0)
+    src = primitive_source(p)
+    g = GaitGenerator(src)
+    g.phase = 0.3
+    before, period = src.read(0.3)
+    assert before == src.at(0.3).tolist() and period == 1.0
+    p.params[0, 3] = 0.05  # an amplitude
+    p.params[4, 7] = 1.25  # the slowest joint's period: the gait's period
+    after, period = src.read(0.3)
+    assert after == src.at(0.3).tolist() and after != before and period == 1.25
+    assert g.output().tolist() == after and g.period() == 1.25
+    p.params[2, 5] = 1.0  # a duty of 1: no columns, one_of_rows's guard
+    assert src.read(0.3)[0] == src.at(0.3).tolist()
+
+
 def test_the_gait_clock_after_an_output_is_the_clock_read_afresh():
     """`advance` right after `output` takes the periods that output's reading of the parameters gave; the
     clock is the one that reads every primitive's period afresh, bit for bit, through fades of three

@@ -87,8 +87,10 @@ def test_the_plain_float_clamps_are_the_numpy_filter(seq, reference):
     old = _NumpySafety(PERIOD, META, on_event=lambda k, i: events[1].append((k, i)))
     for s in (new, old):
         s.reset_reference(META.rest_pose if reference else None)
-    for raw in seq:
-        a, b = new.filter(np.array(raw)), old.filter(np.array(raw))
+    for k, raw in enumerate(seq):
+        # the runtime hands its generator's plain floats in as a list: the same gate as an array
+        a = new.filter([float(v) for v in raw] if k % 2 else np.array(raw))
+        b = old.filter(np.array(raw))
         assert a.tobytes() == b.tobytes() and new.previous.tobytes() == old.previous.tobytes()
         a[0] = 99.0  # the caller's copy: the layer's own reference does not move
         assert new.previous[0] != 99.0

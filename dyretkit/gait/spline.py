@@ -83,3 +83,28 @@ def one_of_rows(rows: list[list[float]], t: float) -> list[float]:
             frac = 1.0 - (tau - duty) / (1.0 - duty if duty < 1 else 1.0)
         out.append(off + amp * (2.0 * frac - 1.0))
     return out
+
+
+def columns(rows: list[list[float]]) -> list[tuple[float, float, float, float, float, float]] | None:
+    """The parameter rows per joint, (amplitude, phase, duty, offset, period, 1 - duty), for
+    `one_of_columns`: None unless every duty lies in (0, 1), where `one_of_rows`'s guards of the divisions
+    both take the duty (the layouts' range). Built once per parameter set (the runtime keeps them)."""
+    amp, phase, duty, off, period = rows
+    if not all(0.0 < d < 1.0 for d in duty):
+        return None
+    return [(a, p, d, o, t, 1.0 - d) for a, p, d, o, t in zip(amp, phase, duty, off, period, strict=True)]
+
+
+def one_of_columns(cols: list[tuple[float, float, float, float, float, float]], t: float) -> list[float]:
+    """`one_of_rows` of `columns(rows)`: the same operations in the same order, so the same bits, without the
+    guards that duties in (0, 1) make moot. A non-finite phase of the cycle (tau) raises OverflowError or
+    ValueError from `math.floor` and a zero period ZeroDivisionError: the caller then takes `one_of_rows`,
+    whose handling of those is numpy's (tests/test_gait.py compares the two)."""
+    out: list[float] = []
+    append = out.append
+    floor = math.floor
+    for amp, phase, duty, off, period, rest in cols:
+        tau = t / period - phase
+        tau = tau - floor(tau)
+        append(off + amp * (2.0 * (tau / duty if tau < duty else 1.0 - (tau - duty) / rest) - 1.0))
+    return out

@@ -524,7 +524,7 @@ class Runtime:
         e = self.cfg.stop_epsilon
         return abs(cmd[0]) <= e and abs(cmd[1]) <= e
 
-    def _setpoint(self, t_ns: int, dt: float) -> np.ndarray:
+    def _setpoint(self, t_ns: int, dt: float) -> np.ndarray | list[float]:
         """This tick's setpoint, after the state machine's decisions for it (state.tick, state.settle)."""
         m = self.sm.mode
         go = self._wants_to_walk(t_ns, m)
@@ -535,7 +535,7 @@ class Runtime:
         self.sm.after_send = plan.after_send
         if plan.source is Source.HOLD or self.gen is None:
             return self._hold()
-        return self.gen.output()
+        return self.gen.output_floats()  # the safety layer takes the floats as they are
 
     def _ramp(self) -> Ramp:
         if self.gen is None:

@@ -37,7 +37,8 @@ class SafetyLayer:
         self.previous: np.ndarray | None = None
         # the limits and the previous setpoint as floats: the tick's clamps are twelve comparisons each, in
         # plain floats (a numpy call costs more than its arithmetic here, the more so inside the loop)
-        self._limits = list(zip(self.lower.tolist(), self.upper.tolist(), self.max_step.tolist(), strict=True))
+        self._limits = [(lo, hi, m, -m) for lo, hi, m in zip(self.lower.tolist(), self.upper.tolist(),
+                                                              self.max_step.tolist(), strict=True)]
         self._previous: list[float] | None = None
 
     def reset_reference(self, pose: np.ndarray | None) -> None:
@@ -57,38 +58,53 @@ class SafetyLayer:
             if self.on_event is not None:
                 self.on_event("clamp", {"kind": kind, "joints": [self.meta.joints[i] for i in joints]})
 
-    def filter(self, setpoint: np.ndarray) -> np.ndarray:
-        """The setpoint that may leave the runtime this tick."""
-        q = np.array(setpoint, dtype=np.float64, copy=True).reshape(-1)
-        prev = self.previous
-        ql = q.tolist()
-        if not math.isfinite(sum(ql)):  # a NaN or inf somewhere (or finite values summing past the range)
+    def filter(self, setpoint: np.ndarray | list[float]) -> np.ndarray:
+        """The setpoint that may leave the runtime this tick: an array, or a list of plain floats (the gait
+        generator's `output_floats`, taken as it is; anything else in a list goes through numpy as an array)."""
+        if type(setpoint) is list and len(setpoint) == len(self._limits) and all(type(v) is float for v in setpoint):
+            ql = setpoint
+            finite = math.isfinite(sum(ql))
+            q = None if finite else np.array(ql, dtype=np.float64)
+        else:
+            q = np.array(setpoint, dtype=np.float64, copy=True).reshape(-1)
+            ql = q.tolist()
+            finite = math.isfinite(sum(ql))
+        if not finite:  # a NaN or inf somewhere (or finite values summing past the range)
+            assert q is not None
+            prev = self.previous
             bad = ~np.isfinite(q)
             if bad.any():
                 self._count("nonfinite", bad)
                 q[bad] = prev[bad] if prev is not None else self.meta.rest_pose[bad]
                 ql = q.tolist()
         # np.clip's definition, np.minimum(np.maximum(q, lower), upper), on finite floats: np.maximum(a, b) is
-        # a if a > b else b, np.minimum(a, b) a if a < b else b (signed zeros included; no NaN gets here)
+        # a if a > b else b, np.minimum(a, b) a if a < b else b (signed zeros included; no NaN gets here); then
+        # the step from the last setpoint, np.minimum(np.maximum(step, -max_step), max_step) the same way
         out = []
         limited: list[int] = []
-        for i, (v, (lo, hi, _step)) in enumerate(zip(ql, self._limits, strict=True)):
-            c = v if v > lo else lo
-            c = c if c < hi else hi
-            if c != v:
-                limited.append(i)
-            out.append(c)
-        self._clamped("joint_limit", limited)
         last = self._previous
-        if last is not None:
+        if last is None:
+            for i, (v, (lo, hi, _step, _neg)) in enumerate(zip(ql, self._limits, strict=True)):
+                c = v if v > lo else lo
+                c = c if c < hi else hi
+                if c != v:
+                    limited.append(i)
+                out.append(c)
+            self._clamped("joint_limit", limited)
+        else:
             rated: list[int] = []
-            for i, (c, p, (_lo, _hi, m)) in enumerate(zip(out, last, self._limits, strict=True)):
+            for i, (v, p, (lo, hi, m, neg)) in enumerate(zip(ql, last, self._limits, strict=True)):
+                c = v if v > lo else lo
+                c = c if c < hi else hi
+                if c != v:
+                    limited.append(i)
                 step = c - p
-                d = step if step > -m else -m
+                d = step if step > neg else neg
                 d = d if d < m else m
                 if d != step:
                     rated.append(i)
-                out[i] = p + d
+                out.append(p + d)
+            self._clamped("joint_limit", limited)
             self._clamped("rate_limit", rated)
         self._previous = out
         self.previous = np.array(out)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dyretkit.gait.spline import PERIOD, one_of_rows, setpoints
+from dyretkit.gait.spline import PERIOD, columns, one_of_columns, one_of_rows, setpoints
 from dyretkit.library.primitive import Primitive
 
 MAX_SOURCES = 4  # a mix keeps at most this many sources (the smallest weights are dropped)
@@ -66,15 +66,39 @@ class Source:
         params = p.params
         if not (type(params) is np.ndarray and params.dtype == np.float64 and params.shape == (5, params.shape[-1])):
             return self.at(phase).tolist(), False  # not one float64 parameter set: the vectorised path's handling
-        rows = params.tolist()
-        period = row_max(rows[PERIOD])
+        rows, period, cols = _spline(params)
+        t = phase * period
         try:
-            out = one_of_rows(rows, phase * period)
-        except ZeroDivisionError:  # a zero period: numpy's inf/nan
-            return self.at(phase).tolist(), False
+            if cols is None:
+                raise ValueError("a duty outside (0, 1): one_of_rows's guards")
+            out = one_of_columns(cols, t)
+        except (ArithmeticError, ValueError):  # a non-finite cycle phase or a zero period: one_of_rows's way
+            try:
+                out = one_of_rows(rows, t)
+            except ZeroDivisionError:  # a zero period: numpy's inf/nan
+                return self.at(phase).tolist(), False
         if self.offset is not None:
             out = [a + b for a, b in zip(out, self.offset.tolist(), strict=True)]
         return out, period
+
+
+# A primitive's parameters as the tick reads them (their rows as floats, the period, the columns), by their
+# contents: a library value changed mid-walk is a new key, read afresh that very tick (the period too:
+# tests/test_runtime_boundary.py), and the same gait read again costs a dictionary look-up, not a conversion.
+_SPLINES: dict[bytes, tuple[list[list[float]], float, list | None]] = {}
+_SPLINES_KEPT = 1024  # a library's gaits, several times over; beyond it the memo starts afresh
+
+
+def _spline(params: np.ndarray) -> tuple[list[list[float]], float, list | None]:
+    """(rows, period, columns) of one float64 (5, J) parameter set, from the memo by its bytes."""
+    key = params.tobytes()
+    hit = _SPLINES.get(key)
+    if hit is None:
+        if len(_SPLINES) >= _SPLINES_KEPT:
+            _SPLINES.clear()
+        rows = params.tolist()
+        hit = _SPLINES[key] = (rows, row_max(rows[PERIOD]), columns(rows))
+    return hit
 
 
 def library_period_s(primitives) -> float:
@@ -157,21 +181,31 @@ class GaitGenerator:
 
     # -- one tick --------------------------------------------------------------------------------------
     def output(self) -> np.ndarray:
-        """The mix at the current phase; summed in the mix's order, so a run is bit-identical (in plain
-        floats: the same products and sums as numpy's on the sources' arrays)."""
-        mix = self.weights()  # never empty: the target is always in the mix
+        """The mix at the current phase (`output_floats` as an array)."""
+        return np.array(self.output_floats())
+
+    def output_floats(self) -> list[float]:
+        """The mix at the current phase as plain floats (the safety layer takes them as they are); summed in
+        the mix's order, so a run is bit-identical (the same products and sums as numpy's on the sources'
+        arrays). A settled mix is its target's values as read (their weight is 1.0, which changes no bit)."""
         phase = self.phase
-        (w0, s0), *rest = mix
-        v, p = s0.read(phase)
-        periods = [p]
-        out = [w0 * a for a in v]
-        for w, s in rest:
-            v, p = s.read(phase)
-            periods.append(p)
-            out = [a + w * b for a, b in zip(out, v, strict=True)]
+        alpha = self._alpha
+        if alpha >= 1.0:
+            out, p = self._to.read(phase)
+            periods = [p]
+        else:
+            mix = self.weights()
+            (w0, s0), *rest = mix
+            v, p = s0.read(phase)
+            periods = [p]
+            out = [w0 * a for a in v]
+            for w, s in rest:
+                v, p = s.read(phase)
+                periods.append(p)
+                out = [a + w * b for a, b in zip(out, v, strict=True)]
         # the periods this reading gave, for this tick's `advance` (the same values `period` reads)
-        self._read = (phase, self._alpha, [s for _, s in mix], periods)
-        return np.array(out)
+        self._read = (phase, alpha, self._from, self._to, periods)
+        return out
 
     def period(self) -> float:
         """The clock's period now: the weighted period of the gait sources (nominal if only poses). Right
@@ -179,9 +213,10 @@ class GaitGenerator:
         mix = self.weights()
         read = self._read
         cached = None
-        if read is not None and read[0] == self.phase and read[1] == self._alpha and len(read[2]) == len(mix) \
-                and all(a is b for a, (_, b) in zip(read[2], mix, strict=True)):
-            cached = read[3]
+        # the mix is a function of the fade and its sources alone (`weights`)
+        if read is not None and read[0] == self.phase and read[1] == self._alpha and read[2] is self._from \
+                and read[3] is self._to:
+            cached = read[4]
         num = den = 0.0
         for k, (w, s) in enumerate(mix):
             p = cached[k] if cached is not None and cached[k] is not False else s.period
