@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from scipy.spatial import cKDTree
 from library_support import copy_lab, edit_manifest, export_lab, make_run_dir, reseal
 
 from dyretkit.cli import main
@@ -237,7 +238,7 @@ def test_with_spread_weights_zero_the_cost_rule_is_the_distance_rule():
 def _old_rule(sel: Selector, z: np.ndarray, current: int | None) -> int:
     """The selection rule before spread existed (nearest, fittest of the tied, hysteresis), verbatim."""
     zc = np.clip(z, 0.0, 1.0)
-    dist, idx = sel.tree.query(zc, k=sel.k)
+    dist, idx = cKDTree(sel.points).query(zc, k=sel.k)
     dist, idx = np.atleast_1d(dist), np.atleast_1d(idx)
     cand = idx[dist <= dist[0] + sel.tie_tolerance]
     best = int(cand[np.argmax(sel.fitness[cand])])
@@ -434,10 +435,11 @@ def test_the_nearest_search_is_the_trees_answer():
     selectors += [Selector(_lib(rows)), Selector(_lib(rows[:5]), neighbours=8)]
     ties = 0
     for sel in selectors:
+        tree = cKDTree(sel.points)  # the oracle: the search the selector used before
         for _ in range(400):
             zc = np.clip(rng.uniform(-0.2, 1.2, 2), 0.0, 1.0)
             dist, idx = sel.nearest(zc)
-            want_d, want_i = (np.atleast_1d(a) for a in sel.tree.query(zc, k=sel.k))
+            want_d, want_i = (np.atleast_1d(a) for a in tree.query(zc, k=sel.k))
             assert dist.tobytes() == want_d.tobytes()
             assert len(idx) == sel.k and list(idx) == sorted(idx, key=lambda i: (dist[list(idx).index(i)], i))
             # where no other gait of the library is at the same distance, the same gait at the same place

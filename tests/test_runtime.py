@@ -172,6 +172,34 @@ def test_a_primitive_changed_in_place_is_read_afresh_the_next_tick():
     assert src.read(0.3)[0] == src.at(0.3).tolist()
 
 
+def test_the_tick_plan_is_asked_afresh_when_its_mode_or_input_changes():
+    """The tick reuses its last plan while the mode and the tick's input are the same: a walk asks the same
+    question every tick. A new input in the same mode (a stop command, a timeout) and a new mode with the
+    same input (the start ramp's end) each get their own plan the very tick they happen."""
+    rt = Runtime(library(), LoopbackBus(), RuntimeConfig(ramp_s=0.2, blend_s=0.2, command_timeout_s=0.1))
+    with rt:
+        states = []
+        for _ in range(150):
+            rt.command(0.05, 0.0)
+            rt.step()
+            states.append(rt.state)
+        assert State.STARTING in states and states[-1] == State.WALKING  # the ramp's end took the new mode
+        reused = rt._plan
+        rt.command(0.05, 0.0)
+        rt.step()
+        assert rt._plan is reused  # walking on: the same plan
+        rt.command(0.0, 0.0)
+        rt.step()
+        assert rt.state == State.STOPPING and rt.sm.reason == "stop command"  # same mode, new input
+        for _ in range(100):
+            rt.command(0.05, 0.0)
+            rt.step()
+        assert rt.state == State.WALKING
+        for _ in range(12):  # no command: the dead-man's timeout, on the tick it fires
+            rt.step()
+        assert rt.state == State.STOPPING and rt.sm.reason == "command timeout"
+
+
 def test_the_gait_clock_after_an_output_is_the_clock_read_afresh():
     """`advance` right after `output` takes the periods that output's reading of the parameters gave; the
     clock is the one that reads every primitive's period afresh, bit for bit, through fades of three

@@ -21,6 +21,13 @@ def up_z(quaternion: np.ndarray) -> np.ndarray:
     return 1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2)
 
 
+def up_z_one(q: Sequence[float]) -> float:
+    """`up_z` of one w x y z quaternion as floats (the runtime's tick): x * x is numpy's square, so the same
+    bits."""
+    x, y = q[1], q[2]
+    return 1.0 - 2.0 * (x * x + y * y)
+
+
 def yaw_of(quat: np.ndarray) -> np.ndarray:
     """Heading (rad) of w-x-y-z quaternions, any leading shape: the turn-rate descriptor is the change of this
     angle, so every consumer (the evaluator's traces, the runtime, a replayed log's motion capture) takes it
@@ -82,8 +89,7 @@ def fallen_one(q: Sequence[float], height: float, knees: Sequence[float] | None,
     limit = _COS.get(tilt_limit_rad)
     if limit is None:
         limit = _COS[tilt_limit_rad] = float(np.cos(tilt_limit_rad))
-    x, y = q[1], q[2]
-    out = 1.0 - 2.0 * (x * x + y * y) < limit or height < min_height_m
+    out = up_z_one(q) < limit or height < min_height_m
     if knees is not None:
         out = out or any(k < knee_min_height_m for k in knees)
     return out

@@ -33,7 +33,10 @@ class Fanout(NullRecorder):
             setattr(self, name, _fan([getattr(r, name) for r in recorders]))
 
 
-def _fan(methods: list[Callable[..., object]]) -> Callable[..., None]:
+def _fan(methods: list[Callable[..., object]]) -> Callable[..., Any]:
+    if len(methods) == 1:  # one recorder: its own method, without a loop around it (a tick makes several calls)
+        return methods[0]
+
     def call(*args: Any, **kwargs: Any) -> None:
         for method in methods:
             method(*args, **kwargs)

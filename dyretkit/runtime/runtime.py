@@ -97,7 +97,8 @@ class Runtime:
         settle_s = c.settle_s if c.settle_s is not None else c.blend_s + self.gait_period_s
         self.report_sink = ReportSink(settle_s, self.achieved, lambda: self._t0_ns)
         # every record to the report, then the log: the report counts an event before a failing log says so
-        self._records = Fanout(self.report_sink, self.recorder)
+        # (a run without a log: the guard's NullRecorder does nothing, so the records go to the report alone)
+        self._records = Fanout(self.report_sink, self.recorder) if self._logs else Fanout(self.report_sink)
         self.base_rest = self.meta.rest_pose.copy()
         # the body as the robot's own sensors tell it (estimate/): everything below reads this, never truth
         self.estimator = Estimator(*_leg_extensions(library), on_event=self._event)
@@ -133,6 +134,9 @@ class Runtime:
         self._feedback: Feedback | None = None
         self._in_tick = False
         self._stage = ""  # what the tick is doing (for a fault's reason)
+        # the last tick's plan by its inputs: `state.tick` is a pure function of the mode (frozen, so its
+        # identity) and the tick's input, and a walk asks it the same question every tick
+        self._plan: tuple[machine.Mode, tuple[Ramp, bool, bool, bool], machine.Plan] | None = None
 
     # -- the report's accounts, by their older names -------------------------------------------------
     @property
@@ -377,7 +381,7 @@ class Runtime:
         if js is not None:
             pos = np.asarray(js.position, dtype=np.float64)
             # a finite sum is all finite (a NaN or inf anywhere makes it so); an overflowing one is checked
-            if math.isfinite(float(pos.sum())) or np.all(np.isfinite(pos)):
+            if math.isfinite(sum(pos.tolist())) or np.all(np.isfinite(pos)):
                 self.measured = pos
                 self._last_js_t = t_ns
             elif self.sm.armed:
@@ -528,7 +532,13 @@ class Runtime:
         """This tick's setpoint, after the state machine's decisions for it (state.tick, state.settle)."""
         m = self.sm.mode
         go = self._wants_to_walk(t_ns, m)
-        plan = machine.tick(m, TickInput(self._ramp(), self.measured is not None, go, self.deadman.timed_out))
+        x = (self._ramp(), self.measured is not None, go, self.deadman.timed_out)
+        memo = self._plan
+        if memo is not None and memo[0] is m and memo[1] == x:
+            plan = memo[2]
+        else:
+            plan = machine.tick(m, TickInput(*x))
+            self._plan = (m, x, plan)
         for step in plan.steps:
             self._apply(step, dt)
         self._apply(machine.settle(self.sm.mode, self._ramp()), dt)

@@ -34,18 +34,31 @@ class SafetyLayer:
         self.counts = dict.fromkeys(CLAMP_KINDS, 0)  # joints clamped, summed over ticks
         self.ticks_clamped = dict.fromkeys(CLAMP_KINDS, 0)
         self.on_event = on_event
-        self.previous: np.ndarray | None = None
+        self._previous_array: np.ndarray | None = None
         # the limits and the previous setpoint as floats: the tick's clamps are twelve comparisons each, in
         # plain floats (a numpy call costs more than its arithmetic here, the more so inside the loop)
         self._limits = [(lo, hi, m, -m) for lo, hi, m in zip(self.lower.tolist(), self.upper.tolist(),
                                                               self.max_step.tolist(), strict=True)]
         self._previous: list[float] | None = None
 
+    @property
+    def previous(self) -> np.ndarray | None:
+        """The setpoint the next one is rate-limited against (None: nothing to limit against), as an array
+        made when it is asked for: the tick keeps it as floats."""
+        if self._previous_array is None and self._previous is not None:
+            self._previous_array = a = np.array(self._previous)
+            a.flags.writeable = False  # the reference is the layer's: a caller's change would not reach it
+        return self._previous_array
+
+    @previous.setter
+    def previous(self, value: np.ndarray | None) -> None:
+        self._previous = None if value is None else np.array(value, dtype=np.float64).reshape(-1).tolist()
+        self._previous_array = None
+
     def reset_reference(self, pose: np.ndarray | None) -> None:
         """Rate-limit the next setpoint against `pose` (the measured pose when nothing was sent yet)."""
         self.previous = None if pose is None else np.clip(np.asarray(pose, dtype=np.float64),
                                                           self.lower, self.upper)
-        self._previous = None if self.previous is None else self.previous.tolist()
 
     def _count(self, kind: str, mask: np.ndarray) -> None:
         self._clamped(kind, np.flatnonzero(mask).tolist())
@@ -107,5 +120,5 @@ class SafetyLayer:
             self._clamped("joint_limit", limited)
             self._clamped("rate_limit", rated)
         self._previous = out
-        self.previous = np.array(out)
+        self._previous_array = None  # made from `out` if it is asked for
         return np.array(out)

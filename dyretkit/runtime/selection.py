@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from dyretkit.errors import UserError
 from dyretkit.library.primitive import Primitive, PrimitiveLibrary
@@ -63,12 +62,12 @@ class Selector:
             raise UserError(f"library '{library.name}': descriptor ranges must have low < high")
         self.lo = np.array([lo_t, lo_s])
         self.width = np.array([hi_t - lo_t, hi_s - lo_s])
+        self._box = (tuple(self.lo.tolist()), tuple(self.width.tolist()))  # the tick's normalise, as floats
         d = library.descriptors()
         if not np.all(np.isfinite(d)):
             raise UserError(f"library '{library.name}': a primitive has a non-finite descriptor")
         self.points = (d - self.lo) / self.width
         self.fitness = np.array([p.fitness for p in library.primitives], dtype=np.float64)
-        self.tree = cKDTree(self.points)
         self.k = min(int(neighbours), len(self.points))
         self.tie_tolerance = tie_tolerance
         self.hysteresis = hysteresis
@@ -93,7 +92,9 @@ class Selector:
         """(turn rate rad/s, speed m/s) -> the unit square of the library's descriptor ranges, where distances
         are measured. Note the order: turn rate first, as the archive's axes are; `select` takes speed
         first."""
-        return (np.array([turn_rate, speed], dtype=np.float64) - self.lo) / self.width
+        t, s = float(turn_rate), float(speed)  # what an array of them holds
+        (lo_t, lo_s), (w_t, w_s) = self._box
+        return np.array([(t - lo_t) / w_t, (s - lo_s) / w_s])  # numpy's (z - lo) / width, in floats
 
     def denormalise(self, z: np.ndarray) -> tuple[float, float]:
         """A point of the unit square back to (turn rate rad/s, speed m/s): the inverse of `normalise`."""
@@ -108,7 +109,7 @@ class Selector:
 
     def select_normalised(self, z: np.ndarray) -> Selection:
         """Pick for a target `z` (normalised turn rate, speed); finite input required."""
-        t, s = (float(v) for v in z)
+        t, s = z.tolist() if type(z) is np.ndarray and z.dtype == np.float64 and z.ndim == 1 else (float(v) for v in z)
         outside = t < 0.0 or s < 0.0 or t > 1.0 or s > 1.0
         # the pick is a function of the clipped target and the current primitive: a target held from one
         # tick to the next (a command stands for seconds at 100 Hz) is the last pick again, not re-searched

@@ -29,7 +29,7 @@ import numpy as np
 
 from dyretkit.estimate import Estimate
 from dyretkit.library.primitive import PrimitiveLibrary
-from dyretkit.robot.fall import up_z
+from dyretkit.robot.fall import up_z_one
 
 
 def table_marginal(library: PrimitiveLibrary, fall_rate: float | None) -> np.ndarray:
@@ -46,7 +46,7 @@ def table_marginal(library: PrimitiveLibrary, fall_rate: float | None) -> np.nda
 def tilt_of(est: Estimate) -> float:
     """The body's tilt from upright (rad), as the fall rule measures it: the angle of the body's up axis
     from the world's (roll and pitch combined)."""
-    up = float(up_z(est.quaternion))
+    up = up_z_one(est.quaternion_wxyz)  # `up_z(est.quaternion)` in floats, the same bits
     return math.acos(min(1.0, max(-1.0, up)))
 
 
