@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from scipy.spatial import cKDTree
 from library_support import copy_lab, edit_manifest, export_lab, make_run_dir, reseal
+from scipy.spatial import cKDTree
 
 from dyretkit.cli import main
 from dyretkit.errors import UserError
@@ -452,3 +452,61 @@ def test_the_nearest_search_is_the_trees_answer():
     dist, idx = sel.nearest(sel.points[3])
     assert dist[0] == dist[1] == 0.0 and list(idx[:2]) == [3, 43]
     assert ties > 0
+
+
+def _old_search(sel: Selector, zc: np.ndarray, current: int | None) -> tuple[int, float, float]:
+    """`Selector._search` as it was before the tick kept the allowed points and reused the candidates'
+    costs, verbatim (the avoid mask read afresh, every cost and distance asked alone): the oracle."""
+    d = sel.points - zc
+    d2 = (d * d).sum(axis=1)
+    allowed = None
+    if sel.avoid is not None and sel.avoid.any() and not sel.avoid.all():
+        allowed = np.flatnonzero(~sel.avoid)
+        d2 = d2[allowed]
+    k = min(sel.k, len(d2))
+    near = np.argpartition(d2, k - 1)[:k] if k < len(d2) else np.arange(len(d2))
+    pairs = sorted(zip(d2[near].tolist(), near.tolist(), strict=True))
+    idx = np.array([p[1] for p in pairs], dtype=np.intp)
+    dist, idx = np.sqrt([p[0] for p in pairs]), idx if allowed is None else allowed[idx]
+    assert sel.spread is not None and sel.fall_rate is not None
+
+    def cost(index):
+        return np.hypot(np.hypot(*(sel.points[index] - zc).T), sel.spread[index]) + sel.fall_rate[index]
+
+    cand = idx[dist <= dist[0] + sel.reliability_margin]
+    c = cost(cand)
+    tied = cand[c <= c.min() + sel.tie_tolerance]
+    best = int(tied[np.argmax(sel.fitness[tied])])
+    ok = sel.avoid is None or not bool(sel.avoid[current]) or bool(sel.avoid.all()) if current is not None else False
+    if (current is not None and current != best and ok
+            and float(cost(current)) <= float(cost(best)) + sel.hysteresis):
+        best = current
+    return best, float(np.hypot(*(sel.points[best] - zc))), float(dist[0])
+
+
+def test_the_search_is_the_old_search_bit_for_bit_as_the_avoid_mask_changes_in_place():
+    """The tick's search (allowed points kept by the avoid mask's contents, the candidates' costs and
+    distances taken from one vector) picks what the old search picked, at the same distances bit for bit,
+    on the shipped spread libraries, whatever the current gait, as the mask grows in place (the tip guard
+    adds to it) and when it covers every gait."""
+    root = Path(__file__).resolve().parents[1] / "primitives" / "dyret-default"
+    rng = np.random.default_rng(5)
+    for version in ("3.0.0", "4.0.0"):
+        sel = Selector(load_library(root / version))
+        assert sel.spread is not None
+        n = len(sel.points)
+        sel.avoid = np.zeros(n, dtype=bool)
+        for step in range(600):
+            if step % 100 == 99:  # the guard avoids a few more gaits, in place; at the end every one
+                sel.avoid[rng.choice(n, n // 4, replace=False)] = True
+                if step == 599:
+                    sel.avoid[:] = True
+            zc = np.clip(rng.uniform(-0.2, 1.2, 2), 0.0, 1.0)
+            current = None if step % 5 == 0 else int(rng.integers(n))
+            sel.current = current
+            want = _old_search(sel, zc, current)
+            got = sel._search(zc)
+            assert got[0] == want[0] and np.float64(got[1]).tobytes() == np.float64(want[1]).tobytes()
+            assert got[2] == want[2]
+            if sel.avoid.any() and not sel.avoid.all():
+                assert not sel.avoid[sel.nearest(zc)[1]].any()  # the mask as it is now, not as it was

@@ -165,6 +165,11 @@ class Segments:
     def __len__(self) -> int:
         return len(self._kept)
 
+    @property
+    def newest(self) -> Segment | None:
+        """The segment the runtime is in (the last begun; None before the first command)."""
+        return self._kept[-1] if self._kept else None
+
     def __iter__(self) -> Iterator[Segment]:
         return iter(self._kept)
 
@@ -277,10 +282,14 @@ class ReportSink(NullRecorder):
     def setpoints(self, t_ns: int, position: np.ndarray) -> None:
         """Once per tick: the achieved measure's value goes into the segment."""
         a = self.measure
+        if not a.valid:
+            return
+        seg = self.segments.newest
         t0 = self._origin()
-        if self.segments and a.valid and t0 is not None:
-            self.segments[-1].add((t_ns - t0) / 1e9, a.speed, a.turn_rate, a.mean_speed if a.full else None,
-                                  a.mean_turn_rate if a.full else None)
+        if seg is not None and t0 is not None:
+            full = a.full
+            seg.add((t_ns - t0) / 1e9, a.speed, a.turn_rate, a.mean_speed if full else None,
+                    a.mean_turn_rate if full else None)
 
     def loop_timing(self, t_ns: int, period_ns: int, jitter_ns: int, overrun: bool) -> None:
         if overrun and self.segments:

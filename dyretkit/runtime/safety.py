@@ -16,6 +16,7 @@ import numpy as np
 from dyretkit.robot.metadata import RobotMeta, load_meta
 
 CLAMP_KINDS = ("nonfinite", "joint_limit", "rate_limit")
+_FLOAT = {float}  # what a list of plain floats holds (`filter` takes such a list as it is)
 
 
 class SafetyLayer:
@@ -74,7 +75,7 @@ class SafetyLayer:
     def filter(self, setpoint: np.ndarray | list[float]) -> np.ndarray:
         """The setpoint that may leave the runtime this tick: an array, or a list of plain floats (the gait
         generator's `output_floats`, taken as it is; anything else in a list goes through numpy as an array)."""
-        if type(setpoint) is list and len(setpoint) == len(self._limits) and all(type(v) is float for v in setpoint):
+        if type(setpoint) is list and len(setpoint) == len(self._limits) and set(map(type, setpoint)) == _FLOAT:
             ql = setpoint
             finite = math.isfinite(sum(ql))
             q = None if finite else np.array(ql, dtype=np.float64)

@@ -87,6 +87,7 @@ class Selector:
         self.current: int | None = None
         self._saturated = False
         self._memo: tuple[tuple, tuple[int, float, float]] | None = None  # the last pick, by its inputs
+        self._allowed_memo: tuple[bytes | None, np.ndarray | None, np.ndarray] | None = None
 
     def normalise(self, turn_rate: float, speed: float) -> np.ndarray:
         """(turn rate rad/s, speed m/s) -> the unit square of the library's descriptor ranges, where distances
@@ -119,7 +120,7 @@ class Selector:
         if memo is not None and memo[0] == key:
             best, best_d, nearest = memo[1]
         else:
-            best, best_d, nearest = self._search(np.clip(z, 0.0, 1.0))
+            best, best_d, nearest = self._search(np.array(key[:2]))  # np.clip(z, 0, 1)'s values
             self._memo = (key, (best, best_d, nearest))
         self.current = best
         saturated = outside or nearest > self.reach_radius
@@ -152,34 +153,60 @@ class Selector:
         What `tree.query(zc, k)` answers on the allowed points, the same distances bit for bit (sqrt(dx^2 +
         dy^2)), by a search of every point: on a library's few hundred points four numpy calls cost a third
         of the tree's query (tests/test_library_spread.py compares the two)."""
-        d = self.points - zc
+        allowed, points = self._allowed_points()
+        d = points - zc
         d2 = (d * d).sum(axis=1)
-        allowed = None
-        if self.avoid is not None and self.avoid.any() and not self.avoid.all():
-            allowed = np.flatnonzero(~self.avoid)
-            d2 = d2[allowed]
         k = min(self.k, len(d2))
         near = np.argpartition(d2, k - 1)[:k] if k < len(d2) else np.arange(len(d2))
         pairs = sorted(zip(d2[near].tolist(), near.tolist(), strict=True))
         idx = np.array([p[1] for p in pairs], dtype=np.intp)
         return np.sqrt([p[0] for p in pairs]), idx if allowed is None else allowed[idx]
 
+    def _allowed_points(self) -> tuple[np.ndarray | None, np.ndarray]:
+        """The indices selection may pick (None: every one) and their points, kept by the avoid mask's
+        contents (the tip guard changes it in place: a new mask is a new key, read that very search)."""
+        key = None if self.avoid is None else self.avoid.tobytes()
+        memo = self._allowed_memo
+        if memo is not None and memo[0] == key:
+            return memo[1], memo[2]
+        allowed = None
+        if self.avoid is not None and self.avoid.any() and not self.avoid.all():
+            allowed = np.flatnonzero(~self.avoid)
+        points = self.points if allowed is None else self.points[allowed]
+        self._allowed_memo = (key, allowed, points)
+        return allowed, points
+
     def cost(self, index: int | np.ndarray, zc: np.ndarray) -> np.ndarray:
         """Expected normalised miss of primitive(s) `index` at target `zc` (spread libraries only)."""
+        return self._costs(index, zc)[1]
+
+    def _costs(self, index: int | np.ndarray, zc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(distance, cost) of primitive(s) `index` at `zc`: `cost`, with the distance it starts from."""
         if self.spread is None or self.fall_rate is None:
             raise ValueError("cost() needs a library with spread statistics")
         d = np.hypot(*(self.points[index] - zc).T)
-        return np.hypot(d, self.spread[index]) + self.fall_rate[index]
+        return d, np.hypot(d, self.spread[index]) + self.fall_rate[index]
 
     def _by_cost(self, zc: np.ndarray, dist: np.ndarray, idx: np.ndarray) -> tuple[int, float]:
         cand = idx[dist <= dist[0] + self.reliability_margin]
-        cost = self.cost(cand, zc)
+        d, cost = self._costs(cand, zc)
         tied = cand[cost <= cost.min() + self.tie_tolerance]
         best = int(tied[np.argmax(self.fitness[tied])])
-        if (self.current is not None and self.current != best and self._allowed(self.current)
-                and float(self.cost(self.current, zc)) <= float(self.cost(best, zc)) + self.hysteresis):
-            best = self.current
-        return best, float(np.hypot(*(self.points[best] - zc)))
+        # a candidate's cost and distance as the vector gave them: a ufunc's value of one element is the
+        # same alone or in an array (tests/test_library_spread.py checks it on the shipped libraries)
+        where = cand.tolist()
+        costs, dists = cost.tolist(), d.tolist()
+        at = where.index(best)
+        cur = self.current
+        if cur is not None and cur != best and self._allowed(cur):
+            if cur in where:
+                c_cost, c_d = costs[where.index(cur)], dists[where.index(cur)]
+            else:
+                c_d_arr, c_cost_arr = self._costs(cur, zc)
+                c_cost, c_d = float(c_cost_arr), float(c_d_arr)
+            if c_cost <= costs[at] + self.hysteresis:
+                return cur, c_d
+        return best, dists[at]
 
     def select(self, speed: float, turn_rate: float) -> Selection:
         """The primitive for a command (speed m/s, turn rate rad/s: the command's order); finite input
