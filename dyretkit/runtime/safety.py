@@ -94,30 +94,31 @@ class SafetyLayer:
         # np.clip's definition, np.minimum(np.maximum(q, lower), upper), on finite floats: np.maximum(a, b) is
         # a if a > b else b, np.minimum(a, b) a if a < b else b (signed zeros included; no NaN gets here); then
         # the step from the last setpoint, np.minimum(np.maximum(step, -max_step), max_step) the same way
-        out = []
-        limited: list[int] = []
+        out: list[float] = []
+        append = out.append
+        limited: list[int] = []  # the joints clamped, by index: the one being clamped is len(out)
         last = self._previous
         if last is None:
-            for i, (v, (lo, hi, _step, _neg)) in enumerate(zip(ql, self._limits, strict=True)):
+            for v, (lo, hi, _step, _neg) in zip(ql, self._limits, strict=True):
                 c = v if v > lo else lo
                 c = c if c < hi else hi
                 if c != v:
-                    limited.append(i)
-                out.append(c)
+                    limited.append(len(out))
+                append(c)
             self._clamped("joint_limit", limited)
         else:
             rated: list[int] = []
-            for i, (v, p, (lo, hi, m, neg)) in enumerate(zip(ql, last, self._limits, strict=True)):
+            for v, p, (lo, hi, m, neg) in zip(ql, last, self._limits, strict=True):
                 c = v if v > lo else lo
                 c = c if c < hi else hi
                 if c != v:
-                    limited.append(i)
+                    limited.append(len(out))
                 step = c - p
                 d = step if step > neg else neg
                 d = d if d < m else m
                 if d != step:
-                    rated.append(i)
-                out.append(p + d)
+                    rated.append(len(out))
+                append(p + d)
             self._clamped("joint_limit", limited)
             self._clamped("rate_limit", rated)
         self._previous = out

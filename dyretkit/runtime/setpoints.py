@@ -13,6 +13,7 @@ period, so a switch keeps the gait phase.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 
@@ -68,11 +69,11 @@ class Source:
             return self.at(phase).tolist(), False  # not one float64 parameter set: the vectorised path's handling
         rows, period, cols = _spline(params)
         t = phase * period
-        try:
-            if cols is None:
-                raise ValueError("a duty outside (0, 1): one_of_rows's guards")
-            out = one_of_columns(cols, t)
-        except (ArithmeticError, ValueError):  # a non-finite cycle phase or a zero period: one_of_rows's way
+        out = None
+        if cols is not None:  # every duty in (0, 1); a non-finite cycle phase or a zero period: one_of_rows's way
+            with contextlib.suppress(ArithmeticError, ValueError):
+                out = one_of_columns(cols, t)
+        if out is None:
             try:
                 out = one_of_rows(rows, t)
             except ZeroDivisionError:  # a zero period: numpy's inf/nan
@@ -86,7 +87,7 @@ class Source:
 # contents: a library value changed mid-walk is a new key, read afresh that very tick (the period too:
 # tests/test_runtime_boundary.py), and the same gait read again costs a dictionary look-up, not a conversion.
 _SPLINES: dict[bytes, tuple[list[list[float]], float, list | None]] = {}
-_SPLINES_KEPT = 1024  # a library's gaits, several times over; beyond it the memo starts afresh
+_SPLINES_KEPT = 512  # a library's gaits (338 in 4.0.0) and more; beyond it the memo starts afresh
 
 
 def _spline(params: np.ndarray) -> tuple[list[list[float]], float, list | None]:
