@@ -23,6 +23,7 @@ from dyretkit.gait.spline import PERIOD, columns, one_of_columns, one_of_rows, s
 from dyretkit.library.primitive import Primitive
 
 MAX_SOURCES = 4  # a mix keeps at most this many sources (the smallest weights are dropped)
+_FLOAT64 = np.dtype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -65,7 +66,8 @@ class Source:
             assert self.pose is not None, "a Source holds a primitive or a pose"
             return self.pose.tolist(), None
         params = p.params
-        if not (type(params) is np.ndarray and params.dtype == np.float64 and params.shape == (5, params.shape[-1])):
+        # one float64 (5, J) parameter set (`is`: numpy's float64 dtype is one object; any other takes `at`)
+        if not (type(params) is np.ndarray and params.dtype is _FLOAT64 and params.ndim == 2 and len(params) == 5):
             return self.at(phase).tolist(), False  # not one float64 parameter set: the vectorised path's handling
         rows, period, cols = _spline(params)
         t = phase * period
@@ -196,10 +198,11 @@ class GaitGenerator:
             periods = [p]
         else:
             mix = self.weights()
-            (w0, s0), *rest = mix
-            v, p = s0.read(phase)
-            periods = [p]
-            out = [w0 * a for a in v]
+            (w0, s0), (w1, s1), *rest = mix  # a fade: its start mix (one source or more) and its target
+            v0, p0 = s0.read(phase)
+            v1, p1 = s1.read(phase)
+            periods = [p0, p1]
+            out = [w0 * a + w1 * b for a, b in zip(v0, v1, strict=True)]  # (w0 a) + (w1 b): the order of a sum
             for w, s in rest:
                 v, p = s.read(phase)
                 periods.append(p)
@@ -211,13 +214,16 @@ class GaitGenerator:
     def period(self) -> float:
         """The clock's period now: the weighted period of the gait sources (nominal if only poses). Right
         after `output`, at its phase and mix, the periods its reading of the parameters gave."""
-        mix = self.weights()
         read = self._read
         cached = None
         # the mix is a function of the fade and its sources alone (`weights`)
         if read is not None and read[0] == self.phase and read[1] == self._alpha and read[2] is self._from \
                 and read[3] is self._to:
             cached = read[4]
+            if self._alpha >= 1.0 and cached[0] is not False:  # the target alone, at weight 1.0: the sum below
+                p = cached[0]
+                return self.nominal_period_s if p is None else (0.0 + 1.0 * p) / 1.0
+        mix = self.weights()
         num = den = 0.0
         for k, (w, s) in enumerate(mix):
             p = cached[k] if cached is not None and cached[k] is not False else s.period
