@@ -47,6 +47,8 @@ from dyretkit.runtime.state import MOVING, Action, Ramp, Source, State, StateMac
 from dyretkit.runtime.tip_guard import TipGuard
 from dyretkit.userdata import printable
 
+_SELECT = Action.SELECT  # `_do`'s most frequent action, looked up once (an Enum member's class look-up is slow)
+
 
 class Runtime:
     """Speed and turn-rate commands in, safe setpoints out on a bus, one tick at a time: selection, blending,
@@ -588,6 +590,9 @@ class Runtime:
 
     def _do(self, action: Action, t: Transition, dt: float) -> str | None:
         """One action; the reason the bus could not disarm, if it could not."""
+        if action is _SELECT:  # first: every walking tick's one action (an enum member's look-up costs)
+            self._select(self.t_ns, dt)
+            return None
         c = self.cfg
         if action is Action.ARM_BUS:
             self._feedback = None  # told something out of band: the next tick reads afresh (Bus.cycle)
@@ -624,8 +629,6 @@ class Runtime:
             self.selector.reset()
             self.pi.reset()
             self._switch_to(self._selection(0.0, allow_pi=False), c.ramp_s)
-        elif action is Action.SELECT:
-            self._select(self.t_ns, dt)
         elif action is Action.STOP_WALKING:
             self._fade_to_rest(t.new.reason, self.t_ns)
             self.selector.reset()
