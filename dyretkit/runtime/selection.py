@@ -87,7 +87,7 @@ class Selector:
         self.current: int | None = None
         self._saturated = False
         self._memo: tuple[tuple, tuple[int, float, float]] | None = None  # the last pick, by its inputs
-        self._allowed_memo: tuple[bytes | None, np.ndarray | None, np.ndarray] | None = None
+        self._allowed_memo: tuple[bytes | None, np.ndarray | None, np.ndarray, np.ndarray] | None = None
 
     def normalise(self, turn_rate: float, speed: float) -> np.ndarray:
         """(turn rate rad/s, speed m/s) -> the unit square of the library's descriptor ranges, where distances
@@ -153,28 +153,31 @@ class Selector:
         What `tree.query(zc, k)` answers on the allowed points, the same distances bit for bit (sqrt(dx^2 +
         dy^2)), by a search of every point: on a library's few hundred points four numpy calls cost a third
         of the tree's query (tests/test_library_spread.py compares the two)."""
-        allowed, points = self._allowed_points()
-        d = points - zc
-        d2 = (d * d).sum(axis=1)
+        allowed, px, py = self._allowed_points()
+        t, s = np.asarray(zc, dtype=np.float64).tolist()
+        dx, dy = px - t, py - s
+        d2 = dx * dx + dy * dy  # ((points - zc) ** 2).sum(axis=1): a sum of two is one add
         k = min(self.k, len(d2))
         near = np.argpartition(d2, k - 1)[:k] if k < len(d2) else np.arange(len(d2))
         pairs = sorted(zip(d2[near].tolist(), near.tolist(), strict=True))
         idx = np.array([p[1] for p in pairs], dtype=np.intp)
         return np.sqrt([p[0] for p in pairs]), idx if allowed is None else allowed[idx]
 
-    def _allowed_points(self) -> tuple[np.ndarray | None, np.ndarray]:
-        """The indices selection may pick (None: every one) and their points, kept by the avoid mask's
-        contents (the tip guard changes it in place: a new mask is a new key, read that very search)."""
+    def _allowed_points(self) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+        """The indices selection may pick (None: every one) and their points' two coordinates, kept by the
+        avoid mask's contents (the tip guard changes it in place: a new mask is a new key, read that very
+        search)."""
         key = None if self.avoid is None else self.avoid.tobytes()
         memo = self._allowed_memo
         if memo is not None and memo[0] == key:
-            return memo[1], memo[2]
+            return memo[1], memo[2], memo[3]
         allowed = None
         if self.avoid is not None and self.avoid.any() and not self.avoid.all():
             allowed = np.flatnonzero(~self.avoid)
         points = self.points if allowed is None else self.points[allowed]
-        self._allowed_memo = (key, allowed, points)
-        return allowed, points
+        px, py = points[:, 0].copy(), points[:, 1].copy()
+        self._allowed_memo = (key, allowed, px, py)
+        return allowed, px, py
 
     def cost(self, index: int | np.ndarray, zc: np.ndarray) -> np.ndarray:
         """Expected normalised miss of primitive(s) `index` at target `zc` (spread libraries only)."""
