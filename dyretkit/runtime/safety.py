@@ -16,6 +16,7 @@ import numpy as np
 from dyretkit.robot.metadata import RobotMeta, load_meta
 
 CLAMP_KINDS = ("nonfinite", "joint_limit", "rate_limit")
+_FLOAT = {float}  # what a list of plain floats holds (`filter` takes such a list as it is)
 
 
 class SafetyLayer:
@@ -34,17 +35,31 @@ class SafetyLayer:
         self.counts = dict.fromkeys(CLAMP_KINDS, 0)  # joints clamped, summed over ticks
         self.ticks_clamped = dict.fromkeys(CLAMP_KINDS, 0)
         self.on_event = on_event
-        self.previous: np.ndarray | None = None
+        self._previous_array: np.ndarray | None = None
         # the limits and the previous setpoint as floats: the tick's clamps are twelve comparisons each, in
         # plain floats (a numpy call costs more than its arithmetic here, the more so inside the loop)
-        self._limits = list(zip(self.lower.tolist(), self.upper.tolist(), self.max_step.tolist(), strict=True))
+        self._limits = [(lo, hi, m, -m) for lo, hi, m in zip(self.lower.tolist(), self.upper.tolist(),
+                                                              self.max_step.tolist(), strict=True)]
         self._previous: list[float] | None = None
+
+    @property
+    def previous(self) -> np.ndarray | None:
+        """The setpoint the next one is rate-limited against (None: nothing to limit against), as an array
+        made when it is asked for: the tick keeps it as floats."""
+        if self._previous_array is None and self._previous is not None:
+            self._previous_array = a = np.array(self._previous)
+            a.flags.writeable = False  # the reference is the layer's: a caller's change would not reach it
+        return self._previous_array
+
+    @previous.setter
+    def previous(self, value: np.ndarray | None) -> None:
+        self._previous = None if value is None else np.array(value, dtype=np.float64).reshape(-1).tolist()
+        self._previous_array = None
 
     def reset_reference(self, pose: np.ndarray | None) -> None:
         """Rate-limit the next setpoint against `pose` (the measured pose when nothing was sent yet)."""
         self.previous = None if pose is None else np.clip(np.asarray(pose, dtype=np.float64),
                                                           self.lower, self.upper)
-        self._previous = None if self.previous is None else self.previous.tolist()
 
     def _count(self, kind: str, mask: np.ndarray) -> None:
         self._clamped(kind, np.flatnonzero(mask).tolist())
@@ -57,39 +72,55 @@ class SafetyLayer:
             if self.on_event is not None:
                 self.on_event("clamp", {"kind": kind, "joints": [self.meta.joints[i] for i in joints]})
 
-    def filter(self, setpoint: np.ndarray) -> np.ndarray:
-        """The setpoint that may leave the runtime this tick."""
-        q = np.array(setpoint, dtype=np.float64, copy=True).reshape(-1)
-        prev = self.previous
-        ql = q.tolist()
-        if not math.isfinite(sum(ql)):  # a NaN or inf somewhere (or finite values summing past the range)
+    def filter(self, setpoint: np.ndarray | list[float]) -> np.ndarray:
+        """The setpoint that may leave the runtime this tick: an array, or a list of plain floats (the gait
+        generator's `output_floats`, taken as it is; anything else in a list goes through numpy as an array)."""
+        if type(setpoint) is list and len(setpoint) == len(self._limits) and set(map(type, setpoint)) == _FLOAT:
+            ql = setpoint
+            finite = math.isfinite(sum(ql))
+            q = None if finite else np.array(ql, dtype=np.float64)
+        else:
+            q = np.array(setpoint, dtype=np.float64, copy=True).reshape(-1)
+            ql = q.tolist()
+            finite = math.isfinite(sum(ql))
+        if not finite:  # a NaN or inf somewhere (or finite values summing past the range)
+            assert q is not None
+            prev = self.previous
             bad = ~np.isfinite(q)
             if bad.any():
                 self._count("nonfinite", bad)
                 q[bad] = prev[bad] if prev is not None else self.meta.rest_pose[bad]
                 ql = q.tolist()
         # np.clip's definition, np.minimum(np.maximum(q, lower), upper), on finite floats: np.maximum(a, b) is
-        # a if a > b else b, np.minimum(a, b) a if a < b else b (signed zeros included; no NaN gets here)
-        out = []
-        limited: list[int] = []
-        for i, (v, (lo, hi, _step)) in enumerate(zip(ql, self._limits, strict=True)):
-            c = v if v > lo else lo
-            c = c if c < hi else hi
-            if c != v:
-                limited.append(i)
-            out.append(c)
-        self._clamped("joint_limit", limited)
+        # a if a > b else b, np.minimum(a, b) a if a < b else b (signed zeros included; no NaN gets here); then
+        # the step from the last setpoint, np.minimum(np.maximum(step, -max_step), max_step) the same way
+        out: list[float] = []
+        append = out.append
+        limited: list[int] = []  # the joints clamped, by index: the one being clamped is len(out)
         last = self._previous
-        if last is not None:
+        if last is None:
+            for v, (lo, hi, _step, _neg) in zip(ql, self._limits, strict=True):
+                c = v if v > lo else lo
+                c = c if c < hi else hi
+                if c != v:
+                    limited.append(len(out))
+                append(c)
+            self._clamped("joint_limit", limited)
+        else:
             rated: list[int] = []
-            for i, (c, p, (_lo, _hi, m)) in enumerate(zip(out, last, self._limits, strict=True)):
+            for v, p, (lo, hi, m, neg) in zip(ql, last, self._limits, strict=True):
+                c = v if v > lo else lo
+                c = c if c < hi else hi
+                if c != v:
+                    limited.append(len(out))
                 step = c - p
-                d = step if step > -m else -m
+                d = step if step > neg else neg
                 d = d if d < m else m
                 if d != step:
-                    rated.append(i)
-                out[i] = p + d
+                    rated.append(len(out))
+                append(p + d)
+            self._clamped("joint_limit", limited)
             self._clamped("rate_limit", rated)
         self._previous = out
-        self.previous = np.array(out)
+        self._previous_array = None  # made from `out` if it is asked for
         return np.array(out)
