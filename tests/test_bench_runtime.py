@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from dyretkit.estimate.estimator import Estimator
 from dyretkit.lab.bench import _library, _print, bench_runtime
 
@@ -50,3 +52,19 @@ def test_the_in_tick_timer_leaves_the_estimators_own_update():
     _timed_estimator(rt)
     _untime_estimator(rt)
     assert rt.estimator.update is own
+
+
+@pytest.mark.realtime
+def test_the_can_bench_walks_the_runtime_alone_against_an_emulator_in_another_process(capsys):
+    """`dyret bench runtime --can`: the robot's configuration, the runtime in this process and the firmware
+    emulator (its MuJoCo robot) in another, over python-can's udp_multicast in real time; the runtime walks
+    its three commands, and the row times its ticks and the estimator inside them."""
+    from dyretkit.lab.bench import _print_can, bench_runtime_can
+
+    row = bench_runtime_can(_library(None), seconds=1.5)
+    assert row["state"] == "walking", row
+    assert row["emulator_pid"] != row["runtime_pid"]
+    assert row["ticks"] >= 100  # 1.5 s at 100 Hz, and the arming before it
+    assert 0.0 < row["estimate_in_tick_us"] < row["mean_us"]
+    _print_can(row)
+    assert "over CAN in real time" in capsys.readouterr().out

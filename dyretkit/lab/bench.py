@@ -181,6 +181,74 @@ def _bench(library, seconds: float, rates, adapt_rates) -> list[dict]:
     return rows
 
 
+def bench_runtime_can(library=None, seconds: float = 6.0, startup_s: float = 3.0) -> dict:
+    """The 100 Hz tick as it runs on the robot: real time, over CAN (python-can's udp_multicast), the
+    firmware emulator with its MuJoCo robot in another process, so this process holds the runtime alone,
+    as the robot's computer does. Timed on the thread's CPU clock, the estimator inside the tick as in
+    `bench_runtime`. A thread that sleeps most of each 10 ms period starts every tick with caches the
+    rest of the machine has used, so this is the figure a robot sees, and the lockstep rows the code's."""
+    import os
+    import subprocess
+    import sys
+    import types
+
+    import dyretkit.runtime.runtime as runtime_module
+    from dyretkit.bus.registry import can_bus
+    from dyretkit.runtime import Runtime, RuntimeConfig
+
+    lib = library if library is not None else _library(None)
+    group = f"239.74.{os.getpid() % 250}.{int(time.time()) % 250 + 1}"  # a group of its own: runs may overlap
+    emulator = subprocess.Popen([sys.executable, "-m", "dyretkit.cli", "can", "emulator", "-i", "udp_multicast",
+                                 "-c", group, "--physics", "--duration", f"{seconds + startup_s + 30:g}"],
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    runtime_module.time = types.SimpleNamespace(perf_counter_ns=time.thread_time_ns)  # type: ignore[assignment]
+    try:
+        time.sleep(startup_s)  # the emulator's interpreter, MuJoCo and its first announcement
+        if emulator.poll() is not None:
+            raise UserError(f"bench runtime --can: the firmware emulator exited ({emulator.returncode}) "
+                            "before the runtime connected")
+        rt = Runtime(lib, can_bus(interface="udp_multicast", channel=group), RuntimeConfig())
+        with rt:
+            from dyretkit.runtime.state import State
+
+            rt.command(0.05, 0.0)
+            for _ in range(30):  # arming, levelling and the ramp from rest first: the walk is what is timed
+                if rt.state == State.WALKING:
+                    break
+                rt.spin(0.5)
+            rt.loop.stats.compute_ns.clear()
+            in_tick = _timed_estimator(rt)
+            try:
+                for s, w in ((0.05, 0.0), (0.05, 0.3), (0.1, -0.3)):
+                    rt.command(s, w)
+                    rt.spin(seconds / 3.0)
+            finally:
+                _untime_estimator(rt)
+            state = rt.state.value
+            c = np.array(rt.loop.stats.compute_ns or [0], dtype=np.float64) / 1e3
+            e = np.array(in_tick or [0], dtype=np.float64) / 1e3
+    finally:
+        runtime_module.time = time
+        emulator.terminate()
+        try:
+            emulator.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            emulator.kill()
+            emulator.wait()
+    return {"rate_hz": 100.0, "budget_us": 1e4, "ticks": len(in_tick), "state": state,
+            "emulator_pid": emulator.pid, "runtime_pid": os.getpid(),
+            "mean_us": float(c.mean()), "p50_us": float(np.median(c)), "p99_us": float(np.percentile(c, 99)),
+            "mean_share_of_budget": float(c.mean() / 1e4), "estimate_in_tick_us": float(e.mean()),
+            "estimate_in_tick_p50_us": float(np.median(e))}
+
+
+def _print_can(r: dict) -> None:
+    print(f"over CAN in real time (udp_multicast, the emulator in process {r['emulator_pid']}): {r['ticks']} ticks "
+          f"at 100 Hz, compute mean {r['mean_us']:.1f} us (p50 {r['p50_us']:.1f}, p99 {r['p99_us']:.1f}) = "
+          f"{100 * r['mean_share_of_budget']:.1f} % of the tick; the estimator inside it {r['estimate_in_tick_us']:.1f} "
+          f"us (p50 {r['estimate_in_tick_p50_us']:.1f}); the runtime ended {r['state']}")
+
+
 def _print(rows: list[dict]) -> None:
     print(f"{'rate Hz':>7} {'budget us':>9} {'mean us':>8} {'p50 us':>7} {'p99 us':>7} {'max us':>8} "
           f"{'share %':>7} {'select us':>9} {'spline us':>9} {'safety us':>9} {'estimate us':>11} "
@@ -202,6 +270,13 @@ def _print(rows: list[dict]) -> None:
 
 def cmd_bench_runtime(args: argparse.Namespace) -> int:
     """`dyret bench runtime`: compute per tick against the tick budget, with and without adaptation."""
+    if args.can:
+        row = bench_runtime_can(_library(args.library), seconds=args.seconds)
+        if args.json:
+            print(json.dumps(row, indent=1))
+        else:
+            _print_can(row)
+        return 0
     rows = bench_runtime(_library(args.library), seconds=args.seconds, cpu=args.cpu)
     if args.json:
         print(json.dumps(rows, indent=1))
@@ -381,6 +456,9 @@ def _add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds", type=float, default=6.0, help="simulated seconds per rate")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--cpu", action="store_true", help="time ticks on the thread's CPU clock (a shared machine)")
+    p.add_argument("--can", action="store_true",
+                   help="instead: the 100 Hz tick in real time over CAN (udp_multicast), the firmware emulator "
+                        "in another process; CPU clock")
     p.set_defaults(func=cmd_bench_runtime)
 
 
