@@ -53,6 +53,29 @@ def test_filter_counts_each_kind():
     assert s.counts == {"nonfinite": 1, "joint_limit": 1, "rate_limit": 1}
 
 
+@pytest.mark.parametrize("held", [False, True])
+def test_a_non_finite_reference_is_not_a_reference(held):
+    """A reference with a NaN joint (`reset_reference` of a bad encoder's reading) made every step from it
+    NaN and every setpoint after it, for good: the joint keeps the reference it had (rest if none)."""
+    s = SafetyLayer(PERIOD, META)
+    start = META.rest_pose + 0.01
+    if held:
+        s.reset_reference(start)
+    bad = META.rest_pose.copy()
+    bad[4], bad[7] = np.nan, np.nan
+    s.reset_reference(bad)
+    expect = start if held else META.rest_pose
+    assert s.previous[4] == expect[4] and s.previous[7] == expect[7] and s.previous[0] == bad[0]
+    assert s.counts["nonfinite"] == 2
+    prev = s.previous.copy()
+    for raw in (META.upper.tolist(), np.array(META.lower), META.rest_pose.tolist()):
+        out = s.filter(raw)
+        assert np.all(np.isfinite(out))
+        assert np.all(out >= META.lower - TOL) and np.all(out <= META.upper + TOL)
+        assert np.all(np.abs(out - prev) <= STEP + TOL)
+        prev = out
+
+
 class _NumpySafety(SafetyLayer):
     """The filter as it was written in numpy before the plain-float clamps, verbatim: the oracle."""
 

@@ -53,7 +53,19 @@ class SafetyLayer:
 
     @previous.setter
     def previous(self, value: np.ndarray | None) -> None:
-        self._previous = None if value is None else np.array(value, dtype=np.float64).reshape(-1).tolist()
+        """A new reference. A non-finite joint in it (a bad encoder's reading) is not a reference: it would
+        make every step from it NaN, and every setpoint after it, so that joint keeps the reference it had
+        (the rest pose if none), counted as a non-finite clamp as `filter` counts one."""
+        if value is None:
+            self._previous, self._previous_array = None, None
+            return
+        ref = np.array(value, dtype=np.float64).reshape(-1)
+        bad = ~np.isfinite(ref)
+        if bad.any():
+            self._count("nonfinite", bad)
+            held = np.array(self._previous) if self._previous is not None else self.meta.rest_pose
+            ref[bad] = np.clip(held, self.lower, self.upper)[bad]
+        self._previous = ref.tolist()
         self._previous_array = None
 
     def reset_reference(self, pose: np.ndarray | None) -> None:
