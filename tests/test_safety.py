@@ -76,6 +76,14 @@ def test_a_non_finite_reference_is_not_a_reference(held):
         prev = out
 
 
+def test_a_reference_of_the_wrong_length_is_refused_when_set():
+    s = SafetyLayer(PERIOD, META)
+    s.reset_reference(META.rest_pose)
+    with pytest.raises(ValueError, match="11 joints, not 12"):
+        s.previous = META.rest_pose[:11]
+    assert s.previous.tobytes() == META.rest_pose.tobytes()  # the reference it had stays
+
+
 class _NumpySafety(SafetyLayer):
     """The filter as it was written in numpy before the plain-float clamps, verbatim: the oracle."""
 

@@ -60,6 +60,8 @@ class SafetyLayer:
             self._previous, self._previous_array = None, None
             return
         ref = np.array(value, dtype=np.float64).reshape(-1)
+        if len(ref) != len(self._limits):  # refused here, not at the next tick's clamps (the loop's fault)
+            raise ValueError(f"a rate-limit reference of {len(ref)} joints, not {len(self._limits)}")
         bad = ~np.isfinite(ref)
         if bad.any():
             self._count("nonfinite", bad)
