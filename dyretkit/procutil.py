@@ -54,3 +54,14 @@ def worker_count(workers: int | None) -> int:
         raise UserError(f"--workers {workers}: at most {MAX_WORKERS} worker processes "
                         f"(this machine has {os.cpu_count() or 1} cores)")
     return max(1, workers)
+
+
+def stop_process(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> None:
+    """Terminate a child and reap it, killing it if it does not go within `timeout_s`: a benchmark's helper
+    process never outlives the benchmark, whatever it was doing."""
+    proc.terminate()
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()

@@ -139,19 +139,26 @@ def test_one_parameter_set_at_one_time_is_the_vectorised_spline_bit_for_bit():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # numpy's own inf/nan on the bad values
         for k in range(3000):
-            p = rng.uniform(-2, 2, (5, 12))
-            p[DUTY] = rng.uniform(0, 1, 12)
-            p[PERIOD] = rng.uniform(0.2, 3, 12)
-            if k % 3 == 0:
-                p[rng.integers(5), rng.integers(12)] = special[k % len(special)]
+            p, t = _random_gait(rng, k, special)
             if k % 5 == 0:
                 p[DUTY, rng.integers(12)] = float(k % 2)
-            t = float([rng.uniform(-5, 50), 0.0, -0.0, 1e9, 0.25 * rng.integers(0, 30)][k % 5])
             want = setpoints(p[None], np.array([t]))[0, 0]  # the batch path
             got = setpoints(p, t)
             assert np.array_equal(got, want, equal_nan=True) and np.array_equal(np.signbit(got), np.signbit(want))
             if not np.any(p[PERIOD] == 0.0):
                 assert np.array_equal(spline._one(p, t), want, equal_nan=True)
+
+
+def _random_gait(rng, k: int, special: list[float]) -> tuple[np.ndarray, float]:
+    """The k-th fuzz case: random parameters (every third with one special value somewhere) and a time
+    among random, signed zeros, huge and whole quarter cycles."""
+    p = rng.uniform(-2, 2, (5, 12))
+    p[DUTY] = rng.uniform(0, 1, 12)
+    p[PERIOD] = rng.uniform(0.2, 3, 12)
+    if k % 3 == 0:
+        p[rng.integers(5), rng.integers(12)] = special[k % len(special)]
+    t = float([rng.uniform(-5, 50), 0.0, -0.0, 1e9, 0.25 * rng.integers(0, 30)][k % 5])
+    return p, t
 
 
 def test_the_columns_path_is_one_of_rows_bit_for_bit_or_hands_back():
@@ -166,12 +173,7 @@ def test_the_columns_path_is_one_of_rows_bit_for_bit_or_hands_back():
     special = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1e300, 5e-324, -1e-300]
     handed_back = 0
     for k in range(3000):
-        p = rng.uniform(-2, 2, (5, 12))
-        p[DUTY] = rng.uniform(0, 1, 12)
-        p[PERIOD] = rng.uniform(0.2, 3, 12)
-        if k % 3 == 0:
-            p[rng.integers(5), rng.integers(12)] = special[k % len(special)]
-        t = float([rng.uniform(-5, 50), 0.0, -0.0, 1e9, 0.25 * rng.integers(0, 30)][k % 5])
+        p, t = _random_gait(rng, k, special)
         rows = p.tolist()
         cols = spline.columns(rows)
         if not all(0.0 < d < 1.0 for d in rows[DUTY]):

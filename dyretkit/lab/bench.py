@@ -194,6 +194,7 @@ def bench_runtime_can(library=None, seconds: float = 6.0, startup_s: float = 3.0
 
     import dyretkit.runtime.runtime as runtime_module
     from dyretkit.bus.registry import can_bus
+    from dyretkit.procutil import stop_process
     from dyretkit.runtime import Runtime, RuntimeConfig
 
     lib = library if library is not None else _library(None)
@@ -229,12 +230,7 @@ def bench_runtime_can(library=None, seconds: float = 6.0, startup_s: float = 3.0
             e = np.array(in_tick or [0], dtype=np.float64) / 1e3
     finally:
         runtime_module.time = time
-        emulator.terminate()
-        try:
-            emulator.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            emulator.kill()
-            emulator.wait()
+        stop_process(emulator)
     return {"rate_hz": 100.0, "budget_us": 1e4, "ticks": len(in_tick), "state": state,
             "emulator_pid": emulator.pid, "runtime_pid": os.getpid(),
             "mean_us": float(c.mean()), "p50_us": float(np.median(c)), "p99_us": float(np.percentile(c, 99)),
