@@ -447,9 +447,11 @@ def _add_adaptation_args(p: argparse.ArgumentParser) -> None:
 
 
 def _add_args(p: argparse.ArgumentParser) -> None:
+    from dyretkit.cliargs import duration_s
+
     p.add_argument("--library", metavar="PATH", default=None,
                    help="library (default: the shipped one, else a sampled in-memory one)")
-    p.add_argument("--seconds", type=float, default=6.0, help="simulated seconds per rate")
+    p.add_argument("--seconds", type=duration_s, default=6.0, help="simulated seconds per rate")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--cpu", action="store_true", help="time ticks on the thread's CPU clock (a shared machine)")
     p.add_argument("--can", action="store_true",

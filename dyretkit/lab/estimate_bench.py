@@ -272,10 +272,12 @@ def cmd_bench_estimate(args: argparse.Namespace) -> int:
 
 def register_bench(bench_subparsers) -> None:
     """`dyret bench estimate`."""
+    from dyretkit.cliargs import duration_s
+
     p = bench_subparsers.add_parser("estimate", help="the state estimate against simulator truth (issue 25)")
     p.add_argument("--library", metavar="PATH", default=None, help="library (default: the shipped one)")
     p.add_argument("--scenarios", default=None, help="comma-separated (default: nominal and every shipped one)")
-    p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per command (3 commands)")
+    p.add_argument("--seconds", type=duration_s, default=20.0, help="simulated seconds per command (3 commands)")
     p.add_argument("--seed", type=int, default=2,
                    help="the loopback IMU model's seed (tuned on 1, reported on 2); run k of a scenario uses seed + k")
     p.add_argument("--png", default=None, help="write estimate vs truth over time of the first run here")
