@@ -101,6 +101,15 @@ def duration_s(text: str) -> float:
     return v
 
 
+def tolerance(text: str) -> float:
+    """A comparison's tolerance: a finite number >= 0 (0: exact; NaN would fail every comparison and blame the
+    library for it)."""
+    v = _number(text, float)
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return v
+
+
 def rate_hz(text: str) -> float:
     """A control rate: a positive number of Hz up to what RuntimeConfig.rate_hz allows (runtime/config.py)."""
     from dyretkit.runtime.config import MAX_RATE_HZ

@@ -85,6 +85,10 @@ def test_a_zero_filled_tail_ends_the_replay_as_a_torn_log_not_hours_later(run_lo
     (["bench", "runtime", "--seconds", "nan"], "--seconds: must be a positive number"),  # was a traceback
     (["bench", "runtime", "--can", "--seconds", "-1"], "--seconds: must be a positive number"),  # walked 0 ticks
     (["bench", "estimate", "--seconds", "nan"], "--seconds: must be a positive number"),  # was a traceback
+    (["bench", "record", "--seconds", "nan"], "--seconds: must be a positive number"),  # was a traceback
+    (["bench", "serve", "--seconds", "nan"], "--seconds: must be a positive number"),  # was a traceback
+    (["library", "validate", "dyret-default", "--resimulate", "1", "--tolerance", "nan"],
+     "--tolerance: must be a finite number >= 0"),  # blamed the library: "differ ... by more than nan"
     (["can", "emulator", "--rate", "1e9", "--duration", "1"], "--rate: at most 10000 Hz"),
     (["can", "emulator", "-i", "udp_multicast", "-c", "239.0.0.1:70000", "--duration", "1"],
      "cannot open CAN interface 'udp_multicast'"),  # and python-can's "not properly shut down" line

@@ -8,7 +8,7 @@ import warnings
 from collections.abc import Callable
 from pathlib import Path
 
-from dyretkit.cliargs import count, fraction, grid_dims
+from dyretkit.cliargs import count, fraction, grid_dims, tolerance
 from dyretkit.errors import UserError
 from dyretkit.library.location import library_argument, refuse_inside
 from dyretkit.resources import portable_command
@@ -209,7 +209,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="load a library exported for another model (with a warning)")
     p.add_argument("--resimulate", type=count, default=0, metavar="N",
                    help="also re-simulate a deterministic sample of N primitives and compare descriptors")
-    p.add_argument("--tolerance", type=float, default=1e-9, help="for --resimulate (default 1e-9)")
+    p.add_argument("--tolerance", type=tolerance, default=1e-9, help="for --resimulate (default 1e-9)")
     p.add_argument("--workers", type=count, default=1, help="for --resimulate (default 1)")
     p.set_defaults(func=_warned(_cmd_validate))
 

@@ -128,7 +128,9 @@ def cmd_bench_record(args: argparse.Namespace) -> int:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of `dyret bench record`, shared with the module's own entry point."""
-    p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds of run to log (default 10)")
+    from dyretkit.cliargs import duration_s
+
+    p.add_argument("--seconds", type=duration_s, default=10.0, help="simulated seconds of run to log (default 10)")
     p.add_argument("--no-can", action="store_true", help="leave out the raw CAN frame channel")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=cmd_bench_record)

@@ -783,8 +783,10 @@ def format_hostile(r: dict) -> str:
 
 
 def _add_args(p: argparse.ArgumentParser) -> None:
+    from dyretkit.cliargs import duration_s
+
     p.add_argument("--trials", type=int, default=15, help="commands for the latency (default 15)")
-    p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per streaming case")
+    p.add_argument("--seconds", type=duration_s, default=20.0, help="simulated seconds per streaming case")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--hostile", action="store_true",
                    help="instead: every attack of issue 24 against a walking robot (docs/remote.md, 'Hostile clients'); "
