@@ -6,6 +6,8 @@ mutation run (mutmut) executes them once per mutant of the safety layer, the sel
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -470,3 +472,68 @@ def test_hysteresis_keeps_the_current_on_an_exact_tie():
     assert sel.select(0.25, 0.0).index == 0
     assert sel.select(0.5, 0.0).index == 0  # both 0.25 away; the fitter p1 does not take over
     assert Selector(lib, tie_tolerance=0.0, hysteresis=0.0).select(0.5, 0.0).index == 1  # fresh: fitness
+
+
+# -- safety layer: the plain-float fast path and the `previous` property (the cost pass, 2026-12-24) ------
+def test_the_reference_read_back_is_the_layers_own_and_follows_every_change():
+    """Mutations: the cached array kept across a tick or a new reference (`_previous_array = None` made
+    another value), the array left writable, `None` read back as an array of None."""
+    s = SafetyLayer(PERIOD, META)
+    assert s.previous is None
+    first = s.filter(_mid())
+    ref = s.previous
+    assert ref.tobytes() == first.tobytes() and s.previous is ref  # made once, kept while nothing changes
+    with pytest.raises(ValueError, match="read-only"):
+        ref[0] = 99.0
+    second = s.filter((_mid() + 0.001).tolist())  # the plain-float path moves the reference too
+    assert s.previous.tobytes() == second.tobytes() != first.tobytes()
+    s.previous = META.rest_pose  # the setter moves it
+    assert s.previous.tobytes() == META.rest_pose.tobytes()
+    s.reset_reference(None)
+    assert s.previous is None
+
+
+def test_integers_are_filtered_as_floats_through_either_path():
+    """Mutations of the fast path's gate (`type(...) is list`, `== _FLOAT`, their `and`s): a list of ints or
+    an integer array would be clamped as ints and come out as an integer setpoint; and the setter's
+    `dtype=np.float64`: an integer reference would read back as ints. Every joint of the model can be 0."""
+    assert np.all(META.lower < 0.0) and np.all(META.upper > 0.0)
+    for setpoint in ([0] * META.njoints, np.zeros(META.njoints, dtype=np.int64)):
+        s = SafetyLayer(PERIOD, META)
+        out = s.filter(setpoint)
+        assert out.dtype == np.float64 and s.previous.dtype == np.float64
+        assert out.tobytes() == np.zeros(META.njoints).tobytes()
+    s = SafetyLayer(PERIOD, META)
+    s.previous = np.zeros(META.njoints, dtype=np.int64)
+    assert s.previous.dtype == np.float64 and s.previous.tobytes() == np.zeros(META.njoints).tobytes()
+
+
+def test_a_list_of_plain_floats_with_a_nan_holds_the_reference_or_rest():
+    """Mutations of the fast path's non-finite branch (`None if finite` turned round, the held values)."""
+    s = SafetyLayer(PERIOD, META)
+    q = _mid().tolist()
+    q[2], q[9] = float("nan"), float("-inf")
+    out = s.filter(q)  # no reference: rest
+    assert out[2] == META.rest_pose[2] and out[9] == META.rest_pose[9]
+    assert math.isnan(q[2])  # the caller's list is not written
+    s.reset_reference(_mid() + 0.01)
+    out = s.filter(q)
+    assert out[2] == _mid()[2] + 0.01 and out[9] == _mid()[9] + 0.01
+    assert s.counts["nonfinite"] == 4 and s.ticks_clamped["nonfinite"] == 2
+
+
+@pytest.mark.parametrize("held", [False, True])
+def test_a_non_finite_joint_of_a_new_reference_keeps_the_old_one_inside_the_limits(held):
+    """Mutations of the setter's non-finite branch: the count, the held reference (`is not None`), the clip
+    into the (margin-narrowed) limits. With a 0.5 rad margin the rest pose's -1.2 rad joints are outside."""
+    s = SafetyLayer(PERIOD, META, limit_margin_rad=0.5)
+    start = np.clip(META.rest_pose + 0.01, s.lower, s.upper)
+    if held:
+        s.previous = start
+    bad = np.full(META.njoints, 0.25)
+    bad[[2, 5]] = [np.nan, np.inf]
+    s.previous = bad
+    expect = start if held else np.clip(META.rest_pose, s.lower, s.upper)
+    assert META.rest_pose[2] < s.lower[2] and META.rest_pose[5] < s.lower[5]
+    assert s.previous[2] == expect[2] and s.previous[5] == expect[5] and s.previous[0] == 0.25
+    assert s.counts["nonfinite"] == 2 and s.ticks_clamped["nonfinite"] == 1
