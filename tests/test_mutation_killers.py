@@ -537,3 +537,56 @@ def test_a_non_finite_joint_of_a_new_reference_keeps_the_old_one_inside_the_limi
     assert META.rest_pose[2] < s.lower[2] and META.rest_pose[5] < s.lower[5]
     assert s.previous[2] == expect[2] and s.previous[5] == expect[5] and s.previous[0] == 0.25
     assert s.counts["nonfinite"] == 2 and s.ticks_clamped["nonfinite"] == 1
+
+
+# -- selection: the cost pass's search (allowed points kept by the avoid mask, costs reused; 2026-12-24) --
+def test_the_avoid_mask_is_read_as_it_is_now_and_avoiding_every_gait_avoids_none():
+    """Mutations of `_allowed_points`: its memo read when the mask's contents changed (`==` made `!=`), the
+    "some but not all avoided" test (`and`/`or`, `not` dropped), the coordinates (`[:, 0]`/`[:, 1]`)."""
+    lib = _unit_lib([(0.0, 0.0), (0.0, 0.5), (-1.0, 1.0)])
+    sel = Selector(lib, tie_tolerance=0.0, hysteresis=0.0)
+    sel.avoid = np.zeros(3, dtype=bool)
+    assert sel.select(0.0, 0.0).index == 0
+    sel.avoid[0] = True  # in place, as the tip guard does: the next search reads it
+    s = sel.select(0.0, 0.0)
+    assert s.index == 1 and s.distance == 0.5
+    sel.avoid[:] = True  # every gait avoided: none is
+    assert sel.select(0.0, 0.0).index == 0
+    sel.avoid[:] = [False, True, False]
+    s = sel.select(1.0, -1.0)  # normalised (0, 1): p2, on it
+    assert s.index == 2 and s.distance == 0.0
+    s = sel.select(0.4, 0.0)  # normalised (0.5, 0.4): p0 0.4 away, p2 about 0.78, p1 avoided
+    assert s.index == 0 and s.distance == pytest.approx(0.4)
+    sel.avoid = None
+    assert sel.select(0.4, 0.0).index == 1
+
+
+def _spread_lib(rows) -> PrimitiveLibrary:
+    """Gaits with exact costs: no spread, so the cost is the distance plus the fall rate."""
+    from dyretkit.library import Spread
+
+    return PrimitiveLibrary("u", "0.0.1", [
+        Primitive(f"p{i}", _prim(i, t, s).params, t, s, f, f - 10, "complex", spread=Spread(4, fall, 0.0, 0.0))
+        for i, (t, s, f, fall) in enumerate(rows)], dict(UNIT))
+
+
+def test_cost_hysteresis_keeps_the_current_on_an_exact_tie_and_from_outside_the_candidates():
+    """Mutations of `_by_cost`: `<=` made `<` against the hysteresis; the current gait looked up among the
+    candidates when it is not one (`in`/`not in`); the distance returned for a kept gait (its cost, the
+    best's distance); `cost()` giving the distance."""
+    # two gaits 0.25 from the middle, the second the fitter: a tie the current keeps with no hysteresis
+    sel = Selector(_spread_lib([(0.0, 0.25, 1.0, 0.0), (0.0, 0.75, 2.0, 0.0)]), tie_tolerance=0.0,
+                   hysteresis=0.0, reliability_margin=0.0)
+    assert sel.select(0.25, 0.0).index == 0
+    s = sel.select(0.5, 0.0)
+    assert s.index == 0 and s.distance == 0.25
+    # the current gait farther than the reliability margin: not a candidate, kept by the hysteresis
+    sel = Selector(_spread_lib([(0.0, 0.0, 1.0, 0.1), (0.0, 0.5, 1.0, 0.05)]), hysteresis=1.0,
+                   reliability_margin=0.0)
+    assert sel.select(0.0, 0.0).index == 0
+    s = sel.select(0.5, 0.0)
+    assert s.index == 0 and s.distance == 0.5  # its distance, not its cost (0.6)
+    assert float(sel.cost(0, sel.normalise(0.0, 0.5))) == 0.6
+    sel.avoid = np.array([True, False])  # an avoided current is not kept
+    s = sel.select(0.5, 0.0)
+    assert s.index == 1 and s.distance == 0.0  # its distance, not its cost (0.05)
