@@ -590,3 +590,15 @@ def test_cost_hysteresis_keeps_the_current_on_an_exact_tie_and_from_outside_the_
     sel.avoid = np.array([True, False])  # an avoided current is not kept
     s = sel.select(0.5, 0.0)
     assert s.index == 1 and s.distance == 0.0  # its distance, not its cost (0.05)
+
+
+@pytest.mark.parametrize("reference", [False, True])
+def test_a_setpoint_of_the_wrong_length_is_refused_not_cut_short(reference):
+    """Mutation: the clamping loops' `zip(..., strict=True)` made lax, which would send the first 11 joints
+    of an 11-joint setpoint and leave the twelfth without one."""
+    s = SafetyLayer(PERIOD, META)
+    if reference:
+        s.reset_reference(_mid())
+    for short in (np.zeros(META.njoints - 1), [0.0] * (META.njoints - 1)):
+        with pytest.raises(ValueError):
+            s.filter(short)
