@@ -602,3 +602,34 @@ def test_a_setpoint_of_the_wrong_length_is_refused_not_cut_short(reference):
     for short in (np.zeros(META.njoints - 1), [0.0] * (META.njoints - 1)):
         with pytest.raises(ValueError):
             s.filter(short)
+
+
+def test_a_target_given_as_any_sequence_is_picked_as_its_float64_array():
+    """Mutations of `select_normalised`'s fast read (`tolist()` of a 1-D float64 array, `float()` of each
+    element otherwise): its gate's `and`s made `or`, `is` made `is not`, `float(None)`; a list, a tuple and
+    a float32 array are read as the same target."""
+    lib = _unit_lib([(0.0, 0.0), (0.0, 0.5), (-1.0, 1.0)])
+    want = Selector(lib).select_normalised(np.array([0.5, 0.375]))
+    assert want.index == 1 and want.distance == 0.125
+    for z in ([0.5, 0.375], (0.5, 0.375), np.array([0.5, 0.375], dtype=np.float32)):
+        got = Selector(lib).select_normalised(z)
+        assert (got.index, got.distance, got.saturated) == (want.index, want.distance, want.saturated)
+
+
+def test_a_turn_beyond_the_box_is_clipped_to_its_upper_edge():
+    """Mutation: the memo key's clip of the turn rate at 2.0 instead of 1.0 (measured from the unclipped
+    target); the speed's edge is `test_a_target_below_the_box...`'s and the reach tests'."""
+    lib = _unit_lib([(1.0, 0.5), (-1.0, 0.5)])
+    s = Selector(lib).select(0.5, 3.0)  # normalised turn 2: clipped to 1, on p0
+    assert s.index == 0 and s.distance == 0.0 and s.saturated
+
+
+def test_when_every_gait_is_avoided_the_current_keeps_its_hysteresis():
+    """Mutation: `_allowed`'s "unless every gait is avoided" dropped, so with every gait avoided the current
+    one loses the hysteresis it has when none is."""
+    lib = _unit_lib([(0.0, 0.4), (0.0, 0.6)])
+    sel = Selector(lib, tie_tolerance=0.0, hysteresis=0.05)
+    assert sel.select(0.4, 0.0).index == 0
+    sel.avoid = np.ones(2, dtype=bool)
+    assert sel.select(0.52, 0.0).index == 0  # p1 0.04 nearer: within the hysteresis
+    assert sel.select(0.6, 0.0).index == 1
