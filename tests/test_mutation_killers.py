@@ -633,3 +633,18 @@ def test_when_every_gait_is_avoided_the_current_keeps_its_hysteresis():
     sel.avoid = np.ones(2, dtype=bool)
     assert sel.select(0.52, 0.0).index == 0  # p1 0.04 nearer: within the hysteresis
     assert sel.select(0.6, 0.0).index == 1
+
+
+@pytest.mark.parametrize("k", [1, 2, 8])
+def test_the_k_nearest_are_the_k_nearest_for_any_k(k):
+    """Mutation: `np.argpartition(d2, k - 2)` for `k - 1`, which keeps only the k-1 nearest in place and
+    takes the k-th from anywhere: with k = 1 on a library of a few hundred gaits (numpy's introselect; on
+    small arrays and for k >= 2 its partition happens to leave the k-th in place too)."""
+    rng = np.random.default_rng(4)
+    pts = [(float(t), float(s)) for t, s in zip(rng.uniform(-1, 1, 400), rng.uniform(0, 1, 400), strict=True)]
+    sel = Selector(_unit_lib(pts), neighbours=k)
+    for z in rng.uniform(0, 1, (50, 2)):
+        dist, idx = sel.nearest(z)
+        d = np.hypot(*(sel.points - z).T)
+        assert idx.tolist() == np.argsort(d, kind="stable")[:k].tolist()
+        np.testing.assert_allclose(dist, d[idx], rtol=0, atol=1e-15)
