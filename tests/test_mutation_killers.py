@@ -648,3 +648,16 @@ def test_the_k_nearest_are_the_k_nearest_for_any_k(k):
         d = np.hypot(*(sel.points - z).T)
         assert idx.tolist() == np.argsort(d, kind="stable")[:k].tolist()
         np.testing.assert_allclose(dist, d[idx], rtol=0, atol=1e-15)
+
+
+def test_a_gaits_spread_is_its_two_stds_normalised_by_each_axis():
+    """Mutations of the spread's normalisation (`/ width` made `* width`, one axis twice) and of the
+    weights' defaults (1.0): turn std 0.8 rad/s of a 2 rad/s range, speed std 0.3 of 1 m/s -> hypot 0.5."""
+    from dyretkit.library import Spread
+
+    lib = PrimitiveLibrary("u", "0.0.1", [Primitive("p0", _prim(0, 0.0, 0.5).params, 0.0, 0.5, 1.0, -9.0,
+                                                    "complex", spread=Spread(4, 0.25, 0.3, 0.8))], dict(UNIT))
+    sel = Selector(lib)
+    assert sel.spread is not None and sel.fall_rate is not None
+    assert sel.spread[0] == pytest.approx(0.5) and sel.fall_rate[0] == 0.25
+    assert float(sel.cost(0, np.array([0.5, 0.5]))) == pytest.approx(0.75)
