@@ -661,3 +661,14 @@ def test_a_gaits_spread_is_its_two_stds_normalised_by_each_axis():
     assert sel.spread is not None and sel.fall_rate is not None
     assert sel.spread[0] == pytest.approx(0.5) and sel.fall_rate[0] == 0.25
     assert float(sel.cost(0, np.array([0.5, 0.5]))) == pytest.approx(0.75)
+
+
+def test_clamp_events_name_the_joints_without_a_reference_too():
+    """Mutation: the joint-limit clamp of the first setpoint (no reference yet) recording `None` for the
+    joint's index: the counts stay right, the event's joint names do not."""
+    events = []
+    s = SafetyLayer(PERIOD, META, on_event=lambda kind, data: events.append(data))
+    q = _mid()
+    q[6] = META.lower[6] - 1.0
+    s.filter(q.tolist())
+    assert events == [{"kind": "joint_limit", "joints": [META.joints[6]]}]
