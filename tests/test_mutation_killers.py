@@ -6,6 +6,8 @@ mutation run (mutmut) executes them once per mutant of the safety layer, the sel
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -470,3 +472,203 @@ def test_hysteresis_keeps_the_current_on_an_exact_tie():
     assert sel.select(0.25, 0.0).index == 0
     assert sel.select(0.5, 0.0).index == 0  # both 0.25 away; the fitter p1 does not take over
     assert Selector(lib, tie_tolerance=0.0, hysteresis=0.0).select(0.5, 0.0).index == 1  # fresh: fitness
+
+
+# -- safety layer: the plain-float fast path and the `previous` property (the cost pass, 2026-12-24) ------
+def test_the_reference_read_back_is_the_layers_own_and_follows_every_change():
+    """Mutations: the cached array kept across a tick or a new reference (`_previous_array = None` made
+    another value), the array left writable, `None` read back as an array of None."""
+    s = SafetyLayer(PERIOD, META)
+    assert s.previous is None
+    first = s.filter(_mid())
+    ref = s.previous
+    assert ref.tobytes() == first.tobytes() and s.previous is ref  # made once, kept while nothing changes
+    with pytest.raises(ValueError, match="read-only"):
+        ref[0] = 99.0
+    second = s.filter((_mid() + 0.001).tolist())  # the plain-float path moves the reference too
+    assert s.previous.tobytes() == second.tobytes() != first.tobytes()
+    s.previous = META.rest_pose  # the setter moves it
+    assert s.previous.tobytes() == META.rest_pose.tobytes()
+    s.reset_reference(None)
+    assert s.previous is None
+
+
+def test_integers_are_filtered_as_floats_through_either_path():
+    """Mutations of the fast path's gate (`type(...) is list`, `== _FLOAT`, their `and`s): a list of ints or
+    an integer array would be clamped as ints and come out as an integer setpoint; and the setter's
+    `dtype=np.float64`: an integer reference would read back as ints. Every joint of the model can be 0."""
+    assert np.all(META.lower < 0.0) and np.all(META.upper > 0.0)
+    for setpoint in ([0] * META.njoints, np.zeros(META.njoints, dtype=np.int64)):
+        s = SafetyLayer(PERIOD, META)
+        out = s.filter(setpoint)
+        assert out.dtype == np.float64 and s.previous.dtype == np.float64
+        assert out.tobytes() == np.zeros(META.njoints).tobytes()
+    s = SafetyLayer(PERIOD, META)
+    s.previous = np.zeros(META.njoints, dtype=np.int64)
+    assert s.previous.dtype == np.float64 and s.previous.tobytes() == np.zeros(META.njoints).tobytes()
+
+
+def test_a_list_of_plain_floats_with_a_nan_holds_the_reference_or_rest():
+    """Mutations of the fast path's non-finite branch (`None if finite` turned round, the held values)."""
+    s = SafetyLayer(PERIOD, META)
+    q = _mid().tolist()
+    q[2], q[9] = float("nan"), float("-inf")
+    out = s.filter(q)  # no reference: rest
+    assert out[2] == META.rest_pose[2] and out[9] == META.rest_pose[9]
+    assert math.isnan(q[2])  # the caller's list is not written
+    s.reset_reference(_mid() + 0.01)
+    out = s.filter(q)
+    assert out[2] == _mid()[2] + 0.01 and out[9] == _mid()[9] + 0.01
+    assert s.counts["nonfinite"] == 4 and s.ticks_clamped["nonfinite"] == 2
+
+
+@pytest.mark.parametrize("held", [False, True])
+def test_a_non_finite_joint_of_a_new_reference_keeps_the_old_one_inside_the_limits(held):
+    """Mutations of the setter's non-finite branch: the count, the held reference (`is not None`), the clip
+    into the (margin-narrowed) limits. With a 0.5 rad margin the rest pose's -1.2 rad joints are outside."""
+    s = SafetyLayer(PERIOD, META, limit_margin_rad=0.5)
+    start = np.clip(META.rest_pose + 0.01, s.lower, s.upper)
+    if held:
+        s.previous = start
+    bad = np.full(META.njoints, 0.25)
+    bad[[2, 5]] = [np.nan, np.inf]
+    s.previous = bad
+    expect = start if held else np.clip(META.rest_pose, s.lower, s.upper)
+    assert META.rest_pose[2] < s.lower[2] and META.rest_pose[5] < s.lower[5]
+    assert s.previous[2] == expect[2] and s.previous[5] == expect[5] and s.previous[0] == 0.25
+    assert s.counts["nonfinite"] == 2 and s.ticks_clamped["nonfinite"] == 1
+
+
+# -- selection: the cost pass's search (allowed points kept by the avoid mask, costs reused; 2026-12-24) --
+def test_the_avoid_mask_is_read_as_it_is_now_and_avoiding_every_gait_avoids_none():
+    """Mutations of `_allowed_points`: its memo read when the mask's contents changed (`==` made `!=`), the
+    "some but not all avoided" test (`and`/`or`, `not` dropped), the coordinates (`[:, 0]`/`[:, 1]`)."""
+    lib = _unit_lib([(0.0, 0.0), (0.0, 0.5), (-1.0, 1.0)])
+    sel = Selector(lib, tie_tolerance=0.0, hysteresis=0.0)
+    sel.avoid = np.zeros(3, dtype=bool)
+    assert sel.select(0.0, 0.0).index == 0
+    sel.avoid[0] = True  # in place, as the tip guard does: the next search reads it
+    s = sel.select(0.0, 0.0)
+    assert s.index == 1 and s.distance == 0.5
+    sel.avoid[:] = True  # every gait avoided: none is
+    assert sel.select(0.0, 0.0).index == 0
+    sel.avoid[:] = [False, True, False]
+    s = sel.select(1.0, -1.0)  # normalised (0, 1): p2, on it
+    assert s.index == 2 and s.distance == 0.0
+    s = sel.select(0.4, 0.0)  # normalised (0.5, 0.4): p0 0.4 away, p2 about 0.78, p1 avoided
+    assert s.index == 0 and s.distance == pytest.approx(0.4)
+    sel.avoid = None
+    assert sel.select(0.4, 0.0).index == 1
+
+
+def _spread_lib(rows) -> PrimitiveLibrary:
+    """Gaits with exact costs: no spread, so the cost is the distance plus the fall rate."""
+    from dyretkit.library import Spread
+
+    return PrimitiveLibrary("u", "0.0.1", [
+        Primitive(f"p{i}", _prim(i, t, s).params, t, s, f, f - 10, "complex", spread=Spread(4, fall, 0.0, 0.0))
+        for i, (t, s, f, fall) in enumerate(rows)], dict(UNIT))
+
+
+def test_cost_hysteresis_keeps_the_current_on_an_exact_tie_and_from_outside_the_candidates():
+    """Mutations of `_by_cost`: `<=` made `<` against the hysteresis; the current gait looked up among the
+    candidates when it is not one (`in`/`not in`); the distance returned for a kept gait (its cost, the
+    best's distance); `cost()` giving the distance."""
+    # two gaits 0.25 from the middle, the second the fitter: a tie the current keeps with no hysteresis
+    sel = Selector(_spread_lib([(0.0, 0.25, 1.0, 0.0), (0.0, 0.75, 2.0, 0.0)]), tie_tolerance=0.0,
+                   hysteresis=0.0, reliability_margin=0.0)
+    assert sel.select(0.25, 0.0).index == 0
+    s = sel.select(0.5, 0.0)
+    assert s.index == 0 and s.distance == 0.25
+    # the current gait farther than the reliability margin: not a candidate, kept by the hysteresis
+    sel = Selector(_spread_lib([(0.0, 0.0, 1.0, 0.1), (0.0, 0.5, 1.0, 0.05)]), hysteresis=1.0,
+                   reliability_margin=0.0)
+    assert sel.select(0.0, 0.0).index == 0
+    s = sel.select(0.5, 0.0)
+    assert s.index == 0 and s.distance == 0.5  # its distance, not its cost (0.6)
+    assert float(sel.cost(0, sel.normalise(0.0, 0.5))) == 0.6
+    sel.avoid = np.array([True, False])  # an avoided current is not kept
+    s = sel.select(0.5, 0.0)
+    assert s.index == 1 and s.distance == 0.0  # its distance, not its cost (0.05)
+
+
+@pytest.mark.parametrize("reference", [False, True])
+def test_a_setpoint_of_the_wrong_length_is_refused_not_cut_short(reference):
+    """Mutation: the clamping loops' `zip(..., strict=True)` made lax, which would send the first 11 joints
+    of an 11-joint setpoint and leave the twelfth without one."""
+    s = SafetyLayer(PERIOD, META)
+    if reference:
+        s.reset_reference(_mid())
+    for short in (np.zeros(META.njoints - 1), [0.0] * (META.njoints - 1)):
+        with pytest.raises(ValueError):
+            s.filter(short)
+
+
+def test_a_target_given_as_any_sequence_is_picked_as_its_float64_array():
+    """Mutations of `select_normalised`'s fast read (`tolist()` of a 1-D float64 array, `float()` of each
+    element otherwise): its gate's `and`s made `or`, `is` made `is not`, `float(None)`; a list, a tuple and
+    a float32 array are read as the same target."""
+    lib = _unit_lib([(0.0, 0.0), (0.0, 0.5), (-1.0, 1.0)])
+    want = Selector(lib).select_normalised(np.array([0.5, 0.375]))
+    assert want.index == 1 and want.distance == 0.125
+    for z in ([0.5, 0.375], (0.5, 0.375), np.array([0.5, 0.375], dtype=np.float32)):
+        got = Selector(lib).select_normalised(z)
+        assert (got.index, got.distance, got.saturated) == (want.index, want.distance, want.saturated)
+
+
+def test_a_turn_beyond_the_box_is_clipped_to_its_upper_edge():
+    """Mutation: the memo key's clip of the turn rate at 2.0 instead of 1.0 (measured from the unclipped
+    target); the speed's edge is `test_a_target_below_the_box...`'s and the reach tests'."""
+    lib = _unit_lib([(1.0, 0.5), (-1.0, 0.5)])
+    s = Selector(lib).select(0.5, 3.0)  # normalised turn 2: clipped to 1, on p0
+    assert s.index == 0 and s.distance == 0.0 and s.saturated
+
+
+def test_when_every_gait_is_avoided_the_current_keeps_its_hysteresis():
+    """Mutation: `_allowed`'s "unless every gait is avoided" dropped, so with every gait avoided the current
+    one loses the hysteresis it has when none is."""
+    lib = _unit_lib([(0.0, 0.4), (0.0, 0.6)])
+    sel = Selector(lib, tie_tolerance=0.0, hysteresis=0.05)
+    assert sel.select(0.4, 0.0).index == 0
+    sel.avoid = np.ones(2, dtype=bool)
+    assert sel.select(0.52, 0.0).index == 0  # p1 0.04 nearer: within the hysteresis
+    assert sel.select(0.6, 0.0).index == 1
+
+
+@pytest.mark.parametrize("k", [1, 2, 8])
+def test_the_k_nearest_are_the_k_nearest_for_any_k(k):
+    """Mutation: `np.argpartition(d2, k - 2)` for `k - 1`, which keeps only the k-1 nearest in place and
+    takes the k-th from anywhere: with k = 1 on a library of a few hundred gaits (numpy's introselect; on
+    small arrays and for k >= 2 its partition happens to leave the k-th in place too)."""
+    rng = np.random.default_rng(4)
+    pts = [(float(t), float(s)) for t, s in zip(rng.uniform(-1, 1, 400), rng.uniform(0, 1, 400), strict=True)]
+    sel = Selector(_unit_lib(pts), neighbours=k)
+    for z in rng.uniform(0, 1, (50, 2)):
+        dist, idx = sel.nearest(z)
+        d = np.hypot(*(sel.points - z).T)
+        assert idx.tolist() == np.argsort(d, kind="stable")[:k].tolist()
+        np.testing.assert_allclose(dist, d[idx], rtol=0, atol=1e-15)
+
+
+def test_a_gaits_spread_is_its_two_stds_normalised_by_each_axis():
+    """Mutations of the spread's normalisation (`/ width` made `* width`, one axis twice) and of the
+    weights' defaults (1.0): turn std 0.8 rad/s of a 2 rad/s range, speed std 0.3 of 1 m/s -> hypot 0.5."""
+    from dyretkit.library import Spread
+
+    lib = PrimitiveLibrary("u", "0.0.1", [Primitive("p0", _prim(0, 0.0, 0.5).params, 0.0, 0.5, 1.0, -9.0,
+                                                    "complex", spread=Spread(4, 0.25, 0.3, 0.8))], dict(UNIT))
+    sel = Selector(lib)
+    assert sel.spread is not None and sel.fall_rate is not None
+    assert sel.spread[0] == pytest.approx(0.5) and sel.fall_rate[0] == 0.25
+    assert float(sel.cost(0, np.array([0.5, 0.5]))) == pytest.approx(0.75)
+
+
+def test_clamp_events_name_the_joints_without_a_reference_too():
+    """Mutation: the joint-limit clamp of the first setpoint (no reference yet) recording `None` for the
+    joint's index: the counts stay right, the event's joint names do not."""
+    events = []
+    s = SafetyLayer(PERIOD, META, on_event=lambda kind, data: events.append(data))
+    q = _mid()
+    q[6] = META.lower[6] - 1.0
+    s.filter(q.tolist())
+    assert events == [{"kind": "joint_limit", "joints": [META.joints[6]]}]
