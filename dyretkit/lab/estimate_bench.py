@@ -24,6 +24,7 @@ import numpy as np
 
 COMMANDS = ((0.06, 0.0), (0.05, 0.15), (0.05, -0.15))
 TARGETS = {"speed_median": 0.005, "speed_p90": 0.01, "yaw_rate_median": 0.01, "yaw_rate_p90": 0.03}
+MAX_SECONDS = 3600.0  # per command: an hour of simulation is far past any figure this benchmark reports
 
 
 PUSH_AT_S, PUSH_S, PUSH_NM = 4.0, 0.3, 25.0  # a roll torque on the chassis that tips the robot over
@@ -255,6 +256,9 @@ def cmd_bench_estimate(args: argparse.Namespace) -> int:
     from dyretkit.lab.scenario import shipped_scenarios
     from dyretkit.library.loader import default_library_dir, load_library
 
+    if not (math.isfinite(args.seconds) and 0.0 < args.seconds <= MAX_SECONDS):  # a stage may not use cliargs
+        raise UserError(f"--seconds: must be a positive number of seconds up to {MAX_SECONDS:g}, got {args.seconds}")
+
     names = ["nominal", *shipped_scenarios()] if args.scenarios is None else [
         s.strip() for s in args.scenarios.split(",") if s.strip()]
     known = {"nominal", *shipped_scenarios()}
@@ -272,12 +276,10 @@ def cmd_bench_estimate(args: argparse.Namespace) -> int:
 
 def register_bench(bench_subparsers) -> None:
     """`dyret bench estimate`."""
-    from dyretkit.cliargs import duration_s
-
     p = bench_subparsers.add_parser("estimate", help="the state estimate against simulator truth (issue 25)")
     p.add_argument("--library", metavar="PATH", default=None, help="library (default: the shipped one)")
     p.add_argument("--scenarios", default=None, help="comma-separated (default: nominal and every shipped one)")
-    p.add_argument("--seconds", type=duration_s, default=20.0, help="simulated seconds per command (3 commands)")
+    p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per command (3 commands)")
     p.add_argument("--seed", type=int, default=2,
                    help="the loopback IMU model's seed (tuned on 1, reported on 2); run k of a scenario uses seed + k")
     p.add_argument("--png", default=None, help="write estimate vs truth over time of the first run here")
