@@ -10,9 +10,11 @@ numpy vs scikit-learn (`--gp`)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import time
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -20,6 +22,7 @@ from dyretkit.errors import UserError
 from dyretkit.lab.truth_state import STATES
 
 RATES = (100.0, 500.0, 1000.0)
+WALK = ((0.05, 0.0), (0.05, 0.3), (0.1, -0.3))  # the benchmark's commands (speed, turn rate), a third each
 
 
 def _library(path: str | None):
@@ -121,10 +124,10 @@ def runtime_clock():
     return runtime_module.time.perf_counter_ns
 
 
-def bench_runtime(library=None, seconds: float = 6.0, rates=RATES, adapt_rates=(100.0,),
-                  cpu: bool = False) -> list[dict]:
-    """`cpu`: time the tick with the thread's CPU clock instead of the wall clock, so a machine shared
-    with other jobs reports what a tick costs rather than how long it was preempted."""
+@contextlib.contextmanager
+def _tick_clock(cpu: bool) -> Iterator[None]:
+    """With `cpu`, the runtime's tick timed on the thread's CPU clock instead of the wall clock for the block,
+    so a machine shared with other jobs reports what a tick costs rather than how long it was preempted."""
     import types
 
     import dyretkit.runtime.runtime as runtime_module
@@ -132,9 +135,16 @@ def bench_runtime(library=None, seconds: float = 6.0, rates=RATES, adapt_rates=(
     if cpu:  # the runtime reads only time.perf_counter_ns: give it the thread's CPU clock under that name
         runtime_module.time = types.SimpleNamespace(perf_counter_ns=time.thread_time_ns)  # type: ignore[assignment]
     try:
-        return _bench(library, seconds, rates, adapt_rates)
+        yield
     finally:
         runtime_module.time = time
+
+
+def bench_runtime(library=None, seconds: float = 6.0, rates=RATES, adapt_rates=(100.0,),
+                  cpu: bool = False) -> list[dict]:
+    """`cpu`: the tick on the thread's CPU clock (`_tick_clock`)."""
+    with _tick_clock(cpu):
+        return _bench(library, seconds, rates, adapt_rates)
 
 
 def _bench(library, seconds: float, rates, adapt_rates) -> list[dict]:
@@ -148,7 +158,7 @@ def _bench(library, seconds: float, rates, adapt_rates) -> list[dict]:
     for rate, adapt in [(r, False) for r in rates] + [(r, True) for r in adapt_rates]:
         rt = Runtime(lib, LoopbackBus(control_period_s=1.0 / rate), RuntimeConfig(rate_hz=rate, adapt=adapt))
         with rt:
-            cmds = [(0.05, 0.0), (0.05, 0.3), (0.1, -0.3)]
+            cmds = WALK
             # adaptation learns once per steady gait cycle: walk long enough for a few dozen updates
             n = int((max(seconds, 30.0) if adapt else seconds) * rate)
             rt.loop.stats.compute_ns.clear()
@@ -190,9 +200,7 @@ def bench_runtime_can(library=None, seconds: float = 6.0, startup_s: float = 3.0
     import os
     import subprocess
     import sys
-    import types
 
-    import dyretkit.runtime.runtime as runtime_module
     from dyretkit.bus.registry import can_bus
     from dyretkit.procutil import stop_process
     from dyretkit.runtime import Runtime, RuntimeConfig
@@ -202,34 +210,33 @@ def bench_runtime_can(library=None, seconds: float = 6.0, startup_s: float = 3.0
     emulator = subprocess.Popen([sys.executable, "-m", "dyretkit.cli", "can", "emulator", "-i", "udp_multicast",
                                  "-c", group, "--physics", "--duration", f"{seconds + startup_s + 30:g}"],
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    runtime_module.time = types.SimpleNamespace(perf_counter_ns=time.thread_time_ns)  # type: ignore[assignment]
     try:
-        time.sleep(startup_s)  # the emulator's interpreter, MuJoCo and its first announcement
-        if emulator.poll() is not None:
-            raise UserError(f"bench runtime --can: the firmware emulator exited ({emulator.returncode}) "
-                            "before the runtime connected")
-        rt = Runtime(lib, can_bus(interface="udp_multicast", channel=group), RuntimeConfig())
-        with rt:
-            from dyretkit.runtime.state import State
+        with _tick_clock(True):
+            time.sleep(startup_s)  # the emulator's interpreter, MuJoCo and its first announcement
+            if emulator.poll() is not None:
+                raise UserError(f"bench runtime --can: the firmware emulator exited ({emulator.returncode}) "
+                                "before the runtime connected")
+            rt = Runtime(lib, can_bus(interface="udp_multicast", channel=group), RuntimeConfig())
+            with rt:
+                from dyretkit.runtime.state import State
 
-            rt.command(0.05, 0.0)
-            for _ in range(30):  # arming, levelling and the ramp from rest first: the walk is what is timed
-                if rt.state == State.WALKING:
-                    break
-                rt.spin(0.5)
-            rt.loop.stats.compute_ns.clear()
-            in_tick = _timed_estimator(rt)
-            try:
-                for s, w in ((0.05, 0.0), (0.05, 0.3), (0.1, -0.3)):
-                    rt.command(s, w)
-                    rt.spin(seconds / 3.0)
-            finally:
-                _untime_estimator(rt)
-            state = rt.state.value
-            c = np.array(rt.loop.stats.compute_ns or [0], dtype=np.float64) / 1e3
-            e = np.array(in_tick or [0], dtype=np.float64) / 1e3
+                rt.command(*WALK[0])
+                for _ in range(30):  # arming, levelling and the ramp from rest first: the walk is what is timed
+                    if rt.state == State.WALKING:
+                        break
+                    rt.spin(0.5)
+                rt.loop.stats.compute_ns.clear()
+                in_tick = _timed_estimator(rt)
+                try:
+                    for s, w in WALK:
+                        rt.command(s, w)
+                        rt.spin(seconds / 3.0)
+                finally:
+                    _untime_estimator(rt)
+                state = rt.state.value
+                c = np.array(rt.loop.stats.compute_ns or [0], dtype=np.float64) / 1e3
+                e = np.array(in_tick or [0], dtype=np.float64) / 1e3
     finally:
-        runtime_module.time = time
         stop_process(emulator)
     return {"rate_hz": 100.0, "budget_us": 1e4, "ticks": len(in_tick), "state": state,
             "emulator_pid": emulator.pid, "runtime_pid": os.getpid(),

@@ -24,7 +24,6 @@ import numpy as np
 
 COMMANDS = ((0.06, 0.0), (0.05, 0.15), (0.05, -0.15))
 TARGETS = {"speed_median": 0.005, "speed_p90": 0.01, "yaw_rate_median": 0.01, "yaw_rate_p90": 0.03}
-MAX_SECONDS = 3600.0  # per command: an hour of simulation is far past any figure this benchmark reports
 
 
 PUSH_AT_S, PUSH_S, PUSH_NM = 4.0, 0.3, 25.0  # a roll torque on the chassis that tips the robot over
@@ -255,9 +254,10 @@ def cmd_bench_estimate(args: argparse.Namespace) -> int:
     from dyretkit.errors import UserError
     from dyretkit.lab.scenario import shipped_scenarios
     from dyretkit.library.loader import default_library_dir, load_library
+    from dyretkit.runtime.script import MAX_VALUE  # cliargs.duration_s's bound (a stage may not use cliargs)
 
-    if not (math.isfinite(args.seconds) and 0.0 < args.seconds <= MAX_SECONDS):  # a stage may not use cliargs
-        raise UserError(f"--seconds: must be a positive number of seconds up to {MAX_SECONDS:g}, got {args.seconds}")
+    if not (math.isfinite(args.seconds) and 0.0 < args.seconds <= MAX_VALUE):
+        raise UserError(f"--seconds: must be a positive number of seconds up to {MAX_VALUE:g}, got {args.seconds}")
 
     names = ["nominal", *shipped_scenarios()] if args.scenarios is None else [
         s.strip() for s in args.scenarios.split(",") if s.strip()]
