@@ -62,11 +62,7 @@ class SafetyLayer:
         ref = np.array(value, dtype=np.float64).reshape(-1)
         if len(ref) != len(self._limits):  # refused here, not at the next tick's clamps (the loop's fault)
             raise ValueError(f"a rate-limit reference of {len(ref)} joints, not {len(self._limits)}")
-        bad = ~np.isfinite(ref)
-        if bad.any():
-            self._count("nonfinite", bad)
-            held = np.array(self._previous) if self._previous is not None else self.meta.rest_pose
-            ref[bad] = np.clip(held, self.lower, self.upper)[bad]
+        self._hold_nonfinite(ref)
         self._previous = ref.tolist()
         self._previous_array = None
 
@@ -74,6 +70,18 @@ class SafetyLayer:
         """Rate-limit the next setpoint against `pose` (the measured pose when nothing was sent yet)."""
         self.previous = None if pose is None else np.clip(np.asarray(pose, dtype=np.float64),
                                                           self.lower, self.upper)
+
+    def _hold_nonfinite(self, q: np.ndarray) -> bool:
+        """Each non-finite joint of `q` (changed in place) keeps the reference it had, the rest pose if there
+        is none, inside the joint limits: a NaN carried on would make every later step from it NaN. One rule
+        for a setpoint and for a new reference, so both count it alike. True if a joint was replaced."""
+        bad = ~np.isfinite(q)
+        if not bad.any():
+            return False
+        self._count("nonfinite", bad)
+        held = np.array(self._previous) if self._previous is not None else self.meta.rest_pose
+        q[bad] = np.clip(held, self.lower, self.upper)[bad]
+        return True
 
     def _count(self, kind: str, mask: np.ndarray) -> None:
         self._clamped(kind, np.flatnonzero(mask).tolist())
@@ -99,11 +107,7 @@ class SafetyLayer:
             finite = math.isfinite(sum(ql))
         if not finite:  # a NaN or inf somewhere (or finite values summing past the range)
             assert q is not None
-            prev = self.previous
-            bad = ~np.isfinite(q)
-            if bad.any():
-                self._count("nonfinite", bad)
-                q[bad] = prev[bad] if prev is not None else self.meta.rest_pose[bad]
+            if self._hold_nonfinite(q):
                 ql = q.tolist()
         # np.clip's definition, np.minimum(np.maximum(q, lower), upper), on finite floats: np.maximum(a, b) is
         # a if a > b else b, np.minimum(a, b) a if a < b else b (signed zeros included; no NaN gets here); then
