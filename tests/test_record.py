@@ -225,7 +225,7 @@ def test_log_without_body_pose_shows_the_model_posed_from_measured_joints(tmp_pa
 def test_replay_rejects_what_is_not_a_log(tmp_path, capsys):
     bad = tmp_path / "notes.mcap"
     bad.write_text("not a log")
-    with pytest.raises(UserError, match="not an MCAP file"):
+    with pytest.raises(UserError, match="not an MCAP file, nor a ROS 1 bag"):  # replay reads both
         replay(bad, rrd=tmp_path / "x.rrd", progress=False)
     assert dyret_main(["replay", str(tmp_path / "missing.mcap")]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -89,7 +89,7 @@ class LogReader:
         with open(self.path, "rb") as fh:
             head = fh.read(8)
             if head[:5] != b"\x89MCAP":
-                raise UserError(f"{self.path}: not an MCAP file")
+                raise UserError(f"{self.path}: not an MCAP file, nor a ROS 1 bag (it starts with neither magic)")
             fh.seek(0)
             reader = _ValidOpcodes(fh, skip_magic=False, validate_crcs=True)  # a flipped chunk ends the read
             records = reader.records
