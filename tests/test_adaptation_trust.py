@@ -10,6 +10,7 @@ import json
 import os
 import re
 import select
+import signal
 import subprocess
 import sys
 import time
@@ -85,12 +86,16 @@ def _wait_for_line(p: subprocess.Popen, words: str, timeout_s: float) -> str:
 def test_a_second_run_on_the_same_file_is_refused_in_one_line_and_the_first_keeps_its_learning(lib, tmp_path):
     """Two real processes. Both exited 0 and the file kept the last writer's samples (issue 24, break 4):
     the second is now refused at once, exit 2, one line, and the first run's learning is saved whole.
-    Once the first has ended the file is free, and a third run adds to it."""
+    Once the first has ended the file is free, and a third run adds to it. The first is stopped by SIGTERM,
+    as a launcher stops it (it used to die without a ramp and save nothing): it ramps to rest, saves, exits
+    130 with one line saying so. Its script is long, so however slowly the second starts, the first is
+    still running then."""
     f = tmp_path / "robot.json"
-    first = _cli("run", "--adapt", "--realtime", "--speed", "0.05", "--duration", "20", "--quiet",
+    first = _cli("run", "--adapt", "--realtime", "--speed", "0.05", "--duration", "600", "--quiet",
                  "--adaptation", str(f))
     try:
         _wait_for_line(first, "levelled after", 120)  # it is running: it took the file before the bus opened
+        walking_from = time.monotonic()
         second = subprocess.run([sys.executable, "-m", "dyretkit.cli", *_run_args(f)], cwd=ROOT, text=True,
                                 capture_output=True, timeout=120)
         assert first.poll() is None, "the first run ended before the second was tried: the test proves nothing"
@@ -99,12 +104,17 @@ def test_a_second_run_on_the_same_file_is_refused_in_one_line_and_the_first_keep
         assert err == (f"dyret: error: {f}: adaptation file is in use by another process "
                        f"(lock {tmp_path / '.robot.json.lock'})")
         assert not f.exists()  # the refused run wrote nothing
+        time.sleep(max(0.0, 20.0 - (time.monotonic() - walking_from)))  # 20 s of walking to learn from
+        first.send_signal(signal.SIGTERM)
         out, rest = first.communicate(timeout=120)
     finally:
         if first.poll() is None:
             first.kill()
             first.wait()
-    assert first.returncode == 0, rest
+    assert first.returncode == 130, rest
+    assert re.search(rf"^dyret: interrupted by SIGTERM at [0-9.]+ s: ramped to rest and disarmed, learning saved "
+                     rf"to {re.escape(str(f))}$", rest, re.M), rest
+    assert "Traceback" not in rest
     a = _fresh(lib)
     a.load(f)
     learned = int(a.gp.count.sum())
@@ -115,6 +125,35 @@ def test_a_second_run_on_the_same_file_is_refused_in_one_line_and_the_first_keep
     b = _fresh(lib)
     b.load(f)
     assert int(b.gp.count.sum()) > learned  # merged into what the first learned, nothing lost
+
+
+def test_ctrl_c_ends_the_run_ramped_to_rest_with_its_learning_saved(lib, tmp_path, capsys):
+    """Ctrl-C during `dyret run` (lockstep here, in this process) ends the script, not the process: the run
+    ramps to rest, saves what it learned and says so, exit 130. It used to unwind from wherever the signal
+    landed and save nothing."""
+    import threading
+
+    f = tmp_path / "robot.json"
+    default = signal.getsignal(signal.SIGINT)
+
+    def ctrl_c() -> None:
+        deadline = time.monotonic() + 120
+        while signal.getsignal(signal.SIGINT) is default and time.monotonic() < deadline:
+            time.sleep(0.01)  # until the run holds the signal (the bus is open by then)
+        time.sleep(1.0)  # some walking
+        os.kill(os.getpid(), signal.SIGINT)
+
+    threading.Thread(target=ctrl_c, daemon=True).start()
+    rc = main(["run", "--adapt", "--adaptation", str(f), "--speed", "0.05", "--duration", "3600", "--quiet"])
+    out, err = capsys.readouterr()
+    assert rc == 130, err
+    assert signal.getsignal(signal.SIGINT) is default  # given back
+    m = re.search(r"^dyret: interrupted by SIGINT at ([0-9.]+) s: ramped to rest and disarmed, learning saved to (.+)$",
+                  err, re.M)
+    assert m and m.group(2) == str(f), err
+    assert float(m.group(1)) < 3600 and "final state:" in out  # the report, of the part that ran
+    a = _fresh(lib)
+    a.load(f)  # a whole file, checksum and all
 
 
 def test_the_lock_is_one_per_file_whatever_name_reaches_it_and_is_freed_by_unlock(lib, tmp_path):

@@ -28,7 +28,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add `dyret run`."""
     p = subparsers.add_parser("run", help="walk a primitive library: loopback (MuJoCo) or CAN",
                               description="Select primitives for speed/turn-rate commands and stream their "
-                                          "setpoints through the safety layer to a bus; report tracking.")
+                                          "setpoints through the safety layer to a bus; report tracking. Ctrl-C or "
+                                          "SIGTERM ends the script early: ramp to rest, learning saved, exit 130.")
     add_runtime_options(p)
     p.set_defaults(func=run_command)
 
@@ -301,6 +302,41 @@ def run_command(args: argparse.Namespace) -> int:
             adaptation.unlock()
 
 
+class _OperatorStop:
+    """SIGINT or SIGTERM during `dyret run` ends the script early instead of unwinding it: the robot ramps to
+    rest and disarms as at a script's end, then the learning is saved and the report printed, exit 130. An
+    exception thrown wherever the main thread happened to be (Python's default) could land inside an
+    adaptation update and leave it half made, so an interrupted run used to save nothing, and SIGTERM (a
+    launcher stopping the run) killed the process without a ramp. A second signal interrupts at once (the
+    runtime's close still disarms). Only the main thread can hold signal handlers; elsewhere this is inert."""
+
+    def __init__(self) -> None:
+        self.signal: str | None = None
+        self._old: dict = {}
+
+    def __enter__(self) -> _OperatorStop:
+        import signal
+        import threading
+
+        def on_signal(signum: int, _frame) -> None:
+            if self.signal is not None:
+                raise KeyboardInterrupt
+            self.signal = signal.Signals(signum).name
+
+        if threading.current_thread() is threading.main_thread():
+            self._old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+    def is_set(self) -> bool:
+        return self.signal is not None
+
+
 def _run(args: argparse.Namespace, library, cfg: RuntimeConfig, script, adaptation) -> int:
     """`run_command` once the adaptation file (if any) is this run's."""
     from tqdm import tqdm
@@ -317,14 +353,16 @@ def _run(args: argparse.Namespace, library, cfg: RuntimeConfig, script, adaptati
     bar = tqdm(total=int(round(script.end * cfg.rate_hz)), unit="tick", disable=args.quiet or None,
                file=sys.stderr, desc="dyret run")
     close_error = None
+    operator = _OperatorStop()
     try:
         def notice(m: str) -> None:
             tqdm.write(f"dyret: {m}", file=sys.stderr)
 
         recorder = _recorder(args, library, bus, cfg, notice=notice)
         try:
-            report = play(library, bus, script, cfg, recorder=recorder, progress=bar, on_notice=notice,
-                          adaptation=adaptation)
+            with operator as stop:
+                report = play(library, bus, script, cfg, recorder=recorder, progress=bar, on_notice=notice,
+                              adaptation=adaptation, stop=stop.is_set)
         finally:
             try:
                 recorder.close()
@@ -333,13 +371,19 @@ def _run(args: argparse.Namespace, library, cfg: RuntimeConfig, script, adaptati
     finally:
         bar.close()
     if args.adaptation is not None:
-        adaptation.save(args.adaptation, robot=args.scenario or "")  # atomic; only after a finished run
+        adaptation.save(args.adaptation, robot=args.scenario or "")  # atomic; after the ramp to rest
         report["adaptation"]["file"] = args.adaptation
     if args.json:
         print(json.dumps(json_report(report), indent=1))
     else:
         print(format_text(report))
-    return _exit_status(report, getattr(args, "run_dir", None), close_error)
+    status = _exit_status(report, getattr(args, "run_dir", None), close_error)
+    if operator.signal is not None:
+        saved = f", learning saved to {args.adaptation}" if args.adaptation is not None else ""
+        print(f"dyret: interrupted by {operator.signal} at {report['duration_s']:.2f} s: ramped to rest and "
+              f"disarmed{saved}", file=sys.stderr)
+        return status or 130
+    return status
 
 
 def _exit_status(report: dict, log: Path | None, close_error: str | None) -> int:

@@ -270,7 +270,8 @@ class Runtime:
 
     # -- driving the loop ----------------------------------------------------------------------------
     def spin(self, duration_s: float, before: Callable[[float], None] | None = None,
-             progress: Any = None, end_on_latch: bool = False) -> int:
+             progress: Any = None, end_on_latch: bool = False,
+             stop: Callable[[], bool] | None = None) -> int:
         """Run the control loop for `duration_s` (simulated in lockstep, wall-clock otherwise).
 
         Without `before`, the command in force when the spin starts is held for its whole length: the
@@ -279,7 +280,9 @@ class Runtime:
         controller and the timeout applies. If `before` raises, the robot ramps to rest, disarms and
         latches a fault, and then the exception is raised here. With `end_on_latch` the spin ends as soon as
         a fault or an e-stop has latched and the robot is disarmed (a script has nothing left to do: `dyret
-        run` on a bus whose firmware never answers stopped after 100 ms, then ticked out its duration)."""
+        run` on a bus whose firmware never answers stopped after 100 ms, then ticked out its duration).
+        `stop()` true ends the spin early, the robot still armed (an operator's Ctrl-C): leaving the `with`
+        block then ramps it to rest as at the end of a script, so what it learned is whole and can be saved."""
         n = int(round(duration_s * self.cfg.rate_hz))
         failed: list[Exception] = []
         if before is None:
@@ -302,6 +305,8 @@ class Runtime:
                         self._software_fault(f"the command callback raised {describe(exc)}")
 
         def until() -> bool:
+            if stop is not None and not failed and stop():
+                return True
             return (bool(failed) or end_on_latch and self.sm.latched) and not self.sm.armed
 
         done = self.loop.run(n, before=step, until=until, progress=GuardedProgress(progress))
@@ -861,9 +866,10 @@ def _leg_extensions(library: PrimitiveLibrary) -> tuple[float, float]:
 def play(library: PrimitiveLibrary, bus: Bus, script: Script, config: RuntimeConfig | None = None,
          recorder: RecorderLike | None = None, progress: Any = None,
          on_notice: Callable[[str], None] | None = None, adaptation: Adaptation | None = None,
-         prepare: Callable[[Runtime], None] | None = None) -> dict:
+         prepare: Callable[[Runtime], None] | None = None, stop: Callable[[], bool] | None = None) -> dict:
     """Walk `script` (dyretkit.runtime.script.Script) on `bus`; the report of the run. What `dyret run` does.
-    `prepare(runtime)` runs before the bus opens (a lab harness scoring the run on the simulator's truth)."""
+    `prepare(runtime)` runs before the bus opens (a lab harness scoring the run on the simulator's truth);
+    `stop()` true ends the script early, ramped to rest like its end (`Runtime.spin`)."""
     rt = Runtime(library, bus, config, recorder=recorder, on_notice=on_notice, adaptation=adaptation)
     if prepare is not None:
         prepare(rt)
@@ -872,7 +878,7 @@ def play(library: PrimitiveLibrary, bus: Bus, script: Script, config: RuntimeCon
             s = script.at(t)
             rt.command(s.speed, s.turn_rate, s.label)
 
-        rt.spin(script.end, before=before, progress=progress, end_on_latch=True)
+        rt.spin(script.end, before=before, progress=progress, end_on_latch=True, stop=stop)
         report = rt.report()
     if rt.sm.latched and not report["final_reason"]:  # the stop in close() faulted: the report says so
         report.update(final_state=rt.sm.state.value, final_reason=rt.sm.reason)
