@@ -6,8 +6,12 @@ does not change what this checks, while a change of the production filter's form
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+
 import numpy as np
 
+from dyretkit.estimate.contact import _LOGIT, LIFT_M, LIFT_SCALE_M, LOAD_N, LOAD_SCALE_N
 from dyretkit.estimate.leg_filter import NF, H, LegFilter, N
 
 _Q_FLAT = np.array([0, 1, N, N + 1] + [(2 + i) * (N + 1) for i in range(NF)])
@@ -51,3 +55,26 @@ class ReferenceLegFilter(LegFilter):
         x[:, 2] = xb[1, :, 2]
         self.x = x.tolist()
         self.P = P
+
+
+# -- contact: the rule of `dyretkit.estimate.contact.probabilities` in its three steps ---------------------------
+def _clip(v: float) -> float:
+    return -_LOGIT if v < -_LOGIT else (_LOGIT if v > _LOGIT else v)
+
+
+def load_logit(loads: Sequence[float]) -> list[float]:
+    """log-odds of contact given the load along the body's z, per foot, bounded."""
+    return [_clip((float(v) - LOAD_N) * (1.0 / LOAD_SCALE_N)) for v in loads]
+
+
+def phase_logit(commanded_feet_z: Sequence[float]) -> list[float]:
+    """log-odds of contact given the commanded foot height in the body frame, per foot, bounded."""
+    lowest = float(min(commanded_feet_z))
+    return [_clip((LIFT_M - (float(z) - lowest)) * (1.0 / LIFT_SCALE_M)) for z in commanded_feet_z]
+
+
+def fuse(load: Sequence[float], phase: Sequence[float] | None) -> list[float]:
+    """The two as independent evidence on an even prior (their log-odds add), kept within FLOOR of 0 and 1;
+    without a setpoint the load alone."""
+    x = list(load) if phase is None else [_clip(a + b) for a, b in zip(load, phase, strict=True)]
+    return [1.0 / (1.0 + math.exp(-v)) for v in x]

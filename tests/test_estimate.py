@@ -523,7 +523,9 @@ def test_an_estimates_log_fields_are_its_own_ticks_when_read_later():
 def test_the_fused_contact_probabilities_are_the_three_steps():
     """`contact.probabilities` (one loop) is `fuse(load_logit, phase_logit)` bit for bit: random loads and
     commanded heights, with and without a setpoint, NaN, infinite and clipped values included."""
-    from dyretkit.estimate.contact import fuse, load_logit, phase_logit, probabilities
+    from estimate_reference import fuse, load_logit, phase_logit
+
+    from dyretkit.estimate.contact import probabilities
 
     rng = np.random.default_rng(14)
     special = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1e300, 3.0]

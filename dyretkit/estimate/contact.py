@@ -22,37 +22,16 @@ FLOOR = 0.02  # no evidence is ever certain: probabilities stay in [FLOOR, 1 - F
 
 
 _LOGIT = math.log((1.0 - FLOOR) / FLOOR)  # the evidence of one source is bounded by FLOOR
-_INV_LOAD_SCALE, _INV_LIFT_SCALE = 1.0 / LOAD_SCALE_N, 1.0 / LIFT_SCALE_M  # `load_logit`'s and `phase_logit`'s
-
-
-def _clip(v: float) -> float:
-    return -_LOGIT if v < -_LOGIT else (_LOGIT if v > _LOGIT else v)
-
-
-# Per foot, in plain floats: four numbers a tick, where numpy's per-call overhead is most of the cost.
-
-def load_logit(loads: Sequence[float]) -> list[float]:
-    """log-odds of contact given the load along the body's z, per foot, bounded."""
-    return [_clip((float(v) - LOAD_N) * (1.0 / LOAD_SCALE_N)) for v in loads]
-
-
-def phase_logit(commanded_feet_z: Sequence[float]) -> list[float]:
-    """log-odds of contact given the commanded foot height in the body frame, per foot, bounded."""
-    lowest = float(min(commanded_feet_z))
-    return [_clip((LIFT_M - (float(z) - lowest)) * (1.0 / LIFT_SCALE_M)) for z in commanded_feet_z]
-
-
-def fuse(load: Sequence[float], phase: Sequence[float] | None) -> list[float]:
-    """The two as independent evidence on an even prior (their log-odds add), kept within FLOOR of 0 and 1.
-    Without a setpoint (none sent yet) the load alone."""
-    x = list(load) if phase is None else [_clip(a + b) for a, b in zip(load, phase, strict=True)]
-    return [1.0 / (1.0 + math.exp(-v)) for v in x]
+_INV_LOAD_SCALE, _INV_LIFT_SCALE = 1.0 / LOAD_SCALE_N, 1.0 / LIFT_SCALE_M
 
 
 def probabilities(loads: Sequence[float], commanded_feet_z: Sequence[float] | None) -> list[float]:
-    """`fuse(load_logit(loads), phase_logit(commanded_feet_z))` (the load alone without a setpoint) in one
-    loop: the same operations in the same order, so the same probabilities bit for bit (the estimator's
-    tick, where each comprehension and call costs more than its arithmetic)."""
+    """Per foot, the probability it is on the ground. Each source's log-odds is a logistic in its evidence
+    (load above LOAD_N over LOAD_SCALE_N; commanded lift below LIFT_M over LIFT_SCALE_M), bounded by FLOOR;
+    the two add as independent evidence on an even prior, bounded again (the load alone without a
+    setpoint). Written out in plain floats, one loop: four numbers a tick, where numpy's per-call overhead
+    and each comprehension would cost more than the arithmetic (tests/estimate_reference.py holds the same
+    rule in three steps, the oracle this is checked against bit for bit)."""
     lim = _LOGIT
     exp = math.exp
     out = []
