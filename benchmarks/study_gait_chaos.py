@@ -91,12 +91,12 @@ def section(states: np.ndarray) -> np.ndarray:
 def walk(model, params: np.ndarray, starts: np.ndarray, seconds: float):
     """Roll every start out under the gait's setpoints, a cycle at a time. Returns (per-cycle states at
     each cycle's end, (runs, cycles, nstate), NaN after a fall; per-cycle means of height, roll, pitch;
-    the fall time of each run, inf if none)."""
+    the fall time of each run, inf if none; the heading at the fall, NaN if none)."""
     import mujoco
     from mujoco import rollout
 
     from dyretkit.gait.spline import setpoints
-    from dyretkit.robot.fall import fallen
+    from dyretkit.robot.fall import fallen, yaw_of
     from dyretkit.robot.urdf import quat_to_rpy
 
     period = float(params[4, 0])
@@ -109,6 +109,7 @@ def walk(model, params: np.ndarray, starts: np.ndarray, seconds: float):
     ends = np.full((n, ncycles, starts.shape[1]), np.nan)
     means = np.full((n, ncycles, 3), np.nan)
     fall = np.full(n, np.inf)
+    heading = np.full(n, np.nan)
     active = np.arange(n)
     for k in range(ncycles):
         if not active.size:
@@ -124,9 +125,11 @@ def walk(model, params: np.ndarray, starts: np.ndarray, seconds: float):
         ends[active, k] = st[:, -1]
         state[active] = st[:, -1]
         fell = down.any(axis=1)
-        fall[active[fell]] = (k * per + down[fell].argmax(axis=1) + 1) * dt
+        at = down[fell].argmax(axis=1)
+        fall[active[fell]] = (k * per + at + 1) * dt
+        heading[active[fell]] = yaw_of(quat[fell, at])
         active = active[~fell]
-    return ends, means, fall
+    return ends, means, fall, heading
 
 
 def with_cone(cone: str) -> None:
@@ -160,10 +163,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=40.0)
     ap.add_argument("--eps", type=float, default=1e-6, help="heading difference between starts (rad)")
     ap.add_argument("--runs", type=int, default=16)
+    ap.add_argument("--spread", type=float, default=0.0,
+                    help="survival: start headings spread evenly over this many rad instead of --eps apart")
     a = ap.parse_args(args)
     model, params, state0 = _setup(a.gait, a.scenario, a.cone, a.library)
     if a.what == "cycles":
-        _, means, fall = walk(model, params, state0[None], a.seconds)
+        _, means, fall, _ = walk(model, params, state0[None], a.seconds)
         print("cycle  height_m  roll_rad  pitch_rad")
         for k, (z, r, p) in enumerate(means[0]):
             if np.isfinite(z):
@@ -171,7 +176,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"fall at {fall[0]:.3f} s")
     elif a.what == "divergence":
         starts = np.stack([turned(state0, 0.0), turned(state0, a.eps)])
-        ends, _, fall = walk(model, params, starts, a.seconds)
+        ends, _, fall, _ = walk(model, params, starts, a.seconds)
         sec = section(ends)
         ret = np.linalg.norm(sec[0, 1:] - sec[0, :-1], axis=-1)
         print(f"falls at {fall[0]:.3f} s and {fall[1]:.3f} s (heading {a.eps:g} rad apart)")
@@ -183,11 +188,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             rp = np.abs(sec[0, k, 1:3] - sec[1, k, 1:3]).max()
             print(f"{k + 1:5d}  {d:.3e}  {ret[k - 1] if k else float('nan'):.3e}  {rp:.3e}")
     else:
-        starts = np.stack([turned(state0, i * a.eps) for i in range(a.runs)])
-        _, _, fall = walk(model, params, starts, a.seconds)
-        fell = np.sort(fall[np.isfinite(fall)])
+        step = a.spread / a.runs if a.spread else a.eps
+        starts = np.stack([turned(state0, i * step) for i in range(a.runs)])
+        _, _, fall, heading = walk(model, params, starts, a.seconds)
+        order = np.argsort(fall)
+        fell = [i for i in order if np.isfinite(fall[i])]
         print(f"{a.gait} on {a.scenario} (cone {a.cone or 'model'}): {len(fell)} of {a.runs} fell in {a.seconds:g} s;"
-              f" fall times {', '.join(f'{t:.1f}' for t in fell) or 'none'}")
+              f" fall times {', '.join(f'{fall[i]:.1f}' for i in fell) or 'none'}")
+        if fell:  # the square pyramid repeats every quarter turn: where in it each fall came
+            quarter = np.sort(np.mod(heading[fell], math.pi / 2))
+            print(f"heading at the fall, modulo a quarter turn (rad): {', '.join(f'{h:.2f}' for h in quarter)}")
     return 0
 
 

@@ -29,7 +29,7 @@ def _apart(study, cone: str | None, headings: tuple[float, ...], seconds: float 
     """How far (max over the heading-free section) each walk from `headings[1:]` is from the one from
     `headings[0]` after `seconds`."""
     model, params, state0 = study._setup("p0066", "payload", cone, LIB)
-    ends, _, fall = study.walk(model, params, np.stack([study.turned(state0, y) for y in headings]), seconds)
+    ends, _, fall, _ = study.walk(model, params, np.stack([study.turned(state0, y) for y in headings]), seconds)
     assert not np.isfinite(fall).any()
     sec = study.section(ends[:, -1])
     return [float(np.abs(sec[i] - sec[0]).max()) for i in range(1, len(headings))]
