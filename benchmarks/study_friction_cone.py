@@ -1,26 +1,30 @@
-"""Does a gait's walk settle on a limit cycle, or wander? The measurements of decision 0026.
+"""Does a gait walk the same from every heading? The measurements of decision 0026.
 
-docs/decisions/0026-the-payload-fall-is-chaos-not-windup.md rests on these numbers. p0066 (3.0.0) walks
+docs/decisions/0026-the-payload-fall-is-the-friction-pyramid.md rests on these numbers. p0066 (3.0.0) walks
 the payload robot stably for ~30 s from rest, open loop, and then topples. Nothing runs but the physics and
-the gait's setpoints, so whatever accumulates is in the mechanical state. Three measurements, on the
-evaluator's model and controls (`mujoco.rollout`, whole gait cycles):
+the gait's setpoints, so whatever accumulates is in the mechanical state. It is the heading: the model's
+pyramidal friction cone grips less along the world's diagonals than along its axes, and a turning gait
+sweeps them. Three measurements, on the evaluator's model and controls (`mujoco.rollout`, whole gait
+cycles), each on the model's cone or `--cone elliptic` (the exact, round one):
 
-- `cycles`: the per-cycle means (height, roll, pitch, foot heights in the body frame) over the walk: a
-  drift shows as a trend;
+- `cycles`: the per-cycle means (height, roll, pitch) over the walk: a drift shows as a trend;
 - `divergence`: two walks whose starts differ by `--eps` rad of heading (physically nothing): the
   distance between their per-cycle states (the Poincaré section at the cycle's start, heading and
-  position factored out) grows geometrically on a chaotic walk and shrinks on a stable limit cycle;
-- `survival`: `--runs` walks from starts `--eps` apart in heading, each up to `--seconds`: when each
-  falls. On a chaotic walk the fall time is a random first passage, not a fixed time.
+  position factored out), and each walk's return distance from one cycle to the next;
+- `survival`: `--runs` walks from start headings `--eps` apart (or spread evenly over `--spread` rad),
+  each up to `--seconds`: when each falls, and at what heading modulo a quarter turn (the pyramid's
+  period).
 
-    python benchmarks/study_gait_chaos.py survival --gait p0066 --scenario payload [--cone elliptic]
+    python benchmarks/study_friction_cone.py survival --gait p0066 --scenario payload [--cone elliptic]
 
 and `cone CONE dyret-command...` runs a `dyret` command in this process with the model's friction cone
 replaced (the experiment of the decision: what the remedy would do to a runtime benchmark), e.g.:
 
-    python benchmarks/study_gait_chaos.py cone elliptic bench adaptation --scenarios payload --modes closed --timelines 7,8,9 --seed 22 --state estimate
+    python benchmarks/study_friction_cone.py cone elliptic bench adaptation --scenarios payload --modes closed --timelines 7,8,9 --seed 22 --state estimate
 
-About 1 s of wall time per 5 s walked per run on one core (`survival` with 16 runs of 60 s: ~3 minutes).
+or a study script the same way (`cone elliptic benchmarks/study_long_walks.py --scenarios payload`).
+
+About 70 s walked per second of CPU (`survival` with 24 runs of 60 s: ~20 s on one core).
 """
 
 from __future__ import annotations
@@ -153,6 +157,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             print("error: cone: expected pyramidal|elliptic and a dyret command", file=sys.stderr)
             return 2
         with_cone(args[1])
+        if args[2].endswith(".py"):  # a study script, run as its own main in this process
+            import runpy
+
+            sys.argv = args[2:]
+            try:
+                runpy.run_path(args[2], run_name="__main__")
+            except SystemExit as done:
+                return int(done.code or 0)
+            return 0
         return dyret(args[2:])
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("what", choices=["cycles", "divergence", "survival"])

@@ -1,4 +1,4 @@
-"""benchmarks/study_gait_chaos.py (docs/decisions/0026): the payload robot's fall on p0066 is the heading
+"""benchmarks/study_friction_cone.py (docs/decisions/0026): the payload robot's fall on p0066 is the heading
 the turning gait accumulates meeting the model's square friction pyramid. On the model's pyramidal cone a
 walk is the same from headings a quarter turn apart and not from others; on an elliptic cone it is the
 same from any heading. Real MuJoCo rollouts of one gait, about 2 s in all."""
@@ -18,7 +18,7 @@ LIB = str(ROOT / "primitives" / "dyret-default" / "3.0.0")
 
 @pytest.fixture(scope="module")
 def study():
-    spec = importlib.util.spec_from_file_location("study_gait_chaos", ROOT / "benchmarks" / "study_gait_chaos.py")
+    spec = importlib.util.spec_from_file_location("study_friction_cone", ROOT / "benchmarks" / "study_friction_cone.py")
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
