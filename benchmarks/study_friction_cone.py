@@ -13,7 +13,9 @@ cycles), each on the model's cone or `--cone elliptic` (the exact, round one):
   position factored out), and each walk's return distance from one cycle to the next;
 - `survival`: `--runs` walks from start headings `--eps` apart (or spread evenly over `--spread` rad),
   each up to `--seconds`: when each falls, and at what heading modulo a quarter turn (the pyramid's
-  period).
+  period);
+- `labels`: every gait of `--library` walked as its labels were (the library's evaluation, nominal robot,
+  10 s) on the model's cone and then on the elliptic one: how far the switch moves the labels.
 
     python benchmarks/study_friction_cone.py survival --gait p0066 --scenario payload [--cone elliptic]
 
@@ -146,6 +148,32 @@ def with_cone(cone: str) -> None:
     build_model().opt.cone = getattr(mujoco.mjtCone, f"mjCONE_{cone.upper()}")
 
 
+def _labels(library: str) -> int:
+    """The library's gaits walked 10 s on the nominal robot on each cone, against their labels. The second
+    walk switches this process's models to the elliptic cone (`with_cone`), so it comes last."""
+    import dataclasses
+
+    from dyretkit.evaluate.evaluator import evaluate_params
+    from dyretkit.library.loader import load_library
+
+    lib = load_library(library)
+    cfg = dataclasses.replace(lib.evaluation_config(), duration_s=10.0)
+    params = np.stack([p.params for p in lib.primitives])
+    label = {"speed": np.array([p.speed for p in lib.primitives]),
+             "turn_rate": np.array([p.turn_rate for p in lib.primitives])}
+    pyramid = evaluate_params(params, cfg)
+    with_cone("elliptic")
+    round_ = evaluate_params(params, cfg)
+    for k, unit in (("speed", "m/s"), ("turn_rate", "rad/s")):
+        a, b = getattr(pyramid, k), getattr(round_, k)
+        print(f"{k} ({unit}): model's cone - label: mean |.| {np.abs(a - label[k]).mean():.4f}, max"
+              f" {np.abs(a - label[k]).max():.4f}; elliptic - model's: mean {np.abs(b - a).mean():.4f}, max"
+              f" {np.abs(b - a).max():.4f}; the labels' spread over gaits {label[k].std():.4f}")
+    print(f"fell in 10 s: {int(pyramid.fallen.sum())} on the model's cone, {int(round_.fallen.sum())} elliptic,"
+          f" of {len(params)}")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     import sys
 
@@ -168,7 +196,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         return dyret(args[2:])
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=["cycles", "divergence", "survival"])
+    ap.add_argument("what", choices=["cycles", "divergence", "survival", "labels"])
     ap.add_argument("--gait", default="p0066")
     ap.add_argument("--scenario", default="payload")
     ap.add_argument("--library", default="primitives/dyret-default/3.0.0")
@@ -179,6 +207,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--spread", type=float, default=0.0,
                     help="survival: start headings spread evenly over this many rad instead of --eps apart")
     a = ap.parse_args(args)
+    if a.what == "labels":
+        return _labels(a.library)
     model, params, state0 = _setup(a.gait, a.scenario, a.cone, a.library)
     if a.what == "cycles":
         _, means, fall, _ = walk(model, params, state0[None], a.seconds)
