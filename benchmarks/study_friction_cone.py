@@ -139,13 +139,22 @@ def walk(model, params: np.ndarray, starts: np.ndarray, seconds: float):
 
 
 def with_cone(cone: str) -> None:
-    """Every model this process builds from here on has `cone` as its friction cone: the cached nominal
-    model (build_model) is changed in place, and the varied ones copy it. A study's switch, not the model."""
+    """Every model this process builds has `cone` as its friction cone from here on, whatever its leg
+    lengths: each built model (cached by build_model) is changed as it is handed out, and the varied ones
+    copy it. A study's switch, not the model."""
     import mujoco
 
-    from dyretkit.robot.build import build_model
+    from dyretkit.robot import build
 
-    build_model().opt.cone = getattr(mujoco.mjtCone, f"mjCONE_{cone.upper()}")
+    value = getattr(mujoco.mjtCone, f"mjCONE_{cone.upper()}")
+    built = build._build_cached
+
+    def switched(*args, **kwargs):
+        model = built(*args, **kwargs)
+        model.opt.cone = value
+        return model
+
+    build._build_cached = switched  # type: ignore[assignment]
 
 
 def _labels(library: str) -> int:
