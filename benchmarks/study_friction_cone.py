@@ -73,7 +73,7 @@ def turned(state0: np.ndarray, yaw: float) -> np.ndarray:
 
 
 def section(states: np.ndarray) -> np.ndarray:
-    """(..., nstate) -> (..., 30): the state with position and heading factored out (a free body on a flat
+    """(..., nstate) -> (..., 33): the state with position and heading factored out (a free body on a flat
     floor walks the same from any of them): height, roll, pitch, the joints, the body-frame velocities."""
     from dyretkit.robot.urdf import quat_to_rpy
 
