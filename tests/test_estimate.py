@@ -11,7 +11,7 @@ from estimate_helpers import GyroBias, biased_bus, tapped
 
 from dyretkit.bus.loopback import LoopbackBus
 from dyretkit.estimate import Estimator
-from dyretkit.estimate.imu_check import LOST_S, STALE_S, ImuCheck
+from dyretkit.estimate.imu_check import LOST_S, REASONS, STALE_S, ImuCheck
 from dyretkit.estimate.leg_filter import NONE, H, LegFilter, N
 from dyretkit.library.loader import default_library_dir, load_library
 from dyretkit.robot.imu_noise import XSENS_MTI30, ImuNoise
@@ -176,6 +176,30 @@ def test_each_kind_of_bad_imu_sample_is_refused_and_counted(bad, reason):
     assert kinds.count("imu_invalid") == (0 if reason in ("repeated", "missing") else 1)
     assert kinds.count("imu_stale") == 1 and kinds.count("imu_lost") == 1
     assert chk.lost(t) and chk.counts[reason] > 20
+
+
+def test_stale_and_lost_are_counted_once_per_gap_with_the_age_and_reason_they_were_declared_at():
+    """Stale is *older than* STALE_S and lost *older than* LOST_S (at exactly the limit, not yet); each is
+    counted and logged once per gap, with the age (rounded to 0.1 ms) and the reason of the sample that
+    found it; a good sample ends the gap, and the next gap counts again."""
+    events: list = []
+    chk = ImuCheck(lambda k, i: events.append((k, i)))
+    stale_ns, lost_ns = round(STALE_S * 1e9), round(LOST_S * 1e9)
+    for gap, (start, bad, reason) in enumerate(((0, None, "missing"), (10**9, _imu(10**9 + 1, w=(np.nan, 0, 0)),
+                                                                            "not_finite"))):
+        assert chk.accept(start, _imu(start + 1)) is not None
+        events.clear()
+        assert chk.accept(start + stale_ns, bad) is None and not [k for k, _ in events if k != "imu_invalid"]
+        chk.accept(start + stale_ns + 123_456, bad)  # 0.050123456 s old
+        assert [e for e in events if e[0] == "imu_stale"] == [("imu_stale", {"age_s": 0.0501, "reason": reason})]
+        assert chk.counts["stale"] == gap + 1
+        assert not chk.lost(start + lost_ns) and chk.lost(start + lost_ns + 1)
+        assert chk.accept(start + lost_ns, bad) is None and chk.counts["lost"] == gap
+        chk.accept(start + lost_ns + 987_654, bad)  # 0.250987654 s old
+        assert [e for e in events if e[0] == "imu_lost"] == [("imu_lost", {"age_s": 0.251, "reason": reason})]
+        chk.accept(start + lost_ns + 10**7, bad)
+        assert chk.counts["stale"] == gap + 1 and chk.counts["lost"] == gap + 1  # once per gap
+    assert set(chk.counts) <= set(REASONS)
 
 
 def test_the_estimate_grows_uncertain_without_the_imu_and_says_it_is_not_valid():
