@@ -278,15 +278,19 @@ def test_booleans_strings_and_huge_integers_are_refused_as_commands():
 
 
 def test_rate_limits_hold_across_rearm():
+    """The servos' targets: from the pose they hold after the e-stop (where the legs were, decision 0025),
+    not from the last setpoint sent, which led a swinging leg by up to 14 steps of the limit."""
     bus = SpyLoopback()
     rt = Runtime(library(), bus, RuntimeConfig())
     with rt:
         _walk(rt)
         rt.estop()
+        targets = [bus.robot.data.ctrl.copy()]  # what the servos hold
         rt.rearm()
-        n = len(bus.sent)
-        rt.spin(1.5)
-        steps = np.abs(np.diff(np.array(bus.sent[n - 1:]), axis=0))
+        for _ in range(150):
+            rt.step()
+            targets.append(bus.robot.data.ctrl.copy())
+        steps = np.abs(np.diff(np.array(targets), axis=0))
         assert np.all(steps <= STEP + TOL), (steps / STEP).max()
         assert rt.state == State.STANDING
 

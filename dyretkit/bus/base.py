@@ -81,13 +81,14 @@ class Bus(ABC):
         return None
 
     def estop(self) -> None:
-        """Tell the robot side to stop now (latched on that side too). Default: nothing to tell."""
+        """Tell the robot side to stop now (latched on that side too): the servos freeze at the pose measured
+        as they stop, and a repeated e-stop keeps that hold (docs/decisions/0025). Default: nothing to tell."""
 
     def arm(self) -> None:
         """Tell the robot side that setpoints may be followed (after an explicit re-arm)."""
 
     def disarm(self) -> None:
-        """Tell the robot side to stop following setpoints and hold/damp."""
+        """Tell the robot side to stop following setpoints and hold the pose measured as it stops."""
 
     @abstractmethod
     def health(self) -> BusHealth:

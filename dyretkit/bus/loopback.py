@@ -10,6 +10,11 @@ drift, at the unit's rate, seeded), and still, unlike a real robot, the body's t
 - real time: every `send` advances the simulation to the monotonic clock (whole physics steps since
   `open`). No physics thread: if the sender stalls, the servos hold their last target for the stall and
   the physics catches up on the next send, which is what a real servo does when setpoints stop.
+
+E-stop and disarm freeze the servos at the pose measured when they stopped following, as the firmware's
+hold does (docs/can-protocol.md, "Hold"; `can.emulator`), not at the last target: a gait's target can
+run 0.6 rad ahead of a swinging leg, and a servo left to reach it after an e-stop keeps moving the robot
+(and toppled it, frozen mid-stride: docs/decisions/0025). A stop repeated while stopped keeps that hold.
 """
 
 from __future__ import annotations
@@ -95,7 +100,7 @@ class LoopbackBus(Bus):
     def _step(self, robot: SimRobot, command: JointCommand) -> None:
         self.counters["sends"] += 1
         if self._estopped or self._disarmed:
-            # the servos hold the target they had when stopped: setpoints are not followed
+            # the servos hold the pose measured when they stopped (`_hold`): setpoints are not followed
             self.counters["ignored_sends"] += 1
         else:
             robot.set_targets(command.position)
@@ -121,7 +126,15 @@ class LoopbackBus(Bus):
     def body(self) -> BodyState | None:
         return self._require_open().body_state()
 
+    def _hold(self) -> None:
+        """Freeze the servos where they are, once, as they stop following setpoints: a second stop while
+        stopped (an e-stop sent on again while latched) must not move the hold to the pose the robot has
+        sagged to since, or a stream of them lets it sink (docs/decisions/0025)."""
+        if not (self._estopped or self._disarmed) and self._open and self.robot is not None:
+            self.robot.set_targets(self.robot.joint_state().position)
+
     def estop(self) -> None:
+        self._hold()
         self._estopped = True
 
     def arm(self) -> None:
@@ -130,6 +143,7 @@ class LoopbackBus(Bus):
         self._disarmed = False
 
     def disarm(self) -> None:
+        self._hold()
         self._disarmed = True
 
     def health(self) -> BusHealth:

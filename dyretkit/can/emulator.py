@@ -96,7 +96,12 @@ class FirmwareEmulator:
         return self._pos.copy()
 
     def _enter_hold(self, state: P.FwState) -> None:
-        self.hold = self._measured()
+        """Stop following setpoints: the servos freeze at the pose measured as the hold begins. Already
+        holding (an e-stop repeated while latched, a disarm after one), the hold stays where it began:
+        taken afresh, each frame would move it to the pose the robot has sagged to since, and a stream of
+        e-stops (the host passes each one on) let the servos follow the robot down (docs/decisions/0025)."""
+        if self.state == P.FwState.ACTIVE:
+            self.hold = self._measured()
         self.state = state
         self.setpoints.drop_pending()
         self._send_heartbeat()

@@ -618,8 +618,9 @@ class Runtime:
             assert self.measured is not None
             self.gen = GaitGenerator(pose_source(self.measured, "measured"), self.gait_period_s)
             self.gen.fade_to(pose_source(self.rest, "rest"), c.ramp_s)
-            if self.safety.previous is None:  # after a rearm the rate limit holds from the last setpoint
-                self.safety.reset_reference(self.measured)
+            # from the measured pose, also after a rearm: every way out of the armed states told the bus to
+            # stop, and a stopped bus holds the pose it measured then, not the last setpoint (decision 0025)
+            self.safety.reset_reference(self.measured)
         elif action is Action.START_DEADMAN:
             self.deadman.start(self.t_ns)
         elif action is Action.FROM_MEASURED:
