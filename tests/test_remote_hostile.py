@@ -292,3 +292,26 @@ def test_zenoh_user_password_from_the_config_file_keeps_strangers_out(tmp_path):
         c.close()
         s.kill()
     assert rc == 1 and report["remote"]["estops"] == 5
+
+
+def test_the_flood_attacker_floods_for_its_seconds_after_it_has_connected():
+    """The short benchmark's 1.5 s flood counted from before the attacker's connection: at nice 19 on a
+    loaded machine the connection took longer, nothing was sent and the robot walked on (a second flake of
+    the test above). A flood of 1 ms still sends its first burst of e-stop/re-arm pairs now."""
+    from remote_inproc import robot, until
+
+    from dyretkit.remote.bench import FLOOD, _Attacker
+    from dyretkit.remote.foxglove_link import FoxgloveLink
+
+    r = robot()
+    link = FoxgloveLink(r.gate, "127.0.0.1", 0)
+    flood = _Attacker(FLOOD, f"ws://127.0.0.1:{link.port}", 0.001)
+    try:
+        flood.ready()
+        got = flood.result(60)
+        assert got["sent"] >= 20 and got["error"] is None, got
+        assert until(lambda: r.gate.estops >= 20), r.gate.counters()
+    finally:
+        flood.kill()
+        link.close()
+        r.rt.close()

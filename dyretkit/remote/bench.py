@@ -489,6 +489,9 @@ elif attack == "estop_rearm_flood":
     c = FoxgloveClient(url, headers=H(op))
     e = c.advertise("/dyret/estop", "json", "std_msgs/msg/Empty")
     r = c.advertise("/dyret/rearm", "json", "std_msgs/msg/Empty")
+    # `seconds` of flood from now: at nice 19 on a loaded machine the connection alone took longer than
+    # the 1.5 s of the short benchmark, which then flooded nothing and left the robot walking
+    t_end = time.monotonic() + seconds
     def pairs():
         global sent
         for _ in range(20):
