@@ -140,6 +140,15 @@ class AdaptConfig:
     # against 35, the nominal timelines of five tuning seeds worse or equal on each: docs/decisions/0023);
     # going back costs a fade too, and one cycle's error is no sure ranking of two gaits
     pin: bool = False
+    # the conservative switch (docs/decisions/0027): a gait already measured under the command in force is
+    # left only when the predicted gain (its predicted miss - the best's) exceeds `hysteresis` plus
+    # `switch_gate` x (the best's posterior std + the current gait's cycle-to-cycle spread / sqrt(its
+    # cycles)): one noisy cycle cannot move the choice, a consistent miss still does. The spread is the walk
+    # pool's per-gait running variance of its cycles (what the robot measured, no truth), shrunk towards
+    # `cycle_std` with the weight of two cycles, so a gait seen once or twice is not taken as steady because
+    # its cycles happened to agree. 0: off (the one-cycle rule as before)
+    switch_gate: float = 0.0
+    cycle_std: float = 0.05
 
     def validate(self) -> AdaptConfig:
         """Every field a finite, non-negative number (a flag a boolean): a config built in code gets the
@@ -232,6 +241,7 @@ class RepertoireGP:
         # (posterior mean residual from the prior mean, posterior std, the prior mean = label + offset), one
         # tuple replaced whole: a reader in another thread never pairs one prior's residual with another's mean
         self.published = (np.zeros((n, 2)), np.sqrt(self.prior_var), self.points)
+        self.spread = np.full(n, cfg.cycle_std)  # each gait's cycle-to-cycle spread (`cycle_spread`), published
         self.version = 0
         self.updates = 0
 
@@ -306,6 +316,16 @@ class RepertoireGP:
             std[:, a] = np.sqrt(np.maximum(self.prior_var[:, a] - np.sum(v * v, axis=0), 0.0))
         return mean, std
 
+    def cycle_spread(self, prior_cycles: float = 2.0) -> np.ndarray:
+        """(N,) each gait's cycle-to-cycle spread (normalised, both axes in one): the pooled cycles' sample
+        variance about their mean, shrunk towards `cycle_std` as if `prior_cycles` cycles had shown it (a
+        gait with one cycle has the prior's spread; two that agree by chance do not make it steady)."""
+        n = self.count.astype(np.float64)
+        safe = np.maximum(n, 1.0)
+        dev = np.sum(np.maximum(self.sumsq - self.sum ** 2 / safe[:, None], 0.0), axis=1)  # sum of squared deviations
+        dof = np.maximum(n - 1.0, 0.0)
+        return np.sqrt((prior_cycles * self.cfg.cycle_std ** 2 + dev) / (prior_cycles + dof))
+
     def log_likelihood(self, prior_std: np.ndarray, offset: np.ndarray) -> float:
         """log p(pooled observations | a prior): the GP's marginal likelihood of every observed gait's mean
         residual from that prior's mean (label + `offset`), with that prior's std in the kernel, both axes.
@@ -338,6 +358,7 @@ class RepertoireGP:
         with _blas_controller().limit(limits=1, user_api="blas"):
             mean, std = self.posterior()
         self.published = (mean, std, self.points + self.offset)  # a reader sees one version or the other
+        self.spread = self.cycle_spread()  # replaced whole, like the posterior
         self.version += 1
         self.updates += 1
 
@@ -604,13 +625,25 @@ class Adaptation:
             seen = self.command_errors.get(current, ())
             young = 0 < len(seen) < c.min_samples and max(seen) <= c.leave_error
             if (young or (settled is not None and settled <= c.good_enough)
-                    or cost[current] <= cost[best] + c.hysteresis):
+                    or cost[current] <= cost[best] + c.hysteresis
+                    or (settled is not None and not self._pays(gp, err, std, current, best))):
                 best = current
         outside = bool(np.any(z < 0.0) or np.any(z > 1.0))
         choice = Choice(best, float(cost[best]), pred[best].copy(),
                         outside or float(err[~far].min()) > reach_radius)
         self._cache = (key, choice)
         return choice
+
+    def _pays(self, gp: RepertoireGP, err: np.ndarray, std: np.ndarray, current: int, best: int) -> bool:
+        """The conservative switch (`switch_gate`): whether leaving the measured `current` gait for `best`
+        pays by more than what the evidence cannot tell apart, the best's posterior std and the current
+        gait's cycle spread over the root of its cycles. Always true with the gate off."""
+        c = self.cfg
+        if c.switch_gate <= 0:
+            return True
+        n = max(int(min(gp.count[current], c.max_count)), 1)
+        doubt = float(np.hypot(*std[best])) + float(gp.spread[current]) / np.sqrt(n)
+        return float(err[current] - err[best]) > c.hysteresis + c.switch_gate * doubt
 
     def select(self, selector, z: np.ndarray):
         """`choose`, as the selector's `Selection` (the runtime's one type for a pick); the selector's
