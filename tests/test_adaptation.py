@@ -132,6 +132,36 @@ def test_with_min_samples_two_one_cycle_that_misses_by_less_than_two_cells_does_
     assert a.choose(z, first, 0.1).index == first and a.gp.count[first] == 2
 
 
+def test_the_conservative_switch_leaves_a_gait_on_a_consistent_miss_not_on_one_noisy_cycle(lib):
+    """`switch_gate` (docs/decisions/0027): a measured gait is left only when the predicted gain beats the
+    best's posterior std and the gait's own cycle spread over the root of its cycles. One cycle 2.4 cells
+    slow is not enough (the spread of a gait seen once is `cycle_std`'s); the same miss twice is; a miss of
+    four cells moves the choice at once; two cycles that disagree (0 and 2.4 cells) keep the gait, where the
+    one-cycle rule leaves it on the last of them. Each gait's spread is the pooled cycles' variance, shrunk
+    towards `cycle_std`."""
+    sel = Selector(lib)
+    z = sel.normalise(0.3, 0.05)
+
+    def after(offsets, **kw):
+        a = _fresh(lib, **kw)
+        first = a.choose(z, None, 0.1).index
+        for o in offsets:
+            a.observe(first, z, a.labels[first] + np.array(o))
+        return a, first, a.choose(z, first, 0.1).index
+
+    slow, steady = [0.0, -0.12], [0.0, 0.0]
+    for cycles, stays in (([slow], True), ([slow, slow], False), ([[0.0, -0.2]], False), ([steady, slow], True)):
+        a, first, chosen = after(cycles, switch_gate=0.5)
+        assert (chosen == first) is stays, cycles
+        assert after(cycles)[2] != first  # the default (off): the one-cycle rule leaves on each
+    a, first, _ = after([steady, slow], switch_gate=0.5)
+    assert a.gp.spread[first] == pytest.approx(np.sqrt((2 * 0.05 ** 2 + 0.12 ** 2 / 2) / 3))
+    assert after([slow, slow], switch_gate=0.5)[0].gp.spread[first] == pytest.approx(np.sqrt(2 / 3) * 0.05)
+    assert after([], switch_gate=0.5)[0].gp.spread[first] == 0.05  # no cycle: the prior's
+    with pytest.raises(UserError, match="switch_gate"):
+        AdaptConfig(switch_gate=-1.0).validate()
+
+
 def test_a_gait_that_measures_worse_than_one_before_it_sends_adaptation_back_to_that_one_to_stay(lib):
     """The closed loop's pin, under adaptation (docs/decisions/0023): the first gait misses, the GP moves
     to a neighbour; when that one measures worse under the same command, the first is taken back and kept

@@ -147,8 +147,13 @@ class AdaptConfig:
     # pool's per-gait running variance of its cycles (what the robot measured, no truth), shrunk towards
     # `cycle_std` with the weight of two cycles, so a gait seen once or twice is not taken as steady because
     # its cycles happened to agree. 0: off (the one-cycle rule as before)
-    switch_gate: float = 0.0
+    switch_gate: float = 0.5
     cycle_std: float = 0.05
+    # ... and only while the robot looks like the labels: once a condition of the library's table explains
+    # the pooled observations better than the labels by `gate_margin` nats, the robot differs and is learned
+    # as fast as before (the gate would keep the gaits that tell its prior apart from being walked: the
+    # blocked-servo robot's prior, found within 20 s by the one-cycle rule, was not with the gate alone)
+    gate_margin: float = 1.0
 
     def validate(self) -> AdaptConfig:
         """Every field a finite, non-negative number (a flag a boolean): a config built in code gets the
@@ -639,7 +644,8 @@ class Adaptation:
         pays by more than what the evidence cannot tell apart, the best's posterior std and the current
         gait's cycle spread over the root of its cycles. Always true with the gate off."""
         c = self.cfg
-        if c.switch_gate <= 0:
+        if c.switch_gate <= 0 or (len(self.priors) > 1
+                                  and float(self.log_likelihood[1:].max()) >= float(self.log_likelihood[0]) + c.gate_margin):
             return True
         n = max(int(min(gp.count[current], c.max_count)), 1)
         doubt = float(np.hypot(*std[best])) + float(gp.spread[current]) / np.sqrt(n)
