@@ -39,11 +39,13 @@ def with_conditions(lib: PrimitiveLibrary, conditions: list[Condition], workers:
     return replace(lib, primitives=[replace(p, conditions=t) for p, t in zip(lib.primitives, tables, strict=True)])
 
 
-def decisions(lib: PrimitiveLibrary, scenario: str | None, seconds: float = 20.0, hook=None, **config) -> dict:
+def decisions(lib: PrimitiveLibrary, scenario: str | None, seconds: float = 20.0, hook=None, adapt=None,
+              **config) -> dict:
     """What adaptation decided over `seconds` of the compare warm-up on a scenario's lockstep loopback robot
     (after levelling): every switch (tick time, from, to) and a digest of the final posterior. Uses only
     what main had before issue 27's adaptation (so the same function ran there made the golden file).
-    `hook(rt, t0_ns)` is called once levelled, before the walk (to watch the run)."""
+    `hook(rt, t0_ns)` is called once levelled, before the walk (to watch the run); `adapt`: the AdaptConfig
+    (None: the defaults)."""
     import hashlib
 
     from dyretkit.lab.compare import stand_until_level, warmup_script
@@ -60,8 +62,12 @@ def decisions(lib: PrimitiveLibrary, scenario: str | None, seconds: float = 20.0
 
     # adaptation alone: the tip guard (docs/decisions/0022) takes the test table's marginal gait (p0057, which
     # falls under one condition) out of the walk, and the figures of decision 0021 were measured with it
+    from dyretkit.runtime.adaptation import Adaptation
+    from dyretkit.runtime.selection import Selector
+
     rt = Runtime(lib, loopback_bus(None if scenario is None else load_scenario(scenario)),
-                 RuntimeConfig(adapt=True, **({"tip_guard": False} | config)), recorder=Switches())
+                 RuntimeConfig(adapt=True, **({"tip_guard": False} | config)), recorder=Switches(),
+                 adaptation=None if adapt is None else Adaptation.for_selector(Selector(lib), adapt))
     w = warmup_script()
     with rt:
         stand_until_level(rt)

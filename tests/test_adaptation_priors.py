@@ -85,10 +85,12 @@ def test_without_a_condition_table_every_decision_is_the_one_made_before_priors(
     estimate it adapts on is today's, so the file is remade that way whenever the estimator changes). The
     library is 3.0.0 without its spread: the spread fix changes 3.0.0 on purpose, and this checks that
     nothing else does. Switches wait for no cycle start here (`adapt_cycle_switch` off, what that code did:
-    decision 0023 changes when a switch begins on purpose)."""
+    decision 0023 changes when a switch begins on purpose) and a measured gait is left on one cycle (the
+    conservative switch off: decision 0027 changes which cycles move the choice on purpose)."""
     want = json.loads((DATA / "adaptation-decisions-before-priors.json").read_text())
     bare = replace(lib, primitives=[replace(p, spread=None) for p in lib.primitives])
-    got = decisions(bare, want["scenario"], want["seconds"], adapt_cycle_switch=False)
+    got = decisions(bare, want["scenario"], want["seconds"], adapt=AdaptConfig(switch_gate=0.0),
+                    adapt_cycle_switch=False)
     assert got["switches"] == want["switches"] and len(got["switches"]) >= 3
     assert got["posterior_sha256"] == want["posterior_sha256"] and got["samples"] == want["samples"]
 

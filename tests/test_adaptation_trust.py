@@ -389,7 +389,8 @@ def _reference_choice(a: Adaptation, z: np.ndarray, current: int | None, reach: 
     b_i = label_i + mean_i; cost |clip(z) - b_i| - kappa |std_i| + fall_weight fall_rate_i + fall_penalty
     (if it fell here); only gaits labelled within the trust radius (else the 8 nearest); the current gait
     stays when it has fewer than `min_samples` cycles under this command, none missing by more than
-    `leave_error`, when its last error is good enough or it is within the hysteresis of the best; saturated when
+    `leave_error`, when its last error is good enough, when it is within the hysteresis of the best, or (the
+    conservative switch) when the gain in predicted miss does not beat the evidence's doubt; saturated when
     the command is outside the box or no candidate comes within `reach`."""
     import math
 
@@ -416,14 +417,28 @@ def _reference_choice(a: Adaptation, z: np.ndarray, current: int | None, reach: 
         settled = a.last_error.get(current)
         seen = a.command_errors.get(current, [])
         young = 0 < len(seen) < c.min_samples and max(seen) <= c.leave_error
-        if young or (settled is not None and settled <= c.good_enough) or rows[current][0] <= rows[best][0] + c.hysteresis:
+        # the conservative switch: a gait measured under this command is left only when its predicted miss
+        # exceeds the best's by the hysteresis plus switch_gate x (the best's std + the current gait's cycle
+        # spread / sqrt(its pooled cycles, at most max_count)), unless a condition leads the labels by gate_margin
+        ll = a.log_likelihood
+        gated = c.switch_gate > 0 and not (len(ll) > 1 and max(ll[1:]) >= ll[0] + c.gate_margin)
+        if gated and settled is not None:
+            cycles = max(min(int(pool.count[current]), c.max_count), 1)
+            std_best = math.hypot(*pool.std[best])
+            doubt = std_best + float(pool.spread[current]) / math.sqrt(cycles)
+            pays = rows[current][1] - rows[best][1] > c.hysteresis + c.switch_gate * doubt
+        else:
+            pays = True
+        if (young or (settled is not None and settled <= c.good_enough)
+                or rows[current][0] <= rows[best][0] + c.hysteresis or not pays):
             best = current
     outside = any(v < 0.0 or v > 1.0 for v in z)
     return best, rows[best][0], rows[best][2], outside or min(rows[i][1] for i in cands) > reach
 
 
 @pytest.mark.parametrize("cfg, gaits", [({}, None), ({"separate_starts": True, "trust_cells": 0.5}, None),
-                                        ({"min_samples": 2}, None),
+                                        ({"min_samples": 2}, None), ({"switch_gate": 0.0}, None),
+                                        ({"switch_gate": 2.0, "cycle_std": 0.1}, None),
                                         ({"trust_cells": 3.0}, None), ({"trust_cells": 0.0}, 5)])
 def test_every_choice_is_the_stated_rule_through_a_run_of_changes(lib, cfg, gaits):
     """Random learning, falls, starts, commands (some outside the box, some on its edge), small nudges of
