@@ -162,6 +162,34 @@ def test_the_conservative_switch_leaves_a_gait_on_a_consistent_miss_not_on_one_n
         AdaptConfig(switch_gate=-1.0).validate()
 
 
+def test_with_anchor_adaptation_keeps_the_closed_loops_gait_until_leaving_it_pays(lib):
+    """`anchor` (off by default, docs/decisions/0027): the gait the closed loop would hold is kept unless the
+    gate says leaving it pays; a consistent miss of that gait still sends the choice elsewhere. In a run the
+    runtime's shadow PI (the closed loop's gain, fed adaptation's samples) names that gait."""
+    sel = Selector(lib)
+    z = sel.normalise(0.3, 0.05)
+    a = _fresh(lib, switch_gate=0.5, anchor=True)
+    best = a.choose(z, None, 0.1).index
+    near = np.argsort(np.hypot(*(a.labels - z).T))
+    anchor = int(next(i for i in near if i != best))  # the next gait by label: a few cells off at most
+    assert a.choose(z, None, 0.1, anchor).index == anchor
+    assert _fresh(lib).choose(z, None, 0.1, anchor).index == best  # the gate off: no anchor
+    for _ in range(2):
+        a.observe(anchor, z, a.labels[anchor] + np.array([0.0, -0.2]))
+    assert a.choose(z, None, 0.1, anchor).index == anchor  # its neighbours look slower too: no sure gain yet
+    a.observe(best, z, z)  # the best measured on the command: now leaving the anchor pays
+    assert a.choose(z, None, 0.1, anchor).index == best
+    rt = Runtime(lib, loopback_bus(load_scenario("weak-servos")), RuntimeConfig(adapt=True),
+                 adaptation=_fresh(lib, switch_gate=0.5, anchor=True))
+    assert rt.pi.shadow is not None and rt.pi.shadow.ki == RuntimeConfig().ki and rt.pi.ki == RuntimeConfig().adapt_ki
+    with rt:
+        rt.spin(12.0, before=lambda t: rt.command(0.05, 0.0))
+        assert rt.falls == 0 and rt.pi.shadow.samples == rt.pi.samples > 0
+        rt.pi.reset()
+        assert rt.pi.shadow.samples == 0
+    assert Runtime(lib, LoopbackBus(), RuntimeConfig(adapt=True)).pi.shadow is None
+
+
 def test_a_gait_that_measures_worse_than_one_before_it_sends_adaptation_back_to_that_one_to_stay(lib):
     """The closed loop's pin, under adaptation (docs/decisions/0023): the first gait misses, the GP moves
     to a neighbour; when that one measures worse under the same command, the first is taken back and kept

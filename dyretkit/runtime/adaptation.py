@@ -150,20 +150,26 @@ class AdaptConfig:
     # cycles)): one noisy cycle cannot move the choice, a consistent miss still does. The spread is the walk
     # pool's per-gait running variance of its cycles (what the robot measured, no truth), shrunk towards
     # `cycle_std` with the weight of two cycles, so a gait seen once or twice is not taken as steady because
-    # its cycles happened to agree. 0: off (the one-cycle rule as before)
-    switch_gate: float = 0.5
+    # its cycles happened to agree. 0: off (the one-cycle rule as before), the default: 0.5 was the best of
+    # seven on the tuning seeds 30-34 and lost to the closed loop on 7 of 8 held-out seeds (decision 0027)
+    switch_gate: float = 0.0
     cycle_std: float = 0.05
     # ... and only while the robot looks like the labels: once a condition of the library's table explains
     # the pooled observations better than the labels by `gate_margin` nats, the robot differs and is learned
     # as fast as before (the gate would keep the gaits that tell its prior apart from being walked: the
     # blocked-servo robot's prior, found within 20 s by the one-cycle rule, was not with the gate alone)
     gate_margin: float = 1.0
+    # with `anchor`, the gate also holds the gait the closed loop would hold (its own PI, gain and pin, fed the
+    # same samples, and the selector at its target: the runtime's shadow PI): adaptation leaves that gait only
+    # when its predicted gain over it beats the doubt as above, so on a robot the labels explain it walks
+    # what the closed loop walks
+    anchor: bool = False
 
     def validate(self) -> AdaptConfig:
         """Every field a finite, non-negative number (a flag a boolean): a config built in code gets the
         same one-line refusal a file would."""
         for k, v in asdict(self).items():
-            if k in ("separate_starts", "pin"):
+            if k in ("separate_starts", "pin", "anchor"):
                 if not isinstance(v, bool):
                     raise UserError(f"adaptation.{k}: must be true or false, got {v!r}")
                 continue
@@ -592,12 +598,13 @@ class Adaptation:
         mean, _, centre = self.gp.published
         return centre + mean
 
-    def choose(self, z: np.ndarray, current: int | None, reach_radius: float) -> Choice:
+    def choose(self, z: np.ndarray, current: int | None, reach_radius: float, anchor: int | None = None) -> Choice:
         """The primitive to walk for target `z`: while starting, by the start pool; otherwise every
         candidate by the walk pool (it would be entered by a switch) except a current gait walked since
-        a start, which is judged by the start pool (how it is actually running)."""
+        a start, which is judged by the start pool (how it is actually running). `anchor`: the closed
+        loop's pick, kept unless leaving it pays (`AdaptConfig.anchor`)."""
         z = np.asarray(z, dtype=np.float64)
-        key = (z.tobytes(), self.gp.version, self.start_gp.version, current, self.starting, self.since_start,
+        key = (z.tobytes(), anchor, self.gp.version, self.start_gp.version, current, self.starting, self.since_start,
                self.last_error.get(current) if current is not None else None,
                len(self.command_errors.get(current, ())) if current is not None else 0, int(self.falls.sum()),
                reach_radius, self.pinned, None if self.avoid is None else self.avoid.tobytes())  # every input of the answer: a cached one is never another question's
@@ -637,6 +644,9 @@ class Adaptation:
                     or cost[current] <= cost[best] + c.hysteresis
                     or (settled is not None and not self._pays(gp, err, std, current, best))):
                 best = current
+        if (anchor is not None and anchor != best and self.pinned is None and np.isfinite(cost[anchor])
+                and not self.falls[anchor] and not self._pays(gp, err, std, anchor, best)):
+            best = anchor  # what the closed loop would walk: leaving it does not pay by more than the doubt
         outside = bool(np.any(z < 0.0) or np.any(z > 1.0))
         choice = Choice(best, float(cost[best]), pred[best].copy(),
                         outside or float(err[~far].min()) > reach_radius)
@@ -644,9 +654,9 @@ class Adaptation:
         return choice
 
     def _pays(self, gp: RepertoireGP, err: np.ndarray, std: np.ndarray, current: int, best: int) -> bool:
-        """The conservative switch (`switch_gate`): whether leaving the measured `current` gait for `best`
-        pays by more than what the evidence cannot tell apart, the best's posterior std and the current
-        gait's cycle spread over the root of its cycles. Always true with the gate off."""
+        """The conservative switch (`switch_gate`): whether leaving the `current` gait (the one walked, or
+        the anchor) for `best` pays by more than what the evidence cannot tell apart, the best's posterior
+        std and the current gait's cycle spread over the root of its cycles. Always true with the gate off."""
         c = self.cfg
         if c.switch_gate <= 0 or (len(self.priors) > 1
                                   and float(self.log_likelihood[1:].max()) >= float(self.log_likelihood[0]) + c.gate_margin):
@@ -655,12 +665,13 @@ class Adaptation:
         doubt = float(np.hypot(*std[best])) + float(gp.spread[current]) / np.sqrt(n)
         return float(err[current] - err[best]) > c.hysteresis + c.switch_gate * doubt
 
-    def select(self, selector, z: np.ndarray):
+    def select(self, selector, z: np.ndarray, anchor: int | None = None):
         """`choose`, as the selector's `Selection` (the runtime's one type for a pick); the selector's
-        current primitive follows, so hysteresis and the closed loop's bookkeeping see the same gait."""
+        current primitive follows, so hysteresis and the closed loop's bookkeeping see the same gait.
+        `anchor`: the gait the closed loop would hold (the runtime's shadow PI, `AdaptConfig.anchor`)."""
         from dyretkit.runtime.selection import Selection
 
-        ch = self.choose(z, selector.current, selector.reach_radius)
+        ch = self.choose(z, selector.current, selector.reach_radius, anchor)
         if selector.current is not None and ch.index != selector.current:
             self.since_start = False  # entered by a switch: its cycles are the walk pool's only
         selector.current = ch.index

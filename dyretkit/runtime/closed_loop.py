@@ -35,9 +35,14 @@ class DescriptorPI:
         self.error = np.zeros(2)
         self.samples = 0
         self.fresh = True  # no sample since the last switch
+        # under adaptation with `AdaptConfig.anchor`: the closed loop's own PI (its gain, its pin), fed the
+        # same samples, so adaptation knows the gait the closed loop would hold; reset with this one
+        self.shadow: DescriptorPI | None = None
 
     def reset(self) -> None:
         """Forget what was learnt under the previous command: its errors do not carry over to a new one."""
+        if self.shadow is not None:
+            self.shadow.reset()
         self.integral[:] = 0.0
         self.error[:] = 0.0
         self.samples = 0

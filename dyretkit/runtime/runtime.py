@@ -79,6 +79,8 @@ class Runtime:
         # what adaptation learned carries over when one is handed in (a loaded file, an earlier run)
         self.adaptation = adaptation if adaptation is not None else (
             Adaptation.for_selector(self.selector, threaded=not bus.lockstep) if c.adapt else None)
+        if self.adaptation is not None and self.adaptation.cfg.anchor:
+            self.pi.shadow = DescriptorPI(c.kp, c.ki, c.integral_limit, c.pi_deadband)
         # the tip guard's avoid mask is the selector's and adaptation's (tip_guard.py)
         self.tip_guard: TipGuard | None = None
         if c.tip_guard:
@@ -664,10 +666,12 @@ class Runtime:
             if meas is not None and self.selector.current is not None and whole:  # a steady cycle has a primitive
                 # under adaptation the PI only trims the target between the gaits the model picks from
                 self.pi.update(z, meas, self.selector.current, pin=not adapt)
+                if self.pi.shadow is not None:
+                    self.pi.shadow.update(command_z, meas, self.selector.current)
             z = self.pi.target(z)
         self.target_z = z
         if adapt:
-            sel = self._adapted(command_z, z, meas, start=not allow_pi, whole=whole)
+            sel = self._adapted(command_z, z, meas, start=not allow_pi, whole=whole, anchor=self._anchor(command_z))
         elif self.cfg.closed_loop and self.pi.pinned is not None:
             sel = self.selector.pin(self.pi.pinned, z)
         else:
@@ -683,6 +687,20 @@ class Runtime:
             self.segments[-1].saturated = True
         return sel
 
+    def _anchor(self, command_z: np.ndarray) -> int | None:
+        """Under adaptation with `AdaptConfig.anchor`: the gait the closed loop would hold now (its PI's pin,
+        else the selector's pick at its PI's target), found without moving the selector's own state."""
+        shadow = self.pi.shadow
+        if shadow is None:
+            return None
+        if shadow.pinned is not None:
+            return shadow.pinned
+        current, saturated = self.selector.current, self.selector._saturated
+        try:
+            return self.selector.select_normalised(shadow.target(command_z)).index
+        finally:
+            self.selector.current, self.selector._saturated = current, saturated
+
     def _cycle_sample(self) -> np.ndarray | None:
         """One sample per whole gait cycle of one primitive, after its cross-fade (closed_loop.py): the
         achieved (turn rate, speed), normalised, when a cycle has just completed, else None."""
@@ -697,7 +715,7 @@ class Runtime:
         return self.selector.normalise(self.achieved.mean_turn_rate, self.achieved.mean_speed)
 
     def _adapted(self, command_z: np.ndarray, z: np.ndarray, meas: np.ndarray | None, start: bool,
-                 whole: bool = True):
+                 whole: bool = True, anchor: int | None = None):
         """Adaptation (adaptation.py): learn from each steady cycle, pick by the learned behaviour; with
         `separate_starts`, a start from standing is chosen by (and learned into) the start pool. `whole`:
         the sample's cycle ran entirely under the command in force (what the pin compares gaits on)."""
@@ -706,7 +724,7 @@ class Runtime:
         a.phase(start)
         if meas is not None and self.selector.current is not None:
             a.observe(self.selector.current, command_z, meas, whole)
-        return a.select(self.selector, z)
+        return a.select(self.selector, z, anchor)
 
     def _select(self, t_ns: int, dt: float) -> None:
         walking = self.selector.current
