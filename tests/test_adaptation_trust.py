@@ -479,7 +479,8 @@ def test_every_choice_is_the_stated_rule_through_a_run_of_changes(lib, cfg, gait
         elif kind == "reach":
             reach = float(rng.uniform(0.0, 0.3))
         elif kind == "good" and current is not None:
-            a.observe(current, z, z + rng.normal(0.0, 0.01, 2))  # its last error: good enough, or nearly
+            # its last error: good enough, or nearly; or a miss of a cell or two (what the gate weighs)
+            a.observe(current, z, z + rng.normal(0.0, 0.01 if rng.random() < 0.5 else 0.08, 2))
         elif kind == "nudge":
             z = np.clip(z + rng.normal(0.0, 0.02, 2), 0.0, 1.0)
             current = last
