@@ -132,6 +132,64 @@ def test_with_min_samples_two_one_cycle_that_misses_by_less_than_two_cells_does_
     assert a.choose(z, first, 0.1).index == first and a.gp.count[first] == 2
 
 
+def test_the_conservative_switch_leaves_a_gait_on_a_consistent_miss_not_on_one_noisy_cycle(lib):
+    """`switch_gate` (docs/decisions/0027): a measured gait is left only when the predicted gain beats the
+    best's posterior std and the gait's own cycle spread over the root of its cycles. One cycle 2.4 cells
+    slow is not enough (the spread of a gait seen once is `cycle_std`'s); the same miss twice is; a miss of
+    four cells moves the choice at once; two cycles that disagree (0 and 2.4 cells) keep the gait, where the
+    one-cycle rule leaves it on the last of them. Each gait's spread is the pooled cycles' variance, shrunk
+    towards `cycle_std`."""
+    sel = Selector(lib)
+    z = sel.normalise(0.3, 0.05)
+
+    def after(offsets, **kw):
+        a = _fresh(lib, **kw)
+        first = a.choose(z, None, 0.1).index
+        for o in offsets:
+            a.observe(first, z, a.labels[first] + np.array(o))
+        return a, first, a.choose(z, first, 0.1).index
+
+    slow, steady = [0.0, -0.12], [0.0, 0.0]
+    for cycles, stays in (([slow], True), ([slow, slow], False), ([[0.0, -0.2]], False), ([steady, slow], True)):
+        a, first, chosen = after(cycles, switch_gate=0.5)
+        assert (chosen == first) is stays, cycles
+        assert after(cycles)[2] != first  # the default (off): the one-cycle rule leaves on each
+    a, first, _ = after([steady, slow], switch_gate=0.5)
+    assert a.gp.spread[first] == pytest.approx(np.sqrt((2 * 0.05 ** 2 + 0.12 ** 2 / 2) / 3))
+    assert after([slow, slow], switch_gate=0.5)[0].gp.spread[first] == pytest.approx(np.sqrt(2 / 3) * 0.05)
+    assert after([], switch_gate=0.5)[0].gp.spread[first] == 0.05  # no cycle: the prior's
+    with pytest.raises(UserError, match="switch_gate"):
+        AdaptConfig(switch_gate=-1.0).validate()
+
+
+def test_with_anchor_adaptation_keeps_the_closed_loops_gait_until_leaving_it_pays(lib):
+    """`anchor` (off by default, docs/decisions/0027): the gait the closed loop would hold is kept unless the
+    gate says leaving it pays; a consistent miss of that gait still sends the choice elsewhere. In a run the
+    runtime's shadow PI (the closed loop's gain, fed adaptation's samples) names that gait."""
+    sel = Selector(lib)
+    z = sel.normalise(0.3, 0.05)
+    a = _fresh(lib, switch_gate=0.5, anchor=True)
+    best = a.choose(z, None, 0.1).index
+    near = np.argsort(np.hypot(*(a.labels - z).T))
+    anchor = int(next(i for i in near if i != best))  # the next gait by label: a few cells off at most
+    assert a.choose(z, None, 0.1, anchor).index == anchor
+    assert _fresh(lib).choose(z, None, 0.1, anchor).index == best  # the gate off: no anchor
+    for _ in range(2):
+        a.observe(anchor, z, a.labels[anchor] + np.array([0.0, -0.2]))
+    assert a.choose(z, None, 0.1, anchor).index == anchor  # its neighbours look slower too: no sure gain yet
+    a.observe(best, z, z)  # the best measured on the command: now leaving the anchor pays
+    assert a.choose(z, None, 0.1, anchor).index == best
+    rt = Runtime(lib, loopback_bus(load_scenario("weak-servos")), RuntimeConfig(adapt=True),
+                 adaptation=_fresh(lib, switch_gate=0.5, anchor=True))
+    assert rt.pi.shadow is not None and rt.pi.shadow.ki == RuntimeConfig().ki and rt.pi.ki == RuntimeConfig().adapt_ki
+    with rt:
+        rt.spin(12.0, before=lambda t: rt.command(0.05, 0.0))
+        assert rt.falls == 0 and rt.pi.shadow.samples == rt.pi.samples > 0
+        rt.pi.reset()
+        assert rt.pi.shadow.samples == 0
+    assert Runtime(lib, LoopbackBus(), RuntimeConfig(adapt=True)).pi.shadow is None
+
+
 def test_a_gait_that_measures_worse_than_one_before_it_sends_adaptation_back_to_that_one_to_stay(lib):
     """The closed loop's pin, under adaptation (docs/decisions/0023): the first gait misses, the GP moves
     to a neighbour; when that one measures worse under the same command, the first is taken back and kept

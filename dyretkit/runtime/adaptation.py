@@ -42,7 +42,11 @@ others promise while its own last measured error is under `good_enough` (ITE's s
 searching when a behaviour is good enough); with `min_samples` > 1 (off by default) it also stays until it
 has that many cycles under the command, unless one of them missed by more than `leave_error` (one cycle's
 spread is larger than what tells gaits apart: a choice made on it flips on a sensor's small error,
-docs/estimation.md "Downstream"). With `pin` (off by default: measured worse, docs/decisions/0023) a gait
+docs/estimation.md "Downstream"). The conservative switch (`switch_gate`, docs/decisions/0027) keeps a gait
+measured under the command until the predicted gain of leaving it beats the best's posterior std plus the
+gait's own cycle-to-cycle spread over the root of its cycles (one noisy cycle does not move the choice, a
+consistent miss does), while no condition of the library's table explains the robot better than the
+labels by `gate_margin`. With `pin` (off by default: measured worse, docs/decisions/0023) a gait
 that measures worse under the command than one walked before it sends the choice back to that one until
 the command changes, as the closed loop's PI does.
 
@@ -140,12 +144,32 @@ class AdaptConfig:
     # against 35, the nominal timelines of five tuning seeds worse or equal on each: docs/decisions/0023);
     # going back costs a fade too, and one cycle's error is no sure ranking of two gaits
     pin: bool = False
+    # the conservative switch (docs/decisions/0027): a gait already measured under the command in force is
+    # left only when the predicted gain (its predicted miss - the best's) exceeds `hysteresis` plus
+    # `switch_gate` x (the best's posterior std + the current gait's cycle-to-cycle spread / sqrt(its
+    # cycles)): one noisy cycle cannot move the choice, a consistent miss still does. The spread is the walk
+    # pool's per-gait running variance of its cycles (what the robot measured, no truth), shrunk towards
+    # `cycle_std` with the weight of two cycles, so a gait seen once or twice is not taken as steady because
+    # its cycles happened to agree. 0: off (the one-cycle rule as before), the default: 0.5 was the best of
+    # seven on the tuning seeds 30-34 and lost to the closed loop on 7 of 8 held-out seeds (decision 0027)
+    switch_gate: float = 0.0
+    cycle_std: float = 0.05
+    # ... and only while the robot looks like the labels: once a condition of the library's table explains
+    # the pooled observations better than the labels by `gate_margin` nats, the robot differs and is learned
+    # as fast as before (the gate would keep the gaits that tell its prior apart from being walked: the
+    # blocked-servo robot's prior, found within 20 s by the one-cycle rule, was not with the gate alone)
+    gate_margin: float = 1.0
+    # with `anchor`, the gate also holds the gait the closed loop would hold (its own PI, gain and pin, fed the
+    # same samples, and the selector at its target: the runtime's shadow PI): adaptation leaves that gait only
+    # when its predicted gain over it beats the doubt as above, so on a robot the labels explain it walks
+    # what the closed loop walks
+    anchor: bool = False
 
     def validate(self) -> AdaptConfig:
         """Every field a finite, non-negative number (a flag a boolean): a config built in code gets the
         same one-line refusal a file would."""
         for k, v in asdict(self).items():
-            if k in ("separate_starts", "pin"):
+            if k in ("separate_starts", "pin", "anchor"):
                 if not isinstance(v, bool):
                     raise UserError(f"adaptation.{k}: must be true or false, got {v!r}")
                 continue
@@ -232,6 +256,7 @@ class RepertoireGP:
         # (posterior mean residual from the prior mean, posterior std, the prior mean = label + offset), one
         # tuple replaced whole: a reader in another thread never pairs one prior's residual with another's mean
         self.published = (np.zeros((n, 2)), np.sqrt(self.prior_var), self.points)
+        self.spread = np.full(n, cfg.cycle_std)  # each gait's cycle-to-cycle spread (`cycle_spread`), published
         self.version = 0
         self.updates = 0
 
@@ -306,6 +331,16 @@ class RepertoireGP:
             std[:, a] = np.sqrt(np.maximum(self.prior_var[:, a] - np.sum(v * v, axis=0), 0.0))
         return mean, std
 
+    def cycle_spread(self, prior_cycles: float = 2.0) -> np.ndarray:
+        """(N,) each gait's cycle-to-cycle spread (normalised, both axes in one): the pooled cycles' sample
+        variance about their mean, shrunk towards `cycle_std` as if `prior_cycles` cycles had shown it (a
+        gait with one cycle has the prior's spread; two that agree by chance do not make it steady)."""
+        n = self.count.astype(np.float64)
+        safe = np.maximum(n, 1.0)
+        dev = np.sum(np.maximum(self.sumsq - self.sum ** 2 / safe[:, None], 0.0), axis=1)  # sum of squared deviations
+        dof = np.maximum(n - 1.0, 0.0)
+        return np.sqrt((prior_cycles * self.cfg.cycle_std ** 2 + dev) / (prior_cycles + dof))
+
     def log_likelihood(self, prior_std: np.ndarray, offset: np.ndarray) -> float:
         """log p(pooled observations | a prior): the GP's marginal likelihood of every observed gait's mean
         residual from that prior's mean (label + `offset`), with that prior's std in the kernel, both axes.
@@ -338,6 +373,7 @@ class RepertoireGP:
         with _blas_controller().limit(limits=1, user_api="blas"):
             mean, std = self.posterior()
         self.published = (mean, std, self.points + self.offset)  # a reader sees one version or the other
+        self.spread = self.cycle_spread()  # replaced whole, like the posterior
         self.version += 1
         self.updates += 1
 
@@ -562,12 +598,13 @@ class Adaptation:
         mean, _, centre = self.gp.published
         return centre + mean
 
-    def choose(self, z: np.ndarray, current: int | None, reach_radius: float) -> Choice:
+    def choose(self, z: np.ndarray, current: int | None, reach_radius: float, anchor: int | None = None) -> Choice:
         """The primitive to walk for target `z`: while starting, by the start pool; otherwise every
         candidate by the walk pool (it would be entered by a switch) except a current gait walked since
-        a start, which is judged by the start pool (how it is actually running)."""
+        a start, which is judged by the start pool (how it is actually running). `anchor`: the closed
+        loop's pick, kept unless leaving it pays (`AdaptConfig.anchor`)."""
         z = np.asarray(z, dtype=np.float64)
-        key = (z.tobytes(), self.gp.version, self.start_gp.version, current, self.starting, self.since_start,
+        key = (z.tobytes(), anchor, self.gp.version, self.start_gp.version, current, self.starting, self.since_start,
                self.last_error.get(current) if current is not None else None,
                len(self.command_errors.get(current, ())) if current is not None else 0, int(self.falls.sum()),
                reach_radius, self.pinned, None if self.avoid is None else self.avoid.tobytes())  # every input of the answer: a cached one is never another question's
@@ -604,20 +641,37 @@ class Adaptation:
             seen = self.command_errors.get(current, ())
             young = 0 < len(seen) < c.min_samples and max(seen) <= c.leave_error
             if (young or (settled is not None and settled <= c.good_enough)
-                    or cost[current] <= cost[best] + c.hysteresis):
+                    or cost[current] <= cost[best] + c.hysteresis
+                    or (settled is not None and not self._pays(gp, err, std, current, best))):
                 best = current
+        if (anchor is not None and anchor != best and self.pinned is None and np.isfinite(cost[anchor])
+                and not self.falls[anchor] and not self._pays(gp, err, std, anchor, best)):
+            best = anchor  # what the closed loop would walk: leaving it does not pay by more than the doubt
         outside = bool(np.any(z < 0.0) or np.any(z > 1.0))
         choice = Choice(best, float(cost[best]), pred[best].copy(),
                         outside or float(err[~far].min()) > reach_radius)
         self._cache = (key, choice)
         return choice
 
-    def select(self, selector, z: np.ndarray):
+    def _pays(self, gp: RepertoireGP, err: np.ndarray, std: np.ndarray, current: int, best: int) -> bool:
+        """The conservative switch (`switch_gate`): whether leaving the `current` gait (the one walked, or
+        the anchor) for `best` pays by more than what the evidence cannot tell apart, the best's posterior
+        std and the current gait's cycle spread over the root of its cycles. Always true with the gate off."""
+        c = self.cfg
+        if c.switch_gate <= 0 or (len(self.priors) > 1
+                                  and float(self.log_likelihood[1:].max()) >= float(self.log_likelihood[0]) + c.gate_margin):
+            return True
+        n = max(int(min(gp.count[current], c.max_count)), 1)
+        doubt = float(np.hypot(*std[best])) + float(gp.spread[current]) / np.sqrt(n)
+        return float(err[current] - err[best]) > c.hysteresis + c.switch_gate * doubt
+
+    def select(self, selector, z: np.ndarray, anchor: int | None = None):
         """`choose`, as the selector's `Selection` (the runtime's one type for a pick); the selector's
-        current primitive follows, so hysteresis and the closed loop's bookkeeping see the same gait."""
+        current primitive follows, so hysteresis and the closed loop's bookkeeping see the same gait.
+        `anchor`: the gait the closed loop would hold (the runtime's shadow PI, `AdaptConfig.anchor`)."""
         from dyretkit.runtime.selection import Selection
 
-        ch = self.choose(z, selector.current, selector.reach_radius)
+        ch = self.choose(z, selector.current, selector.reach_radius, anchor)
         if selector.current is not None and ch.index != selector.current:
             self.since_start = False  # entered by a switch: its cycles are the walk pool's only
         selector.current = ch.index
