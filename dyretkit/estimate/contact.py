@@ -74,3 +74,28 @@ def probabilities(loads: Sequence[float], commanded_feet_z: Sequence[float] | No
         s = -lim if s < -lim else (lim if s > lim else s)
         out.append(1.0 / (1.0 + exp(-s)))
     return out
+
+
+def probabilities_of_four(loads: list[float], commanded_feet_z: list[float]) -> list[float]:
+    """`probabilities` of DyRET's four feet, given both pieces of evidence as plain floats (the estimator's
+    tick), written out foot by foot: the same operations in the same order, so the same probabilities bit for
+    bit (tests/test_estimate.py), without the loop's zip, float conversions and appends, which cost more than
+    the arithmetic here."""
+    lim = _LOGIT
+    n0, inv_n, lift, inv_l = LOAD_N, _INV_LOAD_SCALE, LIFT_M, _INV_LIFT_SCALE
+    v0, v1, v2, v3 = loads
+    z0, z1, z2, z3 = commanded_feet_z
+    lowest = min(z0, z1, z2, z3)
+    a0, a1, a2, a3 = (v0 - n0) * inv_n, (v1 - n0) * inv_n, (v2 - n0) * inv_n, (v3 - n0) * inv_n
+    b0, b1 = (lift - (z0 - lowest)) * inv_l, (lift - (z1 - lowest)) * inv_l
+    b2, b3 = (lift - (z2 - lowest)) * inv_l, (lift - (z3 - lowest)) * inv_l
+    # each bounded (`_clip`), then their sum bounded
+    s0 = ((-lim if a0 < -lim else (lim if a0 > lim else a0)) + (-lim if b0 < -lim else (lim if b0 > lim else b0)))
+    s1 = ((-lim if a1 < -lim else (lim if a1 > lim else a1)) + (-lim if b1 < -lim else (lim if b1 > lim else b1)))
+    s2 = ((-lim if a2 < -lim else (lim if a2 > lim else a2)) + (-lim if b2 < -lim else (lim if b2 > lim else b2)))
+    s3 = ((-lim if a3 < -lim else (lim if a3 > lim else a3)) + (-lim if b3 < -lim else (lim if b3 > lim else b3)))
+    exp = math.exp
+    return [1.0 / (1.0 + exp(-(-lim if s0 < -lim else (lim if s0 > lim else s0)))),
+            1.0 / (1.0 + exp(-(-lim if s1 < -lim else (lim if s1 > lim else s1)))),
+            1.0 / (1.0 + exp(-(-lim if s2 < -lim else (lim if s2 > lim else s2)))),
+            1.0 / (1.0 + exp(-(-lim if s3 < -lim else (lim if s3 > lim else s3))))]

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dyretkit.estimate.contact import FLOOR, probabilities
+from dyretkit.estimate.contact import FLOOR, probabilities, probabilities_of_four
 from dyretkit.estimate.imu_check import LOST_S, STALE_S, ImuCheck, float_list
 from dyretkit.estimate.kinematics import LegKinematics, LegPose, foot_load
 from dyretkit.estimate.leg_filter import LegFilter
@@ -262,10 +262,11 @@ def vote(contacts: list[float], vel: list, predicted: list[float]) -> list[float
 
 
 def _foot(R: tuple[float, ...], wx: float, wy: float, wz: float, rr: float, foot: tuple[float, float, float],
-          j: tuple[float, ...], a: float, b: float, c: float, q0: float, e0: float, e1: float,
+          j: tuple[float, ...], a: float, b: float, c: float, c0: float, s0: float, e0: float, e1: float,
           e2: float) -> tuple[tuple[float, float, float], tuple[float, float, float], float | None]:
     """One foot's measurement row (base minus foot, odom axes), the base velocity it says if it stands (its
-    joints' rates a, b, c, its abduction angle q0, the body rate w), and its load (`foot_load` of its efforts)."""
+    joints' rates a, b, c, the cosine and sine of its abduction angle, c0 and s0, as its `LegPose` has them,
+    the body rate w), and its load (`foot_load` of its efforts)."""
     r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
     fx, fy, fz = foot
     j0, j1, j2, j3, j4, j5, j6, j7, j8 = j
@@ -276,7 +277,7 @@ def _foot(R: tuple[float, ...], wx: float, wy: float, wz: float, rr: float, foot
     # the foot is a sphere fixed to the tibia: standing, it rolls, so its centre moves at omega_tibia x
     # (radius * up) while the contact point stays (docs/estimation.md, "Rolling feet")
     bc = b + c
-    ox, oy, oz = wx + a, wy + bc * math.cos(q0), wz + bc * math.sin(q0)
+    ox, oy, oz = wx + a, wy + bc * c0, wz + bc * s0
     vx -= rr * (oy * r8 - oz * r7)
     vy -= rr * (oz * r6 - ox * r8)
     vz -= rr * (ox * r7 - oy * r6)
@@ -317,6 +318,8 @@ class Estimator:
         self.contacts = [0.5] * 4
         self.loads = [0.0] * 4
         self.trust = [0.0] * 4  # how far each foot's kinematics is believed this tick (0..1)
+        # each foot's process noise, Q_FOOT over its trust (at least 1 / SUSPECT): set with the trust
+        self._q_feet = (Q_FOOT / _LOW_TRUST,) * 4
         self.still_ticks = 0
         self.mocap_stamp: int | None = None
         self._mocap_align: tuple[float, np.ndarray] | None = None  # yaw offset and translation mocap -> odom
@@ -345,7 +348,7 @@ class Estimator:
                 self._no_attitude(dt)
             R = _rot(self.roll, self.pitch, self.yaw)
         rows, vel, loads = self._legs(R, legs, q, qd, effort)
-        self.contacts, self.loads = self._contacts(loads, setpoint)
+        self.contacts, self.loads = self._contacts(loads, setpoint), loads
         if not self.initialised:
             if good is None and not self.imu.lost(t_ns) and self.imu.ever:
                 return None
@@ -427,13 +430,14 @@ class Estimator:
         self.bias_var *= 1.0 - k
 
     # -- legs ----------------------------------------------------------------------------------------
-    def _contacts(self, loads: list[float], setpoint: np.ndarray | None) -> tuple[list[float], list[float]]:
-        feet_z = None
+    def _contacts(self, loads: list[float], setpoint: np.ndarray | None) -> list[float]:
+        """The feet's contact probabilities: their loads and, once a finite setpoint was sent, the heights it
+        commands (`contact.probabilities`, written out for four feet)."""
         if setpoint is not None:
             sp = setpoint.tolist() if type(setpoint) is np.ndarray else np.asarray(setpoint, np.float64).tolist()
             if math.isfinite(sum(sp)):
-                feet_z = self.kin.feet_z(sp)
-        return probabilities(loads, feet_z), loads
+                return probabilities_of_four(loads, self.kin.feet_z(sp))
+        return probabilities(loads, None)
 
     def _initialise(self, R: tuple[float, ...], legs: list[LegPose]) -> None:
         world = np.array([leg[0] for leg in legs]) @ np.array(R).reshape(3, 3).T
@@ -442,11 +446,9 @@ class Estimator:
         self.initialised = True
 
     def _predict(self, dt: float, with_imu: bool) -> None:
-        low = _LOW_TRUST
-        t0, t1, t2, t3 = self.trust  # max(t, low), as max() orders it
-        self.kf.predict(dt, self.accel, Q_ACCEL if with_imu else Q_ACCEL_NO_IMU,
-                        (Q_FOOT / (low if low > t0 else t0), Q_FOOT / (low if low > t1 else t1),
-                         Q_FOOT / (low if low > t2 else t2), Q_FOOT / (low if low > t3 else t3)))
+        """The filter's predict, each foot's process noise its trust's (at least 1 / SUSPECT): `_q_feet`,
+        which the last correction computed of the trust it set."""
+        self.kf.predict(dt, self.accel, Q_ACCEL if with_imu else Q_ACCEL_NO_IMU, self._q_feet)
 
     def _legs(self, R: tuple[float, ...], legs: list[LegPose], q: list[float], qd: list[float],
               effort: list[float]) -> tuple[list, list, list[float]]:
@@ -455,11 +457,11 @@ class Estimator:
         load cannot be read). Four calls written out: a loop's slicing and unpacking cost more here."""
         wx, wy, wz = self.omega
         rr = self.kin.foot_radius
-        (f0, _, j0), (f1, _, j1), (f2, _, j2), (f3, _, j3) = legs
-        a = _foot(R, wx, wy, wz, rr, f0, j0, qd[0], qd[1], qd[2], q[0], effort[0], effort[1], effort[2])
-        b = _foot(R, wx, wy, wz, rr, f1, j1, qd[3], qd[4], qd[5], q[3], effort[3], effort[4], effort[5])
-        c = _foot(R, wx, wy, wz, rr, f2, j2, qd[6], qd[7], qd[8], q[6], effort[6], effort[7], effort[8])
-        d = _foot(R, wx, wy, wz, rr, f3, j3, qd[9], qd[10], qd[11], q[9], effort[9], effort[10], effort[11])
+        (f0, _, j0, c0, s0), (f1, _, j1, c1, s1), (f2, _, j2, c2, s2), (f3, _, j3, c3, s3) = legs
+        a = _foot(R, wx, wy, wz, rr, f0, j0, qd[0], qd[1], qd[2], c0, s0, effort[0], effort[1], effort[2])
+        b = _foot(R, wx, wy, wz, rr, f1, j1, qd[3], qd[4], qd[5], c1, s1, effort[3], effort[4], effort[5])
+        c = _foot(R, wx, wy, wz, rr, f2, j2, qd[6], qd[7], qd[8], c2, s2, effort[6], effort[7], effort[8])
+        d = _foot(R, wx, wy, wz, rr, f3, j3, qd[9], qd[10], qd[11], c3, s3, effort[9], effort[10], effort[11])
         loads = [a[2], b[2], c[2], d[2]]
         return [a[0], b[0], c[0], d[0]], [a[1], b[1], c[1], d[1]], [0.0] * 4 if None in loads else loads
 
@@ -473,6 +475,8 @@ class Estimator:
         t0, t1, t2, t3 = (low if low > t0 else t0, low if low > t1 else t1, low if low > t2 else t2,
                           low if low > t3 else t3)
         wp, wv, wh = _W_POS, _W_VEL, _W_HEIGHT
+        q = Q_FOOT  # the next predict's process noise per foot (`_predict`), of the trust set now
+        self._q_feet = (q / t0, q / t1, q / t2, q / t3)
         w_vel = [t0 * wv, t1 * wv, t2 * wv, t3 * wv]
         self.kf.correct(rows, vel, self._floor, [wp, wp, wp, wp, *w_vel],
                         [wp, wp, wp, wp, *w_vel, t0 * wh, t1 * wh, t2 * wh, t3 * wh])

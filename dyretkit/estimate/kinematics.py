@@ -20,8 +20,9 @@ import math
 import numpy as np
 
 Vec = tuple[float, float, float]
-# one leg at one pose: foot centre, knee, and the foot Jacobian row-major (d foot_r / d q_c at 3 r + c)
-LegPose = tuple[Vec, Vec, tuple[float, ...]]
+# one leg at one pose: foot centre, knee, the foot Jacobian row-major (d foot_r / d q_c at 3 r + c), and the
+# cosine and sine of the abduction angle (the estimator's rolling foot reads them: computed once a tick)
+LegPose = tuple[Vec, Vec, tuple[float, ...], float, float]
 
 
 class LegKinematics:
@@ -47,7 +48,8 @@ class LegKinematics:
 
     # -- plain floats: the estimator's tick ------------------------------------------------------------
     def leg_poses(self, q: list[float]) -> list[LegPose]:
-        """Per leg, (foot, knee, Jacobian) in the body frame, for the joint angles `q` (canonical order)."""
+        """Per leg, (foot, knee, Jacobian, cos q0, sin q0) in the body frame, for the joint angles `q` (canonical
+        order)."""
         f0, f1, f2, f3 = self._flat
         return [_leg(f0, q[0], q[1], q[2]), _leg(f1, q[3], q[4], q[5]), _leg(f2, q[6], q[7], q[8]),
                 _leg(f3, q[9], q[10], q[11])]
@@ -62,7 +64,7 @@ class LegKinematics:
     def jacobians(self, joints: np.ndarray, quaternion: np.ndarray | None = None) -> list[np.ndarray]:
         """Per leg, the (3, 3) Jacobian of its foot's position by its three joints: in the body frame, or
         in the world frame when the body's `quaternion` (w x y z) is given."""
-        jac = [np.array(j).reshape(3, 3) for _f, _k, j in self.leg_poses(np.asarray(joints, float).tolist())]
+        jac = [np.array(p[2]).reshape(3, 3) for p in self.leg_poses(np.asarray(joints, float).tolist())]
         if quaternion is None:
             return jac
         R = _quat_matrix(np.asarray(quaternion, dtype=np.float64))
@@ -94,10 +96,11 @@ def foot_load(j: tuple[float, ...], t0: float, t1: float, t2: float) -> float | 
     """The load along z of a foot with the (row-major) Jacobian `j` and its leg's efforts: F = -J^-T tau,
     whose z is -(r0 x r1) . tau / det J for J's rows r0, r1, r2 (Cramer). None for a singular leg (a leg
     stretched straight: its load cannot be read)."""
-    cx = j[1] * j[5] - j[2] * j[4]
-    cy = j[2] * j[3] - j[0] * j[5]
-    cz = j[0] * j[4] - j[1] * j[3]
-    det = j[6] * cx + j[7] * cy + j[8] * cz
+    j0, j1, j2, j3, j4, j5, j6, j7, j8 = j  # unpacked once: cheaper than fifteen indexings
+    cx = j1 * j5 - j2 * j4
+    cy = j2 * j3 - j0 * j5
+    cz = j0 * j4 - j1 * j3
+    det = j6 * cx + j7 * cy + j8 * cz
     if det == 0.0 or not math.isfinite(det):
         return None
     return -(cx * t0 + cy * t1 + cz * t2) / det
@@ -151,7 +154,7 @@ def _leg(c: tuple[float, ...], q0: float, q1: float, q2: float) -> LegPose:
     # (0, c0, s0) x (dx, dy, dz) = (c0 dz - s0 dy, s0 dx, -c0 dx)
     return foot, knee, (0.0, c0 * d1z - s0 * d1y, c0 * d2z - s0 * d2y,
                         -dz, s0 * d1x, s0 * d2x,
-                        dy, -c0 * d1x, -c0 * d2x)
+                        dy, -c0 * d1x, -c0 * d2x), c0, s0
 
 
 def _chain(m, leg: str, i: int) -> tuple:
