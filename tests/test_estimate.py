@@ -633,7 +633,7 @@ def test_the_filters_per_covariance_products_are_the_batched_product_bit_for_bit
         assert np.array(fast.x).tobytes() == np.array(batched.x).tobytes()
         assert fast.P.tobytes() == batched.P.tobytes()
         pxy, pz = fast.variances()
-        assert pxy == fast.P[0].diagonal().tolist() and pz == fast.P[1].diagonal().tolist()
+        assert list(pxy) == fast.P[0].diagonal().tolist() and list(pz) == fast.P[1].diagonal().tolist()
 
 
 def test_the_packed_right_hand_side_is_i_g_and_j_of_hs_definition():

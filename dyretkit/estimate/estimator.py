@@ -217,8 +217,10 @@ def roll_pitch_yaw(q: np.ndarray) -> tuple[float, float, float]:
     w, x, y, z = q if type(q) is list else (float(v) for v in np.asarray(q, dtype=np.float64).tolist())
     n = math.sqrt(w * w + x * x + y * y + z * z)
     w, x, y, z = w / n, x / n, y / n, z / n
+    s = 2 * (w * y - z * x)
+    s = s if s < 1.0 else 1.0  # min(1.0, s), then max(-1.0, ...): the same value, NaN included, without the calls
     return (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
-            math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
+            math.asin(s if s > -1.0 else -1.0),
             math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 
 
@@ -291,8 +293,11 @@ _LOW_TRUST = 1.0 / SUSPECT  # the least trust a foot has: its noise is inflated 
 _W_POS, _W_VEL, _W_HEIGHT = 1.0 / R_FOOT_POS, 1.0 / R_FOOT_VEL, 1.0 / R_FOOT_HEIGHT  # the rows' weights
 
 
+_PI, _TWO_PI = math.pi, 2 * math.pi
+
+
 def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
+    return (a + _PI) % _TWO_PI - _PI
 
 
 class Estimator:
@@ -391,7 +396,7 @@ class Estimator:
         cr, sr, cp = math.cos(roll), math.sin(roll), math.cos(pitch)
         self.yaw_rate = yaw_rate = (sr * o1 + cr * o2) / (cp if cp > 1e-3 else 1e-3)  # max(cp, 1e-3)
         if self.initialised:
-            self.yaw = _wrap(self.yaw + yaw_rate * dt)
+            self.yaw = (self.yaw + yaw_rate * dt + _PI) % _TWO_PI - _PI  # `_wrap`, written out
             self.att_var[2] += (GYRO_VAR + self.bias_var) * dt * dt + self.bias_var * dt * dt
         fx, fy, fz = self._specific_force = f
         yaw = self.yaw
@@ -458,12 +463,13 @@ class Estimator:
         wx, wy, wz = self.omega
         rr = self.kin.foot_radius
         (f0, _, j0, c0, s0), (f1, _, j1, c1, s1), (f2, _, j2, c2, s2), (f3, _, j3, c3, s3) = legs
-        a = _foot(R, wx, wy, wz, rr, f0, j0, qd[0], qd[1], qd[2], c0, s0, effort[0], effort[1], effort[2])
-        b = _foot(R, wx, wy, wz, rr, f1, j1, qd[3], qd[4], qd[5], c1, s1, effort[3], effort[4], effort[5])
-        c = _foot(R, wx, wy, wz, rr, f2, j2, qd[6], qd[7], qd[8], c2, s2, effort[6], effort[7], effort[8])
-        d = _foot(R, wx, wy, wz, rr, f3, j3, qd[9], qd[10], qd[11], c3, s3, effort[9], effort[10], effort[11])
-        loads = [a[2], b[2], c[2], d[2]]
-        return [a[0], b[0], c[0], d[0]], [a[1], b[1], c[1], d[1]], [0.0] * 4 if None in loads else loads
+        ra, va, la = _foot(R, wx, wy, wz, rr, f0, j0, qd[0], qd[1], qd[2], c0, s0, effort[0], effort[1], effort[2])
+        rb, vb, lb = _foot(R, wx, wy, wz, rr, f1, j1, qd[3], qd[4], qd[5], c1, s1, effort[3], effort[4], effort[5])
+        rc, vc, lc = _foot(R, wx, wy, wz, rr, f2, j2, qd[6], qd[7], qd[8], c2, s2, effort[6], effort[7], effort[8])
+        rd, vd, ld = _foot(R, wx, wy, wz, rr, f3, j3, qd[9], qd[10], qd[11], c3, s3, effort[9], effort[10],
+                           effort[11])
+        return ([ra, rb, rc, rd], [va, vb, vc, vd],
+                [0.0] * 4 if la is None or lb is None or lc is None or ld is None else [la, lb, lc, ld])
 
     def _filter(self, dt: float, rows: list, vel: list, with_imu: bool) -> None:
         self._predict(dt, with_imu)
@@ -539,7 +545,8 @@ class Estimator:
         r0, r1, r2, r3, r4, r5, u0, u1, u2 = Rr
         v0, v1, v2 = xl[1]
         (k0, k1, k2), (k3, k4, k5), (k6, k7, k8), (k9, k10, k11) = kb
-        age = self.imu.age_s(t_ns)
+        good_ns = self.imu.last_good_ns  # `imu.age_s(t_ns)`, written out
+        age = None if good_ns is None else (t_ns - good_ns) * 1e-9
         # the estimate's floats now, its arrays (covariances, position, contacts: what the log reads) when
         # first read (`_TickEstimate`), from these values (the estimator's lists change after this tick);
         # velocity_cov's: R^T diag(a, a, b) R = a I + (b - a) u u^T
@@ -547,14 +554,16 @@ class Estimator:
         pxy_v = pxy[1]
         e = _TickEstimate.__new__(_TickEstimate)
         e.__dict__ = {
-            "t_ns": t_ns, "yaw_rate": float(self.yaw_rate), "yaw_rate_var": GYRO_VAR + self.bias_var,
+            "t_ns": t_ns, "yaw_rate": self.yaw_rate, "yaw_rate_var": GYRO_VAR + self.bias_var,
             "roll": self.roll, "pitch": self.pitch, "yaw": self.yaw, "height": height, "height_var": pz_p + wvar,
             "imu_ok": age is not None and age <= STALE_S, "valid": age is not None and age <= LOST_S,
             "counts": self.imu.counts,
             "_v": (r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2),
             "_knees": (height + (k0 * u0 + k1 * u1 + k2 * u2), height + (k3 * u0 + k4 * u1 + k5 * u2),
                        height + (k6 * u0 + k7 * u1 + k8 * u2), height + (k9 * u0 + k10 * u1 + k11 * u2)),
-            "_cold": (pxy_v, pz_v - pxy_v, u0, u1, u2, tuple(self.omega), av[0], av[1], av[2], tuple(xl[0]),
+            # the body rate and the base position as the lists the estimator and the filter hold: each tick
+            # replaces them, never changes one (`_attitude`, `LegFilter.predict` / `correct`)
+            "_cold": (pxy_v, pz_v - pxy_v, u0, u1, u2, self.omega, av[0], av[1], av[2], xl[0],
                       pxy[0], pz_p, (c0, c1, c2, c3))}
         return e
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -112,11 +113,12 @@ class LegFilter:
         self._P = value
         self._packed_floats = None
 
-    def variances(self) -> tuple[list[float], list[float]]:
-        """The diagonals of x-y's and z's covariances, as floats (from the last solve's floats when P is its)."""
+    def variances(self) -> tuple[Sequence[float], Sequence[float]]:
+        """The diagonals of x-y's and z's covariances, as floats (from the last solve's floats when P is its:
+        slices of them)."""
         f = self._packed_floats
         if self._P is None and f is not None:
-            return list(f[0:3 * N:3]), list(f[3 * N::2])
+            return f[0:3 * N:3], f[3 * N::2]
         d = self.P.diagonal(0, 1, 2).tolist()
         return d[0], d[1]
 
