@@ -650,11 +650,9 @@ def test_the_packed_right_hand_side_is_i_g_and_j_of_hs_definition():
         rel, vel = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
         heights = rng.normal(size=4)
         w_xy, w_z = rng.uniform(0.5, 2.0, 8), rng.uniform(0.5, 2.0, 12)
-        v_xy, v_z = leg_filter._information([tuple(r) for r in rel.tolist()], [tuple(r) for r in vel.tolist()],
-                                            heights.tolist(), kf.x, w_xy.tolist(), w_z.tolist())
         buf = np.full((2, 2 * N, 2 * N + 2), np.nan)
-        leg_filter._RHS_XY.pack_into(buf, 0, *v_xy)
-        leg_filter._RHS_Z.pack_into(buf, leg_filter._RHS_Z_AT, *v_z)
+        leg_filter._write_information(buf, [tuple(r) for r in rel.tolist()], [tuple(r) for r in vel.tolist()],
+                                      heights.tolist(), kf.x, w_xy.tolist(), w_z.tolist())
         assert np.isnan(buf[:, N:]).all()
         x = np.array(kf.x)
         for k, (rows, w) in enumerate(((8, w_xy), (12, w_z))):

@@ -483,9 +483,9 @@ class Estimator:
         wp, wv, wh = _W_POS, _W_VEL, _W_HEIGHT
         q = Q_FOOT  # the next predict's process noise per foot (`_predict`), of the trust set now
         self._q_feet = (q / t0, q / t1, q / t2, q / t3)
-        w_vel = [t0 * wv, t1 * wv, t2 * wv, t3 * wv]
-        self.kf.correct(rows, vel, self._floor, [wp, wp, wp, wp, *w_vel],
-                        [wp, wp, wp, wp, *w_vel, t0 * wh, t1 * wh, t2 * wh, t3 * wh])
+        v0, v1, v2, v3 = t0 * wv, t1 * wv, t2 * wv, t3 * wv
+        self.kf.correct(rows, vel, self._floor, [wp, wp, wp, wp, v0, v1, v2, v3],
+                        [wp, wp, wp, wp, v0, v1, v2, v3, t0 * wh, t1 * wh, t2 * wh, t3 * wh])
 
     def _trust(self, vel: list, predicted: list[float]) -> list[float]:
         """How far each foot is believed to stand still (docs/estimation.md, "Trust"). DyRET's gaits drag

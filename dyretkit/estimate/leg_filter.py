@@ -160,10 +160,7 @@ class LegFilter:
         velocities, 4 heights)."""
         x = self.x
         # [I | g | J] written as float64 into its buffers' memory, one call per covariance (zeros as padding)
-        v_xy, v_z = _information(rel, vel, heights, x, w_xy, w_z)
-        rhs2 = self._rhs2
-        _RHS_XY.pack_into(rhs2, 0, *v_xy)
-        _RHS_Z.pack_into(rhs2, _RHS_Z_AT, *v_z)
+        _write_information(self._rhs2, rel, vel, heights, x, w_xy, w_z)
         # P [I | g | J] = [P | P g | P J] (+ I on the last part: A = I + P J); one solve of A against [P | P g]
         # into the packed buffer: [P+ | A^-1 P g], of which the diagonals and the corrections are read back
         if self._P is self._Pm:  # the predicted P: [P | I] [[I | g | J], [0 | 0 | I]], one dgemm per covariance
@@ -257,7 +254,7 @@ def _rhs_template() -> np.ndarray:
 def _written(k: int) -> list[int]:
     """Where covariance k's [I | g | J] (N rows of _COLS, row-major) is not a constant zero, in order: per row
     r, I's one, then g's (two columns for x-y, k = 0; one for z), then J's non-zeros: row 0 J[0, 0] and
-    J[0, 2+i], row 1 J[1, 1], row 2+i J[2+i, 0] and J[2+i, 2+i]. `_information` gives its values in this
+    J[0, 2+i], row 1 J[1, 1], row 2+i J[2+i, 0] and J[2+i, 2+i]. `_write_information` packs its values in this
     order."""
     idx = []
     for r in range(N):
@@ -283,9 +280,11 @@ _RHS_Z_AT = 8 * 2 * N * _COLS  # z's block: after x-y's [[I | g | J], [0 | 0 | I
 _EYE_J = np.broadcast_to(np.concatenate((np.zeros((N, _J)), np.eye(N)), axis=1), (2, N, _COLS)).copy()
 
 
-def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> tuple[list[float], list[float]]:
-    """[I | g | J] for both covariances (`_written`'s order: I's ones, g = H^T R^-1 (z - H x), J = H^T R^-1 H's
-    non-zeros), written out for H's rows (p - f_i, v, f_i) and diagonal R (`LegFilter.correct`'s weights):
+def _write_information(rhs2: np.ndarray, rel, vel, heights, x: list[list[float]], w_xy, w_z) -> None:
+    """[I | g | J] for both covariances written into `rhs2` (`LegFilter._rhs2`: `_RHS_XY` at 0, `_RHS_Z` at
+    `_RHS_Z_AT`; each pack's arguments are `_written`'s order: I's ones, g = H^T R^-1 (z - H x), J = H^T R^-1
+    H's non-zeros, passed as they are computed rather than through a list), written out for H's rows (p - f_i,
+    v, f_i) and diagonal R (`LegFilter.correct`'s weights):
     x-y's g in two columns, z's in one; x-y have no foot-height rows. Per foot i, with a, b the x-y weights of
     its position and velocity rows, az, bz, c z's (and its height row's): e = a (z_p - (p - f_i)) (x, y; az
     for z), then x-y's g[2+i] = -e, J[2+i, 0] = J[0, 2+i] = -a, J[2+i, 2+i] = a, and z's g[2+i] = -e_z + c
@@ -302,7 +301,8 @@ def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> tuple[li
     ex1, ey1, ez1 = a1 * (r1x - (px - f1x)), a1 * (r1y - (py - f1y)), az1 * (r1z - (pz - f1z))
     ex2, ey2, ez2 = a2 * (r2x - (px - f2x)), a2 * (r2y - (py - f2y)), az2 * (r2z - (pz - f2z))
     ex3, ey3, ez3 = a3 * (r3x - (px - f3x)), a3 * (r3y - (py - f3y)), az3 * (r3z - (pz - f3z))
-    return ([
+    _RHS_XY.pack_into(
+        rhs2, 0,
         # x-y: the base's position row and velocity row, then the feet's
         1.0, 0.0 + ex0 + ex1 + ex2 + ex3, 0.0 + ey0 + ey1 + ey2 + ey3, 0.0 + a0 + a1 + a2 + a3, -a0, -a1, -a2, -a3,
         1.0, 0.0 + b0 * (u0x - vx) + b1 * (u1x - vx) + b2 * (u2x - vx) + b3 * (u3x - vx),
@@ -310,7 +310,9 @@ def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> tuple[li
         1.0, -ex0, -ey0, -a0, a0,
         1.0, -ex1, -ey1, -a1, a1,
         1.0, -ex2, -ey2, -a2, a2,
-        1.0, -ex3, -ey3, -a3, a3], [
+        1.0, -ex3, -ey3, -a3, a3)
+    _RHS_Z.pack_into(
+        rhs2, _RHS_Z_AT,
         # z
         1.0, 0.0 + ez0 + ez1 + ez2 + ez3, 0.0 + az0 + az1 + az2 + az3, -az0, -az1, -az2, -az3,
         1.0, 0.0 + bz0 * (u0z - vz) + bz1 * (u1z - vz) + bz2 * (u2z - vz) + bz3 * (u3z - vz),
@@ -318,4 +320,4 @@ def _information(rel, vel, heights, x: list[list[float]], w_xy, w_z) -> tuple[li
         1.0, -ez0 + c0 * (h0 - f0z), -az0, az0 + c0,
         1.0, -ez1 + c1 * (h1 - f1z), -az1, az1 + c1,
         1.0, -ez2 + c2 * (h2 - f2z), -az2, az2 + c2,
-        1.0, -ez3 + c3 * (h3 - f3z), -az3, az3 + c3])
+        1.0, -ez3 + c3 * (h3 - f3z), -az3, az3 + c3)
