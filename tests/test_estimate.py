@@ -612,11 +612,13 @@ def test_a_run_without_a_log_builds_no_odometry_and_a_logged_one_does(monkeypatc
             assert recorder.calls["bus_health"] >= 30
 
 
-def test_the_filters_per_covariance_products_are_the_batched_product_bit_for_bit():
-    """After a predict the filter multiplies each covariance by its [I | g | J] with a 2-D `np.dot` (BLAS's
-    dgemm, as the batched `np.matmul` is per matrix, at less dispatch cost); any other P (set, or motion
-    capture's) takes the batched product. Both give the same x and P bit for bit, tick after tick, and the
-    variances read back from the solve are P's diagonals."""
+def test_the_filters_single_product_is_the_batched_product_bit_for_bit():
+    """After a predict the filter multiplies both covariances by their [I | g | J] in one 2-D `np.dot` (BLAS's
+    dgemm, as the batched `np.matmul` is per matrix, at less dispatch cost: x-y's [P | I] above z's, times
+    their right-hand sides side by side, of which the diagonal blocks are kept); any other P (set, or motion
+    capture's) takes the batched product. Each kept block is its covariance's own product bit for bit, both
+    paths give the same x and P bit for bit, tick after tick, and the variances read back from the solve are
+    P's diagonals."""
     rng = np.random.default_rng(21)
     fast, batched = LegFilter(), LegFilter()
     for _ in range(200):
@@ -630,6 +632,8 @@ def test_the_filters_per_covariance_products_are_the_batched_product_bit_for_bit
         batched.P = batched.P.copy()  # the same values, not the predicted buffer: the batched product
         for kf in (fast, batched):
             kf.correct(rows.tolist(), vel.tolist(), heights, w_xy, w_z)
+        for k in range(2):  # the kept blocks: each covariance's [P | I] times its own right-hand side
+            assert np.dot(fast._PI[k], fast._rhs2[k]).tobytes() == fast._Pr[k].tobytes()
         assert np.array(fast.x).tobytes() == np.array(batched.x).tobytes()
         assert fast.P.tobytes() == batched.P.tobytes()
         pxy, pz = fast.variances()
@@ -637,10 +641,10 @@ def test_the_filters_per_covariance_products_are_the_batched_product_bit_for_bit
 
 
 def test_the_packed_right_hand_side_is_i_g_and_j_of_hs_definition():
-    """The filter writes each covariance's [I | g | J] whole into its buffer (`leg_filter._RHS_XY`, `_RHS_Z`:
-    the written entries as float64, the constant zeros as padding, the [0 | 0 | I] rows below untouched): it
-    is I, g = H^T W (z - H x) and J = H^T W H of H's rows (p - f_i, v, f_i) and the rows' weights W, computed
-    here with numpy (x-y without the foot-height rows; z's g one column)."""
+    """The filter writes both covariances' [I | g | J] whole into their buffer, side by side, in one pack
+    (`leg_filter._RHS`: the written entries as float64, the constant zeros as padding, the [0 | 0 | I] rows
+    below untouched): each is I, g = H^T W (z - H x) and J = H^T W H of H's rows (p - f_i, v, f_i) and the
+    rows' weights W, computed here with numpy (x-y without the foot-height rows; z's g one column)."""
     from dyretkit.estimate import leg_filter
 
     rng = np.random.default_rng(8)
@@ -650,10 +654,11 @@ def test_the_packed_right_hand_side_is_i_g_and_j_of_hs_definition():
         rel, vel = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
         heights = rng.normal(size=4)
         w_xy, w_z = rng.uniform(0.5, 2.0, 8), rng.uniform(0.5, 2.0, 12)
-        buf = np.full((2, 2 * N, 2 * N + 2), np.nan)
+        cols = 2 * N + 2
+        buf = np.full((2 * N, 2 * cols), np.nan)  # both covariances' [[I | g | J], [0 | 0 | I]] side by side
         leg_filter._write_information(buf, [tuple(r) for r in rel.tolist()], [tuple(r) for r in vel.tolist()],
                                       heights.tolist(), kf.x, w_xy.tolist(), w_z.tolist())
-        assert np.isnan(buf[:, N:]).all()
+        assert np.isnan(buf[N:]).all()
         x = np.array(kf.x)
         for k, (rows, w) in enumerate(((8, w_xy), (12, w_z))):
             Hk, W = H[:rows], np.diag(w)
@@ -664,4 +669,4 @@ def test_the_packed_right_hand_side_is_i_g_and_j_of_hs_definition():
             want[:, :N] = np.eye(N)
             want[:, N:N + len(axes)] = g
             want[:, N + 2:] = Hk.T @ W @ Hk
-            np.testing.assert_allclose(buf[k, :N], want, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(buf[:N, k * cols:(k + 1) * cols], want, rtol=1e-12, atol=1e-12)

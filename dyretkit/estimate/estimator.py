@@ -232,7 +232,7 @@ def vote(contacts: list[float], vel: list, predicted: list[float]) -> list[float
     w4 = PREDICTION_WEIGHT
     (x0, y0, _), (x1, y1, _), (x2, y2, _), (x3, y3, _) = vel
     x4, y4 = predicted[0], predicted[1]
-    scale = -1.0 / SLIP_M_S ** 2
+    scale = _VOTE_SCALE
     exp = math.exp
     e01 = exp(((x0 - x1) * (x0 - x1) + (y0 - y1) * (y0 - y1)) * scale)
     e02 = exp(((x0 - x2) * (x0 - x2) + (y0 - y2) * (y0 - y2)) * scale)
@@ -289,6 +289,8 @@ def _foot(R: tuple[float, ...], wx: float, wy: float, wz: float, rr: float, foot
 
 
 _TILT_VAR = TILT_STD_RAD ** 2
+_BIAS_STEP = BIAS_WALK * 0.01  # the bias's variance growth per tick (`Estimator._bias`)
+_VOTE_SCALE = -1.0 / SLIP_M_S ** 2  # `vote`'s agreement exponent per squared m/s
 _LOW_TRUST = 1.0 / SUSPECT  # the least trust a foot has: its noise is inflated SUSPECT times at most
 _W_POS, _W_VEL, _W_HEIGHT = 1.0 / R_FOOT_POS, 1.0 / R_FOOT_VEL, 1.0 / R_FOOT_HEIGHT  # the rows' weights
 
@@ -352,7 +354,7 @@ class Estimator:
             if self.initialised:
                 self._no_attitude(dt)
             R = _rot(self.roll, self.pitch, self.yaw)
-        rows, vel, loads = self._legs(R, legs, q, qd, effort)
+        rows, vel, loads, knees = self._legs(R, legs, q, qd, effort)
         self.contacts, self.loads = self._contacts(loads, setpoint), loads
         if not self.initialised:
             if good is None and not self.imu.lost(t_ns) and self.imu.ever:
@@ -363,7 +365,7 @@ class Estimator:
         if mocap is not None:
             self._mocap(mocap)
             R = _rot(self.roll, self.pitch, self.yaw)
-        self.last = e = self._estimate(t_ns, R, [legs[0][1], legs[1][1], legs[2][1], legs[3][1]])
+        self.last = e = self._estimate(t_ns, R, knees)
         return e
 
     def _hold(self, t_ns: int, dt: float, good: ImuSample | None) -> Estimate | None:
@@ -414,7 +416,7 @@ class Estimator:
 
     def _bias(self, good: ImuSample | None, qd: list[float]) -> None:
         """Standing still the body does not turn: what the gyro reads is its bias."""
-        self.bias_var += BIAS_WALK * 0.01
+        self.bias_var += _BIAS_STEP
         if good is None or self._specific_force is None:
             self.still_ticks = 0
             return
@@ -456,20 +458,22 @@ class Estimator:
         self.kf.predict(dt, self.accel, Q_ACCEL if with_imu else Q_ACCEL_NO_IMU, self._q_feet)
 
     def _legs(self, R: tuple[float, ...], legs: list[LegPose], q: list[float], qd: list[float],
-              effort: list[float]) -> tuple[list, list, list[float]]:
+              effort: list[float]) -> tuple[list, list, list[float], list]:
         """Per foot (`_foot`): the measurement rows (base minus foot, odom axes), the base velocity the foot
         says if it stands, and its load (all four 0.0 when a leg is stretched straight: a singular leg's
-        load cannot be read). Four calls written out: a loop's slicing and unpacking cost more here."""
+        load cannot be read), and the knees (body frame) of the legs' poses. Four calls written out: a loop's
+        slicing and unpacking cost more here."""
         wx, wy, wz = self.omega
         rr = self.kin.foot_radius
-        (f0, _, j0, c0, s0), (f1, _, j1, c1, s1), (f2, _, j2, c2, s2), (f3, _, j3, c3, s3) = legs
+        (f0, k0, j0, c0, s0), (f1, k1, j1, c1, s1), (f2, k2, j2, c2, s2), (f3, k3, j3, c3, s3) = legs
         ra, va, la = _foot(R, wx, wy, wz, rr, f0, j0, qd[0], qd[1], qd[2], c0, s0, effort[0], effort[1], effort[2])
         rb, vb, lb = _foot(R, wx, wy, wz, rr, f1, j1, qd[3], qd[4], qd[5], c1, s1, effort[3], effort[4], effort[5])
         rc, vc, lc = _foot(R, wx, wy, wz, rr, f2, j2, qd[6], qd[7], qd[8], c2, s2, effort[6], effort[7], effort[8])
         rd, vd, ld = _foot(R, wx, wy, wz, rr, f3, j3, qd[9], qd[10], qd[11], c3, s3, effort[9], effort[10],
                            effort[11])
         return ([ra, rb, rc, rd], [va, vb, vc, vd],
-                [0.0] * 4 if la is None or lb is None or lc is None or ld is None else [la, lb, lc, ld])
+                [0.0] * 4 if la is None or lb is None or lc is None or ld is None else [la, lb, lc, ld],
+                [k0, k1, k2, k3])
 
     def _filter(self, dt: float, rows: list, vel: list, with_imu: bool) -> None:
         self._predict(dt, with_imu)

@@ -21,6 +21,7 @@ import struct
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.lib.stride_tricks import as_strided
 
 
 def public_solve(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -66,10 +67,10 @@ class LegFilter:
     The update is the information form's (P+ = (P^-1 + H^T R^-1 H)^-1), computed without inverting P: with
     A = I + P J, J = H^T R^-1 H, P+ = A^-1 P and x+ = x + A^-1 P g, g = H^T R^-1 (z - H x) (the same
     estimate as A^-1 (x + P H^T R^-1 z), written as a correction of x). J and g are written out in plain
-    floats (H's rows are p - f_i, v and f_i: J has 14 non-zeros per covariance), so a tick costs one product
-    [P | I] [[I | g | J], [0 | 0 | I]] = [P | P g | P J + I] per covariance and one batched solve (a numpy
-    call costs a microsecond or more here: the cost is the number of calls; floats go in and out of numpy's
-    memory with `struct`, not lists), where the covariance form solves a 12x12 system per axis. x-y have no
+    floats (H's rows are p - f_i, v and f_i: J has 14 non-zeros per covariance), so a tick costs the product
+    [P | I] [[I | g | J], [0 | 0 | I]] = [P | P g | P J + I] of each covariance (both in one call) and one
+    batched solve (a numpy call costs a microsecond or more here: the cost is the number of calls; floats go
+    in and out of numpy's memory with `struct`, not lists), where the covariance form solves a 12x12 system per axis. x-y have no
     foot-height rows (the floor says nothing of where a foot is along it): `r_xy`'s last four are not read.
     tests/test_estimate.py checks it against the information form written out (two inversions)."""
 
@@ -88,19 +89,22 @@ class LegFilter:
         self._packed_floats: tuple[float, ...] | None = None
         self._F_dt = float("nan")
         self._map = np.zeros((_ROW, 2 * N * N))
-        # per covariance [[I | g | J], [0 | 0 | I]]: the top written whole per update (`_RHS`), the bottom fixed
-        self._rhs2 = np.concatenate((_rhs_template(), np.broadcast_to(_EYE_J, (2, N, _COLS))), axis=1)
+        # both covariances' [[I | g | J], [0 | 0 | I]] side by side (x-y's _COLS columns, then z's): the top
+        # rows written whole per update (`_RHS`), the bottom fixed; `_rhs2` is the view per covariance
+        self._rhs_wide = np.zeros((2 * N, 2 * _COLS))
+        self._rhs2 = as_strided(self._rhs_wide, (2, 2 * N, _COLS), (8 * _COLS, 8 * 2 * _COLS, 8))
+        self._rhs2[...] = np.concatenate((_rhs_template(), np.broadcast_to(_EYE_J, (2, N, _COLS))), axis=1)
         self._rhs = self._rhs2[:, :N]  # [I | g | J]
         # the products' buffers and their views, made once: a tick allocates and slices nothing
         self._PI_flat = np.zeros((2, 2 * N * N))  # the predict's product: per covariance [P | I], row-major
         self._PI = self._PI_flat.reshape(2, N, 2 * N)
+        self._PI_rows = self._PI_flat.reshape(2 * N, 2 * N)  # x-y's [P | I] above z's
         self._Pm = self._PI[:, :, :N]  # the predicted covariances
-        self._Pr = np.zeros((2, N, _COLS))  # P [I | g | J] + [0 | 0 | I]
+        # the product of those two: [P_a | I] [[I | g | J]_b, [0 | 0 | I]] for both covariances a and b, of which
+        # a = b are the two wanted, [P | P g | P J + I] per covariance (`_Pr`, a view of the diagonal blocks)
+        self._Pr_wide = np.zeros((2 * N, 2 * _COLS))
+        self._Pr = as_strided(self._Pr_wide, (2, N, _COLS), (8 * (N * 2 * _COLS + _COLS), 8 * 2 * _COLS, 8))
         self._A, self._B = self._Pr[:, :, N + 2:], self._Pr[:, :, :N + 2]
-        # per covariance: [P | I], [[I | g | J], [0 | 0 | I]] and their product [P | P g | P J + I] (2-D:
-        # `np.dot` is BLAS's dgemm, as the batched matmul's is per matrix, without the batched call's cost; the
-        # identity's products come after P's, so A = P J + I is the sum an add after the product would give)
-        self._slices = [(self._PI[k], self._rhs2[k], self._Pr[k]) for k in range(2)]
 
     @property
     def P(self) -> np.ndarray:
@@ -159,14 +163,18 @@ class LegFilter:
         the weights of these rows for x-y (`w_xy`: 4 positions, 4 velocities) and z (`w_z`: 4 positions, 4
         velocities, 4 heights)."""
         x = self.x
-        # [I | g | J] written as float64 into its buffers' memory, one call per covariance (zeros as padding)
-        _write_information(self._rhs2, rel, vel, heights, x, w_xy, w_z)
+        # [I | g | J] of both covariances written as float64 into their buffer's memory in one call (zeros as
+        # padding)
+        _write_information(self._rhs_wide, rel, vel, heights, x, w_xy, w_z)
         # P [I | g | J] = [P | P g | P J] (+ I on the last part: A = I + P J); one solve of A against [P | P g]
         # into the packed buffer: [P+ | A^-1 P g], of which the diagonals and the corrections are read back
-        if self._P is self._Pm:  # the predicted P: [P | I] [[I | g | J], [0 | 0 | I]], one dgemm per covariance
-            (p0, r0, o0), (p1, r1, o1) = self._slices
-            np.dot(p0, r0, out=o0)
-            np.dot(p1, r1, out=o1)
+        if self._P is self._Pm:
+            # the predicted P: [P | I] [[I | g | J], [0 | 0 | I]] per covariance, both in one 2-D product (one
+            # dgemm: each wanted entry the sum of the same 2 N products in the same order as the covariance's
+            # own product, so the same bits, `test_the_filters_single_product_is_the_batched_product_bit_for_bit`;
+            # the two unwanted blocks cost less than a second call). The identity's products come after P's, so
+            # A = P J + I is the sum an add after the product would give
+            np.dot(self._PI_rows, self._rhs_wide, out=self._Pr_wide)
         else:
             Pr = np.matmul(self._sol[:, :, :N] if self._P is None else self._P, self._rhs, out=self._Pr)
             Pr += _EYE_J
@@ -263,28 +271,30 @@ def _written(k: int) -> list[int]:
     return idx
 
 
-def _rhs_format(k: int) -> struct.Struct:
-    """Covariance k's [I | g | J] packed whole: its `_written` entries as float64, the constant zeros as
-    padding (zero bytes); the rows of [0 | 0 | I] below it are not touched."""
+def _rhs_format() -> struct.Struct:
+    """Both covariances' [I | g | J], side by side (the top N rows of `LegFilter._rhs_wide`: x-y's _COLS
+    columns, then z's), packed whole in one call: per row, x-y's `_written` entries then z's, as float64, the
+    constant zeros as padding (zero bytes); the rows of [0 | 0 | I] below are not touched."""
+    at = [r * 2 * _COLS + k * _COLS + i % _COLS for r in range(N) for k in (0, 1) for i in _written(k)
+          if i // _COLS == r]
     fmt, pos = "=", 0
-    for a in _written(k):
+    for a in at:
         fmt += f"{8 * (a - pos)}xd" if a > pos else "d"
         pos = a + 1
-    return struct.Struct(fmt + f"{8 * (N * _COLS - pos)}x")
+    return struct.Struct(fmt + f"{8 * (N * 2 * _COLS - pos)}x")
 
 
-_RHS_XY, _RHS_Z = _rhs_format(0), _rhs_format(1)
-_RHS_Z_AT = 8 * 2 * N * _COLS  # z's block: after x-y's [[I | g | J], [0 | 0 | I]]
+_RHS = _rhs_format()
 # [0 | 0 | I]: below [I | g | J] in the product that gives A = P J + I, and added after the product of a P
 # the predict did not make (the other columns get + 0.0)
 _EYE_J = np.broadcast_to(np.concatenate((np.zeros((N, _J)), np.eye(N)), axis=1), (2, N, _COLS)).copy()
 
 
 def _write_information(rhs2: np.ndarray, rel, vel, heights, x: list[list[float]], w_xy, w_z) -> None:
-    """[I | g | J] for both covariances written into `rhs2` (`LegFilter._rhs2`: `_RHS_XY` at 0, `_RHS_Z` at
-    `_RHS_Z_AT`; each pack's arguments are `_written`'s order: I's ones, g = H^T R^-1 (z - H x), J = H^T R^-1
-    H's non-zeros, passed as they are computed rather than through a list), written out for H's rows (p - f_i,
-    v, f_i) and diagonal R (`LegFilter.correct`'s weights):
+    """[I | g | J] for both covariances written into `rhs2` (`LegFilter._rhs_wide`, by one pack: `_RHS`; per
+    row x-y's entries then z's, each in `_written`'s order: I's ones, g = H^T R^-1 (z - H x), J = H^T R^-1 H's
+    non-zeros, passed as they are computed rather than through a list), written out for H's rows (p - f_i, v,
+    f_i) and diagonal R (`LegFilter.correct`'s weights):
     x-y's g in two columns, z's in one; x-y have no foot-height rows. Per foot i, with a, b the x-y weights of
     its position and velocity rows, az, bz, c z's (and its height row's): e = a (z_p - (p - f_i)) (x, y; az
     for z), then x-y's g[2+i] = -e, J[2+i, 0] = J[0, 2+i] = -a, J[2+i, 2+i] = a, and z's g[2+i] = -e_z + c
@@ -301,23 +311,16 @@ def _write_information(rhs2: np.ndarray, rel, vel, heights, x: list[list[float]]
     ex1, ey1, ez1 = a1 * (r1x - (px - f1x)), a1 * (r1y - (py - f1y)), az1 * (r1z - (pz - f1z))
     ex2, ey2, ez2 = a2 * (r2x - (px - f2x)), a2 * (r2y - (py - f2y)), az2 * (r2z - (pz - f2z))
     ex3, ey3, ez3 = a3 * (r3x - (px - f3x)), a3 * (r3y - (py - f3y)), az3 * (r3z - (pz - f3z))
-    _RHS_XY.pack_into(
+    _RHS.pack_into(
         rhs2, 0,
-        # x-y: the base's position row and velocity row, then the feet's
+        # per row x-y's entries, then z's: the base's position row, its velocity row, then the feet's
         1.0, 0.0 + ex0 + ex1 + ex2 + ex3, 0.0 + ey0 + ey1 + ey2 + ey3, 0.0 + a0 + a1 + a2 + a3, -a0, -a1, -a2, -a3,
+        1.0, 0.0 + ez0 + ez1 + ez2 + ez3, 0.0 + az0 + az1 + az2 + az3, -az0, -az1, -az2, -az3,
         1.0, 0.0 + b0 * (u0x - vx) + b1 * (u1x - vx) + b2 * (u2x - vx) + b3 * (u3x - vx),
         0.0 + b0 * (u0y - vy) + b1 * (u1y - vy) + b2 * (u2y - vy) + b3 * (u3y - vy), 0.0 + b0 + b1 + b2 + b3,
-        1.0, -ex0, -ey0, -a0, a0,
-        1.0, -ex1, -ey1, -a1, a1,
-        1.0, -ex2, -ey2, -a2, a2,
-        1.0, -ex3, -ey3, -a3, a3)
-    _RHS_Z.pack_into(
-        rhs2, _RHS_Z_AT,
-        # z
-        1.0, 0.0 + ez0 + ez1 + ez2 + ez3, 0.0 + az0 + az1 + az2 + az3, -az0, -az1, -az2, -az3,
         1.0, 0.0 + bz0 * (u0z - vz) + bz1 * (u1z - vz) + bz2 * (u2z - vz) + bz3 * (u3z - vz),
         0.0 + bz0 + bz1 + bz2 + bz3,
-        1.0, -ez0 + c0 * (h0 - f0z), -az0, az0 + c0,
-        1.0, -ez1 + c1 * (h1 - f1z), -az1, az1 + c1,
-        1.0, -ez2 + c2 * (h2 - f2z), -az2, az2 + c2,
-        1.0, -ez3 + c3 * (h3 - f3z), -az3, az3 + c3)
+        1.0, -ex0, -ey0, -a0, a0, 1.0, -ez0 + c0 * (h0 - f0z), -az0, az0 + c0,
+        1.0, -ex1, -ey1, -a1, a1, 1.0, -ez1 + c1 * (h1 - f1z), -az1, az1 + c1,
+        1.0, -ex2, -ey2, -a2, a2, 1.0, -ez2 + c2 * (h2 - f2z), -az2, az2 + c2,
+        1.0, -ex3, -ey3, -a3, a3, 1.0, -ez3 + c3 * (h3 - f3z), -az3, az3 + c3)
