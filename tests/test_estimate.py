@@ -4,6 +4,7 @@ and the runtime on it: on the real loopback physics, the IMU through the buses' 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -353,8 +354,11 @@ def test_the_closed_form_legs_are_mujocos_kinematics(femur_mm, tibia_mm):
         feet, knees, jac_body = kin.legs(q)
         jac_world = kin.jacobians(q, quat)
         feet_z = kin.feet_z(q.tolist())
+        poses = kin.leg_poses(q.tolist())
         effort = rng.normal(size=12)
         for i, leg in enumerate(kin.meta.legs):
+            # a pose carries its abduction's cosine and sine (the estimator's rolling foot reads them)
+            assert poses[i][3:] == (math.cos(float(q[3 * i])), math.sin(float(q[3 * i])))
             g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot")
             s = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{leg}_knee")
             jp = np.zeros((3, m.nv))
@@ -518,6 +522,34 @@ def test_an_estimates_log_fields_are_its_own_ticks_when_read_later():
         assert copy.velocity_floats() == e.velocity_floats() and copy.forward_speed == e.forward_speed
     fresh = est.last
     assert fresh is not None and fresh.position.tobytes() == np.array(est.kf.x[0]).tobytes()
+
+
+def test_an_estimates_forward_speed_is_its_definitions_from_the_ticks_rotation():
+    """The estimator's `Estimate` computes its forward speed from the rotation its tick computed (the tick
+    reads it every tick), bit for bit the definition's (`Estimate.forward_speed`: the rotation of its roll,
+    pitch and yaw made again), with and without the IMU, with motion capture moving the yaw, and after an
+    angle is set."""
+    from dyretkit.estimate.estimator import Estimate
+    from dyretkit.estimate.kinematics import LegKinematics
+
+    rest = LegKinematics().meta.rest_pose
+    rng = np.random.default_rng(16)
+    est = Estimator()
+    for k in range(60):
+        q = rest + rng.normal(size=12) * 0.02
+        js = JointState(k * 10_000_000, q, rng.normal(size=12) * 0.1, rng.normal(size=12))
+        quat = np.array([1.0, 0.02 * np.sin(k), 0.01, 0.3 + 0.01 * k])
+        imu = None if k % 5 == 3 else ImuSample(k * 10_000_000, quat / np.linalg.norm(quat),
+                                                rng.normal(size=3) * 0.1, np.array([0.1, 0.0, 9.81]))
+        turned = np.array([0.9, 0.0, 0.0, 0.3]) / np.hypot(0.9, 0.3)
+        mocap = PoseSample(k * 10_000_000, rng.normal(size=3) * 0.01, turned) if k % 7 == 6 else None
+        e = est.update(k * 10_000_000, 0.01, js, imu, mocap, q)
+        assert e is not None
+        want = Estimate.forward_speed.fget(e)  # type: ignore[attr-defined]
+        assert np.float64(e.forward_speed).tobytes() == np.float64(want).tobytes()
+        e.pitch = e.pitch + 0.3  # a changed angle: its own rotation (the yaw turns both heading and velocity)
+        assert np.float64(e.forward_speed).tobytes() == np.float64(Estimate.forward_speed.fget(e)).tobytes()
+        assert e.forward_speed != want
 
 
 def test_the_fused_contact_probabilities_are_the_three_steps():

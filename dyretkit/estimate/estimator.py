@@ -129,10 +129,15 @@ class Estimate:
     def forward_speed(self) -> float:
         """Speed along the heading in the floor's plane: the evaluator's speed descriptor, per tick (the odom
         velocity's first two rows in plain floats)."""
-        v0, v1, v2 = self.velocity_floats()
-        r = _rot(self.roll, self.pitch, self.yaw)
-        return ((r[0] * v0 + r[1] * v1 + r[2] * v2) * math.cos(self.yaw)
-                + (r[3] * v0 + r[4] * v1 + r[5] * v2) * math.sin(self.yaw))
+        return _forward_speed(_rot(self.roll, self.pitch, self.yaw), self.velocity_floats(), self.yaw)
+
+
+def _forward_speed(r: tuple[float, ...], v, yaw: float) -> float:
+    """`Estimate.forward_speed` of the rotation `r` (`_rot` of the estimate's roll, pitch and yaw) and the
+    base_link velocity `v`."""
+    v0, v1, v2 = v
+    return ((r[0] * v0 + r[1] * v1 + r[2] * v2) * math.cos(yaw)
+            + (r[3] * v0 + r[4] * v1 + r[5] * v2) * math.sin(yaw))
 
 
 _ARRAYS = frozenset(("velocity", "velocity_cov", "angular_velocity", "attitude_var", "position", "position_cov",
@@ -171,6 +176,19 @@ class _TickEstimate(Estimate):
     def knee_floats(self) -> list[float]:
         k = self.__dict__.get("_knees")
         return list(k) if k is not None else super().knee_floats()
+
+    @property
+    def forward_speed(self) -> float:
+        """`Estimate.forward_speed` of the rotation the estimator computed at this tick (`_R`: `_rot` of these
+        roll, pitch and yaw, the same floats), rather than computing it again (the tick reads this every
+        tick: `measure.Achieved`)."""
+        d = self.__dict__
+        kept = d.get("_R")
+        yaw = d["yaw"]
+        # a replace's has none; angles set since (not the very floats the rotation was made of) need a new one
+        if kept is None or kept[0] is not d["roll"] or kept[1] is not d["pitch"] or kept[2] is not yaw:
+            return super().forward_speed
+        return _forward_speed(kept[3], d["_v"], yaw)
 
 
 def _odometry_covariance(linear: np.ndarray, angular: list[float]) -> np.ndarray:
@@ -563,6 +581,8 @@ class Estimator:
             "imu_ok": age is not None and age <= STALE_S, "valid": age is not None and age <= LOST_S,
             "counts": self.imu.counts,
             "_v": (r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2),
+            # the angles and `_rot(roll, pitch, yaw)` of them: every caller passes that rotation
+            "_R": (self.roll, self.pitch, self.yaw, Rr),
             "_knees": (height + (k0 * u0 + k1 * u1 + k2 * u2), height + (k3 * u0 + k4 * u1 + k5 * u2),
                        height + (k6 * u0 + k7 * u1 + k8 * u2), height + (k9 * u0 + k10 * u1 + k11 * u2)),
             # the body rate and the base position as the lists the estimator and the filter hold: each tick
