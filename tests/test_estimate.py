@@ -553,8 +553,9 @@ def test_an_estimates_forward_speed_is_its_definitions_from_the_ticks_rotation()
 
 
 def test_the_fused_contact_probabilities_are_the_three_steps():
-    """`contact.probabilities` (one loop) is `fuse(load_logit, phase_logit)` bit for bit: random loads and
-    commanded heights, with and without a setpoint, NaN, infinite and clipped values included."""
+    """`contact.probabilities` (written out for four feet) is `fuse(load_logit, phase_logit)` bit for bit:
+    random loads and commanded heights, with and without a setpoint, NaN, infinite, signed-zero and clipped
+    values and ties for the lowest foot included."""
     from estimate_reference import fuse, load_logit, phase_logit
 
     from dyretkit.estimate.contact import probabilities
@@ -568,30 +569,12 @@ def test_the_fused_contact_probabilities_are_the_three_steps():
             loads[k % 4] = special[k % len(special)]
         if k % 11 == 0:
             feet[(k + 1) % 4] = special[(k // 11) % len(special)]
+        if k % 13 == 0:  # ties for the lowest foot
+            feet[(k + 2) % 4] = feet[(k + 3) % 4]
         for phase in (feet, None):
             want = fuse(load_logit(loads), None if phase is None else phase_logit(phase))
             got = probabilities(loads, phase)
             assert np.array(got).tobytes() == np.array(want).tobytes(), (loads, phase)
-
-
-def test_the_written_out_contacts_are_the_general_ones():
-    """`contact.probabilities_of_four` (the estimator's tick: four feet written out) is `probabilities` bit
-    for bit: random loads and commanded heights, NaN, infinite, signed-zero and clipped values included."""
-    from dyretkit.estimate.contact import probabilities, probabilities_of_four
-
-    rng = np.random.default_rng(15)
-    special = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1e300, 3.0, -0.2]
-    for k in range(3000):
-        loads = (rng.normal(size=4) * (2.0 if k % 2 else 20.0) + 3.0).tolist()
-        feet = (rng.normal(size=4) * (0.01 if k % 3 else 0.05) - 0.2).tolist()
-        if k % 5 == 0:
-            loads[k % 4] = special[k % len(special)]
-        if k % 7 == 0:
-            feet[(k + 1) % 4] = special[(k // 7) % len(special)]
-        if k % 13 == 0:  # ties for the lowest foot
-            feet[(k + 2) % 4] = feet[(k + 3) % 4]
-        got, want = probabilities_of_four(loads, feet), probabilities(loads, feet)
-        assert np.array(got).tobytes() == np.array(want).tobytes(), (loads, feet)
 
 
 def test_the_filters_solve_is_numpys_and_a_singular_one_still_raises():

@@ -26,54 +26,33 @@ _INV_LOAD_SCALE, _INV_LIFT_SCALE = 1.0 / LOAD_SCALE_N, 1.0 / LIFT_SCALE_M
 
 
 def probabilities(loads: Sequence[float], commanded_feet_z: Sequence[float] | None) -> list[float]:
-    """Per foot, the probability it is on the ground. Each source's log-odds is a logistic in its evidence
-    (load above LOAD_N over LOAD_SCALE_N; commanded lift below LIFT_M over LIFT_SCALE_M), bounded by FLOOR;
-    the two add as independent evidence on an even prior, bounded again (the load alone without a
-    setpoint). Written out in plain floats, one loop: four numbers a tick, where numpy's per-call overhead
-    and each comprehension would cost more than the arithmetic (tests/estimate_reference.py holds the same
-    rule in three steps, the oracle this is checked against bit for bit)."""
+    """Per foot of DyRET's four, the probability it is on the ground. Each source's log-odds is a logistic in
+    its evidence (load above LOAD_N over LOAD_SCALE_N; commanded lift below LIFT_M over LIFT_SCALE_M),
+    bounded by FLOOR; the two add as independent evidence on an even prior, bounded again (the load alone
+    without a setpoint). Written out in plain floats, foot by foot: four numbers a tick, where numpy's
+    per-call overhead, a loop's zip and appends and each comprehension would cost more than the arithmetic
+    (tests/estimate_reference.py holds the same rule in three steps, the oracle this is checked against bit
+    for bit)."""
     lim = _LOGIT
     exp = math.exp
-    out = []
     n0, inv_n = LOAD_N, _INV_LOAD_SCALE
-    if commanded_feet_z is None:
-        for v in loads:
-            a = (float(v) - n0) * inv_n
-            a = -lim if a < -lim else (lim if a > lim else a)
-            out.append(1.0 / (1.0 + exp(-a)))
-        return out
-    lowest = float(min(commanded_feet_z))
-    lift, inv_l = LIFT_M, _INV_LIFT_SCALE
-    for v, z in zip(loads, commanded_feet_z, strict=True):
-        a = (float(v) - n0) * inv_n
-        a = -lim if a < -lim else (lim if a > lim else a)
-        b = (lift - (float(z) - lowest)) * inv_l
-        b = -lim if b < -lim else (lim if b > lim else b)
-        s = a + b
-        s = -lim if s < -lim else (lim if s > lim else s)
-        out.append(1.0 / (1.0 + exp(-s)))
-    return out
-
-
-def probabilities_of_four(loads: list[float], commanded_feet_z: list[float]) -> list[float]:
-    """`probabilities` of DyRET's four feet, given both pieces of evidence as plain floats (the estimator's
-    tick), written out foot by foot: the same operations in the same order, so the same probabilities bit for
-    bit (tests/test_estimate.py), without the loop's zip, float conversions and appends, which cost more than
-    the arithmetic here."""
-    lim = _LOGIT
-    n0, inv_n, lift, inv_l = LOAD_N, _INV_LOAD_SCALE, LIFT_M, _INV_LIFT_SCALE
     v0, v1, v2, v3 = loads
+    a0, a1, a2, a3 = (v0 - n0) * inv_n, (v1 - n0) * inv_n, (v2 - n0) * inv_n, (v3 - n0) * inv_n
+    # each source bounded
+    a0, a1 = (-lim if a0 < -lim else (lim if a0 > lim else a0)), (-lim if a1 < -lim else (lim if a1 > lim else a1))
+    a2, a3 = (-lim if a2 < -lim else (lim if a2 > lim else a2)), (-lim if a3 < -lim else (lim if a3 > lim else a3))
+    if commanded_feet_z is None:
+        return [1.0 / (1.0 + exp(-a0)), 1.0 / (1.0 + exp(-a1)), 1.0 / (1.0 + exp(-a2)), 1.0 / (1.0 + exp(-a3))]
     z0, z1, z2, z3 = commanded_feet_z
     lowest = min(z0, z1, z2, z3)
-    a0, a1, a2, a3 = (v0 - n0) * inv_n, (v1 - n0) * inv_n, (v2 - n0) * inv_n, (v3 - n0) * inv_n
+    lift, inv_l = LIFT_M, _INV_LIFT_SCALE
     b0, b1 = (lift - (z0 - lowest)) * inv_l, (lift - (z1 - lowest)) * inv_l
     b2, b3 = (lift - (z2 - lowest)) * inv_l, (lift - (z3 - lowest)) * inv_l
-    # each bounded (`_clip`), then their sum bounded
-    s0 = ((-lim if a0 < -lim else (lim if a0 > lim else a0)) + (-lim if b0 < -lim else (lim if b0 > lim else b0)))
-    s1 = ((-lim if a1 < -lim else (lim if a1 > lim else a1)) + (-lim if b1 < -lim else (lim if b1 > lim else b1)))
-    s2 = ((-lim if a2 < -lim else (lim if a2 > lim else a2)) + (-lim if b2 < -lim else (lim if b2 > lim else b2)))
-    s3 = ((-lim if a3 < -lim else (lim if a3 > lim else a3)) + (-lim if b3 < -lim else (lim if b3 > lim else b3)))
-    exp = math.exp
+    s0 = a0 + (-lim if b0 < -lim else (lim if b0 > lim else b0))
+    s1 = a1 + (-lim if b1 < -lim else (lim if b1 > lim else b1))
+    s2 = a2 + (-lim if b2 < -lim else (lim if b2 > lim else b2))
+    s3 = a3 + (-lim if b3 < -lim else (lim if b3 > lim else b3))
+    # their sum bounded
     return [1.0 / (1.0 + exp(-(-lim if s0 < -lim else (lim if s0 > lim else s0)))),
             1.0 / (1.0 + exp(-(-lim if s1 < -lim else (lim if s1 > lim else s1)))),
             1.0 / (1.0 + exp(-(-lim if s2 < -lim else (lim if s2 > lim else s2)))),

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dyretkit.estimate.contact import FLOOR, probabilities, probabilities_of_four
+from dyretkit.estimate.contact import FLOOR, probabilities
 from dyretkit.estimate.imu_check import LOST_S, STALE_S, ImuCheck, float_list
 from dyretkit.estimate.kinematics import LegKinematics, LegPose, foot_load
 from dyretkit.estimate.leg_filter import LegFilter
@@ -457,11 +457,11 @@ class Estimator:
     # -- legs ----------------------------------------------------------------------------------------
     def _contacts(self, loads: list[float], setpoint: np.ndarray | None) -> list[float]:
         """The feet's contact probabilities: their loads and, once a finite setpoint was sent, the heights it
-        commands (`contact.probabilities`, written out for four feet)."""
+        commands (`contact.probabilities`)."""
         if setpoint is not None:
             sp = setpoint.tolist() if type(setpoint) is np.ndarray else np.asarray(setpoint, np.float64).tolist()
             if math.isfinite(sum(sp)):
-                return probabilities_of_four(loads, self.kin.feet_z(sp))
+                return probabilities(loads, self.kin.feet_z(sp))
         return probabilities(loads, None)
 
     def _initialise(self, R: tuple[float, ...], legs: list[LegPose]) -> None:
