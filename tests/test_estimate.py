@@ -4,6 +4,7 @@ and the runtime on it: on the real loopback physics, the IMU through the buses' 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -377,8 +378,11 @@ def test_the_closed_form_legs_are_mujocos_kinematics(femur_mm, tibia_mm):
         feet, knees, jac_body = kin.legs(q)
         jac_world = kin.jacobians(q, quat)
         feet_z = kin.feet_z(q.tolist())
+        poses = kin.leg_poses(q.tolist())
         effort = rng.normal(size=12)
         for i, leg in enumerate(kin.meta.legs):
+            # a pose carries its abduction's cosine and sine (the estimator's rolling foot reads them)
+            assert poses[i][3:] == (math.cos(float(q[3 * i])), math.sin(float(q[3 * i])))
             g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot")
             s = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{leg}_knee")
             jp = np.zeros((3, m.nv))
@@ -544,9 +548,38 @@ def test_an_estimates_log_fields_are_its_own_ticks_when_read_later():
     assert fresh is not None and fresh.position.tobytes() == np.array(est.kf.x[0]).tobytes()
 
 
+def test_an_estimates_forward_speed_is_its_definitions_from_the_ticks_rotation():
+    """The estimator's `Estimate` computes its forward speed from the rotation its tick computed (the tick
+    reads it every tick), bit for bit the definition's (`Estimate.forward_speed`: the rotation of its roll,
+    pitch and yaw made again), with and without the IMU, with motion capture moving the yaw, and after an
+    angle is set."""
+    from dyretkit.estimate.estimator import Estimate
+    from dyretkit.estimate.kinematics import LegKinematics
+
+    rest = LegKinematics().meta.rest_pose
+    rng = np.random.default_rng(16)
+    est = Estimator()
+    for k in range(60):
+        q = rest + rng.normal(size=12) * 0.02
+        js = JointState(k * 10_000_000, q, rng.normal(size=12) * 0.1, rng.normal(size=12))
+        quat = np.array([1.0, 0.02 * np.sin(k), 0.01, 0.3 + 0.01 * k])
+        imu = None if k % 5 == 3 else ImuSample(k * 10_000_000, quat / np.linalg.norm(quat),
+                                                rng.normal(size=3) * 0.1, np.array([0.1, 0.0, 9.81]))
+        turned = np.array([0.9, 0.0, 0.0, 0.3]) / np.hypot(0.9, 0.3)
+        mocap = PoseSample(k * 10_000_000, rng.normal(size=3) * 0.01, turned) if k % 7 == 6 else None
+        e = est.update(k * 10_000_000, 0.01, js, imu, mocap, q)
+        assert e is not None
+        want = Estimate.forward_speed.fget(e)  # type: ignore[attr-defined]
+        assert np.float64(e.forward_speed).tobytes() == np.float64(want).tobytes()
+        e.pitch = e.pitch + 0.3  # a changed angle: its own rotation (the yaw turns both heading and velocity)
+        assert np.float64(e.forward_speed).tobytes() == np.float64(Estimate.forward_speed.fget(e)).tobytes()
+        assert e.forward_speed != want
+
+
 def test_the_fused_contact_probabilities_are_the_three_steps():
-    """`contact.probabilities` (one loop) is `fuse(load_logit, phase_logit)` bit for bit: random loads and
-    commanded heights, with and without a setpoint, NaN, infinite and clipped values included."""
+    """`contact.probabilities` (written out for four feet) is `fuse(load_logit, phase_logit)` bit for bit:
+    random loads and commanded heights, with and without a setpoint, NaN, infinite, signed-zero and clipped
+    values and ties for the lowest foot included."""
     from estimate_reference import fuse, load_logit, phase_logit
 
     from dyretkit.estimate.contact import probabilities
@@ -560,6 +593,8 @@ def test_the_fused_contact_probabilities_are_the_three_steps():
             loads[k % 4] = special[k % len(special)]
         if k % 11 == 0:
             feet[(k + 1) % 4] = special[(k // 11) % len(special)]
+        if k % 13 == 0:  # ties for the lowest foot
+            feet[(k + 2) % 4] = feet[(k + 3) % 4]
         for phase in (feet, None):
             want = fuse(load_logit(loads), None if phase is None else phase_logit(phase))
             got = probabilities(loads, phase)
@@ -638,11 +673,13 @@ def test_a_run_without_a_log_builds_no_odometry_and_a_logged_one_does(monkeypatc
             assert recorder.calls["bus_health"] >= 30
 
 
-def test_the_filters_per_covariance_products_are_the_batched_product_bit_for_bit():
-    """After a predict the filter multiplies each covariance by its [I | g | J] with a 2-D `np.dot` (BLAS's
-    dgemm, as the batched `np.matmul` is per matrix, at less dispatch cost); any other P (set, or motion
-    capture's) takes the batched product. Both give the same x and P bit for bit, tick after tick, and the
-    variances read back from the solve are P's diagonals."""
+def test_the_filters_single_product_is_the_batched_product_bit_for_bit():
+    """After a predict the filter multiplies both covariances by their [I | g | J] in one 2-D `np.dot` (BLAS's
+    dgemm, as the batched `np.matmul` is per matrix, at less dispatch cost: x-y's [P | I] above z's, times
+    their right-hand sides side by side, of which the diagonal blocks are kept); any other P (set, or motion
+    capture's) takes the batched product. Each kept block is its covariance's own product bit for bit, both
+    paths give the same x and P bit for bit, tick after tick, and the variances read back from the solve are
+    P's diagonals."""
     rng = np.random.default_rng(21)
     fast, batched = LegFilter(), LegFilter()
     for _ in range(200):
@@ -656,17 +693,19 @@ def test_the_filters_per_covariance_products_are_the_batched_product_bit_for_bit
         batched.P = batched.P.copy()  # the same values, not the predicted buffer: the batched product
         for kf in (fast, batched):
             kf.correct(rows.tolist(), vel.tolist(), heights, w_xy, w_z)
+        for k in range(2):  # the kept blocks: each covariance's [P | I] times its own right-hand side
+            assert np.dot(fast._PI[k], fast._rhs2[k]).tobytes() == fast._Pr[k].tobytes()
         assert np.array(fast.x).tobytes() == np.array(batched.x).tobytes()
         assert fast.P.tobytes() == batched.P.tobytes()
         pxy, pz = fast.variances()
-        assert pxy == fast.P[0].diagonal().tolist() and pz == fast.P[1].diagonal().tolist()
+        assert list(pxy) == fast.P[0].diagonal().tolist() and list(pz) == fast.P[1].diagonal().tolist()
 
 
 def test_the_packed_right_hand_side_is_i_g_and_j_of_hs_definition():
-    """The filter writes each covariance's [I | g | J] whole into its buffer (`leg_filter._RHS_XY`, `_RHS_Z`:
-    the written entries as float64, the constant zeros as padding, the [0 | 0 | I] rows below untouched): it
-    is I, g = H^T W (z - H x) and J = H^T W H of H's rows (p - f_i, v, f_i) and the rows' weights W, computed
-    here with numpy (x-y without the foot-height rows; z's g one column)."""
+    """The filter writes both covariances' [I | g | J] whole into their buffer, side by side, in one pack
+    (`leg_filter._RHS`: the written entries as float64, the constant zeros as padding, the [0 | 0 | I] rows
+    below untouched): each is I, g = H^T W (z - H x) and J = H^T W H of H's rows (p - f_i, v, f_i) and the
+    rows' weights W, computed here with numpy (x-y without the foot-height rows; z's g one column)."""
     from dyretkit.estimate import leg_filter
 
     rng = np.random.default_rng(8)
@@ -676,12 +715,11 @@ def test_the_packed_right_hand_side_is_i_g_and_j_of_hs_definition():
         rel, vel = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
         heights = rng.normal(size=4)
         w_xy, w_z = rng.uniform(0.5, 2.0, 8), rng.uniform(0.5, 2.0, 12)
-        v_xy, v_z = leg_filter._information([tuple(r) for r in rel.tolist()], [tuple(r) for r in vel.tolist()],
-                                            heights.tolist(), kf.x, w_xy.tolist(), w_z.tolist())
-        buf = np.full((2, 2 * N, 2 * N + 2), np.nan)
-        leg_filter._RHS_XY.pack_into(buf, 0, *v_xy)
-        leg_filter._RHS_Z.pack_into(buf, leg_filter._RHS_Z_AT, *v_z)
-        assert np.isnan(buf[:, N:]).all()
+        cols = 2 * N + 2
+        buf = np.full((2 * N, 2 * cols), np.nan)  # both covariances' [[I | g | J], [0 | 0 | I]] side by side
+        leg_filter._write_information(buf, [tuple(r) for r in rel.tolist()], [tuple(r) for r in vel.tolist()],
+                                      heights.tolist(), kf.x, w_xy.tolist(), w_z.tolist())
+        assert np.isnan(buf[N:]).all()
         x = np.array(kf.x)
         for k, (rows, w) in enumerate(((8, w_xy), (12, w_z))):
             Hk, W = H[:rows], np.diag(w)
@@ -692,4 +730,4 @@ def test_the_packed_right_hand_side_is_i_g_and_j_of_hs_definition():
             want[:, :N] = np.eye(N)
             want[:, N:N + len(axes)] = g
             want[:, N + 2:] = Hk.T @ W @ Hk
-            np.testing.assert_allclose(buf[k, :N], want, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(buf[:N, k * cols:(k + 1) * cols], want, rtol=1e-12, atol=1e-12)

@@ -129,10 +129,15 @@ class Estimate:
     def forward_speed(self) -> float:
         """Speed along the heading in the floor's plane: the evaluator's speed descriptor, per tick (the odom
         velocity's first two rows in plain floats)."""
-        v0, v1, v2 = self.velocity_floats()
-        r = _rot(self.roll, self.pitch, self.yaw)
-        return ((r[0] * v0 + r[1] * v1 + r[2] * v2) * math.cos(self.yaw)
-                + (r[3] * v0 + r[4] * v1 + r[5] * v2) * math.sin(self.yaw))
+        return _forward_speed(_rot(self.roll, self.pitch, self.yaw), self.velocity_floats(), self.yaw)
+
+
+def _forward_speed(r: tuple[float, ...], v, yaw: float) -> float:
+    """`Estimate.forward_speed` of the rotation `r` (`_rot` of the estimate's roll, pitch and yaw) and the
+    base_link velocity `v`."""
+    v0, v1, v2 = v
+    return ((r[0] * v0 + r[1] * v1 + r[2] * v2) * math.cos(yaw)
+            + (r[3] * v0 + r[4] * v1 + r[5] * v2) * math.sin(yaw))
 
 
 _ARRAYS = frozenset(("velocity", "velocity_cov", "angular_velocity", "attitude_var", "position", "position_cov",
@@ -171,6 +176,19 @@ class _TickEstimate(Estimate):
     def knee_floats(self) -> list[float]:
         k = self.__dict__.get("_knees")
         return list(k) if k is not None else super().knee_floats()
+
+    @property
+    def forward_speed(self) -> float:
+        """`Estimate.forward_speed` of the rotation the estimator computed at this tick (`_R`: `_rot` of these
+        roll, pitch and yaw, the same floats), rather than computing it again (the tick reads this every
+        tick: `measure.Achieved`)."""
+        d = self.__dict__
+        kept = d.get("_R")
+        yaw = d["yaw"]
+        # a replace's has none; angles set since (not the very floats the rotation was made of) need a new one
+        if kept is None or kept[0] is not d["roll"] or kept[1] is not d["pitch"] or kept[2] is not yaw:
+            return super().forward_speed
+        return _forward_speed(kept[3], d["_v"], yaw)
 
 
 def _odometry_covariance(linear: np.ndarray, angular: list[float]) -> np.ndarray:
@@ -217,8 +235,10 @@ def roll_pitch_yaw(q: np.ndarray) -> tuple[float, float, float]:
     w, x, y, z = q if type(q) is list else (float(v) for v in np.asarray(q, dtype=np.float64).tolist())
     n = math.sqrt(w * w + x * x + y * y + z * z)
     w, x, y, z = w / n, x / n, y / n, z / n
+    s = 2 * (w * y - z * x)
+    s = s if s < 1.0 else 1.0  # min(1.0, s), then max(-1.0, ...): the same value, NaN included, without the calls
     return (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
-            math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
+            math.asin(s if s > -1.0 else -1.0),
             math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 
 
@@ -230,7 +250,7 @@ def vote(contacts: list[float], vel: list, predicted: list[float]) -> list[float
     w4 = PREDICTION_WEIGHT
     (x0, y0, _), (x1, y1, _), (x2, y2, _), (x3, y3, _) = vel
     x4, y4 = predicted[0], predicted[1]
-    scale = -1.0 / SLIP_M_S ** 2
+    scale = _VOTE_SCALE
     exp = math.exp
     e01 = exp(((x0 - x1) * (x0 - x1) + (y0 - y1) * (y0 - y1)) * scale)
     e02 = exp(((x0 - x2) * (x0 - x2) + (y0 - y2) * (y0 - y2)) * scale)
@@ -262,10 +282,11 @@ def vote(contacts: list[float], vel: list, predicted: list[float]) -> list[float
 
 
 def _foot(R: tuple[float, ...], wx: float, wy: float, wz: float, rr: float, foot: tuple[float, float, float],
-          j: tuple[float, ...], a: float, b: float, c: float, q0: float, e0: float, e1: float,
+          j: tuple[float, ...], a: float, b: float, c: float, c0: float, s0: float, e0: float, e1: float,
           e2: float) -> tuple[tuple[float, float, float], tuple[float, float, float], float | None]:
     """One foot's measurement row (base minus foot, odom axes), the base velocity it says if it stands (its
-    joints' rates a, b, c, its abduction angle q0, the body rate w), and its load (`foot_load` of its efforts)."""
+    joints' rates a, b, c, the cosine and sine of its abduction angle, c0 and s0, as its `LegPose` has them,
+    the body rate w), and its load (`foot_load` of its efforts)."""
     r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
     fx, fy, fz = foot
     j0, j1, j2, j3, j4, j5, j6, j7, j8 = j
@@ -276,7 +297,7 @@ def _foot(R: tuple[float, ...], wx: float, wy: float, wz: float, rr: float, foot
     # the foot is a sphere fixed to the tibia: standing, it rolls, so its centre moves at omega_tibia x
     # (radius * up) while the contact point stays (docs/estimation.md, "Rolling feet")
     bc = b + c
-    ox, oy, oz = wx + a, wy + bc * math.cos(q0), wz + bc * math.sin(q0)
+    ox, oy, oz = wx + a, wy + bc * c0, wz + bc * s0
     vx -= rr * (oy * r8 - oz * r7)
     vy -= rr * (oz * r6 - ox * r8)
     vz -= rr * (ox * r7 - oy * r6)
@@ -286,12 +307,17 @@ def _foot(R: tuple[float, ...], wx: float, wy: float, wz: float, rr: float, foot
 
 
 _TILT_VAR = TILT_STD_RAD ** 2
+_BIAS_STEP = BIAS_WALK * 0.01  # the bias's variance growth per tick (`Estimator._bias`)
+_VOTE_SCALE = -1.0 / SLIP_M_S ** 2  # `vote`'s agreement exponent per squared m/s
 _LOW_TRUST = 1.0 / SUSPECT  # the least trust a foot has: its noise is inflated SUSPECT times at most
 _W_POS, _W_VEL, _W_HEIGHT = 1.0 / R_FOOT_POS, 1.0 / R_FOOT_VEL, 1.0 / R_FOOT_HEIGHT  # the rows' weights
 
 
+_PI, _TWO_PI = math.pi, 2 * math.pi
+
+
 def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
+    return (a + _PI) % _TWO_PI - _PI
 
 
 class Estimator:
@@ -317,6 +343,8 @@ class Estimator:
         self.contacts = [0.5] * 4
         self.loads = [0.0] * 4
         self.trust = [0.0] * 4  # how far each foot's kinematics is believed this tick (0..1)
+        # each foot's process noise, Q_FOOT over its trust (at least 1 / SUSPECT): set with the trust
+        self._q_feet = (Q_FOOT / _LOW_TRUST,) * 4
         self.still_ticks = 0
         self.mocap_stamp: int | None = None
         self._mocap_align: tuple[float, np.ndarray] | None = None  # yaw offset and translation mocap -> odom
@@ -344,8 +372,8 @@ class Estimator:
             if self.initialised:
                 self._no_attitude(dt)
             R = _rot(self.roll, self.pitch, self.yaw)
-        rows, vel, loads = self._legs(R, legs, q, qd, effort)
-        self.contacts, self.loads = self._contacts(loads, setpoint)
+        rows, vel, loads, knees = self._legs(R, legs, q, qd, effort)
+        self.contacts, self.loads = self._contacts(loads, setpoint), loads
         if not self.initialised:
             if good is None and not self.imu.lost(t_ns) and self.imu.ever:
                 return None
@@ -355,7 +383,7 @@ class Estimator:
         if mocap is not None:
             self._mocap(mocap)
             R = _rot(self.roll, self.pitch, self.yaw)
-        self.last = e = self._estimate(t_ns, R, [legs[0][1], legs[1][1], legs[2][1], legs[3][1]])
+        self.last = e = self._estimate(t_ns, R, knees)
         return e
 
     def _hold(self, t_ns: int, dt: float, good: ImuSample | None) -> Estimate | None:
@@ -388,7 +416,7 @@ class Estimator:
         cr, sr, cp = math.cos(roll), math.sin(roll), math.cos(pitch)
         self.yaw_rate = yaw_rate = (sr * o1 + cr * o2) / (cp if cp > 1e-3 else 1e-3)  # max(cp, 1e-3)
         if self.initialised:
-            self.yaw = _wrap(self.yaw + yaw_rate * dt)
+            self.yaw = (self.yaw + yaw_rate * dt + _PI) % _TWO_PI - _PI  # `_wrap`, written out
             self.att_var[2] += (GYRO_VAR + self.bias_var) * dt * dt + self.bias_var * dt * dt
         fx, fy, fz = self._specific_force = f
         yaw = self.yaw
@@ -406,7 +434,7 @@ class Estimator:
 
     def _bias(self, good: ImuSample | None, qd: list[float]) -> None:
         """Standing still the body does not turn: what the gyro reads is its bias."""
-        self.bias_var += BIAS_WALK * 0.01
+        self.bias_var += _BIAS_STEP
         if good is None or self._specific_force is None:
             self.still_ticks = 0
             return
@@ -427,13 +455,14 @@ class Estimator:
         self.bias_var *= 1.0 - k
 
     # -- legs ----------------------------------------------------------------------------------------
-    def _contacts(self, loads: list[float], setpoint: np.ndarray | None) -> tuple[list[float], list[float]]:
-        feet_z = None
+    def _contacts(self, loads: list[float], setpoint: np.ndarray | None) -> list[float]:
+        """The feet's contact probabilities: their loads and, once a finite setpoint was sent, the heights it
+        commands (`contact.probabilities`)."""
         if setpoint is not None:
             sp = setpoint.tolist() if type(setpoint) is np.ndarray else np.asarray(setpoint, np.float64).tolist()
             if math.isfinite(sum(sp)):
-                feet_z = self.kin.feet_z(sp)
-        return probabilities(loads, feet_z), loads
+                return probabilities(loads, self.kin.feet_z(sp))
+        return probabilities(loads, None)
 
     def _initialise(self, R: tuple[float, ...], legs: list[LegPose]) -> None:
         world = np.array([leg[0] for leg in legs]) @ np.array(R).reshape(3, 3).T
@@ -442,26 +471,27 @@ class Estimator:
         self.initialised = True
 
     def _predict(self, dt: float, with_imu: bool) -> None:
-        low = _LOW_TRUST
-        t0, t1, t2, t3 = self.trust  # max(t, low), as max() orders it
-        self.kf.predict(dt, self.accel, Q_ACCEL if with_imu else Q_ACCEL_NO_IMU,
-                        (Q_FOOT / (low if low > t0 else t0), Q_FOOT / (low if low > t1 else t1),
-                         Q_FOOT / (low if low > t2 else t2), Q_FOOT / (low if low > t3 else t3)))
+        """The filter's predict, each foot's process noise its trust's (at least 1 / SUSPECT): `_q_feet`,
+        which the last correction computed of the trust it set."""
+        self.kf.predict(dt, self.accel, Q_ACCEL if with_imu else Q_ACCEL_NO_IMU, self._q_feet)
 
     def _legs(self, R: tuple[float, ...], legs: list[LegPose], q: list[float], qd: list[float],
-              effort: list[float]) -> tuple[list, list, list[float]]:
+              effort: list[float]) -> tuple[list, list, list[float], list]:
         """Per foot (`_foot`): the measurement rows (base minus foot, odom axes), the base velocity the foot
         says if it stands, and its load (all four 0.0 when a leg is stretched straight: a singular leg's
-        load cannot be read). Four calls written out: a loop's slicing and unpacking cost more here."""
+        load cannot be read), and the knees (body frame) of the legs' poses. Four calls written out: a loop's
+        slicing and unpacking cost more here."""
         wx, wy, wz = self.omega
         rr = self.kin.foot_radius
-        (f0, _, j0), (f1, _, j1), (f2, _, j2), (f3, _, j3) = legs
-        a = _foot(R, wx, wy, wz, rr, f0, j0, qd[0], qd[1], qd[2], q[0], effort[0], effort[1], effort[2])
-        b = _foot(R, wx, wy, wz, rr, f1, j1, qd[3], qd[4], qd[5], q[3], effort[3], effort[4], effort[5])
-        c = _foot(R, wx, wy, wz, rr, f2, j2, qd[6], qd[7], qd[8], q[6], effort[6], effort[7], effort[8])
-        d = _foot(R, wx, wy, wz, rr, f3, j3, qd[9], qd[10], qd[11], q[9], effort[9], effort[10], effort[11])
-        loads = [a[2], b[2], c[2], d[2]]
-        return [a[0], b[0], c[0], d[0]], [a[1], b[1], c[1], d[1]], [0.0] * 4 if None in loads else loads
+        (f0, k0, j0, c0, s0), (f1, k1, j1, c1, s1), (f2, k2, j2, c2, s2), (f3, k3, j3, c3, s3) = legs
+        ra, va, la = _foot(R, wx, wy, wz, rr, f0, j0, qd[0], qd[1], qd[2], c0, s0, effort[0], effort[1], effort[2])
+        rb, vb, lb = _foot(R, wx, wy, wz, rr, f1, j1, qd[3], qd[4], qd[5], c1, s1, effort[3], effort[4], effort[5])
+        rc, vc, lc = _foot(R, wx, wy, wz, rr, f2, j2, qd[6], qd[7], qd[8], c2, s2, effort[6], effort[7], effort[8])
+        rd, vd, ld = _foot(R, wx, wy, wz, rr, f3, j3, qd[9], qd[10], qd[11], c3, s3, effort[9], effort[10],
+                           effort[11])
+        return ([ra, rb, rc, rd], [va, vb, vc, vd],
+                [0.0] * 4 if la is None or lb is None or lc is None or ld is None else [la, lb, lc, ld],
+                [k0, k1, k2, k3])
 
     def _filter(self, dt: float, rows: list, vel: list, with_imu: bool) -> None:
         self._predict(dt, with_imu)
@@ -473,9 +503,11 @@ class Estimator:
         t0, t1, t2, t3 = (low if low > t0 else t0, low if low > t1 else t1, low if low > t2 else t2,
                           low if low > t3 else t3)
         wp, wv, wh = _W_POS, _W_VEL, _W_HEIGHT
-        w_vel = [t0 * wv, t1 * wv, t2 * wv, t3 * wv]
-        self.kf.correct(rows, vel, self._floor, [wp, wp, wp, wp, *w_vel],
-                        [wp, wp, wp, wp, *w_vel, t0 * wh, t1 * wh, t2 * wh, t3 * wh])
+        q = Q_FOOT  # the next predict's process noise per foot (`_predict`), of the trust set now
+        self._q_feet = (q / t0, q / t1, q / t2, q / t3)
+        v0, v1, v2, v3 = t0 * wv, t1 * wv, t2 * wv, t3 * wv
+        self.kf.correct(rows, vel, self._floor, [wp, wp, wp, wp, v0, v1, v2, v3],
+                        [wp, wp, wp, wp, v0, v1, v2, v3, t0 * wh, t1 * wh, t2 * wh, t3 * wh])
 
     def _trust(self, vel: list, predicted: list[float]) -> list[float]:
         """How far each foot is believed to stand still (docs/estimation.md, "Trust"). DyRET's gaits drag
@@ -535,7 +567,8 @@ class Estimator:
         r0, r1, r2, r3, r4, r5, u0, u1, u2 = Rr
         v0, v1, v2 = xl[1]
         (k0, k1, k2), (k3, k4, k5), (k6, k7, k8), (k9, k10, k11) = kb
-        age = self.imu.age_s(t_ns)
+        good_ns = self.imu.last_good_ns  # `imu.age_s(t_ns)`, written out
+        age = None if good_ns is None else (t_ns - good_ns) * 1e-9
         # the estimate's floats now, its arrays (covariances, position, contacts: what the log reads) when
         # first read (`_TickEstimate`), from these values (the estimator's lists change after this tick);
         # velocity_cov's: R^T diag(a, a, b) R = a I + (b - a) u u^T
@@ -543,14 +576,18 @@ class Estimator:
         pxy_v = pxy[1]
         e = _TickEstimate.__new__(_TickEstimate)
         e.__dict__ = {
-            "t_ns": t_ns, "yaw_rate": float(self.yaw_rate), "yaw_rate_var": GYRO_VAR + self.bias_var,
+            "t_ns": t_ns, "yaw_rate": self.yaw_rate, "yaw_rate_var": GYRO_VAR + self.bias_var,
             "roll": self.roll, "pitch": self.pitch, "yaw": self.yaw, "height": height, "height_var": pz_p + wvar,
             "imu_ok": age is not None and age <= STALE_S, "valid": age is not None and age <= LOST_S,
             "counts": self.imu.counts,
             "_v": (r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2),
+            # the angles and `_rot(roll, pitch, yaw)` of them: every caller passes that rotation
+            "_R": (self.roll, self.pitch, self.yaw, Rr),
             "_knees": (height + (k0 * u0 + k1 * u1 + k2 * u2), height + (k3 * u0 + k4 * u1 + k5 * u2),
                        height + (k6 * u0 + k7 * u1 + k8 * u2), height + (k9 * u0 + k10 * u1 + k11 * u2)),
-            "_cold": (pxy_v, pz_v - pxy_v, u0, u1, u2, tuple(self.omega), av[0], av[1], av[2], tuple(xl[0]),
+            # the body rate and the base position as the lists the estimator and the filter hold: each tick
+            # replaces them, never changes one (`_attitude`, `LegFilter.predict` / `correct`)
+            "_cold": (pxy_v, pz_v - pxy_v, u0, u1, u2, self.omega, av[0], av[1], av[2], xl[0],
                       pxy[0], pz_p, (c0, c1, c2, c3))}
         return e
 
