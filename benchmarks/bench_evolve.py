@@ -1,7 +1,7 @@
 """Overhead of the search itself (archive + emitter + the loop's bookkeeping) per generation, against the
 time the same generation spends evaluating. The overhead must stay negligible: the evaluator is the cost.
 
-    /work/venv/bin/python benchmarks/bench_evolve.py [--config incremental] [--generations 50] [--workers 2]
+    python benchmarks/bench_evolve.py [--config incremental] [--generations 50] [--workers 2]
 
 The archive is first filled to every cell (synthetic objectives and descriptors: the archive's cost depends on
 how full it is, not on where the numbers came from), so the timings are the worst case of a late generation.

@@ -1,5 +1,5 @@
 """Logging cost per control tick (MCAP and Rerun) against the 10 ms budget; the same as `dyret bench record`
-once that is wired. Run: /work/venv/bin/python benchmarks/bench_record.py [--seconds 10] [--json]"""
+once that is wired. Run: python benchmarks/bench_record.py [--seconds 10] [--json]"""
 
 import argparse
 import sys

@@ -1,9 +1,9 @@
 """Robust against nominal evolution at equal simulation budget: QD metrics on their own labels, and how well
 those labels hold when every upright elite is re-simulated on fresh scenarios neither run has seen.
 
-    /work/venv/bin/python benchmarks/bench_robust_qd.py [--init 60] [--evals 240] [--duration 5] \\
+    python benchmarks/bench_robust_qd.py [--init 60] [--evals 240] [--duration 5] \\
         [--workers 2] [--test-scenarios 8] [--json out.json]
-    /work/venv/bin/python benchmarks/bench_robust_qd.py --run RUN_DIR [--test-scenarios 8]   # one finished run
+    python benchmarks/bench_robust_qd.py --run RUN_DIR [--test-scenarios 8]   # one finished run
 
 Variants (all from `quick`'s stages, grid and ranges): `robust` (quick's eval section: 4 scenarios, spread
 penalty 0.5), `robust-no-penalty` (spread_penalty 0) and `nominal` (one nominal scenario, the paper). The

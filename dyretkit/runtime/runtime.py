@@ -47,6 +47,10 @@ from dyretkit.runtime.state import MOVING, Action, Ramp, Source, State, StateMac
 from dyretkit.runtime.tip_guard import TipGuard
 from dyretkit.userdata import printable
 
+# After a fall the robot counts as upright again only once the fall rule has been clear this long: a robot
+# lying on its side, its servos holding where it fell, rocks across the rule's limits, and each crossing
+# is not another fall (a robot stood back up is upright again a second later)
+UPRIGHT_AGAIN_S = 1.0
 _SELECT = Action.SELECT  # `_do`'s most frequent action, looked up once (an Enum member's class look-up is slow)
 
 
@@ -130,6 +134,7 @@ class Runtime:
         self._command_since_ns = 0  # when the command in force was given
         self._last_switch_ns = -1  # when the last switch began (a command's first switch waits: adapt_cycle_switch)
         self._upright = True
+        self._clear_since_ns: int | None = None  # since when the fall rule has been clear after a fall
         self.current_primitive: str | None = None
         self.target_z = np.zeros(2)
         self._opened_bus = False
@@ -429,7 +434,13 @@ class Runtime:
                     self.adaptation.fell(self.selector.current)
                 if self.sm.armed:
                     self._fault("fall")
-            self._upright = not fallen
+            if fallen:
+                self._upright, self._clear_since_ns = False, None
+            elif not self._upright:
+                if self._clear_since_ns is None:
+                    self._clear_since_ns = t_ns
+                elif t_ns - self._clear_since_ns >= UPRIGHT_AGAIN_S * 1e9:
+                    self._upright = True
             if not fallen and self.tip_guard is not None and self.sm.state == State.WALKING:
                 self._guard_check(t_ns, est)
 
