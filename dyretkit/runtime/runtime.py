@@ -135,6 +135,7 @@ class Runtime:
         self._last_switch_ns = -1  # when the last switch began (a command's first switch waits: adapt_cycle_switch)
         self._upright = True
         self._clear_since_ns: int | None = None  # since when the fall rule has been clear after a fall
+        self._fallen = False  # the fall rule's verdict at the last estimate (a fall is its rising edge)
         self.current_primitive: str | None = None
         self.target_z = np.zeros(2)
         self._opened_bus = False
@@ -428,12 +429,15 @@ class Runtime:
         if est is not None and est.valid:
             self.achieved.update(est)
             fallen = self.achieved.fallen(est)
-            if fallen and self._upright:
+            # a fall while armed latches at once, whenever it comes: the debounce below is for counting a
+            # robot that lies where it fell, disarmed, not for one re-armed and toppled again within 1 s
+            if fallen and (self._upright or self.sm.armed and not self._fallen):
                 self._event("fall", {"z": float(est.height), "roll": float(est.roll), "pitch": float(est.pitch)})
                 if self.adaptation is not None and self.selector.current is not None:
                     self.adaptation.fell(self.selector.current)
                 if self.sm.armed:
                     self._fault("fall")
+            self._fallen = fallen
             if fallen:
                 self._upright, self._clear_since_ns = False, None
             elif not self._upright:
