@@ -156,6 +156,43 @@ def test_ctrl_c_ends_the_run_ramped_to_rest_with_its_learning_saved(lib, tmp_pat
     a.load(f)  # a whole file, checksum and all
 
 
+def test_signals_once_the_robot_is_at_rest_wait_for_the_log_and_the_save(lib, tmp_path, capsys, monkeypatch):
+    """A launcher's signals (Ctrl-C twice, SIGTERM then SIGTERM again) can come while the stopped run closes
+    its log and saves its learning. The handlers went back to Python's with the play, so the signal then
+    cut the MCAP's footer and the save short (learning lost; SIGTERM killed the process, exit -15). Here
+    two SIGINTs land at the start of each, from the run's own main thread (as the kernel delivers them)."""
+    from mcap.reader import make_reader
+
+    from dyretkit.record.recorder import Recorder
+
+    f, log = tmp_path / "robot.json", tmp_path / "log"
+    save, close = Adaptation.save, Recorder.close
+
+    def signalled(real):
+        def wrapper(*a, **kw):
+            signal.raise_signal(signal.SIGINT)
+            signal.raise_signal(signal.SIGINT)
+            return real(*a, **kw)
+        return wrapper
+
+    monkeypatch.setattr(Adaptation, "save", signalled(save))
+    monkeypatch.setattr(Recorder, "close", signalled(close))
+    default = signal.getsignal(signal.SIGINT)
+    rc = main(["run", "--adapt", "--adaptation", str(f), "--log-dir", str(log), "--speed", "0.05",
+               "--duration", "2.5", "--quiet"])
+    _, err = capsys.readouterr()
+    assert rc == 130, err
+    assert signal.getsignal(signal.SIGINT) is default
+    assert re.search(rf"^dyret: interrupted by SIGINT at 2.50 s: ramped to rest and disarmed, learning saved to "
+                     rf"{re.escape(str(f))}$", err, re.M), err
+    _fresh(lib).load(f)  # whole, checksum and all
+    with open(log / "run.mcap", "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert sum(1 for _ in reader.iter_messages()) == summary.statistics.message_count > 0
+
+
 def test_the_lock_is_one_per_file_whatever_name_reaches_it_and_is_freed_by_unlock(lib, tmp_path):
     f = tmp_path / "robot.json"
     link = tmp_path / "link.json"

@@ -307,21 +307,31 @@ class _OperatorStop:
     rest and disarms as at a script's end, then the learning is saved and the report printed, exit 130. An
     exception thrown wherever the main thread happened to be (Python's default) could land inside an
     adaptation update and leave it half made, so an interrupted run used to save nothing, and SIGTERM (a
-    launcher stopping the run) killed the process without a ramp. A second signal interrupts at once (the
-    runtime's close still disarms). Only the main thread can hold signal handlers; elsewhere this is inert."""
+    launcher stopping the run) killed the process without a ramp. A second signal while the robot may still
+    be armed interrupts at once (the runtime's close still disarms). Once `settle()` says it is at rest and
+    disarmed, a signal waits for the log to close and the learning to be saved: the handlers used to go back
+    to Python's with the play, so a launcher's second SIGTERM then killed the process mid-save or mid-footer
+    (learning lost, a log without its summary, exit -15). Only the main thread can hold signal handlers;
+    elsewhere this is inert."""
 
     def __init__(self) -> None:
         self.signal: str | None = None
         self._old: dict = {}
+        self._urgent = True  # a second signal interrupts: the robot may still be armed
+
+    def settle(self) -> None:
+        """The robot is at rest and disarmed: from now on a signal only asks for exit 130."""
+        self._urgent = False
 
     def __enter__(self) -> _OperatorStop:
         import signal
         import threading
 
         def on_signal(signum: int, _frame) -> None:
-            if self.signal is not None:
+            if self.signal is None:
+                self.signal = signal.Signals(signum).name
+            elif self._urgent:
                 raise KeyboardInterrupt
-            self.signal = signal.Signals(signum).name
 
         if threading.current_thread() is threading.main_thread():
             self._old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -353,30 +363,31 @@ def _run(args: argparse.Namespace, library, cfg: RuntimeConfig, script, adaptati
     bar = tqdm(total=int(round(script.end * cfg.rate_hz)), unit="tick", disable=args.quiet or None,
                file=sys.stderr, desc="dyret run")
     close_error = None
-    operator = _OperatorStop()
-    try:
-        def notice(m: str) -> None:
-            tqdm.write(f"dyret: {m}", file=sys.stderr)
-
-        recorder = _recorder(args, library, bus, cfg, notice=notice)
+    # held from before the log exists to after the save: a signal never leaves either half written
+    with _OperatorStop() as operator:
         try:
-            with operator as stop:
-                report = play(library, bus, script, cfg, recorder=recorder, progress=bar, on_notice=notice,
-                              adaptation=adaptation, stop=stop.is_set)
-        finally:
+            def notice(m: str) -> None:
+                tqdm.write(f"dyret: {m}", file=sys.stderr)
+
+            recorder = _recorder(args, library, bus, cfg, notice=notice)
             try:
-                recorder.close()
-            except OSError as exc:  # the log's footer did not fit: the log reads as a killed one
-                close_error = f"{type(exc).__name__}: {exc}"
-    finally:
-        bar.close()
-    if args.adaptation is not None:
-        adaptation.save(args.adaptation, robot=args.scenario or "")  # atomic; after the ramp to rest
-        report["adaptation"]["file"] = args.adaptation
-    if args.json:
-        print(json.dumps(json_report(report), indent=1))
-    else:
-        print(format_text(report))
+                report = play(library, bus, script, cfg, recorder=recorder, progress=bar, on_notice=notice,
+                              adaptation=adaptation, stop=operator.is_set)
+            finally:
+                operator.settle()  # play's close has disarmed (also when a second signal cut its ramp short)
+                try:
+                    recorder.close()
+                except OSError as exc:  # the log's footer did not fit: the log reads as a killed one
+                    close_error = f"{type(exc).__name__}: {exc}"
+        finally:
+            bar.close()
+        if args.adaptation is not None:
+            adaptation.save(args.adaptation, robot=args.scenario or "")  # atomic; after the ramp to rest
+            report["adaptation"]["file"] = args.adaptation
+        if args.json:
+            print(json.dumps(json_report(report), indent=1))
+        else:
+            print(format_text(report))
     status = _exit_status(report, getattr(args, "run_dir", None), close_error)
     if operator.signal is not None:
         saved = f", learning saved to {args.adaptation}" if args.adaptation is not None else ""
