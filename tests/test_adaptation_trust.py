@@ -193,6 +193,33 @@ def test_signals_once_the_robot_is_at_rest_wait_for_the_log_and_the_save(lib, tm
         assert sum(1 for _ in reader.iter_messages()) == summary.statistics.message_count > 0
 
 
+def test_a_second_signal_as_the_runtime_closes_still_disarms(lib, tmp_path, capsys, monkeypatch):
+    """The runtime's close first waits for adaptation's updates, then ramps to rest, then disarms. Two
+    signals as it waits (the second interrupts at once) skipped the disarm: the log's last state was
+    starting (into the gait), the bus left armed. Now the robot disarms where it stands, and the log says so."""
+    from mcap.reader import make_reader
+
+    log = tmp_path / "log"
+    close = Adaptation.close
+
+    def signalled(self):
+        signal.raise_signal(signal.SIGINT)
+        signal.raise_signal(signal.SIGINT)
+        return close(self)
+
+    monkeypatch.setattr(Adaptation, "close", signalled)
+    rc = main(["run", "--adapt", "--log-dir", str(log), "--speed", "0.05", "--duration", "2.5", "--quiet"])
+    _, err = capsys.readouterr()
+    assert rc == 130 and "dyret: interrupted" in err, err
+    with open(log / "run.mcap", "rb") as fh:
+        # std_msgs/String in CDR: a 4-byte encapsulation header, the length (with its NUL), the text
+        states = [json.loads(m.data[8:8 + int.from_bytes(m.data[4:8], "little") - 1])
+                  for _, _, m in make_reader(fh).iter_messages(topics=["/events"])]
+    states = [e for e in states if e.get("kind") == "state"]
+    assert states[-2]["to"] == "starting" and states[-1] == {"kind": "state", "from": "starting", "to": "disarmed",
+                                                             "reason": "disarm"}, states
+
+
 def test_the_lock_is_one_per_file_whatever_name_reaches_it_and_is_freed_by_unlock(lib, tmp_path):
     f = tmp_path / "robot.json"
     link = tmp_path / "link.json"

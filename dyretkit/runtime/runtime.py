@@ -189,11 +189,13 @@ class Runtime:
 
     def close(self) -> None:
         """Stop walking (ramp to rest), disarm and close the bus. Nothing in here can raise through
-        before the disarm: the ticks are guarded, and the recorder is never called again once it failed."""
-        self.stop_background()
-        if self.adaptation is not None:
-            self.adaptation.close()
+        before the disarm: the ticks are guarded, and the recorder is never called again once it failed.
+        Stopping the background loop and adaptation's worker (a join) are inside the `try` too: an operator's
+        second Ctrl-C landing there used to skip the disarm and leave the robot armed, walking."""
         try:
+            self.stop_background()
+            if self.adaptation is not None:
+                self.adaptation.close()
             limit = int((self.cfg.ramp_s + 2 * self.cfg.command_timeout_s) * self.cfg.rate_hz) + 2
             if self.sm.fault_ramp is not None:
                 self.loop.run(limit, until=lambda: not self.sm.armed)
