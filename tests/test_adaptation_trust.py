@@ -220,6 +220,27 @@ def test_a_second_signal_as_the_runtime_closes_still_disarms(lib, tmp_path, caps
                                                              "reason": "disarm"}, states
 
 
+def test_a_signal_while_arming_says_the_robot_was_disarmed_where_it_stood(lib, tmp_path, capsys, monkeypatch):
+    """Interrupted as it arms, the robot is disarmed where it stands (the close ramps walks, not the arming
+    ramp): the line said "ramped to rest", which it never was."""
+    from dyretkit.runtime.runtime import Runtime
+
+    arm = Runtime.arm
+
+    def signalled(self):
+        arm(self)
+        signal.raise_signal(signal.SIGINT)  # before its first tick
+
+    monkeypatch.setattr(Runtime, "arm", signalled)
+    f = tmp_path / "robot.json"
+    rc = main(["run", "--adapt", "--adaptation", str(f), "--speed", "0.05", "--duration", "3", "--quiet"])
+    out, err = capsys.readouterr()
+    assert rc == 130 and "final state: arming" in out, err
+    assert re.search(rf"^dyret: interrupted by SIGINT at 0.00 s: disarmed where it stood, still arming, learning "
+                     rf"saved to {re.escape(str(f))}$", err, re.M), err
+    _fresh(lib).load(f)
+
+
 def test_the_lock_is_one_per_file_whatever_name_reaches_it_and_is_freed_by_unlock(lib, tmp_path):
     f = tmp_path / "robot.json"
     link = tmp_path / "link.json"

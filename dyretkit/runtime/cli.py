@@ -391,8 +391,11 @@ def _run(args: argparse.Namespace, library, cfg: RuntimeConfig, script, adaptati
     status = _exit_status(report, getattr(args, "run_dir", None), close_error)
     if operator.signal is not None:
         saved = f", learning saved to {args.adaptation}" if args.adaptation is not None else ""
-        print(f"dyret: interrupted by {operator.signal} at {report['duration_s']:.2f} s: ramped to rest and "
-              f"disarmed{saved}", file=sys.stderr)
+        # the runtime's close ramps a walk to rest; an arming ramp cut short holds where the robot stands
+        how = "disarmed where it stood, still arming" if report["final_state"] == "arming" else \
+            "ramped to rest and disarmed"
+        print(f"dyret: interrupted by {operator.signal} at {report['duration_s']:.2f} s: {how}{saved}",
+              file=sys.stderr)
         return status or 130
     return status
 
