@@ -156,6 +156,8 @@ def _imu(t_ns, q=(1.0, 0.0, 0.0, 0.0), w=(0.0, 0.0, 0.0), a=(0.0, 0.0, 9.81)):
     (_imu(20, q=(np.nan, 0.0, 0.0, 1.0)), "not_finite"),
     (_imu(20, w=(0.0, np.inf, 0.0)), "not_finite"),
     (_imu(20, q=(1.0, 0.2, 0.0, 0.0)), "not_unit"),
+    (_imu(20, a=(0.0, 9.81)), "not_finite"),  # a vector of the wrong length is not a sample either
+    (_imu(20, w=(0.0, 0.0, 0.0, 0.0)), "not_finite"),
     (_imu(5), "backwards"),
     (_imu(10), "repeated"),
     (None, "missing"),
@@ -177,6 +179,15 @@ def test_each_kind_of_bad_imu_sample_is_refused_and_counted(bad, reason):
     assert kinds.count("imu_invalid") == (0 if reason in ("repeated", "missing") else 1)
     assert kinds.count("imu_stale") == 1 and kinds.count("imu_lost") == 1
     assert chk.lost(t) and chk.counts[reason] > 20
+
+
+@pytest.mark.parametrize("q", [(0.0, 0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0), (0.5, -0.5, 0.5, -0.5),
+                               (0.0, 1.0 + 0.009, 0.0, 0.0)])
+def test_every_unit_quaternion_is_accepted_whichever_axis_it_turns_about(q):
+    """Each component counts alike in the norm (a half turn about y or z is as unit as one about x), within
+    UNIT_TOLERANCE."""
+    chk = ImuCheck()
+    assert chk.accept(0, _imu(10, q=q)) is not None and not chk.counts
 
 
 def test_stale_and_lost_are_counted_once_per_gap_with_the_age_and_reason_they_were_declared_at():
