@@ -5,12 +5,12 @@ same from any heading. Real MuJoCo rollouts of one gait, about 2 s in all."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+from script_support import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 LIB = str(ROOT / "primitives" / "dyret-default" / "3.0.0")
@@ -18,11 +18,7 @@ LIB = str(ROOT / "primitives" / "dyret-default" / "3.0.0")
 
 @pytest.fixture(scope="module")
 def study():
-    spec = importlib.util.spec_from_file_location("study_friction_cone", ROOT / "benchmarks" / "study_friction_cone.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("benchmarks/study_friction_cone.py")
 
 
 def _apart(study, cone: str | None, headings: tuple[float, ...], seconds: float = 3.0) -> list[float]:

@@ -4,10 +4,10 @@ robot and not on the nominal one. Real MuJoCo rollouts of one gait, about 3 s in
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import pytest
+from script_support import load_script
 
 from dyretkit.lab.scenario import load_scenario, loopback_bus
 from dyretkit.library.loader import load_library
@@ -20,11 +20,7 @@ LIB = ROOT / "primitives" / "dyret-default" / "3.0.0"
 
 @pytest.fixture(scope="module")
 def study():
-    spec = importlib.util.spec_from_file_location("study_long_walks", ROOT / "benchmarks" / "study_long_walks.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("benchmarks/study_long_walks.py")
 
 
 @pytest.fixture(scope="module")

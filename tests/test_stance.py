@@ -282,13 +282,9 @@ def test_the_levelling_study_runs_as_written_and_the_labels_hold_again_levelled(
     """`python benchmarks/study_levelling.py` (README, docs/decisions/0014-level-the-robot-before-walking.md): on the short-leg robot
     the gaits walked with the levelled heights do what their labels say far more closely than as stored,
     and on the nominal robot levelling changes nothing."""
-    import importlib.util
-    from pathlib import Path
+    from script_support import load_script
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "study_levelling.py"
-    spec = importlib.util.spec_from_file_location("study_levelling", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("benchmarks/study_levelling.py")
     assert mod.main(["--scenarios", "nominal,short-leg"]) == 0
     rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
             for line in capsys.readouterr().out.splitlines()[2:]}
