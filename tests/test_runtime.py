@@ -72,6 +72,25 @@ def test_hysteresis_stops_chatter_between_neighbours():
     assert switches[0.0] > 50 and switches[0.025] == 0
 
 
+def test_would_pick_is_the_pick_and_leaves_the_selector_as_it_was():
+    """`Selector.would_pick` (the closed loop's gait, asked for under adaptation's anchor) answers what
+    `select_normalised` would, hysteresis included, and moves neither the current gait nor the saturation
+    episode: the next real pick is the one it would have been without the question."""
+    lib = _lib([(0.0, 0.0), (0.0, 0.03)])
+    asked, plain = Selector(lib, tie_tolerance=0.0), Selector(lib, tie_tolerance=0.0)
+    rng = np.random.default_rng(2)
+    for z in rng.uniform(-0.2, 1.2, (300, 2)):
+        q = rng.uniform(-0.2, 1.2, 2)
+        before = (asked.current, asked._saturated)
+        peek = asked.would_pick(q)
+        assert (asked.current, asked._saturated) == before
+        twin = Selector(lib, tie_tolerance=0.0)
+        twin.current, twin._saturated = before
+        assert peek == twin.select_normalised(q).index
+        a, b = asked.select_normalised(z), plain.select_normalised(z)
+        assert (a.index, a.saturated, a.newly_saturated) == (b.index, b.saturated, b.newly_saturated)
+
+
 def test_unreachable_command_saturates_and_says_so_once():
     notices = []
     lib = _lib([(0.0, 0.05), (0.2, 0.05)])

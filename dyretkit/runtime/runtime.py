@@ -718,11 +718,7 @@ class Runtime:
             return None
         if shadow.pinned is not None:
             return shadow.pinned
-        current, saturated = self.selector.current, self.selector._saturated
-        try:
-            return self.selector.select_normalised(shadow.target(command_z)).index
-        finally:
-            self.selector.current, self.selector._saturated = current, saturated
+        return self.selector.would_pick(shadow.target(command_z))
 
     def _cycle_sample(self) -> np.ndarray | None:
         """One sample per whole gait cycle of one primitive, after its cross-fade (closed_loop.py): the

@@ -128,6 +128,15 @@ class Selector:
         self._saturated = saturated
         return Selection(best, self.library.primitives[best], best_d, saturated, newly)
 
+    def would_pick(self, z: np.ndarray) -> int:
+        """The primitive `select_normalised(z)` would pick now, without picking it: the current primitive
+        (which its hysteresis honours) and the saturation episode stay as they were."""
+        current, saturated = self.current, self._saturated
+        try:
+            return self.select_normalised(z).index
+        finally:
+            self.current, self._saturated = current, saturated
+
     def _search(self, zc: np.ndarray) -> tuple[int, float, float]:
         """The pick for the clipped target `zc`: its index and distance, and the nearest primitive's distance."""
         dist, idx = self.nearest(zc)
