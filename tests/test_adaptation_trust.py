@@ -127,20 +127,29 @@ def test_a_second_run_on_the_same_file_is_refused_in_one_line_and_the_first_keep
     assert int(b.gp.count.sum()) > learned  # merged into what the first learned, nothing lost
 
 
-def test_ctrl_c_ends_the_run_ramped_to_rest_with_its_learning_saved(lib, tmp_path, capsys):
+def test_ctrl_c_ends_the_run_ramped_to_rest_with_its_learning_saved(lib, tmp_path, capsys, monkeypatch):
     """Ctrl-C during `dyret run` (lockstep here, in this process) ends the script, not the process: the run
     ramps to rest, saves what it learned and says so, exit 130. It used to unwind from wherever the signal
-    landed and save nothing."""
+    landed and save nothing. The signal comes once the robot walks (its first gait switched in), however
+    slowly this machine gets there: a fixed wait landed in the arming ramp under load."""
     import threading
+
+    from dyretkit.runtime.runtime import Runtime
 
     f = tmp_path / "robot.json"
     default = signal.getsignal(signal.SIGINT)
+    walking = threading.Event()
+    switch = Runtime._switch_to
+
+    def switched(self, *a, **kw):
+        walking.set()
+        return switch(self, *a, **kw)
+
+    monkeypatch.setattr(Runtime, "_switch_to", switched)
 
     def ctrl_c() -> None:
-        deadline = time.monotonic() + 120
-        while signal.getsignal(signal.SIGINT) is default and time.monotonic() < deadline:
-            time.sleep(0.01)  # until the run holds the signal (the bus is open by then)
-        time.sleep(1.0)  # some walking
+        walking.wait(120)
+        time.sleep(0.3)  # some walking
         os.kill(os.getpid(), signal.SIGINT)
 
     threading.Thread(target=ctrl_c, daemon=True).start()
