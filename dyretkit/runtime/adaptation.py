@@ -373,7 +373,8 @@ class RepertoireGP:
         with _blas_controller().limit(limits=1, user_api="blas"):
             mean, std = self.posterior()
         self.published = (mean, std, self.points + self.offset)  # a reader sees one version or the other
-        self.spread = self.cycle_spread()  # replaced whole, like the posterior
+        if self.cfg.switch_gate > 0:  # only the conservative switch reads it (`Adaptation._pays`)
+            self.spread = self.cycle_spread()  # replaced whole, like the posterior
         self.version += 1
         self.updates += 1
 
