@@ -40,6 +40,14 @@ def measure(ticks: int = 500) -> dict[str, float]:
     for kind in ("position", "velocity", "effort"):
         telem += codec.telemetry_frames(kind, codec.to_hw(x), 3)
     out["decode_telemetry_us"] = 1e6 * _per_call(lambda: [codec.classify(m) for m in telem], ticks)
+    # baseline: cantools' own encode and decode of the same frames (what the codec did before layout.py)
+    sp_msgs = [(codec.message(f"SETPOINT_{g}"), codec.decode(f)) for g, f in enumerate(codec.setpoint_frames(x, 1))]
+    sp_values = [(m, d.values) for m, d in sp_msgs if d is not None]
+    out["encode_setpoints_cantools_us"] = 1e6 * _per_call(
+        lambda: [m.encode(v, scaling=True, strict=True) for m, v in sp_values], ticks)
+    tm_msgs = [(codec.db.get_message_by_frame_id(f.arbitration_id), bytes(f.data)) for f in telem]
+    out["decode_telemetry_cantools_us"] = 1e6 * _per_call(
+        lambda: [m.decode(d, decode_choices=False, scaling=True) for m, d in tm_msgs], ticks)
 
     # baseline: python-can alone moving 3 frames out and 9 back on the virtual bus, no cantools
     ch = f"bench-{uuid.uuid4().hex}"
@@ -88,8 +96,10 @@ def report(r: dict[str, float]) -> str:
     """The figures as a table a reader can hold against the 10 ms tick budget."""
     return "\n".join([
         "CAN cost per 100 Hz control tick (budget 10000 us), python-can virtual bus, this machine:",
-        f"  encode 3 setpoint frames (cantools)        {r['encode_setpoints_us']:8.1f} us",
-        f"  decode + check 9 telemetry frames          {r['decode_telemetry_us']:8.1f} us",
+        f"  encode 3 setpoint frames (codec)           {r['encode_setpoints_us']:8.1f} us",
+        f"  baseline: cantools' encode alone           {r['encode_setpoints_cantools_us']:8.1f} us",
+        f"  decode + check 9 telemetry frames (codec)  {r['decode_telemetry_us']:8.1f} us",
+        f"  baseline: cantools' decode alone           {r['decode_telemetry_cantools_us']:8.1f} us",
         f"  baseline: raw python-can, same 12 frames   {r['raw_python_can_tick_us']:8.1f} us",
         f"  lockstep tick over CAN with MuJoCo         {r['can_lockstep_tick_us']:8.1f} us",
         f"  baseline: MuJoCo alone (set_targets+step)  {r['physics_only_tick_us']:8.1f} us",

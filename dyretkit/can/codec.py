@@ -9,6 +9,7 @@ between the two is the model metadata's `servo_ids` (the real robot numbers fl, 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import cast
 
@@ -18,10 +19,13 @@ import numpy as np
 
 from dyretkit.can import protocol as P
 from dyretkit.can.dbc import load_database
+from dyretkit.can.layout import Layout, LayoutError
 from dyretkit.robot.metadata import RobotMeta, load_meta
 
 TELEM_KINDS = ("position", "velocity", "effort")
 _TELEM_BASE = {"position": P.ID_TELEM_POS, "velocity": P.ID_TELEM_VEL, "effort": P.ID_TELEM_EFF}
+_POSITION_KEYS = tuple(f"s{s:02d}_position" for s in range(P.NSERVOS))
+_SETPOINT_NAMES = tuple(f"SETPOINT_{g}" for g in range(P.GROUPS))
 
 
 class EncodeRejected(ValueError):
@@ -56,6 +60,8 @@ class Codec:
             raise ValueError(f"the protocol carries {P.NSERVOS} servos, the model has {len(self.servo_to_canon)}")
         self._by_id = {m.frame_id: m for m in self.db.messages}
         self._by_name = {m.name: m for m in self.db.messages}
+        # the shifts and masks of each message (layout.py: cantools' numbers at a tenth of its cost)
+        self._layouts = {m.frame_id: Layout.of(m) for m in self.db.messages}
         eps = 1e-9
         self._bounds = {
             m.frame_id: [(s.name, s.minimum - eps * max(1.0, abs(s.minimum)),
@@ -84,11 +90,12 @@ class Codec:
         """One frame; a value outside its signal's range (or NaN) raises EncodeRejected."""
         m = self._by_name[name]
         for k, v in values.items():
-            if not np.isfinite(v):
+            if not math.isfinite(v):
                 raise EncodeRejected(f"{name}.{k} is {v}")
+        layout = self._layouts[m.frame_id]
         try:
-            data = m.encode(values, scaling=True, strict=True)
-        except (cantools.database.EncodeError, OverflowError, KeyError, ValueError) as exc:
+            data = layout.encode(values) if layout is not None else m.encode(values, scaling=True, strict=True)
+        except (cantools.database.EncodeError, LayoutError, OverflowError, KeyError, ValueError) as exc:
             raise EncodeRejected(f"{name}: {exc}") from None
         return can.Message(arbitration_id=m.frame_id, data=data, is_extended_id=False, is_fd=m.is_fd,
                            bitrate_switch=m.is_fd, check=True)
@@ -101,15 +108,17 @@ class Codec:
         if hw.shape != (P.NSERVOS,):
             raise EncodeRejected(f"expected {P.NSERVOS} setpoints, got shape {np.shape(position)}")
         seq &= 0xFF
+        x = hw.tolist()
         if fd:
-            vals = {f"s{s:02d}_position": float(hw[s]) for s in range(P.NSERVOS)}
+            vals = dict(zip(_POSITION_KEYS, x, strict=True))
             vals["sp_seq"] = seq
             return [self.encode("SETPOINT_FD", vals)]
         out = []
         for g in range(P.GROUPS):
-            vals = {f"s{s:02d}_position": float(hw[s]) for s in range(g * P.PER_FRAME, (g + 1) * P.PER_FRAME)}
+            lo = g * P.PER_FRAME
+            vals = dict(zip(_POSITION_KEYS[lo:lo + P.PER_FRAME], x[lo:lo + P.PER_FRAME], strict=True))
             vals["sp_seq"] = seq
-            out.append(self.encode(f"SETPOINT_{g}", vals))
+            out.append(self.encode(_SETPOINT_NAMES[g], vals))
         return out
 
     def telemetry_frames(self, kind: str, hw_values: np.ndarray, seq: int) -> list[can.Message]:
@@ -177,11 +186,13 @@ class Codec:
         data = bytes(msg.data)
         if bool(msg.is_fd) != bool(m.is_fd) or (m.is_fd and not fd_bus) or len(data) != m.length:
             return None, MALFORMED
+        layout = self._layouts[m.frame_id]
         try:
             # Not a container message and no choices: signal name -> number (cantools types every case
             # of `decode` at once: choices as NamedSignalValue, containers as a list of frames).
-            values = cast(dict[str, float], m.decode(data, decode_choices=False, scaling=True,
-                                                     allow_truncated=False, allow_excess=False))
+            values = layout.decode(data) if layout is not None else cast(
+                dict[str, float], m.decode(data, decode_choices=False, scaling=True, allow_truncated=False,
+                                           allow_excess=False))
         except (cantools.database.DecodeError, ValueError, KeyError, IndexError):
             return None, MALFORMED
         for name, lo, hi in self._bounds[m.frame_id]:
