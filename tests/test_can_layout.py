@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import math
 import random
+import re
 
+import can
 import cantools
 import pytest
 
@@ -111,3 +113,63 @@ def test_a_frame_missing_a_signal_or_naming_another_is_refused():
     codec = Codec()
     with pytest.raises(EncodeRejected):
         codec.encode("SETPOINT_0", {**full, "s99_position": 0.0})
+
+
+def test_a_refusal_names_the_message_the_signal_and_why():
+    layout = Layout.of(DB.get_message_by_name("SETPOINT_0"))
+    full = {s.name: 0 for s in DB.get_message_by_name("SETPOINT_0").signals}
+    cases = [({k: v for k, v in full.items() if k != "sp_seq"}, "missing ['sp_seq']"),
+             ({**full, "s99_position": 0.0}, "unknown ['s99_position']"),
+             ({**full, "s01_position": 2.0}, "SETPOINT_0.s01_position: 2.0 is outside"),
+             ({**full, "s01_position": math.nan}, "SETPOINT_0.s01_position")]
+    for values, says in cases:
+        with pytest.raises(LayoutError, match=re.escape(says)):
+            layout.encode(values)
+
+
+_OTHER_DBC = '''VERSION ""
+BS_:
+BU_: A
+BO_ 16 BIG: 2 A
+ SG_ b : 7|8@0+ (1,0) [0|255] "" A
+BO_ 17 FLOATING: 4 A
+ SG_ f : 0|32@1- (1,0) [-1000|1000] "" A
+BO_ 18 MUXED: 2 A
+ SG_ sel M : 0|8@1+ (1,0) [0|255] "" A
+ SG_ m0 m0 : 8|8@1+ (1,0) [0|255] "" A
+BO_ 19 PLAIN: 2 A
+ SG_ p : 0|16@1- (0.5,1) [-100|100] "" A
+SIG_VALTYPE_ 17 f : 1;
+'''
+
+
+def test_a_message_the_shifts_cannot_express_keeps_cantools():
+    db = cantools.database.load_string(_OTHER_DBC, database_format="dbc")
+    layouts = {m.name: Layout.of(m) for m in db.messages}
+    assert [n for n, lay in layouts.items() if lay is None] == ["BIG", "FLOATING", "MUXED"]
+    codec = Codec(db=db)
+    for m in db.messages:
+        values = {s.name: 0 if s.is_multiplexer else 3 for s in m.signals}
+        data = m.encode(values, scaling=True, strict=True)
+        frame = can.Message(arbitration_id=m.frame_id, data=data, is_extended_id=False)
+        assert _same(codec.decode(frame).values, _cantools_decode(m, bytes(data))), m.name
+        assert bytes(codec.encode(m.name, values).data) == bytes(data), m.name
+
+
+def test_a_signal_without_a_range_is_refused_only_where_its_bits_end():
+    db = cantools.database.load_string('''VERSION ""
+BS_:
+BU_: A
+BO_ 20 OPEN: 3 A
+ SG_ o : 0|8@1- (1,0) [0|0] "" A
+ SG_ u : 8|8@1+ (1,0) [0|0] "" A
+ SG_ e : 16|8@1- (1,0) [-128|127] "" A
+''', database_format="dbc")
+    m = db.get_message_by_name("OPEN")
+    assert m.get_signal_by_name("o").minimum is None and m.get_signal_by_name("u").maximum is None
+    layout = Layout.of(m)
+    base = {"o": 0, "u": 0, "e": 0}
+    for name in ("o", "u", "e"):
+        for v in range(-300, 301):
+            values = {**base, name: v}
+            assert _layout_encode(layout, values) == _cantools_encode(m, values), (name, v)

@@ -8,7 +8,7 @@ Every signal of the committed DBC is a little-endian integer with a linear conve
 one mask and one multiply-add. The layout computes the same numbers as cantools, by its own rules:
 
 - decode: raw two's complement for a signed signal, then `raw * scale + offset` (the one operation of
-  cantools' linear conversions, so the same float; an identity conversion gives the raw integer);
+  cantools' linear conversions, so the same float; an identity conversion's gives the raw integer);
 - encode (cantools' `strict=True`): every signal given and no other, each value within its signal's
   [min, max] widened by 1e-6 of its scale (unless its raw value is one of the signal's choices), the raw
   value by the signal's own conversion (`numeric_scaled_to_raw`, cantools' rounding), then packed.
@@ -20,6 +20,7 @@ multiplexed, a container) has no layout, and the codec keeps cantools for it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -42,14 +43,11 @@ class Layout:
             conv = s.conversion
             mask = (1 << s.length) - 1
             sign = 1 << (s.length - 1) if s.is_signed else 0
-            identity = type(conv).__name__ == "IdentityConversion" or (
-                type(conv).__name__ == "NamedSignalConversion"
-                and type(conv._conversion).__name__ == "IdentityConversion")
-            dec.append((s.name, s.start, mask, sign, None if identity else conv.scale,
-                        None if identity else conv.offset))
+            # an identity conversion's scale and offset are the integers 1 and 0: the raw integer itself
+            dec.append((s.name, s.start, mask, sign, conv.scale, conv.offset))
             tol = abs(conv.scale) * 1e-6
-            lo = None if s.minimum is None else s.minimum - tol
-            hi = None if s.maximum is None else s.maximum + tol
+            lo = -math.inf if s.minimum is None else s.minimum - tol
+            hi = math.inf if s.maximum is None else s.maximum + tol
             raw_lo, raw_hi = (-sign, sign - 1) if s.is_signed else (0, mask)
             choices = frozenset(conv.choices) if conv.choices else frozenset()
             enc.append((s.name, s.start, mask, lo, hi, raw_lo, raw_hi, choices, conv.numeric_scaled_to_raw))
@@ -62,10 +60,8 @@ class Layout:
         """The message's layout, or None where cantools must stay (a signal the shifts cannot express)."""
         if message.is_container or message.is_multiplexed():
             return None
-        for s in message.signals:
-            if (s.byte_order != "little_endian" or s.conversion.is_float or s.multiplexer_ids
-                    or s.is_multiplexer or s.length < 1):
-                return None
+        if any(s.byte_order != "little_endian" or s.conversion.is_float for s in message.signals):
+            return None
         return Layout(message)
 
     def decode(self, data: bytes) -> dict[str, float]:
@@ -76,7 +72,7 @@ class Layout:
             raw = (word >> start) & mask
             if raw & sign:
                 raw -= sign << 1
-            out[name] = raw if scale is None else raw * scale + offset
+            out[name] = raw * scale + offset
         return out
 
     def encode(self, values: Mapping[str, float]) -> bytes:
@@ -92,7 +88,7 @@ class Layout:
                 raw = to_raw(v)
             except (ValueError, OverflowError, TypeError) as exc:
                 raise LayoutError(f"{self.name}.{name}: {exc}") from None
-            if raw not in choices and (lo is not None and v < lo or hi is not None and v > hi):
+            if raw not in choices and not lo <= v <= hi:
                 raise LayoutError(f"{self.name}.{name}: {v} is outside [{lo}, {hi}]")
             if not raw_lo <= raw <= raw_hi:
                 raise LayoutError(f"{self.name}.{name}: raw {raw} does not fit the signal's bits")
