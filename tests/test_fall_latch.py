@@ -67,3 +67,69 @@ def test_a_second_fall_soon_after_a_rearm_latches_at_once_and_counts(lib):
         assert UPRIGHT_AGAIN_S > 0.2 + 0.2  # the case the debounce used to swallow
     finally:
         rt.close()
+
+
+def _reason_says_lying(reason: str) -> None:
+    assert reason.startswith("fall: the robot is lying fallen (roll "), reason
+    assert "cannot be armed" in reason, reason
+
+
+def test_arming_a_robot_that_fell_while_disarmed_faults_at_once_without_a_new_fall(lib):
+    """A robot that fell while disarmed (pushed over on its stand, or toppling as a fault disarmed it) has
+    the fall rule's verdict already set, so arming it gave no rising edge: the runtime ramped a robot lying
+    on its side to rest, stood it "standing" and would walk it. Arming it now faults at once, before any
+    setpoint moves it, with a reason saying why; it is the same fall, so it is not counted again."""
+    bus = LoopbackBus(control_period_s=0.01)
+    rt = Runtime(lib, bus, RuntimeConfig(rate_hz=100.0, command_timeout_s=0.5))
+    try:
+        rt.open()
+        rt.spin(0.3)  # disarmed, upright: the estimator follows the body
+        assert rt.state == State.DISARMED and bus.robot is not None
+        toppled = bus.robot.data.qpos.copy()
+        toppled[2], toppled[3:7] = 0.2, ON_ITS_SIDE
+        _set_body(bus, toppled)
+        rt.spin(0.3)  # it falls while disarmed: counted, nothing to fault
+        assert rt.state == State.DISARMED and rt.falls == 1
+        pose = bus.robot.data.qpos[7:].copy()
+        rt.arm()
+        ticks = _ticks_to_fault(rt)
+        assert ticks == 1, f"armed on its side: {rt.state.value} after 50 ticks"
+        _reason_says_lying(rt.sm.reason)
+        assert rt.falls == 1  # the same fall, not a second one
+        assert rt.events.get("armed_fallen") == 1
+        ignored = bus.counters["ignored_sends"]
+        rt.spin(1.5)  # nothing moves it: held, disarmed, latched
+        assert rt.state == State.FAULT and rt.falls == 1
+        assert bus.counters["ignored_sends"] - ignored == 150  # the bus was told to disarm: no setpoint followed
+        assert np.abs(bus.robot.data.qpos[7:] - pose).max() < 0.2  # lying where it lay, not ramped to rest
+    finally:
+        rt.close()
+
+
+def test_a_rearm_of_a_robot_left_lying_after_its_fall_faults_again_at_once(lib):
+    """The fall faulted and disarmed it; a re-arm (the remote's /dyret/rearm, an operator's rearm()) with
+    the robot still on its side faults again at once with the lying reason, and stood up it arms."""
+    bus = LoopbackBus(control_period_s=0.01)
+    rt = Runtime(lib, bus, RuntimeConfig(rate_hz=100.0, command_timeout_s=0.5))
+    try:
+        rt.open()
+        rt.arm()
+        rt.spin(2.0)
+        assert rt.state == State.STANDING and bus.robot is not None
+        standing = bus.robot.data.qpos.copy()
+        toppled = standing.copy()
+        toppled[2], toppled[3:7] = 0.2, ON_ITS_SIDE
+        _set_body(bus, toppled)
+        assert _ticks_to_fault(rt) is not None and rt.sm.reason == "fall" and rt.falls == 1
+        rt.spin(UPRIGHT_AGAIN_S + 0.5)  # lying there well past the debounce
+        rt.rearm()
+        assert _ticks_to_fault(rt) == 1, f"re-armed on its side: {rt.state.value}"
+        _reason_says_lying(rt.sm.reason)
+        assert rt.falls == 1
+        _set_body(bus, standing)  # stood up by hand: it arms and ramps to rest
+        rt.spin(0.2)
+        rt.rearm()
+        rt.spin(2.0)
+        assert rt.state == State.STANDING and rt.falls == 1
+    finally:
+        rt.close()

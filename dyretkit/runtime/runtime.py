@@ -439,6 +439,8 @@ class Runtime:
                     self.adaptation.fell(self.selector.current)
                 if self.sm.armed:
                     self._fault("fall")
+            elif fallen and self.sm.armed:
+                self._armed_fallen(est)
             self._fallen = fallen
             if fallen:
                 self._upright, self._clear_since_ns = False, None
@@ -449,6 +451,17 @@ class Runtime:
                     self._upright = True
             if not fallen and self.tip_guard is not None and self.sm.state == State.WALKING:
                 self._guard_check(t_ns, est)
+
+    def _armed_fallen(self, est: Estimate) -> None:
+        """Armed while the fall rule says the robot lies fallen, with no new fall: it fell while disarmed, or
+        was left lying after its fall's fault and re-armed. The rising edge that faults a fall never comes
+        for it, and the runtime ramped it to rest and walked it on its side; it faults now, in the first
+        tick that sees it, before any setpoint (decision 0028). Not counted as a fall: it is the same one."""
+        info = {"z": float(est.height), "roll": float(est.roll), "pitch": float(est.pitch)}
+        self._event("armed_fallen", info)
+        self._fault(f"fall: the robot is lying fallen (roll {math.degrees(info['roll']):.0f} deg, pitch "
+                    f"{math.degrees(info['pitch']):.0f} deg, height {info['z']:.3f} m) and cannot be armed; "
+                    f"stand it up, then rearm")
 
     def _guard_check(self, t_ns: int, est: Estimate) -> None:
         """The tip guard (tip_guard.py): a tilt or a knee near the fall rule's limits while walking avoids
