@@ -294,12 +294,24 @@ def run_command(args: argparse.Namespace) -> int:
     warn_short_run(script.end, cfg)
     library = _library(args.library)
     check_library(library, cfg.period_s)  # before a bus or a log exists (Runtime checks again)
-    adaptation = _adaptation(args, library, cfg)  # a bad or foreign file is refused before anything runs
-    try:
-        return _run(args, library, cfg, script, adaptation)
-    finally:
-        if adaptation is not None:
-            adaptation.unlock()
+    # held from before the adaptation file is claimed to the exit code: a signal never leaves the log or the
+    # save half written, and one after them (as the lock is let go, the status worked out) is still exit 130
+    with _OperatorStop() as operator:
+        adaptation = _adaptation(args, library, cfg)  # a bad or foreign file is refused before anything runs
+        try:
+            status, report = _run(args, library, cfg, script, adaptation, operator)
+        finally:
+            if adaptation is not None:
+                adaptation.unlock()
+        if operator.signal is None:
+            return status
+        saved = f", learning saved to {args.adaptation}" if args.adaptation is not None else ""
+        # the runtime's close ramps a walk to rest; an arming ramp cut short holds where the robot stands
+        how = "disarmed where it stood, still arming" if report["final_state"] == "arming" else \
+            "ramped to rest and disarmed"
+        print(f"dyret: interrupted by {operator.signal} at {report['duration_s']:.2f} s: {how}{saved}",
+              file=sys.stderr)
+        return status or 130
 
 
 class _OperatorStop:
@@ -311,8 +323,10 @@ class _OperatorStop:
     be armed interrupts at once (the runtime's close still disarms). Once `settle()` says it is at rest and
     disarmed, a signal waits for the log to close and the learning to be saved: the handlers used to go back
     to Python's with the play, so a launcher's second SIGTERM then killed the process mid-save or mid-footer
-    (learning lost, a log without its summary, exit -15). Only the main thread can hold signal handlers;
-    elsewhere this is inert."""
+    (learning lost, a log without its summary, exit -15). They are held until `run_command` has its exit
+    code: a SIGTERM as the status was worked out or the adaptation file let go killed the process, exit -15,
+    after a run that had saved (decision 0028). Only the main thread can hold signal handlers; elsewhere
+    this is inert."""
 
     def __init__(self) -> None:
         self.signal: str | None = None
@@ -347,8 +361,9 @@ class _OperatorStop:
         return self.signal is not None
 
 
-def _run(args: argparse.Namespace, library, cfg: RuntimeConfig, script, adaptation) -> int:
-    """`run_command` once the adaptation file (if any) is this run's."""
+def _run(args: argparse.Namespace, library, cfg: RuntimeConfig, script, adaptation,
+         operator: _OperatorStop) -> tuple[int, dict]:
+    """`run_command` once the adaptation file (if any) is this run's: the exit status and the report."""
     from tqdm import tqdm
 
     from dyretkit.bus.sensing import imu_notice
@@ -356,6 +371,8 @@ def _run(args: argparse.Namespace, library, cfg: RuntimeConfig, script, adaptati
     from dyretkit.runtime.runtime import play
 
     check_outputs(args)
+    if operator.is_set():  # stopped before anything opened: nothing to arm, ramp or save
+        raise KeyboardInterrupt
     bus = _bus(args, library, cfg.period_s)
     imu_missing = imu_notice(bus.choice)
     if imu_missing:
@@ -363,41 +380,30 @@ def _run(args: argparse.Namespace, library, cfg: RuntimeConfig, script, adaptati
     bar = tqdm(total=int(round(script.end * cfg.rate_hz)), unit="tick", disable=args.quiet or None,
                file=sys.stderr, desc="dyret run")
     close_error = None
-    # held from before the log exists to after the save: a signal never leaves either half written
-    with _OperatorStop() as operator:
-        try:
-            def notice(m: str) -> None:
-                tqdm.write(f"dyret: {m}", file=sys.stderr)
+    try:
+        def notice(m: str) -> None:
+            tqdm.write(f"dyret: {m}", file=sys.stderr)
 
-            recorder = _recorder(args, library, bus, cfg, notice=notice)
-            try:
-                report = play(library, bus, script, cfg, recorder=recorder, progress=bar, on_notice=notice,
-                              adaptation=adaptation, stop=operator.is_set)
-            finally:
-                operator.settle()  # play's close has disarmed (also when a second signal cut its ramp short)
-                try:
-                    recorder.close()
-                except OSError as exc:  # the log's footer did not fit: the log reads as a killed one
-                    close_error = f"{type(exc).__name__}: {exc}"
+        recorder = _recorder(args, library, bus, cfg, notice=notice)
+        try:
+            report = play(library, bus, script, cfg, recorder=recorder, progress=bar, on_notice=notice,
+                          adaptation=adaptation, stop=operator.is_set)
         finally:
-            bar.close()
-        if args.adaptation is not None:
-            adaptation.save(args.adaptation, robot=args.scenario or "")  # atomic; after the ramp to rest
-            report["adaptation"]["file"] = args.adaptation
-        if args.json:
-            print(json.dumps(json_report(report), indent=1))
-        else:
-            print(format_text(report))
-    status = _exit_status(report, getattr(args, "run_dir", None), close_error)
-    if operator.signal is not None:
-        saved = f", learning saved to {args.adaptation}" if args.adaptation is not None else ""
-        # the runtime's close ramps a walk to rest; an arming ramp cut short holds where the robot stands
-        how = "disarmed where it stood, still arming" if report["final_state"] == "arming" else \
-            "ramped to rest and disarmed"
-        print(f"dyret: interrupted by {operator.signal} at {report['duration_s']:.2f} s: {how}{saved}",
-              file=sys.stderr)
-        return status or 130
-    return status
+            operator.settle()  # play's close has disarmed (also when a second signal cut its ramp short)
+            try:
+                recorder.close()
+            except OSError as exc:  # the log's footer did not fit: the log reads as a killed one
+                close_error = f"{type(exc).__name__}: {exc}"
+    finally:
+        bar.close()
+    if args.adaptation is not None:
+        adaptation.save(args.adaptation, robot=args.scenario or "")  # atomic; after the ramp to rest
+        report["adaptation"]["file"] = args.adaptation
+    if args.json:
+        print(json.dumps(json_report(report), indent=1))
+    else:
+        print(format_text(report))
+    return _exit_status(report, getattr(args, "run_dir", None), close_error), report
 
 
 def _exit_status(report: dict, log: Path | None, close_error: str | None) -> int:
