@@ -218,6 +218,60 @@ def test_a_raising_command_callback_ramps_to_rest_disarms_then_raises():
     rt.close()
 
 
+def _failing_from_now(method, error: Exception):
+    """`method` that raises `error` on every call from the moment `fail[0]` is set."""
+    fail = [False]
+
+    def call(*a, **kw):
+        if fail[0]:
+            raise error
+        return method(*a, **kw)
+
+    return call, fail
+
+
+def test_an_estimator_that_raises_on_every_tick_still_ramps_to_rest_then_disarms():
+    """The estimator raising on every tick (its state broken mid-walk): the fault's ramp to rest needs no
+    estimate, but the second tick's exception counted as a second failure and disarmed the robot at once,
+    mid-stride, one tick into its ramp. Now the tick goes on without the estimator (not asked again until
+    the next arm), the robot ramps to rest on fixed poses and disarms; a re-arm asks the estimator again."""
+    bus = SpyLoopback()
+    rt = Runtime(library(), bus, RuntimeConfig())
+    rt.open()
+    rt.arm()
+    _walk(rt)
+    assert rt.state == State.WALKING
+    rt.estimator.update, fail = _failing_from_now(rt.estimator.update, FloatingPointError("covariance not finite"))
+    fail[0] = True
+    _walk(rt, 2.0)
+    assert rt.state == State.FAULT
+    assert rt.sm.reason == "estimating the body raised FloatingPointError: covariance not finite", rt.sm.reason
+    _at_rest_and_disarmed(rt, bus)
+    assert rt.events["software_fault"] == 1  # one failure, however many ticks it raised on
+    fail[0] = False
+    rt.rearm()
+    _walk(rt, 3.0)
+    assert rt.state == State.WALKING and rt.estimate is not None and rt.estimate.valid
+    rt.close()
+
+
+def test_bookkeeping_that_raises_on_every_tick_still_ramps_to_rest_then_disarms():
+    """The report's accounts raising on every tick (after each send): one failure, the whole ramp."""
+    bus = SpyLoopback()
+    rt = Runtime(library(), bus, RuntimeConfig())
+    rt.open()
+    rt.arm()
+    _walk(rt)
+    sink = rt.report_sink
+    sink.setpoints, fail = _failing_from_now(sink.setpoints, KeyError("segment"))
+    rt._records = type(rt._records)(sink)  # the fan-out over the failing accounts
+    fail[0] = True
+    _walk(rt, 2.0)
+    assert rt.state == State.FAULT and rt.sm.reason == "bookkeeping raised KeyError: 'segment'", rt.sm.reason
+    _at_rest_and_disarmed(rt, bus)
+    rt.close()
+
+
 def test_a_raising_notice_sink_or_progress_bar_does_not_stop_the_loop():
     class Broken:
         def update(self, n):

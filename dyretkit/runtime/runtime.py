@@ -113,6 +113,7 @@ class Runtime:
         self.estimate: Estimate | None = None
         self._no_imu_said = False  # the operator was told this bus gives no IMU
         self._imu_lost = False  # the IMU was lost while armed (a fault, once per loss)
+        self._estimator_failed: str | None = None  # why the estimator raised: not asked again until an arm
         # levelling (stance.py) under adaptation: heights a loaded adaptation file learned are known from the start
         self.leveller: Leveller | None = None
         if self.adaptation is not None and c.level:
@@ -371,11 +372,21 @@ class Runtime:
         self._feedback = None  # used once: if this tick's cycle raises, the next one reads afresh
         js = fb.joints
         self._stage = "estimating the body"
-        est = self.estimate = self.estimator.update(t_ns, dt, js, fb.imu, fb.mocap, self.last_setpoint)
+        est = None
+        if self._estimator_failed is None:
+            try:
+                est = self.estimator.update(t_ns, dt, js, fb.imu, fb.mocap, self.last_setpoint)
+            except Exception as exc:
+                self._estimator_failed = f"estimating the body raised {describe(exc)}"
+                self._side_stage_failed(self._estimator_failed)
+        self.estimate = est
         self._stage = "reading the robot state"
         self._read_state(t_ns, js, est, fb.health)
         self._stage = "levelling"
-        self._level(t_ns, js, est)
+        try:
+            self._level(t_ns, js, est)
+        except Exception as exc:
+            self._side_stage_failed(f"levelling raised {describe(exc)}")
         self._stage = "computing the setpoint (library contents)"
         raw = self._setpoint(t_ns, dt)
         self._stage = "the safety layer"
@@ -391,7 +402,21 @@ class Runtime:
         bus_ns[0] += time.perf_counter_ns() - b0
         self._apply(self.sm.after_send)  # a fault's ramp has sent its last pose: disarm now
         self._stage = "bookkeeping"
-        self._record(t_ns, sp, js, est)
+        try:
+            self._record(t_ns, sp, js, est)
+        except Exception as exc:
+            self._side_stage_failed(f"bookkeeping raised {describe(exc)}")
+
+    def _side_stage_failed(self, reason: str) -> None:
+        """A stage the ramp to rest does not need (the estimator, levelling, bookkeeping) raised: the tick
+        goes on without it and the robot ramps to rest on fixed poses, then disarms. During that ramp it
+        is not a second failure that disarms at once: an estimator that raised on every tick used to cut
+        the ramp after its first tick, disarming the robot mid-stride (decision 0028). The estimator, once
+        it raised, is not asked again until the next arm (its state is suspect)."""
+        if self.sm.fault_ramp is not None:
+            self.report_sink.count("side_stage_failed")
+            return
+        self._software_fault(reason)
 
     def _read_state(self, t_ns: int, js: JointState | None, est: Estimate | None,
                     health: BusHealth) -> None:
@@ -490,6 +515,8 @@ class Runtime:
         runs open loop; losing one it had while armed, it can no longer check the fall rule, so it ramps to
         rest and disarms (docs/estimation.md, "Bad and missing IMU data")."""
         imu = self.estimator.imu
+        if self._estimator_failed is not None:  # its fault is in progress: the IMU is not read without it
+            return
         if not imu.lost(t_ns):
             self._imu_lost = False
             return
@@ -651,6 +678,7 @@ class Runtime:
             self.pi.reset()
         elif action is Action.RESTART_TELEMETRY:
             self._armed_t = None
+            self._estimator_failed = None  # an arm asks the estimator again
         elif action is Action.RAMP_TO_REST:
             assert self.measured is not None
             self.gen = GaitGenerator(pose_source(self.measured, "measured"), self.gait_period_s)
