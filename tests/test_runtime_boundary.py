@@ -272,6 +272,29 @@ def test_bookkeeping_that_raises_on_every_tick_still_ramps_to_rest_then_disarms(
     rt.close()
 
 
+@pytest.mark.parametrize("settings", [{"closed_loop": True}, {"adapt": True}])
+def test_a_finite_command_of_1e308_saturates_as_a_large_one_does(settings):
+    """A finite but extreme command (1.7e308 m/s passes every finiteness check; `dyret run --speed 1.7e308`
+    takes it) overflowed the closed loop's and adaptation's arithmetic: the selection target became NaN and
+    the robot walked whatever gait a NaN picks. Now it walks what a merely large command walks."""
+    def walk(speed: float, turn: float) -> tuple[list[str | None], Runtime]:
+        rt = Runtime(library(), LoopbackBus(), RuntimeConfig(**settings))
+        picks: list[str | None] = []
+        with rt:
+            def controller(t):
+                rt.command(speed, turn)
+                picks.append(rt.current_primitive)
+                assert np.all(np.isfinite(rt.target_z)), rt.target_z
+            rt.spin(8.0, before=controller)
+            assert rt.state == State.WALKING
+        return picks, rt
+
+    extreme, rt = walk(1.7e308, -1.7e308)
+    large, _ = walk(1e6, -1e6)
+    assert extreme == large
+    assert rt.segments[0].saturated
+
+
 def test_a_raising_notice_sink_or_progress_bar_does_not_stop_the_loop():
     class Broken:
         def update(self, n):

@@ -51,6 +51,8 @@ from dyretkit.userdata import printable
 # lying on its side, its servos holding where it fell, rocks across the rule's limits, and each crossing
 # is not another fall (a robot stood back up is upright again a second later)
 UPRIGHT_AGAIN_S = 1.0
+# how far outside the library's box (in box widths) a command is taken: beyond it, at this distance
+COMMAND_Z_LIMIT = 1000.0
 _SELECT = Action.SELECT  # `_do`'s most frequent action, looked up once (an Enum member's class look-up is slow)
 
 
@@ -75,6 +77,9 @@ class Runtime:
         self._logs = type(self.recorder.inner) is not NullRecorder
         c = self.cfg
         self.selector = Selector(library, c.tie_tolerance, c.hysteresis, c.reach_radius, c.neighbours)
+        # (turn rate, speed) ranges a command is taken within: COMMAND_Z_LIMIT box widths around the library's
+        self._command_bounds = [(float(lo - COMMAND_Z_LIMIT * w), float(lo + (1.0 + COMMAND_Z_LIMIT) * w))
+                                for lo, w in zip(self.selector.lo, self.selector.width, strict=True)]
         self.safety = SafetyLayer(c.period_s, self.meta, c.rate_margin, c.limit_margin_rad, self._event)
         self.sm = StateMachine()
         # under adaptation the PI only trims the target (adapt_trim), at its own gain
@@ -721,7 +726,11 @@ class Runtime:
 
     def _selection(self, dt: float, allow_pi: bool = True):
         speed, turn = self._cmd
-        command_z = z = self.selector.normalise(turn, speed)
+        # a command far beyond the library's box saturates long before this limit; a finite one of 1e308 m/s
+        # overflowed the closed loop's arithmetic to NaN, and a NaN target picked an arbitrary gait
+        (lo_t, hi_t), (lo_s, hi_s) = self._command_bounds
+        command_z = z = self.selector.normalise(lo_t if turn < lo_t else hi_t if turn > hi_t else turn,
+                                                lo_s if speed < lo_s else hi_s if speed > hi_s else speed)
         adapt = self.adaptation is not None
         meas = self._cycle_sample() if allow_pi and (self.cfg.closed_loop or adapt) else None
         # the whole cycle the sample averages (one gait period, just ended) ran under this command
