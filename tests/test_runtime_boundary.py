@@ -295,6 +295,39 @@ def test_a_finite_command_of_1e308_saturates_as_a_large_one_does(settings):
     assert rt.segments[0].saturated
 
 
+class ShortJointsBus(SpyLoopback):
+    """The real loopback whose joint state loses its last joint once `short` is set (a bus that mis-assembles
+    its telemetry)."""
+
+    short = False
+
+    def cycle(self, command):
+        fb = super().cycle(command)
+        if self.short and fb.joints is not None:
+            js = fb.joints
+            fb = dataclasses.replace(fb, joints=dataclasses.replace(
+                js, position=js.position[:11], velocity=js.velocity[:11], effort=js.effort[:11]))
+        return fb
+
+
+def test_a_joint_state_of_the_wrong_size_disarms_at_once_as_a_robot_fault():
+    """Eleven joints from a twelve-joint robot: its state is unknown, a fault of the robot (disarm at once),
+    not of the software (a ramp on fixed poses, over telemetry that no longer says where the legs are).
+    It reached the runtime only as the estimator's exception."""
+    bus = ShortJointsBus()
+    rt = Runtime(library(), bus, RuntimeConfig())
+    rt.open()
+    rt.arm()
+    _walk(rt)
+    sent = len(bus.sent)
+    bus.short = True
+    _walk(rt, 1.0)
+    assert rt.state == State.FAULT
+    assert rt.sm.reason == "malformed joint state from the bus: 11 positions, not 12", rt.sm.reason
+    assert bus._disarmed and bus.counters["ignored_sends"] == len(bus.sent) - sent - 1  # the tick's own send
+    rt.close()
+
+
 def test_a_raising_notice_sink_or_progress_bar_does_not_stop_the_loop():
     class Broken:
         def update(self, n):
@@ -433,3 +466,22 @@ def test_script_labels_are_printed_with_control_characters_escaped():
                RuntimeConfig())
     text = format_text(rep)
     assert "\x1b" not in text and "\x07" not in text and "\\x1b[2Jwipe" in text
+
+
+def test_a_fall_in_the_closing_ramp_is_in_the_report_and_the_exit(tmp_path, capsys):
+    """`dyret run` on a robot whose hips and knees give 2 % of their torque: it sags through the walk and
+    falls as the run closes, ramping to rest. The report said "final state: fault (fall)" beside "falls 0"
+    (its counts were taken at the script's end, before the close's ramp). Exit 1 with the reason, and the
+    fall counted, in the text and in the JSON report."""
+    weak = {f"{leg}_j{j}": 0.02 for leg in ("fl", "fr", "bl", "br") for j in (1, 2)}
+    scenario = tmp_path / "collapse.yaml"
+    scenario.write_text(json.dumps({"name": "collapse", "description": "hips and knees at 2 % torque",
+                                    "variation": {"joint_torque": weak}}))
+    argv = ["run", "--scenario", str(scenario), "--speed", "0.05", "--duration", "3", "--quiet"]
+    assert main(argv) == 1
+    out, err = capsys.readouterr()
+    assert err.strip().splitlines()[-1] == "dyret: run ended in fault: fall"
+    assert "final state: fault (fall)" in out and "falls 1," in out, out
+    assert main([*argv, "--json"]) == 1
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["falls"] == 1 and rep["events"]["fall"] == 1 and rep["final_reason"] == "fall"

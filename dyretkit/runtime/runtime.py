@@ -427,8 +427,12 @@ class Runtime:
                     health: BusHealth) -> None:
         if js is not None:
             pos = np.asarray(js.position, dtype=np.float64)
+            if pos.shape != self.base_rest.shape:  # not this robot's joints: its state is unknown
+                if self.sm.armed:
+                    self._fault(f"malformed joint state from the bus: {pos.size} positions, not "
+                                f"{self.base_rest.size}")
             # a finite sum is all finite (a NaN or inf anywhere makes it so); an overflowing one is checked
-            if math.isfinite(sum(pos.tolist())) or np.all(np.isfinite(pos)):
+            elif math.isfinite(sum(pos.tolist())) or np.all(np.isfinite(pos)):
                 self.measured = pos
                 self._last_js_t = t_ns
             elif self.sm.armed:
@@ -962,7 +966,10 @@ def play(library: PrimitiveLibrary, bus: Bus, script: Script, config: RuntimeCon
 
         rt.spin(script.end, before=before, progress=progress, end_on_latch=True, stop=stop)
         report = rt.report()
+    # the tracking is the script's; the safety record includes the close's ramp to rest: a robot that fell
+    # there ended "fault (fall)" with "falls 0" in the same report (decision 0028)
+    closed = rt.report()
+    report.update({k: closed[k] for k in ("falls", "clamps", "commands_rejected", "events", "logging")})
     if rt.sm.latched and not report["final_reason"]:  # the stop in close() faulted: the report says so
         report.update(final_state=rt.sm.state.value, final_reason=rt.sm.reason)
-    report["logging"] = rt.logging_status()
     return report
