@@ -485,3 +485,28 @@ def test_a_fall_in_the_closing_ramp_is_in_the_report_and_the_exit(tmp_path, caps
     assert main([*argv, "--json"]) == 1
     rep = json.loads(capsys.readouterr().out)
     assert rep["falls"] == 1 and rep["events"]["fall"] == 1 and rep["final_reason"] == "fall"
+
+
+def test_a_run_whose_log_directory_was_removed_under_it_exits_1_saying_the_log_is_gone(tmp_path, capsys,
+                                                                                      monkeypatch):
+    """The run's log directory removed half a second into the walk (a cleanup job, an operator's `rm -r`):
+    the open file takes every write, and the run exited 0 with its log gone, unsaid. Now the robot still
+    walks its script and ramps to rest, and the exit is 1 with one line saying the log is gone."""
+    import shutil
+
+    log = tmp_path / "log"
+    spin = Runtime.spin
+
+    def removing(self, duration_s, *a, **kw):
+        done = spin(self, 0.5, *a, **kw)
+        shutil.rmtree(log)
+        return done + spin(self, duration_s - 0.5, *a, **kw)
+
+    monkeypatch.setattr(Runtime, "spin", removing)
+    rc = main(["run", "--speed", "0.05", "--duration", "3", "--quiet", "--log-dir", str(log)])
+    out, err = capsys.readouterr()
+    assert rc == 1, err
+    assert "final state: walking" in out
+    assert err.strip().splitlines()[-1] == (f"dyret: logging stopped while closing the log (FileNotFoundError: "
+                                            f"[Errno 2] removed while it was written: '{log / 'run.mcap'}'); "
+                                            f"{log / 'run.mcap'} is gone"), err

@@ -9,7 +9,9 @@ caller's clock: a simulator may run far faster or slower than real time).
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
+import os
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -175,5 +177,7 @@ class McapLog:
         try:
             self._writer.finish()
             self.last_flushed_t_ns = self._last_t
+            if os.fstat(self._fh.fileno()).st_nlink == 0:  # its directory removed under the run: nothing kept
+                raise FileNotFoundError(errno.ENOENT, "removed while it was written", str(self.path))
         finally:
             self._fh.close()

@@ -422,7 +422,8 @@ def _exit_status(report: dict, log: Path | None, close_error: str | None) -> int
         assert log is not None, "only a run with a log has a log that can stop"
         at = logging.get("stopped_at_s")
         when = f" at {at:.2f} s" if at is not None else " while closing the log"
-        print(f"dyret: logging stopped{when} ({printable(error, 200)}); {Path(log) / 'run.mcap'} ends there "
-              f"(it reads like a killed log)", file=sys.stderr)
+        path = Path(log) / "run.mcap"
+        where = f"{path} ends there (it reads like a killed log)" if path.exists() else f"{path} is gone"
+        print(f"dyret: logging stopped{when} ({printable(error, 200)}); {where}", file=sys.stderr)
         status = 1
     return status
