@@ -510,3 +510,55 @@ def test_a_run_whose_log_directory_was_removed_under_it_exits_1_saying_the_log_i
     assert err.strip().splitlines()[-1] == (f"dyret: logging stopped while closing the log (FileNotFoundError: "
                                             f"[Errno 2] removed while it was written: '{log / 'run.mcap'}'); "
                                             f"{log / 'run.mcap'} is gone"), err
+
+
+class LateTelemetryBus(SpyLoopback):
+    """The real loopback whose first `late` answers carry no joint state (a CAN bus opened and armed before
+    the firmware's first telemetry frame came in)."""
+
+    def __init__(self, late: int):
+        super().__init__()
+        self.late = late
+        self.answers = 0
+
+    def cycle(self, command):
+        fb = super().cycle(command)
+        self.answers += 1
+        return dataclasses.replace(fb, joints=None) if self.answers <= self.late else fb
+
+
+def test_nothing_is_sent_before_the_runtime_knows_a_pose_to_rate_limit_from():
+    """Armed before any joint state came in, the runtime sent the rest pose: a setpoint with nothing to
+    rate-limit it against, to an armed bus, wherever the legs were (the firmware's own rate limit was all
+    that stood between). Now it sends nothing until a pose is measured, then ramps from that pose."""
+    bus = LateTelemetryBus(late=5)
+    rt = Runtime(library(), bus, RuntimeConfig())
+    rt.open()
+    assert bus.robot is not None
+    folded = META.rest_pose + 0.1 * (META.upper - META.rest_pose)  # the legs away from rest
+    bus.robot.data.qpos[7:19] = folded
+    bus.robot.set_targets(folded)
+    rt.arm()
+    for _ in range(5):
+        rt.step()
+    assert bus.sent == [] and rt.state == State.ARMING  # read only: nothing to send yet
+    rt.spin(2.0)
+    assert rt.state == State.STANDING, rt.sm.reason
+    first = bus.sent[0]
+    assert np.abs(first - folded).max() < 0.05  # from where the legs were, not rest
+    assert np.all(np.abs(np.diff(np.array(bus.sent), axis=0)) <= STEP + TOL)
+    rt.close()
+
+
+def test_a_bus_that_refuses_to_arm_is_closed_again_by_the_with_block():
+    """`with Runtime(...)` opens the bus and arms it; a bus whose arm raised was left open (Python does not
+    call `__exit__` when `__enter__` raises): on CAN, the socket and its notifier thread stayed."""
+    class Refusing(LoopbackBus):
+        def arm(self):
+            raise RuntimeError("firmware refused the arm key")
+
+    bus = Refusing()
+    with pytest.raises(RuntimeError, match="refused the arm key"), Runtime(library(), bus, RuntimeConfig()):
+        pass
+    with pytest.raises(RuntimeError, match="not open"):
+        bus.cycle(None)

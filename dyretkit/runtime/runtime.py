@@ -219,7 +219,11 @@ class Runtime:
 
     def __enter__(self) -> Runtime:
         self.open()
-        self.arm()
+        try:
+            self.arm()
+        except BaseException:  # a bus that refuses to arm: the `with` body never runs, nor would __exit__
+            self.close()
+            raise
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -394,6 +398,15 @@ class Runtime:
             self._side_stage_failed(f"levelling raised {describe(exc)}")
         self._stage = "computing the setpoint (library contents)"
         raw = self._setpoint(t_ns, dt)
+        if self.last_setpoint is None and self.measured is None:
+            # no pose to rate-limit from (nothing measured, nothing sent): the bus is read, not driven. The
+            # rest pose went out here, armed, unlimited, wherever the legs were (decision 0028)
+            b0 = time.perf_counter_ns()
+            self._stage = "bus.cycle"
+            self._feedback = self.bus.cycle(None)
+            bus_ns[0] += time.perf_counter_ns() - b0
+            self._apply(self.sm.after_send)
+            return
         self._stage = "the safety layer"
         sp = self.safety.filter(raw)
         self._stage = "advancing the gait clock (library contents)"
