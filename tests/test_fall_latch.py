@@ -133,3 +133,33 @@ def test_a_rearm_of_a_robot_left_lying_after_its_fall_faults_again_at_once(lib):
         assert rt.state == State.STANDING and rt.falls == 1
     finally:
         rt.close()
+
+
+def test_the_remote_rearm_of_a_robot_lying_fallen_faults_at_once_and_says_why(lib):
+    """`dyret serve`'s /dyret/rearm reaches the runtime through the command gate (remote/gate.py): the gate
+    takes the re-arm (the latch is a fault, not a fresh e-stop), and the runtime faults again on its first
+    tick with the robot still on its side, where it used to ramp it to rest and stand it "standing"."""
+    from dyretkit.remote.gate import CommandGate
+
+    bus = LoopbackBus(control_period_s=0.01)
+    rt = Runtime(lib, bus, RuntimeConfig(rate_hz=100.0, command_timeout_s=0.5))
+    notices: list[str] = []
+    gate = CommandGate(None, deadman_s=0.5, on_notice=notices.append)
+    try:
+        rt.open()
+        rt.arm()
+        gate.attach(rt)
+        rt.spin(2.0)
+        assert bus.robot is not None
+        toppled = bus.robot.data.qpos.copy()
+        toppled[2], toppled[3:7] = 0.2, ON_ITS_SIDE
+        _set_body(bus, toppled)
+        assert _ticks_to_fault(rt) is not None and rt.sm.reason == "fall"
+        rt.spin(0.5)
+        assert gate.rearm("operator") and notices[-1] == "re-arm from operator"
+        assert _ticks_to_fault(rt) == 1, rt.state.value
+        _reason_says_lying(rt.sm.reason)
+        assert rt.falls == 1
+    finally:
+        gate.close()
+        rt.close()
