@@ -218,6 +218,116 @@ def test_a_raising_command_callback_ramps_to_rest_disarms_then_raises():
     rt.close()
 
 
+def _failing_from_now(method, error: Exception):
+    """`method` that raises `error` on every call from the moment `fail[0]` is set."""
+    fail = [False]
+
+    def call(*a, **kw):
+        if fail[0]:
+            raise error
+        return method(*a, **kw)
+
+    return call, fail
+
+
+def test_an_estimator_that_raises_on_every_tick_still_ramps_to_rest_then_disarms():
+    """The estimator raising on every tick (its state broken mid-walk): the fault's ramp to rest needs no
+    estimate, but the second tick's exception counted as a second failure and disarmed the robot at once,
+    mid-stride, one tick into its ramp. Now the tick goes on without the estimator (not asked again until
+    the next arm), the robot ramps to rest on fixed poses and disarms; a re-arm asks the estimator again."""
+    bus = SpyLoopback()
+    rt = Runtime(library(), bus, RuntimeConfig())
+    rt.open()
+    rt.arm()
+    _walk(rt)
+    assert rt.state == State.WALKING
+    rt.estimator.update, fail = _failing_from_now(rt.estimator.update, FloatingPointError("covariance not finite"))
+    fail[0] = True
+    _walk(rt, 2.0)
+    assert rt.state == State.FAULT
+    assert rt.sm.reason == "estimating the body raised FloatingPointError: covariance not finite", rt.sm.reason
+    _at_rest_and_disarmed(rt, bus)
+    assert rt.events["software_fault"] == 1  # one failure, however many ticks it raised on
+    fail[0] = False
+    rt.rearm()
+    _walk(rt, 3.0)
+    assert rt.state == State.WALKING and rt.estimate is not None and rt.estimate.valid
+    rt.close()
+
+
+def test_bookkeeping_that_raises_on_every_tick_still_ramps_to_rest_then_disarms():
+    """The report's accounts raising on every tick (after each send): one failure, the whole ramp."""
+    bus = SpyLoopback()
+    rt = Runtime(library(), bus, RuntimeConfig())
+    rt.open()
+    rt.arm()
+    _walk(rt)
+    sink = rt.report_sink
+    sink.setpoints, fail = _failing_from_now(sink.setpoints, KeyError("segment"))
+    rt._records = type(rt._records)(sink)  # the fan-out over the failing accounts
+    fail[0] = True
+    _walk(rt, 2.0)
+    assert rt.state == State.FAULT and rt.sm.reason == "bookkeeping raised KeyError: 'segment'", rt.sm.reason
+    _at_rest_and_disarmed(rt, bus)
+    rt.close()
+
+
+@pytest.mark.parametrize("settings", [{"closed_loop": True}, {"adapt": True}])
+def test_a_finite_command_of_1e308_saturates_as_a_large_one_does(settings):
+    """A finite but extreme command (1.7e308 m/s passes every finiteness check; `dyret run --speed 1.7e308`
+    takes it) overflowed the closed loop's and adaptation's arithmetic: the selection target became NaN and
+    the robot walked whatever gait a NaN picks. Now it walks what a merely large command walks."""
+    def walk(speed: float, turn: float) -> tuple[list[str | None], Runtime]:
+        rt = Runtime(library(), LoopbackBus(), RuntimeConfig(**settings))
+        picks: list[str | None] = []
+        with rt:
+            def controller(t):
+                rt.command(speed, turn)
+                picks.append(rt.current_primitive)
+                assert np.all(np.isfinite(rt.target_z)), rt.target_z
+            rt.spin(8.0, before=controller)
+            assert rt.state == State.WALKING
+        return picks, rt
+
+    extreme, rt = walk(1.7e308, -1.7e308)
+    large, _ = walk(1e6, -1e6)
+    assert extreme == large
+    assert rt.segments[0].saturated
+
+
+class ShortJointsBus(SpyLoopback):
+    """The real loopback whose joint state loses its last joint once `short` is set (a bus that mis-assembles
+    its telemetry)."""
+
+    short = False
+
+    def cycle(self, command):
+        fb = super().cycle(command)
+        if self.short and fb.joints is not None:
+            js = fb.joints
+            fb = dataclasses.replace(fb, joints=dataclasses.replace(
+                js, position=js.position[:11], velocity=js.velocity[:11], effort=js.effort[:11]))
+        return fb
+
+
+def test_a_joint_state_of_the_wrong_size_disarms_at_once_as_a_robot_fault():
+    """Eleven joints from a twelve-joint robot: its state is unknown, a fault of the robot (disarm at once),
+    not of the software (a ramp on fixed poses, over telemetry that no longer says where the legs are).
+    It reached the runtime only as the estimator's exception."""
+    bus = ShortJointsBus()
+    rt = Runtime(library(), bus, RuntimeConfig())
+    rt.open()
+    rt.arm()
+    _walk(rt)
+    sent = len(bus.sent)
+    bus.short = True
+    _walk(rt, 1.0)
+    assert rt.state == State.FAULT
+    assert rt.sm.reason == "malformed joint state from the bus: 11 positions, not 12", rt.sm.reason
+    assert bus._disarmed and bus.counters["ignored_sends"] == len(bus.sent) - sent - 1  # the tick's own send
+    rt.close()
+
+
 def test_a_raising_notice_sink_or_progress_bar_does_not_stop_the_loop():
     class Broken:
         def update(self, n):
@@ -356,3 +466,99 @@ def test_script_labels_are_printed_with_control_characters_escaped():
                RuntimeConfig())
     text = format_text(rep)
     assert "\x1b" not in text and "\x07" not in text and "\\x1b[2Jwipe" in text
+
+
+def test_a_fall_in_the_closing_ramp_is_in_the_report_and_the_exit(tmp_path, capsys):
+    """`dyret run` on a robot whose hips and knees give 2 % of their torque: it sags through the walk and
+    falls as the run closes, ramping to rest. The report said "final state: fault (fall)" beside "falls 0"
+    (its counts were taken at the script's end, before the close's ramp). Exit 1 with the reason, and the
+    fall counted, in the text and in the JSON report."""
+    weak = {f"{leg}_j{j}": 0.02 for leg in ("fl", "fr", "bl", "br") for j in (1, 2)}
+    scenario = tmp_path / "collapse.yaml"
+    scenario.write_text(json.dumps({"name": "collapse", "description": "hips and knees at 2 % torque",
+                                    "variation": {"joint_torque": weak}}))
+    argv = ["run", "--scenario", str(scenario), "--speed", "0.05", "--duration", "3", "--quiet"]
+    assert main(argv) == 1
+    out, err = capsys.readouterr()
+    assert err.strip().splitlines()[-1] == "dyret: run ended in fault: fall"
+    assert "final state: fault (fall)" in out and "falls 1," in out, out
+    assert main([*argv, "--json"]) == 1
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["falls"] == 1 and rep["events"]["fall"] == 1 and rep["final_reason"] == "fall"
+
+
+def test_a_run_whose_log_directory_was_removed_under_it_exits_1_saying_the_log_is_gone(tmp_path, capsys,
+                                                                                      monkeypatch):
+    """The run's log directory removed half a second into the walk (a cleanup job, an operator's `rm -r`):
+    the open file takes every write, and the run exited 0 with its log gone, unsaid. Now the robot still
+    walks its script and ramps to rest, and the exit is 1 with one line saying the log is gone."""
+    import shutil
+
+    log = tmp_path / "log"
+    spin = Runtime.spin
+
+    def removing(self, duration_s, *a, **kw):
+        done = spin(self, 0.5, *a, **kw)
+        shutil.rmtree(log)
+        return done + spin(self, duration_s - 0.5, *a, **kw)
+
+    monkeypatch.setattr(Runtime, "spin", removing)
+    rc = main(["run", "--speed", "0.05", "--duration", "3", "--quiet", "--log-dir", str(log)])
+    out, err = capsys.readouterr()
+    assert rc == 1, err
+    assert "final state: walking" in out
+    assert err.strip().splitlines()[-1] == (f"dyret: logging stopped while closing the log (FileNotFoundError: "
+                                            f"[Errno 2] removed while it was written: '{log / 'run.mcap'}'); "
+                                            f"{log / 'run.mcap'} is gone"), err
+
+
+class LateTelemetryBus(SpyLoopback):
+    """The real loopback whose first `late` answers carry no joint state (a CAN bus opened and armed before
+    the firmware's first telemetry frame came in)."""
+
+    def __init__(self, late: int):
+        super().__init__()
+        self.late = late
+        self.answers = 0
+
+    def cycle(self, command):
+        fb = super().cycle(command)
+        self.answers += 1
+        return dataclasses.replace(fb, joints=None) if self.answers <= self.late else fb
+
+
+def test_nothing_is_sent_before_the_runtime_knows_a_pose_to_rate_limit_from():
+    """Armed before any joint state came in, the runtime sent the rest pose: a setpoint with nothing to
+    rate-limit it against, to an armed bus, wherever the legs were (the firmware's own rate limit was all
+    that stood between). Now it sends nothing until a pose is measured, then ramps from that pose."""
+    bus = LateTelemetryBus(late=5)
+    rt = Runtime(library(), bus, RuntimeConfig())
+    rt.open()
+    assert bus.robot is not None
+    folded = META.rest_pose + 0.1 * (META.upper - META.rest_pose)  # the legs away from rest
+    bus.robot.data.qpos[7:19] = folded
+    bus.robot.set_targets(folded)
+    rt.arm()
+    for _ in range(5):
+        rt.step()
+    assert bus.sent == [] and rt.state == State.ARMING  # read only: nothing to send yet
+    rt.spin(2.0)
+    assert rt.state == State.STANDING, rt.sm.reason
+    first = bus.sent[0]
+    assert np.abs(first - folded).max() < 0.05  # from where the legs were, not rest
+    assert np.all(np.abs(np.diff(np.array(bus.sent), axis=0)) <= STEP + TOL)
+    rt.close()
+
+
+def test_a_bus_that_refuses_to_arm_is_closed_again_by_the_with_block():
+    """`with Runtime(...)` opens the bus and arms it; a bus whose arm raised was left open (Python does not
+    call `__exit__` when `__enter__` raises): on CAN, the socket and its notifier thread stayed."""
+    class Refusing(LoopbackBus):
+        def arm(self):
+            raise RuntimeError("firmware refused the arm key")
+
+    bus = Refusing()
+    with pytest.raises(RuntimeError, match="refused the arm key"), Runtime(library(), bus, RuntimeConfig()):
+        pass
+    with pytest.raises(RuntimeError, match="not open"):
+        bus.cycle(None)

@@ -51,6 +51,8 @@ from dyretkit.userdata import printable
 # lying on its side, its servos holding where it fell, rocks across the rule's limits, and each crossing
 # is not another fall (a robot stood back up is upright again a second later)
 UPRIGHT_AGAIN_S = 1.0
+# how far outside the library's box (in box widths) a command is taken: beyond it, at this distance
+COMMAND_Z_LIMIT = 1000.0
 _SELECT = Action.SELECT  # `_do`'s most frequent action, looked up once (an Enum member's class look-up is slow)
 
 
@@ -75,6 +77,9 @@ class Runtime:
         self._logs = type(self.recorder.inner) is not NullRecorder
         c = self.cfg
         self.selector = Selector(library, c.tie_tolerance, c.hysteresis, c.reach_radius, c.neighbours)
+        # (turn rate, speed) ranges a command is taken within: COMMAND_Z_LIMIT box widths around the library's
+        self._command_bounds = [(float(lo - COMMAND_Z_LIMIT * w), float(lo + (1.0 + COMMAND_Z_LIMIT) * w))
+                                for lo, w in zip(self.selector.lo, self.selector.width, strict=True)]
         self.safety = SafetyLayer(c.period_s, self.meta, c.rate_margin, c.limit_margin_rad, self._event)
         self.sm = StateMachine()
         # under adaptation the PI only trims the target (adapt_trim), at its own gain
@@ -113,6 +118,7 @@ class Runtime:
         self.estimate: Estimate | None = None
         self._no_imu_said = False  # the operator was told this bus gives no IMU
         self._imu_lost = False  # the IMU was lost while armed (a fault, once per loss)
+        self._estimator_failed: str | None = None  # why the estimator raised: not asked again until an arm
         # levelling (stance.py) under adaptation: heights a loaded adaptation file learned are known from the start
         self.leveller: Leveller | None = None
         if self.adaptation is not None and c.level:
@@ -213,7 +219,11 @@ class Runtime:
 
     def __enter__(self) -> Runtime:
         self.open()
-        self.arm()
+        try:
+            self.arm()
+        except BaseException:  # a bus that refuses to arm: the `with` body never runs, nor would __exit__
+            self.close()
+            raise
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -371,13 +381,32 @@ class Runtime:
         self._feedback = None  # used once: if this tick's cycle raises, the next one reads afresh
         js = fb.joints
         self._stage = "estimating the body"
-        est = self.estimate = self.estimator.update(t_ns, dt, js, fb.imu, fb.mocap, self.last_setpoint)
+        est = None
+        if self._estimator_failed is None:
+            try:
+                est = self.estimator.update(t_ns, dt, js, fb.imu, fb.mocap, self.last_setpoint)
+            except Exception as exc:
+                self._estimator_failed = f"estimating the body raised {describe(exc)}"
+                self._side_stage_failed(self._estimator_failed)
+        self.estimate = est
         self._stage = "reading the robot state"
         self._read_state(t_ns, js, est, fb.health)
         self._stage = "levelling"
-        self._level(t_ns, js, est)
+        try:
+            self._level(t_ns, js, est)
+        except Exception as exc:
+            self._side_stage_failed(f"levelling raised {describe(exc)}")
         self._stage = "computing the setpoint (library contents)"
         raw = self._setpoint(t_ns, dt)
+        if self.last_setpoint is None and self.measured is None:
+            # no pose to rate-limit from (nothing measured, nothing sent): the bus is read, not driven. The
+            # rest pose went out here, armed, unlimited, wherever the legs were (decision 0028)
+            b0 = time.perf_counter_ns()
+            self._stage = "bus.cycle"
+            self._feedback = self.bus.cycle(None)
+            bus_ns[0] += time.perf_counter_ns() - b0
+            self._apply(self.sm.after_send)
+            return
         self._stage = "the safety layer"
         sp = self.safety.filter(raw)
         self._stage = "advancing the gait clock (library contents)"
@@ -391,14 +420,32 @@ class Runtime:
         bus_ns[0] += time.perf_counter_ns() - b0
         self._apply(self.sm.after_send)  # a fault's ramp has sent its last pose: disarm now
         self._stage = "bookkeeping"
-        self._record(t_ns, sp, js, est)
+        try:
+            self._record(t_ns, sp, js, est)
+        except Exception as exc:
+            self._side_stage_failed(f"bookkeeping raised {describe(exc)}")
+
+    def _side_stage_failed(self, reason: str) -> None:
+        """A stage the ramp to rest does not need (the estimator, levelling, bookkeeping) raised: the tick
+        goes on without it and the robot ramps to rest on fixed poses, then disarms. During that ramp it
+        is not a second failure that disarms at once: an estimator that raised on every tick used to cut
+        the ramp after its first tick, disarming the robot mid-stride (decision 0028). The estimator, once
+        it raised, is not asked again until the next arm (its state is suspect)."""
+        if self.sm.fault_ramp is not None:
+            self.report_sink.count("side_stage_failed")
+            return
+        self._software_fault(reason)
 
     def _read_state(self, t_ns: int, js: JointState | None, est: Estimate | None,
                     health: BusHealth) -> None:
         if js is not None:
             pos = np.asarray(js.position, dtype=np.float64)
+            if pos.shape != self.base_rest.shape:  # not this robot's joints: its state is unknown
+                if self.sm.armed:
+                    self._fault(f"malformed joint state from the bus: {pos.size} positions, not "
+                                f"{self.base_rest.size}")
             # a finite sum is all finite (a NaN or inf anywhere makes it so); an overflowing one is checked
-            if math.isfinite(sum(pos.tolist())) or np.all(np.isfinite(pos)):
+            elif math.isfinite(sum(pos.tolist())) or np.all(np.isfinite(pos)):
                 self.measured = pos
                 self._last_js_t = t_ns
             elif self.sm.armed:
@@ -439,6 +486,8 @@ class Runtime:
                     self.adaptation.fell(self.selector.current)
                 if self.sm.armed:
                     self._fault("fall")
+            elif fallen and self.sm.armed:
+                self._armed_fallen(est)
             self._fallen = fallen
             if fallen:
                 self._upright, self._clear_since_ns = False, None
@@ -449,6 +498,17 @@ class Runtime:
                     self._upright = True
             if not fallen and self.tip_guard is not None and self.sm.state == State.WALKING:
                 self._guard_check(t_ns, est)
+
+    def _armed_fallen(self, est: Estimate) -> None:
+        """Armed while the fall rule says the robot lies fallen, with no new fall: it fell while disarmed, or
+        was left lying after its fall's fault and re-armed. The rising edge that faults a fall never comes
+        for it, and the runtime ramped it to rest and walked it on its side; it faults now, in the first
+        tick that sees it, before any setpoint (decision 0028). Not counted as a fall: it is the same one."""
+        info = {"z": float(est.height), "roll": float(est.roll), "pitch": float(est.pitch)}
+        self._event("armed_fallen", info)
+        self._fault(f"fall: the robot is lying fallen (roll {math.degrees(info['roll']):.0f} deg, pitch "
+                    f"{math.degrees(info['pitch']):.0f} deg, height {info['z']:.3f} m) and cannot be armed; "
+                    f"stand it up, then rearm")
 
     def _guard_check(self, t_ns: int, est: Estimate) -> None:
         """The tip guard (tip_guard.py): a tilt or a knee near the fall rule's limits while walking avoids
@@ -477,6 +537,8 @@ class Runtime:
         runs open loop; losing one it had while armed, it can no longer check the fall rule, so it ramps to
         rest and disarms (docs/estimation.md, "Bad and missing IMU data")."""
         imu = self.estimator.imu
+        if self._estimator_failed is not None:  # its fault is in progress: the IMU is not read without it
+            return
         if not imu.lost(t_ns):
             self._imu_lost = False
             return
@@ -638,6 +700,7 @@ class Runtime:
             self.pi.reset()
         elif action is Action.RESTART_TELEMETRY:
             self._armed_t = None
+            self._estimator_failed = None  # an arm asks the estimator again
         elif action is Action.RAMP_TO_REST:
             assert self.measured is not None
             self.gen = GaitGenerator(pose_source(self.measured, "measured"), self.gait_period_s)
@@ -680,7 +743,11 @@ class Runtime:
 
     def _selection(self, dt: float, allow_pi: bool = True):
         speed, turn = self._cmd
-        command_z = z = self.selector.normalise(turn, speed)
+        # a command far beyond the library's box saturates long before this limit; a finite one of 1e308 m/s
+        # overflowed the closed loop's arithmetic to NaN, and a NaN target picked an arbitrary gait
+        (lo_t, hi_t), (lo_s, hi_s) = self._command_bounds
+        command_z = z = self.selector.normalise(lo_t if turn < lo_t else hi_t if turn > hi_t else turn,
+                                                lo_s if speed < lo_s else hi_s if speed > hi_s else speed)
         adapt = self.adaptation is not None
         meas = self._cycle_sample() if allow_pi and (self.cfg.closed_loop or adapt) else None
         # the whole cycle the sample averages (one gait period, just ended) ran under this command
@@ -912,7 +979,10 @@ def play(library: PrimitiveLibrary, bus: Bus, script: Script, config: RuntimeCon
 
         rt.spin(script.end, before=before, progress=progress, end_on_latch=True, stop=stop)
         report = rt.report()
+    # the tracking is the script's; the safety record includes the close's ramp to rest: a robot that fell
+    # there ended "fault (fall)" with "falls 0" in the same report (decision 0028)
+    closed = rt.report()
+    report.update({k: closed[k] for k in ("falls", "clamps", "commands_rejected", "events", "logging")})
     if rt.sm.latched and not report["final_reason"]:  # the stop in close() faulted: the report says so
         report.update(final_state=rt.sm.state.value, final_reason=rt.sm.reason)
-    report["logging"] = rt.logging_status()
     return report
