@@ -12,7 +12,7 @@ from estimate_helpers import GyroBias, biased_bus, tapped
 
 from dyretkit.bus.loopback import LoopbackBus
 from dyretkit.estimate import Estimator
-from dyretkit.estimate.imu_check import LOST_S, REASONS, STALE_S, ImuCheck
+from dyretkit.estimate.imu_check import ACCEL_MAX, GYRO_MAX, LOST_S, REASONS, STALE_S, ImuCheck
 from dyretkit.estimate.leg_filter import NONE, H, LegFilter, N
 from dyretkit.library.loader import default_library_dir, load_library
 from dyretkit.robot.imu_noise import XSENS_MTI30, ImuNoise
@@ -161,6 +161,12 @@ def _imu(t_ns, q=(1.0, 0.0, 0.0, 0.0), w=(0.0, 0.0, 0.0), a=(0.0, 0.0, 9.81)):
     (_imu(5), "backwards"),
     (_imu(10), "repeated"),
     (None, "missing"),
+    (_imu(20, w=(0.0, 0.0, 1e300)), "out_of_range"),  # finite, but no IMU measures it
+    (_imu(20, w=(-GYRO_MAX * 1.0001, 0.0, 0.0)), "out_of_range"),
+    (_imu(20, w=(0.0, GYRO_MAX * 1.0001, 0.0)), "out_of_range"),
+    (_imu(20, a=(ACCEL_MAX * 1.0001, 0.0, 9.81)), "out_of_range"),
+    (_imu(20, a=(0.0, -ACCEL_MAX * 1.0001, 9.81)), "out_of_range"),
+    (_imu(20, a=(0.0, 0.0, -1e300)), "out_of_range"),
 ])
 def test_each_kind_of_bad_imu_sample_is_refused_and_counted(bad, reason):
     events = []
@@ -742,3 +748,31 @@ def test_the_packed_right_hand_side_is_i_g_and_j_of_hs_definition():
             want[:, N:N + len(axes)] = g
             want[:, N + 2:] = Hk.T @ W @ Hk
             np.testing.assert_allclose(buf[:N, k * cols:(k + 1) * cols], want, rtol=1e-12, atol=1e-12)
+
+
+def test_rates_and_forces_up_to_what_the_imu_measures_are_accepted():
+    """The range's edges are measurements (a CAN-relayed sample saturates exactly there)."""
+    chk = ImuCheck()
+    for k, (w, a) in enumerate(((GYRO_MAX, ACCEL_MAX), (-GYRO_MAX, -ACCEL_MAX))):
+        assert chk.accept(k, _imu(10 + k, w=(w, w, w), a=(a, a, a))) is not None
+    assert not chk.counts
+
+
+def test_a_huge_finite_imu_reading_is_refused_and_the_estimate_stays_sane():
+    """A finite 1e300 gyro and accelerometer (a broken driver on zenoh): refused as out of range, the
+    estimator predicts through it, and the fall rule does not see a fall that never happened."""
+    robot = SimRobot()
+    robot.set_targets(robot.joint_state().position)
+    est = Estimator()
+    t = 0
+    for k in range(150):
+        robot.step(0.01)
+        t += 10_000_000
+        imu = robot.imu_sample()
+        if 100 <= k < 103:
+            imu = dataclasses.replace(imu, angular_velocity=np.array([1e300, 0.0, 0.0]),
+                                      linear_acceleration=np.array([0.0, 1e300, 9.81]))
+        e = est.update(t, 0.01, robot.joint_state(), imu)
+    assert e is not None and e.valid and e.imu_ok
+    assert abs(e.height - robot.body_state().position[2]) < 0.05
+    assert abs(e.roll) < 0.05 and abs(e.pitch) < 0.05 and np.all(np.abs(e.velocity) < 0.05)

@@ -1,6 +1,7 @@
 """What the estimator accepts from the IMU, and what it does with the rest.
 
-A sample is used only when it is new (its own stamp moved forward), finite and carries a unit quaternion.
+A sample is used only when it is new (its own stamp moved forward), finite, within what the IMU measures
+and carries a unit quaternion.
 Everything else is counted by its reason and reported as an event when a run of bad samples starts (not
 at every tick of it, which would flood the log at 100 Hz); the estimator then predicts without the IMU, so
 its covariance grows. How long the estimator has gone without a good sample (`age_s`) is what the runtime
@@ -14,14 +15,22 @@ from collections.abc import Callable
 
 import numpy as np
 
+from dyretkit.can.protocol import ACCEL_LIMIT, GYRO_LIMIT
 from dyretkit.robot.state import ImuSample
 
 UNIT_TOLERANCE = 0.01  # |q| within 1 % of 1: an IMU's filter output is normalised; beyond that it is garbage
 STALE_S = 0.05  # five IMU periods at 100 Hz without a new good sample: stale (an event; covariance grows)
 LOST_S = 0.25  # no good sample this long: the IMU is lost (the runtime drops to open loop / ramps to rest)
 
+# A rate or a specific force beyond these is no measurement: the CAN frames carry no more (the firmware
+# saturates and flags there, can/protocol.py), and an Xsens MTi-30 measures 450 deg/s (7.9 rad/s) and 16 g.
+# A finite 1e300 from another source (zenoh) made the estimate diverge and the fall rule fault at once, a
+# fall that never happened; refused, it is one bad sample and the filter predicts through it.
+GYRO_MAX = GYRO_LIMIT  # rad/s per axis
+ACCEL_MAX = ACCEL_LIMIT  # m/s^2 per axis
+
 # the reasons a sample is not used, as the counts and events name them
-REASONS = ("missing", "repeated", "backwards", "not_finite", "not_unit", "stale", "lost")
+REASONS = ("missing", "repeated", "backwards", "not_finite", "out_of_range", "not_unit", "stale", "lost")
 
 
 class ImuCheck:
@@ -83,6 +92,11 @@ class ImuCheck:
         # plain floats: numpy's per-call overhead is most of the cost
         if not math.isfinite(sum(q) + sum(w) + sum(a)):  # a NaN or inf anywhere
             return "not_finite"
+        w0, w1, w2 = w
+        a0, a1, a2 = a
+        if not (-GYRO_MAX <= w0 <= GYRO_MAX and -GYRO_MAX <= w1 <= GYRO_MAX and -GYRO_MAX <= w2 <= GYRO_MAX
+                and -ACCEL_MAX <= a0 <= ACCEL_MAX and -ACCEL_MAX <= a1 <= ACCEL_MAX and -ACCEL_MAX <= a2 <= ACCEL_MAX):
+            return "out_of_range"
         q0, q1, q2, q3 = q
         if abs(math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3) - 1.0) > UNIT_TOLERANCE:
             return "not_unit"
