@@ -113,15 +113,15 @@ _SCAN_DEPTH = 1000  # flow brackets beyond this are refused before libyaml's rec
 _BRACKETS = re.compile(r"[\[\]{}]")
 
 
-def _flow_depth_exceeded(text: str) -> int | None:
-    """Offset where `[`/`{` nesting passes _SCAN_DEPTH, or None. Brackets inside quotes count too: an
+def flow_depth_exceeded(text: str, limit: int = _SCAN_DEPTH) -> int | None:
+    """Offset where `[`/`{` nesting passes `limit` (default _SCAN_DEPTH), or None. Brackets inside quotes count too: an
     overestimate only refuses a document no one writes. (Block nesting needs indentation: 1 MiB holds at
     most ~1450 levels, which the C composer recurses through safely.)"""
     depth = 0
     for m in _BRACKETS.finditer(text):
         if m.group() in "[{":
             depth += 1
-            if depth > _SCAN_DEPTH:
+            if depth > limit:
                 return m.start()
         elif depth:
             depth -= 1
@@ -132,7 +132,7 @@ def parse_yaml(text: str, where: str) -> Any:
     """A YAML document from text (safe types only, bounded as the module says). libyaml's composer when
     it is there (7x faster than PyYAML's), behind the bracket scan; the exact depth and expansion checks
     run on the node graph before any Python object is built."""
-    deep = _flow_depth_exceeded(text)
+    deep = flow_depth_exceeded(text)
     if deep is not None:
         raise UserError(f"{where}: refused at line {text.count(chr(10), 0, deep) + 1}: nested deeper than "
                         f"{MAX_DEPTH} levels")
@@ -159,13 +159,24 @@ def parse_yaml(text: str, where: str) -> Any:
         loader.dispose()
 
 
+def regular_file(path: str | Path, what: str = "file") -> Path:
+    """`path`, refused in one line unless it is a regular file (through symlinks): a directory, a FIFO or a
+    device is not a file's contents, and opening a FIFO blocks until some writer comes."""
+    p = Path(path)
+    try:
+        if p.is_file():
+            return p
+        exists = p.exists()
+    except OSError as exc:  # a name too long, a permission on the way
+        raise UserError(f"{p}: cannot read ({exc.strerror or exc.__class__.__name__})") from None
+    raise UserError(f"{p}: not a regular file, so not a {what}" if exists else f"{p}: {what} not found")
+
+
 def read_bytes(path: str | Path, what: str = "file", max_bytes: int = MAX_YAML_BYTES) -> bytes:
     """The bytes of a user's file, refused by size before reading (and never more than `max_bytes` + 1
     read, so a file that grows or a device that never ends cannot exhaust memory)."""
-    p = Path(path)
+    p = regular_file(path, what)
     try:
-        if not p.is_file():  # a directory, a FIFO or a device is not a file's contents (a FIFO would hang)
-            raise UserError(f"{p}: {what} not found" if not p.exists() else f"{p}: not a regular file, so not a {what}")
         size = p.stat().st_size
         if size > max_bytes:
             raise UserError(f"{p}: {size} bytes, more than the {max_bytes} a {what} may have")

@@ -109,7 +109,7 @@ def test_token_file_format_and_mode(tmp_path):
         with pytest.raises(UserError, match=words) as exc:
             load_tokens(str(f))
         assert "\n" not in str(exc.value)
-    with pytest.raises(UserError, match="cannot read"):
+    with pytest.raises(UserError, match="missing: token file not found"):
         load_tokens(str(tmp_path / "missing"))
     assert presented_token("/", {"Authorization": "Bearer xyz"}) == "xyz"
     assert presented_token("/?token=abc&x=1", {}) == "abc"

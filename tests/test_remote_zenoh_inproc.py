@@ -209,7 +209,7 @@ def test_a_config_file_zenoh_cannot_read_is_one_line(tmp_path):
     with pytest.raises(UserError, match=r"^--zenoh-config .*: not a zenoh config \( --> 2:") as exc:
         check_secured(str(bad))
     assert "\n" not in str(exc.value) and " at /" not in str(exc.value)
-    with pytest.raises(UserError, match="not a zenoh config"):
+    with pytest.raises(UserError, match=r"^--zenoh-config .*missing.json5: zenoh config not found$"):
         check_secured(str(tmp_path / "missing.json5"))
     with pytest.raises(UserError) as exc:
         ZenohLink(robot().gate, ["tcp/127.0.0.1:x"], [])

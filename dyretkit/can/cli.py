@@ -21,7 +21,7 @@ from dyretkit.cliargs import (
     rate_hz,
 )
 from dyretkit.errors import UserError
-from dyretkit.userdata import printable
+from dyretkit.userdata import printable, regular_file
 
 OLD_SPELLINGS = {"emulator": "can emulator"}  # registered too, without help: `dyret --help` does not list them
 _EMULATOR_DESCRIPTION = ("The robot's firmware as the CAN protocol specifies it (docs/can-protocol.md), on a "
@@ -100,11 +100,11 @@ def cmd_generate(args: argparse.Namespace) -> int:
 def cmd_inspect(args: argparse.Namespace) -> int:
     """A log decoded with the committed DBC: what a capture from the real bus says, frame by frame."""
     import can
+    from can.io.blf import BLFParseError  # an Exception of its own, not a ValueError
 
     from dyretkit.can.codec import Codec
 
-    if not args.log.is_file():
-        raise UserError(f"{args.log}: no such file")
+    regular_file(args.log, "CAN log")
     if args.log.suffix.lower() not in (".asc", ".blf", ".log"):
         raise UserError(f"{args.log}: expected a .asc, .blf or .log CAN log")
     codec = Codec()
@@ -113,9 +113,11 @@ def cmd_inspect(args: argparse.Namespace) -> int:
         for msg in can.LogReader(str(args.log)):
             d, reason = codec.classify(msg)
             names[d.name if d is not None else f"<{reason}>"] += 1
-    except (ValueError, OSError, EOFError, struct.error, zlib.error) as exc:  # truncated or bit-flipped
+    except (ValueError, OSError, EOFError, struct.error, zlib.error, BLFParseError) as exc:  # truncated, flipped
         raise UserError(f"{args.log}: cannot read CAN log, corrupt or truncated "
                         f"({exc.__class__.__name__}: {printable(str(exc), 120)})") from None
+    if not names:  # the text readers skip every line they do not parse: a file that is no log reads as empty
+        raise UserError(f"{args.log}: no CAN frame in it (an empty capture, or not a CAN log)")
     for name, n in sorted(names.items()):
         print(f"{name:24s} {n}")
     print(f"{'total':24s} {sum(names.values())}")

@@ -20,6 +20,7 @@ from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
 from dyretkit.errors import UserError
+from dyretkit.userdata import regular_file
 
 if TYPE_CHECKING:
     from tqdm import tqdm
@@ -76,8 +77,7 @@ class LogReader:
 
     def __post_init__(self) -> None:
         self.path = Path(self.path)
-        if not self.path.is_file():
-            raise UserError(f"{self.path}: log not found")
+        regular_file(self.path, "log")
 
     def entries(self, progress: tqdm | None = None) -> Iterator[LogEntry]:
         """Decoded messages in file order (the order they were written). Metadata records and attachments

@@ -26,6 +26,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from dyretkit.errors import UserError
 from dyretkit.record import dyret_msgs
 from dyretkit.record.reader import LogEntry
+from dyretkit.userdata import regular_file
 
 if TYPE_CHECKING:
     from tqdm import tqdm
@@ -35,8 +36,11 @@ REINDEX = "`rosbag reindex` it (ROS 1) and replay the reindexed copy"
 
 
 def is_ros1_bag(path: Path) -> bool:
-    """By content, not name: a ROS 1 bag starts with its version line."""
+    """By content, not name: a ROS 1 bag starts with its version line. Only a regular file is opened (a
+    FIFO would block the open until a writer came)."""
     try:
+        if not Path(path).is_file():
+            return False
         with open(path, "rb") as fh:
             return fh.read(len(MAGIC)) == MAGIC
     except OSError:
@@ -74,8 +78,7 @@ class Ros1Reader:
 
     def __post_init__(self) -> None:
         self.path = Path(self.path)
-        if not self.path.is_file():
-            raise UserError(f"{self.path}: log not found")
+        regular_file(self.path, "log")
         if not is_ros1_bag(self.path):
             raise UserError(f"{self.path}: not a ROS 1 bag (no '#ROSBAG V2.0' line)")
         with closing(self._open()) as bag:

@@ -31,7 +31,7 @@ from urllib.parse import parse_qs, urlsplit
 from dyretkit.errors import UserError
 from dyretkit.remote import topics
 from dyretkit.remote.gate import OPERATOR, ROLES, VIEWER
-from dyretkit.userdata import shown
+from dyretkit.userdata import printable, read_bytes
 
 if TYPE_CHECKING:
     from websockets.asyncio.client import ClientConnection
@@ -39,6 +39,7 @@ if TYPE_CHECKING:
     from websockets.http11 import Request, Response
 
 SUBPROTOCOL = "foxglove.sdk.v1"
+MAX_TOKEN_FILE_BYTES = 64 * 1024  # a token file is a few lines; 64 kB is a thousand tokens
 MIN_TOKEN_CHARS = 16  # a token is a secret: `openssl rand -hex 16` gives 32 characters
 # Clients at once, per role: each costs a backend connection and its buffers. Kept apart so that viewers
 # (the many) can never take the operators' places (the few, and the e-stop among them).
@@ -71,14 +72,18 @@ def load_tokens(path: str) -> list[Credential]:
     """The token file: one `ROLE TOKEN` a line (`operator` or `viewer`), `#` comments and blank lines
     ignored; readable by its owner only, since whoever reads it can drive the robot."""
     p = Path(path)
+    try:  # a regular file of a few lines: a FIFO would block the read, a huge file fill the memory
+        raw = read_bytes(p, "token file", MAX_TOKEN_FILE_BYTES)
+    except UserError as exc:
+        raise UserError(f"--token-file {exc}") from None
     try:
         mode = p.stat().st_mode
-        text = p.read_text(encoding="utf-8")
+        text = raw.decode("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
-        raise UserError(f"--token-file {shown(path)}: cannot read it ({exc.__class__.__name__})") from None
+        raise UserError(f"--token-file {printable(str(path))}: cannot read it ({exc.__class__.__name__})") from None
     if mode & (stat.S_IRWXG | stat.S_IRWXO):
-        raise UserError(f"--token-file {shown(path)}: readable by others (mode {stat.filemode(mode)}); "
-                        f"chmod 600 {shown(path)}")
+        raise UserError(f"--token-file {printable(str(path))}: readable by others (mode {stat.filemode(mode)}); "
+                        f"chmod 600 {printable(str(path))}")
     creds: list[Credential] = []
     for n, line in enumerate(text.splitlines(), 1):
         line = line.strip()
@@ -86,16 +91,16 @@ def load_tokens(path: str) -> list[Credential]:
             continue
         parts = line.split()
         if len(parts) != 2 or parts[0] not in ROLES:
-            raise UserError(f"--token-file {shown(path)} line {n}: expected 'operator TOKEN' or 'viewer TOKEN'")
+            raise UserError(f"--token-file {printable(str(path))} line {n}: expected 'operator TOKEN' or 'viewer TOKEN'")
         role, token = parts
         if len(token) < MIN_TOKEN_CHARS or not token.isascii() or not token.isprintable():
-            raise UserError(f"--token-file {shown(path)} line {n}: a token is at least {MIN_TOKEN_CHARS} "
+            raise UserError(f"--token-file {printable(str(path))} line {n}: a token is at least {MIN_TOKEN_CHARS} "
                             "printable ASCII characters (e.g. `openssl rand -hex 16`)")
         if any(c.token == token for c in creds):
-            raise UserError(f"--token-file {shown(path)} line {n}: the same token twice")
+            raise UserError(f"--token-file {printable(str(path))} line {n}: the same token twice")
         creds.append(Credential(role, token))
     if not creds:
-        raise UserError(f"--token-file {shown(path)}: no token in it")
+        raise UserError(f"--token-file {printable(str(path))}: no token in it")
     return creds
 
 
