@@ -62,6 +62,8 @@ def check_writable(path: str | Path, what: str) -> None:
     parent = target.parent
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent
+    if not parent.is_dir():  # `--png notes.txt/x.png`: the write would fail only after all the work
+        raise UserError(f"{path}: cannot write the {what} there ({parent}: Not a directory)")
     try:
         fd, tmp = tempfile.mkstemp(prefix=".dyret-probe.", suffix=".tmp", dir=parent)
     except OSError as exc:
@@ -71,6 +73,7 @@ def check_writable(path: str | Path, what: str) -> None:
 
 
 RERUN_MAGIC = b"RRF"  # every .rrd starts with it (RRF2 since rerun 0.16)
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"  # the PNG signature (ISO/IEC 15948, 5.2): what every --png replaces
 
 
 def check_output(path: str | Path, what: str, magic: bytes | None = None, inputs: tuple[Path, ...] = ()) -> None:
@@ -97,10 +100,10 @@ def check_output(path: str | Path, what: str, magic: bytes | None = None, inputs
     check_writable(path, what)
 
 
-def _temp_in(path: Path) -> tuple[int, str]:
+def _temp_in(path: Path, suffix: str = ".tmp") -> tuple[int, str]:
     """A temp file beside `path`; an error names `path`, the file the user asked for, not the temp name."""
     try:
-        return tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        return tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     except OSError as exc:
         raise OSError(exc.errno, exc.strerror, str(path)) from None
 
@@ -140,7 +143,7 @@ def atomic_path(path: str | Path, follow_links: bool = False) -> Iterator[Path]:
     `atomic_write_bytes`)."""
     path = write_target(path) if follow_links else Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    fd, tmp = _temp_in(path, path.suffix)  # np.savez appends .npz to a name without it
     os.fchmod(fd, FILE_MODE)
     os.close(fd)
     tmp_path = Path(tmp)

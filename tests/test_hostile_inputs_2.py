@@ -12,6 +12,7 @@ import os
 import signal
 import subprocess
 import sys
+import textwrap
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -138,3 +139,155 @@ def test_a_deep_zenoh_config_is_refused_before_zenoh_parses_it(tmp_path):
     assert p.returncode == 2, (p.returncode, p.stderr[-2000:])
     assert p.stderr.splitlines() == [f"dyret: error: --zenoh-config {cfg}: refused at line 1: nested deeper than "
                                      "50 levels"]
+
+
+# ---------------------------------------------------------------------------------------------- outputs
+
+PRECIOUS = b"precious: the user's own file\n"
+OUT_KINDS = ["under-a-file", "proc", "directory", "symlink-loop", "not-ours"]
+
+
+def hostile_output(tmp: Path, kind: str, suffix: str) -> Path:
+    if kind == "under-a-file":
+        (tmp / "a-file").write_text("x")
+        return tmp / "a-file" / f"out{suffix}"
+    if kind == "proc":  # root can write anywhere else: /proc refuses new files even to root
+        return Path(f"/proc/1/out{suffix}")
+    p = tmp / f"{kind}{suffix}"
+    if kind == "directory":
+        p.mkdir()
+    elif kind == "symlink-loop":
+        p.symlink_to(p)
+    elif kind == "not-ours":
+        p.write_bytes(PRECIOUS)
+    return p
+
+
+OUTPUTS = [
+    ("inspect", ["library", "inspect", "dyret-default", "--png", "{O}"], ".png"),
+    ("robustness", ["library", "robustness", "dyret-default", "--suite", "smoke", "--limit", "1", "--png", "{O}"],
+     ".png"),
+    ("estimate", ["estimate", str(BAG), "--png", "{O}"], ".png"),
+    ("bench-estimate", ["bench", "estimate", "--seconds", "1", "--scenarios", "nominal", "--png", "{O}"], ".png"),
+    ("bench-reach", ["bench", "reach", "--png", "{O}"], ".png"),
+    ("replay", ["replay", str(BAG), "--rrd", "{O}"], ".rrd"),
+    ("run-rrd", ["run", "--speed", "0.05", "--duration", "0.5", "--quiet", "--rrd", "{O}"], ".rrd"),
+    ("run-adaptation", ["run", "--adapt", "--speed", "0.05", "--duration", "0.5", "--quiet", "--adaptation", "{O}"],
+     ".json"),
+    ("evolve-rrd", ["evolve", "--config", "quick", "--out", "{T}/run", "--rrd", "{O}", "--no-progress"], ".rrd"),
+]
+OUT_CASES = [pytest.param(*o, k, id=f"{o[0]}-{k}") for o in OUTPUTS for k in OUT_KINDS]
+
+
+@pytest.mark.parametrize("what,argv,suffix,kind", OUT_CASES)
+def test_every_output_that_cannot_be_written_is_refused_before_the_work(tmp_path, capsys, what, argv, suffix,
+                                                                        kind):
+    """Old code, the PNG writers (library inspect/robustness, estimate, bench estimate): a symlink loop was a
+    RuntimeError traceback, a file that is no figure (`--png notes.png`) was silently replaced by one, a path
+    under a file or in /proc failed after all the work naming a temp file; `run --duration 0.5 --rrd BAD`
+    printed its short-run warning before the refusal (two lines)."""
+    out = hostile_output(tmp_path, kind, suffix)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    refused([a.replace("{O}", str(out)).replace("{T}", str(tmp_path)) for a in argv], capsys, str(out))
+    assert sorted(p.name for p in tmp_path.iterdir()) == before, "a refused command left a file behind"
+    if kind == "not-ours":
+        assert out.read_bytes() == PRECIOUS
+
+
+def test_a_figure_over_the_log_it_is_drawn_from_is_refused(tmp_path, capsys):
+    """Old code: `dyret estimate LOG --png LOG` replaced the log with the figure."""
+    log = tmp_path / "walk.bag"
+    log.write_bytes(BAG.read_bytes())
+    refused(["estimate", str(log), "--png", str(log)], capsys, f"{log}: is the log this command reads")
+    assert log.read_bytes() == BAG.read_bytes()
+
+
+def test_a_run_directory_over_its_own_config_file_is_refused(tmp_path, capsys):
+    """Old code: `dyret evolve --config D/config.yaml --out D` replaced the user's config (comments and all)
+    with the run's resolved copy."""
+    cfg = tmp_path / "config.yaml"
+    text = (REPO / "sim" / "quick.yaml").read_text() + "# my notes on this config\n"
+    cfg.write_text(text)
+    refused(["evolve", "--config", str(cfg), "--out", str(tmp_path), "--evals", "8", "--init", "8",
+             "--no-progress"], capsys, f"{cfg}: exists and is not this run's config")
+    assert cfg.read_text() == text
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["config.yaml"]
+
+
+def test_a_bench_estimate_figure_of_a_run_shorter_than_a_gait_cycle_is_drawn(tmp_path, capsys):
+    """Old code: ValueError (x and y of different lengths) once the whole bench had run: the cycle-mean window
+    was wider than the run."""
+    png = tmp_path / "short.png"
+    assert main(["bench", "estimate", "--seconds", "1", "--scenarios", "nominal", "--png", str(png), "--json"]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# ------------------------------------------------------------------------------ interrupted mid-write
+
+OLD_PNG = b"\x89PNG\r\n\x1a\n the previous figure"
+OLD_RRD = b"RRF2 the previous recording"
+WRITERS = [
+    ("inspect", ["library", "inspect", "dyret-default", "--png", "{O}"], "out.png", OLD_PNG),
+    ("estimate", ["estimate", str(BAG), "--png", "{O}"], "out.png", OLD_PNG),
+    ("replay", ["replay", str(BAG), "--rrd", "{O}"], "out.rrd", OLD_RRD),
+]
+
+
+@pytest.mark.parametrize("what,argv,name,old", WRITERS, ids=[w[0] for w in WRITERS])
+def test_ctrl_c_at_the_last_moment_keeps_the_previous_output(tmp_path, capsys, monkeypatch, what, argv, name, old):
+    """Ctrl-C as the finished output is renamed into place: exit 130, the previous output byte for byte, and
+    no temp file left beside it."""
+    out = tmp_path / name
+    out.write_bytes(old)
+    real = os.replace
+
+    def interrupted(src, dst, *a, **k):
+        if Path(dst) == out:
+            raise KeyboardInterrupt
+        return real(src, dst, *a, **k)
+
+    monkeypatch.setattr(os, "replace", interrupted)
+    assert main([a.replace("{O}", str(out)) for a in argv]) == 130
+    assert capsys.readouterr().err.splitlines()[-1] == "dyret: interrupted"
+    assert out.read_bytes() == old
+    assert [p.name for p in tmp_path.iterdir()] == [name]
+
+
+def test_a_kill_while_the_adaptation_file_is_saved_keeps_the_previous_one(tmp_path):
+    """SIGKILL as `dyret run --adapt` renames its learning over the file it started from: the previous file
+    survives whole (and still loads), whatever the new one would have held."""
+    f = tmp_path / "robot.json"
+    argv = ["run", "--adapt", "--adaptation", str(f), "--speed", "0.05", "--duration", "2", "--quiet"]
+    code = textwrap.dedent(f"""
+        import hashlib, os, signal, sys
+        from pathlib import Path
+        from dyretkit.cli import main
+        assert main({argv!r}) == 0
+        print(hashlib.sha256(Path({str(f)!r}).read_bytes()).hexdigest(), flush=True)
+        real = os.replace
+        def killed(src, dst, *a, **k):
+            if Path(dst) == Path({str(f)!r}):
+                os.kill(os.getpid(), signal.SIGKILL)
+            return real(src, dst, *a, **k)
+        os.replace = killed
+        sys.exit(main({argv!r}))
+    """)
+    p = subprocess.run([sys.executable, "-c", code], env=ENV, capture_output=True, text=True, timeout=300)
+    assert p.returncode == -signal.SIGKILL, p.stderr[-2000:]
+    first = p.stdout.split()[-1]
+    import hashlib
+
+    assert hashlib.sha256(f.read_bytes()).hexdigest() == first
+    assert main(argv[:4] + ["--speed", "0.0", "--duration", "0.1", "--quiet"]) == 0  # it still loads
+
+
+def test_a_refused_model_does_not_stay_in_force(tmp_path, capsys):
+    """Old code: `evaluate --model BAD` pointed the shared robot metadata at BAD and left it there, so every
+    later command in the process (a test run, a notebook) built the refused model."""
+    from dyretkit.robot import load_meta
+
+    own = load_meta().mjcf
+    bad = tmp_path / "other.xml"
+    bad.write_text("<mujoco/>")
+    refused(["evaluate", "--genes", "0.5,0.5,0.5", "--duration", "0.2", "--model", str(bad)], capsys, str(bad))
+    assert load_meta().mjcf == own

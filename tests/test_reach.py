@@ -56,7 +56,7 @@ def test_a_hold_is_measured_over_whole_gait_cycles():
 
 def test_json_fields_and_png_of_a_2x2_map(capsys, tmp_path):
     png = tmp_path / "map.png"
-    png.write_bytes(b"an older map")
+    png.write_bytes(b"\x89PNG\r\n\x1a\n an older map")  # a figure (a file that is not one is refused)
     assert main(["bench", "reach", str(LIB), "--grid", "2x2", "--hold", "2", "--warmup", "0", "--modes",
                  "open", "--no-qd", "--json", "--png", str(png), "--seed", "3"]) == 0
     doc = json.loads(capsys.readouterr().out)

@@ -4,7 +4,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -22,9 +24,13 @@ def _parse_genes(text: str) -> np.ndarray:
     return np.array(values)
 
 
-def _model_override(path: str | None) -> None:
-    """--model FILE: evaluate on another MJCF (with the same joints and sensors)."""
+@contextlib.contextmanager
+def _model_override(path: str | None) -> Iterator[None]:
+    """--model FILE: evaluate on another MJCF (with the same joints and sensors), for this command only: the
+    shared robot metadata points back at DyRET's own model afterwards, however the evaluation ended (a
+    refused model used to stay in force for every later command of the process)."""
     if path is None:
+        yield
         return
     from pathlib import Path
 
@@ -35,8 +41,14 @@ def _model_override(path: str | None) -> None:
     if not p.is_file():
         raise UserError(f"--model: {p}: model file not found")
     meta = meta_mod.load_meta()
+    own = meta.mjcf
     object.__setattr__(meta, "mjcf", p.resolve())
     build_mod._build_cached.cache_clear()
+    try:
+        yield
+    finally:
+        object.__setattr__(meta, "mjcf", own)
+        build_mod._build_cached.cache_clear()
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -49,8 +61,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     genes = layout.check_genes(_parse_genes(args.genes), where="--genes")
     cfg = EvalConfig(duration_s=args.duration)
     cfg.validate("--duration")
-    _model_override(args.model)
-    res = evaluate_params(layout.params(genes)[None], cfg)
+    with _model_override(args.model):
+        res = evaluate_params(layout.params(genes)[None], cfg)
     row = res.row(0)
     out = {
         "layout": layout.name,

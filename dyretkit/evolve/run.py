@@ -375,6 +375,7 @@ def _run_locked(cfg: EvolveConfig | None, out: Path, workers: int | None, dask_a
             raise UserError("run_evolution needs a config (or resume=True)")
         if (out / "run.json").exists() or (out / "checkpoint").exists():
             raise UserError(f"{out}: already holds a run; continue it with --resume {out} or choose another --out")
+        _refuse_foreign_config(out, cfg)
     if resume and _finished(out):  # nothing to evolve: the run's files, provenance included, stay as they are
         if rrd is not None:
             raise UserError(f"{out}: the run is complete, nothing is evolved to record; draw its log with "
@@ -390,7 +391,7 @@ def _run_locked(cfg: EvolveConfig | None, out: Path, workers: int | None, dask_a
     try:
         resumed = resume and _restored(run, out)
         if not resumed:
-            atomic_write_text(out / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+            atomic_write_text(out / "config.yaml", _config_text(cfg))
             run.write_run_json(complete=False)
         logger = _open_logger(out, rrd, cfg, run.command_line)
         _loop(run, backend, progress, logger)
@@ -421,6 +422,26 @@ def _restored(run: _Run, out: Path) -> bool:
     except (ValueError, TypeError, KeyError, IndexError) as exc:
         raise UserError(f"{out / 'checkpoint'}: does not fit this run ({exc.__class__.__name__}: "
                         f"{printable(str(exc), 120)}); corrupt checkpoint") from None
+
+
+def _config_text(cfg: EvolveConfig) -> str:
+    return yaml.safe_dump(cfg.to_dict(), sort_keys=False)
+
+
+def _refuse_foreign_config(out: Path, cfg: EvolveConfig) -> None:
+    """A fresh run writes out/config.yaml: `--config D/config.yaml --out D` replaced the user's file (its
+    comments, its layout) with the run's resolved copy. Only our own copy of this very config (a run killed
+    before its run.json) may be replaced."""
+    cy = out / "config.yaml"
+    try:
+        if not cy.exists() and not cy.is_symlink():
+            return
+        ours = cy.is_file() and cy.read_bytes() == _config_text(cfg).encode("utf-8")
+    except OSError:
+        ours = False
+    if not ours:
+        raise UserError(f"{cy}: exists and is not this run's config (the --config file itself?): refusing to "
+                        "overwrite it; choose another --out")
 
 
 def _finished(out: Path) -> bool:

@@ -472,7 +472,7 @@ def cmd_bench_reach(args: argparse.Namespace) -> int:
     walking, the PNG's place too."""
     import sys
 
-    from dyretkit.fsutil import check_writable
+    from dyretkit.fsutil import PNG_MAGIC, check_output
     from dyretkit.lab.compare import MODES
     from dyretkit.lab.reach import MAX_COMMANDS, draw_map, format_text, reach_benchmark
     from dyretkit.lab.scenario import load_scenario, shipped_scenarios
@@ -505,7 +505,7 @@ def cmd_bench_reach(args: argparse.Namespace) -> int:
     if args.png is not None:
         if args.png.suffix.lower() != ".png":
             raise UserError(f"--png {args.png}: expected a .png file name")
-        check_writable(args.png, "PNG")
+        check_output(args.png, "PNG figure", PNG_MAGIC)
     from dyretkit.library.location import library_argument, refuse_inside
 
     lib = _library(None if args.library is None else str(library_argument(args.library)))

@@ -27,6 +27,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def estimate_command(args: argparse.Namespace) -> int:
     """Read, estimate, compare, print; a bad log is one line and exit 2."""
     from dyretkit.errors import UserError
+    from dyretkit.fsutil import PNG_MAGIC, check_output
     from dyretkit.lab.offline import draw, figures, format_text, run_estimator, to_json
     from dyretkit.record.sensorlog import GAIT_PERIOD_S, read_sensor_log
 
@@ -40,6 +41,8 @@ def estimate_command(args: argparse.Namespace) -> int:
         path = path / "run.mcap"
     if args.gait_period is not None and not (0 < args.gait_period < 60):
         raise UserError(f"--gait-period {args.gait_period}: expected a number of seconds in (0, 60)")
+    if args.png is not None:  # `--png LOG` replaced the log with its own figure
+        check_output(args.png, "PNG figure", PNG_MAGIC, (path,))
     log = read_sensor_log(path, args.gait_period or GAIT_PERIOD_S)
     result = run_estimator(log, args.gait_period)
     fig = figures(result)

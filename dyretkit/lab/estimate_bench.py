@@ -212,7 +212,8 @@ def _draw(run: dict, path: Path) -> None:
     r = run["rows"]
     t = r[:, 0]
     fig, ax = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
-    ticks = max(1, int(round(run["period"] * run["rate_hz"])))
+    # a run shorter than one gait cycle: a window wider than the run made "same" as long as the window
+    ticks = max(1, min(len(t), int(round(run["period"] * run["rate_hz"]))))
     k = np.ones(ticks) / ticks
     ax[0].plot(t, np.convolve(r[:, 2], k, "same"), label="estimate (one gait cycle mean)")
     ax[0].plot(t, np.convolve(r[:, 3], k, "same"), label="truth", ls="--")
@@ -252,6 +253,7 @@ def _print(res: dict) -> None:
 def cmd_bench_estimate(args: argparse.Namespace) -> int:
     """`dyret bench estimate`."""
     from dyretkit.errors import UserError
+    from dyretkit.fsutil import PNG_MAGIC, check_output
     from dyretkit.lab.scenario import shipped_scenarios
     from dyretkit.library.loader import default_library_dir, load_library
     from dyretkit.runtime.script import MAX_VALUE  # cliargs.duration_s's bound (a stage may not use cliargs)
@@ -265,6 +267,8 @@ def cmd_bench_estimate(args: argparse.Namespace) -> int:
     for n in names:
         if n not in known and not Path(n).exists():
             raise UserError(f"--scenarios: unknown scenario {n!r} (shipped: {', '.join(sorted(known))})")
+    if args.png:
+        check_output(args.png, "PNG figure", PNG_MAGIC)
     res = bench_estimate(load_library(args.library or default_library_dir()), names, args.seconds, args.seed,
                          png=Path(args.png) if args.png else None)
     if args.json:

@@ -388,7 +388,7 @@ def main(argv: list[str] | None = None) -> int:
     import json
     import sys
 
-    from dyretkit.fsutil import check_writable
+    from dyretkit.fsutil import PNG_MAGIC, check_output
     from dyretkit.library.loader import load_library
     from dyretkit.userdata import read_json
 
@@ -400,7 +400,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     try:
         if a.png is not None:
-            check_writable(a.png, "PNG")
+            check_output(a.png, "PNG figure", PNG_MAGIC)
         doc = merge([read_json(p, "reach map") for p in a.maps])
         if a.png is not None:
             draw_map(doc, a.png, load_library(a.library) if a.library else None)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from dyretkit.cliargs import count, fraction, grid_dims, tolerance
 from dyretkit.errors import UserError
+from dyretkit.fsutil import PNG_MAGIC, check_output
 from dyretkit.library.location import library_argument, refuse_inside
 from dyretkit.resources import portable_command
 
@@ -78,9 +79,11 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     from dyretkit.library.report import summary, write_heatmap
 
     lib = load_library(library_argument(args.path), allow_model_mismatch=args.allow_model_mismatch)
+    png = None if args.no_png else Path(args.png) if args.png else Path(f"{lib.name}-{lib.version}.png")
+    if png is not None:  # refused before anything is printed: a directory, a loop, a file that is no figure
+        check_output(png, "PNG figure", PNG_MAGIC)
     print(summary(lib))
-    if not args.no_png:
-        png = Path(args.png) if args.png else Path(f"{lib.name}-{lib.version}.png")
+    if png is not None:
         write_heatmap(lib, png)
         print(f"heatmap     {png}")
     return 0
@@ -115,6 +118,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     suite = load_suite(args.suite)  # a bad suite is refused before the library is read or anything runs
     lib = load_library(library_argument(args.library), allow_model_mismatch=args.allow_model_mismatch)
     if args.png:
+        check_output(args.png, "PNG figure", PNG_MAGIC)
         refuse_inside(lib, args.png)
     report = run_suite(lib, suite, workers=args.workers or None, limit=args.limit or None)
     from dyretkit.library.conditions import condition_shifts, table_lines

@@ -34,6 +34,10 @@ def library_argument(text: str | Path) -> Path:
 def refuse_inside(lib: PrimitiveLibrary, out: str | Path) -> Path:
     """A figure goes anywhere but into the library: an untracked file there would invalidate it."""
     out = Path(out)
-    if lib.path is not None and out.resolve().is_relative_to(Path(lib.path).resolve()):
+    try:
+        where = out.resolve()
+    except (OSError, RuntimeError):  # a symlink loop (RuntimeError before Python 3.13)
+        raise UserError(f"{out}: a symlink loop: nothing can be written through it") from None
+    if lib.path is not None and where.is_relative_to(Path(lib.path).resolve()):
         raise UserError(f"{out}: never write inside the library directory (its checksums must stay valid)")
     return out

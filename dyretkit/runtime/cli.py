@@ -291,7 +291,6 @@ def run_command(args: argparse.Namespace) -> int:
 
     cfg = runtime_config(args)
     script = _script(args)
-    warn_short_run(script.end, cfg)
     library = _library(args.library)
     check_library(library, cfg.period_s)  # before a bus or a log exists (Runtime checks again)
     adaptation = _adaptation(args, library, cfg)  # a bad or foreign file is refused before anything runs
@@ -357,6 +356,7 @@ def _run(args: argparse.Namespace, library, cfg: RuntimeConfig, script, adaptati
 
     check_outputs(args)
     bus = _bus(args, library, cfg.period_s)
+    warn_short_run(script.end, cfg)  # once every input was accepted: a refusal stays the one line it is
     imu_missing = imu_notice(bus.choice)
     if imu_missing:
         tqdm.write(f"dyret: {imu_missing}", file=sys.stderr)
