@@ -291,3 +291,27 @@ def test_a_refused_model_does_not_stay_in_force(tmp_path, capsys):
     bad.write_text("<mujoco/>")
     refused(["evaluate", "--genes", "0.5,0.5,0.5", "--duration", "0.2", "--model", str(bad)], capsys, str(bad))
     assert load_meta().mjcf == own
+
+
+def test_a_can_log_is_renamed_into_place_so_an_interrupted_rerun_keeps_the_previous_one(tmp_path, capsys,
+                                                                                       monkeypatch):
+    """Old code: python-can's Logger opened --can-log itself, truncating the previous run's log at the start;
+    a re-run killed or interrupted midway left a torn log in its place."""
+    log = tmp_path / "bus.asc"
+    argv = ["run", "--bus", "can", "--emulate", "-i", "virtual", "-c", f"hostile-{os.getpid()}", "--speed", "0.05",
+            "--duration", "2", "--quiet", "--can-log", str(log)]
+    assert main(argv) == 0
+    old = log.read_bytes()
+    assert b"Rx" in old
+    real = os.replace
+
+    def interrupted(src, dst, *a, **k):
+        if Path(dst) == log:
+            raise KeyboardInterrupt
+        return real(src, dst, *a, **k)
+
+    monkeypatch.setattr(os, "replace", interrupted)
+    capsys.readouterr()
+    assert main(argv) == 130
+    assert log.read_bytes() == old
+    assert [p.name for p in tmp_path.iterdir()] == ["bus.asc"]

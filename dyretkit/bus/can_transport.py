@@ -7,6 +7,7 @@ while the control loop sends, and both write the same log.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import gc
 import logging
@@ -18,6 +19,7 @@ import can
 
 from dyretkit.bus.can_options import CanOptions
 from dyretkit.errors import UserError
+from dyretkit.fsutil import atomic_path
 
 SEND_TIMEOUT_S = 0.005  # a full transmit queue is a failed send this tick, not a stalled control loop
 
@@ -79,19 +81,23 @@ class CanTransport:
         self.bus: can.BusABC | None = None
         self.last_error = ""  # why the last send failed
         self._writer: can.Listener | None = None
+        self._log_file = contextlib.ExitStack()  # the log's temp file until close renames it into place
         self._notifier: can.Notifier | None = None
         self._lock = threading.Lock()
 
     def open(self) -> None:
         """Open the python-can bus, then the traffic log if one is asked for; a log that cannot be created
-        shuts the bus down again, so a failed open leaves no interface held."""
+        shuts the bus down again, so a failed open leaves no interface held. The log is written to a hidden
+        temp file beside it (same suffix: python-can picks the format by it) and renamed over the path at
+        close: a re-run killed midway left a torn log where the previous run's whole one had been."""
         self.bus = open_can(self.options)
         path = self.options.log_path
         if path is not None:
             try:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                self._writer = can.Logger(str(path))
-            except BaseException:
+                tmp = self._log_file.enter_context(atomic_path(path, follow_links=True))
+                self._writer = can.Logger(str(tmp))
+            except BaseException as exc:
+                self._log_file.__exit__(type(exc), exc, exc.__traceback__)
                 self.bus.shutdown()
                 self.bus = None
                 raise
@@ -109,6 +115,7 @@ class CanTransport:
             with self._lock:
                 self._writer.stop()
             self._writer = None
+            self._log_file.close()  # the whole log, renamed into place
 
     @property
     def bus_off(self) -> bool:
