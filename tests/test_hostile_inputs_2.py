@@ -315,3 +315,57 @@ def test_a_can_log_is_renamed_into_place_so_an_interrupted_rerun_keeps_the_previ
     assert main(argv) == 130
     assert log.read_bytes() == old
     assert [p.name for p in tmp_path.iterdir()] == ["bus.asc"]
+
+
+@pytest.mark.parametrize("state", ["empty-marker", "other-marker", "another-experiment", "fifo", "deep", "a-dict",
+                                   "pgid-text"])
+def test_a_crafted_children_file_kills_nothing_and_hangs_nothing(tmp_path, deadline, state):
+    """`.children.json` of an experiment directory names the process groups a resume kills (what a SIGKILLed
+    experiment left running). Old code: an empty or foreign marker killed every process of any group it
+    named (here a stranger's `sleep`); a FIFO blocked the resume; deep nesting, another shape or a pgid that
+    is text was a traceback."""
+    import json
+
+    from dyretkit.experiment.runner import CHILDREN_FILE, reap_orphans
+
+    out = tmp_path / "exp"
+    out.mkdir()
+    stranger = subprocess.Popen(["sleep", "60"], start_new_session=True)
+    try:
+        f = out / CHILDREN_FILE
+        docs = {"empty-marker": [{"pgid": stranger.pid, "marker": ""}],
+                "other-marker": [{"pgid": stranger.pid, "marker": "sleep"}],
+                "another-experiment": [{"pgid": stranger.pid, "marker": f"--out {tmp_path / 'other' / 'runs'}/x"}],
+                "a-dict": {"pgid": stranger.pid, "marker": ""}, "pgid-text": [{"pgid": "1e9", "marker": ""}]}
+        if state == "fifo":
+            os.mkfifo(f)
+        elif state == "deep":
+            f.write_text("[" * 100_000 + "]" * 100_000)
+        else:
+            f.write_text(json.dumps(docs[state]))
+        assert reap_orphans(out) == 0
+        assert stranger.poll() is None, "a process that is no run of this experiment was killed"
+    finally:
+        stranger.kill()
+        stranger.wait()
+
+
+def test_a_run_s_own_orphan_is_still_reaped(tmp_path):
+    """What the file is for: a process of a recorded group whose command line is that run's is killed."""
+    import json
+
+    from dyretkit.experiment.runner import CHILDREN_FILE, reap_orphans
+
+    out = tmp_path / "exp"
+    out.mkdir()
+    run = out / "runs" / "quick-rep01"
+    orphan = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "--out", str(run)],
+                              start_new_session=True)
+    try:
+        (out / CHILDREN_FILE).write_text(json.dumps([{"pgid": orphan.pid, "marker": f"--out {run}"}]))
+        assert reap_orphans(out) == 1
+        assert orphan.wait(timeout=10) == -signal.SIGKILL
+        assert not (out / CHILDREN_FILE).exists()
+    finally:
+        orphan.kill()
+        orphan.wait()

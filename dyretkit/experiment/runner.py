@@ -30,9 +30,11 @@ from typing import NoReturn, TextIO
 
 from tqdm import tqdm
 
+from dyretkit.errors import UserError
 from dyretkit.experiment.design import Experiment, RunSpec
 from dyretkit.fsutil import atomic_write_text
 from dyretkit.procutil import die_with_parent
+from dyretkit.userdata import read_json
 
 CHILDREN_FILE = ".children.json"  # process groups of the runs in flight (to reap after a SIGKILL)
 _POLL_S = 1.0
@@ -87,17 +89,32 @@ def _proc_group_members(pgid: int, marker: str) -> list[int]:
     return found
 
 
+def _recorded_groups(out: Path) -> list[tuple[int, str]]:
+    """The (process group, marker) pairs of CHILDREN_FILE that can only name this experiment's own runs. The
+    file sits in a directory anyone may have handed us: an empty marker matched every process of the group
+    (`[{"pgid": <your shell's>, "marker": ""}]` killed the shell), and a FIFO, deep nesting or another shape
+    hung or crashed the resume. Whatever does not fit is ignored: nothing is killed for it."""
+    try:
+        doc = read_json(out / CHILDREN_FILE, "experiment state", max_bytes=1024 * 1024)
+    except UserError:
+        return []
+    prefixes = tuple(f"--out {d / 'runs'}/" for d in {out, out.resolve()})
+    found = []
+    for item in doc if isinstance(doc, list) else []:
+        pgid, marker = (item.get("pgid"), item.get("marker")) if isinstance(item, dict) else (None, None)
+        if type(pgid) is int and 1 < pgid < 2**31 and isinstance(marker, str) and any(
+                marker.startswith(p) and marker[len(p):] and "/" not in marker[len(p):] for p in prefixes):
+            found.append((pgid, marker))
+    return found
+
+
 def reap_orphans(out: Path) -> int:
     """Kill what runs of a SIGKILLed experiment left behind (evaluator workers lose their parent, not their
     work queue). Only processes of a recorded process group whose command line is that run's child command."""
     path = out / CHILDREN_FILE
-    try:
-        groups = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return 0
     killed = 0
-    for item in groups:
-        for pid in _proc_group_members(int(item["pgid"]), str(item["marker"])):
+    for pgid, marker in _recorded_groups(out):
+        for pid in _proc_group_members(pgid, marker):
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGKILL)
                 killed += 1
