@@ -369,3 +369,59 @@ def test_a_run_s_own_orphan_is_still_reaped(tmp_path):
     finally:
         orphan.kill()
         orphan.wait()
+
+
+@pytest.mark.parametrize("kind", ["fifo", "deep", "binary", "huge", "directory"])
+def test_a_hostile_experiment_file_is_one_line(tmp_path, capsys, deadline, kind):
+    """experiment.json of an experiment directory being resumed. Old code: a FIFO blocked the resume, 10^5
+    brackets were a RecursionError traceback, 200 MB were read whole."""
+    out = tmp_path / "exp"
+    out.mkdir()
+    f = out / "experiment.json"
+    if kind == "fifo":
+        os.mkfifo(f)
+    elif kind == "deep":
+        f.write_text("[" * 100_000 + "]" * 100_000)
+    elif kind == "binary":
+        f.write_bytes(bytes(range(256)) * 16)
+    elif kind == "huge":
+        with open(f, "wb") as fh:
+            fh.truncate(200 * 1024 * 1024)
+    else:
+        f.mkdir()
+    refused(["experiment", "--configs", "quick", "--reps", "1", "--out", str(out), "--no-progress"], capsys, str(f))
+    assert sorted(p.name for p in out.iterdir()) == ["experiment.json"]
+
+
+def test_a_run_json_that_is_a_fifo_or_deep_reads_as_no_state(tmp_path, deadline):
+    """The experiment runner's peek at a run's run.json (is it complete, how far): old code blocked on a FIFO
+    and raised RecursionError on deep nesting."""
+    from dyretkit.experiment.runner import run_state
+
+    run = tmp_path / "run"
+    run.mkdir()
+    os.mkfifo(run / "run.json")
+    assert run_state(run) is None
+    (run / "run.json").unlink()
+    (run / "run.json").write_text("[" * 100_000 + "]" * 100_000)
+    assert run_state(run) is None
+
+
+def test_a_crafted_evolve_log_is_drawn_or_refused_never_a_traceback(tmp_path, capsys):
+    """An MCAP whose first topic is /evolve/generation replays as an evolve log. Old code: a generation
+    message that was not our JSON (text, 10^5 brackets, a field missing) escaped `main` as a traceback."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    string = store.types["std_msgs/msg/String"]
+    log = tmp_path / "crafted"
+    with Writer(log, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        c = w.add_connection("/evolve/generation", "std_msgs/msg/String", typestore=store)
+        for i, data in enumerate(["not json", "[" * 100_000 + "]" * 100_000, '{"gen": 1}', '["a list"]']):
+            w.write(c, (i + 1) * 10**9, store.serialize_cdr(string(data=data), "std_msgs/msg/String"))
+    mcap = next(log.glob("*.mcap"))
+    rc = main(["replay", str(mcap), "--rrd", str(tmp_path / "out.rrd")])
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert rc == 2 and len(err) == 1 and err[0] == f"dyret: error: {mcap}: an evolve log with no generation in it", (rc, err)
+    assert not (tmp_path / "out.rrd").exists()

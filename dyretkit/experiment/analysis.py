@@ -7,7 +7,6 @@ it also analyses run directories that `dyret evolve` made on its own.
 from __future__ import annotations
 
 import csv
-import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +17,7 @@ from dyretkit.errors import UserError
 from dyretkit.evolve.metrics import archive_metrics  # the paper's plain metrics, as evolve logs them
 from dyretkit.evolve.rundir import load_archive
 from dyretkit.experiment.metrics import ALL_METRICS, cell_values, map_metrics, reference_map
+from dyretkit.userdata import read_json
 
 _SNAP = re.compile(r"^gen_(\d+)\.npz$")
 
@@ -72,8 +72,8 @@ def load_run(path: str | Path, config: str | None = None, rep: int = 0, seed: in
     meta_path = path / "run.json"
     if not meta_path.is_file():
         raise UserError(f"{path}: not a run directory (no run.json)")
+    meta = read_json(meta_path, "run.json")
     try:
-        meta = json.loads(meta_path.read_text())
         dims = tuple(int(d) for d in meta["grid"]["dims"])
         ranges = meta["grid"]["ranges"]
         extent = (*map(float, ranges["turn_rate"]), *map(float, ranges["speed"]))

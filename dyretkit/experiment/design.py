@@ -14,6 +14,7 @@ from pathlib import Path
 from dyretkit import __version__
 from dyretkit.errors import UserError
 from dyretkit.fsutil import atomic_write_text
+from dyretkit.userdata import read_json
 
 EXPERIMENT_FILE = "experiment.json"
 # what experiment.json records; all but configs and reps must match when a directory is reopened
@@ -86,11 +87,11 @@ class Experiment:
         """The experiment recorded in an output directory, refused in one line when the file is missing or
         unreadable: resuming must run the same design, not a new one."""
         path = Path(out) / EXPERIMENT_FILE
+        if not path.exists() and not path.is_symlink():
+            raise UserError(f"{path}: not found (not an experiment directory)")
+        doc = read_json(path, "experiment file")  # bounded: a FIFO, 10^5 brackets or 200 MB are one line
         try:
-            doc = json.loads(path.read_text())
             return cls(**{k: doc[k] for k in (*_FIXED, "command_lines", "toolkit_version")})
-        except FileNotFoundError:
-            raise UserError(f"{path}: not found (not an experiment directory)") from None
         except (ValueError, KeyError, TypeError) as exc:
             raise UserError(f"{path}: unreadable experiment file ({exc.__class__.__name__}: {exc})") from None
 

@@ -44,9 +44,10 @@ _GRACE_S = 10.0
 def run_state(run_dir: Path) -> dict | None:
     """run.json of a run directory, or None if it has none yet (or it is mid-write)."""
     try:
-        return json.loads((run_dir / "run.json").read_text())
-    except (OSError, ValueError):
+        doc = read_json(run_dir / "run.json", "run.json")
+    except UserError:
         return None
+    return doc if isinstance(doc, dict) else None
 
 
 def evals_done(run_dir: Path) -> int:

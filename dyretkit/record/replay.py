@@ -404,7 +404,7 @@ class _Dispatch:
     def _json(msg: SimpleNamespace) -> dict | None:
         try:
             doc = json.loads(msg.data)
-        except ValueError:
+        except (ValueError, RecursionError):  # a message of a stranger's log: not ours, not drawn
             return None
         return doc if isinstance(doc, dict) else None
 
@@ -561,8 +561,13 @@ def _replay_evolve(segments: Sequence[tuple[LogReader, Iterable[LogEntry]]], *, 
                     result.counts[entry.topic] = result.counts.get(entry.topic, 0) + 1
                     result.last_t_ns = entry.log_time
                     if entry.topic == "/evolve/generation":
-                        doc = json.loads(entry.msg.data)
-                        log_generation(rec, doc["gen"], doc["evals"], doc.get("stage", ""), doc.get("metrics", {}))
+                        try:
+                            doc = json.loads(entry.msg.data)
+                            log_generation(rec, doc["gen"], doc["evals"], doc.get("stage", ""),
+                                           doc.get("metrics", {}))
+                        except (ValueError, RecursionError, KeyError, TypeError, AttributeError):
+                            s.reason = "not a generation record of ours (bad JSON or fields)"
+                            continue
                         s.role = "archive metrics"
                     elif entry.topic == "/evolve/archive":
                         log_archive(rec, _archive_grid(entry.msg))
