@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from dyretkit.errors import UserError
+from dyretkit.userdata import a_or_an
 
 
 def _umask() -> int:
@@ -58,7 +59,7 @@ def check_writable(path: str | Path, what: str) -> None:
     atomic write will need. Permission bits alone do not tell (root in /proc)."""
     target = write_target(path)
     if target.is_dir():
-        raise UserError(f"{path}: is a directory, not a {what}")
+        raise UserError(f"{path}: is a directory, not {a_or_an(what)}")
     parent = target.parent
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent
@@ -96,7 +97,7 @@ def check_output(path: str | Path, what: str, magic: bytes | None = None, inputs
         except OSError as exc:
             raise UserError(f"{path}: cannot check what it holds ({exc.strerror})") from None
         if head != magic:
-            raise UserError(f"{path}: exists and is not a {what}: refusing to overwrite it")
+            raise UserError(f"{path}: exists and is not {a_or_an(what)}: refusing to overwrite it")
     check_writable(path, what)
 
 

@@ -159,6 +159,11 @@ def parse_yaml(text: str, where: str) -> Any:
         loader.dispose()
 
 
+def a_or_an(what: str) -> str:
+    """`what` with its indefinite article, for messages that name a kind of file ("an adaptation file")."""
+    return f"{'an' if what[:1].lower() in 'aeiou' else 'a'} {what}"
+
+
 def regular_file(path: str | Path, what: str = "file") -> Path:
     """`path`, refused in one line unless it is a regular file (through symlinks): a directory, a FIFO or a
     device is not a file's contents, and opening a FIFO blocks until some writer comes."""
@@ -169,7 +174,9 @@ def regular_file(path: str | Path, what: str = "file") -> Path:
         exists = p.exists()
     except OSError as exc:  # a name too long, a permission on the way
         raise UserError(f"{p}: cannot read ({exc.strerror or exc.__class__.__name__})") from None
-    raise UserError(f"{p}: not a regular file, so not a {what}" if exists else f"{p}: {what} not found")
+    if not exists and p.is_symlink():  # "not found" sent a user looking for a file that is right there
+        raise UserError(f"{p}: a symlink that leads nowhere (dangling, or a loop), so not {a_or_an(what)}")
+    raise UserError(f"{p}: not a regular file, so not {a_or_an(what)}" if exists else f"{p}: {what} not found")
 
 
 def read_bytes(path: str | Path, what: str = "file", max_bytes: int = MAX_YAML_BYTES) -> bytes:
@@ -179,13 +186,13 @@ def read_bytes(path: str | Path, what: str = "file", max_bytes: int = MAX_YAML_B
     try:
         size = p.stat().st_size
         if size > max_bytes:
-            raise UserError(f"{p}: {size} bytes, more than the {max_bytes} a {what} may have")
+            raise UserError(f"{p}: {size} bytes, more than the {max_bytes} {a_or_an(what)} may have")
         with open(p, "rb") as fh:
             data = fh.read(max_bytes + 1)
     except OSError as exc:
         raise UserError(f"{p}: cannot read ({exc.strerror or exc.__class__.__name__})") from None
     if len(data) > max_bytes:
-        raise UserError(f"{p}: more than the {max_bytes} bytes a {what} may have")
+        raise UserError(f"{p}: more than the {max_bytes} bytes {a_or_an(what)} may have")
     return data
 
 
