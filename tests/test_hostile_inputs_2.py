@@ -425,3 +425,22 @@ def test_a_crafted_evolve_log_is_drawn_or_refused_never_a_traceback(tmp_path, ca
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert rc == 2 and len(err) == 1 and err[0] == f"dyret: error: {mcap}: an evolve log with no generation in it", (rc, err)
     assert not (tmp_path / "out.rrd").exists()
+
+
+@pytest.mark.parametrize("flag", ["--adaptation", "--rrd", "--log-dir", "--log", "--can-log"])
+def test_nothing_a_run_writes_lands_inside_the_library_it_walks(tmp_path, capsys, flag):
+    """Old code: `dyret run --adapt --adaptation LIB/robot.json` (or an --rrd, a log, a CAN log there) wrote
+    an untracked file into the library, and every later command refused the library."""
+    import shutil
+
+    lib = tmp_path / "dyret-default" / "3.0.0"
+    shutil.copytree(REPO / "primitives" / "dyret-default" / "3.0.0", lib)
+    before = sorted(p.name for p in lib.iterdir())
+    out = {"--adaptation": lib / "robot.json", "--rrd": lib / "walk.rrd", "--log-dir": lib / "log",
+           "--log": lib, "--can-log": lib / "bus.asc"}[flag]
+    extra = {"--adaptation": ["--adapt"], "--can-log": ["--bus", "can", "--emulate", "-i", "virtual", "-c",
+                                                        f"inside-{os.getpid()}"]}.get(flag, [])
+    refused(["run", "--library", str(lib), *extra, flag, str(out), "--speed", "0.05", "--duration", "2",
+             "--quiet"], capsys, f"{out}: never write inside the library directory")
+    assert sorted(p.name for p in lib.iterdir()) == before
+    assert main(["library", "validate", str(lib)]) == 0

@@ -125,9 +125,9 @@ class Server:
             raise UserError(f"--deadman must be a positive number of seconds, got {args.deadman}")
         check_remote_options(args)
         _check_exposure(args)
-        check_outputs(args)
         self.cfg = runtime_config(args, command_timeout_s=args.deadman)
         self.library = _library(args.library)
+        check_outputs(args, self.library)  # nothing lands inside the library either
         args.realtime = True  # `dyret run`'s loopback flag: a served robot lives on the wall clock
         self.args = args
         # --adapt --adaptation FILE: loaded (or refused) now, learned in the worker thread, saved at the end

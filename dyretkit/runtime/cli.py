@@ -16,7 +16,7 @@ from dyretkit.cliargs import add_bus_arguments, add_sensor_arguments, bus_option
 from dyretkit.errors import UserError
 from dyretkit.fsutil import RERUN_MAGIC, check_output, check_writable
 from dyretkit.library.location import DEFAULT_LIBRARY as DEFAULT_LIBRARY_NAME
-from dyretkit.library.location import library_argument, primitives_dir
+from dyretkit.library.location import library_argument, primitives_dir, refuse_inside
 
 if TYPE_CHECKING:
     from dyretkit.runtime.config import RuntimeConfig
@@ -203,11 +203,16 @@ def _recorder(args, library, bus, cfg, notice=None):
     return recorder
 
 
-def check_outputs(args: argparse.Namespace) -> None:
+def check_outputs(args: argparse.Namespace, library=None) -> None:
     """The files a run writes besides its --log directory, checked before the bus opens: an --rrd over
     something that is not a Rerun recording (an earlier run's run.mcap) is refused, and a place nothing
     can be written to is refused now rather than after the run, naming the file (it was blamed on the
-    run log, and left a torn one behind)."""
+    run log, and left a torn one behind). With the `library` walked, nothing may land inside it: one
+    untracked file (`--adaptation LIB/robot.json`) made every later command refuse the library."""
+    if library is not None:
+        for flag in ("rrd", "can_log", "adaptation", "log_dir", "log"):
+            if getattr(args, flag, None):
+                refuse_inside(library, getattr(args, flag))
     if getattr(args, "rrd", None):
         log = (Path(args.log_dir) / "run.mcap",) if getattr(args, "log_dir", None) else ()
         check_output(args.rrd, "Rerun recording", RERUN_MAGIC, log)
@@ -224,6 +229,7 @@ def _adaptation(args, library, cfg):
 
     a = Adaptation.for_selector(Selector(library), threaded=args.realtime or args.bus == "can" and not args.emulate)
     if args.adaptation is not None:
+        refuse_inside(library, args.adaptation)  # before it is created (`check_outputs` comes later)
         check_writable(args.adaptation, "adaptation file")  # a run's learning is not lost at its end
         a.lock(args.adaptation)  # one run per file: a second is refused now, held until the run saved
         try:
@@ -354,7 +360,7 @@ def _run(args: argparse.Namespace, library, cfg: RuntimeConfig, script, adaptati
     from dyretkit.runtime.report import format_text, json_report
     from dyretkit.runtime.runtime import play
 
-    check_outputs(args)
+    check_outputs(args, library)
     bus = _bus(args, library, cfg.period_s)
     warn_short_run(script.end, cfg)  # once every input was accepted: a refusal stays the one line it is
     imu_missing = imu_notice(bus.choice)
