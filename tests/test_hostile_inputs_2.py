@@ -444,3 +444,15 @@ def test_nothing_a_run_writes_lands_inside_the_library_it_walks(tmp_path, capsys
              "--quiet"], capsys, f"{out}: never write inside the library directory")
     assert sorted(p.name for p in lib.iterdir()) == before
     assert main(["library", "validate", str(lib)]) == 0
+
+
+def test_a_bench_estimate_figure_inside_the_library_is_refused(tmp_path, capsys):
+    """Old code: `dyret bench estimate --library LIB --png LIB/x.png` left an untracked file in the library."""
+    import shutil
+
+    lib = tmp_path / "dyret-default" / "3.0.0"
+    shutil.copytree(REPO / "primitives" / "dyret-default" / "3.0.0", lib)
+    png = lib / "estimate.png"
+    refused(["bench", "estimate", "--library", str(lib), "--seconds", "1", "--scenarios", "nominal", "--png",
+             str(png)], capsys, f"{png}: never write inside the library directory")
+    assert not png.exists()

@@ -256,6 +256,7 @@ def cmd_bench_estimate(args: argparse.Namespace) -> int:
     from dyretkit.fsutil import PNG_MAGIC, check_output
     from dyretkit.lab.scenario import shipped_scenarios
     from dyretkit.library.loader import default_library_dir, load_library
+    from dyretkit.library.location import refuse_inside
     from dyretkit.runtime.script import MAX_VALUE  # cliargs.duration_s's bound (a stage may not use cliargs)
 
     if not (math.isfinite(args.seconds) and 0.0 < args.seconds <= MAX_VALUE):
@@ -269,8 +270,10 @@ def cmd_bench_estimate(args: argparse.Namespace) -> int:
             raise UserError(f"--scenarios: unknown scenario {n!r} (shipped: {', '.join(sorted(known))})")
     if args.png:
         check_output(args.png, "PNG figure", PNG_MAGIC)
-    res = bench_estimate(load_library(args.library or default_library_dir()), names, args.seconds, args.seed,
-                         png=Path(args.png) if args.png else None)
+    lib = load_library(args.library or default_library_dir())
+    if args.png:
+        refuse_inside(lib, args.png)  # an untracked file would invalidate the library
+    res = bench_estimate(lib, names, args.seconds, args.seed, png=Path(args.png) if args.png else None)
     if args.json:
         print(json.dumps(res, indent=1))
     else:
