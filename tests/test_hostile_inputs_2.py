@@ -456,3 +456,14 @@ def test_a_bench_estimate_figure_inside_the_library_is_refused(tmp_path, capsys)
     refused(["bench", "estimate", "--library", str(lib), "--seconds", "1", "--scenarios", "nominal", "--png",
              str(png)], capsys, f"{png}: never write inside the library directory")
     assert not png.exists()
+
+
+def test_a_can_log_over_the_script_it_plays_is_refused(tmp_path, capsys):
+    """Old code: `dyret run --script walk.log --can-log walk.log` (a YAML script may have any name) replaced
+    the script with the CAN traffic."""
+    script = tmp_path / "walk.log"
+    script.write_text("- {t: 0, speed: 0.05}\n")
+    refused(["run", "--script", str(script), "--bus", "can", "--emulate", "-i", "virtual", "-c",
+             f"over-{os.getpid()}", "--can-log", str(script), "--duration", "2", "--quiet"], capsys,
+            f"{script}: is the log this command reads or writes")
+    assert script.read_text() == "- {t: 0, speed: 0.05}\n"

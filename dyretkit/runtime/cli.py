@@ -213,11 +213,14 @@ def check_outputs(args: argparse.Namespace, library=None) -> None:
         for flag in ("rrd", "can_log", "adaptation", "log_dir", "log"):
             if getattr(args, flag, None):
                 refuse_inside(library, getattr(args, flag))
+    # the files the run reads or rewrites: `--script walk.log --can-log walk.log` replaced the script
+    given = (Path(p) for p in (getattr(args, k, None) for k in ("script", "scenario", "adaptation")) if p)
+    inputs = tuple(p for p in given if p.is_file())
     if getattr(args, "rrd", None):
         log = (Path(args.log_dir) / "run.mcap",) if getattr(args, "log_dir", None) else ()
-        check_output(args.rrd, "Rerun recording", RERUN_MAGIC, log)
+        check_output(args.rrd, "Rerun recording", RERUN_MAGIC, (*log, *inputs))
     if getattr(args, "can_log", None):
-        check_output(args.can_log, "CAN log")
+        check_output(args.can_log, "CAN log", inputs=inputs)
 
 
 def _adaptation(args, library, cfg):
