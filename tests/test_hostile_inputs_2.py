@@ -281,16 +281,21 @@ def test_a_kill_while_the_adaptation_file_is_saved_keeps_the_previous_one(tmp_pa
     assert main(argv[:4] + ["--speed", "0.0", "--duration", "0.1", "--quiet"]) == 0  # it still loads
 
 
-def test_a_refused_model_does_not_stay_in_force(tmp_path, capsys):
-    """Old code: `evaluate --model BAD` pointed the shared robot metadata at BAD and left it there, so every
-    later command in the process (a test run, a notebook) built the refused model."""
+def test_a_model_is_used_for_its_command_only(tmp_path, capsys):
+    """Old code, in one process (a test run, a notebook): `evaluate --model X` after any evaluation was
+    answered by the simulation already built (cached by leg lengths only), so a refused model passed
+    silently; and the shared robot metadata kept pointing at X for every later command."""
     from dyretkit.robot import load_meta
 
     own = load_meta().mjcf
+    genes = ["evaluate", "--genes", "0.5,0.5,0.5", "--duration", "0.2", "--json"]
+    assert main(genes) == 0
+    capsys.readouterr()
     bad = tmp_path / "other.xml"
     bad.write_text("<mujoco/>")
-    refused(["evaluate", "--genes", "0.5,0.5,0.5", "--duration", "0.2", "--model", str(bad)], capsys, str(bad))
+    refused([*genes, "--model", str(bad)], capsys, str(bad))
     assert load_meta().mjcf == own
+    assert main(genes) == 0
 
 
 def test_a_can_log_is_renamed_into_place_so_an_interrupted_rerun_keeps_the_previous_one(tmp_path, capsys,

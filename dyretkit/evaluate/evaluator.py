@@ -45,7 +45,11 @@ _SIMS: dict[tuple, _Sim] = {}
 
 
 def _sim_for(cfg: EvalConfig) -> _Sim:
-    key = (cfg.femur_mm, cfg.tibia_mm)
+    """The process's simulation for these legs on the model the robot metadata names now: keyed by the
+    model file too, so `dyret evaluate --model` is never answered by a simulation built before it."""
+    from dyretkit.robot import load_meta
+
+    key = (str(load_meta().mjcf), cfg.femur_mm, cfg.tibia_mm)
     if key not in _SIMS:
         _SIMS[key] = _Sim(cfg)
     return _SIMS[key]
