@@ -257,7 +257,7 @@ def test_a_kill_while_the_adaptation_file_is_saved_keeps_the_previous_one(tmp_pa
     """SIGKILL as `dyret run --adapt` renames its learning over the file it started from: the previous file
     survives whole (and still loads), whatever the new one would have held."""
     f = tmp_path / "robot.json"
-    argv = ["run", "--adapt", "--adaptation", str(f), "--speed", "0.05", "--duration", "2", "--quiet"]
+    argv = ["run", "--adapt", "--adaptation", str(f), "--speed", "0.05", "--duration", "0.5", "--quiet"]
     code = textwrap.dedent(f"""
         import hashlib, os, signal, sys
         from pathlib import Path
