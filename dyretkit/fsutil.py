@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from dyretkit.errors import UserError
+from dyretkit.userdata import a_or_an
 
 
 def _umask() -> int:
@@ -58,10 +59,12 @@ def check_writable(path: str | Path, what: str) -> None:
     atomic write will need. Permission bits alone do not tell (root in /proc)."""
     target = write_target(path)
     if target.is_dir():
-        raise UserError(f"{path}: is a directory, not a {what}")
+        raise UserError(f"{path}: is a directory, not {a_or_an(what)}")
     parent = target.parent
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent
+    if not parent.is_dir():  # `--png notes.txt/x.png`: the write would fail only after all the work
+        raise UserError(f"{path}: cannot write the {what} there ({parent}: Not a directory)")
     try:
         fd, tmp = tempfile.mkstemp(prefix=".dyret-probe.", suffix=".tmp", dir=parent)
     except OSError as exc:
@@ -71,6 +74,7 @@ def check_writable(path: str | Path, what: str) -> None:
 
 
 RERUN_MAGIC = b"RRF"  # every .rrd starts with it (RRF2 since rerun 0.16)
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"  # the PNG signature (ISO/IEC 15948, 5.2): what every --png replaces
 
 
 def check_output(path: str | Path, what: str, magic: bytes | None = None, inputs: tuple[Path, ...] = ()) -> None:
@@ -93,14 +97,14 @@ def check_output(path: str | Path, what: str, magic: bytes | None = None, inputs
         except OSError as exc:
             raise UserError(f"{path}: cannot check what it holds ({exc.strerror})") from None
         if head != magic:
-            raise UserError(f"{path}: exists and is not a {what}: refusing to overwrite it")
+            raise UserError(f"{path}: exists and is not {a_or_an(what)}: refusing to overwrite it")
     check_writable(path, what)
 
 
-def _temp_in(path: Path) -> tuple[int, str]:
+def _temp_in(path: Path, suffix: str = ".tmp") -> tuple[int, str]:
     """A temp file beside `path`; an error names `path`, the file the user asked for, not the temp name."""
     try:
-        return tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        return tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     except OSError as exc:
         raise OSError(exc.errno, exc.strerror, str(path)) from None
 
@@ -140,7 +144,7 @@ def atomic_path(path: str | Path, follow_links: bool = False) -> Iterator[Path]:
     `atomic_write_bytes`)."""
     path = write_target(path) if follow_links else Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    fd, tmp = _temp_in(path, path.suffix)  # np.savez appends .npz to a name without it
     os.fchmod(fd, FILE_MODE)
     os.close(fd)
     tmp_path = Path(tmp)

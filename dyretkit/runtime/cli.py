@@ -16,7 +16,7 @@ from dyretkit.cliargs import add_bus_arguments, add_sensor_arguments, bus_option
 from dyretkit.errors import UserError
 from dyretkit.fsutil import RERUN_MAGIC, check_output, check_writable
 from dyretkit.library.location import DEFAULT_LIBRARY as DEFAULT_LIBRARY_NAME
-from dyretkit.library.location import library_argument, primitives_dir
+from dyretkit.library.location import library_argument, primitives_dir, refuse_inside
 
 if TYPE_CHECKING:
     from dyretkit.runtime.config import RuntimeConfig
@@ -203,16 +203,24 @@ def _recorder(args, library, bus, cfg, notice=None):
     return recorder
 
 
-def check_outputs(args: argparse.Namespace) -> None:
+def check_outputs(args: argparse.Namespace, library=None) -> None:
     """The files a run writes besides its --log directory, checked before the bus opens: an --rrd over
     something that is not a Rerun recording (an earlier run's run.mcap) is refused, and a place nothing
     can be written to is refused now rather than after the run, naming the file (it was blamed on the
-    run log, and left a torn one behind)."""
+    run log, and left a torn one behind). With the `library` walked, nothing may land inside it: one
+    untracked file (`--adaptation LIB/robot.json`) made every later command refuse the library."""
+    if library is not None:
+        for flag in ("rrd", "can_log", "adaptation", "log_dir", "log"):
+            if getattr(args, flag, None):
+                refuse_inside(library, getattr(args, flag))
+    # the files the run reads or rewrites: `--script walk.log --can-log walk.log` replaced the script
+    given = (Path(p) for p in (getattr(args, k, None) for k in ("script", "scenario", "adaptation")) if p)
+    inputs = tuple(p for p in given if p.is_file())
     if getattr(args, "rrd", None):
         log = (Path(args.log_dir) / "run.mcap",) if getattr(args, "log_dir", None) else ()
-        check_output(args.rrd, "Rerun recording", RERUN_MAGIC, log)
+        check_output(args.rrd, "Rerun recording", RERUN_MAGIC, (*log, *inputs))
     if getattr(args, "can_log", None):
-        check_output(args.can_log, "CAN log")
+        check_output(args.can_log, "CAN log", inputs=inputs)
 
 
 def _adaptation(args, library, cfg):
@@ -224,6 +232,7 @@ def _adaptation(args, library, cfg):
 
     a = Adaptation.for_selector(Selector(library), threaded=args.realtime or args.bus == "can" and not args.emulate)
     if args.adaptation is not None:
+        refuse_inside(library, args.adaptation)  # before it is created (`check_outputs` comes later)
         check_writable(args.adaptation, "adaptation file")  # a run's learning is not lost at its end
         a.lock(args.adaptation)  # one run per file: a second is refused now, held until the run saved
         try:
@@ -291,7 +300,6 @@ def run_command(args: argparse.Namespace) -> int:
 
     cfg = runtime_config(args)
     script = _script(args)
-    warn_short_run(script.end, cfg)
     library = _library(args.library)
     check_library(library, cfg.period_s)  # before a bus or a log exists (Runtime checks again)
     # held from before the adaptation file is claimed to the exit code: a signal never leaves the log or the
@@ -370,10 +378,11 @@ def _run(args: argparse.Namespace, library, cfg: RuntimeConfig, script, adaptati
     from dyretkit.runtime.report import format_text, json_report
     from dyretkit.runtime.runtime import play
 
-    check_outputs(args)
+    check_outputs(args, library)
     if operator.is_set():  # stopped before anything opened: nothing to arm, ramp or save
         raise KeyboardInterrupt
     bus = _bus(args, library, cfg.period_s)
+    warn_short_run(script.end, cfg)  # once every input was accepted: a refusal stays the one line it is
     imu_missing = imu_notice(bus.choice)
     if imu_missing:
         tqdm.write(f"dyret: {imu_missing}", file=sys.stderr)
