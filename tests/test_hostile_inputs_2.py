@@ -34,15 +34,20 @@ class _Hung(Exception):
     pass
 
 
+# Far beyond any command here on a loaded machine (the first import of the evolution stack compiles
+# numba kernels: over 20 s at load 6), so it says "blocked", never "slow"; a FIFO blocks for ever.
+HUNG_S = 180
+
+
 @pytest.fixture
 def deadline() -> Iterator[None]:
     """A command that blocks (a FIFO opened for reading waits for a writer) fails the test instead of
     hanging the suite."""
     def hung(*_: object) -> None:
-        raise _Hung("the command blocked for 20 s")
+        raise _Hung(f"the command blocked for {HUNG_S} s")
 
     old = signal.signal(signal.SIGALRM, hung)
-    signal.alarm(20)
+    signal.alarm(HUNG_S)
     try:
         yield
     finally:
@@ -369,7 +374,7 @@ def test_a_run_s_own_orphan_is_still_reaped(tmp_path):
     try:
         (out / CHILDREN_FILE).write_text(json.dumps([{"pgid": orphan.pid, "marker": f"--out {run}"}]))
         assert reap_orphans(out) == 1
-        assert orphan.wait(timeout=10) == -signal.SIGKILL
+        assert orphan.wait(timeout=60) == -signal.SIGKILL
         assert not (out / CHILDREN_FILE).exists()
     finally:
         orphan.kill()
