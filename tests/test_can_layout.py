@@ -7,9 +7,11 @@ from __future__ import annotations
 import math
 import random
 import re
+from fractions import Fraction
 
 import can
 import cantools
+import numpy as np
 import pytest
 
 from dyretkit.can.codec import Codec, EncodeRejected
@@ -173,3 +175,31 @@ BO_ 20 OPEN: 3 A
         for v in range(-300, 301):
             values = {**base, name: v}
             assert _layout_encode(layout, values) == _cantools_encode(m, values), (name, v)
+
+
+def test_a_numpy_scalar_encodes_as_cantools_encodes_its_python_number():
+    # cantools refuses numpy scalars (AttributeError); a float32 scaled in float32 (NEP 50) landed one raw
+    # step off the same number as a float: -0.9831 as float32 gave raw -4916 where cantools gives -4915
+    codec = Codec()
+    for name, signal, v in (("SETPOINT_0", "s00_position", np.float32(-0.9831)),
+                            ("SETPOINT_FD", "s00_position", np.float32(1.52625)),
+                            ("IMU_ACCEL", "accel_x", np.float32(-115.1475)),
+                            ("SETPOINT_0", "sp_seq", np.int64(200)), ("SETPOINT_0", "sp_seq", np.uint8(7)),
+                            ("SETPOINT_0", "s01_position", np.True_)):
+        m = DB.get_message_by_name(name)
+        values = {s.name: 0 for s in m.signals}
+        plain = {**values, signal: v.item()}
+        want = _cantools_encode(m, plain)
+        assert want is not None and bytes(codec.encode(name, {**values, signal: v}).data) == want, (name, v)
+
+
+@pytest.mark.parametrize("v", [10**400, -10**400, None, "1", np.array([0.5]), Fraction(1, 3), 1 + 0j],
+                         ids=["10**400", "-10**400", "None", "str", "array", "Fraction", "complex"])
+def test_a_value_no_signal_carries_is_refused_as_such(v):
+    # an int past a float's range (math.isfinite overflowed) or a non-number escaped as a bare
+    # OverflowError/TypeError where the callers catch EncodeRejected
+    m = DB.get_message_by_name("SETPOINT_0")
+    values = {s.name: 0 for s in m.signals}
+    for signal in ("s00_position", "sp_seq"):
+        with pytest.raises(EncodeRejected, match=f"SETPOINT_0.*{signal}"):
+            Codec().encode("SETPOINT_0", {**values, signal: v})

@@ -24,6 +24,8 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
+
 
 class LayoutError(ValueError):
     """A value this message cannot carry: what cantools' strict encode refuses."""
@@ -84,6 +86,8 @@ class Layout:
         word = 0
         for name, start, mask, lo, hi, raw_lo, raw_hi, choices, to_raw in self._encode:
             v = values[name]
+            if type(v) is not float and type(v) is not int:
+                v = plain_number(v, f"{self.name}.{name}")
             try:
                 raw = to_raw(v)
             except (ValueError, OverflowError, TypeError) as exc:
@@ -94,3 +98,16 @@ class Layout:
                 raise LayoutError(f"{self.name}.{name}: raw {raw} does not fit the signal's bits")
             word |= (int(raw) & mask) << start
         return word.to_bytes(self.length, "little")
+
+
+def plain_number(v: object, where: str) -> int | float:
+    """A Python int or float of the same value. Why: a numpy float32 would be scaled in float32 (NEP 50)
+    and land one raw step away from the same number as a float (cantools refuses numpy scalars outright);
+    a string, None or an array is not a number a signal carries."""
+    if isinstance(v, (bool, int, float)):
+        return v
+    if isinstance(v, (np.integer, np.bool_)):
+        return int(v)
+    if isinstance(v, np.floating):
+        return float(v)
+    raise LayoutError(f"{where}: {type(v).__name__} {v!r:.40} is not a number")
