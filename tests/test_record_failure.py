@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 
 import numpy as np
@@ -77,3 +78,38 @@ def test_two_recorders_on_one_directory_at_once_the_second_fails_and_nothing_is_
     rec.setpoints(1, np.zeros(12))
     rec.close()
     assert _count(tmp_path / "run.mcap", "/joint_setpoints") == 1
+
+
+def _zero_link_count(monkeypatch) -> None:
+    """fstat as a FUSE filesystem that leaves st_nlink unset answers it (android-file-transfer-linux
+    PR 283, keywhiz-fs PR 76): 0 for every open file. No such filesystem mounts here."""
+    real = os.fstat
+
+    def fstat(fd):
+        st = real(fd)
+        return os.stat_result((st.st_mode, st.st_ino, st.st_dev, 0, *tuple(st)[4:]))
+
+    monkeypatch.setattr(os, "fstat", fstat)
+
+
+def test_a_log_on_a_filesystem_reporting_no_links_closes_as_kept(tmp_path, monkeypatch):
+    """The close's check for a log removed under the run read a link count of 0 as removed: on such a
+    filesystem every complete run ended "log gone", exit 1. The path still naming the file is what says so."""
+    _zero_link_count(monkeypatch)
+    rec = Recorder(tmp_path, metadata={}, flush_period_s=1e6)
+    for k in range(5):
+        rec.setpoints(k, np.zeros(12))
+    rec.close()
+    assert rec.failed is None
+    assert _count(tmp_path / "run.mcap", "/joint_setpoints") == 5
+
+
+@pytest.mark.parametrize("how", ["removed", "replaced"])
+def test_a_log_removed_or_replaced_under_the_run_still_fails_its_close(tmp_path, monkeypatch, how):
+    _zero_link_count(monkeypatch)
+    log = mcap_log_module.McapLog(tmp_path / "run.mcap", {}, metadata={}, metadata_name="m")
+    (tmp_path / "run.mcap").unlink()
+    if how == "replaced":
+        (tmp_path / "run.mcap").write_bytes(b"another file")
+    with pytest.raises(FileNotFoundError, match="removed while it was written"):
+        log.close()

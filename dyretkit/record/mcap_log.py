@@ -177,7 +177,19 @@ class McapLog:
         try:
             self._writer.finish()
             self.last_flushed_t_ns = self._last_t
-            if os.fstat(self._fh.fileno()).st_nlink == 0:  # its directory removed under the run: nothing kept
+            st = os.fstat(self._fh.fileno())
+            if st.st_nlink == 0 and not _still_named(self.path, st):  # removed under the run: nothing kept
                 raise FileNotFoundError(errno.ENOENT, "removed while it was written", str(self.path))
         finally:
             self._fh.close()
+
+
+def _still_named(path: Path, st: os.stat_result) -> bool:
+    """Whether `path` still names the open file `st` describes. Why: a link count of 0 is how a removed
+    file shows, but some FUSE filesystems leave st_nlink unset and report 0 for every live file; a run
+    there would have ended "log gone" (exit 1) beside a complete log."""
+    try:
+        now = os.stat(path)
+    except OSError:
+        return False
+    return (now.st_dev, now.st_ino) == (st.st_dev, st.st_ino)
