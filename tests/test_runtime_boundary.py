@@ -527,6 +527,57 @@ class LateTelemetryBus(SpyLoopback):
         return dataclasses.replace(fb, joints=None) if self.answers <= self.late else fb
 
 
+class ShortQuantityBus(SpyLoopback):
+    """The real loopback whose joint state loses the last joint of one quantity once `short` is set."""
+
+    def __init__(self, quantity: str):
+        super().__init__()
+        self.quantity, self.short = quantity, False
+
+    def cycle(self, command):
+        fb = super().cycle(command)
+        if self.short and fb.joints is not None:
+            cut = getattr(fb.joints, self.quantity)[:11]
+            fb = dataclasses.replace(fb, joints=dataclasses.replace(fb.joints, **{self.quantity: cut}))
+        return fb
+
+
+@pytest.mark.parametrize(("quantity", "says"), [("velocity", "velocities"), ("effort", "efforts")])
+def test_velocities_or_efforts_of_the_wrong_size_disarm_at_once_as_a_robot_fault(quantity, says):
+    """Positions of the right size, velocities (or efforts) not: the estimator's IndexError made it a
+    software fault, and the legs ramped 2 s on fixed poses over telemetry nobody could read."""
+    bus = ShortQuantityBus(quantity)
+    rt = Runtime(library(), bus, RuntimeConfig())
+    rt.open()
+    rt.arm()
+    _walk(rt)
+    sent = len(bus.sent)
+    bus.short = True
+    _walk(rt, 1.0)
+    assert rt.state == State.FAULT
+    assert rt.sm.reason == f"malformed joint state from the bus: 11 {says}, not 12", rt.sm.reason
+    assert bus._disarmed and bus.counters["ignored_sends"] == len(bus.sent) - sent - 1  # the tick's own send
+    assert "software_fault" not in rt.events
+    rt.close()
+
+
+def test_a_malformed_joint_state_while_disarmed_is_ignored_and_the_robot_arms_after():
+    """Disarmed, a mis-sized joint state is not used; it latched a software fault (the estimator's
+    exception) that refused the next arm and left the estimator unasked until a rearm."""
+    bus = ShortQuantityBus("velocity")
+    rt = Runtime(library(), bus, RuntimeConfig())
+    rt.open()
+    bus.short = True
+    rt.spin(0.1)  # (shorter than the IMU's loss: the loopback's world stands still while nothing is sent)
+    assert rt.state != State.FAULT and "software_fault" not in rt.events, rt.sm.reason
+    bus.short = False
+    rt.arm()
+    rt.spin(2.0)
+    assert rt.state == State.STANDING, rt.sm.reason
+    assert rt.estimate is not None and rt.estimate.valid
+    rt.close()
+
+
 def test_nothing_is_sent_before_the_runtime_knows_a_pose_to_rate_limit_from():
     """Armed before any joint state came in, the runtime sent the rest pose: a setpoint with nothing to
     rate-limit it against, to an armed bus, wherever the legs were (the firmware's own rate limit was all

@@ -380,6 +380,8 @@ class Runtime:
             bus_ns[0] += time.perf_counter_ns() - b0
         self._feedback = None  # used once: if this tick's cycle raises, the next one reads afresh
         js = fb.joints
+        if js is not None and not self._joints_fit(js):
+            js = None  # not this robot's joints: no part of it is used, by the estimator or the rest
         self._stage = "estimating the body"
         est = None
         if self._estimator_failed is None:
@@ -440,12 +442,8 @@ class Runtime:
                     health: BusHealth) -> None:
         if js is not None:
             pos = np.asarray(js.position, dtype=np.float64)
-            if pos.shape != self.base_rest.shape:  # not this robot's joints: its state is unknown
-                if self.sm.armed:
-                    self._fault(f"malformed joint state from the bus: {pos.size} positions, not "
-                                f"{self.base_rest.size}")
             # a finite sum is all finite (a NaN or inf anywhere makes it so); an overflowing one is checked
-            elif math.isfinite(sum(pos.tolist())) or np.all(np.isfinite(pos)):
+            if math.isfinite(sum(pos.tolist())) or np.all(np.isfinite(pos)):
                 self.measured = pos
                 self._last_js_t = t_ns
             elif self.sm.armed:
@@ -498,6 +496,20 @@ class Runtime:
                     self._upright = True
             if not fallen and self.tip_guard is not None and self.sm.state == State.WALKING:
                 self._guard_check(t_ns, est)
+
+    def _joints_fit(self, js: JointState) -> bool:
+        """Whether a joint state has this robot's joints in each of its quantities; armed, one that has
+        not is a robot fault (its state is unknown: disarm at once). Why all three: velocities of the
+        wrong size reached the runtime only as the estimator's exception, a software fault that ramped
+        the legs for 2 s on fixed poses; disarmed, that latched a fault nobody had armed into."""
+        shape = self.base_rest.shape
+        for what, values in (("positions", js.position), ("velocities", js.velocity), ("efforts", js.effort)):
+            if np.shape(values) != shape:
+                if self.sm.armed:
+                    self._fault(f"malformed joint state from the bus: {np.size(values)} {what}, not "
+                                f"{self.base_rest.size}")
+                return False
+        return True
 
     def _armed_fallen(self, est: Estimate) -> None:
         """Armed while the fall rule says the robot lies fallen, with no new fall: it fell while disarmed, or
