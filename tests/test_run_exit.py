@@ -6,6 +6,7 @@ subprocesses, the signal sent by the process to itself at the point under test (
 
 from __future__ import annotations
 
+import json
 import re
 import subprocess
 import sys
@@ -60,3 +61,13 @@ def test_a_sigterm_before_the_bus_opens_exits_130_with_nothing_armed(tmp_path):
     assert p.returncode == 130, (p.returncode, p.stderr[-2000:])
     assert p.stderr == "dyret: interrupted\n" and p.stdout == ""
     assert not f.exists()
+
+
+def test_a_sigterm_as_the_bus_opens_arms_nothing(tmp_path):
+    """A launcher's SIGTERM while the bus opened (on CAN, waiting for the firmware's heartbeat): the run
+    armed the robot anyway, then disarmed it where it stood ("still arming"). Now nothing is armed."""
+    p = _run("dyretkit.bus.loopback:LoopbackBus.open", "SIGTERM", "--json")
+    assert p.returncode == 130, (p.returncode, p.stderr[-2000:])
+    assert p.stderr.strip().splitlines()[-1] == "dyret: interrupted by SIGTERM at 0.00 s: never armed", p.stderr
+    report = json.loads(p.stdout)
+    assert report["final_state"] == "disarmed" and report["events"].get("state", 0) == 0, report["events"]

@@ -307,8 +307,8 @@ def run_command(args: argparse.Namespace) -> int:
             return status
         saved = f", learning saved to {args.adaptation}" if args.adaptation is not None else ""
         # the runtime's close ramps a walk to rest; an arming ramp cut short holds where the robot stands
-        how = "disarmed where it stood, still arming" if report["final_state"] == "arming" else \
-            "ramped to rest and disarmed"
+        how = {"arming": "disarmed where it stood, still arming", "disarmed": "never armed"}.get(
+            report["final_state"], "ramped to rest and disarmed")
         print(f"dyret: interrupted by {operator.signal} at {report['duration_s']:.2f} s: {how}{saved}",
               file=sys.stderr)
         return status or 130

@@ -984,13 +984,21 @@ def play(library: PrimitiveLibrary, bus: Bus, script: Script, config: RuntimeCon
     rt = Runtime(library, bus, config, recorder=recorder, on_notice=on_notice, adaptation=adaptation)
     if prepare is not None:
         prepare(rt)
-    with rt:
-        def before(t: float) -> None:
-            s = script.at(t)
-            rt.command(s.speed, s.turn_rate, s.label)
+    rt.open()
+    try:
+        # a stop asked for as the bus opened (a CAN bus waits for its firmware) arms nothing: the robot was
+        # armed, then disarmed where it stood, after the operator's Ctrl-C
+        if stop is None or not stop():
+            rt.arm()
 
-        rt.spin(script.end, before=before, progress=progress, end_on_latch=True, stop=stop)
+            def before(t: float) -> None:
+                s = script.at(t)
+                rt.command(s.speed, s.turn_rate, s.label)
+
+            rt.spin(script.end, before=before, progress=progress, end_on_latch=True, stop=stop)
         report = rt.report()
+    finally:
+        rt.close()
     # the tracking is the script's; the safety record includes the close's ramp to rest: a robot that fell
     # there ended "fault (fall)" with "falls 0" in the same report (decision 0028)
     closed = rt.report()
