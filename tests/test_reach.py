@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import math
 import os
 
 import numpy as np
@@ -204,3 +205,67 @@ def test_maps_from_separate_processes_merge_into_one_and_different_settings_are_
     assert reach_main([str(a), str(bad)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "map 2" in err
+
+
+# -- the second share: the hull of the scenario's matching condition (issue 27's per-condition table) -------
+def _with_table(lib, **scale) -> PrimitiveLibrary:
+    """`lib` with a made-up condition table (no simulation): condition name -> (speed x, turn rate x) of
+    every label, the first gait fallen in every run of each (no label: NaN)."""
+    from dyretkit.library.primitive import ConditionLabel
+
+    def label(k: int, p, s: tuple[float, float]) -> ConditionLabel:
+        v, w = (math.nan, math.nan) if k == 0 else (p.speed * s[0], p.turn_rate * s[1])
+        return ConditionLabel(speed=v, turn_rate=w, speed_std=0.0, turn_rate_std=0.0, fall_rate=float(k == 0), runs=1)
+
+    return dataclasses.replace(lib, primitives=[
+        dataclasses.replace(p, conditions={n: label(k, p, s) for n, s in scale.items()})
+        for k, p in enumerate(lib.primitives)])
+
+
+def test_the_condition_hull_is_the_matching_conditions_labels_and_none_without_a_match(lib):
+    from dyretkit.lab.reach import condition_reach
+
+    made = _with_table(lib, **{"low-friction": (0.5, 1.0), "nominal": (1.0, 1.0)})
+    fast = [0.15, 0.0]  # inside the labels' reach (0.247 m/s), beyond the slowed condition's (0.124)
+    slow = [0.05, 0.0]
+    assert inside_reach(made, np.array([fast, slow])).tolist() == [True, True]
+    name, ins = condition_reach(made, "low-friction", np.array([fast, slow]))
+    assert name == "low-friction" and ins is not None and ins.tolist() == [False, True]
+    labels = np.array([[p.speed, p.turn_rate] for p in made.primitives[1:]])  # the fallen gait spans nothing
+    _, on = condition_reach(made, "nominal", labels)
+    assert on is not None and on.all()
+    assert not condition_reach(made, "nominal", np.array([[made.primitives[0].speed + 1.0, 0.0]]))[1].any()
+    assert condition_reach(made, "weak-knee", np.array([fast])) == (None, None)  # no such condition
+    assert condition_reach(lib, "nominal", np.array([fast])) == (None, None)  # no table at all
+
+
+def test_the_map_reports_the_condition_hull_share_beside_the_headline(lib):
+    from dyretkit.lab.reach import format_text, merge
+
+    made = _with_table(lib, **{"low-friction": (0.5, 1.0)})
+    fast, slow = [0.15, 0.0], [0.05, 0.0]
+    doc = reach_benchmark(made, ["low-friction", "nominal"], ("open",), commands=np.array([fast, slow]),
+                          hold_s=2.0, warmup_s=0.0, qd=False)
+    assert doc["condition_reach"] == {"low-friction": {"condition": "low-friction", "inside": [False, True]},
+                                      "nominal": {"condition": None, "inside": None}}
+    r = doc["scenarios"]["low-friction"]["open"]
+    c = r["condition_hull"]
+    assert c["condition"] == "low-friction" and c["inside"] == 1
+    assert c["reached_inside"] == int(r["reached"][1])  # the slow command only
+    assert c["share_inside"] == c["reached_inside"] / 1
+    assert (r["inside"], r["reached_inside"]) == (2, sum(r["reached"]))  # the headline: the nominal labels' hull
+    assert doc["scenarios"]["nominal"]["open"]["condition_hull"] is None
+    text = format_text(doc)
+    assert "| condition hull |" in text
+    assert f"| {c['reached_inside']}/1 ({100 * c['share_inside']:.0f} %, low-friction) |" in text
+    assert "| nominal | open |" in text and text.count(" | - | ") >= 1
+    # merged from separate processes it stays; two maps that disagree on it are refused
+    one = {**doc, "scenarios": {"low-friction": doc["scenarios"]["low-friction"]}}
+    two = {**doc, "scenarios": {"nominal": doc["scenarios"]["nominal"]}}
+    assert merge([one, two])["condition_reach"] == doc["condition_reach"]
+    other = copy.deepcopy(two)
+    other["condition_reach"]["low-friction"]["inside"] = [True, True]
+    from dyretkit.errors import UserError
+
+    with pytest.raises(UserError, match="condition hull differs"):
+        merge([one, other])

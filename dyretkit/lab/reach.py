@@ -75,6 +75,13 @@ def inside_reach(library: PrimitiveLibrary, commands: np.ndarray) -> np.ndarray:
     (speed, turn rate), boundary included. Fewer than three labels not on one line have no area: then a
     command is inside when it is within TOLERANCE of a label."""
     labels = np.array([[p.speed, p.turn_rate] for p in library.primitives], dtype=np.float64).reshape(-1, 2)
+    return inside_hull(labels, commands)
+
+
+def inside_hull(labels: np.ndarray, commands: np.ndarray) -> np.ndarray:
+    """Per command, whether it lies inside the convex hull of `labels` ((speed, turn rate) rows), boundary
+    included; without an area (fewer than three labels, or all on one line), within TOLERANCE of a label."""
+    labels = np.asarray(labels, dtype=np.float64).reshape(-1, 2)
     cmds = np.asarray(commands, dtype=np.float64).reshape(-1, 2)
     if len(labels) >= 3:
         from scipy.spatial import ConvexHull, QhullError
@@ -89,6 +96,20 @@ def inside_reach(library: PrimitiveLibrary, commands: np.ndarray) -> np.ndarray:
             return np.all(cmds / scale @ eq[:, :2].T + eq[:, 2] <= 1e-9, axis=1)
     near = np.all(np.abs(cmds[:, None, :] - labels[None, :, :]) <= np.array(TOLERANCE) + 1e-12, axis=2)
     return near.any(axis=1) if len(labels) else np.zeros(len(cmds), dtype=bool)
+
+
+def condition_reach(library: PrimitiveLibrary, scenario: str, commands: np.ndarray) -> tuple[str | None, np.ndarray | None]:
+    """The condition of the library's table that matches `scenario` (the one of the same name: 4.0.0's table
+    has a `low-friction` condition for the `low-friction` scenario, and a `nominal` one) and, per command,
+    whether it lies inside the hull of that condition's labels: what the library's gaits reach on that
+    robot, as far as its table knows. (None, None) when the library has no table or no such condition. A
+    gait that fell in every run of the condition has no label there (NaN) and spans nothing."""
+    names = library.condition_names() or ()
+    if scenario not in names:
+        return None, None
+    labels = np.array([[p.conditions[scenario].speed, p.conditions[scenario].turn_rate]
+                       for p in library.primitives if p.conditions is not None], dtype=np.float64).reshape(-1, 2)
+    return scenario, inside_hull(labels[np.all(np.isfinite(labels), axis=1)], commands)
 
 
 def hull_outline(library: PrimitiveLibrary) -> np.ndarray | None:
@@ -178,6 +199,16 @@ def shares(result: dict, inside: Sequence[bool] | np.ndarray) -> dict:
             "reached_all": int(r.sum()), "share_all": float(r.mean()) if len(r) else None}
 
 
+def condition_shares(result: dict, condition: str | None, inside: Sequence[bool] | np.ndarray | None) -> dict:
+    """The second share beside the headline: of the commands inside the hull of the scenario's matching
+    condition's labels (`condition_reach`), how many were reached; None where no condition matches."""
+    if condition is None or inside is None:
+        return {"condition_hull": None}
+    s = shares(result, inside)
+    return {"condition_hull": {"condition": condition, "reached_inside": s["reached_inside"],
+                               "inside": s["inside"], "share_inside": s["share_inside"]}}
+
+
 def corrected_qd(library: PrimitiveLibrary, runs: int | None = None, seed: int = 0,
                  workers: int | None = None) -> dict:
     """Flageat & Cully's corrected repertoire of a library: every gait evaluated again by the library's own
@@ -238,18 +269,22 @@ def reach_benchmark(library: PrimitiveLibrary, scenarios: Sequence[str], modes: 
                  "hold_s": hold_s, "warmup_s": warmup_s, "seed": seed,
                  "tolerance": {"speed": TOLERANCE[0], "turn_rate": TOLERANCE[1]},
                  "reach": "inside the convex hull of the library's labels (speed, turn rate)",
-                 "commands": cmds.tolist(), "inside": inside.tolist(), "scenarios": {}}
+                 "commands": cmds.tolist(), "inside": inside.tolist(), "condition_reach": {}, "scenarios": {}}
     for name, sc in zip(scenarios, loaded, strict=True):
+        cond, cond_inside = condition_reach(library, sc.name, cmds)
+        out["condition_reach"][name] = {"condition": cond,
+                                        "inside": None if cond_inside is None else cond_inside.tolist()}
         per = {}
         for m in modes:
             r = walk_map(library, cmds, m, sc, hold_s, warmup_s, seed)
             r.update(shares(r, inside))
+            r.update(condition_shares(r, cond, cond_inside))
             per[m] = r
             if log is not None:
                 sh = r["share_inside"]
                 log(f"{name} {m}: {r['reached_inside']}/{r['inside']} inside reach reached "
-                    f"({'-' if sh is None else f'{100 * sh:.0f} %'}), falls {r['falls'] + r['warmup_falls']}, "
-                    f"{r['seconds']:.0f} s")
+                    f"({'-' if sh is None else f'{100 * sh:.0f} %'}; {_condition_cell(r)} inside the "
+                    f"condition's hull), falls {r['falls'] + r['warmup_falls']}, {r['seconds']:.0f} s")
         out["scenarios"][name] = per
     if qd:
         out["qd"] = corrected_qd(library, qd_runs, seed)
@@ -270,13 +305,16 @@ def format_text(doc: dict) -> str:
              f"{sum(doc['inside'])} of {len(doc['inside'])} commands inside the reach (label hull)",
              f"reached = within {doc['tolerance']['speed']:g} m/s and {doc['tolerance']['turn_rate']:g} rad/s, "
              "simulator truth, whole gait cycles after settling",
-             "| scenario | mode | inside reach reached | share | all commands | falls | walked | seconds |",
-             "|---|---|---|---|---|---|---|---|"]
+             "condition hull = the share inside the hull of the scenario's matching condition's labels (the "
+             "library's condition table), beside the headline",
+             "| scenario | mode | inside reach reached | share | condition hull | all commands | falls | walked | seconds |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, per in doc["scenarios"].items():
         for m, r in per.items():
             sh = "-" if r["share_inside"] is None else f"{100 * r['share_inside']:.0f} %"
-            lines.append(f"| {name} | {m} | {r['reached_inside']}/{r['inside']} | {sh} | {r['reached_all']}/"
-                         f"{len(r['reached'])} | {r['falls'] + r['warmup_falls']} | {r['walked']} | {r['seconds']:.0f} |")
+            lines.append(f"| {name} | {m} | {r['reached_inside']}/{r['inside']} | {sh} | {_condition_cell(r)} | "
+                         f"{r['reached_all']}/{len(r['reached'])} | {r['falls'] + r['warmup_falls']} | {r['walked']} | "
+                         f"{r['seconds']:.0f} |")
     q = doc.get("qd")
     if q:
         lines.append(f"corrected repertoire ({q['runs_per_gait']} fresh scenarios per gait, seed {q['scenario_seed']}): "
@@ -284,6 +322,16 @@ def format_text(doc: dict) -> str:
                      f"{q['qd_score']:.2f} -> {q['corrected_qd_score']:.2f}; {q['stayed_in_cell']}/{q['gaits']} "
                      f"gaits stayed in their cell, {q['fell']} fell")
     return "\n".join(lines)
+
+
+def _condition_cell(r: dict) -> str:
+    """One mode's condition-hull share as the table prints it: `38/41 (93 %, low-friction)`, or `-` when no
+    condition of the library's table matches the scenario (or the map predates the figure)."""
+    c = r.get("condition_hull")
+    if not c:
+        return "-"
+    sh = "-" if c["share_inside"] is None else f"{100 * c['share_inside']:.0f} %"
+    return f"{c['reached_inside']}/{c['inside']} ({sh}, {c['condition']})"
 
 
 def draw_map(doc: dict, png: str | Path, library: PrimitiveLibrary | None = None) -> Path:
@@ -354,6 +402,7 @@ def merge(docs: Sequence[dict]) -> dict:
     out: dict = {k: docs[0].get(k) for k in keys}
     out["reach"] = docs[0].get("reach")
     scenarios: dict[str, dict] = {}
+    conditions: dict[str, dict] = {}
     for i, d in enumerate(docs):
         if not isinstance(d, dict) or not isinstance(d.get("scenarios"), dict):
             raise UserError(f"merge: map {i + 1} is not a `dyret bench reach --json` document")
@@ -371,11 +420,16 @@ def merge(docs: Sequence[dict]) -> dict:
             if twice:
                 raise UserError(f"merge: {name} {twice[0]} is in two maps")
             have.update(per)
+        for name, c in (d.get("condition_reach") or {}).items():  # maps before the figure have none
+            if conditions.setdefault(name, c) != c:
+                raise UserError(f"merge: map {i + 1}: {name}'s condition hull differs from another map's")
         if d.get("qd") is not None:
             if out.get("qd") is not None:
                 raise UserError("merge: two maps carry a corrected repertoire")
             out["qd"] = d["qd"]
     order = {m: k for k, m in enumerate(MODES)}
+    if conditions:
+        out["condition_reach"] = conditions
     out["scenarios"] = {n: dict(sorted(per.items(), key=lambda kv: order.get(kv[0], len(order))))
                         for n, per in scenarios.items()}
     return out
