@@ -880,6 +880,43 @@ def test_under_adaptation_a_commands_first_switch_waits_for_the_cycle_start(lib)
     assert any(min(p, 1.0 - p) > 0.05 for _, p in firsts[False].values())
 
 
+def _switches(lib, **config) -> list[tuple[float, float, int]]:
+    """Every switch of 14 s on the loopback robot under adaptation (two commands): (time, the gait clock's
+    phase as the fade began, the walk pool's cycles then)."""
+    rt = Runtime(lib, LoopbackBus(), RuntimeConfig(adapt=True, level=False, **config))
+    out: list[tuple[float, float, int]] = []
+    last = [None]
+
+    def follow(t: float) -> None:
+        rt.command(*((0.05, 0.0) if t < 6.0 else (0.1, 0.3)))
+        if rt.gen is not None and last[0] is not None and rt.current_primitive != last[0]:
+            assert rt.adaptation is not None
+            step = rt.cfg.period_s / rt.gen.period()  # the switch ran in the tick before, ahead of its advance
+            out.append((t, (rt.gen.phase - step) % 1.0, int(rt.adaptation.gp.count.sum())))
+        last[0] = rt.current_primitive
+
+    with rt:
+        rt.spin(14.0, before=follow)
+    return out
+
+
+def test_once_adaptation_has_learned_enough_cycles_every_switch_waits_for_the_cycle_start(lib):
+    """`adapt_cycle_switch_after` (docs/decisions/0029): a switch a sample asks for begins at once while the
+    walk pool holds fewer cycles than that (where a robot's prior is found), and at the gait clock's next
+    cycle start from then on; None (the default) never, 0 always."""
+    def on_cycle(phase: float) -> bool:
+        return min(phase, 1.0 - phase) < 1e-6
+
+    base = _switches(lib)
+    assert len(base) >= 3 and not all(on_cycle(p) for _, p, _ in base)  # a sample's switch mid-cycle
+    assert all(on_cycle(p) for _, p, _ in _switches(lib, adapt_cycle_switch_after=0))
+    assert _switches(lib, adapt_cycle_switch_after=10 ** 6) == base  # never reached: the default's decisions
+    k = next(n for _, p, n in base if not on_cycle(p))  # the pool's cycles at the first switch mid-cycle
+    later = _switches(lib, adapt_cycle_switch_after=k)
+    assert [s for s in later if s[2] < k] == [s for s in base if s[2] < k]
+    assert all(on_cycle(p) for _, p, n in later if n >= k) and any(n >= k for _, _, n in later)
+
+
 def lib_period(lib) -> float:
     return library_period_s(lib.primitives)
 

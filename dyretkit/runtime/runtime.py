@@ -767,11 +767,17 @@ class Runtime:
         too did better on the map, but then the blocked-servo robot's prior was not found within 20 s)."""
         if not (self.adaptation is not None and self.cfg.adapt_cycle_switch and self.gen is not None):
             return False
-        if self._last_switch_ns >= self._command_since_ns:  # not the command's first switch
-            return False
+        if self._last_switch_ns >= self._command_since_ns and not self._every_switch_on_cycle():
+            return False  # not the command's first switch
         step = dt / self.gen.period() if dt > 0 else 0.0
         phase = self.gen.phase
         return not (phase < step or 1.0 - phase < 1e-9)
+
+    def _every_switch_on_cycle(self) -> bool:
+        """`adapt_cycle_switch_after`: whether adaptation has learned enough cycles (the walk pool's, a loaded
+        file's included) that a switch a sample asks for also waits for the cycle start."""
+        after = self.cfg.adapt_cycle_switch_after
+        return after is not None and self.adaptation is not None and int(self.adaptation.gp.count.sum()) >= after
 
     def _switch_to(self, sel, window_s: float) -> None:
         p = sel.primitive
