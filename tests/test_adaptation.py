@@ -903,12 +903,15 @@ def _switches(lib, **config) -> list[tuple[float, float, int]]:
 def test_once_adaptation_has_learned_enough_cycles_every_switch_waits_for_the_cycle_start(lib):
     """`adapt_cycle_switch_after` (docs/decisions/0029): a switch a sample asks for begins at once while the
     walk pool holds fewer cycles than that (where a robot's prior is found), and at the gait clock's next
-    cycle start from then on; None (the default) never, 0 always."""
+    cycle start from then on; None never, 0 always. The default (10) decides as None through a robot's
+    first ten cycles."""
     def on_cycle(phase: float) -> bool:
         return min(phase, 1.0 - phase) < 1e-6
 
-    base = _switches(lib)
+    base = _switches(lib, adapt_cycle_switch_after=None)
     assert len(base) >= 3 and not all(on_cycle(p) for _, p, _ in base)  # a sample's switch mid-cycle
+    assert RuntimeConfig().adapt_cycle_switch_after == 10 and max(n for _, _, n in base) < 10
+    assert _switches(lib) == base
     assert all(on_cycle(p) for _, p, _ in _switches(lib, adapt_cycle_switch_after=0))
     assert _switches(lib, adapt_cycle_switch_after=10 ** 6) == base  # never reached: the default's decisions
     k = next(n for _, p, n in base if not on_cycle(p))  # the pool's cycles at the first switch mid-cycle

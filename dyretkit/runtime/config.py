@@ -58,7 +58,7 @@ class RuntimeConfig:
     # ... and every switch does, also one a sample asks for, once the walk pool holds this many cycles (None:
     # only a command's first switch; 0: always). The first cycles a robot walks are where its prior is found
     # (within 20 s, decision 0021): there a sample's switch goes at once (docs/decisions/0023, 0029)
-    adapt_cycle_switch_after: int | None = setting(None, Maybe(Number(0, 1e9, integer=True)))
+    adapt_cycle_switch_after: int | None = setting(10, Maybe(Number(0, 1e9, integer=True)))
     # under adaptation the runtime also levels the robot while it stands (stance.py): a leg set at another
     # length tilts the robot and scrambles the labels; the heights it finds carry every gait (docs/decisions/
     # 0014-level-the-robot-before-walking.md)
