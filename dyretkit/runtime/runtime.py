@@ -763,8 +763,9 @@ class Runtime:
         """Under adaptation (`adapt_cycle_switch`), the first switch under a new command waits for the gait
         clock's next cycle start (at most one cycle), where every primitive's cycle begins: the fade then
         begins in step with the gait, as the closed loop's do when its commands come on the cycle. Measured
-        on the 4.0.0 reach map (decision 0023); a switch a sample asks for goes at once (making those wait
-        too did better on the map, but then the blocked-servo robot's prior was not found within 20 s)."""
+        on the 4.0.0 reach map (decision 0023). A switch a sample asks for goes at once until the walk pool holds
+        `adapt_cycle_switch_after` cycles, and waits too from then on: making those wait did better on the
+        map, and from the first cycle it lost the blocked-servo robot's prior within 20 s (decision 0029)."""
         if not (self.adaptation is not None and self.cfg.adapt_cycle_switch and self.gen is not None):
             return False
         if self._last_switch_ns >= self._command_since_ns and not self._every_switch_on_cycle():
