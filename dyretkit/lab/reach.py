@@ -7,7 +7,9 @@ harness `dyret bench adaptation` uses), and scores what the robot did on the sim
 is reached when the mean over whole gait cycles of its hold, once settled, is within 0.03 m/s and 0.1 rad/s
 of it, with no fall. Only the commands inside the library's reach count in the headline share: inside
 the convex hull of the labels (speed, turn rate) of its gaits, since a command beyond every label asks
-for a gait the library does not have (docs/reach.md).
+for a gait the library does not have (docs/reach.md). Beside it, for a library with a condition table, the
+share inside the hull of the labels of the condition that matches the scenario (its name): what the table
+says the library's gaits reach on that robot.
 
 The corrected repertoire is Flageat & Cully's ("Uncertain Quality-Diversity", 2023, arXiv 2302.00463):
 every gait is evaluated again with fresh scenario seeds by the library's own evaluation machinery, lands in
