@@ -111,6 +111,7 @@ def _no_duplicate_keys(node: yaml.MappingNode) -> None:
 
 _SCAN_DEPTH = 1000  # flow brackets beyond this are refused before libyaml's recursive composer sees them
 _BRACKETS = re.compile(r"[\[\]{}]")
+_JSON_SCAN_DEPTH = 200  # JSON brackets beyond this are refused unparsed (MAX_DEPTH refuses beyond 50 after it)
 
 
 def flow_depth_exceeded(text: str, limit: int = _SCAN_DEPTH) -> int | None:
@@ -240,6 +241,12 @@ def parse_json(raw: bytes, where: str, strict: bool = False) -> Any:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise UserError(f"{where}: not UTF-8 text") from None
+    # refused before json's recursive scanner runs: at its recursion limit any finaliser the garbage
+    # collector runs (a python-can bus's "not shut down" warning) fails in turn, far from here
+    deep = flow_depth_exceeded(text, _JSON_SCAN_DEPTH)
+    if deep is not None:
+        raise UserError(f"{where}: nested too deeply (over {_JSON_SCAN_DEPTH} brackets open at line "
+                        f"{text.count(chr(10), 0, deep) + 1})")
     try:
         if strict:
             doc = json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_no_duplicates)

@@ -636,3 +636,24 @@ def test_a_fifo_given_as_a_file_is_refused_not_read_forever(tmp_path):
         userdata.read_bytes(fifo, "script")
     with pytest.raises(UserError, match="no.yaml: script not found"):
         userdata.read_bytes(tmp_path / "no.yaml", "script")
+
+
+def test_deep_json_is_refused_before_the_recursive_parser_sees_it(monkeypatch):
+    """At json's recursion limit any finaliser the collector runs fails in turn (the suite saw a python-can
+    bus's shutdown warning raise RecursionError in pytest's hook): a document nested beyond the scan is
+    refused without being parsed at all; a shallow one still parses."""
+    import dyretkit.userdata as ud
+
+    real = ud.json.loads
+    calls: list[int] = []
+
+    def counting(text, *a, **k):
+        calls.append(len(text))
+        return real(text, *a, **k)
+
+    monkeypatch.setattr(ud.json, "loads", counting)
+    with pytest.raises(UserError, match="nested too deeply"):
+        ud.parse_json(b"[" * 100_000 + b"]" * 100_000, "deep.json")
+    assert calls == []
+    assert ud.parse_json(b'{"a": [[1]], "b": "[[[[["}', "ok.json") == {"a": [[1]], "b": "[[[[["}
+    assert calls
