@@ -4,7 +4,6 @@ and the runtime on it: on the real loopback physics, the IMU through the buses' 
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 import pytest
@@ -361,53 +360,7 @@ def test_the_gyro_bias_is_learned_on_a_robot_standing_on_a_diagonal(shipped):
     assert abs(rt.estimator.bias[2] - 0.01) < 0.005, rt.estimator.bias
 
 
-# -- the legs' closed-form kinematics --------------------------------------------------------------------
-
-@pytest.mark.parametrize("femur_mm, tibia_mm", [(0.0, 0.0), (20.0, 15.0)])
-def test_the_closed_form_legs_are_mujocos_kinematics(femur_mm, tibia_mm):
-    """At random joint angles and body orientations, the closed-form feet, knees and foot Jacobians (body
-    and world frame) equal MuJoCo's mj_kinematics positions and mj_jacGeom Jacobians within 1e-9."""
-    import mujoco
-
-    from dyretkit.estimate.kinematics import LegKinematics, foot_load
-
-    kin = LegKinematics(femur_mm, tibia_mm)
-    m = kin.model
-    d = mujoco.MjData(m)
-    rng = np.random.default_rng(11)
-    for _ in range(40):
-        q = rng.uniform(-1.5, 1.5, 12)
-        quat = rng.normal(size=4)
-        quat /= np.linalg.norm(quat)
-        d.qpos[:] = m.qpos0
-        d.qpos[:3] = 0.0
-        d.qpos[3:7] = quat
-        d.qpos[7:] = q
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        R = d.xmat[1].reshape(3, 3)
-        feet, knees, jac_body = kin.legs(q)
-        jac_world = kin.jacobians(q, quat)
-        feet_z = kin.feet_z(q.tolist())
-        poses = kin.leg_poses(q.tolist())
-        effort = rng.normal(size=12)
-        for i, leg in enumerate(kin.meta.legs):
-            # a pose carries its abduction's cosine and sine (the estimator's rolling foot reads them)
-            assert poses[i][3:] == (math.cos(float(q[3 * i])), math.sin(float(q[3 * i])))
-            g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot")
-            s = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{leg}_knee")
-            jp = np.zeros((3, m.nv))
-            mujoco.mj_jacGeom(m, d, jp, None, g)
-            J = jp[:, m.jnt_dofadr[1 + 3 * i]: m.jnt_dofadr[1 + 3 * i] + 3]
-            np.testing.assert_allclose(R @ feet[i], d.geom_xpos[g], rtol=0, atol=1e-9)
-            np.testing.assert_allclose(R @ knees[i], d.site_xpos[s], rtol=0, atol=1e-9)
-            np.testing.assert_allclose(jac_world[i], J, rtol=0, atol=1e-9)
-            np.testing.assert_allclose(R @ jac_body[i], J, rtol=0, atol=1e-9)
-            assert abs(feet_z[i] - feet[i, 2]) < 1e-12
-            # the load by Cramer's rule is numpy's solve of J^T F = -tau
-            want = -np.linalg.solve(jac_body[i].T, effort[3 * i: 3 * i + 3])[2]
-            got = foot_load(tuple(jac_body[i].ravel()), *effort[3 * i: 3 * i + 3])
-            assert got is not None and abs(got - want) <= 1e-9 * max(1.0, abs(want))
+# -- the legs' closed-form kinematics: tests/test_leg_kinematics.py ----------------------------------
 
 
 def test_a_stance_foot_within_the_servo_velocity_noise_keeps_its_trust_and_a_sliding_one_loses_it():

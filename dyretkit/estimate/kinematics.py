@@ -16,6 +16,7 @@ orientation, as levelling's loads do)."""
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -28,12 +29,14 @@ LegPose = tuple[Vec, Vec, tuple[float, ...], float, float]
 class LegKinematics:
     """Closed-form foot and knee positions and foot Jacobians of the model's legs."""
 
-    def __init__(self, femur_mm: float = 0.0, tibia_mm: float = 0.0):
+    def __init__(self, femur_mm: float = 0.0, tibia_mm: float = 0.0, *, model: Any = None):
+        """The legs of the shipped model with these extensions, or of `model` (a MuJoCo model of the robot
+        with other link offsets, such as ones measured on the robot: the extensions are then its own)."""
         from dyretkit.robot.build import build_model
         from dyretkit.robot.metadata import load_meta
 
         self.meta = load_meta()
-        self.model = build_model(femur_mm, tibia_mm)
+        self.model = build_model(femur_mm, tibia_mm) if model is None else model
         self._chains = [_chain(self.model, leg, i) for i, leg in enumerate(self.meta.legs)]
         self._flat = [_flat(c) for c in self._chains]
         # what `feet_z` reads of each leg: the hip's z, the femur origin's, the femur's and tibia's x and z
