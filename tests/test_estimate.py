@@ -4,6 +4,7 @@ and the runtime on it: on the real loopback physics, the IMU through the buses' 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -326,7 +327,8 @@ def test_no_imu_at_all_runs_open_loop_and_says_so(shipped):
 
 def test_motion_capture_pins_the_odom_drift(shipped):
     """With mocap (here the simulator's pose, as a lab's capture system would give it) a gyro bias the
-    standing phase could not learn (it starts after standing) does not turn into drift."""
+    standing phase could not learn (it starts after standing) does not turn into drift, and the position is
+    the capture's (within 1 cm, its covariance small and the filter finite after every mocap update)."""
     def run(with_mocap):
         def edit(n, fb):
             imu = fb.imu
@@ -337,7 +339,15 @@ def test_motion_capture_pins_the_odom_drift(shipped):
             return dataclasses.replace(fb, imu=imu, mocap=mocap)
         bus = tapped(LoopbackBus(), edit)
         rt, _ = _walk(shipped, bus, 10.0)
-        truth = quat_to_rpy(bus.robot.body_state().quaternion)[2]
+        s = bus.robot.body_state()
+        truth = quat_to_rpy(s.quaternion)[2]
+        if with_mocap:  # the capture's position in odom (its fixed alignment) is where the estimate is
+            dyaw, t = rt.estimator._mocap_align
+            c, n = math.cos(dyaw), math.sin(dyaw)
+            p = s.position
+            want = np.array([c * p[0] - n * p[1], n * p[0] + c * p[1], p[2]]) + t
+            assert np.linalg.norm(rt.estimate.position - want) < 0.01, (rt.estimate.position, want)
+            assert np.all(np.isfinite(rt.estimate.velocity)) and np.all(np.diag(rt.estimate.position_cov) < 1e-4)
         return abs(float(np.angle(np.exp(1j * (rt.estimate.yaw - truth))))), rt.estimator.mocap_used
 
     drift, used = run(False)
@@ -408,7 +418,6 @@ def test_the_written_out_vote_is_the_pairwise_vote():
     """The trust vote written out (`estimator.vote`) is the pairwise loop it replaced, bit for bit: the
     agreement matrix, the weighted scores, the first best reference, on random feet with ties, NaN and
     infinite velocities included."""
-    import math
 
     from dyretkit.estimate.estimator import PREDICTION_WEIGHT, SLIP_M_S, vote
 
