@@ -1,0 +1,118 @@
+"""The estimator's less-walked paths, on a real MuJoCo robot standing at rest (dyretkit.estimate.estimator):
+a tick without joints (predict on the IMU alone), a tick without the IMU, and motion capture's refusals."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from dyretkit.estimate import Estimator
+from dyretkit.estimate.contact import FLOOR
+from dyretkit.estimate.estimator import TILT_WALK, YAW_WALK
+from dyretkit.robot.physics import SimRobot
+from dyretkit.robot.state import PoseSample
+
+DT = 0.01
+
+
+@pytest.fixture
+def standing():
+    """(robot, estimator, t_ns) after 0.5 s of a robot standing at rest with every sensor."""
+    robot = SimRobot()
+    robot.set_targets(robot.joint_state().position)
+    est = Estimator()
+    t = 0
+    for _ in range(50):
+        robot.step(DT)
+        t += 10_000_000
+        est.update(t, DT, robot.joint_state(), robot.imu_sample())
+    return robot, est, t
+
+
+def test_ticks_without_joints_predict_on_the_imu_alone_and_hold_the_legs(standing):
+    """No joint state (a bus that lost the servos): each tick still gives an estimate, its contacts the
+    floor's, its knees the last the legs gave, its attitude the IMU's; the base, standing, stays where it
+    was (the IMU's acceleration is gravity's) while its covariance grows; and with neither joints nor IMU
+    the attitude's variances grow by their random walks and the base does not accelerate."""
+    robot, est, t = standing
+    before = est.last
+    assert before is not None
+    p0, cov0, knees0 = before.position.copy(), float(before.position_cov[0, 0]), before.knee_heights.copy()
+    for _ in range(30):
+        robot.step(DT)
+        t += 10_000_000
+        e = est.update(t, DT, None, robot.imu_sample())
+        assert e is not None and e.t_ns == t and e.imu_ok
+        assert e.contacts.tolist() == [FLOOR] * 4
+        np.testing.assert_allclose(e.knee_heights - e.height, knees0 - before.height, atol=1e-12)
+    assert float(e.position_cov[0, 0]) > 2 * cov0
+    assert np.linalg.norm(e.position - p0) < 0.005 and np.linalg.norm(e.velocity) < 0.02
+    att, v0 = e.attitude_var.copy(), e.velocity.copy()
+    for n in range(1, 21):
+        t += 10_000_000
+        e = est.update(t, DT, None, None)
+        np.testing.assert_allclose(e.attitude_var, att + n * DT * np.array([TILT_WALK, TILT_WALK, YAW_WALK]),
+                                   rtol=1e-12)
+    # no acceleration input: the velocity the filter holds is the one it had (legs say nothing either)
+    np.testing.assert_allclose(e.velocity, v0, atol=1e-12)
+
+
+def test_ticks_without_the_imu_hold_the_attitude_and_grow_its_variances(standing):
+    """Joints but no IMU sample: roll, pitch and yaw are held, their variances grow by exactly their random
+    walks, and the filter predicts with no acceleration (the legs alone hold the standing base still)."""
+    robot, est, t = standing
+    e0 = est.last
+    att = e0.attitude_var.copy()
+    for n in range(1, 31):
+        robot.step(DT)
+        t += 10_000_000
+        e = est.update(t, DT, robot.joint_state(), None)
+        assert (e.roll, e.pitch, e.yaw) == (e0.roll, e0.pitch, e0.yaw)
+        np.testing.assert_allclose(e.attitude_var, att + n * DT * np.array([TILT_WALK, TILT_WALK, YAW_WALK]),
+                                   rtol=1e-12)
+    assert np.linalg.norm(e.velocity) < 0.01 and np.linalg.norm(e.position - e0.position) < 0.002
+
+
+def _mocap(robot, t_ns, **change):
+    s = robot.body_state()
+    return dataclasses.replace(PoseSample(t_ns, s.position.copy(), s.quaternion.copy()), **change)
+
+
+def test_motion_capture_refuses_a_sample_that_is_old_misshapen_not_finite_or_not_a_rotation(standing):
+    """Each bad capture sample is refused and counted once (a repeated stamp is the same sample, not a new
+    refusal) and changes nothing; a good one after them is used."""
+    robot, est, t = standing
+    robot.step(DT)
+    t += 10_000_000
+    est.update(t, DT, robot.joint_state(), robot.imu_sample(), _mocap(robot, t))
+    assert (est.mocap_used, est.mocap_refused) == (1, 0)
+    first = t
+    bad = [
+        _mocap(robot, first - 1),  # older than the last used
+        _mocap(robot, first + 1, position=np.zeros(2)),
+        _mocap(robot, first + 2, orientation=np.array([1.0, 0.0, 0.0])),
+        _mocap(robot, first + 3, position=np.array([0.0, np.nan, 0.0])),
+        _mocap(robot, first + 4, orientation=np.array([np.inf, 0.0, 0.0, 0.0])),
+        _mocap(robot, first + 5, orientation=np.array([1.02, 0.0, 0.0, 0.0])),  # 2 % off unit norm
+        _mocap(robot, first + 6, orientation=np.array([0.98, 0.0, 0.0, 0.0])),
+    ]
+    for k, m in enumerate(bad, start=1):
+        robot.step(DT)
+        t += 10_000_000
+        yaw = est.yaw
+        e = est.update(t, DT, robot.joint_state(), robot.imu_sample(), m)
+        assert (est.mocap_used, est.mocap_refused, est.mocap_stamp) == (1, k, first), m
+        assert e.yaw == pytest.approx(yaw, abs=1e-3)
+    # the stamp already used, sent again (a capture system repeating its last frame): neither used nor refused
+    robot.step(DT)
+    t += 10_000_000
+    est.update(t, DT, robot.joint_state(), robot.imu_sample(), _mocap(robot, first))
+    assert (est.mocap_used, est.mocap_refused) == (1, len(bad))
+    # within the unit tolerance, and newer: used
+    robot.step(DT)
+    t += 10_000_000
+    est.update(t, DT, robot.joint_state(), robot.imu_sample(),
+               _mocap(robot, t, orientation=robot.body_state().quaternion * 1.009))
+    assert (est.mocap_used, est.mocap_refused, est.mocap_stamp) == (2, len(bad), t)
