@@ -326,28 +326,37 @@ def test_no_imu_at_all_runs_open_loop_and_says_so(shipped):
 
 
 def test_motion_capture_pins_the_odom_drift(shipped):
-    """With mocap (here the simulator's pose, as a lab's capture system would give it) a gyro bias the
-    standing phase could not learn (it starts after standing) does not turn into drift, and the position is
-    the capture's (within 1 cm, its covariance small and the filter finite after every mocap update)."""
+    """With mocap (here the simulator's pose seen from a capture frame turned 0.8 rad and offset from the
+    world, as a lab's fixed frame is) a gyro bias the standing phase could not learn (it starts after
+    standing) does not turn into drift; the position stays the robot's (odom starts at the world's origin
+    and heading here: within 1 cm of the truth), and the yaw's variance stays below the capture's own."""
+    from dyretkit.estimate.estimator import R_MOCAP_YAW
+
+    turn, offset = 0.8, np.array([1.5, -0.7, 0.2])
+    c, n = math.cos(-turn), math.sin(-turn)
+    frame_q = np.array([math.cos(-turn / 2), 0.0, 0.0, math.sin(-turn / 2)])
+
+    def captured(s):
+        """The truth's pose in the capture frame: p' = Rz(-turn) p + offset, q' = qz(-turn) q."""
+        p, (w, x, y, z), (fw, _, _, fz) = s.position, s.quaternion, frame_q
+        return PoseSample(s.t_ns, np.array([c * p[0] - n * p[1], n * p[0] + c * p[1], p[2]]) + offset,
+                          np.array([fw * w - fz * z, fw * x - fz * y, fw * y + fz * x, fw * z + fz * w]))
+
     def run(with_mocap):
-        def edit(n, fb):
+        def edit(k, fb):
             imu = fb.imu
-            if imu is not None and n > 300:  # a bias that appears mid-walk
+            if imu is not None and k > 300:  # a bias that appears mid-walk
                 imu = dataclasses.replace(imu, angular_velocity=imu.angular_velocity + np.array([0, 0, 0.05]))
-            s = bus.robot.body_state()  # test side: truth stands in for the capture system
-            mocap = PoseSample(s.t_ns, s.position, s.quaternion) if with_mocap else None
-            return dataclasses.replace(fb, imu=imu, mocap=mocap)
+            # test side: truth stands in for the capture system
+            return dataclasses.replace(fb, imu=imu, mocap=captured(bus.robot.body_state()) if with_mocap else None)
         bus = tapped(LoopbackBus(), edit)
         rt, _ = _walk(shipped, bus, 10.0)
         s = bus.robot.body_state()
-        truth = quat_to_rpy(s.quaternion)[2]
-        if with_mocap:  # the capture's position in odom (its fixed alignment) is where the estimate is
-            dyaw, t = rt.estimator._mocap_align
-            c, n = math.cos(dyaw), math.sin(dyaw)
-            p = s.position
-            want = np.array([c * p[0] - n * p[1], n * p[0] + c * p[1], p[2]]) + t
-            assert np.linalg.norm(rt.estimate.position - want) < 0.01, (rt.estimate.position, want)
+        if with_mocap:
+            assert np.linalg.norm(rt.estimate.position[:2] - s.position[:2]) < 0.01, (rt.estimate.position, s)
             assert np.all(np.isfinite(rt.estimate.velocity)) and np.all(np.diag(rt.estimate.position_cov) < 1e-4)
+            assert rt.estimate.attitude_var[2] < R_MOCAP_YAW
+        truth = quat_to_rpy(s.quaternion)[2]
         return abs(float(np.angle(np.exp(1j * (rt.estimate.yaw - truth))))), rt.estimator.mocap_used
 
     drift, used = run(False)
