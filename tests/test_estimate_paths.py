@@ -50,6 +50,7 @@ def test_ticks_without_joints_predict_on_the_imu_alone_and_hold_the_legs(standin
         trace, grown = float(np.trace(e.velocity_cov)), float(np.trace(e.velocity_cov)) - trace
         assert grown == pytest.approx(3 * Q_ACCEL * DT, rel=1e-9)
         assert e.contacts.tolist() == [FLOOR] * 4
+        assert e.attitude_var[0] == TILT_STD_RAD ** 2  # the attitude is the IMU's, as on any tick
         np.testing.assert_allclose(e.knee_heights - e.height, knees0 - before.height, atol=1e-12)
     assert float(e.position_cov[0, 0]) > 2 * cov0
     assert np.linalg.norm(e.position - p0) < 0.005 and np.linalg.norm(e.velocity) < 0.02
@@ -168,7 +169,8 @@ def _pitched(t_ns: int, pitch: float, yaw: float, rate: float) -> ImuSample:
 @pytest.mark.parametrize("pitch", [0.5, -0.9])
 def test_a_pitched_body_turning_about_the_vertical_has_that_yaw_rate(pitch):
     """The gyro of a body pitched by p turning at r about the world's vertical reads r (-sin p, 0, cos p):
-    the estimate's yaw rate is r, not its body-z component, and its yaw advances r dt a tick."""
+    the estimate's yaw rate is r, not its body-z component, and its yaw advances r dt a tick; its
+    accelerometer reads gravity along the same axis, which in odom is no acceleration at all."""
     robot = SimRobot()
     joints = robot.joint_state()
     est = Estimator()
@@ -180,6 +182,8 @@ def test_a_pitched_body_turning_about_the_vertical_has_that_yaw_rate(pitch):
         e = est.update(t, DT, joints, _pitched(t, pitch, rate * (k - 1) * DT, rate))
         assert e.yaw_rate == pytest.approx(rate, rel=1e-9)
         assert e.yaw - yaw0 == pytest.approx(rate * DT, rel=1e-9)
+        # the specific force is gravity's alone: in odom, gravity removed, no acceleration on any axis
+        np.testing.assert_allclose(est.accel, [0.0, 0.0, 0.0], atol=1e-12)
 
 
 def test_at_ninety_degrees_of_pitch_the_yaw_rate_is_bounded():
@@ -192,3 +196,23 @@ def test_at_ninety_degrees_of_pitch_the_yaw_rate_is_bounded():
                   s.linear_acceleration)
     e = Estimator().update(s.t_ns, DT, robot.joint_state(), s)
     assert e.pitch == np.pi / 2 and abs(e.yaw_rate) == 0.002 / 1e-3
+
+
+@pytest.mark.parametrize("field", ["position", "velocity", "effort"])
+def test_a_joint_state_with_a_nan_is_a_tick_without_joints(standing, field):
+    """A joint reading with one NaN (or inf) is not used: the tick is one without joints (the floor's
+    contacts, the legs' last knees), the attitude still the IMU's; the next good reading is used again."""
+    robot, est, t = standing
+    for bad in (np.nan, np.inf):
+        robot.step(DT)
+        t += 10_000_000
+        js = robot.joint_state()
+        values = getattr(js, field).copy()
+        values[4] = bad
+        e = est.update(t, DT, dataclasses.replace(js, **{field: values}), robot.imu_sample())
+        assert e is not None and e.t_ns == t and e.contacts.tolist() == [FLOOR] * 4
+        assert e.attitude_var[0] == TILT_STD_RAD ** 2 and np.all(np.isfinite(e.velocity))
+    robot.step(DT)
+    t += 10_000_000
+    e = est.update(t, DT, robot.joint_state(), robot.imu_sample())
+    assert min(e.contacts) > FLOOR
