@@ -3,6 +3,7 @@ a tick without joints (predict on the IMU alone), a tick without the IMU, and mo
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import numpy as np
@@ -216,3 +217,90 @@ def test_a_joint_state_with_a_nan_is_a_tick_without_joints(standing, field):
     t += 10_000_000
     e = est.update(t, DT, robot.joint_state(), robot.imu_sample())
     assert min(e.contacts) > FLOOR
+
+
+STILL_CASES = {
+    "still": {},
+    "a joint turning forwards": {"qd": (4, 0.06)},
+    "a joint turning backwards": {"qd": (7, -0.06)},
+    "a joint at exactly the limit": {"qd": (2, 0.05)},
+    "a joint at exactly minus the limit": {"qd": (10, -0.05)},
+    "accelerating": {"f": (2.5, 1.5, 9.81)},
+    "accelerating along y": {"f": (0.0, 3.0, 9.81)},
+    "turning about x": {"w": (0.15, 0.0, 0.0)},
+    "turning about y": {"w": (0.0, 0.15, 0.0)},
+    "turning about z": {"w": (0.0, 0.0, 0.15)},
+}
+
+
+@pytest.mark.parametrize("case", sorted(STILL_CASES))
+def test_the_bias_is_learned_only_standing_still(case):
+    """The gyro's bias is learned only while every joint is slower than STILL_JOINT_RAD_S, the specific
+    force is 1 g within STILL_ACCEL and the gyro (less the bias known) reads under 0.1 rad/s: break any one
+    and the bias stays unknown (zero) while its variance grows by its random walk each tick."""
+    from dyretkit.estimate.estimator import _BIAS_STEP, BIAS_VAR0
+
+    change = STILL_CASES[case]
+    robot = SimRobot()
+    robot.set_targets(robot.joint_state().position)
+    robot.step(0.5)  # settled: the feet carry the body (their loads say contact)
+    js = robot.joint_state()
+    qd = np.zeros(12)
+    if "qd" in change:
+        qd[change["qd"][0]] = change["qd"][1]
+    js = dataclasses.replace(js, velocity=qd)
+    laid = np.array([0.01, -0.02, 0.015]) + np.array(change.get("w", (0.0, 0.0, 0.0)))
+    f = np.array(change.get("f", (0.0, 0.0, 9.81)))
+    est = Estimator()
+    for k in range(1, 31):
+        est.update(k * 10_000_000, DT, js, ImuSample(k * 10_000_000, np.array([1.0, 0.0, 0.0, 0.0]), laid, f))
+    if case == "still":
+        np.testing.assert_allclose(est.bias, laid, rtol=0.2)
+    else:
+        assert est.bias.tolist() == [0.0, 0.0, 0.0]
+        assert est.bias_var == pytest.approx(BIAS_VAR0 + 30 * _BIAS_STEP, rel=1e-12, abs=0)
+
+
+def test_before_the_first_estimate_a_live_imu_without_a_usable_sample_is_waited_for():
+    """The first estimate needs the IMU's attitude when the IMU is alive: a tick whose joints come without
+    a usable IMU sample (a repeated one), the IMU seen good just before, gives no estimate; the next good
+    sample starts it, at that sample's attitude."""
+    robot = SimRobot()
+    joints = robot.joint_state()
+    est = Estimator()
+    first = _pitched(10_000_000, 0.2, 0.0, 0.0)
+    assert est.update(10_000_000, DT, None, first) is None  # no legs yet: nothing to estimate
+    assert est.update(20_000_000, DT, joints, first) is None  # the same sample again: wait for a new one
+    e = est.update(30_000_000, DT, joints, _pitched(30_000_000, 0.2, 0.0, 0.0))
+    assert e is not None and e.pitch == pytest.approx(0.2, abs=1e-12)
+
+
+def test_the_knees_and_the_contacts_are_this_ticks(standing):
+    """The knee heights are this tick's legs (the estimated height plus each knee's height below the base
+    for this tick's joints), not the last tick's; and the contacts read the setpoint sent: a leg the
+    setpoint lifts is less likely down than the same loads with no setpoint say."""
+    from dyretkit.estimate.estimator import rotation
+
+    robot, est, t = standing
+    rest = robot.joint_state().position.copy()
+    for k in range(3):
+        robot.set_targets(rest + 0.05 * (k + 1) * np.tile([0.0, 1.0, -1.0], 4))
+        robot.step(DT)
+        t += 10_000_000
+        js = robot.joint_state()
+        e = est.update(t, DT, js, robot.imu_sample(), None, rest)
+        _, knees, _ = est.kin.legs(js.position)
+        want = e.height + (knees @ rotation(e.roll, e.pitch, e.yaw).T)[:, 2]
+        np.testing.assert_allclose(e.knee_heights, want, atol=1e-12)
+    # the same tick, the same readings, to two copies of the estimator: one sent the rest pose, one a pose
+    # that draws the front-left foot up
+    robot.set_targets(rest)
+    robot.step(0.3)
+    t += 300_000_000
+    js, imu = robot.joint_state(), robot.imu_sample()
+    lifted = rest.copy()
+    lifted[1], lifted[2] = rest[1] + 0.6, rest[2] - 1.2
+    other = copy.deepcopy(est)
+    down, up = other.update(t, DT, js, imu, None, rest), est.update(t, DT, js, imu, None, lifted)
+    assert down.contacts[0] > 0.5 and up.contacts[0] < down.contacts[0] - 0.3
+    np.testing.assert_allclose(up.contacts[1:], down.contacts[1:], atol=0.05)
