@@ -237,7 +237,8 @@ STILL_CASES = {
 def test_the_bias_is_learned_only_standing_still(case):
     """The gyro's bias is learned only while every joint is slower than STILL_JOINT_RAD_S, the specific
     force is 1 g within STILL_ACCEL and the gyro (less the bias known) reads under 0.1 rad/s: break any one
-    and the bias stays unknown (zero) while its variance grows by its random walk each tick."""
+    and the bias stays unknown (zero) while its variance grows by its random walk each tick. Still, it is
+    learned from the tenth tick."""
     from dyretkit.estimate.estimator import _BIAS_STEP, BIAS_VAR0
 
     change = STILL_CASES[case]
@@ -254,6 +255,8 @@ def test_the_bias_is_learned_only_standing_still(case):
     est = Estimator()
     for k in range(1, 31):
         est.update(k * 10_000_000, DT, js, ImuSample(k * 10_000_000, np.array([1.0, 0.0, 0.0, 0.0]), laid, f))
+        if case == "still" and k in (9, 10):  # learned from the tenth still tick (a tenth of a second) on
+            assert (est.bias.tolist() == [0.0, 0.0, 0.0]) == (k == 9)
     if case == "still":
         np.testing.assert_allclose(est.bias, laid, rtol=0.2)
     else:
