@@ -303,7 +303,23 @@ def test_the_knees_and_the_contacts_are_this_ticks(standing):
     js, imu = robot.joint_state(), robot.imu_sample()
     lifted = rest.copy()
     lifted[1], lifted[2] = rest[1] + 0.6, rest[2] - 1.2
-    other = copy.deepcopy(est)
+    other, listed = copy.deepcopy(est), copy.deepcopy(est)
     down, up = other.update(t, DT, js, imu, None, rest), est.update(t, DT, js, imu, None, lifted)
     assert down.contacts[0] > 0.5 and up.contacts[0] < down.contacts[0] - 0.3
     np.testing.assert_allclose(up.contacts[1:], down.contacts[1:], atol=0.05)
+    # a setpoint as a list of floats is the same setpoint
+    assert listed.update(t, DT, js, imu, None, lifted.tolist()).contacts.tolist() == up.contacts.tolist()
+
+
+def test_the_first_estimate_of_a_robot_standing_is_its_height_at_rest():
+    """The very first tick (no filtering yet) puts the base at the height the feet say (their centres a
+    foot radius above the floor), at rest: the truth's height within 5 mm, no velocity, no position."""
+    robot = SimRobot()
+    robot.set_targets(robot.joint_state().position)
+    robot.step(0.5)
+    e = Estimator().update(10_000_000, DT, robot.joint_state(), robot.imu_sample())
+    truth = robot.body_state()
+    assert e.height == pytest.approx(float(truth.position[2]), abs=0.005)
+    assert np.linalg.norm(e.velocity) < 0.02 and np.linalg.norm(e.position[:2]) < 0.002
+    # odom's z is the floor's height under the feet: the base starts at the truth's (0.7 mm off here)
+    assert e.position[2] == pytest.approx(float(truth.position[2]), abs=0.0015)
