@@ -325,7 +325,8 @@ def test_the_first_estimate_of_a_robot_standing_is_its_height_at_rest():
     assert e.position[2] == pytest.approx(float(truth.position[2]), abs=0.0015)
 
 
-def test_a_foot_whose_velocity_no_one_agrees_with_keeps_the_least_trust_not_none(standing):
+@pytest.mark.parametrize("leg", range(4))
+def test_a_foot_whose_velocity_no_one_agrees_with_keeps_the_least_trust_not_none(standing, leg):
     """A leg whose joints read 20 rad/s (its foot would move the base at metres a second) gets no vote at
     all (its agreement underflows to 0): its weight is floored at 1 / SUSPECT, the estimate stays finite
     and the three standing feet hold the base still."""
@@ -334,7 +335,8 @@ def test_a_foot_whose_velocity_no_one_agrees_with_keeps_the_least_trust_not_none
     t += 10_000_000
     js = robot.joint_state()
     qd = js.velocity.copy()
-    qd[1], qd[2] = 20.0, -20.0
+    qd[3 * leg + 1], qd[3 * leg + 2] = 20.0, -20.0
     e = est.update(t, DT, dataclasses.replace(js, velocity=qd), robot.imu_sample())
-    assert est.trust[0] == 0.0 and min(est.trust[1:]) > 0.5
+    others = [v for i, v in enumerate(est.trust) if i != leg]
+    assert est.trust[leg] == 0.0 and min(others) > 0.5
     assert np.all(np.isfinite(e.velocity)) and np.linalg.norm(e.velocity) < 0.05
