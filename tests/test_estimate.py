@@ -332,19 +332,37 @@ def test_no_imu_at_all_runs_open_loop_and_says_so(shipped):
 
 
 def test_motion_capture_pins_the_odom_drift(shipped):
-    """With mocap (here the simulator's pose, as a lab's capture system would give it) a gyro bias the
-    standing phase could not learn (it starts after standing) does not turn into drift."""
+    """With mocap (here the simulator's pose seen from a capture frame turned 0.8 rad and offset from the
+    world, as a lab's fixed frame is) a gyro bias the standing phase could not learn (it starts after
+    standing) does not turn into drift; the position stays the robot's (odom starts at the world's origin
+    and heading here: within 1 cm of the truth), and the yaw's variance stays below the capture's own."""
+    from dyretkit.estimate.estimator import R_MOCAP_YAW
+
+    turn, offset = 0.8, np.array([1.5, -0.7, 0.2])
+    c, n = math.cos(-turn), math.sin(-turn)
+    frame_q = np.array([math.cos(-turn / 2), 0.0, 0.0, math.sin(-turn / 2)])
+
+    def captured(s):
+        """The truth's pose in the capture frame: p' = Rz(-turn) p + offset, q' = qz(-turn) q."""
+        p, (w, x, y, z), (fw, _, _, fz) = s.position, s.quaternion, frame_q
+        return PoseSample(s.t_ns, np.array([c * p[0] - n * p[1], n * p[0] + c * p[1], p[2]]) + offset,
+                          np.array([fw * w - fz * z, fw * x - fz * y, fw * y + fz * x, fw * z + fz * w]))
+
     def run(with_mocap):
-        def edit(n, fb):
+        def edit(k, fb):
             imu = fb.imu
-            if imu is not None and n > 300:  # a bias that appears mid-walk
+            if imu is not None and k > 300:  # a bias that appears mid-walk
                 imu = dataclasses.replace(imu, angular_velocity=imu.angular_velocity + np.array([0, 0, 0.05]))
-            s = bus.robot.body_state()  # test side: truth stands in for the capture system
-            mocap = PoseSample(s.t_ns, s.position, s.quaternion) if with_mocap else None
-            return dataclasses.replace(fb, imu=imu, mocap=mocap)
+            # test side: truth stands in for the capture system
+            return dataclasses.replace(fb, imu=imu, mocap=captured(bus.robot.body_state()) if with_mocap else None)
         bus = tapped(LoopbackBus(), edit)
         rt, _ = _walk(shipped, bus, 10.0)
-        truth = quat_to_rpy(bus.robot.body_state().quaternion)[2]
+        s = bus.robot.body_state()
+        if with_mocap:
+            assert np.linalg.norm(rt.estimate.position[:2] - s.position[:2]) < 0.01, (rt.estimate.position, s)
+            assert np.all(np.isfinite(rt.estimate.velocity)) and np.all(np.diag(rt.estimate.position_cov) < 1e-4)
+            assert rt.estimate.attitude_var[2] < R_MOCAP_YAW
+        truth = quat_to_rpy(s.quaternion)[2]
         return abs(float(np.angle(np.exp(1j * (rt.estimate.yaw - truth))))), rt.estimator.mocap_used
 
     drift, used = run(False)
@@ -367,53 +385,7 @@ def test_the_gyro_bias_is_learned_on_a_robot_standing_on_a_diagonal(shipped):
     assert abs(rt.estimator.bias[2] - 0.01) < 0.005, rt.estimator.bias
 
 
-# -- the legs' closed-form kinematics --------------------------------------------------------------------
-
-@pytest.mark.parametrize("femur_mm, tibia_mm", [(0.0, 0.0), (20.0, 15.0)])
-def test_the_closed_form_legs_are_mujocos_kinematics(femur_mm, tibia_mm):
-    """At random joint angles and body orientations, the closed-form feet, knees and foot Jacobians (body
-    and world frame) equal MuJoCo's mj_kinematics positions and mj_jacGeom Jacobians within 1e-9."""
-    import mujoco
-
-    from dyretkit.estimate.kinematics import LegKinematics, foot_load
-
-    kin = LegKinematics(femur_mm, tibia_mm)
-    m = kin.model
-    d = mujoco.MjData(m)
-    rng = np.random.default_rng(11)
-    for _ in range(40):
-        q = rng.uniform(-1.5, 1.5, 12)
-        quat = rng.normal(size=4)
-        quat /= np.linalg.norm(quat)
-        d.qpos[:] = m.qpos0
-        d.qpos[:3] = 0.0
-        d.qpos[3:7] = quat
-        d.qpos[7:] = q
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        R = d.xmat[1].reshape(3, 3)
-        feet, knees, jac_body = kin.legs(q)
-        jac_world = kin.jacobians(q, quat)
-        feet_z = kin.feet_z(q.tolist())
-        poses = kin.leg_poses(q.tolist())
-        effort = rng.normal(size=12)
-        for i, leg in enumerate(kin.meta.legs):
-            # a pose carries its abduction's cosine and sine (the estimator's rolling foot reads them)
-            assert poses[i][3:] == (math.cos(float(q[3 * i])), math.sin(float(q[3 * i])))
-            g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot")
-            s = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{leg}_knee")
-            jp = np.zeros((3, m.nv))
-            mujoco.mj_jacGeom(m, d, jp, None, g)
-            J = jp[:, m.jnt_dofadr[1 + 3 * i]: m.jnt_dofadr[1 + 3 * i] + 3]
-            np.testing.assert_allclose(R @ feet[i], d.geom_xpos[g], rtol=0, atol=1e-9)
-            np.testing.assert_allclose(R @ knees[i], d.site_xpos[s], rtol=0, atol=1e-9)
-            np.testing.assert_allclose(jac_world[i], J, rtol=0, atol=1e-9)
-            np.testing.assert_allclose(R @ jac_body[i], J, rtol=0, atol=1e-9)
-            assert abs(feet_z[i] - feet[i, 2]) < 1e-12
-            # the load by Cramer's rule is numpy's solve of J^T F = -tau
-            want = -np.linalg.solve(jac_body[i].T, effort[3 * i: 3 * i + 3])[2]
-            got = foot_load(tuple(jac_body[i].ravel()), *effort[3 * i: 3 * i + 3])
-            assert got is not None and abs(got - want) <= 1e-9 * max(1.0, abs(want))
+# -- the legs' closed-form kinematics: tests/test_leg_kinematics.py ----------------------------------
 
 
 def test_a_stance_foot_within_the_servo_velocity_noise_keeps_its_trust_and_a_sliding_one_loses_it():
@@ -461,7 +433,6 @@ def test_the_written_out_vote_is_the_pairwise_vote():
     """The trust vote written out (`estimator.vote`) is the pairwise loop it replaced, bit for bit: the
     agreement matrix, the weighted scores, the first best reference, on random feet with ties, NaN and
     infinite velocities included."""
-    import math
 
     from dyretkit.estimate.estimator import PREDICTION_WEIGHT, SLIP_M_S, vote
 

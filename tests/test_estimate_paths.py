@@ -1,0 +1,342 @@
+"""The estimator's less-walked paths, on a real MuJoCo robot standing at rest (dyretkit.estimate.estimator):
+a tick without joints (predict on the IMU alone), a tick without the IMU, and motion capture's refusals."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import numpy as np
+import pytest
+
+from dyretkit.estimate import Estimator
+from dyretkit.estimate.contact import FLOOR
+from dyretkit.estimate.estimator import GYRO_VAR, Q_ACCEL, Q_ACCEL_NO_IMU, TILT_STD_RAD, TILT_WALK, YAW_WALK
+from dyretkit.robot.physics import SimRobot
+from dyretkit.robot.state import ImuSample, PoseSample
+
+DT = 0.01
+
+
+@pytest.fixture
+def standing():
+    """(robot, estimator, t_ns) after 0.5 s of a robot standing at rest with every sensor."""
+    robot = SimRobot()
+    robot.set_targets(robot.joint_state().position)
+    est = Estimator()
+    t = 0
+    for _ in range(50):
+        robot.step(DT)
+        t += 10_000_000
+        est.update(t, DT, robot.joint_state(), robot.imu_sample())
+    return robot, est, t
+
+
+def test_ticks_without_joints_predict_on_the_imu_alone_and_hold_the_legs(standing):
+    """No joint state (a bus that lost the servos): each tick still gives an estimate, its contacts the
+    floor's, its knees the last the legs gave, its attitude the IMU's; the base, standing, stays where it
+    was (the IMU's acceleration is gravity's) while its covariance grows; and with neither joints nor IMU
+    the attitude's variances grow by their random walks and the base does not accelerate."""
+    robot, est, t = standing
+    before = est.last
+    assert before is not None
+    p0, cov0, knees0 = before.position.copy(), float(before.position_cov[0, 0]), before.knee_heights.copy()
+    trace = float(np.trace(before.velocity_cov))
+    for _ in range(30):
+        robot.step(DT)
+        t += 10_000_000
+        e = est.update(t, DT, None, robot.imu_sample())
+        assert e is not None and e.t_ns == t and e.imu_ok
+        # the velocity's variance grows by the process noise alone, with the IMU the accelerometer's
+        trace, grown = float(np.trace(e.velocity_cov)), float(np.trace(e.velocity_cov)) - trace
+        assert grown == pytest.approx(3 * Q_ACCEL * DT, rel=1e-9)
+        assert e.contacts.tolist() == [FLOOR] * 4
+        assert e.attitude_var[0] == TILT_STD_RAD ** 2  # the attitude is the IMU's, as on any tick
+        np.testing.assert_allclose(e.knee_heights - e.height, knees0 - before.height, atol=1e-12)
+    assert float(e.position_cov[0, 0]) > 2 * cov0
+    assert np.linalg.norm(e.position - p0) < 0.005 and np.linalg.norm(e.velocity) < 0.02
+    att, v0 = e.attitude_var.copy(), e.velocity.copy()
+    for n in range(1, 21):
+        t += 10_000_000
+        e = est.update(t, DT, None, None)
+        np.testing.assert_allclose(e.attitude_var, att + n * DT * np.array([TILT_WALK, TILT_WALK, YAW_WALK]),
+                                   rtol=1e-12)
+        trace, grown = float(np.trace(e.velocity_cov)), float(np.trace(e.velocity_cov)) - trace
+        assert grown == pytest.approx(3 * Q_ACCEL_NO_IMU * DT, rel=1e-9)  # a walking robot's, without it
+    # no acceleration input: the velocity the filter holds is the one it had (legs say nothing either)
+    np.testing.assert_allclose(e.velocity, v0, atol=1e-12)
+
+
+def test_ticks_without_the_imu_hold_the_attitude_and_grow_its_variances(standing):
+    """Joints but no IMU sample: roll, pitch and yaw are held, their variances grow by exactly their random
+    walks, and the filter predicts with no acceleration (the legs alone hold the standing base still)."""
+    robot, est, t = standing
+    e0 = est.last
+    att = e0.attitude_var.copy()
+    for n in range(1, 31):
+        robot.step(DT)
+        t += 10_000_000
+        e = est.update(t, DT, robot.joint_state(), None)
+        assert (e.roll, e.pitch, e.yaw) == (e0.roll, e0.pitch, e0.yaw)
+        np.testing.assert_allclose(e.attitude_var, att + n * DT * np.array([TILT_WALK, TILT_WALK, YAW_WALK]),
+                                   rtol=1e-12)
+    assert np.linalg.norm(e.velocity) < 0.01 and np.linalg.norm(e.position - e0.position) < 0.002
+    # the IMU back: roll and pitch are its own again (their variance its declared one), the yaw's keeps growing
+    robot.step(DT)
+    t += 10_000_000
+    back = est.update(t, DT, robot.joint_state(), robot.imu_sample())
+    assert back.attitude_var[0] == back.attitude_var[1] == TILT_STD_RAD ** 2
+    assert back.attitude_var[2] > e.attitude_var[2]
+
+
+def _mocap(robot, t_ns, **change):
+    s = robot.body_state()
+    return dataclasses.replace(PoseSample(t_ns, s.position.copy(), s.quaternion.copy()), **change)
+
+
+def test_motion_capture_refuses_a_sample_that_is_old_misshapen_not_finite_or_not_a_rotation(standing):
+    """Each bad capture sample is refused and counted once (a repeated stamp is the same sample, not a new
+    refusal) and changes nothing; a good one after them is used."""
+    robot, est, t = standing
+    robot.step(DT)
+    t += 10_000_000
+    est.update(t, DT, robot.joint_state(), robot.imu_sample(), _mocap(robot, t))
+    assert (est.mocap_used, est.mocap_refused) == (1, 0)
+    first = t
+    bad = [
+        _mocap(robot, first - 1),  # older than the last used
+        _mocap(robot, first + 1, position=np.zeros(2)),
+        _mocap(robot, first + 2, orientation=np.array([1.0, 0.0, 0.0])),
+        _mocap(robot, first + 3, position=np.array([0.0, np.nan, 0.0])),
+        _mocap(robot, first + 4, orientation=np.array([np.inf, 0.0, 0.0, 0.0])),
+        _mocap(robot, first + 5, orientation=np.array([1.02, 0.0, 0.0, 0.0])),  # 2 % off unit norm
+        _mocap(robot, first + 6, orientation=np.array([0.98, 0.0, 0.0, 0.0])),
+    ]
+    for k, m in enumerate(bad, start=1):
+        robot.step(DT)
+        t += 10_000_000
+        yaw = est.yaw
+        e = est.update(t, DT, robot.joint_state(), robot.imu_sample(), m)
+        assert (est.mocap_used, est.mocap_refused, est.mocap_stamp) == (1, k, first), m
+        assert e.yaw == pytest.approx(yaw, abs=1e-3)
+    # the stamp already used, sent again (a capture system repeating its last frame): neither used nor refused
+    robot.step(DT)
+    t += 10_000_000
+    est.update(t, DT, robot.joint_state(), robot.imu_sample(), _mocap(robot, first))
+    assert (est.mocap_used, est.mocap_refused) == (1, len(bad))
+    # within the unit tolerance, and newer: used
+    robot.step(DT)
+    t += 10_000_000
+    est.update(t, DT, robot.joint_state(), robot.imu_sample(),
+               _mocap(robot, t, orientation=robot.body_state().quaternion * 1.009))
+    assert (est.mocap_used, est.mocap_refused, est.mocap_stamp) == (2, len(bad), t)
+
+
+def test_the_gyro_bias_is_learned_on_every_axis_and_removed_from_the_body_rate_and_the_yaw_variance_grows():
+    """Standing still with a gyro biased on all three axes: the bias is learned on each, each tick's body
+    rate is the gyro's reading less the bias known before the tick, and each good tick the yaw's variance
+    grows by the gyro's noise and the bias's uncertainty, (GYRO_VAR + 2 bias_var) dt^2."""
+    from estimate_helpers import GyroBias
+
+    laid = GyroBias((0.01, -0.02, 0.015))
+    robot = SimRobot()
+    robot.set_targets(robot.joint_state().position)
+    est = Estimator()
+    t = 0
+    for k in range(150):
+        robot.step(DT)
+        t += 10_000_000
+        imu = laid(robot.imu_sample())
+        bias, bias_var = est.bias.tolist(), est.bias_var
+        yaw_var = est.att_var[2]
+        e = est.update(t, DT, robot.joint_state(), imu)
+        assert e.angular_velocity.tolist() == [w - b for w, b in zip(imu.angular_velocity.tolist(), bias,
+                                                                       strict=True)]
+        if k:
+            assert e.attitude_var[2] - yaw_var == pytest.approx((GYRO_VAR + 2 * bias_var) * DT * DT, rel=1e-9)
+    np.testing.assert_allclose(est.bias, laid.bias, atol=0.003)
+
+
+def _pitched(t_ns: int, pitch: float, yaw: float, rate: float) -> ImuSample:
+    """An IMU pitched by `pitch` and heading `yaw`, turning about the world's z at `rate` (rad/s)."""
+    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
+    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    q = np.array([cy * cp, -sy * sp, cy * sp, sy * cp])  # qz(yaw) qy(pitch)
+    # the world's z in the body: Ry(pitch)^T z; gravity's specific force along it
+    up = np.array([-np.sin(pitch), 0.0, np.cos(pitch)])
+    return ImuSample(t_ns, q, rate * up, 9.81 * up)
+
+
+@pytest.mark.parametrize("pitch", [0.5, -0.9])
+def test_a_pitched_body_turning_about_the_vertical_has_that_yaw_rate(pitch):
+    """The gyro of a body pitched by p turning at r about the world's vertical reads r (-sin p, 0, cos p):
+    the estimate's yaw rate is r, not its body-z component, and its yaw advances r dt a tick; its
+    accelerometer reads gravity along the same axis, which in odom is no acceleration at all."""
+    robot = SimRobot()
+    joints = robot.joint_state()
+    est = Estimator()
+    rate = 0.3
+    e = est.update(10_000_000, DT, joints, _pitched(10_000_000, pitch, 0.0, rate))
+    for k in range(2, 12):
+        t = k * 10_000_000
+        yaw0 = e.yaw
+        e = est.update(t, DT, joints, _pitched(t, pitch, rate * (k - 1) * DT, rate))
+        assert e.yaw_rate == pytest.approx(rate, rel=1e-9)
+        assert e.yaw - yaw0 == pytest.approx(rate * DT, rel=1e-9)
+        # the specific force is gravity's alone: in odom, gravity removed, no acceleration on any axis
+        np.testing.assert_allclose(est.accel, [0.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_at_ninety_degrees_of_pitch_the_yaw_rate_is_bounded():
+    """At the Euler angles' singularity (pitch exactly 90 degrees) the yaw rate divides by 1e-3, not by a
+    cosine of 6e-17: large, finite, and the gyro's z over 1e-3 (its sign the roll's: at the singularity the
+    quaternion reads as rolled by pi)."""
+    robot = SimRobot()
+    s = _pitched(10_000_000, np.pi / 2, 0.0, 0.0)
+    s = ImuSample(s.t_ns, np.array([np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0]), np.array([0.0, 0.0, 0.002]),
+                  s.linear_acceleration)
+    e = Estimator().update(s.t_ns, DT, robot.joint_state(), s)
+    assert e.pitch == np.pi / 2 and abs(e.yaw_rate) == 0.002 / 1e-3
+
+
+@pytest.mark.parametrize("field", ["position", "velocity", "effort"])
+def test_a_joint_state_with_a_nan_is_a_tick_without_joints(standing, field):
+    """A joint reading with one NaN (or inf) is not used: the tick is one without joints (the floor's
+    contacts, the legs' last knees), the attitude still the IMU's; the next good reading is used again."""
+    robot, est, t = standing
+    for bad in (np.nan, np.inf):
+        robot.step(DT)
+        t += 10_000_000
+        js = robot.joint_state()
+        values = getattr(js, field).copy()
+        values[4] = bad
+        e = est.update(t, DT, dataclasses.replace(js, **{field: values}), robot.imu_sample())
+        assert e is not None and e.t_ns == t and e.contacts.tolist() == [FLOOR] * 4
+        assert e.attitude_var[0] == TILT_STD_RAD ** 2 and np.all(np.isfinite(e.velocity))
+    robot.step(DT)
+    t += 10_000_000
+    e = est.update(t, DT, robot.joint_state(), robot.imu_sample())
+    assert min(e.contacts) > FLOOR
+
+
+STILL_CASES = {
+    "still": {},
+    "a joint turning forwards": {"qd": (4, 0.06)},
+    "a joint turning backwards": {"qd": (7, -0.06)},
+    "a joint at exactly the limit": {"qd": (2, 0.05)},
+    "a joint at exactly minus the limit": {"qd": (10, -0.05)},
+    "accelerating": {"f": (2.5, 1.5, 9.81)},
+    "accelerating along y": {"f": (0.0, 3.0, 9.81)},
+    "turning about x": {"w": (0.15, 0.0, 0.0)},
+    "turning about y": {"w": (0.0, 0.15, 0.0)},
+    "turning about z": {"w": (0.0, 0.0, 0.15)},
+}
+
+
+@pytest.mark.parametrize("case", sorted(STILL_CASES))
+def test_the_bias_is_learned_only_standing_still(case):
+    """The gyro's bias is learned only while every joint is slower than STILL_JOINT_RAD_S, the specific
+    force is 1 g within STILL_ACCEL and the gyro (less the bias known) reads under 0.1 rad/s: break any one
+    and the bias stays unknown (zero) while its variance grows by its random walk each tick. Still, it is
+    learned from the tenth tick."""
+    from dyretkit.estimate.estimator import _BIAS_STEP, BIAS_VAR0
+
+    change = STILL_CASES[case]
+    robot = SimRobot()
+    robot.set_targets(robot.joint_state().position)
+    robot.step(0.5)  # settled: the feet carry the body (their loads say contact)
+    js = robot.joint_state()
+    qd = np.zeros(12)
+    if "qd" in change:
+        qd[change["qd"][0]] = change["qd"][1]
+    js = dataclasses.replace(js, velocity=qd)
+    laid = np.array([0.01, -0.02, 0.015]) + np.array(change.get("w", (0.0, 0.0, 0.0)))
+    f = np.array(change.get("f", (0.0, 0.0, 9.81)))
+    est = Estimator()
+    for k in range(1, 31):
+        est.update(k * 10_000_000, DT, js, ImuSample(k * 10_000_000, np.array([1.0, 0.0, 0.0, 0.0]), laid, f))
+        if case == "still" and k in (9, 10):  # learned from the tenth still tick (a tenth of a second) on
+            assert (est.bias.tolist() == [0.0, 0.0, 0.0]) == (k == 9)
+    if case == "still":
+        np.testing.assert_allclose(est.bias, laid, rtol=0.2)
+    else:
+        assert est.bias.tolist() == [0.0, 0.0, 0.0]
+        assert est.bias_var == pytest.approx(BIAS_VAR0 + 30 * _BIAS_STEP, rel=1e-12, abs=0)
+
+
+def test_before_the_first_estimate_a_live_imu_without_a_usable_sample_is_waited_for():
+    """The first estimate needs the IMU's attitude when the IMU is alive: a tick whose joints come without
+    a usable IMU sample (a repeated one), the IMU seen good just before, gives no estimate; the next good
+    sample starts it, at that sample's attitude."""
+    robot = SimRobot()
+    joints = robot.joint_state()
+    est = Estimator()
+    first = _pitched(10_000_000, 0.2, 0.0, 0.0)
+    assert est.update(10_000_000, DT, None, first) is None  # no legs yet: nothing to estimate
+    assert est.update(20_000_000, DT, joints, first) is None  # the same sample again: wait for a new one
+    e = est.update(30_000_000, DT, joints, _pitched(30_000_000, 0.2, 0.0, 0.0))
+    assert e is not None and e.pitch == pytest.approx(0.2, abs=1e-12)
+
+
+def test_the_knees_and_the_contacts_are_this_ticks(standing):
+    """The knee heights are this tick's legs (the estimated height plus each knee's height below the base
+    for this tick's joints), not the last tick's; and the contacts read the setpoint sent: a leg the
+    setpoint lifts is less likely down than the same loads with no setpoint say."""
+    from dyretkit.estimate.estimator import rotation
+
+    robot, est, t = standing
+    rest = robot.joint_state().position.copy()
+    for k in range(3):
+        robot.set_targets(rest + 0.05 * (k + 1) * np.tile([0.0, 1.0, -1.0], 4))
+        robot.step(DT)
+        t += 10_000_000
+        js = robot.joint_state()
+        e = est.update(t, DT, js, robot.imu_sample(), None, rest)
+        _, knees, _ = est.kin.legs(js.position)
+        want = e.height + (knees @ rotation(e.roll, e.pitch, e.yaw).T)[:, 2]
+        np.testing.assert_allclose(e.knee_heights, want, atol=1e-12)
+    # the same tick, the same readings, to two copies of the estimator: one sent the rest pose, one a pose
+    # that draws the front-left foot up
+    robot.set_targets(rest)
+    robot.step(0.3)
+    t += 300_000_000
+    js, imu = robot.joint_state(), robot.imu_sample()
+    lifted = rest.copy()
+    lifted[1], lifted[2] = rest[1] + 0.6, rest[2] - 1.2
+    other, listed = copy.deepcopy(est), copy.deepcopy(est)
+    down, up = other.update(t, DT, js, imu, None, rest), est.update(t, DT, js, imu, None, lifted)
+    assert down.contacts[0] > 0.5 and up.contacts[0] < down.contacts[0] - 0.3
+    np.testing.assert_allclose(up.contacts[1:], down.contacts[1:], atol=0.05)
+    # a setpoint as a list of floats is the same setpoint
+    assert listed.update(t, DT, js, imu, None, lifted.tolist()).contacts.tolist() == up.contacts.tolist()
+
+
+def test_the_first_estimate_of_a_robot_standing_is_its_height_at_rest():
+    """The very first tick (no filtering yet) puts the base at the height the feet say (their centres a
+    foot radius above the floor), at rest: the truth's height within 5 mm, no velocity, no position."""
+    robot = SimRobot()
+    robot.set_targets(robot.joint_state().position)
+    robot.step(0.5)
+    e = Estimator().update(10_000_000, DT, robot.joint_state(), robot.imu_sample())
+    truth = robot.body_state()
+    assert e.height == pytest.approx(float(truth.position[2]), abs=0.005)
+    assert np.linalg.norm(e.velocity) < 0.02 and np.linalg.norm(e.position[:2]) < 0.002
+    # odom's z is the floor's height under the feet: the base starts at the truth's (0.7 mm off here)
+    assert e.position[2] == pytest.approx(float(truth.position[2]), abs=0.0015)
+
+
+@pytest.mark.parametrize("leg", range(4))
+def test_a_foot_whose_velocity_no_one_agrees_with_keeps_the_least_trust_not_none(standing, leg):
+    """A leg whose joints read 20 rad/s (its foot would move the base at metres a second) gets no vote at
+    all (its agreement underflows to 0): its weight is floored at 1 / SUSPECT, the estimate stays finite
+    and the three standing feet hold the base still."""
+    robot, est, t = standing
+    robot.step(DT)
+    t += 10_000_000
+    js = robot.joint_state()
+    qd = js.velocity.copy()
+    qd[3 * leg + 1], qd[3 * leg + 2] = 20.0, -20.0
+    e = est.update(t, DT, dataclasses.replace(js, velocity=qd), robot.imu_sample())
+    others = [v for i, v in enumerate(est.trust) if i != leg]
+    assert est.trust[leg] == 0.0 and min(others) > 0.5
+    assert np.all(np.isfinite(e.velocity)) and np.linalg.norm(e.velocity) < 0.05
