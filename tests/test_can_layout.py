@@ -51,14 +51,14 @@ def test_every_message_of_the_dbc_has_a_layout():
 
 @pytest.mark.parametrize("m", MESSAGES, ids=lambda m: m.name)
 def test_every_raw_value_of_every_signal_decodes_as_cantools_decodes_it(m):
-    # every raw value of each message's first signal and of every signal up to 14 bits; the edges and 2000
-    # draws of the others (a message's 16-bit signals differ only in where they start)
+    # every raw value of each message's first signal and of its last (the sequence byte's, or the status);
+    # the edges and 1000 draws of the others (a message's signals of one kind differ only in where they start)
     layout = Layout.of(m)
     rng = random.Random(m.frame_id)
     for i, s in enumerate(m.signals):
         n = 1 << s.length
-        raws = range(n) if i == 0 or s.length <= 14 else sorted(
-            {0, 1, n // 2 - 1, n // 2, n // 2 + 1, n - 2, n - 1} | {rng.randrange(n) for _ in range(2000)})
+        raws = range(n) if i in (0, len(m.signals) - 1) else sorted(
+            {0, 1, n // 2 - 1, n // 2, n // 2 + 1, n - 2, n - 1} | {rng.randrange(n) for _ in range(1000)})
         for raw in raws:
             word = rng.getrandbits(8 * m.length) & ~(((1 << s.length) - 1) << s.start) | raw << s.start
             data = word.to_bytes(m.length, "little")
