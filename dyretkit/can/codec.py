@@ -90,18 +90,21 @@ class Codec:
         """One frame; a value outside its signal's range (or NaN) raises EncodeRejected."""
         m = self._by_name[name]
         layout = self._layouts[m.frame_id]
+        plain = values  # copied only if a value is not a Python number already (never for the setpoints)
         for k, v in values.items():
             if type(v) is not float and type(v) is not int:
                 try:  # a numpy scalar as its Python number; a string, None or an array refused here
                     v = plain_number(v, f"{name}.{k}")
                 except LayoutError as exc:
                     raise EncodeRejected(str(exc)) from None
+                if plain is values:
+                    plain = dict(values)
+                plain[k] = v
             # an int past a float's range is finite, and refused below by its signal's range
             if type(v) is not int and not math.isfinite(v):
                 raise EncodeRejected(f"{name}.{k} is {v}")
         try:
-            data = layout.encode(values) if layout is not None else m.encode(
-                {k: plain_number(v, k) for k, v in values.items()}, scaling=True, strict=True)
+            data = layout.encode(plain) if layout is not None else m.encode(plain, scaling=True, strict=True)
         except (cantools.database.EncodeError, LayoutError, OverflowError, KeyError, ValueError) as exc:
             raise EncodeRejected(f"{name}: {exc}") from None
         return can.Message(arbitration_id=m.frame_id, data=data, is_extended_id=False, is_fd=m.is_fd,
