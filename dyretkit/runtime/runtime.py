@@ -56,6 +56,11 @@ COMMAND_Z_LIMIT = 1000.0
 _SELECT = Action.SELECT  # `_do`'s most frequent action, looked up once (an Enum member's class look-up is slow)
 
 
+def _fall_info(est: Estimate) -> dict[str, float]:
+    """What a fall's events carry: the estimated height and tilt the fall rule judged."""
+    return {"z": float(est.height), "roll": float(est.roll), "pitch": float(est.pitch)}
+
+
 class Runtime:
     """Speed and turn-rate commands in, safe setpoints out on a bus, one tick at a time: selection, blending,
     safety layer and state machine around one control loop (docs/runtime.md)."""
@@ -479,7 +484,7 @@ class Runtime:
             # a fall while armed latches at once, whenever it comes: the debounce below is for counting a
             # robot that lies where it fell, disarmed, not for one re-armed and toppled again within 1 s
             if fallen and (self._upright or self.sm.armed and not self._fallen):
-                self._event("fall", {"z": float(est.height), "roll": float(est.roll), "pitch": float(est.pitch)})
+                self._event("fall", _fall_info(est))
                 if self.adaptation is not None and self.selector.current is not None:
                     self.adaptation.fell(self.selector.current)
                 if self.sm.armed:
@@ -516,7 +521,7 @@ class Runtime:
         was left lying after its fall's fault and re-armed. The rising edge that faults a fall never comes
         for it, and the runtime ramped it to rest and walked it on its side; it faults now, in the first
         tick that sees it, before any setpoint (decision 0028). Not counted as a fall: it is the same one."""
-        info = {"z": float(est.height), "roll": float(est.roll), "pitch": float(est.pitch)}
+        info = _fall_info(est)
         self._event("armed_fallen", info)
         self._fault(f"fall: the robot is lying fallen (roll {math.degrees(info['roll']):.0f} deg, pitch "
                     f"{math.degrees(info['pitch']):.0f} deg, height {info['z']:.3f} m) and cannot be armed; "
