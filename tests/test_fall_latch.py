@@ -31,6 +31,17 @@ def _set_body(bus: LoopbackBus, qpos: np.ndarray) -> None:
     mujoco.mj_forward(robot.model, robot.data)
 
 
+def _topple(bus: LoopbackBus, standing: np.ndarray | None = None) -> np.ndarray:
+    """Lay the body on its side, 0.2 m up, from `standing` (default: as it stands now); the pose it stood
+    in, to stand it back up."""
+    assert bus.robot is not None
+    standing = bus.robot.data.qpos.copy() if standing is None else standing
+    toppled = standing.copy()
+    toppled[2], toppled[3:7] = 0.2, ON_ITS_SIDE
+    _set_body(bus, toppled)
+    return standing
+
+
 def _ticks_to_fault(rt: Runtime, limit: int = 50) -> int | None:
     for i in range(limit):
         rt.step()
@@ -47,10 +58,7 @@ def test_a_second_fall_soon_after_a_rearm_latches_at_once_and_counts(lib):
         rt.arm()
         rt.spin(2.0)
         assert rt.state == State.STANDING and bus.robot is not None
-        standing = bus.robot.data.qpos.copy()
-        toppled = standing.copy()
-        toppled[2], toppled[3:7] = 0.2, ON_ITS_SIDE
-        _set_body(bus, toppled)
+        standing = _topple(bus)
         first = _ticks_to_fault(rt)
         assert first is not None and first <= 3 and rt.sm.reason == "fall" and rt.falls == 1
         rt.spin(0.5)  # lying where it fell, disarmed: rocking there is not another fall
@@ -60,7 +68,7 @@ def test_a_second_fall_soon_after_a_rearm_latches_at_once_and_counts(lib):
         rt.rearm()  # ... re-armed, and toppled again well inside the debounce
         rt.spin(0.2)
         assert rt.state == State.ARMING
-        _set_body(bus, toppled)
+        _topple(bus, standing)
         second = _ticks_to_fault(rt)
         assert second is not None and second <= 3, f"no fault: the robot lies armed, {rt.state.value}"
         assert rt.sm.reason == "fall" and rt.falls == 2
@@ -85,9 +93,7 @@ def test_arming_a_robot_that_fell_while_disarmed_faults_at_once_without_a_new_fa
         rt.open()
         rt.spin(0.3)  # disarmed, upright: the estimator follows the body
         assert rt.state == State.DISARMED and bus.robot is not None
-        toppled = bus.robot.data.qpos.copy()
-        toppled[2], toppled[3:7] = 0.2, ON_ITS_SIDE
-        _set_body(bus, toppled)
+        _topple(bus)
         rt.spin(0.3)  # it falls while disarmed: counted, nothing to fault
         assert rt.state == State.DISARMED and rt.falls == 1
         pose = bus.robot.data.qpos[7:].copy()
@@ -116,10 +122,7 @@ def test_a_rearm_of_a_robot_left_lying_after_its_fall_faults_again_at_once(lib):
         rt.arm()
         rt.spin(2.0)
         assert rt.state == State.STANDING and bus.robot is not None
-        standing = bus.robot.data.qpos.copy()
-        toppled = standing.copy()
-        toppled[2], toppled[3:7] = 0.2, ON_ITS_SIDE
-        _set_body(bus, toppled)
+        standing = _topple(bus)
         assert _ticks_to_fault(rt) is not None and rt.sm.reason == "fall" and rt.falls == 1
         rt.spin(UPRIGHT_AGAIN_S + 0.5)  # lying there well past the debounce
         rt.rearm()
@@ -151,9 +154,7 @@ def test_the_remote_rearm_of_a_robot_lying_fallen_faults_at_once_and_says_why(li
         gate.attach(rt)
         rt.spin(2.0)
         assert bus.robot is not None
-        toppled = bus.robot.data.qpos.copy()
-        toppled[2], toppled[3:7] = 0.2, ON_ITS_SIDE
-        _set_body(bus, toppled)
+        _topple(bus)
         assert _ticks_to_fault(rt) is not None and rt.sm.reason == "fall"
         rt.spin(0.5)
         assert gate.rearm("operator") and notices[-1] == "re-arm from operator"
