@@ -6,6 +6,7 @@ import contextlib
 import errno
 import fcntl
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -53,10 +54,40 @@ def write_target(path: str | Path) -> Path:
     return Path(os.path.realpath(path))
 
 
+_NOT_A_FILE = ((stat.S_ISFIFO, "a pipe (FIFO)"), (stat.S_ISCHR, "a character device"),
+               (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+
+
+def refuse_stream(path: str | Path, what: str) -> None:
+    """Refuse an output that is not a file: `-`, a FIFO, a terminal, a device or a socket, also through a
+    link (`/dev/stdout` names the pipe or terminal of the shell). Why: every output here is written to a
+    temp file and renamed over its name (and an MCAP writer asks its file for offsets), so the rename replaced the FIFO or
+    the device node with a file (root's `--png /dev/null` replaced /dev/null) and a reader of the pipe got
+    nothing; `/dev/stdout` failed as "No such file or directory"."""
+    if str(path) == "-":
+        raise UserError(f"-: the {what} is written to a file, not to stdout: give a file name (./- for one named '-')")
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return  # not there (yet), or a dangling link: a file is created
+    for test, kind in _NOT_A_FILE:
+        if test(mode):
+            raise UserError(f"{path}: is {kind}, not a file: the {what} is written to a file and renamed into "
+                            f"place, which a pipe, terminal or device cannot take; give a file name")
+
+
+def refuse_directory_name(path: str | Path) -> None:
+    """`-` where a directory is asked for: a user meaning stdout got a directory named `-`."""
+    if str(path) == "-":
+        raise UserError("-: a directory is needed here, not stdout (./- for a directory named '-')")
+
+
 def check_writable(path: str | Path, what: str) -> None:
     """Refuse, before any work, a `path` that the work's result could not be written to: a temp file is
     made and removed in its directory (or the nearest one that exists), which is what the final
-    atomic write will need. Permission bits alone do not tell (root in /proc)."""
+    atomic write will need. Permission bits alone do not tell (root in /proc). Not a file at all (a pipe,
+    a device, `-`): `refuse_stream`."""
+    refuse_stream(path, what)
     target = write_target(path)
     if target.is_dir():
         raise UserError(f"{path}: is a directory, not {a_or_an(what)}")
@@ -115,6 +146,8 @@ def atomic_write_bytes(path: str | Path, data: bytes, follow_links: bool = False
     `--rrd`): a symlink is written through (`write_target`). Not for the files a command keeps in its
     own directories: a link planted there (a shared /tmp) must not redirect a write elsewhere, so it is
     replaced."""
+    if follow_links:  # a name the user gave: never renamed over a pipe or a device node
+        refuse_stream(path, "file")
     path = write_target(path) if follow_links else Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = _temp_in(path)
@@ -142,6 +175,8 @@ def atomic_path(path: str | Path, follow_links: bool = False) -> Iterator[Path]:
     """For writers that want a file name (savefig, np.savez): write to the yielded temp path; it is
     fsynced and renamed over `path` when the block ends without error (`follow_links`: as
     `atomic_write_bytes`)."""
+    if follow_links:
+        refuse_stream(path, "file")
     path = write_target(path) if follow_links else Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = _temp_in(path, path.suffix)  # np.savez appends .npz to a name without it
@@ -180,8 +215,11 @@ def exclusive_lock(path: Path, what: str) -> Iterator[Path]:
     the process dies, so a killed run never leaves a stale lock behind (the lock file of a killed run stays:
     it is empty and harmless; a block that ends, however it ends, removes it). Yields the lock file's path."""
     path = Path(path)
+    refuse_directory_name(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:  # a file, a pipe, `/dev/stdout`: it said "cannot lock ... (File exists)"
+        raise UserError(f"{path}: not a directory (a directory is needed here)") from None
     except OSError as exc:
         raise UserError(f"{path}: cannot lock the {what} ({exc.strerror})") from None
     with _flocked(path / LOCK_FILE, path, what) as lock:

@@ -16,7 +16,13 @@ from dyretkit.robot.state import (  # re-exported: the bus carries them
     PoseSample,
 )
 
-__all__ = ["BodyState", "Bus", "BusHealth", "Feedback", "ImuSample", "JointCommand", "JointState", "PoseSample"]
+__all__ = ["ArmRefused", "BodyState", "Bus", "BusHealth", "Feedback", "ImuSample", "JointCommand", "JointState", "PoseSample"]
+
+
+class ArmRefused(RuntimeError):
+    """A bus that will not arm now, and why (the CAN host's faults have not cleared). Raised rather than
+    returned quietly: the runtime keeps its latch and its reason only if it learns of the refusal before it
+    commits the arm (a quiet return used to clear an e-stop into `arming`, then a fault naming the bus)."""
 
 
 @dataclass
@@ -85,7 +91,8 @@ class Bus(ABC):
         as they stop, and a repeated e-stop keeps that hold (docs/decisions/0025). Default: nothing to tell."""
 
     def arm(self) -> None:
-        """Tell the robot side that setpoints may be followed (after an explicit re-arm)."""
+        """Tell the robot side that setpoints may be followed (after an explicit re-arm). A backend that
+        cannot arm now raises (`ArmRefused`, with the reason); it never returns without arming."""
 
     def disarm(self) -> None:
         """Tell the robot side to stop following setpoints and hold the pose measured as it stops."""

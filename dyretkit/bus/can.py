@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Protocol
 import can
 import numpy as np
 
-from dyretkit.bus.base import Bus, BusHealth, Feedback, ImuSample, JointCommand, JointState
+from dyretkit.bus.base import ArmRefused, Bus, BusHealth, Feedback, ImuSample, JointCommand, JointState
 from dyretkit.bus.can_options import LOG_SUFFIXES, CanOptions
 from dyretkit.bus.can_transport import CanTransport
 from dyretkit.bus.failsafe import FailsafeLimits, HostFailsafe
@@ -253,7 +253,7 @@ class CanBus(Bus):
         with self._lock:
             # a host fault clears only if what caused it is gone: fresh telemetry, heartbeats, a live bus
             if not self.failsafe.clear_if_recovered(self._now(), self.transport.bus_off):
-                return
+                raise ArmRefused(f"the CAN host's faults have not cleared: {'; '.join(self.faults)}")
         self._send_arm(1)
         self._service_peer()
 

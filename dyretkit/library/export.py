@@ -22,6 +22,7 @@ from dyretkit import __version__
 from dyretkit.errors import UserError
 from dyretkit.evaluate.config import EvalConfig
 from dyretkit.evolve.rundir import ArchiveSnapshot, load_archive
+from dyretkit.fsutil import refuse_directory_name
 from dyretkit.gait.layout import layout_from_spec
 from dyretkit.gait.spline import PARAMS
 from dyretkit.library import bounds
@@ -410,6 +411,11 @@ def export_run(run_dir: str | Path, name: str, version: str, out: str | Path = "
     if target.exists() and not fmt.is_stale_version(target):  # say so before reading the whole run
         raise UserError(f"{target}: version {version} already exists (a version is never overwritten; "
                         "export a new --version)")
+    # the libraries root must take the version: `--out notes.txt` failed only after the whole build
+    refuse_directory_name(out)
+    for d in (Path(out), Path(out) / name):
+        if d.exists() and not d.is_dir():
+            raise UserError(f"{d}: not a directory (--out takes the libraries root, a directory)")
     lib = build_library(run_dir, name, version, min_normalized_fitness, allow_incomplete, command_line, meta,
                         max_spread, within_servo_speed, certify_suite, workers, fallback, grid, conditions_suite,
                         certify_rule)

@@ -23,7 +23,7 @@ import numpy as np
 
 from dyretkit.clock import EpochStamps, now_ns, stamped
 from dyretkit.errors import UserError
-from dyretkit.fsutil import atomic_path, exclusive_lock
+from dyretkit.fsutil import atomic_path, exclusive_lock, refuse_directory_name
 from dyretkit.record.cdr import (
     CanFrameEncoder,
     ImuEncoder,
@@ -74,8 +74,11 @@ def new_run_dir(root: Path, now: float | None = None) -> Path:
     start time, `-2`, `-3`, ... when a run already started in that second (docs/reference/logs.md)."""
     stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(now))
     root = Path(root)
+    refuse_directory_name(root)
     try:
         root.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:  # a file, a pipe, `/dev/stdout`: it said "cannot make the log root (File exists)"
+        raise UserError(f"{root}: not a directory (--log takes a directory the runs go under)") from None
     except OSError as exc:
         raise UserError(f"{root}: cannot make the log root ({exc.strerror or exc})") from None
     if not root.is_dir():

@@ -201,7 +201,6 @@ class CommandGate:
                 return False
             self._last_rearm = t
             self._pending_estop = None
-            self.rearms += 1
             self.needs_neutral = True
             self._event("remote_rearm", {"source": source, "state": self.rt.state.value})
         try:
@@ -209,9 +208,14 @@ class CommandGate:
             # the runtime's last command may still be fresh (a re-arm soon after an e-stop): make it a stop,
             # so that only a command sent after the re-arm (and after a zero one) can walk
             self.rt.stop()
-        except Exception as exc:  # a bus that refuses to arm: counted and logged, the server lives on
-            self.reject(source, "rearm_failed", f"{type(exc).__name__}: {exc}")
+        except Exception as exc:  # a bus that refuses to arm: the latch holds; counted, logged and said
+            detail = f"{type(exc).__name__}: {exc}"
+            self.reject(source, "rearm_failed", detail)
+            if self.on_notice is not None:
+                self.on_notice(f"re-arm from {source} failed: {detail[:200]}")
             return False
+        with self._lock:
+            self.rearms += 1  # re-arms made: a refused one is counted as `rearm_failed` only
         if self.on_notice is not None:
             self.on_notice(f"re-arm from {source}")
         return True

@@ -192,7 +192,7 @@ class Server:
         rt = self.rt
         try:
             rt.open()
-            rt.arm()
+            rt.arm_or_fault()  # a bus that refuses serves latched in its fault: /dyret/rearm may try again
             self.gate.attach(rt)
             if on_ready is not None:
                 on_ready()

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 from dyretkit.cliargs import add_bus_arguments, add_sensor_arguments, bus_options, duration_s, sensed_bus
 from dyretkit.errors import UserError
-from dyretkit.fsutil import RERUN_MAGIC, check_output, check_writable
+from dyretkit.fsutil import RERUN_MAGIC, check_output, check_writable, refuse_directory_name
 from dyretkit.library.location import DEFAULT_LIBRARY as DEFAULT_LIBRARY_NAME
 from dyretkit.library.location import library_argument, primitives_dir, refuse_inside
 
@@ -213,6 +213,12 @@ def check_outputs(args: argparse.Namespace, library=None) -> None:
         for flag in ("rrd", "can_log", "adaptation", "log_dir", "log"):
             if getattr(args, flag, None):
                 refuse_inside(library, getattr(args, flag))
+    for flag in ("log", "log_dir"):  # a pipe, `/dev/stdout` or `-`: refused now, not once the bus is open
+        where = getattr(args, flag, None)
+        if where:
+            refuse_directory_name(where)
+            if Path(where).exists() and not Path(where).is_dir():
+                raise UserError(f"{where}: not a directory (--{flag.replace('_', '-')} takes a directory)")
     # the files the run reads or rewrites: `--script walk.log --can-log walk.log` replaced the script
     given = (Path(p) for p in (getattr(args, k, None) for k in ("script", "scenario", "adaptation")) if p)
     inputs = tuple(p for p in given if p.is_file())

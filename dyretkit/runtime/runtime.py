@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from dyretkit.bus.base import Bus, BusHealth, Feedback, JointCommand, JointState
+from dyretkit.bus.base import ArmRefused, Bus, BusHealth, Feedback, JointCommand, JointState
 from dyretkit.estimate import Estimate, Estimator
 from dyretkit.estimate.imu_check import LOST_S
 from dyretkit.library.primitive import PrimitiveLibrary
@@ -273,15 +273,52 @@ class Runtime:
 
     def arm(self) -> None:
         """Arm the bus and ramp from the measured pose to rest; refused (`state.Latched`, a RuntimeError)
-        while an e-stop or fault is latched, so clearing one is always a deliberate `rearm()`."""
+        while an e-stop or fault is latched, so clearing one is always a deliberate `rearm()`. A bus that
+        refuses (raises) leaves the robot disarmed: an `arm_refused` event, then its exception."""
         with self._lock:
-            self._apply(machine.arm(self.sm.mode))
+            try:
+                self._apply(machine.arm(self.sm.mode))
+            except machine.Latched:
+                raise
+            except Exception as exc:
+                self._event("arm_refused", {"error": describe(exc)})
+                raise
+
+    def arm_or_fault(self) -> bool:
+        """`arm()` for a run (`dyret run`, `dyret serve`): a bus that refuses to arm latches a fault with the
+        bus's reason instead of raising, so the run ends (or serves, latched) with that reason and exit 1
+        rather than a traceback. True if armed."""
+        try:
+            self.arm()
+        except machine.Latched:
+            raise
+        except Exception as exc:
+            reason = f"the bus refused to arm: {describe(exc)}"
+            self._fault(reason)
+            self._notice(f"fault: {reason}")
+            return False
+        return True
 
     def rearm(self) -> None:
-        """The explicit re-arm that clears an e-stop or fault: disarmed, then arming from the measured pose."""
+        """The explicit re-arm that clears an e-stop or fault: disarmed, then arming from the measured pose.
+        The bus is armed first, while the latch still holds: a bus that refuses (its faults have not
+        cleared, its arm raised) leaves the latch and its reason as they were, with a `rearm_refused` event,
+        and raises `ArmRefused` naming the refusal and the latch (the latch used to be cleared first, and a
+        refusal left the robot `disarmed` with the e-stop's or fault's reason gone)."""
         with self._lock:
-            self._apply(machine.rearm(self.sm.mode))
-            self.arm()
+            m = self.sm.mode
+            if not m.latched:
+                self.arm()
+                return
+            try:
+                self._feedback = None  # told something out of band: the next tick reads afresh (Bus.cycle)
+                self.bus.arm()
+            except Exception as exc:
+                why = describe(exc)
+                self._event("rearm_refused", {"error": why, "state": m.state.value, "reason": m.reason})
+                raise ArmRefused(f"re-arm refused ({why}); still {m.state.value}: {m.reason}") from exc
+            self._apply(machine.rearm(m))
+            self._apply(machine.arm(self.sm.mode, bus_armed=True))
 
     def disarm(self) -> None:
         """Disarm at once, where the robot is (the `with` block's exit ramps to rest first)."""
@@ -1000,8 +1037,7 @@ def play(library: PrimitiveLibrary, bus: Bus, script: Script, config: RuntimeCon
     try:
         # a stop asked for as the bus opened (a CAN bus waits for its firmware) arms nothing: the robot was
         # armed, then disarmed where it stood, after the operator's Ctrl-C
-        if stop is None or not stop():
-            rt.arm()
+        if (stop is None or not stop()) and rt.arm_or_fault():
 
             def before(t: float) -> None:
                 s = script.at(t)

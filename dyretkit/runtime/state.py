@@ -169,14 +169,16 @@ def to(m: Mode, new: State, reason: str, actions: tuple[Action, ...] = (),
 
 
 # -- the operator's inputs ---------------------------------------------------------------------------
-def arm(m: Mode) -> Transition:
+def arm(m: Mode, bus_armed: bool = False) -> Transition:
     """Disarmed -> arming; armed: nothing; latched: refused (`Latched`). A command given before the arm
-    is forgotten, so the robot walks only on one given from now on."""
+    is forgotten, so the robot walks only on one given from now on. `bus_armed`: the bus was armed already
+    (a re-arm arms it while the latch still holds, so a refusal leaves the latch as it was)."""
     if m.latched:
         raise Latched(m.state)
     if m.state != State.DISARMED:
         return stay(m)
-    return to(m, State.ARMING, "arm", (Action.ARM_BUS, Action.FORGET_COMMAND, Action.RESET_SELECTION))
+    tell = () if bus_armed else (Action.ARM_BUS,)
+    return to(m, State.ARMING, "arm", (*tell, Action.FORGET_COMMAND, Action.RESET_SELECTION))
 
 
 def rearm(m: Mode) -> Transition:
