@@ -10,7 +10,7 @@ import can
 import numpy as np
 import pytest
 
-from dyretkit.bus.base import JointCommand
+from dyretkit.bus.base import ArmRefused, JointCommand
 from dyretkit.bus.can import CanBus
 from dyretkit.bus.can_options import CanOptions
 from dyretkit.bus.registry import can_bus, open_bus
@@ -97,9 +97,11 @@ def test_host_faults_and_stops_when_telemetry_stops(firmware_and_host):
     h = bus.health()
     assert h.counters["setpoint_sets_sent"] == sent and h.counters["setpoints_blocked"] >= 1
     assert 0 in fw.arm_requests()  # the safe stop: a disarm went out
-    # the fault latches: arm() does not clear it while telemetry is still missing
-    bus.arm()
-    assert not bus.health().ok
+    # the fault latches: arm() does not clear it while telemetry is still missing, and says so (it returned
+    # quietly, and the runtime took the arm: decision 0032)
+    with pytest.raises(ArmRefused, match="faults have not cleared: .*telemetry timeout"):
+        bus.arm()
+    assert not bus.health().ok and 1 not in fw.arm_requests()
 
 
 def test_host_faults_when_heartbeats_stop_but_telemetry_flows():

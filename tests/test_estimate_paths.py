@@ -340,3 +340,36 @@ def test_a_foot_whose_velocity_no_one_agrees_with_keeps_the_least_trust_not_none
     others = [v for i, v in enumerate(est.trust) if i != leg]
     assert est.trust[leg] == 0.0 and min(others) > 0.5
     assert np.all(np.isfinite(e.velocity)) and np.linalg.norm(e.velocity) < 0.05
+
+
+def test_motion_capture_refuses_an_absurd_pose_and_a_jump_until_it_persists(standing):
+    """Decision 0032: a finite 1e300 pose sent the estimate's velocity to 1e300 m/s, and a 5 m step of the
+    capture (a marker swap) made a walking robot's height negative: a fall, a disarm mid-stride. Beyond
+    10 km it is no pose; a jump beyond the gate is refused until it has lasted a second, then the capture is
+    aligned afresh and odom does not jump."""
+    robot, est, t = standing
+
+    def tick(**change):
+        nonlocal t
+        robot.step(DT)
+        t += 10_000_000
+        return est.update(t, DT, robot.joint_state(), robot.imu_sample(), _mocap(robot, t, **change))
+
+    tick()
+    before = tick()
+    assert (est.mocap_used, est.mocap_refused) == (2, 0)
+    here = robot.body_state().position
+    tick(position=here + 1e300)
+    e = tick(position=np.array([2e4, 0.0, 0.0]))
+    assert (est.mocap_used, est.mocap_refused) == (2, 2)
+    np.testing.assert_allclose(e.position, before.position, atol=0.01)
+    for k in range(100):  # 5 m down for 0.99 s: a glitch, refused
+        e = tick(position=robot.body_state().position - 5.0)
+        assert e.height > 0.3, k
+    assert (est.mocap_used, est.mocap_refused, est.mocap_realigned) == (2, 102, 0)
+    e = tick(position=robot.body_state().position - 5.0)  # a second: the capture's frame moved
+    assert (est.mocap_used, est.mocap_realigned) == (3, 1) and e.height > 0.3
+    np.testing.assert_allclose(e.position, before.position, atol=0.01)
+    e = tick(position=robot.body_state().position - 5.0 + 0.001)  # aligned afresh: used, no jump
+    assert est.mocap_used == 4
+    np.testing.assert_allclose(e.position, before.position, atol=0.01)

@@ -48,6 +48,15 @@ R_FOOT_HEIGHT = 0.005 ** 2  # m^2: a stance foot is on the floor (a flat floor)
 SUSPECT = 1e4  # a swinging foot's variances are this many times larger (legged_control's "high suspect")
 R_MOCAP_POS = 0.002 ** 2  # m^2: a Qualisys/OptiTrack marker body
 R_MOCAP_YAW = math.radians(0.5) ** 2
+# A pose is not taken at face value (decision 0032): beyond MOCAP_RANGE_M on any axis it is no capture
+# volume's (a finite 1e300 sent the estimate's velocity to 1e300 m/s); a jump from the estimate beyond
+# MOCAP_GATE_SIGMA standard deviations of the innovation, and beyond MOCAP_GATE_FLOOR_M, is a glitch (a
+# marker swap, a frame glitch: a 5 m step faulted a walking robot as fallen) until it has persisted for
+# MOCAP_REALIGN_S, when the capture is aligned afresh (odom stays continuous, as at the first sample).
+MOCAP_RANGE_M = 1e4
+MOCAP_GATE_SIGMA = 5.0
+MOCAP_GATE_FLOOR_M = 0.25
+MOCAP_REALIGN_S = 1.0
 # the gyro's bias: a random walk (Xsens MTi in-run bias stability ~10 deg/h), learned standing still
 BIAS_VAR0 = 0.02 ** 2  # (rad/s)^2: the turn-on bias is unknown to this
 BIAS_WALK = 1e-8  # (rad/s)^2/s
@@ -350,6 +359,8 @@ class Estimator:
         self._mocap_align: tuple[float, np.ndarray] | None = None  # yaw offset and translation mocap -> odom
         self.mocap_used = 0
         self.mocap_refused = 0
+        self.mocap_realigned = 0
+        self._mocap_jump_since: int | None = None  # stamp of the first pose of a jump still refused
         self.last: Estimate | None = None
         self._raw_omega = [0.0, 0.0, 0.0]
         self._specific_force: list[float] | None = None
@@ -527,25 +538,51 @@ class Estimator:
         q = np.asarray(m.orientation, dtype=np.float64)
         if (self.mocap_stamp is not None and m.t_ns <= self.mocap_stamp) or not (
                 p.shape == (3,) and q.shape == (4,) and np.all(np.isfinite(p)) and np.all(np.isfinite(q))
-                and abs(float(np.sqrt(q @ q)) - 1.0) <= 0.01):
+                and abs(float(np.sqrt(q @ q)) - 1.0) <= 0.01 and float(np.max(np.abs(p))) <= MOCAP_RANGE_M):
             if self.mocap_stamp is None or m.t_ns != self.mocap_stamp:
                 self.mocap_refused += 1
             return
-        self.mocap_stamp = m.t_ns
+        self.mocap_stamp = m.t_ns  # seen: the same pose handed again next tick is neither used nor counted
         myaw = roll_pitch_yaw(q)[2]
         here = np.array(self.kf.x[0])
         if self._mocap_align is None:
-            dyaw = _wrap(self.yaw - myaw)
-            c, s = math.cos(dyaw), math.sin(dyaw)
-            self._mocap_align = (dyaw, here - np.array([c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]]))
-        dyaw, t = self._mocap_align
+            self._align_mocap(p, myaw, here)
+        dyaw, t = self._mocap_align  # type: ignore[misc]
         c, s = math.cos(dyaw), math.sin(dyaw)
         z = np.array([c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]]) + t
+        if self._jumped(z - here, R_MOCAP_POS):
+            if self._mocap_jump_since is None:
+                self._mocap_jump_since = m.t_ns
+            if m.t_ns - self._mocap_jump_since < MOCAP_REALIGN_S * 1e9:
+                self.mocap_refused += 1
+                return
+            self._align_mocap(p, myaw, here)  # the jump persisted: the capture's frame, not the robot, moved
+            self.mocap_realigned += 1
+            dyaw, t = self._mocap_align  # type: ignore[misc]
+            c, s = math.cos(dyaw), math.sin(dyaw)
+            z = np.array([c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]]) + t
+        self._mocap_jump_since = None
         self.kf.position(z, R_MOCAP_POS)
         k = self.att_var[2] / (self.att_var[2] + R_MOCAP_YAW)
         self.yaw = _wrap(self.yaw + k * _wrap(myaw + dyaw - self.yaw))
         self.att_var[2] *= 1.0 - k
         self.mocap_used += 1
+
+    def _align_mocap(self, p: np.ndarray, myaw: float, here: np.ndarray) -> None:
+        """The capture frame's yaw offset and translation to odom, so that the pose `p` lands `here`."""
+        dyaw = _wrap(self.yaw - myaw)
+        c, s = math.cos(dyaw), math.sin(dyaw)
+        self._mocap_align = (dyaw, here - np.array([c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]]))
+
+    def _jumped(self, innov: np.ndarray, r: float) -> bool:
+        """Whether an aligned pose is beyond the gate on any axis (the filter's position variance plus the
+        capture's: an outage widens it as the estimate drifts)."""
+        P = self.kf.P
+        for i, var in ((0, float(P[0, 0, 0])), (1, float(P[0, 0, 0])), (2, float(P[1, 0, 0]))):
+            gate = max(MOCAP_GATE_SIGMA ** 2 * (var + r), MOCAP_GATE_FLOOR_M ** 2)
+            if float(innov[i]) ** 2 > gate:
+                return True
+        return False
 
     # -- output --------------------------------------------------------------------------------------
     def _estimate(self, t_ns: int, Rr: tuple[float, ...], knees: list | None) -> Estimate:
@@ -595,4 +632,5 @@ class Estimator:
         """For the run's report: refused sensor data by reason, the gyro bias learned, mocap use."""
         return {"imu_refused": dict(sorted(self.imu.counts.items())), "imu_seen": self.imu.ever,
                 "gyro_bias_rad_s": [round(float(b), 6) for b in self.bias],
-                "mocap_used": self.mocap_used, "mocap_refused": self.mocap_refused}
+                "mocap_used": self.mocap_used, "mocap_refused": self.mocap_refused,
+                "mocap_realigned": self.mocap_realigned}
