@@ -69,12 +69,26 @@ def test_a_rearm_the_can_bus_refuses_keeps_the_estop_and_its_reason_and_says_why
     for _ in range(5):
         rt.step()
     assert rt.state == State.ESTOP and rt.sm.reason == "estop" and rt.report()["final_reason"] == "estop"
-    # the remote's re-arm: refused the same way, said on the terminal, not counted as a re-arm made
+    # the remote's re-arm, from a Foxglove client: refused the same way, said on the terminal and on
+    # /events, not counted as a re-arm made
+    pytest.importorskip("foxglove")
+    from dyretkit.remote.foxglove_link import FoxgloveLink
+    from dyretkit.remote.wsclient import FoxgloveClient
+
     gate._last_estop = None  # the settle wait is the gate's own rule (tests/test_remote_gate.py)
-    assert not gate.rearm("operator")
-    assert rt.state == State.ESTOP and rt.sm.reason == "estop"
-    assert gate.counters()["rearms"] == 0 and gate.counters()["rejected"] == {"rearm_failed": 1}
-    assert notices[-1].startswith("re-arm from operator failed: ArmRefused: re-arm refused (ArmRefused: "
+    link = FoxgloveLink(gate, "127.0.0.1", 0)
+    client = FoxgloveClient(f"ws://127.0.0.1:{link.port}")
+    try:
+        assert client.wait_for(lambda: client.server_info is not None, 5)
+        client.publish(client.advertise("/dyret/rearm", "json", "std_msgs/msg/Empty"), b"{}")
+        assert until(lambda: gate.counters()["rejected"] == {"rearm_failed": 1}), gate.counters()
+    finally:
+        client.close()
+        link.close()
+    assert rt.state == State.ESTOP and rt.sm.reason == "estop" and gate.counters()["rearms"] == 0
+    source = [info for kind, info in tape.events if kind == "remote_rejected"][-1]["source"]
+    assert source.startswith("foxglove:")
+    assert notices[-1].startswith(f"re-arm from {source} failed: ArmRefused: re-arm refused (ArmRefused: "
                                   "the CAN host's faults have not cleared")
     # the firmware back: the same re-arm is taken
     emu.start()

@@ -288,16 +288,17 @@ class Runtime:
         """`arm()` for a run (`dyret run`, `dyret serve`): a bus that refuses to arm latches a fault with the
         bus's reason instead of raising, so the run ends (or serves, latched) with that reason and exit 1
         rather than a traceback. True if armed."""
-        try:
-            self.arm()
-        except machine.Latched:
-            raise
-        except Exception as exc:
-            reason = f"the bus refused to arm: {describe(exc)}"
-            self._fault(reason)
-            self._notice(f"fault: {reason}")
-            return False
-        return True
+        with self._lock:
+            try:
+                self.arm()
+            except machine.Latched:
+                raise
+            except Exception as exc:
+                reason = f"the bus refused to arm: {describe(exc)}"
+                self._fault(reason)
+                self._notice(f"fault: {reason}")
+                return False
+            return True
 
     def rearm(self) -> None:
         """The explicit re-arm that clears an e-stop or fault: disarmed, then arming from the measured pose.
