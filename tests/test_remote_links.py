@@ -55,6 +55,24 @@ def test_wide_zenoh_listen_needs_the_listen_flag():
     _check_exposure(a(zenoh_listen=["tcp/127.0.0.1:7448"]))
 
 
+def test_a_zenoh_connect_beyond_loopback_needs_credentials():
+    """Decision 0032: a session connected to a router elsewhere hears whatever anyone publishes there on the
+    command keys, and the zenoh source is an operator; only a listen endpoint was checked."""
+    from dyretkit.remote.serve import _check_exposure
+
+    def a(**kw):
+        return SimpleNamespace(**{"listen": "127.0.0.1", "zenoh": True, "zenoh_listen": None, "foxglove_port": -1,
+                                  "token_file": None, "zenoh_config": None, **kw})
+
+    with pytest.raises(UserError) as exc:
+        _check_exposure(a(zenoh_connect=["tcp/192.168.1.5:7447"]))
+    assert str(exc.value).startswith("--zenoh-connect tcp/192.168.1.5:7447: beyond loopback whatever publishes "
+                                     "there drives the robot; give --zenoh-config FILE")
+    for local in ("tcp/127.0.0.1:7447", "tcp/[::1]:7447", "tcp/localhost:7447", "unixsock-stream//tmp/z.sock"):
+        _check_exposure(a(zenoh_connect=[local]))
+    _check_exposure(a(zenoh=False, zenoh_connect=["tcp/192.168.1.5:7447"]))  # no zenoh session at all
+
+
 def test_nothing_listens_beyond_loopback_without_credentials(tmp_path):
     """Issue 24: --listen 0.0.0.0 opened the robot to anyone who could reach the port."""
     pytest.importorskip("zenoh")

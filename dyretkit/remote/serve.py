@@ -87,6 +87,14 @@ def _check_exposure(args: argparse.Namespace) -> None:
             if not is_loopback(host) and args.zenoh_config is None:
                 raise UserError(f"--zenoh-listen {ep}: beyond loopback zenoh needs --zenoh-config FILE with "
                                 "TLS, user-password or access control (docs/remote.md, 'Credentials')")
+        # connecting out lets in too: whatever publishes on that router or peer drives the robot (the session
+        # is granted the operator's role), so beyond loopback it needs credentials as a listen does
+        for ep in getattr(args, "zenoh_connect", None) or []:
+            local = ep.startswith("unixsock") or is_loopback(endpoint_host(ep))  # a unix socket is this machine's
+            if not local and args.zenoh_config is None:
+                raise UserError(f"--zenoh-connect {ep}: beyond loopback whatever publishes there drives the "
+                                "robot; give --zenoh-config FILE with TLS, user-password or access control "
+                                "(docs/remote.md, 'Credentials')")
     if args.zenoh and args.zenoh_config is not None:
         from dyretkit.remote.zenoh_link import check_secured
 
