@@ -498,3 +498,28 @@ def test_replay_draws_the_estimate_against_the_simulators_truth(tmp_path):
     late = t_true > t_true[0] + 3e9  # walking by then
     assert 0.05 < np.mean(true[late]) < 0.15
     assert abs(np.mean(est[t_est > t_est[0] + 3e9]) - np.mean(true[late])) < 0.03
+
+
+def test_a_sender_whose_clock_stepped_back_is_followed_after_ten_samples_in_order():
+    """Decision 0032: one sample stamped far ahead (a glitch, or a clock later stepped back by NTP, or a bag
+    played in a loop starting over) made every later sample `stamp_backwards`: the IMU was lost for good and
+    the robot ramped to rest. Ten samples in a row behind it, in order among themselves, are the sender's new
+    timeline; a lone late one is still refused."""
+    clock = iter(range(1000, 10**6, 1000))
+    s = LatestSamples(clock=lambda: next(clock))
+    s.imu(_sample(), 100)
+    s.imu(_sample(), 10**18)  # far ahead: kept, as the newest
+    for k in range(9):
+        s.imu(_sample(), 101 + k)
+        assert s.counters["imu_samples"] == 2
+    s.imu(_sample(), 50)  # out of order with the run behind (a late one): the count starts again
+    for k in range(9):
+        s.imu(_sample(), 41 + k)  # ... and again at 41, then nine in order
+    assert s.counters["imu_samples"] == 2 and s.counters["imu_stamp_backwards"] == 19
+    s.imu(_sample(), 60)  # the tenth in order: the sender's timeline now
+    s.imu(_sample(), 61)
+    _imu, _mocap, counters, events = s.take()
+    assert counters["imu_samples"] == 4 and counters["imu_stamp_resync"] == 1
+    assert [e[1] for e in events].count("sensor_stamp_resync") == 1
+    s.imu(_sample(), 55)  # a lone late sample after it: refused
+    assert s.counters["imu_samples"] == 4 and s.counters["imu_stamp_backwards"] == 20

@@ -40,6 +40,10 @@ DEFAULT_IMU_KEY = "dyret/sensor/imu"  # DyRET's Xsens driver publishes /dyret/se
 UNIT_TOLERANCE = 1e-3  # |q| within this of 1: a filter's quaternion, rounded; beyond it, garbage
 STALE_AFTER_S = 0.1  # ten missed 100 Hz samples: the source is counted (once per outage) as stale
 MAX_EVENTS = 64  # queued for the log between two cycles; beyond it only the counters go up
+# A stamp behind the last kept one is one late message, unless this many come in a row, in order among
+# themselves: then the sender's clock stepped back (an NTP step, `ros2 bag play --loop` starting over) and
+# its new timeline is taken (`{stream}_stamp_resync`). A single future stamp refused every later sample.
+RESYNC_SAMPLES = 10
 
 
 @dataclass(frozen=True)
@@ -100,6 +104,7 @@ class LatestSamples:
         self.latest_imu: ImuSample | None = None
         self.latest_mocap: PoseSample | None = None
         self._last_stamp: dict[str, int] = {}
+        self._behind: dict[str, tuple[int, int]] = {}  # stream -> (stamp, how many in a row) behind the last kept
         self.counters: dict[str, int] = {}
         self._events: list[tuple[int, str, dict]] = []
 
@@ -120,8 +125,17 @@ class LatestSamples:
     def _stamp_ok(self, stream: str, stamp_ns: int) -> bool:
         last = self._last_stamp.get(stream)
         if last is not None and stamp_ns < last:
-            self._reject(stream, "stamp_backwards", f"stamp {stamp_ns} ns after {last} ns")
-            return False
+            run = self._behind.get(stream)
+            n = run[1] + 1 if run is not None and stamp_ns >= run[0] else 1
+            if n < RESYNC_SAMPLES:
+                self._behind[stream] = (stamp_ns, n)
+                self._reject(stream, "stamp_backwards", f"stamp {stamp_ns} ns after {last} ns")
+                return False
+            self._count(f"{stream}_stamp_resync")
+            if len(self._events) < MAX_EVENTS:
+                self._events.append((self._clock(), "sensor_stamp_resync",
+                                     {"stream": stream, "stamp_ns": stamp_ns, "was_ns": last}))
+        self._behind.pop(stream, None)
         self._last_stamp[stream] = stamp_ns
         return True
 
