@@ -234,6 +234,10 @@ def exclusive_file_lock(path: str | Path, what: str) -> Iterator[Path]:
     the new one. Taken on the file a write lands on (`write_target`), so two names of one file (a symlink)
     are one lock. Yields the lock file's path."""
     target = write_target(path)
+    # a file in a directory still to be made (`--adaptation learned/robot.json`): made now, as the save would
+    # make it (the lock beside it failed as "No such file or directory" after the file was accepted)
+    with contextlib.suppress(OSError):  # a directory that cannot be made: the lock's open says why
+        target.parent.mkdir(parents=True, exist_ok=True)
     with _flocked(target.parent / f".{target.name}.lock", Path(path), what) as lock:
         yield lock
 

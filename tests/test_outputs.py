@@ -3,6 +3,8 @@ replayed, an earlier run's log under an --rrd name, a place nothing can be writt
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from dyretkit.cli import main
@@ -150,6 +152,19 @@ def test_an_rrd_named_as_the_log_the_command_is_about_to_write_is_refused(tmp_pa
                       "--rrd", str(out / "evolve.mcap"), "--no-progress"], "is the log this command reads or writes")
 
 
+def test_two_outputs_of_one_name_are_refused(tmp_path, capsys):
+    """Decision 0032: both were renamed over the one name at the run's end, exit 0: the CAN log was lost, or
+    the run's own log replaced by the adaptation file."""
+    _refused(capsys, ["run", "--quiet", "--speed", "0.1", "--duration", "1", "--bus", "can", "--interface",
+                      "virtual", "--emulate", "--log", str(tmp_path / "L"), "--rrd", str(tmp_path / "out.log"),
+                      "--can-log", str(tmp_path / "out.log")], "--can-log and --rrd name the same file")
+    (tmp_path / "D").mkdir()
+    _refused(capsys, ["run", "--quiet", "--speed", "0.1", "--duration", "1", "--adapt", "--adaptation",
+                      str(tmp_path / "D" / "run.mcap"), "--log-dir", str(tmp_path / "D")],
+             "the run log and --adaptation name the same file")
+    assert sorted(os.listdir(tmp_path)) == ["D"] and os.listdir(tmp_path / "D") == []
+
+
 def test_a_can_log_that_cannot_be_written_is_refused_before_the_bus_opens(capsys):
     _refused(capsys, ["run", "--bus", "can", "--emulate", "--speed", "0.1", "--duration", "1", "--quiet",
                       "--can-log", "/proc/x.asc"], "/proc/x.asc: cannot write the CAN log there")
@@ -158,3 +173,12 @@ def test_a_can_log_that_cannot_be_written_is_refused_before_the_bus_opens(capsys
 def test_adapt_and_closed_loop_together_are_named_as_flags(capsys):
     _refused(capsys, ["run", "--adapt", "--closed-loop", "--speed", "0.1", "--duration", "1", "--quiet"],
              "--adapt and --closed-loop exclude each other")
+
+
+def test_an_adaptation_file_in_a_directory_still_to_be_made_is_saved_there(tmp_path, capsys):
+    """It was accepted by the writability check and then refused as "cannot lock the adaptation file (No such
+    file or directory)"; the save would have made the directory."""
+    path = tmp_path / "learned" / "robot.json"
+    assert main(["run", "--quiet", "--speed", "0.0", "--duration", "0.5", "--adapt", "--adaptation", str(path)]) == 0
+    assert path.is_file() and sorted(os.listdir(path.parent)) == ["robot.json"]
+

@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import json
 import math
+import os
 import re
 import sys
 import warnings
@@ -227,6 +228,18 @@ def check_outputs(args: argparse.Namespace, library=None) -> None:
         check_output(args.rrd, "Rerun recording", RERUN_MAGIC, (*log, *inputs))
     if getattr(args, "can_log", None):
         check_output(args.can_log, "CAN log", inputs=inputs)
+    # what the run writes, by name: two of them on one file were both renamed over it at the end, exit 0
+    # (`--rrd out.log --can-log out.log` lost the CAN log; `--adaptation D/run.mcap --log-dir D` the run log)
+    written: dict[str, str] = {}
+    named = [("--rrd", getattr(args, "rrd", None)), ("--can-log", getattr(args, "can_log", None)),
+             ("--adaptation", getattr(args, "adaptation", None)),
+             ("the run log", str(Path(args.log_dir) / "run.mcap") if getattr(args, "log_dir", None) else None)]
+    for flag, path in named:
+        if path:
+            real = os.path.realpath(path)
+            if real in written:
+                raise UserError(f"{path}: {flag} and {written[real]} name the same file: give each its own")
+            written[real] = flag
 
 
 def _adaptation(args, library, cfg):
