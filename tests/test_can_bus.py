@@ -104,6 +104,34 @@ def test_host_faults_and_stops_when_telemetry_stops(firmware_and_host):
     assert not bus.health().ok and 1 not in fw.arm_requests()
 
 
+def test_host_faults_when_the_firmware_resets_faster_than_the_telemetry_timeout(firmware_and_host):
+    """Decision 0032: a firmware that reset (brown-out, its own watchdog) within the telemetry timeout came
+    back DISARMED, its servos no longer following, while the host walked on with a healthy bus."""
+    fw, bus = firmware_and_host
+    assert _wait(lambda: bus.receive() is not None)
+    bus.arm()
+    assert _wait(lambda: bus.fw_state == P.FwState.ACTIVE)
+    assert bus.health().ok
+    fw.emu.stop()
+    fw.emu.bus.shutdown()
+    fw.emu = FirmwareEmulator(can.Bus(interface="virtual", channel=bus.options.channel), None,
+                              control_period_s=0.01)  # the reset firmware: disarmed, announcing itself
+    fw.emu.start()
+    assert _wait(lambda: not bus.health().ok)
+    assert bus.health().faults == ["the firmware disarmed while the host was armed (did it reset?)"]
+
+
+def test_a_disarm_the_host_asked_for_is_no_fault(firmware_and_host):
+    fw, bus = firmware_and_host
+    assert _wait(lambda: bus.receive() is not None)
+    bus.arm()
+    assert _wait(lambda: bus.fw_state == P.FwState.ACTIVE)
+    bus.disarm()
+    assert _wait(lambda: bus.fw_state == P.FwState.DISARMED)
+    time.sleep(0.15)  # a heartbeat or two more
+    assert bus.health().ok, bus.health().faults
+
+
 def test_host_faults_when_heartbeats_stop_but_telemetry_flows():
     ch = _channel()
     fw = Firmware(ch)

@@ -101,6 +101,10 @@ class CanBus(Bus):
         self.counters: dict[str, int] = {}
         self.failsafe = HostFailsafe(self._limits(), 0)
         self.fw_state: P.FwState | None = None
+        # the firmware reported ACTIVE since the host's last arm: a DISARMED after that, the host still
+        # armed, is the firmware leaving on its own (a reset quicker than the telemetry timeout)
+        self._fw_active_since_arm = False
+        self._host_armed = False
         self.fw_counters: dict[str, int] = {}
         self.telemetry = P.SequenceAssembler(len(TELEM_NAMES), self._count, "stale_telemetry",
                                              "incomplete_telemetry")
@@ -254,11 +258,15 @@ class CanBus(Bus):
             # a host fault clears only if what caused it is gone: fresh telemetry, heartbeats, a live bus
             if not self.failsafe.clear_if_recovered(self._now(), self.transport.bus_off):
                 raise ArmRefused(f"the CAN host's faults have not cleared: {'; '.join(self.faults)}")
+        with self._lock:
+            self._host_armed, self._fw_active_since_arm = True, False
         self._send_arm(1)
         self._service_peer()
 
     def disarm(self) -> None:
         self._require_open()
+        with self._lock:
+            self._host_armed = False
         self._send_arm(0)
         self._service_peer()
 
@@ -301,6 +309,13 @@ class CanBus(Bus):
         self._count("heartbeats_received")
         self.failsafe.heartbeat(now, int(v["protocol_version"]))
         self.fw_state = P.FwState(int(v["fw_state"]))
+        if self._host_armed and self.fw_state == P.FwState.ACTIVE:
+            self._fw_active_since_arm = True
+        elif self._host_armed and self._fw_active_since_arm and self.fw_state == P.FwState.DISARMED:
+            # a firmware that reset (a brown-out, its watchdog) comes back disarmed: the servos no longer
+            # follow, and the host walked on with a healthy bus (only a reset slower than the telemetry
+            # timeout was caught)
+            self.failsafe.fault("the firmware disarmed while the host was armed (did it reset?)", "fw_disarmed")
         self.fw_counters = {k: int(v[k]) for k in ("watchdog_trips", "setpoints_clamped", "frames_rejected",
                                                    "last_setpoint_seq")}
 
@@ -422,6 +437,8 @@ class CanBus(Bus):
             self.failsafe.check(now, self.transport.bus_off)
             stop = self.failsafe.take_safe_stop()
         if stop:
+            with self._lock:
+                self._host_armed = False  # the firmware's disarm that follows is the host's own
             self._send_arm(0)  # best effort: disarm the firmware into its hold
             self._count("safe_stops")
         if self.failsafe.heartbeat_due(now):
