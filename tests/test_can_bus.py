@@ -121,6 +121,30 @@ def test_host_faults_when_the_firmware_resets_faster_than_the_telemetry_timeout(
     assert bus.health().faults == ["the firmware disarmed while the host was armed (did it reset?)"]
 
 
+def test_host_faults_when_the_firmware_never_takes_the_arm():
+    """Decision 0032: an ARM frame lost on the wire (or a firmware refusing it) left the firmware DISARMED,
+    its servos not following, while the host armed, ramped and walked on a healthy bus. Here the firmware's
+    receive filter lets every frame through but ARM."""
+    ch = _channel()
+    ids = [m.frame_id for m in Codec().db.messages if m.name != "ARM"]
+    emu = FirmwareEmulator(can.Bus(interface="virtual", channel=ch,
+                                   can_filters=[{"can_id": i, "can_mask": 0x7FF} for i in ids]),
+                           None, control_period_s=0.01)
+    emu.start()
+    bus = CanBus(CanOptions(interface="virtual", channel=ch, telemetry_timeout_s=0.3, heartbeat_timeout_s=0.3))
+    try:
+        bus.open()
+        assert _wait(lambda: bus.receive() is not None)
+        bus.arm()
+        assert _wait(lambda: not bus.health().ok)
+        assert emu.state == P.FwState.DISARMED
+        assert bus.health().faults == ["the firmware did not take the arm (still disarmed 0.3 s after it)"]
+    finally:
+        bus.close()
+        emu.stop()
+        emu.bus.shutdown()
+
+
 def test_a_disarm_the_host_asked_for_is_no_fault(firmware_and_host):
     fw, bus = firmware_and_host
     assert _wait(lambda: bus.receive() is not None)

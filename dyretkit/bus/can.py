@@ -105,6 +105,7 @@ class CanBus(Bus):
         # armed, is the firmware leaving on its own (a reset quicker than the telemetry timeout)
         self._fw_active_since_arm = False
         self._host_armed = False
+        self._armed_at: int | None = None  # when the host last armed; cleared once the firmware said ACTIVE
         self.fw_counters: dict[str, int] = {}
         self.telemetry = P.SequenceAssembler(len(TELEM_NAMES), self._count, "stale_telemetry",
                                              "incomplete_telemetry")
@@ -259,7 +260,7 @@ class CanBus(Bus):
             if not self.failsafe.clear_if_recovered(self._now(), self.transport.bus_off):
                 raise ArmRefused(f"the CAN host's faults have not cleared: {'; '.join(self.faults)}")
         with self._lock:
-            self._host_armed, self._fw_active_since_arm = True, False
+            self._host_armed, self._fw_active_since_arm, self._armed_at = True, False, self._now()
         self._send_arm(1)
         self._service_peer()
 
@@ -310,7 +311,7 @@ class CanBus(Bus):
         self.failsafe.heartbeat(now, int(v["protocol_version"]))
         self.fw_state = P.FwState(int(v["fw_state"]))
         if self._host_armed and self.fw_state == P.FwState.ACTIVE:
-            self._fw_active_since_arm = True
+            self._fw_active_since_arm, self._armed_at = True, None
         elif self._host_armed and self._fw_active_since_arm and self.fw_state == P.FwState.DISARMED:
             # a firmware that reset (a brown-out, its watchdog) comes back disarmed: the servos no longer
             # follow, and the host walked on with a healthy bus (only a reset slower than the telemetry
@@ -435,6 +436,13 @@ class CanBus(Bus):
         now = self._now()
         with self._lock:
             self.failsafe.check(now, self.transport.bus_off)
+            # an arm the firmware never took (the frame lost, the firmware refusing): it said ACTIVE within a
+            # heartbeat timeout (it beats on every change of state), or the host walked a disarmed robot
+            if self._host_armed and self._armed_at is not None and (
+                    now - self._armed_at > self.options.heartbeat_timeout_s * 1e9):
+                self._armed_at = None
+                self.failsafe.fault(f"the firmware did not take the arm (still {self._fw_state_name()} "
+                                    f"{self.options.heartbeat_timeout_s:g} s after it)", "fw_not_armed")
             stop = self.failsafe.take_safe_stop()
         if stop:
             with self._lock:
@@ -459,6 +467,9 @@ class CanBus(Bus):
             counters["faults"] = self.failsafe.fault_count
         counters.update({f"fw_{k}": v for k, v in self.fw_counters.items()})
         return BusHealth(ok=not faults, faults=faults, counters=counters)
+
+    def _fw_state_name(self) -> str:
+        return "silent" if self.fw_state is None else self.fw_state.name.lower()
 
     def _require_open(self) -> None:
         if not self._opened:
