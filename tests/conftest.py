@@ -50,6 +50,17 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.xdist_group(group))
 
 
+# the directory every xdist worker of one run sees, set on each worker by the fixture below
+SHARED_DIR_ENV = "DYRETKIT_TEST_SHARED_DIR"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _worker_shared_dir(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """On an xdist worker, name the run's directory that every worker sees (tests/worker_cache.py)."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        os.environ[SHARED_DIR_ENV] = str(tmp_path_factory.getbasetemp().parent)
+
+
 def in_ci() -> bool:
     return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
 

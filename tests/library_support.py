@@ -11,9 +11,10 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from worker_cache import shared_evaluation
 
 from dyretkit import __version__
-from dyretkit.evaluate import EvalConfig, Evaluator
+from dyretkit.evaluate import EvalConfig
 from dyretkit.evolve.rundir import ArchiveSnapshot, save_archive
 from dyretkit.gait import builtin_layout, upgrade_genes
 from dyretkit.library import format as fmt
@@ -46,9 +47,7 @@ def _evaluated(seed: int, n_simple: int, n_complex: int):
     genes = np.concatenate([upgrade_genes(simple, complex_, g_simple), g_complex])
     layout = np.array(["simple"] * n_simple + ["complex"] * n_complex)
     params = complex_.params(genes)
-    with Evaluator(EVAL, workers=1) as ev:
-        res = ev.evaluate(params)
-    return genes, params, layout, res
+    return genes, params, layout, shared_evaluation(params, EVAL, 1)  # once per test run (worker_cache)
 
 
 def cells_of(turn_rate: np.ndarray, speed: np.ndarray) -> np.ndarray:

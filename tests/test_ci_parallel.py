@@ -85,3 +85,35 @@ def test_a_skip_is_a_failure_on_two_workers_too(tmp_path):
     assert ci.returncode == 1, ci.stdout
     assert "1 failed, 1 passed" in ci.stdout
     assert "skipped in CI" in ci.stdout and "tool X not installed" in ci.stdout
+
+
+def test_an_evaluation_shared_by_the_workers_is_made_once_and_read_back_bit_for_bit(tmp_path, monkeypatch):
+    """tests/worker_cache.py: the first worker evaluates and stores; the next reads what was stored (a
+    stored label changed by hand comes back changed: it was read, not recomputed), the same bits as a fresh
+    evaluation; other settings are another file."""
+    from dataclasses import fields
+
+    import numpy as np
+    from conftest import SHARED_DIR_ENV
+    from worker_cache import shared_evaluation
+
+    from dyretkit.evaluate.config import EvalConfig
+    from dyretkit.lab.sampled import evaluate_here
+
+    params = np.random.default_rng(3).uniform(0.2, 0.8, (2, 5, 12))
+    params[:, 4] = 1.0  # a 1 s period
+    cfg = EvalConfig(duration_s=0.5)
+    fresh = evaluate_here(params, cfg, 1)
+    monkeypatch.setenv(SHARED_DIR_ENV, str(tmp_path))
+    made = shared_evaluation(params, cfg, 1)
+    (stored,) = tmp_path.glob("evaluation-*.npz")
+    for got in (made, shared_evaluation(params, cfg, 1)):
+        for f in fields(got):
+            np.testing.assert_array_equal(getattr(got, f.name), getattr(fresh, f.name), err_msg=f.name)
+    with np.load(stored) as z:
+        doc = {k: z[k] for k in z.files}
+    doc["speed"] = doc["speed"] + 1.0
+    np.savez(stored, **doc)
+    np.testing.assert_array_equal(shared_evaluation(params, cfg, 1).speed, fresh.speed + 1.0)
+    shared_evaluation(params, EvalConfig(duration_s=0.4), 1)
+    assert len(list(tmp_path.glob("evaluation-*.npz"))) == 2

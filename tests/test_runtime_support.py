@@ -6,6 +6,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+from worker_cache import shared_evaluation
 
 from dyretkit.bus.loopback import LoopbackBus
 from dyretkit.lab.sampled import sampled_library
@@ -13,8 +14,9 @@ from dyretkit.lab.sampled import sampled_library
 
 @lru_cache(maxsize=2)
 def library(seed: int = 0):
-    """~110 upright gaits of ~130 random Simple/Medium/Complex genomes, 10 s each (~5 s on 2 cores)."""
-    return sampled_library(seed=seed)
+    """~110 upright gaits of ~130 random Simple/Medium/Complex genomes, 10 s each (~5 s on 2 cores), evaluated
+    once per test run (worker_cache: the two xdist workers share the labels)."""
+    return sampled_library(seed=seed, evaluate=shared_evaluation)
 
 
 class SpyLoopback(LoopbackBus):
