@@ -256,9 +256,19 @@ eval: {{duration_s: 0.3}}
 """
 
 
+# `dyret ARGS` that says at exit whether the command imported pyribs
+_SAYS_IF_PYRIBS_LOADED = """import sys
+from dyretkit.cli import main
+rc = main(sys.argv[1:])
+print("pyribs imported" if "ribs" in sys.modules else "pyribs not imported")
+sys.exit(rc)
+"""
+
+
 def test_two_evolves_on_one_run_directory(tmp_path):
     """The issue: two `dyret evolve --out runs/r` at once both ran and left a mixed directory. Now the
-    second (a fresh run or a --resume) fails in one line, exit 2, and the first's files are untouched."""
+    second (a fresh run or a --resume) fails in one line, exit 2, at once (before the seconds pyribs takes to
+import), and the first's files are untouched."""
     a, b = tmp_path / "a.yaml", tmp_path / "b.yaml"
     a.write_text(LONG.format(seed=1))
     b.write_text(LONG.format(seed=2))
@@ -274,9 +284,11 @@ def test_two_evolves_on_one_run_directory(tmp_path):
             time.sleep(0.1)
         config_before = (out / "config.yaml").read_bytes()
         for extra in (["--config", str(b), "--out", str(out)], ["--resume", str(out)]):
-            second = subprocess.run([*DYRET, "evolve", *extra, "--workers", "1", "--no-progress"], env=ENV,
-                                    capture_output=True, text=True, timeout=120)
+            second = subprocess.run([sys.executable, "-c", _SAYS_IF_PYRIBS_LOADED, "evolve", *extra, "--workers", "1",
+                                     "--no-progress"], env=ENV, capture_output=True, text=True, timeout=120)
             assert second.returncode == 2, second.stderr[-2000:]
+            # refused before pyribs was imported (~5 s of CPU: its archives import scikit-learn and numba)
+            assert second.stdout.strip() == "pyribs not imported"
             lines = second.stderr.strip().splitlines()
             assert len(lines) == 1
             assert lines[0] == (f"dyret: error: {out}: run directory is in use by another process "

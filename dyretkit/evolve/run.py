@@ -19,9 +19,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
-from ribs.archives import GridArchive
-from ribs.schedulers import Scheduler
-from ribs.typing import FieldDesc
 from tqdm import tqdm
 
 from dyretkit import __version__
@@ -31,7 +28,6 @@ from dyretkit.evaluate.robust import spread_cells, unpenalised
 from dyretkit.evolve.backend import Backend, open_backend
 from dyretkit.evolve.checkpoint import load_checkpoint, save_checkpoint
 from dyretkit.evolve.config import EvolveConfig, config_from_dict
-from dyretkit.evolve.emitter import StageMutationEmitter
 from dyretkit.evolve.metrics import archive_metrics, fitness_grid
 from dyretkit.evolve.plan import StagePlan
 from dyretkit.evolve.plots import save_heatmap, save_metric_curves
@@ -45,6 +41,9 @@ from dyretkit.userdata import printable, read_json, read_yaml
 LABEL_PIECE = 25  # robust labels per progress step (each is every scenario of one genome)
 
 if TYPE_CHECKING:
+    from ribs.archives import GridArchive
+    from ribs.typing import FieldDesc
+
     from dyretkit.record.evolve_log import EvolveLogger
 
 METRICS_COLUMNS = ("generation", "evals", "evals_after_init", "stage", "layout", "coverage", "precision",
@@ -85,6 +84,10 @@ class _State:
 def new_archive(cfg: EvolveConfig, plan: StagePlan) -> GridArchive:
     """An empty archive for a run: the config's grid and descriptor ranges, the run's seed, and the extra
     fields (labels, robust statistics, origin) that the run directory and the export read back."""
+    # pyribs is imported where an archive is first made, after the run directory's lock: importing it takes
+    # ~5 s of CPU (its archives import scikit-learn and numba), which a refused command should not wait for
+    from ribs.archives import GridArchive
+
     return GridArchive(solution_dim=plan.solution_dim, dims=list(cfg.dims),
                        ranges=[cfg.turn_range, cfg.speed_range], seed=cfg.seed, extra_fields=EXTRA_FIELDS)
 
@@ -134,6 +137,10 @@ class _Run:
         self.plan = StagePlan.from_config(cfg)
         self.ends = cfg.stage_ends()
         self.archive = new_archive(cfg, self.plan)
+        from ribs.schedulers import Scheduler
+
+        from dyretkit.evolve.emitter import StageMutationEmitter  # a pyribs emitter: imported with pyribs
+
         self.rng = np.random.default_rng(cfg.seed)
         self.emitter = StageMutationEmitter(self.archive, self.plan, sigma=cfg.sigma, probability=cfg.probability,
                                             batch=cfg.batch, init=cfg.init, rng=self.rng)
