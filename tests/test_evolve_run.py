@@ -276,9 +276,11 @@ def test_resume_after_kill_9_ends_with_the_uninterrupted_archive(reference, tiny
     assert json.loads((out / "run.json").read_text())["complete"] is False
     assert not (out / "archive.npz").exists()
 
-    resumed = subprocess.run([sys.executable, "-m", "dyretkit.cli", "evolve", "--resume", str(out),
-                              "--workers", "1", "--no-progress"], capture_output=True, text=True, timeout=300)
-    assert resumed.returncode == 0, resumed.stderr[-1000:]
+    # the resume in this process: the kill above is what needs a process of its own, and a second one would
+    # only import pyribs again (~5 s of CPU)
+    from dyretkit.cli import main
+
+    assert main(["evolve", "--resume", str(out), "--workers", "1", "--no-progress"]) == 0
     _assert_same_archive(load_archive(out / "archive.npz"), reference.archive)
     rows = [line.split(",")[:-1] for line in (out / "metrics.csv").read_text().splitlines()]
     ref_rows = [line.split(",")[:-1] for line in (reference.out_dir / "metrics.csv").read_text().splitlines()]
