@@ -12,7 +12,7 @@ the library stores it and once with the levelled heights' offsets added (what th
 
     python benchmarks/study_levelling.py [--scenarios nominal,short-leg] [--library PATH]
 
-About 15 s per scenario on one core.
+About 15 s per scenario on one core (half that where levelling moves nothing).
 """
 
 from __future__ import annotations
@@ -50,6 +50,11 @@ def study(lib, scenario) -> dict:
     cmds = np.array(C.commands_of(scripts))
     out: dict = {"heights_mm": np.round(heights, 1).tolist(), "readings": readings, "gaits": len(idx)}
     for name, batch in (("as stored", plain), ("levelled", shifted)):
+        if name == "levelled" and np.array_equal(shifted, plain):
+            # levelling moved nothing (the nominal robot): the same parameters walk the same (a genome's
+            # result is a function of its parameters, docs/evaluation.md), so they are not walked again
+            out[name] = dict(out["as stored"])
+            continue
         v = None if scenario.is_nominal else [scenario.variation] * len(batch)
         res = evaluate_params(batch, lib.evaluation_config(), v)
         up = ~np.asarray(res.fallen, dtype=bool)
