@@ -106,6 +106,7 @@ def test_a_bus_fault_ends_the_run_at_once_with_its_reason(capsys):
 
 def test_the_robust_labels_of_the_initial_population_have_their_own_progress(tmp_path, capsys):
     """`dyret evolve --evals 0`: the screen's bar reaches 100 % first; the labels then show their own bar."""
-    assert main(["evolve", "--evals", "0", "--init", "30", "--workers", "1", "--out", str(tmp_path / "r")]) == 0
+    # 10 genomes: 8 pass the screen (seed 0), so there are labels to show a bar for; 30 made 26, at 3x the cost
+    assert main(["evolve", "--evals", "0", "--init", "10", "--workers", "1", "--out", str(tmp_path / "r")]) == 0
     err = capsys.readouterr().err
     assert "robust labels" in err and re.search(r"robust labels: *100%", err)
