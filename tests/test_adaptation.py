@@ -390,7 +390,8 @@ def test_a_fifo_or_a_device_is_refused_at_once_not_read_forever(tmp_path, capsys
     for path in (fifo, Path("/dev/zero")):
         rc = main(["run", "--adapt", "--adaptation", str(path), "--speed", "0.05", "--duration", "1", "--quiet"])
         err = capsys.readouterr().err.strip()
-        assert rc == 2 and "not a regular file" in err and len(err.splitlines()) == 1, err
+        # refused as an output before it is read (decision 0032): "is a pipe (FIFO), not a file"
+        assert rc == 2 and ", not a file: the adaptation file" in err and len(err.splitlines()) == 1, err
 
 
 def test_a_path_the_file_cannot_be_written_to_is_refused_before_the_run(tmp_path, capsys):

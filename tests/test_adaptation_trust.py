@@ -649,7 +649,9 @@ def test_the_size_limit_and_the_words_for_a_file_that_is_not_one(lib, tmp_path, 
     fifo = tmp_path / "fifo.json"
     os.mkfifo(fifo)
     err = _one_line_refusal(capsys, _run_args(fifo))
-    assert err == f"dyret: error: {fifo}: not a regular file, so not an adaptation file", err
+    # refused as the output it also is, before it is read (decision 0032)
+    assert err == (f"dyret: error: {fifo}: is a pipe (FIFO), not a file: the adaptation file is written to a "
+                   "file and renamed into place, which a pipe, terminal or device cannot take; give a file name"), err
 
 
 def test_a_good_enough_sample_is_heeded_before_the_worker_has_learned_it(lib):
