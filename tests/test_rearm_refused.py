@@ -88,8 +88,8 @@ def test_a_rearm_the_can_bus_refuses_keeps_the_estop_and_its_reason_and_says_why
     assert rt.state == State.ESTOP and rt.sm.reason == "estop" and gate.counters()["rearms"] == 0
     source = [info for kind, info in tape.events if kind == "remote_rejected"][-1]["source"]
     assert source.startswith("foxglove:")
-    assert notices[-1].startswith(f"re-arm from {source} failed: ArmRefused: re-arm refused (ArmRefused: "
-                                  "the CAN host's faults have not cleared")
+    assert notices[-1].startswith(f"re-arm from {source} failed: ArmRefused: re-arm refused (the CAN host's "
+                                  "faults have not cleared: ")
     # the firmware back: the same re-arm is taken
     emu.start()
     assert until(lambda: _try_rearm(rt), 10.0), rt.sm.reason

@@ -315,7 +315,7 @@ class Runtime:
                 self._feedback = None  # told something out of band: the next tick reads afresh (Bus.cycle)
                 self.bus.arm()
             except Exception as exc:
-                why = describe(exc)
+                why = printable(str(exc), 160) if isinstance(exc, ArmRefused) else describe(exc)
                 self._event("rearm_refused", {"error": why, "state": m.state.value, "reason": m.reason})
                 raise ArmRefused(f"re-arm refused ({why}); still {m.state.value}: {m.reason}") from exc
             self._apply(machine.rearm(m))
