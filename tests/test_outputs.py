@@ -179,6 +179,6 @@ def test_an_adaptation_file_in_a_directory_still_to_be_made_is_saved_there(tmp_p
     """It was accepted by the writability check and then refused as "cannot lock the adaptation file (No such
     file or directory)"; the save would have made the directory."""
     path = tmp_path / "learned" / "robot.json"
-    assert main(["run", "--quiet", "--speed", "0.0", "--duration", "0.5", "--adapt", "--adaptation", str(path)]) == 0
+    assert main(["run", "--quiet", "--speed", "0.0", "--duration", "0.1", "--adapt", "--adaptation", str(path)]) == 0
     assert path.is_file() and sorted(os.listdir(path.parent)) == ["robot.json"]
 
