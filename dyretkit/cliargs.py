@@ -216,9 +216,33 @@ def add_sensor_arguments(parser: argparse.ArgumentParser) -> None:
                    help="zenoh endpoint the sensor session connects to (repeatable; default tcp/127.0.0.1:7447)")
     g.add_argument("--sensor-listen", metavar="ENDPOINT", action="append", default=None,
                    help="zenoh endpoint the sensor session listens on (repeatable; default none)")
+    g.add_argument("--sensor-config", metavar="FILE", default=None,
+                   help="zenoh config (JSON5) with the sensor session's credentials: TLS, user-password or access "
+                        "control; needed for an endpoint beyond loopback (docs/sensing.md)")
     g.add_argument("--imu-rate", type=positive_float, default=100.0,
                    help="simulated IMU output rate, Hz (default 100, DyRET's Xsens)")
     g.add_argument("--seed", type=seed, default=0, help="seed of the simulated sensors' noise (default 0)")
+
+
+def check_sensor_exposure(args: argparse.Namespace) -> None:
+    """Refuse, before any bus opens, a sensor session beyond this machine without credentials: whoever
+    publishes on that router or peer feeds the estimator, and a spoofed IMU can fake a fall or hide a real
+    tilt, as a spoofed command would drive the robot (`dyret serve`'s rule for --zenoh-connect)."""
+    if getattr(args, "imu", None) is None and getattr(args, "mocap", None) is None:
+        return  # no external sensor: no sensor session opens
+    from dyretkit.errors import UserError
+    from dyretkit.remote.zenoh_link import check_secured, is_local_endpoint
+    from dyretkit.userdata import shown
+
+    config = getattr(args, "sensor_config", None)
+    for flag, eps in (("--sensor-connect", args.sensor_connect), ("--sensor-listen", args.sensor_listen)):
+        for ep in eps or []:
+            if not is_local_endpoint(ep) and config is None:
+                raise UserError(f"{flag} {shown(ep)}: beyond loopback whoever publishes there feeds the "
+                                "estimator; give --sensor-config FILE with TLS, user-password or access control "
+                                "(docs/sensing.md)")
+    if config is not None:
+        check_secured(config, "--sensor-config")
 
 
 def sensed_bus(args: argparse.Namespace, bus: Any) -> Any:
@@ -236,7 +260,8 @@ def sensed_bus(args: argparse.Namespace, bus: Any) -> Any:
         from dyretkit.remote.sensors import ZenohSensors
 
         external = LatestSamples()
-        source = ZenohSensors(external, choice.key or None, mocap_key, args.sensor_connect, args.sensor_listen)
+        source = ZenohSensors(external, choice.key or None, mocap_key, args.sensor_connect, args.sensor_listen,
+                              getattr(args, "sensor_config", None))
         close = source.close
     return SensedBus(bus, choice, external, mocap=bool(mocap_key), truth=truth_tap(bus), close=close)
 

@@ -7,6 +7,7 @@ import socket
 from types import SimpleNamespace
 
 import pytest
+from remote_inproc import usrpwd_config
 
 from dyretkit.errors import UserError
 from dyretkit.remote.gate import CommandGate
@@ -211,3 +212,32 @@ def test_remote_options_that_are_fine_pass():
                {"zenoh_connect": ["tcp/127.0.0.1:7447?prio=1-5"]}, {"zenoh_listen": ["tcp/127.0.0.1:7448#iface=lo"]},
                {"zenoh_connect": ["unixsock-stream//tmp/z.sock"]}, {"zenoh_connect": ["udp/127.0.0.1:7447"]}):
         check_remote_options(_remote_args(**kw))
+
+
+def test_a_sensor_session_beyond_loopback_needs_credentials_before_any_bus_opens(tmp_path, capsys):
+    """A sensor session on a router elsewhere hears whoever publishes the IMU or mocap key there: a spoofed
+    IMU fakes a fall or hides a real tilt. Before, --sensor-connect took any endpoint without a word."""
+    from dyretkit.cli import main
+
+    out = tmp_path / "log"
+    for flag, ep in (("--sensor-connect", "tcp/192.168.1.5:7447"), ("--sensor-listen", "tcp/0.0.0.0:7448")):
+        rc = main(["run", "--speed", "0", "--duration", "1", "--imu", "zenoh", flag, ep, "--log-dir", str(out)])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and len(err.splitlines()) == 1, err
+        assert f"{flag} {ep}: beyond loopback whoever publishes there feeds the estimator" in err
+        assert not out.exists()  # refused before the run made anything
+    (tmp_path / "open.json5").write_text("{}")
+    rc = main(["run", "--speed", "0", "--duration", "1", "--mocap", "lab/pose", "--sensor-connect",
+               "tcp/192.168.1.5:7447", "--sensor-config", str(tmp_path / "open.json5"), "--log-dir", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "--sensor-config" in err and "sets none of" in err, err
+    from dyretkit.cliargs import check_sensor_exposure
+
+    def a(**kw):
+        return SimpleNamespace(**{"imu": "zenoh", "mocap": None, "sensor_connect": None, "sensor_listen": None,
+                                  "sensor_config": None, **kw})
+
+    check_sensor_exposure(a(sensor_connect=["tcp/127.0.0.1:7447", "unixsock-stream//tmp/z.sock"]))
+    check_sensor_exposure(a(imu=None, sensor_connect=["tcp/192.168.1.5:7447"]))  # no sensor session opens
+    secured = usrpwd_config(tmp_path / "z.json5", "robot", "robot-secret-robot")
+    check_sensor_exposure(a(sensor_connect=["tcp/192.168.1.5:7447"], sensor_config=secured))

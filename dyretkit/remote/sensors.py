@@ -44,13 +44,14 @@ class ZenohSensors:
     """Subscribers on the IMU key and, optionally, the mocap key, feeding `samples`."""
 
     def __init__(self, samples: LatestSamples, imu_key: str | None, mocap_key: str | None,
-                 connect: list[str] | None = None, listen: list[str] | None = None):
+                 connect: list[str] | None = None, listen: list[str] | None = None,
+                 config_file: str | None = None):
         import zenoh
 
         self.samples = samples
         connect = [DEFAULT_CONNECT] if connect is None else connect
         try:
-            self.session = zenoh.open(session_config(listen or [], connect))
+            self.session = zenoh.open(session_config(listen or [], connect, config_file))
         except zenoh.ZError as exc:
             first = str(exc).split(" at /", 1)[0]
             raise UserError(f"zenoh sensors: cannot open a session (connect {connect}, listen {listen or []}): "

@@ -30,7 +30,7 @@ from dyretkit.clock import now_ns
 from dyretkit.errors import UserError
 from dyretkit.remote.gate import OPERATOR, CommandGate
 from dyretkit.remote.live import LiveStream, Tee
-from dyretkit.remote.zenoh_link import DEFAULT_CONNECT, endpoint_host, is_loopback
+from dyretkit.remote.zenoh_link import DEFAULT_CONNECT, endpoint_host, is_local_endpoint, is_loopback
 from dyretkit.userdata import shown
 
 if TYPE_CHECKING:
@@ -90,8 +90,7 @@ def _check_exposure(args: argparse.Namespace) -> None:
         # connecting out lets in too: whatever publishes on that router or peer drives the robot (the session
         # is granted the operator's role), so beyond loopback it needs credentials as a listen does
         for ep in getattr(args, "zenoh_connect", None) or []:
-            local = ep.startswith("unixsock") or is_loopback(endpoint_host(ep))  # a unix socket is this machine's
-            if not local and args.zenoh_config is None:
+            if not is_local_endpoint(ep) and args.zenoh_config is None:
                 raise UserError(f"--zenoh-connect {ep}: beyond loopback whatever publishes there drives the "
                                 "robot; give --zenoh-config FILE with TLS, user-password or access control "
                                 "(docs/remote.md, 'Credentials')")

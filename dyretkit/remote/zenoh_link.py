@@ -90,11 +90,17 @@ def secured_by(c: zenoh.Config) -> list[str]:
     return found
 
 
-def check_secured(path: str) -> list[str]:
-    """Refuse a --zenoh-config that authenticates nobody (UserError); what it uses otherwise."""
+def is_local_endpoint(endpoint: str) -> bool:
+    """Whether a zenoh endpoint stays on this machine (a loopback host, or a unix socket): beyond it a
+    session hears whoever else is on that router or peer, so it needs credentials."""
+    return endpoint.startswith("unixsock") or is_loopback(endpoint_host(endpoint))
+
+
+def check_secured(path: str, flag: str = "--zenoh-config") -> list[str]:
+    """Refuse a zenoh config file that authenticates nobody (UserError); what it uses otherwise."""
     found = secured_by(_user_config(path))
     if not found:
-        raise UserError(f"--zenoh-config {printable(str(path))}: sets none of transport/auth/usrpwd (user and password, "
+        raise UserError(f"{flag} {printable(str(path))}: sets none of transport/auth/usrpwd (user and password, "
                         "or a dictionary_file), transport/link/tls with enable_mtls and a root CA, or "
                         "access_control with default_permission 'deny'")
     return found

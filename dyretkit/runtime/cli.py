@@ -13,7 +13,14 @@ import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from dyretkit.cliargs import add_bus_arguments, add_sensor_arguments, bus_options, duration_s, sensed_bus
+from dyretkit.cliargs import (
+    add_bus_arguments,
+    add_sensor_arguments,
+    bus_options,
+    check_sensor_exposure,
+    duration_s,
+    sensed_bus,
+)
 from dyretkit.errors import UserError
 from dyretkit.fsutil import RERUN_MAGIC, check_output, check_writable, refuse_directory_name
 from dyretkit.library.location import DEFAULT_LIBRARY as DEFAULT_LIBRARY_NAME
@@ -136,6 +143,7 @@ def _extensions(args, library) -> tuple[float, float]:
 def _bus(args, library, period_s: float):
     from dyretkit.bus.registry import open_bus
 
+    check_sensor_exposure(args)
     femur, tibia = _extensions(args, library)
     robot = None
     if args.scenario is not None:  # the simulated robot with the scenario's physics change (scenario.py)
