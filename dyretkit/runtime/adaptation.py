@@ -164,12 +164,16 @@ class AdaptConfig:
     # when its predicted gain over it beats the doubt as above, so on a robot the labels explain it walks
     # what the closed loop walks
     anchor: bool = False
+    # a gait's miss as the reach map scores it: the larger of its two axis errors (one archive cell is the
+    # map's tolerance on either axis), not their Euclidean length, which counts a gait a little off on both
+    # axes (inside the tolerance) as far as one a cell off on one (outside it)
+    box_miss: bool = False
 
     def validate(self) -> AdaptConfig:
         """Every field a finite, non-negative number (a flag a boolean): a config built in code gets the
         same one-line refusal a file would."""
         for k, v in asdict(self).items():
-            if k in ("separate_starts", "pin", "anchor"):
+            if k in ("separate_starts", "pin", "anchor", "box_miss"):
                 if not isinstance(v, bool):
                     raise UserError(f"adaptation.{k}: must be true or false, got {v!r}")
                 continue
@@ -464,7 +468,7 @@ class Adaptation:
             return
         self.samples += 1
         self.starting = False  # the start's first measured cycle: from now on what was learned decides
-        self.last_error[index] = float(np.hypot(*(np.asarray(command_z) - a)))
+        self.last_error[index] = float(self._miss(np.asarray(command_z) - a))
         errors = self.command_errors.setdefault(index, [])
         if len(errors) < self.cfg.min_samples:  # the rule reads no more: a command held for hours stays small
             errors.append(self.last_error[index])
@@ -619,7 +623,7 @@ class Adaptation:
             mean[current], std[current] = self.start_gp.mean[current], self.start_gp.std[current]
         pred = centre + mean  # the prior mean (labels, or the condition's) + the learned residual
         zc = np.clip(z, 0.0, 1.0)
-        err = np.hypot(pred[:, 0] - zc[0], pred[:, 1] - zc[1])
+        err = self._miss(pred - zc)
         cost = (err - c.kappa * np.hypot(std[:, 0], std[:, 1]) + c.fall_weight * self.fall_rate
                 + c.fall_penalty * (self.falls > 0))
         # a trust region in label space: a gait labelled far from the command is not picked on the GP's
@@ -653,6 +657,12 @@ class Adaptation:
                         outside or float(err[~far].min()) > reach_radius)
         self._cache = (key, choice)
         return choice
+
+    def _miss(self, diff: np.ndarray) -> np.ndarray:
+        """How far (normalised) an achieved or predicted behaviour is from the command, per row of `diff`
+        (turn, speed): Euclidean, or with `box_miss` the larger axis error (the reach map's tolerance)."""
+        d = np.asarray(diff, dtype=np.float64)
+        return np.abs(d).max(axis=-1) if self.cfg.box_miss else np.hypot(d[..., 0], d[..., 1])
 
     def _pays(self, gp: RepertoireGP, err: np.ndarray, std: np.ndarray, current: int, best: int) -> bool:
         """The conservative switch (`switch_gate`): whether leaving the `current` gait (the one walked, or
