@@ -944,3 +944,21 @@ def test_the_benchmark_scores_every_hold_over_whole_gait_cycles(lib):
     for seg in whole["segments"]:
         assert seg["measured_ticks"] == round(period * 100)  # one whole cycle at 100 Hz
     assert score(run_mode(lib, script, "open")) != row["open"]
+
+
+def test_a_gait_predicted_inside_the_tolerance_box_beats_one_nearer_by_euclid_outside_it(lib):
+    """`box_miss` (decision 0031): the reach map counts a command reached when each axis is within its
+    tolerance (one cell), so of two gaits, one predicted 0.8 cell off on both axes (inside the box) beats
+    one 1.1 cells off on one axis (outside it), though the latter is nearer by the Euclidean length the
+    cost used before."""
+    base = lib.primitives[0]
+    sel = Selector(lib)
+    z = sel.normalise(0.0, 0.1)
+    cell = sel.width / 20  # one 20 x 20 cell per axis (turn rate, speed): the map's tolerance
+    inside_box = replace(base, id="inside", turn_rate=0.8 * cell[0], speed=0.1 + 0.8 * cell[1], spread=None)
+    nearer = replace(base, id="nearer", turn_rate=0.0, speed=0.1 + 1.1 * cell[1], spread=None)
+    two = replace(lib, primitives=[inside_box, nearer])
+    picks = {box: Adaptation.for_selector(Selector(two), AdaptConfig(kappa=0.0, box_miss=box)).choose(z, None, 0.1).index
+             for box in (True, False)}
+    assert AdaptConfig().box_miss
+    assert picks == {True: 0, False: 1}

@@ -167,7 +167,7 @@ class AdaptConfig:
     # a gait's miss as the reach map scores it: the larger of its two axis errors (one archive cell is the
     # map's tolerance on either axis), not their Euclidean length, which counts a gait a little off on both
     # axes (inside the tolerance) as far as one a cell off on one (outside it)
-    box_miss: bool = False
+    box_miss: bool = True
 
     def validate(self) -> AdaptConfig:
         """Every field a finite, non-negative number (a flag a boolean): a config built in code gets the
