@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     sc = load_scenario(a.scenario)
     span = tuple(float(x) for x in a.span.split(","))
     cmds = R.command_grid(span, R.DEFAULT_GRID)  # type: ignore[arg-type]
-    inside = R.inside_reach(lib, cmds)  # decision 0031: a gait it may walk labelled within the tolerance
+    inside = R.inside_reach(lib, cmds)
     out: dict = {"seed": a.seed, "scenario": a.scenario, "adapt_config": over, "runtime": rover, "modes": {}}
     for mode in a.modes.split(","):
         t0 = time.time()

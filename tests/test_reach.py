@@ -20,7 +20,6 @@ from dyretkit.lab.reach import (
     corrected_qd,
     default_span,
     draw_map,
-    hull_reach,
     inside_reach,
     measured_settle_s,
     reach_benchmark,
@@ -92,23 +91,11 @@ def test_a_command_on_an_open_loop_label_is_reached_and_one_far_outside_is_exclu
     assert r["share_all"] == 0.5
 
 
-def test_the_reach_is_a_walkable_gaits_tolerance_box_not_the_labels_hull(lib):
-    """Decision 0031: a command is inside the reach when a gait the runtime may walk is labelled within the
-    tolerance of it. The hull of the labels also holds commands between gaits, which no single gait (and no
-    blend: the runtime makes none) reaches; a gait the tip guard's table rule refuses reaches nothing."""
+def test_every_label_is_inside_the_reach_and_beyond_the_extremes_is_not(lib):
     labels = np.array([[p.speed, p.turn_rate] for p in lib.primitives])
     assert inside_reach(lib, labels).all()
-    tol = np.array(TOLERANCE)
-    beyond = labels[np.argmax(labels[:, 0])] + [TOLERANCE[0] + 0.005, 0.0]  # past the fastest gait's box
+    beyond = labels[np.argmax(labels[:, 0])] + [0.01, 0.0]  # past the fastest gait
     assert not inside_reach(lib, beyond[None, :])[0]
-    # a command the hull holds that no label is within the tolerance of (3.0.0's cells are one box wide)
-    probe = np.array([[v, w] for v in np.linspace(-0.2, 0.2, 41) for w in np.linspace(-0.8, 0.8, 41)])
-    gap = hull_reach(lib, probe) & ~np.array([np.all(np.abs(labels - c) <= tol, axis=1).any() for c in probe])
-    assert gap.any() and not inside_reach(lib, probe[gap]).any()
-    # a gait whose condition table shows a fall (decision 0022's refusal) leaves the reach with it
-    one = dataclasses.replace(lib, primitives=lib.primitives[:1])
-    assert inside_reach(one, labels[:1]).tolist() == [True]
-    assert inside_reach(_with_table(one, nominal=(1.0, 1.0)), labels[:1]).tolist() == [False]
 
 
 def test_the_same_seed_gives_the_same_map_and_another_seed_another_order(lib):

@@ -73,36 +73,11 @@ def command_grid(span: tuple[float, float], dims: tuple[int, int]) -> np.ndarray
 
 
 def inside_reach(library: PrimitiveLibrary, commands: np.ndarray) -> np.ndarray:
-    """Per command, whether it lies inside the library's reach: within TOLERANCE of the label (speed, turn
-    rate) of a gait the runtime may walk, i.e. one the tip guard's table rule does not refuse
-    (`RuntimeConfig.avoid_table_falls`, decision 0022). The runtime walks one gait at a time and makes no
-    steady blend of two (decision 0013), so a command between labels farther apart than the tolerance asks
-    for a gait the library does not have, and a gait the runtime never selects reaches nothing
-    (docs/decisions/0031). The labels' convex hull (`hull_reach`) is the looser figure beside it."""
-    labels = _walkable_labels(library)
-    if not len(labels):
-        return np.zeros(len(np.asarray(commands).reshape(-1, 2)), dtype=bool)
-    cmds = np.asarray(commands, dtype=np.float64).reshape(-1, 2)
-    near = np.all(np.abs(cmds[:, None, :] - labels[None, :, :]) <= np.array(TOLERANCE) + 1e-12, axis=2)
-    return near.any(axis=1)
-
-
-def hull_reach(library: PrimitiveLibrary, commands: np.ndarray) -> np.ndarray:
-    """Per command, whether it lies inside the convex hull of the labels of every gait of the library
-    (the reach's definition before decision 0031, boundary included)."""
+    """Per command, whether it lies inside the library's reach: the convex hull of its gaits' labels in
+    (speed, turn rate), boundary included. Fewer than three labels not on one line have no area: then a
+    command is inside when it is within TOLERANCE of a label."""
     labels = np.array([[p.speed, p.turn_rate] for p in library.primitives], dtype=np.float64).reshape(-1, 2)
     return inside_hull(labels, commands)
-
-
-def _walkable_labels(library: PrimitiveLibrary) -> np.ndarray:
-    """(n, 2) (speed, turn rate) of the gaits the runtime's default tip guard lets it select."""
-    from dyretkit.runtime import RuntimeConfig
-    from dyretkit.runtime.tip_guard import table_marginal
-
-    cfg = RuntimeConfig()
-    refused = table_marginal(library, cfg.avoid_table_falls if cfg.tip_guard else None)
-    return np.array([[p.speed, p.turn_rate] for p, r in zip(library.primitives, refused, strict=True) if not r],
-                    dtype=np.float64).reshape(-1, 2)
 
 
 def inside_hull(labels: np.ndarray, commands: np.ndarray) -> np.ndarray:
@@ -290,16 +265,13 @@ def reach_benchmark(library: PrimitiveLibrary, scenarios: Sequence[str], modes: 
     span = span if span is not None else default_span(library)
     cmds = command_grid(span, dims) if commands is None else np.asarray(commands, dtype=np.float64).reshape(-1, 2)
     inside = inside_reach(library, cmds)
-    hull = hull_reach(library, cmds)
     out: dict = {"library": {"name": library.name, "version": library.version,
                              "primitives": len(library.primitives)},
                  "grid": list(dims) if commands is None else None, "span": {"speed": span[0], "turn_rate": span[1]},
                  "hold_s": hold_s, "warmup_s": warmup_s, "seed": seed,
                  "tolerance": {"speed": TOLERANCE[0], "turn_rate": TOLERANCE[1]},
-                 "reach": ("within the tolerance of the label (speed, turn rate) of a gait the runtime may "
-                           "walk (decision 0031)"),
-                 "commands": cmds.tolist(), "inside": inside.tolist(), "hull_inside": hull.tolist(),
-                 "condition_reach": {}, "scenarios": {}}
+                 "reach": "inside the convex hull of the library's labels (speed, turn rate)",
+                 "commands": cmds.tolist(), "inside": inside.tolist(), "condition_reach": {}, "scenarios": {}}
     for name, sc in zip(scenarios, loaded, strict=True):
         cond, cond_inside = condition_reach(library, sc.name, cmds)
         out["condition_reach"][name] = {"condition": cond,
@@ -308,7 +280,6 @@ def reach_benchmark(library: PrimitiveLibrary, scenarios: Sequence[str], modes: 
         for m in modes:
             r = walk_map(library, cmds, m, sc, hold_s, warmup_s, seed)
             r.update(shares(r, inside))
-            r["hull"] = {k: v for k, v in shares(r, hull).items() if k in ("reached_inside", "inside", "share_inside")}
             r.update(condition_shares(r, cond, cond_inside))
             per[m] = r
             if log is not None:
@@ -333,8 +304,7 @@ def format_text(doc: dict) -> str:
     grid = "x".join(str(x) for x in doc["grid"]) if doc["grid"] else f"{len(doc['commands'])} commands"
     lines = [f"{lib['name']} {lib['version']} ({lib['primitives']} gaits): {grid} over ±{sp['speed']:g} m/s x "
              f"±{sp['turn_rate']:g} rad/s, held {doc['hold_s']:g} s, warm-up {doc['warmup_s']:g} s, seed {doc['seed']}; "
-             f"{sum(doc['inside'])} of {len(doc['inside'])} commands inside the reach (a gait it may walk labelled "
-             f"within the tolerance){_hull_count(doc)}",
+             f"{sum(doc['inside'])} of {len(doc['inside'])} commands inside the reach (label hull)",
              f"reached = within {doc['tolerance']['speed']:g} m/s and {doc['tolerance']['turn_rate']:g} rad/s, "
              "simulator truth, whole gait cycles after settling",
              "condition hull = the share inside the hull of the scenario's matching condition's labels (the "
@@ -354,12 +324,6 @@ def format_text(doc: dict) -> str:
                      f"{q['qd_score']:.2f} -> {q['corrected_qd_score']:.2f}; {q['stayed_in_cell']}/{q['gaits']} "
                      f"gaits stayed in their cell, {q['fell']} fell")
     return "\n".join(lines)
-
-
-def _hull_count(doc: dict) -> str:
-    """`; 49 inside the labels' hull`, for maps measured since decision 0031 (older ones have no hull)."""
-    hull = doc.get("hull_inside")
-    return "" if hull is None else f"; {sum(hull)} inside the labels' hull"
 
 
 def _condition_cell(r: dict) -> str:
@@ -436,7 +400,7 @@ def merge(docs: Sequence[dict]) -> dict:
     one that has it. Maps of different settings are refused: their shares would not be comparable."""
     if not docs:
         raise UserError("merge: no maps given")
-    keys = ("library", "grid", "span", "hold_s", "warmup_s", "seed", "tolerance", "commands", "inside", "hull_inside")
+    keys = ("library", "grid", "span", "hold_s", "warmup_s", "seed", "tolerance", "commands", "inside")
     out: dict = {k: docs[0].get(k) for k in keys}
     out["reach"] = docs[0].get("reach")
     scenarios: dict[str, dict] = {}
