@@ -132,6 +132,34 @@ def test_with_min_samples_two_one_cycle_that_misses_by_less_than_two_cells_does_
     assert a.choose(z, first, 0.1).index == first and a.gp.count[first] == 2
 
 
+def test_learned_min_samples_keeps_the_one_cycle_rule_until_the_walk_pool_holds_learned_cycles(lib):
+    """`learned_min_samples` (decision 0031): the first cycles a robot walks (where its prior is found)
+    leave a gait on one cycle, as before; once the walk pool holds `learned_cycles` cycles a gait's one
+    cycle that misses by less than two cells no longer moves the choice; a larger miss still does."""
+    sel = Selector(lib)
+    z = sel.normalise(0.3, 0.05)
+    slow = [0.0, -0.06]  # 0.069 from the command: more than good_enough, under two cells
+
+    def chosen(learned: int, cycles: int, miss=slow) -> tuple[int, int]:
+        a = _fresh(lib, learned_min_samples=2, learned_cycles=5)
+        other = int(np.argmax(np.hypot(*(a.labels - z).T)))  # far away: it moves nothing near the command
+        for _ in range(learned):
+            a.observe(other, a.labels[other], a.labels[other])
+        a.reset_command()
+        first = a.choose(z, None, 0.1).index
+        for _ in range(cycles):
+            a.observe(first, z, a.labels[first] + np.array(miss))
+        return first, a.choose(z, first, 0.1).index
+
+    first, now = chosen(0, 1)
+    assert now != first  # a fresh robot: the one-cycle rule
+    first, now = chosen(4, 1)
+    assert now == first  # 4 + 1 = 5 cycles learned: the second cycle is waited for
+    first, now = chosen(4, 1, miss=[0.0, -0.12])
+    assert now != first  # a miss no cycle-to-cycle spread explains leaves at once, as with min_samples
+    assert AdaptConfig().learned_min_samples == 1  # off unless measured to pay (decision 0031)
+
+
 def test_the_conservative_switch_leaves_a_gait_on_a_consistent_miss_not_on_one_noisy_cycle(lib):
     """`switch_gate` (docs/decisions/0027): a measured gait is left only when the predicted gain beats the
     best's posterior std and the gait's own cycle spread over the root of its cycles. One cycle 2.4 cells
@@ -960,5 +988,5 @@ def test_a_gait_predicted_inside_the_tolerance_box_beats_one_nearer_by_euclid_ou
     two = replace(lib, primitives=[inside_box, nearer])
     picks = {box: Adaptation.for_selector(Selector(two), AdaptConfig(kappa=0.0, box_miss=box)).choose(z, None, 0.1).index
              for box in (True, False)}
-    assert AdaptConfig().box_miss
+    assert not AdaptConfig().box_miss  # off: it lost held out (decision 0031)
     assert picks == {True: 0, False: 1}

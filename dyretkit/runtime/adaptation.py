@@ -138,6 +138,12 @@ class AdaptConfig:
     # (blocked servo, payload: tests/test_adaptation_priors.py)
     min_samples: int = 1
     leave_error: float = 0.1
+    # ... and `learned_min_samples` once the walk pool holds `learned_cycles` cycles (a loaded file's
+    # included): the first cycles, where the prior is found within 20 s, keep the one-cycle rule, and after
+    # them a gait is not left on one cycle's evidence (docs/decisions/0031: on the reach map most gaits that
+    # adaptation left on their first cycle reach the command when held alone). 1: off
+    learned_min_samples: int = 1
+    learned_cycles: int = 10
     # the closed loop's pin (closed_loop.py), under adaptation: once a gait walked under the command in force
     # measures worse than one walked before it under that command, the best-measured gait is taken back
     # and kept until the command changes. Off: measured, it did worse (the reach map of 4.0.0 33 of 49
@@ -167,7 +173,7 @@ class AdaptConfig:
     # a gait's miss as the reach map scores it: the larger of its two axis errors (one archive cell is the
     # map's tolerance on either axis), not their Euclidean length, which counts a gait a little off on both
     # axes (inside the tolerance) as far as one a cell off on one (outside it)
-    box_miss: bool = True
+    box_miss: bool = False
 
     def validate(self) -> AdaptConfig:
         """Every field a finite, non-negative number (a flag a boolean): a config built in code gets the
@@ -470,7 +476,7 @@ class Adaptation:
         self.starting = False  # the start's first measured cycle: from now on what was learned decides
         self.last_error[index] = float(self._miss(np.asarray(command_z) - a))
         errors = self.command_errors.setdefault(index, [])
-        if len(errors) < self.cfg.min_samples:  # the rule reads no more: a command held for hours stays small
+        if len(errors) < self._min_samples():  # the rule reads no more: a command held for hours stays small
             errors.append(self.last_error[index])
         if whole and self.cfg.pin and self.pinned is None:
             self.command_measured[index] = self.last_error[index]
@@ -644,7 +650,7 @@ class Adaptation:
             settled = self.last_error.get(current)
             # measured, but too few cycles to tell its miss from its spread, none of them far off: stay
             seen = self.command_errors.get(current, ())
-            young = 0 < len(seen) < c.min_samples and max(seen) <= c.leave_error
+            young = 0 < len(seen) < self._min_samples() and max(seen) <= c.leave_error
             if (young or (settled is not None and settled <= c.good_enough)
                     or cost[current] <= cost[best] + c.hysteresis
                     or (settled is not None and not self._pays(gp, err, std, current, best))):
@@ -657,6 +663,13 @@ class Adaptation:
                         outside or float(err[~far].min()) > reach_radius)
         self._cache = (key, choice)
         return choice
+
+    def _min_samples(self) -> int:
+        """The cycles the current gait needs under the command before what it measured may move the choice:
+        `min_samples`, or `learned_min_samples` once the walk pool holds `learned_cycles` cycles."""
+        c = self.cfg
+        learned = c.learned_min_samples if int(self.gp.count.sum()) >= c.learned_cycles else 1
+        return max(int(c.min_samples), int(learned))
 
     def _miss(self, diff: np.ndarray) -> np.ndarray:
         """How far (normalised) an achieved or predicted behaviour is from the command, per row of `diff`
