@@ -56,7 +56,7 @@ def same_walk(library, scenario, state: str = "truth", seed: int = 12, seconds: 
     observe = rt.adaptation.observe
     sel = rt.selector
 
-    def observed(index, command_z, achieved_z):
+    def observed(index, command_z, achieved_z, *rest):
         acted = np.asarray(achieved_z, dtype=np.float64)
         other = sel.normalise(shadow.mean_turn_rate, shadow.mean_speed)
         truth, est = (acted, other) if state == "truth" else (other, acted)
@@ -66,7 +66,7 @@ def same_walk(library, scenario, state: str = "truth", seed: int = 12, seconds: 
                      "estimate": [float(x) for x in sel.denormalise(est)],
                      "speed_std": float(math.sqrt(max(e.velocity_cov[0, 0], 0.0))) if e is not None else None,
                      "yaw_rate_std": float(math.sqrt(max(e.yaw_rate_var, 0.0))) if e is not None else None})
-        observe(index, command_z, achieved_z)
+        observe(index, command_z, achieved_z, *rest)
 
     rt.adaptation.observe = observed  # type: ignore[method-assign]
 

@@ -84,6 +84,10 @@ class Estimate:
     imu_ok: bool  # a good IMU sample is fresh (within imu_check.STALE_S)
     valid: bool  # the IMU is not lost: velocity, yaw rate and tilt can be acted on
     counts: dict[str, int] = field(default_factory=dict)
+    # (m/s)^2: the variance of the forward speed in the floor's plane (the filter's x-y velocity variance,
+    # the same along every horizontal axis). What adaptation reads of how far a cycle's speed can be
+    # believed: it grows when the vote outvotes sliding feet (docs/decisions/0030-slip-doubt.md)
+    speed_var: float = 0.0
 
     def pose_covariance(self) -> np.ndarray:
         """6x6 of (x y z, roll pitch yaw), nav_msgs/Odometry's pose covariance (correlations left out)."""
@@ -579,7 +583,7 @@ class Estimator:
             "t_ns": t_ns, "yaw_rate": self.yaw_rate, "yaw_rate_var": GYRO_VAR + self.bias_var,
             "roll": self.roll, "pitch": self.pitch, "yaw": self.yaw, "height": height, "height_var": pz_p + wvar,
             "imu_ok": age is not None and age <= STALE_S, "valid": age is not None and age <= LOST_S,
-            "counts": self.imu.counts,
+            "counts": self.imu.counts, "speed_var": pxy_v,
             "_v": (r0 * v0 + r3 * v1 + u0 * v2, r1 * v0 + r4 * v1 + u1 * v2, r2 * v0 + r5 * v1 + u2 * v2),
             # the angles and `_rot(roll, pitch, yaw)` of them: every caller passes that rotation
             "_R": (self.roll, self.pitch, self.yaw, Rr),

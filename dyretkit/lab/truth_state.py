@@ -40,7 +40,7 @@ def truth_estimate(est: Estimate, body: BodyState) -> Estimate:
     knees = est.knee_heights if body.knee_heights is None else np.asarray(body.knee_heights, dtype=np.float64)
     return dataclasses.replace(
         est, velocity=v_body, velocity_cov=np.zeros((3, 3)), angular_velocity=w_body, yaw_rate=float(yaw_rate),
-        yaw_rate_var=0.0, roll=roll, pitch=pitch, yaw=yaw, attitude_var=np.zeros(3),
+        yaw_rate_var=0.0, speed_var=0.0, roll=roll, pitch=pitch, yaw=yaw, attitude_var=np.zeros(3),
         height=float(body.position[2]), height_var=0.0, position=np.asarray(body.position, dtype=np.float64).copy(),
         position_cov=np.zeros((3, 3)), knee_heights=knees.copy())
 

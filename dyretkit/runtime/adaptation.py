@@ -85,11 +85,12 @@ from dyretkit.robot.metadata import load_meta
 from dyretkit.userdata import MAX_JSON_BYTES, finite_float, parse_json, read_bytes, shown
 
 FORMAT = "dyretkit-adaptation"
+# 5: an observation may carry "doubt2", the sum of its cycles' squared slip doubt (docs/decisions/0030);
 # 4: an optional "priors" (the condition chosen as the prior and every prior's weight, issue 27); 3: an
 # optional "stance" (the levelled leg heights, stance.py); 2: observations carry a context ("walk" or
 # "start"); 1 (no context) is read as "walk"
-FORMAT_VERSION = 4
-READS = (1, 2, 3, 4)
+FORMAT_VERSION = 5
+READS = (1, 2, 3, 4, 5)
 CONTEXTS = ("walk", "start")
 MAX_FILE_BYTES = MAX_JSON_BYTES  # one observation is ~200 bytes: a library of 10 000 gaits in both pools fits
 MAX_COUNT = 10 ** 9  # samples or falls of one gait: a sample is a gait cycle (~1 s), so 30 years of walking
@@ -98,7 +99,7 @@ MAX_RESIDUAL = 10.0  # normalised units (the library's box = 1)
 # key this reader does not know is either a mistake or a newer writer's, and a re-save would erase it)
 KEYS = ("format", "format_version", "robot", "library", "units", "observations", "stance", "priors", "sha256")
 LIBRARY_KEYS = ("name", "version", "sha256")
-OBSERVATION_KEYS = ("primitive", "context", "n", "falls", "mean", "sumsq")
+OBSERVATION_KEYS = ("primitive", "context", "n", "falls", "mean", "sumsq", "doubt2")
 PRIOR_KEYS = ("condition", "labels_weight", "weights")
 
 
@@ -164,6 +165,18 @@ class AdaptConfig:
     # when its predicted gain over it beats the doubt as above, so on a robot the labels explain it walks
     # what the closed loop walks
     anchor: bool = False
+    # slip doubt (docs/decisions/0030-slip-doubt.md): a cycle whose speed the estimate believed less than its
+    # standing feet allow (the cycle's mean forward-speed std above `slip_floor`, m/s: the estimator's vote
+    # outvoted sliding feet) is doubted by `slip_gain` x the excess (m/s of speed bias per m/s of std,
+    # measured on robots 4401-1 and 4401-4: a gait whose feet slide reads a speed bias of its own that no
+    # cycle-to-cycle averaging removes). The doubt is a noise that does not shrink with the cycles:
+    # `slip_noise` x doubt^2 is added to the gait's speed observation noise (its learned residual is
+    # believed less, the prior more), and `slip_cost` x doubt to its cost (among gaits that explain a
+    # command alike, the one read most surely). On the truth (variance zero) there is no doubt.
+    slip_floor: float = 0.022
+    slip_gain: float = 0.0
+    slip_noise: float = 1.0
+    slip_cost: float = 0.0
 
     def validate(self) -> AdaptConfig:
         """Every field a finite, non-negative number (a flag a boolean): a config built in code gets the
@@ -248,6 +261,7 @@ class RepertoireGP:
         self.count = np.zeros(n, dtype=np.int64)
         self.sum = np.zeros((n, 2))  # sum of residuals
         self.sumsq = np.zeros((n, 2))
+        self.doubt2 = np.zeros(n)  # sum of the cycles' squared slip doubt (normalised speed, `AdaptConfig.slip_gain`)
         self._centred = self.points - self.origin
         # the prior std (N, 2), its variance, and the prior mean's offset from the label (normalised): zero
         # for the library's labels, a condition's label - the label when that condition is the prior
@@ -257,6 +271,7 @@ class RepertoireGP:
         # tuple replaced whole: a reader in another thread never pairs one prior's residual with another's mean
         self.published = (np.zeros((n, 2)), np.sqrt(self.prior_var), self.points)
         self.spread = np.full(n, cfg.cycle_std)  # each gait's cycle-to-cycle spread (`cycle_spread`), published
+        self.doubt = np.zeros(n)  # each gait's slip doubt (rms over its cycles, normalised speed), published
         self.version = 0
         self.updates = 0
 
@@ -296,13 +311,26 @@ class RepertoireGP:
         d2 = np.sum((pa[:, None, :] - pb[None, :, :]) ** 2, axis=-1)
         return np.exp(-0.5 * d2 / self.cfg.length_scale ** 2)
 
-    def add(self, index: int, residual: np.ndarray) -> None:
-        """Pool one cycle's residual (achieved - label, normalised) into primitive `index`'s sums, so the
-        GP keeps one input per primitive however long the run."""
+    def add(self, index: int, residual: np.ndarray, doubt: float = 0.0) -> None:
+        """Pool one cycle's residual (achieved - label, normalised) and its slip doubt (normalised speed) into
+        primitive `index`'s sums, so the GP keeps one input per primitive however long the run."""
         r = np.asarray(residual, dtype=np.float64)
         self.count[index] += 1
         self.sum[index] += r
         self.sumsq[index] += r * r
+        if doubt > 0.0:
+            self.doubt2[index] += doubt * doubt
+
+    def noise(self, idx: np.ndarray) -> np.ndarray:
+        """(len(idx), 2) the observation noise variance of the pooled gaits `idx`, per axis: one cycle's
+        `noise_std`^2 over the cycles (capped at `max_count`), plus on the speed axis `slip_noise` x the
+        gait's mean squared slip doubt, which more cycles of the same sliding gait do not reduce."""
+        n = self.count[idx]
+        base = self.cfg.noise_std ** 2 / np.minimum(n, self.cfg.max_count)
+        out = np.repeat(base[:, None], 2, axis=1)
+        if self.cfg.slip_noise > 0:
+            out[:, 1] += self.cfg.slip_noise * self.doubt2[idx] / np.maximum(n, 1)
+        return out
 
     def observed(self) -> np.ndarray:
         """Indices of the primitives with at least one pooled sample: the GP's inputs."""
@@ -315,7 +343,7 @@ class RepertoireGP:
             return np.zeros_like(self.prior_std), np.sqrt(self.prior_var)
         n = self.count[idx]
         ybar = self.sum[idx] / n[:, None] - self.offset[idx]  # from the prior mean (offset 0: the label)
-        noise = self.cfg.noise_std ** 2 / np.minimum(n, self.cfg.max_count)
+        noise = self.noise(idx)
         every = np.arange(len(self.points))
         rho_mm, lin_mm = self.kernel(idx, idx)
         rho_nm, lin_nm = self.kernel(every, idx)
@@ -323,7 +351,7 @@ class RepertoireGP:
         std = np.empty_like(self.prior_std)
         for a in range(2):
             s, s_m = self.prior_std[:, a], self.prior_std[idx, a]
-            k_mm = rho_mm * np.outer(s_m, s_m) + lin_mm + np.diag(noise)
+            k_mm = rho_mm * np.outer(s_m, s_m) + lin_mm + np.diag(noise[:, a])
             k_nm = rho_nm * np.outer(s, s_m) + lin_nm
             chol = cho_factor(k_mm, lower=True, check_finite=False)
             mean[:, a] = k_nm @ cho_solve(chol, ybar[:, a], check_finite=False)
@@ -354,12 +382,12 @@ class RepertoireGP:
             return 0.0
         n = self.count[idx]
         y = self.sum[idx] / n[:, None] - offset[idx]
-        noise = self.cfg.noise_std ** 2 / np.minimum(n, self.cfg.max_count)
+        noise = self.noise(idx)
         rho_mm = self.local(idx, idx)
         std = np.asarray(prior_std, dtype=np.float64)[idx]
         out = -len(idx) * np.log(2.0 * np.pi)  # two axes of m gaits: -m/2 log 2 pi each
         for a in range(2):
-            k_mm = rho_mm * np.outer(std[:, a], std[:, a]) + np.diag(noise)
+            k_mm = rho_mm * np.outer(std[:, a], std[:, a]) + np.diag(noise[:, a])
             chol = cho_factor(k_mm, lower=True, check_finite=False)
             alpha = cho_solve(chol, y[:, a], check_finite=False)
             out += -0.5 * float(y[:, a] @ alpha) - float(np.sum(np.log(np.diag(chol[0]))))
@@ -375,6 +403,8 @@ class RepertoireGP:
         self.published = (mean, std, self.points + self.offset)  # a reader sees one version or the other
         if self.cfg.switch_gate > 0:  # only the conservative switch reads it (`Adaptation._pays`)
             self.spread = self.cycle_spread()  # replaced whole, like the posterior
+        if self.cfg.slip_cost > 0:  # only the cost reads it (`Adaptation.choose`)
+            self.doubt = np.sqrt(self.doubt2 / np.maximum(self.count, 1))
         self.version += 1
         self.updates += 1
 
@@ -451,11 +481,14 @@ class Adaptation:
         return cls(selector.library, selector.lo, selector.width, cfg, threaded)
 
     # -- learning ------------------------------------------------------------------------------------
-    def observe(self, index: int, command_z: np.ndarray, achieved_z: np.ndarray, whole: bool = True) -> None:
+    def observe(self, index: int, command_z: np.ndarray, achieved_z: np.ndarray, whole: bool = True,
+                speed_std: float = 0.0) -> None:
         """One sample: a whole steady gait cycle of primitive `index` achieved `achieved_z` (normalised);
         the walk pool learns it, and the start pool too while the gait has run since a start. `whole`: the
         cycle ran entirely under the command in force (only such a cycle measures the gait against it, for
-        the pin; the model learns every cycle, since what a gait does does not depend on the command)."""
+        the pin; the model learns every cycle, since what a gait does does not depend on the command).
+        `speed_std`: the estimate's own forward-speed std over the cycle (m/s, `Achieved.mean_speed_std`),
+        the slip doubt's evidence (`AdaptConfig.slip_gain`)."""
         if self.failed is not None:  # the worker's update failed: a fault in the loop, as it is in lockstep
             raise RuntimeError(f"adaptation update failed: {self.failed}")
         a = np.asarray(achieved_z, dtype=np.float64)
@@ -476,10 +509,20 @@ class Adaptation:
                 self._cache = None
         residual = a - self.labels[index]
         contexts = ("walk", "start") if self.since_start else ("walk",)
+        doubt = self.slip_doubt(speed_std)
         if self.threaded:
-            self._ensure_worker().put((index, residual, contexts))
+            self._ensure_worker().put((index, residual, contexts, doubt))
         else:
-            self._learn(index, residual, contexts)
+            self._learn(index, residual, contexts, doubt)
+
+    def slip_doubt(self, speed_std: float) -> float:
+        """A cycle's slip doubt (normalised speed) from the estimate's mean forward-speed std over it (m/s):
+        `slip_gain` x its excess over `slip_floor`; 0 for a std that is not a finite number."""
+        c = self.cfg
+        x = finite_float(speed_std)
+        if c.slip_gain <= 0 or x is None or x <= c.slip_floor:
+            return 0.0
+        return float(c.slip_gain * (x - c.slip_floor) / self.width[1])
 
     def phase(self, start: bool) -> None:
         """`start`: the runtime starts walking from standing. The start pool picks, the gait stays until
@@ -500,10 +543,11 @@ class Adaptation:
         self.falls[index] += 1
         self._cache = None
 
-    def _learn(self, index: int, residual: np.ndarray, contexts: tuple[str, ...] = ("walk",)) -> None:
+    def _learn(self, index: int, residual: np.ndarray, contexts: tuple[str, ...] = ("walk",),
+               doubt: float = 0.0) -> None:
         t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
         for context in contexts:
-            self.pool(context).add(index, residual)
+            self.pool(context).add(index, residual, doubt)
         changed = self._weigh()
         for context in CONTEXTS if changed else contexts:
             self.pool(context).refresh()
@@ -622,6 +666,8 @@ class Adaptation:
         err = np.hypot(pred[:, 0] - zc[0], pred[:, 1] - zc[1])
         cost = (err - c.kappa * np.hypot(std[:, 0], std[:, 1]) + c.fall_weight * self.fall_rate
                 + c.fall_penalty * (self.falls > 0))
+        if c.slip_cost > 0:  # among gaits that explain the command alike, the one read most surely
+            cost = cost + c.slip_cost * gp.doubt
         # a trust region in label space: a gait labelled far from the command is not picked on the GP's
         # extrapolation alone (measured: on a blocked servo it picked a gait labelled 0.6 rad/s away for
         # a straight command, predicted to go straight, and the robot fell); "labelled" by the prior in use
@@ -740,9 +786,12 @@ class Adaptation:
             falls = self.falls if context == "walk" else np.zeros_like(self.falls)
             for i in np.flatnonzero((gp.count > 0) | (falls > 0)):
                 n = int(gp.count[i])
-                obs.append({"primitive": self.ids[i], "context": context, "n": n, "falls": int(falls[i]),
-                            "mean": (gp.sum[i] / max(n, 1) * self.width).tolist(),
-                            "sumsq": (gp.sumsq[i] * self.width ** 2).tolist()})
+                o = {"primitive": self.ids[i], "context": context, "n": n, "falls": int(falls[i]),
+                     "mean": (gp.sum[i] / max(n, 1) * self.width).tolist(),
+                     "sumsq": (gp.sumsq[i] * self.width ** 2).tolist()}
+                if gp.doubt2[i] > 0:  # (m/s)^2, only where a cycle was doubted (format 5)
+                    o["doubt2"] = float(gp.doubt2[i] * self.width[1] ** 2)
+                obs.append(o)
         body = {"format": FORMAT, "format_version": FORMAT_VERSION, "robot": robot,
                 "library": {"name": lib.name, "version": lib.version, "sha256": lib.sha256},
                 "units": "residual = achieved - label, [turn_rate rad/s, speed m/s]",
@@ -812,15 +861,19 @@ class Adaptation:
                 raise UserError(f"{at}.mean: more than {MAX_RESIDUAL:g} times the library's box from the label")
             if np.any(sumsq < 0) or np.any(sumsq > max(n, 1) * (2 * MAX_RESIDUAL) ** 2):
                 raise UserError(f"{at}.sumsq: expected a sum of squares >= 0 that fits its mean and count")
-            pending.append((index[o["primitive"]], context, n, falls, mean, sumsq))
+            d2 = finite_float(o.get("doubt2", 0.0))
+            if isinstance(o.get("doubt2", 0.0), bool) or d2 is None or not 0.0 <= d2 / self.width[1] ** 2 <= n * MAX_RESIDUAL ** 2:
+                raise UserError(f"{at}.doubt2: expected a sum of squared doubts >= 0 that fits its count")
+            pending.append((index[o["primitive"]], context, n, falls, mean, sumsq, d2 / self.width[1] ** 2))
         stance = _stance(doc.get("stance"), where)
         _prior(doc.get("priors"), [p.condition for p in self.priors[1:]], where)
-        for i, context, n, falls, mean, sumsq in pending:
+        for i, context, n, falls, mean, sumsq, doubt2 in pending:
             gp = self.pool(context)
             self.falls[i] += falls
             gp.count[i] += n
             gp.sum[i] += n * mean
             gp.sumsq[i] += sumsq
+            gp.doubt2[i] += doubt2
         if stance is not None:
             self.stance_mm = stance
         # the prior is chosen again from the observations (the saved choice is what the run that saved it

@@ -19,8 +19,10 @@ class Achieved:
         self._t_ns: int | None = None
         self._speed: deque[float] = deque(maxlen=self.window)
         self._turn: deque[float] = deque(maxlen=self.window)
+        self._std: deque[float] = deque(maxlen=self.window)
         self._sum_speed = 0.0
         self._sum_turn = 0.0
+        self._sum_std = 0.0
         self.speed = 0.0  # instantaneous, this tick
         self.turn_rate = 0.0
         self._fall = fall or EvalConfig()
@@ -30,7 +32,8 @@ class Achieved:
         """Forget the averages, not the last yaw: a new window fills from the next tick, with no turn-rate gap."""
         self._speed.clear()
         self._turn.clear()
-        self._sum_speed = self._sum_turn = 0.0
+        self._std.clear()
+        self._sum_speed = self._sum_turn = self._sum_std = 0.0
 
     @property
     def full(self) -> bool:
@@ -47,13 +50,21 @@ class Achieved:
         """Yaw rate (rad/s) averaged over the window; 0.0 until two ticks have given one."""
         return self._sum_turn / len(self._turn) if self._turn else 0.0
 
+    @property
+    def mean_speed_std(self) -> float:
+        """The estimate's own forward-speed std (m/s) averaged over the window, as `mean_speed`: how far the
+        feet the speed was read from were believed (it grows when the estimator's vote outvotes sliding feet,
+        docs/decisions/0030-slip-doubt.md); 0.0 for a measure of the truth."""
+        return self._sum_std / len(self._std) if self._std else 0.0
+
     def update(self, est: Estimate) -> None:
         """One tick's estimate; the turn rate needs two, so the averages start from the second."""
-        self.add(est.t_ns, float(est.yaw), est.forward_speed)
+        v = est.speed_var
+        self.add(est.t_ns, float(est.yaw), est.forward_speed, v ** 0.5 if v > 0.0 else 0.0)
 
-    def add(self, t_ns: int, yaw: float, speed: float) -> None:
-        """One tick's heading (rad) and forward speed (m/s): `update`'s work, for a measure of something
-        other than the estimate (a lab scoring a run on the simulator's truth)."""
+    def add(self, t_ns: int, yaw: float, speed: float, speed_std: float = 0.0) -> None:
+        """One tick's heading (rad), forward speed (m/s) and that speed's std (m/s): `update`'s work, for a
+        measure of something other than the estimate (a lab scoring a run on the simulator's truth)."""
         self.speed = speed
         if self._yaw is not None and self._t_ns is not None and t_ns > self._t_ns:  # both set together
             self.turn_rate = wrap_angle_one(yaw - self._yaw) / ((t_ns - self._t_ns) * 1e-9)
@@ -71,6 +82,11 @@ class Achieved:
             self._sum_turn = self._sum_turn - turns[0]
         turns.append(self.turn_rate)
         self._sum_turn = self._sum_turn + self.turn_rate
+        stds = self._std
+        if len(stds) == self.window:
+            self._sum_std = self._sum_std - stds[0]
+        stds.append(speed_std)
+        self._sum_std = self._sum_std + speed_std
 
     def fallen(self, est: Estimate) -> bool:
         """The one fall rule with the evaluator's limits on the estimate: tilt from the IMU, height from the

@@ -826,7 +826,8 @@ class Runtime:
         assert a is not None
         a.phase(start)
         if meas is not None and self.selector.current is not None:
-            a.observe(self.selector.current, command_z, meas, whole)
+            # the cycle's own speed std: the slip doubt's evidence (docs/decisions/0030-slip-doubt.md)
+            a.observe(self.selector.current, command_z, meas, whole, self.achieved.mean_speed_std)
         return a.select(self.selector, z, anchor)
 
     def _select(self, t_ns: int, dt: float) -> None:
