@@ -68,16 +68,17 @@ def test_a_cycle_read_through_sliding_feet_is_learned_less_and_more_cycles_do_no
     i = 40
     resid = np.array([0.0, 0.04])
     on = dict(slip_gain=2.0, slip_floor=0.022)
-    sure, doubted, old = _fresh(lib, **on), _fresh(lib, **on), _fresh(lib)
+    sure, doubted, old = _fresh(lib, **on), _fresh(lib, **on), _fresh(lib, slip_gain=0.0)
     for a, std in ((sure, 0.022), (doubted, 0.04), (old, 0.04)):
         for _ in range(8):
             a.observe(i, z, a.labels[i] + resid, speed_std=std)
     learned = {k: float(a.predicted()[i, 1] - a.labels[i, 1]) for k, a in
                (("sure", sure), ("doubted", doubted), ("old", old))}
-    assert learned["sure"] == learned["old"]  # at the floor (or with the gain 0, the default): as before
+    assert learned["sure"] == learned["old"]  # at the floor, or with the gain 0 (off): as before
     assert learned["doubted"] < 0.8 * learned["sure"], learned
     assert doubted.slip_doubt(0.04) == pytest.approx(2.0 * 0.018 / 0.6, rel=1e-12)
     assert doubted.slip_doubt(float("nan")) == 0.0 and old.slip_doubt(1.0) == 0.0
+    assert AdaptConfig().slip_gain == 0.0  # off by default: it did not hold out (decision 0030)
 
 
 def test_with_slip_cost_of_two_gaits_that_explain_a_command_alike_the_one_read_surely_is_chosen(lib):
@@ -86,7 +87,7 @@ def test_with_slip_cost_of_two_gaits_that_explain_a_command_alike_the_one_read_s
     # gait 40 is the command's own label; teach it that it walks as labelled, but through sliding feet
     for _ in range(3):
         a.observe(40, z, a.labels[40], speed_std=0.06)
-    b = _fresh(lib)
+    b = _fresh(lib)  # off, the default
     for _ in range(3):
         b.observe(40, z, b.labels[40], speed_std=0.06)
     assert b.choose(z, None, 0.1).index == 40  # without the cost: the gait on the command

@@ -167,16 +167,20 @@ class AdaptConfig:
     anchor: bool = False
     # slip doubt (docs/decisions/0030-slip-doubt.md): a cycle whose speed the estimate believed less than its
     # standing feet allow (the cycle's mean forward-speed std above `slip_floor`, m/s: the estimator's vote
-    # outvoted sliding feet) is doubted by `slip_gain` x the excess (m/s of speed bias per m/s of std,
-    # measured on robots 4401-1 and 4401-4: a gait whose feet slide reads a speed bias of its own that no
-    # cycle-to-cycle averaging removes). The doubt is a noise that does not shrink with the cycles:
+    # outvoted sliding feet; four standing feet read 0.017-0.022) is doubted by `slip_gain` x the excess
+    # (normalised speed): a gait whose feet slide reads a speed bias of its own that no cycle-to-cycle
+    # averaging removes, about as large as that excess (robots 4401-1 and 4401-4: 0.008-0.016 m/s at
+    # 0.027-0.030, 0.034-0.075 at 0.053-0.085). The doubt is a noise that does not shrink with the cycles:
     # `slip_noise` x doubt^2 is added to the gait's speed observation noise (its learned residual is
     # believed less, the prior more), and `slip_cost` x doubt to its cost (among gaits that explain a
-    # command alike, the one read most surely). On the truth (variance zero) there is no doubt.
+    # command alike, the one read most surely). On the truth (variance zero) there is no doubt. OFF by
+    # default (`slip_gain` 0: the choices of before, bit for bit): with gain 2 and cost 1 it took the tuning
+    # robots (4401-0..5, timeline seed 44) from 1.06x pooled to 1.02x (4401-1 1.30 -> 1.07), and the held-out
+    # ones (4403-0..5, seed 46) from 1.00x to 1.11x (4403-4 0.98 -> 1.33): decision 0030
     slip_floor: float = 0.022
     slip_gain: float = 0.0
     slip_noise: float = 1.0
-    slip_cost: float = 0.0
+    slip_cost: float = 1.0
 
     def validate(self) -> AdaptConfig:
         """Every field a finite, non-negative number (a flag a boolean): a config built in code gets the
