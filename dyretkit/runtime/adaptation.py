@@ -176,7 +176,8 @@ class AdaptConfig:
     # command alike, the one read most surely). On the truth (variance zero) there is no doubt. OFF by
     # default (`slip_gain` 0: the choices of before, bit for bit): with gain 2 and cost 1 it took the tuning
     # robots (4401-0..5, timeline seed 44) from 1.06x pooled to 1.02x (4401-1 1.30 -> 1.07), and the held-out
-    # ones (4403-0..5, seed 46) from 1.00x to 1.11x (4403-4 0.98 -> 1.33): decision 0030
+    # ones (4403-0..5, seed 46) from 1.01x to 1.09x (4403-4 0.98 -> 1.33); the noise alone moved robots
+    # both ways, the pools within a seed's spread: decision 0030
     slip_floor: float = 0.022
     slip_gain: float = 0.0
     slip_noise: float = 1.0
@@ -407,7 +408,7 @@ class RepertoireGP:
         self.published = (mean, std, self.points + self.offset)  # a reader sees one version or the other
         if self.cfg.switch_gate > 0:  # only the conservative switch reads it (`Adaptation._pays`)
             self.spread = self.cycle_spread()  # replaced whole, like the posterior
-        if self.cfg.slip_cost > 0:  # only the cost reads it (`Adaptation.choose`)
+        if self.cfg.slip_gain > 0 and self.cfg.slip_cost > 0:  # only the cost reads it (`Adaptation.choose`)
             self.doubt = np.sqrt(self.doubt2 / np.maximum(self.count, 1))
         self.version += 1
         self.updates += 1
@@ -670,7 +671,7 @@ class Adaptation:
         err = np.hypot(pred[:, 0] - zc[0], pred[:, 1] - zc[1])
         cost = (err - c.kappa * np.hypot(std[:, 0], std[:, 1]) + c.fall_weight * self.fall_rate
                 + c.fall_penalty * (self.falls > 0))
-        if c.slip_cost > 0:  # among gaits that explain the command alike, the one read most surely
+        if c.slip_gain > 0 and c.slip_cost > 0:  # of gaits that explain the command alike, the one read surest
             cost = cost + c.slip_cost * gp.doubt
         # a trust region in label space: a gait labelled far from the command is not picked on the GP's
         # extrapolation alone (measured: on a blocked servo it picked a gait labelled 0.6 rad/s away for
