@@ -10,7 +10,7 @@ adaptation would see, with no chaotic divergence of two walks in it. Also printe
 velocity and yaw-rate std at the sample (what a covariance-weighted GP would read).
 
     python benchmarks/study_same_walk.py [--scenarios nominal,blocked-servo] [--state truth] [--seed 12]
-        [--seconds 30] [--json OUT]
+        [--seconds 30] [--timelines] [--json OUT]
 
 About 1-2 minutes per scenario on one core.
 """
@@ -24,14 +24,20 @@ import math
 import numpy as np
 
 
-def same_walk(library, scenario, state: str = "truth", seed: int = 12, seconds: float | None = None) -> dict:
-    """Per sample adaptation took: primitive, the truth's and the estimate's (turn rate, speed) of that cycle."""
+def same_walk(library, scenario, state: str = "truth", seed: int = 12, seconds: float | None = None,
+              timelines: bool = False) -> dict:
+    """Per sample adaptation took: primitive, the truth's and the estimate's (turn rate, speed) of that cycle,
+    and the estimate's own speed std averaged over that cycle (`Achieved.mean_speed_std`, the slip doubt's
+    evidence: docs/decisions/0030-slip-doubt.md). `timelines`: after the warm-up, walk on through the three
+    timelines `seed` draws (8 s a command), as one walk."""
     from dyretkit.lab import compare as C
     from dyretkit.lab.truth_state import act_on_truth, body_tap, yaw_and_forward_speed
     from dyretkit.runtime.measure import Achieved
     from dyretkit.runtime.runtime import Runtime
 
     warm = C.warmup_script() if seconds is None else C.warmup_script(seconds)
+    if timelines:
+        warm = C.held([*C.WARMUP, *(c for t in C.draw_timelines(seed) for c in t)], warm.end / len(C.WARMUP))
     rt = Runtime(library, C._bus(scenario, seed), C._config("adapt"))
     shadow = Achieved(rt.achieved.window)  # fed the state the runtime does not act on
     raw_update = rt.estimator.update
@@ -65,6 +71,7 @@ def same_walk(library, scenario, state: str = "truth", seed: int = 12, seconds: 
                      "truth": [float(x) for x in sel.denormalise(truth)],
                      "estimate": [float(x) for x in sel.denormalise(est)],
                      "speed_std": float(math.sqrt(max(e.velocity_cov[0, 0], 0.0))) if e is not None else None,
+                     "cycle_speed_std": (shadow if state == "truth" else rt.achieved).mean_speed_std,
                      "yaw_rate_std": float(math.sqrt(max(e.yaw_rate_var, 0.0))) if e is not None else None})
         observe(index, command_z, achieved_z, *rest)
 
@@ -106,11 +113,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=12)
     ap.add_argument("--seconds", type=float, default=None)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--timelines", action="store_true", help="walk on through the seed's three timelines")
     a = ap.parse_args(argv)
     lib = load_library(a.library or default_library_dir())
     out = []
     for name in a.scenarios.split(","):
-        r = same_walk(lib, load_scenario(name), a.state, a.seed, a.seconds)
+        r = same_walk(lib, load_scenario(name), a.state, a.seed, a.seconds, a.timelines)
         r["summary"] = summary(r["samples"])
         out.append(r)
         s = r["summary"]
@@ -126,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         for row in r["samples"]:
             print(f"  t {row['t']:6.2f} {row['primitive']:>10}  truth {row['truth'][1]:+.4f} m/s {row['truth'][0]:+.4f} rad/s"
                   f"  est-truth {row['estimate'][1] - row['truth'][1]:+.4f} m/s "
-                  f"{row['estimate'][0] - row['truth'][0]:+.4f} rad/s")
+                  f"{row['estimate'][0] - row['truth'][0]:+.4f} rad/s  cycle speed std {row['cycle_speed_std']:.4f}")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(out, f, indent=1)
