@@ -351,7 +351,7 @@ def _refused(tmp_path, text: bytes | str, lib_args=(), capsys=None) -> str:
     (lambda s: "not json at all", "bad or truncated JSON"),
     (lambda s: s.replace('"falls": 0', '"falls": 3', 1), "checksum"),
     (lambda s: s.replace("dyretkit-adaptation", "something-else"), "not an adaptation file"),
-    (lambda s: s.replace('"format_version": 5', '"format_version": 9'), "version 9"),
+    (lambda s: s.replace('"format_version": 4', '"format_version": 9'), "version 9"),
 ])
 def test_bad_files_are_refused_in_one_line_and_left_alone(learned, tmp_path, capsys, mutate, message):
     path, _ = learned
@@ -403,8 +403,8 @@ def test_a_signed_file_with_a_key_twice_or_a_version_that_is_not_an_integer_is_r
 
     _, a = learned
     body = {k: v for k, v in a.to_doc().items() if k != "sha256"}
-    twice = json.dumps({**body, "sha256": _digest(body)}).replace('"format_version": 5',
-                                                                  '"format_version": 99, "format_version": 5')
+    twice = json.dumps({**body, "sha256": _digest(body)}).replace('"format_version": 4',
+                                                                  '"format_version": 99, "format_version": 4')
     assert "duplicate key 'format_version'" in _refused(tmp_path, twice, capsys=capsys)
     for version in (True, 1.0):
         odd = {**body, "format_version": version}
@@ -539,7 +539,7 @@ def test_the_file_keeps_the_contexts_and_reads_format_1(lib, tmp_path):
     a.observe(7, z, z + 0.05)
     a.save(tmp_path / "v2.json")
     doc = json.loads((tmp_path / "v2.json").read_text())
-    assert doc["format_version"] == 5
+    assert doc["format_version"] == 4
     assert sorted((o["primitive"], o["context"]) for o in doc["observations"]) == sorted(
         [(lib.primitives[3].id, "walk"), (lib.primitives[7].id, "walk"), (lib.primitives[7].id, "start")])
     b = _fresh(lib, separate_starts=True)

@@ -247,7 +247,7 @@ def test_the_file_holds_the_prior_and_a_reload_chooses_it_again(lib, tmp_path):
     _observe_as(a, 1, [int(i) for i in np.argsort(-np.abs(lib.descriptors()[:, 1]))[:6]], noise=0.01)
     a.save(tmp_path / "robot.json")
     doc = json.loads((tmp_path / "robot.json").read_text())
-    assert doc["format_version"] == 5 and doc["priors"]["condition"] == "slow"
+    assert doc["format_version"] == 4 and doc["priors"]["condition"] == "slow"
     assert set(doc["priors"]["weights"]) == {"slow", "fast"}
     b = _fresh(made)
     b.load(tmp_path / "robot.json")

@@ -102,7 +102,7 @@ def test_the_doubt_is_saved_read_back_and_a_bad_one_refused(lib, tmp_path):
     a.observe(41, z, a.labels[41], speed_std=0.01)
     a.save(tmp_path / "f.json")
     doc = json.loads((tmp_path / "f.json").read_text())
-    assert doc["format_version"] == 5
+    assert doc["format_version"] == 5  # a doubt is written: the format that holds it
     by = {o["primitive"]: o for o in doc["observations"]}
     assert by[lib.primitives[40].id]["doubt2"] == pytest.approx((2.0 * 0.028) ** 2, rel=1e-9)
     assert "doubt2" not in by[lib.primitives[41].id]  # no doubt: not written

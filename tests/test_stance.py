@@ -150,7 +150,7 @@ def test_the_heights_persist_and_a_loaded_stance_is_confirmed_by_one_reading(lib
     path = tmp_path / "robot.json"
     first.adaptation.save(path)
     doc = json.loads(path.read_text())
-    assert doc["format_version"] == 5
+    assert doc["format_version"] == 4
     saved = doc["stance"]["leg_height_mm"]
     assert saved["fr"] == pytest.approx(first.leveller.heights[1], abs=1e-3)
     a = Adaptation.for_selector(Selector(lib))

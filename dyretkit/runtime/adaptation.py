@@ -820,7 +820,10 @@ class Adaptation:
                 if gp.doubt2[i] > 0:  # (m/s)^2, only where a cycle was doubted (format 5)
                     o["doubt2"] = float(gp.doubt2[i] * self.width[1] ** 2)
                 obs.append(o)
-        body = {"format": FORMAT, "format_version": FORMAT_VERSION, "robot": robot,
+        # the oldest version that holds what is written: a file without a doubt stays readable by the
+        # dyretkit of before decision 0030 (format 4), which refuses a newer version as it should
+        version = FORMAT_VERSION if any("doubt2" in o for o in obs) else FORMAT_VERSION - 1
+        body = {"format": FORMAT, "format_version": version, "robot": robot,
                 "library": {"name": lib.name, "version": lib.version, "sha256": lib.sha256},
                 "units": "residual = achieved - label, [turn_rate rad/s, speed m/s]",
                 "observations": obs, "priors": self.prior_state()}
