@@ -22,8 +22,10 @@ batch: 10
 stages:
   - {{layout: {layout}}}
 checkpoint_every: 1
-eval: {{duration_s: 2.0}}
+eval: {{duration_s: 1.0}}
 """
+# 1 s walks: what is resumed is the archive and the RNG, whatever a walk's length; the kill below waits for a
+# checkpoint and the run still has four generations (~40 walks) to go, so it cannot finish between two polls
 
 
 def _alive(pid: int) -> bool:
