@@ -20,9 +20,11 @@ RECIPE = ("dyret evolve --out runs/default && dyret export runs/default --name d
 # The evaluator is deterministic (a genome's result does not depend on batch, chunking or workers), so a
 # re-simulation must reproduce the recorded descriptors to within float noise.
 TOLERANCE = 1e-9
-# ~20 evaluations/s on 2 cores: a deterministic sample of 40 keeps this test at a few seconds;
+# A deterministic sample spread over the library (first and last included). Each gait of 3.0.0 is 8 robust
+# scenarios of 10 s, so 40 gaits were 320 walks (22 s of a CI worker); a change of model or evaluator moves
+# every gait's labels far past TOLERANCE, so 20 (160 walks) fail on it as surely.
 # DYRET_RESIM_ALL=1 (or `dyret library validate primitives/dyret-default --resimulate 100000`) does all.
-SAMPLE = 40
+SAMPLE = 20
 
 
 def shipped_versions():
