@@ -36,10 +36,11 @@ def lib():
     return load_library(default_library_dir())
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def table():
     """The shipped library's gaits around the compare warm-up's commands (18 of 56) with a condition table:
-    each simulated once under each shipped scenario (~25 s on 2 cores)."""
+    each simulated once under each shipped scenario (~25 s on 2 cores). Module-scoped, so the file is one
+    xdist group and the table is made once (a session fixture was made on each worker that ran a test)."""
     lib = load_library(default_library_dir())
     return with_conditions(gaits_near(lib, (-0.03, 0.16), 0.55), conditions_of())
 
