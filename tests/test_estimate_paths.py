@@ -18,16 +18,27 @@ from dyretkit.robot.state import ImuSample, PoseSample
 DT = 0.01
 
 
+def _held_at_rest() -> SimRobot:
+    """The robot with its servos holding the pose it starts in (at rest)."""
+    robot = SimRobot()
+    robot.set_targets(robot.joint_state().position)
+    return robot
+
+
+def _step(robot: SimRobot, t_ns: int) -> int:
+    """One tick of physics (DT); the tick's stamp, `t_ns` a tick later."""
+    robot.step(DT)
+    return t_ns + 10_000_000
+
+
 @pytest.fixture
 def standing():
     """(robot, estimator, t_ns) after 0.5 s of a robot standing at rest with every sensor."""
-    robot = SimRobot()
-    robot.set_targets(robot.joint_state().position)
+    robot = _held_at_rest()
     est = Estimator()
     t = 0
     for _ in range(50):
-        robot.step(DT)
-        t += 10_000_000
+        t = _step(robot, t)
         est.update(t, DT, robot.joint_state(), robot.imu_sample())
     return robot, est, t
 
@@ -43,8 +54,7 @@ def test_ticks_without_joints_predict_on_the_imu_alone_and_hold_the_legs(standin
     p0, cov0, knees0 = before.position.copy(), float(before.position_cov[0, 0]), before.knee_heights.copy()
     trace = float(np.trace(before.velocity_cov))
     for _ in range(30):
-        robot.step(DT)
-        t += 10_000_000
+        t = _step(robot, t)
         e = est.update(t, DT, None, robot.imu_sample())
         assert e is not None and e.t_ns == t and e.imu_ok
         # the velocity's variance grows by the process noise alone, with the IMU the accelerometer's
@@ -74,16 +84,14 @@ def test_ticks_without_the_imu_hold_the_attitude_and_grow_its_variances(standing
     e0 = est.last
     att = e0.attitude_var.copy()
     for n in range(1, 31):
-        robot.step(DT)
-        t += 10_000_000
+        t = _step(robot, t)
         e = est.update(t, DT, robot.joint_state(), None)
         assert (e.roll, e.pitch, e.yaw) == (e0.roll, e0.pitch, e0.yaw)
         np.testing.assert_allclose(e.attitude_var, att + n * DT * np.array([TILT_WALK, TILT_WALK, YAW_WALK]),
                                    rtol=1e-12)
     assert np.linalg.norm(e.velocity) < 0.01 and np.linalg.norm(e.position - e0.position) < 0.002
     # the IMU back: roll and pitch are its own again (their variance its declared one), the yaw's keeps growing
-    robot.step(DT)
-    t += 10_000_000
+    t = _step(robot, t)
     back = est.update(t, DT, robot.joint_state(), robot.imu_sample())
     assert back.attitude_var[0] == back.attitude_var[1] == TILT_STD_RAD ** 2
     assert back.attitude_var[2] > e.attitude_var[2]
@@ -98,8 +106,7 @@ def test_motion_capture_refuses_a_sample_that_is_old_misshapen_not_finite_or_not
     """Each bad capture sample is refused and counted once (a repeated stamp is the same sample, not a new
     refusal) and changes nothing; a good one after them is used."""
     robot, est, t = standing
-    robot.step(DT)
-    t += 10_000_000
+    t = _step(robot, t)
     est.update(t, DT, robot.joint_state(), robot.imu_sample(), _mocap(robot, t))
     assert (est.mocap_used, est.mocap_refused) == (1, 0)
     first = t
@@ -113,20 +120,17 @@ def test_motion_capture_refuses_a_sample_that_is_old_misshapen_not_finite_or_not
         _mocap(robot, first + 6, orientation=np.array([0.98, 0.0, 0.0, 0.0])),
     ]
     for k, m in enumerate(bad, start=1):
-        robot.step(DT)
-        t += 10_000_000
+        t = _step(robot, t)
         yaw = est.yaw
         e = est.update(t, DT, robot.joint_state(), robot.imu_sample(), m)
         assert (est.mocap_used, est.mocap_refused, est.mocap_stamp) == (1, k, first), m
         assert e.yaw == pytest.approx(yaw, abs=1e-3)
     # the stamp already used, sent again (a capture system repeating its last frame): neither used nor refused
-    robot.step(DT)
-    t += 10_000_000
+    t = _step(robot, t)
     est.update(t, DT, robot.joint_state(), robot.imu_sample(), _mocap(robot, first))
     assert (est.mocap_used, est.mocap_refused) == (1, len(bad))
     # within the unit tolerance, and newer: used
-    robot.step(DT)
-    t += 10_000_000
+    t = _step(robot, t)
     est.update(t, DT, robot.joint_state(), robot.imu_sample(),
                _mocap(robot, t, orientation=robot.body_state().quaternion * 1.009))
     assert (est.mocap_used, est.mocap_refused, est.mocap_stamp) == (2, len(bad), t)
@@ -139,13 +143,11 @@ def test_the_gyro_bias_is_learned_on_every_axis_and_removed_from_the_body_rate_a
     from estimate_helpers import GyroBias
 
     laid = GyroBias((0.01, -0.02, 0.015))
-    robot = SimRobot()
-    robot.set_targets(robot.joint_state().position)
+    robot = _held_at_rest()
     est = Estimator()
     t = 0
     for k in range(150):
-        robot.step(DT)
-        t += 10_000_000
+        t = _step(robot, t)
         imu = laid(robot.imu_sample())
         bias, bias_var = est.bias.tolist(), est.bias_var
         yaw_var = est.att_var[2]
@@ -205,16 +207,14 @@ def test_a_joint_state_with_a_nan_is_a_tick_without_joints(standing, field):
     contacts, the legs' last knees), the attitude still the IMU's; the next good reading is used again."""
     robot, est, t = standing
     for bad in (np.nan, np.inf):
-        robot.step(DT)
-        t += 10_000_000
+        t = _step(robot, t)
         js = robot.joint_state()
         values = getattr(js, field).copy()
         values[4] = bad
         e = est.update(t, DT, dataclasses.replace(js, **{field: values}), robot.imu_sample())
         assert e is not None and e.t_ns == t and e.contacts.tolist() == [FLOOR] * 4
         assert e.attitude_var[0] == TILT_STD_RAD ** 2 and np.all(np.isfinite(e.velocity))
-    robot.step(DT)
-    t += 10_000_000
+    t = _step(robot, t)
     e = est.update(t, DT, robot.joint_state(), robot.imu_sample())
     assert min(e.contacts) > FLOOR
 
@@ -242,8 +242,7 @@ def test_the_bias_is_learned_only_standing_still(case):
     from dyretkit.estimate.estimator import _BIAS_STEP, BIAS_VAR0
 
     change = STILL_CASES[case]
-    robot = SimRobot()
-    robot.set_targets(robot.joint_state().position)
+    robot = _held_at_rest()
     robot.step(0.5)  # settled: the feet carry the body (their loads say contact)
     js = robot.joint_state()
     qd = np.zeros(12)
@@ -288,8 +287,7 @@ def test_the_knees_and_the_contacts_are_this_ticks(standing):
     rest = robot.joint_state().position.copy()
     for k in range(3):
         robot.set_targets(rest + 0.05 * (k + 1) * np.tile([0.0, 1.0, -1.0], 4))
-        robot.step(DT)
-        t += 10_000_000
+        t = _step(robot, t)
         js = robot.joint_state()
         e = est.update(t, DT, js, robot.imu_sample(), None, rest)
         _, knees, _ = est.kin.legs(js.position)
@@ -314,8 +312,7 @@ def test_the_knees_and_the_contacts_are_this_ticks(standing):
 def test_the_first_estimate_of_a_robot_standing_is_its_height_at_rest():
     """The very first tick (no filtering yet) puts the base at the height the feet say (their centres a
     foot radius above the floor), at rest: the truth's height within 5 mm, no velocity, no position."""
-    robot = SimRobot()
-    robot.set_targets(robot.joint_state().position)
+    robot = _held_at_rest()
     robot.step(0.5)
     e = Estimator().update(10_000_000, DT, robot.joint_state(), robot.imu_sample())
     truth = robot.body_state()
@@ -331,8 +328,7 @@ def test_a_foot_whose_velocity_no_one_agrees_with_keeps_the_least_trust_not_none
     all (its agreement underflows to 0): its weight is floored at 1 / SUSPECT, the estimate stays finite
     and the three standing feet hold the base still."""
     robot, est, t = standing
-    robot.step(DT)
-    t += 10_000_000
+    t = _step(robot, t)
     js = robot.joint_state()
     qd = js.velocity.copy()
     qd[3 * leg + 1], qd[3 * leg + 2] = 20.0, -20.0

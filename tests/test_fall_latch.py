@@ -42,6 +42,20 @@ def _topple(bus: LoopbackBus, standing: np.ndarray | None = None) -> np.ndarray:
     return standing
 
 
+def _runtime(lib) -> tuple[Runtime, LoopbackBus]:
+    """A 100 Hz runtime on a lockstep loopback (not opened)."""
+    bus = LoopbackBus(control_period_s=0.01)
+    return Runtime(lib, bus, RuntimeConfig(rate_hz=100.0, command_timeout_s=0.5)), bus
+
+
+def _stand(rt: Runtime, bus: LoopbackBus) -> None:
+    """Open, arm and stand 2 s: the robot upright and standing, as a fall finds it."""
+    rt.open()
+    rt.arm()
+    rt.spin(2.0)
+    assert rt.state == State.STANDING and bus.robot is not None
+
+
 def _ticks_to_fault(rt: Runtime, limit: int = 50) -> int | None:
     for i in range(limit):
         rt.step()
@@ -51,13 +65,9 @@ def _ticks_to_fault(rt: Runtime, limit: int = 50) -> int | None:
 
 
 def test_a_second_fall_soon_after_a_rearm_latches_at_once_and_counts(lib):
-    bus = LoopbackBus(control_period_s=0.01)
-    rt = Runtime(lib, bus, RuntimeConfig(rate_hz=100.0, command_timeout_s=0.5))
+    rt, bus = _runtime(lib)
     try:
-        rt.open()
-        rt.arm()
-        rt.spin(2.0)
-        assert rt.state == State.STANDING and bus.robot is not None
+        _stand(rt, bus)
         standing = _topple(bus)
         first = _ticks_to_fault(rt)
         assert first is not None and first <= 3 and rt.sm.reason == "fall" and rt.falls == 1
@@ -87,8 +97,7 @@ def test_arming_a_robot_that_fell_while_disarmed_faults_at_once_without_a_new_fa
     the fall rule's verdict already set, so arming it gave no rising edge: the runtime ramped a robot lying
     on its side to rest, stood it "standing" and would walk it. Arming it now faults at once, before any
     setpoint moves it, with a reason saying why; it is the same fall, so it is not counted again."""
-    bus = LoopbackBus(control_period_s=0.01)
-    rt = Runtime(lib, bus, RuntimeConfig(rate_hz=100.0, command_timeout_s=0.5))
+    rt, bus = _runtime(lib)
     try:
         rt.open()
         rt.spin(0.3)  # disarmed, upright: the estimator follows the body
@@ -115,13 +124,9 @@ def test_arming_a_robot_that_fell_while_disarmed_faults_at_once_without_a_new_fa
 def test_a_rearm_of_a_robot_left_lying_after_its_fall_faults_again_at_once(lib):
     """The fall faulted and disarmed it; a re-arm (the remote's /dyret/rearm, an operator's rearm()) with
     the robot still on its side faults again at once with the lying reason, and stood up it arms."""
-    bus = LoopbackBus(control_period_s=0.01)
-    rt = Runtime(lib, bus, RuntimeConfig(rate_hz=100.0, command_timeout_s=0.5))
+    rt, bus = _runtime(lib)
     try:
-        rt.open()
-        rt.arm()
-        rt.spin(2.0)
-        assert rt.state == State.STANDING and bus.robot is not None
+        _stand(rt, bus)
         standing = _topple(bus)
         assert _ticks_to_fault(rt) is not None and rt.sm.reason == "fall" and rt.falls == 1
         rt.spin(UPRIGHT_AGAIN_S + 0.5)  # lying there well past the debounce
@@ -144,8 +149,7 @@ def test_the_remote_rearm_of_a_robot_lying_fallen_faults_at_once_and_says_why(li
     tick with the robot still on its side, where it used to ramp it to rest and stand it "standing"."""
     from dyretkit.remote.gate import CommandGate
 
-    bus = LoopbackBus(control_period_s=0.01)
-    rt = Runtime(lib, bus, RuntimeConfig(rate_hz=100.0, command_timeout_s=0.5))
+    rt, bus = _runtime(lib)
     notices: list[str] = []
     gate = CommandGate(None, deadman_s=0.5, on_notice=notices.append)
     try:

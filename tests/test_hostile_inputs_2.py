@@ -238,20 +238,25 @@ WRITERS = [
 ]
 
 
+def _ctrl_c_when_renamed_onto(target: Path, monkeypatch) -> None:
+    """Ctrl-C at the moment a finished output is renamed onto `target` (every other rename goes through)."""
+    real = os.replace
+
+    def interrupted(src, dst, *a, **k):
+        if Path(dst) == target:
+            raise KeyboardInterrupt
+        return real(src, dst, *a, **k)
+
+    monkeypatch.setattr(os, "replace", interrupted)
+
+
 @pytest.mark.parametrize("what,argv,name,old", WRITERS, ids=[w[0] for w in WRITERS])
 def test_ctrl_c_at_the_last_moment_keeps_the_previous_output(tmp_path, capsys, monkeypatch, what, argv, name, old):
     """Ctrl-C as the finished output is renamed into place: exit 130, the previous output byte for byte, and
     no temp file left beside it."""
     out = tmp_path / name
     out.write_bytes(old)
-    real = os.replace
-
-    def interrupted(src, dst, *a, **k):
-        if Path(dst) == out:
-            raise KeyboardInterrupt
-        return real(src, dst, *a, **k)
-
-    monkeypatch.setattr(os, "replace", interrupted)
+    _ctrl_c_when_renamed_onto(out, monkeypatch)
     assert main([a.replace("{O}", str(out)) for a in argv]) == 130
     assert capsys.readouterr().err.splitlines()[-1] == "dyret: interrupted"
     assert out.read_bytes() == old
@@ -313,14 +318,7 @@ def test_a_can_log_is_renamed_into_place_so_an_interrupted_rerun_keeps_the_previ
     assert main(argv) == 0
     old = log.read_bytes()
     assert b"Rx" in old
-    real = os.replace
-
-    def interrupted(src, dst, *a, **k):
-        if Path(dst) == log:
-            raise KeyboardInterrupt
-        return real(src, dst, *a, **k)
-
-    monkeypatch.setattr(os, "replace", interrupted)
+    _ctrl_c_when_renamed_onto(log, monkeypatch)
     capsys.readouterr()
     assert main(argv) == 130
     assert log.read_bytes() == old

@@ -13,6 +13,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rerun.chunk import RrdReader
+from rrd_support import rrd_rows
 
 from dyretkit.bus.base import JointState
 from dyretkit.cli import main as dyret_main
@@ -38,15 +39,6 @@ def sim_log(tmp_path_factory) -> Path:
     with Recorder(run_dir, metadata=METADATA, rrd=run_dir / "run.rrd", model=model) as rec:
         simrun.run(rec, SECONDS)
     return run_dir
-
-
-def rrd_rows(path: Path) -> tuple[Counter, dict[str, list]]:
-    rows: Counter = Counter()
-    chunks: dict[str, list] = {}
-    for ch in RrdReader(path).stream().to_chunks():
-        rows[str(ch.entity_path)] += ch.num_rows
-        chunks.setdefault(str(ch.entity_path), []).append(ch)
-    return rows, chunks
 
 
 def column(chunks, name: str, index: str = "time") -> tuple[np.ndarray, list]:

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-from collections import Counter
 
 import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
-from rerun.chunk import RrdReader
+from rrd_support import rrd_rows
 
 from dyretkit.errors import UserError
 from dyretkit.record import EvolveLogger
@@ -52,9 +51,7 @@ def test_evolve_log_round_trips_archive_and_metrics(tmp_path):
         np.testing.assert_allclose(got[~np.isnan(got)], want[~np.isnan(want)], rtol=1e-6)
     assert [d["gen"] for d in docs] == [0, 1, 2] and docs[2]["evals"] == 120
     assert docs[1]["extent"] == list(EXTENT) and docs[1]["metrics"]["qd_score"] == pytest.approx(np.nansum(gs[1]))
-    rows: Counter = Counter()
-    for ch in RrdReader(tmp_path / "evolve.rrd").stream().to_chunks():
-        rows[str(ch.entity_path)] += ch.num_rows
+    rows = rrd_rows(tmp_path / "evolve.rrd")[0]
     assert rows["/archive/heatmap"] == 3 and rows["/archive/fitness"] == 3
     assert rows["/metrics/coverage"] == 3 and rows["/metrics/qd_score"] == 3
 

@@ -3,14 +3,13 @@ and of evolve logs: what is drawn, what is skipped and why, and a log with nothi
 
 from __future__ import annotations
 
-from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
-from rerun.chunk import RrdReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
+from rrd_support import rrd_rows
 
 from dyretkit.cli import main as dyret_main
 from dyretkit.errors import UserError
@@ -111,14 +110,6 @@ def bag(tmp_path_factory) -> Path:
     return write_bag(tmp_path_factory.mktemp("foreign") / "bag")
 
 
-def rows_and_chunks(path: Path) -> tuple[Counter, dict[str, list]]:
-    rows, chunks = Counter(), {}
-    for ch in RrdReader(path).stream().to_chunks():
-        rows[str(ch.entity_path)] += ch.num_rows
-        chunks.setdefault(str(ch.entity_path), []).append(ch)
-    return rows, chunks
-
-
 def scalars(chunks) -> np.ndarray:
     values = []
     for ch in chunks:
@@ -141,7 +132,7 @@ def test_a_foreign_bag_is_drawn_by_message_type(bag, tmp_path, capsys):
     # /odom would draw the body pose and the achieved speed too: /tf came first for the pose
     assert "/odom 50 (body_pose is drawn from /tf" in skipped
     assert "/teleop/cmd_vel 50 (command is drawn from /cmd_vel" in skipped
-    rows, chunks = rows_and_chunks(out)
+    rows, chunks = rrd_rows(out)
     assert rows["/world/robot/fl_tibia"] == N_JOINTS  # the 3D robot moves with the foreign joint states
     for k, j in enumerate(JOINTS):  # in this robot's order, whatever the bag's order was
         np.testing.assert_allclose(scalars(chunks[f"/joints/{j}/measured"]),
@@ -163,7 +154,7 @@ def test_topic_map_redirects_and_skips(bag, tmp_path):
     assert topics["/odom"].drawn == 50 and topics["/odom"].role == "odometry"
     assert topics["/tf"].drawn == 0 and topics["/tf"].reason == "--topic-map skip"
     assert topics["/teleop/cmd_vel"].drawn == 50 and topics["/cmd_vel"].drawn == 0
-    rows, chunks = rows_and_chunks(tmp_path / "mapped.rrd")
+    rows, chunks = rrd_rows(tmp_path / "mapped.rrd")
     np.testing.assert_allclose(scalars(chunks["/speed/commanded"]), np.full(50, 0.3))
     np.testing.assert_allclose(scalars(chunks["/speed/achieved"]), np.full(50, 0.1))
     assert rows["/world/robot/base"] == N_JOINTS  # posed with the odometry's base pose
@@ -209,11 +200,11 @@ def test_an_evolve_log_replays_as_archive_heatmaps_and_metric_curves(tmp_path, c
                                extent=(-0.5, 0.5, 0.0, 0.3))
     assert dyret_main(["replay", str(tmp_path / "evolve.mcap"), "--rrd", str(tmp_path / "one.rrd")]) == 0
     assert "evolve log" in capsys.readouterr().out
-    assert rows_and_chunks(tmp_path / "one.rrd")[0]["/archive/heatmap"] == 3
+    assert rrd_rows(tmp_path / "one.rrd")[0]["/archive/heatmap"] == 3
     assert dyret_main(["replay", str(tmp_path)]) == 0  # the directory: every segment, in order
     out = capsys.readouterr().out
     assert "replayed 12 messages" in out and "/evolve/archive 6 (archive heatmap)" in out
-    rows, chunks = rows_and_chunks(tmp_path / "evolve.replay.rrd")
+    rows, chunks = rrd_rows(tmp_path / "evolve.replay.rrd")
     assert rows["/archive/heatmap"] == 6 and rows["/metrics/coverage"] == 6 and rows["/world/robot/base"] == 0
     images = []
     for ch in chunks["/archive/heatmap"]:

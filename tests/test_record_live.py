@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from rerun.chunk import RrdReader
+from rrd_support import rrd_rows
 
 from dyretkit.errors import UserError
 from dyretkit.record import Recorder, simrun
@@ -67,9 +67,7 @@ def test_run_streams_to_a_live_viewer(tmp_path):
         time.sleep(0.5)
     finally:
         _stop(proc)
-    rows = {}
-    for ch in RrdReader(received).stream().to_chunks():
-        rows[str(ch.entity_path)] = rows.get(str(ch.entity_path), 0) + ch.num_rows
+    rows = rrd_rows(received)[0]
     assert rows["/world/robot/base"] == 50 and rows["/joints/fl_j0/measured"] == 51
     assert (tmp_path / "run" / "run.mcap").is_file()
 

@@ -4,13 +4,12 @@ bag that is not DyRET's; and the sensor-log arrays the offline estimator reads."
 
 from __future__ import annotations
 
-from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
-from rerun.chunk import RrdReader
 from rosbags.rosbag1 import Writer
+from rrd_support import rrd_rows
 
 from dyretkit.cli import main as dyret_main
 from dyretkit.lab.dyretbag import T0_NS, generate
@@ -40,14 +39,6 @@ def run(tmp_path_factory) -> dict[str, Path]:
     return out
 
 
-def rows_and_chunks(path: Path) -> tuple[Counter, dict[str, list]]:
-    rows, chunks = Counter(), {}
-    for ch in RrdReader(path).stream().to_chunks():
-        rows[str(ch.entity_path)] += ch.num_rows
-        chunks.setdefault(str(ch.entity_path), []).append(ch)
-    return rows, chunks
-
-
 def column(chunks, name: str) -> tuple[np.ndarray, list]:
     t, v = [], []
     for ch in chunks:
@@ -69,8 +60,8 @@ def test_the_bag_replays_with_the_robot_moving_as_full_as_the_run_s_own_mcap(run
     assert result.model_source.startswith(f"build_model(femur_mm={FEMUR_MM:g}, tibia_mm={TIBIA_MM:g})")
     assert {k: t.drawn for k, t in result.topics.items()} == {
         "/dyret/command": TICKS, "/dyret/state": TICKS, "/dyret/sensor/imu": TICKS, "/dyret/sensor/pose": TICKS}
-    rows, chunks = rows_and_chunks(run["bag_rrd"])
-    mrows, _ = rows_and_chunks(run["mcap_rrd"])
+    rows, chunks = rrd_rows(run["bag_rrd"])
+    mrows, _ = rrd_rows(run["mcap_rrd"])
     missing = sorted(set(mrows) - set(rows))
     assert missing == ["/joint_effort"]  # the bag has currents (A) instead
     assert rows["/joint_current"] == TICKS + 1 and rows["/joint_velocity"] == TICKS + 1  # + the line names
@@ -92,8 +83,8 @@ def test_the_bag_replays_with_the_robot_moving_as_full_as_the_run_s_own_mcap(run
 
 
 def test_the_bag_s_joints_match_the_mcap_s_within_float32(run):
-    _, bag = rows_and_chunks(run["bag_rrd"])
-    _, mcap = rows_and_chunks(run["mcap_rrd"])
+    _, bag = rrd_rows(run["bag_rrd"])
+    _, mcap = rrd_rows(run["mcap_rrd"])
     a = np.array(column(bag["/joint_velocity"], "Scalars:scalars")[1])
     b = np.array(column(mcap["/joint_velocity"], "Scalars:scalars")[1])
     assert a.shape == b.shape == (TICKS, 12)
@@ -264,7 +255,7 @@ def test_servo_status_codes_are_events_once_per_change(tmp_path):
     bag = write_bag(tmp_path / "status.bag", status_at=(10, 20, 7, 2))  # servo 7 = br_j1: overload
     out = tmp_path / "status.rrd"
     replay(bag, rrd=out, progress=False)
-    _, chunks = rows_and_chunks(out)
+    _, chunks = rrd_rows(out)
     text = [x[0] for x in column(chunks["/events"], "TextLog:text")[1]]
     assert len(text) == 2
     assert '"joint":"br_j1","status":2,"meaning":"overload"' in text[0] and '"meaning":"cleared"' in text[1]
@@ -277,7 +268,7 @@ def test_a_bag_without_a_command_topic_draws_the_state_s_set_points(tmp_path, ca
     assert dyret_main(["replay", str(write_bag(tmp_path / "sp.bag")), "--rrd", str(out)]) == 0
     assert "missing: /dyret/command, /dyret/sensor/pose (DyRET's topics this bag does not have)" in \
         capsys.readouterr().out
-    rows, chunks = rows_and_chunks(out)
+    rows, chunks = rrd_rows(out)
     np.testing.assert_allclose(scalars(chunks["/joints/bl_j1/setpoint"]), META.rest_pose[7], rtol=1e-6)
     # the IMU turned into our axes: DyRET's +y (forward) angular velocity is our +x
     np.testing.assert_allclose(scalars(chunks["/imu/angular_velocity/x"]), 0.1)
@@ -288,7 +279,7 @@ def test_the_command_draws_the_setpoints_whichever_topic_comes_first(tmp_path):
     out = tmp_path / "cmd.rrd"
     result = replay(write_bag(tmp_path / "cmd.bag", command=True), rrd=out, progress=False)
     assert result.topics[dm.COMMAND_TOPIC].drawn == 50 and result.topics[dm.STATE_TOPIC].drawn == 50
-    _, chunks = rows_and_chunks(out)
+    _, chunks = rrd_rows(out)
     np.testing.assert_allclose(scalars(chunks["/joints/fl_j0/setpoint"]), 0.1 * np.arange(50), rtol=1e-6)
 
 
@@ -329,7 +320,7 @@ def test_an_older_dyret_common_is_read_with_the_bag_s_own_definition(tmp_path):
     out = tmp_path / "old.rrd"
     result = replay(tmp_path / "old.bag", rrd=out, progress=False)
     assert result.topics[dm.STATE_TOPIC].drawn == 20 and "femur_mm=5, tibia_mm=5" in result.model_source
-    _, chunks = rows_and_chunks(out)
+    _, chunks = rrd_rows(out)
     np.testing.assert_allclose(scalars(chunks["/joints/br_j2/measured"]), META.rest_pose[11], rtol=1e-6)
     log = read_sensor_log(tmp_path / "old.bag")
     np.testing.assert_allclose(log.joints.temperature, 35.0)
@@ -411,7 +402,7 @@ def test_a_ros1_bag_that_is_not_dyret_s_is_drawn_by_message_type(tmp_path):
     result = replay(tmp_path / "other.bag", rrd=out, progress=False)
     assert {k: (t.role, t.drawn) for k, t in result.topics.items()} == {
         "/robot/joint_states": ("joint_states", 60), "/imu/data": ("imu", 60), "/odom": ("odometry", 60)}
-    rows, chunks = rows_and_chunks(out)
+    rows, chunks = rrd_rows(out)
     for k, j in enumerate(META.joints):
         np.testing.assert_allclose(scalars(chunks[f"/joints/{j}/measured"]),
                                    [META.rest_pose[k] + 0.1 * np.sin(i / 10 + k) for i in range(60)])
@@ -425,7 +416,7 @@ def test_topic_map_works_on_a_bag(run, tmp_path):
     out = tmp_path / "mapped.rrd"
     result = replay(run["bag"], rrd=out, progress=False, topic_map=tm)
     assert result.topics["/dyret/sensor/pose"].role == "body_pose" and result.topics["/dyret/command"].drawn == 0
-    rows, _ = rows_and_chunks(out)
+    rows, _ = rrd_rows(out)
     assert rows["/speed/achieved"] == 1 and rows["/world/robot/base"] == TICKS  # the series' style row only
     assert rows["/joints/fl_j0/setpoint"] == 1
 

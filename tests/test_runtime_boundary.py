@@ -60,6 +60,17 @@ def _walk(rt: Runtime, seconds: float = 3.0) -> None:
     rt.spin(seconds, before=lambda t: rt.command(0.05, 0.0))
 
 
+def _armed(bus, walk_s: float | None = None) -> Runtime:
+    """A runtime on `bus` (the sampled library, default settings), opened and armed, then walked `walk_s`
+    (none: standing); the caller closes it."""
+    rt = Runtime(library(), bus, RuntimeConfig())
+    rt.open()
+    rt.arm()
+    if walk_s is not None:
+        _walk(rt, walk_s)
+    return rt
+
+
 def _at_rest_and_disarmed(rt: Runtime, bus: SpyLoopback) -> None:
     np.testing.assert_allclose(bus.sent[-1], META.rest_pose, atol=1e-9)  # the ramp reached rest
     assert bus._disarmed or rt.state == State.FAULT and bus._disarmed
@@ -190,10 +201,7 @@ def test_a_bus_exception_once_ramps_to_rest_then_faults():
 
 def test_a_bus_that_keeps_raising_is_disarmed_at_once():
     bus = FlakyBus(dead_after=280)
-    rt = Runtime(library(), bus, RuntimeConfig())
-    rt.open()
-    rt.arm()
-    _walk(rt, 3.5)  # no exception escapes the loop
+    rt = _armed(bus, walk_s=3.5)  # no exception escapes the loop
     assert rt.state == State.FAULT and bus.disarms == 1
     assert "bus.cycle raised OSError" in rt.sm.reason and "then" in rt.sm.reason
     assert len(bus.sent) == 280  # nothing is sent once the bus is down: the second failure disarms
@@ -202,9 +210,7 @@ def test_a_bus_that_keeps_raising_is_disarmed_at_once():
 
 def test_a_raising_command_callback_ramps_to_rest_disarms_then_raises():
     bus = SpyLoopback()
-    rt = Runtime(library(), bus, RuntimeConfig())
-    rt.open()
-    rt.arm()
+    rt = _armed(bus)
 
     def controller(t):
         if t > 3.0:
@@ -236,10 +242,7 @@ def test_an_estimator_that_raises_on_every_tick_still_ramps_to_rest_then_disarms
     mid-stride, one tick into its ramp. Now the tick goes on without the estimator (not asked again until
     the next arm), the robot ramps to rest on fixed poses and disarms; a re-arm asks the estimator again."""
     bus = SpyLoopback()
-    rt = Runtime(library(), bus, RuntimeConfig())
-    rt.open()
-    rt.arm()
-    _walk(rt)
+    rt = _armed(bus, walk_s=3.0)
     assert rt.state == State.WALKING
     rt.estimator.update, fail = _failing_from_now(rt.estimator.update, FloatingPointError("covariance not finite"))
     fail[0] = True
@@ -258,10 +261,7 @@ def test_an_estimator_that_raises_on_every_tick_still_ramps_to_rest_then_disarms
 def test_bookkeeping_that_raises_on_every_tick_still_ramps_to_rest_then_disarms():
     """The report's accounts raising on every tick (after each send): one failure, the whole ramp."""
     bus = SpyLoopback()
-    rt = Runtime(library(), bus, RuntimeConfig())
-    rt.open()
-    rt.arm()
-    _walk(rt)
+    rt = _armed(bus, walk_s=3.0)
     sink = rt.report_sink
     sink.setpoints, fail = _failing_from_now(sink.setpoints, KeyError("segment"))
     rt._records = type(rt._records)(sink)  # the fan-out over the failing accounts
@@ -315,10 +315,7 @@ def test_a_joint_state_of_the_wrong_size_disarms_at_once_as_a_robot_fault():
     not of the software (a ramp on fixed poses, over telemetry that no longer says where the legs are).
     It reached the runtime only as the estimator's exception."""
     bus = ShortJointsBus()
-    rt = Runtime(library(), bus, RuntimeConfig())
-    rt.open()
-    rt.arm()
-    _walk(rt)
+    rt = _armed(bus, walk_s=3.0)
     sent = len(bus.sent)
     bus.short = True
     _walk(rt, 1.0)
@@ -547,10 +544,7 @@ def test_velocities_or_efforts_of_the_wrong_size_disarm_at_once_as_a_robot_fault
     """Positions of the right size, velocities (or efforts) not: the estimator's IndexError made it a
     software fault, and the legs ramped 2 s on fixed poses over telemetry nobody could read."""
     bus = ShortQuantityBus(quantity)
-    rt = Runtime(library(), bus, RuntimeConfig())
-    rt.open()
-    rt.arm()
-    _walk(rt)
+    rt = _armed(bus, walk_s=3.0)
     sent = len(bus.sent)
     bus.short = True
     _walk(rt, 1.0)

@@ -482,7 +482,8 @@ def test_replay_draws_the_estimate_against_the_simulators_truth(tmp_path):
     """Issue 25, "The log": `dyret replay` of a loopback run draws the robot's own estimate (/odom) and,
     beside it in grey, the simulator's truth (/ground_truth/odom): speed, turn rate and path, close to each
     other on a walk."""
-    from test_record import column, rrd_rows
+    from rrd_support import rrd_rows
+    from test_record import column
 
     log = tmp_path / "walk"
     assert main(["run", "--speed", "0.1", "--duration", "6", "--quiet", "--json", "--log-dir", str(log)]) == 0
