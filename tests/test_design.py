@@ -36,6 +36,25 @@ def test_help_imports_no_mujoco_ribs_or_rerun():
     assert probe["heavy"] == []
 
 
+_RUN_PROBE = """
+import json, sys
+from dyretkit.cli import main
+rc = main(sys.argv[1:])
+print(json.dumps({"rc": rc, "rerun": "rerun" in sys.modules}))
+"""
+
+
+def test_a_run_logged_to_mcap_alone_does_not_import_rerun(tmp_path):
+    """`dyret serve` and `dyret run --log-dir` log MCAP; the Rerun SDK (about a second of start-up, paid by
+    every `dyret serve` a test starts) is imported only for a recording that draws (--rrd, a viewer)."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    out = subprocess.run([sys.executable, "-c", _RUN_PROBE, "run", "--speed", "0.05", "--duration", "0.3", "--quiet",
+                          "--log-dir", str(tmp_path / "log")], capture_output=True, text=True, timeout=120, env=env,
+                         cwd=REPO)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == {"rc": 0, "rerun": False}, out.stderr[-2000:]
+    assert any((tmp_path / "log").rglob("run.mcap"))
+
+
 # --- imports run one way (docs/architecture.md, "Stages and the direction of imports") -----------------
 
 # Each stage and the stages it may import directly; what those may import, it may import too. Anything in

@@ -16,7 +16,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Concatenate, ParamSpec
+from typing import TYPE_CHECKING, Any, Concatenate, ParamSpec
 
 import mujoco
 import numpy as np
@@ -35,8 +35,6 @@ from dyretkit.record.cdr import (
 )
 from dyretkit.record.mcap_log import McapLog, json_text
 from dyretkit.record.null import NullRecorder  # noqa: F401 - re-exported (one definition, in null.py)
-from dyretkit.record.rerun_log import RerunLog, open_stream, viewer_url
-from dyretkit.record.robot3d import RobotPoser
 from dyretkit.record.robot_topics import RobotTopics
 from dyretkit.record.schemas import (
     BASE_FRAME,
@@ -53,6 +51,9 @@ from dyretkit.record.schemas import (
 from dyretkit.robot import build_model, load_meta
 from dyretkit.robot.imu_noise import DRIVER_COVARIANCE
 from dyretkit.robot.state import BodyState, ImuSample, JointState, PoseSample
+
+if TYPE_CHECKING:
+    from dyretkit.record.rerun_log import RerunLog
 
 RUN_LOG = "run.mcap"
 RUN_PREFIX = "run-"  # a run directory under a log root: run-YYYYMMDD-HHMMSS[-N], its name the run's id
@@ -213,6 +214,11 @@ class Recorder(NullRecorder):
               model: mujoco.MjModel | None, flush_period_s: float) -> None:
         if rrd is not None and Path(rrd).is_dir():
             raise UserError(f"{rrd}: is a directory; --rrd takes a file name (e.g. {Path(rrd) / 'run.rrd'})")
+        if rrd is not None or rerun_connect:
+            # the Rerun SDK only for a recording that draws (~1 s of CPU to import; `dyret serve` and a plain
+            # `dyret run --log-dir` log MCAP alone)
+            from dyretkit.record.rerun_log import RerunLog, open_stream, viewer_url
+            from dyretkit.record.robot3d import RobotPoser
         if rerun_connect:
             rerun_connect = viewer_url(rerun_connect)  # no viewer there: a one-line error before any file exists
         # Two recorders on one directory would both pass the check below and one log would be lost.
