@@ -55,6 +55,26 @@ def test_a_run_logged_to_mcap_alone_does_not_import_rerun(tmp_path):
     assert any((tmp_path / "log").rglob("run.mcap"))
 
 
+_EVOLVE_LOG_PROBE = """
+import json, sys
+from pathlib import Path
+import numpy as np
+from dyretkit.record.evolve_log import EvolveLogger
+with EvolveLogger(Path(sys.argv[1]), metadata={}) as log:
+    log.generation(0, 10, "simple", {"coverage": 0.1}, np.zeros((4, 4)), (-1.0, 1.0, -0.3, 0.3))
+print(json.dumps({"rerun": "rerun" in sys.modules}))
+"""
+
+
+def test_an_evolve_log_without_an_rrd_does_not_import_rerun(tmp_path):
+    """The same for `dyret evolve` (and each run of `dyret experiment`): its log is MCAP unless --rrd."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    out = subprocess.run([sys.executable, "-c", _EVOLVE_LOG_PROBE, str(tmp_path)], capture_output=True, text=True,
+                         timeout=120, env=env, cwd=REPO)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == {"rerun": False}, out.stderr[-2000:]
+    assert (tmp_path / "evolve.mcap").is_file()
+
+
 # --- imports run one way (docs/architecture.md, "Stages and the direction of imports") -----------------
 
 # Each stage and the stages it may import directly; what those may import, it may import too. Anything in

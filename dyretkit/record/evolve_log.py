@@ -9,18 +9,20 @@ from __future__ import annotations
 
 import contextlib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import rerun as rr
-import rerun.blueprint as rrb
 from matplotlib import colormaps
 
 from dyretkit.clock import EpochStamps, now_ns
 from dyretkit.errors import UserError
 from dyretkit.fsutil import atomic_path
 from dyretkit.record.mcap_log import McapLog, to_json
-from dyretkit.record.rerun_log import open_stream
 from dyretkit.record.schemas import EVOLVE_TOPICS
+
+if TYPE_CHECKING:  # the Rerun SDK (~1 s of CPU to import) only for a run that writes an .rrd
+    import rerun as rr
+    import rerun.blueprint as rrb
 
 EVOLVE_LOG = "evolve.mcap"
 EVOLVE_METADATA = "dyret_evolve"
@@ -48,6 +50,8 @@ def log_segment(run_dir: Path) -> Path:
 def evolve_blueprint() -> rrb.Blueprint:
     """The Rerun layout of an evolve log: the archive heatmap beside the metric curves, so the viewer opens on
     what a run is judged by."""
+    import rerun.blueprint as rrb
+
     return rrb.Blueprint(rrb.Horizontal(
         rrb.Spatial2DView(origin="archive/heatmap", name="archive (rows: turn rate high→low, cols: speed)"),
         rrb.TimeSeriesView(origin="metrics", name="metrics"),
@@ -57,6 +61,8 @@ def evolve_blueprint() -> rrb.Blueprint:
 def log_generation(rec: rr.RecordingStream, gen: int, evals: int, stage: str, metrics: dict[str, float]) -> None:
     """One generation's stage and metric curves; also sets the time of the archive logged after it. Shared by
     the live `.rrd` and `dyret replay` of evolve.mcap, so both are the same recording."""
+    import rerun as rr
+
     rec.set_time("generation", sequence=int(gen))
     rec.set_time("evals", sequence=int(evals))
     rec.log("archive/stage", rr.TextLog(f"generation {gen}: stage {stage}"))
@@ -67,6 +73,8 @@ def log_generation(rec: rr.RecordingStream, gen: int, evals: int, stage: str, me
 def log_archive(rec: rr.RecordingStream, grid: np.ndarray) -> None:
     """The archive grid as a picture (`heatmap_rgba`, the colours of the PNG heatmaps) and as a tensor of the
     values, for the viewer's hover."""
+    import rerun as rr
+
     rec.log("archive/heatmap", rr.Image(heatmap_rgba(grid)))
     rec.log("archive/fitness", rr.Tensor(grid, dim_names=["turn_rate", "speed"], value_range=(0, 1)))
 
@@ -84,6 +92,8 @@ class EvolveLogger:
         self.stamps = EpochStamps()  # log times in epoch ns, as a run log's (docs/reference/logs.md)
         self.rec: rr.RecordingStream | None = None
         if rrd is not None:
+            from dyretkit.record.rerun_log import open_stream
+
             tmp = self._stack.enter_context(atomic_path(rrd, follow_links=True))
             self.rec = open_stream(rrd=tmp, connect=None, spawn=False, joints=(), application_id="dyret_evolve",
                                    bp=evolve_blueprint())
