@@ -40,18 +40,20 @@ _RUN_PROBE = """
 import json, sys
 from dyretkit.cli import main
 rc = main(sys.argv[1:])
-print(json.dumps({"rc": rc, "rerun": "rerun" in sys.modules}))
+print(json.dumps({"rc": rc, "rerun": "rerun" in sys.modules, "scipy": "scipy" in sys.modules}))
 """
 
 
-def test_a_run_logged_to_mcap_alone_does_not_import_rerun(tmp_path):
+def test_a_run_logged_to_mcap_alone_does_not_import_rerun_or_scipy(tmp_path):
     """`dyret serve` and `dyret run --log-dir` log MCAP; the Rerun SDK (about a second of start-up, paid by
-    every `dyret serve` a test starts) is imported only for a recording that draws (--rrd, a viewer)."""
+    every `dyret serve` a test starts) is imported only for a recording that draws (--rrd, a viewer), and
+    scipy (adaptation's Cholesky solves, ~0.4 s) only for a run that adapts."""
     env = dict(os.environ, PYTHONPATH=str(REPO))
     out = subprocess.run([sys.executable, "-c", _RUN_PROBE, "run", "--speed", "0.05", "--duration", "0.3", "--quiet",
                           "--log-dir", str(tmp_path / "log")], capture_output=True, text=True, timeout=120, env=env,
                          cwd=REPO)
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == {"rc": 0, "rerun": False}, out.stderr[-2000:]
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == {"rc": 0, "rerun": False, "scipy": False}, \
+        out.stderr[-2000:]
     assert any((tmp_path / "log").rglob("run.mcap"))
 
 

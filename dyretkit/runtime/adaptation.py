@@ -76,7 +76,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
 from dyretkit.errors import UserError
 from dyretkit.fsutil import atomic_write_text, exclusive_file_lock
@@ -319,6 +318,9 @@ class RepertoireGP:
         every = np.arange(len(self.points))
         rho_mm, lin_mm = self.kernel(idx, idx)
         rho_nm, lin_nm = self.kernel(every, idx)
+        # imported here, not with the module: a run without --adapt never needs scipy (~0.4 s to import)
+        from scipy.linalg import cho_factor, cho_solve, solve_triangular
+
         mean = np.empty_like(self.prior_std)
         std = np.empty_like(self.prior_std)
         for a in range(2):
@@ -358,6 +360,8 @@ class RepertoireGP:
         rho_mm = self.local(idx, idx)
         std = np.asarray(prior_std, dtype=np.float64)[idx]
         out = -len(idx) * np.log(2.0 * np.pi)  # two axes of m gaits: -m/2 log 2 pi each
+        from scipy.linalg import cho_factor, cho_solve
+
         for a in range(2):
             k_mm = rho_mm * np.outer(std[:, a], std[:, a]) + np.diag(noise)
             chol = cho_factor(k_mm, lower=True, check_finite=False)
@@ -381,6 +385,9 @@ class RepertoireGP:
 
 @functools.cache
 def _blas_controller():
+    # scipy first: the controller limits only the BLAS libraries loaded when it is made, and scipy's solves
+    # bring their own (scipy is not imported with this module, so a run without --adapt never loads it)
+    import scipy.linalg  # noqa: F401
     from threadpoolctl import ThreadpoolController
 
     return ThreadpoolController()
