@@ -77,15 +77,15 @@ def main(argv: list[str] | None = None) -> int:
 
     Runtime.step = stepped  # type: ignore[method-assign]
 
-    def watched(self, index, command_z, achieved_z, whole=True):
+    def watched(self, index, command_z, achieved_z, *rest, **kw):  # every further argument observe takes
         rt = rt_now[0]
         seg = rt.report_sink.segments.newest if rt is not None else None
         err = float(np.hypot(*(np.asarray(command_z) - np.asarray(achieved_z))))
         samples.append({"t": (rt.t_ns - (rt._t0_ns or 0)) / 1e9 if rt is not None else None,
                         "label": None if seg is None else seg.label,
                         "seg_t": None if seg is None else seg.t_start_s, "gait": self.ids[index],
-                        "error": round(err, 4), "whole": bool(whole)})
-        return observe(self, index, command_z, achieved_z, whole)
+                        "error": round(err, 4), "whole": bool(rest[0] if rest else kw.get("whole", True))})
+        return observe(self, index, command_z, achieved_z, *rest, **kw)
 
     A.Adaptation.observe = watched  # type: ignore[method-assign]
     reports: list[dict] = []
