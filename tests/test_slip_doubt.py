@@ -116,3 +116,26 @@ def test_the_doubt_is_saved_read_back_and_a_bad_one_refused(lib, tmp_path):
         (tmp_path / "bad.json").write_text(json.dumps({**body, "sha256": _digest(body)}))
         with pytest.raises(UserError, match=r"observations\[0\]\.doubt2"):
             _fresh(lib).load(tmp_path / "bad.json")
+
+
+def test_a_file_with_doubts_loaded_with_the_doubt_off_learns_as_before_and_keeps_them(lib, tmp_path):
+    """Off (`slip_gain` 0) is the choices of before, bit for bit, also after loading a file a doubting run
+    saved: its doubts are kept (saved again, format 5) but not read into the speed noise (they were, through
+    `slip_noise`, whose default is 1, so a run with the doubt off predicted otherwise than before 0030)."""
+    a = _fresh(lib, slip_gain=2.0)
+    z = np.array([0.5, 0.5])
+    for _ in range(3):
+        a.observe(40, z, a.labels[40] + 0.03, speed_std=0.08)
+    a.save(tmp_path / "doubted.json")
+    doc = json.loads((tmp_path / "doubted.json").read_text())
+    body = {k: v for k, v in doc.items() if k != "sha256"}
+    body["observations"] = [{k: v for k, v in o.items() if k != "doubt2"} for o in body["observations"]]
+    body["format_version"] = 4
+    (tmp_path / "plain.json").write_text(json.dumps({**body, "sha256": _digest(body)}))
+    off_doubted, off_plain = _fresh(lib), _fresh(lib)
+    off_doubted.load(tmp_path / "doubted.json")
+    off_plain.load(tmp_path / "plain.json")
+    assert off_doubted.gp.doubt2[40] > 0.0
+    np.testing.assert_array_equal(off_doubted.predicted(), off_plain.predicted())
+    off_doubted.save(tmp_path / "again.json")
+    assert json.loads((tmp_path / "again.json").read_text())["format_version"] == 5  # nothing lost

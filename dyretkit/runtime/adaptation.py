@@ -339,11 +339,13 @@ class RepertoireGP:
     def noise(self, idx: np.ndarray) -> np.ndarray:
         """(len(idx), 2) the observation noise variance of the pooled gaits `idx`, per axis: one cycle's
         `noise_std`^2 over the cycles (capped at `max_count`), plus on the speed axis `slip_noise` x the
-        gait's mean squared slip doubt, which more cycles of the same sliding gait do not reduce."""
+        gait's mean squared slip doubt, which more cycles of the same sliding gait do not reduce. With the
+        doubt off (`slip_gain` 0) a loaded file's doubts are kept for its save but not read: off is the choices
+        of before, bit for bit."""
         n = self.count[idx]
         base = self.cfg.noise_std ** 2 / np.minimum(n, self.cfg.max_count)
         out = np.repeat(base[:, None], 2, axis=1)
-        if self.cfg.slip_noise > 0:
+        if self.cfg.slip_gain > 0 and self.cfg.slip_noise > 0:
             out[:, 1] += self.cfg.slip_noise * self.doubt2[idx] / np.maximum(n, 1)
         return out
 
