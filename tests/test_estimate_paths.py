@@ -373,3 +373,23 @@ def test_motion_capture_refuses_an_absurd_pose_and_a_jump_until_it_persists(stan
     e = tick(position=robot.body_state().position - 5.0 + 0.001)  # aligned afresh: used, no jump
     assert est.mocap_used == 4
     np.testing.assert_allclose(e.position, before.position, atol=0.01)
+
+
+def test_a_capture_drifting_in_height_within_the_gate_moves_neither_the_height_nor_the_fall_rule(standing):
+    """Review of decision 0032: the jump gate refuses a step, but a capture drifting down 0.2 m/s (2 mm a
+    pose, each within the gate) dragged the fused height with it, and the fall rule faulted a standing robot
+    as fallen after 3.3 s (drifting up, it hid a collapse from the height and knee tests). The capture gives
+    the floor's plane and the yaw; the height above the floor is the legs'."""
+    from dyretkit.runtime.measure import Achieved
+
+    robot, est, t = standing
+    fall = Achieved(10)
+    used = est.mocap_used
+    for k in range(400):
+        robot.step(DT)
+        t += 10_000_000
+        drift = robot.body_state().position - np.array([0.0, 0.0, 0.002 * (k + 1)])
+        e = est.update(t, DT, robot.joint_state(), robot.imu_sample(), _mocap(robot, t, position=drift))
+        assert not fall.fallen(e), (k, e.height)
+        assert abs(e.height - robot.body_state().position[2]) < 0.03, (k, e.height)
+    assert est.mocap_used > used  # still used, for x, y and yaw

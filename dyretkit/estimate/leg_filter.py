@@ -195,17 +195,21 @@ class LegFilter:
         x[:] = [[p0 + a0, p1 + b0, p2 + c0], [v0 + a1, v1 + b1, v2 + c1], [f00 + a2, f01 + b2, f02 + c2],
                 [f10 + a3, f11 + b3, f12 + c3], [f20 + a4, f21 + b4, f22 + c4], [f30 + a5, f31 + b5, f32 + c5]]
 
-    def position(self, z: np.ndarray, r: float) -> None:
-        """An absolute base position (odom x y z, variance `r` on each): motion capture."""
+    def position(self, xy: np.ndarray, r: float) -> None:
+        """An absolute base position in the floor's plane (odom x y, variance `r` on each): motion capture.
+        Not its height: the height above the floor is the legs' and the flat floor's (decision 0032), and a
+        capture's z fused here moved the fall rule's height with it (a capture drifting down 0.2 m/s, each
+        pose within the jump gate, faulted a standing robot as fallen in 3.3 s; drifting up, it hid a
+        collapse from the height and knee tests)."""
         P = self.P
-        PHt = P[:, :, :1]  # (2, N, 1)
-        S = P[:, :1, :1] + r
-        K = PHt / S
-        innov = z - np.array(self.x[0])
-        dxy = (K[0] @ innov[None, :2]).tolist()
-        dz = (K[1] @ innov[None, 2:]).tolist()
-        self.x = [[xi[0] + a[0], xi[1] + a[1], xi[2] + b[0]] for xi, a, b in zip(self.x, dxy, dz, strict=True)]
-        self.P = P - K @ PHt.transpose(0, 2, 1)
+        PHt = P[0, :, :1]  # (N, 1): the x-y filter's
+        K = PHt / (P[0, 0, 0] + r)
+        innov = np.asarray(xy, dtype=np.float64)[:2] - np.array(self.x[0][:2])
+        dxy = (K @ innov[None, :]).tolist()
+        self.x = [[xi[0] + a[0], xi[1] + a[1], xi[2]] for xi, a in zip(self.x, dxy, strict=True)]
+        P = P.copy()
+        P[0] -= K @ PHt.T
+        self.P = P
 
 
 _COLS = 2 * N + 2  # [I | g (two columns: x and y for x-y, z and a zero for z) | J]
