@@ -33,7 +33,11 @@ class FakeRuntime:
         self.estops += 1
         self.state.value = "estop"
 
-    def rearm(self):
+    @property
+    def estop_count(self):
+        return self.estops
+
+    def rearm(self, estops_seen=None):
         self.rearms += 1
         self.state.value = "standing"
 
@@ -145,7 +149,7 @@ def test_a_flood_is_dropped_before_decoding(gate):
 def test_a_rearm_the_bus_refuses_is_counted(gate):
     g, rt, clock = gate
 
-    def refuse():
+    def refuse(estops_seen=None):
         raise OSError("bus off")
 
     rt.rearm = refuse
@@ -543,7 +547,7 @@ def test_rearm_returns_what_happened_and_names_a_bus_refusal():
     rt.state.value = "fault"  # latched by a fault, no e-stop ever: nothing to settle from
     assert g.rearm("a") is True
 
-    def refuse():
+    def refuse(estops_seen=None):
         raise OSError("bus off")
 
     rt.rearm = refuse
@@ -585,3 +589,42 @@ def test_idle_sources_are_forgotten_past_ten_thousand():
     assert len(g._bucket) == 10_001  # 10 000 was not past the bound
     g.velocity("y", v(0.0))
     assert set(g._bucket) == {f"b{i}" for i in range(5000)} | {"x", "y"}
+
+
+def test_an_estop_reaching_the_runtime_while_a_rearm_is_judged_is_not_cleared_by_it():
+    """Second review of decision 0032: the gate judged a re-arm (latched, settled), released its lock, then
+    re-armed the runtime; an e-stop from another operator reaching the runtime in between (the gate passes
+    an e-stop on before its bookkeeping) was cleared by that re-arm, and the robot armed. A real runtime on
+    the loopback robot; the other e-stop is made to land exactly there."""
+    from remote_inproc import shipped
+
+    from dyretkit.bus.loopback import LoopbackBus
+    from dyretkit.record.null import NullRecorder
+    from dyretkit.runtime import Runtime, RuntimeConfig, State
+
+    class OtherOperator(NullRecorder):
+        """The gate's `remote_rearm` event is written between its checks and the runtime's re-arm."""
+
+        def event(self, t_ns, kind, info):
+            if kind == "remote_rearm":
+                rt.estop()  # what `CommandGate.estop` does first, for another source
+
+    rt = Runtime(shipped(), LoopbackBus(control_period_s=0.01), RuntimeConfig(rate_hz=100.0),
+                 recorder=OtherOperator())
+    clock = Clock()
+    try:
+        rt.open()
+        rt.arm()
+        for _ in range(5):
+            rt.step()
+        g = CommandGate(rt, deadman_s=0.5, clock=clock)
+        g.estop("a")
+        clock.advance(2.0)
+        assert g.rearm("b") is False  # the e-stop that landed as it was judged holds
+        assert rt.state == State.ESTOP and g.rearms == 0
+        assert g.counters()["rejected"] == {"rearm_failed": 1}
+        clock.advance(2.0)
+        rt.recorder = NullRecorder()
+        assert g.rearm("b") is True and rt.state == State.ARMING  # asked for after it: taken
+    finally:
+        rt.close()

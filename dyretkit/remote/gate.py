@@ -166,11 +166,13 @@ class CommandGate:
                 self._may_act(source, "an e-stop")
             return
         rt = self.rt
+        # its time before the runtime latches (one store, no lock): a re-arm whose settle check ran before
+        # this store was asked for before the e-stop, and the runtime refuses it (`rearm(estops_seen)`)
+        self._last_estop = self._now()
         if rt is not None:
             rt.estop()  # first: the bookkeeping can wait, the robot cannot
         with self._lock:
             self.estops += 1
-            self._last_estop = self._now()
             self.needs_neutral = True
             if rt is None:
                 self._pending_estop = source
@@ -189,6 +191,9 @@ class CommandGate:
             if not self._may_act(source, "a re-arm"):
                 return False
             t = self._now()
+            # read before the settle check reads `_last_estop` (an e-stop stores that before it latches):
+            # an e-stop after this read makes the runtime refuse the re-arm, one before it is waited out
+            seen = self.rt.estop_count
             state = self.rt.state.value
             if state not in ("estop", "fault"):
                 self._count("rearm_not_latched", source, f"nothing to re-arm: the robot is {state}")
@@ -204,7 +209,7 @@ class CommandGate:
             self.needs_neutral = True
             self._event("remote_rearm", {"source": source, "state": self.rt.state.value})
         try:
-            self.rt.rearm()
+            self.rt.rearm(seen)
             # the runtime's last command may still be fresh (a re-arm soon after an e-stop): make it a stop,
             # so that only a command sent after the re-arm (and after a zero one) can walk
             self.rt.stop()

@@ -134,6 +134,9 @@ class Runtime:
         self.loop = ControlLoop(self.tick, c.period_ns, bus.lockstep, self._records.loop_timing)
         self._background = BackgroundLoop(self.loop)
         self._lock = threading.RLock()
+        # e-stops taken (a repeat one while latched too): a re-arm asked for before the latest refuses
+        # (`rearm(estops_seen)`), since a repeat e-stop leaves the mode as it was
+        self.estop_count = 0
         self.deadman = DeadMan(c.command_timeout_s)
         self._t0_ns: int | None = None
         self._seq = 0
@@ -269,6 +272,7 @@ class Runtime:
         """Latched: setpoints hold from now on, whatever the commands, until `rearm()`. The host latches
         first; if the bus then cannot pass the e-stop on, it is told to disarm and the error is raised."""
         with self._lock:
+            self.estop_count += 1
             self._apply(machine.estop(self.sm.mode))
 
     def arm(self) -> None:
@@ -300,14 +304,20 @@ class Runtime:
                 return False
             return True
 
-    def rearm(self) -> None:
+    def rearm(self, estops_seen: int | None = None) -> None:
         """The explicit re-arm that clears an e-stop or fault: disarmed, then arming from the measured pose.
         The bus is armed first, while the latch still holds: a bus that refuses (its faults have not
         cleared, its arm raised) leaves the latch and its reason as they were, with a `rearm_refused` event,
         and raises `ArmRefused` naming the refusal and the latch (the latch used to be cleared first, and a
-        refusal left the robot `disarmed` with the e-stop's or fault's reason gone)."""
+        refusal left the robot `disarmed` with the e-stop's or fault's reason gone). `estops_seen`: the
+        `estop_count` the asker judged the latch by (the remote's gate); an e-stop taken since refuses the
+        re-arm (`ArmRefused`), so a re-arm decided a moment before an e-stop never clears that e-stop."""
         with self._lock:
             m = self.sm.mode
+            if estops_seen is not None and estops_seen != self.estop_count:
+                why = "an e-stop came after the re-arm was asked for"
+                self._event("rearm_refused", {"error": why, "state": m.state.value, "reason": m.reason})
+                raise ArmRefused(f"re-arm refused ({why}); still {m.state.value}: {m.reason}")
             if not m.latched:
                 self.arm()
                 return
