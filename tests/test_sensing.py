@@ -505,7 +505,7 @@ def test_a_sender_whose_clock_stepped_back_is_followed_after_ten_samples_in_orde
     played in a loop starting over) made every later sample `stamp_backwards`: the IMU was lost for good and
     the robot ramped to rest. Ten samples in a row behind it, in order among themselves, are the sender's new
     timeline; a lone late one is still refused."""
-    clock = iter(range(1000, 10**6, 1000))
+    clock = iter(range(10**7, 10**12, 10**7))  # 10 ms a reading: the live timeline is quiet by the tenth
     s = LatestSamples(clock=lambda: next(clock))
     s.imu(_sample(), 100)
     s.imu(_sample(), 10**18)  # far ahead: kept, as the newest
@@ -523,3 +523,25 @@ def test_a_sender_whose_clock_stepped_back_is_followed_after_ten_samples_in_orde
     assert [e[1] for e in events].count("sensor_stamp_resync") == 1
     s.imu(_sample(), 55)  # a lone late sample after it: refused
     assert s.counters["imu_samples"] == 4 and s.counters["imu_stamp_backwards"] == 20
+
+
+def test_a_second_publisher_of_old_stamps_never_takes_over_a_live_imu():
+    """Second review of decision 0032: ten samples in a row behind the last kept one were taken as the
+    sender's new timeline even while the live sender kept publishing, so an old bag played fast on the live
+    key (ten stale samples between two live ones) had every burst's tenth kept and handed to the estimator
+    as the newest IMU sample. The new timeline is taken only once the live one has gone quiet."""
+    t = [0]
+    s = LatestSamples(clock=lambda: t[0])
+    live, stale = _sample(w=(0.0, 0.0, 0.1)), _sample(w=(0.0, 0.0, -3.0))
+    for k in range(50):  # 0.5 s of a live 100 Hz IMU, a burst of ten old samples after each of its own
+        t[0] += 10_000_000
+        s.imu(live, 10**12 + k * 10_000_000)
+        for j in range(10):
+            t[0] += 100_000
+            s.imu(stale, 10**9 + (k * 10 + j) * 1_000_000)
+            assert s.latest_imu is not None and s.latest_imu.angular_velocity[2] == 0.1, (k, j)
+    assert s.counters.get("imu_stamp_resync", 0) == 0 and s.counters["imu_samples"] == 50
+    for j in range(10):  # the live sender's clock stepped back (NTP): its samples, 100 Hz, all behind
+        t[0] += 10_000_000
+        s.imu(stale, 10**10 + j * 10_000_000)
+    assert s.counters["imu_stamp_resync"] == 1 and s.latest_imu.angular_velocity[2] == -3.0

@@ -44,6 +44,10 @@ MAX_EVENTS = 64  # queued for the log between two cycles; beyond it only the cou
 # themselves: then the sender's clock stepped back (an NTP step, `ros2 bag play --loop` starting over) and
 # its new timeline is taken (`{stream}_stamp_resync`). A single future stamp refused every later sample.
 RESYNC_SAMPLES = 10
+# ... and only while nothing was kept for this long: a live sender keeps its timeline. A second publisher
+# of old stamps (`ros2 bag play --rate 10` of an old bag on the live key) bursts ten stale samples between
+# two live ones, and each burst's tenth was taken, the old bag's pose handed to the estimator as new.
+RESYNC_QUIET_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -105,6 +109,7 @@ class LatestSamples:
         self.latest_mocap: PoseSample | None = None
         self._last_stamp: dict[str, int] = {}
         self._behind: dict[str, tuple[int, int]] = {}  # stream -> (stamp, how many in a row) behind the last kept
+        self._kept_at: dict[str, int] = {}  # stream -> this clock when a sample was last kept
         self.counters: dict[str, int] = {}
         self._events: list[tuple[int, str, dict]] = []
 
@@ -127,7 +132,7 @@ class LatestSamples:
         if last is not None and stamp_ns < last:
             run = self._behind.get(stream)
             n = run[1] + 1 if run is not None and stamp_ns >= run[0] else 1
-            if n < RESYNC_SAMPLES:
+            if n < RESYNC_SAMPLES or self._clock() - self._kept_at.get(stream, 0) < RESYNC_QUIET_S * 1e9:
                 self._behind[stream] = (stamp_ns, n)
                 self._reject(stream, "stamp_backwards", f"stamp {stamp_ns} ns after {last} ns")
                 return False
@@ -137,6 +142,7 @@ class LatestSamples:
                                      {"stream": stream, "stamp_ns": stamp_ns, "was_ns": last}))
         self._behind.pop(stream, None)
         self._last_stamp[stream] = stamp_ns
+        self._kept_at[stream] = self._clock()  # the kept sample's own stamp (`imu`, `mocap`)
         return True
 
     def imu(self, sample: ImuSample, stamp_ns: int) -> None:
@@ -150,7 +156,7 @@ class LatestSamples:
             elif not _unit(q):
                 self._reject("imu", "non_unit_quaternion", f"|q| = {float(np.linalg.norm(q)):.6g}")
             elif self._stamp_ok("imu", stamp_ns):
-                self.latest_imu = ImuSample(self._clock(), q / np.linalg.norm(q),
+                self.latest_imu = ImuSample(self._kept_at["imu"], q / np.linalg.norm(q),
                                             np.array(sample.angular_velocity, dtype=np.float64),
                                             np.array(sample.linear_acceleration, dtype=np.float64))
                 self._count("imu_samples")
@@ -164,7 +170,7 @@ class LatestSamples:
             elif not _unit(q):
                 self._reject("mocap", "non_unit_quaternion", f"|q| = {float(np.linalg.norm(q)):.6g}")
             elif self._stamp_ok("mocap", stamp_ns):
-                self.latest_mocap = PoseSample(self._clock(), np.array(pose.position, dtype=np.float64),
+                self.latest_mocap = PoseSample(self._kept_at["mocap"], np.array(pose.position, dtype=np.float64),
                                                q / np.linalg.norm(q))
                 self._count("mocap_samples")
 
