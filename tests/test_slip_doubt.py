@@ -139,3 +139,15 @@ def test_a_file_with_doubts_loaded_with_the_doubt_off_learns_as_before_and_keeps
     np.testing.assert_array_equal(off_doubted.predicted(), off_plain.predicted())
     off_doubted.save(tmp_path / "again.json")
     assert json.loads((tmp_path / "again.json").read_text())["format_version"] == 5  # nothing lost
+
+
+def test_a_cycle_read_with_an_enormous_std_is_saved_in_a_file_that_reads_back(lib, tmp_path):
+    """A cycle whose speed std was metres per second (a filter without its feet) gave a doubt whose square
+    no longer fitted the file's own check (at most MAX_RESIDUAL^2 a cycle): the run saved a file it then
+    refused to read. The doubt is capped there."""
+    a = _fresh(lib, slip_gain=2.0)
+    a.observe(40, np.array([0.5, 0.5]), a.labels[40], speed_std=50.0)
+    a.save(tmp_path / "f.json")
+    b = _fresh(lib, slip_gain=2.0)
+    b.load(tmp_path / "f.json")
+    np.testing.assert_allclose(b.gp.doubt2, a.gp.doubt2, rtol=1e-12)

@@ -534,12 +534,14 @@ class Adaptation:
 
     def slip_doubt(self, speed_std: float) -> float:
         """A cycle's slip doubt (normalised speed) from the estimate's mean forward-speed std over it (m/s):
-        `slip_gain` x its excess over `slip_floor`; 0 for a std that is not a finite number."""
+        `slip_gain` x its excess over `slip_floor`; 0 for a std that is not a finite number. At most
+        MAX_RESIDUAL (a filter left without its feet for a cycle reads metres per second of std): beyond it
+        the saved file's doubt no longer fits its count, and the file was refused when read back."""
         c = self.cfg
         x = finite_float(speed_std)
         if c.slip_gain <= 0 or x is None or x <= c.slip_floor:
             return 0.0
-        return float(c.slip_gain * (x - c.slip_floor) / self.width[1])
+        return float(min(c.slip_gain * (x - c.slip_floor) / self.width[1], MAX_RESIDUAL))
 
     def phase(self, start: bool) -> None:
         """`start`: the runtime starts walking from standing. The start pool picks, the gait stays until
