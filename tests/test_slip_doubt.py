@@ -146,7 +146,8 @@ def test_a_cycle_read_with_an_enormous_std_is_saved_in_a_file_that_reads_back(li
     no longer fitted the file's own check (at most MAX_RESIDUAL^2 a cycle): the run saved a file it then
     refused to read. The doubt is capped there."""
     a = _fresh(lib, slip_gain=2.0)
-    a.observe(40, np.array([0.5, 0.5]), a.labels[40], speed_std=50.0)
+    for i in range(40, 47):  # at the cap: the file in m/s, read back within its rounding
+        a.observe(i, np.array([0.5, 0.5]), a.labels[i], speed_std=50.0)
     a.save(tmp_path / "f.json")
     b = _fresh(lib, slip_gain=2.0)
     b.load(tmp_path / "f.json")

@@ -897,7 +897,7 @@ class Adaptation:
             if np.any(sumsq < 0) or np.any(sumsq > max(n, 1) * (2 * MAX_RESIDUAL) ** 2):
                 raise UserError(f"{at}.sumsq: expected a sum of squares >= 0 that fits its mean and count")
             d2 = finite_float(o.get("doubt2", 0.0))
-            if isinstance(o.get("doubt2", 0.0), bool) or d2 is None or not 0.0 <= d2 / self.width[1] ** 2 <= n * MAX_RESIDUAL ** 2:
+            if isinstance(o.get("doubt2", 0.0), bool) or d2 is None or not 0.0 <= d2 / self.width[1] ** 2 <= n * MAX_RESIDUAL ** 2 * (1 + 1e-9):  # (saved in m/s: rounding)
                 raise UserError(f"{at}.doubt2: expected a sum of squared doubts >= 0 that fits its count")
             pending.append((index[o["primitive"]], context, n, falls, mean, sumsq, d2 / self.width[1] ** 2))
         stance = _stance(doc.get("stance"), where)
