@@ -338,11 +338,13 @@ class RepertoireGP:
     def noise(self, idx: np.ndarray) -> np.ndarray:
         """(len(idx), 2) the observation noise variance of the pooled gaits `idx`, per axis: one cycle's
         `noise_std`^2 over the cycles (capped at `max_count`), plus on the speed axis `slip_noise` x the
-        gait's mean squared slip doubt, which more cycles of the same sliding gait do not reduce."""
+        gait's mean squared slip doubt, which more cycles of the same sliding gait do not reduce. With the
+        doubt off (`slip_gain` 0) a loaded file's doubts are kept for its save but not read: off is the choices
+        of before, bit for bit."""
         n = self.count[idx]
         base = self.cfg.noise_std ** 2 / np.minimum(n, self.cfg.max_count)
         out = np.repeat(base[:, None], 2, axis=1)
-        if self.cfg.slip_noise > 0:
+        if self.cfg.slip_gain > 0 and self.cfg.slip_noise > 0:
             out[:, 1] += self.cfg.slip_noise * self.doubt2[idx] / np.maximum(n, 1)
         return out
 
@@ -539,12 +541,14 @@ class Adaptation:
 
     def slip_doubt(self, speed_std: float) -> float:
         """A cycle's slip doubt (normalised speed) from the estimate's mean forward-speed std over it (m/s):
-        `slip_gain` x its excess over `slip_floor`; 0 for a std that is not a finite number."""
+        `slip_gain` x its excess over `slip_floor`; 0 for a std that is not a finite number. At most
+        MAX_RESIDUAL (a filter left without its feet for a cycle reads metres per second of std): beyond it
+        the saved file's doubt no longer fits its count, and the file was refused when read back."""
         c = self.cfg
         x = finite_float(speed_std)
         if c.slip_gain <= 0 or x is None or x <= c.slip_floor:
             return 0.0
-        return float(c.slip_gain * (x - c.slip_floor) / self.width[1])
+        return float(min(c.slip_gain * (x - c.slip_floor) / self.width[1], MAX_RESIDUAL))
 
     def phase(self, start: bool) -> None:
         """`start`: the runtime starts walking from standing. The start pool picks, the gait stays until
@@ -900,7 +904,7 @@ class Adaptation:
             if np.any(sumsq < 0) or np.any(sumsq > max(n, 1) * (2 * MAX_RESIDUAL) ** 2):
                 raise UserError(f"{at}.sumsq: expected a sum of squares >= 0 that fits its mean and count")
             d2 = finite_float(o.get("doubt2", 0.0))
-            if isinstance(o.get("doubt2", 0.0), bool) or d2 is None or not 0.0 <= d2 / self.width[1] ** 2 <= n * MAX_RESIDUAL ** 2:
+            if isinstance(o.get("doubt2", 0.0), bool) or d2 is None or not 0.0 <= d2 / self.width[1] ** 2 <= n * MAX_RESIDUAL ** 2 * (1 + 1e-9):  # (saved in m/s: rounding)
                 raise UserError(f"{at}.doubt2: expected a sum of squared doubts >= 0 that fits its count")
             pending.append((index[o["primitive"]], context, n, falls, mean, sumsq, d2 / self.width[1] ** 2))
         stance = _stance(doc.get("stance"), where)
