@@ -228,8 +228,9 @@ def check_sensor_exposure(args: argparse.Namespace) -> None:
     """Refuse, before any bus opens, a sensor session beyond this machine without credentials: whoever
     publishes on that router or peer feeds the estimator, and a spoofed IMU can fake a fall or hide a real
     tilt, as a spoofed command would drive the robot (`dyret serve`'s rule for --zenoh-connect)."""
-    if getattr(args, "imu", None) is None and getattr(args, "mocap", None) is None:
-        return  # no external sensor: no sensor session opens
+    imu = getattr(args, "imu", None)
+    if not (isinstance(imu, str) and imu.startswith("zenoh")) and getattr(args, "mocap", None) is None:
+        return  # no IMU nor capture over zenoh: no sensor session opens
     from dyretkit.errors import UserError
     from dyretkit.remote.zenoh_link import check_secured, is_local_endpoint
     from dyretkit.userdata import shown

@@ -239,5 +239,9 @@ def test_a_sensor_session_beyond_loopback_needs_credentials_before_any_bus_opens
 
     check_sensor_exposure(a(sensor_connect=["tcp/127.0.0.1:7447", "unixsock-stream//tmp/z.sock"]))
     check_sensor_exposure(a(imu=None, sensor_connect=["tcp/192.168.1.5:7447"]))  # no sensor session opens
+    check_sensor_exposure(a(imu="none", sensor_connect=["tcp/192.168.1.5:7447"]))
+    check_sensor_exposure(a(imu="can", sensor_connect=["tcp/192.168.1.5:7447"]))
+    with pytest.raises(UserError, match="--sensor-connect"):
+        check_sensor_exposure(a(imu="zenoh:lab/imu", sensor_connect=["tcp/192.168.1.5:7447"]))
     secured = usrpwd_config(tmp_path / "z.json5", "robot", "robot-secret-robot")
     check_sensor_exposure(a(sensor_connect=["tcp/192.168.1.5:7447"], sensor_config=secured))
