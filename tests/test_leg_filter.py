@@ -14,9 +14,10 @@ def _spd(rng, n: int) -> np.ndarray:
 
 
 def test_a_motion_capture_position_is_the_kalman_update_of_the_base_position():
-    """`position(z, r)` is the textbook update with H = e0 per axis (x and y on x-y's covariance, z on z's),
-    on a state whose every entry and a covariance whose every entry differ: the base position moves by
-    K (z - p) and every other state with it, P by - K H P."""
+    """`position(z, r)` is the textbook update with H = e0 for x and y on x-y's covariance, on a state whose
+    every entry and a covariance whose every entry differ: the base position moves by K (z - p) and every
+    other state with it, P by - K H P. z's state and covariance stay as they were, whatever the capture's
+    z: the height above the floor is the legs' (decision 0032)."""
     rng = np.random.default_rng(21)
     for _ in range(20):
         kf = LegFilter()
@@ -27,11 +28,10 @@ def test_a_motion_capture_position_is_the_kalman_update_of_the_base_position():
         z, r = rng.normal(size=3), float(rng.uniform(1e-3, 1.0))
         kf.position(z, r)
         want_x, want_P = x.copy(), P.copy()
-        for axis, k in ((0, 0), (1, 0), (2, 1)):
-            K = P[k][:, 0] / (P[k][0, 0] + r)
+        for axis in (0, 1):  # z's state and covariance stay: the height is not the capture's
+            K = P[0][:, 0] / (P[0][0, 0] + r)
             want_x[:, axis] += K * (z[axis] - x[0, axis])
-        for k in (0, 1):
-            want_P[k] -= np.outer(P[k][:, 0] / (P[k][0, 0] + r), P[k][0])
+        want_P[0] -= np.outer(P[0][:, 0] / (P[0][0, 0] + r), P[0][0])
         np.testing.assert_allclose(np.array(kf.x), want_x, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(kf.P, want_P, rtol=1e-12, atol=1e-12)
         vxy, vz = kf.variances()
