@@ -129,14 +129,21 @@ def flow_depth_exceeded(text: str, limit: int = _SCAN_DEPTH) -> int | None:
     return None
 
 
+def refuse_deep_flow(text: str, where: str, limit: int = _SCAN_DEPTH) -> None:
+    """Refuse (UserError, naming the line) a text whose `[`/`{` nesting passes `limit`, before a recursive
+    parser sees it: libyaml's composer here, zenoh's JSON5 reader for a zenoh config (which overflows the
+    stack and kills the process)."""
+    deep = flow_depth_exceeded(text, limit)
+    if deep is not None:
+        raise UserError(f"{where}: refused at line {text.count(chr(10), 0, deep) + 1}: nested deeper than "
+                        f"{MAX_DEPTH} levels")
+
+
 def parse_yaml(text: str, where: str) -> Any:
     """A YAML document from text (safe types only, bounded as the module says). libyaml's composer when
     it is there (7x faster than PyYAML's), behind the bracket scan; the exact depth and expansion checks
     run on the node graph before any Python object is built."""
-    deep = flow_depth_exceeded(text)
-    if deep is not None:
-        raise UserError(f"{where}: refused at line {text.count(chr(10), 0, deep) + 1}: nested deeper than "
-                        f"{MAX_DEPTH} levels")
+    refuse_deep_flow(text, where)
     loader = _FastLoader(text) if _FastLoader is not None else _BoundedLoader(text)
     try:
         node = loader.get_single_node()

@@ -231,6 +231,11 @@ def test_a_sensor_session_beyond_loopback_needs_credentials_before_any_bus_opens
                "tcp/192.168.1.5:7447", "--sensor-config", str(tmp_path / "open.json5"), "--log-dir", str(out)])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "--sensor-config" in err and "sets none of" in err, err
+    (tmp_path / "bad.json5").write_text("{{{ not json5")  # zenoh's own refusal names the flag given too
+    rc = main(["run", "--speed", "0", "--duration", "1", "--mocap", "lab/pose", "--sensor-connect",
+               "tcp/192.168.1.5:7447", "--sensor-config", str(tmp_path / "bad.json5"), "--log-dir", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.startswith("dyret: error: --sensor-config ") and "not a zenoh config" in err, err
     from dyretkit.cliargs import check_sensor_exposure
 
     def a(**kw):

@@ -18,7 +18,7 @@ from dyretkit.remote import topics
 from dyretkit.remote.gate import CommandGate
 from dyretkit.remote.live import Publish, watched
 from dyretkit.remote.messages import decode_cdr
-from dyretkit.userdata import MAX_DEPTH, flow_depth_exceeded, printable, read_bytes
+from dyretkit.userdata import MAX_DEPTH, printable, read_bytes, refuse_deep_flow
 
 if TYPE_CHECKING:
     import zenoh
@@ -47,7 +47,7 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-def _user_config(path: str) -> zenoh.Config:
+def _user_config(path: str, flag: str = "--zenoh-config") -> zenoh.Config:
     """zenoh's reading of a config file, after ours: a regular file of at most MAX_YAML_BYTES (a FIFO would
     block zenoh's read) nested at most MAX_DEPTH deep (zenoh's recursive parser overflows the stack and
     kills the process, SIGSEGV, on a few hundred kB of brackets)."""
@@ -56,16 +56,13 @@ def _user_config(path: str) -> zenoh.Config:
     try:
         text = read_bytes(path, "zenoh config").decode("utf-8", "replace")
     except UserError as exc:
-        raise UserError(f"--zenoh-config {exc}") from None
-    deep = flow_depth_exceeded(text, MAX_DEPTH)
-    if deep is not None:
-        raise UserError(f"--zenoh-config {printable(str(path))}: refused at line {text.count(chr(10), 0, deep) + 1}: "
-                        f"nested deeper than {MAX_DEPTH} levels")
+        raise UserError(f"{flag} {exc}") from None
+    refuse_deep_flow(text, f"{flag} {printable(str(path))}", MAX_DEPTH)
     try:
         return zenoh.Config.from_file(path)
     except (zenoh.ZError, OSError, ValueError) as exc:
         first = str(exc).split(" at /", 1)[0].splitlines()[0][:200] if str(exc) else type(exc).__name__
-        raise UserError(f"--zenoh-config {printable(str(path))}: not a zenoh config ({first})") from None
+        raise UserError(f"{flag} {printable(str(path))}: not a zenoh config ({first})") from None
 
 
 def _set(c: zenoh.Config, key: str) -> object:
@@ -98,7 +95,7 @@ def is_local_endpoint(endpoint: str) -> bool:
 
 def check_secured(path: str, flag: str = "--zenoh-config") -> list[str]:
     """Refuse a zenoh config file that authenticates nobody (UserError); what it uses otherwise."""
-    found = secured_by(_user_config(path))
+    found = secured_by(_user_config(path, flag))
     if not found:
         raise UserError(f"{flag} {printable(str(path))}: sets none of transport/auth/usrpwd (user and password, "
                         "or a dictionary_file), transport/link/tls with enable_mtls and a root CA, or "
