@@ -315,9 +315,7 @@ class Runtime:
         with self._lock:
             m = self.sm.mode
             if estops_seen is not None and estops_seen != self.estop_count:
-                why = "an e-stop came after the re-arm was asked for"
-                self._event("rearm_refused", {"error": why, "state": m.state.value, "reason": m.reason})
-                raise ArmRefused(f"re-arm refused ({why}); still {m.state.value}: {m.reason}")
+                raise self._rearm_refused("an e-stop came after the re-arm was asked for")
             if not m.latched:
                 self.arm()
                 return
@@ -325,11 +323,16 @@ class Runtime:
                 self._feedback = None  # told something out of band: the next tick reads afresh (Bus.cycle)
                 self.bus.arm()
             except Exception as exc:
-                why = printable(str(exc), 160) if isinstance(exc, ArmRefused) else describe(exc)
-                self._event("rearm_refused", {"error": why, "state": m.state.value, "reason": m.reason})
-                raise ArmRefused(f"re-arm refused ({why}); still {m.state.value}: {m.reason}") from exc
+                raise self._rearm_refused(printable(str(exc), 160) if isinstance(exc, ArmRefused)
+                                          else describe(exc)) from exc
             self._apply(machine.rearm(m))
             self._apply(machine.arm(self.sm.mode, bus_armed=True))
+
+    def _rearm_refused(self, why: str) -> ArmRefused:
+        """A refused re-arm, logged (`rearm_refused`) with the latch it leaves as it was, to be raised."""
+        m = self.sm.mode
+        self._event("rearm_refused", {"error": why, "state": m.state.value, "reason": m.reason})
+        return ArmRefused(f"re-arm refused ({why}); still {m.state.value}: {m.reason}")
 
     def disarm(self) -> None:
         """Disarm at once, where the robot is (the `with` block's exit ramps to rest first)."""
