@@ -333,6 +333,12 @@ def _wrap(a: float) -> float:
     return (a + _PI) % _TWO_PI - _PI
 
 
+def _yawed(dyaw: float, p: np.ndarray) -> np.ndarray:
+    """`p` turned by `dyaw` about z: a capture position in odom's heading (its alignment's rotation)."""
+    c, s = math.cos(dyaw), math.sin(dyaw)
+    return np.array([c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]])
+
+
 class Estimator:
     """One `update` a tick; deterministic. `on_event(kind, info)` hears refused sensor data."""
 
@@ -552,8 +558,7 @@ class Estimator:
         if self._mocap_align is None:
             self._align_mocap(p, myaw, here)
         dyaw, t = self._mocap_align  # type: ignore[misc]
-        c, s = math.cos(dyaw), math.sin(dyaw)
-        z = np.array([c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]]) + t
+        z = _yawed(dyaw, p) + t
         if self._jumped(z - here, R_MOCAP_POS):
             if self._mocap_jump_since is None:
                 self._mocap_jump_since = m.t_ns
@@ -563,8 +568,7 @@ class Estimator:
             self._align_mocap(p, myaw, here)  # the jump persisted: the capture's frame, not the robot, moved
             self.mocap_realigned += 1
             dyaw, t = self._mocap_align  # type: ignore[misc]
-            c, s = math.cos(dyaw), math.sin(dyaw)
-            z = np.array([c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]]) + t
+            z = _yawed(dyaw, p) + t
         self._mocap_jump_since = None
         self.kf.position(z, R_MOCAP_POS)
         k = self.att_var[2] / (self.att_var[2] + R_MOCAP_YAW)
@@ -575,8 +579,7 @@ class Estimator:
     def _align_mocap(self, p: np.ndarray, myaw: float, here: np.ndarray) -> None:
         """The capture frame's yaw offset and translation to odom, so that the pose `p` lands `here`."""
         dyaw = _wrap(self.yaw - myaw)
-        c, s = math.cos(dyaw), math.sin(dyaw)
-        self._mocap_align = (dyaw, here - np.array([c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]]))
+        self._mocap_align = (dyaw, here - _yawed(dyaw, p))
 
     def _jumped(self, innov: np.ndarray, r: float) -> bool:
         """Whether an aligned pose is beyond the gate on any axis (the filter's position variance plus the
