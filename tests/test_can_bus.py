@@ -217,6 +217,7 @@ def test_an_interface_reporting_bus_off_faults_and_disarms(firmware_and_host, mo
 def test_a_dead_interface_faults_after_three_ticks(firmware_and_host):
     fw, bus = firmware_and_host
     assert _wait(lambda: bus.receive() is not None)
+    bus.arm()  # unarmed, nothing is sent (decision 0036)
     bus.transport.bus.shutdown()  # the interface goes away under us: every send raises CanOperationError
     for _ in range(3):
         bus.send(JointCommand(t_ns=now_ns(), position=REST))
@@ -238,6 +239,7 @@ def test_stale_and_out_of_order_setpoints_are_dropped_not_burst(firmware_and_hos
 def test_an_unencodable_setpoint_faults(firmware_and_host):
     fw, bus = firmware_and_host
     assert _wait(lambda: bus.receive() is not None)
+    bus.arm()  # unarmed, nothing is sent (decision 0036)
     x = REST.copy()
     x[0] = np.nan
     bus.send(JointCommand(t_ns=now_ns(), position=x))
@@ -365,3 +367,37 @@ def test_a_handed_in_peer_is_stepped_once_per_cycle_and_closed_with_the_bus():
         step = load_meta().velocity_limit[1] * 0.01
         assert fb.joints.position[1] == pytest.approx(min(REST[1] + 20 * step, target[1]), abs=1e-3)
     assert peer.calls[-1] == "close"
+
+
+@pytest.mark.parametrize("stop", ["estop", "disarm"])
+def test_an_arm_from_another_node_never_moves_a_stopped_robot(firmware_and_host, stop):
+    """Decision 0036: the runtime holds its last setpoint while e-stopped or disarmed, and the host put that
+    pose on the wire at 100 Hz. An ARM frame from another node (a second host, a replayed candump log) armed
+    the firmware, which then followed it: the servos drove to the pose the e-stop had stopped them short of,
+    while the host said `estop`. Now nothing is sent unarmed, and the host stops the firmware again."""
+    fw, bus = firmware_and_host
+    codec = fw.emu.codec
+    assert _wait(lambda: bus.receive() is not None)
+    bus.arm()
+    assert _wait(lambda: bus.fw_state == P.FwState.ACTIVE)
+    getattr(bus, stop)()
+    held_state = P.FwState.ESTOP if stop == "estop" else P.FwState.DISARMED
+    assert _wait(lambda: bus.fw_state == held_state)
+    held = fw.emu.command().copy()
+    applied = fw.emu.counters.get("setpoint_sets", 0)
+    away = np.clip(REST + 0.3, fw.emu.lower, fw.emu.upper)  # the runtime's hold: a pose the legs are not at
+    bus.send(JointCommand(t_ns=now_ns(), position=away))
+    fw.monitor.send(codec.encode("ARM", {"arm_request": 1, "arm_key": P.ARM_KEY, "arm_seq": 9,
+                                         "watchdog_timeout_ms": 250}))  # the other node
+    assert _wait(lambda: fw.emu.counters.get("arms", 0) == 2)  # the firmware took it
+
+    def stopped_again() -> bool:
+        bus.send(JointCommand(t_ns=now_ns(), position=away))
+        return fw.emu.state == held_state and not bus.health().ok
+
+    assert _wait(stopped_again), (fw.emu.state, bus.health().faults)
+    assert fw.emu.counters.get("setpoint_sets", 0) == applied  # nothing sent unarmed
+    np.testing.assert_array_equal(fw.emu.command(), held)
+    how = "e-stopped" if stop == "estop" else "disarmed"
+    assert f"the firmware armed while the host was {how}" in "; ".join(bus.health().faults)
+    assert bus.health().counters["setpoints_unarmed"] >= 1

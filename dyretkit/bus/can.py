@@ -105,6 +105,10 @@ class CanBus(Bus):
         # armed, is the firmware leaving on its own (a reset quicker than the telemetry timeout)
         self._fw_active_since_arm = False
         self._host_armed = False
+        self._host_estopped = False  # the host's last word to the firmware was an e-stop (held until an arm)
+        # the firmware said it holds (any state but ACTIVE) since the host last stopped it: an ACTIVE after
+        # that, the host not armed, is an ARM frame the host never sent (another node, a replayed log)
+        self._fw_held_since_stop = False
         self._armed_at: int | None = None  # when the host last armed; cleared once the firmware said ACTIVE
         self.fw_counters: dict[str, int] = {}
         self.telemetry = P.SequenceAssembler(len(TELEM_NAMES), self._count, "stale_telemetry",
@@ -210,6 +214,12 @@ class CanBus(Bus):
         if self.faults:
             self._count("setpoints_blocked")
             return
+        if not self._host_armed and not self.lockstep:
+            # the runtime holds its last setpoint while disarmed or e-stopped; on the wire that pose would be
+            # followed by a firmware someone else armed (decision 0036). In lockstep the peer's physics steps
+            # on each set, and no other node shares the bus
+            self._count("setpoints_unarmed")
+            return
         if not self.lockstep and now_ns() - command.t_ns > self.stale_after_ns:
             self._count("stale_dropped")  # a stalled loop's old setpoint: never burst it out late
             return
@@ -249,8 +259,19 @@ class CanBus(Bus):
 
     def estop(self) -> None:
         self._require_open()
-        self._tx(self.codec.encode("ESTOP", {"estop_source": int(P.EstopSource.HOST), "estop_reason": 0}))
+        with self._lock:
+            self._stopped(estop=True)
+        self._send_estop()
         self._service_peer()
+
+    def _send_estop(self) -> None:
+        self._tx(self.codec.encode("ESTOP", {"estop_source": int(P.EstopSource.HOST), "estop_reason": 0}))
+
+    def _stopped(self, estop: bool) -> None:
+        """The host told the firmware to hold (with the lock held): from now on it must not follow."""
+        self._host_armed = False
+        self._host_estopped = self._host_estopped or estop
+        self._fw_held_since_stop = False
 
     def arm(self) -> None:
         self._require_open()
@@ -261,13 +282,14 @@ class CanBus(Bus):
                 raise ArmRefused(f"the CAN host's faults have not cleared: {'; '.join(self.faults)}")
         with self._lock:
             self._host_armed, self._fw_active_since_arm, self._armed_at = True, False, self._now()
+            self._host_estopped = False
         self._send_arm(1)
         self._service_peer()
 
     def disarm(self) -> None:
         self._require_open()
         with self._lock:
-            self._host_armed = False
+            self._stopped(estop=False)
         self._send_arm(0)
         self._service_peer()
 
@@ -298,6 +320,7 @@ class CanBus(Bus):
                     else:
                         self._fault_bits[s] = int(v)
             elif d.name == "ESTOP":
+                self._host_estopped = True  # another node's e-stop (or this host's, echoed): kept one
                 self.failsafe.fault("e-stop on the bus")
             else:
                 self._count("foreign_frames")
@@ -310,9 +333,24 @@ class CanBus(Bus):
         self._count("heartbeats_received")
         self.failsafe.heartbeat(now, int(v["protocol_version"]))
         self.fw_state = P.FwState(int(v["fw_state"]))
-        if self._host_armed and self.fw_state == P.FwState.ACTIVE:
+        if not self._host_armed:
+            if self.fw_state != P.FwState.ACTIVE:
+                self._fw_held_since_stop = True
+            elif self._fw_held_since_stop:
+                # held since the host stopped it, and now following: an ARM the host never sent. The host's
+                # stop is said again at once (the e-stop latches on the bus too), and it is a fault
+                self._fw_held_since_stop = False
+                self._count("fw_armed_elsewhere")
+                how = "e-stopped" if self._host_estopped else "disarmed"
+                self.failsafe.fault(f"the firmware armed while the host was {how} (an ARM frame from another "
+                                    "node on the bus?); stopped it again", "fw_armed_elsewhere")
+                if self._host_estopped:
+                    self._send_estop()
+                else:
+                    self._send_arm(0)
+        elif self.fw_state == P.FwState.ACTIVE:
             self._fw_active_since_arm, self._armed_at = True, None
-        elif self._host_armed and self._fw_active_since_arm and self.fw_state == P.FwState.DISARMED:
+        elif self._fw_active_since_arm and self.fw_state == P.FwState.DISARMED:
             # a firmware that reset (a brown-out, its watchdog) comes back disarmed: the servos no longer
             # follow, and the host walked on with a healthy bus (only a reset slower than the telemetry
             # timeout was caught)
@@ -446,8 +484,12 @@ class CanBus(Bus):
             stop = self.failsafe.take_safe_stop()
         if stop:
             with self._lock:
-                self._host_armed = False  # the firmware's disarm that follows is the host's own
-            self._send_arm(0)  # best effort: disarm the firmware into its hold
+                self._stopped(estop=False)  # the firmware's disarm that follows is the host's own
+                estopped = self._host_estopped
+            if estopped:  # an e-stop stays one on the firmware too (a disarm would replace its latch)
+                self._send_estop()
+            else:
+                self._send_arm(0)  # best effort: disarm the firmware into its hold
             self._count("safe_stops")
         if self.failsafe.heartbeat_due(now):
             self._send_heartbeat()
