@@ -217,9 +217,10 @@ def test_a_viewer_watches_but_its_advertisements_and_data_never_reach_the_robot(
     eye.send_raw(b"\x01\x01\x00")  # a data frame too short to be one: passed on to the SDK, which refuses it
     settle()
     assert s.front.dropped == {"forbidden": 2}
-    assert [e["detail"] for e in s.r.events("remote_rejected")] == ["a viewer advertised a channel",
-                                                                    "a viewer sent data"]
-    assert all(e["source"].startswith("front:127.0.0.1:") for e in s.r.events("remote_rejected"))
+    ours = [e for e in s.r.events("remote_rejected") if e["reason"] != "sdk_refused"]  # the SDK's: its log
+    assert [e["detail"] for e in ours] == ["a viewer advertised a channel", "a viewer sent data"]
+    assert all(e["source"].startswith("front:127.0.0.1:") for e in ours)
+    assert until(lambda: s.r.rejected("sdk_refused") == 1), s.r.rejected()
     assert s.r.rt.state.value != "estop"
     op.publish(op.advertise("/dyret/estop", "json", EMPTY), b"")
     assert until(lambda: s.r.rt.state.value == "estop")
@@ -333,7 +334,7 @@ def test_a_client_cannot_touch_the_session_hello(served):
     op.send_raw(json.dumps(["op"]))
     settle(0.3)
     assert op.wait_for(lambda: len(op.statuses) >= 1, 5)
-    assert s.r.rejected() == {}
+    assert until(lambda: s.r.rejected() == {"sdk_refused": 2}), s.r.rejected()  # the SDK's, in its log
     op.publish_twist(9, 0.0, 0.0)
     assert until(lambda: s.r.gate.accepted == 1), s.r.rejected()  # still an operator
     assert eye.server_info is not None

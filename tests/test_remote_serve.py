@@ -25,6 +25,7 @@ pytestmark = pytest.mark.realtime  # wall-clock loops: one real-time test at a t
 
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
+from dyretkit.remote.gate import NOTICE_LIMIT_PER_KIND  # noqa: E402
 from dyretkit.remote.wsclient import FoxgloveClient  # noqa: E402
 from dyretkit.robot import load_meta  # noqa: E402
 
@@ -148,7 +149,8 @@ def test_foxglove_teleop_drives_deadman_estop_rearm_garbage(served):
     c.publish(cmd, b"{" + b" " * (1 << 20) + b"}")  # 1 MiB
     c.publish(999, b"unadvertised channel")
     c.send_raw(b"\x07\x00")  # unknown opcode
-    c.send_raw("not json at all")
+    for _ in range(3 * NOTICE_LIMIT_PER_KIND):  # the SDK refuses these itself: a line each on stderr before
+        c.send_raw("not json at all")
 
     # dead-man: the sender stops (garbage above refreshes nothing) -> ramp to rest, standing, rest pose
     n = len(states(c))
@@ -214,6 +216,10 @@ def test_foxglove_teleop_drives_deadman_estop_rearm_garbage(served):
     rejected = report["remote"]["rejected"]
     for kind in ("malformed", "non_finite", "out_of_range", "oversized", "awaiting_zero"):
         assert rejected.get(kind, 0) >= 1, (kind, rejected)
+    # decision 0036: what the SDK refused is counted and said a bounded number of times, then dropped
+    assert rejected["sdk_refused"] == NOTICE_LIMIT_PER_KIND, rejected
+    assert s.stderr().count("refused (sdk_refused)") == NOTICE_LIMIT_PER_KIND, s.stderr()
+    assert s.stderr().count("Invalid message") < NOTICE_LIMIT_PER_KIND, s.stderr()
     assert report["remote"]["estops"] == 1 and report["remote"]["rearms"] == 1
     assert report["falls"] == 0
 

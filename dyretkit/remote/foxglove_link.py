@@ -10,6 +10,7 @@ own CDR bytes with their `ros2msg` schemas, which Foxglove decodes as it decodes
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -17,7 +18,7 @@ from typing import TYPE_CHECKING
 
 from dyretkit.errors import UserError
 from dyretkit.remote import topics
-from dyretkit.remote.gate import CommandGate
+from dyretkit.remote.gate import NOTICE_LIMIT_PER_KIND, SDK_REFUSED, CommandGate
 from dyretkit.remote.live import Publish, watched
 from dyretkit.remote.messages import check_size, decode
 
@@ -38,6 +39,34 @@ SESSION_PREFIX = "/dyret/_session/"
 # The front process's refusal reports (front.py, _Reports), accepted only from the connection whose hello
 # said `front`.
 FRONT_TOPIC = "/dyret/_front"
+
+
+SDK_LOGGER = "foxglove"  # the SDK's Rust log, forwarded to Python's logging under this name (and below it)
+
+
+class _SdkRefusals(logging.Handler):
+    """The SDK's own log (an ERROR per frame it cannot parse, "Invalid message from ADDR: ...") into the
+    gate's counters and notices (`sdk_refused`), up to NOTICE_LIMIT_PER_KIND records; then the SDK's log is
+    switched off for the session, so that a flood costs neither a line nor a Python call per frame. With
+    nothing configured, Python's last-resort handler wrote every record: a client's garbage flood wrote
+    2.5 MB/s to the server's stderr (a file grows by 9 GB an hour; a pipe read slowly blocks the SDK's
+    threads, the e-stops' among them) and drowned the robot's own notices (decision 0036)."""
+
+    def __init__(self, gate: CommandGate):
+        super().__init__(logging.WARNING)
+        self.gate = gate
+        self.seen = 0
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            self.seen += 1
+            last = self.seen >= NOTICE_LIMIT_PER_KIND
+            more = "; the SDK's further messages are dropped unread" if last else ""
+            self.gate.reject_later("foxglove-sdk", SDK_REFUSED, record.getMessage()[:120] + more)
+            if last:
+                logging.getLogger(SDK_LOGGER).setLevel(logging.CRITICAL + 1)
+        except Exception:  # noqa: BLE001 - a log record must never raise into the SDK's thread
+            self.handleError(record)
 
 
 @dataclass(frozen=True)
@@ -75,6 +104,10 @@ class FoxgloveLink:
         self._secret = session_secret
         self._front_client: int | None = None
         self._latched: dict[int, _Latched] = {}  # channel id -> its log and last (data, t_ns)
+        self._sdk_log = _SdkRefusals(gate)
+        sdk = logging.getLogger(SDK_LOGGER)
+        sdk.addHandler(self._sdk_log)
+        sdk.propagate = False  # not on to the last-resort handler: a line per garbage frame
         link = self
 
         class Listener(foxglove.websocket.ServerListener):
@@ -95,6 +128,7 @@ class FoxgloveLink:
                 name=name, host=host, port=port, capabilities=[Capability.ClientPublish],
                 supported_encodings=ENCODINGS, server_listener=Listener(), context=self._ctx)
         except Exception as exc:  # the SDK raises its own error type for a port in use
+            self._release_log()
             raise UserError(f"--foxglove-port {port}: cannot listen on {host}:{port} ({exc})") from None
         self.port = self.server.port
 
@@ -257,3 +291,11 @@ class FoxgloveLink:
         for ch in self._channels:
             ch.close()
         self.server.stop()
+        self._release_log()
+
+    def _release_log(self) -> None:
+        sdk = logging.getLogger(SDK_LOGGER)
+        sdk.removeHandler(self._sdk_log)
+        if not sdk.handlers:
+            sdk.propagate = True
+            sdk.setLevel(logging.NOTSET)

@@ -23,6 +23,7 @@ calls the runtime's command interface. The rules (docs/remote.md):
 from __future__ import annotations
 
 import threading
+from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -37,6 +38,10 @@ EVENT_LIMIT_PER_KIND = 100  # events per reject kind in the log; the counters ke
 # this many per kind: a hostile client retrying must not fill the terminal.
 NOTICE_LIMIT_PER_KIND = 10
 SECURITY_KINDS = frozenset({"unauthenticated", "forbidden", "unauthorized"})
+# What the Foxglove SDK itself refused (a frame that is not its protocol), one line each up to the limit too:
+# it wrote every one to stderr, a client's flood of garbage 2.5 MB/s of it (decision 0036)
+SDK_REFUSED = "sdk_refused"
+NOTICE_KINDS = SECURITY_KINDS | {SDK_REFUSED}
 # Commands per second one source may send: ROS teleops and Nav2 send 10-50, the shipped layout 10. A flood
 # beyond this is dropped before it is decoded, so it cannot take the runtime's lock from the control loop.
 MAX_RATE_HZ = 200.0
@@ -79,6 +84,7 @@ class CommandGate:
         self._roles: dict[str, str] = {}
         self._last_estop: int | None = None
         self._last_rearm: int | None = None
+        self._later: deque[tuple[str, str, str]] = deque()  # reject_later's, counted at the next counters()
 
     def attach(self, runtime: Runtime) -> None:
         """The runtime is armed: commands reach it from now on (an e-stop that came earlier applies now)."""
@@ -242,6 +248,12 @@ class CommandGate:
         with self._lock:
             self._count(kind, source, detail, n)
 
+    def reject_later(self, source: str, kind: str, detail: str) -> None:
+        """`reject`, from a thread that may hold the gate's lock already: the SDK's log handler runs inside
+        whatever SDK call logged, and the gate publishes its events through the SDK with the lock held. No
+        lock here (a deque's append is atomic); counted by the next `counters()`."""
+        self._later.append((source, kind, detail))
+
     def close(self) -> None:
         """From now on (shutdown: ramping to rest) only e-stops are honoured."""
         with self._lock:
@@ -251,6 +263,9 @@ class CommandGate:
         """Accepted, rejected per kind, e-stops, re-arms and the current owner, read under the lock: what the
         status topic and the final report show."""
         with self._lock:
+            while self._later:  # a refusal counted now may log again (the SDK's log): that one counts too
+                source, kind, detail = self._later.popleft()
+                self._count(kind, source, detail)
             return {"accepted": self.accepted, "rejected": dict(self.rejected), "estops": self.estops,
                     "rearms": self.rearms, "owner": self.owner}
 
@@ -271,8 +286,8 @@ class CommandGate:
         if n <= EVENT_LIMIT_PER_KIND:  # a flood of garbage must not flood the log too
             self._event("remote_rejected", {"reason": kind, "source": source, "detail": detail[:200],
                                             "count": n})
-        if kind in SECURITY_KINDS and self.on_notice is not None and n <= NOTICE_LIMIT_PER_KIND:
-            more = "; further ones are counted only" if n == NOTICE_LIMIT_PER_KIND else ""
+        if kind in NOTICE_KINDS and self.on_notice is not None and n <= NOTICE_LIMIT_PER_KIND:
+            more = "; further ones are counted only" if n == NOTICE_LIMIT_PER_KIND and kind in SECURITY_KINDS else ""
             self.on_notice(f"refused ({kind}) {source}: {detail[:120]}{more}")
 
     def _event(self, kind: str, info: dict) -> None:
