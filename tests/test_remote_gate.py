@@ -402,8 +402,8 @@ def test_a_scripted_session_logs_exactly_what_happened():
         raise KeyError("x" * 100)
 
     assert not g.velocity("b", bug)
+    rt.state.value = "walking"  # the fake's early e-stop left it "estop"; b has been walking it
     g.estop("b")
-    rt.state.value = "estop"
     clock.advance(0.5)  # exactly the settle time: accepted
     assert g.rearm("b")
     g.release("b")
@@ -628,3 +628,17 @@ def test_an_estop_reaching_the_runtime_while_a_rearm_is_judged_is_not_cleared_by
         assert g.rearm("b") is True and rt.state == State.ARMING  # asked for after it: taken
     finally:
         rt.close()
+
+
+def test_an_estop_flood_is_one_event_and_one_line_and_every_estop_reaches_the_runtime():
+    """Decision 0036: each e-stop was an event (run.mcap, /events to every viewer) and a line on the terminal,
+    so an operator's (or, without credentials, any local client's) e-stop flood wrote 10 kHz of both. A repeat
+    while latched is counted only; every one still reaches the runtime at once."""
+    notices: list[str] = []
+    g = CommandGate(None, deadman_s=0.5, clock=Clock(), on_notice=notices.append)
+    rt = FakeRuntime()
+    g.attach(rt)
+    for _ in range(50):
+        g.estop("a")
+    assert rt.estops == 50 and g.counters()["estops"] == 50
+    assert [k for k, _ in rt.events] == ["remote_estop"] and notices == ["e-stop from a"]

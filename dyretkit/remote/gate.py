@@ -175,6 +175,7 @@ class CommandGate:
         # its time before the runtime latches (one store, no lock): a re-arm whose settle check ran before
         # this store was asked for before the e-stop, and the runtime refuses it (`rearm(estops_seen)`)
         self._last_estop = self._now()
+        again = rt is not None and rt.state.value == "estop"
         if rt is not None:
             rt.estop()  # first: the bookkeeping can wait, the robot cannot
         with self._lock:
@@ -183,6 +184,8 @@ class CommandGate:
             if rt is None:
                 self._pending_estop = source
                 return
+            if again:  # a repeat while latched is counted only: a flood wrote an event and a line each
+                return  # (10 kHz into the log, to every viewer and the terminal; decision 0036)
             self._event("remote_estop", {"source": source})
         if self.on_notice is not None:
             self.on_notice(f"e-stop from {source}")
