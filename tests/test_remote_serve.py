@@ -218,8 +218,9 @@ def test_foxglove_teleop_drives_deadman_estop_rearm_garbage(served):
         assert rejected.get(kind, 0) >= 1, (kind, rejected)
     # decision 0036: what the SDK refused is counted and said a bounded number of times, then dropped
     assert rejected["sdk_refused"] == NOTICE_LIMIT_PER_KIND, rejected
-    assert s.stderr().count("refused (sdk_refused)") == NOTICE_LIMIT_PER_KIND, s.stderr()
+    assert s.stderr().count("dyret serve: foxglove SDK: ") == NOTICE_LIMIT_PER_KIND, s.stderr()
     assert s.stderr().count("Invalid message") < NOTICE_LIMIT_PER_KIND, s.stderr()
+    assert "dropped unread" in s.stderr()
     assert report["remote"]["estops"] == 1 and report["remote"]["rearms"] == 1
     assert report["falls"] == 0
 

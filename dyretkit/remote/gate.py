@@ -290,8 +290,11 @@ class CommandGate:
             self._event("remote_rejected", {"reason": kind, "source": source, "detail": detail[:200],
                                             "count": n})
         if kind in NOTICE_KINDS and self.on_notice is not None and n <= NOTICE_LIMIT_PER_KIND:
-            more = "; further ones are counted only" if n == NOTICE_LIMIT_PER_KIND and kind in SECURITY_KINDS else ""
-            self.on_notice(f"refused ({kind}) {source}: {detail[:120]}{more}")
+            if kind == SDK_REFUSED:  # the SDK's own words (what it refused, or closing channels it logs on)
+                self.on_notice(f"foxglove SDK: {detail[:200]}")
+            else:
+                more = "; further ones are counted only" if n == NOTICE_LIMIT_PER_KIND else ""
+                self.on_notice(f"refused ({kind}) {source}: {detail[:120]}{more}")
 
     def _event(self, kind: str, info: dict) -> None:
         if self.rt is not None:  # before the runtime exists there is only the counter
