@@ -401,3 +401,26 @@ def test_an_arm_from_another_node_never_moves_a_stopped_robot(firmware_and_host,
     how = "e-stopped" if stop == "estop" else "disarmed"
     assert f"the firmware armed while the host was {how}" in "; ".join(bus.health().faults)
     assert bus.health().counters["setpoints_unarmed"] >= 1
+
+
+def test_a_rearm_is_not_faulted_by_the_estop_heartbeat_before_the_firmware_answers(firmware_and_host):
+    """Decision 0036: between the host's ARM and the firmware's ACTIVE heartbeat the host still had the
+    firmware's last state, ESTOP, and called that a fault: a re-arm after an e-stop over udp_multicast
+    faulted `bus unhealthy: firmware estop` in 1 of 3 tries. Here the firmware has the ARM and has not
+    answered yet."""
+    fw, bus = firmware_and_host
+    assert _wait(lambda: bus.receive() is not None)
+    bus.arm()
+    assert _wait(lambda: bus.fw_state == P.FwState.ACTIVE)
+    bus.estop()
+    assert _wait(lambda: bus.fw_state == P.FwState.ESTOP) and "firmware estop" in bus.health().faults
+    taken: list[int] = []
+    arm = fw.emu._arm
+    fw.emu._arm = taken.append  # the ARM arrives; the firmware's answer is still to come
+    bus.arm()
+    assert _wait(lambda: taken)
+    assert bus.fw_state == P.FwState.ESTOP and bus.health().ok, bus.health().faults
+    arm(taken[0])
+    assert _wait(lambda: bus.fw_state == P.FwState.ACTIVE) and bus.health().ok
+    bus.estop()  # and once it has answered, an ESTOP is one again
+    assert _wait(lambda: "firmware estop" in bus.health().faults)

@@ -502,7 +502,11 @@ class CanBus(Bus):
 
     def _health_locked(self) -> BusHealth:
         faults = list(self.faults)
-        if self.fw_state in (P.FwState.WATCHDOG_HOLD, P.FwState.ESTOP, P.FwState.FAULT):
+        # between the host's arm and the firmware's first ACTIVE, a held state is the one the arm ends (a
+        # re-arm after an e-stop faulted on the firmware's last ESTOP heartbeat, 1 ms before its ACTIVE one:
+        # decision 0036); a firmware that never says ACTIVE faults by `_armed_at`'s timeout instead
+        taking_arm = self._host_armed and not self._fw_active_since_arm
+        if not taking_arm and self.fw_state in (P.FwState.WATCHDOG_HOLD, P.FwState.ESTOP, P.FwState.FAULT):
             faults.append(f"firmware {self.fw_state.name.lower()}")
         counters = dict(self.counters)
         if self.failsafe.fault_count:
