@@ -103,3 +103,20 @@ def test_host_heartbeat_is_due_every_period():
     period = int(P.HEARTBEAT_PERIOD_S * 1e9)
     due = [t for t in range(0, 5 * period, 10 * MS) if fs.heartbeat_due(t)]
     assert due == [0, period, 2 * period, 3 * period, 4 * period]
+
+
+def test_a_timeout_with_stale_telemetry_arriving_says_so():
+    """Decision 0036: a node that sent one telemetry set 100 sequence numbers ahead made the firmware's own
+    frames stale, and the time-out said only "none for 106 ms", as if the firmware were dead."""
+    fs = HostFailsafe(LIMITS, now_ns=0)
+    _alive(fs, 10 * MS)
+    for _ in range(9):
+        fs.stale_telemetry()
+    fs.check(111 * MS, bus_off=False)
+    assert fs.faults == ["telemetry timeout: none for 101 ms (limit 100 ms); 9 frames came stale meanwhile "
+                         "(behind the newest set's sequence number: another node sending telemetry?)"]
+    fs = HostFailsafe(LIMITS, now_ns=0)
+    fs.stale_telemetry()
+    _alive(fs, 10 * MS)  # a complete set since: those were not why
+    fs.check(111 * MS, bus_off=False)
+    assert fs.faults == ["telemetry timeout: none for 101 ms (limit 100 ms)"]

@@ -424,3 +424,17 @@ def test_a_rearm_is_not_faulted_by_the_estop_heartbeat_before_the_firmware_answe
     assert _wait(lambda: bus.fw_state == P.FwState.ACTIVE) and bus.health().ok
     bus.estop()  # and once it has answered, an ESTOP is one again
     assert _wait(lambda: "firmware estop" in bus.health().faults)
+
+
+def test_telemetry_from_another_node_ahead_of_the_firmware_faults_naming_the_stale_frames(firmware_and_host):
+    """Decision 0036: one telemetry set sent 100 sequence numbers ahead of the firmware's makes the
+    firmware's own frames stale; the host faults on the time-out, and its reason says the frames came stale."""
+    fw, bus = firmware_and_host
+    codec = fw.emu.codec
+    assert _wait(lambda: bus.receive() is not None)
+    seq = (bus.telemetry.last + 100) & 0xFF
+    for kind in ("position", "velocity", "effort"):
+        for f in codec.telemetry_frames(kind, codec.to_hw(REST) if kind == "position" else np.zeros(12), seq):
+            fw.monitor.send(f)
+    assert _wait(lambda: not bus.health().ok)
+    assert "frames came stale meanwhile" in "; ".join(bus.health().faults), bus.health().faults

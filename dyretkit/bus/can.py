@@ -111,7 +111,7 @@ class CanBus(Bus):
         self._fw_held_since_stop = False
         self._armed_at: int | None = None  # when the host last armed; cleared once the firmware said ACTIVE
         self.fw_counters: dict[str, int] = {}
-        self.telemetry = P.SequenceAssembler(len(TELEM_NAMES), self._count, "stale_telemetry",
+        self.telemetry = P.SequenceAssembler(len(TELEM_NAMES), self._count_telemetry, "stale_telemetry",
                                              "incomplete_telemetry")
         self._latest: JointState | None = None
         self.imu_parts = P.SequenceAssembler(len(P.IMU_FRAMES), self._count, "stale_imu", "incomplete_imu")
@@ -186,6 +186,11 @@ class CanBus(Bus):
 
     def _count(self, key: str, n: int = 1) -> None:
         self.counters[key] = self.counters.get(key, 0) + n
+
+    def _count_telemetry(self, key: str) -> None:
+        self._count(key)
+        if key == "stale_telemetry":  # a time-out's reason says so (the firmware is overtaken, not silent)
+            self.failsafe.stale_telemetry()
 
     def _service_peer(self) -> None:
         if self.peer is not None:

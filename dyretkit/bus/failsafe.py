@@ -46,6 +46,7 @@ class HostFailsafe:
         self._next_own_heartbeat_ns = now_ns
         self._error_times: list[int] = []
         self._tx_fail_ticks = 0
+        self._stale_frames = 0  # telemetry frames turned away as stale since the last complete set
 
     # -- what the bus observed ------------------------------------------------------------------
     def fault(self, reason: str, kind: str | None = None) -> None:
@@ -63,6 +64,13 @@ class HostFailsafe:
     def telemetry(self, now_ns: int) -> None:
         """A complete telemetry set arrived."""
         self._last_telemetry_ns = now_ns
+        self._stale_frames = 0
+
+    def stale_telemetry(self) -> None:
+        """A telemetry frame came behind the newest set (its sequence number is not newer): a time-out with
+        such frames arriving says so, since the firmware is then not silent but overtaken (a node sending
+        telemetry ahead of it; decision 0036)."""
+        self._stale_frames += 1
 
     def heartbeat(self, now_ns: int, protocol_version: int) -> None:
         """The firmware's heartbeat arrived, saying which protocol it speaks."""
@@ -98,8 +106,10 @@ class HostFailsafe:
                 self.fault(f"telemetry timeout: no telemetry from the firmware within {limit_ms:.0f} ms of "
                            f"opening {lim.where} (is the firmware running and on this bus?)", "telemetry")
             else:
+                stale = (f"; {self._stale_frames} frames came stale meanwhile (behind the newest set's sequence "
+                         "number: another node sending telemetry?)") if self._stale_frames else ""
                 self.fault(f"telemetry timeout: none for {(now_ns - last_tm) / 1e6:.0f} ms "
-                           f"(limit {limit_ms:.0f} ms)", "telemetry")
+                           f"(limit {limit_ms:.0f} ms){stale}", "telemetry")
         silent = now_ns - self._last_heartbeat_ns
         if silent > lim.heartbeat_timeout_ns:
             self.fault(f"firmware heartbeat lost: none for {silent / 1e6:.0f} ms "
