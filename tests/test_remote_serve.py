@@ -161,7 +161,8 @@ def test_foxglove_teleop_drives_deadman_estop_rearm_garbage(served):
 
     # remote e-stop latches: commands do not move the robot until a re-arm
     estop = c.advertise("/dyret/estop", "json", "std_msgs/msg/Empty")
-    c.publish(estop, b"{}")
+    for _ in range(20):  # a repeat while latched is counted only: one event, one line (decision 0036)
+        c.publish(estop, b"{}")
     assert wait_state(c, "estop", timeout_s=10.0)
     held = last_setpoint(c)
     drive(c, cmd, 0.2, 1.5)
@@ -221,8 +222,9 @@ def test_foxglove_teleop_drives_deadman_estop_rearm_garbage(served):
     assert s.stderr().count("dyret serve: foxglove SDK: ") == NOTICE_LIMIT_PER_KIND, s.stderr()
     assert s.stderr().count("Invalid message") < NOTICE_LIMIT_PER_KIND, s.stderr()
     assert "dropped unread" in s.stderr()
-    assert report["remote"]["estops"] == 1 and report["remote"]["rearms"] == 1
+    assert report["remote"]["estops"] == 20 and report["remote"]["rearms"] == 1
     assert report["falls"] == 0
+    assert s.stderr().count("e-stop from") == 1, s.stderr()
 
     # the log closed cleanly (a summary section) and holds the rejects as events
     from mcap.reader import make_reader
@@ -233,7 +235,7 @@ def test_foxglove_teleop_drives_deadman_estop_rearm_garbage(served):
         logged = [json.loads(TS.deserialize_cdr(m.data, "std_msgs/msg/String").data)
                   for _, _, m in reader.iter_messages(topics=["/events"])]
     kinds = [e["kind"] for e in logged]
-    assert "remote_rejected" in kinds and "remote_estop" in kinds and "remote_rearm" in kinds
+    assert "remote_rejected" in kinds and kinds.count("remote_estop") == 1 and "remote_rearm" in kinds
     assert [e["to"] for e in logged if e["kind"] == "state"][-3:] == ["stopping", "standing", "disarmed"]
 
 
