@@ -438,3 +438,28 @@ def test_telemetry_from_another_node_ahead_of_the_firmware_faults_naming_the_sta
             fw.monitor.send(f)
     assert _wait(lambda: not bus.health().ok)
     assert "frames came stale meanwhile" in "; ".join(bus.health().faults), bus.health().faults
+
+
+def test_setpoints_from_another_node_are_a_fault_not_a_silent_takeover(firmware_and_host):
+    """Decision 0036: a node sending setpoint sets numbered ahead of the host's drove the servos. The
+    firmware applies the newest number, so the host's own sets were stale to it, and the firmware's
+    watchdog was kept fed by the other node. The host walked on with a healthy bus. Its heartbeat says which
+    set it applied: one newer than any the host sent is a fault, and the safe stop disarms the firmware."""
+    fw, bus = firmware_and_host
+    codec = fw.emu.codec
+    assert _wait(lambda: bus.receive() is not None)
+    bus.arm()
+    assert _wait(lambda: bus.fw_state == P.FwState.ACTIVE)
+    away = np.clip(REST + 0.3, fw.emu.lower, fw.emu.upper)
+    seq = [bus._sp_seq + 50]
+
+    def taken_over_or_caught() -> bool:
+        bus.send(JointCommand(t_ns=now_ns(), position=REST))
+        for f in codec.setpoint_frames(away, seq[0] & 0xFF, False):
+            fw.monitor.send(f)
+        seq[0] += 1
+        return not bus.health().ok
+
+    assert _wait(taken_over_or_caught), fw.emu.counters
+    assert "another node is sending setpoints" in "; ".join(bus.health().faults), bus.health().faults
+    assert _wait(lambda: fw.emu.state == P.FwState.DISARMED)  # the safe stop

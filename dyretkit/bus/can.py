@@ -120,6 +120,7 @@ class CanBus(Bus):
         self._fault_bits = np.zeros(P.NSERVOS, dtype=np.int64)
         self._last_fw_hb: int | None = None
         self._sp_seq = 0
+        self._sp_sent_armed = False  # a setpoint set went out since the host's last arm
         self._hb_seq = 0
         self._arm_seq = 0
         self._ticks = 0
@@ -242,6 +243,7 @@ class CanBus(Bus):
             self.failsafe.transmitted(ok, self.transport.last_error)
         self._last_sent_t = command.t_ns
         self._sp_seq = (self._sp_seq + 1) & 0xFF
+        self._sp_sent_armed = self._host_armed
         self._count("setpoint_sets_sent")
         if self.lockstep:
             self._ticks += 1
@@ -287,7 +289,7 @@ class CanBus(Bus):
                 raise ArmRefused(f"the CAN host's faults have not cleared: {'; '.join(self.faults)}")
         with self._lock:
             self._host_armed, self._fw_active_since_arm, self._armed_at = True, False, self._now()
-            self._host_estopped = False
+            self._host_estopped, self._sp_sent_armed = False, False
         self._send_arm(1)
         self._service_peer()
 
@@ -355,6 +357,17 @@ class CanBus(Bus):
                     self._send_arm(0)
         elif self.fw_state == P.FwState.ACTIVE:
             self._fw_active_since_arm, self._armed_at = True, None
+            applied, sent = int(v["last_setpoint_seq"]), (self._sp_seq - 1) & 0xFF
+            # only a set applied since the last heartbeat: a reset firmware says 0 until it applies one
+            moved = applied != self.fw_counters.get("last_setpoint_seq", applied)
+            if (self._sp_sent_armed and moved and not self.lockstep and applied != sent
+                    and P.seq_newer(applied, sent)):
+                # the firmware applied a set newer than any the host sent: another node sends setpoints, and the
+                # host's own are stale to the firmware from then on (a silent takeover; decision 0036). ACTIVE
+                # means it applied one within its watchdog, so it lags the host by a few sets, never 128
+                self._count("foreign_setpoints")
+                self.failsafe.fault(f"the firmware applied setpoint set {applied}, newer than the host's last "
+                                    f"({sent}): another node is sending setpoints", "foreign_setpoints")
         elif self._fw_active_since_arm and self.fw_state == P.FwState.DISARMED:
             # a firmware that reset (a brown-out, its watchdog) comes back disarmed: the servos no longer
             # follow, and the host walked on with a healthy bus (only a reset slower than the telemetry
