@@ -1,18 +1,76 @@
 """The `dyret` command. Thin: each stage registers its own sub-commands (a `register(subparsers)` in its
 `cli` module); this file only dispatches and turns user errors, and the operating system's refusals (a read-only or
-full output path), into one line and exit status 2."""
+full output path), into one line and exit status 2, and keeps a reader that went away (`dyret ... | head -1`)
+from ending a command (decision 0035)."""
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import warnings
+from typing import Any, TextIO
 
 from dyretkit import __version__
 from dyretkit.cliargs import Parser
 from dyretkit.errors import UserError, os_error_text
 from dyretkit.userdata import printable
+
+# the status a shell gives a command killed by SIGPIPE (128 + 13): what `yes | head -1` reports under pipefail
+READER_GONE_STATUS = 141
+
+
+class ReaderGone:
+    """stdout or stderr whose reader may go away (`dyret run ... | head -1`): the first write that finds the
+    pipe closed (EPIPE; Python ignores SIGPIPE, so the write raises instead of the process dying) ends the
+    printing, not the command. Later writes are dropped and the stream's descriptor is pointed at /dev/null,
+    so what Python still holds in its buffer flushes there at exit instead of printing "Exception ignored".
+    Why not die as `cat` does: a command's work is not its printing. `dyret run` prints its report after the
+    ramp to rest, and a BrokenPipeError there skipped its exit status (a fault's reason and exit 1 were
+    lost: it said "dyret: error: Broken pipe", exit 2); `dyret export` or `dyret evolve` cut short by their
+    reader would leave half their work. Everything else is the wrapped stream's."""
+
+    def __init__(self, stream: TextIO) -> None:
+        self.stream = stream
+        self.gone = False
+
+    def _reader_left(self) -> None:
+        self.gone = True
+        try:
+            fd = self.stream.fileno()
+        except (OSError, ValueError, AttributeError):  # a test's capture buffer has no descriptor
+            return
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(devnull, fd)
+        finally:
+            os.close(devnull)
+
+    def write(self, text: str) -> int:
+        if not self.gone:
+            try:
+                return self.stream.write(text)
+            except BrokenPipeError:
+                self._reader_left()
+        return len(text)
+
+    def writelines(self, lines: Any) -> None:
+        for line in lines:
+            self.write(line)
+
+    def flush(self) -> None:
+        if self.gone:
+            return
+        try:
+            self.stream.flush()
+        except BrokenPipeError:
+            self._reader_left()
+            self.stream.flush()  # into /dev/null now: Python's buffer is emptied, nothing left for exit
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.stream, name)
+
 
 # (module, doc) — each module's register() adds one or more sub-commands.
 COMMAND_MODULES = [
@@ -54,6 +112,24 @@ _python_showwarning = warnings.showwarning
 
 def main(argv: list[str] | None = None) -> int:
     """The `dyret` entry point: a user error or a refused path is one line and exit 2, never a traceback."""
+    out, err = ReaderGone(sys.stdout), ReaderGone(sys.stderr)
+    saved_streams, (sys.stdout, sys.stderr) = (sys.stdout, sys.stderr), (out, err)
+    try:
+        try:
+            status = _dispatch(argv)
+        except SystemExit as exc:  # --help, --version: argparse exits; the status below is still theirs
+            if not isinstance(exc.code, int | None):
+                raise
+            status = exc.code or 0
+    finally:  # flushed here, not at exit: a reader gone by now still changes the status (and --help's exit)
+        out.flush()
+        err.flush()
+        sys.stdout, sys.stderr = saved_streams
+    # the work was done, its printing was not all read: the shell's SIGPIPE status, unless the command failed
+    return READER_GONE_STATUS if status == 0 and (out.gone or err.gone) else status
+
+
+def _dispatch(argv: list[str] | None) -> int:
     parser = build_parser()
     saved, warnings.showwarning = warnings.showwarning, _show_warning
     try:

@@ -1,0 +1,75 @@
+"""`dyret ... | head -1`: a reader that goes away ends the printing, not the command (decision 0035). Real
+subprocesses whose stdout (and stderr) is a pipe whose read end was closed before they started, so their
+first write meets EPIPE, as it does once `head` has its line and exits. The old code printed
+"dyret: error: Broken pipe", exit 2, and for `dyret run` skipped the exit status a fault gives (exit 1 and
+its reason)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from mcap.reader import make_reader
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _dyret(*argv: str, stderr_too: bool = False, tmp: Path) -> tuple[int, str]:
+    """Run `dyret argv` with its stdout (and with `stderr_too` its stderr: `2>&1 | head -1`) on a pipe nobody
+    reads any more; the exit status and what it wrote on stderr (when stderr is a file)."""
+    read, write = os.pipe()
+    os.close(read)  # the reader has gone before the first write
+    err_file = tmp / "stderr.txt"
+    with open(err_file, "w") as err:
+        try:
+            rc = subprocess.run([sys.executable, "-m", "dyretkit.cli", *argv], cwd=tmp, stdout=write,
+                                stderr=write if stderr_too else err, timeout=300, check=False).returncode
+        finally:
+            os.close(write)
+    return rc, err_file.read_text()
+
+
+def _events(log: Path) -> list[dict]:
+    with open(log / "run.mcap", "rb") as fh:
+        reader = make_reader(fh)
+        assert reader.get_summary() is not None, "the log has no summary: it was not closed"
+        # std_msgs/String in CDR: a 4-byte encapsulation header, the length (with its NUL), the text
+        return [json.loads(m.data[8:8 + int.from_bytes(m.data[4:8], "little") - 1])
+                for _, _, m in reader.iter_messages(topics=["/events"])]
+
+
+def test_a_run_whose_reader_left_ramps_to_rest_closes_its_log_and_exits_141_quietly(tmp_path):
+    log = tmp_path / "log"
+    rc, err = _dyret("run", "--speed", "0.05", "--duration", "1.5", "--quiet", "--log-dir", str(log), tmp=tmp_path)
+    assert rc == 141, err  # the shell's status for SIGPIPE (dyretkit.cli.READER_GONE_STATUS)
+    assert err == f"dyret: logging to {log}\n", err  # no traceback, no "Broken pipe", no "Exception ignored"
+    states = [e for e in _events(log) if e.get("kind") == "state"]
+    assert [s["to"] for s in states][-3:] == ["stopping", "standing", "disarmed"], states
+
+
+def test_a_faulted_run_whose_reader_left_still_exits_1_with_its_reason(tmp_path):
+    """A CAN run with no firmware faults: the report nobody reads is dropped, the fault is still said."""
+    rc, err = _dyret("run", "--bus", "can", "--speed", "0.05", "--duration", "0.5", "--quiet", tmp=tmp_path)
+    assert rc == 1, err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("dyret: run ended in fault: ") and "no telemetry from the firmware" in last, err
+    assert "Broken pipe" not in err and "Traceback" not in err
+
+
+def test_a_run_whose_stdout_and_stderr_both_went_finishes_its_log(tmp_path):
+    """`dyret run ... 2>&1 | head -1`: even the error line about the pipe could not be written (the old code
+    then died with a traceback nobody saw, exit 1)."""
+    log = tmp_path / "log"
+    rc, _ = _dyret("run", "--speed", "0.05", "--duration", "1.5", "--log-dir", str(log), stderr_too=True,
+                   tmp=tmp_path)
+    assert rc == 141
+    assert [e for e in _events(log) if e.get("kind") == "state"][-1]["to"] == "disarmed"
+
+
+def test_library_inspect_and_help_into_a_closed_pipe_exit_141_saying_nothing(tmp_path):
+    for argv in (["library", "inspect", str(ROOT / "primitives/dyret-default/3.0.0"), "--no-png"], ["--help"]):
+        rc, err = _dyret(*argv, tmp=tmp_path)
+        assert (rc, err) == (141, ""), (argv, rc, err)
