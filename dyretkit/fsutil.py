@@ -39,11 +39,64 @@ def fsync_dir(path: Path) -> None:
             os.close(fd)
 
 
+_MAX_LINKS = 40  # the kernel's own limit on the symlinks one path resolution follows (ELOOP beyond)
+
+
+def _links_followed(path: Path) -> Iterator[tuple[Path, os.stat_result, os.stat_result]]:
+    """Each symlink that resolving `path` follows, in order, with its own lstat and its directory's stat:
+    every component (`/tmp/d/out.png` follows a link at `/tmp/d` as well as one at `out.png`), and the
+    links a link's target goes through. What does not exist (yet) ends nothing: the rest is created."""
+    pending = list(reversed(Path(os.path.join(os.getcwd(), path)).parts))
+    here, hops = Path("/"), 0
+    while pending:
+        part = pending.pop()
+        if part in ("/", "", "."):
+            continue
+        if part == "..":
+            here = here.parent
+            continue
+        step = here / part
+        try:
+            st = os.lstat(step)
+        except OSError:  # not there, or not a directory: the write says why, no link is followed here
+            here = step
+            continue
+        if not stat.S_ISLNK(st.st_mode):
+            here = step
+            continue
+        hops += 1
+        if hops > _MAX_LINKS:
+            return  # a loop: write_target says so
+        yield step, st, os.stat(here)
+        target = Path(os.readlink(step))
+        if target.is_absolute():
+            here = Path("/")
+        pending.extend(reversed(target.parts))
+
+
+def refuse_planted_links(path: str | Path) -> None:
+    """Refuse a write that would follow a symlink another user planted in a shared directory (a sticky,
+    world-writable one: /tmp). Whoever can write in /tmp can make `/tmp/out.png` point at a file of yours
+    (or root's) and have your next `--png /tmp/out.png` replace it. Linux's fs.protected_symlinks refuses
+    to follow such a link; it is off on some hosts (0 in this container), so the rule is ours as well, the
+    kernel's: a link in a sticky world-writable directory is followed only if its owner is the writer or
+    the directory's owner."""
+    me = os.geteuid()
+    for link, own, folder in _links_followed(Path(path)):
+        shared = folder.st_mode & (stat.S_ISVTX | stat.S_IWOTH) == stat.S_ISVTX | stat.S_IWOTH
+        if shared and own.st_uid not in (me, folder.st_uid):
+            raise UserError(f"{path}: refusing to write through {link}, a symlink owned by uid {own.st_uid} in the "
+                            f"shared directory {link.parent} (sticky, world-writable: another user's link there "
+                            f"can redirect a write; fs.protected_symlinks refuses it too)")
+
+
 def write_target(path: str | Path) -> Path:
     """Where a write to `path` lands: through a symlink to the file it names (renaming over the link would
     replace the link with a file and leave its target stale, which an editor would not do); a dangling
-    link creates the file it names; a symlink loop is refused."""
+    link creates the file it names; a symlink loop is refused, and so is a link another user planted in a
+    shared directory (`refuse_planted_links`)."""
     path = Path(path)
+    refuse_planted_links(path)
     if not path.is_symlink():
         return path
     try:
@@ -140,16 +193,27 @@ def _temp_in(path: Path, suffix: str = ".tmp") -> tuple[int, str]:
         raise OSError(exc.errno, exc.strerror, str(path)) from None
 
 
+def _landing(path: str | Path, follow_links: bool) -> Path:
+    """The file an atomic write renames over, its directory made: through the user's own symlink with
+    `follow_links`, else the link itself is replaced; the directories on the way never through another
+    user's link in a shared directory (`refuse_planted_links`)."""
+    if follow_links:  # a name the user gave: never renamed over a pipe or a device node
+        refuse_stream(path, "file")
+        path = write_target(path)
+    else:
+        path = Path(path)
+        refuse_planted_links(path.parent)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
 def atomic_write_bytes(path: str | Path, data: bytes, follow_links: bool = False) -> None:
     """Write through a temporary file, fsync and rename: a reader (or a crash) sees the old file or the
     new one, never a truncated mix. `follow_links` for a file the user named (`--adaptation FILE`, an
     `--rrd`): a symlink is written through (`write_target`). Not for the files a command keeps in its
     own directories: a link planted there (a shared /tmp) must not redirect a write elsewhere, so it is
     replaced."""
-    if follow_links:  # a name the user gave: never renamed over a pipe or a device node
-        refuse_stream(path, "file")
-    path = write_target(path) if follow_links else Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    path = _landing(path, follow_links)
     fd, tmp = _temp_in(path)
     try:
         os.fchmod(fd, FILE_MODE)
@@ -175,10 +239,7 @@ def atomic_path(path: str | Path, follow_links: bool = False) -> Iterator[Path]:
     """For writers that want a file name (savefig, np.savez): write to the yielded temp path; it is
     fsynced and renamed over `path` when the block ends without error (`follow_links`: as
     `atomic_write_bytes`)."""
-    if follow_links:
-        refuse_stream(path, "file")
-    path = write_target(path) if follow_links else Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    path = _landing(path, follow_links)
     fd, tmp = _temp_in(path, path.suffix)  # np.savez appends .npz to a name without it
     os.fchmod(fd, FILE_MODE)
     os.close(fd)
@@ -216,6 +277,7 @@ def exclusive_lock(path: Path, what: str) -> Iterator[Path]:
     it is empty and harmless; a block that ends, however it ends, removes it). Yields the lock file's path."""
     path = Path(path)
     refuse_directory_name(path)
+    refuse_planted_links(path)  # `--out /tmp/evo`, another user's link to a directory of yours
     try:
         path.mkdir(parents=True, exist_ok=True)
     except FileExistsError:  # a file, a pipe, `/dev/stdout`: it said "cannot lock ... (File exists)"
@@ -245,9 +307,12 @@ def exclusive_file_lock(path: str | Path, what: str) -> Iterator[Path]:
 @contextlib.contextmanager
 def _flocked(lock: Path, shown: Path, what: str) -> Iterator[Path]:
     """The one lock of the project: `flock(LOCK_EX | LOCK_NB)` on `lock`, refused in one line naming `shown`."""
-    try:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, FILE_MODE)
+    try:  # never through a link: a lock file is ours and a plain file (a planted one had O_CREAT make its target)
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW, FILE_MODE)
     except OSError as exc:
+        if os.path.islink(lock):  # ELOOP, or EACCES for another user's link in a sticky directory
+            raise UserError(f"{shown}: cannot lock the {what}: its lock file {lock} is a symlink (a lock file is "
+                            f"never one: remove it)") from None
         raise UserError(f"{shown}: cannot lock the {what} ({exc.strerror})") from None
     try:
         try:

@@ -22,6 +22,7 @@ from mcap_ros2.writer import Writer as Ros2Writer
 
 from dyretkit.clock import now_ns
 from dyretkit.errors import UserError
+from dyretkit.fsutil import refuse_planted_links
 from dyretkit.record.schemas import MSGDEFS
 
 NS = 1_000_000_000
@@ -74,6 +75,7 @@ class McapLog:
         if flush_period_s <= 0:
             raise UserError(f"flush period must be positive, got {flush_period_s} s")
         self.path = Path(path)
+        refuse_planted_links(self.path)  # `--log-dir /tmp`: another user's /tmp/run.mcap link is not followed
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._fh = open(self.path, "wb")  # noqa: SIM115 - closed in close(); the file outlives a block
