@@ -389,3 +389,56 @@ def test_a_capture_drifting_in_height_within_the_gate_moves_neither_the_height_n
         assert not fall.fallen(e), (k, e.height)
         assert abs(e.height - robot.body_state().position[2]) < 0.03, (k, e.height)
     assert est.mocap_used > used  # still used, for x, y and yaw
+
+
+def _turned_by(q: np.ndarray, angle: float) -> np.ndarray:
+    """The w x y z quaternion `q` turned by `angle` about the world's z (Hamilton product qz * q)."""
+    c, s = np.cos(angle / 2), np.sin(angle / 2)
+    w, x, y, z = q
+    return np.array([c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w])
+
+
+def _capture_run(standing, heading_change, ticks):
+    """Tick a standing robot with a capture whose heading is the truth's turned by `heading_change(k)`;
+    the estimates' yaws, the estimator, the events it told and whether the fall rule ever fired."""
+    from dyretkit.runtime.measure import Achieved
+
+    robot, est, t = standing
+    heard: list[tuple[str, dict]] = []
+    est.on_event = lambda kind, info: heard.append((kind, info))
+    fall, yaws, fell = Achieved(10), [], False
+    for k in range(ticks):
+        robot.step(DT)
+        t += 10_000_000
+        s = robot.body_state()
+        e = est.update(t, DT, robot.joint_state(), robot.imu_sample(),
+                       PoseSample(t, s.position.copy(), _turned_by(s.quaternion, heading_change(k))))
+        yaws.append(e.yaw)
+        fell = fell or fall.fallen(e)
+    return np.unwrap(yaws), est, [h for h in heard if h[0].startswith("mocap")], fell
+
+
+def test_a_capture_whose_heading_flips_turns_no_estimate_and_is_realigned_once_it_persists(standing):
+    """Decision 0035: a flipped marker set (the capture's heading + pi from one pose on, its position
+    right) passed the position gate and turned the estimate's yaw toward pi at the filter's gain: a turn the
+    robot never made. It is refused as a yaw jump (counted, one event) until it has lasted a second, then
+    the capture is aligned afresh, as for a position jump; the yaw never moves."""
+    yaws, est, heard, fell = _capture_run(standing, lambda k: np.pi if k >= 20 else 0.0, 220)
+    assert np.max(np.abs(yaws - yaws[0])) < 0.01 and not fell, np.max(np.abs(yaws - yaws[0]))
+    assert (est.mocap_yaw_refused, est.mocap_realigned) == (100, 1)
+    assert [(k, i["reason"]) for k, i in heard] == [("mocap_refused", "yaw_jump"), ("mocap_realigned", "yaw_jump")]
+    assert est.stats()["mocap_yaw_refused"] == 100 and est.mocap_used == 20 + 100
+
+
+def test_a_capture_whose_heading_drifts_away_from_the_gyro_is_refused_while_it_drifts(standing):
+    """A heading drifting 0.3 rad/s (3 mrad a pose, far inside the jump gate) was followed by the estimate:
+    a robot standing still turned 0.9 rad in 3 s. The gyro judges: the capture leaving the gyro's integral
+    by more than its noise and 0.05 rad/s is refused (`yaw_drift`), never realigned while it drifts; once it
+    holds still for a second it is aligned afresh and used again. The fused yaw moves by at most what the
+    drift did before the refusal began."""
+    yaws, est, heard, fell = _capture_run(standing, lambda k: 0.003 * min(k, 300), 450)
+    assert np.max(np.abs(yaws - yaws[0])) < 0.03 and not fell, np.max(np.abs(yaws - yaws[0]))
+    assert [(k, i["reason"]) for k, i in heard] == [("mocap_refused", "yaw_drift"), ("mocap_realigned", "yaw_drift")]
+    assert est.mocap_realigned == 1 and est.mocap_yaw_refused > 250  # refused for the drift and the second after
+    used = est.mocap_used
+    assert used > 40  # before the drift was seen, and after the realignment

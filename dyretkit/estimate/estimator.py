@@ -57,6 +57,16 @@ MOCAP_RANGE_M = 1e4
 MOCAP_GATE_SIGMA = 5.0
 MOCAP_GATE_FLOOR_M = 0.25
 MOCAP_REALIGN_S = 1.0
+# The capture's heading is gated too (decision 0035): the jump gate's floor for the yaw (a flipped marker
+# set is a step of pi, a swapped body one of its own heading), and the gyro as the judge of a drift: the
+# capture's heading may leave the gyro's own integral by MOCAP_YAW_NOISE_RAD (its noise, 0.5 deg a pose,
+# and the gyro's over a window) plus MOCAP_YAW_RATE_RAD_S for each second since the last agreement, checked
+# against an anchor moved each MOCAP_YAW_WINDOW_S. The MTi's in-run bias is 10 deg/h (0.003 deg/s); a
+# capture turning 3 deg/s more than the gyro is no robot turning. A drift is never realigned, a step is.
+MOCAP_YAW_GATE_RAD = 0.2
+MOCAP_YAW_NOISE_RAD = 0.05
+MOCAP_YAW_RATE_RAD_S = 0.05
+MOCAP_YAW_WINDOW_S = 1.0
 # the gyro's bias: a random walk (Xsens MTi in-run bias stability ~10 deg/h), learned standing still
 BIAS_VAR0 = 0.02 ** 2  # (rad/s)^2: the turn-on bias is unknown to this
 BIAS_WALK = 1e-8  # (rad/s)^2/s
@@ -333,6 +343,16 @@ def _wrap(a: float) -> float:
     return (a + _PI) % _TWO_PI - _PI
 
 
+def _turned(since: tuple[int, float, int] | None, now: tuple[int, float, int]) -> bool:
+    """Whether the capture's heading, against the gyro's integral, moved from `since` to `now` (each
+    (stamp, heading minus gyro_turn, IMU gaps)) by more than noise and the gyro's drift allow; never across
+    an IMU gap, where the gyro says nothing."""
+    if since is None or since[2] != now[2]:
+        return False
+    allowed = MOCAP_YAW_NOISE_RAD + MOCAP_YAW_RATE_RAD_S * (now[0] - since[0]) * 1e-9
+    return abs(_wrap(now[1] - since[1])) > allowed
+
+
 def _yawed(dyaw: float, p: np.ndarray) -> np.ndarray:
     """`p` turned by `dyaw` about z: a capture position in odom's heading (its alignment's rotation)."""
     c, s = math.cos(dyaw), math.sin(dyaw)
@@ -371,6 +391,15 @@ class Estimator:
         self.mocap_refused = 0
         self.mocap_realigned = 0
         self._mocap_jump_since: int | None = None  # stamp of the first pose of a jump still refused
+        self.mocap_yaw_refused = 0  # of mocap_refused: refused for the heading (a yaw jump or a drift)
+        # the gyro's own integral of the yaw rate (no capture in it), and how many IMU gaps there were: a
+        # heading compared with the gyro's across a gap is compared with nothing
+        self.gyro_turn = 0.0
+        self._gyro_gaps = 0
+        # (stamp, capture heading minus gyro_turn, gaps): the last agreement, and the first refused pose's
+        self._yaw_anchor: tuple[int, float, int] | None = None
+        self._jump_heading: tuple[int, float, int] | None = None
+        self._jump_why = ""  # what started the refusal under way (its realignment's event says so)
         self.last: Estimate | None = None
         self._raw_omega = [0.0, 0.0, 0.0]
         self._specific_force: list[float] | None = None
@@ -438,6 +467,7 @@ class Estimator:
         self.yaw_rate = yaw_rate = (sr * o1 + cr * o2) / (cp if cp > 1e-3 else 1e-3)  # max(cp, 1e-3)
         if self.initialised:
             self.yaw = (self.yaw + yaw_rate * dt + _PI) % _TWO_PI - _PI  # `_wrap`, written out
+            self.gyro_turn += yaw_rate * dt
             self.att_var[2] += (GYRO_VAR + self.bias_var) * dt * dt + self.bias_var * dt * dt
         fx, fy, fz = self._specific_force = f
         yaw = self.yaw
@@ -450,6 +480,7 @@ class Estimator:
         """No IMU this tick: hold roll, pitch and the yaw rate's integral; their variances grow."""
         v = self.att_var
         v[0], v[1], v[2] = v[0] + TILT_WALK * dt, v[1] + TILT_WALK * dt, v[2] + YAW_WALK * dt
+        self._gyro_gaps += 1
         self.accel = [0.0, 0.0, 0.0]
         self._specific_force = None
 
@@ -559,17 +590,29 @@ class Estimator:
             self._align_mocap(p, myaw, here)
         dyaw, t = self._mocap_align  # type: ignore[misc]
         z = _yawed(dyaw, p) + t
-        if self._jumped(z - here, R_MOCAP_POS):
+        heading = (m.t_ns, myaw + dyaw - self.gyro_turn, self._gyro_gaps)
+        why = self._refusal(z - here, _wrap(myaw + dyaw - self.yaw), heading)
+        if why is not None:
             if self._mocap_jump_since is None:
-                self._mocap_jump_since = m.t_ns
+                self._mocap_jump_since, self._jump_heading, self._jump_why = m.t_ns, heading, why
+                self._mocap_event("mocap_refused", why, z - here, _wrap(myaw + dyaw - self.yaw))
             if m.t_ns - self._mocap_jump_since < MOCAP_REALIGN_S * 1e9:
-                self.mocap_refused += 1
+                self._refuse(why)
+                return
+            if _turned(self._jump_heading, heading):  # still turning against the gyro: a drift, not a step
+                self._mocap_jump_since, self._jump_heading = m.t_ns, heading
+                self._refuse(why)
                 return
             self._align_mocap(p, myaw, here)  # the jump persisted: the capture's frame, not the robot, moved
             self.mocap_realigned += 1
+            self._mocap_event("mocap_realigned", self._jump_why, z - here, _wrap(myaw + dyaw - self.yaw))
             dyaw, t = self._mocap_align  # type: ignore[misc]
             z = _yawed(dyaw, p) + t
+            heading = (m.t_ns, myaw + dyaw - self.gyro_turn, self._gyro_gaps)
         self._mocap_jump_since = None
+        a = self._yaw_anchor
+        if a is None or a[2] != heading[2] or m.t_ns - a[0] >= MOCAP_YAW_WINDOW_S * 1e9:
+            self._yaw_anchor = heading
         self.kf.position(z, R_MOCAP_POS)
         k = self.att_var[2] / (self.att_var[2] + R_MOCAP_YAW)
         self.yaw = _wrap(self.yaw + k * _wrap(myaw + dyaw - self.yaw))
@@ -580,6 +623,30 @@ class Estimator:
         """The capture frame's yaw offset and translation to odom, so that the pose `p` lands `here`."""
         dyaw = _wrap(self.yaw - myaw)
         self._mocap_align = (dyaw, here - _yawed(dyaw, p))
+        self._yaw_anchor = None  # a heading of the new alignment agrees with nothing before it
+
+    def _refusal(self, innov: np.ndarray, yaw_innov: float, heading: tuple[int, float, int]) -> str | None:
+        """Why an aligned pose is refused, or None: its position jumped (`_jumped`), its heading jumped from
+        the estimate's, or it has turned away from the gyro since their last agreement (a drift, each pose
+        within the jump gate: a marker sliding on its tape, a rigid body re-fitted turn by turn)."""
+        if self._jumped(innov, R_MOCAP_POS):
+            return "position_jump"
+        if yaw_innov * yaw_innov > max(MOCAP_GATE_SIGMA ** 2 * (self.att_var[2] + R_MOCAP_YAW), MOCAP_YAW_GATE_RAD ** 2):
+            return "yaw_jump"
+        if _turned(self._yaw_anchor, heading):
+            return "yaw_drift"
+        return None
+
+    def _refuse(self, why: str) -> None:
+        self.mocap_refused += 1
+        if why != "position_jump":
+            self.mocap_yaw_refused += 1
+
+    def _mocap_event(self, kind: str, why: str, innov: np.ndarray, yaw_innov: float) -> None:
+        """Once a refusal starts, and when it ends in a realignment: the log says why, not each pose."""
+        if self.on_event is not None:
+            self.on_event(kind, {"reason": why, "jump_m": [round(float(v), 4) for v in innov],
+                                 "yaw_jump_rad": round(yaw_innov, 4)})
 
     def _jumped(self, innov: np.ndarray, r: float) -> bool:
         """Whether an aligned pose is beyond the gate on any axis (the filter's position variance plus the
@@ -640,4 +707,4 @@ class Estimator:
         return {"imu_refused": dict(sorted(self.imu.counts.items())), "imu_seen": self.imu.ever,
                 "gyro_bias_rad_s": [round(float(b), 6) for b in self.bias],
                 "mocap_used": self.mocap_used, "mocap_refused": self.mocap_refused,
-                "mocap_realigned": self.mocap_realigned}
+                "mocap_realigned": self.mocap_realigned, "mocap_yaw_refused": self.mocap_yaw_refused}
