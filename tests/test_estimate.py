@@ -15,7 +15,7 @@ from dyretkit.estimate import Estimator
 from dyretkit.estimate.imu_check import ACCEL_MAX, GYRO_MAX, LOST_S, REASONS, STALE_S, ImuCheck
 from dyretkit.estimate.leg_filter import NONE, H, LegFilter, N
 from dyretkit.library.loader import default_library_dir, load_library
-from dyretkit.robot.imu_noise import XSENS_MTI30, ImuNoise
+from dyretkit.robot.imu_noise import XSENS_MTI30, ImuNoise, with_rate
 from dyretkit.robot.physics import SimRobot
 from dyretkit.robot.state import ImuSample, JointState, PoseSample
 from dyretkit.robot.urdf import quat_to_rpy
@@ -309,6 +309,23 @@ def test_walking_on_a_noisy_biased_imu_the_estimate_follows_the_truth(shipped):
     n = len(a) // cycle * cycle
     est, true = a[:n, 0].reshape(-1, cycle).mean(1), a[:n, 1].reshape(-1, cycle).mean(1)
     assert np.median(np.abs(est - true)) < 0.03
+
+
+@pytest.mark.parametrize("imu_hz", [50.0, 100.0])
+def test_an_imu_slower_than_the_loop_still_turns_the_yaw_as_far_as_the_robot(shipped, imu_hz):
+    """Decision 0035: a tick between two IMU samples (the last one handed again) held the yaw, so at
+    `--imu-rate 50` under a 100 Hz loop the estimate turned half as far as the robot (0.79 rad for 1.57 in
+    8 s). Between samples the yaw goes on at the last sample's rate; at 100 Hz nothing changes."""
+    bus = LoopbackBus(imu_noise=with_rate(XSENS_MTI30, imu_hz))
+    rows = []
+
+    def collect(rt):
+        if rt.estimate is not None and rt.state == State.WALKING:
+            rows.append((rt.estimate.yaw, quat_to_rpy(bus.robot.body_state().quaternion)[2]))
+    _walk(shipped, bus, 4.0, command=(0.1, 0.3), collect=collect)
+    est, true = np.unwrap(np.array(rows), axis=0)[[0, -1]].T
+    turned, truly = est[1] - est[0], true[1] - true[0]
+    assert truly > 0.4 and abs(turned - truly) < 0.05 * truly, (turned, truly)
 
 
 def test_a_lost_imu_while_walking_ramps_to_rest_and_faults_with_its_reason(shipped):

@@ -392,10 +392,9 @@ class Estimator:
         self.mocap_realigned = 0
         self._mocap_jump_since: int | None = None  # stamp of the first pose of a jump still refused
         self.mocap_yaw_refused = 0  # of mocap_refused: refused for the heading (a yaw jump or a drift)
-        # the gyro's own integral of the yaw rate (no capture in it), and how many IMU gaps there were: a
-        # heading compared with the gyro's across a gap is compared with nothing
+        # the gyro's own integral of the yaw rate (no capture in it); a heading compared with it across an
+        # IMU gap (`imu.counts["stale"]` counts them) is compared with nothing
         self.gyro_turn = 0.0
-        self._gyro_gaps = 0
         # (stamp, capture heading minus gyro_turn, gaps): the last agreement, and the first refused pose's
         self._yaw_anchor: tuple[int, float, int] | None = None
         self._jump_heading: tuple[int, float, int] | None = None
@@ -411,16 +410,16 @@ class Estimator:
         """This tick's estimate, or None before the first finite joint state (no legs, no estimate)."""
         good = self.imu.accept(t_ns, imu)
         if joints is None:
-            return self._hold(t_ns, dt, good)
+            return self._hold(t_ns, dt, good, imu is not None)
         q, qd, effort = float_list(joints.position), float_list(joints.velocity), float_list(joints.effort)
         if not math.isfinite(sum(q) + sum(qd) + sum(effort)):  # a NaN or inf anywhere
-            return self._hold(t_ns, dt, good)
+            return self._hold(t_ns, dt, good, imu is not None)
         legs = self.kin.leg_poses(q)
         if good is not None:
             R = self._attitude(dt)  # the rotation it computed, of this tick's roll, pitch and yaw
         else:
             if self.initialised:
-                self._no_attitude(dt)
+                self._no_attitude(dt, t_ns, imu is not None)
             R = _rot(self.roll, self.pitch, self.yaw)
         rows, vel, loads, knees = self._legs(R, legs, q, qd, effort)
         self.contacts, self.loads = self._contacts(loads, setpoint), loads
@@ -436,14 +435,14 @@ class Estimator:
         self.last = e = self._estimate(t_ns, R, knees)
         return e
 
-    def _hold(self, t_ns: int, dt: float, good: ImuSample | None) -> Estimate | None:
+    def _hold(self, t_ns: int, dt: float, good: ImuSample | None, between: bool) -> Estimate | None:
         """No usable joints this tick: predict on the IMU alone (covariance grows), legs untouched."""
         if not self.initialised or self.last is None:
             return None
         if good is not None:
             self._attitude(dt)
         else:
-            self._no_attitude(dt)
+            self._no_attitude(dt, t_ns, between)
         self.contacts = [FLOOR] * 4
         R = _rot(self.roll, self.pitch, self.yaw)
         self._predict(dt, good is not None)
@@ -476,11 +475,22 @@ class Estimator:
                       r[6] * fx + r[7] * fy + r[8] * fz - GRAVITY]
         return r
 
-    def _no_attitude(self, dt: float) -> None:
-        """No IMU this tick: hold roll, pitch and the yaw rate's integral; their variances grow."""
+    def _no_attitude(self, dt: float, t_ns: int, between: bool) -> None:
+        """No good new IMU sample this tick: hold roll and pitch, their variances grow. Between samples (the
+        last one handed again: an IMU slower than the control loop, `--imu-rate 50`, or a sample late over
+        zenoh) the yaw goes on at the last good sample's rate while it is fresh: held, it turned half as far
+        as the robot at a 50 Hz IMU (0.79 rad for 1.57; decision 0035). With no sample, or none fresh, it is
+        held, its variance growing by its random walk."""
         v = self.att_var
-        v[0], v[1], v[2] = v[0] + TILT_WALK * dt, v[1] + TILT_WALK * dt, v[2] + YAW_WALK * dt
-        self._gyro_gaps += 1
+        v[0], v[1] = v[0] + TILT_WALK * dt, v[1] + TILT_WALK * dt
+        age = self.imu.age_s(t_ns) if between else None
+        if age is not None and age <= STALE_S:
+            turn = self.yaw_rate * dt
+            self.yaw = _wrap(self.yaw + turn)
+            self.gyro_turn += turn
+            v[2] += (GYRO_VAR + 2 * self.bias_var) * dt * dt
+        else:
+            v[2] += YAW_WALK * dt
         self.accel = [0.0, 0.0, 0.0]
         self._specific_force = None
 
@@ -590,7 +600,7 @@ class Estimator:
             self._align_mocap(p, myaw, here)
         dyaw, t = self._mocap_align  # type: ignore[misc]
         z = _yawed(dyaw, p) + t
-        heading = (m.t_ns, myaw + dyaw - self.gyro_turn, self._gyro_gaps)
+        heading = (m.t_ns, myaw + dyaw - self.gyro_turn, self.imu.counts["stale"])
         why = self._refusal(z - here, _wrap(myaw + dyaw - self.yaw), heading)
         if why is not None:
             if self._mocap_jump_since is None:
@@ -608,7 +618,7 @@ class Estimator:
             self._mocap_event("mocap_realigned", self._jump_why, z - here, _wrap(myaw + dyaw - self.yaw))
             dyaw, t = self._mocap_align  # type: ignore[misc]
             z = _yawed(dyaw, p) + t
-            heading = (m.t_ns, myaw + dyaw - self.gyro_turn, self._gyro_gaps)
+            heading = (m.t_ns, myaw + dyaw - self.gyro_turn, self.imu.counts["stale"])
         self._mocap_jump_since = None
         a = self._yaw_anchor
         if a is None or a[2] != heading[2] or m.t_ns - a[0] >= MOCAP_YAW_WINDOW_S * 1e9:
