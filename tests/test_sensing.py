@@ -7,10 +7,12 @@ publisher in another process (127.0.0.1 only)."""
 from __future__ import annotations
 
 import json
+import select
 import socket
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import numpy as np
@@ -329,6 +331,7 @@ PUBLISHER = textwrap.dedent("""
     s = zenoh.open(c)
     pub = s.declare_publisher(key)
     mocap = s.declare_publisher(mocap_key)
+    print("listening", flush=True)  # the run may connect now (the test waits for this line)
     deadline = time.monotonic() + 60
     while not pub.matching_status.matching and time.monotonic() < deadline:
         time.sleep(0.02)
@@ -356,6 +359,21 @@ PUBLISHER = textwrap.dedent("""
 """)
 
 
+def _await_line(proc: subprocess.Popen, word: str, deadline_s: float = 120.0) -> None:
+    """Wait until `proc` prints the line `word` (a generous deadline: a loaded host starts a Python with
+    numpy, zenoh and rosbags in seconds, not milliseconds); fail if it exits or never says it."""
+    end = time.monotonic() + deadline_s
+    while (left := end - time.monotonic()) > 0:
+        if not select.select([proc.stdout], [], [], left)[0]:
+            break
+        line = proc.stdout.readline()  # type: ignore[union-attr]
+        if not line:
+            break
+        if line.strip() == word:
+            return
+    raise AssertionError(f"the publisher never said {word!r} (exit status {proc.poll()})")
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -371,6 +389,11 @@ def test_a_run_takes_its_imu_from_a_zenoh_publisher_in_another_process(tmp_path,
     pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, endpoint, key, "60", mocap_key],
                            stdout=subprocess.PIPE, text=True)
     try:
+        # The run connects to the publisher's endpoint. Started before the publisher listened (its
+        # imports take seconds on a loaded host), the run's first connect failed and zenoh retried 1, 3
+        # and 7 s later: a publisher up after 3 s met the 4 s run at its end or never (0 samples, the
+        # flake). The run starts once the publisher listens; from then on it connects at once.
+        _await_line(pub, "listening")
         rc = main(["run", "--realtime", "--speed", "0", "--duration", "4", "--quiet", "--json",
                    "--log-dir", str(tmp_path / "z"), "--imu", f"zenoh:{key}", "--mocap", mocap_key,
                    "--sensor-connect", endpoint])
