@@ -66,5 +66,6 @@ def test_the_can_bench_walks_the_runtime_alone_against_an_emulator_in_another_pr
     assert row["emulator_pid"] != row["runtime_pid"]
     assert row["ticks"] >= 100  # 1.5 s at 100 Hz, and the arming before it
     assert 0.0 < row["estimate_in_tick_us"] < row["mean_us"]
+    assert row["jitter_max_us"] >= 0.0 and row["skipped_ticks"] >= 0  # how late the host was, for a fault's reader
     _print_can(row)
     assert "over CAN in real time" in capsys.readouterr().out

@@ -219,3 +219,72 @@ def test_real_time_emulator_trips_never_early_and_latches():
         emu.stop()
         emu.bus.shutdown()
         host.shutdown()
+
+
+def _stalled_emulator(stamps_s: list[float]):
+    """A real-time emulator (its own thread, `run`) armed and then not scheduled: its first tick after the
+    arm blocks, as a process a loaded host deschedules, while setpoint sets arrive at `stamps_s` (seconds
+    after the ARM's arrival, each frame stamped with it: the virtual bus keeps a sender's stamps as the
+    kernel's receive stamps are kept for udp_multicast). Released once the last has arrived; the emulator and
+    the arrival of the last set, on its clock (ns)."""
+    import threading
+
+    ch = f"t-{uuid.uuid4().hex}"
+    host = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
+    emu = FirmwareEmulator(can.Bus(interface="virtual", channel=ch), None, control_period_s=0.01)
+    blocked, release = threading.Event(), threading.Event()
+    real_tick = emu.tick
+
+    def tick() -> None:
+        real_tick()
+        if emu.state == P.FwState.ACTIVE and not blocked.is_set():
+            blocked.set()
+            release.wait(30)
+
+    emu.tick = tick  # type: ignore[method-assign]
+    emu.start()
+    try:
+        t_arm = time.time()
+        arm = emu.codec.encode("ARM", {"arm_request": 1, "arm_key": P.ARM_KEY, "arm_seq": 0, "watchdog_timeout_ms": 100})
+        arm.timestamp = t_arm
+        host.send(arm)
+        assert blocked.wait(30), "the emulator never took the arm"
+        while time.time() < t_arm + stamps_s[-1]:  # the sets are sent once they have all "arrived"
+            time.sleep(0.01)
+        for k, s in enumerate(stamps_s, start=1):
+            for f in emu.codec.setpoint_frames(REST, k):
+                f.timestamp = t_arm + s
+                host.send(f)
+        last_ns = emu._clock() - int((time.time() - (t_arm + stamps_s[-1])) * 1e9)
+        release.set()
+        deadline = time.monotonic() + 30
+        while emu.counters.get("setpoint_sets", 0) < len(stamps_s) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert emu.counters.get("setpoint_sets", 0) == len(stamps_s)
+        return emu, last_ns
+    finally:
+        release.set()
+        emu.stop()
+        emu.bus.shutdown()
+        host.shutdown()
+
+
+def test_an_emulator_not_scheduled_judges_the_setpoints_by_their_arrival():
+    """Decision 0035: the watchdog was judged when the emulator's thread got round to the frames. Stalled
+    90 ms by a loaded host (its process descheduled), it ticked before reading the setpoints that had come
+    meanwhile and latched `watchdog_hold`, though the host had sent every one on time: `dyret bench runtime
+    --can` ended in a fault the robot's firmware, receiving in hardware, would never have had. A set every
+    10 ms through a 300 ms stall (three watchdog timeouts): no trip before the last set."""
+    emu, last_ns = _stalled_emulator([0.01 * k for k in range(1, 31)])
+    assert [trip for trip in emu.trips if trip[0] < last_ns - MS] == [], (emu.trips, last_ns)
+
+
+def test_a_host_gap_that_arrived_while_the_emulator_was_not_scheduled_still_trips():
+    """The other side: sets whose arrivals leave a 160 ms gap (the host late) trip the watchdog at the
+    arrival of the first set after the gap, as a firmware ticking through it would have, however late the
+    emulator read them."""
+    emu, _ = _stalled_emulator([0.01 * k for k in range(1, 11)] + [0.01 * k for k in range(26, 31)])
+    assert emu.state == P.FwState.WATCHDOG_HOLD and len(emu.trips) == 1
+    last, trip = emu.trips[0]
+    assert 155 * MS <= trip - last <= 165 * MS, (trip - last) / MS
+    assert emu.counters["setpoints_ignored"] == 5  # the first set after the gap found it tripped, as the rest

@@ -17,6 +17,7 @@ loopback backend.
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 
 import can
@@ -30,6 +31,11 @@ from dyretkit.robot.physics import SimRobot
 from dyretkit.robot.state import ImuSample
 
 AMBIENT_C = 35.0  # the emulator has no thermal model: every servo reports this temperature
+# A frame read this much after it reached the port (its receive stamp: the kernel's for udp_multicast and
+# socketcan) is judged at its arrival, not when this process got to it (decision 0035); a stamp further back
+# than ARRIVAL_MAX_S, or ahead, is no arrival time (an interface that stamps nothing) and is not used.
+ARRIVAL_SLACK_S = 0.001
+ARRIVAL_MAX_S = 5.0
 
 
 class FirmwareEmulator:
@@ -68,6 +74,8 @@ class FirmwareEmulator:
         self.setpoints = P.SequenceAssembler(P.GROUPS, self._count, "stale_setpoints", "incomplete_sets")
         self.last_sp_ns: int | None = None
         self._fresh = False
+        self._realtime = False  # `run()`: frames are judged at their arrival (`_arrival_ns`)
+        self._frame_at = 0  # the arrival of the frame being handled, on the emulator's clock
         self._tick = 0
         self._tm_seq = 0
         self._hb_seq = 0
@@ -109,7 +117,10 @@ class FirmwareEmulator:
     # -- frames in ------------------------------------------------------------------------------
     def handle(self, msg: can.Message) -> None:
         """Act on one frame from the host as the firmware would: an e-stop id stops on any payload, a frame
-        the DBC refuses is counted and dropped, and the watchdog is checked after every frame."""
+        the DBC refuses is counted and dropped, and the watchdog is checked at every frame's arrival: before
+        it (had it expired by then?) and after it."""
+        self._frame_at = at = self._arrival_ns(msg)
+        self.check_watchdog(at)
         if (msg.arbitration_id == P.ID_ESTOP and not msg.is_extended_id and not msg.is_error_frame
                 and not msg.is_remote_frame):
             self._count("estops")
@@ -135,13 +146,25 @@ class FirmwareEmulator:
             self._collect(d)
         else:
             self._count("foreign_frames")  # telemetry of another node: not ours to act on
-        self.check_watchdog()
+        self.check_watchdog(at)
+
+    def _arrival_ns(self, msg: can.Message) -> int:
+        """When `msg` reached this node, on the emulator's clock. Firmware receives in hardware whenever the
+        host sends; this emulator is a process that a loaded host deschedules. Judged when it got round to a
+        frame, a 100 ms stall of the emulator alone was a watchdog hold (`dyret bench runtime --can` ended
+        `watchdog_hold` on a loaded host while the host had sent every setpoint on time). In real time the
+        frame's receive stamp says when it came; elsewhere (lockstep, a test's clock) it is now."""
+        now = self._clock()
+        if not self._realtime:
+            return now
+        age = time.time() - float(msg.timestamp)
+        return now - int(age * 1e9) if ARRIVAL_SLACK_S < age <= ARRIVAL_MAX_S else now
 
     def _arm(self, watchdog_ms: int) -> None:
         self.watchdog_ns = min(watchdog_ms, P.FIRMWARE_WATCHDOG_MAX_MS) * 1_000_000
         self.state = P.FwState.ACTIVE
         self.target = self._measured()
-        self.last_sp_ns = self._clock()
+        self.last_sp_ns = self._frame_at
         self.setpoints.drop_pending()
         self._count("arms")
         self._send_heartbeat()
@@ -170,7 +193,7 @@ class FirmwareEmulator:
         if self.state != P.FwState.ACTIVE:
             self._count("setpoints_ignored")
             return
-        self.last_sp_ns = self._clock()
+        self.last_sp_ns = max(self._frame_at, self.last_sp_ns or 0)
         clamped = np.clip(canon, self.lower, self.upper)
         clamped = np.clip(clamped, self.target - self.max_step, self.target + self.max_step)
         n = int(np.count_nonzero(clamped != canon))
@@ -189,11 +212,12 @@ class FirmwareEmulator:
         return n
 
     # -- the control period ---------------------------------------------------------------------
-    def check_watchdog(self) -> bool:
-        """Latch into watchdog hold when no setpoint came within the armed timeout; True when it tripped now
-        (the trip is recorded so a test can see when setpoints stopped and when the hold began)."""
+    def check_watchdog(self, now: int | None = None) -> bool:
+        """Latch into watchdog hold when no setpoint came within the armed timeout by `now` (default: the
+        clock's now); True when it tripped now (the trip is recorded so a test can see when setpoints stopped
+        and when the hold began)."""
         if self.state == P.FwState.ACTIVE and self.last_sp_ns is not None:
-            now = self._clock()
+            now = self._clock() if now is None else now
             if now - self.last_sp_ns >= self.watchdog_ns:
                 self.trips.append((self.last_sp_ns, now))
                 self._count("watchdog_trips")
@@ -315,6 +339,7 @@ class FirmwareEmulator:
     # -- real time ------------------------------------------------------------------------------
     def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
         """Tick every control period until `stop` is set; a late tick is skipped, never made up."""
+        self._realtime = True
         end = None if duration_s is None else self._clock() + int(duration_s * 1e9)
         next_tick = self._clock() + self.period_ns
         while not stop.is_set():
@@ -322,6 +347,7 @@ class FirmwareEmulator:
             if end is not None and now >= end:
                 break
             if now >= next_tick:
+                self.poll(0.0)  # what came while this thread was not running, judged at its arrival first
                 self.tick()
                 next_tick += self.period_ns
                 if next_tick <= now:

@@ -233,12 +233,16 @@ def bench_runtime_can(library=None, seconds: float = 6.0, startup_s: float = 3.0
                         rt.spin(seconds / 3.0)
                 finally:
                     _untime_estimator(rt)
-                state = rt.state.value
+                state, reason, loop = rt.state.value, rt.sm.reason or "", rt.loop.stats.to_dict()
                 c = np.array(rt.loop.stats.compute_ns or [0], dtype=np.float64) / 1e3
                 e = np.array(in_tick or [0], dtype=np.float64) / 1e3
     finally:
         stop_process(emulator)
-    return {"rate_hz": 100.0, "budget_us": 1e4, "ticks": len(in_tick), "state": state,
+    # a fault here is reported, not raised: on a shared host it is the host late past the firmware's 100 ms
+    # setpoint watchdog (`jitter_max_us`), or the emulator's process silent past the host's 100 ms
+    # telemetry timeout; an emulator merely late to read its frames no longer trips (decision 0035)
+    return {"rate_hz": 100.0, "budget_us": 1e4, "ticks": len(in_tick), "state": state, "reason": reason,
+            "jitter_max_us": float(loop["jitter_max_us"]), "skipped_ticks": int(loop["skipped_ticks"]),
             "emulator_pid": emulator.pid, "runtime_pid": os.getpid(),
             "mean_us": float(c.mean()), "p50_us": float(np.median(c)), "p99_us": float(np.percentile(c, 99)),
             "mean_share_of_budget": float(c.mean() / 1e4), "estimate_in_tick_us": float(e.mean()),
@@ -249,7 +253,8 @@ def _print_can(r: dict) -> None:
     print(f"over CAN in real time (udp_multicast, the emulator in process {r['emulator_pid']}): {r['ticks']} ticks "
           f"at 100 Hz, compute mean {r['mean_us']:.1f} us (p50 {r['p50_us']:.1f}, p99 {r['p99_us']:.1f}) = "
           f"{100 * r['mean_share_of_budget']:.1f} % of the tick; the estimator inside it {r['estimate_in_tick_us']:.1f} "
-          f"us (p50 {r['estimate_in_tick_p50_us']:.1f}); the runtime ended {r['state']}")
+          f"us (p50 {r['estimate_in_tick_p50_us']:.1f}); a tick late by {r['jitter_max_us'] / 1e3:.1f} ms at most, "
+          f"{r['skipped_ticks']} skipped; the runtime ended {r['state']}" + (f" ({r['reason']})" if r["state"] in ("fault", "estop") else ""))
 
 
 def _print(rows: list[dict]) -> None:
