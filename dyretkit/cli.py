@@ -6,6 +6,7 @@ from ending a command (decision 0035)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import sys
@@ -29,14 +30,19 @@ class ReaderGone:
     Why not die as `cat` does: a command's work is not its printing. `dyret run` prints its report after the
     ramp to rest, and a BrokenPipeError there skipped its exit status (a fault's reason and exit 1 were
     lost: it said "dyret: error: Broken pipe", exit 2); `dyret export` or `dyret evolve` cut short by their
-    reader would leave half their work. Everything else is the wrapped stream's."""
+    reader would leave half their work. An output that cannot be written (`> /dev/full`) ends the printing
+    the same way and is said once at the end (`error`). Everything else is the wrapped stream's."""
 
     def __init__(self, stream: TextIO) -> None:
         self.stream = stream
-        self.gone = False
+        self.gone = False  # the reader went away (EPIPE)
+        self.error: OSError | None = None  # any other failure to write (a full disk)
 
-    def _reader_left(self) -> None:
-        self.gone = True
+    def _stop(self, exc: OSError) -> None:
+        if isinstance(exc, BrokenPipeError):
+            self.gone = True
+        else:
+            self.error = exc
         try:
             fd = self.stream.fileno()
         except (OSError, ValueError, AttributeError):  # a test's capture buffer has no descriptor
@@ -48,11 +54,11 @@ class ReaderGone:
             os.close(devnull)
 
     def write(self, text: str) -> int:
-        if not self.gone:
+        if not (self.gone or self.error):
             try:
                 return self.stream.write(text)
-            except BrokenPipeError:
-                self._reader_left()
+            except OSError as exc:
+                self._stop(exc)
         return len(text)
 
     def writelines(self, lines: Any) -> None:
@@ -60,13 +66,14 @@ class ReaderGone:
             self.write(line)
 
     def flush(self) -> None:
-        if self.gone:
+        if self.gone or self.error:
             return
         try:
             self.stream.flush()
-        except BrokenPipeError:
-            self._reader_left()
-            self.stream.flush()  # into /dev/null now: Python's buffer is emptied, nothing left for exit
+        except OSError as exc:
+            self._stop(exc)
+            with contextlib.suppress(OSError):
+                self.stream.flush()  # into /dev/null now: Python's buffer is emptied, nothing left for exit
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.stream, name)
@@ -125,8 +132,15 @@ def main(argv: list[str] | None = None) -> int:
         out.flush()
         err.flush()
         sys.stdout, sys.stderr = saved_streams
-    # the work was done, its printing was not all read: the shell's SIGPIPE status, unless the command failed
-    return READER_GONE_STATUS if status == 0 and (out.gone or err.gone) else status
+    if out.error is not None:  # said last, once: the report above it (if any) is cut short
+        err.write(f"dyret: error: the output could not be written ({os_error_text(out.error)}): it is incomplete\n")
+        err.flush()
+    if status != 0:  # the command's own failure (a fault, a bad input) is what its status says
+        return status
+    if out.error is not None:
+        return 2
+    # the work was done, its printing was not all read: the shell's SIGPIPE status
+    return READER_GONE_STATUS if out.gone or err.gone else 0
 
 
 def _dispatch(argv: list[str] | None) -> int:

@@ -73,3 +73,27 @@ def test_library_inspect_and_help_into_a_closed_pipe_exit_141_saying_nothing(tmp
     for argv in (["library", "inspect", str(ROOT / "primitives/dyret-default/3.0.0"), "--no-png"], ["--help"]):
         rc, err = _dyret(*argv, tmp=tmp_path)
         assert (rc, err) == (141, ""), (argv, rc, err)
+
+
+def _dyret_to_full_disk(*argv: str, tmp: Path) -> tuple[int, str]:
+    """`dyret argv > /dev/full`: every write to stdout fails with ENOSPC (a full disk)."""
+    with open("/dev/full", "w") as full:
+        p = subprocess.run([sys.executable, "-m", "dyretkit.cli", *argv], cwd=tmp, stdout=full, stderr=subprocess.PIPE,
+                           text=True, timeout=300, check=False)
+    return p.returncode, p.stderr
+
+
+def test_an_output_on_a_full_disk_is_one_line_at_the_end_and_a_fault_keeps_its_status(tmp_path):
+    """A report that cannot be written is said once, last; the command's work and its own status stand: a
+    faulted run still exits 1 with its reason (the old code ended "dyret: error: No space left on device",
+    exit 2, the fault unsaid), a command that only prints exits 2."""
+    rc, err = _dyret_to_full_disk("run", "--bus", "can", "--speed", "0.05", "--duration", "0.5", "--quiet",
+                                  tmp=tmp_path)
+    lines = err.strip().splitlines()
+    assert rc == 1 and lines[-1] == ("dyret: error: the output could not be written (No space left on device): "
+                                     "it is incomplete"), err
+    assert lines[-2].startswith("dyret: run ended in fault: ") and "Traceback" not in err, err
+    rc, err = _dyret_to_full_disk("library", "inspect", str(ROOT / "primitives/dyret-default/3.0.0"), "--no-png",
+                                  tmp=tmp_path)
+    assert (rc, err) == (2, "dyret: error: the output could not be written (No space left on device): it is "
+                            "incomplete\n")
