@@ -106,3 +106,16 @@ def test_the_writers_own_link_and_a_link_outside_a_shared_directory_are_followed
     elsewhere = tmp_path / "elsewhere.txt"
     atomic_write_text(plant(private / "link.txt", elsewhere), "c", follow_links=True)
     assert (own.read_text(), by_owner.read_text(), elsewhere.read_text()) == ("a", "b", "c")
+
+
+def test_a_png_the_user_named_through_their_own_link_is_written_where_the_link_points(tmp_path, capsys):
+    """`dyret library inspect --png latest.png` with latest.png the user's link to figures/lib.png: the figure
+    lands in figures/lib.png, the link stays (the heatmap's writer replaced the link with a file while
+    `bench reach` and `replay` wrote through theirs: decision 0032's "found and left")."""
+    figures = tmp_path / "figures"
+    figures.mkdir()
+    link = tmp_path / "latest.png"
+    link.symlink_to(figures / "lib.png")
+    assert main(["library", "inspect", str(ROOT / "primitives/dyret-default/3.0.0"), "--png", str(link)]) == 0
+    capsys.readouterr()
+    assert link.is_symlink() and (figures / "lib.png").read_bytes().startswith(b"\x89PNG")

@@ -228,7 +228,7 @@ def _draw(run: dict, path: Path) -> None:
     ax[2].set_xlabel("s")
     fig.suptitle(f"estimate vs truth: {run['scenario']}, command {run['command']}")
     fig.tight_layout()
-    with atomic_path(path) as tmp:
+    with atomic_path(path, follow_links=True) as tmp:  # the user's --png: through their own symlink
         fig.savefig(tmp, format="png", dpi=90)
     plt.close(fig)
 

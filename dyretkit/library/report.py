@@ -148,7 +148,7 @@ def write_heatmap(lib: PrimitiveLibrary, png: str | Path) -> Path:
     ax.set_title(f"{lib.name} {lib.version}: {len(lib.primitives)} primitives, "
                  f"coverage {100 * coverage(lib):.1f} %")
     fig.tight_layout()
-    with atomic_path(png) as tmp:
+    with atomic_path(png, follow_links=True) as tmp:  # the user's --png: through their own symlink
         fig.savefig(tmp, format="png")
     plt.close(fig)
     return png

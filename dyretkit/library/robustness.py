@@ -335,7 +335,7 @@ def write_png(report: RobustnessReport, png: str | Path, lib: PrimitiveLibrary) 
     ax.set_title(f"{report.library} {report.version}: {report.gaits} gaits, suite '{report.suite}'")
     ax.legend(loc="upper right", ncol=2, fontsize="small")
     fig.tight_layout()
-    with atomic_path(png) as tmp:
+    with atomic_path(png, follow_links=True) as tmp:  # the user's --png: through their own symlink
         fig.savefig(tmp, format="png")
     plt.close(fig)
     return png
