@@ -159,6 +159,24 @@ def test_the_gyro_bias_is_learned_on_every_axis_and_removed_from_the_body_rate_a
     np.testing.assert_allclose(est.bias, laid.bias, atol=0.003)
 
 
+def test_the_gyro_bias_is_learned_with_an_imu_slower_than_the_loop():
+    """Decision 0035: a tick between two samples (the last one handed again, a 50 Hz IMU under the 100 Hz
+    loop) reset the count of still samples, so the bias was never learned (the report's
+    `gyro_bias_rad_s` stayed [0, 0, 0] at `--imu-rate 50`)."""
+    from estimate_helpers import GyroBias
+
+    laid = GyroBias((0.01, -0.02, 0.015))
+    robot = _held_at_rest()
+    est = Estimator()
+    t, imu = 0, None
+    for k in range(300):
+        t = _step(robot, t)
+        if k % 2 == 0:
+            imu = laid(robot.imu_sample())
+        est.update(t, DT, robot.joint_state(), imu)
+    np.testing.assert_allclose(est.bias, laid.bias, atol=0.003)
+
+
 def _pitched(t_ns: int, pitch: float, yaw: float, rate: float) -> ImuSample:
     """An IMU pitched by `pitch` and heading `yaw`, turning about the world's z at `rate` (rad/s)."""
     cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)

@@ -427,7 +427,7 @@ class Estimator:
             if good is None and not self.imu.lost(t_ns) and self.imu.ever:
                 return None
             self._initialise(R, legs)
-        self._bias(good, qd)
+        self._bias(good, qd, imu is not None)
         self._filter(dt, rows, vel, good is not None)
         if mocap is not None:
             self._mocap(mocap)
@@ -494,11 +494,14 @@ class Estimator:
         self.accel = [0.0, 0.0, 0.0]
         self._specific_force = None
 
-    def _bias(self, good: ImuSample | None, qd: list[float]) -> None:
-        """Standing still the body does not turn: what the gyro reads is its bias."""
+    def _bias(self, good: ImuSample | None, qd: list[float], between: bool) -> None:
+        """Standing still the body does not turn: what the gyro reads is its bias. `still_ticks` counts good
+        samples still in a row; a tick between two samples (the last one handed again) keeps the count unless
+        the joints move: reset there, an IMU slower than the loop never learned its bias (decision 0035)."""
         self.bias_var += _BIAS_STEP
         if good is None or self._specific_force is None:
-            self.still_ticks = 0
+            if not (between and max(qd) < STILL_JOINT_RAD_S and min(qd) > -STILL_JOINT_RAD_S):
+                self.still_ticks = 0
             return
         # two feet down, not four: a robot on a short leg stands on a diagonal pair (the short-leg scenario
         # reads 0.98, 0.23, 0.23, 0.98 at rest); the joints still and 1 g say it does not move
