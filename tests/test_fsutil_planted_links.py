@@ -119,3 +119,21 @@ def test_a_png_the_user_named_through_their_own_link_is_written_where_the_link_p
     assert main(["library", "inspect", str(ROOT / "primitives/dyret-default/3.0.0"), "--png", str(link)]) == 0
     capsys.readouterr()
     assert link.is_symlink() and (figures / "lib.png").read_bytes().startswith(b"\x89PNG")
+
+
+@pytest.mark.parametrize("flag", ["log_dir", "log"])
+def test_a_run_log_through_a_planted_link_is_refused_with_the_other_outputs(shared, tmp_path, flag):
+    """`dyret run --log-dir /tmp/logs/run1` (or `--log /tmp/logs`) with /tmp/logs another user's link: refused
+    by `check_outputs`, before any bus opens, as 0032 refuses a log directory that is not one (it was refused
+    only when the recorder took the directory's lock, after the bus)."""
+    import argparse
+
+    from dyretkit.runtime.cli import check_outputs
+
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    logs = plant(shared / "logs", victim)
+    args = argparse.Namespace(**{"log": None, "log_dir": None, flag: str(logs / "run1" if flag == "log_dir" else logs)})
+    with pytest.raises(UserError, match="a symlink owned by uid 65534"):
+        check_outputs(args)
+    assert list(victim.iterdir()) == []

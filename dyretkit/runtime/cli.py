@@ -22,7 +22,13 @@ from dyretkit.cliargs import (
     sensed_bus,
 )
 from dyretkit.errors import UserError
-from dyretkit.fsutil import RERUN_MAGIC, check_output, check_writable, refuse_directory_name
+from dyretkit.fsutil import (
+    RERUN_MAGIC,
+    check_output,
+    check_writable,
+    refuse_directory_name,
+    refuse_planted_links,
+)
 from dyretkit.library.location import DEFAULT_LIBRARY as DEFAULT_LIBRARY_NAME
 from dyretkit.library.location import library_argument, primitives_dir, refuse_inside
 
@@ -226,6 +232,7 @@ def check_outputs(args: argparse.Namespace, library=None) -> None:
         where = getattr(args, flag, None)
         if where:
             refuse_directory_name(where)
+            refuse_planted_links(where)  # another user's link in /tmp: refused before the bus opens too
             if Path(where).exists() and not Path(where).is_dir():
                 raise UserError(f"{where}: not a directory (--{flag.replace('_', '-')} takes a directory)")
     # the files the run reads or rewrites: `--script walk.log --can-log walk.log` replaced the script
