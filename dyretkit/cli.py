@@ -31,9 +31,11 @@ class ReaderGone:
     ramp to rest, and a BrokenPipeError there skipped its exit status (a fault's reason and exit 1 were
     lost: it said "dyret: error: Broken pipe", exit 2); `dyret export` or `dyret evolve` cut short by their
     reader would leave half their work. An output that cannot be written (`> /dev/full`) ends the printing
-    the same way and is said once at the end (`error`). Everything else is the wrapped stream's."""
+    the same way and is said once at the end (`error`). A descriptor closed before the start (`>&-`: Python's
+    stream is None) takes every write without a word, as print() on None does. Everything else is the
+    wrapped stream's."""
 
-    def __init__(self, stream: TextIO) -> None:
+    def __init__(self, stream: TextIO | None) -> None:
         self.stream = stream
         self.gone = False  # the reader went away (EPIPE)
         self.error: OSError | None = None  # any other failure to write (a full disk)
@@ -44,7 +46,7 @@ class ReaderGone:
         else:
             self.error = exc
         try:
-            fd = self.stream.fileno()
+            fd = self.stream.fileno()  # type: ignore[union-attr]  # (write and flush never call this on None)
         except (OSError, ValueError, AttributeError):  # a test's capture buffer has no descriptor
             return
         devnull = os.open(os.devnull, os.O_WRONLY)
@@ -54,7 +56,7 @@ class ReaderGone:
             os.close(devnull)
 
     def write(self, text: str) -> int:
-        if not (self.gone or self.error):
+        if not (self.gone or self.error or self.stream is None):
             try:
                 return self.stream.write(text)
             except OSError as exc:
@@ -66,7 +68,7 @@ class ReaderGone:
             self.write(line)
 
     def flush(self) -> None:
-        if self.gone or self.error:
+        if self.gone or self.error or self.stream is None:
             return
         try:
             self.stream.flush()

@@ -97,3 +97,21 @@ def test_an_output_on_a_full_disk_is_one_line_at_the_end_and_a_fault_keeps_its_s
                                   tmp=tmp_path)
     assert (rc, err) == (2, "dyret: error: the output could not be written (No space left on device): it is "
                             "incomplete\n")
+
+
+def test_a_descriptor_closed_before_the_start_takes_the_output_without_a_word(tmp_path):
+    """`dyret ... >&-` and `2>&-` (Python's stream is None): the report goes nowhere, as print() on None
+    does, exit 0; a bad input still exits 2 (the old code died writing its error to None: a traceback, exit
+    1), and a run still closes its log."""
+    lib = str(ROOT / "primitives/dyret-default/3.0.0")
+
+    def sh(line: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["sh", "-c", f"exec {sys.executable} -m dyretkit.cli {line}"], cwd=tmp_path,
+                              capture_output=True, text=True, timeout=300, check=False)
+
+    p = sh(f"library inspect {lib} --no-png >&-")
+    assert (p.returncode, p.stderr) == (0, ""), p.stderr
+    assert sh("library inspect /no/such/library 2>&-").returncode == 2
+    log = tmp_path / "log"
+    assert sh(f"run --speed 0.05 --duration 1.5 --log-dir {log} >&- 2>&-").returncode == 0
+    assert [e for e in _events(log) if e.get("kind") == "state"][-1]["to"] == "disarmed"
