@@ -18,7 +18,8 @@ from dyretkit.record.mcap_log import McapLog
 NOBODY = 65534
 ROOT = Path(__file__).resolve().parents[1]
 
-pytestmark = pytest.mark.skipif(os.geteuid() != 0, reason="planting another user's link needs root (lchown)")
+# planting another user's link (lchown) needs root, as these tests run here and in CI
+as_root = pytest.mark.skipif(os.geteuid() != 0, reason="planting another user's link needs root (lchown)")
 
 
 @pytest.fixture
@@ -35,6 +36,7 @@ def plant(link: Path, target: Path, uid: int = NOBODY) -> Path:
     return link
 
 
+@as_root
 def test_a_planted_link_to_a_file_is_not_written_through(shared, tmp_path):
     victim = tmp_path / "victim.json"
     victim.write_text("precious")
@@ -46,6 +48,7 @@ def test_a_planted_link_to_a_file_is_not_written_through(shared, tmp_path):
     assert victim.read_text() == "precious" and link.is_symlink()
 
 
+@as_root
 def test_a_planted_dangling_link_creates_nothing_through_the_cli(shared, tmp_path, capsys):
     """`dyret library inspect --png /tmp/x.png`: the old code drew the figure into the file the link named."""
     made = tmp_path / "elsewhere.png"
@@ -56,6 +59,7 @@ def test_a_planted_dangling_link_creates_nothing_through_the_cli(shared, tmp_pat
     assert out == "" and not made.exists()
 
 
+@as_root
 def test_a_planted_link_on_the_way_to_a_directory_is_not_followed(shared, tmp_path):
     """A link as a directory of the path (`/tmp/d/out.txt`, `--out /tmp/evo`), not only as its file."""
     victim_dir = tmp_path / "victim"
@@ -70,6 +74,7 @@ def test_a_planted_link_on_the_way_to_a_directory_is_not_followed(shared, tmp_pa
     assert list(victim_dir.iterdir()) == []
 
 
+@as_root
 def test_a_run_log_is_not_created_through_a_planted_link(shared, tmp_path):
     """`--log-dir /tmp`: the log's own file, opened for writing where it stands."""
     made = tmp_path / "made.mcap"
@@ -79,6 +84,7 @@ def test_a_run_log_is_not_created_through_a_planted_link(shared, tmp_path):
     assert not made.exists()
 
 
+@as_root
 @pytest.mark.parametrize("uid", [NOBODY, 0])
 def test_a_lock_file_is_never_a_link(shared, tmp_path, uid):
     """The adaptation file's lock beside it (`/tmp/.robot.json.lock`): O_CREAT made the file a planted link
@@ -91,6 +97,7 @@ def test_a_lock_file_is_never_a_link(shared, tmp_path, uid):
     assert not made.exists() and lock.is_symlink()
 
 
+@as_root
 def test_the_writers_own_link_and_a_link_outside_a_shared_directory_are_followed(shared, tmp_path):
     """The rule is the kernel's, not "no links": your own link in /tmp, a link the directory's owner made,
     and anyone's link in a directory that is not shared are written through as before."""
@@ -121,6 +128,7 @@ def test_a_png_the_user_named_through_their_own_link_is_written_where_the_link_p
     assert link.is_symlink() and (figures / "lib.png").read_bytes().startswith(b"\x89PNG")
 
 
+@as_root
 @pytest.mark.parametrize("flag", ["log_dir", "log"])
 def test_a_run_log_through_a_planted_link_is_refused_with_the_other_outputs(shared, tmp_path, flag):
     """`dyret run --log-dir /tmp/logs/run1` (or `--log /tmp/logs`) with /tmp/logs another user's link: refused
