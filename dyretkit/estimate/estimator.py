@@ -69,6 +69,23 @@ TILT_WALK = 1e-3  # rad^2/s: roll/pitch variance growth without the IMU
 YAW_WALK = 1e-3
 
 
+@dataclass(frozen=True)
+class SlipGate:
+    """Per-leg innovation gating of the legs' velocity rows (decision 0034; Bloesch et al., "State
+    estimation for legged robots on unstable and slippery terrain", IROS 2013: a kinematic measurement
+    whose Mahalanobis distance from the prediction is beyond a chi-square bound is an outlier). A stance
+    foot whose base velocity is further from the filter's prediction than `sigma` standard deviations of
+    its innovation (the predicted velocity's variance plus the row's, R_FOOT_VEL over the vote's trust)
+    keeps its trust times sigma^2 / m^2 (m its distance in standard deviations): a soft, continuous
+    down-weight, where a hard rejection would switch the estimate between two answers from tick to tick.
+    A gate needs a prediction that carries: at the filter's Q_ACCEL the predicted velocity is 0.07 m/s
+    uncertain one tick after an update, wider than any slide, so the gate comes with its own acceleration
+    noise `q_accel`, with which a tick on one partly trusted foot leans on the IMU's prediction."""
+
+    sigma: float = 3.0
+    q_accel: float = 0.05  # (m/s^2)^2 s
+
+
 @dataclass
 class Estimate:
     """The body as the robot estimates it, with covariances (odom frame: REP 105; body frame: base_link)."""
@@ -294,6 +311,25 @@ def vote(contacts: list[float], vel: list, predicted: list[float]) -> list[float
     return list(ref)
 
 
+def gated(trust: list[float], vel: list, predicted: list[float], p_vel: float, sigma: float) -> list[float]:
+    """`SlipGate`: each foot's trust after the gate, of its base velocity (x, y) against the prediction's,
+    whose variance is `p_vel`. Written out for the four feet (a loop's zip and appends cost more here)."""
+    g2, r, low = sigma * sigma, R_FOOT_VEL, _LOW_TRUST
+    px, py = predicted[0], predicted[1]
+    (x0, y0, _), (x1, y1, _), (x2, y2, _), (x3, y3, _) = vel
+    t0, t1, t2, t3 = trust
+    # m^2 > g2, written as d^2 > g2 (p_vel + r / t) to divide only where a foot is gated
+    if t0 > low and (d := (x0 - px) * (x0 - px) + (y0 - py) * (y0 - py)) > g2 * (p_vel + r / t0):
+        t0 *= g2 * (p_vel + r / t0) / d
+    if t1 > low and (d := (x1 - px) * (x1 - px) + (y1 - py) * (y1 - py)) > g2 * (p_vel + r / t1):
+        t1 *= g2 * (p_vel + r / t1) / d
+    if t2 > low and (d := (x2 - px) * (x2 - px) + (y2 - py) * (y2 - py)) > g2 * (p_vel + r / t2):
+        t2 *= g2 * (p_vel + r / t2) / d
+    if t3 > low and (d := (x3 - px) * (x3 - px) + (y3 - py) * (y3 - py)) > g2 * (p_vel + r / t3):
+        t3 *= g2 * (p_vel + r / t3) / d
+    return [t0, t1, t2, t3]
+
+
 def _foot(R: tuple[float, ...], wx: float, wy: float, wz: float, rr: float, foot: tuple[float, float, float],
           j: tuple[float, ...], a: float, b: float, c: float, c0: float, s0: float, e0: float, e1: float,
           e2: float) -> tuple[tuple[float, float, float], tuple[float, float, float], float | None]:
@@ -343,7 +379,7 @@ class Estimator:
     """One `update` a tick; deterministic. `on_event(kind, info)` hears refused sensor data."""
 
     def __init__(self, femur_mm: float = 0.0, tibia_mm: float = 0.0,
-                 on_event: Callable[[str, dict], None] | None = None):
+                 on_event: Callable[[str, dict], None] | None = None, slip_gate: SlipGate | None = None):
         self.kin = LegKinematics(femur_mm, tibia_mm)
         self.imu = ImuCheck(on_event)
         self.on_event = on_event
@@ -362,6 +398,7 @@ class Estimator:
         self.contacts = [0.5] * 4
         self.loads = [0.0] * 4
         self.trust = [0.0] * 4  # how far each foot's kinematics is believed this tick (0..1)
+        self.slip_gate = slip_gate  # None: the vote's trust as it is (decision 0034)
         # each foot's process noise, Q_FOOT over its trust (at least 1 / SUSPECT): set with the trust
         self._q_feet = (Q_FOOT / _LOW_TRUST,) * 4
         self.still_ticks = 0
@@ -494,7 +531,9 @@ class Estimator:
     def _predict(self, dt: float, with_imu: bool) -> None:
         """The filter's predict, each foot's process noise its trust's (at least 1 / SUSPECT): `_q_feet`,
         which the last correction computed of the trust it set."""
-        self.kf.predict(dt, self.accel, Q_ACCEL if with_imu else Q_ACCEL_NO_IMU, self._q_feet)
+        g = self.slip_gate
+        self.kf.predict(dt, self.accel, (Q_ACCEL if g is None else g.q_accel) if with_imu else Q_ACCEL_NO_IMU,
+                        self._q_feet)
 
     def _legs(self, R: tuple[float, ...], legs: list[LegPose], q: list[float], qd: list[float],
               effort: list[float]) -> tuple[list, list, list[float], list]:
@@ -517,6 +556,8 @@ class Estimator:
     def _filter(self, dt: float, rows: list, vel: list, with_imu: bool) -> None:
         self._predict(dt, with_imu)
         self.trust = self._trust(vel, self.kf.x[1])
+        if self.slip_gate is not None:
+            self.trust = gated(self.trust, vel, self.kf.x[1], float(self.kf.P[0, 1, 1]), self.slip_gate.sigma)
         # a row's weight is its inverse variance: a foot's velocity and height rows weigh its trust (at
         # least 1 / SUSPECT) over their variances
         low = _LOW_TRUST
