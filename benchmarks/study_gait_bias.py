@@ -10,9 +10,10 @@ after its cross-fade. The truth is read by the lab's one tap (`truth_state.body_
 `yaw_and_forward_speed`); the runtime acts on its estimate, open loop.
 
     python benchmarks/study_gait_bias.py [--library primitives/dyret-default/3.0.0] [--scenarios nominal,low-friction]
-        [--stride 1] [--hold 5] [--seed 3] [--slip-gate on|off|default] [--json OUT]
+        [--stride 1] [--hold 6] [--seed 3] [--slip-gate on|off|default] [--json OUT]
 
-About 1.5 s of CPU per simulated 5 s gait on a quiet core: 3.0.0's 56 gaits about 1.5 minutes a scenario.
+About 0.3 s of CPU a gait (lockstep, 6 s each): 3.0.0's 56 gaits about 35 s for both scenarios, 4.0.0 at
+`--stride 2` about 2 minutes (decision 0034's tables).
 """
 
 from __future__ import annotations
@@ -97,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--library", default=None)
     ap.add_argument("--scenarios", default="nominal,low-friction")
     ap.add_argument("--stride", type=int, default=1, help="every n-th gait of the library")
-    ap.add_argument("--hold", type=float, default=5.0, help="seconds each gait is commanded")
+    ap.add_argument("--hold", type=float, default=6.0, help="seconds each gait is commanded")
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--slip-gate", default="default", choices=("default", "on", "off"))
     ap.add_argument("--worst", type=int, default=8)
