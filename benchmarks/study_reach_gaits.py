@@ -64,12 +64,10 @@ def main(argv: list[str] | None = None) -> int:
                 {"t": 0.0, "speed": entry.speed, "turn_rate": entry.turn_rate, "label": "entry"},
                 {"t": a.entry_s, "speed": float(cmd[0]), "turn_rate": float(cmd[1]), "label": "hold"}]})
             rep = C.run_mode(sub, script, "open", sc, settle_s=settle)
-            s = {x["label"]: x for x in rep["segments"]}.get("hold", {})
-            got = (s.get("achieved_speed"), s.get("achieved_turn_rate"))
-            ok = (None not in got and not s.get("falls") and abs(got[0] - cmd[0]) <= tol[0] + 1e-12
-                  and abs(got[1] - cmd[1]) <= tol[1] + 1e-12)
-            rows.append({"gait": g.id, "label": [g.speed, g.turn_rate], "walked": s.get("primitives", []),
-                         "achieved": list(got), "reached": bool(ok)})
+            s = {x["label"]: x for x in rep["segments"]}.get("hold")
+            got, ok, _ = R.hold_result(s, cmd)  # the map's one definition of reached
+            rows.append({"gait": g.id, "label": [g.speed, g.turn_rate], "walked": (s or {}).get("primitives", []),
+                         "achieved": got or [float("nan")] * 2, "reached": ok})
         out.append({"i": i, "command": [float(cmd[0]), float(cmd[1])], "gaits": rows,
                     "reachable": any(r["reached"] for r in rows)})
         print(f"c{i:<2} {cmd[0]:+.3f} {cmd[1]:+.3f} {'reachable' if out[-1]['reachable'] else 'NOT reached'}: "

@@ -174,15 +174,11 @@ def walk_map(library: PrimitiveLibrary, commands: np.ndarray, mode: str, scenari
     by_label = {s["label"]: s for s in report["segments"]}
     achieved: list[list[float] | None] = []
     reached, fell = [], []
-    for i, (v, w) in enumerate(np.asarray(commands)):
-        s = by_label.get(f"c{i}")
-        a = None if s is None else (s["achieved_speed"], s["achieved_turn_rate"])
-        ok_a = a is not None and all(x == x for x in a)  # NaN: a segment too short to measure
-        achieved.append([float(a[0]), float(a[1])] if ok_a and a is not None else None)
-        f = bool(s is not None and s["falls"])
+    for i, cmd in enumerate(np.asarray(commands)):
+        a, ok, f = hold_result(by_label.get(f"c{i}"), cmd)
+        achieved.append(a)
+        reached.append(ok)
         fell.append(f)
-        reached.append(bool(ok_a and a is not None and not f and abs(a[0] - v) <= TOLERANCE[0] + 1e-12
-                            and abs(a[1] - w) <= TOLERANCE[1] + 1e-12))
     guard = report.get("tip_guard") or {}
     return {"achieved": achieved, "reached": reached, "fell": fell, "falls": int(report["falls"]),
             "guard_trips": int(guard.get("trips", 0)), "tripped_on": list(guard.get("tripped_on", [])),
@@ -190,6 +186,20 @@ def walk_map(library: PrimitiveLibrary, commands: np.ndarray, mode: str, scenari
             "warmup_falls": int(warm_falls), "walked": sum(a is not None for a in achieved),
             "order": order, "settle_s": settle, "gait_period_s": period,
             "seconds": time.perf_counter() - t0}
+
+
+def hold_result(segment: dict | None, command: Sequence[float] | np.ndarray) -> tuple[list[float] | None, bool, bool]:
+    """One hold scored as the map scores it: (achieved (speed, turn rate) or None when the hold was not
+    walked or too short to measure, reached, fell). Reached: within TOLERANCE of `command` (speed, turn
+    rate) on each axis, with no fall during the hold. The one definition every reach study shares."""
+    if segment is None:
+        return None, False, False
+    a = (segment["achieved_speed"], segment["achieved_turn_rate"])
+    measured = all(x == x for x in a)  # NaN: a segment too short to measure
+    fell = bool(segment["falls"])
+    ok = (measured and not fell and abs(a[0] - command[0]) <= TOLERANCE[0] + 1e-12
+          and abs(a[1] - command[1]) <= TOLERANCE[1] + 1e-12)
+    return ([float(a[0]), float(a[1])] if measured else None), bool(ok), fell
 
 
 def shares(result: dict, inside: Sequence[bool] | np.ndarray) -> dict:
