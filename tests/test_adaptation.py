@@ -991,3 +991,40 @@ def test_a_gait_predicted_inside_the_tolerance_box_beats_one_nearer_by_euclid_ou
              for box in (True, False)}
     assert not AdaptConfig().box_miss  # off: it lost held out (decision 0031)
     assert picks == {True: 0, False: 1}
+
+
+def test_stay_box_keeps_a_gait_whose_cycles_average_inside_the_score_and_leaves_one_they_place_outside(lib):
+    """`stay_box` (decision 0033): the score counts a command reached when the mean over the held cycles is
+    within one cell on each axis; one cycle scatters by `noise_std` (0.6 of that cell). With the rule a gait
+    whose every single cycle misses by more than `good_enough`, but whose cycles average inside the box, is
+    kept (the one-cycle rule leaves it on its first); a gait whose cycles average outside the box by more
+    than their standard error allows is left; a new command starts the evidence again."""
+    z = Selector(lib).normalise(0.3, 0.05)
+    noisy_inside = [[0.01, -0.07], [-0.01, -0.03], [0.0, -0.035], [0.02, -0.04]]  # mean (0.005, -0.044)
+    outside = [[0.0, -0.07], [0.0, -0.08], [0.0, -0.09]]
+
+    def kept(cycles, **kw) -> list[bool]:
+        a = _fresh(lib, **kw)
+        first = a.choose(z, None, 0.1).index
+        out = []
+        for o in cycles:
+            assert np.hypot(*o) > a.cfg.good_enough  # no single cycle is good enough
+            a.observe(first, z, z + np.array(o))
+            out.append(a.choose(z, first, 0.1).index == first)
+        return out
+
+    assert kept(noisy_inside, stay_box=0.05) == [True] * 4
+    assert kept(noisy_inside)[0] is False  # without the rule: left on its first cycle
+    # the first cycle (0.07 off) is within one standard error (0.03) of the box; the second's mean (0.075)
+    # is not (0.03 / sqrt 2 = 0.021): left on the evidence, not on one cycle
+    assert kept(outside, stay_box=0.05)[:2] == [True, False]
+    assert kept(outside, stay_box=0.05, stay_k=0.0)[0] is False  # k 0: the mean itself must be inside
+    a = _fresh(lib, stay_box=0.05)
+    first = a.choose(z, None, 0.1).index
+    a.observe(first, z, z + np.array(outside[0]))
+    a.observe(first, z, z + np.array(outside[1]), whole=False)  # began under the old command: not evidence
+    assert a.command_sums[first][0] == 1
+    a.reset_command()
+    assert a.command_sums == {}
+    with pytest.raises(UserError, match="adaptation.stay_k"):
+        AdaptConfig(stay_box=0.05, stay_k=-1.0).validate()

@@ -39,7 +39,8 @@ plus `fall_weight x fall_rate` where the library stores one and `fall_penalty` f
 fell with here (remembered in the file). The current primitive stays unless another's
 cost is lower by `hysteresis` (a switch costs a fade and a start transient), it stays whatever the
 others promise while its own last measured error is under `good_enough` (ITE's stopping criterion: stop
-searching when a behaviour is good enough); with `min_samples` > 1 (off by default) it also stays until it
+searching when a behaviour is good enough), and with `stay_box` (docs/decisions/0033) while its whole cycles
+under the command average inside the score's tolerance box within their standard error; with `min_samples` > 1 (off by default) it also stays until it
 has that many cycles under the command, unless one of them missed by more than `leave_error` (one cycle's
 spread is larger than what tells gaits apart: a choice made on it flips on a sensor's small error,
 docs/estimation.md "Downstream"). The conservative switch (`switch_gate`, docs/decisions/0027) keeps a gait
@@ -174,6 +175,15 @@ class AdaptConfig:
     # map's tolerance on either axis), not their Euclidean length, which counts a gait a little off on both
     # axes (inside the tolerance) as far as one a cell off on one (outside it)
     box_miss: bool = False
+    # the stopping rule judged as the score judges (docs/decisions/0033): the current gait stays while the mean
+    # of its whole cycles under the command in force is inside the score's tolerance box on each axis
+    # (`stay_box`, normalised: 0.05 = one archive cell = the reach map's 0.03 m/s and 0.1 rad/s on 3.0.0 and
+    # 4.0.0) within what its sample noise allows (`stay_k` x noise_std / sqrt(cycles)), and may be left only
+    # once that evidence says it is outside. `good_enough` reads one cycle (noise_std is 0.6 of the box) by
+    # a Euclidean half cell, stricter than the score: on the reach map most of adaptation's misses were a
+    # gait that reaches the command left on its first cycle (decision 0031). 0: off, the choices of before
+    stay_box: float = 0.0
+    stay_k: float = 1.0
     # slip doubt (docs/decisions/0030-slip-doubt.md): a cycle whose speed the estimate believed less than its
     # standing feet allow (the cycle's mean forward-speed std above `slip_floor`, m/s: the estimator's vote
     # outvoted sliding feet; four standing feet read 0.017-0.022) is doubted by `slip_gain` x the excess
@@ -480,6 +490,8 @@ class Adaptation:
         self.trust_radius = self.cfg.trust_cells * max(1.0 / dims[0], 1.0 / dims[1])  # normalised units
         self.last_error: dict[int, float] = {}  # primitive -> |command - achieved| of its last sample
         self.command_errors: dict[int, list[float]] = {}  # primitive -> its first min_samples errors under this command
+        # primitive -> (whole cycles, sum of achieved - command) under the command in force (`stay_box`)
+        self.command_sums: dict[int, tuple[int, np.ndarray]] = {}
         # primitive -> its last error over a whole cycle under the command in force (the pin's memory)
         self.command_measured: dict[int, float] = {}
         self.pinned: int | None = None  # the best-measured gait under this command, kept once another measured worse
@@ -525,6 +537,9 @@ class Adaptation:
         errors = self.command_errors.setdefault(index, [])
         if len(errors) < self._min_samples():  # the rule reads no more: a command held for hours stays small
             errors.append(self.last_error[index])
+        if whole and self.cfg.stay_box > 0:
+            n, total = self.command_sums.get(index, (0, np.zeros(2)))
+            self.command_sums[index] = (n + 1, total + (a - np.asarray(command_z, dtype=np.float64)))
         if whole and self.cfg.pin and self.pinned is None:
             self.command_measured[index] = self.last_error[index]
             best = min(self.command_measured, key=self.command_measured.__getitem__)
@@ -658,6 +673,7 @@ class Adaptation:
         """A new command: what each gait achieved is kept, its error against the old command is not."""
         self.last_error.clear()
         self.command_errors.clear()
+        self.command_sums.clear()
         self.command_measured.clear()
         self.pinned = None
         self._cache = None
@@ -678,7 +694,8 @@ class Adaptation:
         key = (z.tobytes(), anchor, self.gp.version, self.start_gp.version, current, self.starting, self.since_start,
                self.last_error.get(current) if current is not None else None,
                len(self.command_errors.get(current, ())) if current is not None else 0, int(self.falls.sum()),
-               reach_radius, self.pinned, None if self.avoid is None else self.avoid.tobytes())  # every input of the answer: a cached one is never another question's
+               reach_radius, self.pinned, None if self.avoid is None else self.avoid.tobytes(),
+               self._held_sums(current))  # every input of the answer: a cached one is never another question's
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
         c = self.cfg
@@ -713,7 +730,7 @@ class Adaptation:
             # measured, but too few cycles to tell its miss from its spread, none of them far off: stay
             seen = self.command_errors.get(current, ())
             young = 0 < len(seen) < self._min_samples() and max(seen) <= c.leave_error
-            if (young or (settled is not None and settled <= c.good_enough)
+            if (young or (settled is not None and settled <= c.good_enough) or self._inside(current)
                     or cost[current] <= cost[best] + c.hysteresis
                     or (settled is not None and not self._pays(gp, err, std, current, best))):
                 best = current
@@ -725,6 +742,25 @@ class Adaptation:
                         outside or float(err[~far].min()) > reach_radius)
         self._cache = (key, choice)
         return choice
+
+    def _held_sums(self, current: int | None) -> tuple | None:
+        """The stopping rule's evidence on the current gait (`stay_box`), as a cache key."""
+        if current is None or current not in self.command_sums:
+            return None
+        n, total = self.command_sums[current]
+        return n, total.tobytes()
+
+    def _inside(self, current: int) -> bool:
+        """`stay_box`: whether gait `current`'s whole cycles under the command in force average inside the
+        score's box on each axis, within `stay_k` x their standard error (one cycle's `noise_std` over the
+        root of their count): true until the evidence says the gait misses the command as the score counts
+        a miss. False with the rule off, before a whole cycle, and for a gait the robot fell with."""
+        c = self.cfg
+        n, total = self.command_sums.get(current, (0, None))
+        if c.stay_box <= 0 or n == 0 or total is None or self.falls[current]:
+            return False
+        doubt = c.stay_k * c.noise_std / np.sqrt(n)
+        return bool(np.all(np.abs(total / n) - doubt <= c.stay_box))
 
     def _min_samples(self) -> int:
         """The cycles the current gait needs under the command before what it measured may move the choice:
