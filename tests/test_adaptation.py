@@ -998,14 +998,23 @@ def test_stay_box_keeps_a_gait_whose_cycles_average_inside_the_score_and_leaves_
     within one cell on each axis; one cycle scatters by `noise_std` (0.6 of that cell). With the rule a gait
     whose every single cycle misses by more than `good_enough`, but whose cycles average inside the box, is
     kept (the one-cycle rule leaves it on its first); a gait whose cycles average outside the box by more
-    than their standard error allows is left; a new command starts the evidence again."""
+    than their standard error allows is left; a new command starts the evidence again. A fresh robot's first
+    `stay_after` cycles keep the one-cycle rule (they find its prior)."""
     z = Selector(lib).normalise(0.3, 0.05)
     noisy_inside = [[0.01, -0.07], [-0.01, -0.03], [0.0, -0.035], [0.02, -0.04]]  # mean (0.005, -0.044)
     outside = [[0.0, -0.07], [0.0, -0.08], [0.0, -0.09]]
 
-    def kept(cycles, **kw) -> list[bool]:
+    def kept(cycles, learned: int = 10, **kw) -> list[bool]:
+        """After each of `cycles` (achieved - command) of the gait chosen first: whether it is still chosen.
+        Before the command, its neighbour was learned doing the command exactly (`learned` cycles): the
+        one-cycle rule leaves for it as soon as the first gait's cycle misses by more than good_enough."""
         a = _fresh(lib, **kw)
         first = a.choose(z, None, 0.1).index
+        d = np.hypot(*(a.labels - z).T)
+        d[first] = np.inf
+        for _ in range(learned):
+            a.observe(int(np.argmin(d)), z, z)
+        a.reset_command()
         out = []
         for o in cycles:
             assert np.hypot(*o) > a.cfg.good_enough  # no single cycle is good enough
@@ -1015,11 +1024,12 @@ def test_stay_box_keeps_a_gait_whose_cycles_average_inside_the_score_and_leaves_
 
     assert kept(noisy_inside, stay_box=0.05) == [True] * 4
     assert kept(noisy_inside)[0] is False  # without the rule: left on its first cycle
+    assert kept(noisy_inside, learned=0, stay_box=0.05)[0] is False  # a fresh robot: 1 < stay_after cycles
     # the first cycle (0.07 off) is within one standard error (0.03) of the box; the second's mean (0.075)
     # is not (0.03 / sqrt 2 = 0.021): left on the evidence, not on one cycle
     assert kept(outside, stay_box=0.05)[:2] == [True, False]
     assert kept(outside, stay_box=0.05, stay_k=0.0)[0] is False  # k 0: the mean itself must be inside
-    a = _fresh(lib, stay_box=0.05)
+    a = _fresh(lib, stay_box=0.05, stay_after=0)
     first = a.choose(z, None, 0.1).index
     a.observe(first, z, z + np.array(outside[0]))
     a.observe(first, z, z + np.array(outside[1]), whole=False)  # began under the old command: not evidence

@@ -181,9 +181,13 @@ class AdaptConfig:
     # 4.0.0) within what its sample noise allows (`stay_k` x noise_std / sqrt(cycles)), and may be left only
     # once that evidence says it is outside. `good_enough` reads one cycle (noise_std is 0.6 of the box) by
     # a Euclidean half cell, stricter than the score: on the reach map most of adaptation's misses were a
-    # gait that reaches the command left on its first cycle (decision 0031). 0: off, the choices of before
+    # gait that reaches the command left on its first cycle (decision 0031). Only once the walk pool holds
+    # `stay_after` cycles (a loaded file's included): a fresh robot's first cycles keep the one-cycle rule,
+    # which walks the gaits that tell the priors apart (without it the blocked-servo robot's prior was not
+    # found within 20 s: tests/test_adaptation_priors.py). 0: off, the choices of before
     stay_box: float = 0.0
     stay_k: float = 1.0
+    stay_after: int = 10
     # slip doubt (docs/decisions/0030-slip-doubt.md): a cycle whose speed the estimate believed less than its
     # standing feet allow (the cycle's mean forward-speed std above `slip_floor`, m/s: the estimator's vote
     # outvoted sliding feet; four standing feet read 0.017-0.022) is doubted by `slip_gain` x the excess
@@ -754,10 +758,12 @@ class Adaptation:
         """`stay_box`: whether gait `current`'s whole cycles under the command in force average inside the
         score's box on each axis, within `stay_k` x their standard error (one cycle's `noise_std` over the
         root of their count): true until the evidence says the gait misses the command as the score counts
-        a miss. False with the rule off, before a whole cycle, and for a gait the robot fell with."""
+        a miss. False with the rule off, before a whole cycle, for a gait the robot fell with, and until the
+        walk pool holds `stay_after` cycles."""
         c = self.cfg
         n, total = self.command_sums.get(current, (0, None))
-        if c.stay_box <= 0 or n == 0 or total is None or self.falls[current]:
+        if (c.stay_box <= 0 or n == 0 or total is None or self.falls[current]
+                or int(self.gp.count.sum()) < c.stay_after):
             return False
         doubt = c.stay_k * c.noise_std / np.sqrt(n)
         return bool(np.all(np.abs(total / n) - doubt <= c.stay_box))
