@@ -1002,7 +1002,7 @@ def test_stay_box_keeps_a_gait_whose_cycles_average_inside_the_score_and_leaves_
     `stay_after` cycles keep the one-cycle rule (they find its prior)."""
     z = Selector(lib).normalise(0.3, 0.05)
     noisy_inside = [[0.01, -0.07], [-0.01, -0.03], [0.0, -0.035], [0.02, -0.04]]  # mean (0.005, -0.044)
-    outside = [[0.0, -0.07], [0.0, -0.08], [0.0, -0.09]]
+    outside = [[0.0, -0.07], [0.0, -0.08], [0.0, -0.09], [0.0, -0.09]]
 
     def kept(cycles, learned: int = 10, **kw) -> list[bool]:
         """After each of `cycles` (achieved - command) of the gait chosen first: whether it is still chosen.
@@ -1027,7 +1027,9 @@ def test_stay_box_keeps_a_gait_whose_cycles_average_inside_the_score_and_leaves_
     assert kept(noisy_inside, learned=0, stay_box=0.05)[0] is False  # a fresh robot: 1 < stay_after cycles
     # the first cycle (0.07 off) is within one standard error (0.03) of the box; the second's mean (0.075)
     # is not (0.03 / sqrt 2 = 0.021): left on the evidence, not on one cycle
-    assert kept(outside, stay_box=0.05)[:2] == [True, False]
+    assert kept(outside, stay_box=0.05, stay_k=1.0)[:2] == [True, False]
+    # k 2 (the tuned value): 0.08 after three cycles is within 0.05 + 2 x 0.017; 0.0825 after four is not
+    assert kept(outside, stay_box=0.05) == [True, True, True, False]
     assert kept(outside, stay_box=0.05, stay_k=0.0)[0] is False  # k 0: the mean itself must be inside
     a = _fresh(lib, stay_box=0.05, stay_after=0)
     first = a.choose(z, None, 0.1).index
@@ -1038,3 +1040,4 @@ def test_stay_box_keeps_a_gait_whose_cycles_average_inside_the_score_and_leaves_
     assert a.command_sums == {}
     with pytest.raises(UserError, match="adaptation.stay_k"):
         AdaptConfig(stay_box=0.05, stay_k=-1.0).validate()
+    assert AdaptConfig().stay_box == 0.0  # off: it lost 3.0.0's fresh timelines (decision 0033)

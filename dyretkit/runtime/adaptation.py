@@ -184,9 +184,12 @@ class AdaptConfig:
     # gait that reaches the command left on its first cycle (decision 0031). Only once the walk pool holds
     # `stay_after` cycles (a loaded file's included): a fresh robot's first cycles keep the one-cycle rule,
     # which walks the gaits that tell the priors apart (without it the blocked-servo robot's prior was not
-    # found within 20 s: tests/test_adaptation_priors.py). 0: off, the choices of before
+    # found within 20 s: tests/test_adaptation_priors.py). 0: off, the choices of before, the default: with
+    # 0.05 and `stay_k` 2 (tuned on independent trials) it reached more of 4.0.0's map than 0029's adaptation
+    # held out (169 against 153 of 196 over seeds 5-8, the closed loop 168) and scored 13 % worse on 3.0.0's
+    # fresh timelines (0.0537 against 0.0473, seeds 30-39), whose score is the mean error, not a box
     stay_box: float = 0.0
-    stay_k: float = 1.0
+    stay_k: float = 2.0
     stay_after: int = 10
     # slip doubt (docs/decisions/0030-slip-doubt.md): a cycle whose speed the estimate believed less than its
     # standing feet allow (the cycle's mean forward-speed std above `slip_floor`, m/s: the estimator's vote
