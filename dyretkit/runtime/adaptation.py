@@ -45,9 +45,9 @@ error; with `min_samples` > 1 (off by default) it also stays until it has that m
 command, unless one of them missed by more than `leave_error` (one cycle's spread is larger than what
 tells gaits apart: a choice made on it flips on a sensor's small error, docs/estimation.md "Downstream").
 The conservative switch (`switch_gate`, docs/decisions/0027) keeps a gait measured under the command
-until the predicted gain of leaving it beats the best's posterior std plus the gait's own cycle-to-cycle spread over the root of its cycles (one noisy cycle does not move the choice, a
-consistent miss does), while no condition of the library's table explains the robot better than the
-labels by `gate_margin`. With `pin` (off by default: measured worse, docs/decisions/0023) a gait
+until the predicted gain of leaving it beats the best's posterior std plus the gait's own cycle-to-cycle
+spread over the root of its cycles (one noisy cycle does not move the choice, a consistent miss does),
+while no condition of the library's table explains the robot better than the labels by `gate_margin`. With `pin` (off by default: measured worse, docs/decisions/0023) a gait
 that measures worse under the command than one walked before it sends the choice back to that one until
 the command changes, as the closed loop's PI does.
 
