@@ -47,7 +47,8 @@ tells gaits apart: a choice made on it flips on a sensor's small error, docs/est
 The conservative switch (`switch_gate`, docs/decisions/0027) keeps a gait measured under the command
 until the predicted gain of leaving it beats the best's posterior std plus the gait's own cycle-to-cycle
 spread over the root of its cycles (one noisy cycle does not move the choice, a consistent miss does),
-while no condition of the library's table explains the robot better than the labels by `gate_margin`. With `pin` (off by default: measured worse, docs/decisions/0023) a gait
+while no condition of the library's table explains the robot better than the labels by `gate_margin`.
+With `pin` (off by default: measured worse, docs/decisions/0023) a gait
 that measures worse under the command than one walked before it sends the choice back to that one until
 the command changes, as the closed loop's PI does.
 
