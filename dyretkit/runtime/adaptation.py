@@ -188,7 +188,8 @@ class AdaptConfig:
     # found within 20 s: tests/test_adaptation_priors.py). 0: off, the choices of before, the default: with
     # 0.05 and `stay_k` 2 (tuned on independent trials) it reached more of 4.0.0's map than 0029's adaptation
     # held out (169 against 153 of 196 over seeds 5-8, the closed loop 168) and scored 13 % worse on 3.0.0's
-    # fresh timelines (0.0537 against 0.0473, seeds 30-39), whose score is the mean error, not a box
+    # fresh timelines (0.0537 against 0.0473, seeds 30-39), whose score is the mean error, not a box; the
+    # payload robot fell with it on the map (seed 5)
     stay_box: float = 0.0
     stay_k: float = 2.0
     stay_after: int = 10
