@@ -463,3 +463,38 @@ def test_setpoints_from_another_node_are_a_fault_not_a_silent_takeover(firmware_
     assert _wait(taken_over_or_caught), fw.emu.counters
     assert "another node is sending setpoints" in "; ".join(bus.health().faults), bus.health().faults
     assert _wait(lambda: fw.emu.state == P.FwState.DISARMED)  # the safe stop
+
+
+def test_a_heartbeat_naming_the_set_in_flight_is_not_a_foreign_setpoint(firmware_and_host):
+    """The host counted a set as sent only after its last frame had gone out and the fail-safe had taken the
+    lock: a firmware heartbeat naming that very set, handled on the notifier thread in between (a loaded
+    host, the GIL elsewhere for a few ms), was "newer than the host's last" and faulted a healthy walk with
+    "another node is sending setpoints". Here the heartbeat arrives in that window: the transport's send of
+    a set's last frame waits until the firmware applied it and the host has handled its heartbeat."""
+    fw, bus = firmware_and_host
+    assert _wait(lambda: bus.receive() is not None)
+    bus.arm()
+    assert _wait(lambda: bus.fw_state == P.FwState.ACTIVE)
+    for _ in range(3):  # the firmware applies a few sets, so that its heartbeat's set number moves
+        bus.send(JointCommand(t_ns=now_ns(), position=REST))
+        time.sleep(0.01)
+    assert _wait(lambda: fw.emu.last_sp_seq == (bus._sp_seq - 1) & 0xFF)
+    last_id = bus.codec.setpoint_frames(REST, 0)[-1].arbitration_id
+    real_send, window = bus.transport.send, []
+
+    def send(msg: can.Message) -> bool:
+        ok = real_send(msg)
+        if msg.arbitration_id == last_id and not window:
+            seq = int(bus.codec.decode(msg).values["sp_seq"])
+            window.append(seq)
+            assert _wait(lambda: fw.emu.last_sp_seq == seq)
+            beats = bus.counters.get("heartbeats_received", 0)
+            fw.emu._send_heartbeat()  # the firmware's periodic heartbeat, due just now
+            assert _wait(lambda: bus.counters.get("heartbeats_received", 0) > beats)
+        return ok
+
+    bus.transport.send = send  # type: ignore[method-assign]
+    bus.send(JointCommand(t_ns=now_ns(), position=REST))
+    assert window
+    h = bus.health()
+    assert h.ok and "foreign_setpoints" not in h.counters, h.faults

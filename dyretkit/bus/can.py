@@ -238,12 +238,13 @@ class CanBus(Bus):
             self._fault(f"setpoint cannot be encoded ({exc})")
             self._housekeeping()  # the safe stop goes out now
             return
+        with self._lock:  # sent from its first frame on: the firmware's heartbeat may name it before `_tx` returns
+            self._sp_seq = (self._sp_seq + 1) & 0xFF
+            self._sp_sent_armed = self._host_armed
         ok = all([self._tx(f) for f in frames])
         with self._lock:
             self.failsafe.transmitted(ok, self.transport.last_error)
         self._last_sent_t = command.t_ns
-        self._sp_seq = (self._sp_seq + 1) & 0xFF
-        self._sp_sent_armed = self._host_armed
         self._count("setpoint_sets_sent")
         if self.lockstep:
             self._ticks += 1
