@@ -190,3 +190,23 @@ def test_a_run_log_through_a_planted_link_is_refused_with_the_other_outputs(plan
     with pytest.raises(UserError, match=f"a symlink owned by uid {planter.other}"):
         check_outputs(args)
     assert list(victim.iterdir()) == []
+
+
+def test_a_link_planted_after_the_check_is_not_written_through_by_the_log(planter, tmp_path, monkeypatch):
+    """The race the check alone loses: another user plants `/tmp/run.mcap` between `refuse_planted_links`
+    (which found nothing there) and the log's open, which followed the link and truncated its target. The
+    planter's move is made in that window; the log is opened exclusively (O_EXCL follows no link)."""
+    import dyretkit.record.mcap_log as mcap_log
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep")
+    real = mcap_log.refuse_planted_links
+
+    def checked_then_planted(path):
+        real(path)
+        planter.plant(planter / "run.mcap", victim)
+
+    monkeypatch.setattr(mcap_log, "refuse_planted_links", checked_then_planted)
+    with pytest.raises(UserError, match="cannot write the log: the name is taken"):
+        McapLog(planter / "run.mcap", {}, metadata={}, metadata_name="run")
+    assert victim.read_text() == "keep"

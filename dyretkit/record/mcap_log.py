@@ -22,7 +22,7 @@ from mcap_ros2.writer import Writer as Ros2Writer
 
 from dyretkit.clock import now_ns
 from dyretkit.errors import UserError
-from dyretkit.fsutil import refuse_planted_links
+from dyretkit.fsutil import FILE_MODE, refuse_planted_links
 from dyretkit.record.schemas import MSGDEFS
 
 NS = 1_000_000_000
@@ -78,7 +78,14 @@ class McapLog:
         refuse_planted_links(self.path)  # `--log-dir /tmp`: another user's /tmp/run.mcap link is not followed
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._fh = open(self.path, "wb")  # noqa: SIM115 - closed in close(); the file outlives a block
+            # a new file, never an existing one: every caller picked a name that was free (a run log is never
+            # overwritten), and O_EXCL follows no link and opens no planted file or FIFO, so a link planted
+            # in a shared directory after the check above is refused here rather than written through
+            fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, FILE_MODE)
+            self._fh = os.fdopen(fd, "wb")  # closed in close(); the file outlives a block
+        except FileExistsError:  # (a dangling link too: O_EXCL does not create through one)
+            raise UserError(f"{self.path}: cannot write the log: the name is taken (a log is never written over "
+                            "an existing file or through a link)") from None
         except OSError as exc:
             raise UserError(f"{self.path}: cannot write the log ({exc.strerror})") from None
         # chunk_size is only the upper bound; the flush period is what normally ends a chunk.
