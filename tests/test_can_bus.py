@@ -498,3 +498,43 @@ def test_a_heartbeat_naming_the_set_in_flight_is_not_a_foreign_setpoint(firmware
     assert window
     h = bus.health()
     assert h.ok and "foreign_setpoints" not in h.counters, h.faults
+
+
+def test_a_firmware_still_following_after_the_hosts_lost_disarm_is_a_fault(firmware_and_host):
+    """The host disarms, its ARM frame is lost on the wire (an error frame, a bus-off recovery), and another
+    node keeps the firmware's watchdog fed with setpoints. The firmware never changes state, so no held
+    heartbeat came between the host's stop and the firmware's ACTIVE ones, and the host said `disarmed`
+    with a healthy bus while the servos followed the other node. An ACTIVE heartbeat stamped later than
+    the firmware's watchdog (and a heartbeat period) after the host's stop is a fault, and the stop is said
+    again."""
+    fw, bus = firmware_and_host
+    codec = fw.emu.codec
+    assert _wait(lambda: bus.receive() is not None)
+    bus.arm()
+    assert _wait(lambda: bus.fw_state == P.FwState.ACTIVE)
+    for _ in range(3):
+        bus.send(JointCommand(t_ns=now_ns(), position=REST))
+        time.sleep(0.01)
+    real_send, lost = bus.transport.send, []
+
+    def send(msg: can.Message) -> bool:
+        if msg.arbitration_id == P.ID_ARM and not lost:
+            lost.append(msg)  # the disarm never reaches the firmware
+            return True
+        return real_send(msg)
+
+    bus.transport.send = send  # type: ignore[method-assign]
+    bus.disarm()
+    assert lost
+    away = np.clip(REST + 0.2, fw.emu.lower, fw.emu.upper)
+    seq = [bus._sp_seq + 10]
+
+    def fed_elsewhere() -> bool:  # the other node, at 100 Hz
+        for f in codec.setpoint_frames(away, seq[0] & 0xFF, False):
+            fw.monitor.send(f)
+        seq[0] += 1
+        return not bus.health().ok or fw.emu.state != P.FwState.ACTIVE
+
+    assert _wait(fed_elsewhere, 2.0), (fw.emu.state, bus.health())
+    assert "after the host disarmed it" in "; ".join(bus.health().faults), bus.health().faults
+    assert _wait(lambda: fw.emu.state == P.FwState.DISARMED)  # said again, and this time it arrived

@@ -47,6 +47,18 @@ __all__ = ["LOG_SUFFIXES", "CanBus", "CanOptions", "LockstepPeer"]
 
 CAN_ERR_BUSOFF = 0x40  # SocketCAN error class in an error frame's id
 TELEM_NAMES = tuple(f"TELEM_{k}_{g}" for k in ("POS", "VEL", "EFF") for g in range(P.GROUPS))
+FOLLOW_MARGIN_S = 0.05  # a setpoint set in flight as the host stopped, and the heartbeat's way to the host
+RECEIVE_STAMP_MAX_S = 5.0  # an older (or future) receive stamp is none: an interface that stamps nothing
+
+
+def _received_at(msg: can.Message) -> float:
+    """When a frame reached this host (wall clock, s): its receive stamp (the kernel's for socketcan and
+    udp_multicast, the send's on python-can's virtual bus), so that a notifier thread late to its queue does
+    not date a frame at its handling; now, for an interface whose stamp is no time of arrival."""
+    now = time.time()
+    stamp = float(msg.timestamp)
+    return stamp if 0.0 <= now - stamp <= RECEIVE_STAMP_MAX_S else now
+
 
 
 class LockstepPeer(Protocol):
@@ -109,6 +121,9 @@ class CanBus(Bus):
         # the firmware said it holds (any state but ACTIVE) since the host last stopped it: an ACTIVE after
         # that, the host not armed, is an ARM frame the host never sent (another node, a replayed log)
         self._fw_held_since_stop = False
+        # when (wall clock, s) the host last stopped the firmware, or opened: an ACTIVE heartbeat received
+        # later than the firmware's watchdog after it is a firmware someone else feeds (`_follow_grace_s`)
+        self._stopped_wall = time.time()
         self._armed_at: int | None = None  # when the host last armed; cleared once the firmware said ACTIVE
         self.fw_counters: dict[str, int] = {}
         self.telemetry = P.SequenceAssembler(len(TELEM_NAMES), self._count_telemetry, "stale_telemetry",
@@ -162,6 +177,7 @@ class CanBus(Bus):
                 self.peer.close()
             raise
         self.failsafe = HostFailsafe(self._limits(), self._now())
+        self._stopped_wall = time.time()
         if not self.lockstep:
             self.transport.listen(self.on_frame, lambda exc: self._fault(f"bus error: {exc}"))
         self._opened = True
@@ -280,6 +296,7 @@ class CanBus(Bus):
         self._host_armed = False
         self._host_estopped = self._host_estopped or estop
         self._fw_held_since_stop = False
+        self._stopped_wall = time.time()
 
     def arm(self) -> None:
         self._require_open()
@@ -315,7 +332,7 @@ class CanBus(Bus):
                     self.failsafe.error_frame(now, bool(msg.arbitration_id & CAN_ERR_BUSOFF))
                 return
             if d.name == "FW_HEARTBEAT":
-                self._on_heartbeat(d.values, now)
+                self._on_heartbeat(d.values, now, _received_at(msg))
             elif d.name in TELEM_NAMES:
                 self._on_telemetry(d.name, d.values, now)
             elif d.name in P.IMU_FRAMES:
@@ -333,7 +350,14 @@ class CanBus(Bus):
             else:
                 self._count("foreign_frames")
 
-    def _on_heartbeat(self, v: dict[str, float], now: int) -> None:
+    def _follow_grace_s(self) -> float:
+        """How long after the host's stop the firmware may still say ACTIVE: a stop frame it never got still
+        ends in its watchdog's hold, since the host sends no setpoints unarmed; the heartbeat sent just before
+        the hold (10 Hz), and a set that was in flight, come on top."""
+        return (min(self.options.watchdog_ms, P.FIRMWARE_WATCHDOG_MAX_MS) / 1e3 + P.HEARTBEAT_PERIOD_S
+                + FOLLOW_MARGIN_S)
+
+    def _on_heartbeat(self, v: dict[str, float], now: int, received: float) -> None:
         seq = int(v["hb_seq"])
         if self._last_fw_hb is not None and seq != (self._last_fw_hb + 1) & 0xFF:
             self._count("heartbeat_gaps")
@@ -342,16 +366,25 @@ class CanBus(Bus):
         self.failsafe.heartbeat(now, int(v["protocol_version"]))
         self.fw_state = P.FwState(int(v["fw_state"]))
         if not self._host_armed:
+            how = "e-stopped" if self._host_estopped else "disarmed"
+            late = received - self._stopped_wall
             if self.fw_state != P.FwState.ACTIVE:
                 self._fw_held_since_stop = True
-            elif self._fw_held_since_stop:
-                # held since the host stopped it, and now following: an ARM the host never sent. The host's
-                # stop is said again at once (the e-stop latches on the bus too), and it is a fault
-                self._fw_held_since_stop = False
-                self._count("fw_armed_elsewhere")
-                how = "e-stopped" if self._host_estopped else "disarmed"
-                self.failsafe.fault(f"the firmware armed while the host was {how} (an ARM frame from another "
-                                    "node on the bus?); stopped it again", "fw_armed_elsewhere")
+            elif self._fw_held_since_stop or (not self.lockstep and late > self._follow_grace_s()):
+                # held since the host stopped it, and now following: an ARM the host never sent. Or never held
+                # and still following past its watchdog: the host's stop lost on the wire, and another node
+                # feeding the watchdog. The host's stop is said again at once (the e-stop latches on the bus
+                # too), and it is a fault
+                if self._fw_held_since_stop:
+                    self._count("fw_armed_elsewhere")
+                    self.failsafe.fault(f"the firmware armed while the host was {how} (an ARM frame from another "
+                                        "node on the bus?); stopped it again", "fw_armed_elsewhere")
+                else:
+                    self._count("fw_follows_stopped")
+                    self.failsafe.fault(f"the firmware still followed setpoints {1e3 * late:.0f} ms after the host "
+                                        f"{how} it (the stop lost on the bus, and another node feeding its "
+                                        "watchdog?); stopped it again", "fw_follows_stopped")
+                self._fw_held_since_stop, self._stopped_wall = False, received
                 if self._host_estopped:
                     self._send_estop()
                 else:
