@@ -538,3 +538,26 @@ def test_a_firmware_still_following_after_the_hosts_lost_disarm_is_a_fault(firmw
     assert _wait(fed_elsewhere, 2.0), (fw.emu.state, bus.health())
     assert "after the host disarmed it" in "; ".join(bus.health().faults), bus.health().faults
     assert _wait(lambda: fw.emu.state == P.FwState.DISARMED)  # said again, and this time it arrived
+
+
+def test_a_udp_multicast_bus_hears_its_own_group_only():
+    """python-can's udp_multicast socket is bound to the port on every address, and Linux handed it every
+    group any socket on the host had joined: a runtime on one group heard an emulator on another (two
+    benches at once faulted `firmware watchdog_hold`). Real sockets; a frame on one group reaches a bus on
+    it and not a bus on a neighbouring group."""
+    import os
+
+    from dyretkit.bus.can_transport import open_can
+
+    base = f"239.74.{os.getpid() % 250}.{uuid.uuid4().int % 200 + 1}"
+    other = base.rsplit(".", 1)[0] + f".{int(base.rsplit('.', 1)[1]) + 1}"
+    sender, same, neighbour = (open_can(CanOptions(interface="udp_multicast", channel=g))
+                               for g in (base, base, other))
+    try:
+        sender.send(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))
+        heard = same.recv(2.0)
+        assert heard is not None and heard.arbitration_id == 0x123
+        assert neighbour.recv(0.3) is None
+    finally:
+        for b in (sender, same, neighbour):
+            b.shutdown()

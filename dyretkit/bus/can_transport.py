@@ -11,6 +11,9 @@ import contextlib
 import copy
 import gc
 import logging
+import os
+import socket
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -49,13 +52,33 @@ def construct_bus(make: Callable[[], can.BusABC], errors: tuple[type[BaseExcepti
     log.addFilter(_half_made)
     try:
         try:
-            return make()
+            return own_group_only(make(), interface)
         except errors as exc:
             why = describe(exc)
         gc.collect()
     finally:
         log.removeFilter(_half_made)
     raise UserError(f"cannot open CAN interface '{interface}' channel '{channel}': {why}{next_step(interface, channel)}")
+
+
+# Linux's IP_MULTICAST_ALL / IPV6_MULTICAST_ALL (linux/in.h, linux/in6.h), absent from Python's socket module
+_MULTICAST_ALL = {socket.AF_INET: (socket.IPPROTO_IP, 49), socket.AF_INET6: (socket.IPPROTO_IPV6, 29)}
+
+
+def own_group_only(bus: can.BusABC, interface: str) -> can.BusABC:
+    """python-can's udp_multicast binds its socket to the port on every address, and Linux then hands it the
+    datagrams of every group any socket on the host joined (IP_MULTICAST_ALL is on by default): two
+    emulator and runtime pairs on groups of their own (`dyret bench runtime --can` beside another bench, two
+    simulated robots) heard each other's firmware, and the host faulted on the other's heartbeats
+    (`firmware watchdog_hold`). Switched off, a bus hears only its own group, as a CAN bus hears only its
+    wire. Elsewhere (no such option) the bus is as python-can made it."""
+    if interface != "udp_multicast" or not sys.platform.startswith("linux"):
+        return bus
+    with socket.socket(fileno=os.dup(bus.fileno())) as sock:  # the same socket, through a descriptor of its own
+        level, option = _MULTICAST_ALL.get(sock.family, (None, None))
+        if level is not None:
+            sock.setsockopt(level, option, 0)
+    return bus
 
 
 def next_step(interface: str, channel: object) -> str:
