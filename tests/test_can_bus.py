@@ -544,20 +544,28 @@ def test_a_udp_multicast_bus_hears_its_own_group_only():
     """python-can's udp_multicast socket is bound to the port on every address, and Linux handed it every
     group any socket on the host had joined: a runtime on one group heard an emulator on another (two
     benches at once faulted `firmware watchdog_hold`). Real sockets; a frame on one group reaches a bus on
-    it and not a bus on a neighbouring group."""
-    import os
-
+    it and not a bus on a neighbouring group (a payload of its own: other runs on this host may share a
+    group by chance)."""
     from dyretkit.bus.can_transport import open_can
 
-    base = f"239.74.{os.getpid() % 250}.{uuid.uuid4().int % 200 + 1}"
-    other = base.rsplit(".", 1)[0] + f".{int(base.rsplit('.', 1)[1]) + 1}"
+    r = uuid.uuid4().bytes
+    base = f"239.{r[0]}.{r[1]}.{r[2] % 200 + 1}"
+    other = base.rsplit(".", 1)[0] + f".{r[2] % 200 + 2}"
     sender, same, neighbour = (open_can(CanOptions(interface="udp_multicast", channel=g))
                                for g in (base, base, other))
+
+    def heard(bus: can.BusABC, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while (left := end - time.monotonic()) > 0:
+            m = bus.recv(left)
+            if m is not None and bytes(m.data) == r[8:16]:
+                return True
+        return False
+
     try:
-        sender.send(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))
-        heard = same.recv(2.0)
-        assert heard is not None and heard.arbitration_id == 0x123
-        assert neighbour.recv(0.3) is None
+        sender.send(can.Message(arbitration_id=0x123, data=r[8:16], is_extended_id=False))
+        assert heard(same, 2.0)
+        assert not heard(neighbour, 0.3)
     finally:
         for b in (sender, same, neighbour):
             b.shutdown()

@@ -75,9 +75,8 @@ def own_group_only(bus: can.BusABC, interface: str) -> can.BusABC:
     if interface != "udp_multicast" or not sys.platform.startswith("linux"):
         return bus
     with socket.socket(fileno=os.dup(bus.fileno())) as sock:  # the same socket, through a descriptor of its own
-        level, option = _MULTICAST_ALL.get(sock.family, (None, None))
-        if level is not None:
-            sock.setsockopt(level, option, 0)
+        if sock.family in _MULTICAST_ALL:
+            sock.setsockopt(*_MULTICAST_ALL[sock.family], 0)
     return bus
 
 
