@@ -351,11 +351,11 @@ class CanBus(Bus):
                 self._count("foreign_frames")
 
     def _follow_grace_s(self) -> float:
-        """How long after the host's stop the firmware may still say ACTIVE: a stop frame it never got still
-        ends in its watchdog's hold, since the host sends no setpoints unarmed; the heartbeat sent just before
-        the hold (10 Hz), and a set that was in flight, come on top."""
-        return (min(self.options.watchdog_ms, P.FIRMWARE_WATCHDOG_MAX_MS) / 1e3 + P.HEARTBEAT_PERIOD_S
-                + FOLLOW_MARGIN_S)
+        """How long after the host's stop (or its open) the firmware may still say ACTIVE: a stop frame it
+        never got still ends in its watchdog's hold, since the host sends no setpoints unarmed; the heartbeat
+        sent just before the hold (10 Hz), and a set that was in flight, come on top. The longest watchdog
+        any arm can set, not this host's: a firmware a crashed host armed with another is still holding."""
+        return P.FIRMWARE_WATCHDOG_MAX_MS / 1e3 + P.HEARTBEAT_PERIOD_S + FOLLOW_MARGIN_S
 
     def _on_heartbeat(self, v: dict[str, float], now: int, received: float) -> None:
         seq = int(v["hb_seq"])
