@@ -460,3 +460,32 @@ def test_a_capture_whose_heading_drifts_away_from_the_gyro_is_refused_while_it_d
     assert est.mocap_realigned == 1 and est.mocap_yaw_refused > 250  # refused for the drift and the second after
     used = est.mocap_used
     assert used > 40  # before the drift was seen, and after the realignment
+
+
+def test_a_capture_drifting_faster_than_the_gate_allows_is_refused_even_when_slow(standing):
+    """The yaw gate's anchor moved to the newest heading every second, agreeing or not, so a drift was judged
+    a second at a time against 0.05 rad of noise plus 0.05 rad/s: a capture drifting 0.08 rad/s (4.6 deg/s,
+    past the 3 deg/s the gate stands for) never reached it, and the estimate turned with it (0.285 rad in
+    4 s, standing still). The anchor moves only while the capture agrees with the gyro, and a refusal ends in
+    a realignment only once the capture has held within the noise for its second; such a drift is refused
+    once it has outgrown the noise (1.7 s here) and from then on."""
+    yaws, est, heard, fell = _capture_run(standing, lambda k: 0.0008 * k, 400)
+    assert est.mocap_yaw_refused > 100 and [i["reason"] for _, i in heard][:1] == ["yaw_drift"], heard
+    assert np.max(np.abs(yaws - yaws[0])) < 0.12 and not fell, np.max(np.abs(yaws - yaws[0]))
+
+
+def test_a_truthful_capture_of_a_steady_turn_with_a_biased_gyro_is_used(standing):
+    """The other side of the gate: the gyro reads 0.03 rad/s more than the body turns (a bias not yet
+    learned, inside the 0.05 rad/s the gate allows), the capture is the truth; every pose is used."""
+    robot, est, t = standing
+    used = est.mocap_used
+    pos = robot.body_state().position.copy()
+    for k in range(400):
+        robot.step(DT)
+        t += 10_000_000
+        yaw = 0.8 * k * DT
+        moving = robot.joint_state()
+        moving = dataclasses.replace(moving, velocity=moving.velocity + 0.2)  # walking: no bias is learned
+        est.update(t, DT, moving, _pitched(t, 0.0, yaw, 0.8 + 0.03),
+                   PoseSample(t, pos.copy(), np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])))
+    assert est.mocap_used - used == 400 and est.mocap_yaw_refused == 0

@@ -379,13 +379,14 @@ def _wrap(a: float) -> float:
     return (a + _PI) % _TWO_PI - _PI
 
 
-def _turned(since: tuple[int, float, int] | None, now: tuple[int, float, int]) -> bool:
+def _turned(since: tuple[int, float, int] | None, now: tuple[int, float, int],
+            rate: float = MOCAP_YAW_RATE_RAD_S) -> bool:
     """Whether the capture's heading, against the gyro's integral, moved from `since` to `now` (each
-    (stamp, heading minus gyro_turn, IMU gaps)) by more than noise and the gyro's drift allow; never across
-    an IMU gap, where the gyro says nothing."""
+    (stamp, heading minus gyro_turn, IMU gaps)) by more than noise and `rate` (the gyro's drift) allow;
+    never across an IMU gap, where the gyro says nothing."""
     if since is None or since[2] != now[2]:
         return False
-    allowed = MOCAP_YAW_NOISE_RAD + MOCAP_YAW_RATE_RAD_S * (now[0] - since[0]) * 1e-9
+    allowed = MOCAP_YAW_NOISE_RAD + rate * (now[0] - since[0]) * 1e-9
     return abs(_wrap(now[1] - since[1])) > allowed
 
 
@@ -653,7 +654,9 @@ class Estimator:
             if m.t_ns - self._mocap_jump_since < MOCAP_REALIGN_S * 1e9:
                 self._refuse(why)
                 return
-            if _turned(self._jump_heading, heading):  # still turning against the gyro: a drift, not a step
+            # still turning against the gyro over the refusal's second (beyond the noise alone: a drift just
+            # past MOCAP_YAW_RATE_RAD_S moves less than noise and rate in a second, and was realigned into)
+            if _turned(self._jump_heading, heading, 0.0):
                 self._mocap_jump_since, self._jump_heading = m.t_ns, heading
                 self._refuse(why)
                 return
@@ -664,8 +667,11 @@ class Estimator:
             z = _yawed(dyaw, p) + t
             heading = (m.t_ns, myaw + dyaw - self.gyro_turn, self.imu.counts["stale"])
         self._mocap_jump_since = None
+        # the anchor moves on each window while the capture still agrees with it (within the noise): moved
+        # regardless, a drift was judged a window at a time and up to twice MOCAP_YAW_RATE_RAD_S passed
         a = self._yaw_anchor
-        if a is None or a[2] != heading[2] or m.t_ns - a[0] >= MOCAP_YAW_WINDOW_S * 1e9:
+        if a is None or a[2] != heading[2] or (m.t_ns - a[0] >= MOCAP_YAW_WINDOW_S * 1e9
+                                               and abs(_wrap(heading[1] - a[1])) <= MOCAP_YAW_NOISE_RAD):
             self._yaw_anchor = heading
         self.kf.position(z, R_MOCAP_POS)
         k = self.att_var[2] / (self.att_var[2] + R_MOCAP_YAW)
