@@ -463,3 +463,109 @@ def test_setpoints_from_another_node_are_a_fault_not_a_silent_takeover(firmware_
     assert _wait(taken_over_or_caught), fw.emu.counters
     assert "another node is sending setpoints" in "; ".join(bus.health().faults), bus.health().faults
     assert _wait(lambda: fw.emu.state == P.FwState.DISARMED)  # the safe stop
+
+
+def test_a_heartbeat_naming_the_set_in_flight_is_not_a_foreign_setpoint(firmware_and_host):
+    """The host counted a set as sent only after its last frame had gone out and the fail-safe had taken the
+    lock: a firmware heartbeat naming that very set, handled on the notifier thread in between (a loaded
+    host, the GIL elsewhere for a few ms), was "newer than the host's last" and faulted a healthy walk with
+    "another node is sending setpoints". Here the heartbeat arrives in that window: the transport's send of
+    a set's last frame waits until the firmware applied it and the host has handled its heartbeat."""
+    fw, bus = firmware_and_host
+    assert _wait(lambda: bus.receive() is not None)
+    bus.arm()
+    assert _wait(lambda: bus.fw_state == P.FwState.ACTIVE)
+    for _ in range(3):  # the firmware applies a few sets, so that its heartbeat's set number moves
+        bus.send(JointCommand(t_ns=now_ns(), position=REST))
+        time.sleep(0.01)
+    assert _wait(lambda: fw.emu.last_sp_seq == (bus._sp_seq - 1) & 0xFF)
+    last_id = bus.codec.setpoint_frames(REST, 0)[-1].arbitration_id
+    real_send, window = bus.transport.send, []
+
+    def send(msg: can.Message) -> bool:
+        ok = real_send(msg)
+        if msg.arbitration_id == last_id and not window:
+            seq = int(bus.codec.decode(msg).values["sp_seq"])
+            window.append(seq)
+            assert _wait(lambda: fw.emu.last_sp_seq == seq)
+            beats = bus.counters.get("heartbeats_received", 0)
+            fw.emu._send_heartbeat()  # the firmware's periodic heartbeat, due just now
+            assert _wait(lambda: bus.counters.get("heartbeats_received", 0) > beats)
+        return ok
+
+    bus.transport.send = send  # type: ignore[method-assign]
+    bus.send(JointCommand(t_ns=now_ns(), position=REST))
+    assert window
+    h = bus.health()
+    assert h.ok and "foreign_setpoints" not in h.counters, h.faults
+
+
+def test_a_firmware_still_following_after_the_hosts_lost_disarm_is_a_fault(firmware_and_host):
+    """The host disarms, its ARM frame is lost on the wire (an error frame, a bus-off recovery), and another
+    node keeps the firmware's watchdog fed with setpoints. The firmware never changes state, so no held
+    heartbeat came between the host's stop and the firmware's ACTIVE ones, and the host said `disarmed`
+    with a healthy bus while the servos followed the other node. An ACTIVE heartbeat stamped later than
+    the firmware's watchdog (and a heartbeat period) after the host's stop is a fault, and the stop is said
+    again."""
+    fw, bus = firmware_and_host
+    codec = fw.emu.codec
+    assert _wait(lambda: bus.receive() is not None)
+    bus.arm()
+    assert _wait(lambda: bus.fw_state == P.FwState.ACTIVE)
+    for _ in range(3):
+        bus.send(JointCommand(t_ns=now_ns(), position=REST))
+        time.sleep(0.01)
+    real_send, lost = bus.transport.send, []
+
+    def send(msg: can.Message) -> bool:
+        if msg.arbitration_id == P.ID_ARM and not lost:
+            lost.append(msg)  # the disarm never reaches the firmware
+            return True
+        return real_send(msg)
+
+    bus.transport.send = send  # type: ignore[method-assign]
+    bus.disarm()
+    assert lost
+    away = np.clip(REST + 0.2, fw.emu.lower, fw.emu.upper)
+    seq = [bus._sp_seq + 10]
+
+    def fed_elsewhere() -> bool:  # the other node, at 100 Hz
+        for f in codec.setpoint_frames(away, seq[0] & 0xFF, False):
+            fw.monitor.send(f)
+        seq[0] += 1
+        return not bus.health().ok or fw.emu.state != P.FwState.ACTIVE
+
+    assert _wait(fed_elsewhere, 2.0), (fw.emu.state, bus.health())
+    assert "after the host disarmed it" in "; ".join(bus.health().faults), bus.health().faults
+    assert _wait(lambda: fw.emu.state == P.FwState.DISARMED)  # said again, and this time it arrived
+
+
+def test_a_udp_multicast_bus_hears_its_own_group_only():
+    """python-can's udp_multicast socket is bound to the port on every address, and Linux handed it every
+    group any socket on the host had joined: a runtime on one group heard an emulator on another (two
+    benches at once faulted `firmware watchdog_hold`). Real sockets; a frame on one group reaches a bus on
+    it and not a bus on a neighbouring group (a payload of its own: other runs on this host may share a
+    group by chance)."""
+    from dyretkit.bus.can_transport import open_can
+
+    r = uuid.uuid4().bytes
+    base = f"239.{r[0]}.{r[1]}.{r[2] % 200 + 1}"
+    other = base.rsplit(".", 1)[0] + f".{r[2] % 200 + 2}"
+    sender, same, neighbour = (open_can(CanOptions(interface="udp_multicast", channel=g))
+                               for g in (base, base, other))
+
+    def heard(bus: can.BusABC, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while (left := end - time.monotonic()) > 0:
+            m = bus.recv(left)
+            if m is not None and bytes(m.data) == r[8:16]:
+                return True
+        return False
+
+    try:
+        sender.send(can.Message(arbitration_id=0x123, data=r[8:16], is_extended_id=False))
+        assert heard(same, 2.0)
+        assert not heard(neighbour, 0.3)
+    finally:
+        for b in (sender, same, neighbour):
+            b.shutdown()
