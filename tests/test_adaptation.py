@@ -1041,3 +1041,36 @@ def test_stay_box_keeps_a_gait_whose_cycles_average_inside_the_score_and_leaves_
     with pytest.raises(UserError, match="adaptation.stay_k"):
         AdaptConfig(stay_box=0.05, stay_k=-1.0).validate()
     assert AdaptConfig().stay_box == 0.0  # off: it lost 3.0.0's fresh timelines (decision 0033)
+
+
+def test_stay_margin_lets_a_gait_inside_the_box_go_when_another_is_predicted_much_nearer_the_command(lib):
+    """`stay_margin` (decision 0033, the box rule only where it matters): a gait whose cycles average inside
+    the box but 0.044 off the command is kept by `stay_box` alone, even with a neighbour learned doing the
+    command exactly (3.0.0's timelines, scored by the mean error, lost that way); with the margin the box
+    rule lets it go while the neighbour is predicted nearer than the gait's measured mean miss by more than
+    the margin, and keeps it (0033's rule) while it is not."""
+    z = Selector(lib).normalise(0.3, 0.05)
+    noisy_inside = [[0.01, -0.07], [-0.01, -0.03], [0.0, -0.035], [0.02, -0.04]]  # mean (0.005, -0.044)
+
+    def kept(**kw) -> list[bool]:
+        a = _fresh(lib, stay_box=0.05, **kw)
+        first = a.choose(z, None, 0.1).index
+        d = np.hypot(*(a.labels - z).T)
+        d[first] = np.inf
+        for _ in range(10):
+            a.observe(int(np.argmin(d)), z, z)  # the neighbour walked the command exactly
+        a.reset_command()
+        out = []
+        for o in noisy_inside:
+            a.observe(first, z, z + np.array(o))
+            out.append(a.choose(z, first, 0.1).index == first)
+        return out
+
+    # the mean misses by 0.071, 0.050, 0.045, 0.044 after each cycle; the neighbour is predicted 0.001 off
+    assert kept() == [True] * 4  # the box rule alone: inside within the noise, kept
+    assert kept(stay_margin=0.08) == [True] * 4  # the neighbour's gain never beats the margin
+    assert kept(stay_margin=0.02) == [False] * 4  # it always does: searched on
+    assert kept(stay_margin=0.05) == [False, True, True, True]  # only while the mean is more than 0.05 off
+    assert AdaptConfig().stay_margin == 0.0  # off
+    with pytest.raises(UserError, match="adaptation.stay_margin"):
+        AdaptConfig(stay_box=0.05, stay_margin=-0.01).validate()

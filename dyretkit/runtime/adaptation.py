@@ -193,6 +193,12 @@ class AdaptConfig:
     stay_box: float = 0.0
     stay_k: float = 2.0
     stay_after: int = 10
+    # ... and only where staying matters (decision 0033's next step): with `stay_margin` > 0 the box rule
+    # lets the current gait go when the gait the other rules would take is predicted nearer the command (its
+    # miss, `_miss` of the prediction) than the current gait's measured mean miss under the command by more
+    # than `stay_margin` (normalised): inside the box but far off the command (3.0.0's timelines, scored by
+    # the mean error) it searches on, and where nothing is predicted much nearer it stays. 0: off (0033's rule)
+    stay_margin: float = 0.0
     # slip doubt (docs/decisions/0030-slip-doubt.md): a cycle whose speed the estimate believed less than its
     # standing feet allow (the cycle's mean forward-speed std above `slip_floor`, m/s: the estimator's vote
     # outvoted sliding feet; four standing feet read 0.017-0.022) is doubted by `slip_gain` x the excess
@@ -739,7 +745,7 @@ class Adaptation:
             # measured, but too few cycles to tell its miss from its spread, none of them far off: stay
             seen = self.command_errors.get(current, ())
             young = 0 < len(seen) < self._min_samples() and max(seen) <= c.leave_error
-            if (young or (settled is not None and settled <= c.good_enough) or self._inside(current)
+            if (young or (settled is not None and settled <= c.good_enough) or self._inside(current, float(err[best]))
                     or cost[current] <= cost[best] + c.hysteresis
                     or (settled is not None and not self._pays(gp, err, std, current, best))):
                 best = current
@@ -759,19 +765,24 @@ class Adaptation:
         n, total = self.command_sums[current]
         return n, total.tobytes()
 
-    def _inside(self, current: int) -> bool:
+    def _inside(self, current: int, rival_miss: float | None = None) -> bool:
         """`stay_box`: whether gait `current`'s whole cycles under the command in force average inside the
         score's box on each axis, within `stay_k` x their standard error (one cycle's `noise_std` over the
         root of their count): true until the evidence says the gait misses the command as the score counts
         a miss. False with the rule off, before a whole cycle, for a gait the robot fell with, and until the
-        walk pool holds `stay_after` cycles."""
+        walk pool holds `stay_after` cycles; with `stay_margin`, false too when `rival_miss` (the predicted
+        miss of the gait the other rules would take) beats the current gait's measured mean miss by more
+        than the margin."""
         c = self.cfg
         n, total = self.command_sums.get(current, (0, None))
         if (c.stay_box <= 0 or n == 0 or total is None or self.falls[current]
                 or int(self.gp.count.sum()) < c.stay_after):
             return False
+        mean = total / n
+        if c.stay_margin > 0 and rival_miss is not None and rival_miss < float(self._miss(mean)) - c.stay_margin:
+            return False
         doubt = c.stay_k * c.noise_std / np.sqrt(n)
-        return bool(np.all(np.abs(total / n) - doubt <= c.stay_box))
+        return bool(np.all(np.abs(mean) - doubt <= c.stay_box))
 
     def _min_samples(self) -> int:
         """The cycles the current gait needs under the command before what it measured may move the choice:
