@@ -197,7 +197,11 @@ class AdaptConfig:
     # lets the current gait go when the gait the other rules would take is predicted nearer the command (its
     # miss, `_miss` of the prediction) than the current gait's measured mean miss under the command by more
     # than `stay_margin` (normalised): inside the box but far off the command (3.0.0's timelines, scored by
-    # the mean error) it searches on, and where nothing is predicted much nearer it stays. 0: off (0033's rule)
+    # the mean error) it searches on, and where nothing is predicted much nearer it stays. 0: off (0033's
+    # rule), the default: an unwalked neighbour is predicted near its label, so a small margin lets nearly
+    # every kept gait go (0.01-0.03: the map's gain gone) and a wide one hardly any (0.06: the timelines'
+    # loss back); 0.04, the best of seven on the tuning seeds, lost 3.0.0's held-out timelines (0.0560
+    # against 0.0475) for +2 of 147 trials and the payload robot fell as with 0033's rule
     stay_margin: float = 0.0
     # slip doubt (docs/decisions/0030-slip-doubt.md): a cycle whose speed the estimate believed less than its
     # standing feet allow (the cycle's mean forward-speed std above `slip_floor`, m/s: the estimator's vote
