@@ -201,7 +201,8 @@ class AdaptConfig:
     # rule), the default: an unwalked neighbour is predicted near its label, so a small margin lets nearly
     # every kept gait go (0.01-0.03: the map's gain gone) and a wide one hardly any (0.06: the timelines'
     # loss back); 0.04, the best of seven on the tuning seeds, lost 3.0.0's held-out timelines (0.0560
-    # against 0.0475) for +2 of 147 trials and the payload robot fell as with 0033's rule
+    # against 0.0475) for +2 of 147 trials and the payload robot fell as with 0033's rule; 0.005 (best on the
+    # tuning timelines) lost both held out (trials -3, timelines 0.0513)
     stay_margin: float = 0.0
     # slip doubt (docs/decisions/0030-slip-doubt.md): a cycle whose speed the estimate believed less than its
     # standing feet allow (the cycle's mean forward-speed std above `slip_floor`, m/s: the estimator's vote
