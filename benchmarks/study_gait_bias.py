@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {row['gait']:>6} {row['cycles']:3d} cycles  bias {row['bias']:+.4f}  std {row['std']:.4f}")
     if a.json:
         from dyretkit.fsutil import atomic_write_text
-        atomic_write_text(a.json, json.dumps(out, indent=1))
+        atomic_write_text(a.json, json.dumps(out, indent=1), follow_links=True)
     return 0
 
 

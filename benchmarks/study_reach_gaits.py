@@ -76,8 +76,9 @@ def main(argv: list[str] | None = None) -> int:
                           for r in rows), flush=True)
     print(json.dumps({"commands": len(out), "reachable": sum(o["reachable"] for o in out)}))
     if a.json:
-        with open(a.json, "w") as f:
-            json.dump(out, f, indent=1)
+        from dyretkit.fsutil import atomic_write_text  # the project's one writer: whole or not at all
+
+        atomic_write_text(a.json, json.dumps(out, indent=1), follow_links=True)
     return 0
 
 

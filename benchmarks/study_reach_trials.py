@@ -162,8 +162,9 @@ def main(argv: list[str] | None = None) -> int:
               + (f"  vs {vs['against']}: +{vs['wins']} -{vs['losses']}" if vs else ""), flush=True)
     print(f"{len(results)} trials, {seconds:.0f} s wall, {a.workers} workers")
     if a.json:
-        with open(a.json, "w") as f:
-            json.dump(out, f, indent=1)
+        from dyretkit.fsutil import atomic_write_text  # the project's one writer: whole or not at all
+
+        atomic_write_text(a.json, json.dumps(out, indent=1), follow_links=True)
     return 0
 
 

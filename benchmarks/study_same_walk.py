@@ -136,8 +136,9 @@ def main(argv: list[str] | None = None) -> int:
                   f"  est-truth {row['estimate'][1] - row['truth'][1]:+.4f} m/s "
                   f"{row['estimate'][0] - row['truth'][0]:+.4f} rad/s  cycle speed std {row['cycle_speed_std']:.4f}")
     if a.json:
-        with open(a.json, "w") as f:
-            json.dump(out, f, indent=1)
+        from dyretkit.fsutil import atomic_write_text  # the project's one writer: whole or not at all
+
+        atomic_write_text(a.json, json.dumps(out, indent=1), follow_links=True)
     return 0
 
 
