@@ -74,7 +74,7 @@ import json
 import queue
 import threading
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -225,8 +225,9 @@ class AdaptConfig:
     def validate(self) -> AdaptConfig:
         """Every field a finite, non-negative number (a flag a boolean): a config built in code gets the
         same one-line refusal a file would."""
+        flags = {f.name for f in fields(self) if isinstance(f.default, bool)}  # a flag is a field whose default is one
         for k, v in asdict(self).items():
-            if k in ("separate_starts", "pin", "anchor", "box_miss"):
+            if k in flags:
                 if not isinstance(v, bool):
                     raise UserError(f"adaptation.{k}: must be true or false, got {v!r}")
                 continue
