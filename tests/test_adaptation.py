@@ -1079,9 +1079,6 @@ def test_stay_margin_lets_a_gait_inside_the_box_go_when_another_is_predicted_muc
 @pytest.mark.parametrize("flag", ["separate_starts", "pin", "anchor", "box_miss"])
 def test_every_flag_of_the_adaptation_config_takes_only_a_boolean(flag):
     """A flag given as 1 or "yes" (a YAML or JSON typo) is refused in one line, not read as a number."""
-    from dyretkit.errors import UserError
-    from dyretkit.runtime.adaptation import AdaptConfig
-
     for bad in (1, "yes"):
         with pytest.raises(UserError, match=rf"adaptation\.{flag}: must be true or false"):
             AdaptConfig(**{flag: bad}).validate()
